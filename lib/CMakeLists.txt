@@ -1,0 +1,53 @@
+# The qmigrate library: public API in include/qmigrate/, modules in src/<module>/.
+# Each module is a static library of its own so that its dependencies are explicit and point
+# one way; qmigrate::qmigrate is all of them together.
+#   schema <- relation <- transfer ;  schema <- store ;  schema <- io ;  store <- agent
+function(qmigrate_module name)
+  cmake_parse_arguments(PARSE_ARGV 1 arg "" "" "PUBLIC_DEPS;PRIVATE_DEPS")
+  file(GLOB sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/src/${name}/*.cpp")
+  if(NOT sources)  # a module whose first source file is not written yet
+    set(sources "${CMAKE_CURRENT_BINARY_DIR}/empty_${name}.cpp")
+    file(WRITE "${sources}" "")
+  endif()
+  add_library(qmigrate_${name} STATIC ${sources})
+  add_library(qmigrate::${name} ALIAS qmigrate_${name})
+  set_target_properties(qmigrate_${name} PROPERTIES OUTPUT_NAME qmigrate_${name}
+                                                    EXPORT_NAME ${name}
+                                                    POSITION_INDEPENDENT_CODE ON
+                                                    LINKER_LANGUAGE CXX)
+  target_compile_features(qmigrate_${name} PUBLIC cxx_std_20)
+  target_include_directories(qmigrate_${name}
+    PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>
+    PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+  target_compile_definitions(qmigrate_${name} PRIVATE QMIGRATE_VERSION="${PROJECT_VERSION}")
+  target_link_libraries(qmigrate_${name} PUBLIC ${arg_PUBLIC_DEPS} PRIVATE ${arg_PRIVATE_DEPS})
+  qmigrate_set_warnings(qmigrate_${name})
+  set_property(GLOBAL APPEND PROPERTY QMIGRATE_MODULE_TARGETS qmigrate_${name})
+endfunction()
+
+qmigrate_module(schema PRIVATE_DEPS nlohmann_json::nlohmann_json)
+qmigrate_module(relation PUBLIC_DEPS qmigrate_schema PRIVATE_DEPS nlohmann_json::nlohmann_json TBB::tbb)
+qmigrate_module(transfer PUBLIC_DEPS qmigrate_relation PRIVATE_DEPS TBB::tbb)
+qmigrate_module(store PUBLIC_DEPS qmigrate_schema
+                PRIVATE_DEPS SQLite::SQLite3 nlohmann_json::nlohmann_json PkgConfig::xxhash)
+qmigrate_module(io PUBLIC_DEPS qmigrate_schema)
+qmigrate_module(agent PUBLIC_DEPS qmigrate_store
+                PRIVATE_DEPS Boost::serialization nlohmann_json::nlohmann_json)
+
+add_library(qmigrate_qmigrate INTERFACE)
+add_library(qmigrate::qmigrate ALIAS qmigrate_qmigrate)
+set_target_properties(qmigrate_qmigrate PROPERTIES EXPORT_NAME qmigrate)
+target_link_libraries(qmigrate_qmigrate INTERFACE qmigrate_schema qmigrate_relation
+  qmigrate_transfer qmigrate_store qmigrate_io qmigrate_agent)
+
+# Simulators of the paper's case studies: a library of their own, not part of the embedding API.
+file(GLOB sim_sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/sim/src/*.cpp")
+if(sim_sources)
+  add_library(qmigrate_sim STATIC ${sim_sources})
+  add_library(qmigrate::sim ALIAS qmigrate_sim)
+  target_compile_features(qmigrate_sim PUBLIC cxx_std_20)
+  target_include_directories(qmigrate_sim PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/sim/include
+                                          PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/sim/src)
+  target_link_libraries(qmigrate_sim PUBLIC qmigrate_qmigrate)
+  qmigrate_set_warnings(qmigrate_sim)
+endif()

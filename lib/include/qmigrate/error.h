@@ -1,0 +1,33 @@
+// The one error type of the library. Expected failures (bad input files, damaged databases,
+// evaluation errors of a relation) are thrown as qmigrate::Error and caught at the API
+// boundary (app/ maps them to exit code 1 and prints what()). Programmer errors are asserts.
+// The library never exits the process.
+#pragma once
+
+#include <stdexcept>
+#include <string>
+
+namespace qmigrate {
+
+class Error : public std::runtime_error {
+ public:
+  enum class Kind {
+    kInvalid,     // malformed or inconsistent input: a schema, relation, CSV, npy, option value
+    kNotFound,    // a file, table, feature or relation that does not exist
+    kExists,      // an output name that exists already (see --replace)
+    kCorruption,  // stored bytes fail a checksum or a structural check
+    kUnsupported, // a newer file format, a foreign database, a size beyond the tool's limits
+    kIo,          // the operating system or SQLite refused an operation
+    kEvaluation,  // a relation predicate failed while evaluating (division by zero, overflow)
+  };
+
+  // `message` is one sentence that names the file and the place, without a trailing period.
+  Error(Kind kind, std::string message) : std::runtime_error(std::move(message)), kind_(kind) {}
+
+  Kind kind() const noexcept { return kind_; }
+
+ private:
+  Kind kind_;
+};
+
+}  // namespace qmigrate

@@ -1,0 +1,80 @@
+// Feature relations, "migrations" (SPEC section 2): the paper's one-to-many mapping K from a
+// target (new) feature vector to the source (old) feature vectors it may correspond to.
+// A relation is parsed and type-checked against both schemas when it is loaded, so every
+// error of the predicate language is reported before any table is read.
+//
+// Thread safety: immutable after loading; all const methods may be called concurrently.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <memory>
+#include <span>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "qmigrate/schema.h"
+
+namespace qmigrate {
+
+// The identity part of a relation file, readable without the schemas (relation discovery).
+struct RelationHeader {
+  std::string from;  // "name@version"
+  std::string to;
+  std::string description;
+};
+
+class Relation {
+ public:
+  enum class RuleKind { kSame, kAny, kWhere };
+
+  // Reads only "from", "to" and "description". Throws Error naming the file.
+  static RelationHeader read_header(const std::filesystem::path& path);
+
+  // Parses and checks `json_text` against the source schema `from` and target schema `to`.
+  // Throws Error (kInvalid) naming `origin`, the rule ("rules[3]") and, for predicates, the
+  // column in the expression; a relation whose from/to ids differ from the schemas' ids is
+  // refused.
+  static Relation from_json(std::string_view json_text, std::string_view origin,
+                            const Schema& from, const Schema& to);
+  static Relation load_file(const std::filesystem::path& path, const Schema& from,
+                            const Schema& to);
+
+  Relation(Relation&&) noexcept;
+  Relation& operator=(Relation&&) noexcept;
+  ~Relation();
+
+  const std::string& from_id() const;
+  const std::string& to_id() const;
+  const std::string& description() const;
+  const std::string& origin() const;
+  // The file's text, verbatim (kept in the lineage of migrated tables).
+  const std::string& text() const;
+
+  size_t rule_count() const;
+  RuleKind rule_kind(size_t rule) const;
+  // Short label for messages: "rules[2] (old: dist_v)".
+  std::string rule_label(size_t rule) const;
+  // Indices into from().features() that the rule relates (its "old"), ascending.
+  const std::vector<size_t>& rule_old_features(size_t rule) const;
+  // Indices into to().features() that the rule reads ("same" target or every new.X), ascending.
+  const std::vector<size_t>& rule_new_features(size_t rule) const;
+
+  // The definition, one rule at a time: does the rule accept this combination?
+  // `new_digits` has a digit for every target feature, `old_digits` for every source feature
+  // (only the rule's own old features and the new features it reads are looked at).
+  // Throws Error (kEvaluation) naming the rule and the values on division by zero, overflow
+  // or a bad shift count.
+  bool accepts(size_t rule, std::span<const uint64_t> new_digits,
+               std::span<const uint64_t> old_digits) const;
+
+  struct Impl;
+  const Impl& impl() const { return *impl_; }
+
+ private:
+  explicit Relation(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace qmigrate

@@ -1,0 +1,90 @@
+// The transfer engine (SPEC section 3; paper Sections 5-6): for every pair of the target
+// schema, each source's image under its relation, the Q-interval [min, max] over it
+// (eq. 15-16), the fusion of the covering sources' intervals (eq. 12, see SPEC errata)
+// and the initial estimate (eq. 13/21).
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <span>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "qmigrate/progress.h"
+#include "qmigrate/relation.h"
+#include "qmigrate/schema.h"
+#include "qmigrate/table.h"
+
+namespace qmigrate {
+
+enum class Fusion { kIntersect, kHull };
+enum class ConflictPolicy { kHull, kNarrowest };
+enum class Estimate { kMidrange, kMin, kMax, kMean, kMedian };
+
+struct TransferOptions {
+  // How the covering sources' intervals are combined. Default: kIntersect.
+  Fusion fuse = Fusion::kIntersect;
+  // The interval of a pair whose intersection is empty. Default: kHull.
+  ConflictPolicy on_conflict = ConflictPolicy::kHull;
+  // The start value q from the fused interval or the image values. Default: kMidrange.
+  Estimate estimate = Estimate::kMidrange;
+  // q of a pair that no source covers. REQUIRES: finite. Default: 0.0.
+  double default_value = 0.0;
+  // Worker threads; 0 means all cores. Default: 0.
+  int threads = 0;
+  ProgressFn progress;
+};
+
+// One source: a stored table and the relation from its schema to the target schema.
+// The table and relation are borrowed and must outlive the call.
+struct TransferSource {
+  const QTable* table = nullptr;
+  const Relation* relation = nullptr;
+};
+
+struct TransferStats {
+  uint64_t pairs = 0;
+  uint64_t covered = 0;     // pairs covered by at least one source
+  uint64_t conflicts = 0;   // pairs whose intersection was empty (kIntersect only)
+  double uncertainty_mean = 0;  // mean of hi - lo over covered pairs (0 if none)
+  double uncertainty_max = 0;
+  std::vector<uint64_t> covered_by_source;  // per source, in the order given
+};
+
+struct TransferResult {
+  QTable table;  // migrated: q, lo, hi, sources
+  TransferStats stats;
+};
+
+// Migrates the sources to `target`. Throws Error when a relation does not match its source's
+// schema or the target, or when a predicate fails while evaluating.
+TransferResult transfer(const Schema& target, std::span<const TransferSource> sources,
+                        const TransferOptions& options);
+
+// The same statistics without keeping the per-pair arrays (the dry run of `check --from`).
+TransferStats transfer_stats(const Schema& target, std::span<const TransferSource> sources,
+                             const TransferOptions& options);
+
+// Everything about one target pair (the `explain` command).
+struct SourceExplanation {
+  std::vector<uint64_t> image;   // source pair indices, ascending
+  std::vector<double> values;    // their Q-values
+  bool covers = false;
+  double lo = 0, hi = 0;         // meaningful when covers
+};
+struct PairExplanation {
+  uint64_t pair = 0;
+  std::vector<SourceExplanation> sources;
+  uint32_t covering = 0;
+  bool conflict = false;
+  double lo = 0, hi = 0, q = 0;  // lo = hi = NaN when uncovered
+};
+PairExplanation explain(const Schema& target, std::span<const TransferSource> sources,
+                        uint64_t pair, const TransferOptions& options);
+
+std::string_view to_string(Fusion);
+std::string_view to_string(ConflictPolicy);
+std::string_view to_string(Estimate);
+
+}  // namespace qmigrate
