@@ -1,10 +1,12 @@
 # Executables. They use only the public API of qmigrate::qmigrate (and qmigrate::sim for qlab).
 file(GLOB qmigrate_app_sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/qmigrate/*.cpp")
-add_executable(qmigrate ${qmigrate_app_sources})
-target_link_libraries(qmigrate PRIVATE qmigrate::qmigrate CLI11::CLI11 nlohmann_json::nlohmann_json)
-target_compile_definitions(qmigrate PRIVATE QMIGRATE_VERSION="${PROJECT_VERSION}"
-  QMIGRATE_SHARE_DIR="${CMAKE_INSTALL_PREFIX}/share/qmigrate/migrations")
-qmigrate_set_warnings(qmigrate)
+if(qmigrate_app_sources)
+  add_executable(qmigrate ${qmigrate_app_sources})
+  target_link_libraries(qmigrate PRIVATE qmigrate::qmigrate CLI11::CLI11 nlohmann_json::nlohmann_json)
+  target_compile_definitions(qmigrate PRIVATE QMIGRATE_VERSION="${PROJECT_VERSION}"
+    QMIGRATE_SHARE_DIR="${CMAKE_INSTALL_PREFIX}/share/qmigrate/migrations")
+  qmigrate_set_warnings(qmigrate)
+endif()
 
 file(GLOB qlab_sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/qlab/*.cpp")
 if(qlab_sources AND TARGET qmigrate_sim)

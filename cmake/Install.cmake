@@ -8,7 +8,9 @@ install(TARGETS qmigrate_qmigrate ${module_targets} EXPORT qmigrateTargets
         ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
         LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(DIRECTORY lib/include/qmigrate DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
-install(TARGETS qmigrate RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+if(TARGET qmigrate)
+  install(TARGETS qmigrate RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+endif()
 install(DIRECTORY schemas/ DESTINATION ${CMAKE_INSTALL_DATADIR}/qmigrate/schemas)
 install(DIRECTORY migrations/ DESTINATION ${CMAKE_INSTALL_DATADIR}/qmigrate/migrations)
 
