@@ -1,0 +1,65 @@
+// Internal: whole-file reads and buffered writes for the exchange formats, with errors that
+// name the file.
+#pragma once
+
+#include <algorithm>
+#include <cstdint>
+#include <cstdio>
+#include <filesystem>
+#include <string>
+#include <string_view>
+#include <vector>
+
+namespace qmigrate::io_detail {
+
+// The whole file in one read. Throws Error(kNotFound / kIo) naming the file.
+std::string read_file(const std::filesystem::path& path);
+
+// Size of a regular file. Throws Error(kNotFound / kIo) naming the file.
+uint64_t regular_file_size(const std::filesystem::path& path);
+
+// Writes through a large buffer; close() reports failures (disk full) as Error(kIo). A writer
+// that is destroyed without close() (an exception on the way) removes its partial file.
+class BufferedWriter {
+ public:
+  explicit BufferedWriter(const std::filesystem::path& path);
+  ~BufferedWriter();
+  BufferedWriter(const BufferedWriter&) = delete;
+  BufferedWriter& operator=(const BufferedWriter&) = delete;
+
+  void write(std::string_view bytes) {
+    if (buffer_.size() - used_ < bytes.size()) flush();
+    if (bytes.size() > buffer_.size()) {
+      write_direct(bytes);
+      return;
+    }
+    std::copy(bytes.begin(), bytes.end(), buffer_.begin() + static_cast<std::ptrdiff_t>(used_));
+    used_ += bytes.size();
+  }
+  void put(char c) {
+    if (used_ == buffer_.size()) flush();
+    buffer_[used_++] = c;
+  }
+  // Room for at least `n` bytes at the returned pointer; commit(k) after writing k <= n bytes.
+  char* reserve(size_t n) {
+    if (buffer_.size() - used_ < n) flush();
+    return buffer_.data() + used_;
+  }
+  void commit(size_t n) { used_ += n; }
+
+  void close();
+
+ private:
+  void flush();
+  void write_direct(std::string_view bytes);
+
+  std::filesystem::path path_;
+  std::FILE* file_ = nullptr;
+  bool remove_on_failure_ = false;  // only a regular file that we created, never /dev/stdout
+  std::vector<char> buffer_;
+  size_t used_ = 0;
+};
+
+std::string display(const std::filesystem::path& path);
+
+}  // namespace qmigrate::io_detail
