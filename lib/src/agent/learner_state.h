@@ -1,0 +1,71 @@
+// The learner-state record of an agent (StoredRecord kind kLearnerRecordKind): everything
+// besides the Q-table that a restarted agent needs to continue bit-identically.
+//
+// Format: a Boost.Serialization *text* archive of LearnerState, class version ==
+// kLearnerRecordVersion. Text, not binary: Boost's binary archives write native endianness and
+// native integer sizes, so a record saved on one architecture may not load on another, while a
+// controller's store is expected to move between machines (trained on a workstation, deployed
+// on a board). Inside the text archive every double is stored as its IEEE-754 bit pattern
+// (uint64), so no value depends on decimal formatting or the stream's locale, and the RNG state
+// is mt19937_64's textual representation, which the C++ standard fixes. Lengths are written
+// explicitly and checked against the record's size before anything is allocated.
+//
+// Fields in order (version 1) — these are written to disk; append, never reorder:
+//   table_name, schema_id, table_hash, from_table        strings
+//   pair_count                                           uint64
+//   policy (0 greedy, 1 epsilon-greedy, 2 softmax)       uint32
+//   epsilon, tau scale, tau decay, tau floor, alpha, gamma   double bits
+//   seed                                                 uint64
+//   uncertainty enabled (0/1), width_scale option, width_scale resolved   uint32, double bits x2
+//   episodes, steps                                      uint64
+//   in_episode (0/1)                                     uint32
+//   episode_reward                                       double bits
+//   rng_state                                            string
+//   visited pairs: count, then (pair, visits) per pair with visits > 0, pairs ascending
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <span>
+#include <string>
+#include <string_view>
+#include <vector>
+
+namespace qmigrate::agent {
+
+struct LearnerState {
+  std::string table_name;
+  std::string schema_id;
+  std::string table_hash;
+  std::string from_table;
+  uint64_t pair_count = 0;
+
+  uint32_t policy = 0;
+  double epsilon = 0, tau_scale = 0, tau_decay = 0, tau_floor = 0, alpha = 0, gamma = 0;
+  uint64_t seed = 0;
+  uint32_t uncertainty_enabled = 0;
+  double uncertainty_width_scale = 0;
+  double width_scale = 0;
+
+  uint64_t episodes = 0;
+  uint64_t steps = 0;
+  uint32_t in_episode = 0;
+  double episode_reward = 0;
+  std::string rng_state;
+
+  std::vector<uint64_t> visited_pairs;  // ascending
+  std::vector<uint32_t> visit_counts;   // > 0, parallel to visited_pairs
+};
+
+// Policy values in the record. Written to disk; never reuse a number.
+inline constexpr uint32_t kPolicyGreedy = 0;
+inline constexpr uint32_t kPolicyEpsilonGreedy = 1;
+inline constexpr uint32_t kPolicySoftmax = 2;
+
+std::vector<std::byte> encode(const LearnerState& state);
+// Throws Error(kCorruption) naming `origin` when the bytes do not decode (or
+// Error(kUnsupported) for a layout newer than this library's). Checks only the archive's
+// structure; the caller checks the values against the table.
+LearnerState decode(std::span<const std::byte> bytes, std::string_view origin);
+
+}  // namespace qmigrate::agent

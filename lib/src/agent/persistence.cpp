@@ -1,0 +1,269 @@
+// Agent::save and Agent::restore: the learned table with a training lineage and the learner
+// record (agent/learner_state.h), written in one Store::Transaction.
+#include <cassert>
+#include <cmath>
+#include <ctime>
+#include <locale>
+#include <optional>
+#include <sstream>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "agent/learner_state.h"
+#include "qmigrate/agent.h"
+#include "qmigrate/error.h"
+
+#ifndef QMIGRATE_VERSION
+#define QMIGRATE_VERSION "unknown"
+#endif
+
+namespace qmigrate {
+
+struct Agent::Access {
+  static agent::LearnerState state_of(const Agent& a, std::string_view table,
+                                      std::string table_hash);
+  static Agent from_state(QTable table, const agent::LearnerState& s, std::string_view origin);
+};
+
+namespace {
+
+std::string utc_now() {
+  const std::time_t now = std::time(nullptr);
+  std::tm tm{};
+  gmtime_r(&now, &tm);
+  char text[32];
+  std::strftime(text, sizeof text, "%Y-%m-%dT%H:%M:%SZ", &tm);
+  return text;
+}
+
+std::string_view policy_name(Policy p) {
+  switch (p) {
+    case Policy::kGreedy:
+      return "greedy";
+    case Policy::kEpsilonGreedy:
+      return "epsilon-greedy";
+    case Policy::kSoftmax:
+      return "softmax";
+  }
+  return "unknown";
+}
+
+uint32_t policy_code(Policy p) {
+  switch (p) {
+    case Policy::kGreedy:
+      return agent::kPolicyGreedy;
+    case Policy::kEpsilonGreedy:
+      return agent::kPolicyEpsilonGreedy;
+    case Policy::kSoftmax:
+      return agent::kPolicySoftmax;
+  }
+  assert(false);
+  return agent::kPolicySoftmax;
+}
+
+std::string lineage_json(const Agent& a, std::string_view record_key) {
+  const AgentOptions& o = a.options();
+  std::string summary = "trained " + std::to_string(a.episodes()) + " episodes";
+  if (!a.from_table().empty()) summary += " from " + a.from_table();
+  nlohmann::ordered_json options = {
+      {"policy", policy_name(o.policy)},
+      {"epsilon", o.epsilon},
+      {"temperature", {{"scale", o.temperature.scale},
+                       {"decay", o.temperature.decay},
+                       {"floor", o.temperature.floor}}},
+      {"alpha", o.alpha},
+      {"gamma", o.gamma},
+      {"seed", o.seed},
+      {"uncertainty_step",
+       {{"enabled", o.uncertainty_step.enabled}, {"width_scale", o.uncertainty_step.width_scale}}},
+  };
+  nlohmann::ordered_json lineage = {
+      {"kind", "training"},
+      {"summary", summary},
+      {"trained_episodes", a.episodes()},
+      {"steps", a.steps()},
+      {"from_table", a.from_table().empty() ? nlohmann::ordered_json(nullptr)
+                                            : nlohmann::ordered_json(a.from_table())},
+      {"learner_record", record_key},
+      {"options", options},
+      {"tool", std::string("qmigrate ") + QMIGRATE_VERSION},
+      {"time", utc_now()},
+  };
+  if (a.table().migrated()) {
+    lineage["interval"] = "lo, hi and sources are those of the transferred start in from_table";
+  }
+  return lineage.dump();
+}
+
+}  // namespace
+
+agent::LearnerState Agent::Access::state_of(const Agent& a, std::string_view table,
+                                            std::string table_hash) {
+  agent::LearnerState s;
+  s.table_name = std::string(table);
+  s.schema_id = a.schema().id();
+  s.table_hash = std::move(table_hash);
+  s.from_table = a.from_table_;
+  s.pair_count = a.schema().pair_count();
+  const AgentOptions& o = a.options_;
+  s.policy = policy_code(o.policy);
+  s.epsilon = o.epsilon;
+  s.tau_scale = o.temperature.scale;
+  s.tau_decay = o.temperature.decay;
+  s.tau_floor = o.temperature.floor;
+  s.alpha = o.alpha;
+  s.gamma = o.gamma;
+  s.seed = o.seed;
+  s.uncertainty_enabled = o.uncertainty_step.enabled ? 1 : 0;
+  s.uncertainty_width_scale = o.uncertainty_step.width_scale;
+  s.width_scale = a.width_scale_;
+  s.episodes = a.episodes_;
+  s.steps = a.steps_;
+  s.in_episode = a.in_episode_ ? 1 : 0;
+  s.episode_reward = a.episode_reward_;
+  std::ostringstream rng;
+  rng.imbue(std::locale::classic());
+  rng << a.rng_;  // the textual representation fixed by [rand.eng.mers]
+  s.rng_state = std::move(rng).str();
+  for (uint64_t p = 0; p < a.visits_.size(); ++p) {
+    if (a.visits_[p] > 0) {
+      s.visited_pairs.push_back(p);
+      s.visit_counts.push_back(a.visits_[p]);
+    }
+  }
+  return s;
+}
+
+Agent Agent::Access::from_state(QTable table, const agent::LearnerState& s,
+                                std::string_view origin) {
+  const auto corrupt = [&](const std::string& why) {
+    return Error(Error::Kind::kCorruption,
+                 std::string(origin) + ": the learner record is damaged (" + why + ")");
+  };
+  if (s.pair_count != table.schema.pair_count()) {
+    throw corrupt("it holds " + std::to_string(s.pair_count) + " pairs, the table " +
+                  std::to_string(table.schema.pair_count()));
+  }
+  AgentOptions o;
+  switch (s.policy) {
+    case agent::kPolicyGreedy:
+      o.policy = Policy::kGreedy;
+      break;
+    case agent::kPolicyEpsilonGreedy:
+      o.policy = Policy::kEpsilonGreedy;
+      break;
+    case agent::kPolicySoftmax:
+      o.policy = Policy::kSoftmax;
+      break;
+    default:
+      throw corrupt("unknown policy " + std::to_string(s.policy));
+  }
+  o.epsilon = s.epsilon;
+  o.temperature = {s.tau_scale, s.tau_decay, s.tau_floor};
+  o.alpha = s.alpha;
+  o.gamma = s.gamma;
+  o.seed = s.seed;
+  o.uncertainty_step.enabled = s.uncertainty_enabled != 0;
+  o.uncertainty_step.width_scale = s.uncertainty_width_scale;
+  try {
+    validate(o);
+  } catch (const Error& e) {
+    throw corrupt(e.what());
+  }
+  if (!std::isfinite(s.width_scale) || s.width_scale < 0.0) throw corrupt("bad width scale");
+  if (!std::isfinite(s.episode_reward)) throw corrupt("non-finite episode reward");
+
+  std::vector<uint32_t> visits(table.schema.pair_count(), 0);
+  for (size_t i = 0; i < s.visited_pairs.size(); ++i) {
+    const uint64_t p = s.visited_pairs[i];
+    if (p >= visits.size() || (i > 0 && p <= s.visited_pairs[i - 1]) || s.visit_counts[i] == 0) {
+      throw corrupt("visit counts out of order or out of range");
+    }
+    visits[p] = s.visit_counts[i];
+  }
+  std::mt19937_64 rng;
+  {
+    std::istringstream in(s.rng_state);
+    in.imbue(std::locale::classic());
+    in >> rng;
+    if (in.fail()) throw corrupt("unreadable RNG state");
+    in >> std::ws;
+    if (!in.eof()) throw corrupt("trailing text after the RNG state");
+  }
+
+  // Table checks (size, finite q) and the derived members, then the saved state on top.
+  Agent a = create(std::move(table), o, s.from_table);
+  a.width_scale_ = s.width_scale;
+  a.visits_ = std::move(visits);
+  a.rng_ = rng;
+  a.episodes_ = s.episodes;
+  a.steps_ = s.steps;
+  a.in_episode_ = s.in_episode != 0;
+  a.episode_reward_ = s.episode_reward;
+  return a;
+}
+
+void Agent::save(Store& store, std::string_view table, std::string_view record_key,
+                 bool replace) const {
+  Store::Transaction transaction(store);
+  if (!replace && store.get_record(record_key)) {
+    throw Error(Error::Kind::kExists, store.path().string() + ": a record '" +
+                                          std::string(record_key) +
+                                          "' exists already (save with replace to overwrite it)");
+  }
+  store.write(table, table_, lineage_json(*this, record_key), replace);
+  const std::optional<TableInfo> info = store.find(table);
+  assert(info);  // just written in this transaction
+  StoredRecord record;
+  record.kind = std::string(kLearnerRecordKind);
+  record.version = kLearnerRecordVersion;
+  record.bytes = agent::encode(Access::state_of(*this, table, info ? info->content_hash : ""));
+  store.put_record(record_key, record);
+  transaction.commit();
+}
+
+Agent Agent::restore(const Store& store, std::string_view table, std::string_view record_key) {
+  const std::string origin =
+      store.path().string() + ": record '" + std::string(record_key) + "'";
+  std::optional<StoredRecord> record = store.get_record(record_key);
+  if (!record) {
+    throw Error(Error::Kind::kNotFound, store.path().string() + ": there is no record '" +
+                                            std::string(record_key) + "'");
+  }
+  if (record->kind != kLearnerRecordKind) {
+    throw Error(Error::Kind::kInvalid, origin + " is a '" + record->kind +
+                                           "' record, not an agent's learner state (" +
+                                           std::string(kLearnerRecordKind) + ")");
+  }
+  if (record->version > kLearnerRecordVersion) {
+    throw Error(Error::Kind::kUnsupported,
+                origin + " has version " + std::to_string(record->version) +
+                    "; this qmigrate reads learner records up to version " +
+                    std::to_string(kLearnerRecordVersion));
+  }
+  if (record->version == 0) {
+    throw Error(Error::Kind::kCorruption, origin + " has version 0, which was never written");
+  }
+  const agent::LearnerState state = agent::decode(record->bytes, origin);
+
+  const std::optional<TableInfo> info = store.find(table);
+  if (!info) {
+    throw Error(Error::Kind::kNotFound,
+                store.path().string() + ": there is no table '" + std::string(table) + "'");
+  }
+  if (state.table_name != table || state.schema_id != info->schema_id) {
+    throw Error(Error::Kind::kInvalid, origin + " belongs to table '" + state.table_name +
+                                           "' (schema " + state.schema_id + "), not to '" +
+                                           std::string(table) + "' (schema " + info->schema_id +
+                                           ")");
+  }
+  if (state.table_hash != info->content_hash) {
+    throw Error(Error::Kind::kInvalid, origin + " was saved with other contents of table '" +
+                                           std::string(table) +
+                                           "' (the table was replaced after the record)");
+  }
+  return Access::from_state(store.read(table), state, origin);
+}
+
+}  // namespace qmigrate
