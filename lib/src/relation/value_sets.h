@@ -33,7 +33,8 @@ struct RuleValueSets {
   // The projection index of a target pair given the digits of all target features.
   uint64_t projection_of(const uint64_t* target_digits) const {
     uint64_t p = 0;
-    for (size_t i = 0; i < new_features.size(); ++i) p += target_digits[new_features[i]] * projection_strides[i];
+    for (size_t i = 0; i < new_features.size(); ++i)
+      p += target_digits[new_features[i]] * projection_strides[i];
     return p;
   }
 };

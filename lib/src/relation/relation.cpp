@@ -1,0 +1,389 @@
+// Loading and checking relation files (SPEC section 2) and the per-rule definition (accepts).
+#include <algorithm>
+#include <cassert>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <regex>
+#include <set>
+#include <sstream>
+
+#include "qmigrate/error.h"
+#include "qmigrate/relation.h"
+#include "relation/relation_impl.h"
+
+namespace qmigrate {
+
+using nlohmann::json;
+
+namespace {
+
+[[noreturn]] void invalid(const std::string& origin, const std::string& message) {
+  throw Error(Error::Kind::kInvalid, origin + ": " + message);
+}
+
+std::string read_text(const std::filesystem::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) {
+    std::error_code ec;
+    if (!std::filesystem::exists(path, ec)) {
+      throw Error(Error::Kind::kNotFound, path.string() + ": no such relation file");
+    }
+    throw Error(Error::Kind::kIo, path.string() + ": cannot open the relation file");
+  }
+  std::ostringstream out;
+  out << in.rdbuf();
+  if (in.bad()) throw Error(Error::Kind::kIo, path.string() + ": cannot read the relation file");
+  return std::move(out).str();
+}
+
+// Parses JSON and refuses duplicate keys (nlohmann keeps the last one silently; a user who
+// writes a key twice most likely made a mistake).
+json parse_json(std::string_view text, const std::string& origin) {
+  struct Duplicate {
+    std::string key;
+  };
+  std::vector<std::set<std::string>> open_objects;
+  json::parser_callback_t cb = [&](int, json::parse_event_t event, json& parsed) {
+    if (event == json::parse_event_t::object_start) {
+      open_objects.emplace_back();
+    } else if (event == json::parse_event_t::object_end) {
+      if (!open_objects.empty()) open_objects.pop_back();
+    } else if (event == json::parse_event_t::key && !open_objects.empty()) {
+      if (!open_objects.back().insert(parsed.get<std::string>()).second) {
+        throw Duplicate{parsed.get<std::string>()};
+      }
+    }
+    return true;
+  };
+  try {
+    return json::parse(text.begin(), text.end(), cb);
+  } catch (const Duplicate& d) {
+    invalid(origin, "key \"" + d.key + "\" appears twice in one object");
+  } catch (const json::parse_error& e) {
+    std::string what = e.what();
+    // Drop nlohmann's "[json.exception.parse_error.101] " prefix.
+    if (auto pos = what.find("] "); pos != std::string::npos) what = what.substr(pos + 2);
+    invalid(origin, "not valid JSON: " + what);
+  }
+}
+
+const std::regex& id_pattern() {
+  static const std::regex kId("[a-z0-9_-]+@[1-9][0-9]*");
+  return kId;
+}
+
+std::string header_id(const json& doc, const char* key, const std::string& origin) {
+  auto it = doc.find(key);
+  if (it == doc.end()) invalid(origin, std::string("$: missing key \"") + key + "\"");
+  if (!it->is_string()) {
+    invalid(origin, std::string("$.") + key + ": expected a string \"name@version\"");
+  }
+  std::string id = it->get<std::string>();
+  if (!std::regex_match(id, id_pattern())) {
+    invalid(origin, std::string("$.") + key +
+                        ": expected \"name@version\" (like crossroad@1), got \"" + id + "\"");
+  }
+  return id;
+}
+
+std::string header_description(const json& doc, const std::string& origin) {
+  auto it = doc.find("description");
+  if (it == doc.end()) return "";
+  if (!it->is_string()) invalid(origin, "$.description: expected a string");
+  return it->get<std::string>();
+}
+
+std::string join_names(const std::vector<std::string>& names) {
+  std::string out;
+  for (size_t i = 0; i < names.size(); ++i) {
+    if (i) out += ", ";
+    out += names[i];
+  }
+  return out;
+}
+
+std::string value_list(const detail::Rule& rule, const int64_t* slots) {
+  std::string out;
+  auto add = [&](const Feature& f, bool old, int64_t v) {
+    if (!out.empty()) out += ", ";
+    out += (old ? "old." : "new.") + f.name + "=";
+    out += f.type == FeatureType::kEnum ? f.values[size_t(v)] : std::to_string(v);
+  };
+  for (size_t i = 0; i < rule.old_defs.size(); ++i) add(rule.old_defs[i], true, slots[i]);
+  for (size_t i = 0; i < rule.new_defs.size(); ++i) {
+    add(rule.new_defs[i], false, slots[rule.old_defs.size() + i]);
+  }
+  return out;
+}
+
+}  // namespace
+
+namespace detail {
+
+std::optional<uint64_t> Rule::same_old_digit(uint64_t new_digit) const {
+  assert(kind == Relation::RuleKind::kSame);
+  const Feature& g = new_defs[0];
+  const Feature& f = old_defs[0];
+  if (g.type == FeatureType::kEnum) {
+    const int64_t d = same_enum_old_digit[new_digit];
+    if (d < 0) return std::nullopt;
+    return uint64_t(d);
+  }
+  // By number: old digit = (g.min + new_digit) - f.min, when within f's domain.
+  const int64_t value = g.value_of(new_digit);  // within g's domain, so no overflow
+  if (value < f.min || value > f.max) return std::nullopt;
+  return uint64_t(value) - uint64_t(f.min);  // modular arithmetic gives the exact difference
+}
+
+bool Rule::evaluate(const int64_t* slots, const std::string& origin) const {
+  try {
+    return program.run(slots) != 0;
+  } catch (const EvalFault& fault) {
+    throw Error(Error::Kind::kEvaluation, origin + ": rules[" + std::to_string(index) +
+                                              "] \"where\", column " +
+                                              std::to_string(fault.column) + ": " + fault.message +
+                                              ", with " + value_list(*this, slots));
+  }
+}
+
+}  // namespace detail
+
+Relation::Relation(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+Relation::Relation(Relation&&) noexcept = default;
+Relation& Relation::operator=(Relation&&) noexcept = default;
+Relation::~Relation() = default;
+
+RelationHeader Relation::read_header(const std::filesystem::path& path) {
+  const std::string origin = path.string();
+  const json doc = parse_json(read_text(path), origin);
+  if (!doc.is_object()) invalid(origin, "$: expected a JSON object");
+  return RelationHeader{header_id(doc, "from", origin), header_id(doc, "to", origin),
+                        header_description(doc, origin)};
+}
+
+Relation Relation::load_file(const std::filesystem::path& path, const Schema& from,
+                             const Schema& to) {
+  return from_json(read_text(path), path.string(), from, to);
+}
+
+Relation Relation::from_json(std::string_view json_text, std::string_view origin_view,
+                             const Schema& from, const Schema& to) {
+  const std::string origin(origin_view);
+  const json doc = parse_json(json_text, origin);
+  if (!doc.is_object()) invalid(origin, "$: expected a JSON object");
+  for (const auto& [key, value] : doc.items()) {
+    if (key != "from" && key != "to" && key != "description" && key != "rules") {
+      invalid(origin, "$: unknown key \"" + key + "\" (expected from, to, description, rules)");
+    }
+  }
+  auto impl = std::make_unique<Impl>();
+  impl->origin = origin;
+  impl->text = std::string(json_text);
+  impl->from_id = header_id(doc, "from", origin);
+  impl->to_id = header_id(doc, "to", origin);
+  impl->description = header_description(doc, origin);
+  // SPEC section 2: a relation used with schemas of other identities is refused.
+  if (impl->from_id != from.id()) {
+    invalid(origin, "$.from: the relation is from " + impl->from_id + " but the source schema is " +
+                        from.id());
+  }
+  if (impl->to_id != to.id()) {
+    invalid(origin,
+            "$.to: the relation is to " + impl->to_id + " but the target schema is " + to.id());
+  }
+
+  auto rules_it = doc.find("rules");
+  if (rules_it == doc.end()) invalid(origin, "$: missing key \"rules\"");
+  if (!rules_it->is_array() || rules_it->empty()) {
+    invalid(origin, "$.rules: expected a non-empty array of rules");
+  }
+  const json& rules = *rules_it;
+
+  // Pass 1: the shape of every rule and which rule owns each source feature, so that a
+  // predicate reading another rule's old.X can say which rule that is.
+  const auto& src = from.features();
+  const auto& dst = to.features();
+  std::vector<std::optional<size_t>> owner(src.size());
+  for (size_t r = 0; r < rules.size(); ++r) {
+    const std::string path = "$.rules[" + std::to_string(r) + "]";
+    const json& rule = rules[r];
+    if (!rule.is_object()) invalid(origin, path + ": expected a rule object");
+    std::vector<std::string> kinds;
+    for (const auto& [key, value] : rule.items()) {
+      if (key == "same" || key == "any" || key == "where") {
+        kinds.push_back(key);
+      } else if (key != "old") {
+        invalid(origin, path + ": unknown key \"" + key + "\" (expected old, same, any or where)");
+      }
+    }
+    auto old_it = rule.find("old");
+    if (old_it == rule.end()) invalid(origin, path + ": missing key \"old\"");
+    std::vector<std::string> names;
+    if (old_it->is_string()) {
+      names.push_back(old_it->get<std::string>());
+    } else if (old_it->is_array() && !old_it->empty()) {
+      for (size_t i = 0; i < old_it->size(); ++i) {
+        if (!(*old_it)[i].is_string()) {
+          invalid(origin, path + ".old[" + std::to_string(i) + "]: expected a feature name");
+        }
+        names.push_back((*old_it)[i].get<std::string>());
+      }
+    } else {
+      invalid(origin, path + ".old: expected a source feature name or a non-empty list of them");
+    }
+    detail::Rule out;
+    out.index = r;
+    for (const std::string& name : names) {
+      auto f = from.find(name);
+      if (!f) {
+        invalid(origin,
+                path + ".old: '" + name + "' is not a feature of the source schema " + from.id());
+      }
+      if (owner[*f]) {
+        invalid(origin, path + ".old: source feature '" + name +
+                            (*owner[*f] == r ? "' is listed twice"
+                                             : "' is already related by rules[" +
+                                                   std::to_string(*owner[*f]) + "]"));
+      }
+      owner[*f] = r;
+      out.old_features.push_back(*f);
+    }
+    std::sort(out.old_features.begin(), out.old_features.end());
+    std::vector<std::string> sorted_names;
+    for (size_t f : out.old_features) {
+      out.old_defs.push_back(src[f]);
+      sorted_names.push_back(src[f].name);
+    }
+    out.label = "rules[" + std::to_string(r) + "] (old: " + join_names(sorted_names) + ")";
+
+    if (kinds.empty()) {
+      invalid(origin, path + ": a rule needs one of \"same\", \"any\" or \"where\"");
+    }
+    if (kinds.size() > 1) {
+      invalid(origin,
+              path + ": a rule has exactly one of \"same\", \"any\" or \"where\", this one has \"" +
+                  kinds[0] + "\" and \"" + kinds[1] + "\"");
+    }
+    const json& body = rule.at(kinds[0]);
+    if (kinds[0] == "any") {
+      out.kind = RuleKind::kAny;
+      if (!body.is_boolean() || !body.get<bool>()) {
+        invalid(origin, path + ".any: expected true");
+      }
+    } else if (kinds[0] == "same") {
+      out.kind = RuleKind::kSame;
+      if (!body.is_string()) invalid(origin, path + ".same: expected a target feature name");
+      const std::string name = body.get<std::string>();
+      auto g = to.find(name);
+      if (!g) {
+        invalid(origin,
+                path + ".same: '" + name + "' is not a feature of the target schema " + to.id());
+      }
+      if (out.old_features.size() != 1) {
+        invalid(origin, path + ": a \"same\" rule relates exactly one old feature, this one has " +
+                            std::to_string(out.old_features.size()));
+      }
+      const Feature& f = src[out.old_features[0]];
+      const Feature& gf = dst[*g];
+      if (f.type != gf.type) {
+        auto type_name = [](const Feature& x) {
+          return x.type == FeatureType::kInt ? "int" : "enum";
+        };
+        invalid(origin, path + ": \"same\" relates " + type_name(f) + " feature '" + f.name +
+                            "' to " + type_name(gf) + " feature '" + gf.name +
+                            "'; an enum matches only an enum, an int only an int");
+      }
+      out.new_features = {*g};
+      out.new_defs = {gf};
+      if (gf.type == FeatureType::kEnum) {
+        for (const std::string& v : gf.values) {
+          auto pos = std::find(f.values.begin(), f.values.end(), v);
+          out.same_enum_old_digit.push_back(pos == f.values.end() ? -1 : pos - f.values.begin());
+        }
+      }
+    } else {
+      out.kind = RuleKind::kWhere;
+      if (!body.is_string()) invalid(origin, path + ".where: expected a predicate string");
+      out.where_text = body.get<std::string>();
+    }
+    impl->rules.push_back(std::move(out));
+  }
+
+  // SPEC section 2: every source feature appears in exactly one rule's old.
+  std::vector<std::string> missing;
+  for (size_t f = 0; f < src.size(); ++f) {
+    if (!owner[f]) missing.push_back("'" + src[f].name + "'");
+  }
+  if (!missing.empty()) {
+    invalid(origin, "$.rules: source feature" + std::string(missing.size() > 1 ? "s " : " ") +
+                        join_names(missing) + (missing.size() > 1 ? " are" : " is") +
+                        " in no rule's \"old\"");
+  }
+
+  // Pass 2: compile the predicates.
+  for (detail::Rule& rule : impl->rules) {
+    if (rule.kind != RuleKind::kWhere) continue;
+    detail::PredicateScope scope;
+    scope.old_features = rule.old_defs;
+    scope.new_features = dst;
+    scope.source_id = from.id();
+    scope.target_id = to.id();
+    scope.other_rule_of = [&](std::string_view name) -> std::string {
+      auto f = from.find(name);
+      if (!f || !owner[*f]) return "";
+      return "rules[" + std::to_string(*owner[*f]) + "]";
+    };
+    try {
+      detail::CompiledPredicate compiled = detail::compile_predicate(rule.where_text, scope);
+      rule.new_features = compiled.new_features;
+      for (size_t g : rule.new_features) rule.new_defs.push_back(dst[g]);
+      rule.program = std::move(compiled.program);
+    } catch (const detail::PredicateError& e) {
+      invalid(origin, "rules[" + std::to_string(rule.index) + "] \"where\", column " +
+                          std::to_string(e.column) + ": " + e.message);
+    }
+  }
+  return Relation(std::move(impl));
+}
+
+const std::string& Relation::from_id() const { return impl_->from_id; }
+const std::string& Relation::to_id() const { return impl_->to_id; }
+const std::string& Relation::description() const { return impl_->description; }
+const std::string& Relation::origin() const { return impl_->origin; }
+const std::string& Relation::text() const { return impl_->text; }
+size_t Relation::rule_count() const { return impl_->rules.size(); }
+Relation::RuleKind Relation::rule_kind(size_t rule) const { return impl_->rules.at(rule).kind; }
+std::string Relation::rule_label(size_t rule) const { return impl_->rules.at(rule).label; }
+const std::vector<size_t>& Relation::rule_old_features(size_t rule) const {
+  return impl_->rules.at(rule).old_features;
+}
+const std::vector<size_t>& Relation::rule_new_features(size_t rule) const {
+  return impl_->rules.at(rule).new_features;
+}
+
+bool Relation::accepts(size_t rule_index, std::span<const uint64_t> new_digits,
+                       std::span<const uint64_t> old_digits) const {
+  const detail::Rule& rule = impl_->rules.at(rule_index);
+  switch (rule.kind) {
+    case RuleKind::kAny:
+      return true;
+    case RuleKind::kSame: {
+      auto d = rule.same_old_digit(new_digits[rule.new_features[0]]);
+      return d && *d == old_digits[rule.old_features[0]];
+    }
+    case RuleKind::kWhere:
+      break;
+  }
+  std::vector<int64_t> slots;
+  slots.reserve(rule.old_features.size() + rule.new_features.size());
+  for (size_t i = 0; i < rule.old_features.size(); ++i) {
+    slots.push_back(rule.old_defs[i].value_of(old_digits[rule.old_features[i]]));
+  }
+  for (size_t i = 0; i < rule.new_features.size(); ++i) {
+    slots.push_back(rule.new_defs[i].value_of(new_digits[rule.new_features[i]]));
+  }
+  return rule.evaluate(slots.data(), impl_->origin);
+}
+
+}  // namespace qmigrate

@@ -1,0 +1,59 @@
+// Internal: the loaded form of a relation (SPEC section 2), shared by relation.cpp (loading,
+// accepts) and value_sets.cpp (tabulate).
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "qmigrate/relation.h"
+#include "qmigrate/schema.h"
+#include "relation/predicate.h"
+
+namespace qmigrate::detail {
+
+struct Rule {
+  Relation::RuleKind kind = Relation::RuleKind::kAny;
+  size_t index = 0;                  // position in "rules"
+  std::vector<size_t> old_features;  // source feature indices, ascending (= slot order)
+  std::vector<size_t> new_features;  // target feature indices read, ascending
+  std::string label;                 // "rules[2] (old: dist_v)"
+  // Copies of the features involved (same order as the index vectors), so that a rule can
+  // evaluate and describe values without the schemas.
+  std::vector<Feature> old_defs;
+  std::vector<Feature> new_defs;
+
+  // kSame: for an enum, new digit -> the old digit of the same value name, or -1.
+  // (Ints are matched arithmetically, without a table: the domain may be huge.)
+  std::vector<int64_t> same_enum_old_digit;
+  // kWhere
+  std::string where_text;
+  Program program;
+
+  // kSame: the old digit equal to this new digit, if any.
+  std::optional<uint64_t> same_old_digit(uint64_t new_digit) const;
+
+  // kWhere: evaluates the program on slot values (old features, then new features, as
+  // numbers for ints and digits for enums). Throws Error(kEvaluation) with `origin`, the rule,
+  // the column and the values of the rule's features.
+  bool evaluate(const int64_t* slots, const std::string& origin) const;
+  // Slot value of a digit of old_defs[i] / new_defs[i].
+  static int64_t slot_value(const Feature& f, uint64_t digit) { return f.value_of(digit); }
+};
+
+}  // namespace qmigrate::detail
+
+namespace qmigrate {
+
+struct Relation::Impl {
+  std::string from_id;
+  std::string to_id;
+  std::string description;
+  std::string origin;
+  std::string text;
+  std::vector<detail::Rule> rules;
+};
+
+}  // namespace qmigrate

@@ -1,0 +1,252 @@
+// tabulate(): every rule's value set per projection, computed once per migration (issue 2,
+// "transfer engine"; the paper's K mapping, Section 5, restricted to one rule).
+//
+// Projections are processed in chunks, a wave of chunks in parallel; each chunk deduplicates
+// its sets locally, then the chunks are merged in projection order into one table of distinct
+// sets. So memory holds each distinct set once (plus one wave of chunk-local sets), set ids are
+// in order of first appearance whatever the thread count, and the first evaluation error in
+// projection order is the one reported.
+#include <tbb/blocked_range.h>
+#include <tbb/info.h>
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
+
+#include <algorithm>
+#include <cassert>
+#include <exception>
+#include <unordered_map>
+
+#include "qmigrate/error.h"
+#include "relation/relation_impl.h"
+#include "relation/value_sets.h"
+
+namespace qmigrate::detail {
+namespace {
+
+// Aim for chunks of about this many predicate evaluations: big enough to amortize scheduling,
+// small enough to balance two cores on a rule with few projections.
+constexpr uint64_t kChunkWork = uint64_t{1} << 15;
+constexpr uint64_t kMaxChunkProjections = 4096;
+
+uint64_t mix64(uint64_t x) {  // splitmix64 finalizer
+  x ^= x >> 30;
+  x *= 0xbf58476d1ce4e5b9ULL;
+  x ^= x >> 27;
+  x *= 0x94d049bb133111ebULL;
+  x ^= x >> 31;
+  return x;
+}
+
+uint64_t hash_set(const std::vector<uint64_t>& set) {
+  uint64_t h = mix64(set.size() + 0x9e3779b97f4a7c15ULL);
+  for (uint64_t x : set) h = mix64(h ^ (x + 0x9e3779b97f4a7c15ULL));
+  return h;
+}
+
+// Distinct sets with a hash index; ids in order of insertion.
+class SetTable {
+ public:
+  explicit SetTable(std::vector<std::vector<uint64_t>>& sets) : sets_(sets) {}
+
+  // The id of `set`, moving it into the table when it is new.
+  uint32_t intern(std::vector<uint64_t>& set, uint64_t hash) {
+    auto [lo, hi] = index_.equal_range(hash);
+    for (auto it = lo; it != hi; ++it) {
+      if (sets_[it->second] == set) return it->second;
+    }
+    assert(sets_.size() < UINT32_MAX);
+    const auto id = static_cast<uint32_t>(sets_.size());
+    sets_.push_back(std::move(set));
+    set.clear();
+    index_.emplace(hash, id);
+    return id;
+  }
+
+ private:
+  std::vector<std::vector<uint64_t>>& sets_;
+  std::unordered_multimap<uint64_t, uint32_t> index_;
+};
+
+struct Chunk {
+  std::vector<std::vector<uint64_t>> sets;  // distinct within the chunk
+  std::vector<uint64_t> hashes;             // of `sets`
+  std::vector<uint32_t> ids;                // per projection of the chunk, into `sets`
+  std::exception_ptr error;
+};
+
+// Digits of the rule's new features for projection p (mixed radix, first most significant).
+void decode_projection(const RuleValueSets& vs, const std::vector<uint64_t>& sizes, uint64_t p,
+                       uint64_t* digits) {
+  for (size_t i = 0; i < sizes.size(); ++i) digits[i] = (p / vs.projection_strides[i]) % sizes[i];
+}
+
+// Fills vs.set_of_projection and vs.sets. compute(p, new_digits, out) appends the sorted set
+// of projection p to `out` (empty on entry); it may throw.
+template <class Compute>
+void fill(RuleValueSets& vs, const std::vector<uint64_t>& new_sizes, uint64_t work_per_projection,
+          tbb::task_arena& arena, const Compute& compute) {
+  const uint64_t chunk_size = std::clamp<uint64_t>(
+      kChunkWork / std::max<uint64_t>(work_per_projection, 1), 1, kMaxChunkProjections);
+  const uint64_t chunk_count = (vs.projection_count + chunk_size - 1) / chunk_size;
+  const uint64_t wave = std::max<uint64_t>(4 * uint64_t(arena.max_concurrency()), 1);
+  vs.set_of_projection.assign(vs.projection_count, 0);
+  SetTable table(vs.sets);
+  std::vector<Chunk> chunks;
+  for (uint64_t wave_begin = 0; wave_begin < chunk_count; wave_begin += wave) {
+    const uint64_t wave_end = std::min(chunk_count, wave_begin + wave);
+    chunks.assign(wave_end - wave_begin, Chunk{});
+    auto run_chunk = [&](uint64_t c) {
+      Chunk& chunk = chunks[c - wave_begin];
+      const uint64_t begin = c * chunk_size;
+      const uint64_t end = std::min(vs.projection_count, begin + chunk_size);
+      std::vector<uint64_t> digits(new_sizes.size());
+      std::vector<uint64_t> current;
+      SetTable local(chunk.sets);
+      try {
+        for (uint64_t p = begin; p < end; ++p) {
+          decode_projection(vs, new_sizes, p, digits.data());
+          current.clear();
+          compute(p, digits.data(), current);
+          assert(std::is_sorted(current.begin(), current.end()));
+          const uint64_t h = hash_set(current);
+          const size_t before = chunk.sets.size();
+          chunk.ids.push_back(local.intern(current, h));
+          if (chunk.sets.size() != before) chunk.hashes.push_back(h);
+        }
+      } catch (...) {
+        chunk.error = std::current_exception();
+      }
+    };
+    arena.execute([&] {
+      tbb::parallel_for(
+          tbb::blocked_range<uint64_t>(wave_begin, wave_end, 1),
+          [&](const tbb::blocked_range<uint64_t>& r) {
+            for (uint64_t c = r.begin(); c != r.end(); ++c) run_chunk(c);
+          },
+          tbb::simple_partitioner());
+    });
+    for (uint64_t c = wave_begin; c < wave_end; ++c) {
+      Chunk& chunk = chunks[c - wave_begin];
+      if (chunk.error) std::rethrow_exception(chunk.error);
+      std::vector<uint32_t> global(chunk.sets.size());
+      for (size_t i = 0; i < chunk.sets.size(); ++i) {
+        global[i] = table.intern(chunk.sets[i], chunk.hashes[i]);
+      }
+      const uint64_t begin = c * chunk_size;
+      for (size_t i = 0; i < chunk.ids.size(); ++i) {
+        vs.set_of_projection[begin + i] = global[chunk.ids[i]];
+      }
+    }
+  }
+  chunks.clear();
+  vs.sets.shrink_to_fit();
+}
+
+// Enumerates every tuple of the rule's old features in ascending offset order (the first
+// feature is the most significant, as in the source encoding), setting slots[0..] to the
+// tuple's values; visit(offset) returns nothing. Offsets ascend because old features are in
+// ascending schema order and pair strides form a mixed radix (schema.h).
+template <class Visit>
+void for_each_old_tuple(const Rule& rule, const std::vector<uint64_t>& sizes,
+                        const std::vector<uint64_t>& strides, int64_t* slots, const Visit& visit) {
+  const size_t n = rule.old_defs.size();
+  uint64_t digits[64] = {};
+  std::vector<uint64_t> heap_digits;
+  uint64_t* d = digits;
+  if (n > 64) {
+    heap_digits.assign(n, 0);
+    d = heap_digits.data();
+  }
+  for (size_t i = 0; i < n; ++i) slots[i] = rule.old_defs[i].value_of(0);
+  uint64_t offset = 0;
+  while (true) {
+    visit(offset);
+    size_t i = n;
+    while (i > 0) {
+      --i;
+      const Feature& f = rule.old_defs[i];
+      if (++d[i] < sizes[i]) {
+        offset += strides[i];
+        slots[i] = f.value_of(d[i]);
+        break;
+      }
+      offset -= (d[i] - 1) * strides[i];
+      d[i] = 0;
+      slots[i] = f.value_of(0);
+      if (i == 0) return;
+    }
+  }
+}
+
+}  // namespace
+
+std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& source,
+                                    const Schema& target, int threads) {
+  assert(relation.from_id() == source.id() && relation.to_id() == target.id());
+  const Relation::Impl& impl = relation.impl();
+  tbb::task_arena arena(threads > 0 ? threads : tbb::info::default_concurrency());
+  std::vector<RuleValueSets> out;
+  out.reserve(impl.rules.size());
+  for (const Rule& rule : impl.rules) {
+    RuleValueSets vs;
+    vs.kind = rule.kind;
+    vs.new_features = rule.new_features;
+    vs.old_features = rule.old_features;
+    std::vector<uint64_t> new_sizes;
+    for (const Feature& g : rule.new_defs) new_sizes.push_back(g.size());
+    vs.projection_strides.assign(new_sizes.size(), 1);
+    for (size_t i = new_sizes.size(); i-- > 1;) {
+      vs.projection_strides[i - 1] = vs.projection_strides[i] * new_sizes[i];
+    }
+    vs.projection_count = 1;
+    for (uint64_t s : new_sizes) vs.projection_count *= s;
+    std::vector<uint64_t> old_strides, old_sizes;
+    uint64_t old_tuples = 1;
+    for (size_t i = 0; i < rule.old_features.size(); ++i) {
+      old_strides.push_back(source.pair_stride(rule.old_features[i]));
+      old_sizes.push_back(rule.old_defs[i].size());
+      old_tuples *= old_sizes.back();
+    }
+
+    switch (rule.kind) {
+      case Relation::RuleKind::kAny: {
+        fill(vs, new_sizes, old_tuples, arena,
+             [&](uint64_t, const uint64_t*, std::vector<uint64_t>& set) {
+               std::vector<int64_t> slots(rule.old_defs.size());
+               set.reserve(old_tuples);
+               for_each_old_tuple(rule, old_sizes, old_strides, slots.data(),
+                                  [&](uint64_t offset) { set.push_back(offset); });
+             });
+        break;
+      }
+      case Relation::RuleKind::kSame:
+        fill(vs, new_sizes, 1, arena,
+             [&](uint64_t, const uint64_t* digits, std::vector<uint64_t>& set) {
+               if (auto d = rule.same_old_digit(digits[0])) set.push_back(*d * old_strides[0]);
+             });
+        break;
+      case Relation::RuleKind::kWhere: {
+        const size_t n_old = rule.old_defs.size();
+        const uint64_t work = old_tuples * std::max<uint64_t>(rule.program.code.size(), 1);
+        fill(vs, new_sizes, work, arena,
+             [&](uint64_t, const uint64_t* digits, std::vector<uint64_t>& set) {
+               const size_t n_slots = n_old + rule.new_defs.size();
+               int64_t inline_slots[64];
+               std::vector<int64_t> heap_slots(n_slots > 64 ? n_slots : 0);
+               int64_t* slots = n_slots > 64 ? heap_slots.data() : inline_slots;
+               for (size_t i = 0; i < rule.new_defs.size(); ++i) {
+                 slots[n_old + i] = rule.new_defs[i].value_of(digits[i]);
+               }
+               for_each_old_tuple(rule, old_sizes, old_strides, slots, [&](uint64_t offset) {
+                 if (rule.evaluate(slots, impl.origin)) set.push_back(offset);
+               });
+             });
+        break;
+      }
+    }
+    out.push_back(std::move(vs));
+  }
+  return out;
+}
+
+}  // namespace qmigrate::detail
