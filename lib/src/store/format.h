@@ -1,0 +1,91 @@
+// The on-disk format of a qmigrate store, format version 1.
+//
+// These numbers and statements are written to disk and must not be changed: a change of the
+// layout is a new kFormatVersion, and readers refuse versions newer than their own.
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <string_view>
+
+namespace qmigrate::store_format {
+
+// PRAGMA application_id: 'QMIG'.
+inline constexpr int32_t kApplicationId = 0x514D4947;
+// PRAGMA user_version: the format version this code writes and the newest it reads.
+inline constexpr int32_t kFormatVersion = 1;
+
+// Every payload chunk but the last of a field holds exactly kChunkBytes (512Ki float64 or
+// 1Mi uint32); the last holds the rest. Fixed for format 1, so a reader derives every chunk's
+// length from the schema alone.
+inline constexpr uint64_t kChunkBytes = uint64_t{4} << 20;
+
+// Page size of new files: large pages keep the overflow chains of 4 MiB blobs short.
+inline constexpr int kPageSize = 65536;
+
+// The largest value SQLite may hold for us (SQLITE_LIMIT_LENGTH): bounds every allocation
+// SQLite makes from a crafted file. Records are at most this long.
+inline constexpr int kMaxValueBytes = 256 << 20;
+
+// Files up to this size (database plus WAL) get PRAGMA quick_check on open: it reads every
+// page, about 20 ms per 64 MiB from the page cache on the reference machine. verify() always
+// runs the full integrity_check.
+inline constexpr uint64_t kQuickCheckMaxBytes = uint64_t{64} << 20;
+
+// Payload fields in their stored order (also the order of the content hash).
+struct FieldInfo {
+  std::string_view name;  // the value of chunks.field
+  size_t element_size;    // bytes per pair: float64 or uint32, little-endian
+};
+inline constexpr std::array<FieldInfo, 4> kFields = {{{"q", 8}, {"lo", 8}, {"hi", 8}, {"sources", 4}}};
+
+// The schema objects of format 1, in creation order. Opening compares them with sqlite_schema
+// verbatim, so the text is part of the format.
+struct SchemaObject {
+  std::string_view type;
+  std::string_view name;
+  std::string_view sql;
+};
+inline constexpr std::array<SchemaObject, 4> kSchemaObjects = {{
+    {"table", "schemas",
+     "CREATE TABLE schemas (\n"
+     "  id INTEGER PRIMARY KEY,\n"
+     "  schema TEXT NOT NULL,\n"
+     "  json TEXT NOT NULL UNIQUE\n"
+     ")"},
+    {"table", "tables",
+     "CREATE TABLE tables (\n"
+     "  id INTEGER PRIMARY KEY,\n"
+     "  name TEXT NOT NULL UNIQUE,\n"
+     "  schema TEXT NOT NULL,\n"
+     "  states INTEGER NOT NULL,\n"
+     "  actions INTEGER NOT NULL,\n"
+     "  migrated INTEGER NOT NULL,\n"
+     "  created TEXT NOT NULL,\n"
+     "  content_hash TEXT NOT NULL,\n"
+     "  schema_ref INTEGER NOT NULL REFERENCES schemas(id),\n"
+     "  lineage TEXT NOT NULL\n"
+     ")"},
+    {"table", "chunks",
+     "CREATE TABLE chunks (\n"
+     "  table_id INTEGER NOT NULL REFERENCES tables(id),\n"
+     "  field TEXT NOT NULL,\n"
+     "  chunk INTEGER NOT NULL,\n"
+     "  bytes INTEGER NOT NULL,\n"
+     "  checksum TEXT NOT NULL,\n"
+     "  data BLOB NOT NULL,\n"
+     "  UNIQUE (table_id, field, chunk)\n"
+     ")"},
+    {"table", "records",
+     "CREATE TABLE records (\n"
+     "  key TEXT NOT NULL UNIQUE,\n"
+     "  kind TEXT NOT NULL,\n"
+     "  version INTEGER NOT NULL,\n"
+     "  bytes INTEGER NOT NULL,\n"
+     "  checksum TEXT NOT NULL,\n"
+     "  data BLOB NOT NULL\n"
+     ")"},
+}};
+
+}  // namespace qmigrate::store_format

@@ -1,0 +1,878 @@
+// The store: qmigrate's SQLite file format (store/format.h) behind qmigrate/store.h.
+//
+// Reading validates before it allocates: a table's schema JSON must parse and agree with the
+// row's counts, and every chunk's index and length must be the ones the schema implies, before
+// any buffer sized by the table is made. Each chunk is read straight into its place in the
+// result and checked against its XXH3-64 checksum before the table is returned.
+#include "qmigrate/store.h"
+
+#include <xxhash.h>
+
+#include <algorithm>
+#include <bit>
+#include <cassert>
+#include <chrono>
+#include <cinttypes>
+#include <cstdio>
+#include <cstring>
+#include <ctime>
+#include <nlohmann/json.hpp>
+#include <system_error>
+#include <utility>
+
+#include "qmigrate/error.h"
+#include "store/format.h"
+#include "store/sqlite.h"
+
+namespace qmigrate {
+
+namespace fmt = store_format;
+using store_detail::BlobReader;
+using store_detail::Db;
+using store_detail::Statement;
+
+namespace {
+
+constexpr bool kLittleEndian = std::endian::native == std::endian::little;
+static_assert(kLittleEndian || std::endian::native == std::endian::big, "mixed-endian hosts are not supported");
+
+std::string hex64(uint64_t value) {
+  char text[17];
+  std::snprintf(text, sizeof text, "%016" PRIx64, value);
+  return text;
+}
+
+// Canonical (big-endian) form, as printed by `xxhsum -H2`.
+std::string hex128(XXH128_hash_t hash) { return hex64(hash.high64) + hex64(hash.low64); }
+
+std::string checksum_of(const std::byte* data, size_t size) { return hex64(XXH3_64bits(data, size)); }
+
+std::string utc_now() {
+  const std::time_t now = std::chrono::system_clock::to_time_t(std::chrono::system_clock::now());
+  std::tm utc{};
+  gmtime_r(&now, &utc);
+  char text[32];
+  std::strftime(text, sizeof text, "%Y-%m-%dT%H:%M:%SZ", &utc);
+  return text;
+}
+
+std::string in_quotes(std::string_view name) { return "'" + std::string(name) + "'"; }
+
+// Converts `count` elements of `size` bytes between little-endian and native order, in place.
+void swap_elements(std::byte* data, size_t count, size_t size) {
+  for (size_t i = 0; i < count; ++i) std::reverse(data + i * size, data + (i + 1) * size);
+}
+
+// The streaming XXH3-128 content hash of a table's payload.
+class ContentHash {
+ public:
+  ContentHash() : state_(XXH3_createState()) {
+    if (state_ == nullptr) throw std::bad_alloc();
+    XXH3_128bits_reset(state_.get());
+  }
+  void update(const std::byte* data, size_t size) { XXH3_128bits_update(state_.get(), data, size); }
+  std::string hex() const { return hex128(XXH3_128bits_digest(state_.get())); }
+
+ private:
+  struct Free {
+    void operator()(XXH3_state_t* state) const noexcept { XXH3_freeState(state); }
+  };
+  std::unique_ptr<XXH3_state_t, Free> state_;
+};
+
+// A read snapshot across several statements; joins an open transaction.
+class ReadScope {
+ public:
+  explicit ReadScope(const Db& db) : db_(db), owner_(sqlite3_get_autocommit(db.get()) != 0) {
+    if (owner_) db_.exec("BEGIN", "starting a read transaction");
+  }
+  ~ReadScope() {
+    if (owner_) db_.exec_noexcept("COMMIT");  // ends a read transaction; cannot lose data
+  }
+  ReadScope(const ReadScope&) = delete;
+  ReadScope& operator=(const ReadScope&) = delete;
+
+ private:
+  const Db& db_;
+  bool owner_;
+};
+
+// One write: BEGIN IMMEDIATE ... COMMIT on its own, or a SAVEPOINT inside an open transaction
+// (Store::Transaction), so that a failed write leaves the outer transaction as it was.
+class WriteScope {
+ public:
+  WriteScope(const Db& db, std::string what) : db_(db), what_(std::move(what)) {
+    nested_ = sqlite3_get_autocommit(db.get()) == 0;
+    db_.exec(nested_ ? "SAVEPOINT qmigrate_write" : "BEGIN IMMEDIATE", what_);
+  }
+  ~WriteScope() {
+    if (done_) return;
+    if (nested_) {
+      db_.exec_noexcept("ROLLBACK TO qmigrate_write");
+      db_.exec_noexcept("RELEASE qmigrate_write");
+    } else {
+      db_.exec_noexcept("ROLLBACK");
+    }
+  }
+  WriteScope(const WriteScope&) = delete;
+  WriteScope& operator=(const WriteScope&) = delete;
+
+  void commit() {
+    db_.exec(nested_ ? "RELEASE qmigrate_write" : "COMMIT", what_);
+    done_ = true;
+  }
+
+ private:
+  const Db& db_;
+  std::string what_;
+  bool nested_ = false;
+  bool done_ = false;
+};
+
+// Where damage is reported: thrown as the first problem (read) or collected (verify).
+class Problems {
+ public:
+  explicit Problems(std::vector<std::string>* collect = nullptr) : collect_(collect) {}
+  bool collecting() const { return collect_ != nullptr; }
+  void add(std::string message) {
+    if (collect_ == nullptr) throw Error(Error::Kind::kCorruption, std::move(message));
+    collect_->push_back(std::move(message));
+  }
+  // For an Error raised by SQLite or a decoder while checking.
+  void add(const Error& error) {
+    if (collect_ == nullptr) throw error;
+    collect_->push_back(error.what());
+  }
+
+ private:
+  std::vector<std::string>* collect_;
+};
+
+struct TableRow {
+  int64_t id = 0;
+  int64_t schema_ref = 0;
+  TableInfo info;
+};
+
+struct ChunkRef {
+  int64_t rowid = 0;
+  uint64_t bytes = 0;
+  std::string checksum;
+};
+
+struct FieldPlan {
+  size_t field = 0;  // index into fmt::kFields
+  uint64_t bytes = 0;
+  std::vector<ChunkRef> chunks;
+};
+
+// A table's payload layout, validated against its schema.
+struct TablePlan {
+  Schema schema;
+  std::vector<FieldPlan> fields;
+  uint64_t total_bytes = 0;
+};
+
+constexpr const char* kTableColumns =
+    "SELECT id, name, schema, states, actions, migrated, created, content_hash, lineage, schema_ref FROM tables";
+
+TableRow row_from(const Statement& st) {
+  TableRow row;
+  row.id = st.int_at(0, "id");
+  row.info.name = st.text_at(1, "name");
+  row.info.schema_id = st.text_at(2, "schema");
+  const int64_t states = st.int_at(3, "states");
+  const int64_t actions = st.int_at(4, "actions");
+  const int64_t migrated = st.int_at(5, "migrated");
+  row.info.created = st.text_at(6, "created");
+  row.info.content_hash = st.text_at(7, "content_hash");
+  row.info.lineage_json = st.text_at(8, "lineage");
+  row.schema_ref = st.int_at(9, "schema_ref");
+  if (states < 1 || actions < 1 || (migrated != 0 && migrated != 1)) {
+    throw Error(Error::Kind::kCorruption, st.what() + ": table " + in_quotes(row.info.name) +
+                                              " has invalid metadata (states " + std::to_string(states) +
+                                              ", actions " + std::to_string(actions) + ", migrated " +
+                                              std::to_string(migrated) + ")");
+  }
+  row.info.states = static_cast<uint64_t>(states);
+  row.info.actions = static_cast<uint64_t>(actions);
+  row.info.migrated = migrated == 1;
+  return row;
+}
+
+uint64_t chunk_count(uint64_t bytes) { return (bytes + fmt::kChunkBytes - 1) / fmt::kChunkBytes; }
+uint64_t chunk_length(uint64_t bytes, uint64_t chunk) {
+  return std::min(fmt::kChunkBytes, bytes - chunk * fmt::kChunkBytes);
+}
+
+}  // namespace
+
+struct Store::Impl {
+  std::filesystem::path path;
+  Db db;
+
+  Impl(const std::filesystem::path& file, bool read_only) : path(file), db(file, read_only) {}
+
+  const std::string& file() const { return db.name(); }
+  std::string place(std::string_view table) const { return file() + ": table " + in_quotes(table); }
+  std::string place(std::string_view table, size_t field, uint64_t chunk) const {
+    return place(table) + ", field " + std::string(fmt::kFields[field].name) + ", chunk " + std::to_string(chunk);
+  }
+
+  void require_writable() const {
+    if (db.read_only()) throw Error(Error::Kind::kIo, file() + ": the store is open read-only");
+  }
+
+  // --- opening ---------------------------------------------------------------------------
+
+  struct Header {
+    int64_t application_id = 0;
+    int64_t format_version = 0;
+    bool empty = false;  // no application id and no schema objects: a new file
+  };
+
+  Header read_header() const {
+    Header header;
+    try {
+      header.application_id = db.query_int("PRAGMA application_id", "reading the header");
+      header.format_version = db.query_int("PRAGMA user_version", "reading the header");
+    } catch (const Error& error) {
+      if (error.kind() == Error::Kind::kUnsupported) {
+        throw Error(Error::Kind::kUnsupported, file() + ": not a qmigrate store (not an SQLite database)");
+      }
+      if (error.kind() == Error::Kind::kCorruption) {
+        throw Error(Error::Kind::kCorruption, file() + ": damaged or truncated database (" +
+                                                  sqlite3_errmsg(db.get()) + ")");
+      }
+      throw;
+    }
+    if (header.application_id == 0) {
+      int64_t objects = 0;
+      try {
+        objects = db.query_int("SELECT count(*) FROM sqlite_schema", "reading the schema");
+      } catch (const Error& error) {
+        if (error.kind() == Error::Kind::kCorruption) {
+          throw Error(Error::Kind::kCorruption, file() + ": damaged or truncated database (" +
+                                                    sqlite3_errmsg(db.get()) + ")");
+        }
+        throw Error(Error::Kind::kUnsupported,
+                    file() + ": not a qmigrate store (an SQLite database whose schema cannot be read)");
+      }
+      header.empty = objects == 0;
+    }
+    return header;
+  }
+
+  void check_header(const Header& header) const {
+    if (header.application_id != fmt::kApplicationId) {
+      char id[16];
+      std::snprintf(id, sizeof id, "0x%08" PRIx32, static_cast<uint32_t>(header.application_id));
+      throw Error(Error::Kind::kUnsupported,
+                  header.application_id == 0
+                      ? file() + ": not a qmigrate store (an SQLite database without the qmigrate application id)"
+                      : file() + ": not a qmigrate store (SQLite application_id " + id + ")");
+    }
+    if (header.format_version > fmt::kFormatVersion) {
+      throw Error(Error::Kind::kUnsupported,
+                  file() + ": store format version " + std::to_string(header.format_version) +
+                      " is newer than this qmigrate supports (version " + std::to_string(fmt::kFormatVersion) +
+                      "); use a newer qmigrate");
+    }
+    if (header.format_version < 1) {
+      throw Error(Error::Kind::kCorruption,
+                  file() + ": damaged store (invalid format version " + std::to_string(header.format_version) + ")");
+    }
+  }
+
+  // Creates the format-1 objects in a new file. Another process may initialize it at the same
+  // time: whoever gets the write lock first does it, the other finds it done.
+  void initialize() const {
+    db.exec("PRAGMA page_size = 65536", "initializing the store");  // before the first table
+    static_assert(fmt::kPageSize == 65536);
+    WriteScope scope(db, "initializing the store");
+    if (!read_header().empty) {
+      scope.commit();
+      return;
+    }
+    for (const auto& object : fmt::kSchemaObjects) {
+      db.exec(std::string(object.sql).c_str(), "initializing the store");
+    }
+    db.exec(("PRAGMA application_id = " + std::to_string(fmt::kApplicationId)).c_str(), "initializing the store");
+    db.exec(("PRAGMA user_version = " + std::to_string(fmt::kFormatVersion)).c_str(), "initializing the store");
+    scope.commit();
+  }
+
+  // Our objects must be exactly those of the format; other objects are ignored (triggers
+  // and views are disabled on this connection, so they cannot run).
+  void check_objects() const {
+    Statement st(db, "SELECT type, name, sql FROM sqlite_schema WHERE name = ?", "reading the schema");
+    for (const auto& object : fmt::kSchemaObjects) {
+      st.bind_text(1, object.name);
+      if (!st.step()) {
+        throw Error(Error::Kind::kCorruption,
+                    file() + ": damaged store (its table " + in_quotes(object.name) + " is missing)");
+      }
+      if (st.is_null(2) || st.text_at(0, "type") != object.type || st.text_at(2, "sql") != object.sql) {
+        throw Error(Error::Kind::kCorruption,
+                    file() + ": damaged store (its table " + in_quotes(object.name) + " has an unexpected definition)");
+      }
+      st.reset();
+    }
+  }
+
+  uint64_t file_bytes() const {
+    std::error_code error;
+    uint64_t total = 0;
+    const auto main_size = std::filesystem::file_size(path, error);
+    if (!error) total += main_size;
+    auto wal = path;
+    wal += "-wal";
+    const auto wal_size = std::filesystem::file_size(wal, error);
+    if (!error) total += wal_size;
+    return total;
+  }
+
+  void quick_check() const {
+    Statement st(db, "PRAGMA quick_check(10)", "checking the database");
+    std::string problems;
+    while (st.step()) {
+      const std::string line = st.is_null(0) ? std::string() : st.text_at(0, "quick_check");
+      if (line == "ok") continue;
+      if (!problems.empty()) problems += "; ";
+      problems += line;
+    }
+    if (!problems.empty()) {
+      throw Error(Error::Kind::kCorruption, file() + ": damaged database (quick_check: " + problems + ")");
+    }
+  }
+
+  void open() {
+    db.exec("PRAGMA cell_size_check = ON; PRAGMA mmap_size = 0; PRAGMA trusted_schema = OFF",
+            "configuring the connection");
+    Header header = read_header();
+    if (header.empty) {
+      if (db.read_only()) {
+        throw Error(Error::Kind::kUnsupported, file() + ": not a qmigrate store (an empty database)");
+      }
+      initialize();
+      header = read_header();
+    }
+    check_header(header);
+    check_objects();
+    if (file_bytes() <= fmt::kQuickCheckMaxBytes) quick_check();
+    // A modest page cache: a big write spills to the WAL instead of growing memory.
+    db.exec("PRAGMA cache_size = -16384; PRAGMA journal_size_limit = 67108864", "configuring the connection");
+    if (!db.read_only()) {
+      // WAL: readers (a controller) see the last commit while the CLI writes. synchronous=NORMAL
+      // in WAL keeps every commit atomic and the file consistent after a crash or power loss; a
+      // power loss may forget the last commits before the next checkpoint (not a process kill).
+      db.exec("PRAGMA journal_mode = WAL; PRAGMA synchronous = NORMAL", "configuring the connection");
+    }
+  }
+
+  // --- tables ----------------------------------------------------------------------------
+
+  std::vector<TableRow> all_rows() const {
+    Statement st(db, std::string(kTableColumns) + " ORDER BY name", "listing the tables");
+    std::vector<TableRow> rows;
+    while (st.step()) rows.push_back(row_from(st));
+    return rows;
+  }
+
+  std::optional<TableRow> find_row(std::string_view name) const {
+    Statement st(db, std::string(kTableColumns) + " WHERE name = ?", "reading table " + in_quotes(name));
+    st.bind_text(1, name);
+    if (!st.step()) return std::nullopt;
+    return row_from(st);
+  }
+
+  TableRow require_row(std::string_view name) const {
+    if (auto row = find_row(name)) return *std::move(row);
+    std::string names;
+    for (const auto& row : all_rows()) names += (names.empty() ? "" : ", ") + row.info.name;
+    throw Error(Error::Kind::kNotFound, file() + ": no table " + in_quotes(name) +
+                                            (names.empty() ? " (the store has no tables)" : " (tables: " + names + ")"));
+  }
+
+  // The table's schema, checked against its row. nullopt when a problem was collected.
+  std::optional<Schema> load_schema(const TableRow& row, Problems& problems) const {
+    const std::string where = place(row.info.name);
+    std::string json;
+    {
+      Statement st(db, "SELECT json FROM schemas WHERE id = ?", "reading table " + in_quotes(row.info.name));
+      st.bind_int(1, row.schema_ref);
+      if (!st.step()) {
+        problems.add(where + ": its schema (id " + std::to_string(row.schema_ref) + ") is missing");
+        return std::nullopt;
+      }
+      json = st.text_at(0, "json");
+    }
+    std::optional<Schema> schema;
+    try {
+      schema = Schema::from_json(json, where + ", stored schema");
+    } catch (const Error& error) {
+      problems.add(error.kind() == Error::Kind::kCorruption ? std::string(error.what())
+                                                            : where + ": invalid stored schema (" + error.what() + ")");
+      return std::nullopt;
+    }
+    if (schema->id() != row.info.schema_id || schema->state_count() != row.info.states ||
+        schema->action_count() != row.info.actions || schema->pair_count() > kMaxPairs) {
+      problems.add(where + ": its metadata (" + row.info.schema_id + ", " + std::to_string(row.info.states) + " x " +
+                   std::to_string(row.info.actions) + ") does not match its schema (" + schema->id() + ", " +
+                   std::to_string(schema->state_count()) + " x " + std::to_string(schema->action_count()) + ")");
+      return std::nullopt;
+    }
+    return schema;
+  }
+
+  // Validates the chunk layout of a table against its schema without reading payloads.
+  std::optional<TablePlan> plan(const TableRow& row, Problems& problems) const {
+    auto schema = load_schema(row, problems);
+    if (!schema) return std::nullopt;
+    const std::string& name = row.info.name;
+    const size_t field_count = row.info.migrated ? fmt::kFields.size() : 1;
+    TablePlan result{*std::move(schema), {}, 0};
+    bool intact = true;
+    {
+      Statement st(db, "SELECT DISTINCT field FROM chunks WHERE table_id = ?", "reading table " + in_quotes(name));
+      st.bind_int(1, row.id);
+      while (st.step()) {
+        const std::string field = st.is_null(0) ? std::string("NULL") : st.text_at(0, "field");
+        const auto known = std::find_if(fmt::kFields.begin(), fmt::kFields.begin() + static_cast<long>(field_count),
+                                        [&](const fmt::FieldInfo& info) { return info.name == field; });
+        if (known == fmt::kFields.begin() + static_cast<long>(field_count)) {
+          problems.add(place(name) + ": unexpected payload field " + in_quotes(field));
+          intact = false;
+        }
+      }
+    }
+    Statement st(db,
+                 "SELECT rowid, chunk, bytes, checksum, typeof(data), length(data) FROM chunks "
+                 "WHERE table_id = ? AND field = ? ORDER BY chunk",
+                 "reading table " + in_quotes(name));
+    for (size_t f = 0; f < field_count; ++f) {
+      FieldPlan field{f, result.schema.pair_count() * fmt::kFields[f].element_size, {}};
+      const uint64_t expected = chunk_count(field.bytes);
+      st.bind_int(1, row.id);
+      st.bind_text(2, fmt::kFields[f].name);
+      uint64_t k = 0;
+      bool structure_ok = true;
+      // Stops at the expected count, so the list never grows beyond what the schema implies.
+      while (structure_ok && st.step()) {
+        const int64_t index = st.int_at(1, "chunk");
+        if (k == expected || index != static_cast<int64_t>(k)) {
+          problems.add(place(name) + ", field " + std::string(fmt::kFields[f].name) + ": unexpected chunk " +
+                       std::to_string(index) + " (expected chunks 0 to " + std::to_string(expected - 1) + ")");
+          structure_ok = false;
+          break;
+        }
+        const uint64_t length = chunk_length(field.bytes, k);
+        const int64_t stored = st.int_at(2, "bytes");
+        const bool is_blob = !st.is_null(4) && st.text_at(4, "typeof(data)") == "blob";
+        const int64_t actual = st.is_null(5) ? -1 : st.int_at(5, "length(data)");
+        if (!is_blob || stored != static_cast<int64_t>(length) || actual != static_cast<int64_t>(length)) {
+          problems.add(place(name, f, k) + ": length " + std::to_string(actual) + (is_blob ? "" : " (not a blob)") +
+                       ", recorded " + std::to_string(stored) + ", expected " + std::to_string(length));
+          structure_ok = false;
+          break;
+        }
+        field.chunks.push_back({st.int_at(0, "rowid"), length, st.text_at(3, "checksum")});
+        ++k;
+      }
+      st.reset();
+      if (structure_ok && k < expected) {
+        problems.add(place(name, f, k) + ": missing (expected " + std::to_string(expected) + " chunks)");
+        structure_ok = false;
+      }
+      intact = intact && structure_ok;
+      result.total_bytes += field.bytes;
+      result.fields.push_back(std::move(field));
+    }
+    if (!intact) return std::nullopt;
+    return result;
+  }
+
+  // Reads and checks every chunk of a validated plan. `destination(field, chunk)` gives where
+  // the chunk's bytes go (at least kChunkBytes). Returns whether every chunk was intact.
+  template <class Destination>
+  bool read_chunks(const TableRow& row, const TablePlan& plan, Destination destination, Problems& problems,
+                   uint64_t* chunks_checked, const ProgressFn& progress, std::string_view phase) const {
+    BlobReader blob(db, "chunks", "data");
+    ContentHash content;
+    bool intact = true;
+    uint64_t done = 0;
+    for (const FieldPlan& field : plan.fields) {
+      for (size_t k = 0; k < field.chunks.size(); ++k) {
+        const ChunkRef& ref = field.chunks[k];
+        const std::string where = place(row.info.name, field.field, k);
+        try {
+          const int64_t length = blob.open(ref.rowid, where);
+          if (length != static_cast<int64_t>(ref.bytes)) {
+            problems.add(where + ": length " + std::to_string(length) + ", expected " + std::to_string(ref.bytes));
+            intact = false;
+            continue;
+          }
+          std::byte* data = destination(field.field, k);
+          blob.read(data, ref.bytes, 0, where);
+          const std::string computed = checksum_of(data, ref.bytes);
+          if (chunks_checked != nullptr) ++*chunks_checked;
+          if (computed != ref.checksum) {
+            problems.add(where + ": checksum mismatch (stored " + ref.checksum + ", computed " + computed + ")");
+            intact = false;
+            continue;
+          }
+          content.update(data, ref.bytes);
+        } catch (const Error& error) {
+          problems.add(error);
+          intact = false;
+        }
+        done += ref.bytes;
+        if (progress) progress(phase, static_cast<double>(done) / static_cast<double>(plan.total_bytes));
+      }
+    }
+    if (intact && content.hex() != row.info.content_hash) {
+      problems.add(place(row.info.name) + ": content hash mismatch (stored " + row.info.content_hash +
+                   ", computed " + content.hex() + ")");
+      intact = false;
+    }
+    return intact;
+  }
+
+  void delete_table(const TableRow& row) const {
+    const std::string what = "replacing table " + in_quotes(row.info.name);
+    Statement chunks(db, "DELETE FROM chunks WHERE table_id = ?", what);
+    chunks.bind_int(1, row.id);
+    chunks.step();
+    Statement table(db, "DELETE FROM tables WHERE id = ?", what);
+    table.bind_int(1, row.id);
+    table.step();
+    Statement schema(db, "DELETE FROM schemas WHERE id = ?1 AND NOT EXISTS (SELECT 1 FROM tables WHERE schema_ref = ?1)",
+                     what);
+    schema.bind_int(1, row.schema_ref);
+    schema.step();
+  }
+
+  // Stores each distinct schema once; returns its id.
+  int64_t put_schema(const Schema& schema, const std::string& what) const {
+    const std::string json = schema.to_json();
+    Statement insert(db, "INSERT OR IGNORE INTO schemas (schema, json) VALUES (?, ?)", what);
+    insert.bind_text(1, schema.id());
+    insert.bind_text(2, json);
+    insert.step();
+    Statement select(db, "SELECT id FROM schemas WHERE json = ?", what);
+    select.bind_text(1, json);
+    if (!select.step()) db.fail(SQLITE_INTERNAL, what);
+    return select.int_at(0, "id");
+  }
+
+  // Checks a record's stored bytes; nullopt after a collected problem.
+  std::optional<StoredRecord> load_record(const Statement& st, BlobReader& blob, Problems& problems) const {
+    const std::string key = st.text_at(0, "key");
+    const std::string where = file() + ": record " + in_quotes(key);
+    StoredRecord record;
+    record.kind = st.text_at(2, "kind");
+    const int64_t version = st.int_at(3, "version");
+    const int64_t stored = st.int_at(4, "bytes");
+    const std::string checksum = st.text_at(5, "checksum");
+    const bool is_blob = !st.is_null(6) && st.text_at(6, "typeof(data)") == "blob";
+    const int64_t length = st.is_null(7) ? -1 : st.int_at(7, "length(data)");
+    if (version < 0 || version > int64_t{UINT32_MAX}) {
+      problems.add(where + ": invalid version " + std::to_string(version));
+      return std::nullopt;
+    }
+    if (!is_blob || length != stored || stored < 0 || stored > fmt::kMaxValueBytes) {
+      problems.add(where + ": length " + std::to_string(length) + (is_blob ? "" : " (not a blob)") + ", recorded " +
+                   std::to_string(stored));
+      return std::nullopt;
+    }
+    record.version = static_cast<uint32_t>(version);
+    record.bytes.resize(static_cast<size_t>(stored));
+    if (stored > 0) {
+      blob.open(st.int_at(1, "rowid"), where);
+      blob.read(record.bytes.data(), record.bytes.size(), 0, where);
+    }
+    const std::string computed = checksum_of(record.bytes.data(), record.bytes.size());
+    if (computed != checksum) {
+      problems.add(where + ": checksum mismatch (stored " + checksum + ", computed " + computed + ")");
+      return std::nullopt;
+    }
+    return record;
+  }
+};
+
+constexpr const char* kRecordColumns =
+    "SELECT key, rowid, kind, version, bytes, checksum, typeof(data), length(data) FROM records";
+
+Store Store::open(const std::filesystem::path& path, Access access) {
+  const bool read_only = access == Access::kReadOnly;
+  std::error_code error;
+  const auto status = std::filesystem::status(path, error);
+  if (read_only && !std::filesystem::exists(status)) {
+    throw Error(Error::Kind::kNotFound, path.string() + ": no such file");
+  }
+  if (std::filesystem::is_directory(status)) {
+    throw Error(Error::Kind::kIo, path.string() + ": is a directory, not a qmigrate store");
+  }
+  auto impl = std::make_unique<Impl>(path, read_only);
+  impl->open();
+  return Store(std::move(impl));
+}
+
+Store::Store(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+Store::Store(Store&&) noexcept = default;
+Store& Store::operator=(Store&&) noexcept = default;
+Store::~Store() = default;
+
+const std::filesystem::path& Store::path() const { return impl_->path; }
+
+std::vector<TableInfo> Store::tables() const {
+  std::vector<TableInfo> result;
+  for (auto& row : impl_->all_rows()) result.push_back(std::move(row.info));
+  return result;
+}
+
+std::optional<TableInfo> Store::find(std::string_view table) const {
+  auto row = impl_->find_row(table);
+  if (!row) return std::nullopt;
+  return std::move(row->info);
+}
+
+Schema Store::schema(std::string_view table) const {
+  ReadScope scope(impl_->db);
+  const TableRow row = impl_->require_row(table);
+  Problems throwing;
+  return *impl_->load_schema(row, throwing);
+}
+
+QTable Store::read(std::string_view table, const ProgressFn& progress) const {
+  const Impl& s = *impl_;
+  ReadScope scope(s.db);
+  const TableRow row = s.require_row(table);
+  Problems throwing;
+  const TablePlan plan = *s.plan(row, throwing);
+  // Only now, with the layout checked against the schema (pair_count() <= kMaxPairs), allocate.
+  QTable result{plan.schema, {}, {}, {}, {}};
+  const size_t pairs = plan.schema.pair_count();
+  result.q.resize(pairs);
+  if (row.info.migrated) {
+    result.lo.resize(pairs);
+    result.hi.resize(pairs);
+    result.sources.resize(pairs);
+  }
+  const std::array<std::byte*, 4> bases = {
+      reinterpret_cast<std::byte*>(result.q.data()), reinterpret_cast<std::byte*>(result.lo.data()),
+      reinterpret_cast<std::byte*>(result.hi.data()), reinterpret_cast<std::byte*>(result.sources.data())};
+  s.read_chunks(
+      row, plan, [&](size_t field, uint64_t chunk) { return bases[field] + chunk * fmt::kChunkBytes; }, throwing,
+      nullptr, progress, "load");
+  if constexpr (!kLittleEndian) {
+    for (const FieldPlan& field : plan.fields) {
+      const size_t size = fmt::kFields[field.field].element_size;
+      swap_elements(bases[field.field], field.bytes / size, size);
+    }
+  }
+  return result;
+}
+
+void Store::write(std::string_view name, const QTable& table, std::string_view lineage_json, bool replace,
+                  const ProgressFn& progress) {
+  const Impl& s = *impl_;
+  s.require_writable();
+  const uint64_t pairs = table.schema.pair_count();
+  assert(pairs >= 1 && pairs <= kMaxPairs);
+  assert(table.q.size() == pairs);
+  assert(table.migrated() ? table.lo.size() == pairs && table.hi.size() == pairs && table.sources.size() == pairs
+                          : table.hi.empty() && table.sources.empty());
+  if (name.empty() || std::any_of(name.begin(), name.end(), [](char c) { return static_cast<unsigned char>(c) < 0x20; })) {
+    throw Error(Error::Kind::kInvalid, s.file() + ": invalid table name " + in_quotes(name));
+  }
+  const auto lineage = nlohmann::json::parse(lineage_json, nullptr, false);
+  if (lineage.is_discarded() || !lineage.is_object()) {
+    throw Error(Error::Kind::kInvalid, s.place(name) + ": the lineage is not a JSON object");
+  }
+
+  const std::string what = "writing table " + in_quotes(name);
+  WriteScope scope(s.db, what);
+  if (auto existing = s.find_row(name)) {
+    if (!replace) throw Error(Error::Kind::kExists, s.place(name) + " exists already");
+    s.delete_table(*existing);
+  }
+  const int64_t schema_ref = s.put_schema(table.schema, what);
+  {
+    Statement insert(s.db,
+                     "INSERT INTO tables (name, schema, states, actions, migrated, created, content_hash, schema_ref, "
+                     "lineage) VALUES (?, ?, ?, ?, ?, ?, '', ?, ?)",
+                     what);
+    insert.bind_text(1, name);
+    insert.bind_text(2, table.schema.id());
+    insert.bind_int(3, static_cast<int64_t>(table.schema.state_count()));
+    insert.bind_int(4, static_cast<int64_t>(table.schema.action_count()));
+    insert.bind_int(5, table.migrated() ? 1 : 0);
+    insert.bind_text(6, utc_now());
+    insert.bind_int(7, schema_ref);
+    insert.bind_text(8, lineage_json);
+    insert.step();
+  }
+  const int64_t table_id = sqlite3_last_insert_rowid(s.db.get());
+
+  const std::array<const std::byte*, 4> bases = {
+      reinterpret_cast<const std::byte*>(table.q.data()), reinterpret_cast<const std::byte*>(table.lo.data()),
+      reinterpret_cast<const std::byte*>(table.hi.data()), reinterpret_cast<const std::byte*>(table.sources.data())};
+  const size_t field_count = table.migrated() ? fmt::kFields.size() : 1;
+  uint64_t total = 0;
+  for (size_t f = 0; f < field_count; ++f) total += pairs * fmt::kFields[f].element_size;
+
+  ContentHash content;
+  std::vector<std::byte> swapped;  // big-endian hosts only: one chunk in stored byte order
+  uint64_t done = 0;
+  Statement insert(s.db, "INSERT INTO chunks (table_id, field, chunk, bytes, checksum, data) VALUES (?, ?, ?, ?, ?, ?)",
+                   what);
+  for (size_t f = 0; f < field_count; ++f) {
+    const size_t size = fmt::kFields[f].element_size;
+    const uint64_t bytes = pairs * size;
+    for (uint64_t k = 0; k < chunk_count(bytes); ++k) {
+      const uint64_t length = chunk_length(bytes, k);
+      const std::byte* data = bases[f] + k * fmt::kChunkBytes;
+      if constexpr (!kLittleEndian) {
+        swapped.assign(data, data + length);
+        swap_elements(swapped.data(), length / size, size);
+        data = swapped.data();
+      }
+      content.update(data, length);
+      insert.bind_int(1, table_id);
+      insert.bind_text(2, fmt::kFields[f].name);
+      insert.bind_int(3, static_cast<int64_t>(k));
+      insert.bind_int(4, static_cast<int64_t>(length));
+      insert.bind_text(5, checksum_of(data, length));
+      insert.bind_blob_static(6, data, length);  // straight from the table's memory
+      insert.step();
+      insert.reset();
+      done += length;
+      if (progress) progress("store", static_cast<double>(done) / static_cast<double>(total));
+    }
+  }
+  Statement hash(s.db, "UPDATE tables SET content_hash = ? WHERE id = ?", what);
+  hash.bind_text(1, content.hex());
+  hash.bind_int(2, table_id);
+  hash.step();
+  scope.commit();
+}
+
+void Store::put_record(std::string_view key, const StoredRecord& record) {
+  const Impl& s = *impl_;
+  s.require_writable();
+  if (key.empty()) throw Error(Error::Kind::kInvalid, s.file() + ": a record needs a non-empty key");
+  if (record.bytes.size() > static_cast<size_t>(fmt::kMaxValueBytes)) {
+    throw Error(Error::Kind::kUnsupported, s.file() + ": record " + in_quotes(key) + " is larger than " +
+                                               std::to_string(fmt::kMaxValueBytes) + " bytes");
+  }
+  const std::string what = "writing record " + in_quotes(key);
+  WriteScope scope(s.db, what);
+  {
+    Statement remove(s.db, "DELETE FROM records WHERE key = ?", what);
+    remove.bind_text(1, key);
+    remove.step();
+  }
+  Statement insert(s.db, "INSERT INTO records (key, kind, version, bytes, checksum, data) VALUES (?, ?, ?, ?, ?, ?)",
+                   what);
+  insert.bind_text(1, key);
+  insert.bind_text(2, record.kind);
+  insert.bind_int(3, record.version);
+  insert.bind_int(4, static_cast<int64_t>(record.bytes.size()));
+  insert.bind_text(5, checksum_of(record.bytes.data(), record.bytes.size()));
+  insert.bind_blob_static(6, record.bytes.data(), record.bytes.size());
+  insert.step();
+  insert.reset();
+  scope.commit();
+}
+
+std::optional<StoredRecord> Store::get_record(std::string_view key) const {
+  const Impl& s = *impl_;
+  ReadScope scope(s.db);
+  Statement st(s.db, std::string(kRecordColumns) + " WHERE key = ?", "reading record " + in_quotes(key));
+  st.bind_text(1, key);
+  if (!st.step()) return std::nullopt;
+  BlobReader blob(s.db, "records", "data");
+  Problems throwing;
+  return s.load_record(st, blob, throwing);
+}
+
+VerifyReport Store::verify(std::optional<std::string_view> table) const {
+  const Impl& s = *impl_;
+  ReadScope scope(s.db);
+  VerifyReport report;
+  Problems collect(&report.problems);
+  std::vector<TableRow> rows;
+  if (table) {
+    rows.push_back(s.require_row(*table));  // an unknown table is an error, not damage
+  }
+  try {
+    Statement st(s.db, "PRAGMA integrity_check(100)", "checking the database");
+    while (st.step()) {
+      const std::string line = st.is_null(0) ? std::string() : st.text_at(0, "integrity_check");
+      if (line != "ok") collect.add(s.file() + ": integrity_check: " + line);
+    }
+    if (!table) rows = s.all_rows();
+  } catch (const Error& error) {
+    collect.add(error);
+  }
+
+  std::vector<std::byte> buffer(fmt::kChunkBytes);
+  for (const TableRow& row : rows) {
+    ++report.tables_checked;
+    try {
+      const auto lineage = nlohmann::json::parse(row.info.lineage_json, nullptr, false);
+      if (lineage.is_discarded() || !lineage.is_object()) {
+        collect.add(s.place(row.info.name) + ": its lineage is not a JSON object");
+      }
+      if (const auto plan = s.plan(row, collect)) {
+        s.read_chunks(
+            row, *plan, [&](size_t, uint64_t) { return buffer.data(); }, collect, &report.chunks_checked, {}, "verify");
+      }
+    } catch (const Error& error) {
+      collect.add(error);
+    }
+  }
+
+  if (!table) {
+    try {
+      Statement orphans(s.db, "SELECT count(*) FROM chunks WHERE table_id NOT IN (SELECT id FROM tables)",
+                        "checking the payloads");
+      if (orphans.step() && orphans.int_at(0, "count") > 0) {
+        collect.add(s.file() + ": " + std::to_string(orphans.int_at(0, "count")) +
+                    " payload chunks belong to no table");
+      }
+      Statement st(s.db, std::string(kRecordColumns) + " ORDER BY key", "checking the records");
+      BlobReader blob(s.db, "records", "data");
+      while (st.step()) {
+        try {
+          s.load_record(st, blob, collect);
+        } catch (const Error& error) {
+          collect.add(error);
+        }
+      }
+    } catch (const Error& error) {
+      collect.add(error);
+    }
+  }
+  return report;
+}
+
+Store::Transaction::Transaction(Store& store) : store_(store) {
+  const Db& db = store_.impl_->db;
+  store_.impl_->require_writable();
+  assert(sqlite3_get_autocommit(db.get()) != 0 && "Store::Transaction does not nest");
+  db.exec("BEGIN IMMEDIATE", "starting a transaction");
+}
+
+Store::Transaction::~Transaction() {
+  if (!done_) store_.impl_->db.exec_noexcept("ROLLBACK");
+}
+
+void Store::Transaction::commit() {
+  assert(!done_);
+  store_.impl_->db.exec("COMMIT", "committing a transaction");
+  done_ = true;
+}
+
+}  // namespace qmigrate
