@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# The whole test suite from a fresh machine: installs missing Debian packages, builds
+# everything (library, tools, tests, benchmarks) and runs CTest.
+set -euo pipefail
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+bash "$root/scripts/install-deps.sh"
+build="${QMIGRATE_BUILD_DIR:-$root/build}"
+cmake -S "$root" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release -DQMIGRATE_WERROR=OFF
+cmake --build "$build" --parallel "$(nproc)"
+ctest --test-dir "$build" --output-on-failure --parallel "$(nproc)"
