@@ -1,0 +1,56 @@
+// Helpers shared by the farm tests.
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <vector>
+
+#include "qmigrate/sim/farm.h"
+
+namespace qmigrate::sim::testing {
+
+// A 6x6 farm with 2 beds per kind and some puddles.
+inline FarmOptions small_farm_options(int size = 6) {
+  FarmOptions o;
+  o.size = size;
+  o.crops_per_kind = 2;
+  o.puddle_density = 0.25;
+  o.layout_seed = 3;
+  o.seed = 9;
+  o.max_steps = 0;
+  return o;
+}
+
+// A relative action (robot 2 or 3) that performs the abstract action `a` from `heading`.
+// Moves use F, B, LF or RF; 0 uses 0 (L and R also map to 0, see relative_alternatives).
+inline uint64_t relative_action(FarmAction a, Heading heading) {
+  switch (a) {
+    case FarmAction::kNothing: return uint64_t(RelativeAction::kNothing);
+    case FarmAction::kPickup: return uint64_t(RelativeAction::kPickup);
+    case FarmAction::kDropoff: return uint64_t(RelativeAction::kDropoff);
+    default: break;
+  }
+  const auto move = Heading(uint8_t(a));
+  if (move == heading) return uint64_t(RelativeAction::kForward);
+  if (move == opposite(heading)) return uint64_t(RelativeAction::kBackward);
+  if (move == turn_left(heading)) return uint64_t(RelativeAction::kLeftForward);
+  return uint64_t(RelativeAction::kRightForward);
+}
+
+// The abstract action (robot 1's index) of robot 2's or 3's action from `heading`: the action
+// part of the homomorphism h of Example 11.
+inline uint64_t abstract_action(uint64_t relative, Heading heading) {
+  return uint64_t(world_action(Robot::k2, heading, relative).action);
+}
+
+// The abstract state of Example 11, (n, crop) with n = (y - 1) * size + x numbered left to
+// right, bottom to top, and crop 0..2 or 3 for nothing; nullopt for no cell.
+inline std::optional<std::pair<int, int>> abstract_state(const Farm& farm, Robot robot,
+                                                         uint64_t state) {
+  const std::optional<FarmState> s = farm.decode(robot, state);
+  if (!s) return std::nullopt;
+  const int n = (s->position.y - 1) * farm.size() + s->position.x;
+  return std::pair<int, int>(n, s->load == Load::kNone ? 3 : int(crop_of(s->load)));
+}
+
+}  // namespace qmigrate::sim::testing
