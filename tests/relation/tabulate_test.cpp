@@ -1,0 +1,390 @@
+// tabulate() against the definition (Relation::accepts), on the bundled crossroad relation, on
+// hand-written rules, and on random schemas and relations (rapidcheck).
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <rapidcheck/gtest.h>
+
+#include <algorithm>
+#include <nlohmann/json.hpp>
+#include <random>
+#include <set>
+#include <string>
+#include <vector>
+
+#include "qmigrate/error.h"
+#include "qmigrate/relation.h"
+#include "qmigrate/schema.h"
+#include "relation/value_sets.h"
+
+namespace qmigrate {
+namespace {
+
+using detail::RuleValueSets;
+using ::testing::HasSubstr;
+
+// The definition, rule by rule: the source pair offsets of the old tuples that
+// Relation::accepts takes for each projection. Returns "" when `tab` equals it and keeps the
+// table's invariants (sorted distinct sets, ids in order of first use), else what differs.
+std::string difference_from_definition(const Relation& rel, const Schema& source,
+                                       const Schema& target,
+                                       const std::vector<RuleValueSets>& tab) {
+  if (tab.size() != rel.rule_count()) return "rule count";
+  for (size_t r = 0; r < rel.rule_count(); ++r) {
+    const RuleValueSets& vs = tab[r];
+    const std::string where = rel.rule_label(r) + ": ";
+    if (vs.kind != rel.rule_kind(r)) return where + "kind";
+    if (vs.old_features != rel.rule_old_features(r)) return where + "old features";
+    if (vs.new_features != rel.rule_new_features(r)) return where + "new features";
+    uint64_t projections = 1;
+    for (size_t g : vs.new_features) projections *= target.features()[g].size();
+    if (vs.projection_count != projections) return where + "projection count";
+    if (vs.set_of_projection.size() != projections) return where + "set_of_projection size";
+    std::set<std::vector<uint64_t>> distinct(vs.sets.begin(), vs.sets.end());
+    if (distinct.size() != vs.sets.size()) return where + "sets are not deduplicated";
+    for (const auto& set : vs.sets) {
+      if (std::adjacent_find(set.begin(), set.end(), std::greater_equal<>()) != set.end()) {
+        return where + "a set is not strictly ascending";
+      }
+    }
+    uint32_t next_new_id = 0;
+    for (uint64_t p = 0; p < projections; ++p) {
+      const uint32_t id = vs.set_of_projection[p];
+      if (id > next_new_id || id >= vs.sets.size())
+        return where + "set ids not in order of first use";
+      if (id == next_new_id) ++next_new_id;
+      // Digits of every target feature (those the rule does not read stay 0).
+      std::vector<uint64_t> new_digits(target.features().size(), 0);
+      uint64_t rest = p;
+      for (size_t i = vs.new_features.size(); i-- > 0;) {
+        const uint64_t size = target.features()[vs.new_features[i]].size();
+        new_digits[vs.new_features[i]] = rest % size;
+        rest /= size;
+      }
+      if (vs.projection_of(new_digits.data()) != p) return where + "projection_of";
+      std::vector<uint64_t> expected;
+      std::vector<uint64_t> old_digits(source.features().size(), 0);
+      const auto& olds = vs.old_features;
+      while (true) {
+        if (rel.accepts(r, new_digits, old_digits)) {
+          uint64_t offset = 0;
+          for (size_t f : olds) offset += old_digits[f] * source.pair_stride(f);
+          expected.push_back(offset);
+        }
+        size_t i = olds.size();
+        while (i > 0 && ++old_digits[olds[i - 1]] == source.features()[olds[i - 1]].size()) {
+          old_digits[olds[i - 1]] = 0;
+          --i;
+        }
+        if (i == 0) break;
+      }
+      std::sort(expected.begin(), expected.end());
+      if (vs.sets[id] != expected) return where + "the set of projection " + std::to_string(p);
+    }
+  }
+  return "";
+}
+
+void expect_equals_definition(const Relation& rel, const Schema& source, const Schema& target,
+                              const std::vector<RuleValueSets>& tab) {
+  EXPECT_EQ(difference_from_definition(rel, source, target, tab), "");
+}
+
+void expect_same_tables(const std::vector<RuleValueSets>& a, const std::vector<RuleValueSets>& b) {
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t r = 0; r < a.size(); ++r) {
+    EXPECT_EQ(a[r].set_of_projection, b[r].set_of_projection);
+    EXPECT_EQ(a[r].sets, b[r].sets);
+    EXPECT_EQ(a[r].projection_strides, b[r].projection_strides);
+  }
+}
+
+TEST(TabulateTest, CrossroadEqualsTheDefinition) {
+  const Schema v1 = Schema::load_file(QMIGRATE_SOURCE_DIR "/schemas/crossroad-1.json");
+  const Schema v2 = Schema::load_file(QMIGRATE_SOURCE_DIR "/schemas/crossroad-2.json");
+  const Relation rel =
+      Relation::load_file(QMIGRATE_SOURCE_DIR "/migrations/crossroad-1-to-2.json", v1, v2);
+  const auto tab = detail::tabulate(rel, v1, v2, 0);
+  expect_equals_definition(rel, v1, v2, tab);
+  // green: two projections, two singletons.
+  EXPECT_EQ(tab[0].projection_count, 2u);
+  EXPECT_EQ(tab[0].sets.size(), 2u);
+  // dist_v reads occ_v (1024 values) but has only 6 distinct sets: {0} .. {5}, one element each.
+  EXPECT_EQ(tab[1].projection_count, 1024u);
+  ASSERT_EQ(tab[1].sets.size(), 6u);
+  for (const auto& set : tab[1].sets) EXPECT_EQ(set.size(), 1u);
+  // cmd reads green and act: 4 projections; act=N accepts two commands, act=C one.
+  EXPECT_EQ(tab[3].projection_count, 4u);
+  EXPECT_EQ(tab[3].sets.size(), 4u);
+  expect_same_tables(tab, detail::tabulate(rel, v1, v2, 1));
+}
+
+class HandWrittenTest : public ::testing::Test {
+ protected:
+  HandWrittenTest()
+      : source_(Schema::from_json(R"({"name": "s", "version": 1,
+          "state": [{"name": "a", "type": "int", "min": -1, "max": 2},
+                    {"name": "c", "type": "enum", "values": ["X", "Y", "Z"]}],
+          "action": [{"name": "m", "type": "enum", "values": ["L", "R"]}]})",
+                                  "s.json")),
+        target_(Schema::from_json(R"({"name": "d", "version": 1,
+          "state": [{"name": "x", "type": "int", "min": 0, "max": 29999},
+                    {"name": "q", "type": "enum", "values": ["Y", "W", "X"]}],
+          "action": [{"name": "n", "type": "enum", "values": ["R", "L"]}]})",
+                                  "d.json")) {}
+
+  Relation load(const std::string& rules) {
+    return Relation::from_json(R"({"from": "s@1", "to": "d@1", "rules": )" + rules + "}", "m.json",
+                               source_, target_);
+  }
+  Schema source_, target_;
+};
+
+TEST_F(HandWrittenTest, SameAnyAndJointRules) {
+  const Relation rel = load(R"js([{"old": "c", "same": "q"},
+      {"old": ["a", "m"], "where": "old.a == (new.x % 3) - 1 && (old.m == new.n || old.a < 0)"}])js");
+  const auto tab = detail::tabulate(rel, source_, target_, 2);
+  expect_equals_definition(rel, source_, target_, tab);
+  // same: Y and X have equal old values, W relates to nothing (an empty set).
+  ASSERT_EQ(tab[0].sets.size(), 3u);
+  EXPECT_EQ(tab[0].sets[tab[0].set_of_projection[1]], std::vector<uint64_t>{});
+  EXPECT_EQ(tab[0].sets[tab[0].set_of_projection[0]],
+            std::vector<uint64_t>{1 * source_.pair_stride(1)});
+  // The joint rule reads x (30000 values) and n: 60000 projections, tabulated in many chunks
+  // and waves, and 5 distinct sets: a = -1 with either m (for both n), a = 0 or 1 with m = n.
+  EXPECT_EQ(tab[1].projection_count, 60000u);
+  EXPECT_EQ(tab[1].sets.size(), 5u);
+  expect_same_tables(tab, detail::tabulate(rel, source_, target_, 1));
+}
+
+TEST_F(HandWrittenTest, AnyRuleHoldsEveryTuple) {
+  const Relation rel = load(R"([{"old": ["a", "c", "m"], "any": true}])");
+  const auto tab = detail::tabulate(rel, source_, target_, 0);
+  ASSERT_EQ(tab[0].projection_count, 1u);
+  ASSERT_EQ(tab[0].sets.size(), 1u);
+  std::vector<uint64_t> all(source_.pair_count());
+  for (uint64_t i = 0; i < all.size(); ++i) all[i] = i;
+  EXPECT_EQ(tab[0].sets[0], all);
+}
+
+TEST_F(HandWrittenTest, PredicateWithoutNewFeaturesHasOneProjection) {
+  const Relation rel = load(R"([{"old": ["a", "c", "m"], "where": "old.a > 0 && old.c != 'Y'"}])");
+  const auto tab = detail::tabulate(rel, source_, target_, 0);
+  EXPECT_EQ(tab[0].projection_count, 1u);
+  EXPECT_EQ(tab[0].sets[0].size(), 2u * 2u * 2u);
+  expect_equals_definition(rel, source_, target_, tab);
+}
+
+TEST_F(HandWrittenTest, EmptySetsForUncoveredProjections) {
+  const Relation rel = load(R"([{"old": ["a", "c", "m"], "where": "new.x < 10 && old.a == 2"}])");
+  const auto tab = detail::tabulate(rel, source_, target_, 0);
+  ASSERT_EQ(tab[0].sets.size(), 2u);
+  EXPECT_EQ(tab[0].sets[tab[0].set_of_projection[10]], std::vector<uint64_t>{});
+  EXPECT_EQ(tab[0].sets[tab[0].set_of_projection[9]].size(), 6u);
+}
+
+TEST_F(HandWrittenTest, FirstEvaluationErrorInProjectionOrderIsReported) {
+  // Fails for every x >= 700; chunks after the first failing one may run concurrently, but the
+  // error reported is always the one of x = 700.
+  const Relation rel =
+      load(R"([{"old": ["a", "c", "m"], "where": "new.x < 700 || 100 / (old.a - old.a) == 1"}])");
+  for (int threads : {1, 2}) {
+    try {
+      detail::tabulate(rel, source_, target_, threads);
+      FAIL() << "no error";
+    } catch (const Error& e) {
+      EXPECT_EQ(e.kind(), Error::Kind::kEvaluation);
+      EXPECT_EQ(std::string(e.what()),
+                "m.json: rules[0] \"where\", column 20: division by zero in 100 / 0, with "
+                "old.a=-1, old.c=X, old.m=L, new.x=700");
+    }
+  }
+}
+
+// ---- Random schemas and relations ----
+
+struct RandomFeature {
+  bool is_enum = false;
+  int64_t min = 0;
+  int64_t size = 1;
+  std::vector<std::string> values;
+};
+
+nlohmann::json feature_json(const std::string& name, const RandomFeature& f) {
+  if (f.is_enum) return {{"name", name}, {"type", "enum"}, {"values", f.values}};
+  return {{"name", name}, {"type", "int"}, {"min", f.min}, {"max", f.min + f.size - 1}};
+}
+
+std::vector<RandomFeature> gen_features(size_t count) {
+  std::vector<RandomFeature> out;
+  for (size_t i = 0; i < count; ++i) {
+    RandomFeature f;
+    f.is_enum = *rc::gen::arbitrary<bool>();
+    if (f.is_enum) {
+      std::vector<std::string> pool = {"A", "B", "C", "D"};
+      pool = *rc::gen::container<std::vector<std::string>>(4, rc::gen::elementOf(pool));
+      std::vector<std::string> unique;
+      for (const auto& v : pool) {
+        if (std::find(unique.begin(), unique.end(), v) == unique.end()) unique.push_back(v);
+      }
+      unique.resize(std::min<size_t>(unique.size(), *rc::gen::inRange<size_t>(1, 4)));
+      f.values = unique;
+    } else {
+      f.min = *rc::gen::inRange<int64_t>(-3, 4);
+      f.size = *rc::gen::inRange<int64_t>(1, 5);
+    }
+    out.push_back(f);
+  }
+  return out;
+}
+
+Schema make_schema(const std::string& name, const std::string& prefix,
+                   const std::vector<RandomFeature>& features, size_t state_count) {
+  nlohmann::json doc = {{"name", name}, {"version", 1}};
+  doc["state"] = nlohmann::json::array();
+  doc["action"] = nlohmann::json::array();
+  for (size_t i = 0; i < features.size(); ++i) {
+    doc[i < state_count ? "state" : "action"].push_back(
+        feature_json(prefix + std::to_string(i), features[i]));
+  }
+  return Schema::from_json(doc.dump(), name + ".json");
+}
+
+// Random well-typed predicates over the rule's old features and the target's features.
+class PredicateGen {
+ public:
+  PredicateGen(const std::vector<RandomFeature>& src, const std::vector<size_t>& own,
+               const std::vector<RandomFeature>& dst)
+      : src_(src), own_(own), dst_(dst) {}
+
+  std::string boolean(int depth) {
+    const int choice = *rc::gen::inRange(0, depth > 0 ? 7 : 3);
+    switch (choice) {
+      case 0:
+        return "(" + integer(depth) + ") " +
+               *rc::gen::elementOf(std::vector<std::string>{"<", "<=", ">", ">=", "==", "!="}) +
+               " (" + integer(depth) + ")";
+      case 1:
+      case 2: {
+        auto refs = enum_refs();
+        if (refs.empty()) return *rc::gen::arbitrary<bool>() ? "true" : "false";
+        const auto& [text, feature] = *rc::gen::elementOf(refs);
+        const std::string op = *rc::gen::arbitrary<bool>() ? " == " : " != ";
+        const int kind = *rc::gen::inRange(0, 3);
+        if (kind == 0) return text + op + literal_of(feature);
+        if (kind == 1) return text + op + (*rc::gen::elementOf(refs)).first;
+        return text + op + "(" + boolean(depth - 1) + " ? " + literal_of(feature) + " : " +
+               literal_of(feature) + ")";
+      }
+      case 3:
+        return "(" + boolean(depth - 1) + ") && (" + boolean(depth - 1) + ")";
+      case 4:
+        return "(" + boolean(depth - 1) + ") || (" + boolean(depth - 1) + ")";
+      case 5:
+        return "!(" + boolean(depth - 1) + ")";
+      default:
+        return "(" + boolean(depth - 1) + ") ? (" + boolean(depth - 1) + ") : (" +
+               boolean(depth - 1) + ")";
+    }
+  }
+
+  std::string integer(int depth) {
+    std::vector<std::string> refs;
+    for (size_t i = 0; i < own_.size(); ++i) {
+      if (!src_[own_[i]].is_enum) refs.push_back("old.o" + std::to_string(own_[i]));
+    }
+    for (size_t i = 0; i < dst_.size(); ++i) {
+      if (!dst_[i].is_enum) refs.push_back("new.n" + std::to_string(i));
+    }
+    const int choice = *rc::gen::inRange(0, depth > 0 ? 8 : 2);
+    auto sub = [&] { return "(" + integer(depth - 1) + ")"; };
+    switch (choice) {
+      case 0:
+        return std::to_string(*rc::gen::inRange(-4, 5));
+      case 1:
+        return refs.empty() ? "3" : *rc::gen::elementOf(refs);
+      case 2:
+        return sub() + " " +
+               *rc::gen::elementOf(std::vector<std::string>{"+", "-", "*", "&", "|", "^"}) + " " +
+               sub();
+      case 3:
+        return sub() + (*rc::gen::arbitrary<bool>() ? " / " : " % ") + "(" + sub() + " | 1)";
+      case 4:
+        return sub() + (*rc::gen::arbitrary<bool>() ? " << " : " >> ") + "(" + sub() + " & 3)";
+      case 5:
+        return *rc::gen::elementOf(std::vector<std::string>{"abs", "popcount", "lowest_bit",
+                                                            "highest_bit", "-", "~"}) +
+               sub();
+      case 6:
+        return *rc::gen::elementOf(std::vector<std::string>{"min", "max"}) + "(" + sub() + ", " +
+               sub() + ")";
+      default:
+        return "bit(" + sub() + ", " + sub() + " & 7)";
+    }
+  }
+
+ private:
+  std::vector<std::pair<std::string, const RandomFeature*>> enum_refs() const {
+    std::vector<std::pair<std::string, const RandomFeature*>> out;
+    for (size_t f : own_) {
+      if (src_[f].is_enum) out.emplace_back("old.o" + std::to_string(f), &src_[f]);
+    }
+    for (size_t i = 0; i < dst_.size(); ++i) {
+      if (dst_[i].is_enum) out.emplace_back("new.n" + std::to_string(i), &dst_[i]);
+    }
+    return out;
+  }
+  static std::string literal_of(const RandomFeature* f) {
+    return "'" + *rc::gen::elementOf(f->values) + "'";
+  }
+
+  const std::vector<RandomFeature>& src_;
+  const std::vector<size_t>& own_;
+  const std::vector<RandomFeature>& dst_;
+};
+
+RC_GTEST_PROP(TabulateProperty, EqualsTheDefinitionOnRandomRelations, ()) {
+  const size_t src_state = *rc::gen::inRange<size_t>(1, 4);
+  const size_t src_action = *rc::gen::inRange<size_t>(1, 3);
+  const size_t dst_state = *rc::gen::inRange<size_t>(1, 4);
+  const size_t dst_action = *rc::gen::inRange<size_t>(1, 3);
+  const auto src = gen_features(src_state + src_action);
+  const auto dst = gen_features(dst_state + dst_action);
+  const Schema source = make_schema("src", "o", src, src_state);
+  const Schema target = make_schema("dst", "n", dst, dst_state);
+
+  // Partition the source features into rules of one to three features.
+  std::vector<size_t> order(src.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::shuffle(order.begin(), order.end(), std::mt19937(*rc::gen::arbitrary<uint32_t>()));
+  nlohmann::json rules = nlohmann::json::array();
+  for (size_t i = 0; i < order.size();) {
+    const size_t n = std::min(order.size() - i, *rc::gen::inRange<size_t>(1, 4));
+    std::vector<size_t> own(order.begin() + long(i), order.begin() + long(i + n));
+    i += n;
+    nlohmann::json rule;
+    nlohmann::json old = nlohmann::json::array();
+    for (size_t f : own) old.push_back("o" + std::to_string(f));
+    rule["old"] = old;
+    std::vector<size_t> same_candidates;
+    for (size_t g = 0; g < dst.size(); ++g) {
+      if (own.size() == 1 && dst[g].is_enum == src[own[0]].is_enum) same_candidates.push_back(g);
+    }
+    const int kind = *rc::gen::inRange(0, 4);
+    if (kind == 0) {
+      rule["any"] = true;
+    } else if (kind == 1 && !same_candidates.empty()) {
+      rule["same"] = "n" + std::to_string(*rc::gen::elementOf(same_candidates));
+    } else {
+      rule["where"] = PredicateGen(src, own, dst).boolean(*rc::gen::inRange(0, 4));
+    }
+    rules.push_back(rule);
+  }
+  const nlohmann::json doc = {{"from", "src@1"}, {"to", "dst@1"}, {"rules", rules}};
+  RC_LOG() << doc.dump() << "\n";
+  const Relation rel = Relation::from_json(doc.dump(), "random.json", source, target);
+  const auto tab = detail::tabulate(rel, source, target, *rc::gen::inRange(0, 3));
+  RC_ASSERT(difference_from_definition(rel, source, target, tab) == "");
+}
+
+}  // namespace
+}  // namespace qmigrate
