@@ -6,6 +6,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <optional>
 #include <span>
 #include <string>
 #include <string_view>
@@ -57,8 +58,17 @@ struct TransferResult {
   TransferStats stats;
 };
 
-// Migrates the sources to `target`. Throws Error when a relation does not match its source's
-// schema or the target, or when a predicate fails while evaluating.
+// Migrates the sources to `target`. Sources are fused in the order given (command-line order,
+// which matters only for kNarrowest's tie rule). Per pair: q, lo, hi, sources (SPEC section 3);
+// an uncovered pair has q = default_value and lo = hi = the quiet NaN 0x7ff8000000000000.
+// Min and max order -0.0 before +0.0, so results do not depend on enumeration order; the mean
+// is an exactly rounded sum (Shewchuk/fsum) divided by the count, bit-reproducible; results and
+// statistics do not depend on `threads`.
+// REQUIRES: the relations were loaded with these schemas; source Q-values are finite (the store
+// and the importers guarantee it).
+// Throws Error (kInvalid) when there is no source, a relation's from/to does not match its
+// source's schema id or the target id, a table's size differs from its schema's pair count,
+// default_value is not finite or threads < 0; Error (kEvaluation) when a predicate fails.
 TransferResult transfer(const Schema& target, std::span<const TransferSource> sources,
                         const TransferOptions& options);
 
@@ -66,7 +76,9 @@ TransferResult transfer(const Schema& target, std::span<const TransferSource> so
 TransferStats transfer_stats(const Schema& target, std::span<const TransferSource> sources,
                              const TransferOptions& options);
 
-// Everything about one target pair (the `explain` command).
+// Everything about one target pair (the `explain` command), computed by the definition
+// (Relation::accepts) with the same fusion and estimate functions as transfer(). Throws like
+// transfer(), and Error (kInvalid) when pair >= target.pair_count().
 struct SourceExplanation {
   std::vector<uint64_t> image;   // source pair indices, ascending
   std::vector<double> values;    // their Q-values
@@ -83,8 +95,14 @@ struct PairExplanation {
 PairExplanation explain(const Schema& target, std::span<const TransferSource> sources,
                         uint64_t pair, const TransferOptions& options);
 
+// The option names of SPEC section 4: "intersect", "hull"; "hull", "narrowest"; "midrange",
+// "min", "max", "mean", "median".
 std::string_view to_string(Fusion);
 std::string_view to_string(ConflictPolicy);
 std::string_view to_string(Estimate);
+// The inverses; nullopt for a name that is not one of them.
+std::optional<Fusion> parse_fusion(std::string_view name);
+std::optional<ConflictPolicy> parse_conflict_policy(std::string_view name);
+std::optional<Estimate> parse_estimate(std::string_view name);
 
 }  // namespace qmigrate

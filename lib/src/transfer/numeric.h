@@ -1,0 +1,64 @@
+// Scalar definitions of the transfer engine (SPEC section 3). transfer(), transfer_stats() and
+// explain() all go through these functions, so they agree bit for bit.
+//
+// Source Q-values are finite (the store and the importers refuse NaN and infinities), so the
+// order below is total on every value the engine sees.
+#pragma once
+
+#include <cmath>
+#include <cstdint>
+#include <span>
+#include <vector>
+
+namespace qmigrate::detail {
+
+// The order of Q-values: numeric, with -0.0 before +0.0 (IEEE 754 totalOrder on finite
+// values). With it min and max of a multiset do not depend on the order of the elements,
+// also when both zeros occur.
+inline bool total_less(double a, double b) {
+  return a < b || (a == b && std::signbit(a) && !std::signbit(b));
+}
+inline double total_min(double a, double b) { return total_less(b, a) ? b : a; }
+inline double total_max(double a, double b) { return total_less(a, b) ? b : a; }
+
+// (a + b) / 2 without overflow: when a + b is not finite, a/2 + b/2. For a == b it is a exactly,
+// so a one-valued interval keeps its value (the identity relation reproduces the table).
+inline double midpoint(double a, double b) {
+  const double sum = a + b;
+  return std::isfinite(sum) ? sum / 2 : a / 2 + b / 2;
+}
+
+// v clamped to [lo, hi]. REQUIRES: lo <= hi.
+inline double clamp_to(double v, double lo, double hi) { return v < lo ? lo : (v > hi ? hi : v); }
+
+// Exactly rounded sum of finite doubles: Shewchuk's adaptive-precision summation with the
+// final half-way correction of CPython's math.fsum (J. R. Shewchuk, "Adaptive Precision
+// Floating-Point Arithmetic and Fast Robust Geometric Predicates", 1997; CPython
+// Modules/mathmodule.c, math_fsum). The partials are non-overlapping and their exact sum is
+// the exact sum of everything added, so the result does not depend on the order of add().
+class ExactSum {
+ public:
+  void add(double x);
+  // The sum rounded to nearest; -0.0 when every value added was -0.0 (the IEEE sign of an
+  // exact zero sum), +0.0 for another zero sum or none.
+  double result() const;
+  // True when an intermediate partial left the double range; result() is then meaningless.
+  bool overflowed() const { return overflow_; }
+
+ private:
+  std::vector<double> partials_;
+  bool overflow_ = false;
+  bool only_negative_zeros_ = true;
+};
+
+// fsum(values) / n (the estimate `mean`). Where the exact sum exceeds the double range the
+// values are scaled by 2^-k (2^k > n) first and the quotient by 2^k after: the result is as if
+// the exponent range were unbounded.
+// REQUIRES: values non-empty, finite.
+double exact_mean(std::span<const double> values);
+
+// The median in the order above; for an even count the midpoint of the two middle values.
+// Reorders `values`. REQUIRES: non-empty, finite.
+double median(std::vector<double>& values);
+
+}  // namespace qmigrate::detail

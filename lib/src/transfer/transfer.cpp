@@ -1,0 +1,177 @@
+// The public transfer API: validates the inputs, tabulates each relation (relation module),
+// runs the engine (transfer/engine.h) and explains single pairs with the same fusion and
+// estimate functions (transfer/fusion.h).
+#include "qmigrate/transfer.h"
+
+#include <algorithm>
+#include <cassert>
+#include <cmath>
+#include <string>
+
+#include "qmigrate/error.h"
+#include "relation/value_sets.h"
+#include "transfer/engine.h"
+#include "transfer/fusion.h"
+
+namespace qmigrate {
+
+namespace {
+
+std::string source_label(size_t index, const TransferSource& source) {
+  return "source " + std::to_string(index + 1) + " (" + source.table->schema.id() + ")";
+}
+
+void validate(const Schema& target, std::span<const TransferSource> sources, const TransferOptions& options) {
+  if (sources.empty()) throw Error(Error::Kind::kInvalid, "a migration needs at least one source table");
+  if (!std::isfinite(options.default_value))
+    throw Error(Error::Kind::kInvalid, "the default value for uncovered pairs must be a finite number");
+  if (options.threads < 0)
+    throw Error(Error::Kind::kInvalid,
+                "the thread count must be 0 (all cores) or positive, not " + std::to_string(options.threads));
+  for (size_t i = 0; i < sources.size(); ++i) {
+    const TransferSource& source = sources[i];
+    assert(source.table != nullptr && source.relation != nullptr);
+    const Relation& relation = *source.relation;
+    const Schema& schema = source.table->schema;
+    if (relation.from_id() != schema.id())
+      throw Error(Error::Kind::kInvalid, "the relation " + relation.origin() + " maps from " + relation.from_id() +
+                                             ", but " + source_label(i, source) + " has schema " + schema.id());
+    if (relation.to_id() != target.id())
+      throw Error(Error::Kind::kInvalid, "the relation " + relation.origin() + " maps to " + relation.to_id() +
+                                             ", but the target schema is " + target.id());
+    if (source.table->q.size() != schema.pair_count())
+      throw Error(Error::Kind::kInvalid, source_label(i, source) + " holds " +
+                                             std::to_string(source.table->q.size()) + " Q-values, but its schema has " +
+                                             std::to_string(schema.pair_count()) + " pairs");
+  }
+}
+
+// The tabulated relations and layouts the engine borrows.
+struct Prepared {
+  detail::PairLayout target;
+  std::vector<detail::PairLayout> layouts;
+  std::vector<std::vector<detail::RuleValueSets>> rules;
+  std::vector<detail::EngineSource> engine_sources;
+};
+
+Prepared prepare(const Schema& target, std::span<const TransferSource> sources, const TransferOptions& options) {
+  validate(target, sources, options);
+  if (options.progress) options.progress("compute", 0.0);
+  Prepared prepared;
+  prepared.target = detail::PairLayout::of(target);
+  for (const TransferSource& source : sources) {
+    prepared.layouts.push_back(detail::PairLayout::of(source.table->schema));
+    prepared.rules.push_back(detail::tabulate(*source.relation, source.table->schema, target, options.threads));
+  }
+  for (size_t i = 0; i < sources.size(); ++i)
+    prepared.engine_sources.push_back(detail::EngineSource{prepared.rules[i], sources[i].table->q, &prepared.layouts[i]});
+  return prepared;
+}
+
+}  // namespace
+
+TransferResult transfer(const Schema& target, std::span<const TransferSource> sources, const TransferOptions& options) {
+  Prepared prepared = prepare(target, sources, options);
+  TransferResult result{QTable{target, {}, {}, {}, {}}, {}};
+  QTable& table = result.table;
+  const uint64_t pairs = target.pair_count();
+  table.q.resize(pairs);
+  table.lo.resize(pairs);
+  table.hi.resize(pairs);
+  table.sources.resize(pairs);
+  result.stats = detail::run_engine(prepared.target, prepared.engine_sources, options,
+                                    detail::EngineOutput{table.q.data(), table.lo.data(), table.hi.data(),
+                                                         table.sources.data()});
+  return result;
+}
+
+TransferStats transfer_stats(const Schema& target, std::span<const TransferSource> sources,
+                             const TransferOptions& options) {
+  Prepared prepared = prepare(target, sources, options);
+  return detail::run_engine(prepared.target, prepared.engine_sources, options, detail::EngineOutput{});
+}
+
+PairExplanation explain(const Schema& target, std::span<const TransferSource> sources, uint64_t pair,
+                        const TransferOptions& options) {
+  validate(target, sources, options);
+  if (pair >= target.pair_count())
+    throw Error(Error::Kind::kInvalid, "pair " + std::to_string(pair) + " is outside the " +
+                                           std::to_string(target.pair_count()) + " pairs of " + target.id());
+  PairExplanation explanation;
+  explanation.pair = pair;
+  std::vector<uint64_t> new_digits(target.features().size());
+  target.decode_pair(pair, new_digits);
+
+  std::vector<detail::SourceInterval> intervals;
+  std::vector<double> all_values;
+  for (const TransferSource& source : sources) {
+    const Relation& relation = *source.relation;
+    const Schema& schema = source.table->schema;
+    // Each rule's value set by the definition (Relation::accepts), as source pair-index offsets.
+    std::vector<std::vector<uint64_t>> sets(relation.rule_count());
+    std::vector<uint64_t> old_digits(schema.features().size(), 0);
+    for (size_t r = 0; r < relation.rule_count(); ++r) {
+      const std::vector<size_t>& features = relation.rule_old_features(r);
+      for (size_t f : features) old_digits[f] = 0;
+      for (bool done = false; !done;) {
+        if (relation.accepts(r, new_digits, old_digits)) {
+          uint64_t offset = 0;
+          for (size_t f : features) offset += old_digits[f] * schema.pair_stride(f);
+          sets[r].push_back(offset);
+        }
+        // Odometer over the rule's old features, the last fastest.
+        for (size_t k = features.size();;) {
+          if (k == 0) {
+            done = true;
+            break;
+          }
+          const size_t f = features[--k];
+          if (++old_digits[f] < schema.features()[f].size()) break;
+          old_digits[f] = 0;
+        }
+      }
+    }
+    SourceExplanation& out = explanation.sources.emplace_back();
+    // The image: the Cartesian product of the sets (SPEC section 2).
+    std::vector<uint64_t> image{0};
+    for (const auto& set : sets) {
+      std::vector<uint64_t> next;
+      next.reserve(image.size() * set.size());
+      for (uint64_t base : image)
+        for (uint64_t offset : set) next.push_back(base + offset);
+      image = std::move(next);
+    }
+    std::sort(image.begin(), image.end());
+    out.image = image;
+    for (uint64_t index : image) out.values.push_back(source.table->q[index]);
+    detail::SourceInterval interval;
+    if (!out.values.empty()) {
+      out.covers = true;
+      interval.lo = interval.hi = out.values[0];
+      for (double v : out.values) {
+        interval.lo = detail::total_min(interval.lo, v);
+        interval.hi = detail::total_max(interval.hi, v);
+      }
+      out.lo = interval.lo;
+      out.hi = interval.hi;
+      all_values.insert(all_values.end(), out.values.begin(), out.values.end());
+    }
+    intervals.push_back(interval);
+  }
+
+  const detail::FusedInterval fused = detail::fuse(intervals, options.fuse, options.on_conflict);
+  explanation.covering = fused.sources;
+  explanation.conflict = fused.conflict;
+  explanation.lo = fused.lo;
+  explanation.hi = fused.hi;
+  if (fused.sources == 0) {
+    explanation.q = options.default_value;
+  } else if (detail::estimate_from_interval_only(options.estimate)) {
+    explanation.q = detail::estimate_from_interval(options.estimate, fused.lo, fused.hi);
+  } else {
+    explanation.q = detail::estimate_from_values(options.estimate, all_values, fused.lo, fused.hi);
+  }
+  return explanation;
+}
+
+}  // namespace qmigrate

@@ -1,0 +1,345 @@
+// The engine core on hand-built value sets (no parser involved), against the brute-force
+// reference of reference.h: bit-identical on random cases, every fusion, conflict policy and
+// estimate, every internal path (dense and hashed memos, reduction on and off, set-id and
+// projection keys, block sizes, 1 and 2 threads).
+#include <gtest/gtest.h>
+#include <rapidcheck/gtest.h>
+
+#include <algorithm>
+#include <map>
+#include <numeric>
+#include <random>
+
+#include "reference.h"
+#include "transfer/engine.h"
+#include "transfer/fusion.h"
+#include "transfer/numeric.h"
+
+namespace qmigrate {
+namespace {
+
+using detail::EngineSource;
+using detail::EngineTuning;
+using detail::PairLayout;
+using detail::RuleValueSets;
+
+struct HandSource {
+  PairLayout layout;
+  std::vector<RuleValueSets> rules;
+  std::vector<double> q;
+};
+
+struct HandCase {
+  PairLayout target;
+  std::vector<HandSource> sources;
+};
+
+std::vector<uint64_t> digits_of(const PairLayout& layout, uint64_t pair) {
+  std::vector<uint64_t> digits(layout.sizes.size());
+  for (size_t f = 0; f < digits.size(); ++f) digits[f] = pair / layout.strides[f] % layout.sizes[f];
+  return digits;
+}
+
+// Every offset of a rule's old tuples, ascending.
+std::vector<uint64_t> all_tuples(const PairLayout& layout, const std::vector<size_t>& features) {
+  std::vector<uint64_t> offsets{0};
+  for (size_t f : features) {
+    std::vector<uint64_t> next;
+    for (uint64_t base : offsets)
+      for (uint64_t d = 0; d < layout.sizes[f]; ++d) next.push_back(base + d * layout.strides[f]);
+    offsets = std::move(next);
+  }
+  std::sort(offsets.begin(), offsets.end());
+  return offsets;
+}
+
+rc::Gen<double> gen_q_value() {
+  return rc::gen::oneOf(
+      rc::gen::element(0.0, -0.0, 1.0, -1.0, 2.5, -3.75, 1e-300),
+      rc::gen::map(rc::gen::inRange(-400, 400), [](int v) { return v / 8.0; }),
+      rc::gen::map(rc::gen::inRange(-1000000, 1000000), [](int v) { return v * 1.000000123456789; }),
+      rc::gen::element(1.5e308, -1.5e308, 1.7976931348623157e308));
+}
+
+rc::Gen<HandCase> gen_hand_case(int max_sources) {
+  return rc::gen::exec([max_sources] {
+    HandCase c;
+    const auto target_sizes = *rc::gen::container<std::vector<uint64_t>>(
+        *rc::gen::inRange(1, 4), rc::gen::inRange<uint64_t>(1, 5));
+    c.target = PairLayout::mixed_radix(target_sizes);
+    const int source_count = *rc::gen::inRange(1, max_sources + 1);
+    for (int s = 0; s < source_count; ++s) {
+      HandSource source;
+      const auto sizes = *rc::gen::container<std::vector<uint64_t>>(
+          *rc::gen::inRange(1, 4), rc::gen::inRange<uint64_t>(1, 5));
+      source.layout = PairLayout::mixed_radix(sizes);
+      // Partition the source features into rules (a rule label per feature).
+      const int rule_count = *rc::gen::inRange(1, int(sizes.size()) + 1);
+      std::vector<std::vector<size_t>> groups(static_cast<size_t>(rule_count));
+      for (size_t f = 0; f < sizes.size(); ++f) {
+        const size_t group = f < groups.size() ? f : size_t(*rc::gen::inRange(0, rule_count));
+        groups[group].push_back(f);
+      }
+      for (auto& old_features : groups) {
+        std::sort(old_features.begin(), old_features.end());
+        RuleValueSets rule;
+        rule.old_features = old_features;
+        const std::vector<uint64_t> domain = all_tuples(source.layout, old_features);
+        const int mode = *rc::gen::inRange(0, 4);  // 0 any, 1 random sets, 2 one-to-one-like, 3 fixed subset
+        if (mode == 1 || mode == 2) {
+          for (size_t f = 0; f < target_sizes.size(); ++f)
+            if (*rc::gen::inRange(0, 2)) rule.new_features.push_back(f);
+        }
+        rule.kind = mode == 0 ? Relation::RuleKind::kAny : Relation::RuleKind::kWhere;
+        rule.projection_strides.assign(rule.new_features.size(), 1);
+        rule.projection_count = 1;
+        for (size_t i = rule.new_features.size(); i-- > 0;) {
+          rule.projection_strides[i] = rule.projection_count;
+          rule.projection_count *= target_sizes[rule.new_features[i]];
+        }
+        std::map<std::vector<uint64_t>, uint32_t> set_ids;
+        const auto fixed_subset = *rc::gen::container<std::vector<bool>>(domain.size(), rc::gen::arbitrary<bool>());
+        for (uint64_t p = 0; p < rule.projection_count; ++p) {
+          std::vector<uint64_t> set;
+          if (mode == 0) {
+            set = domain;
+          } else if (mode == 1) {
+            const int density = *rc::gen::inRange(0, 4);  // 0: empty, 3: everything
+            for (uint64_t offset : domain)
+              if (density == 3 || (density > 0 && *rc::gen::inRange(0, 3) < density)) set.push_back(offset);
+          } else if (mode == 2) {
+            if (p < domain.size() + 1 && p != domain.size()) set.push_back(domain[p]);
+          } else {
+            for (size_t i = 0; i < domain.size(); ++i)
+              if (fixed_subset[i]) set.push_back(domain[i]);
+          }
+          auto [it, inserted] = set_ids.emplace(set, uint32_t(rule.sets.size()));
+          if (inserted) rule.sets.push_back(set);
+          rule.set_of_projection.push_back(it->second);
+        }
+        source.rules.push_back(std::move(rule));
+      }
+      source.q = *rc::gen::container<std::vector<double>>(source.layout.pair_count, gen_q_value());
+      c.sources.push_back(std::move(source));
+    }
+    return c;
+  });
+}
+
+// images[s][t] by the definition: every source pair whose every rule's tuple is in that rule's
+// set for t's projection.
+std::vector<std::vector<std::vector<uint64_t>>> brute_force_images(const HandCase& c) {
+  std::vector<std::vector<std::vector<uint64_t>>> images(c.sources.size());
+  for (size_t s = 0; s < c.sources.size(); ++s) {
+    const HandSource& source = c.sources[s];
+    images[s].resize(c.target.pair_count);
+    for (uint64_t t = 0; t < c.target.pair_count; ++t) {
+      const auto new_digits = digits_of(c.target, t);
+      for (uint64_t j = 0; j < source.layout.pair_count; ++j) {
+        const auto old_digits = digits_of(source.layout, j);
+        bool accepted = true;
+        for (const auto& rule : source.rules) {
+          uint64_t offset = 0;
+          for (size_t f : rule.old_features) offset += old_digits[f] * source.layout.strides[f];
+          const auto& set = rule.sets[rule.set_of_projection[rule.projection_of(new_digits.data())]];
+          if (!std::binary_search(set.begin(), set.end(), offset)) accepted = false;
+        }
+        if (accepted) images[s][t].push_back(j);
+      }
+    }
+  }
+  return images;
+}
+
+struct EngineRun {
+  std::vector<double> q, lo, hi;
+  std::vector<uint32_t> sources;
+  TransferStats stats;
+};
+
+EngineRun run(const HandCase& c, const TransferOptions& options, const EngineTuning& tuning) {
+  std::vector<EngineSource> sources;
+  for (const auto& s : c.sources) sources.push_back(EngineSource{s.rules, s.q, &s.layout});
+  EngineRun out;
+  const uint64_t n = c.target.pair_count;
+  out.q.assign(n, 123.0);
+  out.lo.assign(n, 123.0);
+  out.hi.assign(n, 123.0);
+  out.sources.assign(n, 99);
+  out.stats = detail::run_engine(c.target, sources, options,
+                                 detail::EngineOutput{out.q.data(), out.lo.data(), out.hi.data(), out.sources.data()},
+                                 tuning);
+  return out;
+}
+
+bool close(double a, double b) {
+  return test::same_bits(a, b) || std::fabs(a - b) <= 1e-12 * std::max(std::fabs(a), std::fabs(b));
+}
+
+void expect_equal(const EngineRun& got, const test::RefResult& want, const std::string& what, bool exact_mean) {
+  RC_ASSERT(test::first_difference(got.q, want.q) == -1);
+  RC_ASSERT(test::first_difference(got.lo, want.lo) == -1);
+  RC_ASSERT(test::first_difference(got.hi, want.hi) == -1);
+  RC_ASSERT(got.sources == want.sources);
+  RC_ASSERT(got.stats.pairs == want.stats.pairs);
+  RC_ASSERT(got.stats.covered == want.stats.covered);
+  RC_ASSERT(got.stats.conflicts == want.stats.conflicts);
+  RC_ASSERT(got.stats.covered_by_source == want.stats.covered_by_source);
+  RC_ASSERT(test::same_bits(got.stats.uncertainty_max, want.stats.uncertainty_max));
+  if (exact_mean) {
+    RC_ASSERT(test::same_bits(got.stats.uncertainty_mean, want.stats.uncertainty_mean));
+  } else {
+    RC_ASSERT(close(got.stats.uncertainty_mean, want.stats.uncertainty_mean));
+  }
+  (void)what;
+}
+
+std::vector<TransferOptions> all_option_combinations(double default_value) {
+  std::vector<TransferOptions> all;
+  for (Fusion fuse : {Fusion::kIntersect, Fusion::kHull})
+    for (ConflictPolicy policy : {ConflictPolicy::kHull, ConflictPolicy::kNarrowest}) {
+      if (fuse == Fusion::kHull && policy == ConflictPolicy::kNarrowest) continue;
+      for (Estimate estimate :
+           {Estimate::kMidrange, Estimate::kMin, Estimate::kMax, Estimate::kMean, Estimate::kMedian}) {
+        TransferOptions options;
+        options.fuse = fuse;
+        options.on_conflict = policy;
+        options.estimate = estimate;
+        options.default_value = default_value;
+        all.push_back(options);
+      }
+    }
+  return all;
+}
+
+rc::Gen<EngineTuning> gen_tuning() {
+  return rc::gen::exec([] {
+    EngineTuning tuning;
+    tuning.dense_memo_limit = *rc::gen::element<uint64_t>(0, 5, uint64_t{1} << 22);
+    tuning.block_pairs = *rc::gen::element<uint64_t>(1, 3, 7, 64, uint64_t{1} << 14);
+    tuning.reduce_fixed_rules = *rc::gen::arbitrary<bool>();
+    tuning.force_projection_keys = *rc::gen::arbitrary<bool>();
+    return tuning;
+  });
+}
+
+RC_GTEST_PROP(EngineCore, EqualsBruteForceBitForBit, ()) {
+  const HandCase c = *gen_hand_case(3);
+  const EngineTuning tuning = *gen_tuning();
+  const double default_value = *rc::gen::element(0.0, -0.0, -7.5, 42.0);
+  const auto images = brute_force_images(c);
+  std::vector<std::vector<double>> values;
+  for (const auto& s : c.sources) values.push_back(s.q);
+  for (TransferOptions options : all_option_combinations(default_value)) {
+    const test::RefResult want = test::reference_transfer(images, values, c.target.pair_count, options);
+    for (int threads : {1, 2}) {
+      options.threads = threads;
+      const EngineRun got = run(c, options, tuning);
+      expect_equal(got, want, "", tuning.block_pairs >= c.target.pair_count);
+      // The estimate lies in the fused interval.
+      for (size_t t = 0; t < got.q.size(); ++t)
+        if (got.sources[t] > 0) RC_ASSERT(got.lo[t] <= got.q[t] && got.q[t] <= got.hi[t]);
+    }
+  }
+}
+
+RC_GTEST_PROP(EngineCore, StatisticsOnlyEqualsFullRun, ()) {
+  const HandCase c = *gen_hand_case(2);
+  const EngineTuning tuning = *gen_tuning();
+  for (const TransferOptions& options : all_option_combinations(0.0)) {
+    const EngineRun full = run(c, options, tuning);
+    std::vector<EngineSource> sources;
+    for (const auto& s : c.sources) sources.push_back(EngineSource{s.rules, s.q, &s.layout});
+    const TransferStats stats = detail::run_engine(c.target, sources, options, detail::EngineOutput{}, tuning);
+    RC_ASSERT(stats.covered == full.stats.covered);
+    RC_ASSERT(stats.conflicts == full.stats.conflicts);
+    RC_ASSERT(test::same_bits(stats.uncertainty_mean, full.stats.uncertainty_mean));
+    RC_ASSERT(test::same_bits(stats.uncertainty_max, full.stats.uncertainty_max));
+    RC_ASSERT(stats.covered_by_source == full.stats.covered_by_source);
+  }
+}
+
+// Permuting the sources changes nothing for intersect and hull (narrowest breaks ties by order).
+RC_GTEST_PROP(EngineCore, FusionIsOrderIndependent, ()) {
+  HandCase c = *gen_hand_case(3);
+  const EngineTuning tuning = *gen_tuning();
+  HandCase permuted = c;
+  std::mt19937 rng(*rc::gen::arbitrary<uint32_t>());
+  std::shuffle(permuted.sources.begin(), permuted.sources.end(), rng);
+  for (const TransferOptions& options : all_option_combinations(1.0)) {
+    if (options.fuse == Fusion::kIntersect && options.on_conflict == ConflictPolicy::kNarrowest) continue;
+    const EngineRun a = run(c, options, tuning);
+    const EngineRun b = run(permuted, options, tuning);
+    RC_ASSERT(test::first_difference(a.q, b.q) == -1);
+    RC_ASSERT(test::first_difference(a.lo, b.lo) == -1);
+    RC_ASSERT(test::first_difference(a.hi, b.hi) == -1);
+    RC_ASSERT(a.sources == b.sources);
+    RC_ASSERT(a.stats.conflicts == b.stats.conflicts);
+  }
+}
+
+// The identity relation (one rule per feature, reading the same feature) reproduces the table.
+RC_GTEST_PROP(EngineCore, IdentityReproducesTheTable, ()) {
+  const auto sizes = *rc::gen::container<std::vector<uint64_t>>(*rc::gen::inRange(1, 4), rc::gen::inRange<uint64_t>(1, 6));
+  HandCase c;
+  c.target = PairLayout::mixed_radix(sizes);
+  HandSource source;
+  source.layout = c.target;
+  for (size_t f = 0; f < sizes.size(); ++f) {
+    RuleValueSets rule;
+    rule.kind = Relation::RuleKind::kSame;
+    rule.old_features = {f};
+    rule.new_features = {f};
+    rule.projection_strides = {1};
+    rule.projection_count = sizes[f];
+    for (uint64_t d = 0; d < sizes[f]; ++d) {
+      rule.sets.push_back({d * source.layout.strides[f]});
+      rule.set_of_projection.push_back(uint32_t(d));
+    }
+    source.rules.push_back(rule);
+  }
+  source.q = *rc::gen::container<std::vector<double>>(source.layout.pair_count, gen_q_value());
+  c.sources.push_back(source);
+  const EngineTuning tuning = *gen_tuning();
+  for (const TransferOptions& options : all_option_combinations(5.0)) {
+    const EngineRun got = run(c, options, tuning);
+    RC_ASSERT(test::first_difference(got.q, source.q) == -1);
+    RC_ASSERT(test::first_difference(got.lo, source.q) == -1);
+    RC_ASSERT(test::first_difference(got.hi, source.q) == -1);
+    RC_ASSERT(std::all_of(got.sources.begin(), got.sources.end(), [](uint32_t n) { return n == 1; }));
+    RC_ASSERT(got.stats.covered == c.target.pair_count);
+    RC_ASSERT(got.stats.uncertainty_max == 0.0);
+  }
+}
+
+TEST(EngineCore, ReportsProgressUpToOne) {
+  HandCase c;
+  c.target = PairLayout::mixed_radix({100, 100});
+  HandSource source;
+  source.layout = PairLayout::mixed_radix({3});
+  RuleValueSets rule;
+  rule.old_features = {0};
+  rule.sets = {{0, 1, 2}};
+  rule.set_of_projection = {0};
+  source.rules = {rule};
+  source.q = {1.0, 2.0, 4.0};
+  c.sources.push_back(source);
+  std::vector<double> fractions;
+  TransferOptions options;
+  options.progress = [&](std::string_view phase, double fraction) {
+    EXPECT_EQ(phase, "compute");
+    fractions.push_back(fraction);
+  };
+  EngineTuning tuning;
+  tuning.block_pairs = 100;
+  const EngineRun got = run(c, options, tuning);
+  ASSERT_FALSE(fractions.empty());
+  EXPECT_EQ(fractions.back(), 1.0);
+  EXPECT_TRUE(std::is_sorted(fractions.begin(), fractions.end()));
+  EXPECT_EQ(got.q[0], 2.5);
+  EXPECT_EQ(got.lo[9999], 1.0);
+  EXPECT_EQ(got.hi[9999], 4.0);
+}
+
+}  // namespace
+}  // namespace qmigrate
