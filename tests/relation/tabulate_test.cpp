@@ -272,7 +272,7 @@ class PredicateGen {
         const int kind = *rc::gen::inRange(0, 3);
         if (kind == 0) return text + op + literal_of(feature);
         if (kind == 1) return text + op + (*rc::gen::elementOf(refs)).first;
-        return text + op + "(" + boolean(depth - 1) + " ? " + literal_of(feature) + " : " +
+        return text + op + "((" + boolean(depth - 1) + ") ? " + literal_of(feature) + " : " +
                literal_of(feature) + ")";
       }
       case 3:

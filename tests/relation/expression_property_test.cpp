@@ -1,0 +1,246 @@
+// Random expression trees, printed once fully parenthesized and once with the fewest
+// parentheses C precedence allows: both must parse to what an independent reference evaluator
+// of SPEC section 2's semantics computes (same value, or both an evaluation error).
+#include <gtest/gtest.h>
+#include <rapidcheck/gtest.h>
+
+#include <limits>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "relation/predicate.h"
+
+namespace qmigrate::detail {
+namespace {
+
+struct Tree {
+  enum class Kind { kLiteral, kVar, kUnary, kBinary, kTernary };
+  Kind kind = Kind::kLiteral;
+  int64_t value = 0;  // kLiteral; kVar: slot
+  std::string op;     // kUnary: - ~ ; kBinary: arithmetic, bitwise or a comparison (as ?: cond)
+  std::vector<std::shared_ptr<Tree>> kids;
+};
+using TreePtr = std::shared_ptr<Tree>;
+
+// C precedence, higher binds tighter (SPEC section 2).
+int level(const Tree& t) {
+  switch (t.kind) {
+    case Tree::Kind::kLiteral:
+    case Tree::Kind::kVar:
+      return 12;
+    case Tree::Kind::kUnary:
+      return 11;
+    case Tree::Kind::kTernary:
+      return 0;
+    case Tree::Kind::kBinary:
+      break;
+  }
+  const std::string& op = t.op;
+  if (op == "*" || op == "/" || op == "%") return 10;
+  if (op == "+" || op == "-") return 9;
+  if (op == "<<" || op == ">>") return 8;
+  if (op == "<" || op == "<=" || op == ">" || op == ">=") return 7;
+  if (op == "==" || op == "!=") return 6;
+  if (op == "&") return 5;
+  if (op == "^") return 4;
+  return 3;  // |
+}
+
+const std::vector<std::string> kIntOps = {"*", "/", "%", "+", "-", "<<", ">>", "&", "^", "|"};
+const std::vector<std::string> kCmpOps = {"<", "<=", ">", ">=", "==", "!="};
+
+TreePtr gen_int(int depth);
+
+TreePtr gen_cmp(int depth) {
+  auto t = std::make_shared<Tree>();
+  t->kind = Tree::Kind::kBinary;
+  t->op = *rc::gen::elementOf(kCmpOps);
+  t->kids = {gen_int(depth - 1), gen_int(depth - 1)};
+  return t;
+}
+
+TreePtr gen_int(int depth) {
+  auto t = std::make_shared<Tree>();
+  const int choice = *rc::gen::inRange(0, depth > 0 ? 10 : 2);
+  if (choice == 0) {
+    t->kind = Tree::Kind::kLiteral;
+    t->value =
+        *rc::gen::oneOf(rc::gen::inRange<int64_t>(-9, 10),
+                        rc::gen::element<int64_t>(std::numeric_limits<int64_t>::max(),
+                                                  std::numeric_limits<int64_t>::min(), 63, 64));
+  } else if (choice == 1) {
+    t->kind = Tree::Kind::kVar;
+    t->value = *rc::gen::inRange<int64_t>(0, 2);
+  } else if (choice == 2) {
+    t->kind = Tree::Kind::kUnary;
+    t->op = *rc::gen::element<std::string>("-", "~");
+    t->kids = {gen_int(depth - 1)};
+  } else if (choice == 3) {
+    t->kind = Tree::Kind::kTernary;
+    t->kids = {gen_cmp(depth - 1), gen_int(depth - 1), gen_int(depth - 1)};
+  } else {
+    t->kind = Tree::Kind::kBinary;
+    t->op = *rc::gen::elementOf(kIntOps);
+    t->kids = {gen_int(depth - 1), gen_int(depth - 1)};
+  }
+  return t;
+}
+
+std::string literal(int64_t v) {
+  // "-9223372036854775808" is a valid literal after a minus (predicate.h).
+  return std::to_string(v);
+}
+
+std::string print_full(const Tree& t) {
+  switch (t.kind) {
+    case Tree::Kind::kLiteral:
+      return "(" + literal(t.value) + ")";
+    case Tree::Kind::kVar:
+      return "new.v" + std::to_string(t.value);
+    case Tree::Kind::kUnary:
+      return "(" + t.op + print_full(*t.kids[0]) + ")";
+    case Tree::Kind::kBinary:
+      return "(" + print_full(*t.kids[0]) + " " + t.op + " " + print_full(*t.kids[1]) + ")";
+    case Tree::Kind::kTernary:
+      return "(" + print_full(*t.kids[0]) + " ? " + print_full(*t.kids[1]) + " : " +
+             print_full(*t.kids[2]) + ")";
+  }
+  return "";
+}
+
+std::string print_min(const Tree& t) {
+  auto wrap = [](const Tree& kid, bool parens) {
+    return parens ? "(" + print_min(kid) + ")" : print_min(kid);
+  };
+  switch (t.kind) {
+    case Tree::Kind::kLiteral:
+      return literal(t.value);
+    case Tree::Kind::kVar:
+      return "new.v" + std::to_string(t.value);
+    case Tree::Kind::kUnary: {
+      const Tree& kid = *t.kids[0];
+      // "- -5" must not become "--5"... which is fine too, but "-5" after "-" folds into a
+      // literal: keep a space so both spellings are exercised.
+      return t.op + (kid.kind == Tree::Kind::kLiteral ? " " : "") + wrap(kid, level(kid) < 11);
+    }
+    case Tree::Kind::kBinary: {
+      const int l = level(t);
+      return wrap(*t.kids[0], level(*t.kids[0]) < l) + " " + t.op + " " +
+             wrap(*t.kids[1], level(*t.kids[1]) <= l);  // left-associative
+    }
+    case Tree::Kind::kTernary:
+      // cond ? expression : conditional-expression (right-associative).
+      return wrap(*t.kids[0], level(*t.kids[0]) <= 2) + " ? " + print_min(*t.kids[1]) + " : " +
+             print_min(*t.kids[2]);
+  }
+  return "";
+}
+
+// The reference: SPEC section 2 semantics written independently of the VM. nullopt is an
+// evaluation error.
+std::optional<int64_t> reference(const Tree& t, const int64_t* vars) {
+  constexpr int64_t kMin = std::numeric_limits<int64_t>::min();
+  switch (t.kind) {
+    case Tree::Kind::kLiteral:
+      return t.value;
+    case Tree::Kind::kVar:
+      return vars[t.value];
+    case Tree::Kind::kUnary: {
+      auto a = reference(*t.kids[0], vars);
+      if (!a) return std::nullopt;
+      if (t.op == "~") return ~*a;
+      if (*a == kMin) return std::nullopt;
+      return -*a;
+    }
+    case Tree::Kind::kTernary: {
+      auto c = reference(*t.kids[0], vars);
+      if (!c) return std::nullopt;
+      return reference(*t.kids[*c ? 1 : 2], vars);
+    }
+    case Tree::Kind::kBinary:
+      break;
+  }
+  auto a = reference(*t.kids[0], vars);
+  if (!a) return std::nullopt;
+  auto b = reference(*t.kids[1], vars);
+  if (!b) return std::nullopt;
+  const int64_t x = *a, y = *b;
+  const std::string& op = t.op;
+  int64_t r = 0;
+  if (op == "+") return __builtin_add_overflow(x, y, &r) ? std::nullopt : std::optional(r);
+  if (op == "-") return __builtin_sub_overflow(x, y, &r) ? std::nullopt : std::optional(r);
+  if (op == "*") return __builtin_mul_overflow(x, y, &r) ? std::nullopt : std::optional(r);
+  if (op == "/") {
+    if (y == 0 || (x == kMin && y == -1)) return std::nullopt;
+    return x / y;
+  }
+  if (op == "%") {
+    if (y == 0) return std::nullopt;
+    if (y == -1) return 0;
+    return x % y;
+  }
+  if (op == "<<" || op == ">>") {
+    if (y < 0 || y > 63) return std::nullopt;
+    if (op == ">>") return x >> y;
+    // x * 2^y must fit.
+    int64_t v = x;
+    for (int64_t i = 0; i < y; ++i) {
+      if (__builtin_mul_overflow(v, int64_t{2}, &v)) return std::nullopt;
+    }
+    return v;
+  }
+  if (op == "&") return x & y;
+  if (op == "^") return x ^ y;
+  if (op == "|") return x | y;
+  if (op == "<") return x < y;
+  if (op == "<=") return x <= y;
+  if (op == ">") return x > y;
+  if (op == ">=") return x >= y;
+  if (op == "==") return x == y;
+  return x != y;
+}
+
+std::optional<int64_t> run(const std::string& text, const int64_t* vars) {
+  static const std::vector<Feature> kNew = [] {
+    std::vector<Feature> f(3);
+    for (int i = 0; i < 3; ++i) {
+      f[size_t(i)].name = "v" + std::to_string(i);
+      f[size_t(i)].min = -1000;
+      f[size_t(i)].max = 1000;
+    }
+    return f;
+  }();
+  PredicateScope scope;
+  scope.new_features = kNew;
+  CompiledPredicate c = compile_expression(text, scope);
+  std::vector<int64_t> slots;
+  for (size_t g : c.new_features) slots.push_back(vars[g]);
+  try {
+    return c.program.run(slots.data());
+  } catch (const EvalFault&) {
+    return std::nullopt;
+  }
+}
+
+// Each case checks a batch of trees: the cases are cheap, and operator pairs whose precedence
+// matters for the value (a ^ b & c) need many trees to show up.
+RC_GTEST_PROP(ExpressionProperty, PrecedenceAndSemanticsMatchTheReference, ()) {
+  for (int i = 0; i < 30; ++i) {
+    const TreePtr tree = gen_int(*rc::gen::inRange(0, 6));
+    const int64_t vars[3] = {*rc::gen::inRange<int64_t>(-1000, 1001),
+                             *rc::gen::inRange<int64_t>(-1000, 1001),
+                             *rc::gen::inRange<int64_t>(-1000, 1001)};
+    const std::string full = print_full(*tree);
+    const std::string minimal = print_min(*tree);
+    const auto expected = reference(*tree, vars);
+    RC_ASSERT(run(full, vars) == expected);
+    if (run(minimal, vars) != expected) {
+      RC_FAIL("minimal: " + minimal + "\nfull: " + full);
+    }
+  }
+}
+
+}  // namespace
+}  // namespace qmigrate::detail
