@@ -47,7 +47,9 @@ void BM_CrossroadStep(benchmark::State& state) {
   state.counters["episodes"] = double(episodes);
   state.SetLabel(view == CrossroadSensor::kDistance ? "crossroad@1" : "crossroad@2");
 }
-BENCHMARK(BM_CrossroadStep)->Arg(int(CrossroadSensor::kDistance))->Arg(int(CrossroadSensor::kCamera));
+BENCHMARK(BM_CrossroadStep)
+    ->Arg(int(CrossroadSensor::kDistance))
+    ->Arg(int(CrossroadSensor::kCamera));
 
 void BM_FarmStep(benchmark::State& state) {
   const auto robot = Robot(state.range(0));

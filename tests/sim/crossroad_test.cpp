@@ -159,7 +159,9 @@ TEST(CrossroadTest, EpisodeEndsWhenHundredCarsHavePassed) {
   do {
     r = c.step(CrossroadSensor::kCamera, Crossroad::kCameraN);
     ++steps;
-    if (!r.done) EXPECT_LT(c.state().cars_passed, 100u);
+    if (!r.done) {
+      EXPECT_LT(c.state().cars_passed, 100u);
+    }
   } while (!r.done);
   EXPECT_FALSE(r.truncated);
   EXPECT_EQ(c.state().cars_passed, 100u);
@@ -263,9 +265,9 @@ TEST(CrossroadTest, EncodingsMatchTheBundledSchemas) {
         const uint64_t digits[] = {v, h, uint64_t(g)};
         EXPECT_EQ(Crossroad::camera_state(v, h, g), new_schema.encode_state(digits));
       }
-  EXPECT_EQ(old_schema.format_pair(Crossroad::distance_state(0, 0, kV) * 3 +
-                                   Crossroad::kDistanceGV),
-            "dist_v=0,dist_h=0,green=V,cmd=GV");
+  EXPECT_EQ(
+      old_schema.format_pair(Crossroad::distance_state(0, 0, kV) * 3 + Crossroad::kDistanceGV),
+      "dist_v=0,dist_h=0,green=V,cmd=GV");
   EXPECT_EQ(old_schema.features()[3].value_text(Crossroad::kDistanceGH), "GH");
   EXPECT_EQ(old_schema.features()[3].value_text(Crossroad::kDistanceN), "N");
   EXPECT_EQ(new_schema.features()[3].value_text(Crossroad::kCameraC), "C");
@@ -321,8 +323,8 @@ TEST(CrossroadTest, OldAndNewActionsDriveTheSameWorld) {
     const Lane g = new_view.state().green;
     const uint64_t old_action =
         change ? (g == kV ? Crossroad::kDistanceGH : Crossroad::kDistanceGV)
-               : (i % 2 ? Crossroad::kDistanceN : (g == kV ? Crossroad::kDistanceGV
-                                                             : Crossroad::kDistanceGH));
+               : (i % 2 ? Crossroad::kDistanceN
+                        : (g == kV ? Crossroad::kDistanceGV : Crossroad::kDistanceGH));
     const StepResult a = old_view.step(CrossroadSensor::kDistance, old_action);
     const StepResult b =
         new_view.step(CrossroadSensor::kCamera, change ? Crossroad::kCameraC : Crossroad::kCameraN);

@@ -1,6 +1,8 @@
 // Helpers shared by the farm tests.
 #pragma once
 
+#include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <optional>
 #include <vector>
@@ -25,10 +27,14 @@ inline FarmOptions small_farm_options(int size = 6) {
 // Moves use F, B, LF or RF; 0 uses 0 (L and R also map to 0, see relative_alternatives).
 inline uint64_t relative_action(FarmAction a, Heading heading) {
   switch (a) {
-    case FarmAction::kNothing: return uint64_t(RelativeAction::kNothing);
-    case FarmAction::kPickup: return uint64_t(RelativeAction::kPickup);
-    case FarmAction::kDropoff: return uint64_t(RelativeAction::kDropoff);
-    default: break;
+    case FarmAction::kNothing:
+      return uint64_t(RelativeAction::kNothing);
+    case FarmAction::kPickup:
+      return uint64_t(RelativeAction::kPickup);
+    case FarmAction::kDropoff:
+      return uint64_t(RelativeAction::kDropoff);
+    default:
+      break;
   }
   const auto move = Heading(uint8_t(a));
   if (move == heading) return uint64_t(RelativeAction::kForward);
@@ -51,6 +57,31 @@ inline std::optional<std::pair<int, int>> abstract_state(const Farm& farm, Robot
   if (!s) return std::nullopt;
   const int n = (s->position.y - 1) * farm.size() + s->position.x;
   return std::pair<int, int>(n, s->load == Load::kNone ? 3 : int(crop_of(s->load)));
+}
+
+// Q* by value iteration on Farm::transition (gamma 0.9, the paper's); q[s * |A| + a].
+inline std::vector<double> optimal_q(const Farm& farm, Robot robot, double gamma = 0.9) {
+  const uint64_t states = farm.state_count(robot), actions = Farm::action_count(robot);
+  std::vector<Transition> model(states * actions);
+  for (uint64_t s = 0; s < states; ++s)
+    for (uint64_t a = 0; a < actions; ++a) model[s * actions + a] = farm.transition(robot, s, a);
+  std::vector<double> v(states, 0.0), q(states * actions, 0.0);
+  for (int sweep = 0; sweep < 1000; ++sweep) {
+    double change = 0.0;
+    for (uint64_t s = 0; s < states; ++s) {
+      double best = -1e300;
+      for (uint64_t a = 0; a < actions; ++a) {
+        const Transition& t = model[s * actions + a];
+        const double value = t.reward + (t.terminal ? 0.0 : gamma * v[t.next_state]);
+        q[s * actions + a] = value;
+        best = std::max(best, value);
+      }
+      change = std::max(change, std::abs(best - v[s]));
+      v[s] = best;
+    }
+    if (change < 1e-12) break;
+  }
+  return q;
 }
 
 }  // namespace qmigrate::sim::testing

@@ -1,7 +1,6 @@
 // The farm's tabular model: it agrees with the simulator, and value iteration on it gives the
 // three robots the same optimal values through the homomorphisms of Example 11 (Theorem 9,
 // Corollary 10: context transferable tasks share their optimal Q-values).
-#include <cmath>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -14,32 +13,7 @@ namespace {
 
 using testing::small_farm_options;
 
-constexpr double kGamma = 0.9;
-
-// Q* by value iteration on Farm::transition; q[s * |A| + a].
-std::vector<double> optimal_q(const Farm& farm, Robot robot) {
-  const uint64_t states = farm.state_count(robot), actions = Farm::action_count(robot);
-  std::vector<Transition> model(states * actions);
-  for (uint64_t s = 0; s < states; ++s)
-    for (uint64_t a = 0; a < actions; ++a) model[s * actions + a] = farm.transition(robot, s, a);
-  std::vector<double> v(states, 0.0), q(states * actions, 0.0);
-  for (int sweep = 0; sweep < 1000; ++sweep) {
-    double change = 0.0;
-    for (uint64_t s = 0; s < states; ++s) {
-      double best = -1e300;
-      for (uint64_t a = 0; a < actions; ++a) {
-        const Transition& t = model[s * actions + a];
-        const double value = t.reward + (t.terminal ? 0.0 : kGamma * v[t.next_state]);
-        q[s * actions + a] = value;
-        best = std::max(best, value);
-      }
-      change = std::max(change, std::abs(best - v[s]));
-      v[s] = best;
-    }
-    if (change < 1e-12) break;
-  }
-  return q;
-}
+using testing::optimal_q;
 
 TEST(FarmModelTest, TransitionsAgreeWithTheSimulator) {
   const FarmOptions o = small_farm_options(5);
@@ -79,7 +53,7 @@ TEST(FarmModelTest, RobotsShareTheOptimalValuesOfTheAbstractMdp) {
   double best = -1e300, worst = 1e300;
   for (double q : q1) best = std::max(best, q), worst = std::min(worst, q);
   EXPECT_EQ(best, 100.0);  // D with the right crop on its goal
-  EXPECT_LT(worst, 50.0);   // a penalty far from a bed and a goal
+  EXPECT_LT(worst, 50.0);  // a penalty far from a bed and a goal
 
   const auto abstract_q = [&](const FarmState& s, FarmAction a) {
     return q1[farm.encode(Robot::k1, s) * 7 + uint64_t(a)];

@@ -1,9 +1,11 @@
 // The farm's bundled schemas and relations: they are the generated ones for size 50, they load,
 // and the relations' images are what the homomorphisms of Example 11 say.
+#include <algorithm>
 #include <fstream>
 #include <optional>
 #include <set>
 #include <sstream>
+#include <tuple>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -115,7 +117,8 @@ TEST(FarmRelationTest, ImagesFollowTheHomomorphisms) {
     for (uint8_t c = 0; c < 4; ++c) {
       const bool nothing = c == uint8_t(CameraReading::kNothing);
       if (nothing != (state->load == Load::kNone)) continue;
-      const uint64_t cell = (uint64_t(state->position.x - 1) * size + uint64_t(state->position.y - 1));
+      const uint64_t cell =
+          (uint64_t(state->position.x - 1) * size + uint64_t(state->position.y - 1));
       expected.insert(((cell * 4 + uint64_t(state->heading)) * 4 + c) * 9 + a);
     }
     ASSERT_EQ(from2, expected) << s3.format_pair(pair);
@@ -123,6 +126,42 @@ TEST(FarmRelationTest, ImagesFollowTheHomomorphisms) {
     ASSERT_TRUE(from2.count(farm.encode(Robot::k2, *state) * 9 + a));
   }
   EXPECT_EQ(covered, uint64_t(size * size * 4 * 5 * 9));
+}
+
+// Corollary 10 in practice, on the images (eq. 15-16) rather than through the transfer
+// engine: the interval [min, max] of a source's optimal Q over the image of a robot-3 pair
+// holds robot 3's optimal value, and is that value where the relation is exact (1 -> 3).
+TEST(FarmRelationTest, IntervalsOfOptimalSourceValuesHoldTheTargetsOptimum) {
+  const int size = 4;
+  FarmOptions o = testing::small_farm_options(size);
+  o.crops_per_kind = 1;
+  const Farm farm(o);
+  const Schema s1 = Schema::from_json(farm.schema_json(Robot::k1), "robot1");
+  const Schema s2 = Schema::from_json(farm.schema_json(Robot::k2), "robot2");
+  const Schema s3 = Schema::from_json(farm.schema_json(Robot::k3), "robot3");
+  const Relation r13 = Relation::from_json(farm_relation_json(Robot::k1, size), "r13", s1, s3);
+  const Relation r23 = Relation::from_json(farm_relation_json(Robot::k2, size), "r23", s2, s3);
+  const std::vector<double> q1 = testing::optimal_q(farm, Robot::k1);
+  const std::vector<double> q2 = testing::optimal_q(farm, Robot::k2);
+  const std::vector<double> q3 = testing::optimal_q(farm, Robot::k3);
+  uint64_t wide = 0;
+  for (uint64_t pair = 0; pair < s3.pair_count(); ++pair) {
+    if (!farm.decode(Robot::k3, pair / 9)) continue;
+    for (const auto& [relation, from, q] :
+         {std::tuple{&r13, &s1, &q1}, std::tuple{&r23, &s2, &q2}}) {
+      const std::set<uint64_t> pairs = image(*relation, *from, s3, pair);
+      ASSERT_FALSE(pairs.empty());
+      double lo = 1e300, hi = -1e300;
+      for (uint64_t p : pairs) lo = std::min(lo, (*q)[p]), hi = std::max(hi, (*q)[p]);
+      ASSERT_LE(lo, q3[pair] + 1e-9) << s3.format_pair(pair);
+      ASSERT_GE(hi, q3[pair] - 1e-9) << s3.format_pair(pair);
+      if (relation == &r13) {
+        ASSERT_NEAR(lo, hi, 1e-9);
+      }
+      wide += hi - lo > 1e-9;
+    }
+  }
+  EXPECT_GT(wide, 0u);  // robot 2's camera relation is partial: some intervals are wide
 }
 
 }  // namespace

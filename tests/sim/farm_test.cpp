@@ -2,6 +2,7 @@
 #include "qmigrate/sim/farm.h"
 
 #include <random>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -97,7 +98,7 @@ TEST(FarmTest, LayoutHasGoalsBedsAndPuddlesFromTheLayoutSeed) {
 
 TEST(FarmTest, ResetStartsOnSoilWithAnEmptyGripperFromTheSeed) {
   Farm a(small_farm_options()), b(small_farm_options());
-  bool moved = false;
+  std::set<std::pair<int, int>> starts;
   for (int i = 0; i < 50; ++i) {
     a.reset();
     b.reset();
@@ -106,9 +107,9 @@ TEST(FarmTest, ResetStartsOnSoilWithAnEmptyGripperFromTheSeed) {
     EXPECT_EQ(a.state().steps, 0u);
     EXPECT_EQ(a.state().position, b.state().position);
     EXPECT_EQ(a.state().heading, b.state().heading);
-    moved = moved || !(a.state().position == Position{});
+    starts.insert({a.state().position.x, a.state().position.y});
   }
-  EXPECT_TRUE(moved);
+  EXPECT_GT(starts.size(), 5u);
 }
 
 TEST(FarmTest, AbsoluteMovesAndWalls) {
@@ -273,8 +274,7 @@ TEST(FarmTest, RelativeMovesEqualAbsoluteMoves) {
           place(robot1, {x, y}, Heading(h));
           place(robot2, {x, y}, Heading(h));
           const StepResult r2 = robot2.step(Robot::k2, a);
-          const StepResult r1 =
-              robot1.step(Robot::k1, testing::abstract_action(a, Heading(h)));
+          const StepResult r1 = robot1.step(Robot::k1, testing::abstract_action(a, Heading(h)));
           ASSERT_EQ(robot1.state().position, robot2.state().position);
           ASSERT_EQ(r1.reward, r2.reward);
         }
@@ -299,10 +299,9 @@ TEST(FarmTest, ThreeRobotsInLockStep) {
     results[0] = farms[0].step(Robot::k1, A(abstract));
     for (int r = 1; r < 3; ++r) {
       const Heading h = farms[r].state().heading;
-      const uint64_t action =
-          turn && abstract == FarmAction::kNothing
-              ? R(rng() % 2 ? RelativeAction::kLeft : RelativeAction::kRight)
-              : testing::relative_action(abstract, h);
+      const uint64_t action = turn && abstract == FarmAction::kNothing
+                                  ? R(rng() % 2 ? RelativeAction::kLeft : RelativeAction::kRight)
+                                  : testing::relative_action(abstract, h);
       results[r] = farms[r].step(Robot(r + 1), action);
     }
     for (int r = 0; r < 3; ++r) {
@@ -399,7 +398,8 @@ TEST(FarmTest, BeaconDistancesIdentifyTheCell) {
   EXPECT_EQ(farm.beacon(1), (Position{0, 0}));
   EXPECT_EQ(farm.beacon(2), (Position{11, 0}));
   uint64_t cells = 0;
-  for (uint64_t s = 0; s < farm.state_count(Robot::k3); s += 20) cells += farm.decode(Robot::k3, s).has_value();
+  for (uint64_t s = 0; s < farm.state_count(Robot::k3); s += 20)
+    cells += farm.decode(Robot::k3, s).has_value();
   EXPECT_EQ(cells, 100u);  // exactly one (b1, b2) per cell; the paper's 2 <= b <= 20
 }
 

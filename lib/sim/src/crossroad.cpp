@@ -67,8 +67,8 @@ void Crossroad::set_state(const CrossroadState& state) {
   const uint64_t lane_mask = (uint64_t{1} << options_.lane_length) - 1;
   for (uint64_t occupancy : state.occupancy) {
     if (occupancy & ~lane_mask)
-      throw Error(Error::Kind::kInvalid, "crossroad state: a car beyond square " +
-                                             std::to_string(options_.lane_length));
+      throw Error(Error::Kind::kInvalid,
+                  "crossroad state: a car beyond square " + std::to_string(options_.lane_length));
   }
   if (state.switch_remaining < 0 || state.switch_remaining > options_.switch_steps)
     throw Error(Error::Kind::kInvalid, "crossroad state: switch_remaining must be in 0.." +

@@ -32,18 +32,25 @@ bool is_bed(Cell c) {
 
 Load load_of_bed(Cell c) {
   switch (c) {
-    case Cell::kTomato: return Load::kTomato;
-    case Cell::kCucumber: return Load::kCucumber;
-    case Cell::kGreenWatermelon: return Load::kGreenWatermelon;
-    default: return Load::kYellowWatermelon;
+    case Cell::kTomato:
+      return Load::kTomato;
+    case Cell::kCucumber:
+      return Load::kCucumber;
+    case Cell::kGreenWatermelon:
+      return Load::kGreenWatermelon;
+    default:
+      return Load::kYellowWatermelon;
   }
 }
 
 Cell goal_cell(Crop crop) {
   switch (crop) {
-    case Crop::kTomato: return Cell::kGoalTomato;
-    case Crop::kCucumber: return Cell::kGoalCucumber;
-    default: return Cell::kGoalWatermelon;
+    case Crop::kTomato:
+      return Cell::kGoalTomato;
+    case Crop::kCucumber:
+      return Cell::kGoalCucumber;
+    default:
+      return Cell::kGoalWatermelon;
   }
 }
 
@@ -52,37 +59,52 @@ Cell goal_cell(Crop crop) {
 Crop crop_of(Load load) {
   assert(load != Load::kNone);
   switch (load) {
-    case Load::kTomato: return Crop::kTomato;
-    case Load::kCucumber: return Crop::kCucumber;
-    default: return Crop::kWatermelon;
+    case Load::kTomato:
+      return Crop::kTomato;
+    case Load::kCucumber:
+      return Crop::kCucumber;
+    default:
+      return Crop::kWatermelon;
   }
 }
 
 CameraReading camera_reading(Load load) {
   switch (load) {
-    case Load::kTomato: return CameraReading::kSmallGlobe;
-    case Load::kCucumber: return CameraReading::kRod;
+    case Load::kTomato:
+      return CameraReading::kSmallGlobe;
+    case Load::kCucumber:
+      return CameraReading::kRod;
     case Load::kGreenWatermelon:
-    case Load::kYellowWatermelon: return CameraReading::kBigGlobe;
-    default: return CameraReading::kNothing;
+    case Load::kYellowWatermelon:
+      return CameraReading::kBigGlobe;
+    default:
+      return CameraReading::kNothing;
   }
 }
 
 Heading turn_left(Heading h) {
   switch (h) {
-    case Heading::kNorth: return Heading::kWest;
-    case Heading::kWest: return Heading::kSouth;
-    case Heading::kSouth: return Heading::kEast;
-    default: return Heading::kNorth;
+    case Heading::kNorth:
+      return Heading::kWest;
+    case Heading::kWest:
+      return Heading::kSouth;
+    case Heading::kSouth:
+      return Heading::kEast;
+    default:
+      return Heading::kNorth;
   }
 }
 
 Heading turn_right(Heading h) {
   switch (h) {
-    case Heading::kNorth: return Heading::kEast;
-    case Heading::kEast: return Heading::kSouth;
-    case Heading::kSouth: return Heading::kWest;
-    default: return Heading::kNorth;
+    case Heading::kNorth:
+      return Heading::kEast;
+    case Heading::kEast:
+      return Heading::kSouth;
+    case Heading::kSouth:
+      return Heading::kWest;
+    default:
+      return Heading::kNorth;
   }
 }
 
@@ -94,15 +116,24 @@ WorldAction world_action(Robot robot, Heading heading, uint64_t action) {
   // The headings N, S, E, W and the moves N, S, E, W have the same positions.
   auto move = [](Heading h) { return FarmAction(uint8_t(h)); };
   switch (RelativeAction(action)) {
-    case RelativeAction::kForward: return {move(heading), heading};
-    case RelativeAction::kBackward: return {move(opposite(heading)), heading};
-    case RelativeAction::kLeft: return {FarmAction::kNothing, turn_left(heading)};
-    case RelativeAction::kRight: return {FarmAction::kNothing, turn_right(heading)};
-    case RelativeAction::kLeftForward: return {move(turn_left(heading)), turn_left(heading)};
-    case RelativeAction::kRightForward: return {move(turn_right(heading)), turn_right(heading)};
-    case RelativeAction::kNothing: return {FarmAction::kNothing, heading};
-    case RelativeAction::kPickup: return {FarmAction::kPickup, heading};
-    case RelativeAction::kDropoff: return {FarmAction::kDropoff, heading};
+    case RelativeAction::kForward:
+      return {move(heading), heading};
+    case RelativeAction::kBackward:
+      return {move(opposite(heading)), heading};
+    case RelativeAction::kLeft:
+      return {FarmAction::kNothing, turn_left(heading)};
+    case RelativeAction::kRight:
+      return {FarmAction::kNothing, turn_right(heading)};
+    case RelativeAction::kLeftForward:
+      return {move(turn_left(heading)), turn_left(heading)};
+    case RelativeAction::kRightForward:
+      return {move(turn_right(heading)), turn_right(heading)};
+    case RelativeAction::kNothing:
+      return {FarmAction::kNothing, heading};
+    case RelativeAction::kPickup:
+      return {FarmAction::kPickup, heading};
+    case RelativeAction::kDropoff:
+      return {FarmAction::kDropoff, heading};
   }
   return {FarmAction::kNothing, heading};
 }
@@ -153,9 +184,12 @@ Cell Farm::cell(Position p) const {
 
 Position Farm::goal(Crop crop) const {
   switch (crop) {
-    case Crop::kTomato: return {1, size()};
-    case Crop::kCucumber: return {size(), size()};
-    default: return {size(), 1};
+    case Crop::kTomato:
+      return {1, size()};
+    case Crop::kCucumber:
+      return {size(), size()};
+    default:
+      return {size(), 1};
   }
 }
 
@@ -316,9 +350,12 @@ Transition Farm::transition(Robot robot, uint64_t state, uint64_t action) const 
 uint64_t Farm::state_count(Robot robot) const {
   const auto cells = uint64_t(size()) * uint64_t(size());
   switch (robot) {
-    case Robot::k1: return cells * kLoads;
-    case Robot::k2: return cells * kHeadings * kCameras;
-    case Robot::k3: return beacon_range(size()) * beacon_range(size()) * kHeadings * kLoads;
+    case Robot::k1:
+      return cells * kLoads;
+    case Robot::k2:
+      return cells * kHeadings * kCameras;
+    case Robot::k3:
+      return beacon_range(size()) * beacon_range(size()) * kHeadings * kLoads;
   }
   return 0;
 }

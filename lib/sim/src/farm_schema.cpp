@@ -52,14 +52,13 @@ std::string farm_schema_json(Robot robot, int size) {
                           int_feature("y", 1, size, "GPS: row, 1 = south edge");
   switch (robot) {
     case Robot::k1:
-      return schema(
-          "robot1",
-          "Harvesting robot 1 (paper Example 11, Figure 1)" + farm +
-              ": GPS and color&weight sensor, absolute moves",
-          gps + ",\n" + enum_feature("k", kLoadValues, kLoadDoc),
-          enum_feature("act", R"("N", "S", "E", "W", "0", "P", "D")",
-                       "N/S/E/W: move one cell north (y+1), south, east (x+1), west; 0: "
-                       "nothing; P: pick up the crop of this cell; D: drop off"));
+      return schema("robot1",
+                    "Harvesting robot 1 (paper Example 11, Figure 1)" + farm +
+                        ": GPS and color&weight sensor, absolute moves",
+                    gps + ",\n" + enum_feature("k", kLoadValues, kLoadDoc),
+                    enum_feature("act", R"("N", "S", "E", "W", "0", "P", "D")",
+                                 "N/S/E/W: move one cell north (y+1), south, east (x+1), west; 0: "
+                                 "nothing; P: pick up the crop of this cell; D: drop off"));
     case Robot::k2:
       return schema(
           "robot2",

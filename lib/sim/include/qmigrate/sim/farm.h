@@ -71,26 +71,46 @@ enum class Robot : uint8_t { k1 = 1, k2 = 2, k3 = 3 };
 // Values in the order of the schemas' enums.
 enum class Heading : uint8_t { kNorth = 0, kSouth = 1, kEast = 2, kWest = 3 };  // d
 enum class Load : uint8_t {  // the color&weight reading k
-  kTomato = 0,            // RL
-  kCucumber = 1,          // GL
-  kGreenWatermelon = 2,   // GH
-  kYellowWatermelon = 3,  // YH
-  kNone = 4,              // 0
+  kTomato = 0,               // RL
+  kCucumber = 1,             // GL
+  kGreenWatermelon = 2,      // GH
+  kYellowWatermelon = 3,     // YH
+  kNone = 4,                 // 0
 };
 enum class CameraReading : uint8_t { kSmallGlobe = 0, kRod = 1, kBigGlobe = 2, kNothing = 3 };  // c
 enum class Crop : uint8_t { kTomato = 0, kCucumber = 1, kWatermelon = 2 };
 // The abstract actions A' = A1, in the order of robot 1's schema.
 enum class FarmAction : uint8_t {
-  kNorth = 0, kSouth = 1, kEast = 2, kWest = 3, kNothing = 4, kPickup = 5, kDropoff = 6
+  kNorth = 0,
+  kSouth = 1,
+  kEast = 2,
+  kWest = 3,
+  kNothing = 4,
+  kPickup = 5,
+  kDropoff = 6
 };
 // Robot 2's and 3's actions, in the order of their schemas.
 enum class RelativeAction : uint8_t {
-  kForward = 0, kBackward = 1, kLeft = 2, kRight = 3, kLeftForward = 4, kRightForward = 5,
-  kNothing = 6, kPickup = 7, kDropoff = 8
+  kForward = 0,
+  kBackward = 1,
+  kLeft = 2,
+  kRight = 3,
+  kLeftForward = 4,
+  kRightForward = 5,
+  kNothing = 6,
+  kPickup = 7,
+  kDropoff = 8
 };
 enum class Cell : uint8_t {
-  kSoil, kPuddle, kTomato, kCucumber, kGreenWatermelon, kYellowWatermelon,
-  kGoalTomato, kGoalCucumber, kGoalWatermelon
+  kSoil,
+  kPuddle,
+  kTomato,
+  kCucumber,
+  kGreenWatermelon,
+  kYellowWatermelon,
+  kGoalTomato,
+  kGoalCucumber,
+  kGoalWatermelon
 };
 
 struct Position {
@@ -113,8 +133,8 @@ struct WorldAction {
 };
 
 // Table 1 and the relative moves.
-Crop crop_of(Load load);                   // REQUIRES: load != kNone
-CameraReading camera_reading(Load load);   // the B&W camera's view of a load
+Crop crop_of(Load load);                  // REQUIRES: load != kNone
+CameraReading camera_reading(Load load);  // the B&W camera's view of a load
 Heading turn_left(Heading heading);
 Heading turn_right(Heading heading);
 Heading opposite(Heading heading);
@@ -129,9 +149,9 @@ class Farm {
 
   const FarmOptions& options() const { return options_; }
   int size() const { return options_.size; }
-  Cell cell(Position p) const;          // REQUIRES: p on the grid
-  Position goal(Crop crop) const;       // G1, G2, G3
-  Position beacon(int i) const;         // i = 1 or 2
+  Cell cell(Position p) const;     // REQUIRES: p on the grid
+  Position goal(Crop crop) const;  // G1, G2, G3
+  Position beacon(int i) const;    // i = 1 or 2
 
   // A new episode: a random soil cell, a random heading, an empty gripper.
   void reset();
