@@ -29,7 +29,8 @@ inline constexpr int kPageSize = 65536;
 inline constexpr int kMaxValueBytes = 256 << 20;
 
 // Files up to this size (database plus WAL) get PRAGMA quick_check on open: it reads every
-// page, about 20 ms per 64 MiB from the page cache on the reference machine. verify() always
+// page, 10-20 ms of CPU for 64 MiB in the page cache on the reference machine (2 cores), so
+// opening stays cheap; larger files rely on the per-chunk checksums and verify(), which always
 // runs the full integrity_check.
 inline constexpr uint64_t kQuickCheckMaxBytes = uint64_t{64} << 20;
 

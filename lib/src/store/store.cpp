@@ -20,6 +20,10 @@
 #include <system_error>
 #include <utility>
 
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
+
 #include "qmigrate/error.h"
 #include "store/format.h"
 #include "store/sqlite.h"
@@ -56,11 +60,33 @@ std::string utc_now() {
   return text;
 }
 
-std::string in_quotes(std::string_view name) { return "'" + std::string(name) + "'"; }
+std::string in_quotes(std::string_view name) {
+  std::string text;  // built by appending: GCC 12 warns (-Wrestrict) falsely on "'" + std::string
+  text.reserve(name.size() + 2);
+  text += '\'';
+  text += name;
+  text += '\'';
+  return text;
+}
 
 // Converts `count` elements of `size` bytes between little-endian and native order, in place.
 void swap_elements(std::byte* data, size_t count, size_t size) {
   for (size_t i = 0; i < count; ++i) std::reverse(data + i * size, data + (i + 1) * size);
+}
+
+// Sizes a result vector of `n` elements. Filling ~100 MB of fresh memory is dominated by page
+// faults, so on Linux the buffer is offered transparent huge pages before it is first touched.
+template <class T>
+void allocate(std::vector<T>& values, size_t n) {
+  values.reserve(n);
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+  constexpr uintptr_t kHuge = uintptr_t{2} << 20;
+  const auto begin = reinterpret_cast<uintptr_t>(values.data());
+  const uintptr_t first = (begin + kHuge - 1) & ~(kHuge - 1);
+  const uintptr_t last = (begin + n * sizeof(T)) & ~(kHuge - 1);
+  if (last > first) madvise(reinterpret_cast<void*>(first), last - first, MADV_HUGEPAGE);  // a hint only
+#endif
+  values.resize(n);
 }
 
 // The streaming XXH3-128 content hash of a table's payload.
@@ -653,11 +679,11 @@ QTable Store::read(std::string_view table, const ProgressFn& progress) const {
   // Only now, with the layout checked against the schema (pair_count() <= kMaxPairs), allocate.
   QTable result{plan.schema, {}, {}, {}, {}};
   const size_t pairs = plan.schema.pair_count();
-  result.q.resize(pairs);
+  allocate(result.q, pairs);
   if (row.info.migrated) {
-    result.lo.resize(pairs);
-    result.hi.resize(pairs);
-    result.sources.resize(pairs);
+    allocate(result.lo, pairs);
+    allocate(result.hi, pairs);
+    allocate(result.sources, pairs);
   }
   const std::array<std::byte*, 4> bases = {
       reinterpret_cast<std::byte*>(result.q.data()), reinterpret_cast<std::byte*>(result.lo.data()),
