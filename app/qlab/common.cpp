@@ -1,0 +1,170 @@
+#include "common.h"
+
+#include <unistd.h>
+
+#include <cstdio>
+#include <ctime>
+#include <fstream>
+#include <iostream>
+#include <sstream>
+
+#include "qmigrate/error.h"
+#include "qmigrate/relation.h"
+
+#ifndef QMIGRATE_VERSION
+#define QMIGRATE_VERSION "unknown"
+#endif
+
+namespace qlab {
+namespace fs = std::filesystem;
+using qmigrate::Error;
+
+namespace {
+
+fs::path executable_dir() {
+  std::error_code ec;
+  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  return ec ? fs::path(".") : exe.parent_path();
+}
+
+bool is_data_dir(const fs::path& dir) {
+  std::error_code ec;
+  return fs::is_directory(dir / "schemas", ec) && fs::is_directory(dir / "migrations", ec);
+}
+
+}  // namespace
+
+fs::path find_data_dir(const fs::path& given) {
+  if (!given.empty()) {
+    if (!is_data_dir(given))
+      throw Error(Error::Kind::kNotFound,
+                  "--data-dir " + given.string() + " has no schemas/ and migrations/ folders");
+    return given;
+  }
+  const fs::path exe = executable_dir();
+  const std::vector<fs::path> candidates = {fs::current_path(), exe.parent_path().parent_path(),
+                                            exe.parent_path() / "share" / "qmigrate"};
+  for (const auto& c : candidates)
+    if (is_data_dir(c)) return c;
+  std::string where;
+  for (const auto& c : candidates) where += (where.empty() ? "" : ", ") + c.string();
+  throw Error(Error::Kind::kNotFound,
+              "cannot find the bundled schemas/ and migrations/ (looked in " + where +
+                  "); give --data-dir");
+}
+
+std::string FusionChoice::label() const {
+  if (fuse == qmigrate::Fusion::kHull) return "hull";
+  return on_conflict == qmigrate::ConflictPolicy::kHull ? "intersect/hull" : "intersect/narrowest";
+}
+
+nlohmann::json stats_json(const qmigrate::TransferStats& s) {
+  return {{"pairs", s.pairs},
+          {"covered", s.covered},
+          {"uncovered", s.pairs - s.covered},
+          {"conflicts", s.conflicts},
+          {"uncertainty_mean", s.uncertainty_mean},
+          {"uncertainty_max", s.uncertainty_max},
+          {"covered_by_source", s.covered_by_source}};
+}
+
+std::string utc_now() {
+  const std::time_t t = std::time(nullptr);
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
+  return buf;
+}
+
+Migration migrate(qmigrate::Store& store, const qmigrate::Schema& target,
+                  const std::vector<StoredSource>& sources,
+                  const qmigrate::TransferOptions& options, const std::string& name) {
+  Stopwatch watch;
+  std::vector<qmigrate::QTable> tables;
+  std::vector<qmigrate::Relation> relations;
+  tables.reserve(sources.size());
+  relations.reserve(sources.size());
+  nlohmann::json lineage_sources = nlohmann::json::array();
+  nlohmann::json lineage_relations = nlohmann::json::array();
+  for (const auto& s : sources) {
+    tables.push_back(store.read(s.table));
+    relations.push_back(qmigrate::Relation::load_file(s.relation_path, tables.back().schema, target));
+    const auto info = store.find(s.table);
+    lineage_sources.push_back({{"db", store.path().string()},
+                               {"table", s.table},
+                               {"schema", tables.back().schema.id()},
+                               {"content_hash", info ? info->content_hash : ""}});
+    lineage_relations.push_back({{"file", s.relation_path.string()},
+                                 {"text", relations.back().text()}});
+  }
+  std::vector<qmigrate::TransferSource> ts;
+  for (size_t i = 0; i < tables.size(); ++i) ts.push_back({&tables[i], &relations[i]});
+  qmigrate::TransferResult result = qmigrate::transfer(target, ts, options);
+  nlohmann::json lineage = {
+      {"kind", "migration"},
+      {"sources", lineage_sources},
+      {"relations", lineage_relations},
+      {"target_schema", target.id()},
+      {"options",
+       {{"fuse", std::string(qmigrate::to_string(options.fuse))},
+        {"on_conflict", std::string(qmigrate::to_string(options.on_conflict))},
+        {"estimate", std::string(qmigrate::to_string(options.estimate))},
+        {"default", options.default_value}}},
+      {"tool", std::string("qlab ") + QMIGRATE_VERSION},
+      {"time", utc_now()},
+      {"stats", stats_json(result.stats)}};
+  store.write(name, result.table, lineage.dump(), /*replace=*/true);
+  Migration m;
+  m.name = name;
+  m.table = std::move(result.table);
+  m.stats = result.stats;
+  m.seconds = watch.seconds();
+  return m;
+}
+
+void write_outputs(const CommonOptions& common, const std::string& stem, const std::string& title,
+                   const std::vector<VariantResult>& variants, const std::string& reward_label) {
+  write_csv(common.out / (stem + ".csv"), variants);
+  if (common.no_plot) return;
+  PlotSpec reward;
+  reward.title = title + ": average reward (moving window " + std::to_string(common.window) + ")";
+  reward.ylabel = reward_label;
+  plot(common.out / (stem + "-reward"), variants, reward, common.window);
+  PlotSpec regret;
+  regret.title = title + ": cumulative regret";
+  regret.ylabel = "cumulative regret";
+  regret.regret = true;
+  plot(common.out / (stem + "-regret"), variants, regret, common.window);
+}
+
+void print_table(const std::vector<VariantResult>& vs, const std::string& indent) {
+  auto pm = [](const MeanCi& m, int p = 4) { return fmt(m.mean, p) + " +- " + fmt(m.ci95, 2); };
+  std::printf("%s%-22s %-22s %-22s %-18s %-24s %-18s\n", indent.c_str(), "variant",
+              "early reward (10%)", "final reward (10%)", "episodes to 90%", "total regret",
+              "final greedy");
+  for (const auto& v : vs)
+    std::printf("%s%-22s %-22s %-22s %-18s %-24s %-18s\n", indent.c_str(), v.name.c_str(),
+                pm(v.early_reward).c_str(), pm(v.final_reward).c_str(),
+                pm(v.episodes_to_90, 3).c_str(), pm(v.total_regret, 5).c_str(),
+                pm(v.final_greedy).c_str());
+}
+
+std::vector<double> parse_list(const std::string& text, const std::string& what) {
+  std::vector<double> out;
+  std::stringstream ss(text);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    try {
+      size_t used = 0;
+      out.push_back(std::stod(item, &used));
+      if (used != item.size()) throw std::invalid_argument(item);
+    } catch (const std::exception&) {
+      throw Error(Error::Kind::kInvalid, what + ": '" + item + "' is not a number");
+    }
+  }
+  if (out.empty()) throw Error(Error::Kind::kInvalid, what + ": empty list");
+  return out;
+}
+
+}  // namespace qlab

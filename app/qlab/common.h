@@ -1,0 +1,96 @@
+// Shared parts of the qlab experiments: common options, locating the bundled schemas and
+// relations, migrating stored tables with the library's transfer path (the same calls as the
+// qmigrate tool: Relation::load_file, qmigrate::transfer, Store::write with lineage), and the
+// outputs (CSV, plots, summary JSON, the printed table).
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "experiment.h"
+#include "qmigrate/agent.h"
+#include "qmigrate/schema.h"
+#include "qmigrate/store.h"
+#include "qmigrate/table.h"
+#include "qmigrate/transfer.h"
+
+namespace qlab {
+
+struct CommonOptions {
+  // Independent seeded runs per variant. Set per experiment.
+  size_t runs = 50;
+  // Base seed; run r uses run_seed(seed, r). Default: 1.
+  uint64_t seed = 1;
+  // Worker threads; 0: all cores. Default: 0.
+  int threads = 0;
+  // Output directory (created). Set per experiment.
+  std::filesystem::path out;
+  // Where schemas/ and migrations/ are; empty: search (see find_data_dir). Default: empty.
+  std::filesystem::path data_dir;
+  // Print the summary as JSON on stdout instead of the table. Default: false.
+  bool json = false;
+  // Progress on stderr when it is a terminal. Default: true.
+  bool progress = true;
+  // Window of the moving average (plots, episodes-to-90%). Set per experiment.
+  size_t window = 50;
+  // Skip gnuplot. Default: false.
+  bool no_plot = false;
+};
+
+// The directory holding schemas/ and migrations/: `given` if not empty, else the first of
+// the current directory, the executable's ../.. (a build tree inside the source tree) and
+// ../share/qmigrate. Throws qmigrate::Error(kNotFound) saying where it looked.
+std::filesystem::path find_data_dir(const std::filesystem::path& given);
+
+// The options of a transfer as qlab names them on its command line.
+struct FusionChoice {
+  qmigrate::Fusion fuse = qmigrate::Fusion::kIntersect;
+  qmigrate::ConflictPolicy on_conflict = qmigrate::ConflictPolicy::kHull;
+  std::string label() const;  // "intersect/hull", "intersect/narrowest", "hull"
+};
+
+struct StoredSource {
+  std::string table;                     // name in the store
+  std::filesystem::path relation_path;   // a relation file (SPEC section 2)
+};
+
+struct Migration {
+  std::string name;  // the table written to the store
+  qmigrate::QTable table;
+  qmigrate::TransferStats stats;
+  double seconds = 0;
+};
+
+// Reads the source tables from `store`, loads each relation against its source's schema and
+// `target`, runs qmigrate::transfer and writes the result as `name` (replacing it) with a
+// lineage like the qmigrate tool's. The library path of `qmigrate migrate`.
+Migration migrate(qmigrate::Store& store, const qmigrate::Schema& target,
+                  const std::vector<StoredSource>& sources, const qmigrate::TransferOptions& options,
+                  const std::string& name);
+
+nlohmann::json stats_json(const qmigrate::TransferStats& stats);
+
+// Greedy-policy evaluation result.
+struct GreedyEval {
+  double mean_return = 0;
+  double success = 0;  // fraction of episodes that ended by the task, not by truncation
+};
+
+// Writes <out>/<stem>.csv, <stem>-reward.png and <stem>-regret.png.
+void write_outputs(const CommonOptions& common, const std::string& stem, const std::string& title,
+                   const std::vector<VariantResult>& variants, const std::string& reward_label);
+
+// A human-readable table of the summary metrics.
+void print_table(const std::vector<VariantResult>& variants, const std::string& indent = "  ");
+
+// "2026-12-14T17:30:00Z".
+std::string utc_now();
+
+// Splits "0.1,0.2" into numbers. Throws qmigrate::Error(kInvalid).
+std::vector<double> parse_list(const std::string& text, const std::string& what);
+
+}  // namespace qlab
