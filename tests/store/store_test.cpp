@@ -2,6 +2,10 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
 #include <regex>
 #include <stdexcept>
 
@@ -237,6 +241,34 @@ TEST(Store, ExceptionMidWriteRollsBackAndKeepsOldTables) {
   EXPECT_EQ(raw.query_int("SELECT count(*) FROM schemas"), 1);
 }
 
+TEST(Store, KilledWriterLeavesOldTablesAndNoPartialTable) {
+  TempDir dir;
+  const auto path = dir / "a.db";
+  const QTable old_table = plain_table(grid_schema("old", 1, 10, 10));
+  { Store::open(path, Store::Access::kReadWrite).write("old", old_table, "{}", false); }
+  const QTable big = migrated_table(grid_schema("big", 1, 1000, 600));
+  const pid_t child = fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    // Killed for real half-way through the write: no destructor, no rollback runs.
+    Store store = Store::open(path, Store::Access::kReadWrite);
+    int chunks = 0;
+    store.write("big", big, "{}", false, [&](std::string_view, double) {
+      if (++chunks == 6) raise(SIGKILL);
+    });
+    _exit(0);
+  }
+  int status = 0;
+  ASSERT_EQ(waitpid(child, &status, 0), child);
+  ASSERT_TRUE(WIFSIGNALED(status) && WTERMSIG(status) == SIGKILL);
+  Store store = Store::open(path, Store::Access::kReadWrite);
+  ASSERT_EQ(store.tables().size(), 1u);
+  EXPECT_TRUE(same_table(store.read("old"), old_table));
+  EXPECT_TRUE(store.verify().ok());
+  store.write("big", big, "{}", false);  // and the name is free
+  EXPECT_TRUE(same_table(store.read("big"), big));
+}
+
 TEST(Store, TransactionGroupsWritesAndRollsBackUnlessCommitted) {
   TempDir dir;
   Store store = Store::open(dir / "a.db", Store::Access::kReadWrite);
@@ -313,6 +345,9 @@ TEST(Store, ReadOnlyAccessLeavesTheFileUnchanged) {
   }
   EXPECT_EQ(file_bytes(path), bytes);
   EXPECT_EQ(std::filesystem::last_write_time(path), mtime);
+  // SQLite may leave an empty -wal (and the -shm index) beside a WAL database that a read-only
+  // connection opened; they hold no data and the next read-write close removes them.
+  if (std::filesystem::exists(path.string() + "-wal")) EXPECT_EQ(std::filesystem::file_size(path.string() + "-wal"), 0u);
 }
 
 TEST(Store, ReadOnlyNeedsAnExistingStore) {

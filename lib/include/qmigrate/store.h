@@ -6,6 +6,12 @@
 //
 // Thread safety: a Store object is used by one thread at a time. Several processes may use
 // one file (WAL mode): readers see the last committed state while a writer works.
+//
+// Durability: a write is atomic also when the process is killed. Read-write connections run
+// WAL with synchronous=NORMAL: after a power loss the file is consistent, but the last commits
+// before the next checkpoint (at the latest when the writer closes the store) may be lost.
+// Read-only access never writes the database file; SQLite may leave empty "-wal" and "-shm"
+// side files next to it, which the next read-write close removes.
 #pragma once
 
 #include <cstddef>
