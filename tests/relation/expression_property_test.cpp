@@ -218,7 +218,7 @@ std::optional<int64_t> run(const std::string& text, const int64_t* vars) {
   std::vector<int64_t> slots;
   for (size_t g : c.new_features) slots.push_back(vars[g]);
   try {
-    return c.program.run(slots.data());
+    return (slots.resize(c.program.slot_count()), c.program.run_all(slots.data()));
   } catch (const EvalFault&) {
     return std::nullopt;
   }

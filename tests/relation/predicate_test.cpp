@@ -54,7 +54,7 @@ class PredicateTest : public ::testing::Test {
     CompiledPredicate c = compile_expression(text, scope_);
     std::vector<int64_t> slots = old_values;
     for (size_t g : c.new_features) slots.push_back(new_values[g]);
-    return c.program.run(slots.data());
+    return (slots.resize(c.program.slot_count()), c.program.run_all(slots.data()));
   }
 
   PredicateError load_error(const std::string& text) {
@@ -240,6 +240,26 @@ TEST_F(PredicateTest, ShortCircuitSkipsErrors) {
   EXPECT_EQ(eval("old.a != 0 && 100 / old.a == 50", {0, 0}), 0);
   EXPECT_EQ(eval_error("true && 1 / 0 == 0").column, 11);
   EXPECT_EQ(eval_error("false || 1 % 0 == 0").column, 12);
+}
+
+TEST_F(PredicateTest, SubexpressionsWithoutOldFeaturesAreHoisted) {
+  CompiledPredicate c =
+      compile_predicate("old.a == lowest_bit(new.x & 31) + min(new.x, 3)", scope_);
+  ASSERT_EQ(c.program.hoisted.size(), 1u);  // the whole right side, computed once per projection
+  EXPECT_EQ(c.program.code.size(), 3u);     // load old.a, load hoisted, ==
+  EXPECT_EQ(eval("old.a == lowest_bit(new.x & 31) + min(new.x, 3)", {6, 0}, {12, 0, 0, 0}), 1);
+  // A hoisted subexpression that fails is an error only where the body evaluates it.
+  const std::string guarded = "old.a == 0 || new.x / (new.x - 12) == 1";
+  EXPECT_EQ(eval(guarded, {0, 0}, {12, 0, 0, 0}), 1);
+  try {
+    eval(guarded, {1, 0}, {12, 0, 0, 0});
+    FAIL() << "no error";
+  } catch (const EvalFault& f) {
+    EXPECT_EQ(f.column, 21);
+    EXPECT_EQ(f.message, "division by zero in 12 / 0");
+  }
+  EXPECT_EQ(eval(guarded, {1, 0}, {24, 0, 0, 0}), 0);
+  EXPECT_EQ(eval(guarded, {1, 0}, {25, 0, 0, 0}), 1);
 }
 
 TEST_F(PredicateTest, EvaluationErrors) {

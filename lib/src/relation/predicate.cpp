@@ -74,6 +74,7 @@ struct Node {
   bool is_old = false;
   size_t feature = 0;  // kRef: index into scope.old_features or scope.new_features
   ValueType type = ValueType::kInt;
+  bool reads_old = false;  // the node or a descendant is an old.X
   std::vector<std::unique_ptr<Node>> kids;
 };
 using NodePtr = std::unique_ptr<Node>;
@@ -129,6 +130,7 @@ class Compiler {
     gen(*root);
     assert(depth_ == 1);
     program_.max_stack = std::max<size_t>(max_depth_, 1);
+    program_.hoisted_base = scope_.old_features.size() + new_read_.size();
     out.program = std::move(program_);
     return out;
   }
@@ -432,7 +434,11 @@ class Compiler {
   }
 
   void check(Node& n) {
-    for (auto& kid : n.kids) check(*kid);
+    for (auto& kid : n.kids) {
+      check(*kid);
+      n.reads_old = n.reads_old || kid->reads_old;
+    }
+    n.reads_old = n.reads_old || (n.kind == Node::Kind::kRef && n.is_old);
     switch (n.kind) {
       case Node::Kind::kInt:
         n.type = ValueType::kInt;
@@ -550,12 +556,37 @@ class Compiler {
 
   // ---- Code generation ----
   void emit(OpCode op, const Node& n, int64_t arg, int stack_effect) {
-    program_.code.push_back({op, column_of(text_, n.offset), arg});
+    out_->code.push_back({op, column_of(text_, n.offset), arg});
     depth_ += stack_effect;
     max_depth_ = std::max(max_depth_, depth_);
   }
-  size_t here() const { return program_.code.size(); }
-  void patch(size_t at) { program_.code[at].arg = static_cast<int64_t>(here()); }
+  size_t here() const { return out_->code.size(); }
+  void patch(size_t at) { out_->code[at].arg = static_cast<int64_t>(here()); }
+
+  // Loop-invariant code motion: a subexpression that reads no old.X has the same value for
+  // every old tuple of a projection, so it is compiled into a program of its own that runs
+  // once per projection (Program::prepare); the body only loads its value.
+  static bool worth_hoisting(const Node& n) {
+    return !n.reads_old && n.kind != Node::Kind::kInt && n.kind != Node::Kind::kBool &&
+           n.kind != Node::Kind::kRef && n.kind != Node::Kind::kEnumLit;
+  }
+  void hoist(const Node& n) {
+    Program sub;
+    Program* const saved_out = out_;
+    const int saved_depth = depth_, saved_max = max_depth_;
+    out_ = &sub;
+    depth_ = max_depth_ = 0;
+    hoisting_ = true;
+    gen(n);
+    assert(depth_ == 1);
+    sub.max_stack = std::max<size_t>(max_depth_, 1);
+    hoisting_ = false;
+    out_ = saved_out;
+    depth_ = saved_depth;
+    max_depth_ = saved_max;
+    program_.hoisted.push_back(std::move(sub));
+    emit(OpCode::kLoadHoisted, n, int64_t(program_.hoisted.size() - 1), +1);
+  }
 
   int64_t slot_of(const Node& ref) const {
     if (ref.is_old) return static_cast<int64_t>(ref.feature);
@@ -564,6 +595,10 @@ class Compiler {
   }
 
   void gen(const Node& n) {
+    if (!hoisting_ && worth_hoisting(n)) {
+      hoist(n);
+      return;
+    }
     switch (n.kind) {
       case Node::Kind::kInt:
       case Node::Kind::kBool:
@@ -691,8 +726,8 @@ class Compiler {
         } else {
           std::vector<int64_t> ids;
           for (const std::string& v : f->values) ids.push_back(mode.name_ids.at(v));
-          table = int64_t(program_.tables.size());
-          program_.tables.push_back(std::move(ids));
+          table = int64_t(out_->tables.size());
+          out_->tables.push_back(std::move(ids));
           mode.tables.emplace_back(f, table);
         }
         emit(OpCode::kMapEnum, n, table, 0);
@@ -707,6 +742,8 @@ class Compiler {
   std::vector<size_t> new_read_;
   std::vector<size_t> old_read_;
   Program program_;
+  Program* out_ = &program_;  // where code is emitted: program_ or a hoisted subprogram
+  bool hoisting_ = false;
   int depth_ = 0;
   int max_depth_ = 0;
 };
@@ -729,7 +766,27 @@ CompiledPredicate compile_predicate(std::string_view text, const PredicateScope&
   return Compiler(text, scope).compile(true);
 }
 
-int64_t Program::run(const int64_t* slots) const {
+void Program::prepare(int64_t* slots, std::optional<HoistFaults>& faults) const {
+  faults.reset();
+  for (size_t i = 0; i < hoisted.size(); ++i) {
+    try {
+      slots[hoisted_base + i] = hoisted[i].run(slots, nullptr);
+    } catch (const EvalFault& fault) {
+      // Raised only if the body reaches this value: it may be short-circuited away.
+      if (!faults) faults.emplace().faults.resize(hoisted.size());
+      faults->faults[i] = fault;
+      slots[hoisted_base + i] = 0;
+    }
+  }
+}
+
+int64_t Program::run_all(int64_t* slots) const {
+  std::optional<HoistFaults> faults;
+  prepare(slots, faults);
+  return run(slots, faults ? &*faults : nullptr);
+}
+
+int64_t Program::run(const int64_t* slots, const HoistFaults* faults) const {
   constexpr size_t kInlineStack = 64;
   int64_t inline_stack[kInlineStack];
   std::vector<int64_t> heap_stack;
@@ -749,6 +806,10 @@ int64_t Program::run(const int64_t* slots) const {
         break;
       case OpCode::kLoad:
         *sp++ = slots[pc->arg];
+        break;
+      case OpCode::kLoadHoisted:
+        if (faults && faults->faults[size_t(pc->arg)]) throw *faults->faults[size_t(pc->arg)];
+        *sp++ = slots[hoisted_base + size_t(pc->arg)];
         break;
       case OpCode::kMapEnum:
         sp[-1] = tables[size_t(pc->arg)][size_t(sp[-1])];

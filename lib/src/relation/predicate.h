@@ -25,6 +25,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <optional>
 #include <span>
 #include <string>
 #include <string_view>
@@ -64,9 +65,10 @@ struct PredicateScope {
 };
 
 enum class OpCode : uint8_t {
-  kConst,    // push arg
-  kLoad,     // push slots[arg]
-  kMapEnum,  // top = tables[arg][top]
+  kConst,        // push arg
+  kLoad,         // push slots[arg]
+  kLoadHoisted,  // push slots[hoisted_base + arg], or raise the fault recorded by prepare()
+  kMapEnum,      // top = tables[arg][top]
   kNeg,
   kNot,
   kBitNot,
@@ -105,17 +107,35 @@ struct Instr {
   int64_t arg;
 };
 
+// Faults of hoisted subexpressions, by hoisted index (see Program::prepare).
+struct HoistFaults {
+  std::vector<std::optional<EvalFault>> faults;
+};
+
 // Compiled bytecode. Slots: the rule's old features first (in scope order), then the new
-// features it reads (in the order of CompiledPredicate::new_features). The value of an int
-// feature is its number (min + digit), of an enum feature its digit.
+// features it reads (in the order of CompiledPredicate::new_features), then one per hoisted
+// subexpression. The value of an int feature is its number (min + digit), of an enum feature
+// its digit.
+//
+// Subexpressions that read no old feature are hoisted: prepare() evaluates them once per
+// combination of new values, and run() is then called once per old tuple. A hoisted
+// subexpression that fails is recorded and raised only when run() reaches it, so short
+// circuits keep their meaning. Thread-safe: const, no shared mutable state.
 class Program {
  public:
-  // Runs the program. Throws EvalFault. Thread-safe (const, no shared mutable state).
-  int64_t run(const int64_t* slots) const;
+  // Fills the hoisted slots from the old/new slots of `slots` (size slot_count()).
+  void prepare(int64_t* slots, std::optional<HoistFaults>& faults) const;
+  // Runs the body; `faults` as left by prepare() (nullptr: none). Throws EvalFault.
+  int64_t run(const int64_t* slots, const HoistFaults* faults) const;
+  // prepare() and run() in one.
+  int64_t run_all(int64_t* slots) const;
+  size_t slot_count() const { return hoisted_base + hoisted.size(); }
 
   std::vector<Instr> code;
   std::vector<std::vector<int64_t>> tables;  // enum digit -> value-name id, for kMapEnum
   size_t max_stack = 1;
+  std::vector<Program> hoisted;  // each reads only old/new slots, never hoisted ones
+  size_t hoisted_base = 0;
 };
 
 struct CompiledPredicate {

@@ -136,9 +136,10 @@ std::optional<uint64_t> Rule::same_old_digit(uint64_t new_digit) const {
   return uint64_t(value) - uint64_t(f.min);  // modular arithmetic gives the exact difference
 }
 
-bool Rule::evaluate(const int64_t* slots, const std::string& origin) const {
+bool Rule::evaluate(const int64_t* slots, const HoistFaults* faults,
+                    const std::string& origin) const {
   try {
-    return program.run(slots) != 0;
+    return program.run(slots, faults) != 0;
   } catch (const EvalFault& fault) {
     throw Error(Error::Kind::kEvaluation, origin + ": rules[" + std::to_string(index) +
                                               "] \"where\", column " +
@@ -375,15 +376,17 @@ bool Relation::accepts(size_t rule_index, std::span<const uint64_t> new_digits,
     case RuleKind::kWhere:
       break;
   }
-  std::vector<int64_t> slots;
-  slots.reserve(rule.old_features.size() + rule.new_features.size());
-  for (size_t i = 0; i < rule.old_features.size(); ++i) {
-    slots.push_back(rule.old_defs[i].value_of(old_digits[rule.old_features[i]]));
+  const size_t n_old = rule.old_features.size();
+  std::vector<int64_t> slots(rule.program.slot_count());
+  for (size_t i = 0; i < n_old; ++i) {
+    slots[i] = rule.old_defs[i].value_of(old_digits[rule.old_features[i]]);
   }
   for (size_t i = 0; i < rule.new_features.size(); ++i) {
-    slots.push_back(rule.new_defs[i].value_of(new_digits[rule.new_features[i]]));
+    slots[n_old + i] = rule.new_defs[i].value_of(new_digits[rule.new_features[i]]);
   }
-  return rule.evaluate(slots.data(), impl_->origin);
+  std::optional<detail::HoistFaults> faults;
+  rule.prepare(slots.data(), faults);
+  return rule.evaluate(slots.data(), faults ? &*faults : nullptr, impl_->origin);
 }
 
 }  // namespace qmigrate

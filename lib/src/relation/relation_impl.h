@@ -35,10 +35,15 @@ struct Rule {
   // kSame: the old digit equal to this new digit, if any.
   std::optional<uint64_t> same_old_digit(uint64_t new_digit) const;
 
-  // kWhere: evaluates the program on slot values (old features, then new features, as
-  // numbers for ints and digits for enums). Throws Error(kEvaluation) with `origin`, the rule,
-  // the column and the values of the rule's features.
-  bool evaluate(const int64_t* slots, const std::string& origin) const;
+  // kWhere, in two steps: prepare() once per combination of new values, then evaluate() per
+  // old tuple. `slots` has program.slot_count() entries: old features, then new features (as
+  // numbers for ints and digits for enums), then hoisted values (filled by prepare).
+  // evaluate() throws Error(kEvaluation) with `origin`, the rule, the column and the values of
+  // the rule's features.
+  void prepare(int64_t* slots, std::optional<HoistFaults>& faults) const {
+    program.prepare(slots, faults);
+  }
+  bool evaluate(const int64_t* slots, const HoistFaults* faults, const std::string& origin) const;
   // Slot value of a digit of old_defs[i] / new_defs[i].
   static int64_t slot_value(const Feature& f, uint64_t digit) { return f.value_of(digit); }
 };

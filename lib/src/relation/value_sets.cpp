@@ -230,15 +230,18 @@ std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& sour
         const uint64_t work = old_tuples * std::max<uint64_t>(rule.program.code.size(), 1);
         fill(vs, new_sizes, work, arena,
              [&](uint64_t, const uint64_t* digits, std::vector<uint64_t>& set) {
-               const size_t n_slots = n_old + rule.new_defs.size();
+               const size_t n_slots = rule.program.slot_count();
                int64_t inline_slots[64];
                std::vector<int64_t> heap_slots(n_slots > 64 ? n_slots : 0);
                int64_t* slots = n_slots > 64 ? heap_slots.data() : inline_slots;
                for (size_t i = 0; i < rule.new_defs.size(); ++i) {
                  slots[n_old + i] = rule.new_defs[i].value_of(digits[i]);
                }
+               std::optional<HoistFaults> faults;
+               rule.prepare(slots, faults);  // reads only the new slots
+               const HoistFaults* f = faults ? &*faults : nullptr;
                for_each_old_tuple(rule, old_sizes, old_strides, slots, [&](uint64_t offset) {
-                 if (rule.evaluate(slots, impl.origin)) set.push_back(offset);
+                 if (rule.evaluate(slots, f, impl.origin)) set.push_back(offset);
                });
              });
         break;
