@@ -22,6 +22,7 @@ using detail::EngineSource;
 using detail::EngineTuning;
 using detail::PairLayout;
 using detail::RuleValueSets;
+using test::full_range;
 
 struct HandSource {
   PairLayout layout;
@@ -56,8 +57,8 @@ std::vector<uint64_t> all_tuples(const PairLayout& layout, const std::vector<siz
 rc::Gen<double> gen_q_value() {
   return rc::gen::oneOf(
       rc::gen::element(0.0, -0.0, 1.0, -1.0, 2.5, -3.75, 1e-300),
-      rc::gen::map(rc::gen::inRange(-400, 400), [](int v) { return v / 8.0; }),
-      rc::gen::map(rc::gen::inRange(-1000000, 1000000), [](int v) { return v * 1.000000123456789; }),
+      rc::gen::map(full_range(-400, 400), [](int v) { return v / 8.0; }),
+      rc::gen::map(full_range(-1000000, 1000000), [](int v) { return v * 1.000000123456789; }),
       rc::gen::element(1.5e308, -1.5e308, 1.7976931348623157e308));
 }
 
@@ -65,19 +66,19 @@ rc::Gen<HandCase> gen_hand_case(int max_sources) {
   return rc::gen::exec([max_sources] {
     HandCase c;
     const auto target_sizes = *rc::gen::container<std::vector<uint64_t>>(
-        *rc::gen::inRange(1, 4), rc::gen::inRange<uint64_t>(1, 5));
+        *full_range(1, 4), full_range<uint64_t>(1, 5));
     c.target = PairLayout::mixed_radix(target_sizes);
-    const int source_count = *rc::gen::inRange(1, max_sources + 1);
+    const int source_count = *full_range(1, max_sources + 1);
     for (int s = 0; s < source_count; ++s) {
       HandSource source;
       const auto sizes = *rc::gen::container<std::vector<uint64_t>>(
-          *rc::gen::inRange(1, 4), rc::gen::inRange<uint64_t>(1, 5));
+          *full_range(1, 4), full_range<uint64_t>(1, 5));
       source.layout = PairLayout::mixed_radix(sizes);
       // Partition the source features into rules (a rule label per feature).
-      const int rule_count = *rc::gen::inRange(1, int(sizes.size()) + 1);
+      const int rule_count = *full_range(1, int(sizes.size()) + 1);
       std::vector<std::vector<size_t>> groups(static_cast<size_t>(rule_count));
       for (size_t f = 0; f < sizes.size(); ++f) {
-        const size_t group = f < groups.size() ? f : size_t(*rc::gen::inRange(0, rule_count));
+        const size_t group = f < groups.size() ? f : size_t(*full_range(0, rule_count));
         groups[group].push_back(f);
       }
       for (auto& old_features : groups) {
@@ -85,10 +86,10 @@ rc::Gen<HandCase> gen_hand_case(int max_sources) {
         RuleValueSets rule;
         rule.old_features = old_features;
         const std::vector<uint64_t> domain = all_tuples(source.layout, old_features);
-        const int mode = *rc::gen::inRange(0, 4);  // 0 any, 1 random sets, 2 one-to-one-like, 3 fixed subset
+        const int mode = *full_range(0, 4);  // 0 any, 1 random sets, 2 one-to-one-like, 3 fixed subset
         if (mode == 1 || mode == 2) {
           for (size_t f = 0; f < target_sizes.size(); ++f)
-            if (*rc::gen::inRange(0, 2)) rule.new_features.push_back(f);
+            if (*full_range(0, 2)) rule.new_features.push_back(f);
         }
         rule.kind = mode == 0 ? Relation::RuleKind::kAny : Relation::RuleKind::kWhere;
         rule.projection_strides.assign(rule.new_features.size(), 1);
@@ -104,9 +105,9 @@ rc::Gen<HandCase> gen_hand_case(int max_sources) {
           if (mode == 0) {
             set = domain;
           } else if (mode == 1) {
-            const int density = *rc::gen::inRange(0, 4);  // 0: empty, 3: everything
+            const int density = *full_range(0, 4);  // 0: empty, 3: everything
             for (uint64_t offset : domain)
-              if (density == 3 || (density > 0 && *rc::gen::inRange(0, 3) < density)) set.push_back(offset);
+              if (density == 3 || (density > 0 && *full_range(0, 3) < density)) set.push_back(offset);
           } else if (mode == 2) {
             if (p < domain.size() + 1 && p != domain.size()) set.push_back(domain[p]);
           } else {
@@ -280,7 +281,7 @@ RC_GTEST_PROP(EngineCore, FusionIsOrderIndependent, ()) {
 
 // The identity relation (one rule per feature, reading the same feature) reproduces the table.
 RC_GTEST_PROP(EngineCore, IdentityReproducesTheTable, ()) {
-  const auto sizes = *rc::gen::container<std::vector<uint64_t>>(*rc::gen::inRange(1, 4), rc::gen::inRange<uint64_t>(1, 6));
+  const auto sizes = *rc::gen::container<std::vector<uint64_t>>(*full_range(1, 4), full_range<uint64_t>(1, 6));
   HandCase c;
   c.target = PairLayout::mixed_radix(sizes);
   HandSource source;

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <gtest/gtest.h>
+#include <rapidcheck.h>
 
 #include <algorithm>
 #include <bit>
@@ -207,6 +208,13 @@ inline RefResult reference_transfer(const std::vector<std::vector<std::vector<ui
   }
   out.stats.uncertainty_mean = out.stats.covered ? uncertainty_sum / double(out.stats.covered) : 0.0;
   return out;
+}
+
+// rc::gen::inRange scales its range with the test size (small cases first); this one draws
+// from the whole range at every size, so that multi-source and larger cases are frequent.
+template <class T>
+rc::Gen<T> full_range(T min, T max) {
+  return rc::gen::resize(100, rc::gen::inRange<T>(min, max));
 }
 
 inline bool same_bits(double a, double b) { return std::bit_cast<uint64_t>(a) == std::bit_cast<uint64_t>(b); }

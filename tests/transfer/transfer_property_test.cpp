@@ -1,0 +1,356 @@
+// transfer(), transfer_stats() and explain() through the public API on random schemas and
+// relations (JSON text), against the brute-force definition: for every target pair and every
+// source pair, every rule asked with Relation::accepts().
+#include <gtest/gtest.h>
+#include <rapidcheck/gtest.h>
+
+#include <algorithm>
+#include <nlohmann/json.hpp>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "qmigrate/error.h"
+#include "qmigrate/relation.h"
+#include "qmigrate/schema.h"
+#include "qmigrate/transfer.h"
+#include "reference.h"
+
+namespace qmigrate {
+namespace {
+
+using test::full_range;
+
+struct GenFeature {
+  bool is_enum = false;
+  int64_t min = 0;
+  int64_t size = 1;
+  std::vector<std::string> values;
+};
+
+std::vector<GenFeature> gen_features(size_t count) {
+  std::vector<GenFeature> out;
+  for (size_t i = 0; i < count; ++i) {
+    GenFeature f;
+    f.is_enum = *rc::gen::arbitrary<bool>();
+    if (f.is_enum) {
+      const std::vector<std::string> pool = {"A", "B", "C"};
+      const auto picks = *rc::gen::container<std::vector<bool>>(3, rc::gen::arbitrary<bool>());
+      for (size_t k = 0; k < pool.size(); ++k)
+        if (picks[k]) f.values.push_back(pool[k]);
+      if (f.values.size() < 2 && *full_range(0, 4) > 0) f.values = {"A", "C"};
+      if (f.values.empty()) f.values.push_back(*rc::gen::elementOf(pool));
+    } else {
+      f.min = *full_range<int64_t>(-2, 3);
+      f.size = *rc::gen::weightedOneOf<int64_t>({{1, rc::gen::just<int64_t>(1)}, {4, full_range<int64_t>(2, 5)}});
+    }
+    out.push_back(f);
+  }
+  return out;
+}
+
+std::string schema_json(const std::string& name, const std::string& prefix, const std::vector<GenFeature>& features,
+                        size_t state_count) {
+  nlohmann::json doc = {{"name", name}, {"version", 1}, {"state", nlohmann::json::array()},
+                        {"action", nlohmann::json::array()}};
+  for (size_t i = 0; i < features.size(); ++i) {
+    const GenFeature& f = features[i];
+    nlohmann::json j = {{"name", prefix + std::to_string(i)}};
+    if (f.is_enum) {
+      j["type"] = "enum";
+      j["values"] = f.values;
+    } else {
+      j["type"] = "int";
+      j["min"] = f.min;
+      j["max"] = f.min + f.size - 1;
+    }
+    doc[i < state_count ? "state" : "action"].push_back(j);
+  }
+  return doc.dump();
+}
+
+// Well-typed random predicates over a rule's own old features and all new features.
+class PredicateGen {
+ public:
+  PredicateGen(const std::vector<GenFeature>& old_features, const std::vector<size_t>& own,
+               const std::vector<GenFeature>& new_features)
+      : old_(old_features), own_(own), new_(new_features) {}
+
+  std::string boolean(int depth) {
+    switch (*full_range(0, depth > 0 ? 7 : 3)) {
+      case 0:
+        return "(" + integer(depth) + ") " +
+               *rc::gen::elementOf(std::vector<std::string>{"<", "<=", ">", ">=", "==", "!="}) + " (" +
+               integer(depth) + ")";
+      case 1:
+      case 2: {
+        const auto refs = enum_refs();
+        if (refs.empty()) return *rc::gen::arbitrary<bool>() ? "true" : "false";
+        const auto& [text, feature] = *rc::gen::elementOf(refs);
+        const std::string op = *rc::gen::arbitrary<bool>() ? " == " : " != ";
+        switch (*full_range(0, 3)) {
+          case 0: return text + op + literal(*feature);
+          case 1: return text + op + (*rc::gen::elementOf(refs)).first;
+          default:
+            return text + op + "((" + boolean(depth - 1) + ") ? " + literal(*feature) + " : " + literal(*feature) + ")";
+        }
+      }
+      case 3: return "(" + boolean(depth - 1) + ") && (" + boolean(depth - 1) + ")";
+      case 4: return "(" + boolean(depth - 1) + ") || (" + boolean(depth - 1) + ")";
+      case 5: return "!(" + boolean(depth - 1) + ")";
+      default:
+        return "(" + boolean(depth - 1) + ") ? (" + boolean(depth - 1) + ") : (" + boolean(depth - 1) + ")";
+    }
+  }
+
+  std::string integer(int depth) {
+    std::vector<std::string> refs;
+    for (size_t f : own_)
+      if (!old_[f].is_enum) refs.push_back("old.o" + std::to_string(f));
+    for (size_t g = 0; g < new_.size(); ++g)
+      if (!new_[g].is_enum) refs.push_back("new.n" + std::to_string(g));
+    auto sub = [&] { return "(" + integer(depth - 1) + ")"; };
+    switch (*full_range(0, depth > 0 ? 7 : 2)) {
+      case 0: return std::to_string(*full_range(-3, 5));
+      case 1: return refs.empty() ? "2" : *rc::gen::elementOf(refs);
+      case 2: return sub() + " " + *rc::gen::elementOf(std::vector<std::string>{"+", "-", "*", "&", "|", "^"}) + " " + sub();
+      case 3: return sub() + (*rc::gen::arbitrary<bool>() ? " / " : " % ") + "(" + sub() + " | 1)";
+      case 4:
+        return *rc::gen::elementOf(std::vector<std::string>{"abs", "popcount", "lowest_bit", "highest_bit", "-", "~"}) + sub();
+      case 5: return *rc::gen::elementOf(std::vector<std::string>{"min", "max"}) + "(" + sub() + ", " + sub() + ")";
+      default: return "bit(" + sub() + ", " + sub() + " & 7)";
+    }
+  }
+
+ private:
+  std::vector<std::pair<std::string, const GenFeature*>> enum_refs() const {
+    std::vector<std::pair<std::string, const GenFeature*>> out;
+    for (size_t f : own_)
+      if (old_[f].is_enum) out.emplace_back("old.o" + std::to_string(f), &old_[f]);
+    for (size_t g = 0; g < new_.size(); ++g)
+      if (new_[g].is_enum) out.emplace_back("new.n" + std::to_string(g), &new_[g]);
+    return out;
+  }
+  static std::string literal(const GenFeature& f) { return "'" + *rc::gen::elementOf(f.values) + "'"; }
+
+  const std::vector<GenFeature>& old_;
+  const std::vector<size_t>& own_;
+  const std::vector<GenFeature>& new_;
+};
+
+// A random relation from `old_features` to `new_features` as JSON text.
+// `narrow` prefers "same" rules (small images, so that sources often conflict).
+std::string relation_json(const std::string& from, const std::string& to, const std::vector<GenFeature>& old_features,
+                          const std::vector<GenFeature>& new_features, bool narrow) {
+  std::vector<size_t> order(old_features.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::shuffle(order.begin(), order.end(), std::mt19937(*rc::gen::arbitrary<uint32_t>()));
+  nlohmann::json rules = nlohmann::json::array();
+  for (size_t i = 0; i < order.size();) {
+    const size_t n = std::min(order.size() - i, *full_range<size_t>(1, 3));
+    std::vector<size_t> own(order.begin() + long(i), order.begin() + long(i + n));
+    i += n;
+    nlohmann::json rule;
+    if (own.size() == 1) {
+      rule["old"] = "o" + std::to_string(own[0]);
+    } else {
+      for (size_t f : own) rule["old"].push_back("o" + std::to_string(f));
+    }
+    std::vector<size_t> same_candidates;
+    for (size_t g = 0; g < new_features.size(); ++g)
+      if (own.size() == 1 && new_features[g].is_enum == old_features[own[0]].is_enum) same_candidates.push_back(g);
+    const int kind = narrow ? *rc::gen::element(0, 1, 1, 1, 1, 2) : *full_range(0, 4);
+    if (kind == 0) {
+      rule["any"] = true;
+    } else if (kind == 1 && !same_candidates.empty()) {
+      rule["same"] = "n" + std::to_string(*rc::gen::elementOf(same_candidates));
+    } else {
+      rule["where"] = PredicateGen(old_features, own, new_features).boolean(*full_range(0, 4));
+    }
+    rules.push_back(rule);
+  }
+  return nlohmann::json{{"from", from}, {"to", to}, {"rules", rules}}.dump();
+}
+
+rc::Gen<double> gen_q_value() {
+  return rc::gen::oneOf(rc::gen::element(0.0, -0.0, 1.0, -1.0, 2.5, -3.75),
+                        rc::gen::map(full_range(-64, 64), [](int v) { return v / 4.0; }),
+                        rc::gen::map(full_range(-1000000, 1000000), [](int v) { return v * 1.0000001234567; }),
+                        rc::gen::element(1.5e308, -1.7976931348623157e308));
+}
+
+struct Case {
+  Schema target;
+  std::vector<QTable> tables;
+  std::vector<Relation> relations;
+  std::vector<std::string> texts;
+  std::vector<TransferSource> sources() const {
+    std::vector<TransferSource> out;
+    for (size_t i = 0; i < tables.size(); ++i) out.push_back(TransferSource{&tables[i], &relations[i]});
+    return out;
+  }
+};
+
+Case gen_case(int min_sources, int max_sources, bool narrow) {
+  const size_t target_state = *full_range<size_t>(1, 4);
+  const auto new_features = gen_features(target_state + *full_range<size_t>(1, 3));
+  Case c{Schema::from_json(schema_json("dst", "n", new_features, target_state), "dst.json"), {}, {}, {}};
+  const int source_count = *full_range(min_sources, max_sources + 1);
+  c.tables.reserve(size_t(source_count));
+  for (int s = 0; s < source_count; ++s) {
+    // Narrow sources have the target's features (so "same" rules match them), wide ones their own.
+    const size_t state = narrow ? target_state : *full_range<size_t>(1, 4);
+    const auto old_features = narrow ? new_features : gen_features(state + *full_range<size_t>(1, 3));
+    const std::string name = "src" + std::to_string(s);
+    Schema schema = Schema::from_json(schema_json(name, "o", old_features, state), name + ".json");
+    const std::string text = relation_json(name + "@1", "dst@1", old_features, new_features, narrow);
+    RC_LOG() << text << "\n";
+    c.relations.push_back(Relation::from_json(text, name + "-to-dst.json", schema, c.target));
+    QTable table{schema, *rc::gen::container<std::vector<double>>(schema.pair_count(), gen_q_value()), {}, {}, {}};
+    c.tables.push_back(std::move(table));
+    c.texts.push_back(text);
+  }
+  return c;
+}
+
+// images[s][t] by the definition. Returns false when a predicate fails while evaluating.
+bool brute_force_images(const Case& c, std::vector<std::vector<std::vector<uint64_t>>>& images) {
+  images.assign(c.tables.size(), {});
+  std::vector<uint64_t> new_digits(c.target.features().size());
+  for (size_t s = 0; s < c.tables.size(); ++s) {
+    const Schema& schema = c.tables[s].schema;
+    std::vector<uint64_t> old_digits(schema.features().size());
+    images[s].resize(c.target.pair_count());
+    for (uint64_t t = 0; t < c.target.pair_count(); ++t) {
+      c.target.decode_pair(t, new_digits);
+      for (uint64_t j = 0; j < schema.pair_count(); ++j) {
+        schema.decode_pair(j, old_digits);
+        bool accepted = true;
+        try {
+          for (size_t r = 0; r < c.relations[s].rule_count(); ++r)
+            accepted = c.relations[s].accepts(r, new_digits, old_digits) && accepted;
+        } catch (const Error& e) {
+          RC_ASSERT(e.kind() == Error::Kind::kEvaluation);
+          return false;
+        }
+        if (accepted) images[s][t].push_back(j);
+      }
+    }
+  }
+  return true;
+}
+
+std::vector<TransferOptions> all_option_combinations(double default_value) {
+  std::vector<TransferOptions> all;
+  for (Fusion fuse : {Fusion::kIntersect, Fusion::kHull})
+    for (ConflictPolicy policy : {ConflictPolicy::kHull, ConflictPolicy::kNarrowest}) {
+      if (fuse == Fusion::kHull && policy == ConflictPolicy::kNarrowest) continue;
+      for (Estimate estimate : {Estimate::kMidrange, Estimate::kMin, Estimate::kMax, Estimate::kMean, Estimate::kMedian}) {
+        TransferOptions options;
+        options.fuse = fuse;
+        options.on_conflict = policy;
+        options.estimate = estimate;
+        options.default_value = default_value;
+        all.push_back(options);
+      }
+    }
+  return all;
+}
+
+void check_against_brute_force(const Case& c) {
+  const auto sources = c.sources();
+  std::vector<std::vector<std::vector<uint64_t>>> images;
+  if (!brute_force_images(c, images)) {
+    // A predicate fails for some pair: the migration must fail with an evaluation error too.
+    try {
+      (void)transfer(c.target, sources, TransferOptions{});
+      RC_FAIL("transfer() did not report the evaluation error");
+    } catch (const Error& e) {
+      RC_ASSERT(e.kind() == Error::Kind::kEvaluation);
+    }
+    RC_TAG("evaluation error");
+    return;
+  }
+  std::vector<std::vector<double>> values;
+  for (const auto& table : c.tables) values.push_back(table.q);
+  RC_CLASSIFY(c.tables.size() > 1, "several sources");
+  RC_CLASSIFY(c.target.pair_count() >= 16, "16+ target pairs");
+  {
+    const test::RefResult r = test::reference_transfer(images, values, c.target.pair_count(), TransferOptions{});
+    RC_CLASSIFY(r.stats.conflicts > 0, "conflicts");
+    RC_CLASSIFY(r.stats.covered < r.stats.pairs, "uncovered pairs");
+    RC_CLASSIFY(r.stats.covered > 0, "covered pairs");
+  }
+  const double default_value = *rc::gen::element(0.0, -0.0, -7.5, 42.0);
+  const uint64_t probe = *full_range<uint64_t>(0, c.target.pair_count());
+  for (TransferOptions options : all_option_combinations(default_value)) {
+    const test::RefResult want = test::reference_transfer(images, values, c.target.pair_count(), options);
+    for (int threads : {1, 2}) {
+      options.threads = threads;
+      const TransferResult got = transfer(c.target, sources, options);
+      RC_ASSERT(got.table.schema == c.target);
+      RC_ASSERT(test::first_difference(got.table.q, want.q) == -1);
+      RC_ASSERT(test::first_difference(got.table.lo, want.lo) == -1);
+      RC_ASSERT(test::first_difference(got.table.hi, want.hi) == -1);
+      RC_ASSERT(got.table.sources == want.sources);
+      RC_ASSERT(got.stats.pairs == want.stats.pairs);
+      RC_ASSERT(got.stats.covered == want.stats.covered);
+      RC_ASSERT(got.stats.conflicts == want.stats.conflicts);
+      RC_ASSERT(got.stats.covered_by_source == want.stats.covered_by_source);
+      RC_ASSERT(test::same_bits(got.stats.uncertainty_mean, want.stats.uncertainty_mean));
+      RC_ASSERT(test::same_bits(got.stats.uncertainty_max, want.stats.uncertainty_max));
+      for (size_t t = 0; t < got.table.q.size(); ++t)
+        if (got.table.sources[t] > 0) RC_ASSERT(got.table.lo[t] <= got.table.q[t] && got.table.q[t] <= got.table.hi[t]);
+    }
+    const TransferStats stats = transfer_stats(c.target, sources, options);
+    RC_ASSERT(stats.covered == want.stats.covered);
+    RC_ASSERT(stats.conflicts == want.stats.conflicts);
+    RC_ASSERT(test::same_bits(stats.uncertainty_mean, want.stats.uncertainty_mean));
+
+    const PairExplanation e = explain(c.target, sources, probe, options);
+    RC_ASSERT(e.pair == probe);
+    RC_ASSERT(e.sources.size() == c.tables.size());
+    for (size_t s = 0; s < c.tables.size(); ++s) {
+      RC_ASSERT(e.sources[s].image == images[s][probe]);
+      RC_ASSERT(e.sources[s].covers == !images[s][probe].empty());
+      for (size_t k = 0; k < e.sources[s].image.size(); ++k)
+        RC_ASSERT(test::same_bits(e.sources[s].values[k], c.tables[s].q[e.sources[s].image[k]]));
+    }
+    RC_ASSERT(e.covering == want.sources[probe]);
+    RC_ASSERT(test::same_bits(e.q, want.q[probe]));
+    RC_ASSERT(test::same_bits(e.lo, want.lo[probe]));
+    RC_ASSERT(test::same_bits(e.hi, want.hi[probe]));
+  }
+}
+
+RC_GTEST_PROP(Transfer, EqualsBruteForceOnRandomRelations, ()) { check_against_brute_force(gen_case(1, 3, false)); }
+
+// Several sources with small images: conflicts are frequent.
+RC_GTEST_PROP(Transfer, EqualsBruteForceWithSeveralNarrowSources, ()) { check_against_brute_force(gen_case(2, 3, true)); }
+
+// The identity relation ("same" for every feature) reproduces the table bit for bit.
+RC_GTEST_PROP(Transfer, IdentityRelationReproducesTheTable, ()) {
+  const size_t state = *full_range<size_t>(1, 4);
+  const auto features = gen_features(state + *full_range<size_t>(1, 3));
+  const Schema source = Schema::from_json(schema_json("src", "o", features, state), "src.json");
+  const Schema target = Schema::from_json(schema_json("dst", "o", features, state), "dst.json");
+  nlohmann::json rules = nlohmann::json::array();
+  for (size_t f = 0; f < features.size(); ++f)
+    rules.push_back({{"old", "o" + std::to_string(f)}, {"same", "o" + std::to_string(f)}});
+  const Relation relation = Relation::from_json(
+      nlohmann::json{{"from", "src@1"}, {"to", "dst@1"}, {"rules", rules}}.dump(), "identity.json", source, target);
+  const QTable table{source, *rc::gen::container<std::vector<double>>(source.pair_count(), gen_q_value()), {}, {}, {}};
+  const TransferSource sources[] = {{&table, &relation}};
+  for (const TransferOptions& options : all_option_combinations(3.0)) {
+    const TransferResult got = transfer(target, sources, options);
+    RC_ASSERT(test::first_difference(got.table.q, table.q) == -1);
+    RC_ASSERT(test::first_difference(got.table.lo, table.q) == -1);
+    RC_ASSERT(test::first_difference(got.table.hi, table.q) == -1);
+    RC_ASSERT(std::all_of(got.table.sources.begin(), got.table.sources.end(), [](uint32_t n) { return n == 1; }));
+    RC_ASSERT(got.stats.covered == source.pair_count());
+    RC_ASSERT(got.stats.uncertainty_max == 0.0);
+  }
+}
+
+}  // namespace
+}  // namespace qmigrate
