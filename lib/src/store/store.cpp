@@ -830,7 +830,12 @@ VerifyReport Store::verify(std::optional<std::string_view> table) const {
   Problems collect(&report.problems);
   std::vector<TableRow> rows;
   if (table) {
-    rows.push_back(s.require_row(*table));  // an unknown table is an error, not damage
+    try {
+      rows.push_back(s.require_row(*table));
+    } catch (const Error& error) {
+      if (error.kind() == Error::Kind::kNotFound) throw;  // an unknown table is an error, not damage
+      collect.add(error);
+    }
   }
   try {
     Statement st(s.db, "PRAGMA integrity_check(100)", "checking the database");
