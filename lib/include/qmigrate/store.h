@@ -24,6 +24,7 @@
 #include <string_view>
 #include <vector>
 
+#include "qmigrate/error.h"
 #include "qmigrate/progress.h"
 #include "qmigrate/schema.h"
 #include "qmigrate/table.h"
