@@ -216,10 +216,11 @@ std::vector<TransferOptions> all_option_combinations(double default_value) {
 rc::Gen<EngineTuning> gen_tuning() {
   return rc::gen::exec([] {
     EngineTuning tuning;
-    tuning.dense_memo_limit = *rc::gen::element<uint64_t>(0, 5, uint64_t{1} << 22);
+    tuning.dense_memo_limit = *rc::gen::element<uint64_t>(0, 5, uint64_t{1} << 20);
     tuning.block_pairs = *rc::gen::element<uint64_t>(1, 3, 7, 64, uint64_t{1} << 14);
     tuning.reduce_fixed_rules = *rc::gen::arbitrary<bool>();
     tuning.force_projection_keys = *rc::gen::arbitrary<bool>();
+    tuning.memoize_pairs = *rc::gen::arbitrary<bool>();
     return tuning;
   });
 }

@@ -5,6 +5,7 @@
 #include <tbb/task_arena.h>
 
 #include <algorithm>
+#include <bit>
 #include <atomic>
 #include <cassert>
 #include <memory>
@@ -369,14 +370,72 @@ struct BlockStats {
   uint64_t conflicts = 0;
   double uncertainty_sum = 0;
   double uncertainty_max = 0;
+
+  void add(const FusedInterval& fused) {
+    ++covered;
+    conflicts += fused.conflict ? 1 : 0;
+    const double uncertainty = fused.hi - fused.lo;
+    uncertainty_sum += uncertainty;
+    if (uncertainty > uncertainty_max) uncertainty_max = uncertainty;
+  }
 };
 
 // A projection maintained by the odometer: one per rule (set-id keys) or one per source
-// (projection keys).
+// (projection keys, set_of_projection == nullptr).
 struct Slot {
-  const uint32_t* set_of_projection = nullptr;  // set-id keys only
-  uint64_t radix = 0;
+  const uint32_t* set_of_projection = nullptr;
+  uint64_t radix = 0;         // weight in the source's key
+  uint64_t packed_radix = 0;  // weight in the packed tuple of all sources' keys
+  uint64_t value(uint64_t projection) const {
+    return set_of_projection ? set_of_projection[projection] : projection;
+  }
 };
+
+// Per target feature, the (slot, weight) pairs its digit moves.
+using Moves = std::vector<std::vector<std::pair<size_t, uint64_t>>>;
+
+// Calls on_pair(pair, projections) for pair = begin..end-1, keeping every slot's projection
+// up to date with an odometer over the target digits (the last feature fastest).
+template <class OnPair>
+void walk_pairs(const PairLayout& target, const Moves& moves, uint64_t begin, uint64_t end,
+                std::vector<uint64_t>& digits, std::vector<uint64_t>& projection, OnPair&& on_pair) {
+  const size_t feature_count = target.sizes.size();
+  uint64_t rest = begin;
+  for (size_t f = feature_count; f-- > 0;) {
+    digits[f] = rest % target.sizes[f];
+    rest /= target.sizes[f];
+  }
+  std::fill(projection.begin(), projection.end(), 0);
+  for (size_t f = 0; f < feature_count; ++f)
+    for (const auto& [slot, weight] : moves[f]) projection[slot] += digits[f] * weight;
+  for (uint64_t pair = begin; pair != end; ++pair) {
+    on_pair(pair, projection.data());
+    for (size_t f = feature_count; f-- > 0;) {
+      if (++digits[f] < target.sizes[f]) {
+        for (const auto& [slot, weight] : moves[f]) projection[slot] += weight;
+        break;
+      }
+      digits[f] = 0;
+      for (const auto& [slot, weight] : moves[f]) projection[slot] -= (target.sizes[f] - 1) * weight;
+    }
+  }
+}
+
+// The whole result of a pair, memoized per packed tuple of the sources' keys.
+struct PairResult {
+  double q = 0;
+  FusedInterval fused;
+  uint32_t covering_mask = 0;  // bit s: source s covers the pair
+};
+
+constexpr size_t kMaxPackedSources = 32;
+
+void write(const EngineOutput& output, uint64_t pair, double q, const FusedInterval& fused) {
+  if (output.q) output.q[pair] = q;
+  if (output.lo) output.lo[pair] = fused.lo;
+  if (output.hi) output.hi[pair] = fused.hi;
+  if (output.sources) output.sources[pair] = fused.sources;
+}
 
 }  // namespace
 
@@ -397,29 +456,62 @@ TransferStats run_engine(const PairLayout& target, std::span<const EngineSource>
   arena.execute([&] {
     std::vector<std::unique_ptr<SourcePlan>> plans;
     for (const EngineSource& source : sources) plans.push_back(std::make_unique<SourcePlan>(source, target, tuning));
-    std::unique_ptr<ValueMemo> value_memo;
-    if (!from_interval) value_memo = std::make_unique<ValueMemo>(plans, tuning.dense_memo_limit);
 
-    // Slots and, per target feature, the (slot, weight) pairs its digit moves.
+    // The packed tuple: mixed radix over the sources' key counts, the last source fastest.
+    std::vector<uint64_t> tuple_radix(source_count, 1);
+    uint64_t tuple_count = 1;
+    for (size_t s = source_count; s-- > 0;) {
+      tuple_radix[s] = tuple_count;
+      tuple_count = saturating_product(tuple_count, plans[s]->key_count());
+    }
+    const bool packed = tuning.memoize_pairs && tuple_count <= kMaxKeySpace && source_count <= kMaxPackedSources;
+
     std::vector<Slot> slots;
     std::vector<size_t> first_slot(source_count + 1, 0);
-    std::vector<std::vector<std::pair<size_t, uint64_t>>> moves(feature_count);
+    Moves moves(feature_count);
     for (size_t s = 0; s < source_count; ++s) {
       first_slot[s] = slots.size();
       if (plans[s]->projection_keys()) {
         for (size_t f = 0; f < feature_count; ++f)
           if (plans[s]->key_strides()[f] != 0) moves[f].emplace_back(slots.size(), plans[s]->key_strides()[f]);
-        slots.push_back(Slot{});
+        slots.push_back(Slot{nullptr, 1, tuple_radix[s]});
         continue;
       }
       for (size_t r = 0; r < sources[s].rules.size(); ++r) {
         const RuleValueSets& rule = sources[s].rules[r];
         for (size_t i = 0; i < rule.new_features.size(); ++i)
           moves[rule.new_features[i]].emplace_back(slots.size(), rule.projection_strides[i]);
-        slots.push_back(Slot{rule.set_of_projection.data(), plans[s]->radix(r)});
+        slots.push_back(Slot{rule.set_of_projection.data(), plans[s]->radix(r), plans[s]->radix(r) * tuple_radix[s]});
       }
     }
     first_slot[source_count] = slots.size();
+
+    // The fused interval and estimate of one combination of the sources' keys (eq. 12-16, 19-21).
+    auto compute_pair = [&](std::span<const uint64_t> keys, std::span<SourceInterval> intervals,
+                            std::vector<double>& values) {
+      PairResult result;
+      for (size_t s = 0; s < source_count; ++s) {
+        intervals[s] = plans[s]->interval(keys[s]);
+        if (intervals[s].covers() && s < kMaxPackedSources) result.covering_mask |= uint32_t{1} << s;
+      }
+      result.fused = fuse(intervals, options.fuse, options.on_conflict);
+      result.q = options.default_value;
+      if (result.fused.sources == 0) return result;
+      if (from_interval) {
+        result.q = estimate_from_interval(options.estimate, result.fused.lo, result.fused.hi);
+      } else {
+        values.clear();
+        for (size_t s = 0; s < source_count; ++s)
+          if (intervals[s].covers()) plans[s]->append_values(keys[s], values);
+        result.q = estimate_from_values(options.estimate, values, result.fused.lo, result.fused.hi);
+      }
+      return result;
+    };
+
+    std::unique_ptr<Memo<PairResult>> pair_memo;
+    if (packed) pair_memo = std::make_unique<Memo<PairResult>>(tuple_count, tuning.dense_memo_limit);
+    std::unique_ptr<ValueMemo> value_memo;
+    if (!packed && !from_interval) value_memo = std::make_unique<ValueMemo>(plans, tuning.dense_memo_limit);
 
     std::atomic<uint64_t> blocks_done{0};
     std::mutex progress_mutex;
@@ -435,65 +527,45 @@ TransferStats run_engine(const PairLayout& target, std::span<const EngineSource>
       for (uint64_t block = range.begin(); block != range.end(); ++block) {
         const uint64_t begin = block * tuning.block_pairs;
         const uint64_t end = std::min(pair_count, begin + tuning.block_pairs);
-        uint64_t rest = begin;
-        for (size_t f = feature_count; f-- > 0;) {
-          digits[f] = rest % target.sizes[f];
-          rest /= target.sizes[f];
-        }
-        std::fill(projection.begin(), projection.end(), 0);
-        for (size_t f = 0; f < feature_count; ++f)
-          for (const auto& [slot, weight] : moves[f]) projection[slot] += digits[f] * weight;
-
         BlockStats stats;
         uint64_t* covered_by = &block_covered_by[block * source_count];
-        for (uint64_t pair = begin; pair != end; ++pair) {
-          for (size_t s = 0; s < source_count; ++s) {
-            uint64_t key;
-            if (plans[s]->projection_keys()) {
-              key = projection[first_slot[s]];
-            } else {
-              key = 0;
-              for (size_t k = first_slot[s]; k != first_slot[s + 1]; ++k)
-                key += slots[k].set_of_projection[projection[k]] * slots[k].radix;
+        if (packed) {
+          // One memo lookup per pair: the packed tuple of the sources' keys.
+          walk_pairs(target, moves, begin, end, digits, projection, [&](uint64_t pair, const uint64_t* proj) {
+            uint64_t tuple_key = 0;
+            for (size_t k = 0; k < slots.size(); ++k) tuple_key += slots[k].value(proj[k]) * slots[k].packed_radix;
+            const PairResult result = pair_memo->get(tuple_key, [&] {
+              for (size_t s = 0; s < source_count; ++s) keys[s] = tuple_key / tuple_radix[s] % plans[s]->key_count();
+              return compute_pair(keys, intervals, values);
+            });
+            write(output, pair, result.q, result.fused);
+            if (result.fused.sources == 0) return;
+            stats.add(result.fused);
+            for (uint32_t mask = result.covering_mask; mask != 0; mask &= mask - 1) ++covered_by[std::countr_zero(mask)];
+          });
+        } else {
+          // The general path: each source's interval by its key, fused per pair.
+          walk_pairs(target, moves, begin, end, digits, projection, [&](uint64_t pair, const uint64_t* proj) {
+            for (size_t s = 0; s < source_count; ++s) {
+              uint64_t key = 0;
+              for (size_t k = first_slot[s]; k != first_slot[s + 1]; ++k) key += slots[k].value(proj[k]) * slots[k].radix;
+              keys[s] = key;
+              intervals[s] = plans[s]->interval(key);
             }
-            keys[s] = key;
-            intervals[s] = plans[s]->interval(key);
-          }
-          const FusedInterval fused = fuse(intervals, options.fuse, options.on_conflict);
-          double q = options.default_value;
-          if (fused.sources > 0) {
-            if (from_interval) {
-              q = estimate_from_interval(options.estimate, fused.lo, fused.hi);
-            } else {
-              for (size_t s = 0; s < source_count; ++s) tuple[s] = intervals[s].covers() ? keys[s] : plans[s]->key_count();
-              q = value_memo->get(tuple, [&] {
-                values.clear();
-                for (size_t s = 0; s < source_count; ++s)
-                  if (intervals[s].covers()) plans[s]->append_values(keys[s], values);
-                return estimate_from_values(options.estimate, values, fused.lo, fused.hi);
-              });
+            const FusedInterval fused = fuse(intervals, options.fuse, options.on_conflict);
+            double q = options.default_value;
+            if (fused.sources > 0) {
+              if (from_interval) {
+                q = estimate_from_interval(options.estimate, fused.lo, fused.hi);
+              } else {
+                for (size_t s = 0; s < source_count; ++s) tuple[s] = intervals[s].covers() ? keys[s] : plans[s]->key_count();
+                q = value_memo->get(tuple, [&] { return compute_pair(keys, intervals, values).q; });
+              }
+              stats.add(fused);
+              for (size_t s = 0; s < source_count; ++s) covered_by[s] += intervals[s].covers() ? 1 : 0;
             }
-            ++stats.covered;
-            stats.conflicts += fused.conflict;
-            const double uncertainty = fused.hi - fused.lo;
-            stats.uncertainty_sum += uncertainty;
-            if (uncertainty > stats.uncertainty_max) stats.uncertainty_max = uncertainty;
-            for (size_t s = 0; s < source_count; ++s) covered_by[s] += intervals[s].covers();
-          }
-          if (output.q) output.q[pair] = q;
-          if (output.lo) output.lo[pair] = fused.lo;
-          if (output.hi) output.hi[pair] = fused.hi;
-          if (output.sources) output.sources[pair] = fused.sources;
-
-          // Advance the odometer to pair + 1 (the last feature fastest).
-          for (size_t f = feature_count; f-- > 0;) {
-            if (++digits[f] < target.sizes[f]) {
-              for (const auto& [slot, weight] : moves[f]) projection[slot] += weight;
-              break;
-            }
-            digits[f] = 0;
-            for (const auto& [slot, weight] : moves[f]) projection[slot] -= (target.sizes[f] - 1) * weight;
-          }
+            write(output, pair, q, fused);
+          });
         }
         block_stats[block] = stats;
 

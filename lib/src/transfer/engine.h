@@ -8,10 +8,12 @@
 //  - rules with one fixed set of more than one tuple (`any`, or a `where` that reads no new
 //    feature) are folded into a reduced min-table and max-table of the source once, so the
 //    key's min/max enumerates only the other rules' products;
-//  - the per-pair pass then walks the target pairs in blocks on all threads with an odometer,
-//    looks up each source's interval by key, fuses (eq. 12/19) and estimates (eq. 13/21).
-// mean and median need the image values themselves: they are memoized per distinct tuple of
-// the covering sources' keys and enumerate the images (no reduction).
+//  - the fused interval (eq. 12/19) and estimate (eq. 13/21) depend only on the tuple of the
+//    sources' keys, so each distinct tuple is computed once too (a second memo);
+//  - the per-pair pass then walks the target pairs in blocks on all threads with an odometer
+//    that keeps every rule's projection up to date, packs the tuple and looks it up.
+// mean and median need the image values themselves: per distinct tuple they enumerate the
+// covering sources' images (no reduction).
 #pragma once
 
 #include <cstdint>
@@ -56,12 +58,15 @@ struct EngineOutput {
 // Knobs that change how, never what, the engine computes; tests turn them to reach every path.
 struct EngineTuning {
   // Memos with at most this many possible keys are dense arrays, larger ones hash maps.
-  uint64_t dense_memo_limit = uint64_t{1} << 22;
+  uint64_t dense_memo_limit = uint64_t{1} << 20;
   // Pairs per block of the per-pair pass; the statistics are summed per block, then over the
   // blocks in order, so they do not depend on the thread count.
   uint64_t block_pairs = uint64_t{1} << 14;
   // Fold single-set rules into reduced min/max tables.
   bool reduce_fixed_rules = true;
+  // Memoize whole pair results per packed tuple of the sources' keys (when the tuple fits in
+  // 62 bits and there are at most 32 sources); else fuse per pair.
+  bool memoize_pairs = true;
   // Key a source by the projection of the target pair onto all the new features its rules read,
   // instead of by its combination of set ids (the fallback when that product overflows).
   bool force_projection_keys = false;

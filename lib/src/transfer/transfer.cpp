@@ -8,6 +8,10 @@
 #include <cmath>
 #include <string>
 
+#ifdef __linux__
+#include <sys/mman.h>
+#endif
+
 #include "qmigrate/error.h"
 #include "relation/value_sets.h"
 #include "transfer/engine.h"
@@ -46,6 +50,21 @@ void validate(const Schema& target, std::span<const TransferSource> sources, con
   }
 }
 
+// Sizes `v` to n zeros. For large arrays, first asks the kernel to back the memory with huge
+// pages (Linux, advice only): the first touch of a 32 MiB array in 4 KiB pages costs about
+// 250 ms of page faults on the 2-core VM, against about 20 ms in 2 MiB pages.
+template <class T>
+void resize_fresh(std::vector<T>& v, size_t n) {
+  v.reserve(n);
+#ifdef __linux__
+  constexpr uintptr_t kHuge = uintptr_t{2} << 20;
+  const uintptr_t begin = (reinterpret_cast<uintptr_t>(v.data()) + kHuge - 1) & ~(kHuge - 1);
+  const uintptr_t end = reinterpret_cast<uintptr_t>(v.data() + n) & ~(kHuge - 1);
+  if (end > begin) (void)madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
+#endif
+  v.resize(n);
+}
+
 // The tabulated relations and layouts the engine borrows.
 struct Prepared {
   detail::PairLayout target;
@@ -75,10 +94,10 @@ TransferResult transfer(const Schema& target, std::span<const TransferSource> so
   TransferResult result{QTable{target, {}, {}, {}, {}}, {}};
   QTable& table = result.table;
   const uint64_t pairs = target.pair_count();
-  table.q.resize(pairs);
-  table.lo.resize(pairs);
-  table.hi.resize(pairs);
-  table.sources.resize(pairs);
+  resize_fresh(table.q, pairs);
+  resize_fresh(table.lo, pairs);
+  resize_fresh(table.hi, pairs);
+  resize_fresh(table.sources, pairs);
   result.stats = detail::run_engine(prepared.target, prepared.engine_sources, options,
                                     detail::EngineOutput{table.q.data(), table.lo.data(), table.hi.data(),
                                                          table.sources.data()});
