@@ -183,7 +183,11 @@ class Agent {
   // --- Persistence. Writes, in one Store::Transaction, the table under `table` (lineage
   // {"kind":"training","trained_episodes":N,"from_table":...}) and the learner state under
   // `record_key` (kLearnerRecordKind, kLearnerRecordVersion). An existing table or record is
-  // Error(kExists) unless `replace`. May be called inside an episode.
+  // Error(kExists) unless `replace`. May be called inside an episode. A migrated start's lo, hi
+  // and sources are kept in the saved table (the uncertainty step needs them after a restart).
+  // The record is a portable Boost.Serialization text archive (lib/src/agent/learner_state.h)
+  // holding the episode and step counts, the RNG state, the visit counts (sparse), the options
+  // and the name, schema and content hash of the table it belongs to.
   void save(Store& store, std::string_view table, std::string_view record_key,
             bool replace) const;
 
