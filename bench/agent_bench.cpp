@@ -65,7 +65,9 @@ void run_steps(benchmark::State& state, qmigrate::Policy policy, bool local) {
       benchmark::Counter(static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
 }
 
-void BM_SoftmaxRandomStates(benchmark::State& s) { run_steps(s, qmigrate::Policy::kSoftmax, false); }
+void BM_SoftmaxRandomStates(benchmark::State& s) {
+  run_steps(s, qmigrate::Policy::kSoftmax, false);
+}
 void BM_SoftmaxLocalStates(benchmark::State& s) { run_steps(s, qmigrate::Policy::kSoftmax, true); }
 void BM_EpsilonGreedyRandomStates(benchmark::State& s) {
   run_steps(s, qmigrate::Policy::kEpsilonGreedy, false);
@@ -83,7 +85,8 @@ void BM_SaveRestore(benchmark::State& state) {
     agent.learn(p / 2, p % 2, -1.0, 0, false);
   }
   {
-    qmigrate::Store store = qmigrate::Store::open(dir / "bench.db", qmigrate::Store::Access::kReadWrite);
+    qmigrate::Store store =
+        qmigrate::Store::open(dir / "bench.db", qmigrate::Store::Access::kReadWrite);
     for (auto _ : state) {
       agent.save(store, "trained", "learner", true);
       const qmigrate::Agent back = qmigrate::Agent::restore(store, "trained", "learner");

@@ -14,8 +14,8 @@
 namespace qmigrate {
 namespace {
 
-using ::testing::HasSubstr;
 using testing::Chain;
+using ::testing::HasSubstr;
 
 // Three state features, two actions, like a small crossroad.
 const char* kSmall = R"({

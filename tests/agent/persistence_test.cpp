@@ -18,8 +18,8 @@
 namespace qmigrate {
 namespace {
 
-using ::testing::HasSubstr;
 using testing::Chain;
+using ::testing::HasSubstr;
 using testing::run_episode;
 using testing::TempDir;
 
@@ -142,7 +142,8 @@ void check_resume(AgentOptions options, int total, int stop_at, int stop_step_in
   for (int e = 0; e < total; ++e) {
     std::vector<uint64_t> actions;
     run_episode(uninterrupted, env, &actions);
-    if (e >= stop_at) expected_actions.insert(expected_actions.end(), actions.begin(), actions.end());
+    if (e >= stop_at)
+      expected_actions.insert(expected_actions.end(), actions.begin(), actions.end());
   }
 
   std::vector<uint64_t> resumed_actions;
@@ -195,8 +196,8 @@ void check_resume(AgentOptions options, int total, int stop_at, int stop_step_in
     for (uint64_t a = 0; a < 2; ++a) ASSERT_EQ(resumed.visits(s, a), uninterrupted.visits(s, a));
   }
   // And the futures agree too: the same next draws.
-  for (int i = 0; i < 100; ++i) ASSERT_EQ(resumed.act(uint64_t(i) % env.length),
-                                          uninterrupted.act(uint64_t(i) % env.length));
+  for (int i = 0; i < 100; ++i)
+    ASSERT_EQ(resumed.act(uint64_t(i) % env.length), uninterrupted.act(uint64_t(i) % env.length));
 }
 
 TEST_F(AgentPersistence, ResumeIsBitIdenticalSoftmax) {
@@ -394,9 +395,8 @@ TEST_F(AgentRecordErrors, FieldsThatDoNotFitTheTable) {
             Error::Kind::kCorruption);
   EXPECT_EQ(restore_state([](agent::LearnerState& s) { s.policy = 9; }), Error::Kind::kCorruption);
   EXPECT_EQ(restore_state([](agent::LearnerState& s) { s.alpha = -1; }), Error::Kind::kCorruption);
-  EXPECT_EQ(restore_state([](agent::LearnerState& s) {
-              s.gamma = std::numeric_limits<double>::quiet_NaN();
-            }),
+  EXPECT_EQ(restore_state(
+                [](agent::LearnerState& s) { s.gamma = std::numeric_limits<double>::quiet_NaN(); }),
             Error::Kind::kCorruption);
   EXPECT_EQ(restore_state([](agent::LearnerState& s) { s.rng_state = "1 2 3"; }),
             Error::Kind::kCorruption);

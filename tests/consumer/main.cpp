@@ -78,8 +78,8 @@ int run(const std::filesystem::path& dir) {
 }  // namespace
 
 int main() {
-  const std::filesystem::path dir = std::filesystem::temp_directory_path() /
-                                    ("qmigrate-consumer-" + std::to_string(::getpid()));
+  const std::filesystem::path dir =
+      std::filesystem::temp_directory_path() / ("qmigrate-consumer-" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);
   int status = 1;
   try {

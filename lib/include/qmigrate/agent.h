@@ -188,8 +188,7 @@ class Agent {
   // The record is a portable Boost.Serialization text archive (lib/src/agent/learner_state.h)
   // holding the episode and step counts, the RNG state, the visit counts (sparse), the options
   // and the name, schema and content hash of the table it belongs to.
-  void save(Store& store, std::string_view table, std::string_view record_key,
-            bool replace) const;
+  void save(Store& store, std::string_view table, std::string_view record_key, bool replace) const;
 
   const QTable& table() const { return table_; }
   const Schema& schema() const { return table_.schema; }
@@ -209,14 +208,14 @@ class Agent {
   QTable table_;
   AgentOptions options_;
   std::string from_table_;
-  double width_scale_ = 0.0;        // resolved uncertainty_step.width_scale
-  std::vector<uint32_t> visits_;    // per pair
+  double width_scale_ = 0.0;      // resolved uncertainty_step.width_scale
+  std::vector<uint32_t> visits_;  // per pair
   std::mt19937_64 rng_;
   uint64_t episodes_ = 0;
   uint64_t steps_ = 0;
   bool in_episode_ = false;
   double episode_reward_ = 0.0;
-  std::vector<double> scratch_;     // softmax weights, |A| entries; not part of the state
+  std::vector<double> scratch_;  // softmax weights, |A| entries; not part of the state
 };
 
 }  // namespace qmigrate

@@ -66,8 +66,8 @@ Agent Agent::create(QTable table, const AgentOptions& options, std::string from_
     throw Error(Error::Kind::kInvalid, "table " + name + " has " + std::to_string(table.q.size()) +
                                            " q values, its schema needs " + std::to_string(pairs));
   }
-  if (table.migrated() && (table.lo.size() != pairs || table.hi.size() != pairs ||
-                           table.sources.size() != pairs)) {
+  if (table.migrated() &&
+      (table.lo.size() != pairs || table.hi.size() != pairs || table.sources.size() != pairs)) {
     throw Error(Error::Kind::kInvalid,
                 "table " + name + " has lo, hi or sources of the wrong size for its schema");
   }
@@ -113,12 +113,12 @@ uint64_t Agent::encode_state(const FeatureValues& values) const {
   for (const auto& [name, value] : values) {
     const std::optional<size_t> index = schema.find(name);
     if (!index) {
-      throw Error(Error::Kind::kInvalid, "observation: schema " + schema.id() +
-                                             " has no feature '" + name + "'");
+      throw Error(Error::Kind::kInvalid,
+                  "observation: schema " + schema.id() + " has no feature '" + name + "'");
     }
     if (*index >= n) {
-      throw Error(Error::Kind::kInvalid, "observation: '" + name +
-                                             "' is an action feature, not a state feature");
+      throw Error(Error::Kind::kInvalid,
+                  "observation: '" + name + "' is an action feature, not a state feature");
     }
     if (seen[*index]) {
       throw Error(Error::Kind::kInvalid, "observation: feature '" + name + "' is given twice");
@@ -216,9 +216,7 @@ std::string Agent::format_action(uint64_t action) const {
 // the same seed. These few lines depend only on the mt19937_64 sequence, which is portable.
 
 // A double uniform in [0, 1): the top 53 bits of one draw, exactly representable.
-double Agent::uniform01() {
-  return static_cast<double>(rng_() >> 11) * 0x1.0p-53;
-}
+double Agent::uniform01() { return static_cast<double>(rng_() >> 11) * 0x1.0p-53; }
 
 // An integer uniform in [0, n) without modulo bias: draws below 2^64 mod n are rejected so that
 // the accepted range [2^64 mod n, 2^64) holds a whole multiple of n values.

@@ -69,9 +69,10 @@ std::string lineage_json(const Agent& a, std::string_view record_key) {
   nlohmann::ordered_json options = {
       {"policy", policy_name(o.policy)},
       {"epsilon", o.epsilon},
-      {"temperature", {{"scale", o.temperature.scale},
-                       {"decay", o.temperature.decay},
-                       {"floor", o.temperature.floor}}},
+      {"temperature",
+       {{"scale", o.temperature.scale},
+        {"decay", o.temperature.decay},
+        {"floor", o.temperature.floor}}},
       {"alpha", o.alpha},
       {"gamma", o.gamma},
       {"seed", o.seed},
@@ -224,12 +225,11 @@ void Agent::save(Store& store, std::string_view table, std::string_view record_k
 }
 
 Agent Agent::restore(const Store& store, std::string_view table, std::string_view record_key) {
-  const std::string origin =
-      store.path().string() + ": record '" + std::string(record_key) + "'";
+  const std::string origin = store.path().string() + ": record '" + std::string(record_key) + "'";
   std::optional<StoredRecord> record = store.get_record(record_key);
   if (!record) {
-    throw Error(Error::Kind::kNotFound, store.path().string() + ": there is no record '" +
-                                            std::string(record_key) + "'");
+    throw Error(Error::Kind::kNotFound,
+                store.path().string() + ": there is no record '" + std::string(record_key) + "'");
   }
   if (record->kind != kLearnerRecordKind) {
     throw Error(Error::Kind::kInvalid, origin + " is a '" + record->kind +
@@ -253,10 +253,9 @@ Agent Agent::restore(const Store& store, std::string_view table, std::string_vie
                 store.path().string() + ": there is no table '" + std::string(table) + "'");
   }
   if (state.table_name != table || state.schema_id != info->schema_id) {
-    throw Error(Error::Kind::kInvalid, origin + " belongs to table '" + state.table_name +
-                                           "' (schema " + state.schema_id + "), not to '" +
-                                           std::string(table) + "' (schema " + info->schema_id +
-                                           ")");
+    throw Error(Error::Kind::kInvalid,
+                origin + " belongs to table '" + state.table_name + "' (schema " + state.schema_id +
+                    "), not to '" + std::string(table) + "' (schema " + info->schema_id + ")");
   }
   if (state.table_hash != info->content_hash) {
     throw Error(Error::Kind::kInvalid, origin + " was saved with other contents of table '" +
