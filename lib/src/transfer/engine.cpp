@@ -131,6 +131,8 @@ class Memo {
     }
   }
 
+  bool dense() const { return dense_; }
+
   template <class F>
   Value get(uint64_t key, F&& compute) {
     if (!dense_) return sparse_.get(key, compute);
@@ -430,6 +432,29 @@ struct PairResult {
 
 constexpr size_t kMaxPackedSources = 32;
 
+// A small direct-mapped cache owned by one task, in front of a hashed memo: neighbouring pairs
+// mostly share their tuples, so most lookups avoid the memo's locks.
+class LocalPairCache {
+ public:
+  template <class F>
+  PairResult get(uint64_t key, F&& fetch) {
+    Entry& entry = entries_[MixHash{}(key) & (kEntries - 1)];
+    if (entry.key != key) {
+      entry.key = key;
+      entry.result = fetch();
+    }
+    return entry.result;
+  }
+
+ private:
+  static constexpr size_t kEntries = 1024;
+  struct Entry {
+    uint64_t key = ~uint64_t{0};  // never a packed tuple (those are <= 2^62)
+    PairResult result;
+  };
+  std::vector<Entry> entries_ = std::vector<Entry>(kEntries);
+};
+
 void write(const EngineOutput& output, uint64_t pair, double q, const FusedInterval& fused) {
   if (output.q) output.q[pair] = q;
   if (output.lo) output.lo[pair] = fused.lo;
@@ -524,6 +549,8 @@ TransferStats run_engine(const PairLayout& target, std::span<const EngineSource>
       std::vector<uint64_t> tuple(source_count);
       std::vector<SourceInterval> intervals(source_count);
       std::vector<double> values;
+      std::unique_ptr<LocalPairCache> local_cache;  // hashed memo only
+      if (packed && !pair_memo->dense()) local_cache = std::make_unique<LocalPairCache>();
       for (uint64_t block = range.begin(); block != range.end(); ++block) {
         const uint64_t begin = block * tuning.block_pairs;
         const uint64_t end = std::min(pair_count, begin + tuning.block_pairs);
@@ -534,10 +561,13 @@ TransferStats run_engine(const PairLayout& target, std::span<const EngineSource>
           walk_pairs(target, moves, begin, end, digits, projection, [&](uint64_t pair, const uint64_t* proj) {
             uint64_t tuple_key = 0;
             for (size_t k = 0; k < slots.size(); ++k) tuple_key += slots[k].value(proj[k]) * slots[k].packed_radix;
-            const PairResult result = pair_memo->get(tuple_key, [&] {
-              for (size_t s = 0; s < source_count; ++s) keys[s] = tuple_key / tuple_radix[s] % plans[s]->key_count();
-              return compute_pair(keys, intervals, values);
-            });
+            auto fetch = [&] {
+              return pair_memo->get(tuple_key, [&] {
+                for (size_t s = 0; s < source_count; ++s) keys[s] = tuple_key / tuple_radix[s] % plans[s]->key_count();
+                return compute_pair(keys, intervals, values);
+              });
+            };
+            const PairResult result = local_cache ? local_cache->get(tuple_key, fetch) : fetch();
             write(output, pair, result.q, result.fused);
             if (result.fused.sources == 0) return;
             stats.add(result.fused);
