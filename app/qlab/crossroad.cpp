@@ -213,7 +213,11 @@ bool migrate_with_cli(const fs::path& db, const Paths& paths, const std::string&
   char buf[4096];
   while (size_t n = std::fread(buf, 1, sizeof buf, p)) text.append(buf, n);
   const int rc = pclose(p);
-  if (rc != 0) throw qmigrate::Error(qmigrate::Error::Kind::kIo, "qmigrate failed: " + cmd);
+  if (rc != 0) {
+    std::fprintf(stderr, "qlab: '%s' failed (exit %d); migrating with the library instead\n",
+                 cmd.c_str(), rc);
+    return false;
+  }
   report = nlohmann::json::parse(text, nullptr, /*allow_exceptions=*/false);
   report["command"] = cmd;
   return true;
@@ -259,15 +263,26 @@ RateResult run_rate(const CrossroadExperimentOptions& o, double arrival, size_t 
   nlohmann::json migration_info;
   Migration migration;
   nlohmann::json cli_report;
+  Stopwatch migration_watch;
   if (allow_cli && o.use_cli && migrate_with_cli(store.path(), paths, source_name, target_name, cli_report)) {
-    Stopwatch w;
+    // The statistics from the stored table (one source: no conflicts).
     migration.name = target_name;
     migration.table = store.read(target_name);
-    migration.stats.pairs = migration.table.schema.pair_count();
-    for (uint32_t s : migration.table.sources) migration.stats.covered += s > 0;
+    auto& st = migration.stats;
+    st.pairs = migration.table.schema.pair_count();
+    double width_sum = 0;
+    for (size_t i = 0; i < migration.table.sources.size(); ++i) {
+      if (migration.table.sources[i] == 0) continue;
+      ++st.covered;
+      const double w = migration.table.hi[i] - migration.table.lo[i];
+      width_sum += w;
+      st.uncertainty_max = std::max(st.uncertainty_max, w);
+    }
+    st.uncertainty_mean = st.covered ? width_sum / static_cast<double>(st.covered) : 0.0;
+    st.covered_by_source = {st.covered};
     migration_info["via"] = "qmigrate binary";
     migration_info["qmigrate_report"] = cli_report;
-    migration.seconds = w.seconds();
+    migration.seconds = migration_watch.seconds();
   } else {
     migration = migrate(store, schema2, {{source_name, paths.relation}}, qmigrate::TransferOptions{},
                         target_name);
@@ -306,9 +321,12 @@ RateResult run_rate(const CrossroadExperimentOptions& o, double arrival, size_t 
         if ((e & 63) == 63) progress.add(64);
       }
       progress.add(episodes & 63);
-      c.final_greedy = evaluate(o.eval_episodes, base, [&](uint64_t s) {
-                         return play_agent(world, agent, CrossroadSensor::kCamera, s, false);
-                       }).mean_return;
+      const Eval final_eval = evaluate(o.eval_episodes, base, [&](uint64_t s) {
+        return play_agent(world, agent, CrossroadSensor::kCamera, s, false);
+      });
+      c.final_greedy = final_eval.mean_return;
+      c.measures = {{"final_greedy_changes_per_100_steps", final_eval.changes_per_100_steps},
+                    {"final_greedy_truncated", final_eval.truncated}};
       return c;
     });
     VariantResult v = aggregate(spec.name, std::move(curves), o.common.window);
@@ -369,6 +387,11 @@ void print_rate(const RateResult& r) {
               static_cast<double>(i["source"]["q_min"]), static_cast<double>(i["source"]["q_max"]),
               static_cast<double>(i["temperature"]["start"]), static_cast<double>(i["temperature"]["floor"]));
   print_table(r.variants);
+  for (const auto& v : r.variants)
+    if (v.extra.contains("per_run"))
+      std::printf("  %s: final greedy policy changes the light %.2f times per 100 steps\n",
+                  v.name.c_str(),
+                  static_cast<double>(v.extra["per_run"]["final_greedy_changes_per_100_steps"]["mean"]));
 }
 
 nlohmann::json rate_json(const RateResult& r) {
@@ -456,7 +479,8 @@ int run_crossroad(const CrossroadExperimentOptions& o) {
     std::ofstream csv(so.common.out / "sweep.csv");
     csv << "arrival,variant,early_reward,early_ci95,final_reward,final_ci95,episodes_to_90,"
            "episodes_to_90_ci95,total_regret,total_regret_ci95,final_greedy,final_greedy_ci95,"
-           "source_greedy,reference_return,never_switch_return\n";
+           "source_greedy,reference_return,never_switch_return,final_greedy_changes_per_100_steps,"
+           "source_changes_per_100_steps,reference_changes_per_100_steps\n";
     for (double rate : o.sweep_rates) {
       const std::string suffix = "-arrival" + fmt(rate);
       RateResult r = run_rate(so, rate, o.sweep_runs, o.sweep_episodes, store, paths, suffix, false);
@@ -471,7 +495,11 @@ int run_crossroad(const CrossroadExperimentOptions& o) {
             << ',' << v.final_greedy.ci95 << ','
             << static_cast<double>(r.info["source"]["greedy"]["mean_return"]) << ','
             << static_cast<double>(r.info["reference"]["greedy"]["mean_return"]) << ','
-            << static_cast<double>(r.info["never_switch"]["mean_return"]) << '\n';
+            << static_cast<double>(r.info["never_switch"]["mean_return"]) << ','
+            << static_cast<double>(v.extra["per_run"]["final_greedy_changes_per_100_steps"]["mean"])
+            << ',' << static_cast<double>(r.info["source"]["greedy"]["changes_per_100_steps"])
+            << ',' << static_cast<double>(r.info["reference"]["greedy"]["changes_per_100_steps"])
+            << '\n';
       sweep.push_back(std::move(r));
     }
     extra["sweep"] = nlohmann::json::array();
@@ -496,6 +524,8 @@ int run_demo(const CrossroadExperimentOptions& o) {
   std::vector<RateResult> rates;
   rates.push_back(run_rate(o, o.arrival, o.common.runs, o.episodes, store, paths, "", true));
   const RateResult& r = rates.back();
+  const int rc = finish(o, "demo", "Crossroad sensor upgrade (demo)", rates, nlohmann::json::object(),
+                        watch.seconds());
   if (!o.common.json) {
     print_rate(r);
     const auto& a = r.variants[0];
@@ -510,9 +540,10 @@ int run_demo(const CrossroadExperimentOptions& o) {
                 std::string(r.info["reference"]["policy"]).c_str(), a.total_regret.mean,
                 b.total_regret.mean, pct(a.total_regret.mean, b.total_regret.mean));
     std::printf("plot: %s\n", (o.common.out / "demo-reward.png").c_str());
+    std::printf("csv: %s, store: %s\n", (o.common.out / "demo.csv").c_str(), db.c_str());
     std::printf("wall time %.1f s\n", watch.seconds());
   }
-  return finish(o, "demo", "Crossroad sensor upgrade (demo)", rates, nlohmann::json::object(), watch.seconds());
+  return rc;
 }
 
 }  // namespace qlab

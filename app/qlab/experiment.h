@@ -23,6 +23,7 @@
 #include <sstream>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -52,6 +53,9 @@ struct RunCurves {
   std::vector<double> reward;  // the episode's return (undiscounted sum of rewards)
   std::vector<double> regret;  // reference return - achieved return, per episode
   double final_greedy = 0;     // mean return of the final table's greedy policy (evaluation)
+  // Further per-run numbers (same names in every run); aggregate() puts their mean and CI
+  // into VariantResult::extra["per_run"][name].
+  std::vector<std::pair<std::string, double>> measures;
 };
 
 // Progress on stderr, only when stderr is a terminal. Thread-safe.
@@ -157,6 +161,13 @@ inline VariantResult aggregate(std::string name, std::vector<RunCurves> runs, si
   v.episodes_to_90 = mean_ci(to90);
   v.total_regret = mean_ci(total);
   v.final_greedy = mean_ci(greedy);
+  for (size_t m = 0; m < v.runs.front().measures.size(); ++m) {
+    std::vector<double> xs;
+    for (const auto& run : v.runs)
+      if (m < run.measures.size()) xs.push_back(run.measures[m].second);
+    const MeanCi c = mean_ci(xs);
+    v.extra["per_run"][v.runs.front().measures[m].first] = {{"mean", c.mean}, {"ci95", c.ci95}, {"n", c.n}};
+  }
   return v;
 }
 

@@ -270,7 +270,9 @@ int run_farm(const FarmExperimentOptions& o) {
         c.regret.push_back(vstar[out.start_world_state] - out.ret);
         progress.add(1);
       }
-      c.final_greedy = evaluate(world, agent, Robot::k3, vstar, o.eval_episodes, base).mean_return;
+      const Eval final_eval = evaluate(world, agent, Robot::k3, vstar, o.eval_episodes, base);
+      c.final_greedy = final_eval.mean_return;
+      c.measures = {{"final_greedy_success", final_eval.success}};
       return c;
     });
     VariantResult v = aggregate(spec.name, std::move(curves), o.common.window);
