@@ -1,0 +1,141 @@
+// qmigrate check NEW-SCHEMA.json [--from OLD.db[:TABLE] | --old-schema OLD.json] [--relation R.json]
+// Validates the schema and the relation against both schemas; with --from also a dry run.
+#include <cstdio>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "cli_errors.h"
+#include "commands.h"
+#include "output.h"
+#include "progress_line.h"
+#include "qmigrate/relation.h"
+#include "qmigrate/schema.h"
+#include "qmigrate/transfer.h"
+#include "sources.h"
+#include "transfer_flags.h"
+
+namespace qmigrate::cli {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+struct CheckOptions {
+  std::string new_schema;
+  SourceFlags source_flags;
+  std::vector<SourceSpec> sources;
+  std::string old_schema;
+  TransferFlags transfer;
+  bool json = false;
+};
+
+std::string schema_summary(const Schema& s) {
+  const auto plural = [](size_t n, const char* word) { return std::to_string(n) + " " + word + (n == 1 ? "" : "s"); };
+  return plural(s.state_feature_count(), "state feature") + ", " + plural(s.action_feature_count(), "action feature") +
+         "; " + std::to_string(s.state_count()) + " states x " + std::to_string(s.action_count()) +
+         " actions = " + std::to_string(s.pair_count()) + " pairs";
+}
+
+nlohmann::json schema_json(const fs::path& file, const Schema& s) {
+  return {{"file", file.string()},
+          {"id", s.id()},
+          {"states", s.state_count()},
+          {"actions", s.action_count()},
+          {"pairs", s.pair_count()}};
+}
+
+nlohmann::json relation_json(const fs::path& file, const Relation& r) {
+  return {{"file", file.string()}, {"from", r.from_id()}, {"to", r.to_id()}, {"rules", r.rule_count()}};
+}
+
+std::string relation_line(const fs::path& file, const Relation& r) {
+  return file.string() + ": relation " + r.from_id() + " -> " + r.to_id() + " is valid: " +
+         std::to_string(r.rule_count()) + (r.rule_count() == 1 ? " rule" : " rules");
+}
+
+void run_check(const CheckOptions& opt, const std::vector<std::string>& standalone_relation) {
+  ProgressLine progress(!opt.json);
+  const fs::path schema_path(opt.new_schema);
+  const Schema target = with_file(schema_path, [&] { return Schema::load_file(schema_path); });
+  nlohmann::json doc{{"schema", schema_json(schema_path, target)}, {"relations", nlohmann::json::array()},
+                     {"dry_run", nullptr}};
+  std::vector<std::string> lines{schema_path.string() + ": schema " + target.id() + " is valid: " + schema_summary(target)};
+
+  if (!opt.old_schema.empty()) {
+    const fs::path old_path(opt.old_schema);
+    const Schema old = with_file(old_path, [&] { return Schema::load_file(old_path); });
+    lines.push_back(old_path.string() + ": schema " + old.id() + " is valid: " + schema_summary(old));
+    std::optional<fs::path> given;
+    if (!standalone_relation.empty()) given = fs::path(standalone_relation.front());
+    const fs::path rel_path = relation_path_for(given, old, target);
+    const Relation relation = with_file(rel_path, [&] { return Relation::load_file(rel_path, old, target); });
+    doc["relations"].push_back(relation_json(rel_path, relation));
+    lines.push_back(relation_line(rel_path, relation));
+  } else if (!opt.sources.empty()) {
+    std::vector<LoadedSource> sources;
+    for (const auto& spec : opt.sources) {
+      progress.set_label(spec.db.string());
+      sources.push_back(load_source(spec, target, true, progress.fn()));
+      const auto& s = sources.back();
+      doc["relations"].push_back(relation_json(s.resolved.relation_path, *s.relation));
+      lines.push_back(relation_line(s.resolved.relation_path, *s.relation) + " (source " + source_label(s) + ")");
+    }
+    progress.set_label(target.id());
+    TransferOptions options = opt.transfer.options();
+    options.progress = progress.fn();
+    const auto inputs = transfer_sources(sources);
+    const TransferStats stats =
+        sources.size() == 1
+            ? with_file(sources.front().resolved.relation_path, [&] { return transfer_stats(target, inputs, options); })
+            : transfer_stats(target, inputs, options);
+    progress.clear();
+    doc["dry_run"] = stats_json(stats);
+    doc["options"] = opt.transfer.to_json();
+    lines.push_back("dry run: " + stats_text(stats) + "; nothing was written");
+  }
+
+  if (opt.json) {
+    print_json(doc);
+    return;
+  }
+  for (const auto& line : lines) std::printf("%s\n", line.c_str());
+}
+
+}  // namespace
+
+void setup_check(CLI::App& app) {
+  auto opt = std::make_shared<CheckOptions>();
+  CLI::App* sub = app.add_subcommand(
+      "check", "Validate a schema and a relation against both schemas; with --from, also a dry run that writes nothing");
+  sub->add_option("NEW-SCHEMA.json", opt->new_schema, "The schema of the new controller")->required();
+  add_source_flags(*sub, opt->source_flags, true);
+  CLI::Option* old_option =
+      sub->add_option("--old-schema", opt->old_schema, "The old schema, instead of a stored table")->type_name("OLD.json");
+  old_option->excludes(opt->source_flags.from_option);
+  add_transfer_flags(*sub, opt->transfer);
+  sub->add_flag("--json", opt->json, "Print the report as one JSON document");
+  sub->footer(
+      "Examples:\n"
+      "  qmigrate check schemas/crossroad-2.json\n"
+      "  qmigrate check schemas/crossroad-2.json --old-schema schemas/crossroad-1.json\n"
+      "  qmigrate check schemas/crossroad-2.json --from old.db      (dry run: coverage, conflicts, uncertainty)");
+  sub->callback([opt, sub] {
+    std::vector<std::string> standalone;
+    if (!opt->old_schema.empty()) {
+      if (opt->source_flags.relations.size() > 1) throw UsageError("check takes one --relation");
+      standalone = opt->source_flags.relations;
+    } else {
+      opt->sources = opt->source_flags.pair(*sub, false);
+      if (opt->sources.empty() && !opt->source_flags.relations.empty()) {
+        throw UsageError("--relation needs the old schema: give --from OLD.db or --old-schema OLD.json");
+      }
+    }
+    run_check(*opt, standalone);
+  });
+}
+
+}  // namespace qmigrate::cli

@@ -1,0 +1,95 @@
+// qmigrate export DB [TABLE] (--csv FILE | --npy FILE [--field q|lo|hi|sources])
+#include <cstdio>
+#include <memory>
+#include <optional>
+#include <string>
+
+#include "cli_errors.h"
+#include "commands.h"
+#include "progress_line.h"
+#include "qmigrate/io.h"
+#include "qmigrate/store.h"
+#include "sources.h"
+
+namespace qmigrate::cli {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+struct ExportOptions {
+  std::string db;
+  std::optional<std::string> table;
+  std::string csv;
+  std::string npy;
+  std::string field = "q";
+};
+
+Field parse_field(const std::string& name) {
+  if (name == "lo") return Field::kLo;
+  if (name == "hi") return Field::kHi;
+  if (name == "sources") return Field::kSources;
+  return Field::kQ;
+}
+
+void run_export(const ExportOptions& opt) {
+  ProgressLine progress(true);
+  const fs::path db(opt.db);
+  const Store store = with_file(db, [&] { return Store::open(db, Store::Access::kReadOnly); });
+  const TableInfo info = with_file(db, [&] { return choose_table(store, opt.table); });
+  const bool csv = !opt.csv.empty();
+  const Field field = parse_field(opt.field);
+  if (field != Field::kQ && !info.migrated) {
+    throw Error(Error::Kind::kInvalid, "table '" + info.name + "' in " + db.string() +
+                                           " was not migrated, so it has no field '" + opt.field + "' (only q)");
+  }
+  progress.set_label(db.string());
+  const QTable table = with_file(db, [&] { return store.read(info.name, progress.fn()); });
+  progress.clear();
+  // "-" writes to standard output, and then nothing else is printed there.
+  const std::string target = csv ? opt.csv : opt.npy;
+  const bool to_stdout = target == "-";
+  const fs::path out(to_stdout ? "/dev/stdout" : target);
+  with_file(out, [&] {
+    if (csv) {
+      write_csv(out, table);
+    } else {
+      write_npy(out, table, field);
+    }
+  });
+  if (!to_stdout) {
+    const std::string fields = csv ? (table.migrated() ? " (q, lo, hi, sources)" : "") : " (" + opt.field + ")";
+    std::printf("%s: exported %llu pairs%s to %s\n", info.name.c_str(),
+                static_cast<unsigned long long>(table.schema.pair_count()), fields.c_str(), out.string().c_str());
+  }
+}
+
+}  // namespace
+
+void setup_export(CLI::App& app) {
+  auto opt = std::make_shared<ExportOptions>();
+  CLI::App* sub = app.add_subcommand("export", "Write a stored table to a CSV or npy file");
+  sub->add_option("DB", opt->db, "The store")->required();
+  sub->add_option("TABLE", opt->table, "The table (may be left out when the DB holds one table)");
+  CLI::Option* csv = sub->add_option("--csv", opt->csv,
+                                     "Write a CSV: the features by name, q, and lo, hi, sources for a migrated table "
+                                     "(- for standard output)")
+                         ->type_name("FILE");
+  CLI::Option* npy =
+      sub->add_option("--npy", opt->npy, "Write one field as a float64 .npy array of shape (|S|, |A|)")->type_name("FILE");
+  csv->excludes(npy);
+  sub->add_option("--field", opt->field, "The field for --npy: q, or lo, hi, sources of a migrated table")
+      ->check(CLI::IsMember({"q", "lo", "hi", "sources"}))
+      ->needs(npy)
+      ->default_str("q");
+  sub->footer(
+      "Examples:\n"
+      "  qmigrate export old.db crossroad@2 --csv new.csv\n"
+      "  qmigrate export old.db crossroad@2 --npy lo.npy --field lo");
+  sub->callback([opt] {
+    if (opt->csv.empty() == opt->npy.empty()) throw UsageError("export needs one of --csv FILE or --npy FILE");
+    run_export(*opt);
+  });
+}
+
+}  // namespace qmigrate::cli

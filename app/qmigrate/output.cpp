@@ -1,0 +1,53 @@
+#include "output.h"
+
+#include <cmath>
+#include <cstdio>
+#include <ctime>
+#include <iostream>
+
+namespace qmigrate::cli {
+
+std::string tool_name() { return std::string("qmigrate ") + QMIGRATE_VERSION; }
+
+std::string utc_now() {
+  const std::time_t now = std::time(nullptr);
+  std::tm tm{};
+  gmtime_r(&now, &tm);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
+  return buf;
+}
+
+std::string human(double v) {
+  if (std::isnan(v)) return "nan";
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.6g", v);
+  return buf;
+}
+
+std::string percent(uint64_t part, uint64_t whole) {
+  if (whole == 0) return "-";
+  char buf[32];
+  double p = 100.0 * static_cast<double>(part) / static_cast<double>(whole);
+  // Never round a partial coverage up to 100.0% or down to 0.0%.
+  if (part != whole && p > 99.9) p = 99.9;
+  if (part != 0 && p < 0.1) p = 0.1;
+  std::snprintf(buf, sizeof buf, "%.1f%%", p);
+  return buf;
+}
+
+nlohmann::json json_number(double v) {
+  if (!std::isfinite(v)) return nullptr;
+  return v;
+}
+
+void print_json(const nlohmann::json& doc) {
+  std::cout << doc.dump(2) << '\n';
+  std::cout.flush();
+}
+
+double seconds_since(std::chrono::steady_clock::time_point start) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+}  // namespace qmigrate::cli

@@ -1,0 +1,31 @@
+// Shared pieces of the command output: the tool's name and version, timestamps, number
+// formatting for people, and the --json document.
+#pragma once
+
+#include <chrono>
+#include <cstdint>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+namespace qmigrate::cli {
+
+// "qmigrate X.Y.Z".
+std::string tool_name();
+// The current time in UTC, ISO 8601 ("2026-12-14T17:30:00Z").
+std::string utc_now();
+
+// A double for people: up to 6 significant digits ("1.23457", "nan").
+std::string human(double v);
+// "100.0%" of part / whole ("-" when whole is 0).
+std::string percent(uint64_t part, uint64_t whole);
+// A double for JSON: NaN and infinities become null.
+nlohmann::json json_number(double v);
+
+// Prints the document on stdout, indented, with a final newline.
+void print_json(const nlohmann::json& doc);
+
+// Seconds elapsed since `start`.
+double seconds_since(std::chrono::steady_clock::time_point start);
+
+}  // namespace qmigrate::cli

@@ -1,0 +1,34 @@
+// The transfer options shared by migrate, check and explain: --fuse, --on-conflict,
+// --estimate, --default (SPEC sections 3-4). Invalid values are usage errors (exit 2).
+#pragma once
+
+#include <string>
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include "qmigrate/transfer.h"
+
+namespace qmigrate::cli {
+
+struct TransferFlags {
+  std::string fuse = "intersect";
+  std::string on_conflict = "hull";
+  std::string estimate = "midrange";
+  std::string default_value = "0";
+
+  // REQUIRES: the values were validated by the options added by add_transfer_flags.
+  TransferOptions options() const;
+  // {"fuse": ..., "on_conflict": ..., "estimate": ..., "default": ...} for lineage and --json.
+  nlohmann::json to_json() const;
+};
+
+void add_transfer_flags(CLI::App& sub, TransferFlags& flags);
+
+// The statistics of SPEC section 3 as JSON: pairs, covered, conflicts, uncertainty_mean,
+// uncertainty_max, covered_by_source.
+nlohmann::json stats_json(const TransferStats& stats);
+// "4194304 pairs, 100.0% covered, 0 conflicts, uncertainty mean 1.23 max 4.5".
+std::string stats_text(const TransferStats& stats);
+
+}  // namespace qmigrate::cli

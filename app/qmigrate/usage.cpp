@@ -1,0 +1,49 @@
+#include "usage.h"
+
+#include <cstdio>
+#include <string>
+
+namespace qmigrate::cli {
+
+namespace {
+
+struct Synopsis {
+  const char* command;
+  const char* text;
+};
+
+constexpr Synopsis kSynopses[] = {
+    {"migrate",
+     "qmigrate OLD.db NEW-SCHEMA.json [--relation R.json] [-o OUT.db] [options]\n"
+     "       qmigrate migrate NEW-SCHEMA.json --from A.db[:TABLE] [--relation RA.json]\n"
+     "                        [--from B.db[:TABLE] [--relation RB.json]]... [-o OUT.db] [options]\n"
+     "         options: --name NAME  --fuse intersect|hull  --on-conflict hull|narrowest\n"
+     "                  --estimate midrange|min|max|mean|median  --default VALUE  --replace  --json"},
+    {"check",
+     "qmigrate check NEW-SCHEMA.json [--from OLD.db[:TABLE] | --old-schema OLD.json] [--relation R.json] [--json]"},
+    {"explain",
+     "qmigrate explain NEW-SCHEMA.json --from OLD.db[:TABLE] [--relation R.json] --pair \"F=V,...\" [--json]"},
+    {"import", "qmigrate import DB --schema S.json (--csv FILE | --npy FILE) [--name NAME] [--replace]"},
+    {"export", "qmigrate export DB [TABLE] (--csv FILE | --npy FILE [--field q|lo|hi|sources])"},
+    {"inspect", "qmigrate inspect DB [TABLE] [--state \"F=V,...\"] [--json]"},
+    {"verify", "qmigrate verify DB [TABLE] [--json]"},
+};
+
+}  // namespace
+
+void print_usage(std::string_view command) {
+  std::string text;
+  for (const auto& s : kSynopses) {
+    if (command == s.command) text = std::string("usage: ") + s.text + "\n";
+  }
+  if (text.empty()) {
+    text = "usage:";
+    for (const auto& s : kSynopses) text += std::string(text == "usage:" ? " " : "       ") + s.text + "\n";
+    text += "Run 'qmigrate --help' for more, or 'qmigrate COMMAND --help' for one command.\n";
+  } else {
+    text += "Run 'qmigrate " + std::string(command) + " --help' for more.\n";
+  }
+  std::fputs(text.c_str(), stderr);
+}
+
+}  // namespace qmigrate::cli
