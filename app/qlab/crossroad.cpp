@@ -402,6 +402,7 @@ nlohmann::json rate_json(const RateResult& r) {
 }
 
 void add_common(CLI::App& app, CommonOptions& c) {
+  app.option_defaults()->always_capture_default();
   app.add_option("--runs", c.runs, "independent seeded runs per variant");
   app.add_option("--seed", c.seed, "base seed (run r uses a seed derived from it)");
   app.add_option("--threads", c.threads, "worker threads, 0 = all cores");

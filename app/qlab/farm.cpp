@@ -142,6 +142,7 @@ void setup_farm(CLI::App& app, FarmExperimentOptions& o) {
   o.common.out = "qlab-out/farm";
   o.common.window = 10;
   auto& c = o.common;
+  app.option_defaults()->always_capture_default();
   app.add_option("--runs", c.runs, "independent seeded runs per variant");
   app.add_option("--seed", c.seed, "base seed (run r uses a seed derived from it)");
   app.add_option("--threads", c.threads, "worker threads, 0 = all cores");
