@@ -34,3 +34,16 @@ foreach(dir IN LISTS test_dirs)
   endif()
   gtest_discover_tests(${target} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 endforeach()
+
+# The consumer project (tests/consumer) builds against the installed package and runs a short
+# control loop: proves that find_package(qmigrate) works for a controller.
+set(consumer_prefix "${CMAKE_BINARY_DIR}/consumer-prefix")
+add_test(NAME consumer.install
+         COMMAND ${CMAKE_COMMAND} --install ${CMAKE_BINARY_DIR} --prefix ${consumer_prefix} --config $<CONFIG>)
+set_tests_properties(consumer.install PROPERTIES FIXTURES_SETUP qmigrate_installed)
+add_test(NAME consumer.build_and_run
+         COMMAND ${CMAKE_COMMAND} -DQMIGRATE_PREFIX=${consumer_prefix}
+                 -DCONSUMER_BINARY_DIR=${CMAKE_BINARY_DIR}/consumer-build
+                 -DCONSUMER_GENERATOR=${CMAKE_GENERATOR} -DCONSUMER_BUILD_TYPE=$<CONFIG>
+                 -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/consumer_test.cmake)
+set_tests_properties(consumer.build_and_run PROPERTIES FIXTURES_REQUIRED qmigrate_installed TIMEOUT 600)
