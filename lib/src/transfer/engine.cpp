@@ -186,7 +186,8 @@ class SourcePlan {
     } else {
       key_count_ = product;
     }
-    memo_ = std::make_unique<Memo<SourceInterval>>(key_count_, tuning.dense_memo_limit);
+    memo_ = std::make_unique<Memo<SourceInterval>>(
+        key_count_, std::min(tuning.dense_memo_limit, std::max<uint64_t>(target.pair_count, 4096)));
     if (tuning.reduce_fixed_rules) build_reduction();
   }
 
@@ -534,7 +535,9 @@ TransferStats run_engine(const PairLayout& target, std::span<const EngineSource>
     };
 
     std::unique_ptr<Memo<PairResult>> pair_memo;
-    if (packed) pair_memo = std::make_unique<Memo<PairResult>>(tuple_count, tuning.dense_memo_limit);
+    // Dense only when the key space is not much larger than what the pairs can realize.
+    const uint64_t pair_dense_limit = std::min(tuning.dense_memo_limit, std::max<uint64_t>(pair_count, 4096));
+    if (packed) pair_memo = std::make_unique<Memo<PairResult>>(tuple_count, pair_dense_limit);
     std::unique_ptr<ValueMemo> value_memo;
     if (!packed && !from_interval) value_memo = std::make_unique<ValueMemo>(plans, tuning.dense_memo_limit);
 

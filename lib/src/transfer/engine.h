@@ -58,7 +58,8 @@ struct EngineOutput {
 // Knobs that change how, never what, the engine computes; tests turn them to reach every path.
 struct EngineTuning {
   // Memos with at most this many possible keys are dense arrays, larger ones hash maps.
-  uint64_t dense_memo_limit = uint64_t{1} << 20;
+  // (A dense memo costs its whole key space in memory up front, 16-40 bytes per key.)
+  uint64_t dense_memo_limit = uint64_t{1} << 18;
   // Pairs per block of the per-pair pass; the statistics are summed per block, then over the
   // blocks in order, so they do not depend on the thread count.
   uint64_t block_pairs = uint64_t{1} << 14;
