@@ -788,6 +788,10 @@ int64_t Program::run_all(int64_t* slots) const {
 
 int64_t Program::run(const int64_t* slots, const HoistFaults* faults) const {
   constexpr size_t kInlineStack = 64;
+  // Not zeroed: this is the hot loop. Every slot is written before it is read (the compiler
+  // checked max_stack), which GCC's -Wmaybe-uninitialized cannot see through the VM.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
   int64_t inline_stack[kInlineStack];
   std::vector<int64_t> heap_stack;
   int64_t* stack = inline_stack;
@@ -944,6 +948,7 @@ int64_t Program::run(const int64_t* slots, const HoistFaults* faults) const {
   }
   assert(sp == stack + 1);
   return stack[0];
+#pragma GCC diagnostic pop
 }
 
 }  // namespace qmigrate::detail

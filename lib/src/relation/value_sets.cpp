@@ -181,7 +181,7 @@ void for_each_old_tuple(const Rule& rule, const std::vector<uint64_t>& sizes,
 }  // namespace
 
 std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& source,
-                                    const Schema& target, int threads) {
+                                    [[maybe_unused]] const Schema& target, int threads) {
   assert(relation.from_id() == source.id() && relation.to_id() == target.id());
   const Relation::Impl& impl = relation.impl();
   tbb::task_arena arena(threads > 0 ? threads : tbb::info::default_concurrency());
