@@ -152,6 +152,11 @@ TEST_F(Commands, ExportFieldsNeedAMigratedTable) {
   EXPECT_EQ(r.code, 2) << r;  // --field goes with --npy
   r = run({"export", dir.str("a.db")});
   EXPECT_EQ(r.code, 2) << r;
+  // "-" writes the CSV to standard output, and nothing else.
+  r = run({"export", dir.str("a.db"), "--csv", "-"});
+  ASSERT_EQ(r.code, 0) << r;
+  EXPECT_EQ(r.out.substr(0, 18), "x,act,q\n0,a,-1\n0,b");
+  EXPECT_EQ(std::count(r.out.begin(), r.out.end(), '\n'), 9);
 }
 
 TEST_F(Commands, VerifyFindsAFlippedPayloadByte) {

@@ -243,6 +243,22 @@ TEST_F(IoTest, CsvRowShapeErrors) {
   EXPECT_NE(csv_error(join(rows)).find("t.csv:5: empty line"), std::string::npos);
 }
 
+TEST_F(IoTest, WriteIntoAMissingDirectoryNamesTheFile) {
+  QTable table{schema_, std::vector<double>(schema_.pair_count()), {}, {}, {}};
+  for (const auto& p : {file("no/such/dir/t.csv"), file("no/such/dir/t.npy")}) {
+    try {
+      if (p.extension() == ".csv") {
+        write_csv(p, table);
+      } else {
+        write_npy(p, table, Field::kQ);
+      }
+      FAIL() << p;
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find(p.string()), std::string::npos) << e.what();
+    }
+  }
+}
+
 TEST_F(IoTest, CsvMissingFile) {
   try {
     read_csv(file("nope.csv"), schema_);

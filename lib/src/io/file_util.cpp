@@ -53,8 +53,10 @@ std::string read_file(const std::filesystem::path& path) {
 BufferedWriter::BufferedWriter(const std::filesystem::path& path) : path_(path), buffer_(size_t{1} << 20) {
   file_ = std::fopen(path.c_str(), "wb");
   if (!file_) throw_errno(path, "create", errno);
+  // Only a regular file named directly (not /dev/stdout, a symlink to whatever stdout is) is
+  // ours to remove when the write fails.
   struct stat st {};
-  remove_on_failure_ = ::fstat(fileno(file_), &st) == 0 && S_ISREG(st.st_mode);
+  remove_on_failure_ = ::lstat(path.c_str(), &st) == 0 && S_ISREG(st.st_mode);
 }
 
 BufferedWriter::~BufferedWriter() {

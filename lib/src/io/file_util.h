@@ -55,7 +55,7 @@ class BufferedWriter {
 
   std::filesystem::path path_;
   std::FILE* file_ = nullptr;
-  bool remove_on_failure_ = false;  // only a regular file that we created, never /dev/stdout
+  bool remove_on_failure_ = false;  // only a regular file named directly, never /dev/stdout
   std::vector<char> buffer_;
   size_t used_ = 0;
 };
