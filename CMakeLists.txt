@@ -11,6 +11,7 @@ find_package(Boost 1.74 REQUIRED COMPONENTS serialization)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(xxhash REQUIRED IMPORTED_TARGET libxxhash)
+pkg_check_modules(zstd REQUIRED IMPORTED_TARGET libzstd)
 
 add_subdirectory(lib)
 add_subdirectory(app)

@@ -29,7 +29,8 @@ qmigrate_module(schema PRIVATE_DEPS nlohmann_json::nlohmann_json)
 qmigrate_module(relation PUBLIC_DEPS qmigrate_schema PRIVATE_DEPS nlohmann_json::nlohmann_json TBB::tbb)
 qmigrate_module(transfer PUBLIC_DEPS qmigrate_relation PRIVATE_DEPS TBB::tbb)
 qmigrate_module(store PUBLIC_DEPS qmigrate_schema
-                PRIVATE_DEPS SQLite::SQLite3 nlohmann_json::nlohmann_json PkgConfig::xxhash)
+                PRIVATE_DEPS SQLite::SQLite3 nlohmann_json::nlohmann_json PkgConfig::xxhash
+                             PkgConfig::zstd TBB::tbb)
 qmigrate_module(io PUBLIC_DEPS qmigrate_schema)
 qmigrate_module(agent PUBLIC_DEPS qmigrate_store
                 PRIVATE_DEPS Boost::serialization nlohmann_json::nlohmann_json)
