@@ -18,7 +18,7 @@ for e in "${experiments[@]}"; do
   case "$e" in
     demo)      args=(demo) ;;                                            # < 2 min
     farm)      args=(farm --runs 50 --episodes 500 --source-episodes 1000 --size 50) ;;
-    crossroad) args=(crossroad --runs "${QLAB_CROSSROAD_RUNS:-50}" --episodes 40000 --arrival 0.3) ;;
+    crossroad) args=(crossroad --runs "${QLAB_CROSSROAD_RUNS:-50}" --episodes 40000 --arrival 0.3) ;;  # QLAB_CROSSROAD_RUNS: fewer runs
     sweep)     args=(crossroad --runs 10 --episodes 4000 --arrival 0.3
                      --sweep-rates 0.1,0.2,0.3,0.4,0.5 --sweep-runs 10 --sweep-episodes 4000) ;;
     *) echo "qlab_bench: unknown experiment $e" >&2; exit 2 ;;
