@@ -19,15 +19,11 @@ namespace {
 constexpr double kTolerance = 1e-9;  // value iteration converges to 1e-12 per robot
 
 TEST(Corollary10, TransferredIntervalsHoldTheTargetsOptimalValues) {
-  const int size = 4;
-  FarmOptions o = testing::small_farm_options(size);
-  o.crops_per_kind = 1;
-  const Farm farm(o);
-  const Schema s1 = Schema::from_json(farm.schema_json(Robot::k1), "robot1");
-  const Schema s2 = Schema::from_json(farm.schema_json(Robot::k2), "robot2");
-  const Schema s3 = Schema::from_json(farm.schema_json(Robot::k3), "robot3");
-  const Relation r13 = Relation::from_json(farm_relation_json(Robot::k1, size), "r13", s1, s3);
-  const Relation r23 = Relation::from_json(farm_relation_json(Robot::k2, size), "r23", s2, s3);
+  const testing::SmallFarmTransfer world;
+  const int size = world.kSize;
+  const Farm& farm = world.farm;
+  const Schema &s1 = world.s1, &s2 = world.s2, &s3 = world.s3;
+  const Relation &r13 = world.r13, &r23 = world.r23;
   const QTable t1{s1, testing::optimal_q(farm, Robot::k1), {}, {}, {}};
   const QTable t2{s2, testing::optimal_q(farm, Robot::k2), {}, {}, {}};
   const std::vector<double> q3 = testing::optimal_q(farm, Robot::k3);

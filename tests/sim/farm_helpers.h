@@ -7,6 +7,8 @@
 #include <optional>
 #include <vector>
 
+#include "qmigrate/relation.h"
+#include "qmigrate/schema.h"
 #include "qmigrate/sim/farm.h"
 
 namespace qmigrate::sim::testing {
@@ -83,5 +85,22 @@ inline std::vector<double> optimal_q(const Farm& farm, Robot robot, double gamma
   }
   return q;
 }
+
+// A 4x4 farm with one bed per kind, the three robots' schemas and the bundled-style relations
+// of robots 1 and 2 to robot 3, for the tests of Example 11/12 and Corollary 10.
+struct SmallFarmTransfer {
+  static constexpr int kSize = 4;
+  static FarmOptions options() {
+    FarmOptions o = small_farm_options(kSize);
+    o.crops_per_kind = 1;
+    return o;
+  }
+  const Farm farm{options()};
+  const Schema s1 = Schema::from_json(farm.schema_json(Robot::k1), "robot1");
+  const Schema s2 = Schema::from_json(farm.schema_json(Robot::k2), "robot2");
+  const Schema s3 = Schema::from_json(farm.schema_json(Robot::k3), "robot3");
+  const Relation r13 = Relation::from_json(farm_relation_json(Robot::k1, kSize), "r13", s1, s3);
+  const Relation r23 = Relation::from_json(farm_relation_json(Robot::k2, kSize), "r23", s2, s3);
+};
 
 }  // namespace qmigrate::sim::testing

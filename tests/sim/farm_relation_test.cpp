@@ -86,15 +86,11 @@ std::set<uint64_t> image(const Relation& relation, const Schema& from, const Sch
 }
 
 TEST(FarmRelationTest, ImagesFollowTheHomomorphisms) {
-  const int size = 4;
-  FarmOptions o = testing::small_farm_options(size);
-  o.crops_per_kind = 1;
-  const Farm farm(o);
-  const Schema s1 = Schema::from_json(farm.schema_json(Robot::k1), "robot1");
-  const Schema s2 = Schema::from_json(farm.schema_json(Robot::k2), "robot2");
-  const Schema s3 = Schema::from_json(farm.schema_json(Robot::k3), "robot3");
-  const Relation r13 = Relation::from_json(farm_relation_json(Robot::k1, size), "r13", s1, s3);
-  const Relation r23 = Relation::from_json(farm_relation_json(Robot::k2, size), "r23", s2, s3);
+  const testing::SmallFarmTransfer world;
+  const int size = world.kSize;
+  const Farm& farm = world.farm;
+  const Schema &s1 = world.s1, &s2 = world.s2, &s3 = world.s3;
+  const Relation &r13 = world.r13, &r23 = world.r23;
   uint64_t covered = 0;
   for (uint64_t pair = 0; pair < s3.pair_count(); ++pair) {
     const uint64_t s = pair / 9, a = pair % 9;
@@ -132,15 +128,11 @@ TEST(FarmRelationTest, ImagesFollowTheHomomorphisms) {
 // engine: the interval [min, max] of a source's optimal Q over the image of a robot-3 pair
 // holds robot 3's optimal value, and is that value where the relation is exact (1 -> 3).
 TEST(FarmRelationTest, IntervalsOfOptimalSourceValuesHoldTheTargetsOptimum) {
-  const int size = 4;
-  FarmOptions o = testing::small_farm_options(size);
-  o.crops_per_kind = 1;
-  const Farm farm(o);
-  const Schema s1 = Schema::from_json(farm.schema_json(Robot::k1), "robot1");
-  const Schema s2 = Schema::from_json(farm.schema_json(Robot::k2), "robot2");
-  const Schema s3 = Schema::from_json(farm.schema_json(Robot::k3), "robot3");
-  const Relation r13 = Relation::from_json(farm_relation_json(Robot::k1, size), "r13", s1, s3);
-  const Relation r23 = Relation::from_json(farm_relation_json(Robot::k2, size), "r23", s2, s3);
+  const testing::SmallFarmTransfer world;
+  const int size = world.kSize;
+  const Farm& farm = world.farm;
+  const Schema &s1 = world.s1, &s2 = world.s2, &s3 = world.s3;
+  const Relation &r13 = world.r13, &r23 = world.r23;
   const std::vector<double> q1 = testing::optimal_q(farm, Robot::k1);
   const std::vector<double> q2 = testing::optimal_q(farm, Robot::k2);
   const std::vector<double> q3 = testing::optimal_q(farm, Robot::k3);
