@@ -20,7 +20,6 @@ constexpr double kTolerance = 1e-9;  // value iteration converges to 1e-12 per r
 
 TEST(Corollary10, TransferredIntervalsHoldTheTargetsOptimalValues) {
   const testing::SmallFarmTransfer world;
-  const int size = world.kSize;
   const Farm& farm = world.farm;
   const Schema &s1 = world.s1, &s2 = world.s2, &s3 = world.s3;
   const Relation &r13 = world.r13, &r23 = world.r23;
