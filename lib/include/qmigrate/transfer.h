@@ -26,8 +26,10 @@ enum class Estimate { kMidrange, kMin, kMax, kMean, kMedian };
 struct TransferOptions {
   // How the covering sources' intervals are combined. Default: kIntersect.
   Fusion fuse = Fusion::kIntersect;
-  // The interval of a pair whose intersection is empty. Default: kHull.
-  ConflictPolicy on_conflict = ConflictPolicy::kHull;
+  // The interval of a pair whose intersection is empty. Default: kNarrowest, the policy that
+  // measured best on the farm case study (docs/results.md: 27% less total regret than kHull).
+  // The command line keeps SPEC section 4's default, --on-conflict hull, for compatibility.
+  ConflictPolicy on_conflict = ConflictPolicy::kNarrowest;
   // The start value q from the fused interval or the image values. Default: kMidrange.
   Estimate estimate = Estimate::kMidrange;
   // q of a pair that no source covers. REQUIRES: finite. Default: 0.0.
