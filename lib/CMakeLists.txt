@@ -1,7 +1,7 @@
 # The qmigrate library: public API in include/qmigrate/, modules in src/<module>/.
 # Each module is a static library of its own so that its dependencies are explicit and point
 # one way; qmigrate::qmigrate is all of them together.
-#   schema <- relation <- transfer ;  schema <- store ;  schema <- io ;  store <- agent
+#   common <- schema <- relation <- transfer ;  schema <- store ;  schema <- io ;  store <- agent
 function(qmigrate_module name)
   cmake_parse_arguments(PARSE_ARGV 1 arg "" "" "PUBLIC_DEPS;PRIVATE_DEPS")
   file(GLOB sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/src/${name}/*.cpp")
@@ -25,7 +25,8 @@ function(qmigrate_module name)
   set_property(GLOBAL APPEND PROPERTY QMIGRATE_MODULE_TARGETS qmigrate_${name})
 endfunction()
 
-qmigrate_module(schema PRIVATE_DEPS nlohmann_json::nlohmann_json)
+qmigrate_module(common)
+qmigrate_module(schema PUBLIC_DEPS qmigrate_common PRIVATE_DEPS nlohmann_json::nlohmann_json)
 qmigrate_module(relation PUBLIC_DEPS qmigrate_schema PRIVATE_DEPS nlohmann_json::nlohmann_json TBB::tbb)
 qmigrate_module(transfer PUBLIC_DEPS qmigrate_relation PRIVATE_DEPS TBB::tbb)
 qmigrate_module(store PUBLIC_DEPS qmigrate_schema
@@ -38,7 +39,7 @@ qmigrate_module(agent PUBLIC_DEPS qmigrate_store
 add_library(qmigrate_qmigrate INTERFACE)
 add_library(qmigrate::qmigrate ALIAS qmigrate_qmigrate)
 set_target_properties(qmigrate_qmigrate PROPERTIES EXPORT_NAME qmigrate)
-target_link_libraries(qmigrate_qmigrate INTERFACE qmigrate_schema qmigrate_relation
+target_link_libraries(qmigrate_qmigrate INTERFACE qmigrate_common qmigrate_schema qmigrate_relation
   qmigrate_transfer qmigrate_store qmigrate_io qmigrate_agent)
 
 # Simulators of the paper's case studies: a library of their own, not part of the embedding API.

@@ -10,10 +10,8 @@
 
 #include "qmigrate/error.h"
 #include "qmigrate/relation.h"
+#include "qmigrate/version.h"
 
-#ifndef QMIGRATE_VERSION
-#define QMIGRATE_VERSION "unknown"
-#endif
 
 namespace qlab {
 namespace fs = std::filesystem;
@@ -68,14 +66,7 @@ nlohmann::json stats_json(const qmigrate::TransferStats& s) {
           {"covered_by_source", s.covered_by_source}};
 }
 
-std::string utc_now() {
-  const std::time_t t = std::time(nullptr);
-  std::tm tm{};
-  gmtime_r(&t, &tm);
-  char buf[32];
-  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
-  return buf;
-}
+std::string utc_now() { return qmigrate::utc_timestamp(); }
 
 Migration migrate(qmigrate::Store& store, const qmigrate::Schema& target,
                   const std::vector<StoredSource>& sources,
@@ -111,7 +102,7 @@ Migration migrate(qmigrate::Store& store, const qmigrate::Schema& target,
         {"on_conflict", std::string(qmigrate::to_string(options.on_conflict))},
         {"estimate", std::string(qmigrate::to_string(options.estimate))},
         {"default", options.default_value}}},
-      {"tool", std::string("qlab ") + QMIGRATE_VERSION},
+      {"tool", "qlab " + std::string(qmigrate::version())},
       {"time", utc_now()},
       {"stats", stats_json(result.stats)}};
   store.write(name, result.table, lineage.dump(), /*replace=*/true);

@@ -8,17 +8,15 @@
 
 #include <CLI/CLI.hpp>
 
+#include "qmigrate/version.h"
 #include "crossroad.h"
 #include "farm.h"
 #include "qmigrate/error.h"
 
-#ifndef QMIGRATE_VERSION
-#define QMIGRATE_VERSION "unknown"
-#endif
 
 int main(int argc, char** argv) {
   CLI::App app{"qlab: context-transfer experiments (paper Section 7)", "qlab"};
-  app.set_version_flag("--version", std::string("qlab ") + QMIGRATE_VERSION);
+  app.set_version_flag("--version", "qlab " + std::string(qmigrate::version()));
   app.require_subcommand(1);
 
   qlab::CrossroadExperimentOptions demo, crossroad;

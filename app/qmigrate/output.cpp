@@ -1,5 +1,7 @@
 #include "output.h"
 
+#include "qmigrate/version.h"
+
 #include <cmath>
 #include <cstdio>
 #include <ctime>
@@ -7,16 +9,9 @@
 
 namespace qmigrate::cli {
 
-std::string tool_name() { return std::string("qmigrate ") + QMIGRATE_VERSION; }
+std::string tool_name() { return "qmigrate " + std::string(version()); }
 
-std::string utc_now() {
-  const std::time_t now = std::time(nullptr);
-  std::tm tm{};
-  gmtime_r(&now, &tm);
-  char buf[32];
-  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
-  return buf;
-}
+std::string utc_now() { return utc_timestamp(); }
 
 std::string human(double v) {
   if (std::isnan(v)) return "nan";

@@ -10,13 +10,11 @@
 
 #include <nlohmann/json.hpp>
 
+#include "qmigrate/version.h"
 #include "agent/learner_state.h"
 #include "qmigrate/agent.h"
 #include "qmigrate/error.h"
 
-#ifndef QMIGRATE_VERSION
-#define QMIGRATE_VERSION "unknown"
-#endif
 
 namespace qmigrate {
 
@@ -27,15 +25,6 @@ struct Agent::Access {
 };
 
 namespace {
-
-std::string utc_now() {
-  const std::time_t now = std::time(nullptr);
-  std::tm tm{};
-  gmtime_r(&now, &tm);
-  char text[32];
-  std::strftime(text, sizeof text, "%Y-%m-%dT%H:%M:%SZ", &tm);
-  return text;
-}
 
 std::string_view policy_name(Policy p) {
   switch (p) {
@@ -88,8 +77,8 @@ std::string lineage_json(const Agent& a, std::string_view record_key) {
                                             : nlohmann::ordered_json(a.from_table())},
       {"learner_record", record_key},
       {"options", options},
-      {"tool", std::string("qmigrate ") + QMIGRATE_VERSION},
-      {"time", utc_now()},
+      {"tool", "qmigrate " + std::string(version())},
+      {"time", utc_timestamp()},
   };
   if (a.table().migrated()) {
     lineage["interval"] = "lo, hi and sources are those of the transferred start in from_table";

@@ -1,0 +1,18 @@
+#include "qmigrate/version.h"
+
+#include <ctime>
+
+namespace qmigrate {
+
+std::string_view version() { return QMIGRATE_VERSION; }
+
+std::string utc_timestamp() {
+  const std::time_t now = std::time(nullptr);
+  std::tm utc{};
+  gmtime_r(&now, &utc);
+  char text[32];
+  std::strftime(text, sizeof text, "%Y-%m-%dT%H:%M:%SZ", &utc);
+  return text;
+}
+
+}  // namespace qmigrate
