@@ -137,19 +137,23 @@ TEST_F(StoreDamage, InvalidStoredSchemaIsCorruption) {
 TEST_F(StoreDamage, WrongChunkLengthIsCorruption) {
   {
     RawDb raw(path());
-    raw.exec("UPDATE chunks SET data = substr(data, 1, 1000) WHERE field = 'lo' AND chunk = 0 AND table_id = "
+    // q holds random doubles: stored raw, so its stored length must be the raw length.
+    ASSERT_EQ(raw.query_int("SELECT codec FROM chunks WHERE field = 'q' AND chunk = 0 AND table_id = "
+                            "(SELECT id FROM tables WHERE name = 'grid@1')"),
+              0);
+    raw.exec("UPDATE chunks SET data = substr(data, 1, 1000) WHERE field = 'q' AND chunk = 0 AND table_id = "
              "(SELECT id FROM tables WHERE name = 'grid@1')");
   }
   const Failure failure = read_failure();
   EXPECT_EQ(failure.kind, Error::Kind::kCorruption);
-  EXPECT_THAT(failure.message, HasSubstr("table 'grid@1', field lo, chunk 0: length 1000"));
+  EXPECT_THAT(failure.message, HasSubstr("table 'grid@1', field q, chunk 0: length 1000"));
 }
 
 TEST_F(StoreDamage, MissingAndExtraChunksAreCorruption) {
   {
     RawDb raw(path());
     raw.exec("DELETE FROM chunks WHERE field = 'sources' AND table_id = (SELECT id FROM tables WHERE name = 'grid@1')");
-    raw.exec("INSERT INTO chunks SELECT table_id, 'lo', 7, bytes, checksum, data FROM chunks WHERE field = 'q' "
+    raw.exec("INSERT INTO chunks SELECT table_id, 'lo', 7, codec, bytes, checksum, data FROM chunks WHERE field = 'q' "
              "AND chunk = 0 AND table_id = (SELECT id FROM tables WHERE name = 'small')");
   }
   const Failure missing = read_failure();

@@ -150,6 +150,29 @@ class RawDb {
     sqlite3_finalize(st);
     return value;
   }
+  std::vector<unsigned char> query_blob(const std::string& sql) {
+    sqlite3_stmt* st = nullptr;
+    if (sqlite3_prepare_v2(db_, sql.c_str(), -1, &st, nullptr) != SQLITE_OK) throw std::runtime_error(sql);
+    std::vector<unsigned char> value;
+    if (sqlite3_step(st) == SQLITE_ROW) {
+      const auto* data = static_cast<const unsigned char*>(sqlite3_column_blob(st, 0));
+      value.assign(data, data + sqlite3_column_bytes(st, 0));
+    }
+    sqlite3_finalize(st);
+    return value;
+  }
+  // Replaces a chunk's stored bytes and checksum (XXH3-64 hex of `data`), as a crafted file could.
+  void set_chunk_data(int64_t rowid, const std::vector<unsigned char>& data, const std::string& checksum) {
+    sqlite3_stmt* st = nullptr;
+    const char* sql = "UPDATE chunks SET data = ?, checksum = ? WHERE rowid = ?";
+    if (sqlite3_prepare_v2(db_, sql, -1, &st, nullptr) != SQLITE_OK) throw std::runtime_error(sql);
+    sqlite3_bind_blob64(st, 1, data.data(), data.size(), SQLITE_TRANSIENT);
+    sqlite3_bind_text(st, 2, checksum.c_str(), -1, SQLITE_TRANSIENT);
+    sqlite3_bind_int64(st, 3, rowid);
+    const int rc = sqlite3_step(st);
+    sqlite3_finalize(st);
+    if (rc != SQLITE_DONE) throw std::runtime_error(sql);
+  }
   // XORs one byte of a BLOB value in place (incremental blob I/O: no checksum is updated).
   void flip_blob_byte(const char* table, const char* column, int64_t rowid, int offset) {
     sqlite3_blob* blob = nullptr;

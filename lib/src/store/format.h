@@ -21,6 +21,16 @@ inline constexpr int32_t kFormatVersion = 1;
 // length from the schema alone.
 inline constexpr uint64_t kChunkBytes = uint64_t{4} << 20;
 
+// How a chunk's bytes are stored (chunks.codec). chunks.bytes is always the raw length (the one
+// the schema implies); chunks.checksum is the XXH3-64 of the STORED bytes (chunks.data), so
+// damage is found before anything is decoded; the table's content hash is over the raw bytes
+// and does not depend on the codec.
+enum class Codec : int64_t {
+  kRaw = 0,   // data is the chunk's little-endian bytes; length(data) = bytes
+  kZstd = 1,  // data is one zstd frame (with its content size, = bytes) of those bytes;
+              // 0 < length(data) <= bytes
+};
+
 // Page size of new files: large pages keep the overflow chains of 4 MiB blobs short.
 inline constexpr int kPageSize = 65536;
 
@@ -73,6 +83,7 @@ inline constexpr std::array<SchemaObject, 4> kSchemaObjects = {{
      "  table_id INTEGER NOT NULL REFERENCES tables(id),\n"
      "  field TEXT NOT NULL,\n"
      "  chunk INTEGER NOT NULL,\n"
+     "  codec INTEGER NOT NULL,\n"
      "  bytes INTEGER NOT NULL,\n"
      "  checksum TEXT NOT NULL,\n"
      "  data BLOB NOT NULL,\n"

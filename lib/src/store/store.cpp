@@ -2,11 +2,22 @@
 //
 // Reading validates before it allocates: a table's schema JSON must parse and agree with the
 // row's counts, and every chunk's index and length must be the ones the schema implies, before
-// any buffer sized by the table is made. Each chunk is read straight into its place in the
-// result and checked against its XXH3-64 checksum before the table is returned.
+// any buffer sized by the table is made. Each chunk's stored bytes are checked against their
+// XXH3-64 checksum before anything is decoded; a raw chunk is read straight into its place in
+// the result, a zstd chunk is decompressed straight into it (after its frame's content size
+// was checked against the length the schema implies).
+//
+// Chunks flow in batches (in_batches): SQLite is used by the calling thread only, in chunk
+// order, while compression, checksums and decompression of the neighbouring batch run on TBB.
 #include "qmigrate/store.h"
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/partitioner.h>
+#include <tbb/task_arena.h>
+#include <tbb/task_group.h>
 #include <xxhash.h>
+#include <zstd.h>
 
 #include <algorithm>
 #include <bit>
@@ -16,7 +27,10 @@
 #include <cstdio>
 #include <cstring>
 #include <ctime>
+#include <exception>
+#include <memory>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <system_error>
 #include <utility>
 
@@ -182,8 +196,10 @@ struct TableRow {
 
 struct ChunkRef {
   int64_t rowid = 0;
-  uint64_t bytes = 0;
-  std::string checksum;
+  uint64_t bytes = 0;   // raw length
+  uint64_t stored = 0;  // length of the stored value
+  fmt::Codec codec = fmt::Codec::kRaw;
+  std::string checksum;  // of the stored bytes
 };
 
 struct FieldPlan {
@@ -224,6 +240,123 @@ TableRow row_from(const Statement& st) {
   row.info.actions = static_cast<uint64_t>(actions);
   row.info.migrated = migrated == 1;
   return row;
+}
+
+// --- chunk batches and codecs ------------------------------------------------------------
+
+// Runs items 0..count-1 of `slots.size() / 2`-sized batches through three steps: produce(i, slot)
+// and consume(i, slot) on the calling thread in item order, work(slot) on TBB in parallel. Two
+// batches are in flight: work on batch b overlaps producing b+1 and consuming b-1. work must
+// not throw (it records its failures in the slot).
+template <class Slot, class Produce, class Work, class Consume>
+void in_batches(std::vector<Slot>& slots, size_t count, Produce&& produce, Work&& work, Consume&& consume) {
+  const size_t batch = slots.size() / 2;
+  assert(batch >= 1);
+  const size_t batches = (count + batch - 1) / batch;
+  const auto begin_of = [&](size_t b) { return b * batch; };
+  const auto end_of = [&](size_t b) { return std::min(count, (b + 1) * batch); };
+  const auto slot = [&](size_t i) -> Slot& { return slots[(i / batch) % 2 * batch + i % batch]; };
+  tbb::task_group group;
+  const auto start = [&](size_t b) {
+    group.run([&, b] {
+      tbb::parallel_for(
+          tbb::blocked_range<size_t>(begin_of(b), end_of(b), 1),
+          [&](const tbb::blocked_range<size_t>& range) {
+            for (size_t i = range.begin(); i != range.end(); ++i) work(slot(i));
+          },
+          tbb::simple_partitioner());
+    });
+  };
+  if (batches == 0) return;
+  try {
+    for (size_t i = begin_of(0); i < end_of(0); ++i) produce(i, slot(i));
+    start(0);
+    for (size_t b = 0; b < batches; ++b) {
+      if (b + 1 < batches) {
+        for (size_t i = begin_of(b + 1); i < end_of(b + 1); ++i) produce(i, slot(i));
+      }
+      group.wait();
+      if (b + 1 < batches) start(b + 1);
+      for (size_t i = begin_of(b); i < end_of(b); ++i) consume(i, slot(i));
+    }
+  } catch (...) {
+    group.cancel();
+    try {
+      group.wait();
+    } catch (...) {  // work does not throw; nothing to add to the first exception
+    }
+    throw;
+  }
+}
+
+// Items per batch: one per thread of the current arena, so two batches keep 2 chunks in flight
+// per thread (at most 32 in all, each at most kChunkBytes of buffers).
+size_t batch_size() {
+  return std::clamp<size_t>(static_cast<size_t>(tbb::this_task_arena::max_concurrency()), 1, 16);
+}
+
+// zstd level of new chunks, measured with bench/store_bench on migrated tables (see there).
+constexpr int kZstdLevel = 1;
+// Chunks smaller than this are kept raw (a zstd frame has ~10-20 bytes of overhead).
+constexpr uint64_t kMinCompressBytes = 256;
+
+// The capacity for a compressed chunk: it is kept only when it saves at least 10%.
+uint64_t packed_capacity(uint64_t length) { return length - length / 10; }
+
+struct ZstdFree {
+  void operator()(ZSTD_CCtx* context) const noexcept { ZSTD_freeCCtx(context); }
+  void operator()(ZSTD_DCtx* context) const noexcept { ZSTD_freeDCtx(context); }
+};
+
+// One compression and one decompression context per thread, reused across chunks and calls.
+ZSTD_CCtx* thread_cctx() {
+  thread_local std::unique_ptr<ZSTD_CCtx, ZstdFree> context(ZSTD_createCCtx());
+  return context.get();
+}
+ZSTD_DCtx* thread_dctx() {
+  thread_local std::unique_ptr<ZSTD_DCtx, ZstdFree> context(ZSTD_createDCtx());
+  return context.get();
+}
+
+// A buffer that grows to the largest size asked for, without initializing its bytes.
+class Buffer {
+ public:
+  std::byte* get(size_t size) {
+    if (size > capacity_) {
+      data_.reset();
+      data_ = std::make_unique_for_overwrite<std::byte[]>(size);
+      capacity_ = size;
+    }
+    return data_.get();
+  }
+
+ private:
+  std::unique_ptr<std::byte[]> data_;
+  size_t capacity_ = 0;
+};
+
+// Decompresses one zstd chunk whose stored bytes passed their checksum into `destination`
+// (exactly `length` bytes). Returns a problem description, empty on success.
+std::string unpack(const std::byte* stored, size_t stored_size, std::byte* destination, uint64_t length) {
+  const unsigned long long claimed = ZSTD_getFrameContentSize(stored, stored_size);
+  if (claimed == ZSTD_CONTENTSIZE_ERROR) return "invalid zstd frame";
+  if (claimed == ZSTD_CONTENTSIZE_UNKNOWN) return "zstd frame without a content size";
+  if (claimed != length) {
+    return "zstd frame content size " + std::to_string(claimed) + ", expected " + std::to_string(length);
+  }
+  const size_t frame = ZSTD_findFrameCompressedSize(stored, stored_size);
+  if (ZSTD_isError(frame) || frame != stored_size) {
+    return ZSTD_isError(frame) ? std::string("invalid zstd frame (") + ZSTD_getErrorName(frame) + ")"
+                               : "zstd frame of " + std::to_string(frame) + " bytes followed by other data";
+  }
+  ZSTD_DCtx* context = thread_dctx();
+  if (context == nullptr) throw std::bad_alloc();
+  const size_t decoded = ZSTD_decompressDCtx(context, destination, length, stored, stored_size);
+  if (ZSTD_isError(decoded)) return std::string("undecodable zstd data (") + ZSTD_getErrorName(decoded) + ")";
+  if (decoded != length) {
+    return "zstd data decodes to " + std::to_string(decoded) + " bytes, expected " + std::to_string(length);
+  }
+  return {};
 }
 
 uint64_t chunk_count(uint64_t bytes) { return (bytes + fmt::kChunkBytes - 1) / fmt::kChunkBytes; }
@@ -473,7 +606,7 @@ struct Store::Impl {
       }
     }
     Statement st(db,
-                 "SELECT rowid, chunk, bytes, checksum, typeof(data), length(data) FROM chunks "
+                 "SELECT rowid, chunk, codec, bytes, checksum, typeof(data), length(data) FROM chunks "
                  "WHERE table_id = ? AND field = ? ORDER BY chunk",
                  "reading table " + in_quotes(name));
     for (size_t f = 0; f < field_count; ++f) {
@@ -493,16 +626,28 @@ struct Store::Impl {
           break;
         }
         const uint64_t length = chunk_length(field.bytes, k);
-        const int64_t stored = st.int_at(2, "bytes");
-        const bool is_blob = !st.is_null(4) && st.text_at(4, "typeof(data)") == "blob";
-        const int64_t actual = st.is_null(5) ? -1 : st.int_at(5, "length(data)");
-        if (!is_blob || stored != static_cast<int64_t>(length) || actual != static_cast<int64_t>(length)) {
-          problems.add(place(name, f, k) + ": length " + std::to_string(actual) + (is_blob ? "" : " (not a blob)") +
-                       ", recorded " + std::to_string(stored) + ", expected " + std::to_string(length));
+        const int64_t codec = st.int_at(2, "codec");
+        if (codec != static_cast<int64_t>(fmt::Codec::kRaw) && codec != static_cast<int64_t>(fmt::Codec::kZstd)) {
+          problems.add(place(name, f, k) + ": unknown codec " + std::to_string(codec));
           structure_ok = false;
           break;
         }
-        field.chunks.push_back({st.int_at(0, "rowid"), length, st.text_at(3, "checksum")});
+        const bool zstd = codec == static_cast<int64_t>(fmt::Codec::kZstd);
+        const int64_t recorded = st.int_at(3, "bytes");
+        const bool is_blob = !st.is_null(5) && st.text_at(5, "typeof(data)") == "blob";
+        const int64_t actual = st.is_null(6) ? -1 : st.int_at(6, "length(data)");
+        // A zstd chunk is never longer than its raw bytes (it is kept only when smaller).
+        const bool actual_ok = zstd ? actual >= 1 && actual <= static_cast<int64_t>(length)
+                                    : actual == static_cast<int64_t>(length);
+        if (!is_blob || recorded != static_cast<int64_t>(length) || !actual_ok) {
+          problems.add(place(name, f, k) + ": length " + std::to_string(actual) + (is_blob ? "" : " (not a blob)") +
+                       (zstd ? " (zstd)" : "") + ", recorded " + std::to_string(recorded) + ", expected " +
+                       std::to_string(length));
+          structure_ok = false;
+          break;
+        }
+        field.chunks.push_back({st.int_at(0, "rowid"), length, static_cast<uint64_t>(actual),
+                                zstd ? fmt::Codec::kZstd : fmt::Codec::kRaw, st.text_at(4, "checksum")});
         ++k;
       }
       st.reset();
@@ -519,43 +664,95 @@ struct Store::Impl {
   }
 
   // Reads and checks every chunk of a validated plan. `destination(field, chunk)` gives where
-  // the chunk's bytes go (at least kChunkBytes). Returns whether every chunk was intact.
+  // the chunk's raw bytes go (at least kChunkBytes), or nullptr for a scratch buffer (verify).
+  // The stored bytes of every chunk are checked against their checksum before they are
+  // decoded. Returns whether every chunk was intact.
   template <class Destination>
   bool read_chunks(const TableRow& row, const TablePlan& plan, Destination destination, Problems& problems,
                    uint64_t* chunks_checked, const ProgressFn& progress, std::string_view phase) const {
+    struct Item {
+      size_t field;
+      uint64_t chunk;
+      const ChunkRef* ref;
+    };
+    struct Slot {
+      Buffer packed;   // the stored bytes of a zstd chunk
+      Buffer scratch;  // the raw bytes when there is no destination
+      const Item* item = nullptr;
+      std::byte* raw = nullptr;          // where the raw bytes go
+      const std::byte* stored = nullptr;  // the stored bytes (raw or packed)
+      bool loaded = false;               // the stored bytes were read
+      std::optional<Error> error;        // from SQLite, while reading
+      std::string problem;               // from checking or decoding
+      std::exception_ptr failure;        // anything else, rethrown in order
+    };
+    std::vector<Item> items;
+    for (const FieldPlan& field : plan.fields) {
+      for (size_t k = 0; k < field.chunks.size(); ++k) items.push_back({field.field, k, &field.chunks[k]});
+    }
+    std::vector<Slot> slots(2 * batch_size());
     BlobReader blob(db, "chunks", "data");
     ContentHash content;
     bool intact = true;
     uint64_t done = 0;
-    for (const FieldPlan& field : plan.fields) {
-      for (size_t k = 0; k < field.chunks.size(); ++k) {
-        const ChunkRef& ref = field.chunks[k];
-        const std::string where = place(row.info.name, field.field, k);
-        try {
-          const int64_t length = blob.open(ref.rowid, where);
-          if (length != static_cast<int64_t>(ref.bytes)) {
-            problems.add(where + ": length " + std::to_string(length) + ", expected " + std::to_string(ref.bytes));
-            intact = false;
-            continue;
+    const auto where_of = [&](const Item& item) { return place(row.info.name, item.field, item.chunk); };
+    in_batches(
+        slots, items.size(),
+        [&](size_t i, Slot& slot) {  // the calling thread: SQLite
+          const Item& item = items[i];
+          const ChunkRef& ref = *item.ref;
+          slot.item = &item;
+          slot.loaded = false;
+          slot.error.reset();
+          slot.problem.clear();
+          slot.failure = nullptr;
+          const std::string where = where_of(item);
+          try {
+            slot.raw = destination(item.field, item.chunk);
+            if (slot.raw == nullptr) slot.raw = slot.scratch.get(fmt::kChunkBytes);
+            const int64_t length = blob.open(ref.rowid, where);
+            if (length != static_cast<int64_t>(ref.stored)) {
+              slot.problem = "length " + std::to_string(length) + ", expected " + std::to_string(ref.stored);
+              return;
+            }
+            std::byte* into = ref.codec == fmt::Codec::kRaw ? slot.raw : slot.packed.get(ref.stored);
+            blob.read(into, ref.stored, 0, where);
+            slot.stored = into;
+            slot.loaded = true;
+          } catch (const Error& error) {
+            slot.error = error;
           }
-          std::byte* data = destination(field.field, k);
-          blob.read(data, ref.bytes, 0, where);
-          const std::string computed = checksum_of(data, ref.bytes);
-          if (chunks_checked != nullptr) ++*chunks_checked;
-          if (computed != ref.checksum) {
-            problems.add(where + ": checksum mismatch (stored " + ref.checksum + ", computed " + computed + ")");
-            intact = false;
-            continue;
+        },
+        [](Slot& slot) noexcept {  // TBB: checksum, then decode
+          if (!slot.loaded) return;
+          try {
+            const ChunkRef& ref = *slot.item->ref;
+            const std::string computed = checksum_of(slot.stored, ref.stored);
+            if (computed != ref.checksum) {
+              slot.problem = "checksum mismatch (stored " + ref.checksum + ", computed " + computed + ")";
+              return;
+            }
+            if (ref.codec == fmt::Codec::kZstd) slot.problem = unpack(slot.stored, ref.stored, slot.raw, ref.bytes);
+          } catch (...) {
+            slot.failure = std::current_exception();
           }
-          content.update(data, ref.bytes);
-        } catch (const Error& error) {
-          problems.add(error);
-          intact = false;
-        }
-        done += ref.bytes;
-        if (progress) progress(phase, static_cast<double>(done) / static_cast<double>(plan.total_bytes));
-      }
-    }
+        },
+        [&](size_t, Slot& slot) {  // the calling thread, in chunk order
+          const Item& item = *slot.item;
+          if (slot.failure) std::rethrow_exception(slot.failure);
+          if (slot.loaded && chunks_checked != nullptr) ++*chunks_checked;
+          if (slot.error) {
+            problems.add(*slot.error);
+            intact = false;
+          } else if (!slot.problem.empty()) {
+            problems.add(where_of(item) + ": " + slot.problem);
+            intact = false;
+          } else {
+            content.update(slot.raw, item.ref->bytes);
+          }
+          done += item.ref->bytes;
+          if (progress) progress(phase, static_cast<double>(done) / static_cast<double>(plan.total_bytes));
+        });
     if (intact && content.hex() != row.info.content_hash) {
       problems.add(place(row.info.name) + ": content hash mismatch (stored " + row.info.content_hash +
                    ", computed " + content.hex() + ")");
@@ -748,35 +945,83 @@ void Store::write(std::string_view name, const QTable& table, std::string_view l
   uint64_t total = 0;
   for (size_t f = 0; f < field_count; ++f) total += pairs * fmt::kFields[f].element_size;
 
-  ContentHash content;
-  std::vector<std::byte> swapped;  // big-endian hosts only: one chunk in stored byte order
-  uint64_t done = 0;
-  Statement insert(s.db, "INSERT INTO chunks (table_id, field, chunk, bytes, checksum, data) VALUES (?, ?, ?, ?, ?, ?)",
-                   what);
+  struct Item {
+    size_t field;
+    uint64_t chunk;
+  };
+  struct Slot {
+    Buffer swapped;  // big-endian hosts only: the chunk in stored byte order
+    Buffer packed;   // the zstd frame
+    uint64_t length = 0;
+    const std::byte* raw = nullptr;  // the chunk's little-endian bytes
+    fmt::Codec codec = fmt::Codec::kRaw;
+    const std::byte* stored = nullptr;
+    size_t stored_size = 0;
+    std::string checksum;
+    std::exception_ptr failure;
+  };
+  std::vector<Item> items;
   for (size_t f = 0; f < field_count; ++f) {
-    const size_t size = fmt::kFields[f].element_size;
-    const uint64_t bytes = pairs * size;
-    for (uint64_t k = 0; k < chunk_count(bytes); ++k) {
-      const uint64_t length = chunk_length(bytes, k);
-      const std::byte* data = bases[f] + k * fmt::kChunkBytes;
-      if constexpr (!kLittleEndian) {
-        swapped.assign(data, data + length);
-        swap_elements(swapped.data(), length / size, size);
-        data = swapped.data();
-      }
-      content.update(data, length);
-      insert.bind_int(1, table_id);
-      insert.bind_text(2, fmt::kFields[f].name);
-      insert.bind_int(3, static_cast<int64_t>(k));
-      insert.bind_int(4, static_cast<int64_t>(length));
-      insert.bind_text(5, checksum_of(data, length));
-      insert.bind_blob_static(6, data, length);  // straight from the table's memory
-      insert.step();
-      insert.reset();
-      done += length;
-      if (progress) progress("store", static_cast<double>(done) / static_cast<double>(total));
-    }
+    for (uint64_t k = 0; k < chunk_count(pairs * fmt::kFields[f].element_size); ++k) items.push_back({f, k});
   }
+  std::vector<Slot> slots(2 * batch_size());
+  ContentHash content;
+  uint64_t done = 0;
+  Statement insert(
+      s.db, "INSERT INTO chunks (table_id, field, chunk, codec, bytes, checksum, data) VALUES (?, ?, ?, ?, ?, ?, ?)",
+      what);
+  in_batches(
+      slots, items.size(),
+      [&](size_t i, Slot& slot) {
+        const Item& item = items[i];
+        const size_t size = fmt::kFields[item.field].element_size;
+        slot.length = chunk_length(pairs * size, item.chunk);
+        slot.raw = bases[item.field] + item.chunk * fmt::kChunkBytes;  // straight from the table's memory
+        slot.failure = nullptr;
+        if constexpr (!kLittleEndian) {
+          std::byte* swapped = slot.swapped.get(slot.length);
+          std::memcpy(swapped, slot.raw, slot.length);
+          swap_elements(swapped, slot.length / size, size);
+          slot.raw = swapped;
+        }
+      },
+      [](Slot& slot) noexcept {  // TBB: compress, keep it if it saves 10%, checksum what is stored
+        try {
+          slot.codec = fmt::Codec::kRaw;
+          slot.stored = slot.raw;
+          slot.stored_size = slot.length;
+          ZSTD_CCtx* context = slot.length >= kMinCompressBytes ? thread_cctx() : nullptr;
+          if (context != nullptr) {
+            const size_t capacity = packed_capacity(slot.length);
+            std::byte* packed = slot.packed.get(capacity);
+            const size_t size = ZSTD_compressCCtx(context, packed, capacity, slot.raw, slot.length, kZstdLevel);
+            if (!ZSTD_isError(size)) {  // dstSize_tooSmall: it would not save enough
+              slot.codec = fmt::Codec::kZstd;
+              slot.stored = packed;
+              slot.stored_size = size;
+            }
+          }
+          slot.checksum = checksum_of(slot.stored, slot.stored_size);
+        } catch (...) {
+          slot.failure = std::current_exception();
+        }
+      },
+      [&](size_t i, Slot& slot) {
+        if (slot.failure) std::rethrow_exception(slot.failure);
+        const Item& item = items[i];
+        content.update(slot.raw, slot.length);
+        insert.bind_int(1, table_id);
+        insert.bind_text(2, fmt::kFields[item.field].name);
+        insert.bind_int(3, static_cast<int64_t>(item.chunk));
+        insert.bind_int(4, static_cast<int64_t>(slot.codec));
+        insert.bind_int(5, static_cast<int64_t>(slot.length));
+        insert.bind_text(6, slot.checksum);
+        insert.bind_blob_static(7, slot.stored, slot.stored_size);
+        insert.step();
+        insert.reset();
+        done += slot.length;
+        if (progress) progress("store", static_cast<double>(done) / static_cast<double>(total));
+      });
   Statement hash(s.db, "UPDATE tables SET content_hash = ? WHERE id = ?", what);
   hash.bind_text(1, content.hex());
   hash.bind_int(2, table_id);
@@ -848,7 +1093,6 @@ VerifyReport Store::verify(std::optional<std::string_view> table) const {
     collect.add(error);
   }
 
-  std::vector<std::byte> buffer(fmt::kChunkBytes);
   for (const TableRow& row : rows) {
     ++report.tables_checked;
     try {
@@ -858,7 +1102,8 @@ VerifyReport Store::verify(std::optional<std::string_view> table) const {
       }
       if (const auto plan = s.plan(row, collect)) {
         s.read_chunks(
-            row, *plan, [&](size_t, uint64_t) { return buffer.data(); }, collect, &report.chunks_checked, {}, "verify");
+            row, *plan, [](size_t, uint64_t) -> std::byte* { return nullptr; }, collect, &report.chunks_checked, {},
+            "verify");
       }
     } catch (const Error& error) {
       collect.add(error);

@@ -1,0 +1,262 @@
+// Compressed payload chunks (codec 1 = zstd): round trips bit-exact whatever the codec, the
+// codec chosen per chunk, and crafted chunks whose checksum passes but whose zstd data or
+// lengths do not fit the schema: all Error(kCorruption) naming the place, never data.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <xxhash.h>
+#include <zstd.h>
+
+#include <cinttypes>
+#include <cstdio>
+
+#include "store_test_util.h"
+
+namespace qmigrate::store_test {
+namespace {
+
+using ::testing::HasSubstr;
+using ::testing::StartsWith;
+
+std::string hex64(uint64_t value) {
+  char text[17];
+  std::snprintf(text, sizeof text, "%016" PRIx64, value);
+  return text;
+}
+
+std::string checksum_of(const std::vector<unsigned char>& data) { return hex64(XXH3_64bits(data.data(), data.size())); }
+
+// XXH3-128 over the raw little-endian payload, fields q, lo, hi, sources (the content hash).
+std::string raw_content_hash(const QTable& t) {
+  XXH3_state_t* state = XXH3_createState();
+  XXH3_128bits_reset(state);
+  XXH3_128bits_update(state, t.q.data(), t.q.size() * 8);
+  XXH3_128bits_update(state, t.lo.data(), t.lo.size() * 8);
+  XXH3_128bits_update(state, t.hi.data(), t.hi.size() * 8);
+  XXH3_128bits_update(state, t.sources.data(), t.sources.size() * 4);
+  const XXH128_hash_t hash = XXH3_128bits_digest(state);
+  XXH3_freeState(state);
+  return hex64(hash.high64) + hex64(hash.low64);
+}
+
+// Like a migrated table: a few hundred distinct values in a pattern that repeats every 3000
+// pairs, uncovered pairs (NaN bounds, source count 0) in runs.
+QTable pattern_table(const Schema& schema) {
+  QTable t{schema, {}, {}, {}, {}};
+  const size_t n = schema.pair_count();
+  t.q.resize(n);
+  t.lo.resize(n);
+  t.hi.resize(n);
+  t.sources.resize(n);
+  for (size_t i = 0; i < n; ++i) {
+    const size_t j = i % 3000;
+    if (j % 500 < 40) {
+      t.q[i] = 0.0;
+      t.lo[i] = from_bits(0x7ff8000000000000ULL);
+      t.hi[i] = from_bits(0x7ff8000000000000ULL);
+      t.sources[i] = 0;
+    } else {
+      t.lo[i] = static_cast<double>(j % 300) * 0.125 - 10.0;
+      t.hi[i] = t.lo[i] + static_cast<double>(j % 7);
+      t.q[i] = (t.lo[i] + t.hi[i]) / 2;
+      t.sources[i] = 1;
+    }
+  }
+  return t;
+}
+
+QTable constant_table(const Schema& schema, double value) {
+  const size_t n = schema.pair_count();
+  return QTable{schema, std::vector<double>(n, value), std::vector<double>(n, value), std::vector<double>(n, value),
+                std::vector<uint32_t>(n, 1)};
+}
+
+struct Failure {
+  Error::Kind kind = Error::Kind::kInvalid;
+  std::string message;
+};
+
+Failure failure_of(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const Error& error) {
+    return {error.kind(), error.what()};
+  }
+  ADD_FAILURE() << "no Error thrown";
+  return {};
+}
+
+// 600k pairs: 2 chunks per float64 field (4 MiB and 605,696 bytes), 1 of sources.
+Schema grid() { return grid_schema("grid", 1, 1000, 300); }
+
+class StoreCodec : public ::testing::Test {
+ protected:
+  std::filesystem::path path() const { return dir_ / "a.db"; }
+  void write(const std::string& name, const QTable& table) {
+    Store store = Store::open(path(), Store::Access::kReadWrite);
+    store.write(name, table, "{}", false);
+  }
+  QTable read(const std::string& name) { return Store::open(path(), Store::Access::kReadOnly).read(name); }
+  std::string codecs(const std::string& name) {
+    RawDb raw(path());
+    return raw.query_text("SELECT group_concat(field || chunk || ':' || codec, ' ') FROM (SELECT field, chunk, codec "
+                          "FROM chunks c JOIN tables t ON t.id = c.table_id WHERE t.name = '" +
+                          name + "' ORDER BY c.rowid)");
+  }
+  int64_t rowid(const std::string& field, int chunk) {
+    RawDb raw(path());
+    return raw.query_int("SELECT c.rowid FROM chunks c JOIN tables t ON t.id = c.table_id WHERE t.name = 'p' AND "
+                         "field = '" + field + "' AND chunk = " + std::to_string(chunk));
+  }
+  Failure read_failure() {
+    return failure_of([&] { read("p"); });
+  }
+  VerifyReport verify() { return Store::open(path(), Store::Access::kReadOnly).verify(); }
+
+  TempDir dir_;
+};
+
+TEST_F(StoreCodec, CompressibleTablesRoundTripBitExactAndAreStoredCompressed) {
+  const QTable pattern = pattern_table(grid());
+  const QTable zeros = constant_table(grid(), 0.0);
+  const QTable nans = constant_table(grid(), from_bits(0x7ff8000000abcdefULL));
+  write("pattern", pattern);
+  write("zeros", zeros);
+  write("nans", nans);
+  EXPECT_TRUE(same_table(read("pattern"), pattern));
+  EXPECT_TRUE(same_table(read("zeros"), zeros));
+  EXPECT_TRUE(same_table(read("nans"), nans));
+  for (const char* name : {"pattern", "zeros", "nans"}) {
+    EXPECT_EQ(codecs(name), "q0:1 q1:1 lo0:1 lo1:1 hi0:1 hi1:1 sources0:1") << name;
+  }
+  // The content hash is over the raw bytes, whatever the codec.
+  Store store = Store::open(path(), Store::Access::kReadOnly);
+  EXPECT_EQ(store.find("pattern")->content_hash, raw_content_hash(pattern));
+  EXPECT_EQ(store.find("nans")->content_hash, raw_content_hash(nans));
+  const VerifyReport report = store.verify();
+  EXPECT_TRUE(report.ok()) << report.problems.front();
+  EXPECT_EQ(report.chunks_checked, 21u);
+  // And the file is small: 600k pairs are 16.8 MB of payload.
+  EXPECT_LT(std::filesystem::file_size(path()), uint64_t{4} << 20);
+}
+
+TEST_F(StoreCodec, RandomContentIsStoredRaw) {
+  QTable random = plain_table(grid(), 7);
+  write("random", random);
+  EXPECT_EQ(codecs("random"), "q0:0 q1:0");
+  EXPECT_TRUE(same_table(read("random"), random));
+  EXPECT_EQ(Store::open(path(), Store::Access::kReadOnly).find("random")->content_hash,
+            raw_content_hash(QTable{random.schema, random.q, {}, {}, {}}));
+  // A tiny table is kept raw too: a zstd frame would not save anything.
+  write("tiny", constant_table(grid_schema("tiny", 1, 2, 2), 1.0));
+  EXPECT_EQ(codecs("tiny"), "q0:0 lo0:0 hi0:0 sources0:0");
+  EXPECT_TRUE(verify().ok());
+}
+
+class StoreCodecDamage : public StoreCodec {
+ protected:
+  void SetUp() override {
+    write("p", pattern_table(grid()));
+    write("other", constant_table(grid_schema("other", 1, 3, 3), 2.0));
+  }
+  void expect_corruption(const std::string& place, const std::string& problem) {
+    const Failure failure = read_failure();
+    EXPECT_EQ(failure.kind, Error::Kind::kCorruption);
+    EXPECT_THAT(failure.message, StartsWith(path().string() + ": table 'p', " + place + ": " + problem));
+    EXPECT_EQ(failure.message.find('\n'), std::string::npos);
+    const VerifyReport report = verify();
+    ASSERT_EQ(report.problems.size(), 1u);
+    EXPECT_THAT(report.problems[0], HasSubstr(place + ": " + problem));
+    EXPECT_NO_THROW(Store::open(path(), Store::Access::kReadOnly).read("other"));
+  }
+};
+
+TEST_F(StoreCodecDamage, FlippedByteInACompressedChunkIsCaughtByTheChecksum) {
+  {
+    RawDb raw(path());
+    ASSERT_GT(raw.query_int("SELECT length(data) FROM chunks WHERE rowid = " + std::to_string(rowid("lo", 0))), 100);
+    raw.flip_blob_byte("chunks", "data", rowid("lo", 0), 50);
+  }
+  expect_corruption("field lo, chunk 0", "checksum mismatch (stored ");
+}
+
+TEST_F(StoreCodecDamage, FrameClaimingAnotherContentSizeIsCorruption) {
+  {
+    RawDb raw(path());
+    std::vector<unsigned char> zeros((uint64_t{4} << 20) - 8);
+    std::vector<unsigned char> frame(ZSTD_compressBound(zeros.size()));
+    frame.resize(ZSTD_compress(frame.data(), frame.size(), zeros.data(), zeros.size(), 1));
+    raw.set_chunk_data(rowid("hi", 0), frame, checksum_of(frame));
+  }
+  expect_corruption("field hi, chunk 0", "zstd frame content size 4194296, expected 4194304");
+}
+
+TEST_F(StoreCodecDamage, TruncatedFrameWithAValidChecksumIsCorruption) {
+  {
+    RawDb raw(path());
+    auto data = raw.query_blob("SELECT data FROM chunks WHERE rowid = " + std::to_string(rowid("q", 1)));
+    ASSERT_GT(data.size(), 20u);
+    data.resize(data.size() - 5);
+    raw.set_chunk_data(rowid("q", 1), data, checksum_of(data));
+  }
+  expect_corruption("field q, chunk 1", "invalid zstd frame");
+}
+
+TEST_F(StoreCodecDamage, TrailingBytesAfterTheFrameAreCorruption) {
+  {
+    RawDb raw(path());
+    auto data = raw.query_blob("SELECT data FROM chunks WHERE rowid = " + std::to_string(rowid("q", 1)));
+    data.insert(data.end(), 16, 0);
+    raw.set_chunk_data(rowid("q", 1), data, checksum_of(data));
+  }
+  expect_corruption("field q, chunk 1", "zstd frame of ");
+}
+
+TEST_F(StoreCodecDamage, UnknownCodecIsCorruption) {
+  {
+    RawDb raw(path());
+    raw.exec("UPDATE chunks SET codec = 2 WHERE rowid = " + std::to_string(rowid("sources", 0)));
+  }
+  expect_corruption("field sources, chunk 0", "unknown codec 2");
+}
+
+TEST_F(StoreCodecDamage, RawLengthMismatchIsCorruption) {
+  {
+    RawDb raw(path());
+    raw.exec("UPDATE chunks SET bytes = bytes - 8 WHERE rowid = " + std::to_string(rowid("lo", 1)));
+  }
+  expect_corruption("field lo, chunk 1", "length ");
+  const Failure failure = read_failure();
+  EXPECT_THAT(failure.message, HasSubstr(" (zstd), recorded 605688, expected 605696"));
+}
+
+TEST_F(StoreCodecDamage, CompressedChunkMarkedRawIsCorruption) {
+  {
+    RawDb raw(path());
+    raw.exec("UPDATE chunks SET codec = 0 WHERE rowid = " + std::to_string(rowid("q", 0)));
+  }
+  expect_corruption("field q, chunk 0", "length ");
+}
+
+TEST_F(StoreCodecDamage, RawChunkMarkedCompressedIsCorruption) {
+  {
+    // A raw chunk of random bytes, then claimed to be zstd: its checksum passes, the frame does not.
+    Store store = Store::open(path(), Store::Access::kReadWrite);
+    store.write("p", plain_table(grid(), 3), "{}", true);
+  }
+  {
+    RawDb raw(path());
+    raw.exec("UPDATE chunks SET codec = 1 WHERE rowid = " + std::to_string(rowid("q", 0)));
+  }
+  expect_corruption("field q, chunk 0", "invalid zstd frame");
+}
+
+TEST_F(StoreCodecDamage, LongerThanRawCompressedChunkIsRefusedBeforeReading) {
+  {
+    RawDb raw(path());
+    raw.exec("UPDATE chunks SET data = data || zeroblob(700000) WHERE rowid = " + std::to_string(rowid("hi", 1)));
+  }
+  expect_corruption("field hi, chunk 1", "length ");
+}
+
+}  // namespace
+}  // namespace qmigrate::store_test
