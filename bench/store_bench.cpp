@@ -4,13 +4,17 @@
 //   cmake -S . -B build-rel -G Ninja -DCMAKE_BUILD_TYPE=Release && ninja -C build-rel store_bench
 //   build-rel/bench/store_bench --benchmark_repetitions=3
 //
+// Content: random:0 is like a migrated table (few distinct values in a repeating pattern: its
+// chunks are stored zstd-compressed), random:1 random doubles (stored raw).
 // BM_StoreWrite: Store::write() of the table into a new file (one BEGIN IMMEDIATE transaction),
-//   with and without closing the store (closing checkpoints the WAL into the database file).
+//   with and without closing the store (closing checkpoints the WAL into the database file);
+//   file_MB is the size of the closed file.
 // BM_StoreRead: Store::read() of the table (every chunk verified), file in the page cache.
 // BM_StoreVerify: Store::verify() of the whole file (chunk checksums plus integrity_check).
 #include <benchmark/benchmark.h>
 #include <sys/resource.h>
 
+#include <cmath>
 #include <filesystem>
 #include <random>
 #include <string>
@@ -24,27 +28,58 @@ namespace {
 using qmigrate::QTable;
 using qmigrate::Store;
 
-const QTable& reference_table() {
+QTable empty_reference() {
+  QTable t{qmigrate::Schema::load_file(std::filesystem::path(QMIGRATE_SOURCE_DIR) / "schemas/crossroad-2.json"),
+           {}, {}, {}, {}};
+  const size_t n = t.schema.pair_count();
+  t.q.resize(n);
+  t.lo.resize(n);
+  t.hi.resize(n);
+  t.sources.resize(n);
+  return t;
+}
+
+// Like a migrated crossroad table: q, lo, hi take a few hundred distinct values in a pattern that
+// repeats every 4,096 pairs (migrated pairs repeat their source's values along the new
+// features), sources all 1.
+const QTable& realistic_table() {
   static const QTable table = [] {
-    QTable t{qmigrate::Schema::load_file(std::filesystem::path(QMIGRATE_SOURCE_DIR) / "schemas/crossroad-2.json"),
-             {}, {}, {}, {}};
-    const size_t n = t.schema.pair_count();
+    QTable t = empty_reference();
     std::mt19937_64 random(42);
-    std::uniform_real_distribution<double> value(-10.0, 10.0);
-    t.q.resize(n);
-    t.lo.resize(n);
-    t.hi.resize(n);
-    t.sources.resize(n);
-    for (size_t i = 0; i < n; ++i) {
-      t.lo[i] = value(random);
-      t.hi[i] = t.lo[i] + 1.0;
-      t.q[i] = t.lo[i] + 0.5;
-      t.sources[i] = static_cast<uint32_t>(i % 3);
+    std::vector<double> levels(300);
+    for (auto& v : levels) v = std::round(std::uniform_real_distribution<double>(-10.0, 10.0)(random) * 64) / 64;
+    std::vector<uint32_t> pattern(4096);
+    for (auto& p : pattern) p = static_cast<uint32_t>(random() % levels.size());
+    for (size_t i = 0; i < t.q.size(); ++i) {
+      const double lo = levels[pattern[i % pattern.size()]];
+      t.lo[i] = lo;
+      t.hi[i] = lo + 1.0;
+      t.q[i] = lo + 0.5;
+      t.sources[i] = 1;
     }
     return t;
   }();
   return table;
 }
+
+// Random doubles: nothing to compress, stored raw.
+const QTable& random_table() {
+  static const QTable table = [] {
+    QTable t = empty_reference();
+    std::mt19937_64 random(42);
+    std::uniform_real_distribution<double> value(-10.0, 10.0);
+    for (size_t i = 0; i < t.q.size(); ++i) {
+      t.lo[i] = value(random);
+      t.hi[i] = value(random);
+      t.q[i] = value(random);
+      t.sources[i] = static_cast<uint32_t>(random() % 3);
+    }
+    return t;
+  }();
+  return table;
+}
+
+const QTable& reference_table(int64_t content) { return content == 0 ? realistic_table() : random_table(); }
 
 std::filesystem::path bench_file(const std::string& name) {
   return std::filesystem::temp_directory_path() / ("qmigrate-store-bench-" + std::to_string(getpid()) + "-" + name);
@@ -68,8 +103,9 @@ void set_counters(benchmark::State& state, const QTable& t) {
 
 void BM_StoreWrite(benchmark::State& state) {
   const bool include_close = state.range(0) != 0;
-  const QTable& table = reference_table();
+  const QTable& table = reference_table(state.range(1));
   const auto path = bench_file("write.db");
+  uintmax_t file_size = 0;
   for (auto _ : state) {
     state.PauseTiming();
     remove_store(path);
@@ -79,15 +115,21 @@ void BM_StoreWrite(benchmark::State& state) {
     if (include_close) store.reset();
     state.PauseTiming();
     store.reset();
+    file_size = std::filesystem::file_size(path);
     state.ResumeTiming();
   }
+  state.counters["file_MB"] = static_cast<double>(file_size) / 1e6;
   remove_store(path);
   set_counters(state, table);
 }
-BENCHMARK(BM_StoreWrite)->ArgName("close")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_StoreWrite)
+    ->ArgNames({"close", "random"})
+    ->ArgsProduct({{0, 1}, {0, 1}})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 void BM_StoreRead(benchmark::State& state) {
-  const QTable& table = reference_table();
+  const QTable& table = reference_table(state.range(0));
   const auto path = bench_file("read.db");
   remove_store(path);
   { Store::open(path, Store::Access::kReadWrite).write("crossroad@2", table, "{}", false); }
@@ -99,10 +141,10 @@ void BM_StoreRead(benchmark::State& state) {
   remove_store(path);
   set_counters(state, table);
 }
-BENCHMARK(BM_StoreRead)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_StoreRead)->ArgName("random")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void BM_StoreVerify(benchmark::State& state) {
-  const QTable& table = reference_table();
+  const QTable& table = reference_table(state.range(0));
   const auto path = bench_file("verify.db");
   remove_store(path);
   { Store::open(path, Store::Access::kReadWrite).write("crossroad@2", table, "{}", false); }
@@ -114,7 +156,7 @@ void BM_StoreVerify(benchmark::State& state) {
   remove_store(path);
   set_counters(state, table);
 }
-BENCHMARK(BM_StoreVerify)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_StoreVerify)->ArgName("random")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
 

@@ -295,8 +295,12 @@ size_t batch_size() {
   return std::clamp<size_t>(static_cast<size_t>(tbb::this_task_arena::max_concurrency()), 1, 16);
 }
 
-// zstd level of new chunks, measured with bench/store_bench on migrated tables (see there).
-constexpr int kZstdLevel = 1;
+// zstd level of new chunks, measured with bench/store_bench (2 cores): on a table whose values
+// repeat every 4,096 pairs, level 3 (dfast) finds the 32 KiB-distant repeats (0.85 MB file,
+// write 60 ms) where levels 1 and below do not (18-28 MB, write 460-700 ms); on random content
+// every level costs about the same (the chunks stay raw); real migrations store ~5 KB per chunk
+// at any level.
+constexpr int kZstdLevel = 3;
 // Chunks smaller than this are kept raw (a zstd frame has ~10-20 bytes of overhead).
 constexpr uint64_t kMinCompressBytes = 256;
 
