@@ -186,10 +186,17 @@ class SourcePlan {
     } else {
       key_count_ = product;
     }
-    memo_ = std::make_unique<Memo<SourceInterval>>(
-        key_count_, std::min(tuning.dense_memo_limit, std::max<uint64_t>(target.pair_count, 4096)));
+    const uint64_t dense_limit = std::min(tuning.dense_memo_limit, std::max<uint64_t>(target.pair_count, 4096));
+    // A memo pays when keys repeat. When the key space is dense or a large fraction of the
+    // pairs (an identity-like relation), each key is met a few times at most: computing its
+    // interval per pair is cheaper than a hashed memo's lookup and insert.
+    direct_ = key_count_ > dense_limit && key_count_ * tuning.memo_min_reuse >= target.pair_count;
+    if (!direct_) memo_ = std::make_unique<Memo<SourceInterval>>(key_count_, dense_limit);
     if (tuning.reduce_fixed_rules) build_reduction();
   }
+
+  // True when intervals are computed per pair, without a memo.
+  bool direct() const { return direct_; }
 
   bool projection_keys() const { return projection_keys_; }
   uint64_t key_count() const { return key_count_; }
@@ -198,35 +205,42 @@ class SourcePlan {
 
   // The source's interval for a key (eq. 15-16), computed once per key.
   SourceInterval interval(uint64_t key) {
+    if (direct_) return compute_interval(key);
     return memo_->get(key, [&] { return compute_interval(key); });
   }
 
   // Appends the Q-values of the key's image (all of them, with repetitions in the multiset).
   void append_values(uint64_t key, std::vector<double>& values) const {
-    const auto ids = set_ids(key);
-    std::vector<const std::vector<uint64_t>*> sets;
+    const auto& ids = set_ids(key);
+    thread_local std::vector<const std::vector<uint64_t>*> sets;
+    sets.clear();
     for (size_t r = 0; r < ids.size(); ++r) sets.push_back(&source_.rules[r].sets[ids[r]]);
     const double* q = source_.q.data();
     for_each_offset(sets, [&](uint64_t offset) { values.push_back(q[offset]); });
   }
 
  private:
-  std::vector<uint32_t> set_ids(uint64_t key) const {
+  // The rules' set ids of a key, in a per-thread buffer (valid until the next call; this runs
+  // once per pair on the direct path, so it must not allocate).
+  const std::vector<uint32_t>& set_ids(uint64_t key) const {
     const auto& rules = source_.rules;
-    std::vector<uint32_t> ids(rules.size());
+    thread_local std::vector<uint32_t> ids;
+    ids.resize(rules.size());
     if (!projection_keys_) {
       for (size_t r = 0; r < rules.size(); ++r) ids[r] = uint32_t(key / radix_[r] % rules[r].sets.size());
       return ids;
     }
-    std::vector<uint64_t> digits(target_.sizes.size(), 0);
+    thread_local std::vector<uint64_t> digits;
+    digits.assign(target_.sizes.size(), 0);
     for (size_t f : key_features_) digits[f] = key / key_strides_[f] % target_.sizes[f];
     for (size_t r = 0; r < rules.size(); ++r) ids[r] = rules[r].set_of_projection[rules[r].projection_of(digits.data())];
     return ids;
   }
 
   SourceInterval compute_interval(uint64_t key) const {
-    const auto ids = set_ids(key);
-    std::vector<const std::vector<uint64_t>*> sets;
+    const auto& ids = set_ids(key);
+    thread_local std::vector<const std::vector<uint64_t>*> sets;
+    sets.clear();
     for (size_t r = 0; r < ids.size(); ++r) {
       if (reduced_.empty()) {
         sets.push_back(&source_.rules[r].sets[ids[r]]);
@@ -326,6 +340,7 @@ class SourcePlan {
   const PairLayout& target_;
   std::vector<uint64_t> radix_;
   bool projection_keys_ = false;
+  bool direct_ = false;
   uint64_t key_count_ = 1;
   std::vector<size_t> key_features_;   // projection keys only
   std::vector<uint64_t> key_strides_;  // per target feature; projection keys only
@@ -490,7 +505,14 @@ TransferStats run_engine(const PairLayout& target, std::span<const EngineSource>
       tuple_radix[s] = tuple_count;
       tuple_count = saturating_product(tuple_count, plans[s]->key_count());
     }
-    const bool packed = tuning.memoize_pairs && tuple_count <= kMaxKeySpace && source_count <= kMaxPackedSources;
+    // Whole-pair memo by the packed tuple, unless the tuples are nearly as many as the pairs
+    // (then it would be a hashed memo that is hardly ever hit: fuse per pair instead).
+    const uint64_t pair_dense_limit = std::min(tuning.dense_memo_limit, std::max<uint64_t>(pair_count, 4096));
+    bool all_direct = true;
+    for (const auto& plan : plans) all_direct = all_direct && plan->direct();
+    const bool tuples_repeat = tuple_count <= pair_dense_limit || tuple_count * tuning.memo_min_reuse < pair_count;
+    const bool packed = tuning.memoize_pairs && tuple_count <= kMaxKeySpace && source_count <= kMaxPackedSources &&
+                        (tuples_repeat || !all_direct);
 
     std::vector<Slot> slots;
     std::vector<size_t> first_slot(source_count + 1, 0);
@@ -536,10 +558,9 @@ TransferStats run_engine(const PairLayout& target, std::span<const EngineSource>
 
     std::unique_ptr<Memo<PairResult>> pair_memo;
     // Dense only when the key space is not much larger than what the pairs can realize.
-    const uint64_t pair_dense_limit = std::min(tuning.dense_memo_limit, std::max<uint64_t>(pair_count, 4096));
     if (packed) pair_memo = std::make_unique<Memo<PairResult>>(tuple_count, pair_dense_limit);
     std::unique_ptr<ValueMemo> value_memo;
-    if (!packed && !from_interval) value_memo = std::make_unique<ValueMemo>(plans, tuning.dense_memo_limit);
+    if (!packed && !from_interval && !all_direct) value_memo = std::make_unique<ValueMemo>(plans, tuning.dense_memo_limit);
 
     std::atomic<uint64_t> blocks_done{0};
     std::mutex progress_mutex;
@@ -592,7 +613,8 @@ TransferStats run_engine(const PairLayout& target, std::span<const EngineSource>
                 q = estimate_from_interval(options.estimate, fused.lo, fused.hi);
               } else {
                 for (size_t s = 0; s < source_count; ++s) tuple[s] = intervals[s].covers() ? keys[s] : plans[s]->key_count();
-                q = value_memo->get(tuple, [&] { return compute_pair(keys, intervals, values).q; });
+                q = value_memo ? value_memo->get(tuple, [&] { return compute_pair(keys, intervals, values).q; })
+                               : compute_pair(keys, intervals, values).q;
               }
               stats.add(fused);
               for (size_t s = 0; s < source_count; ++s) covered_by[s] += intervals[s].covers() ? 1 : 0;

@@ -68,6 +68,10 @@ struct EngineTuning {
   // Memoize whole pair results per packed tuple of the sources' keys (when the tuple fits in
   // 62 bits and there are at most 32 sources); else fuse per pair.
   bool memoize_pairs = true;
+  // A source whose key space exceeds the dense limit and is at least pair_count /
+  // memo_min_reuse keys computes its intervals per pair, without a memo (keys hardly repeat).
+  // 0 disables that.
+  uint64_t memo_min_reuse = 4;
   // Key a source by the projection of the target pair onto all the new features its rules read,
   // instead of by its combination of set ids (the fallback when that product overflows).
   bool force_projection_keys = false;
