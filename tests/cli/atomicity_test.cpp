@@ -15,19 +15,32 @@ namespace {
 using nlohmann::json;
 
 TEST(Atomicity, SigkillDuringTheStorePhaseLeavesNoPartialTable) {
+  // An identity migration of 4M random Q-values: q, lo and hi of the result are random, so the
+  // store cannot compress them and its phase writes ~100 MB, long enough to be caught writing.
   const TempDir dir;
-  write_crossroad1_csv(dir / "q1.csv", 7);
-  auto r = run({"import", dir.str("old.db"), "--schema", (kSourceDir / "schemas/crossroad-1.json").string(), "--csv",
-                dir.str("q1.csv")});
+  const uint64_t states = uint64_t{1} << 20, actions = 4;
+  auto schema = [&](int version) {
+    return R"({"name":"big","version":)" + std::to_string(version) +
+           R"(,"state":[{"name":"x","type":"int","min":0,"max":)" + std::to_string(states - 1) +
+           R"(}],"action":[{"name":"a","type":"int","min":0,"max":)" + std::to_string(actions - 1) + "}]}";
+  };
+  write_bytes(dir / "big1.json", schema(1));
+  write_bytes(dir / "big2.json", schema(2));
+  write_bytes(dir / "id.json", R"({"from":"big@1","to":"big@2","rules":[{"old":"x","same":"x"},{"old":"a","same":"a"}]})");
+  std::mt19937_64 rng(11);
+  std::vector<double> q(states * actions);
+  for (double& v : q) v = std::ldexp(double(rng() >> 11), -53) * 200.0 - 100.0;
+  write_bytes(dir / "q.npy", npy_bytes("<f8", "(" + std::to_string(states) + ", " + std::to_string(actions) + ")", f8_bytes(q)));
+  auto r = run({"import", dir.str("old.db"), "--schema", dir.str("big1.json"), "--npy", dir.str("q.npy")});
   ASSERT_EQ(r.code, 0) << r;
-  r = run({"inspect", dir.str("old.db"), "crossroad@1", "--json"});
+  r = run({"inspect", dir.str("old.db"), "big@1", "--json"});
   ASSERT_EQ(r.code, 0) << r;
   const std::string hash = json::parse(r.out)["content_hash"];
 
-  // The crossroad@2 result is 4.2M pairs, about 117 MB of payload: the store phase takes long
-  // enough to be caught writing. The WAL grows only once the transaction writes pages.
+  // The WAL grows only once the transaction writes pages: kill then.
   const fs::path wal = dir.path() / "old.db-wal";
-  const pid_t pid = start({dir.str("old.db"), "schemas/crossroad-2.json"}, {kSourceDir, {}});
+  const std::vector<std::string> migrate = {dir.str("old.db"), dir.str("big2.json"), "--relation", dir.str("id.json")};
+  const pid_t pid = start(migrate, {});
   ASSERT_GT(pid, 0);
   bool killed = false;
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
@@ -54,13 +67,15 @@ TEST(Atomicity, SigkillDuringTheStorePhaseLeavesNoPartialTable) {
   ASSERT_EQ(r.code, 0) << r;
   const json tables = json::parse(r.out)["tables"];
   ASSERT_EQ(tables.size(), 1u) << r.out;
-  EXPECT_EQ(tables[0]["name"], "crossroad@1");
+  EXPECT_EQ(tables[0]["name"], "big@1");
   EXPECT_EQ(tables[0]["content_hash"], hash);
 
   // And the migration can simply be run again.
-  r = run({dir.str("old.db"), "schemas/crossroad-2.json", "--json"}, {kSourceDir, {}});
+  std::vector<std::string> again = migrate;
+  again.push_back("--json");
+  r = run(again);
   ASSERT_EQ(r.code, 0) << r;
-  EXPECT_EQ(json::parse(r.out)["stats"]["covered"], 4194304);
+  EXPECT_EQ(json::parse(r.out)["stats"]["covered"], states * actions);
 }
 
 }  // namespace
