@@ -14,6 +14,7 @@
 #include <algorithm>
 #include <cassert>
 #include <exception>
+#include <optional>
 #include <unordered_map>
 
 #include "qmigrate/error.h"
@@ -219,12 +220,28 @@ std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& sour
              });
         break;
       }
-      case Relation::RuleKind::kSame:
-        fill(vs, new_sizes, 1, arena,
-             [&](uint64_t, const uint64_t* digits, std::vector<uint64_t>& set) {
-               if (auto d = rule.same_old_digit(digits[0])) set.push_back(*d * old_strides[0]);
-             });
+      case Relation::RuleKind::kSame: {
+        // Equality is injective: each matched new value has a singleton set of its own and all
+        // unmatched ones share the empty set, so the sets are known without hashing them (an
+        // identity-like relation over a large feature has as many sets as values). Ids are in
+        // order of first appearance, as fill() gives them.
+        vs.set_of_projection.assign(vs.projection_count, 0);
+        vs.sets.reserve(vs.projection_count);
+        std::optional<uint32_t> empty_set;
+        for (uint64_t p = 0; p < vs.projection_count; ++p) {
+          if (auto d = rule.same_old_digit(p)) {
+            vs.set_of_projection[p] = static_cast<uint32_t>(vs.sets.size());
+            vs.sets.push_back({*d * old_strides[0]});
+          } else {
+            if (!empty_set) {
+              empty_set = static_cast<uint32_t>(vs.sets.size());
+              vs.sets.emplace_back();
+            }
+            vs.set_of_projection[p] = *empty_set;
+          }
+        }
         break;
+      }
       case Relation::RuleKind::kWhere: {
         const size_t n_old = rule.old_defs.size();
         const uint64_t work = old_tuples * std::max<uint64_t>(rule.program.code.size(), 1);
