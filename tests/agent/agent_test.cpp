@@ -1,4 +1,5 @@
 // Agent: options, observations, action selection, the update rule, learning a chain.
+#include "common/expect_error.h"
 #include "qmigrate/agent.h"
 
 #include <gmock/gmock.h>
@@ -41,24 +42,8 @@ Agent agent_with_row(std::vector<double> row, AgentOptions options) {
   return Agent::create(std::move(t), options);
 }
 
-Error::Kind kind_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.kind();
-  }
-  ADD_FAILURE() << "no error";
-  return Error::Kind::kIo;
-}
-
-std::string message_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "no error";
-}
+using testing_common::kind_of;
+using testing_common::message_of;
 
 // --- Options and schedules
 

@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 #include <vector>
 
+#include "common/expect_error.h"
 #include "agent/learner_state.h"
 #include "qmigrate/agent.h"
 #include "qmigrate/error.h"
@@ -23,24 +24,8 @@ using ::testing::HasSubstr;
 using testing::run_episode;
 using testing::TempDir;
 
-Error::Kind kind_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.kind();
-  }
-  ADD_FAILURE() << "no error";
-  return Error::Kind::kIo;
-}
-
-std::string message_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "no error";
-}
+using testing_common::kind_of;
+using testing_common::message_of;
 
 // Bitwise equality of two Q-tables (0.0 vs -0.0 and NaN payloads count).
 bool same_bits(const std::vector<double>& a, const std::vector<double>& b) {

@@ -9,6 +9,7 @@
 #include <cinttypes>
 #include <cstdio>
 
+#include "common/expect_error.h"
 #include "store_test_util.h"
 
 namespace qmigrate::store_test {
@@ -70,20 +71,8 @@ QTable constant_table(const Schema& schema, double value) {
                 std::vector<uint32_t>(n, 1)};
 }
 
-struct Failure {
-  Error::Kind kind = Error::Kind::kInvalid;
-  std::string message;
-};
-
-Failure failure_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& error) {
-    return {error.kind(), error.what()};
-  }
-  ADD_FAILURE() << "no Error thrown";
-  return {};
-}
+using testing_common::Failure;
+using testing_common::failure_of;
 
 // 600k pairs: 2 chunks per float64 field (4 MiB and 605,696 bytes), 1 of sources.
 Schema grid() { return grid_schema("grid", 1, 1000, 300); }

@@ -7,6 +7,7 @@
 
 #include <algorithm>
 
+#include "common/expect_error.h"
 #include "store_test_util.h"
 
 namespace qmigrate::store_test {
@@ -15,20 +16,8 @@ namespace {
 using ::testing::HasSubstr;
 using ::testing::StartsWith;
 
-struct Failure {
-  Error::Kind kind = Error::Kind::kInvalid;
-  std::string message;
-};
-
-Failure failure_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& error) {
-    return {error.kind(), error.what()};
-  }
-  ADD_FAILURE() << "no Error thrown";
-  return {};
-}
+using testing_common::Failure;
+using testing_common::failure_of;
 
 // One sentence: no line breaks, no trailing period.
 void expect_sentence(const std::string& message) {
