@@ -20,6 +20,33 @@
 
 namespace qlab {
 
+// The sum of rewards of one episode of `agent` from `state`, and whether the step limit cut
+// it. Learns when `learn` (softmax by the agent's options), else acts greedily. `step(a)`
+// applies action a and returns the simulator's StepResult (qmigrate/sim/common.h); a
+// truncated episode is not terminal for the update.
+struct EpisodeReturn {
+  double ret = 0;
+  bool truncated = false;
+};
+template <class Step>
+EpisodeReturn run_agent_episode(qmigrate::Agent& agent, uint64_t state, bool learn, Step&& step) {
+  EpisodeReturn out;
+  if (learn) agent.begin_episode();
+  while (true) {
+    const uint64_t a = learn ? agent.act(state) : agent.greedy_action(state);
+    const auto r = step(a);
+    if (learn) agent.learn(state, a, r.reward, r.state, r.done && !r.truncated);
+    out.ret += r.reward;
+    state = r.state;
+    if (r.done) {
+      out.truncated = r.truncated;
+      break;
+    }
+  }
+  if (learn) agent.end_episode();
+  return out;
+}
+
 struct CommonOptions {
   // Independent seeded runs per variant. Set per experiment.
   size_t runs = 50;

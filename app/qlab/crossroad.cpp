@@ -92,24 +92,13 @@ EpisodeOutcome play_agent(Crossroad& world, Agent& agent, CrossroadSensor view, 
   world.reseed(seed);
   world.reset();
   EpisodeOutcome out;
-  uint64_t s = world.observe(view);
-  if (learn) agent.begin_episode();
-  while (true) {
-    const uint64_t a = learn ? agent.act(s) : agent.greedy_action(s);
-    const bool change = world.state().switch_remaining == 0 &&
-                        Crossroad::is_change(view, a, world.state().green);
-    out.changes += change;
-    const auto r = world.step(view, a);
-    if (learn) agent.learn(s, a, r.reward, r.state, r.done && !r.truncated);
-    out.ret += r.reward;
+  const EpisodeReturn r = run_agent_episode(agent, world.observe(view), learn, [&](uint64_t a) {
+    out.changes += world.state().switch_remaining == 0 && Crossroad::is_change(view, a, world.state().green);
     ++out.steps;
-    s = r.state;
-    if (r.done) {
-      out.truncated = r.truncated;
-      break;
-    }
-  }
-  if (learn) agent.end_episode();
+    return world.step(view, a);
+  });
+  out.ret = r.ret;
+  out.truncated = r.truncated;
   return out;
 }
 

@@ -58,20 +58,10 @@ EpisodeOutcome play(Farm& farm, Agent& agent, Robot robot, uint64_t seed, bool l
   farm.reset();
   EpisodeOutcome out;
   out.start_world_state = farm.observe(Robot::k3);
-  uint64_t s = farm.observe(robot);
-  if (learn) agent.begin_episode();
-  while (true) {
-    const uint64_t a = learn ? agent.act(s) : agent.greedy_action(s);
-    const auto r = farm.step(robot, a);
-    if (learn) agent.learn(s, a, r.reward, r.state, r.done && !r.truncated);
-    out.ret += r.reward;
-    s = r.state;
-    if (r.done) {
-      out.truncated = r.truncated;
-      break;
-    }
-  }
-  if (learn) agent.end_episode();
+  const EpisodeReturn r =
+      run_agent_episode(agent, farm.observe(robot), learn, [&](uint64_t a) { return farm.step(robot, a); });
+  out.ret = r.ret;
+  out.truncated = r.truncated;
   return out;
 }
 
