@@ -1,5 +1,7 @@
 #include "common.h"
 
+#include <CLI/CLI.hpp>
+
 #include <unistd.h>
 
 #include <cstdio>
@@ -156,6 +158,19 @@ std::vector<double> parse_list(const std::string& text, const std::string& what)
   }
   if (out.empty()) throw Error(Error::Kind::kInvalid, what + ": empty list");
   return out;
+}
+
+void add_common_options(CLI::App& app, CommonOptions& c) {
+  app.option_defaults()->always_capture_default();
+  app.add_option("--runs", c.runs, "independent seeded runs per variant");
+  app.add_option("--seed", c.seed, "base seed (run r uses a seed derived from it)");
+  app.add_option("--threads", c.threads, "worker threads, 0 = all cores");
+  app.add_option("-o,--out", c.out, "output directory");
+  app.add_option("--data-dir", c.data_dir, "directory with schemas/ and migrations/");
+  app.add_option("--window", c.window, "moving-average window (plots, episodes to 90%)");
+  app.add_flag("--json", c.json, "print the summary as JSON on stdout");
+  app.add_flag("--no-plot", c.no_plot, "do not run gnuplot");
+  app.add_flag("!--no-progress", c.progress, "no progress on stderr");
 }
 
 }  // namespace qlab

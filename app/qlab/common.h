@@ -18,6 +18,10 @@
 #include "qmigrate/table.h"
 #include "qmigrate/transfer.h"
 
+namespace CLI {
+class App;
+}
+
 namespace qlab {
 
 // The sum of rewards of one episode of `agent` from `state`, and whether the step limit cut
@@ -67,6 +71,10 @@ struct CommonOptions {
   // Skip gnuplot. Default: false.
   bool no_plot = false;
 };
+
+// The options every experiment takes (--runs, --seed, --threads, -o, --data-dir, --window,
+// --json, --no-plot, --no-progress), bound to `c`; their defaults are c's current values.
+void add_common_options(CLI::App& app, CommonOptions& c);
 
 // The directory holding schemas/ and migrations/: `given` if not empty, else the first of
 // the current directory, the executable's ../.. (a build tree inside the source tree) and

@@ -390,21 +390,8 @@ nlohmann::json rate_json(const RateResult& r) {
   return j;
 }
 
-void add_common(CLI::App& app, CommonOptions& c) {
-  app.option_defaults()->always_capture_default();
-  app.add_option("--runs", c.runs, "independent seeded runs per variant");
-  app.add_option("--seed", c.seed, "base seed (run r uses a seed derived from it)");
-  app.add_option("--threads", c.threads, "worker threads, 0 = all cores");
-  app.add_option("-o,--out", c.out, "output directory");
-  app.add_option("--data-dir", c.data_dir, "directory with schemas/ and migrations/");
-  app.add_option("--window", c.window, "moving-average window (plots, episodes to 90%)");
-  app.add_flag("--json", c.json, "print the summary as JSON on stdout");
-  app.add_flag("--no-plot", c.no_plot, "do not run gnuplot");
-  app.add_flag("!--no-progress", c.progress, "no progress on stderr");
-}
-
 void add_crossroad_options(CLI::App& app, CrossroadExperimentOptions& o) {
-  add_common(app, o.common);
+  add_common_options(app, o.common);
   app.add_option("--episodes", o.episodes, "target learning episodes per run");
   app.add_option("--source-episodes", o.source_episodes, "training episodes of the old controller");
   app.add_option("--arrival", o.arrival, "car arrival probability per step and lane")

@@ -131,17 +131,7 @@ void setup_farm(CLI::App& app, FarmExperimentOptions& o) {
   o.common.runs = 50;
   o.common.out = "qlab-out/farm";
   o.common.window = 10;
-  auto& c = o.common;
-  app.option_defaults()->always_capture_default();
-  app.add_option("--runs", c.runs, "independent seeded runs per variant");
-  app.add_option("--seed", c.seed, "base seed (run r uses a seed derived from it)");
-  app.add_option("--threads", c.threads, "worker threads, 0 = all cores");
-  app.add_option("-o,--out", c.out, "output directory");
-  app.add_option("--data-dir", c.data_dir, "directory with schemas/ and migrations/");
-  app.add_option("--window", c.window, "moving-average window (plots, episodes to 90%)");
-  app.add_flag("--json", c.json, "print the summary as JSON on stdout");
-  app.add_flag("--no-plot", c.no_plot, "do not run gnuplot");
-  app.add_flag("!--no-progress", c.progress, "no progress on stderr");
+  add_common_options(app, o.common);
   app.add_option("--episodes", o.episodes, "target (robot 3) episodes per run");
   app.add_option("--source-episodes", o.source_episodes, "training episodes of robots 1 and 2");
   app.add_option("--size", o.size, "farm cells per side");
