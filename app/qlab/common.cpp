@@ -173,4 +173,14 @@ void add_common_options(CLI::App& app, CommonOptions& c) {
   app.add_flag("!--no-progress", c.progress, "no progress on stderr");
 }
 
+void add_learning_options(CLI::App& app, qmigrate::TemperatureSchedule& temperature, double& alpha,
+                          double& gamma, size_t& eval_episodes) {
+  app.add_option("--tau-scale", temperature.scale, "softmax temperature: scale in scale*e^(-decay n)+floor");
+  app.add_option("--tau-decay", temperature.decay, "softmax temperature: decay");
+  app.add_option("--tau-floor", temperature.floor, "softmax temperature: floor");
+  app.add_option("--alpha", alpha, "learning rate");
+  app.add_option("--gamma", gamma, "discount factor");
+  app.add_option("--eval-episodes", eval_episodes, "episodes of each greedy evaluation");
+}
+
 }  // namespace qlab

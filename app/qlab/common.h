@@ -76,6 +76,11 @@ struct CommonOptions {
 // --json, --no-plot, --no-progress), bound to `c`; their defaults are c's current values.
 void add_common_options(CLI::App& app, CommonOptions& c);
 
+// The learner's options every experiment takes (--tau-scale, --tau-decay, --tau-floor,
+// --alpha, --gamma, --eval-episodes), bound to the given fields; defaults are their values.
+void add_learning_options(CLI::App& app, qmigrate::TemperatureSchedule& temperature, double& alpha,
+                          double& gamma, size_t& eval_episodes);
+
 // The directory holding schemas/ and migrations/: `given` if not empty, else the first of
 // the current directory, the executable's ../.. (a build tree inside the source tree) and
 // ../share/qmigrate. Throws qmigrate::Error(kNotFound) saying where it looked.

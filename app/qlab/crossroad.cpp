@@ -396,12 +396,7 @@ void add_crossroad_options(CLI::App& app, CrossroadExperimentOptions& o) {
   app.add_option("--source-episodes", o.source_episodes, "training episodes of the old controller");
   app.add_option("--arrival", o.arrival, "car arrival probability per step and lane")
       ->check(CLI::Range(0.0, 1.0));
-  app.add_option("--tau-scale", o.temperature.scale, "softmax temperature: scale in scale*e^(-decay n)+floor");
-  app.add_option("--tau-decay", o.temperature.decay, "softmax temperature: decay");
-  app.add_option("--tau-floor", o.temperature.floor, "softmax temperature: floor");
-  app.add_option("--alpha", o.alpha, "learning rate");
-  app.add_option("--gamma", o.gamma, "discount factor");
-  app.add_option("--eval-episodes", o.eval_episodes, "episodes of each greedy evaluation");
+  add_learning_options(app, o.temperature, o.alpha, o.gamma, o.eval_episodes);
 }
 
 int finish(const CrossroadExperimentOptions& o, const std::string& stem, const std::string& title,

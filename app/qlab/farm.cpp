@@ -139,12 +139,7 @@ void setup_farm(CLI::App& app, FarmExperimentOptions& o) {
   app.add_option("--puddles", o.puddle_density, "fraction of free cells that are puddles");
   app.add_option("--layout-seed", o.layout_seed, "seed of the farm layout");
   app.add_option("--max-steps", o.max_steps, "steps after which an episode is truncated");
-  app.add_option("--tau-scale", o.temperature.scale, "softmax temperature: scale in scale*e^(-decay n)+floor");
-  app.add_option("--tau-decay", o.temperature.decay, "softmax temperature: decay");
-  app.add_option("--tau-floor", o.temperature.floor, "softmax temperature: floor");
-  app.add_option("--alpha", o.alpha, "learning rate");
-  app.add_option("--gamma", o.gamma, "discount factor");
-  app.add_option("--eval-episodes", o.eval_episodes, "episodes of each greedy evaluation");
+  add_learning_options(app, o.temperature, o.alpha, o.gamma, o.eval_episodes);
   app.add_flag("--uncertainty-step", o.uncertainty_step,
                "also run the fused start with the interval-driven step size");
 }
