@@ -29,8 +29,12 @@ using qmigrate::QTable;
 using qmigrate::Store;
 
 QTable empty_reference() {
-  QTable t{qmigrate::Schema::load_file(std::filesystem::path(QMIGRATE_SOURCE_DIR) / "schemas/crossroad-2.json"),
-           {}, {}, {}, {}};
+  QTable t{qmigrate::Schema::load_file(std::filesystem::path(QMIGRATE_SOURCE_DIR) /
+                                       "schemas/crossroad-2.json"),
+           {},
+           {},
+           {},
+           {}};
   const size_t n = t.schema.pair_count();
   t.q.resize(n);
   t.lo.resize(n);
@@ -47,7 +51,8 @@ const QTable& realistic_table() {
     QTable t = empty_reference();
     std::mt19937_64 random(42);
     std::vector<double> levels(300);
-    for (auto& v : levels) v = std::round(std::uniform_real_distribution<double>(-10.0, 10.0)(random) * 64) / 64;
+    for (auto& v : levels)
+      v = std::round(std::uniform_real_distribution<double>(-10.0, 10.0)(random) * 64) / 64;
     std::vector<uint32_t> pattern(4096);
     for (auto& p : pattern) p = static_cast<uint32_t>(random() % levels.size());
     for (size_t i = 0; i < t.q.size(); ++i) {
@@ -79,10 +84,13 @@ const QTable& random_table() {
   return table;
 }
 
-const QTable& reference_table(int64_t content) { return content == 0 ? realistic_table() : random_table(); }
+const QTable& reference_table(int64_t content) {
+  return content == 0 ? realistic_table() : random_table();
+}
 
 std::filesystem::path bench_file(const std::string& name) {
-  return std::filesystem::temp_directory_path() / ("qmigrate-store-bench-" + std::to_string(getpid()) + "-" + name);
+  return std::filesystem::temp_directory_path() /
+         ("qmigrate-store-bench-" + std::to_string(getpid()) + "-" + name);
 }
 
 void remove_store(const std::filesystem::path& path) {
@@ -94,7 +102,8 @@ double payload_bytes(const QTable& t) {
 }
 
 void set_counters(benchmark::State& state, const QTable& t) {
-  state.SetBytesProcessed(static_cast<int64_t>(state.iterations()) * static_cast<int64_t>(payload_bytes(t)));
+  state.SetBytesProcessed(static_cast<int64_t>(state.iterations()) *
+                          static_cast<int64_t>(payload_bytes(t)));
   rusage usage{};
   getrusage(RUSAGE_SELF, &usage);
   state.counters["peak_rss_MB"] = static_cast<double>(usage.ru_maxrss) / 1024.0;
@@ -141,7 +150,12 @@ void BM_StoreRead(benchmark::State& state) {
   remove_store(path);
   set_counters(state, table);
 }
-BENCHMARK(BM_StoreRead)->ArgName("random")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_StoreRead)
+    ->ArgName("random")
+    ->Arg(0)
+    ->Arg(1)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 void BM_StoreVerify(benchmark::State& state) {
   const QTable& table = reference_table(state.range(0));
@@ -156,7 +170,12 @@ void BM_StoreVerify(benchmark::State& state) {
   remove_store(path);
   set_counters(state, table);
 }
-BENCHMARK(BM_StoreVerify)->ArgName("random")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_StoreVerify)
+    ->ArgName("random")
+    ->Arg(0)
+    ->Arg(1)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 }  // namespace
 

@@ -19,10 +19,13 @@ namespace {
 using namespace qmigrate;
 
 struct Crossroad {
-  Schema old_schema = Schema::load_file(std::string(QMIGRATE_SOURCE_DIR) + "/schemas/crossroad-1.json");
-  Schema new_schema = Schema::load_file(std::string(QMIGRATE_SOURCE_DIR) + "/schemas/crossroad-2.json");
+  Schema old_schema =
+      Schema::load_file(std::string(QMIGRATE_SOURCE_DIR) + "/schemas/crossroad-1.json");
+  Schema new_schema =
+      Schema::load_file(std::string(QMIGRATE_SOURCE_DIR) + "/schemas/crossroad-2.json");
   Relation relation =
-      Relation::load_file(std::string(QMIGRATE_SOURCE_DIR) + "/migrations/crossroad-1-to-2.json", old_schema, new_schema);
+      Relation::load_file(std::string(QMIGRATE_SOURCE_DIR) + "/migrations/crossroad-1-to-2.json",
+                          old_schema, new_schema);
   QTable table = make_table(old_schema);
 
   static QTable make_table(const Schema& schema) {
@@ -75,8 +78,9 @@ void BM_Compute(benchmark::State& state) {
   std::vector<uint32_t> covering(n);
   const TransferOptions options = options_for(state);
   for (auto _ : state) {
-    auto stats = detail::run_engine(target, sources, options,
-                                    detail::EngineOutput{q.data(), lo.data(), hi.data(), covering.data()});
+    auto stats =
+        detail::run_engine(target, sources, options,
+                           detail::EngineOutput{q.data(), lo.data(), hi.data(), covering.data()});
     benchmark::DoNotOptimize(stats);
     benchmark::ClobberMemory();
   }
@@ -118,7 +122,10 @@ void BM_TransferTwoSources(benchmark::State& state) {
   }
   set_label(state);
 }
-BENCHMARK(BM_TransferTwoSources)->Args({0, int(Estimate::kMidrange)})->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_TransferTwoSources)
+    ->Args({0, int(Estimate::kMidrange)})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 // The dry run of `check --from`: statistics without the per-pair arrays.
 void BM_TransferStats(benchmark::State& state) {
@@ -131,7 +138,10 @@ void BM_TransferStats(benchmark::State& state) {
   }
   set_label(state);
 }
-BENCHMARK(BM_TransferStats)->Args({0, int(Estimate::kMidrange)})->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_TransferStats)
+    ->Args({0, int(Estimate::kMidrange)})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 }  // namespace
 

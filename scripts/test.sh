@@ -4,6 +4,7 @@
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 bash "$root/scripts/install-deps.sh"
+bash "$root/scripts/check-format.sh"
 build="${QMIGRATE_BUILD_DIR:-$root/build}"
 cmake -S "$root" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release -DQMIGRATE_WERROR=OFF
 cmake --build "$build" --parallel "$(nproc)"

@@ -14,7 +14,6 @@
 #include "qmigrate/relation.h"
 #include "qmigrate/version.h"
 
-
 namespace qlab {
 namespace fs = std::filesystem;
 using qmigrate::Error;
@@ -82,14 +81,15 @@ Migration migrate(qmigrate::Store& store, const qmigrate::Schema& target,
   nlohmann::json lineage_relations = nlohmann::json::array();
   for (const auto& s : sources) {
     tables.push_back(store.read(s.table));
-    relations.push_back(qmigrate::Relation::load_file(s.relation_path, tables.back().schema, target));
+    relations.push_back(
+        qmigrate::Relation::load_file(s.relation_path, tables.back().schema, target));
     const auto info = store.find(s.table);
     lineage_sources.push_back({{"db", store.path().string()},
                                {"table", s.table},
                                {"schema", tables.back().schema.id()},
                                {"content_hash", info ? info->content_hash : ""}});
-    lineage_relations.push_back({{"file", s.relation_path.string()},
-                                 {"text", relations.back().text()}});
+    lineage_relations.push_back(
+        {{"file", s.relation_path.string()}, {"text", relations.back().text()}});
   }
   std::vector<qmigrate::TransferSource> ts;
   for (size_t i = 0; i < tables.size(); ++i) ts.push_back({&tables[i], &relations[i]});
@@ -175,7 +175,8 @@ void add_common_options(CLI::App& app, CommonOptions& c) {
 
 void add_learning_options(CLI::App& app, qmigrate::TemperatureSchedule& temperature, double& alpha,
                           double& gamma, size_t& eval_episodes) {
-  app.add_option("--tau-scale", temperature.scale, "softmax temperature: scale in scale*e^(-decay n)+floor");
+  app.add_option("--tau-scale", temperature.scale,
+                 "softmax temperature: scale in scale*e^(-decay n)+floor");
   app.add_option("--tau-decay", temperature.decay, "softmax temperature: decay");
   app.add_option("--tau-floor", temperature.floor, "softmax temperature: floor");
   app.add_option("--alpha", alpha, "learning rate");

@@ -94,8 +94,8 @@ struct FusionChoice {
 };
 
 struct StoredSource {
-  std::string table;                     // name in the store
-  std::filesystem::path relation_path;   // a relation file (SPEC section 2)
+  std::string table;                    // name in the store
+  std::filesystem::path relation_path;  // a relation file (SPEC section 2)
 };
 
 struct Migration {
@@ -109,8 +109,8 @@ struct Migration {
 // `target`, runs qmigrate::transfer and writes the result as `name` (replacing it) with a
 // lineage like the qmigrate tool's. The library path of `qmigrate migrate`.
 Migration migrate(qmigrate::Store& store, const qmigrate::Schema& target,
-                  const std::vector<StoredSource>& sources, const qmigrate::TransferOptions& options,
-                  const std::string& name);
+                  const std::vector<StoredSource>& sources,
+                  const qmigrate::TransferOptions& options, const std::string& name);
 
 nlohmann::json stats_json(const qmigrate::TransferStats& stats);
 

@@ -30,7 +30,9 @@ constexpr uint64_t kAgentPurpose = 2;
 
 // The episode's arrival seed: a function of the run seed and the episode only, so that every
 // variant and the reference policy see the same arrival draws in episode e of run r.
-uint64_t episode_seed(uint64_t seed, uint64_t episode) { return splitmix64(seed ^ splitmix64(episode + 1)); }
+uint64_t episode_seed(uint64_t seed, uint64_t episode) {
+  return splitmix64(seed ^ splitmix64(episode + 1));
+}
 
 qmigrate::sim::CrossroadOptions world_options(double arrival) {
   qmigrate::sim::CrossroadOptions o;
@@ -93,7 +95,8 @@ EpisodeOutcome play_agent(Crossroad& world, Agent& agent, CrossroadSensor view, 
   world.reset();
   EpisodeOutcome out;
   const EpisodeReturn r = run_agent_episode(agent, world.observe(view), learn, [&](uint64_t a) {
-    out.changes += world.state().switch_remaining == 0 && Crossroad::is_change(view, a, world.state().green);
+    out.changes +=
+        world.state().switch_remaining == 0 && Crossroad::is_change(view, a, world.state().green);
     ++out.steps;
     return world.step(view, a);
   });
@@ -121,7 +124,8 @@ Eval evaluate(size_t episodes, uint64_t base_seed, Play&& play) {
   }
   e.mean_return /= static_cast<double>(episodes);
   e.truncated /= static_cast<double>(episodes);
-  e.changes_per_100_steps = steps ? 100.0 * static_cast<double>(changes) / static_cast<double>(steps) : 0;
+  e.changes_per_100_steps =
+      steps ? 100.0 * static_cast<double>(changes) / static_cast<double>(steps) : 0;
   return e;
 }
 
@@ -223,7 +227,8 @@ RateResult run_rate(const CrossroadExperimentOptions& o, double arrival, size_t 
   const uint64_t base = o.common.seed;
 
   // 1. The old controller: crossroad@1, trained and stored (same API as a deployed one).
-  Agent source = Agent::create(zero_table(schema1), agent_options(o, sub_seed(base, kSourcePurpose)));
+  Agent source =
+      Agent::create(zero_table(schema1), agent_options(o, sub_seed(base, kSourcePurpose)));
   {
     Crossroad world(world_options(arrival));
     for (size_t e = 0; e < o.source_episodes; ++e)
@@ -239,10 +244,10 @@ RateResult run_rate(const CrossroadExperimentOptions& o, double arrival, size_t 
   const double source_seconds = watch.seconds();
 
   // 2. The regret reference: the best hand-written camera policy of a small family.
-  const Heuristic reference = select_reference(arrival, base, std::max<size_t>(20, o.eval_episodes / 2));
-  const Eval reference_eval = evaluate(o.eval_episodes, base, [&](uint64_t s) {
-    return play_heuristic(eval_world, reference, s);
-  });
+  const Heuristic reference =
+      select_reference(arrival, base, std::max<size_t>(20, o.eval_episodes / 2));
+  const Eval reference_eval = evaluate(
+      o.eval_episodes, base, [&](uint64_t s) { return play_heuristic(eval_world, reference, s); });
   const Eval never_eval = evaluate(o.eval_episodes, base, [&](uint64_t s) {
     return play_heuristic(eval_world, Heuristic{}, s);
   });
@@ -253,7 +258,8 @@ RateResult run_rate(const CrossroadExperimentOptions& o, double arrival, size_t 
   Migration migration;
   nlohmann::json cli_report;
   Stopwatch migration_watch;
-  if (allow_cli && o.use_cli && migrate_with_cli(store.path(), paths, source_name, target_name, cli_report)) {
+  if (allow_cli && o.use_cli &&
+      migrate_with_cli(store.path(), paths, source_name, target_name, cli_report)) {
     // The statistics from the stored table (one source: no conflicts).
     migration.name = target_name;
     migration.table = store.read(target_name);
@@ -273,8 +279,8 @@ RateResult run_rate(const CrossroadExperimentOptions& o, double arrival, size_t 
     migration_info["qmigrate_report"] = cli_report;
     migration.seconds = migration_watch.seconds();
   } else {
-    migration = migrate(store, schema2, {{source_name, paths.relation}}, qmigrate::TransferOptions{},
-                        target_name);
+    migration = migrate(store, schema2, {{source_name, paths.relation}},
+                        qmigrate::TransferOptions{}, target_name);
     migration_info["via"] = "library (Relation::load_file, qmigrate::transfer, Store::write)";
   }
   migration_info["table"] = target_name;
@@ -290,12 +296,13 @@ RateResult run_rate(const CrossroadExperimentOptions& o, double arrival, size_t 
   const qmigrate::QTable zeros = zero_table(schema2);
   const std::vector<VariantSpec> specs = {{"no transfer", &zeros, ""},
                                           {"transfer", &migration.table, target_name}};
-  Progress progress("crossroad arrival " + fmt(arrival) , runs * episodes * specs.size(),
+  Progress progress("crossroad arrival " + fmt(arrival), runs * episodes * specs.size(),
                     o.common.progress);
   for (const auto& spec : specs) {
     Stopwatch vw;
     auto curves = run_parallel(runs, o.common.threads, base, [&](size_t, uint64_t seed) {
-      Agent agent = Agent::create(*spec.start, agent_options(o, sub_seed(seed, kAgentPurpose)), spec.from);
+      Agent agent =
+          Agent::create(*spec.start, agent_options(o, sub_seed(seed, kAgentPurpose)), spec.from);
       Crossroad world(world_options(arrival));
       Crossroad ref_world(world_options(arrival));
       RunCurves c;
@@ -324,7 +331,8 @@ RateResult run_rate(const CrossroadExperimentOptions& o, double arrival, size_t 
   }
   const auto& a = result.variants[0];
   const auto& b = result.variants[1];
-  const MeanCi early_gain = paired_difference(a, b, [](const RunCurves& c) { return mean_of_first(c.reward, 0.1); });
+  const MeanCi early_gain =
+      paired_difference(a, b, [](const RunCurves& c) { return mean_of_first(c.reward, 0.1); });
   const MeanCi regret_gain = paired_difference(a, b, [](const RunCurves& c) {
     double s = 0;
     for (double x : c.regret) s += x;
@@ -338,12 +346,17 @@ RateResult run_rate(const CrossroadExperimentOptions& o, double arrival, size_t 
       {"runs", runs},
       {"episodes", episodes},
       {"source",
-       {{"table", source_name}, {"episodes", o.source_episodes}, {"greedy", eval_json(source_eval)},
-        {"q_min", qmin}, {"q_max", qmax}, {"seconds", source_seconds}}},
+       {{"table", source_name},
+        {"episodes", o.source_episodes},
+        {"greedy", eval_json(source_eval)},
+        {"q_min", qmin},
+        {"q_max", qmax},
+        {"seconds", source_seconds}}},
       {"reference", {{"policy", reference.name()}, {"greedy", eval_json(reference_eval)}}},
       {"never_switch", eval_json(never_eval)},
       {"temperature",
-       {{"start", o.temperature.tau(0)}, {"after_50", o.temperature.tau(50)},
+       {{"start", o.temperature.tau(0)},
+        {"after_50", o.temperature.tau(50)},
         {"floor", o.temperature.floor}}},
       {"migration", migration_info},
       {"paired_gain_transfer_minus_none",
@@ -356,31 +369,33 @@ void print_rate(const RateResult& r) {
   const auto& i = r.info;
   std::printf("arrival %.3g per lane and step, %zu runs x %zu episodes\n", r.arrival,
               static_cast<size_t>(i["runs"]), static_cast<size_t>(i["episodes"]));
-  std::printf("  old controller crossroad@1 (%zu episodes): greedy return %.1f, %.2f changes/100 steps\n",
-              static_cast<size_t>(i["source"]["episodes"]),
-              static_cast<double>(i["source"]["greedy"]["mean_return"]),
-              static_cast<double>(i["source"]["greedy"]["changes_per_100_steps"]));
+  std::printf(
+      "  old controller crossroad@1 (%zu episodes): greedy return %.1f, %.2f changes/100 steps\n",
+      static_cast<size_t>(i["source"]["episodes"]),
+      static_cast<double>(i["source"]["greedy"]["mean_return"]),
+      static_cast<double>(i["source"]["greedy"]["changes_per_100_steps"]));
   std::printf("  reference policy '%s': return %.1f; never switching: %.1f\n",
               std::string(i["reference"]["policy"]).c_str(),
               static_cast<double>(i["reference"]["greedy"]["mean_return"]),
               static_cast<double>(i["never_switch"]["mean_return"]));
   const auto& st = i["migration"]["stats"];
-  std::printf("  migration (%s): %llu pairs, %llu uncovered, %llu conflicts, uncertainty mean %.3g max %.3g, %.1f s\n",
-              std::string(i["migration"]["via"]).c_str(),
-              static_cast<unsigned long long>(st["pairs"]),
-              static_cast<unsigned long long>(st["uncovered"]),
-              static_cast<unsigned long long>(st["conflicts"]),
-              static_cast<double>(st["uncertainty_mean"]), static_cast<double>(st["uncertainty_max"]),
-              static_cast<double>(i["migration"]["seconds"]));
+  std::printf(
+      "  migration (%s): %llu pairs, %llu uncovered, %llu conflicts, uncertainty mean %.3g max "
+      "%.3g, %.1f s\n",
+      std::string(i["migration"]["via"]).c_str(), static_cast<unsigned long long>(st["pairs"]),
+      static_cast<unsigned long long>(st["uncovered"]),
+      static_cast<unsigned long long>(st["conflicts"]), static_cast<double>(st["uncertainty_mean"]),
+      static_cast<double>(st["uncertainty_max"]), static_cast<double>(i["migration"]["seconds"]));
   std::printf("  source Q range [%.1f, %.1f], temperature %.2f -> %.2f\n",
               static_cast<double>(i["source"]["q_min"]), static_cast<double>(i["source"]["q_max"]),
-              static_cast<double>(i["temperature"]["start"]), static_cast<double>(i["temperature"]["floor"]));
+              static_cast<double>(i["temperature"]["start"]),
+              static_cast<double>(i["temperature"]["floor"]));
   print_table(r.variants);
   for (const auto& v : r.variants)
     if (v.extra.contains("per_run"))
-      std::printf("  %s: final greedy policy changes the light %.2f times per 100 steps\n",
-                  v.name.c_str(),
-                  static_cast<double>(v.extra["per_run"]["final_greedy_changes_per_100_steps"]["mean"]));
+      std::printf(
+          "  %s: final greedy policy changes the light %.2f times per 100 steps\n", v.name.c_str(),
+          static_cast<double>(v.extra["per_run"]["final_greedy_changes_per_100_steps"]["mean"]));
 }
 
 nlohmann::json rate_json(const RateResult& r) {
@@ -401,10 +416,12 @@ void add_crossroad_options(CLI::App& app, CrossroadExperimentOptions& o) {
 
 int finish(const CrossroadExperimentOptions& o, const std::string& stem, const std::string& title,
            const std::vector<RateResult>& rates, const nlohmann::json& extra, double seconds) {
-  nlohmann::json summary = {{"experiment", stem}, {"wall_seconds", seconds}, {"rates", nlohmann::json::array()}};
+  nlohmann::json summary = {
+      {"experiment", stem}, {"wall_seconds", seconds}, {"rates", nlohmann::json::array()}};
   for (const auto& r : rates) summary["rates"].push_back(rate_json(r));
   for (auto& [k, v] : extra.items()) summary[k] = v;
-  write_outputs(o.common, stem, title, rates.front().variants, "reward per episode (- cars waiting, summed)");
+  write_outputs(o.common, stem, title, rates.front().variants,
+                "reward per episode (- cars waiting, summed)");
   std::ofstream(o.common.out / (stem + "-summary.json")) << summary.dump(2) << "\n";
   if (o.common.json) std::cout << summary.dump(2) << "\n";
   return 0;
@@ -431,14 +448,16 @@ void setup_demo(CLI::App& app, CrossroadExperimentOptions& o) {
   o.source_episodes = 2000;
   o.eval_episodes = 20;
   add_crossroad_options(app, o);
-  app.add_flag("!--no-cli", o.use_cli, "migrate with the library even when the qmigrate binary is there");
+  app.add_flag("!--no-cli", o.use_cli,
+               "migrate with the library even when the qmigrate binary is there");
 }
 
 int run_crossroad(const CrossroadExperimentOptions& o) {
   Stopwatch watch;
   fs::create_directories(o.common.out);
   const Paths paths = find_paths(o.common);
-  auto store = qmigrate::Store::open(o.common.out / "crossroad.db", qmigrate::Store::Access::kReadWrite);
+  auto store =
+      qmigrate::Store::open(o.common.out / "crossroad.db", qmigrate::Store::Access::kReadWrite);
   std::vector<RateResult> rates;
   rates.push_back(run_rate(o, o.arrival, o.common.runs, o.episodes, store, paths, "", false));
   if (!o.common.json) print_rate(rates.back());
@@ -455,16 +474,17 @@ int run_crossroad(const CrossroadExperimentOptions& o) {
            "source_changes_per_100_steps,reference_changes_per_100_steps\n";
     for (double rate : o.sweep_rates) {
       const std::string suffix = "-arrival" + fmt(rate);
-      RateResult r = run_rate(so, rate, o.sweep_runs, o.sweep_episodes, store, paths, suffix, false);
+      RateResult r =
+          run_rate(so, rate, o.sweep_runs, o.sweep_episodes, store, paths, suffix, false);
       if (!o.common.json) print_rate(r);
       write_outputs(so.common, "sweep" + suffix, "crossroad, arrival " + fmt(rate), r.variants,
                     "reward per episode");
       for (const auto& v : r.variants)
         csv << rate << ',' << v.name << ',' << v.early_reward.mean << ',' << v.early_reward.ci95
             << ',' << v.final_reward.mean << ',' << v.final_reward.ci95 << ','
-            << v.episodes_to_90.mean << ',' << v.episodes_to_90.ci95 << ','
-            << v.total_regret.mean << ',' << v.total_regret.ci95 << ',' << v.final_greedy.mean
-            << ',' << v.final_greedy.ci95 << ','
+            << v.episodes_to_90.mean << ',' << v.episodes_to_90.ci95 << ',' << v.total_regret.mean
+            << ',' << v.total_regret.ci95 << ',' << v.final_greedy.mean << ','
+            << v.final_greedy.ci95 << ','
             << static_cast<double>(r.info["source"]["greedy"]["mean_return"]) << ','
             << static_cast<double>(r.info["reference"]["greedy"]["mean_return"]) << ','
             << static_cast<double>(r.info["never_switch"]["mean_return"]) << ','
@@ -487,17 +507,18 @@ int run_demo(const CrossroadExperimentOptions& o) {
   const fs::path db = o.common.out / "crossroad.db";
   auto store = qmigrate::Store::open(db, qmigrate::Store::Access::kReadWrite);
   if (!o.common.json)
-    std::printf("Sensor upgrade on the crossroad: the old controller sees the distance to the first car\n"
-                "(crossroad@1), the new camera sees 10 squares per lane (crossroad@2).\n"
-                "1. train the old controller %zu episodes and store it in %s\n"
-                "2. migrate it to the camera schema\n"
-                "3. learn %zu episodes x %zu runs with and without the migrated start\n\n",
-                o.source_episodes, db.c_str(), o.episodes, o.common.runs);
+    std::printf(
+        "Sensor upgrade on the crossroad: the old controller sees the distance to the first car\n"
+        "(crossroad@1), the new camera sees 10 squares per lane (crossroad@2).\n"
+        "1. train the old controller %zu episodes and store it in %s\n"
+        "2. migrate it to the camera schema\n"
+        "3. learn %zu episodes x %zu runs with and without the migrated start\n\n",
+        o.source_episodes, db.c_str(), o.episodes, o.common.runs);
   std::vector<RateResult> rates;
   rates.push_back(run_rate(o, o.arrival, o.common.runs, o.episodes, store, paths, "", true));
   const RateResult& r = rates.back();
-  const int rc = finish(o, "demo", "Crossroad sensor upgrade (demo)", rates, nlohmann::json::object(),
-                        watch.seconds());
+  const int rc = finish(o, "demo", "Crossroad sensor upgrade (demo)", rates,
+                        nlohmann::json::object(), watch.seconds());
   if (!o.common.json) {
     print_rate(r);
     const auto& a = r.variants[0];
@@ -505,12 +526,14 @@ int run_demo(const CrossroadExperimentOptions& o) {
     auto pct = [](double without, double with) {
       return without != 0 ? 100.0 * (with - without) / std::abs(without) : 0.0;
     };
-    std::printf("\nmean reward over the first 10%% of episodes: %.0f without transfer, %.0f with "
-                "transfer (%+.0f%%)\n",
-                a.early_reward.mean, b.early_reward.mean, pct(a.early_reward.mean, b.early_reward.mean));
-    std::printf("total regret against the '%s' policy: %.0f without, %.0f with transfer (%+.0f%%)\n",
-                std::string(r.info["reference"]["policy"]).c_str(), a.total_regret.mean,
-                b.total_regret.mean, pct(a.total_regret.mean, b.total_regret.mean));
+    std::printf(
+        "\nmean reward over the first 10%% of episodes: %.0f without transfer, %.0f with "
+        "transfer (%+.0f%%)\n",
+        a.early_reward.mean, b.early_reward.mean, pct(a.early_reward.mean, b.early_reward.mean));
+    std::printf(
+        "total regret against the '%s' policy: %.0f without, %.0f with transfer (%+.0f%%)\n",
+        std::string(r.info["reference"]["policy"]).c_str(), a.total_regret.mean,
+        b.total_regret.mean, pct(a.total_regret.mean, b.total_regret.mean));
     std::printf("plot: %s\n", (o.common.out / "demo-reward.png").c_str());
     std::printf("csv: %s, store: %s\n", (o.common.out / "demo.csv").c_str(), db.c_str());
     std::printf("wall time %.1f s\n", watch.seconds());

@@ -26,10 +26,10 @@
 #include <utility>
 #include <vector>
 
-#include <nlohmann/json.hpp>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
+#include <nlohmann/json.hpp>
 
 #include "stats.h"
 
@@ -46,7 +46,9 @@ inline uint64_t run_seed(uint64_t base_seed, uint64_t run) {
   return splitmix64(base_seed * 0x100000001B3ull + run);
 }
 // A derived seed for one purpose within a run (world, agent, evaluation ...).
-inline uint64_t sub_seed(uint64_t seed, uint64_t purpose) { return splitmix64(seed ^ (purpose << 56)); }
+inline uint64_t sub_seed(uint64_t seed, uint64_t purpose) {
+  return splitmix64(seed ^ (purpose << 56));
+}
 
 // What one run of one variant produces, one entry per episode.
 struct RunCurves {
@@ -109,11 +111,11 @@ struct VariantResult {
   std::vector<double> smoothed_reward;  // moving average of mean_reward
   std::vector<double> mean_cum_regret, ci_cum_regret;
   // Summary metrics over the runs (docs/experiments.md).
-  MeanCi early_reward;     // mean reward over the first 10% of the episodes
-  MeanCi final_reward;     // mean reward over the last 10% of the episodes
-  MeanCi episodes_to_90;   // episodes until the smoothed reward reaches 90% of its final value
-  MeanCi total_regret;     // cumulative regret at the last episode
-  MeanCi final_greedy;     // the learned table's greedy policy at the end
+  MeanCi early_reward;    // mean reward over the first 10% of the episodes
+  MeanCi final_reward;    // mean reward over the last 10% of the episodes
+  MeanCi episodes_to_90;  // episodes until the smoothed reward reaches 90% of its final value
+  MeanCi total_regret;    // cumulative regret at the last episode
+  MeanCi final_greedy;    // the learned table's greedy policy at the end
   double wall_seconds = 0;
   nlohmann::json extra = nlohmann::json::object();  // transfer statistics and the like
 };
@@ -166,7 +168,8 @@ inline VariantResult aggregate(std::string name, std::vector<RunCurves> runs, si
     for (const auto& run : v.runs)
       if (m < run.measures.size()) xs.push_back(run.measures[m].second);
     const MeanCi c = mean_ci(xs);
-    v.extra["per_run"][v.runs.front().measures[m].first] = {{"mean", c.mean}, {"ci95", c.ci95}, {"n", c.n}};
+    v.extra["per_run"][v.runs.front().measures[m].first] = {
+        {"mean", c.mean}, {"ci95", c.ci95}, {"n", c.n}};
   }
   return v;
 }
@@ -232,7 +235,7 @@ inline std::string gnuplot_terminal() {
     while (size_t n = std::fread(buf, 1, sizeof buf, p)) text.append(buf, n);
     pclose(p);
     return text.find("pngcairo") != std::string::npos ? std::string("pngcairo")
-                                                       : std::string("png");
+                                                      : std::string("png");
   }();
   return terminal;
 }
@@ -287,10 +290,10 @@ inline bool plot(const std::filesystem::path& stem, const std::vector<VariantRes
       if (i) g << ", \\\n     ";
       const int lc = static_cast<int>(i + 1);
       if (spec.bands)
-        g << "'" << dat << "' index " << i << " using 1:($2-$3):($2+$3) with filledcurves lc "
-          << lc << " notitle, \\\n     ";
-      g << "'" << dat << "' index " << i << " using 1:2 with lines lw 2 lc " << lc
-        << " title '" << vs[i].name << "'";
+        g << "'" << dat << "' index " << i << " using 1:($2-$3):($2+$3) with filledcurves lc " << lc
+          << " notitle, \\\n     ";
+      g << "'" << dat << "' index " << i << " using 1:2 with lines lw 2 lc " << lc << " title '"
+        << vs[i].name << "'";
     }
     g << "\n";
   }

@@ -24,7 +24,9 @@ constexpr uint64_t kEvalPurpose = 7;
 constexpr uint64_t kSourcePurpose = 9;
 constexpr uint64_t kAgentPurpose = 2;
 
-uint64_t episode_seed(uint64_t seed, uint64_t episode) { return splitmix64(seed ^ splitmix64(episode + 1)); }
+uint64_t episode_seed(uint64_t seed, uint64_t episode) {
+  return splitmix64(seed ^ splitmix64(episode + 1));
+}
 
 qmigrate::sim::FarmOptions world_options(const FarmExperimentOptions& o) {
   qmigrate::sim::FarmOptions f;
@@ -58,8 +60,8 @@ EpisodeOutcome play(Farm& farm, Agent& agent, Robot robot, uint64_t seed, bool l
   farm.reset();
   EpisodeOutcome out;
   out.start_world_state = farm.observe(Robot::k3);
-  const EpisodeReturn r =
-      run_agent_episode(agent, farm.observe(robot), learn, [&](uint64_t a) { return farm.step(robot, a); });
+  const EpisodeReturn r = run_agent_episode(agent, farm.observe(robot), learn,
+                                            [&](uint64_t a) { return farm.step(robot, a); });
   out.ret = r.ret;
   out.truncated = r.truncated;
   return out;
@@ -88,7 +90,8 @@ Eval evaluate(Farm& farm, Agent& agent, Robot robot, const std::vector<double>& 
 }
 
 nlohmann::json eval_json(const Eval& e) {
-  return {{"mean_return", e.mean_return}, {"optimal_return", e.optimal_return}, {"success", e.success}};
+  return {
+      {"mean_return", e.mean_return}, {"optimal_return", e.optimal_return}, {"success", e.success}};
 }
 
 std::vector<double> optimal_values(const Farm& farm) {
@@ -168,14 +171,16 @@ int run_farm(const FarmExperimentOptions& o) {
   // 1. Sources: robots 1 and 2 learn source_episodes each and are stored.
   auto store = qmigrate::Store::open(o.common.out / "farm.db", qmigrate::Store::Access::kReadWrite);
   nlohmann::json sources = nlohmann::json::object();
-  auto train = [&](Robot robot, const qmigrate::Schema& schema, const std::string& name, uint64_t purpose) {
+  auto train = [&](Robot robot, const qmigrate::Schema& schema, const std::string& name,
+                   uint64_t purpose) {
     Stopwatch w;
     qmigrate::QTable zeros{schema, std::vector<double>(schema.pair_count(), 0.0), {}, {}, {}};
     Agent agent = Agent::create(std::move(zeros), agent_options(o, sub_seed(base, purpose)));
     Farm world(world_options(o));
     std::vector<double> returns;
     for (size_t e = 0; e < o.source_episodes; ++e)
-      returns.push_back(play(world, agent, robot, episode_seed(sub_seed(base, purpose), e), true).ret);
+      returns.push_back(
+          play(world, agent, robot, episode_seed(sub_seed(base, purpose), e), true).ret);
     agent.save(store, name, "agent/" + name, /*replace=*/true);
     const Eval ev = evaluate(world, agent, robot, vstar, o.eval_episodes, base);
     double qmin = std::numeric_limits<double>::infinity(), qmax = -qmin;
@@ -199,9 +204,10 @@ int run_farm(const FarmExperimentOptions& o) {
   };
   std::vector<VariantSpec> specs;
   nlohmann::json migrations = nlohmann::json::object();
-  specs.push_back({"no transfer",
-                   qmigrate::QTable{schema3, std::vector<double>(schema3.pair_count(), 0.0), {}, {}, {}},
-                   "", false});
+  specs.push_back(
+      {"no transfer",
+       qmigrate::QTable{schema3, std::vector<double>(schema3.pair_count(), 0.0), {}, {}, {}}, "",
+       false});
   auto add_migration = [&](const std::string& variant, const std::string& table,
                            const std::vector<StoredSource>& from, const FusionChoice& fusion) {
     qmigrate::TransferOptions to;
@@ -209,7 +215,9 @@ int run_farm(const FarmExperimentOptions& o) {
     to.on_conflict = fusion.on_conflict;
     to.threads = o.common.threads;
     Migration m = migrate(store, schema3, from, to, table);
-    migrations[variant] = {{"table", table}, {"fusion", fusion.label()}, {"seconds", m.seconds},
+    migrations[variant] = {{"table", table},
+                           {"fusion", fusion.label()},
+                           {"seconds", m.seconds},
                            {"stats", stats_json(m.stats)}};
     specs.push_back({variant, std::move(m.table), table, false});
   };
@@ -237,7 +245,8 @@ int run_farm(const FarmExperimentOptions& o) {
   for (const auto& spec : specs) {
     Stopwatch vw;
     auto curves = run_parallel(o.common.runs, o.common.threads, base, [&](size_t, uint64_t seed) {
-      Agent agent = Agent::create(spec.start, agent_options(o, sub_seed(seed, kAgentPurpose), spec.ustep), spec.from);
+      Agent agent = Agent::create(
+          spec.start, agent_options(o, sub_seed(seed, kAgentPurpose), spec.ustep), spec.from);
       Farm world(world_options(o));
       RunCurves c;
       for (size_t e = 0; e < o.episodes; ++e) {
@@ -312,17 +321,20 @@ int run_farm(const FarmExperimentOptions& o) {
   std::printf("farm %dx%d, %zu runs x %zu episodes; optimal return from a random start %.1f\n",
               o.size, o.size, o.common.runs, o.episodes, vstar_mean);
   for (auto& [name, s] : sources.items())
-    std::printf("  source %s (%zu episodes): greedy return %.1f (optimal %.1f, success %.0f%%), Q in [%.1f, %.1f]\n",
-                name.c_str(), o.source_episodes, static_cast<double>(s["greedy"]["mean_return"]),
-                static_cast<double>(s["greedy"]["optimal_return"]),
-                100 * static_cast<double>(s["greedy"]["success"]), static_cast<double>(s["q_min"]),
-                static_cast<double>(s["q_max"]));
+    std::printf(
+        "  source %s (%zu episodes): greedy return %.1f (optimal %.1f, success %.0f%%), Q in "
+        "[%.1f, %.1f]\n",
+        name.c_str(), o.source_episodes, static_cast<double>(s["greedy"]["mean_return"]),
+        static_cast<double>(s["greedy"]["optimal_return"]),
+        100 * static_cast<double>(s["greedy"]["success"]), static_cast<double>(s["q_min"]),
+        static_cast<double>(s["q_max"]));
   for (auto& [name, m] : migrations.items())
-    std::printf("  migration %-26s %llu pairs, %llu uncovered, %llu conflicts, uncertainty mean %.3g\n",
-                name.c_str(), static_cast<unsigned long long>(m["stats"]["pairs"]),
-                static_cast<unsigned long long>(m["stats"]["uncovered"]),
-                static_cast<unsigned long long>(m["stats"]["conflicts"]),
-                static_cast<double>(m["stats"]["uncertainty_mean"]));
+    std::printf(
+        "  migration %-26s %llu pairs, %llu uncovered, %llu conflicts, uncertainty mean %.3g\n",
+        name.c_str(), static_cast<unsigned long long>(m["stats"]["pairs"]),
+        static_cast<unsigned long long>(m["stats"]["uncovered"]),
+        static_cast<unsigned long long>(m["stats"]["conflicts"]),
+        static_cast<double>(m["stats"]["uncertainty_mean"]));
   print_table(variants);
   std::printf("wall time %.1f s\n", watch.seconds());
   return 0;

@@ -21,8 +21,8 @@ struct FarmExperimentOptions {
   int size = 50;                  // cells per side (paper: 50)
   int crops_per_kind = 10;
   double puddle_density = 0.1;
-  uint64_t layout_seed = 1;       // one farm for the whole experiment
-  uint64_t max_steps = 10000;     // truncation of an episode
+  uint64_t layout_seed = 1;    // one farm for the whole experiment
+  uint64_t max_steps = 10000;  // truncation of an episode
   qmigrate::TemperatureSchedule temperature = qmigrate::kFarmTemperature;
   double alpha = qmigrate::kPaperAlpha;
   double gamma = qmigrate::kPaperGamma;

@@ -8,11 +8,10 @@
 
 #include <CLI/CLI.hpp>
 
-#include "qmigrate/version.h"
 #include "crossroad.h"
 #include "farm.h"
 #include "qmigrate/error.h"
-
+#include "qmigrate/version.h"
 
 int main(int argc, char** argv) {
   CLI::App app{"qlab: context-transfer experiments (paper Section 7)", "qlab"};
@@ -22,7 +21,8 @@ int main(int argc, char** argv) {
   qlab::CrossroadExperimentOptions demo, crossroad;
   qlab::FarmExperimentOptions farm;
   auto* demo_cmd = app.add_subcommand(
-      "demo", "sensor upgrade on the crossroad: train, store, migrate, learn with and without transfer");
+      "demo",
+      "sensor upgrade on the crossroad: train, store, migrate, learn with and without transfer");
   qlab::setup_demo(*demo_cmd, demo);
   auto* crossroad_cmd = app.add_subcommand("crossroad", "paper Figures 6-7, and --sweep-rates");
   qlab::setup_crossroad(*crossroad_cmd, crossroad);

@@ -1,5 +1,5 @@
-// qmigrate check NEW-SCHEMA.json [--from OLD.db[:TABLE] | --old-schema OLD.json] [--relation R.json]
-// Validates the schema and the relation against both schemas; with --from also a dry run.
+// qmigrate check NEW-SCHEMA.json [--from OLD.db[:TABLE] | --old-schema OLD.json] [--relation
+// R.json] Validates the schema and the relation against both schemas; with --from also a dry run.
 #include <cstdio>
 #include <memory>
 #include <optional>
@@ -34,9 +34,12 @@ struct CheckOptions {
 };
 
 std::string schema_summary(const Schema& s) {
-  const auto plural = [](size_t n, const char* word) { return std::to_string(n) + " " + word + (n == 1 ? "" : "s"); };
-  return plural(s.state_feature_count(), "state feature") + ", " + plural(s.action_feature_count(), "action feature") +
-         "; " + std::to_string(s.state_count()) + " states x " + std::to_string(s.action_count()) +
+  const auto plural = [](size_t n, const char* word) {
+    return std::to_string(n) + " " + word + (n == 1 ? "" : "s");
+  };
+  return plural(s.state_feature_count(), "state feature") + ", " +
+         plural(s.action_feature_count(), "action feature") + "; " +
+         std::to_string(s.state_count()) + " states x " + std::to_string(s.action_count()) +
          " actions = " + std::to_string(s.pair_count()) + " pairs";
 }
 
@@ -49,30 +52,36 @@ nlohmann::json schema_json(const fs::path& file, const Schema& s) {
 }
 
 nlohmann::json relation_json(const fs::path& file, const Relation& r) {
-  return {{"file", file.string()}, {"from", r.from_id()}, {"to", r.to_id()}, {"rules", r.rule_count()}};
+  return {
+      {"file", file.string()}, {"from", r.from_id()}, {"to", r.to_id()}, {"rules", r.rule_count()}};
 }
 
 std::string relation_line(const fs::path& file, const Relation& r) {
-  return file.string() + ": relation " + r.from_id() + " -> " + r.to_id() + " is valid: " +
-         std::to_string(r.rule_count()) + (r.rule_count() == 1 ? " rule" : " rules");
+  return file.string() + ": relation " + r.from_id() + " -> " + r.to_id() +
+         " is valid: " + std::to_string(r.rule_count()) +
+         (r.rule_count() == 1 ? " rule" : " rules");
 }
 
 void run_check(const CheckOptions& opt, const std::vector<std::string>& standalone_relation) {
   ProgressLine progress(!opt.json);
   const fs::path schema_path(opt.new_schema);
   const Schema target = with_file(schema_path, [&] { return Schema::load_file(schema_path); });
-  nlohmann::json doc{{"schema", schema_json(schema_path, target)}, {"relations", nlohmann::json::array()},
+  nlohmann::json doc{{"schema", schema_json(schema_path, target)},
+                     {"relations", nlohmann::json::array()},
                      {"dry_run", nullptr}};
-  std::vector<std::string> lines{schema_path.string() + ": schema " + target.id() + " is valid: " + schema_summary(target)};
+  std::vector<std::string> lines{schema_path.string() + ": schema " + target.id() +
+                                 " is valid: " + schema_summary(target)};
 
   if (!opt.old_schema.empty()) {
     const fs::path old_path(opt.old_schema);
     const Schema old = with_file(old_path, [&] { return Schema::load_file(old_path); });
-    lines.push_back(old_path.string() + ": schema " + old.id() + " is valid: " + schema_summary(old));
+    lines.push_back(old_path.string() + ": schema " + old.id() +
+                    " is valid: " + schema_summary(old));
     std::optional<fs::path> given;
     if (!standalone_relation.empty()) given = fs::path(standalone_relation.front());
     const fs::path rel_path = relation_path_for(given, old, target);
-    const Relation relation = with_file(rel_path, [&] { return Relation::load_file(rel_path, old, target); });
+    const Relation relation =
+        with_file(rel_path, [&] { return Relation::load_file(rel_path, old, target); });
     doc["relations"].push_back(relation_json(rel_path, relation));
     lines.push_back(relation_line(rel_path, relation));
   } else if (!opt.sources.empty()) {
@@ -82,16 +91,17 @@ void run_check(const CheckOptions& opt, const std::vector<std::string>& standalo
       sources.push_back(load_source(spec, target, true, progress.fn()));
       const auto& s = sources.back();
       doc["relations"].push_back(relation_json(s.resolved.relation_path, *s.relation));
-      lines.push_back(relation_line(s.resolved.relation_path, *s.relation) + " (source " + source_label(s) + ")");
+      lines.push_back(relation_line(s.resolved.relation_path, *s.relation) + " (source " +
+                      source_label(s) + ")");
     }
     progress.set_label(target.id());
     TransferOptions options = opt.transfer.options();
     options.progress = progress.fn();
     const auto inputs = transfer_sources(sources);
     const TransferStats stats =
-        sources.size() == 1
-            ? with_file(sources.front().resolved.relation_path, [&] { return transfer_stats(target, inputs, options); })
-            : transfer_stats(target, inputs, options);
+        sources.size() == 1 ? with_file(sources.front().resolved.relation_path,
+                                        [&] { return transfer_stats(target, inputs, options); })
+                            : transfer_stats(target, inputs, options);
     progress.clear();
     doc["dry_run"] = stats_json(stats);
     doc["options"] = opt.transfer.to_json();
@@ -109,12 +119,15 @@ void run_check(const CheckOptions& opt, const std::vector<std::string>& standalo
 
 void setup_check(CLI::App& app) {
   auto opt = std::make_shared<CheckOptions>();
-  CLI::App* sub = app.add_subcommand(
-      "check", "Validate a schema and a relation against both schemas; with --from, also a dry run that writes nothing");
-  sub->add_option("NEW-SCHEMA.json", opt->new_schema, "The schema of the new controller")->required();
+  CLI::App* sub = app.add_subcommand("check",
+                                     "Validate a schema and a relation against both schemas; with "
+                                     "--from, also a dry run that writes nothing");
+  sub->add_option("NEW-SCHEMA.json", opt->new_schema, "The schema of the new controller")
+      ->required();
   add_source_flags(*sub, opt->source_flags, true);
   CLI::Option* old_option =
-      sub->add_option("--old-schema", opt->old_schema, "The old schema, instead of a stored table")->type_name("OLD.json");
+      sub->add_option("--old-schema", opt->old_schema, "The old schema, instead of a stored table")
+          ->type_name("OLD.json");
   old_option->excludes(opt->source_flags.from_option);
   add_transfer_flags(*sub, opt->transfer);
   sub->add_flag("--json", opt->json, "Print the report as one JSON document");
@@ -122,7 +135,8 @@ void setup_check(CLI::App& app) {
       "Examples:\n"
       "  qmigrate check schemas/crossroad-2.json\n"
       "  qmigrate check schemas/crossroad-2.json --old-schema schemas/crossroad-1.json\n"
-      "  qmigrate check schemas/crossroad-2.json --from old.db      (dry run: coverage, conflicts, uncertainty)");
+      "  qmigrate check schemas/crossroad-2.json --from old.db      (dry run: coverage, conflicts, "
+      "uncertainty)");
   sub->callback([opt, sub] {
     std::vector<std::string> standalone;
     if (!opt->old_schema.empty()) {
@@ -131,7 +145,8 @@ void setup_check(CLI::App& app) {
     } else {
       opt->sources = opt->source_flags.pair(*sub, false);
       if (opt->sources.empty() && !opt->source_flags.relations.empty()) {
-        throw UsageError("--relation needs the old schema: give --from OLD.db or --old-schema OLD.json");
+        throw UsageError(
+            "--relation needs the old schema: give --from OLD.db or --old-schema OLD.json");
       }
     }
     run_check(*opt, standalone);

@@ -51,10 +51,10 @@ void run_explain(const ExplainOptions& opt) {
   progress.clear();
   const TransferOptions options = opt.transfer.options();
   const auto inputs = transfer_sources(sources);
-  const PairExplanation e =
-      sources.size() == 1
-          ? with_file(sources.front().resolved.relation_path, [&] { return explain(target, inputs, pair, options); })
-          : explain(target, inputs, pair, options);
+  const PairExplanation e = sources.size() == 1
+                                ? with_file(sources.front().resolved.relation_path,
+                                            [&] { return explain(target, inputs, pair, options); })
+                                : explain(target, inputs, pair, options);
 
   if (opt.json) {
     nlohmann::json list = nlohmann::json::array();
@@ -63,7 +63,8 @@ void run_explain(const ExplainOptions& opt) {
       const Schema& old = sources[i].resolved.schema;
       nlohmann::json image = nlohmann::json::array();
       for (size_t k = 0; k < se.image.size(); ++k) {
-        image.push_back({{"pair", old.format_pair(se.image[k])}, {"index", se.image[k]}, {"q", se.values[k]}});
+        image.push_back(
+            {{"pair", old.format_pair(se.image[k])}, {"index", se.image[k]}, {"q", se.values[k]}});
       }
       list.push_back({{"db", sources[i].spec.db.string()},
                       {"table", sources[i].resolved.info.name},
@@ -99,9 +100,11 @@ void run_explain(const ExplainOptions& opt) {
     }
     std::printf("%zu old pair%s\n", se.image.size(), se.image.size() == 1 ? "" : "s");
     for (size_t k = 0; k < se.image.size() && k < kMaxImageLines; ++k) {
-      std::printf("  %s  q %s\n", old.format_pair(se.image[k]).c_str(), human(se.values[k]).c_str());
+      std::printf("  %s  q %s\n", old.format_pair(se.image[k]).c_str(),
+                  human(se.values[k]).c_str());
     }
-    if (se.image.size() > kMaxImageLines) std::printf("  ... %zu more\n", se.image.size() - kMaxImageLines);
+    if (se.image.size() > kMaxImageLines)
+      std::printf("  ... %zu more\n", se.image.size() - kMaxImageLines);
     std::printf("  interval %s\n", interval(se.lo, se.hi).c_str());
   }
   if (e.covering == 0) {
@@ -109,8 +112,9 @@ void run_explain(const ExplainOptions& opt) {
     return;
   }
   if (e.conflict) {
-    std::printf("fused (%s): empty intersection, a conflict; --on-conflict %s gives %s\n", opt.transfer.fuse.c_str(),
-                opt.transfer.on_conflict.c_str(), interval(e.lo, e.hi).c_str());
+    std::printf("fused (%s): empty intersection, a conflict; --on-conflict %s gives %s\n",
+                opt.transfer.fuse.c_str(), opt.transfer.on_conflict.c_str(),
+                interval(e.lo, e.hi).c_str());
   } else {
     std::printf("fused (%s): %s\n", opt.transfer.fuse.c_str(), interval(e.lo, e.hi).c_str());
   }
@@ -121,18 +125,22 @@ void run_explain(const ExplainOptions& opt) {
 
 void setup_explain(CLI::App& app) {
   auto opt = std::make_shared<ExplainOptions>();
-  CLI::App* sub = app.add_subcommand(
-      "explain", "Show how one pair of the new schema gets its value: each source's image, intervals, fusion, estimate");
-  sub->add_option("NEW-SCHEMA.json", opt->new_schema, "The schema of the new controller")->required();
+  CLI::App* sub = app.add_subcommand("explain",
+                                     "Show how one pair of the new schema gets its value: each "
+                                     "source's image, intervals, fusion, estimate");
+  sub->add_option("NEW-SCHEMA.json", opt->new_schema, "The schema of the new controller")
+      ->required();
   add_source_flags(*sub, opt->source_flags, true);
   sub->add_option("--pair", opt->pair, "The target pair, every state and action feature by name")
       ->required()
       ->type_name("\"F=V,...\"");
   add_transfer_flags(*sub, opt->transfer);
-  sub->add_flag("--json", opt->json, "Print the report as one JSON document (with the whole image)");
+  sub->add_flag("--json", opt->json,
+                "Print the report as one JSON document (with the whole image)");
   sub->footer(
       "Example:\n"
-      "  qmigrate explain schemas/crossroad-2.json --from old.db --pair \"occ_v=3,occ_h=0,green=V,act=C\"");
+      "  qmigrate explain schemas/crossroad-2.json --from old.db --pair "
+      "\"occ_v=3,occ_h=0,green=V,act=C\"");
   sub->callback([opt, sub] {
     opt->sources = opt->source_flags.pair(*sub, true);
     run_explain(*opt);

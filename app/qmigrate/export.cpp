@@ -41,7 +41,8 @@ void run_export(const ExportOptions& opt) {
   const Field field = parse_field(opt.field);
   if (field != Field::kQ && !info.migrated) {
     throw Error(Error::Kind::kInvalid, "table '" + info.name + "' in " + db.string() +
-                                           " was not migrated, so it has no field '" + opt.field + "' (only q)");
+                                           " was not migrated, so it has no field '" + opt.field +
+                                           "' (only q)");
   }
   progress.set_label(db.string());
   const QTable table = with_file(db, [&] { return store.read(info.name, progress.fn()); });
@@ -58,9 +59,11 @@ void run_export(const ExportOptions& opt) {
     }
   });
   if (!to_stdout) {
-    const std::string fields = csv ? (table.migrated() ? " (q, lo, hi, sources)" : "") : " (" + opt.field + ")";
+    const std::string fields =
+        csv ? (table.migrated() ? " (q, lo, hi, sources)" : "") : " (" + opt.field + ")";
     std::printf("%s: exported %llu pairs%s to %s\n", info.name.c_str(),
-                static_cast<unsigned long long>(table.schema.pair_count()), fields.c_str(), out.string().c_str());
+                static_cast<unsigned long long>(table.schema.pair_count()), fields.c_str(),
+                out.string().c_str());
   }
 }
 
@@ -71,14 +74,18 @@ void setup_export(CLI::App& app) {
   CLI::App* sub = app.add_subcommand("export", "Write a stored table to a CSV or npy file");
   sub->add_option("DB", opt->db, "The store")->required();
   sub->add_option("TABLE", opt->table, "The table (may be left out when the DB holds one table)");
-  CLI::Option* csv = sub->add_option("--csv", opt->csv,
-                                     "Write a CSV: the features by name, q, and lo, hi, sources for a migrated table "
-                                     "(- for standard output)")
+  CLI::Option* csv =
+      sub->add_option(
+             "--csv", opt->csv,
+             "Write a CSV: the features by name, q, and lo, hi, sources for a migrated table "
+             "(- for standard output)")
+          ->type_name("FILE");
+  CLI::Option* npy = sub->add_option("--npy", opt->npy,
+                                     "Write one field as a float64 .npy array of shape (|S|, |A|)")
                          ->type_name("FILE");
-  CLI::Option* npy =
-      sub->add_option("--npy", opt->npy, "Write one field as a float64 .npy array of shape (|S|, |A|)")->type_name("FILE");
   csv->excludes(npy);
-  sub->add_option("--field", opt->field, "The field for --npy: q, or lo, hi, sources of a migrated table")
+  sub->add_option("--field", opt->field,
+                  "The field for --npy: q, or lo, hi, sources of a migrated table")
       ->check(CLI::IsMember({"q", "lo", "hi", "sources"}))
       ->needs(npy)
       ->default_str("q");
@@ -87,7 +94,8 @@ void setup_export(CLI::App& app) {
       "  qmigrate export old.db crossroad@2 --csv new.csv\n"
       "  qmigrate export old.db crossroad@2 --npy lo.npy --field lo");
   sub->callback([opt] {
-    if (opt->csv.empty() == opt->npy.empty()) throw UsageError("export needs one of --csv FILE or --npy FILE");
+    if (opt->csv.empty() == opt->npy.empty())
+      throw UsageError("export needs one of --csv FILE or --npy FILE");
     run_export(*opt);
   });
 }

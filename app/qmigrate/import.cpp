@@ -46,11 +46,17 @@ void run_import(const ImportOptions& opt) {
   if (!opt.replace && fs::exists(db, ec)) {
     const Store existing = with_file(db, [&] { return Store::open(db, Store::Access::kReadOnly); });
     if (existing.find(name)) {
-      throw Error(Error::Kind::kExists, "a table '" + name + "' exists already in " + db.string() +
-                                            "; use --replace to overwrite it or --name to choose another name");
+      throw Error(Error::Kind::kExists,
+                  "a table '" + name + "' exists already in " + db.string() +
+                      "; use --replace to overwrite it or --name to choose another name");
     }
   }
-  QTable table{schema, with_file(input, [&] { return csv ? read_csv(input, schema) : read_npy(input, schema); }), {}, {}, {}};
+  QTable table{
+      schema,
+      with_file(input, [&] { return csv ? read_csv(input, schema) : read_npy(input, schema); }),
+      {},
+      {},
+      {}};
   const nlohmann::json lineage{{"kind", "import"},
                                {"file", lineage_path(input)},
                                {"format", csv ? "csv" : "npy"},
@@ -63,28 +69,38 @@ void run_import(const ImportOptions& opt) {
   }
   progress.clear();
   if (opt.json) {
-    print_json({{"table", name}, {"db", db.string()}, {"schema", schema.id()}, {"pairs", schema.pair_count()},
-                {"file", input.string()}, {"format", csv ? "csv" : "npy"}});
+    print_json({{"table", name},
+                {"db", db.string()},
+                {"schema", schema.id()},
+                {"pairs", schema.pair_count()},
+                {"file", input.string()},
+                {"format", csv ? "csv" : "npy"}});
     return;
   }
   std::printf("%s: imported %llu pairs of %s from %s into %s\n", name.c_str(),
-              static_cast<unsigned long long>(schema.pair_count()), schema.id().c_str(), input.string().c_str(),
-              db.string().c_str());
+              static_cast<unsigned long long>(schema.pair_count()), schema.id().c_str(),
+              input.string().c_str(), db.string().c_str());
 }
 
 }  // namespace
 
 void setup_import(CLI::App& app) {
   auto opt = std::make_shared<ImportOptions>();
-  CLI::App* sub = app.add_subcommand("import", "Store a Q-table from a CSV or npy file, with its schema, as a new table");
+  CLI::App* sub = app.add_subcommand(
+      "import", "Store a Q-table from a CSV or npy file, with its schema, as a new table");
   sub->add_option("DB", opt->db, "The store (created if it does not exist)")->required();
-  sub->add_option("--schema", opt->schema, "The table's feature schema")->required()->type_name("S.json");
-  CLI::Option* csv = sub->add_option("--csv", opt->csv,
-                                     "A CSV with a header of every feature name and q (columns in any order; lo, hi, "
-                                     "sources are ignored) and one row per pair")
-                         ->type_name("FILE");
+  sub->add_option("--schema", opt->schema, "The table's feature schema")
+      ->required()
+      ->type_name("S.json");
+  CLI::Option* csv =
+      sub->add_option(
+             "--csv", opt->csv,
+             "A CSV with a header of every feature name and q (columns in any order; lo, hi, "
+             "sources are ignored) and one row per pair")
+          ->type_name("FILE");
   CLI::Option* npy =
-      sub->add_option("--npy", opt->npy, "A float64 or float32 .npy array of shape (|S|, |A|)")->type_name("FILE");
+      sub->add_option("--npy", opt->npy, "A float64 or float32 .npy array of shape (|S|, |A|)")
+          ->type_name("FILE");
   csv->excludes(npy);
   sub->add_option("--name", opt->name, "Name of the table (default: NAME@VERSION of the schema)");
   sub->add_flag("--replace", opt->replace, "Overwrite an existing table of that name");
@@ -94,7 +110,8 @@ void setup_import(CLI::App& app) {
       "  qmigrate import old.db --schema schemas/crossroad-1.json --csv q.csv\n"
       "  qmigrate import old.db --schema schemas/crossroad-1.json --npy q.npy --name trained");
   sub->callback([opt] {
-    if (opt->csv.empty() == opt->npy.empty()) throw UsageError("import needs one of --csv FILE or --npy FILE");
+    if (opt->csv.empty() == opt->npy.empty())
+      throw UsageError("import needs one of --csv FILE or --npy FILE");
     run_import(*opt);
   });
 }

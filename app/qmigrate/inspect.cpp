@@ -53,9 +53,11 @@ std::string lineage_short(const nlohmann::json& lineage) {
     std::string s = "migrated from ";
     const auto sources = lineage.value("sources", nlohmann::json::array());
     for (size_t i = 0; i < sources.size(); ++i) {
-      s += (i ? " + " : "") + basename_of(text_of(sources[i], "db")) + ":" + text_of(sources[i], "table");
+      s += (i ? " + " : "") + basename_of(text_of(sources[i], "db")) + ":" +
+           text_of(sources[i], "table");
     }
-    if (const auto options = lineage.find("options"); options != lineage.end() && options->is_object()) {
+    if (const auto options = lineage.find("options");
+        options != lineage.end() && options->is_object()) {
       s += " (" + text_of(*options, "fuse") + ")";
     }
     return s;
@@ -65,8 +67,8 @@ std::string lineage_short(const nlohmann::json& lineage) {
 }
 
 std::string size_text(const TableInfo& t) {
-  return std::to_string(t.states) + " x " + std::to_string(t.actions) + " = " + std::to_string(t.states * t.actions) +
-         " pairs";
+  return std::to_string(t.states) + " x " + std::to_string(t.actions) + " = " +
+         std::to_string(t.states * t.actions) + " pairs";
 }
 
 void list_tables(const Store& store, const InspectOptions& opt) {
@@ -93,7 +95,8 @@ void list_tables(const Store& store, const InspectOptions& opt) {
   }
   std::vector<std::vector<std::string>> rows{{"NAME", "SCHEMA", "SIZE", "CREATED", "LINEAGE"}};
   for (const auto& t : tables) {
-    rows.push_back({t.name, t.schema_id, size_text(t), t.created, lineage_short(parse_lineage(t.lineage_json))});
+    rows.push_back({t.name, t.schema_id, size_text(t), t.created,
+                    lineage_short(parse_lineage(t.lineage_json))});
   }
   std::vector<size_t> width(5, 0);
   for (const auto& r : rows) {
@@ -110,7 +113,8 @@ void list_tables(const Store& store, const InspectOptions& opt) {
 }
 
 std::string feature_domain(const Feature& f) {
-  if (f.type == FeatureType::kInt) return "int " + std::to_string(f.min) + ".." + std::to_string(f.max);
+  if (f.type == FeatureType::kInt)
+    return "int " + std::to_string(f.min) + ".." + std::to_string(f.max);
   std::string s = "enum ";
   for (size_t i = 0; i < f.values.size(); ++i) s += (i ? ", " : "") + f.values[i];
   return s;
@@ -128,12 +132,14 @@ std::string format_action(const Schema& schema, uint64_t action) {
   return s;
 }
 
-void show_state(const Store& store, const TableInfo& info, const InspectOptions& opt, ProgressLine& progress) {
+void show_state(const Store& store, const TableInfo& info, const InspectOptions& opt,
+                ProgressLine& progress) {
   const Schema schema = with_file(store.path(), [&] { return store.schema(info.name); });
   const auto digits = schema.parse_assignment(*opt.state, false, "--state");
   const uint64_t state = schema.encode_state(digits);
   progress.set_label(opt.db);
-  const QTable table = with_file(store.path(), [&] { return store.read(info.name, progress.fn()); });
+  const QTable table =
+      with_file(store.path(), [&] { return store.read(info.name, progress.fn()); });
   progress.clear();
   const uint64_t actions = schema.action_count();
   if (opt.json) {
@@ -148,25 +154,32 @@ void show_state(const Store& store, const TableInfo& info, const InspectOptions&
       }
       rows.push_back(row);
     }
-    print_json({{"db", opt.db}, {"table", info.name}, {"schema", schema.id()}, {"state", schema.format_state(state)},
-                {"index", state}, {"actions", rows}});
+    print_json({{"db", opt.db},
+                {"table", info.name},
+                {"schema", schema.id()},
+                {"state", schema.format_state(state)},
+                {"index", state},
+                {"actions", rows}});
     return;
   }
-  std::printf("%s in %s: state %s (index %llu)\n", info.name.c_str(), opt.db.c_str(), schema.format_state(state).c_str(),
-              static_cast<unsigned long long>(state));
+  std::printf("%s in %s: state %s (index %llu)\n", info.name.c_str(), opt.db.c_str(),
+              schema.format_state(state).c_str(), static_cast<unsigned long long>(state));
   for (uint64_t a = 0; a < actions; ++a) {
     const uint64_t p = state * actions + a;
     std::string line = "  " + format_action(schema, a) + "  q " + human(table.q[p]);
     if (table.migrated()) {
-      line += "  lo " + human(table.lo[p]) + "  hi " + human(table.hi[p]) + "  sources " + std::to_string(table.sources[p]);
+      line += "  lo " + human(table.lo[p]) + "  hi " + human(table.hi[p]) + "  sources " +
+              std::to_string(table.sources[p]);
     }
     std::printf("%s\n", line.c_str());
   }
 }
 
-void show_table(const Store& store, const TableInfo& info, const InspectOptions& opt, ProgressLine& progress) {
+void show_table(const Store& store, const TableInfo& info, const InspectOptions& opt,
+                ProgressLine& progress) {
   progress.set_label(opt.db);
-  const QTable table = with_file(store.path(), [&] { return store.read(info.name, progress.fn()); });
+  const QTable table =
+      with_file(store.path(), [&] { return store.read(info.name, progress.fn()); });
   progress.clear();
   const Schema& schema = table.schema;
   const uint64_t pairs = schema.pair_count();
@@ -196,17 +209,19 @@ void show_table(const Store& store, const TableInfo& info, const InspectOptions&
   const nlohmann::json lineage = parse_lineage(info.lineage_json);
 
   if (opt.json) {
-    nlohmann::json doc{{"db", opt.db},
-                       {"table", info.name},
-                       {"schema", nlohmann::json::parse(schema.to_json())},
-                       {"states", schema.state_count()},
-                       {"actions", schema.action_count()},
-                       {"pairs", pairs},
-                       {"migrated", table.migrated()},
-                       {"created", info.created},
-                       {"content_hash", info.content_hash},
-                       {"q", {{"min", json_number(qmin)}, {"max", json_number(qmax)}, {"mean", json_number(qmean)}}},
-                       {"lineage", lineage}};
+    nlohmann::json doc{
+        {"db", opt.db},
+        {"table", info.name},
+        {"schema", nlohmann::json::parse(schema.to_json())},
+        {"states", schema.state_count()},
+        {"actions", schema.action_count()},
+        {"pairs", pairs},
+        {"migrated", table.migrated()},
+        {"created", info.created},
+        {"content_hash", info.content_hash},
+        {"q",
+         {{"min", json_number(qmin)}, {"max", json_number(qmax)}, {"mean", json_number(qmean)}}},
+        {"lineage", lineage}};
     if (table.migrated()) {
       doc["coverage"] = {{"covered", covered},
                          {"pairs", pairs},
@@ -220,18 +235,22 @@ void show_table(const Store& store, const TableInfo& info, const InspectOptions&
   std::printf("table     %s in %s\n", info.name.c_str(), opt.db.c_str());
   std::printf("schema    %s: %llu states x %llu actions = %llu pairs\n", schema.id().c_str(),
               static_cast<unsigned long long>(schema.state_count()),
-              static_cast<unsigned long long>(schema.action_count()), static_cast<unsigned long long>(pairs));
+              static_cast<unsigned long long>(schema.action_count()),
+              static_cast<unsigned long long>(pairs));
   for (const auto& f : schema.features()) {
-    std::printf("  %-6s  %s  %s\n", f.is_state ? "state" : "action", f.name.c_str(), feature_domain(f).c_str());
+    std::printf("  %-6s  %s  %s\n", f.is_state ? "state" : "action", f.name.c_str(),
+                feature_domain(f).c_str());
   }
-  std::printf("q         min %s  max %s  mean %s\n", human(qmin).c_str(), human(qmax).c_str(), human(qmean).c_str());
+  std::printf("q         min %s  max %s  mean %s\n", human(qmin).c_str(), human(qmax).c_str(),
+              human(qmean).c_str());
   if (table.migrated()) {
     std::printf("coverage  %llu of %llu pairs (%s) covered; uncertainty mean %s max %s\n",
                 static_cast<unsigned long long>(covered), static_cast<unsigned long long>(pairs),
                 percent(covered, pairs).c_str(), human(umean).c_str(), human(umax).c_str());
     std::string by;
     for (size_t n = 0; n < by_count.size(); ++n) {
-      if (by_count[n]) by += (by.empty() ? "" : ", ") + std::to_string(by_count[n]) + " by " + std::to_string(n);
+      if (by_count[n])
+        by += (by.empty() ? "" : ", ") + std::to_string(by_count[n]) + " by " + std::to_string(n);
     }
     std::printf("sources   %s\n", by.c_str());
   }
@@ -241,8 +260,9 @@ void show_table(const Store& store, const TableInfo& info, const InspectOptions&
   const std::string kind = text_of(lineage, "kind");
   if (kind == "migration") {
     for (const auto& s : lineage.value("sources", nlohmann::json::array())) {
-      std::printf("  source  %s:%s (%s, hash %s)\n", text_of(s, "db").c_str(), text_of(s, "table").c_str(),
-                  text_of(s, "schema").c_str(), text_of(s, "content_hash").c_str());
+      std::printf("  source  %s:%s (%s, hash %s)\n", text_of(s, "db").c_str(),
+                  text_of(s, "table").c_str(), text_of(s, "schema").c_str(),
+                  text_of(s, "content_hash").c_str());
       if (const auto rel = s.find("relation"); rel != s.end() && rel->is_object()) {
         std::printf("          relation %s\n", text_of(*rel, "file").c_str());
       }
@@ -250,10 +270,12 @@ void show_table(const Store& store, const TableInfo& info, const InspectOptions&
     if (const auto o = lineage.find("options"); o != lineage.end() && o->is_object()) {
       std::printf("  options %s\n", o->dump().c_str());
     }
-    std::printf("  by      %s at %s\n", text_of(lineage, "tool").c_str(), text_of(lineage, "time").c_str());
+    std::printf("  by      %s at %s\n", text_of(lineage, "tool").c_str(),
+                text_of(lineage, "time").c_str());
   } else if (kind == "import") {
-    std::printf("  file    %s (%s) by %s at %s\n", text_of(lineage, "file").c_str(), text_of(lineage, "format").c_str(),
-                text_of(lineage, "tool").c_str(), text_of(lineage, "time").c_str());
+    std::printf("  file    %s (%s) by %s at %s\n", text_of(lineage, "file").c_str(),
+                text_of(lineage, "format").c_str(), text_of(lineage, "tool").c_str(),
+                text_of(lineage, "time").c_str());
   }
 }
 
@@ -277,11 +299,14 @@ void run_inspect(const InspectOptions& opt) {
 
 void setup_inspect(CLI::App& app) {
   auto opt = std::make_shared<InspectOptions>();
-  CLI::App* sub = app.add_subcommand("inspect", "Show the tables of a store, one table in detail, or one state's row");
+  CLI::App* sub = app.add_subcommand(
+      "inspect", "Show the tables of a store, one table in detail, or one state's row");
   sub->add_option("DB", opt->db, "The store")->required();
-  sub->add_option("TABLE", opt->table, "Show this table: schema, value statistics, coverage and lineage");
-  sub->add_option("--state", opt->state,
-                  "Show this state's q per action (and lo, hi, sources), every state feature by name")
+  sub->add_option("TABLE", opt->table,
+                  "Show this table: schema, value statistics, coverage and lineage");
+  sub->add_option(
+         "--state", opt->state,
+         "Show this state's q per action (and lo, hi, sources), every state feature by name")
       ->type_name("\"F=V,...\"");
   sub->add_flag("--json", opt->json, "Print the report as one JSON document");
   sub->footer(

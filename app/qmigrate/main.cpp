@@ -22,7 +22,8 @@ namespace {
 
 using namespace qmigrate::cli;
 
-const std::vector<std::string> kCommands{"migrate", "check", "explain", "import", "export", "inspect", "verify"};
+const std::vector<std::string> kCommands{"migrate", "check",   "explain", "import",
+                                         "export",  "inspect", "verify"};
 
 // The short form names a DB first: an existing file or something that looks like a path.
 bool looks_like_path(const std::string& arg) {
@@ -45,7 +46,8 @@ int main(int argc, char** argv) {
     return kExitUsage;
   }
   const std::string& first = args.front();
-  if (first.empty() || (first[0] != '-' && std::find(kCommands.begin(), kCommands.end(), first) == kCommands.end())) {
+  if (first.empty() || (first[0] != '-' &&
+                        std::find(kCommands.begin(), kCommands.end(), first) == kCommands.end())) {
     if (!looks_like_path(first)) {
       print_error("unknown command '" + first + "'");
       print_usage("");
@@ -56,9 +58,12 @@ int main(int argc, char** argv) {
   }
 
   CLI::App app{
-      "qmigrate migrates a tabular Q-learning table to a new feature schema (new sensors or actuators):\n"
-      "each pair of the new schema gets the interval of the old Q-values it may correspond to under a\n"
-      "relation, and an initial value from it. Tables, schemas and lineage live in an SQLite store.",
+      "qmigrate migrates a tabular Q-learning table to a new feature schema (new sensors or "
+      "actuators):\n"
+      "each pair of the new schema gets the interval of the old Q-values it may correspond to "
+      "under a\n"
+      "relation, and an initial value from it. Tables, schemas and lineage live in an SQLite "
+      "store.",
       "qmigrate"};
   app.set_version_flag("--version", tool_name(), "Print the version and exit");
   app.require_subcommand(1);
@@ -70,7 +75,8 @@ int main(int argc, char** argv) {
       "  qmigrate check schemas/crossroad-2.json --from old.db\n"
       "  qmigrate old.db schemas/crossroad-2.json\n"
       "  qmigrate inspect old.db crossroad@2\n\n"
-      "Exit status: 0 success, 1 error, 2 usage error. Run 'qmigrate COMMAND --help' for a command.");
+      "Exit status: 0 success, 1 error, 2 usage error. Run 'qmigrate COMMAND --help' for a "
+      "command.");
   setup_migrate(app);
   setup_check(app);
   setup_explain(app);

@@ -45,34 +45,39 @@ bool same_file(const fs::path& a, const fs::path& b) {
 
 // Refuses an existing output name (without --replace) and replacing a source table before any
 // work is done; the output DB is only looked at, never changed, here.
-void check_output(const fs::path& db, const std::string& name, bool replace, const std::vector<LoadedSource>& sources) {
+void check_output(const fs::path& db, const std::string& name, bool replace,
+                  const std::vector<LoadedSource>& sources) {
   for (const auto& s : sources) {
     if (s.resolved.info.name == name && same_file(s.spec.db, db)) {
-      throw Error(Error::Kind::kExists, "the new table '" + name + "' would replace its source table in " + db.string() +
-                                            "; choose another name with --name or another DB with -o");
+      throw Error(Error::Kind::kExists,
+                  "the new table '" + name + "' would replace its source table in " + db.string() +
+                      "; choose another name with --name or another DB with -o");
     }
   }
   std::error_code ec;
   if (!fs::exists(db, ec)) return;
   const Store store = with_file(db, [&] { return Store::open(db, Store::Access::kReadOnly); });
   if (!replace && store.find(name)) {
-    throw Error(Error::Kind::kExists, "a table '" + name + "' exists already in " + db.string() +
-                                          "; use --replace to overwrite it or --name to choose another name");
+    throw Error(Error::Kind::kExists,
+                "a table '" + name + "' exists already in " + db.string() +
+                    "; use --replace to overwrite it or --name to choose another name");
   }
 }
 
-nlohmann::json lineage(const Schema& target, const std::vector<LoadedSource>& sources, const TransferFlags& flags,
-                       const TransferStats& stats) {
+nlohmann::json lineage(const Schema& target, const std::vector<LoadedSource>& sources,
+                       const TransferFlags& flags, const TransferStats& stats) {
   nlohmann::json list = nlohmann::json::array();
   for (const auto& s : sources) {
-    list.push_back({{"db", lineage_path(s.spec.db)},
-                    {"table", s.resolved.info.name},
-                    {"schema", s.resolved.info.schema_id},
-                    {"content_hash", s.resolved.info.content_hash},
-                    {"relation", {{"file", lineage_path(s.resolved.relation_path)}, {"text", s.relation->text()}}}});
+    list.push_back(
+        {{"db", lineage_path(s.spec.db)},
+         {"table", s.resolved.info.name},
+         {"schema", s.resolved.info.schema_id},
+         {"content_hash", s.resolved.info.content_hash},
+         {"relation",
+          {{"file", lineage_path(s.resolved.relation_path)}, {"text", s.relation->text()}}}});
   }
-  return {{"kind", "migration"},  {"tool", tool_name()},         {"time", utc_now()},
-          {"target_schema", target.id()}, {"sources", list}, {"options", flags.to_json()},
+  return {{"kind", "migration"},          {"tool", tool_name()}, {"time", utc_now()},
+          {"target_schema", target.id()}, {"sources", list},     {"options", flags.to_json()},
           {"stats", stats_json(stats)}};
 }
 
@@ -99,7 +104,8 @@ void run_migrate(const MigrateOptions& opt) {
   options.progress = progress.fn();
   const auto inputs = transfer_sources(sources);
   TransferResult result = sources.size() == 1
-                              ? with_file(sources.front().resolved.relation_path, [&] { return transfer(target, inputs, options); })
+                              ? with_file(sources.front().resolved.relation_path,
+                                          [&] { return transfer(target, inputs, options); })
                               : transfer(target, inputs, options);
   const double compute_s = seconds_since(compute_start);
 
@@ -108,7 +114,8 @@ void run_migrate(const MigrateOptions& opt) {
   const std::string lineage_json = lineage(target, sources, opt.transfer, result.stats).dump();
   {
     Store out = with_file(out_db, [&] { return Store::open(out_db, Store::Access::kReadWrite); });
-    with_file(out_db, [&] { out.write(name, result.table, lineage_json, opt.replace, progress.fn()); });
+    with_file(out_db,
+              [&] { out.write(name, result.table, lineage_json, opt.replace, progress.fn()); });
   }
   const double store_s = seconds_since(store_start);
   progress.clear();
@@ -122,23 +129,27 @@ void run_migrate(const MigrateOptions& opt) {
                       {"schema", s.resolved.info.schema_id},
                       {"relation", s.resolved.relation_path.string()}});
     }
-    print_json({{"table", name},
-                {"db", out_db.string()},
-                {"schema", target.id()},
-                {"sources", list},
-                {"options", opt.transfer.to_json()},
-                {"stats", stats_json(result.stats)},
-                {"timings", {{"load", load_s}, {"compute", compute_s}, {"store", store_s}, {"total", total_s}}}});
+    print_json(
+        {{"table", name},
+         {"db", out_db.string()},
+         {"schema", target.id()},
+         {"sources", list},
+         {"options", opt.transfer.to_json()},
+         {"stats", stats_json(result.stats)},
+         {"timings",
+          {{"load", load_s}, {"compute", compute_s}, {"store", store_s}, {"total", total_s}}}});
     return;
   }
   std::string line = name + ": " + stats_text(result.stats) + "; stored in " + out_db.string();
   char timings[128];
-  std::snprintf(timings, sizeof timings, " (load %.2f s, compute %.2f s, store %.2f s)", load_s, compute_s, store_s);
+  std::snprintf(timings, sizeof timings, " (load %.2f s, compute %.2f s, store %.2f s)", load_s,
+                compute_s, store_s);
   std::printf("%s%s\n", line.c_str(), timings);
   if (sources.size() > 1) {
     std::string by = "covered by source:";
     for (size_t i = 0; i < sources.size(); ++i) {
-      by += (i ? ", " : " ") + source_label(sources[i]) + " " + std::to_string(result.stats.covered_by_source[i]);
+      by += (i ? ", " : " ") + source_label(sources[i]) + " " +
+            std::to_string(result.stats.covered_by_source[i]);
     }
     std::printf("%s\n", by.c_str());
   }
@@ -148,23 +159,32 @@ void run_migrate(const MigrateOptions& opt) {
 
 void setup_migrate(CLI::App& app) {
   auto opt = std::make_shared<MigrateOptions>();
-  CLI::App* sub = app.add_subcommand(
-      "migrate", "Migrate one or more stored Q-tables to a new feature schema and store the result as a new table");
-  sub->add_option("NEW-SCHEMA.json", opt->new_schema, "The schema of the new controller")->required();
+  CLI::App* sub = app.add_subcommand("migrate",
+                                     "Migrate one or more stored Q-tables to a new feature schema "
+                                     "and store the result as a new table");
+  sub->add_option("NEW-SCHEMA.json", opt->new_schema, "The schema of the new controller")
+      ->required();
   add_source_flags(*sub, opt->source_flags, true);
-  sub->add_option("-o,--output", opt->output, "Store the new table in this DB (default: the first source's DB)")
+  sub->add_option("-o,--output", opt->output,
+                  "Store the new table in this DB (default: the first source's DB)")
       ->type_name("OUT.db");
-  sub->add_option("--name", opt->name, "Name of the new table (default: NAME@VERSION of the new schema)");
+  sub->add_option("--name", opt->name,
+                  "Name of the new table (default: NAME@VERSION of the new schema)");
   add_transfer_flags(*sub, opt->transfer);
-  sub->add_flag("--replace", opt->replace, "Overwrite an existing table of that name (never a source table)");
+  sub->add_flag("--replace", opt->replace,
+                "Overwrite an existing table of that name (never a source table)");
   sub->add_flag("--json", opt->json, "Print the report as one JSON document");
   sub->footer(
-      "Each --relation belongs to the --from before it. Without --relation, the relation is found by its\n"
-      "from/to in ./migrations, $QMIGRATE_MIGRATIONS, then " QMIGRATE_SHARE_DIR ".\n\n"
+      "Each --relation belongs to the --from before it. Without --relation, the relation is found "
+      "by its\n"
+      "from/to in ./migrations, $QMIGRATE_MIGRATIONS, then " QMIGRATE_SHARE_DIR
+      ".\n\n"
       "Examples:\n"
       "  qmigrate old.db schemas/crossroad-2.json\n"
-      "  qmigrate migrate schemas/robot3.json --from r1.db --relation migrations/robot1-to-robot3.json \\\n"
-      "                   --from r2.db --relation migrations/robot2-to-robot3.json -o r3.db --fuse hull");
+      "  qmigrate migrate schemas/robot3.json --from r1.db --relation "
+      "migrations/robot1-to-robot3.json \\\n"
+      "                   --from r2.db --relation migrations/robot2-to-robot3.json -o r3.db --fuse "
+      "hull");
   sub->callback([opt, sub] {
     opt->sources = opt->source_flags.pair(*sub, true);
     run_migrate(*opt);

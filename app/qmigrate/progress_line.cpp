@@ -23,8 +23,8 @@ void ProgressLine::update(std::string_view phase, double fraction) {
   phase_ = std::string(phase);
   if (fraction < 0) fraction = 0;
   if (fraction > 1) fraction = 1;
-  std::fprintf(stderr, "\r\033[K%s%s%s %3d%%", label_.c_str(), label_.empty() ? "" : ": ", phase_.c_str(),
-               static_cast<int>(fraction * 100));
+  std::fprintf(stderr, "\r\033[K%s%s%s %3d%%", label_.c_str(), label_.empty() ? "" : ": ",
+               phase_.c_str(), static_cast<int>(fraction * 100));
   std::fflush(stderr);
   shown_ = true;
 }

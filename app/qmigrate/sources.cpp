@@ -35,22 +35,24 @@ SourceSpec parse_source(std::string_view text) {
 void add_source_flags(CLI::App& sub, SourceFlags& flags, bool multiple) {
   flags.from_option =
       sub.add_option("--from", flags.from,
-                     multiple ? "A source table, DB[:TABLE]; repeat for several sources (TABLE may be left out when the "
+                     multiple ? "A source table, DB[:TABLE]; repeat for several sources (TABLE may "
+                                "be left out when the "
                                 "DB has one table, or one with a relation to the new schema)"
-                              : "The source table, DB[:TABLE] (TABLE may be left out when the DB has one table, or "
+                              : "The source table, DB[:TABLE] (TABLE may be left out when the DB "
+                                "has one table, or "
                                 "one with a relation to the new schema)")
           ->expected(1)
           ->allow_extra_args(false)
           ->take_all()
           ->type_name("DB[:TABLE]");
-  flags.relation_option =
-      sub.add_option("--relation", flags.relations,
-                     "The relation file for the --from before it (default: found by from/to in ./migrations, "
-                     "$QMIGRATE_MIGRATIONS, then " QMIGRATE_SHARE_DIR ")")
-          ->expected(1)
-          ->allow_extra_args(false)
-          ->take_all()
-          ->type_name("R.json");
+  flags.relation_option = sub.add_option("--relation", flags.relations,
+                                         "The relation file for the --from before it (default: "
+                                         "found by from/to in ./migrations, "
+                                         "$QMIGRATE_MIGRATIONS, then " QMIGRATE_SHARE_DIR ")")
+                              ->expected(1)
+                              ->allow_extra_args(false)
+                              ->take_all()
+                              ->type_name("R.json");
 }
 
 std::vector<SourceSpec> SourceFlags::pair(const CLI::App& sub, bool required) const {
@@ -63,9 +65,12 @@ std::vector<SourceSpec> SourceFlags::pair(const CLI::App& sub, bool required) co
       has_relation.push_back(false);
     } else if (opt == relation_option && next_relation < relations.size()) {
       const std::string& rel = relations[next_relation++];
-      if (specs.empty()) throw UsageError("--relation " + rel + " comes before any --from; put it after the --from it belongs to");
+      if (specs.empty())
+        throw UsageError("--relation " + rel +
+                         " comes before any --from; put it after the --from it belongs to");
       if (has_relation.back()) {
-        throw UsageError("two --relation options for --from " + from[next_from - 1] + "; give one --relation after each --from");
+        throw UsageError("two --relation options for --from " + from[next_from - 1] +
+                         "; give one --relation after each --from");
       }
       specs.back().relation = fs::path(rel);
       has_relation.back() = true;
@@ -78,7 +83,7 @@ std::vector<SourceSpec> SourceFlags::pair(const CLI::App& sub, bool required) co
 namespace {
 
 struct DirectoryScan {
-  std::string dir;        // as shown in messages
+  std::string dir;  // as shown in messages
   bool exists = false;
   std::vector<std::pair<fs::path, RelationHeader>> relations;  // readable *.json, by name
   size_t unreadable = 0;
@@ -112,7 +117,8 @@ const std::vector<DirectoryScan>& scans() {
       if (scan.exists) {
         std::vector<fs::path> files;
         for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
-          if (it->path().extension() == ".json" && it->is_regular_file(ec)) files.push_back(it->path());
+          if (it->path().extension() == ".json" && it->is_regular_file(ec))
+            files.push_back(it->path());
         }
         std::sort(files.begin(), files.end());
         for (const auto& file : files) {
@@ -131,7 +137,8 @@ const std::vector<DirectoryScan>& scans() {
 }
 
 // The matches in the first directory that has any.
-std::vector<fs::path> find_relations(const std::string& from_id, const std::string& to_id, std::string* dir_out) {
+std::vector<fs::path> find_relations(const std::string& from_id, const std::string& to_id,
+                                     std::string* dir_out) {
   for (const auto& scan : scans()) {
     std::vector<fs::path> matches;
     for (const auto& [file, header] : scan.relations) {
@@ -163,14 +170,17 @@ std::string looked_where() {
       const auto& [file, header] = scan.relations[i];
       s += (i ? ", " : "") + file.filename().string() + ": " + header.from + " -> " + header.to;
     }
-    if (scan.relations.size() > 5) s += ", and " + std::to_string(scan.relations.size() - 5) + " more";
+    if (scan.relations.size() > 5)
+      s += ", and " + std::to_string(scan.relations.size() - 5) + " more";
     s += ")";
   }
   return s;
 }
 
-[[noreturn]] void throw_ambiguous_table(const Store& store, const std::vector<TableInfo>& tables, const std::string& why) {
-  throw Error(Error::Kind::kInvalid, store.path().string() + " holds " + std::to_string(tables.size()) + " tables, " +
+[[noreturn]] void throw_ambiguous_table(const Store& store, const std::vector<TableInfo>& tables,
+                                        const std::string& why) {
+  throw Error(Error::Kind::kInvalid, store.path().string() + " holds " +
+                                         std::to_string(tables.size()) + " tables, " +
                                          list_tables(tables) + ", and " + why + "; name one as " +
                                          store.path().string() + ":TABLE");
 }
@@ -181,19 +191,22 @@ fs::path discover_relation(const std::string& from_id, const std::string& to_id)
   std::string dir;
   const auto matches = find_relations(from_id, to_id, &dir);
   if (matches.empty()) {
-    throw Error(Error::Kind::kNotFound, "no relation from " + from_id + " to " + to_id + " found; looked in " +
-                                            looked_where() + "; give one with --relation");
+    throw Error(Error::Kind::kNotFound, "no relation from " + from_id + " to " + to_id +
+                                            " found; looked in " + looked_where() +
+                                            "; give one with --relation");
   }
   if (matches.size() > 1) {
     std::string names;
     for (const auto& m : matches) names += (names.empty() ? "" : ", ") + m.filename().string();
-    throw Error(Error::Kind::kInvalid, "several relations from " + from_id + " to " + to_id + " in " + dir + " (" +
-                                           names + "); choose one with --relation");
+    throw Error(Error::Kind::kInvalid, "several relations from " + from_id + " to " + to_id +
+                                           " in " + dir + " (" + names +
+                                           "); choose one with --relation");
   }
   return matches.front();
 }
 
-fs::path relation_path_for(const std::optional<fs::path>& given, const Schema& from, const Schema& to) {
+fs::path relation_path_for(const std::optional<fs::path>& given, const Schema& from,
+                           const Schema& to) {
   return given ? *given : discover_relation(from.id(), to.id());
 }
 
@@ -213,9 +226,10 @@ ResolvedSource resolve_source(const Store& store, const SourceSpec& spec, const 
     info = store.find(*spec.table);
     if (!info) {
       const auto tables = store.tables();
-      throw Error(Error::Kind::kNotFound, "no table '" + *spec.table + "' in " + db +
-                                              (tables.empty() ? std::string(", which holds no tables")
-                                                              : "; it holds " + list_tables(tables)));
+      throw Error(Error::Kind::kNotFound,
+                  "no table '" + *spec.table + "' in " + db +
+                      (tables.empty() ? std::string(", which holds no tables")
+                                      : "; it holds " + list_tables(tables)));
     }
   } else {
     const auto tables = store.tables();
@@ -229,9 +243,10 @@ ResolvedSource resolve_source(const Store& store, const SourceSpec& spec, const 
         if (t.schema_id == header.from) candidates.push_back(t);
       }
       if (candidates.size() != 1) {
-        throw_ambiguous_table(store, tables,
-                              (candidates.empty() ? std::string("none") : std::to_string(candidates.size())) +
-                                  " of them have the schema " + header.from + " of " + spec.relation->string());
+        throw_ambiguous_table(
+            store, tables,
+            (candidates.empty() ? std::string("none") : std::to_string(candidates.size())) +
+                " of them have the schema " + header.from + " of " + spec.relation->string());
       }
       info = candidates.front();
     } else {
@@ -243,20 +258,24 @@ ResolvedSource resolve_source(const Store& store, const SourceSpec& spec, const 
         if (it->second) candidates.push_back(t);
       }
       if (candidates.size() != 1) {
-        throw_ambiguous_table(store, tables,
-                              (candidates.empty() ? std::string("none") : std::to_string(candidates.size())) +
-                                  " of them have a relation to " + target.id() + " in " + looked_where());
+        throw_ambiguous_table(
+            store, tables,
+            (candidates.empty() ? std::string("none") : std::to_string(candidates.size())) +
+                " of them have a relation to " + target.id() + " in " + looked_where());
       }
       info = candidates.front();
     }
   }
-  ResolvedSource resolved{*info, with_file(store.path(), [&] { return store.schema(info->name); }), {}};
+  ResolvedSource resolved{
+      *info, with_file(store.path(), [&] { return store.schema(info->name); }), {}};
   resolved.relation_path = relation_path_for(spec.relation, resolved.schema, target);
   return resolved;
 }
 
-LoadedSource load_source(const SourceSpec& spec, const Schema& target, bool read_payload, const ProgressFn& progress) {
-  const Store store = with_file(spec.db, [&] { return Store::open(spec.db, Store::Access::kReadOnly); });
+LoadedSource load_source(const SourceSpec& spec, const Schema& target, bool read_payload,
+                         const ProgressFn& progress) {
+  const Store store =
+      with_file(spec.db, [&] { return Store::open(spec.db, Store::Access::kReadOnly); });
   ResolvedSource resolved = resolve_source(store, spec, target);
   QTable empty{resolved.schema, {}, {}, {}, {}};
   LoadedSource source{spec, std::move(resolved), std::nullopt, std::move(empty)};
@@ -264,7 +283,8 @@ LoadedSource load_source(const SourceSpec& spec, const Schema& target, bool read
     return Relation::load_file(source.resolved.relation_path, source.resolved.schema, target);
   }));
   if (read_payload) {
-    source.table = with_file(spec.db, [&] { return store.read(source.resolved.info.name, progress); });
+    source.table =
+        with_file(spec.db, [&] { return store.read(source.resolved.info.name, progress); });
   }
   return source;
 }
@@ -291,8 +311,9 @@ TableInfo choose_table(const Store& store, const std::optional<std::string>& tab
   const auto tables = store.tables();
   if (tables.empty()) throw Error(Error::Kind::kNotFound, db + " holds no tables");
   if (tables.size() > 1) {
-    throw Error(Error::Kind::kInvalid, db + " holds " + std::to_string(tables.size()) + " tables, " +
-                                           list_tables(tables) + "; name the one you mean after the DB");
+    throw Error(Error::Kind::kInvalid, db + " holds " + std::to_string(tables.size()) +
+                                           " tables, " + list_tables(tables) +
+                                           "; name the one you mean after the DB");
   }
   return tables.front();
 }

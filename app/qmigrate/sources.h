@@ -62,8 +62,8 @@ struct ResolvedSource {
 ResolvedSource resolve_source(const Store& store, const SourceSpec& spec, const Schema& target);
 
 // The relation for a known source schema: `given`, or discovered.
-std::filesystem::path relation_path_for(const std::optional<std::filesystem::path>& given, const Schema& from,
-                                        const Schema& to);
+std::filesystem::path relation_path_for(const std::optional<std::filesystem::path>& given,
+                                        const Schema& from, const Schema& to);
 
 // A source ready for the transfer engine.
 struct LoadedSource {

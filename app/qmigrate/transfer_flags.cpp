@@ -41,24 +41,31 @@ TransferOptions TransferFlags::options() const {
 }
 
 nlohmann::json TransferFlags::to_json() const {
-  return {{"fuse", fuse}, {"on_conflict", on_conflict}, {"estimate", estimate}, {"default", options().default_value}};
+  return {{"fuse", fuse},
+          {"on_conflict", on_conflict},
+          {"estimate", estimate},
+          {"default", options().default_value}};
 }
 
 void add_transfer_flags(CLI::App& sub, TransferFlags& flags) {
   sub.add_option("--fuse", flags.fuse,
-                 "How the covering sources' intervals combine: intersect (max lo, min hi) or hull (min lo, max hi)")
+                 "How the covering sources' intervals combine: intersect (max lo, min hi) or hull "
+                 "(min lo, max hi)")
       ->check(CLI::IsMember({"intersect", "hull"}))
       ->default_str("intersect");
   sub.add_option("--on-conflict", flags.on_conflict,
-                 "Interval of a pair whose intersection is empty: hull, or narrowest (the covering source with the "
+                 "Interval of a pair whose intersection is empty: hull, or narrowest (the covering "
+                 "source with the "
                  "smallest hi - lo)")
       ->check(CLI::IsMember({"hull", "narrowest"}))
       ->default_str("hull");
-  sub.add_option("--estimate", flags.estimate,
-                 "Initial q from the interval or the image values: midrange, min, max, mean or median")
+  sub.add_option(
+         "--estimate", flags.estimate,
+         "Initial q from the interval or the image values: midrange, min, max, mean or median")
       ->check(CLI::IsMember({"midrange", "min", "max", "mean", "median"}))
       ->default_str("midrange");
-  sub.add_option("--default", flags.default_value, "q of a pair that no source covers (a finite number)")
+  sub.add_option("--default", flags.default_value,
+                 "q of a pair that no source covers (a finite number)")
       ->check(CLI::Validator(
           [](std::string& text) {
             double v = 0;
@@ -82,9 +89,10 @@ nlohmann::json stats_json(const TransferStats& stats) {
 }
 
 std::string stats_text(const TransferStats& stats) {
-  return std::to_string(stats.pairs) + " pairs, " + percent(stats.covered, stats.pairs) + " covered, " +
-         std::to_string(stats.conflicts) + (stats.conflicts == 1 ? " conflict" : " conflicts") +
-         ", uncertainty mean " + human(stats.uncertainty_mean) + " max " + human(stats.uncertainty_max);
+  return std::to_string(stats.pairs) + " pairs, " + percent(stats.covered, stats.pairs) +
+         " covered, " + std::to_string(stats.conflicts) +
+         (stats.conflicts == 1 ? " conflict" : " conflicts") + ", uncertainty mean " +
+         human(stats.uncertainty_mean) + " max " + human(stats.uncertainty_max);
 }
 
 }  // namespace qmigrate::cli

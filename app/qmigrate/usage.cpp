@@ -18,12 +18,16 @@ constexpr Synopsis kSynopses[] = {
      "       qmigrate migrate NEW-SCHEMA.json --from A.db[:TABLE] [--relation RA.json]\n"
      "                        [--from B.db[:TABLE] [--relation RB.json]]... [-o OUT.db] [options]\n"
      "         options: --name NAME  --fuse intersect|hull  --on-conflict hull|narrowest\n"
-     "                  --estimate midrange|min|max|mean|median  --default VALUE  --replace  --json"},
+     "                  --estimate midrange|min|max|mean|median  --default VALUE  --replace  "
+     "--json"},
     {"check",
-     "qmigrate check NEW-SCHEMA.json [--from OLD.db[:TABLE] | --old-schema OLD.json] [--relation R.json] [--json]"},
+     "qmigrate check NEW-SCHEMA.json [--from OLD.db[:TABLE] | --old-schema OLD.json] [--relation "
+     "R.json] [--json]"},
     {"explain",
-     "qmigrate explain NEW-SCHEMA.json --from OLD.db[:TABLE] [--relation R.json] --pair \"F=V,...\" [--json]"},
-    {"import", "qmigrate import DB --schema S.json (--csv FILE | --npy FILE) [--name NAME] [--replace]"},
+     "qmigrate explain NEW-SCHEMA.json --from OLD.db[:TABLE] [--relation R.json] --pair "
+     "\"F=V,...\" [--json]"},
+    {"import",
+     "qmigrate import DB --schema S.json (--csv FILE | --npy FILE) [--name NAME] [--replace]"},
     {"export", "qmigrate export DB [TABLE] (--csv FILE | --npy FILE [--field q|lo|hi|sources])"},
     {"inspect", "qmigrate inspect DB [TABLE] [--state \"F=V,...\"] [--json]"},
     {"verify", "qmigrate verify DB [TABLE] [--json]"},
@@ -38,7 +42,8 @@ void print_usage(std::string_view command) {
   }
   if (text.empty()) {
     text = "usage:";
-    for (const auto& s : kSynopses) text += std::string(text == "usage:" ? " " : "       ") + s.text + "\n";
+    for (const auto& s : kSynopses)
+      text += std::string(text == "usage:" ? " " : "       ") + s.text + "\n";
     text += "Run 'qmigrate --help' for more, or 'qmigrate COMMAND --help' for one command.\n";
   } else {
     text += "Run 'qmigrate " + std::string(command) + " --help' for more.\n";

@@ -38,8 +38,10 @@ void run_verify(const VerifyOptions& opt) {
                 {"problems", report.problems}});
   } else if (report.ok()) {
     std::printf("%s: intact (%llu table%s, %llu chunk%s checked)\n", opt.db.c_str(),
-                static_cast<unsigned long long>(report.tables_checked), report.tables_checked == 1 ? "" : "s",
-                static_cast<unsigned long long>(report.chunks_checked), report.chunks_checked == 1 ? "" : "s");
+                static_cast<unsigned long long>(report.tables_checked),
+                report.tables_checked == 1 ? "" : "s",
+                static_cast<unsigned long long>(report.chunks_checked),
+                report.chunks_checked == 1 ? "" : "s");
   }
   if (!report.ok()) {
     for (const auto& problem : report.problems) {
@@ -53,11 +55,13 @@ void run_verify(const VerifyOptions& opt) {
 
 void setup_verify(CLI::App& app) {
   auto opt = std::make_shared<VerifyOptions>();
-  CLI::App* sub = app.add_subcommand("verify", "Check every payload's checksums and the database's integrity");
+  CLI::App* sub =
+      app.add_subcommand("verify", "Check every payload's checksums and the database's integrity");
   sub->add_option("DB", opt->db, "The store")->required();
   sub->add_option("TABLE", opt->table, "Check only this table");
   sub->add_flag("--json", opt->json, "Print the report as one JSON document");
-  sub->footer("Exit status 0 when all is intact, 1 otherwise.\n\nExample:\n  qmigrate verify old.db");
+  sub->footer(
+      "Exit status 0 when all is intact, 1 otherwise.\n\nExample:\n  qmigrate verify old.db");
   sub->callback([opt] { run_verify(*opt); });
 }
 

@@ -1,6 +1,6 @@
 // Agent: options, observations, action selection, the update rule, learning a chain.
-#include "common/expect_error.h"
 #include "qmigrate/agent.h"
+#include "common/expect_error.h"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>

@@ -9,8 +9,8 @@
 #include <nlohmann/json.hpp>
 #include <vector>
 
-#include "common/expect_error.h"
 #include "agent/learner_state.h"
+#include "common/expect_error.h"
 #include "qmigrate/agent.h"
 #include "qmigrate/error.h"
 #include "qmigrate/store.h"

@@ -22,16 +22,22 @@ TEST(Atomicity, SigkillDuringTheStorePhaseLeavesNoPartialTable) {
   auto schema = [&](int version) {
     return R"({"name":"big","version":)" + std::to_string(version) +
            R"(,"state":[{"name":"x","type":"int","min":0,"max":)" + std::to_string(states - 1) +
-           R"(}],"action":[{"name":"a","type":"int","min":0,"max":)" + std::to_string(actions - 1) + "}]}";
+           R"(}],"action":[{"name":"a","type":"int","min":0,"max":)" + std::to_string(actions - 1) +
+           "}]}";
   };
   write_bytes(dir / "big1.json", schema(1));
   write_bytes(dir / "big2.json", schema(2));
-  write_bytes(dir / "id.json", R"({"from":"big@1","to":"big@2","rules":[{"old":"x","same":"x"},{"old":"a","same":"a"}]})");
+  write_bytes(
+      dir / "id.json",
+      R"({"from":"big@1","to":"big@2","rules":[{"old":"x","same":"x"},{"old":"a","same":"a"}]})");
   std::mt19937_64 rng(11);
   std::vector<double> q(states * actions);
   for (double& v : q) v = std::ldexp(double(rng() >> 11), -53) * 200.0 - 100.0;
-  write_bytes(dir / "q.npy", npy_bytes("<f8", "(" + std::to_string(states) + ", " + std::to_string(actions) + ")", f8_bytes(q)));
-  auto r = run({"import", dir.str("old.db"), "--schema", dir.str("big1.json"), "--npy", dir.str("q.npy")});
+  write_bytes(dir / "q.npy",
+              npy_bytes("<f8", "(" + std::to_string(states) + ", " + std::to_string(actions) + ")",
+                        f8_bytes(q)));
+  auto r = run(
+      {"import", dir.str("old.db"), "--schema", dir.str("big1.json"), "--npy", dir.str("q.npy")});
   ASSERT_EQ(r.code, 0) << r;
   r = run({"inspect", dir.str("old.db"), "big@1", "--json"});
   ASSERT_EQ(r.code, 0) << r;
@@ -39,7 +45,8 @@ TEST(Atomicity, SigkillDuringTheStorePhaseLeavesNoPartialTable) {
 
   // The WAL grows only once the transaction writes pages: kill then.
   const fs::path wal = dir.path() / "old.db-wal";
-  const std::vector<std::string> migrate = {dir.str("old.db"), dir.str("big2.json"), "--relation", dir.str("id.json")};
+  const std::vector<std::string> migrate = {dir.str("old.db"), dir.str("big2.json"), "--relation",
+                                            dir.str("id.json")};
   const pid_t pid = start(migrate, {});
   ASSERT_GT(pid, 0);
   bool killed = false;

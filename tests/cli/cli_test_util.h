@@ -8,9 +8,9 @@
 #include <bit>
 #include <cerrno>
 #include <cmath>
-#include <cstdio>
 #include <csignal>
 #include <cstdint>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -53,13 +53,14 @@ inline std::ostream& operator<<(std::ostream& os, const RunResult& r) {
 }
 
 struct RunOptions {
-  fs::path cwd;                                    // default: the current directory
+  fs::path cwd;                                          // default: the current directory
   std::vector<std::pair<std::string, std::string>> env;  // set in the child
 };
 
 namespace detail {
 
-inline pid_t spawn(const std::vector<std::string>& args, const RunOptions& opt, int out_fd, int err_fd) {
+inline pid_t spawn(const std::vector<std::string>& args, const RunOptions& opt, int out_fd,
+                   int err_fd) {
   std::vector<std::string> argv_store{kBinary.string()};
   argv_store.insert(argv_store.end(), args.begin(), args.end());
   std::vector<char*> argv;
@@ -161,8 +162,8 @@ class TempDir {
  public:
   TempDir() {
     const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    path_ = fs::temp_directory_path() /
-            ("qmigrate_cli_" + std::to_string(::getpid()) + "_" + info->test_suite_name() + "_" + info->name());
+    path_ = fs::temp_directory_path() / ("qmigrate_cli_" + std::to_string(::getpid()) + "_" +
+                                         info->test_suite_name() + "_" + info->name());
     fs::remove_all(path_);
     fs::create_directories(path_);
   }
@@ -180,22 +181,32 @@ class TempDir {
 
 // Asserts the shape of an error: the exit status, one line on stderr starting with
 // "qmigrate: " and naming `needle` (usually the file).
-#define EXPECT_ONE_LINE_ERROR(result, expected_code, needle)                                          \
-  do {                                                                                                \
-    const auto& r_ = (result);                                                                        \
-    EXPECT_EQ(r_.code, (expected_code)) << r_;                                                        \
-    const auto lines_ = r_.err_lines();                                                               \
-    ASSERT_FALSE(lines_.empty()) << r_;                                                               \
-    EXPECT_EQ(lines_[0].rfind("qmigrate: ", 0), 0u) << r_;                                            \
-    EXPECT_NE(lines_[0].find(needle), std::string::npos) << "expected '" << (needle) << "' in " << r_; \
-    if ((expected_code) == 1) EXPECT_EQ(lines_.size(), 1u) << r_;                                     \
-    EXPECT_TRUE(r_.out.empty()) << r_;                                                                \
+#define EXPECT_ONE_LINE_ERROR(result, expected_code, needle)      \
+  do {                                                            \
+    const auto& r_ = (result);                                    \
+    EXPECT_EQ(r_.code, (expected_code)) << r_;                    \
+    const auto lines_ = r_.err_lines();                           \
+    ASSERT_FALSE(lines_.empty()) << r_;                           \
+    EXPECT_EQ(lines_[0].rfind("qmigrate: ", 0), 0u) << r_;        \
+    EXPECT_NE(lines_[0].find(needle), std::string::npos)          \
+        << "expected '" << (needle) << "' in " << r_;             \
+    if ((expected_code) == 1) EXPECT_EQ(lines_.size(), 1u) << r_; \
+    EXPECT_TRUE(r_.out.empty()) << r_;                            \
   } while (0)
 
 // Doubles with awkward bit patterns (-0.0, subnormals, extremes) and random finite ones.
 inline std::vector<double> awkward_doubles(size_t n, uint64_t seed) {
-  std::vector<double> v = {0.0, -0.0, 1e308, -1e308, 5e-324, -5e-324, 2.2250738585072009e-308,
-                           2.2250738585072014e-308, 0.1, 1.0 / 3.0, 1.7976931348623157e308};
+  std::vector<double> v = {0.0,
+                           -0.0,
+                           1e308,
+                           -1e308,
+                           5e-324,
+                           -5e-324,
+                           2.2250738585072009e-308,
+                           2.2250738585072014e-308,
+                           0.1,
+                           1.0 / 3.0,
+                           1.7976931348623157e308};
   std::mt19937_64 rng(seed);
   std::uniform_real_distribution<double> uniform(-1, 1);
   while (v.size() < n) {
@@ -217,7 +228,9 @@ inline std::string g17(double v) {
 // The crossroad@1 example: dist_v, dist_h in 0..5, green in {V, H}, cmd in {GV, GH, N}.
 inline constexpr const char* kCmd1[] = {"GV", "GH", "N"};
 inline constexpr const char* kGreen[] = {"V", "H"};
-inline uint64_t crossroad1_index(int dv, int dh, int g, int c) { return ((uint64_t(dv) * 6 + dh) * 2 + g) * 3 + c; }
+inline uint64_t crossroad1_index(int dv, int dh, int g, int c) {
+  return ((uint64_t(dv) * 6 + dh) * 2 + g) * 3 + c;
+}
 
 // A crossroad@1 CSV with seeded random q in [-1, 1], rows in a shuffled order. Returns q by index.
 inline std::vector<double> write_crossroad1_csv(const fs::path& file, uint64_t seed) {
@@ -244,7 +257,8 @@ inline std::vector<double> write_crossroad1_csv(const fs::path& file, uint64_t s
 inline std::vector<double> read_npy_f8(const fs::path& file) {
   const std::string bytes = read_bytes(file);
   if (bytes.size() < 10) return {};
-  const size_t header = static_cast<unsigned char>(bytes[8]) | (static_cast<unsigned char>(bytes[9]) << 8);
+  const size_t header =
+      static_cast<unsigned char>(bytes[8]) | (static_cast<unsigned char>(bytes[9]) << 8);
   const size_t offset = 10 + header;
   std::vector<double> v((bytes.size() - offset) / 8);
   std::memcpy(v.data(), bytes.data() + offset, v.size() * 8);
@@ -252,7 +266,8 @@ inline std::vector<double> read_npy_f8(const fs::path& file) {
 }
 
 // A v1.0 npy as numpy writes it.
-inline std::string npy_bytes(const std::string& descr, const std::string& shape, const std::string& data) {
+inline std::string npy_bytes(const std::string& descr, const std::string& shape,
+                             const std::string& data) {
   std::string dict = "{'descr': '" + descr + "', 'fortran_order': False, 'shape': " + shape + ", }";
   while ((10 + dict.size() + 1) % 64 != 0) dict += ' ';
   dict += '\n';
@@ -296,7 +311,8 @@ inline Toy write_toy(const fs::path& dir) {
 inline void write_toy1_csv(const fs::path& file, const std::vector<double>& q) {
   std::string text = "x,act,q\n";
   for (int x = 0; x < 4; ++x)
-    for (int a = 0; a < 2; ++a) text += std::to_string(x) + "," + (a ? "b" : "a") + "," + g17(q[x * 2 + a]) + "\n";
+    for (int a = 0; a < 2; ++a)
+      text += std::to_string(x) + "," + (a ? "b" : "a") + "," + g17(q[x * 2 + a]) + "\n";
   write_bytes(file, text);
 }
 

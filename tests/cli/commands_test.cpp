@@ -15,7 +15,8 @@ class Commands : public ::testing::Test {
   void SetUp() override {
     for (int i = 0; i < 8; ++i) q.push_back(0.5 * i - 1);
     write_toy1_csv(dir / "a.csv", q);
-    const auto r = run({"import", dir.str("a.db"), "--schema", toy.schema1.string(), "--csv", dir.str("a.csv")});
+    const auto r = run(
+        {"import", dir.str("a.db"), "--schema", toy.schema1.string(), "--csv", dir.str("a.csv")});
     ASSERT_EQ(r.code, 0) << r;
   }
   TempDir dir;
@@ -27,7 +28,8 @@ TEST_F(Commands, CheckValidatesSchemaAndRelation) {
   auto r = run({"check", toy.schema2.string()});
   ASSERT_EQ(r.code, 0) << r;
   EXPECT_NE(r.out.find("schema toy@2 is valid"), std::string::npos) << r;
-  r = run({"check", toy.schema2.string(), "--old-schema", toy.schema1.string(), "--relation", toy.half.string(), "--json"});
+  r = run({"check", toy.schema2.string(), "--old-schema", toy.schema1.string(), "--relation",
+           toy.half.string(), "--json"});
   ASSERT_EQ(r.code, 0) << r;
   const json doc = json::parse(r.out);
   EXPECT_EQ(doc["relations"][0]["from"], "toy@1");
@@ -37,11 +39,13 @@ TEST_F(Commands, CheckValidatesSchemaAndRelation) {
 
 TEST_F(Commands, CheckDryRunWritesNothing) {
   const std::string before = snapshot(dir / "a.db");
-  auto r = run({"check", toy.schema2.string(), "--from", dir.str("a.db"), "--relation", toy.upper.string()});
+  auto r = run(
+      {"check", toy.schema2.string(), "--from", dir.str("a.db"), "--relation", toy.upper.string()});
   ASSERT_EQ(r.code, 0) << r;
   EXPECT_NE(r.out.find("dry run: 16 pairs, 50.0% covered, 0 conflicts"), std::string::npos) << r;
   EXPECT_NE(r.out.find("nothing was written"), std::string::npos) << r;
-  r = run({"check", toy.schema2.string(), "--from", dir.str("a.db"), "--relation", toy.half.string(), "--json"});
+  r = run({"check", toy.schema2.string(), "--from", dir.str("a.db"), "--relation",
+           toy.half.string(), "--json"});
   ASSERT_EQ(r.code, 0) << r;
   const json doc = json::parse(r.out);
   EXPECT_EQ(doc["dry_run"]["pairs"], 16);
@@ -55,21 +59,25 @@ TEST_F(Commands, CheckDryRunWritesNothing) {
 TEST_F(Commands, CheckReportsRelationErrorsWithFileAndRule) {
   write_bytes(dir / "bad.json", R"({"from": "toy@1", "to": "toy@2", "rules": [
     {"old": "x", "where": "old.x == new.nope"}, {"old": "act", "same": "act"}]})");
-  auto r = run({"check", toy.schema2.string(), "--old-schema", toy.schema1.string(), "--relation", dir.str("bad.json")});
+  auto r = run({"check", toy.schema2.string(), "--old-schema", toy.schema1.string(), "--relation",
+                dir.str("bad.json")});
   EXPECT_ONE_LINE_ERROR(r, 1, "bad.json");
   EXPECT_NE(r.err.find("rules[0]"), std::string::npos) << r;
-  write_bytes(dir / "missing.json", R"({"from": "toy@1", "to": "toy@2", "rules": [{"old": "act", "same": "act"}]})");
-  r = run({"check", toy.schema2.string(), "--old-schema", toy.schema1.string(), "--relation", dir.str("missing.json")});
+  write_bytes(dir / "missing.json",
+              R"({"from": "toy@1", "to": "toy@2", "rules": [{"old": "act", "same": "act"}]})");
+  r = run({"check", toy.schema2.string(), "--old-schema", toy.schema1.string(), "--relation",
+           dir.str("missing.json")});
   EXPECT_ONE_LINE_ERROR(r, 1, "missing.json");
   EXPECT_NE(r.err.find("x"), std::string::npos) << r;
   // A relation between other schemas is refused.
-  r = run({"check", toy.schema1.string(), "--old-schema", toy.schema1.string(), "--relation", toy.half.string()});
+  r = run({"check", toy.schema1.string(), "--old-schema", toy.schema1.string(), "--relation",
+           toy.half.string()});
   EXPECT_ONE_LINE_ERROR(r, 1, "half.json");
 }
 
 TEST_F(Commands, ExplainShowsImageIntervalsFusionAndEstimate) {
-  auto r = run({"explain", toy.schema2.string(), "--from", dir.str("a.db"), "--relation", toy.half.string(), "--pair",
-                "x=5,act=b"});
+  auto r = run({"explain", toy.schema2.string(), "--from", dir.str("a.db"), "--relation",
+                toy.half.string(), "--pair", "x=5,act=b"});
   ASSERT_EQ(r.code, 0) << r;
   // new x = 5 relates to old x = 2: the old pair x=2,act=b, index 5, q = 1.5.
   EXPECT_NE(r.out.find("pair x=5,act=b of toy@2"), std::string::npos) << r;
@@ -84,36 +92,42 @@ TEST_F(Commands, ExplainShowsImageIntervalsFusionAndEstimate) {
   std::string csv = "w,act,q\n";
   for (int w = 0; w < 30; ++w) csv += std::to_string(w) + ",a," + std::to_string(w) + "\n";
   write_bytes(dir / "wide.csv", csv);
-  ASSERT_EQ(run({"import", dir.str("w.db"), "--schema", dir.str("wide-1.json"), "--csv", dir.str("wide.csv")}).code, 0);
+  ASSERT_EQ(run({"import", dir.str("w.db"), "--schema", dir.str("wide-1.json"), "--csv",
+                 dir.str("wide.csv")})
+                .code,
+            0);
   write_bytes(dir / "any.json", R"({"from": "wide@1", "to": "toy@2", "rules": [
     {"old": "w", "any": true}, {"old": "act", "where": "new.act == 'a'"}]})");
-  r = run({"explain", toy.schema2.string(), "--from", dir.str("w.db"), "--relation", dir.str("any.json"), "--pair",
-           "x=0,act=a", "--estimate", "median"});
+  r = run({"explain", toy.schema2.string(), "--from", dir.str("w.db"), "--relation",
+           dir.str("any.json"), "--pair", "x=0,act=a", "--estimate", "median"});
   ASSERT_EQ(r.code, 0) << r;
   EXPECT_NE(r.out.find("30 old pairs"), std::string::npos) << r;
   EXPECT_NE(r.out.find("... 10 more"), std::string::npos) << r;
   EXPECT_NE(r.out.find("interval [0, 29]"), std::string::npos) << r;
   EXPECT_NE(r.out.find("estimate (median): q = 14.5"), std::string::npos) << r;
-  r = run({"explain", toy.schema2.string(), "--from", dir.str("w.db"), "--relation", dir.str("any.json"), "--pair",
-           "x=0,act=a", "--json"});
+  r = run({"explain", toy.schema2.string(), "--from", dir.str("w.db"), "--relation",
+           dir.str("any.json"), "--pair", "x=0,act=a", "--json"});
   ASSERT_EQ(r.code, 0) << r;
   const json doc = json::parse(r.out);
   EXPECT_EQ(doc["sources"][0]["image"].size(), 30u);
   EXPECT_EQ(doc["sources"][0]["image"][29]["pair"], "w=29,act=a");
   EXPECT_EQ(doc["q"], 14.5);
   // act = b relates to nothing: not covered, q = --default.
-  r = run({"explain", toy.schema2.string(), "--from", dir.str("w.db"), "--relation", dir.str("any.json"), "--pair",
-           "x=0,act=b", "--default", "7"});
+  r = run({"explain", toy.schema2.string(), "--from", dir.str("w.db"), "--relation",
+           dir.str("any.json"), "--pair", "x=0,act=b", "--default", "7"});
   ASSERT_EQ(r.code, 0) << r;
   EXPECT_NE(r.out.find("not covered by any source: q = 7"), std::string::npos) << r;
   // A bad --pair names the option.
-  r = run({"explain", toy.schema2.string(), "--from", dir.str("a.db"), "--relation", toy.half.string(), "--pair",
-           "x=9,act=b"});
+  r = run({"explain", toy.schema2.string(), "--from", dir.str("a.db"), "--relation",
+           toy.half.string(), "--pair", "x=9,act=b"});
   EXPECT_ONE_LINE_ERROR(r, 1, "--pair");
 }
 
 TEST_F(Commands, InspectListsTablesDetailAndState) {
-  ASSERT_EQ(run({"migrate", toy.schema2.string(), "--from", dir.str("a.db"), "--relation", toy.upper.string()}).code, 0);
+  ASSERT_EQ(run({"migrate", toy.schema2.string(), "--from", dir.str("a.db"), "--relation",
+                 toy.upper.string()})
+                .code,
+            0);
   auto r = run({"inspect", dir.str("a.db")});
   ASSERT_EQ(r.code, 0) << r;
   EXPECT_NE(r.out.find("toy@1  "), std::string::npos) << r;
@@ -133,7 +147,8 @@ TEST_F(Commands, InspectListsTablesDetailAndState) {
   EXPECT_FALSE(doc.contains("coverage"));
   r = run({"inspect", dir.str("a.db"), "toy@2", "--state", "x=6"});
   ASSERT_EQ(r.code, 0) << r;
-  EXPECT_NE(r.out.find("act=a  q 1  lo 1  hi 1  sources 1"), std::string::npos) << r;  // old x = 2, act a
+  EXPECT_NE(r.out.find("act=a  q 1  lo 1  hi 1  sources 1"), std::string::npos)
+      << r;  // old x = 2, act a
   r = run({"inspect", dir.str("a.db"), "toy@2", "--state", "x=0", "--json"});
   doc = json::parse(r.out);
   EXPECT_EQ(doc["actions"][1]["action"], "act=b");
@@ -203,24 +218,27 @@ TEST(CommandLine, UsageErrorsExitWith2) {
   const TempDir dir;
   const Toy toy = write_toy(dir.path());
   const std::vector<std::vector<std::string>> cases = {
-      {},                                                                   // no arguments
-      {"frobnicate"},                                                       // unknown command
-      {"inspect", dir.str("a.db"), "--bogus"},                              // unknown option
-      {"migrate", toy.schema2.string(), "--from"},                          // missing value
-      {"migrate", toy.schema2.string()},                                    // missing --from
+      {},                                                                      // no arguments
+      {"frobnicate"},                                                          // unknown command
+      {"inspect", dir.str("a.db"), "--bogus"},                                 // unknown option
+      {"migrate", toy.schema2.string(), "--from"},                             // missing value
+      {"migrate", toy.schema2.string()},                                       // missing --from
       {"migrate", toy.schema2.string(), "--from", "a.db", "--fuse", "union"},  // bad enum value
       {"migrate", toy.schema2.string(), "--from", "a.db", "--on-conflict", "x"},
       {"migrate", toy.schema2.string(), "--from", "a.db", "--estimate", "mode"},
       {"migrate", toy.schema2.string(), "--from", "a.db", "--default", "nan"},
       {"migrate", toy.schema2.string(), "--from", "a.db", "--default", "1e999"},
       {"migrate", toy.schema2.string(), "--from", "a.db", "--default", "abc"},
-      {"migrate", toy.schema2.string(), "--relation", "r.json", "--from", "a.db"},  // --relation first
-      {"migrate", toy.schema2.string(), "--from", "a.db", "--relation", "r.json", "--relation", "s.json"},
-      {"import", dir.str("a.db"), "--schema", toy.schema1.string()},       // neither --csv nor --npy
-      {"import", dir.str("a.db")},                                          // missing --schema
+      {"migrate", toy.schema2.string(), "--relation", "r.json", "--from",
+       "a.db"},  // --relation first
+      {"migrate", toy.schema2.string(), "--from", "a.db", "--relation", "r.json", "--relation",
+       "s.json"},
+      {"import", dir.str("a.db"), "--schema", toy.schema1.string()},  // neither --csv nor --npy
+      {"import", dir.str("a.db")},                                    // missing --schema
       {"export", dir.str("a.db"), "--csv", "a", "--npy", "b"},
       {"verify"},
-      {"check", toy.schema2.string(), "--relation", toy.half.string()},  // relation without the old schema
+      {"check", toy.schema2.string(), "--relation",
+       toy.half.string()},  // relation without the old schema
   };
   for (const auto& args : cases) {
     const auto r = run(args);

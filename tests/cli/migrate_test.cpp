@@ -22,8 +22,9 @@ class CrossroadMigration : public ::testing::Test {
  protected:
   void SetUp() override {
     q1 = write_crossroad1_csv(dir / "q1.csv", 42);
-    const auto r = run({"import", dir.str("old.db"), "--schema", (kSourceDir / "schemas/crossroad-1.json").string(),
-                        "--csv", dir.str("q1.csv")});
+    const auto r =
+        run({"import", dir.str("old.db"), "--schema",
+             (kSourceDir / "schemas/crossroad-1.json").string(), "--csv", dir.str("q1.csv")});
     ASSERT_EQ(r.code, 0) << r;
   }
   json inspect_json(const std::vector<std::string>& args) {
@@ -49,7 +50,8 @@ TEST_F(CrossroadMigration, ShortFormFindsTheBundledRelationAndComputesTheInterva
   EXPECT_EQ(report["stats"]["pairs"], 4194304);
   EXPECT_EQ(report["stats"]["covered"], 4194304);
   EXPECT_EQ(report["stats"]["conflicts"], 0);
-  for (const char* t : {"load", "compute", "store", "total"}) EXPECT_TRUE(report["timings"][t].is_number()) << t;
+  for (const char* t : {"load", "compute", "store", "total"})
+    EXPECT_TRUE(report["timings"][t].is_number()) << t;
 
   // The old table is untouched and the new one sits beside it with its lineage.
   const json tables = inspect_json({dir.str("old.db")})["tables"];
@@ -63,14 +65,16 @@ TEST_F(CrossroadMigration, ShortFormFindsTheBundledRelationAndComputesTheInterva
   ASSERT_EQ(lineage["sources"].size(), 1u);
   EXPECT_EQ(lineage["sources"][0]["table"], "crossroad@1");
   EXPECT_EQ(lineage["sources"][0]["content_hash"], old_hash);
-  EXPECT_EQ(lineage["sources"][0]["relation"]["text"], read_bytes(kSourceDir / "migrations/crossroad-1-to-2.json"));
+  EXPECT_EQ(lineage["sources"][0]["relation"]["text"],
+            read_bytes(kSourceDir / "migrations/crossroad-1-to-2.json"));
   EXPECT_EQ(lineage["options"]["fuse"], "intersect");
   EXPECT_EQ(lineage["stats"]["pairs"], 4194304);
   EXPECT_EQ(detail["coverage"]["covered"], 4194304);
 
   // By hand: a car in square 1 of the vertical lane (occ_v = 1) is dist_v = 1; one in square 6
   // only (occ_v = 32) is beyond the old sensor, dist_v = 0. Act C with green V is the old GH.
-  const json row = inspect_json({dir.str("old.db"), "crossroad@2", "--state", "occ_v=1,occ_h=0,green=V"});
+  const json row =
+      inspect_json({dir.str("old.db"), "crossroad@2", "--state", "occ_v=1,occ_h=0,green=V"});
   ASSERT_EQ(row["actions"].size(), 2u);
   EXPECT_EQ(row["actions"][0]["action"], "act=C");
   EXPECT_EQ(row["actions"][0]["q"].get<double>(), q1[crossroad1_index(1, 0, 0, 1)]);
@@ -78,16 +82,19 @@ TEST_F(CrossroadMigration, ShortFormFindsTheBundledRelationAndComputesTheInterva
   EXPECT_EQ(row["actions"][1]["lo"].get<double>(), std::min(n, gv));
   EXPECT_EQ(row["actions"][1]["hi"].get<double>(), std::max(n, gv));
   EXPECT_DOUBLE_EQ(row["actions"][1]["q"].get<double>(), (n + gv) / 2);
-  const json far = inspect_json({dir.str("old.db"), "crossroad@2", "--state", "occ_v=32,occ_h=3,green=H"});
-  EXPECT_EQ(far["actions"][0]["q"].get<double>(), q1[crossroad1_index(0, 1, 1, 0)]);  // C with green H: GV
+  const json far =
+      inspect_json({dir.str("old.db"), "crossroad@2", "--state", "occ_v=32,occ_h=3,green=H"});
+  EXPECT_EQ(far["actions"][0]["q"].get<double>(),
+            q1[crossroad1_index(0, 1, 1, 0)]);  // C with green H: GV
 
   // Every pair, through export --npy of each field.
   for (const char* field : {"q", "lo", "hi", "sources"}) {
-    r = run({"export", dir.str("old.db"), "crossroad@2", "--npy", dir.str(std::string(field) + ".npy"), "--field", field});
+    r = run({"export", dir.str("old.db"), "crossroad@2", "--npy",
+             dir.str(std::string(field) + ".npy"), "--field", field});
     ASSERT_EQ(r.code, 0) << r;
   }
-  const auto q = read_npy_f8(dir / "q.npy"), lo = read_npy_f8(dir / "lo.npy"), hi = read_npy_f8(dir / "hi.npy"),
-             sources = read_npy_f8(dir / "sources.npy");
+  const auto q = read_npy_f8(dir / "q.npy"), lo = read_npy_f8(dir / "lo.npy"),
+             hi = read_npy_f8(dir / "hi.npy"), sources = read_npy_f8(dir / "sources.npy");
   ASSERT_EQ(q.size(), 4194304u);
   ASSERT_EQ(sources.size(), 4194304u);
   size_t mismatches = 0;
@@ -101,8 +108,9 @@ TEST_F(CrossroadMigration, ShortFormFindsTheBundledRelationAndComputesTheInterva
         // act = N (1): old N, or the old command for the lane that has green already.
         const double a = q1[crossroad1_index(dv, dh, g, 2)], b = q1[crossroad1_index(dv, dh, g, g)];
         const size_t pc = state * 2, pn = state * 2 + 1;
-        if (lo[pc] != c || hi[pc] != c || q[pc] != c || sources[pc] != 1 || lo[pn] != std::min(a, b) ||
-            hi[pn] != std::max(a, b) || std::abs(q[pn] - (a + b) / 2) > 1e-15 || sources[pn] != 1) {
+        if (lo[pc] != c || hi[pc] != c || q[pc] != c || sources[pc] != 1 ||
+            lo[pn] != std::min(a, b) || hi[pn] != std::max(a, b) ||
+            std::abs(q[pn] - (a + b) / 2) > 1e-15 || sources[pn] != 1) {
           ++mismatches;
         }
       }
@@ -113,8 +121,9 @@ TEST_F(CrossroadMigration, ShortFormFindsTheBundledRelationAndComputesTheInterva
 
 TEST_F(CrossroadMigration, OutputDbLeavesTheSourceFileUnchanged) {
   const std::string before = snapshot(dir / "old.db");
-  auto r = run({"migrate", (kSourceDir / "schemas/crossroad-2.json").string(), "--from", dir.str("old.db"),
-                "--relation", (kSourceDir / "migrations/crossroad-1-to-2.json").string(), "-o", dir.str("new.db"),
+  auto r = run({"migrate", (kSourceDir / "schemas/crossroad-2.json").string(), "--from",
+                dir.str("old.db"), "--relation",
+                (kSourceDir / "migrations/crossroad-1-to-2.json").string(), "-o", dir.str("new.db"),
                 "--name", "cam"});
   ASSERT_EQ(r.code, 0) << r;
   // Human output: one summary line naming the table, the coverage and the DB.
@@ -127,8 +136,8 @@ TEST_F(CrossroadMigration, OutputDbLeavesTheSourceFileUnchanged) {
   EXPECT_EQ(tables[0]["migrated"], true);
   // An existing output name is refused without --replace, and nothing changes.
   const std::string out_before = snapshot(dir / "new.db");
-  r = run({"migrate", (kSourceDir / "schemas/crossroad-2.json").string(), "--from", dir.str("old.db"), "-o",
-           dir.str("new.db"), "--name", "cam"},
+  r = run({"migrate", (kSourceDir / "schemas/crossroad-2.json").string(), "--from",
+           dir.str("old.db"), "-o", dir.str("new.db"), "--name", "cam"},
           {kSourceDir, {}});
   EXPECT_ONE_LINE_ERROR(r, 1, dir.str("new.db"));
   EXPECT_NE(r.err.find("'cam' exists already"), std::string::npos) << r;
@@ -147,14 +156,25 @@ class MultiSource : public ::testing::Test {
     }
     write_toy1_csv(dir / "a.csv", qa);
     write_toy1_csv(dir / "b.csv", qb);
-    ASSERT_EQ(run({"import", dir.str("a.db"), "--schema", toy.schema1.string(), "--csv", dir.str("a.csv")}).code, 0);
-    ASSERT_EQ(run({"import", dir.str("b.db"), "--schema", toy.schema1.string(), "--csv", dir.str("b.csv")}).code, 0);
+    ASSERT_EQ(run({"import", dir.str("a.db"), "--schema", toy.schema1.string(), "--csv",
+                   dir.str("a.csv")})
+                  .code,
+              0);
+    ASSERT_EQ(run({"import", dir.str("b.db"), "--schema", toy.schema1.string(), "--csv",
+                   dir.str("b.csv")})
+                  .code,
+              0);
   }
   // Migrates with a.db via half.json and b.db via upper.json; returns the exported CSV rows.
-  std::vector<std::vector<std::string>> migrate(const std::vector<std::string>& extra, json* report = nullptr) {
-    std::vector<std::string> args{"migrate",  toy.schema2.string(), "--from", dir.str("a.db"), "--relation",
-                                  toy.half.string(), "--from", dir.str("b.db:toy@1"), "--relation",
-                                  toy.upper.string(), "-o", dir.str("out.db"), "--replace", "--json"};
+  std::vector<std::vector<std::string>> migrate(const std::vector<std::string>& extra,
+                                                json* report = nullptr) {
+    std::vector<std::string> args{"migrate",    toy.schema2.string(),
+                                  "--from",     dir.str("a.db"),
+                                  "--relation", toy.half.string(),
+                                  "--from",     dir.str("b.db:toy@1"),
+                                  "--relation", toy.upper.string(),
+                                  "-o",         dir.str("out.db"),
+                                  "--replace",  "--json"};
     args.insert(args.end(), extra.begin(), extra.end());
     auto r = run(args);
     EXPECT_EQ(r.code, 0) << r;
@@ -182,7 +202,8 @@ TEST_F(MultiSource, IntersectCountsConflictsAndFallsBackToTheHull) {
   // x = 5, act = a: a.db gives old x 2 (q 4), b.db old x 1 (q 12): a conflict, hull [4, 12].
   EXPECT_EQ(rows[1 + 10], (std::vector<std::string>{"5", "a", "8", "4", "12", "2"}));
   const auto narrow = migrate({"--on-conflict", "narrowest"});
-  EXPECT_EQ(narrow[1 + 10], (std::vector<std::string>{"5", "a", "4", "4", "4", "2"}));  // the first source
+  EXPECT_EQ(narrow[1 + 10],
+            (std::vector<std::string>{"5", "a", "4", "4", "4", "2"}));  // the first source
 }
 
 TEST_F(MultiSource, HullFusionAndEstimates) {
@@ -199,8 +220,8 @@ TEST_F(MultiSource, HullFusionAndEstimates) {
 
 TEST_F(MultiSource, UncoveredPairsGetTheDefault) {
   // upper.json alone covers x >= 4 only.
-  auto r = run({"migrate", toy.schema2.string(), "--from", dir.str("b.db"), "--relation", toy.upper.string(),
-                "--default", "-2.5", "--json"});
+  auto r = run({"migrate", toy.schema2.string(), "--from", dir.str("b.db"), "--relation",
+                toy.upper.string(), "--default", "-2.5", "--json"});
   ASSERT_EQ(r.code, 0) << r;
   EXPECT_EQ(json::parse(r.out)["stats"]["covered"], 8);
   r = run({"export", dir.str("b.db"), "toy@2", "--csv", dir.str("out.csv")});
@@ -216,10 +237,13 @@ TEST_F(MultiSource, RelationDiscoveryThroughTheEnvironment) {
   fs::create_directories(dir / "m2");
   fs::copy_file(toy.upper, dir / "m2/upper.json");
   const RunOptions env{dir.path(), {{"QMIGRATE_MIGRATIONS", dir.str("m1") + ":" + dir.str("m2")}}};
-  auto r = run({"migrate", toy.schema2.string(), "--from", dir.str("a.db"), "-o", dir.str("out.db"), "--json"}, env);
+  auto r = run({"migrate", toy.schema2.string(), "--from", dir.str("a.db"), "-o", dir.str("out.db"),
+                "--json"},
+               env);
   ASSERT_EQ(r.code, 0) << r;
   EXPECT_EQ(json::parse(r.out)["stats"]["covered"], 8);
-  EXPECT_NE(json::parse(r.out)["sources"][0]["relation"].get<std::string>().find("m2/upper.json"), std::string::npos);
+  EXPECT_NE(json::parse(r.out)["sources"][0]["relation"].get<std::string>().find("m2/upper.json"),
+            std::string::npos);
   // Two matches in one directory: an error that names both.
   fs::copy_file(toy.half, dir / "m2/half.json");
   r = run({"migrate", toy.schema2.string(), "--from", dir.str("a.db"), "--name", "x"}, env);
@@ -235,24 +259,28 @@ TEST_F(MultiSource, RelationDiscoveryThroughTheEnvironment) {
 
 TEST_F(MultiSource, TableChoiceInADbWithSeveralTables) {
   // a.db gets a second toy@1 table: without :TABLE the choice is ambiguous and listed.
-  ASSERT_EQ(run({"import", dir.str("a.db"), "--schema", toy.schema1.string(), "--csv", dir.str("b.csv"), "--name",
-                 "other"}).code, 0);
+  ASSERT_EQ(run({"import", dir.str("a.db"), "--schema", toy.schema1.string(), "--csv",
+                 dir.str("b.csv"), "--name", "other"})
+                .code,
+            0);
   const std::string before = snapshot(dir / "a.db");
-  auto r = run({"migrate", toy.schema2.string(), "--from", dir.str("a.db"), "--relation", toy.half.string()});
+  auto r = run({"migrate", toy.schema2.string(), "--from", dir.str("a.db"), "--relation",
+                toy.half.string()});
   EXPECT_ONE_LINE_ERROR(r, 1, dir.str("a.db"));
   EXPECT_NE(r.err.find("other (toy@1), toy@1 (toy@1)"), std::string::npos) << r;
   EXPECT_EQ(snapshot(dir / "a.db"), before);
-  r = run({"migrate", toy.schema2.string(), "--from", dir.str("a.db") + ":other", "--relation", toy.half.string(),
-           "--json"});
+  r = run({"migrate", toy.schema2.string(), "--from", dir.str("a.db") + ":other", "--relation",
+           toy.half.string(), "--json"});
   ASSERT_EQ(r.code, 0) << r;
   EXPECT_EQ(json::parse(r.out)["sources"][0]["table"], "other");
   // With one table of another schema beside it, the one the relation is from is chosen.
-  r = run({"migrate", toy.schema2.string(), "--from", dir.str("b.db"), "--relation", toy.half.string(), "--name",
-           "again"});
+  r = run({"migrate", toy.schema2.string(), "--from", dir.str("b.db"), "--relation",
+           toy.half.string(), "--name", "again"});
   ASSERT_EQ(r.code, 0) << r;  // b.db: toy@1 only
-  r = run({"migrate", toy.schema2.string(), "--from", dir.str("b.db"), "--relation", toy.half.string(), "--name",
-           "third"});
-  ASSERT_EQ(r.code, 0) << r;  // b.db now holds toy@1 and again (toy@2): toy@1 is the relation's from
+  r = run({"migrate", toy.schema2.string(), "--from", dir.str("b.db"), "--relation",
+           toy.half.string(), "--name", "third"});
+  ASSERT_EQ(r.code, 0)
+      << r;  // b.db now holds toy@1 and again (toy@2): toy@1 is the relation's from
 }
 
 }  // namespace

@@ -37,8 +37,9 @@ const char* kSchemaJson = R"({
 class IoTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    dir_ = fs::temp_directory_path() / ("qmigrate_io_test_" + std::to_string(::getpid()) + "_" +
-                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    dir_ = fs::temp_directory_path() /
+           ("qmigrate_io_test_" + std::to_string(::getpid()) + "_" +
+            ::testing::UnitTest::GetInstance()->current_test_info()->name());
     fs::remove_all(dir_);
     fs::create_directories(dir_);
   }
@@ -72,12 +73,14 @@ class IoTest : public ::testing::Test {
     for (uint64_t p = 0; p < schema_.pair_count(); ++p) {
       std::vector<uint64_t> d(3);
       schema_.decode_pair(p, d);
-      rows.push_back(schema_.features()[0].value_text(d[0]) + "," + schema_.features()[1].value_text(d[1]) + "," +
+      rows.push_back(schema_.features()[0].value_text(d[0]) + "," +
+                     schema_.features()[1].value_text(d[1]) + "," +
                      schema_.features()[2].value_text(d[2]) + "," + std::to_string(p));
     }
     return rows;
   }
-  static std::string join(const std::vector<std::string>& rows, const std::string& header = "x,mode,act,q") {
+  static std::string join(const std::vector<std::string>& rows,
+                          const std::string& header = "x,mode,act,q") {
     std::string s = header + "\n";
     for (const auto& r : rows) s += r + "\n";
     return s;
@@ -121,7 +124,8 @@ bool same_bits(const std::vector<double>& a, const std::vector<double>& b) {
 TEST_F(IoTest, CsvRoundTripIsBitExact) {
   const Schema big = Schema::from_json(R"({"name": "big", "version": 3,
     "state": [{"name": "a", "type": "int", "min": -500, "max": 499}, {"name": "b", "type": "int", "min": 0, "max": 99}],
-    "action": [{"name": "c", "type": "enum", "values": ["u", "v"]}]})", "big.json");
+    "action": [{"name": "c", "type": "enum", "values": ["u", "v"]}]})",
+                                       "big.json");
   QTable table{big, special_doubles(big.pair_count(), 7), {}, {}, {}};
   write_csv(file("big.csv"), table);
   EXPECT_TRUE(same_bits(read_csv(file("big.csv"), big), table.q));
@@ -133,15 +137,17 @@ TEST_F(IoTest, CsvWritesHeaderEnumsByNameAndIndexOrder) {
   write_csv(file("t.csv"), table);
   const std::string text = read_text(file("t.csv"));
   EXPECT_EQ(text.substr(0, text.find('\n')), "x,mode,act,q");
-  EXPECT_NE(text.find("\n-2,off,L,0\n-2,off,R,0.25\n-2,off,S,0.5\n-2,on,L,0.75\n"), std::string::npos) << text;
+  EXPECT_NE(text.find("\n-2,off,L,0\n-2,off,R,0.25\n-2,off,S,0.5\n-2,on,L,0.75\n"),
+            std::string::npos)
+      << text;
   EXPECT_NE(text.find("\n3,on,S,8.75\n"), std::string::npos);
   EXPECT_EQ(std::count(text.begin(), text.end(), '\n'), 37);
 }
 
 TEST_F(IoTest, CsvOfMigratedTableHasIntervalsAndNan) {
   const uint64_t n = schema_.pair_count();
-  QTable table{schema_, special_doubles(n, 3), std::vector<double>(n, 1.5), std::vector<double>(n, 2.5),
-               std::vector<uint32_t>(n, 2)};
+  QTable table{schema_, special_doubles(n, 3), std::vector<double>(n, 1.5),
+               std::vector<double>(n, 2.5), std::vector<uint32_t>(n, 2)};
   table.lo[1] = table.hi[1] = std::numeric_limits<double>::quiet_NaN();
   table.sources[1] = 0;
   write_csv(file("m.csv"), table);
@@ -192,17 +198,21 @@ TEST_F(IoTest, CsvRepeatedRowGivesBothLines) {
   auto rows = good_rows();
   rows[10] = rows[2];
   const std::string e = csv_error(join(rows));
-  EXPECT_NE(e.find("t.csv:12: repeated pair x=-2,mode=off,act=S (first at line 4)"), std::string::npos) << e;
+  EXPECT_NE(e.find("t.csv:12: repeated pair x=-2,mode=off,act=S (first at line 4)"),
+            std::string::npos)
+      << e;
 }
 
 TEST_F(IoTest, CsvOutOfDomainGivesLineAndColumn) {
   auto rows = good_rows();
   rows[5] = "4,on,S,1";
   std::string e = csv_error(join(rows));
-  EXPECT_NE(e.find("t.csv:7: column 1 (x): '4' is not in the domain -2..3"), std::string::npos) << e;
+  EXPECT_NE(e.find("t.csv:7: column 1 (x): '4' is not in the domain -2..3"), std::string::npos)
+      << e;
   rows[5] = "-1,of,S,1";
   e = csv_error(join(rows));
-  EXPECT_NE(e.find("t.csv:7: column 2 (mode): 'of' is not in one of off, on"), std::string::npos) << e;
+  EXPECT_NE(e.find("t.csv:7: column 2 (mode): 'of' is not in one of off, on"), std::string::npos)
+      << e;
   rows[5] = "1.5,on,S,1";
   EXPECT_NE(csv_error(join(rows)).find("t.csv:7: column 1 (x)"), std::string::npos);
   rows[5] = ",on,S,1";
@@ -214,7 +224,8 @@ TEST_F(IoTest, CsvBadQValues) {
     auto rows = good_rows();
     rows[0] = "-2,off,L," + bad;
     const std::string e = csv_error(join(rows));
-    EXPECT_NE(e.find("t.csv:2: column 4 (q): '" + bad + "' is not a"), std::string::npos) << bad << ": " << e;
+    EXPECT_NE(e.find("t.csv:2: column 4 (q): '" + bad + "' is not a"), std::string::npos)
+        << bad << ": " << e;
   }
   auto rows = good_rows();
   rows[0] = "-2,off,L,1e-320";  // a subnormal is a fine value
@@ -223,22 +234,30 @@ TEST_F(IoTest, CsvBadQValues) {
 
 TEST_F(IoTest, CsvHeaderErrors) {
   const auto rows = good_rows();
-  EXPECT_NE(csv_error(join(rows, "x,mode,act,q,extra")).find("t.csv:1: unknown column 'extra'"), std::string::npos);
-  EXPECT_NE(csv_error(join(rows, "x,mode,q")).find("t.csv:1: missing column 'act'"), std::string::npos);
-  EXPECT_NE(csv_error(join(rows, "x,mode,act")).find("t.csv:1: missing column 'q'"), std::string::npos);
-  EXPECT_NE(csv_error(join(rows, "x,mode,act,x,q")).find("t.csv:1: column 'x' appears twice"), std::string::npos);
-  EXPECT_NE(csv_error(join(rows, "\"x\",mode,act,q")).find("quoted fields are not supported"), std::string::npos);
+  EXPECT_NE(csv_error(join(rows, "x,mode,act,q,extra")).find("t.csv:1: unknown column 'extra'"),
+            std::string::npos);
+  EXPECT_NE(csv_error(join(rows, "x,mode,q")).find("t.csv:1: missing column 'act'"),
+            std::string::npos);
+  EXPECT_NE(csv_error(join(rows, "x,mode,act")).find("t.csv:1: missing column 'q'"),
+            std::string::npos);
+  EXPECT_NE(csv_error(join(rows, "x,mode,act,x,q")).find("t.csv:1: column 'x' appears twice"),
+            std::string::npos);
+  EXPECT_NE(csv_error(join(rows, "\"x\",mode,act,q")).find("quoted fields are not supported"),
+            std::string::npos);
   EXPECT_NE(csv_error("").find("t.csv: the file is empty"), std::string::npos);
 }
 
 TEST_F(IoTest, CsvRowShapeErrors) {
   auto rows = good_rows();
   rows[3] = "-2,on,L";
-  EXPECT_NE(csv_error(join(rows)).find("t.csv:5: expected 4 fields as in the header, found 3"), std::string::npos);
+  EXPECT_NE(csv_error(join(rows)).find("t.csv:5: expected 4 fields as in the header, found 3"),
+            std::string::npos);
   rows[3] = "-2,on,L,1,2";
-  EXPECT_NE(csv_error(join(rows)).find("t.csv:5: expected 4 fields as in the header, found 5"), std::string::npos);
+  EXPECT_NE(csv_error(join(rows)).find("t.csv:5: expected 4 fields as in the header, found 5"),
+            std::string::npos);
   rows[3] = "-2,\"on\",L,1";
-  EXPECT_NE(csv_error(join(rows)).find("t.csv:5: column 2 (mode): quoted fields are not supported"), std::string::npos);
+  EXPECT_NE(csv_error(join(rows)).find("t.csv:5: column 2 (mode): quoted fields are not supported"),
+            std::string::npos);
   rows[3] = "";
   EXPECT_NE(csv_error(join(rows)).find("t.csv:5: empty line"), std::string::npos);
 }
@@ -313,7 +332,8 @@ class NpyTest : public IoTest {
     }
     return "";
   }
-  std::string dict(const std::string& descr, const std::string& shape = "(12, 3)", const std::string& fortran = "False") const {
+  std::string dict(const std::string& descr, const std::string& shape = "(12, 3)",
+                   const std::string& fortran = "False") const {
     return "{'descr': '" + descr + "', 'fortran_order': " + fortran + ", 'shape': " + shape + ", }";
   }
   std::vector<double> values() const {
@@ -337,7 +357,8 @@ TEST_F(NpyTest, RoundTripIsBitExact) {
 
 TEST_F(NpyTest, WritesEveryFieldOfAMigratedTable) {
   const uint64_t n = schema_.pair_count();
-  QTable table{schema_, values(), std::vector<double>(n, -1), std::vector<double>(n, 4), std::vector<uint32_t>(n, 3)};
+  QTable table{schema_, values(), std::vector<double>(n, -1), std::vector<double>(n, 4),
+               std::vector<uint32_t>(n, 3)};
   table.lo[0] = std::numeric_limits<double>::quiet_NaN();
   table.sources[0] = 0;
   write_npy(file("s.npy"), table, Field::kSources);
@@ -357,17 +378,20 @@ TEST_F(NpyTest, WritesEveryFieldOfAMigratedTable) {
 
 TEST_F(NpyTest, ReadsFloat32AndBigEndianAndVersion2) {
   const auto v = values();
-  for (const auto& [descr, data] : std::vector<std::pair<std::string, std::string>>{
-           {"<f8", raw<double>(v, false)}, {">f8", raw<double>(v, true)},
-           {"<f4", raw<float>(v, false)}, {">f4", raw<float>(v, true)}}) {
+  for (const auto& [descr, data] :
+       std::vector<std::pair<std::string, std::string>>{{"<f8", raw<double>(v, false)},
+                                                        {">f8", raw<double>(v, true)},
+                                                        {"<f4", raw<float>(v, false)},
+                                                        {">f4", raw<float>(v, true)}}) {
     for (int major : {1, 2, 3}) {
       const auto p = write_text("t.npy", npy_bytes(dict(descr), data, major));
       EXPECT_EQ(read_npy(p, schema_), v) << descr << " v" << major;
     }
   }
   // numpy's own spelling variants: double quotes, no trailing comma, key order.
-  const auto p = write_text("t.npy", npy_bytes("{\"shape\": (12,3), \"fortran_order\": False, \"descr\": \"<f8\"}",
-                                               raw<double>(v, false)));
+  const auto p = write_text(
+      "t.npy", npy_bytes("{\"shape\": (12,3), \"fortran_order\": False, \"descr\": \"<f8\"}",
+                         raw<double>(v, false)));
   EXPECT_EQ(read_npy(p, schema_), v);
 }
 
@@ -376,32 +400,40 @@ TEST_F(NpyTest, WrongShapeNamesFoundAndExpected) {
   EXPECT_NE(npy_error(npy_bytes(dict("<f8", "(3, 12)"), raw<double>(v, false)))
                 .find("t.npy: shape (3, 12) does not match toy@1, which needs (12, 3)"),
             std::string::npos);
-  EXPECT_NE(npy_error(npy_bytes(dict("<f8", "(36,)"), raw<double>(v, false))).find("shape (36,) does not match"),
+  EXPECT_NE(npy_error(npy_bytes(dict("<f8", "(36,)"), raw<double>(v, false)))
+                .find("shape (36,) does not match"),
             std::string::npos);
-  EXPECT_NE(npy_error(npy_bytes(dict("<f8", "(12, 3, 1)"), raw<double>(v, false))).find("shape (12, 3, 1)"),
+  EXPECT_NE(npy_error(npy_bytes(dict("<f8", "(12, 3, 1)"), raw<double>(v, false)))
+                .find("shape (12, 3, 1)"),
             std::string::npos);
-  EXPECT_NE(npy_error(npy_bytes(dict("<f8", "()"), raw<double>(v, false))).find("shape ()"), std::string::npos);
+  EXPECT_NE(npy_error(npy_bytes(dict("<f8", "()"), raw<double>(v, false))).find("shape ()"),
+            std::string::npos);
 }
 
 TEST_F(NpyTest, WrongDtypeOrOrder) {
   const auto v = values();
   for (const std::string descr : {"<i8", "<f2", "|u1", "=f8", "<c16", "O"}) {
-    EXPECT_NE(npy_error(npy_bytes(dict(descr), raw<double>(v, false))).find("t.npy: dtype '" + descr + "' is not supported"),
+    EXPECT_NE(npy_error(npy_bytes(dict(descr), raw<double>(v, false)))
+                  .find("t.npy: dtype '" + descr + "' is not supported"),
               std::string::npos)
         << descr;
   }
-  EXPECT_NE(npy_error(npy_bytes(dict("<f8", "(12, 3)", "True"), raw<double>(v, false))).find("fortran_order True"),
+  EXPECT_NE(npy_error(npy_bytes(dict("<f8", "(12, 3)", "True"), raw<double>(v, false)))
+                .find("fortran_order True"),
             std::string::npos);
 }
 
 TEST_F(NpyTest, SizeIsCheckedAgainstTheShape) {
   auto data = raw<double>(values(), false);
-  EXPECT_NE(npy_error(npy_bytes(dict("<f8"), data.substr(0, data.size() - 1))).find("(truncated)"), std::string::npos);
-  EXPECT_NE(npy_error(npy_bytes(dict("<f8"), data + "x")).find("holds 289 data bytes"), std::string::npos);
+  EXPECT_NE(npy_error(npy_bytes(dict("<f8"), data.substr(0, data.size() - 1))).find("(truncated)"),
+            std::string::npos);
+  EXPECT_NE(npy_error(npy_bytes(dict("<f8"), data + "x")).find("holds 289 data bytes"),
+            std::string::npos);
   // A huge shape is refused from the file size, before allocating.
   const Schema big = Schema::from_json(R"({"name": "big", "version": 1,
     "state": [{"name": "a", "type": "int", "min": 0, "max": 16777215}],
-    "action": [{"name": "c", "type": "int", "min": 0, "max": 15}]})", "big.json");
+    "action": [{"name": "c", "type": "int", "min": 0, "max": 15}]})",
+                                       "big.json");
   const auto p = write_text("big.npy", npy_bytes(dict("<f8", "(16777216, 16)"), data));
   EXPECT_THROW(read_npy(p, big), Error);
 }
@@ -410,21 +442,30 @@ TEST_F(NpyTest, MalformedHeaders) {
   const auto data = raw<double>(values(), false);
   EXPECT_NE(npy_error("not an npy file at all").find("t.npy: not an npy file"), std::string::npos);
   EXPECT_NE(npy_error("\x93NUM").find("not an npy file"), std::string::npos);
-  EXPECT_NE(npy_error(npy_bytes(dict("<f8"), data, 4)).find("version 4.0 is not supported"), std::string::npos);
-  EXPECT_NE(npy_error(npy_bytes("{'descr': '<f8', 'shape': (12, 3)}", data)).find("malformed npy header"),
+  EXPECT_NE(npy_error(npy_bytes(dict("<f8"), data, 4)).find("version 4.0 is not supported"),
             std::string::npos);
-  EXPECT_NE(npy_error(npy_bytes("{'descr': '<f8', 'fortran_order': False, 'shape': (12, 3), 'x': 1}", data))
-                .find("unknown key 'x'"),
-            std::string::npos);
+  EXPECT_NE(
+      npy_error(npy_bytes("{'descr': '<f8', 'shape': (12, 3)}", data)).find("malformed npy header"),
+      std::string::npos);
+  EXPECT_NE(
+      npy_error(
+          npy_bytes("{'descr': '<f8', 'fortran_order': False, 'shape': (12, 3), 'x': 1}", data))
+          .find("unknown key 'x'"),
+      std::string::npos);
   EXPECT_NE(npy_error(npy_bytes("{'descr': '<f8', 'fortran_order': Fals, 'shape': (12, 3)}", data))
                 .find("malformed npy header"),
             std::string::npos);
-  EXPECT_NE(npy_error(npy_bytes("{'descr': '<f8', 'fortran_order': False, 'shape': (12, -3)}", data))
-                .find("malformed npy header"),
-            std::string::npos);
-  EXPECT_NE(npy_error(npy_bytes("{'descr': '<f8', 'fortran_order': False, 'shape': (99999999999999999999999, 3)}", data))
-                .find("too large"),
-            std::string::npos);
+  EXPECT_NE(
+      npy_error(npy_bytes("{'descr': '<f8', 'fortran_order': False, 'shape': (12, -3)}", data))
+          .find("malformed npy header"),
+      std::string::npos);
+  EXPECT_NE(
+      npy_error(
+          npy_bytes(
+              "{'descr': '<f8', 'fortran_order': False, 'shape': (99999999999999999999999, 3)}",
+              data))
+          .find("too large"),
+      std::string::npos);
   // The header length points past the end of the file.
   std::string s = npy_bytes(dict("<f8"), "");
   s[8] = '\xff';
@@ -440,7 +481,8 @@ TEST_F(NpyTest, NonFiniteValueGivesTheIndex) {
   auto v = values();
   v[3 * 3 + 2] = std::numeric_limits<double>::infinity();
   const std::string e = npy_error(npy_bytes(dict("<f8"), raw<double>(v, false)));
-  EXPECT_NE(e.find("t.npy: value at [3, 2] (x=-1,mode=on,act=S) is not finite"), std::string::npos) << e;
+  EXPECT_NE(e.find("t.npy: value at [3, 2] (x=-1,mode=on,act=S) is not finite"), std::string::npos)
+      << e;
 }
 
 }  // namespace

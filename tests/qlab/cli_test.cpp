@@ -3,15 +3,15 @@
 // identical CSV. Skipped when qlab is not built next to this test (build/app/qlab).
 #include <gtest/gtest.h>
 
+#include <sys/wait.h>
+#include <unistd.h>
+#include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <string>
-#include <algorithm>
-#include <sys/wait.h>
-#include <unistd.h>
 
 #include <nlohmann/json.hpp>
 
@@ -41,8 +41,9 @@ TEST(QlabBinary, TinyFarmIsDeterministicAcrossThreadCounts) {
   if (qlab.empty()) GTEST_SKIP() << "qlab is not built next to the tests";
   const fs::path dir = fs::temp_directory_path() / ("qlab_cli_test_" + std::to_string(::getpid()));
   fs::remove_all(dir);
-  const std::string args = " farm --size 6 --crops 1 --runs 4 --episodes 15 --source-episodes 20 "
-                           "--eval-episodes 3 --max-steps 300 --no-plot --no-progress --seed 5 ";
+  const std::string args =
+      " farm --size 6 --crops 1 --runs 4 --episodes 15 --source-episodes 20 "
+      "--eval-episodes 3 --max-steps 300 --no-plot --no-progress --seed 5 ";
   ASSERT_EQ(run(qlab.string() + args + "--threads 1 -o " + (dir / "a").string()), 0);
   ASSERT_EQ(run(qlab.string() + args + "--threads 2 -o " + (dir / "b").string()), 0);
   const std::string a = slurp(dir / "a" / "farm.csv");

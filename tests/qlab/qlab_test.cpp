@@ -22,7 +22,7 @@ TEST(QlabStats, TQuantileMatchesTablesAndTendsToNormal) {
   EXPECT_NEAR(qlab::t975(1), 12.706, 1e-3);
   EXPECT_NEAR(qlab::t975(9), 2.262, 1e-3);
   EXPECT_NEAR(qlab::t975(30), 2.042, 1e-3);
-  EXPECT_NEAR(qlab::t975(49), 2.0096, 1e-3);   // the paper's 50 runs
+  EXPECT_NEAR(qlab::t975(49), 2.0096, 1e-3);  // the paper's 50 runs
   EXPECT_NEAR(qlab::t975(120), 1.9799, 1e-3);
   EXPECT_NEAR(qlab::t975(100000), 1.96, 1e-3);
   for (size_t df = 1; df < 200; ++df) EXPECT_GT(qlab::t975(df), qlab::t975(df + 1)) << df;

@@ -59,7 +59,8 @@ TEST(Schema, FirstFeatureIsMostSignificant) {
 TEST(Schema, IntDigitsAreOffsetFromMin) {
   const Schema s = Schema::from_json(R"({"name":"t","version":1,
     "state":[{"name":"x","type":"int","min":-2,"max":2}],
-    "action":[{"name":"a","type":"int","min":10,"max":11}]})", "t.json");
+    "action":[{"name":"a","type":"int","min":10,"max":11}]})",
+                                     "t.json");
   EXPECT_EQ(s.features()[0].digit_of("-2"), 0u);
   EXPECT_EQ(s.features()[0].digit_of("2"), 4u);
   EXPECT_FALSE(s.features()[0].digit_of("3"));
@@ -88,7 +89,8 @@ TEST(Schema, ParseAssignmentErrors) {
   EXPECT_THAT(message("occ_v=3,occ_h=0", true), HasSubstr("'green' is missing"));
   EXPECT_THAT(message("occ_v=3,occ_v=3,occ_h=0,green=V,act=C", true), HasSubstr("given twice"));
   EXPECT_THAT(message("occ_v=1024,occ_h=0,green=V,act=C", true), HasSubstr("0..1023"));
-  EXPECT_THAT(message("occ_v=1,occ_h=0,green=X,act=C", true), HasSubstr("'X' is not a value of 'green'"));
+  EXPECT_THAT(message("occ_v=1,occ_h=0,green=X,act=C", true),
+              HasSubstr("'X' is not a value of 'green'"));
   EXPECT_THAT(message("speed=1", true), HasSubstr("unknown feature 'speed'"));
   EXPECT_THAT(message("occ_v=1,occ_h=0,green=V,act=C", false), HasSubstr("action feature"));
   EXPECT_THAT(message("occ_v", true), HasSubstr("name=value"));
@@ -99,13 +101,19 @@ TEST(Schema, ReportsErrorsWithTheJsonPath) {
   EXPECT_THAT(error_of("[]"), HasSubstr("s.json: $: expected an object"));
   EXPECT_THAT(error_of(R"({"name":"x","version":1,"state":[],"action":[]})"),
               HasSubstr("$.state: must not be empty"));
-  EXPECT_THAT(error_of(R"({"name":"X","version":1})"), HasSubstr("$.name: 'X' is not a valid name"));
+  EXPECT_THAT(error_of(R"({"name":"X","version":1})"),
+              HasSubstr("$.name: 'X' is not a valid name"));
   EXPECT_THAT(error_of(R"({"name":"x","version":0})"), HasSubstr("$.version: version must be"));
-  EXPECT_THAT(error_of(R"({"name":"x","version":"1"})"), HasSubstr("$.version: expected an integer, found a string"));
-  EXPECT_THAT(error_of(R"({"name":"x","version":1.5})"), HasSubstr("$.version: expected an integer, found a number"));
-  EXPECT_THAT(error_of(R"({"name":"x","version":1,"colour":1})"), HasSubstr("$: unknown key 'colour'"));
-  EXPECT_THAT(error_of(R"({"name":"x","version":1,"action":[]})"), HasSubstr("missing key 'state'"));
-  const std::string head = R"({"name":"x","version":1,"action":[{"name":"a","type":"enum","values":["u"]}],"state":[)";
+  EXPECT_THAT(error_of(R"({"name":"x","version":"1"})"),
+              HasSubstr("$.version: expected an integer, found a string"));
+  EXPECT_THAT(error_of(R"({"name":"x","version":1.5})"),
+              HasSubstr("$.version: expected an integer, found a number"));
+  EXPECT_THAT(error_of(R"({"name":"x","version":1,"colour":1})"),
+              HasSubstr("$: unknown key 'colour'"));
+  EXPECT_THAT(error_of(R"({"name":"x","version":1,"action":[]})"),
+              HasSubstr("missing key 'state'"));
+  const std::string head =
+      R"({"name":"x","version":1,"action":[{"name":"a","type":"enum","values":["u"]}],"state":[)";
   EXPECT_THAT(error_of(head + R"({"name":"v","type":"int","min":3,"max":2}]})"),
               HasSubstr("$.state[0]: empty domain: min 3 > max 2"));
   EXPECT_THAT(error_of(head + R"({"name":"v","type":"enum","values":[]}]})"),
@@ -122,11 +130,18 @@ TEST(Schema, ReportsErrorsWithTheJsonPath) {
               HasSubstr("$.state[0]: unknown key 'values'"));
   EXPECT_THAT(error_of(head + R"({"name":"v","type":"int","min":0}]})"),
               HasSubstr("$.state[0]: missing key 'max'"));
-  EXPECT_THAT(error_of(head + R"({"name":"v","type":"int","min":-9223372036854775808,"max":9223372036854775807}]})"),
-              HasSubstr("exceeds the supported"));
-  EXPECT_THAT(error_of(head + R"({"name":"v","type":"int","min":0,"max":99999},{"name":"w","type":"int","min":0,"max":99999}]})"),
-              HasSubstr("the state space exceeds the supported"));
-  EXPECT_THAT(error_of(head + R"("v"]})"), HasSubstr("$.state[0]: expected an object, found a string"));
+  EXPECT_THAT(
+      error_of(
+          head +
+          R"({"name":"v","type":"int","min":-9223372036854775808,"max":9223372036854775807}]})"),
+      HasSubstr("exceeds the supported"));
+  EXPECT_THAT(
+      error_of(
+          head +
+          R"({"name":"v","type":"int","min":0,"max":99999},{"name":"w","type":"int","min":0,"max":99999}]})"),
+      HasSubstr("the state space exceeds the supported"));
+  EXPECT_THAT(error_of(head + R"("v"]})"),
+              HasSubstr("$.state[0]: expected an object, found a string"));
 }
 
 TEST(Schema, LoadFileNamesTheFile) {
@@ -153,16 +168,18 @@ TEST(Schema, CanonicalJsonRoundTrips) {
 // Random small schemas: encode and decode are inverse, and the flat pair index is
 // state * |A| + action (SPEC section 1).
 RC_GTEST_PROP(SchemaProperty, EncodingIsABijection, ()) {
-  const auto state_sizes = *rc::gen::container<std::vector<int>>(
-      *rc::gen::inRange(1, 4), rc::gen::inRange(1, 6));
-  const auto action_sizes = *rc::gen::container<std::vector<int>>(
-      *rc::gen::inRange(1, 3), rc::gen::inRange(1, 5));
+  const auto state_sizes =
+      *rc::gen::container<std::vector<int>>(*rc::gen::inRange(1, 4), rc::gen::inRange(1, 6));
+  const auto action_sizes =
+      *rc::gen::container<std::vector<int>>(*rc::gen::inRange(1, 3), rc::gen::inRange(1, 5));
   std::string text = R"({"name":"p","version":1,"state":[)";
   auto feature = [](const std::string& name, int size, bool as_enum) {
     if (!as_enum)
-      return R"({"name":")" + name + R"(","type":"int","min":-1,"max":)" + std::to_string(size - 2) + "}";
+      return R"({"name":")" + name + R"(","type":"int","min":-1,"max":)" +
+             std::to_string(size - 2) + "}";
     std::string values;
-    for (int v = 0; v < size; ++v) values += (v ? ",\"" : "\"") + std::string(1, char('a' + v)) + "\"";
+    for (int v = 0; v < size; ++v)
+      values += (v ? ",\"" : "\"") + std::string(1, char('a' + v)) + "\"";
     return R"({"name":")" + name + R"(","type":"enum","values":[)" + values + "]}";
   };
   for (size_t i = 0; i < state_sizes.size(); ++i)

@@ -24,7 +24,9 @@ std::string hex64(uint64_t value) {
   return text;
 }
 
-std::string checksum_of(const std::vector<unsigned char>& data) { return hex64(XXH3_64bits(data.data(), data.size())); }
+std::string checksum_of(const std::vector<unsigned char>& data) {
+  return hex64(XXH3_64bits(data.data(), data.size()));
+}
 
 // XXH3-128 over the raw little-endian payload, fields q, lo, hi, sources (the content hash).
 std::string raw_content_hash(const QTable& t) {
@@ -67,8 +69,8 @@ QTable pattern_table(const Schema& schema) {
 
 QTable constant_table(const Schema& schema, double value) {
   const size_t n = schema.pair_count();
-  return QTable{schema, std::vector<double>(n, value), std::vector<double>(n, value), std::vector<double>(n, value),
-                std::vector<uint32_t>(n, 1)};
+  return QTable{schema, std::vector<double>(n, value), std::vector<double>(n, value),
+                std::vector<double>(n, value), std::vector<uint32_t>(n, 1)};
 }
 
 using testing_common::Failure;
@@ -84,17 +86,22 @@ class StoreCodec : public ::testing::Test {
     Store store = Store::open(path(), Store::Access::kReadWrite);
     store.write(name, table, "{}", false);
   }
-  QTable read(const std::string& name) { return Store::open(path(), Store::Access::kReadOnly).read(name); }
+  QTable read(const std::string& name) {
+    return Store::open(path(), Store::Access::kReadOnly).read(name);
+  }
   std::string codecs(const std::string& name) {
     RawDb raw(path());
-    return raw.query_text("SELECT group_concat(field || chunk || ':' || codec, ' ') FROM (SELECT field, chunk, codec "
-                          "FROM chunks c JOIN tables t ON t.id = c.table_id WHERE t.name = '" +
-                          name + "' ORDER BY c.rowid)");
+    return raw.query_text(
+        "SELECT group_concat(field || chunk || ':' || codec, ' ') FROM (SELECT field, chunk, codec "
+        "FROM chunks c JOIN tables t ON t.id = c.table_id WHERE t.name = '" +
+        name + "' ORDER BY c.rowid)");
   }
   int64_t rowid(const std::string& field, int chunk) {
     RawDb raw(path());
-    return raw.query_int("SELECT c.rowid FROM chunks c JOIN tables t ON t.id = c.table_id WHERE t.name = 'p' AND "
-                         "field = '" + field + "' AND chunk = " + std::to_string(chunk));
+    return raw.query_int(
+        "SELECT c.rowid FROM chunks c JOIN tables t ON t.id = c.table_id WHERE t.name = 'p' AND "
+        "field = '" +
+        field + "' AND chunk = " + std::to_string(chunk));
   }
   Failure read_failure() {
     return failure_of([&] { read("p"); });
@@ -150,7 +157,8 @@ class StoreCodecDamage : public StoreCodec {
   void expect_corruption(const std::string& place, const std::string& problem) {
     const Failure failure = read_failure();
     EXPECT_EQ(failure.kind, Error::Kind::kCorruption);
-    EXPECT_THAT(failure.message, StartsWith(path().string() + ": table 'p', " + place + ": " + problem));
+    EXPECT_THAT(failure.message,
+                StartsWith(path().string() + ": table 'p', " + place + ": " + problem));
     EXPECT_EQ(failure.message.find('\n'), std::string::npos);
     const VerifyReport report = verify();
     ASSERT_EQ(report.problems.size(), 1u);
@@ -162,7 +170,9 @@ class StoreCodecDamage : public StoreCodec {
 TEST_F(StoreCodecDamage, FlippedByteInACompressedChunkIsCaughtByTheChecksum) {
   {
     RawDb raw(path());
-    ASSERT_GT(raw.query_int("SELECT length(data) FROM chunks WHERE rowid = " + std::to_string(rowid("lo", 0))), 100);
+    ASSERT_GT(raw.query_int("SELECT length(data) FROM chunks WHERE rowid = " +
+                            std::to_string(rowid("lo", 0))),
+              100);
     raw.flip_blob_byte("chunks", "data", rowid("lo", 0), 50);
   }
   expect_corruption("field lo, chunk 0", "checksum mismatch (stored ");
@@ -182,7 +192,8 @@ TEST_F(StoreCodecDamage, FrameClaimingAnotherContentSizeIsCorruption) {
 TEST_F(StoreCodecDamage, TruncatedFrameWithAValidChecksumIsCorruption) {
   {
     RawDb raw(path());
-    auto data = raw.query_blob("SELECT data FROM chunks WHERE rowid = " + std::to_string(rowid("q", 1)));
+    auto data =
+        raw.query_blob("SELECT data FROM chunks WHERE rowid = " + std::to_string(rowid("q", 1)));
     ASSERT_GT(data.size(), 20u);
     data.resize(data.size() - 5);
     raw.set_chunk_data(rowid("q", 1), data, checksum_of(data));
@@ -193,7 +204,8 @@ TEST_F(StoreCodecDamage, TruncatedFrameWithAValidChecksumIsCorruption) {
 TEST_F(StoreCodecDamage, TrailingBytesAfterTheFrameAreCorruption) {
   {
     RawDb raw(path());
-    auto data = raw.query_blob("SELECT data FROM chunks WHERE rowid = " + std::to_string(rowid("q", 1)));
+    auto data =
+        raw.query_blob("SELECT data FROM chunks WHERE rowid = " + std::to_string(rowid("q", 1)));
     data.insert(data.end(), 16, 0);
     raw.set_chunk_data(rowid("q", 1), data, checksum_of(data));
   }
@@ -228,7 +240,8 @@ TEST_F(StoreCodecDamage, CompressedChunkMarkedRawIsCorruption) {
 
 TEST_F(StoreCodecDamage, RawChunkMarkedCompressedIsCorruption) {
   {
-    // A raw chunk of random bytes, then claimed to be zstd: its checksum passes, the frame does not.
+    // A raw chunk of random bytes, then claimed to be zstd: its checksum passes, the frame does
+    // not.
     Store store = Store::open(path(), Store::Access::kReadWrite);
     store.write("p", plain_table(grid(), 3), "{}", true);
   }
@@ -242,7 +255,8 @@ TEST_F(StoreCodecDamage, RawChunkMarkedCompressedIsCorruption) {
 TEST_F(StoreCodecDamage, LongerThanRawCompressedChunkIsRefusedBeforeReading) {
   {
     RawDb raw(path());
-    raw.exec("UPDATE chunks SET data = data || zeroblob(700000) WHERE rowid = " + std::to_string(rowid("hi", 1)));
+    raw.exec("UPDATE chunks SET data = data || zeroblob(700000) WHERE rowid = " +
+             std::to_string(rowid("hi", 1)));
   }
   expect_corruption("field hi, chunk 1", "length ");
 }

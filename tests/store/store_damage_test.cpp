@@ -29,7 +29,8 @@ void expect_sentence(const std::string& message) {
 class StoreDamage : public ::testing::Test {
  protected:
   void SetUp() override {
-    table_ = migrated_table(grid_schema("grid", 1, 1000, 300));  // 600k pairs, 2 chunks per float64 field
+    table_ = migrated_table(
+        grid_schema("grid", 1, 1000, 300));  // 600k pairs, 2 chunks per float64 field
     Store store = Store::open(path(), Store::Access::kReadWrite);
     store.write("grid@1", table_, "{}", false);
     store.write("small", plain_table(grid_schema("small", 1, 3, 3)), "{}", false);
@@ -55,13 +56,16 @@ TEST_F(StoreDamage, FlippedPayloadByteIsCorruptionNamingThePlace) {
   {
     RawDb raw(path());
     const int64_t rowid = raw.query_int(
-        "SELECT c.rowid FROM chunks c JOIN tables t ON t.id = c.table_id WHERE t.name = 'grid@1' AND field = 'hi' "
+        "SELECT c.rowid FROM chunks c JOIN tables t ON t.id = c.table_id WHERE t.name = 'grid@1' "
+        "AND field = 'hi' "
         "AND chunk = 1");
     raw.flip_blob_byte("chunks", "data", rowid, 12345);
   }
   const Failure failure = read_failure();
   EXPECT_EQ(failure.kind, Error::Kind::kCorruption);
-  EXPECT_THAT(failure.message, StartsWith(path().string() + ": table 'grid@1', field hi, chunk 1: checksum mismatch (stored "));
+  EXPECT_THAT(failure.message,
+              StartsWith(path().string() +
+                         ": table 'grid@1', field hi, chunk 1: checksum mismatch (stored "));
   expect_sentence(failure.message);
   // The other table is still readable, and verify reports rather than throws.
   EXPECT_NO_THROW(Store::open(path(), Store::Access::kReadOnly).read("small"));
@@ -89,13 +93,15 @@ TEST_F(StoreDamage, FlippedByteInTheFileIsCorruption) {
 TEST_F(StoreDamage, FlippedRecordByteIsCorruption) {
   {
     Store store = Store::open(path(), Store::Access::kReadWrite);
-    store.put_record("agent", StoredRecord{"learner", 1, std::vector<std::byte>(100, std::byte{3})});
+    store.put_record("agent",
+                     StoredRecord{"learner", 1, std::vector<std::byte>(100, std::byte{3})});
   }
   {
     RawDb raw(path());
     raw.flip_blob_byte("records", "data", raw.query_int("SELECT rowid FROM records"), 50);
   }
-  const Failure failure = failure_of([&] { Store::open(path(), Store::Access::kReadOnly).get_record("agent"); });
+  const Failure failure =
+      failure_of([&] { Store::open(path(), Store::Access::kReadOnly).get_record("agent"); });
   EXPECT_EQ(failure.kind, Error::Kind::kCorruption);
   EXPECT_THAT(failure.message, HasSubstr(": record 'agent': checksum mismatch"));
   const VerifyReport report = verify_report();
@@ -118,7 +124,8 @@ TEST_F(StoreDamage, InvalidStoredSchemaIsCorruption) {
     RawDb raw(path());
     raw.exec("UPDATE schemas SET json = '{\"name\": 1}' WHERE schema = 'small@1'");
   }
-  const Failure failure = failure_of([&] { Store::open(path(), Store::Access::kReadOnly).schema("small"); });
+  const Failure failure =
+      failure_of([&] { Store::open(path(), Store::Access::kReadOnly).schema("small"); });
   EXPECT_EQ(failure.kind, Error::Kind::kCorruption);
   EXPECT_THAT(failure.message, StartsWith(path().string() + ": table 'small'"));
 }
@@ -127,11 +134,14 @@ TEST_F(StoreDamage, WrongChunkLengthIsCorruption) {
   {
     RawDb raw(path());
     // q holds random doubles: stored raw, so its stored length must be the raw length.
-    ASSERT_EQ(raw.query_int("SELECT codec FROM chunks WHERE field = 'q' AND chunk = 0 AND table_id = "
-                            "(SELECT id FROM tables WHERE name = 'grid@1')"),
-              0);
-    raw.exec("UPDATE chunks SET data = substr(data, 1, 1000) WHERE field = 'q' AND chunk = 0 AND table_id = "
-             "(SELECT id FROM tables WHERE name = 'grid@1')");
+    ASSERT_EQ(
+        raw.query_int("SELECT codec FROM chunks WHERE field = 'q' AND chunk = 0 AND table_id = "
+                      "(SELECT id FROM tables WHERE name = 'grid@1')"),
+        0);
+    raw.exec(
+        "UPDATE chunks SET data = substr(data, 1, 1000) WHERE field = 'q' AND chunk = 0 AND "
+        "table_id = "
+        "(SELECT id FROM tables WHERE name = 'grid@1')");
   }
   const Failure failure = read_failure();
   EXPECT_EQ(failure.kind, Error::Kind::kCorruption);
@@ -141,9 +151,13 @@ TEST_F(StoreDamage, WrongChunkLengthIsCorruption) {
 TEST_F(StoreDamage, MissingAndExtraChunksAreCorruption) {
   {
     RawDb raw(path());
-    raw.exec("DELETE FROM chunks WHERE field = 'sources' AND table_id = (SELECT id FROM tables WHERE name = 'grid@1')");
-    raw.exec("INSERT INTO chunks SELECT table_id, 'lo', 7, codec, bytes, checksum, data FROM chunks WHERE field = 'q' "
-             "AND chunk = 0 AND table_id = (SELECT id FROM tables WHERE name = 'small')");
+    raw.exec(
+        "DELETE FROM chunks WHERE field = 'sources' AND table_id = (SELECT id FROM tables WHERE "
+        "name = 'grid@1')");
+    raw.exec(
+        "INSERT INTO chunks SELECT table_id, 'lo', 7, codec, bytes, checksum, data FROM chunks "
+        "WHERE field = 'q' "
+        "AND chunk = 0 AND table_id = (SELECT id FROM tables WHERE name = 'small')");
   }
   const Failure missing = read_failure();
   EXPECT_EQ(missing.kind, Error::Kind::kCorruption);
@@ -157,7 +171,8 @@ TEST_F(StoreDamage, MissingAndExtraChunksAreCorruption) {
 TEST_F(StoreDamage, TamperedContentHashIsCorruption) {
   {
     RawDb raw(path());
-    raw.exec("UPDATE tables SET content_hash = '00000000000000000000000000000000' WHERE name = 'small'");
+    raw.exec(
+        "UPDATE tables SET content_hash = '00000000000000000000000000000000' WHERE name = 'small'");
   }
   const Failure failure = read_failure("small");
   EXPECT_EQ(failure.kind, Error::Kind::kCorruption);
@@ -169,7 +184,8 @@ TEST_F(StoreDamage, TextWhereTheFormatHasIntegersIsCorruption) {
     RawDb raw(path());
     raw.exec("UPDATE tables SET actions = 'two' WHERE name = 'small'");
   }
-  const Failure failure = failure_of([&] { Store::open(path(), Store::Access::kReadOnly).tables(); });
+  const Failure failure =
+      failure_of([&] { Store::open(path(), Store::Access::kReadOnly).tables(); });
   EXPECT_EQ(failure.kind, Error::Kind::kCorruption);
   EXPECT_THAT(failure.message, HasSubstr("column 'actions' is not an integer"));
 }
@@ -188,7 +204,9 @@ TEST_F(StoreDamage, TruncatedFileIsCorruption) {
 TEST_F(StoreDamage, ChangedObjectDefinitionIsRefused) {
   {
     RawDb raw(path());
-    raw.exec("CREATE TABLE records2 AS SELECT * FROM records; DROP TABLE records; ALTER TABLE records2 RENAME TO records");
+    raw.exec(
+        "CREATE TABLE records2 AS SELECT * FROM records; DROP TABLE records; ALTER TABLE records2 "
+        "RENAME TO records");
   }
   const Failure failure = failure_of([&] { Store::open(path(), Store::Access::kReadOnly); });
   EXPECT_EQ(failure.kind, Error::Kind::kCorruption);
@@ -213,7 +231,8 @@ TEST(StoreForeign, ShortGarbageFileIsRefused) {
   const auto path = dir / "short.db";
   write_bytes(path, {'S', 'Q', 'L'});
   const Failure failure = failure_of([&] { Store::open(path, Store::Access::kReadWrite); });
-  EXPECT_TRUE(failure.kind == Error::Kind::kUnsupported || failure.kind == Error::Kind::kCorruption);
+  EXPECT_TRUE(failure.kind == Error::Kind::kUnsupported ||
+              failure.kind == Error::Kind::kCorruption);
   EXPECT_THAT(failure.message, StartsWith(path.string() + ": "));
   EXPECT_EQ(std::filesystem::file_size(path), 3u);
 }
@@ -227,7 +246,8 @@ TEST(StoreForeign, OtherApplicationIdIsRefused) {
   }
   const Failure failure = failure_of([&] { Store::open(path, Store::Access::kReadWrite); });
   EXPECT_EQ(failure.kind, Error::Kind::kUnsupported);
-  EXPECT_EQ(failure.message, path.string() + ": not a qmigrate store (SQLite application_id 0x000004d2)");
+  EXPECT_EQ(failure.message,
+            path.string() + ": not a qmigrate store (SQLite application_id 0x000004d2)");
 }
 
 TEST(StoreForeign, SqliteDatabaseWithoutOurIdIsRefused) {
@@ -254,9 +274,10 @@ TEST(StoreForeign, NewerFormatVersionIsRefused) {
   }
   const Failure failure = failure_of([&] { Store::open(path, Store::Access::kReadOnly); });
   EXPECT_EQ(failure.kind, Error::Kind::kUnsupported);
-  EXPECT_EQ(failure.message, path.string() +
-                                 ": store format version 2 is newer than this qmigrate supports (version 1); use a "
-                                 "newer qmigrate");
+  EXPECT_EQ(failure.message,
+            path.string() +
+                ": store format version 2 is newer than this qmigrate supports (version 1); use a "
+                "newer qmigrate");
 }
 
 }  // namespace

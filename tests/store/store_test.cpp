@@ -56,7 +56,8 @@ TEST(Store, MigratedTableRoundTripKeepsNanPayloads) {
   TempDir dir;
   const Schema schema = grid_schema("grid", 2, 5, 7);
   const QTable table = migrated_table(schema);
-  const std::string lineage = R"({"sources": [{"table": "grid@1"}], "options": {"fuse": "intersect"}})";
+  const std::string lineage =
+      R"({"sources": [{"table": "grid@1"}], "options": {"fuse": "intersect"}})";
   Store store = Store::open(dir / "a.db", Store::Access::kReadWrite);
   store.write("grid@2", table, lineage, false);
   const QTable back = store.read("grid@2");
@@ -70,8 +71,10 @@ TEST(Store, MigratedTableRoundTripKeepsNanPayloads) {
   EXPECT_EQ(info->actions, 2u);
   EXPECT_TRUE(info->migrated);
   EXPECT_EQ(info->lineage_json, lineage);
-  EXPECT_TRUE(std::regex_match(info->created, std::regex(R"(\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ)"))) << info->created;
-  EXPECT_TRUE(std::regex_match(info->content_hash, std::regex("[0-9a-f]{32}"))) << info->content_hash;
+  EXPECT_TRUE(std::regex_match(info->created, std::regex(R"(\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ)")))
+      << info->created;
+  EXPECT_TRUE(std::regex_match(info->content_hash, std::regex("[0-9a-f]{32}")))
+      << info->content_hash;
 }
 
 TEST(Store, ContentHashDependsOnContentOnly) {
@@ -112,7 +115,8 @@ TEST(Store, ListsTablesByName) {
   Store store = Store::open(dir / "a.db", Store::Access::kReadWrite);
   EXPECT_TRUE(store.tables().empty());
   const Schema schema = grid_schema("grid", 1, 2, 2);
-  for (const char* name : {"zeta", "alpha", "mid@3"}) store.write(name, plain_table(schema), "{}", false);
+  for (const char* name : {"zeta", "alpha", "mid@3"})
+    store.write(name, plain_table(schema), "{}", false);
   const auto tables = store.tables();
   ASSERT_EQ(tables.size(), 3u);
   EXPECT_EQ(tables[0].name, "alpha");
@@ -144,7 +148,8 @@ TEST(Store, RejectsInvalidLineageAndNames) {
   TempDir dir;
   Store store = Store::open(dir / "a.db", Store::Access::kReadWrite);
   const QTable table = plain_table(grid_schema("grid", 1, 2, 2));
-  EXPECT_EQ(kind_of_failure([&] { store.write("t", table, "[1, 2]", false); }), Error::Kind::kInvalid);
+  EXPECT_EQ(kind_of_failure([&] { store.write("t", table, "[1, 2]", false); }),
+            Error::Kind::kInvalid);
   EXPECT_EQ(kind_of_failure([&] { store.write("t", table, "{", false); }), Error::Kind::kInvalid);
   EXPECT_EQ(kind_of_failure([&] { store.write("", table, "{}", false); }), Error::Kind::kInvalid);
   EXPECT_TRUE(store.tables().empty());
@@ -215,7 +220,8 @@ TEST(Store, LargeMultiChunkTable) {
   EXPECT_EQ(report.chunks_checked, 4u * 3 + 2);
   RawDb raw(dir / "a.db");
   EXPECT_EQ(raw.query_int("SELECT max(bytes) FROM chunks"), 4 << 20);
-  EXPECT_EQ(raw.query_int("SELECT bytes FROM chunks WHERE field = 'q' AND chunk = 3"), 16000000 - 3 * (4 << 20));
+  EXPECT_EQ(raw.query_int("SELECT bytes FROM chunks WHERE field = 'q' AND chunk = 3"),
+            16000000 - 3 * (4 << 20));
 }
 
 TEST(Store, ExceptionMidWriteRollsBackAndKeepsOldTables) {
@@ -281,7 +287,8 @@ TEST(Store, TransactionGroupsWritesAndRollsBackUnlessCommitted) {
     EXPECT_THROW(store.write("b", plain_table(schema), "{}", false,
                              [](std::string_view, double) { throw std::runtime_error("stop"); }),
                  std::runtime_error);
-    EXPECT_EQ(kind_of_failure([&] { store.write("a", plain_table(schema), "{}", false); }), Error::Kind::kExists);
+    EXPECT_EQ(kind_of_failure([&] { store.write("a", plain_table(schema), "{}", false); }),
+              Error::Kind::kExists);
     EXPECT_TRUE(store.find("a"));
     EXPECT_FALSE(store.find("b"));
     // Not committed: rolled back.
@@ -318,7 +325,8 @@ TEST(Store, WriteOnReadOnlyStoreFails) {
   TempDir dir;
   { Store::open(dir / "a.db", Store::Access::kReadWrite); }
   Store store = Store::open(dir / "a.db", Store::Access::kReadOnly);
-  EXPECT_EQ(kind_of_failure([&] { store.write("t", plain_table(grid_schema("g", 1, 2, 2)), "{}", false); }),
+  EXPECT_EQ(kind_of_failure(
+                [&] { store.write("t", plain_table(grid_schema("g", 1, 2, 2)), "{}", false); }),
             Error::Kind::kIo);
   EXPECT_EQ(kind_of_failure([&] { store.put_record("k", StoredRecord{}); }), Error::Kind::kIo);
 }
@@ -347,7 +355,8 @@ TEST(Store, ReadOnlyAccessLeavesTheFileUnchanged) {
   EXPECT_EQ(std::filesystem::last_write_time(path), mtime);
   // SQLite may leave an empty -wal (and the -shm index) beside a WAL database that a read-only
   // connection opened; they hold no data and the next read-write close removes them.
-  if (std::filesystem::exists(path.string() + "-wal")) EXPECT_EQ(std::filesystem::file_size(path.string() + "-wal"), 0u);
+  if (std::filesystem::exists(path.string() + "-wal"))
+    EXPECT_EQ(std::filesystem::file_size(path.string() + "-wal"), 0u);
 }
 
 TEST(Store, ReadOnlyNeedsAnExistingStore) {
@@ -368,16 +377,19 @@ TEST(Store, FileFormatIsIdentifiedAndReadableWithSqlite) {
   TempDir dir;
   {
     Store store = Store::open(dir / "a.db", Store::Access::kReadWrite);
-    store.write("grid@1", migrated_table(grid_schema("grid", 1, 2, 3)), R"({"tool": "test"})", false);
+    store.write("grid@1", migrated_table(grid_schema("grid", 1, 2, 3)), R"({"tool": "test"})",
+                false);
   }
   RawDb raw(dir / "a.db");
   EXPECT_EQ(raw.query_int("PRAGMA application_id"), 0x514D4947);
   EXPECT_EQ(raw.query_int("PRAGMA user_version"), 1);
   EXPECT_EQ(raw.query_int("PRAGMA page_size"), 65536);
   EXPECT_EQ(raw.query_text("PRAGMA journal_mode"), "wal");
-  EXPECT_EQ(raw.query_text("SELECT name || '|' || schema || '|' || states || '|' || actions || '|' || migrated || "
-                           "'|' || lineage FROM tables"),
-            R"(grid@1|grid@1|6|2|1|{"tool": "test"})");
+  EXPECT_EQ(
+      raw.query_text(
+          "SELECT name || '|' || schema || '|' || states || '|' || actions || '|' || migrated || "
+          "'|' || lineage FROM tables"),
+      R"(grid@1|grid@1|6|2|1|{"tool": "test"})");
   EXPECT_EQ(raw.query_text("SELECT group_concat(field || chunk || ':' || bytes, ' ') FROM "
                            "(SELECT * FROM chunks ORDER BY rowid)"),
             "q0:96 lo0:96 hi0:96 sources0:48");

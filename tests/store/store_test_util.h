@@ -48,10 +48,11 @@ class TempDir {
 
 // A schema with `a` x `b` states and 2 actions.
 inline Schema grid_schema(const std::string& name, int version, int a, int b) {
-  const std::string json = R"({"name": ")" + name + R"(", "version": )" + std::to_string(version) +
-                           R"(, "state": [{"name": "x", "type": "int", "min": 0, "max": )" + std::to_string(a - 1) +
-                           R"(}, {"name": "y", "type": "int", "min": 1, "max": )" + std::to_string(b) +
-                           R"(}], "action": [{"name": "act", "type": "enum", "values": ["C", "N"]}]})";
+  const std::string json =
+      R"({"name": ")" + name + R"(", "version": )" + std::to_string(version) +
+      R"(, "state": [{"name": "x", "type": "int", "min": 0, "max": )" + std::to_string(a - 1) +
+      R"(}, {"name": "y", "type": "int", "min": 1, "max": )" + std::to_string(b) +
+      R"(}], "action": [{"name": "act", "type": "enum", "values": ["C", "N"]}]})";
   return Schema::from_json(json, "test schema");
 }
 
@@ -64,8 +65,11 @@ inline QTable plain_table(const Schema& schema, uint32_t seed = 1) {
   std::mt19937_64 random(seed);
   table.q.resize(schema.pair_count());
   for (auto& v : table.q) v = from_bits(random() & 0xbfefffffffffffffULL);  // finite
-  const double special[] = {-0.0, std::numeric_limits<double>::infinity(), -std::numeric_limits<double>::infinity(),
-                            from_bits(0x7ff0000000000123ULL), from_bits(0xfff8000000abcdefULL),
+  const double special[] = {-0.0,
+                            std::numeric_limits<double>::infinity(),
+                            -std::numeric_limits<double>::infinity(),
+                            from_bits(0x7ff0000000000123ULL),
+                            from_bits(0xfff8000000abcdefULL),
                             std::numeric_limits<double>::denorm_min()};
   for (size_t i = 0; i < std::size(special) && i < table.q.size(); ++i) table.q[i] = special[i];
   return table;
@@ -94,12 +98,13 @@ inline QTable migrated_table(const Schema& schema, uint32_t seed = 2) {
 }
 
 inline bool same_bits(const std::vector<double>& a, const std::vector<double>& b) {
-  return a.size() == b.size() && (a.empty() || std::memcmp(a.data(), b.data(), a.size() * sizeof(double)) == 0);
+  return a.size() == b.size() &&
+         (a.empty() || std::memcmp(a.data(), b.data(), a.size() * sizeof(double)) == 0);
 }
 
 inline bool same_table(const QTable& a, const QTable& b) {
-  return a.schema == b.schema && same_bits(a.q, b.q) && same_bits(a.lo, b.lo) && same_bits(a.hi, b.hi) &&
-         a.sources == b.sources;
+  return a.schema == b.schema && same_bits(a.q, b.q) && same_bits(a.lo, b.lo) &&
+         same_bits(a.hi, b.hi) && a.sources == b.sources;
 }
 
 inline std::vector<char> file_bytes(const std::filesystem::path& path) {
@@ -118,7 +123,8 @@ inline void write_bytes(const std::filesystem::path& path, const std::vector<cha
 class RawDb {
  public:
   explicit RawDb(const std::filesystem::path& path) {
-    if (sqlite3_open(path.string().c_str(), &db_) != SQLITE_OK) throw std::runtime_error("cannot open");
+    if (sqlite3_open(path.string().c_str(), &db_) != SQLITE_OK)
+      throw std::runtime_error("cannot open");
   }
   ~RawDb() { sqlite3_close(db_); }
   RawDb(const RawDb&) = delete;
@@ -134,7 +140,8 @@ class RawDb {
   }
   int64_t query_int(const std::string& sql) {
     sqlite3_stmt* st = nullptr;
-    if (sqlite3_prepare_v2(db_, sql.c_str(), -1, &st, nullptr) != SQLITE_OK) throw std::runtime_error(sql);
+    if (sqlite3_prepare_v2(db_, sql.c_str(), -1, &st, nullptr) != SQLITE_OK)
+      throw std::runtime_error(sql);
     int64_t value = -1;
     if (sqlite3_step(st) == SQLITE_ROW) value = sqlite3_column_int64(st, 0);
     sqlite3_finalize(st);
@@ -142,7 +149,8 @@ class RawDb {
   }
   std::string query_text(const std::string& sql) {
     sqlite3_stmt* st = nullptr;
-    if (sqlite3_prepare_v2(db_, sql.c_str(), -1, &st, nullptr) != SQLITE_OK) throw std::runtime_error(sql);
+    if (sqlite3_prepare_v2(db_, sql.c_str(), -1, &st, nullptr) != SQLITE_OK)
+      throw std::runtime_error(sql);
     std::string value;
     if (sqlite3_step(st) == SQLITE_ROW && sqlite3_column_text(st, 0) != nullptr) {
       value = reinterpret_cast<const char*>(sqlite3_column_text(st, 0));
@@ -152,7 +160,8 @@ class RawDb {
   }
   std::vector<unsigned char> query_blob(const std::string& sql) {
     sqlite3_stmt* st = nullptr;
-    if (sqlite3_prepare_v2(db_, sql.c_str(), -1, &st, nullptr) != SQLITE_OK) throw std::runtime_error(sql);
+    if (sqlite3_prepare_v2(db_, sql.c_str(), -1, &st, nullptr) != SQLITE_OK)
+      throw std::runtime_error(sql);
     std::vector<unsigned char> value;
     if (sqlite3_step(st) == SQLITE_ROW) {
       const auto* data = static_cast<const unsigned char*>(sqlite3_column_blob(st, 0));
@@ -162,7 +171,8 @@ class RawDb {
     return value;
   }
   // Replaces a chunk's stored bytes and checksum (XXH3-64 hex of `data`), as a crafted file could.
-  void set_chunk_data(int64_t rowid, const std::vector<unsigned char>& data, const std::string& checksum) {
+  void set_chunk_data(int64_t rowid, const std::vector<unsigned char>& data,
+                      const std::string& checksum) {
     sqlite3_stmt* st = nullptr;
     const char* sql = "UPDATE chunks SET data = ?, checksum = ? WHERE rowid = ?";
     if (sqlite3_prepare_v2(db_, sql, -1, &st, nullptr) != SQLITE_OK) throw std::runtime_error(sql);

@@ -21,7 +21,8 @@ const std::string kRoot = QMIGRATE_SOURCE_DIR;
 struct Crossroad {
   Schema old_schema = Schema::load_file(kRoot + "/schemas/crossroad-1.json");
   Schema new_schema = Schema::load_file(kRoot + "/schemas/crossroad-2.json");
-  Relation relation = Relation::load_file(kRoot + "/migrations/crossroad-1-to-2.json", old_schema, new_schema);
+  Relation relation =
+      Relation::load_file(kRoot + "/migrations/crossroad-1-to-2.json", old_schema, new_schema);
   QTable table{old_schema, {}, {}, {}, {}};
 
   Crossroad() {
@@ -39,13 +40,15 @@ const Crossroad& crossroad() {
 
 // The image of one target pair by the definition: every source pair, every rule.
 std::vector<uint64_t> brute_force_image(const Crossroad& c, uint64_t pair) {
-  std::vector<uint64_t> new_digits(c.new_schema.features().size()), old_digits(c.old_schema.features().size());
+  std::vector<uint64_t> new_digits(c.new_schema.features().size()),
+      old_digits(c.old_schema.features().size());
   c.new_schema.decode_pair(pair, new_digits);
   std::vector<uint64_t> image;
   for (uint64_t j = 0; j < c.old_schema.pair_count(); ++j) {
     c.old_schema.decode_pair(j, old_digits);
     bool accepted = true;
-    for (size_t r = 0; r < c.relation.rule_count(); ++r) accepted = accepted && c.relation.accepts(r, new_digits, old_digits);
+    for (size_t r = 0; r < c.relation.rule_count(); ++r)
+      accepted = accepted && c.relation.accepts(r, new_digits, old_digits);
     if (accepted) image.push_back(j);
   }
   return image;
@@ -72,9 +75,12 @@ TEST(CrossroadMigration, EqualsBruteForceOnSampledPairs) {
       ASSERT_FALSE(image.empty());
       std::vector<std::vector<std::vector<uint64_t>>> images{{image}};
       const auto want = test::reference_transfer(images, {c.table.q}, 1, options);
-      EXPECT_TRUE(test::same_bits(result.table.q[pair], want.q[0])) << c.new_schema.format_pair(pair);
-      EXPECT_TRUE(test::same_bits(result.table.lo[pair], want.lo[0])) << c.new_schema.format_pair(pair);
-      EXPECT_TRUE(test::same_bits(result.table.hi[pair], want.hi[0])) << c.new_schema.format_pair(pair);
+      EXPECT_TRUE(test::same_bits(result.table.q[pair], want.q[0]))
+          << c.new_schema.format_pair(pair);
+      EXPECT_TRUE(test::same_bits(result.table.lo[pair], want.lo[0]))
+          << c.new_schema.format_pair(pair);
+      EXPECT_TRUE(test::same_bits(result.table.hi[pair], want.hi[0]))
+          << c.new_schema.format_pair(pair);
       EXPECT_EQ(result.table.sources[pair], 1u);
     }
   }
@@ -83,7 +89,8 @@ TEST(CrossroadMigration, EqualsBruteForceOnSampledPairs) {
 TEST(CrossroadMigration, ExplainsOnePair) {
   const Crossroad& c = crossroad();
   const TransferSource sources[] = {{&c.table, &c.relation}};
-  const auto digits = c.new_schema.parse_assignment("occ_v=3,occ_h=0,green=V,act=N", true, "--pair");
+  const auto digits =
+      c.new_schema.parse_assignment("occ_v=3,occ_h=0,green=V,act=N", true, "--pair");
   const uint64_t pair = c.new_schema.encode_pair(digits);
   const PairExplanation e = explain(c.new_schema, sources, pair, TransferOptions{});
   ASSERT_EQ(e.sources.size(), 1u);
@@ -131,7 +138,8 @@ TEST(TransferErrors, RefusesMismatchedOrBadInput) {
   const Crossroad& c = crossroad();
   const TransferSource good[] = {{&c.table, &c.relation}};
 
-  Error e = error_of([&] { (void)transfer(c.new_schema, std::span<const TransferSource>{}, TransferOptions{}); });
+  Error e = error_of(
+      [&] { (void)transfer(c.new_schema, std::span<const TransferSource>{}, TransferOptions{}); });
   EXPECT_EQ(e.kind(), Error::Kind::kInvalid);
   EXPECT_THAT(e.what(), HasSubstr("at least one source"));
 
@@ -145,7 +153,9 @@ TEST(TransferErrors, RefusesMismatchedOrBadInput) {
   const TransferSource mismatched[] = {{&other, &c.relation}};
   e = error_of([&] { (void)transfer(c.new_schema, mismatched, TransferOptions{}); });
   EXPECT_EQ(e.kind(), Error::Kind::kInvalid);
-  EXPECT_THAT(e.what(), HasSubstr("maps from crossroad@1, but source 1 (crossroad@2) has schema crossroad@2"));
+  EXPECT_THAT(
+      e.what(),
+      HasSubstr("maps from crossroad@1, but source 1 (crossroad@2) has schema crossroad@2"));
   EXPECT_THAT(e.what(), HasSubstr("crossroad-1-to-2.json"));
 
   QTable short_table = c.table;
@@ -164,7 +174,8 @@ TEST(TransferErrors, RefusesMismatchedOrBadInput) {
   e = error_of([&] { (void)transfer(c.new_schema, good, options); });
   EXPECT_THAT(e.what(), HasSubstr("thread count"));
 
-  e = error_of([&] { (void)explain(c.new_schema, good, c.new_schema.pair_count(), TransferOptions{}); });
+  e = error_of(
+      [&] { (void)explain(c.new_schema, good, c.new_schema.pair_count(), TransferOptions{}); });
   EXPECT_EQ(e.kind(), Error::Kind::kInvalid);
   EXPECT_THAT(e.what(), HasSubstr("outside the 4194304 pairs of crossroad@2"));
 }

@@ -65,14 +65,14 @@ rc::Gen<double> gen_q_value() {
 rc::Gen<HandCase> gen_hand_case(int max_sources) {
   return rc::gen::exec([max_sources] {
     HandCase c;
-    const auto target_sizes = *rc::gen::container<std::vector<uint64_t>>(
-        *full_range(1, 4), full_range<uint64_t>(1, 5));
+    const auto target_sizes =
+        *rc::gen::container<std::vector<uint64_t>>(*full_range(1, 4), full_range<uint64_t>(1, 5));
     c.target = PairLayout::mixed_radix(target_sizes);
     const int source_count = *full_range(1, max_sources + 1);
     for (int s = 0; s < source_count; ++s) {
       HandSource source;
-      const auto sizes = *rc::gen::container<std::vector<uint64_t>>(
-          *full_range(1, 4), full_range<uint64_t>(1, 5));
+      const auto sizes =
+          *rc::gen::container<std::vector<uint64_t>>(*full_range(1, 4), full_range<uint64_t>(1, 5));
       source.layout = PairLayout::mixed_radix(sizes);
       // Partition the source features into rules (a rule label per feature).
       const int rule_count = *full_range(1, int(sizes.size()) + 1);
@@ -86,7 +86,8 @@ rc::Gen<HandCase> gen_hand_case(int max_sources) {
         RuleValueSets rule;
         rule.old_features = old_features;
         const std::vector<uint64_t> domain = all_tuples(source.layout, old_features);
-        const int mode = *full_range(0, 4);  // 0 any, 1 random sets, 2 one-to-one-like, 3 fixed subset
+        const int mode =
+            *full_range(0, 4);  // 0 any, 1 random sets, 2 one-to-one-like, 3 fixed subset
         if (mode == 1 || mode == 2) {
           for (size_t f = 0; f < target_sizes.size(); ++f)
             if (*full_range(0, 2)) rule.new_features.push_back(f);
@@ -99,7 +100,8 @@ rc::Gen<HandCase> gen_hand_case(int max_sources) {
           rule.projection_count *= target_sizes[rule.new_features[i]];
         }
         std::map<std::vector<uint64_t>, uint32_t> set_ids;
-        const auto fixed_subset = *rc::gen::container<std::vector<bool>>(domain.size(), rc::gen::arbitrary<bool>());
+        const auto fixed_subset =
+            *rc::gen::container<std::vector<bool>>(domain.size(), rc::gen::arbitrary<bool>());
         for (uint64_t p = 0; p < rule.projection_count; ++p) {
           std::vector<uint64_t> set;
           if (mode == 0) {
@@ -107,7 +109,8 @@ rc::Gen<HandCase> gen_hand_case(int max_sources) {
           } else if (mode == 1) {
             const int density = *full_range(0, 4);  // 0: empty, 3: everything
             for (uint64_t offset : domain)
-              if (density == 3 || (density > 0 && *full_range(0, 3) < density)) set.push_back(offset);
+              if (density == 3 || (density > 0 && *full_range(0, 3) < density))
+                set.push_back(offset);
           } else if (mode == 2) {
             if (p < domain.size() + 1 && p != domain.size()) set.push_back(domain[p]);
           } else {
@@ -142,7 +145,8 @@ std::vector<std::vector<std::vector<uint64_t>>> brute_force_images(const HandCas
         for (const auto& rule : source.rules) {
           uint64_t offset = 0;
           for (size_t f : rule.old_features) offset += old_digits[f] * source.layout.strides[f];
-          const auto& set = rule.sets[rule.set_of_projection[rule.projection_of(new_digits.data())]];
+          const auto& set =
+              rule.sets[rule.set_of_projection[rule.projection_of(new_digits.data())]];
           if (!std::binary_search(set.begin(), set.end(), offset)) accepted = false;
         }
         if (accepted) images[s][t].push_back(j);
@@ -167,9 +171,9 @@ EngineRun run(const HandCase& c, const TransferOptions& options, const EngineTun
   out.lo.assign(n, 123.0);
   out.hi.assign(n, 123.0);
   out.sources.assign(n, 99);
-  out.stats = detail::run_engine(c.target, sources, options,
-                                 detail::EngineOutput{out.q.data(), out.lo.data(), out.hi.data(), out.sources.data()},
-                                 tuning);
+  out.stats = detail::run_engine(
+      c.target, sources, options,
+      detail::EngineOutput{out.q.data(), out.lo.data(), out.hi.data(), out.sources.data()}, tuning);
   return out;
 }
 
@@ -177,7 +181,8 @@ bool close(double a, double b) {
   return test::same_bits(a, b) || std::fabs(a - b) <= 1e-12 * std::max(std::fabs(a), std::fabs(b));
 }
 
-void expect_equal(const EngineRun& got, const test::RefResult& want, const std::string& what, bool exact_mean) {
+void expect_equal(const EngineRun& got, const test::RefResult& want, const std::string& what,
+                  bool exact_mean) {
   RC_ASSERT(test::first_difference(got.q, want.q) == -1);
   RC_ASSERT(test::first_difference(got.lo, want.lo) == -1);
   RC_ASSERT(test::first_difference(got.hi, want.hi) == -1);
@@ -200,8 +205,8 @@ std::vector<TransferOptions> all_option_combinations(double default_value) {
   for (Fusion fuse : {Fusion::kIntersect, Fusion::kHull})
     for (ConflictPolicy policy : {ConflictPolicy::kHull, ConflictPolicy::kNarrowest}) {
       if (fuse == Fusion::kHull && policy == ConflictPolicy::kNarrowest) continue;
-      for (Estimate estimate :
-           {Estimate::kMidrange, Estimate::kMin, Estimate::kMax, Estimate::kMean, Estimate::kMedian}) {
+      for (Estimate estimate : {Estimate::kMidrange, Estimate::kMin, Estimate::kMax,
+                                Estimate::kMean, Estimate::kMedian}) {
         TransferOptions options;
         options.fuse = fuse;
         options.on_conflict = policy;
@@ -233,7 +238,8 @@ RC_GTEST_PROP(EngineCore, EqualsBruteForceBitForBit, ()) {
   std::vector<std::vector<double>> values;
   for (const auto& s : c.sources) values.push_back(s.q);
   for (TransferOptions options : all_option_combinations(default_value)) {
-    const test::RefResult want = test::reference_transfer(images, values, c.target.pair_count, options);
+    const test::RefResult want =
+        test::reference_transfer(images, values, c.target.pair_count, options);
     for (int threads : {1, 2}) {
       options.threads = threads;
       const EngineRun got = run(c, options, tuning);
@@ -252,7 +258,8 @@ RC_GTEST_PROP(EngineCore, StatisticsOnlyEqualsFullRun, ()) {
     const EngineRun full = run(c, options, tuning);
     std::vector<EngineSource> sources;
     for (const auto& s : c.sources) sources.push_back(EngineSource{s.rules, s.q, &s.layout});
-    const TransferStats stats = detail::run_engine(c.target, sources, options, detail::EngineOutput{}, tuning);
+    const TransferStats stats =
+        detail::run_engine(c.target, sources, options, detail::EngineOutput{}, tuning);
     RC_ASSERT(stats.covered == full.stats.covered);
     RC_ASSERT(stats.conflicts == full.stats.conflicts);
     RC_ASSERT(test::same_bits(stats.uncertainty_mean, full.stats.uncertainty_mean));
@@ -269,7 +276,8 @@ RC_GTEST_PROP(EngineCore, FusionIsOrderIndependent, ()) {
   std::mt19937 rng(*rc::gen::arbitrary<uint32_t>());
   std::shuffle(permuted.sources.begin(), permuted.sources.end(), rng);
   for (const TransferOptions& options : all_option_combinations(1.0)) {
-    if (options.fuse == Fusion::kIntersect && options.on_conflict == ConflictPolicy::kNarrowest) continue;
+    if (options.fuse == Fusion::kIntersect && options.on_conflict == ConflictPolicy::kNarrowest)
+      continue;
     const EngineRun a = run(c, options, tuning);
     const EngineRun b = run(permuted, options, tuning);
     RC_ASSERT(test::first_difference(a.q, b.q) == -1);
@@ -282,7 +290,8 @@ RC_GTEST_PROP(EngineCore, FusionIsOrderIndependent, ()) {
 
 // The identity relation (one rule per feature, reading the same feature) reproduces the table.
 RC_GTEST_PROP(EngineCore, IdentityReproducesTheTable, ()) {
-  const auto sizes = *rc::gen::container<std::vector<uint64_t>>(*full_range(1, 4), full_range<uint64_t>(1, 6));
+  const auto sizes =
+      *rc::gen::container<std::vector<uint64_t>>(*full_range(1, 4), full_range<uint64_t>(1, 6));
   HandCase c;
   c.target = PairLayout::mixed_radix(sizes);
   HandSource source;
@@ -308,7 +317,8 @@ RC_GTEST_PROP(EngineCore, IdentityReproducesTheTable, ()) {
     RC_ASSERT(test::first_difference(got.q, source.q) == -1);
     RC_ASSERT(test::first_difference(got.lo, source.q) == -1);
     RC_ASSERT(test::first_difference(got.hi, source.q) == -1);
-    RC_ASSERT(std::all_of(got.sources.begin(), got.sources.end(), [](uint32_t n) { return n == 1; }));
+    RC_ASSERT(
+        std::all_of(got.sources.begin(), got.sources.end(), [](uint32_t n) { return n == 1; }));
     RC_ASSERT(got.stats.covered == c.target.pair_count);
     RC_ASSERT(got.stats.uncertainty_max == 0.0);
   }

@@ -44,16 +44,18 @@ TEST(ExactSum, FlagsIntermediateOverflow) {
   sum.add(1.7976931348623157e308);
   sum.add(1.7976931348623157e308);
   EXPECT_TRUE(sum.overflowed());
-  const double mean = detail::exact_mean(std::vector<double>{1.7976931348623157e308, 1.7976931348623157e308,
-                                                             -1.7976931348623157e308});
+  const double mean = detail::exact_mean(
+      std::vector<double>{1.7976931348623157e308, 1.7976931348623157e308, -1.7976931348623157e308});
   EXPECT_EQ(mean, 1.7976931348623157e308 / 3);
 }
 
 RC_GTEST_PROP(ExactSum, EqualsBigIntegerReferenceInAnyOrder, ()) {
   auto values = *rc::gen::container<std::vector<double>>(rc::gen::oneOf(
-      rc::gen::map(rc::gen::arbitrary<int64_t>(), [](int64_t v) { return std::ldexp(double(v), -40); }),
-      rc::gen::map(rc::gen::pair(rc::gen::inRange(-1000, 1000), rc::gen::inRange(-300, 300)),
-                   [](std::pair<int, int> p) { return std::ldexp(p.first * 1.2345678901234567, p.second); }),
+      rc::gen::map(rc::gen::arbitrary<int64_t>(),
+                   [](int64_t v) { return std::ldexp(double(v), -40); }),
+      rc::gen::map(
+          rc::gen::pair(rc::gen::inRange(-1000, 1000), rc::gen::inRange(-300, 300)),
+          [](std::pair<int, int> p) { return std::ldexp(p.first * 1.2345678901234567, p.second); }),
       rc::gen::element(0.0, -0.0, 1e308, -1e308, 0x1p-1074, 1.0)));
   test::ExactAccumulator reference;
   for (double v : values) reference.add(v);
@@ -137,7 +139,8 @@ TEST(Names, RoundTrip) {
   for (Fusion f : {Fusion::kIntersect, Fusion::kHull}) EXPECT_EQ(parse_fusion(to_string(f)), f);
   for (ConflictPolicy p : {ConflictPolicy::kHull, ConflictPolicy::kNarrowest})
     EXPECT_EQ(parse_conflict_policy(to_string(p)), p);
-  for (Estimate e : {Estimate::kMidrange, Estimate::kMin, Estimate::kMax, Estimate::kMean, Estimate::kMedian})
+  for (Estimate e :
+       {Estimate::kMidrange, Estimate::kMin, Estimate::kMax, Estimate::kMean, Estimate::kMedian})
     EXPECT_EQ(parse_estimate(to_string(e)), e);
   EXPECT_EQ(to_string(Estimate::kMidrange), "midrange");
   EXPECT_FALSE(parse_estimate("average").has_value());

@@ -47,7 +47,7 @@ class ExactAccumulator {
     const double fraction = std::frexp(std::fabs(x), &exponent);  // |x| = fraction * 2^exponent
     auto mantissa = static_cast<uint64_t>(std::ldexp(fraction, 53));
     int shift = exponent - 53 + 1074;  // bit position of the mantissa's lowest bit
-    while (shift < 0) {  // subnormals: the low bits are zero
+    while (shift < 0) {                // subnormals: the low bits are zero
       mantissa >>= 1;
       ++shift;
     }
@@ -191,13 +191,24 @@ inline RefResult reference_transfer(const std::vector<std::vector<std::vector<ui
     }
     double q = 0;
     switch (options.estimate) {
-      case Estimate::kMidrange: q = ref_mid(lo, hi); break;
-      case Estimate::kMin: q = lo; break;
-      case Estimate::kMax: q = hi; break;
-      case Estimate::kMean: q = ref_mean(all); break;
-      case Estimate::kMedian: q = ref_median(all); break;
+      case Estimate::kMidrange:
+        q = ref_mid(lo, hi);
+        break;
+      case Estimate::kMin:
+        q = lo;
+        break;
+      case Estimate::kMax:
+        q = hi;
+        break;
+      case Estimate::kMean:
+        q = ref_mean(all);
+        break;
+      case Estimate::kMedian:
+        q = ref_median(all);
+        break;
     }
-    if (options.estimate == Estimate::kMean || options.estimate == Estimate::kMedian) q = std::clamp(q, lo, hi);
+    if (options.estimate == Estimate::kMean || options.estimate == Estimate::kMedian)
+      q = std::clamp(q, lo, hi);
     out.q.push_back(q);
     out.lo.push_back(lo);
     out.hi.push_back(hi);
@@ -206,7 +217,8 @@ inline RefResult reference_transfer(const std::vector<std::vector<std::vector<ui
     uncertainty_sum += hi - lo;
     out.stats.uncertainty_max = std::max(out.stats.uncertainty_max, hi - lo);
   }
-  out.stats.uncertainty_mean = out.stats.covered ? uncertainty_sum / double(out.stats.covered) : 0.0;
+  out.stats.uncertainty_mean =
+      out.stats.covered ? uncertainty_sum / double(out.stats.covered) : 0.0;
   return out;
 }
 
@@ -217,7 +229,9 @@ rc::Gen<T> full_range(T min, T max) {
   return rc::gen::resize(100, rc::gen::inRange<T>(min, max));
 }
 
-inline bool same_bits(double a, double b) { return std::bit_cast<uint64_t>(a) == std::bit_cast<uint64_t>(b); }
+inline bool same_bits(double a, double b) {
+  return std::bit_cast<uint64_t>(a) == std::bit_cast<uint64_t>(b);
+}
 
 // The index of the first pair whose field differs bitwise, or -1.
 inline int64_t first_difference(const std::vector<double>& a, const std::vector<double>& b) {

@@ -42,16 +42,19 @@ std::vector<GenFeature> gen_features(size_t count) {
       if (f.values.empty()) f.values.push_back(*rc::gen::elementOf(pool));
     } else {
       f.min = *full_range<int64_t>(-2, 3);
-      f.size = *rc::gen::weightedOneOf<int64_t>({{1, rc::gen::just<int64_t>(1)}, {4, full_range<int64_t>(2, 5)}});
+      f.size = *rc::gen::weightedOneOf<int64_t>(
+          {{1, rc::gen::just<int64_t>(1)}, {4, full_range<int64_t>(2, 5)}});
     }
     out.push_back(f);
   }
   return out;
 }
 
-std::string schema_json(const std::string& name, const std::string& prefix, const std::vector<GenFeature>& features,
-                        size_t state_count) {
-  nlohmann::json doc = {{"name", name}, {"version", 1}, {"state", nlohmann::json::array()},
+std::string schema_json(const std::string& name, const std::string& prefix,
+                        const std::vector<GenFeature>& features, size_t state_count) {
+  nlohmann::json doc = {{"name", name},
+                        {"version", 1},
+                        {"state", nlohmann::json::array()},
                         {"action", nlohmann::json::array()}};
   for (size_t i = 0; i < features.size(); ++i) {
     const GenFeature& f = features[i];
@@ -80,8 +83,8 @@ class PredicateGen {
     switch (*full_range(0, depth > 0 ? 7 : 3)) {
       case 0:
         return "(" + integer(depth) + ") " +
-               *rc::gen::elementOf(std::vector<std::string>{"<", "<=", ">", ">=", "==", "!="}) + " (" +
-               integer(depth) + ")";
+               *rc::gen::elementOf(std::vector<std::string>{"<", "<=", ">", ">=", "==", "!="}) +
+               " (" + integer(depth) + ")";
       case 1:
       case 2: {
         const auto refs = enum_refs();
@@ -89,17 +92,24 @@ class PredicateGen {
         const auto& [text, feature] = *rc::gen::elementOf(refs);
         const std::string op = *rc::gen::arbitrary<bool>() ? " == " : " != ";
         switch (*full_range(0, 3)) {
-          case 0: return text + op + literal(*feature);
-          case 1: return text + op + (*rc::gen::elementOf(refs)).first;
+          case 0:
+            return text + op + literal(*feature);
+          case 1:
+            return text + op + (*rc::gen::elementOf(refs)).first;
           default:
-            return text + op + "((" + boolean(depth - 1) + ") ? " + literal(*feature) + " : " + literal(*feature) + ")";
+            return text + op + "((" + boolean(depth - 1) + ") ? " + literal(*feature) + " : " +
+                   literal(*feature) + ")";
         }
       }
-      case 3: return "(" + boolean(depth - 1) + ") && (" + boolean(depth - 1) + ")";
-      case 4: return "(" + boolean(depth - 1) + ") || (" + boolean(depth - 1) + ")";
-      case 5: return "!(" + boolean(depth - 1) + ")";
+      case 3:
+        return "(" + boolean(depth - 1) + ") && (" + boolean(depth - 1) + ")";
+      case 4:
+        return "(" + boolean(depth - 1) + ") || (" + boolean(depth - 1) + ")";
+      case 5:
+        return "!(" + boolean(depth - 1) + ")";
       default:
-        return "(" + boolean(depth - 1) + ") ? (" + boolean(depth - 1) + ") : (" + boolean(depth - 1) + ")";
+        return "(" + boolean(depth - 1) + ") ? (" + boolean(depth - 1) + ") : (" +
+               boolean(depth - 1) + ")";
     }
   }
 
@@ -111,14 +121,25 @@ class PredicateGen {
       if (!new_[g].is_enum) refs.push_back("new.n" + std::to_string(g));
     auto sub = [&] { return "(" + integer(depth - 1) + ")"; };
     switch (*full_range(0, depth > 0 ? 7 : 2)) {
-      case 0: return std::to_string(*full_range(-3, 5));
-      case 1: return refs.empty() ? "2" : *rc::gen::elementOf(refs);
-      case 2: return sub() + " " + *rc::gen::elementOf(std::vector<std::string>{"+", "-", "*", "&", "|", "^"}) + " " + sub();
-      case 3: return sub() + (*rc::gen::arbitrary<bool>() ? " / " : " % ") + "(" + sub() + " | 1)";
+      case 0:
+        return std::to_string(*full_range(-3, 5));
+      case 1:
+        return refs.empty() ? "2" : *rc::gen::elementOf(refs);
+      case 2:
+        return sub() + " " +
+               *rc::gen::elementOf(std::vector<std::string>{"+", "-", "*", "&", "|", "^"}) + " " +
+               sub();
+      case 3:
+        return sub() + (*rc::gen::arbitrary<bool>() ? " / " : " % ") + "(" + sub() + " | 1)";
       case 4:
-        return *rc::gen::elementOf(std::vector<std::string>{"abs", "popcount", "lowest_bit", "highest_bit", "-", "~"}) + sub();
-      case 5: return *rc::gen::elementOf(std::vector<std::string>{"min", "max"}) + "(" + sub() + ", " + sub() + ")";
-      default: return "bit(" + sub() + ", " + sub() + " & 7)";
+        return *rc::gen::elementOf(std::vector<std::string>{"abs", "popcount", "lowest_bit",
+                                                            "highest_bit", "-", "~"}) +
+               sub();
+      case 5:
+        return *rc::gen::elementOf(std::vector<std::string>{"min", "max"}) + "(" + sub() + ", " +
+               sub() + ")";
+      default:
+        return "bit(" + sub() + ", " + sub() + " & 7)";
     }
   }
 
@@ -131,7 +152,9 @@ class PredicateGen {
       if (new_[g].is_enum) out.emplace_back("new.n" + std::to_string(g), &new_[g]);
     return out;
   }
-  static std::string literal(const GenFeature& f) { return "'" + *rc::gen::elementOf(f.values) + "'"; }
+  static std::string literal(const GenFeature& f) {
+    return "'" + *rc::gen::elementOf(f.values) + "'";
+  }
 
   const std::vector<GenFeature>& old_;
   const std::vector<size_t>& own_;
@@ -140,7 +163,8 @@ class PredicateGen {
 
 // A random relation from `old_features` to `new_features` as JSON text.
 // `narrow` prefers "same" rules (small images, so that sources often conflict).
-std::string relation_json(const std::string& from, const std::string& to, const std::vector<GenFeature>& old_features,
+std::string relation_json(const std::string& from, const std::string& to,
+                          const std::vector<GenFeature>& old_features,
                           const std::vector<GenFeature>& new_features, bool narrow) {
   std::vector<size_t> order(old_features.size());
   for (size_t i = 0; i < order.size(); ++i) order[i] = i;
@@ -158,7 +182,8 @@ std::string relation_json(const std::string& from, const std::string& to, const 
     }
     std::vector<size_t> same_candidates;
     for (size_t g = 0; g < new_features.size(); ++g)
-      if (own.size() == 1 && new_features[g].is_enum == old_features[own[0]].is_enum) same_candidates.push_back(g);
+      if (own.size() == 1 && new_features[g].is_enum == old_features[own[0]].is_enum)
+        same_candidates.push_back(g);
     const int kind = narrow ? *rc::gen::element(0, 1, 1, 1, 1, 2) : *full_range(0, 4);
     if (kind == 0) {
       rule["any"] = true;
@@ -173,10 +198,11 @@ std::string relation_json(const std::string& from, const std::string& to, const 
 }
 
 rc::Gen<double> gen_q_value() {
-  return rc::gen::oneOf(rc::gen::element(0.0, -0.0, 1.0, -1.0, 2.5, -3.75),
-                        rc::gen::map(full_range(-64, 64), [](int v) { return v / 4.0; }),
-                        rc::gen::map(full_range(-1000000, 1000000), [](int v) { return v * 1.0000001234567; }),
-                        rc::gen::element(1.5e308, -1.7976931348623157e308));
+  return rc::gen::oneOf(
+      rc::gen::element(0.0, -0.0, 1.0, -1.0, 2.5, -3.75),
+      rc::gen::map(full_range(-64, 64), [](int v) { return v / 4.0; }),
+      rc::gen::map(full_range(-1000000, 1000000), [](int v) { return v * 1.0000001234567; }),
+      rc::gen::element(1.5e308, -1.7976931348623157e308));
 }
 
 struct Case {
@@ -186,7 +212,8 @@ struct Case {
   std::vector<std::string> texts;
   std::vector<TransferSource> sources() const {
     std::vector<TransferSource> out;
-    for (size_t i = 0; i < tables.size(); ++i) out.push_back(TransferSource{&tables[i], &relations[i]});
+    for (size_t i = 0; i < tables.size(); ++i)
+      out.push_back(TransferSource{&tables[i], &relations[i]});
     return out;
   }
 };
@@ -194,19 +221,28 @@ struct Case {
 Case gen_case(int min_sources, int max_sources, bool narrow) {
   const size_t target_state = *full_range<size_t>(1, 4);
   const auto new_features = gen_features(target_state + *full_range<size_t>(1, 3));
-  Case c{Schema::from_json(schema_json("dst", "n", new_features, target_state), "dst.json"), {}, {}, {}};
+  Case c{Schema::from_json(schema_json("dst", "n", new_features, target_state), "dst.json"),
+         {},
+         {},
+         {}};
   const int source_count = *full_range(min_sources, max_sources + 1);
   c.tables.reserve(size_t(source_count));
   for (int s = 0; s < source_count; ++s) {
     // Narrow sources have the target's features (so "same" rules match them), wide ones their own.
     const size_t state = narrow ? target_state : *full_range<size_t>(1, 4);
-    const auto old_features = narrow ? new_features : gen_features(state + *full_range<size_t>(1, 3));
+    const auto old_features =
+        narrow ? new_features : gen_features(state + *full_range<size_t>(1, 3));
     const std::string name = "src" + std::to_string(s);
     Schema schema = Schema::from_json(schema_json(name, "o", old_features, state), name + ".json");
-    const std::string text = relation_json(name + "@1", "dst@1", old_features, new_features, narrow);
+    const std::string text =
+        relation_json(name + "@1", "dst@1", old_features, new_features, narrow);
     RC_LOG() << text << "\n";
     c.relations.push_back(Relation::from_json(text, name + "-to-dst.json", schema, c.target));
-    QTable table{schema, *rc::gen::container<std::vector<double>>(schema.pair_count(), gen_q_value()), {}, {}, {}};
+    QTable table{schema,
+                 *rc::gen::container<std::vector<double>>(schema.pair_count(), gen_q_value()),
+                 {},
+                 {},
+                 {}};
     c.tables.push_back(std::move(table));
     c.texts.push_back(text);
   }
@@ -245,7 +281,8 @@ std::vector<TransferOptions> all_option_combinations(double default_value) {
   for (Fusion fuse : {Fusion::kIntersect, Fusion::kHull})
     for (ConflictPolicy policy : {ConflictPolicy::kHull, ConflictPolicy::kNarrowest}) {
       if (fuse == Fusion::kHull && policy == ConflictPolicy::kNarrowest) continue;
-      for (Estimate estimate : {Estimate::kMidrange, Estimate::kMin, Estimate::kMax, Estimate::kMean, Estimate::kMedian}) {
+      for (Estimate estimate : {Estimate::kMidrange, Estimate::kMin, Estimate::kMax,
+                                Estimate::kMean, Estimate::kMedian}) {
         TransferOptions options;
         options.fuse = fuse;
         options.on_conflict = policy;
@@ -276,7 +313,8 @@ void check_against_brute_force(const Case& c) {
   RC_CLASSIFY(c.tables.size() > 1, "several sources");
   RC_CLASSIFY(c.target.pair_count() >= 16, "16+ target pairs");
   {
-    const test::RefResult r = test::reference_transfer(images, values, c.target.pair_count(), TransferOptions{});
+    const test::RefResult r =
+        test::reference_transfer(images, values, c.target.pair_count(), TransferOptions{});
     RC_CLASSIFY(r.stats.conflicts > 0, "conflicts");
     RC_CLASSIFY(r.stats.covered < r.stats.pairs, "uncovered pairs");
     RC_CLASSIFY(r.stats.covered > 0, "covered pairs");
@@ -284,7 +322,8 @@ void check_against_brute_force(const Case& c) {
   const double default_value = *rc::gen::element(0.0, -0.0, -7.5, 42.0);
   const uint64_t probe = *full_range<uint64_t>(0, c.target.pair_count());
   for (TransferOptions options : all_option_combinations(default_value)) {
-    const test::RefResult want = test::reference_transfer(images, values, c.target.pair_count(), options);
+    const test::RefResult want =
+        test::reference_transfer(images, values, c.target.pair_count(), options);
     for (int threads : {1, 2}) {
       options.threads = threads;
       const TransferResult got = transfer(c.target, sources, options);
@@ -300,7 +339,8 @@ void check_against_brute_force(const Case& c) {
       RC_ASSERT(test::same_bits(got.stats.uncertainty_mean, want.stats.uncertainty_mean));
       RC_ASSERT(test::same_bits(got.stats.uncertainty_max, want.stats.uncertainty_max));
       for (size_t t = 0; t < got.table.q.size(); ++t)
-        if (got.table.sources[t] > 0) RC_ASSERT(got.table.lo[t] <= got.table.q[t] && got.table.q[t] <= got.table.hi[t]);
+        if (got.table.sources[t] > 0)
+          RC_ASSERT(got.table.lo[t] <= got.table.q[t] && got.table.q[t] <= got.table.hi[t]);
     }
     const TransferStats stats = transfer_stats(c.target, sources, options);
     RC_ASSERT(stats.covered == want.stats.covered);
@@ -323,10 +363,14 @@ void check_against_brute_force(const Case& c) {
   }
 }
 
-RC_GTEST_PROP(Transfer, EqualsBruteForceOnRandomRelations, ()) { check_against_brute_force(gen_case(1, 3, false)); }
+RC_GTEST_PROP(Transfer, EqualsBruteForceOnRandomRelations, ()) {
+  check_against_brute_force(gen_case(1, 3, false));
+}
 
 // Several sources with small images: conflicts are frequent.
-RC_GTEST_PROP(Transfer, EqualsBruteForceWithSeveralNarrowSources, ()) { check_against_brute_force(gen_case(2, 3, true)); }
+RC_GTEST_PROP(Transfer, EqualsBruteForceWithSeveralNarrowSources, ()) {
+  check_against_brute_force(gen_case(2, 3, true));
+}
 
 // The identity relation ("same" for every feature) reproduces the table bit for bit.
 RC_GTEST_PROP(Transfer, IdentityRelationReproducesTheTable, ()) {
@@ -338,15 +382,21 @@ RC_GTEST_PROP(Transfer, IdentityRelationReproducesTheTable, ()) {
   for (size_t f = 0; f < features.size(); ++f)
     rules.push_back({{"old", "o" + std::to_string(f)}, {"same", "o" + std::to_string(f)}});
   const Relation relation = Relation::from_json(
-      nlohmann::json{{"from", "src@1"}, {"to", "dst@1"}, {"rules", rules}}.dump(), "identity.json", source, target);
-  const QTable table{source, *rc::gen::container<std::vector<double>>(source.pair_count(), gen_q_value()), {}, {}, {}};
+      nlohmann::json{{"from", "src@1"}, {"to", "dst@1"}, {"rules", rules}}.dump(), "identity.json",
+      source, target);
+  const QTable table{source,
+                     *rc::gen::container<std::vector<double>>(source.pair_count(), gen_q_value()),
+                     {},
+                     {},
+                     {}};
   const TransferSource sources[] = {{&table, &relation}};
   for (const TransferOptions& options : all_option_combinations(3.0)) {
     const TransferResult got = transfer(target, sources, options);
     RC_ASSERT(test::first_difference(got.table.q, table.q) == -1);
     RC_ASSERT(test::first_difference(got.table.lo, table.q) == -1);
     RC_ASSERT(test::first_difference(got.table.hi, table.q) == -1);
-    RC_ASSERT(std::all_of(got.table.sources.begin(), got.table.sources.end(), [](uint32_t n) { return n == 1; }));
+    RC_ASSERT(std::all_of(got.table.sources.begin(), got.table.sources.end(),
+                          [](uint32_t n) { return n == 1; }));
     RC_ASSERT(got.stats.covered == source.pair_count());
     RC_ASSERT(got.stats.uncertainty_max == 0.0);
   }

@@ -12,13 +12,13 @@ namespace qmigrate {
 class Error : public std::runtime_error {
  public:
   enum class Kind {
-    kInvalid,     // malformed or inconsistent input: a schema, relation, CSV, npy, option value
-    kNotFound,    // a file, table, feature or relation that does not exist
-    kExists,      // an output name that exists already (see --replace)
-    kCorruption,  // stored bytes fail a checksum or a structural check
-    kUnsupported, // a newer file format, a foreign database, a size beyond the tool's limits
-    kIo,          // the operating system or SQLite refused an operation
-    kEvaluation,  // a relation predicate failed while evaluating (division by zero, overflow)
+    kInvalid,      // malformed or inconsistent input: a schema, relation, CSV, npy, option value
+    kNotFound,     // a file, table, feature or relation that does not exist
+    kExists,       // an output name that exists already (see --replace)
+    kCorruption,   // stored bytes fail a checksum or a structural check
+    kUnsupported,  // a newer file format, a foreign database, a size beyond the tool's limits
+    kIo,           // the operating system or SQLite refused an operation
+    kEvaluation,   // a relation predicate failed while evaluating (division by zero, overflow)
   };
 
   // `message` is one sentence that names the file and the place, without a trailing period.

@@ -36,8 +36,8 @@ class Relation {
   // Throws Error (kInvalid) naming `origin`, the rule ("rules[3]") and, for predicates, the
   // column in the expression; a relation whose from/to ids differ from the schemas' ids is
   // refused.
-  static Relation from_json(std::string_view json_text, std::string_view origin,
-                            const Schema& from, const Schema& to);
+  static Relation from_json(std::string_view json_text, std::string_view origin, const Schema& from,
+                            const Schema& to);
   static Relation load_file(const std::filesystem::path& path, const Schema& from,
                             const Schema& to);
 

@@ -24,8 +24,8 @@ enum class FeatureType { kInt, kEnum };
 struct Feature {
   std::string name;
   FeatureType type = FeatureType::kInt;
-  int64_t min = 0;  // kInt only
-  int64_t max = 0;  // kInt only
+  int64_t min = 0;                  // kInt only
+  int64_t max = 0;                  // kInt only
   std::vector<std::string> values;  // kEnum only
   std::string doc;
   bool is_state = true;
@@ -37,7 +37,9 @@ struct Feature {
   // The digit of a value given as text ("3", "V"), or nullopt when it is not in the domain.
   std::optional<uint64_t> digit_of(std::string_view text) const;
   // An int's value for a digit (min + digit); for an enum, the digit itself.
-  int64_t value_of(uint64_t digit) const { return type == FeatureType::kInt ? min + int64_t(digit) : int64_t(digit); }
+  int64_t value_of(uint64_t digit) const {
+    return type == FeatureType::kInt ? min + int64_t(digit) : int64_t(digit);
+  }
 };
 
 class Schema {

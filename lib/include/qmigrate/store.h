@@ -37,8 +37,9 @@ struct TableInfo {
   uint64_t states = 0;
   uint64_t actions = 0;
   bool migrated = false;
-  std::string created;       // UTC, ISO 8601 ("2026-12-14T17:30:00Z")
-  std::string content_hash;  // hex XXH3-128 of the payload bytes, fields in order q, lo, hi, sources
+  std::string created;  // UTC, ISO 8601 ("2026-12-14T17:30:00Z")
+  std::string
+      content_hash;  // hex XXH3-128 of the payload bytes, fields in order q, lo, hi, sources
   std::string lineage_json;  // a JSON object; "{}" when the table has no lineage
 };
 

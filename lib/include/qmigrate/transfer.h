@@ -48,8 +48,8 @@ struct TransferSource {
 
 struct TransferStats {
   uint64_t pairs = 0;
-  uint64_t covered = 0;     // pairs covered by at least one source
-  uint64_t conflicts = 0;   // pairs whose intersection was empty (kIntersect only)
+  uint64_t covered = 0;         // pairs covered by at least one source
+  uint64_t conflicts = 0;       // pairs whose intersection was empty (kIntersect only)
   double uncertainty_mean = 0;  // mean of hi - lo over covered pairs (0 if none)
   double uncertainty_max = 0;
   std::vector<uint64_t> covered_by_source;  // per source, in the order given
@@ -82,10 +82,10 @@ TransferStats transfer_stats(const Schema& target, std::span<const TransferSourc
 // (Relation::accepts) with the same fusion and estimate functions as transfer(). Throws like
 // transfer(), and Error (kInvalid) when pair >= target.pair_count().
 struct SourceExplanation {
-  std::vector<uint64_t> image;   // source pair indices, ascending
-  std::vector<double> values;    // their Q-values
+  std::vector<uint64_t> image;  // source pair indices, ascending
+  std::vector<double> values;   // their Q-values
   bool covers = false;
-  double lo = 0, hi = 0;         // meaningful when covers
+  double lo = 0, hi = 0;  // meaningful when covers
 };
 struct PairExplanation {
   uint64_t pair = 0;

@@ -10,11 +10,10 @@
 
 #include <nlohmann/json.hpp>
 
-#include "qmigrate/version.h"
 #include "agent/learner_state.h"
 #include "qmigrate/agent.h"
 #include "qmigrate/error.h"
-
+#include "qmigrate/version.h"
 
 namespace qmigrate {
 

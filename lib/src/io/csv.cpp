@@ -65,7 +65,8 @@ class DigitLookup {
 
   std::string domain() const {
     const Feature& f = *feature_;
-    if (f.type == FeatureType::kInt) return "the domain " + std::to_string(f.min) + ".." + std::to_string(f.max);
+    if (f.type == FeatureType::kInt)
+      return "the domain " + std::to_string(f.min) + ".." + std::to_string(f.max);
     std::string s = "one of ";
     for (size_t i = 0; i < f.values.size() && i < 20; ++i) s += (i ? ", " : "") + f.values[i];
     if (f.values.size() > 20) s += ", ...";
@@ -99,7 +100,8 @@ std::vector<double> read_csv(const std::filesystem::path& path, const Schema& sc
   if (text.size() >= 3 && std::memcmp(p, "\xEF\xBB\xBF", 3) == 0) p += 3;  // UTF-8 BOM
 
   auto next_line = [&](const char*& cursor) {
-    const char* nl = static_cast<const char*>(std::memchr(cursor, '\n', static_cast<size_t>(end - cursor)));
+    const char* nl =
+        static_cast<const char*>(std::memchr(cursor, '\n', static_cast<size_t>(end - cursor)));
     const char* line_end = nl ? nl : end;
     std::string_view line(cursor, static_cast<size_t>(line_end - cursor));
     if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
@@ -107,7 +109,8 @@ std::vector<double> read_csv(const std::filesystem::path& path, const Schema& sc
     return line;
   };
 
-  if (p == end) fail(file, "the file is empty (expected a header line with the feature names and q)");
+  if (p == end)
+    fail(file, "the file is empty (expected a header line with the feature names and q)");
 
   // Header: feature names and q in any order.
   const auto& features = schema.features();
@@ -120,9 +123,12 @@ std::vector<double> read_csv(const std::filesystem::path& path, const Schema& sc
     size_t start = 0;
     while (true) {
       const size_t comma = header.find(',', start);
-      const std::string_view name = trim(header.substr(start, comma == std::string_view::npos ? std::string_view::npos : comma - start));
+      const std::string_view name = trim(header.substr(
+          start, comma == std::string_view::npos ? std::string_view::npos : comma - start));
       const std::string where = file + ":1";
-      if (!name.empty() && name.front() == '"') fail(where, "quoted fields are not supported (column " + std::to_string(column_role.size() + 1) + ")");
+      if (!name.empty() && name.front() == '"')
+        fail(where, "quoted fields are not supported (column " +
+                        std::to_string(column_role.size() + 1) + ")");
       for (const auto& other : column_name) {
         if (other == name) fail(where, "column '" + std::string(name) + "' appears twice");
       }
@@ -135,15 +141,18 @@ std::vector<double> read_csv(const std::filesystem::path& path, const Schema& sc
         column_role.push_back(*f);
         seen[*f] = 1;
       } else {
-        fail(where, "unknown column '" + std::string(name) + "' (expected the features of " + schema.id() +
-                        " and q; lo, hi and sources are ignored)");
+        fail(where, "unknown column '" + std::string(name) + "' (expected the features of " +
+                        schema.id() + " and q; lo, hi and sources are ignored)");
       }
       column_name.emplace_back(name);
       if (comma == std::string_view::npos) break;
       start = comma + 1;
     }
     for (size_t f = 0; f < features.size(); ++f) {
-      if (!seen[f]) fail(file + ":1", "missing column '" + features[f].name + "' (the header must name every feature of " + schema.id() + " and q)");
+      if (!seen[f])
+        fail(file + ":1", "missing column '" + features[f].name +
+                              "' (the header must name every feature of " + schema.id() +
+                              " and q)");
     }
     if (!has_q) fail(file + ":1", "missing column 'q'");
   }
@@ -179,29 +188,38 @@ std::vector<double> read_csv(const std::filesystem::path& path, const Schema& sc
       if (c + 1 < columns) {
         const size_t comma = line.find(',', start);
         if (comma == std::string_view::npos) {
-          fail(file + ":" + std::to_string(line_number),
-               "expected " + std::to_string(columns) + " fields as in the header, found " + std::to_string(c + 1));
+          fail(file + ":" + std::to_string(line_number), "expected " + std::to_string(columns) +
+                                                             " fields as in the header, found " +
+                                                             std::to_string(c + 1));
         }
         stop = comma;
       } else if (line.find(',', start) != std::string_view::npos) {
-        const auto extra = static_cast<size_t>(std::count(line.begin() + static_cast<std::ptrdiff_t>(start), line.end(), ','));
-        fail(file + ":" + std::to_string(line_number),
-             "expected " + std::to_string(columns) + " fields as in the header, found " + std::to_string(columns + extra));
+        const auto extra = static_cast<size_t>(
+            std::count(line.begin() + static_cast<std::ptrdiff_t>(start), line.end(), ','));
+        fail(file + ":" + std::to_string(line_number), "expected " + std::to_string(columns) +
+                                                           " fields as in the header, found " +
+                                                           std::to_string(columns + extra));
       }
       std::string_view field = line.substr(start, stop - start);
       start = stop + 1;
-      if (!field.empty() && (field.front() == ' ' || field.back() == ' ' || field.front() == '\t' || field.back() == '\t')) field = trim(field);
+      if (!field.empty() && (field.front() == ' ' || field.back() == ' ' || field.front() == '\t' ||
+                             field.back() == '\t'))
+        field = trim(field);
       const size_t role = column_role[c];
       if (role == kIgnored) continue;
       auto where = [&] { return file + ":" + std::to_string(line_number); };
-      auto column = [&] { return "column " + std::to_string(c + 1) + " (" + column_name[c] + "): "; };
-      if (!field.empty() && field.front() == '"') fail(where(), column() + "quoted fields are not supported");
+      auto column = [&] {
+        return "column " + std::to_string(c + 1) + " (" + column_name[c] + "): ";
+      };
+      if (!field.empty() && field.front() == '"')
+        fail(where(), column() + "quoted fields are not supported");
       if (role == kQColumn) {
         const char* first = field.data();
         const char* last = first + field.size();
         if (first != last && *first == '+') ++first;
         const auto r = std::from_chars(first, last, value);
-        if (r.ptr != last || first == last || (r.ec != std::errc() && r.ec != std::errc::result_out_of_range)) {
+        if (r.ptr != last || first == last ||
+            (r.ec != std::errc() && r.ec != std::errc::result_out_of_range)) {
           fail(where(), column() + "'" + std::string(field) + "' is not a number");
         }
         if (r.ec == std::errc::result_out_of_range || !std::isfinite(value)) {
@@ -209,13 +227,16 @@ std::vector<double> read_csv(const std::filesystem::path& path, const Schema& sc
         }
       } else {
         const auto digit = lookups[role](field);
-        if (!digit) fail(where(), column() + "'" + std::string(field) + "' is not in " + lookups[role].domain());
+        if (!digit)
+          fail(where(),
+               column() + "'" + std::string(field) + "' is not in " + lookups[role].domain());
         pair += *digit * strides[role];
       }
     }
     if (line_of_pair[pair] != 0) {
-      fail(file + ":" + std::to_string(line_number),
-           "repeated pair " + schema.format_pair(pair) + " (first at line " + std::to_string(line_of_pair[pair]) + ")");
+      fail(file + ":" + std::to_string(line_number), "repeated pair " + schema.format_pair(pair) +
+                                                         " (first at line " +
+                                                         std::to_string(line_of_pair[pair]) + ")");
     }
     // Lines beyond 2^32 would mean more rows than pairs, reported above as repeated first.
     line_of_pair[pair] = static_cast<uint32_t>(std::min<uint64_t>(line_number, UINT32_MAX));
@@ -227,7 +248,9 @@ std::vector<double> read_csv(const std::filesystem::path& path, const Schema& sc
     const auto missing = static_cast<uint64_t>(std::count(missing_it, line_of_pair.end(), 0u));
     const auto first = static_cast<uint64_t>(missing_it - line_of_pair.begin());
     std::string what = "no row for pair " + schema.format_pair(first);
-    if (missing > 1) what += " (" + std::to_string(missing) + " of " + std::to_string(pairs) + " pairs are missing)";
+    if (missing > 1)
+      what +=
+          " (" + std::to_string(missing) + " of " + std::to_string(pairs) + " pairs are missing)";
     fail(file, what);
   }
   return q;

@@ -15,7 +15,8 @@ namespace {
 
 [[noreturn]] void throw_errno(const std::filesystem::path& path, std::string_view what, int err) {
   const auto kind = (err == ENOENT || err == ENOTDIR) ? Error::Kind::kNotFound : Error::Kind::kIo;
-  throw Error(kind, "cannot " + std::string(what) + " " + display(path) + ": " + std::strerror(err));
+  throw Error(kind,
+              "cannot " + std::string(what) + " " + display(path) + ": " + std::strerror(err));
 }
 
 struct FileCloser {
@@ -30,7 +31,8 @@ uint64_t regular_file_size(const std::filesystem::path& path) {
   std::error_code ec;
   const auto status = std::filesystem::status(path, ec);
   if (ec) throw_errno(path, "read", ec.value());
-  if (std::filesystem::is_directory(status)) throw Error(Error::Kind::kInvalid, display(path) + " is a directory, not a file");
+  if (std::filesystem::is_directory(status))
+    throw Error(Error::Kind::kInvalid, display(path) + " is a directory, not a file");
   const auto size = std::filesystem::file_size(path, ec);
   if (ec) throw_errno(path, "read", ec.value());
   return size;
@@ -50,7 +52,8 @@ std::string read_file(const std::filesystem::path& path) {
   return text;
 }
 
-BufferedWriter::BufferedWriter(const std::filesystem::path& path) : path_(path), buffer_(size_t{1} << 20) {
+BufferedWriter::BufferedWriter(const std::filesystem::path& path)
+    : path_(path), buffer_(size_t{1} << 20) {
   file_ = std::fopen(path.c_str(), "wb");
   if (!file_) throw_errno(path, "create", errno);
   // Only a regular file named directly (not /dev/stdout, a symlink to whatever stdout is) is
@@ -76,7 +79,8 @@ void BufferedWriter::flush() {
 }
 
 void BufferedWriter::write_direct(std::string_view bytes) {
-  if (std::fwrite(bytes.data(), 1, bytes.size(), file_) != bytes.size()) throw_errno(path_, "write", errno);
+  if (std::fwrite(bytes.data(), 1, bytes.size(), file_) != bytes.size())
+    throw_errno(path_, "write", errno);
 }
 
 void BufferedWriter::close() {

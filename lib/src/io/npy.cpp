@@ -77,7 +77,8 @@ class HeaderParser {
     }
     skip_space();
     if (i_ != s_.size()) bad("unexpected text after the header dict");
-    if (!h.has_descr || !h.has_fortran || !h.has_shape) bad("the header dict needs 'descr', 'fortran_order' and 'shape'");
+    if (!h.has_descr || !h.has_fortran || !h.has_shape)
+      bad("the header dict needs 'descr', 'fortran_order' and 'shape'");
     return h;
   }
 
@@ -85,7 +86,8 @@ class HeaderParser {
   [[noreturn]] void bad(const std::string& what) { fail(file_, "malformed npy header: " + what); }
   char peek() const { return i_ < s_.size() ? s_[i_] : '\0'; }
   void skip_space() {
-    while (i_ < s_.size() && (s_[i_] == ' ' || s_[i_] == '\t' || s_[i_] == '\n' || s_[i_] == '\r')) ++i_;
+    while (i_ < s_.size() && (s_[i_] == ' ' || s_[i_] == '\t' || s_[i_] == '\n' || s_[i_] == '\r'))
+      ++i_;
   }
   void expect(char c) {
     skip_space();
@@ -178,12 +180,14 @@ std::vector<double> read_npy(const std::filesystem::path& path, const Schema& sc
   unsigned char prefix[12] = {};
   const size_t prefix_len = size < sizeof prefix ? static_cast<size_t>(size) : sizeof prefix;
   in.read(reinterpret_cast<char*>(prefix), static_cast<std::streamsize>(prefix_len));
-  if (prefix_len < 10 || std::memcmp(prefix, kMagic, kMagicSize) != 0) fail(file, "not an npy file (no \\x93NUMPY magic)");
+  if (prefix_len < 10 || std::memcmp(prefix, kMagic, kMagicSize) != 0)
+    fail(file, "not an npy file (no \\x93NUMPY magic)");
   const unsigned major = prefix[6];
   const unsigned minor = prefix[7];
   if (major < 1 || major > 3 || minor != 0) {
-    throw Error(Error::Kind::kUnsupported, file + ": npy format version " + std::to_string(major) + "." +
-                                               std::to_string(minor) + " is not supported (1.0, 2.0 and 3.0 are)");
+    throw Error(Error::Kind::kUnsupported, file + ": npy format version " + std::to_string(major) +
+                                               "." + std::to_string(minor) +
+                                               " is not supported (1.0, 2.0 and 3.0 are)");
   }
   uint64_t header_len = 0;
   uint64_t data_offset = 0;
@@ -192,10 +196,12 @@ std::vector<double> read_npy(const std::filesystem::path& path, const Schema& sc
     data_offset = 10 + header_len;
   } else {
     if (prefix_len < 12) fail(file, "truncated npy header");
-    header_len = prefix[8] | (uint32_t{prefix[9]} << 8) | (uint32_t{prefix[10]} << 16) | (uint32_t{prefix[11]} << 24);
+    header_len = prefix[8] | (uint32_t{prefix[9]} << 8) | (uint32_t{prefix[10]} << 16) |
+                 (uint32_t{prefix[11]} << 24);
     data_offset = 12 + header_len;
   }
-  if (header_len > kMaxHeaderSize) fail(file, "npy header of " + std::to_string(header_len) + " bytes is too large");
+  if (header_len > kMaxHeaderSize)
+    fail(file, "npy header of " + std::to_string(header_len) + " bytes is too large");
   if (data_offset > size) fail(file, "truncated npy header");
 
   std::string header(static_cast<size_t>(header_len), '\0');
@@ -203,8 +209,10 @@ std::vector<double> read_npy(const std::filesystem::path& path, const Schema& sc
   in.read(header.data(), static_cast<std::streamsize>(header_len));
   if (!in) throw Error(Error::Kind::kIo, "cannot read " + file);
   for (char c : header) {
-    if (static_cast<unsigned char>(c) < 0x20 && c != '\n' && c != '\t' && c != '\r') fail(file, "malformed npy header: a control character");
-    if (static_cast<unsigned char>(c) >= 0x7f) fail(file, "malformed npy header: a non-ASCII character");
+    if (static_cast<unsigned char>(c) < 0x20 && c != '\n' && c != '\t' && c != '\r')
+      fail(file, "malformed npy header: a control character");
+    if (static_cast<unsigned char>(c) >= 0x7f)
+      fail(file, "malformed npy header: a non-ASCII character");
   }
   const NpyHeader h = HeaderParser(header, file).parse();
 
@@ -215,20 +223,25 @@ std::vector<double> read_npy(const std::filesystem::path& path, const Schema& sc
   } else if (h.descr == "<f4" || h.descr == ">f4") {
     item = 4;
   } else {
-    fail(file, "dtype '" + h.descr + "' is not supported (expected float64 or float32: '<f8', '>f8', '<f4' or '>f4')");
+    fail(file,
+         "dtype '" + h.descr +
+             "' is not supported (expected float64 or float32: '<f8', '>f8', '<f4' or '>f4')");
   }
   big_endian = h.descr[0] == '>';
-  if (h.fortran_order) fail(file, "fortran_order True is not supported (save a C-order array, e.g. np.ascontiguousarray)");
+  if (h.fortran_order)
+    fail(file,
+         "fortran_order True is not supported (save a C-order array, e.g. np.ascontiguousarray)");
   const std::vector<uint64_t> expected{schema.state_count(), schema.action_count()};
   if (h.shape != expected) {
-    fail(file, "shape " + shape_text(h.shape) + " does not match " + schema.id() + ", which needs " + shape_text(expected) +
-                   " (|S|, |A|)");
+    fail(file, "shape " + shape_text(h.shape) + " does not match " + schema.id() +
+                   ", which needs " + shape_text(expected) + " (|S|, |A|)");
   }
   const uint64_t count = schema.pair_count();
   const uint64_t data_size = count * item;
   if (size - data_offset != data_size) {
-    fail(file, "holds " + std::to_string(size - data_offset) + " data bytes, but shape " + shape_text(h.shape) + " of " +
-                   h.descr + " needs " + std::to_string(data_size) + (size - data_offset < data_size ? " (truncated)" : ""));
+    fail(file, "holds " + std::to_string(size - data_offset) + " data bytes, but shape " +
+                   shape_text(h.shape) + " of " + h.descr + " needs " + std::to_string(data_size) +
+                   (size - data_offset < data_size ? " (truncated)" : ""));
   }
 
   std::vector<double> q(count);
@@ -238,7 +251,8 @@ std::vector<double> read_npy(const std::filesystem::path& path, const Schema& sc
   for (uint64_t done = 0; done < count;) {
     const uint64_t n = std::min(chunk, count - done);
     in.read(buffer.data(), static_cast<std::streamsize>(n * item));
-    if (!in) throw Error(Error::Kind::kIo, "cannot read " + file + " (the file changed while reading?)");
+    if (!in)
+      throw Error(Error::Kind::kIo, "cannot read " + file + " (the file changed while reading?)");
     for (uint64_t i = 0; i < n; ++i) {
       double v;
       if (item == 8) {
@@ -253,8 +267,8 @@ std::vector<double> read_npy(const std::filesystem::path& path, const Schema& sc
       if (!std::isfinite(v)) {
         const uint64_t index = done + i;
         fail(file, "value at [" + std::to_string(index / schema.action_count()) + ", " +
-                       std::to_string(index % schema.action_count()) + "] (" + schema.format_pair(index) +
-                       ") is not finite");
+                       std::to_string(index % schema.action_count()) + "] (" +
+                       schema.format_pair(index) + ") is not finite");
       }
       q[done + i] = v;
     }
@@ -267,10 +281,12 @@ void write_npy(const std::filesystem::path& path, const QTable& table, Field fie
   const Schema& schema = table.schema;
   const uint64_t count = schema.pair_count();
   if (field != Field::kQ && !table.migrated()) {
-    throw Error(Error::Kind::kInvalid, "cannot write " + display(path) +
-                                           ": only a migrated table has the fields lo, hi and sources");
+    throw Error(Error::Kind::kInvalid,
+                "cannot write " + display(path) +
+                    ": only a migrated table has the fields lo, hi and sources");
   }
-  std::string dict = "{'descr': '<f8', 'fortran_order': False, 'shape': (" + std::to_string(schema.state_count()) + ", " +
+  std::string dict = "{'descr': '<f8', 'fortran_order': False, 'shape': (" +
+                     std::to_string(schema.state_count()) + ", " +
                      std::to_string(schema.action_count()) + "), }";
   // Pad with spaces so that the data starts at a multiple of 64 bytes; the header ends in '\n'.
   const size_t total = (10 + dict.size() + 1 + 63) / 64 * 64;
@@ -289,10 +305,18 @@ void write_npy(const std::filesystem::path& path, const QTable& table, Field fie
   for (uint64_t i = 0; i < count; ++i) {
     double v = 0;
     switch (field) {
-      case Field::kQ: v = table.q[i]; break;
-      case Field::kLo: v = table.lo[i]; break;
-      case Field::kHi: v = table.hi[i]; break;
-      case Field::kSources: v = static_cast<double>(table.sources[i]); break;
+      case Field::kQ:
+        v = table.q[i];
+        break;
+      case Field::kLo:
+        v = table.lo[i];
+        break;
+      case Field::kHi:
+        v = table.hi[i];
+        break;
+      case Field::kSources:
+        v = static_cast<double>(table.sources[i]);
+        break;
     }
     const uint64_t bits = byteswap_if(std::bit_cast<uint64_t>(v), swap);
     char* w = out.reserve(8);

@@ -78,7 +78,8 @@ std::string optional_string(const json& object, const char* key, std::string_vie
                             const std::string& path) {
   auto it = object.find(key);
   if (it == object.end()) return {};
-  if (!it->is_string()) fail(origin, path + "." + key, "expected a string, found " + type_name(*it));
+  if (!it->is_string())
+    fail(origin, path + "." + key, "expected a string, found " + type_name(*it));
   return it->get<std::string>();
 }
 
@@ -98,25 +99,28 @@ Feature parse_feature(const json& j, bool is_state, std::string_view origin,
     f.min = require_int(j, "min", origin, path);
     f.max = require_int(j, "max", origin, path);
     if (f.min > f.max)
-      fail(origin, path, "empty domain: min " + std::to_string(f.min) + " > max " +
-                             std::to_string(f.max));
+      fail(origin, path,
+           "empty domain: min " + std::to_string(f.min) + " > max " + std::to_string(f.max));
     // The domain size must fit the encoding (max - min wraps only for the full int64 range).
     const uint64_t span = uint64_t(f.max) - uint64_t(f.min);
     if (span >= kMaxPairs)
-      fail(origin, path, "domain of " + std::to_string(f.min) + ".." + std::to_string(f.max) +
-                             " exceeds the supported " + std::to_string(kMaxPairs) + " values");
+      fail(origin, path,
+           "domain of " + std::to_string(f.min) + ".." + std::to_string(f.max) +
+               " exceeds the supported " + std::to_string(kMaxPairs) + " values");
   } else if (type == "enum") {
     check_keys(j, {"name", "type", "values", "doc"}, origin, path);
     f.type = FeatureType::kEnum;
     const json& values = require(j, "values", origin, path);
     if (!values.is_array())
       fail(origin, path + ".values", "expected an array, found " + type_name(values));
-    if (values.empty()) fail(origin, path + ".values", "empty domain: an enum needs at least one value");
+    if (values.empty())
+      fail(origin, path + ".values", "empty domain: an enum needs at least one value");
     if (values.size() > kMaxPairs) fail(origin, path + ".values", "too many values");
     std::set<std::string> seen;
     for (size_t i = 0; i < values.size(); ++i) {
       const std::string vpath = path + ".values[" + std::to_string(i) + "]";
-      if (!values[i].is_string()) fail(origin, vpath, "expected a string, found " + type_name(values[i]));
+      if (!values[i].is_string())
+        fail(origin, vpath, "expected a string, found " + type_name(values[i]));
       std::string v = values[i].get<std::string>();
       if (v.empty()) fail(origin, vpath, "an enum value must not be empty");
       if (v.find_first_of(",='\"\n\r") != std::string::npos)
@@ -125,7 +129,8 @@ Feature parse_feature(const json& j, bool is_state, std::string_view origin,
       f.values.push_back(std::move(v));
     }
   } else {
-    fail(origin, path + ".type", "unknown feature type '" + type + "' (expected \"int\" or \"enum\")");
+    fail(origin, path + ".type",
+         "unknown feature type '" + type + "' (expected \"int\" or \"enum\")");
   }
   return f;
 }
@@ -133,8 +138,8 @@ Feature parse_feature(const json& j, bool is_state, std::string_view origin,
 // Product of domain sizes, refused above kMaxPairs (so later products cannot overflow).
 uint64_t checked_product(uint64_t a, uint64_t b, std::string_view origin, const char* what) {
   if (b != 0 && a > kMaxPairs / b)
-    fail(origin, "$", std::string(what) + " exceeds the supported " + std::to_string(kMaxPairs) +
-                          " pairs");
+    fail(origin, "$",
+         std::string(what) + " exceeds the supported " + std::to_string(kMaxPairs) + " pairs");
   return a * b;
 }
 
@@ -173,15 +178,17 @@ Schema Schema::from_json(std::string_view json_text, std::string_view origin) {
     // nlohmann reports "... at line L, column C: ..."; keep its location text.
     std::string what = e.what();
     auto pos = what.find("] ");
-    throw Error(Error::Kind::kInvalid, std::string(origin) + ": invalid JSON: " +
-                                           (pos == std::string::npos ? what : what.substr(pos + 2)));
+    throw Error(Error::Kind::kInvalid,
+                std::string(origin) +
+                    ": invalid JSON: " + (pos == std::string::npos ? what : what.substr(pos + 2)));
   }
   if (!j.is_object()) fail(origin, "$", "expected an object, found " + type_name(j));
   check_keys(j, {"name", "version", "description", "state", "action"}, origin, "$");
 
   Schema s;
   s.name_ = require_string(j, "name", origin, "$");
-  if (!is_schema_name(s.name_)) fail(origin, "$.name", "'" + s.name_ + "' is not a valid name ([a-z0-9_-]+)");
+  if (!is_schema_name(s.name_))
+    fail(origin, "$.name", "'" + s.name_ + "' is not a valid name ([a-z0-9_-]+)");
   s.version_ = require_int(j, "version", origin, "$");
   if (s.version_ < 1) fail(origin, "$.version", "version must be an integer >= 1");
   s.description_ = optional_string(j, "description", origin, "$");
@@ -204,10 +211,12 @@ Schema Schema::from_json(std::string_view json_text, std::string_view origin) {
 
   s.state_count_ = 1;
   for (size_t i = 0; i < s.state_feature_count_; ++i)
-    s.state_count_ = checked_product(s.state_count_, s.features_[i].size(), origin, "the state space");
+    s.state_count_ =
+        checked_product(s.state_count_, s.features_[i].size(), origin, "the state space");
   s.action_count_ = 1;
   for (size_t i = s.state_feature_count_; i < s.features_.size(); ++i)
-    s.action_count_ = checked_product(s.action_count_, s.features_[i].size(), origin, "the action space");
+    s.action_count_ =
+        checked_product(s.action_count_, s.features_[i].size(), origin, "the action space");
   checked_product(s.state_count_, s.action_count_, origin, "|S| x |A|");
 
   // Strides in the flat pair index: actions are the fastest digits, then the state digits.
@@ -227,7 +236,9 @@ Schema Schema::from_json(std::string_view json_text, std::string_view origin) {
 Schema Schema::load_file(const std::filesystem::path& path) {
   std::error_code ec;
   const auto size = std::filesystem::file_size(path, ec);
-  if (ec) throw Error(Error::Kind::kNotFound, path.string() + ": cannot read the schema file (" + ec.message() + ")");
+  if (ec)
+    throw Error(Error::Kind::kNotFound,
+                path.string() + ": cannot read the schema file (" + ec.message() + ")");
   if (size > kMaxSchemaFileBytes)
     throw Error(Error::Kind::kInvalid, path.string() + ": file of " + std::to_string(size) +
                                            " bytes is too large for a schema");
@@ -326,7 +337,8 @@ std::vector<uint64_t> Schema::parse_assignment(std::string_view text, bool with_
   std::vector<uint64_t> digits(count, 0);
   std::vector<bool> seen(count, false);
   auto invalid = [&](const std::string& msg) {
-    throw Error(Error::Kind::kInvalid, std::string(what) + " \"" + std::string(text) + "\": " + msg);
+    throw Error(Error::Kind::kInvalid,
+                std::string(what) + " \"" + std::string(text) + "\": " + msg);
   };
   size_t start = 0;
   while (start <= text.size()) {
@@ -336,12 +348,14 @@ std::vector<uint64_t> Schema::parse_assignment(std::string_view text, bool with_
     while (!item.empty() && item.front() == ' ') item.remove_prefix(1);
     while (!item.empty() && item.back() == ' ') item.remove_suffix(1);
     const size_t eq = item.find('=');
-    if (eq == std::string_view::npos) invalid("'" + std::string(item) + "' is not of the form name=value");
+    if (eq == std::string_view::npos)
+      invalid("'" + std::string(item) + "' is not of the form name=value");
     const std::string_view name = item.substr(0, eq);
     const std::string_view value = item.substr(eq + 1);
     const auto index = find(name);
     if (!index) invalid("unknown feature '" + std::string(name) + "' in schema " + id());
-    if (*index >= count) invalid("'" + std::string(name) + "' is an action feature; give a state only");
+    if (*index >= count)
+      invalid("'" + std::string(name) + "' is an action feature; give a state only");
     if (seen[*index]) invalid("feature '" + std::string(name) + "' is given twice");
     const auto digit = features_[*index].digit_of(value);
     if (!digit) {
@@ -382,8 +396,6 @@ std::string Schema::format_state(uint64_t state) const {
   return out;
 }
 
-bool Schema::operator==(const Schema& other) const {
-  return to_json() == other.to_json();
-}
+bool Schema::operator==(const Schema& other) const { return to_json() == other.to_json(); }
 
 }  // namespace qmigrate

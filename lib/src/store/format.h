@@ -49,7 +49,8 @@ struct FieldInfo {
   std::string_view name;  // the value of chunks.field
   size_t element_size;    // bytes per pair: float64 or uint32, little-endian
 };
-inline constexpr std::array<FieldInfo, 4> kFields = {{{"q", 8}, {"lo", 8}, {"hi", 8}, {"sources", 4}}};
+inline constexpr std::array<FieldInfo, 4> kFields = {
+    {{"q", 8}, {"lo", 8}, {"hi", 8}, {"sources", 4}}};
 
 // The schema objects of format 1, in creation order. Opening compares them with sqlite_schema
 // verbatim, so the text is part of the format.

@@ -40,9 +40,11 @@ void set_limits(sqlite3* db) {
 
 }  // namespace
 
-Db::Db(const std::filesystem::path& path, bool read_only) : name_(path.string()), read_only_(read_only) {
-  const int flags = (read_only ? SQLITE_OPEN_READONLY : SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE) |
-                    SQLITE_OPEN_NOMUTEX | SQLITE_OPEN_EXRESCODE;
+Db::Db(const std::filesystem::path& path, bool read_only)
+    : name_(path.string()), read_only_(read_only) {
+  const int flags =
+      (read_only ? SQLITE_OPEN_READONLY : SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE) |
+      SQLITE_OPEN_NOMUTEX | SQLITE_OPEN_EXRESCODE;
   sqlite3* raw = nullptr;
   const int rc = sqlite3_open_v2(name_.c_str(), &raw, flags, nullptr);
   db_.reset(raw);  // closes it also when opening failed
@@ -82,7 +84,9 @@ void Db::exec(const char* sql, std::string_view what) const {
   if (rc != SQLITE_OK) fail(rc, what);
 }
 
-void Db::exec_noexcept(const char* sql) const noexcept { sqlite3_exec(db_.get(), sql, nullptr, nullptr, nullptr); }
+void Db::exec_noexcept(const char* sql) const noexcept {
+  sqlite3_exec(db_.get(), sql, nullptr, nullptr, nullptr);
+}
 
 int64_t Db::query_int(const char* sql, std::string_view what) const {
   Statement statement(*this, sql, std::string(what));
@@ -90,9 +94,11 @@ int64_t Db::query_int(const char* sql, std::string_view what) const {
   return statement.int_at(0, "result");
 }
 
-Statement::Statement(const Db& db, std::string_view sql, std::string what) : db_(db), what_(std::move(what)) {
+Statement::Statement(const Db& db, std::string_view sql, std::string what)
+    : db_(db), what_(std::move(what)) {
   assert(sql.size() < INT_MAX);
-  const int rc = sqlite3_prepare_v2(db.get(), sql.data(), static_cast<int>(sql.size()), &stmt_, nullptr);
+  const int rc =
+      sqlite3_prepare_v2(db.get(), sql.data(), static_cast<int>(sql.size()), &stmt_, nullptr);
   if (rc != SQLITE_OK) db_.fail(rc, what_);
 }
 
@@ -104,7 +110,8 @@ void Statement::bind_int(int index, int64_t value) {
 }
 
 void Statement::bind_text(int index, std::string_view value) {
-  const int rc = sqlite3_bind_text64(stmt_, index, value.data(), value.size(), SQLITE_TRANSIENT, SQLITE_UTF8);
+  const int rc =
+      sqlite3_bind_text64(stmt_, index, value.data(), value.size(), SQLITE_TRANSIENT, SQLITE_UTF8);
   if (rc != SQLITE_OK) db_.fail(rc, what_);
 }
 
@@ -129,8 +136,8 @@ void Statement::reset() noexcept {
 
 int64_t Statement::int_at(int index, std::string_view column) const {
   if (sqlite3_column_type(stmt_, index) != SQLITE_INTEGER) {
-    throw Error(Error::Kind::kCorruption,
-                db_.name() + ": " + what_ + ": column '" + std::string(column) + "' is not an integer");
+    throw Error(Error::Kind::kCorruption, db_.name() + ": " + what_ + ": column '" +
+                                              std::string(column) + "' is not an integer");
   }
   return sqlite3_column_int64(stmt_, index);
 }
@@ -146,7 +153,9 @@ std::string Statement::text_at(int index, std::string_view column) const {
   return std::string(text, static_cast<size_t>(size));
 }
 
-bool Statement::is_null(int index) const { return sqlite3_column_type(stmt_, index) == SQLITE_NULL; }
+bool Statement::is_null(int index) const {
+  return sqlite3_column_type(stmt_, index) == SQLITE_NULL;
+}
 
 BlobReader::BlobReader(const Db& db, const char* table, const char* column)
     : db_(db), table_(table), column_(column) {}
@@ -172,7 +181,8 @@ int64_t BlobReader::open(int64_t rowid, std::string_view what) {
 void BlobReader::read(void* destination, size_t size, size_t offset, std::string_view what) {
   assert(blob_ != nullptr && size <= INT_MAX && offset <= INT_MAX);
   if (size == 0) return;
-  const int rc = sqlite3_blob_read(blob_, destination, static_cast<int>(size), static_cast<int>(offset));
+  const int rc =
+      sqlite3_blob_read(blob_, destination, static_cast<int>(size), static_cast<int>(offset));
   if (rc != SQLITE_OK) db_.fail(rc, what);
 }
 

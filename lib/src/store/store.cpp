@@ -52,7 +52,8 @@ using store_detail::Statement;
 namespace {
 
 constexpr bool kLittleEndian = std::endian::native == std::endian::little;
-static_assert(kLittleEndian || std::endian::native == std::endian::big, "mixed-endian hosts are not supported");
+static_assert(kLittleEndian || std::endian::native == std::endian::big,
+              "mixed-endian hosts are not supported");
 
 std::string hex64(uint64_t value) {
   char text[17];
@@ -63,7 +64,9 @@ std::string hex64(uint64_t value) {
 // Canonical (big-endian) form, as printed by `xxhsum -H2`.
 std::string hex128(XXH128_hash_t hash) { return hex64(hash.high64) + hex64(hash.low64); }
 
-std::string checksum_of(const std::byte* data, size_t size) { return hex64(XXH3_64bits(data, size)); }
+std::string checksum_of(const std::byte* data, size_t size) {
+  return hex64(XXH3_64bits(data, size));
+}
 
 std::string utc_now() {
   const std::time_t now = std::chrono::system_clock::to_time_t(std::chrono::system_clock::now());
@@ -98,7 +101,8 @@ void allocate(std::vector<T>& values, size_t n) {
   const auto begin = reinterpret_cast<uintptr_t>(values.data());
   const uintptr_t first = (begin + kHuge - 1) & ~(kHuge - 1);
   const uintptr_t last = (begin + n * sizeof(T)) & ~(kHuge - 1);
-  if (last > first) madvise(reinterpret_cast<void*>(first), last - first, MADV_HUGEPAGE);  // a hint only
+  if (last > first)
+    madvise(reinterpret_cast<void*>(first), last - first, MADV_HUGEPAGE);  // a hint only
 #endif
   values.resize(n);
 }
@@ -216,7 +220,8 @@ struct TablePlan {
 };
 
 constexpr const char* kTableColumns =
-    "SELECT id, name, schema, states, actions, migrated, created, content_hash, lineage, schema_ref FROM tables";
+    "SELECT id, name, schema, states, actions, migrated, created, content_hash, lineage, "
+    "schema_ref FROM tables";
 
 TableRow row_from(const Statement& st) {
   TableRow row;
@@ -231,10 +236,10 @@ TableRow row_from(const Statement& st) {
   row.info.lineage_json = st.text_at(8, "lineage");
   row.schema_ref = st.int_at(9, "schema_ref");
   if (states < 1 || actions < 1 || (migrated != 0 && migrated != 1)) {
-    throw Error(Error::Kind::kCorruption, st.what() + ": table " + in_quotes(row.info.name) +
-                                              " has invalid metadata (states " + std::to_string(states) +
-                                              ", actions " + std::to_string(actions) + ", migrated " +
-                                              std::to_string(migrated) + ")");
+    throw Error(Error::Kind::kCorruption,
+                st.what() + ": table " + in_quotes(row.info.name) +
+                    " has invalid metadata (states " + std::to_string(states) + ", actions " +
+                    std::to_string(actions) + ", migrated " + std::to_string(migrated) + ")");
   }
   row.info.states = static_cast<uint64_t>(states);
   row.info.actions = static_cast<uint64_t>(actions);
@@ -249,7 +254,8 @@ TableRow row_from(const Statement& st) {
 // batches are in flight: work on batch b overlaps producing b+1 and consuming b-1. work must
 // not throw (it records its failures in the slot).
 template <class Slot, class Produce, class Work, class Consume>
-void in_batches(std::vector<Slot>& slots, size_t count, Produce&& produce, Work&& work, Consume&& consume) {
+void in_batches(std::vector<Slot>& slots, size_t count, Produce&& produce, Work&& work,
+                Consume&& consume) {
   const size_t batch = slots.size() / 2;
   assert(batch >= 1);
   const size_t batches = (count + batch - 1) / batch;
@@ -341,24 +347,29 @@ class Buffer {
 
 // Decompresses one zstd chunk whose stored bytes passed their checksum into `destination`
 // (exactly `length` bytes). Returns a problem description, empty on success.
-std::string unpack(const std::byte* stored, size_t stored_size, std::byte* destination, uint64_t length) {
+std::string unpack(const std::byte* stored, size_t stored_size, std::byte* destination,
+                   uint64_t length) {
   const unsigned long long claimed = ZSTD_getFrameContentSize(stored, stored_size);
   if (claimed == ZSTD_CONTENTSIZE_ERROR) return "invalid zstd frame";
   if (claimed == ZSTD_CONTENTSIZE_UNKNOWN) return "zstd frame without a content size";
   if (claimed != length) {
-    return "zstd frame content size " + std::to_string(claimed) + ", expected " + std::to_string(length);
+    return "zstd frame content size " + std::to_string(claimed) + ", expected " +
+           std::to_string(length);
   }
   const size_t frame = ZSTD_findFrameCompressedSize(stored, stored_size);
   if (ZSTD_isError(frame) || frame != stored_size) {
-    return ZSTD_isError(frame) ? std::string("invalid zstd frame (") + ZSTD_getErrorName(frame) + ")"
-                               : "zstd frame of " + std::to_string(frame) + " bytes followed by other data";
+    return ZSTD_isError(frame)
+               ? std::string("invalid zstd frame (") + ZSTD_getErrorName(frame) + ")"
+               : "zstd frame of " + std::to_string(frame) + " bytes followed by other data";
   }
   ZSTD_DCtx* context = thread_dctx();
   if (context == nullptr) throw std::bad_alloc();
   const size_t decoded = ZSTD_decompressDCtx(context, destination, length, stored, stored_size);
-  if (ZSTD_isError(decoded)) return std::string("undecodable zstd data (") + ZSTD_getErrorName(decoded) + ")";
+  if (ZSTD_isError(decoded))
+    return std::string("undecodable zstd data (") + ZSTD_getErrorName(decoded) + ")";
   if (decoded != length) {
-    return "zstd data decodes to " + std::to_string(decoded) + " bytes, expected " + std::to_string(length);
+    return "zstd data decodes to " + std::to_string(decoded) + " bytes, expected " +
+           std::to_string(length);
   }
   return {};
 }
@@ -379,7 +390,8 @@ struct Store::Impl {
   const std::string& file() const { return db.name(); }
   std::string place(std::string_view table) const { return file() + ": table " + in_quotes(table); }
   std::string place(std::string_view table, size_t field, uint64_t chunk) const {
-    return place(table) + ", field " + std::string(fmt::kFields[field].name) + ", chunk " + std::to_string(chunk);
+    return place(table) + ", field " + std::string(fmt::kFields[field].name) + ", chunk " +
+           std::to_string(chunk);
   }
 
   void require_writable() const {
@@ -401,11 +413,12 @@ struct Store::Impl {
       header.format_version = db.query_int("PRAGMA user_version", "reading the header");
     } catch (const Error& error) {
       if (error.kind() == Error::Kind::kUnsupported) {
-        throw Error(Error::Kind::kUnsupported, file() + ": not a qmigrate store (not an SQLite database)");
+        throw Error(Error::Kind::kUnsupported,
+                    file() + ": not a qmigrate store (not an SQLite database)");
       }
       if (error.kind() == Error::Kind::kCorruption) {
-        throw Error(Error::Kind::kCorruption, file() + ": damaged or truncated database (" +
-                                                  sqlite3_errmsg(db.get()) + ")");
+        throw Error(Error::Kind::kCorruption,
+                    file() + ": damaged or truncated database (" + sqlite3_errmsg(db.get()) + ")");
       }
       throw;
     }
@@ -418,8 +431,9 @@ struct Store::Impl {
           throw Error(Error::Kind::kCorruption, file() + ": damaged or truncated database (" +
                                                     sqlite3_errmsg(db.get()) + ")");
         }
-        throw Error(Error::Kind::kUnsupported,
-                    file() + ": not a qmigrate store (an SQLite database whose schema cannot be read)");
+        throw Error(
+            Error::Kind::kUnsupported,
+            file() + ": not a qmigrate store (an SQLite database whose schema cannot be read)");
       }
       header.empty = objects == 0;
     }
@@ -432,18 +446,20 @@ struct Store::Impl {
       std::snprintf(id, sizeof id, "0x%08" PRIx32, static_cast<uint32_t>(header.application_id));
       throw Error(Error::Kind::kUnsupported,
                   header.application_id == 0
-                      ? file() + ": not a qmigrate store (an SQLite database without the qmigrate application id)"
+                      ? file() +
+                            ": not a qmigrate store (an SQLite database without the qmigrate "
+                            "application id)"
                       : file() + ": not a qmigrate store (SQLite application_id " + id + ")");
     }
     if (header.format_version > fmt::kFormatVersion) {
       throw Error(Error::Kind::kUnsupported,
                   file() + ": store format version " + std::to_string(header.format_version) +
-                      " is newer than this qmigrate supports (version " + std::to_string(fmt::kFormatVersion) +
-                      "); use a newer qmigrate");
+                      " is newer than this qmigrate supports (version " +
+                      std::to_string(fmt::kFormatVersion) + "); use a newer qmigrate");
     }
     if (header.format_version < 1) {
-      throw Error(Error::Kind::kCorruption,
-                  file() + ": damaged store (invalid format version " + std::to_string(header.format_version) + ")");
+      throw Error(Error::Kind::kCorruption, file() + ": damaged store (invalid format version " +
+                                                std::to_string(header.format_version) + ")");
     }
   }
 
@@ -460,24 +476,29 @@ struct Store::Impl {
     for (const auto& object : fmt::kSchemaObjects) {
       db.exec(std::string(object.sql).c_str(), "initializing the store");
     }
-    db.exec(("PRAGMA application_id = " + std::to_string(fmt::kApplicationId)).c_str(), "initializing the store");
-    db.exec(("PRAGMA user_version = " + std::to_string(fmt::kFormatVersion)).c_str(), "initializing the store");
+    db.exec(("PRAGMA application_id = " + std::to_string(fmt::kApplicationId)).c_str(),
+            "initializing the store");
+    db.exec(("PRAGMA user_version = " + std::to_string(fmt::kFormatVersion)).c_str(),
+            "initializing the store");
     scope.commit();
   }
 
   // Our objects must be exactly those of the format; other objects are ignored (triggers
   // and views are disabled on this connection, so they cannot run).
   void check_objects() const {
-    Statement st(db, "SELECT type, name, sql FROM sqlite_schema WHERE name = ?", "reading the schema");
+    Statement st(db, "SELECT type, name, sql FROM sqlite_schema WHERE name = ?",
+                 "reading the schema");
     for (const auto& object : fmt::kSchemaObjects) {
       st.bind_text(1, object.name);
       if (!st.step()) {
-        throw Error(Error::Kind::kCorruption,
-                    file() + ": damaged store (its table " + in_quotes(object.name) + " is missing)");
+        throw Error(Error::Kind::kCorruption, file() + ": damaged store (its table " +
+                                                  in_quotes(object.name) + " is missing)");
       }
-      if (st.is_null(2) || st.text_at(0, "type") != object.type || st.text_at(2, "sql") != object.sql) {
-        throw Error(Error::Kind::kCorruption,
-                    file() + ": damaged store (its table " + in_quotes(object.name) + " has an unexpected definition)");
+      if (st.is_null(2) || st.text_at(0, "type") != object.type ||
+          st.text_at(2, "sql") != object.sql) {
+        throw Error(Error::Kind::kCorruption, file() + ": damaged store (its table " +
+                                                  in_quotes(object.name) +
+                                                  " has an unexpected definition)");
       }
       st.reset();
     }
@@ -505,7 +526,8 @@ struct Store::Impl {
       problems += line;
     }
     if (!problems.empty()) {
-      throw Error(Error::Kind::kCorruption, file() + ": damaged database (quick_check: " + problems + ")");
+      throw Error(Error::Kind::kCorruption,
+                  file() + ": damaged database (quick_check: " + problems + ")");
     }
   }
 
@@ -515,7 +537,8 @@ struct Store::Impl {
     Header header = read_header();
     if (header.empty) {
       if (db.read_only()) {
-        throw Error(Error::Kind::kUnsupported, file() + ": not a qmigrate store (an empty database)");
+        throw Error(Error::Kind::kUnsupported,
+                    file() + ": not a qmigrate store (an empty database)");
       }
       initialize();
       header = read_header();
@@ -524,12 +547,14 @@ struct Store::Impl {
     check_objects();
     if (file_bytes() <= fmt::kQuickCheckMaxBytes) quick_check();
     // A modest page cache: a big write spills to the WAL instead of growing memory.
-    db.exec("PRAGMA cache_size = -16384; PRAGMA journal_size_limit = 67108864", "configuring the connection");
+    db.exec("PRAGMA cache_size = -16384; PRAGMA journal_size_limit = 67108864",
+            "configuring the connection");
     if (!db.read_only()) {
       // WAL: readers (a controller) see the last commit while the CLI writes. synchronous=NORMAL
       // in WAL keeps every commit atomic and the file consistent after a crash or power loss; a
       // power loss may forget the last commits before the next checkpoint (not a process kill).
-      db.exec("PRAGMA journal_mode = WAL; PRAGMA synchronous = NORMAL", "configuring the connection");
+      db.exec("PRAGMA journal_mode = WAL; PRAGMA synchronous = NORMAL",
+              "configuring the connection");
     }
   }
 
@@ -543,7 +568,8 @@ struct Store::Impl {
   }
 
   std::optional<TableRow> find_row(std::string_view name) const {
-    Statement st(db, std::string(kTableColumns) + " WHERE name = ?", "reading table " + in_quotes(name));
+    Statement st(db, std::string(kTableColumns) + " WHERE name = ?",
+                 "reading table " + in_quotes(name));
     st.bind_text(1, name);
     if (!st.step()) return std::nullopt;
     return row_from(st);
@@ -553,8 +579,9 @@ struct Store::Impl {
     if (auto row = find_row(name)) return *std::move(row);
     std::string names;
     for (const auto& row : all_rows()) names += (names.empty() ? "" : ", ") + row.info.name;
-    throw Error(Error::Kind::kNotFound, file() + ": no table " + in_quotes(name) +
-                                            (names.empty() ? " (the store has no tables)" : " (tables: " + names + ")"));
+    throw Error(Error::Kind::kNotFound,
+                file() + ": no table " + in_quotes(name) +
+                    (names.empty() ? " (the store has no tables)" : " (tables: " + names + ")"));
   }
 
   // The table's schema, checked against its row. nullopt when a problem was collected.
@@ -562,7 +589,8 @@ struct Store::Impl {
     const std::string where = place(row.info.name);
     std::string json;
     {
-      Statement st(db, "SELECT json FROM schemas WHERE id = ?", "reading table " + in_quotes(row.info.name));
+      Statement st(db, "SELECT json FROM schemas WHERE id = ?",
+                   "reading table " + in_quotes(row.info.name));
       st.bind_int(1, row.schema_ref);
       if (!st.step()) {
         problems.add(where + ": its schema (id " + std::to_string(row.schema_ref) + ") is missing");
@@ -574,15 +602,18 @@ struct Store::Impl {
     try {
       schema = Schema::from_json(json, where + ", stored schema");
     } catch (const Error& error) {
-      problems.add(error.kind() == Error::Kind::kCorruption ? std::string(error.what())
-                                                            : where + ": invalid stored schema (" + error.what() + ")");
+      problems.add(error.kind() == Error::Kind::kCorruption
+                       ? std::string(error.what())
+                       : where + ": invalid stored schema (" + error.what() + ")");
       return std::nullopt;
     }
     if (schema->id() != row.info.schema_id || schema->state_count() != row.info.states ||
         schema->action_count() != row.info.actions || schema->pair_count() > kMaxPairs) {
-      problems.add(where + ": its metadata (" + row.info.schema_id + ", " + std::to_string(row.info.states) + " x " +
-                   std::to_string(row.info.actions) + ") does not match its schema (" + schema->id() + ", " +
-                   std::to_string(schema->state_count()) + " x " + std::to_string(schema->action_count()) + ")");
+      problems.add(where + ": its metadata (" + row.info.schema_id + ", " +
+                   std::to_string(row.info.states) + " x " + std::to_string(row.info.actions) +
+                   ") does not match its schema (" + schema->id() + ", " +
+                   std::to_string(schema->state_count()) + " x " +
+                   std::to_string(schema->action_count()) + ")");
       return std::nullopt;
     }
     return schema;
@@ -597,22 +628,25 @@ struct Store::Impl {
     TablePlan result{*std::move(schema), {}, 0};
     bool intact = true;
     {
-      Statement st(db, "SELECT DISTINCT field FROM chunks WHERE table_id = ?", "reading table " + in_quotes(name));
+      Statement st(db, "SELECT DISTINCT field FROM chunks WHERE table_id = ?",
+                   "reading table " + in_quotes(name));
       st.bind_int(1, row.id);
       while (st.step()) {
         const std::string field = st.is_null(0) ? std::string("NULL") : st.text_at(0, "field");
-        const auto known = std::find_if(fmt::kFields.begin(), fmt::kFields.begin() + static_cast<long>(field_count),
-                                        [&](const fmt::FieldInfo& info) { return info.name == field; });
+        const auto known = std::find_if(
+            fmt::kFields.begin(), fmt::kFields.begin() + static_cast<long>(field_count),
+            [&](const fmt::FieldInfo& info) { return info.name == field; });
         if (known == fmt::kFields.begin() + static_cast<long>(field_count)) {
           problems.add(place(name) + ": unexpected payload field " + in_quotes(field));
           intact = false;
         }
       }
     }
-    Statement st(db,
-                 "SELECT rowid, chunk, codec, bytes, checksum, typeof(data), length(data) FROM chunks "
-                 "WHERE table_id = ? AND field = ? ORDER BY chunk",
-                 "reading table " + in_quotes(name));
+    Statement st(
+        db,
+        "SELECT rowid, chunk, codec, bytes, checksum, typeof(data), length(data) FROM chunks "
+        "WHERE table_id = ? AND field = ? ORDER BY chunk",
+        "reading table " + in_quotes(name));
     for (size_t f = 0; f < field_count; ++f) {
       FieldPlan field{f, result.schema.pair_count() * fmt::kFields[f].element_size, {}};
       const uint64_t expected = chunk_count(field.bytes);
@@ -624,14 +658,16 @@ struct Store::Impl {
       while (structure_ok && st.step()) {
         const int64_t index = st.int_at(1, "chunk");
         if (k == expected || index != static_cast<int64_t>(k)) {
-          problems.add(place(name) + ", field " + std::string(fmt::kFields[f].name) + ": unexpected chunk " +
-                       std::to_string(index) + " (expected chunks 0 to " + std::to_string(expected - 1) + ")");
+          problems.add(place(name) + ", field " + std::string(fmt::kFields[f].name) +
+                       ": unexpected chunk " + std::to_string(index) + " (expected chunks 0 to " +
+                       std::to_string(expected - 1) + ")");
           structure_ok = false;
           break;
         }
         const uint64_t length = chunk_length(field.bytes, k);
         const int64_t codec = st.int_at(2, "codec");
-        if (codec != static_cast<int64_t>(fmt::Codec::kRaw) && codec != static_cast<int64_t>(fmt::Codec::kZstd)) {
+        if (codec != static_cast<int64_t>(fmt::Codec::kRaw) &&
+            codec != static_cast<int64_t>(fmt::Codec::kZstd)) {
           problems.add(place(name, f, k) + ": unknown codec " + std::to_string(codec));
           structure_ok = false;
           break;
@@ -644,19 +680,21 @@ struct Store::Impl {
         const bool actual_ok = zstd ? actual >= 1 && actual <= static_cast<int64_t>(length)
                                     : actual == static_cast<int64_t>(length);
         if (!is_blob || recorded != static_cast<int64_t>(length) || !actual_ok) {
-          problems.add(place(name, f, k) + ": length " + std::to_string(actual) + (is_blob ? "" : " (not a blob)") +
-                       (zstd ? " (zstd)" : "") + ", recorded " + std::to_string(recorded) + ", expected " +
-                       std::to_string(length));
+          problems.add(place(name, f, k) + ": length " + std::to_string(actual) +
+                       (is_blob ? "" : " (not a blob)") + (zstd ? " (zstd)" : "") + ", recorded " +
+                       std::to_string(recorded) + ", expected " + std::to_string(length));
           structure_ok = false;
           break;
         }
         field.chunks.push_back({st.int_at(0, "rowid"), length, static_cast<uint64_t>(actual),
-                                zstd ? fmt::Codec::kZstd : fmt::Codec::kRaw, st.text_at(4, "checksum")});
+                                zstd ? fmt::Codec::kZstd : fmt::Codec::kRaw,
+                                st.text_at(4, "checksum")});
         ++k;
       }
       st.reset();
       if (structure_ok && k < expected) {
-        problems.add(place(name, f, k) + ": missing (expected " + std::to_string(expected) + " chunks)");
+        problems.add(place(name, f, k) + ": missing (expected " + std::to_string(expected) +
+                     " chunks)");
         structure_ok = false;
       }
       intact = intact && structure_ok;
@@ -672,8 +710,9 @@ struct Store::Impl {
   // The stored bytes of every chunk are checked against their checksum before they are
   // decoded. Returns whether every chunk was intact.
   template <class Destination>
-  bool read_chunks(const TableRow& row, const TablePlan& plan, Destination destination, Problems& problems,
-                   uint64_t* chunks_checked, const ProgressFn& progress, std::string_view phase) const {
+  bool read_chunks(const TableRow& row, const TablePlan& plan, Destination destination,
+                   Problems& problems, uint64_t* chunks_checked, const ProgressFn& progress,
+                   std::string_view phase) const {
     struct Item {
       size_t field;
       uint64_t chunk;
@@ -683,23 +722,26 @@ struct Store::Impl {
       Buffer packed;   // the stored bytes of a zstd chunk
       Buffer scratch;  // the raw bytes when there is no destination
       const Item* item = nullptr;
-      std::byte* raw = nullptr;          // where the raw bytes go
+      std::byte* raw = nullptr;           // where the raw bytes go
       const std::byte* stored = nullptr;  // the stored bytes (raw or packed)
-      bool loaded = false;               // the stored bytes were read
-      std::optional<Error> error;        // from SQLite, while reading
-      std::string problem;               // from checking or decoding
-      std::exception_ptr failure;        // anything else, rethrown in order
+      bool loaded = false;                // the stored bytes were read
+      std::optional<Error> error;         // from SQLite, while reading
+      std::string problem;                // from checking or decoding
+      std::exception_ptr failure;         // anything else, rethrown in order
     };
     std::vector<Item> items;
     for (const FieldPlan& field : plan.fields) {
-      for (size_t k = 0; k < field.chunks.size(); ++k) items.push_back({field.field, k, &field.chunks[k]});
+      for (size_t k = 0; k < field.chunks.size(); ++k)
+        items.push_back({field.field, k, &field.chunks[k]});
     }
     std::vector<Slot> slots(2 * batch_size());
     BlobReader blob(db, "chunks", "data");
     ContentHash content;
     bool intact = true;
     uint64_t done = 0;
-    const auto where_of = [&](const Item& item) { return place(row.info.name, item.field, item.chunk); };
+    const auto where_of = [&](const Item& item) {
+      return place(row.info.name, item.field, item.chunk);
+    };
     in_batches(
         slots, items.size(),
         [&](size_t i, Slot& slot) {  // the calling thread: SQLite
@@ -716,10 +758,12 @@ struct Store::Impl {
             if (slot.raw == nullptr) slot.raw = slot.scratch.get(fmt::kChunkBytes);
             const int64_t length = blob.open(ref.rowid, where);
             if (length != static_cast<int64_t>(ref.stored)) {
-              slot.problem = "length " + std::to_string(length) + ", expected " + std::to_string(ref.stored);
+              slot.problem =
+                  "length " + std::to_string(length) + ", expected " + std::to_string(ref.stored);
               return;
             }
-            std::byte* into = ref.codec == fmt::Codec::kRaw ? slot.raw : slot.packed.get(ref.stored);
+            std::byte* into =
+                ref.codec == fmt::Codec::kRaw ? slot.raw : slot.packed.get(ref.stored);
             blob.read(into, ref.stored, 0, where);
             slot.stored = into;
             slot.loaded = true;
@@ -733,10 +777,12 @@ struct Store::Impl {
             const ChunkRef& ref = *slot.item->ref;
             const std::string computed = checksum_of(slot.stored, ref.stored);
             if (computed != ref.checksum) {
-              slot.problem = "checksum mismatch (stored " + ref.checksum + ", computed " + computed + ")";
+              slot.problem =
+                  "checksum mismatch (stored " + ref.checksum + ", computed " + computed + ")";
               return;
             }
-            if (ref.codec == fmt::Codec::kZstd) slot.problem = unpack(slot.stored, ref.stored, slot.raw, ref.bytes);
+            if (ref.codec == fmt::Codec::kZstd)
+              slot.problem = unpack(slot.stored, ref.stored, slot.raw, ref.bytes);
           } catch (...) {
             slot.failure = std::current_exception();
           }
@@ -755,11 +801,12 @@ struct Store::Impl {
             content.update(slot.raw, item.ref->bytes);
           }
           done += item.ref->bytes;
-          if (progress) progress(phase, static_cast<double>(done) / static_cast<double>(plan.total_bytes));
+          if (progress)
+            progress(phase, static_cast<double>(done) / static_cast<double>(plan.total_bytes));
         });
     if (intact && content.hex() != row.info.content_hash) {
-      problems.add(place(row.info.name) + ": content hash mismatch (stored " + row.info.content_hash +
-                   ", computed " + content.hex() + ")");
+      problems.add(place(row.info.name) + ": content hash mismatch (stored " +
+                   row.info.content_hash + ", computed " + content.hex() + ")");
       intact = false;
     }
     return intact;
@@ -773,7 +820,9 @@ struct Store::Impl {
     Statement table(db, "DELETE FROM tables WHERE id = ?", what);
     table.bind_int(1, row.id);
     table.step();
-    Statement schema(db, "DELETE FROM schemas WHERE id = ?1 AND NOT EXISTS (SELECT 1 FROM tables WHERE schema_ref = ?1)",
+    Statement schema(db,
+                     "DELETE FROM schemas WHERE id = ?1 AND NOT EXISTS (SELECT 1 FROM tables WHERE "
+                     "schema_ref = ?1)",
                      what);
     schema.bind_int(1, row.schema_ref);
     schema.step();
@@ -793,7 +842,8 @@ struct Store::Impl {
   }
 
   // Checks a record's stored bytes; nullopt after a collected problem.
-  std::optional<StoredRecord> load_record(const Statement& st, BlobReader& blob, Problems& problems) const {
+  std::optional<StoredRecord> load_record(const Statement& st, BlobReader& blob,
+                                          Problems& problems) const {
     const std::string key = st.text_at(0, "key");
     const std::string where = file() + ": record " + in_quotes(key);
     StoredRecord record;
@@ -808,8 +858,8 @@ struct Store::Impl {
       return std::nullopt;
     }
     if (!is_blob || length != stored || stored < 0 || stored > fmt::kMaxValueBytes) {
-      problems.add(where + ": length " + std::to_string(length) + (is_blob ? "" : " (not a blob)") + ", recorded " +
-                   std::to_string(stored));
+      problems.add(where + ": length " + std::to_string(length) + (is_blob ? "" : " (not a blob)") +
+                   ", recorded " + std::to_string(stored));
       return std::nullopt;
     }
     record.version = static_cast<uint32_t>(version);
@@ -820,7 +870,8 @@ struct Store::Impl {
     }
     const std::string computed = checksum_of(record.bytes.data(), record.bytes.size());
     if (computed != checksum) {
-      problems.add(where + ": checksum mismatch (stored " + checksum + ", computed " + computed + ")");
+      problems.add(where + ": checksum mismatch (stored " + checksum + ", computed " + computed +
+                   ")");
       return std::nullopt;
     }
     return record;
@@ -886,12 +937,14 @@ QTable Store::read(std::string_view table, const ProgressFn& progress) const {
     allocate(result.hi, pairs);
     allocate(result.sources, pairs);
   }
-  const std::array<std::byte*, 4> bases = {
-      reinterpret_cast<std::byte*>(result.q.data()), reinterpret_cast<std::byte*>(result.lo.data()),
-      reinterpret_cast<std::byte*>(result.hi.data()), reinterpret_cast<std::byte*>(result.sources.data())};
+  const std::array<std::byte*, 4> bases = {reinterpret_cast<std::byte*>(result.q.data()),
+                                           reinterpret_cast<std::byte*>(result.lo.data()),
+                                           reinterpret_cast<std::byte*>(result.hi.data()),
+                                           reinterpret_cast<std::byte*>(result.sources.data())};
   s.read_chunks(
-      row, plan, [&](size_t field, uint64_t chunk) { return bases[field] + chunk * fmt::kChunkBytes; }, throwing,
-      nullptr, progress, "load");
+      row, plan,
+      [&](size_t field, uint64_t chunk) { return bases[field] + chunk * fmt::kChunkBytes; },
+      throwing, nullptr, progress, "load");
   if constexpr (!kLittleEndian) {
     for (const FieldPlan& field : plan.fields) {
       const size_t size = fmt::kFields[field.field].element_size;
@@ -901,16 +954,18 @@ QTable Store::read(std::string_view table, const ProgressFn& progress) const {
   return result;
 }
 
-void Store::write(std::string_view name, const QTable& table, std::string_view lineage_json, bool replace,
-                  const ProgressFn& progress) {
+void Store::write(std::string_view name, const QTable& table, std::string_view lineage_json,
+                  bool replace, const ProgressFn& progress) {
   const Impl& s = *impl_;
   s.require_writable();
   const uint64_t pairs = table.schema.pair_count();
   assert(pairs >= 1 && pairs <= kMaxPairs);
   assert(table.q.size() == pairs);
-  assert(table.migrated() ? table.lo.size() == pairs && table.hi.size() == pairs && table.sources.size() == pairs
-                          : table.hi.empty() && table.sources.empty());
-  if (name.empty() || std::any_of(name.begin(), name.end(), [](char c) { return static_cast<unsigned char>(c) < 0x20; })) {
+  assert(table.migrated()
+             ? table.lo.size() == pairs && table.hi.size() == pairs && table.sources.size() == pairs
+             : table.hi.empty() && table.sources.empty());
+  if (name.empty() || std::any_of(name.begin(), name.end(),
+                                  [](char c) { return static_cast<unsigned char>(c) < 0x20; })) {
     throw Error(Error::Kind::kInvalid, s.file() + ": invalid table name " + in_quotes(name));
   }
   const auto lineage = nlohmann::json::parse(lineage_json, nullptr, false);
@@ -927,7 +982,8 @@ void Store::write(std::string_view name, const QTable& table, std::string_view l
   const int64_t schema_ref = s.put_schema(table.schema, what);
   {
     Statement insert(s.db,
-                     "INSERT INTO tables (name, schema, states, actions, migrated, created, content_hash, schema_ref, "
+                     "INSERT INTO tables (name, schema, states, actions, migrated, created, "
+                     "content_hash, schema_ref, "
                      "lineage) VALUES (?, ?, ?, ?, ?, ?, '', ?, ?)",
                      what);
     insert.bind_text(1, name);
@@ -943,8 +999,10 @@ void Store::write(std::string_view name, const QTable& table, std::string_view l
   const int64_t table_id = sqlite3_last_insert_rowid(s.db.get());
 
   const std::array<const std::byte*, 4> bases = {
-      reinterpret_cast<const std::byte*>(table.q.data()), reinterpret_cast<const std::byte*>(table.lo.data()),
-      reinterpret_cast<const std::byte*>(table.hi.data()), reinterpret_cast<const std::byte*>(table.sources.data())};
+      reinterpret_cast<const std::byte*>(table.q.data()),
+      reinterpret_cast<const std::byte*>(table.lo.data()),
+      reinterpret_cast<const std::byte*>(table.hi.data()),
+      reinterpret_cast<const std::byte*>(table.sources.data())};
   const size_t field_count = table.migrated() ? fmt::kFields.size() : 1;
   uint64_t total = 0;
   for (size_t f = 0; f < field_count; ++f) total += pairs * fmt::kFields[f].element_size;
@@ -966,21 +1024,24 @@ void Store::write(std::string_view name, const QTable& table, std::string_view l
   };
   std::vector<Item> items;
   for (size_t f = 0; f < field_count; ++f) {
-    for (uint64_t k = 0; k < chunk_count(pairs * fmt::kFields[f].element_size); ++k) items.push_back({f, k});
+    for (uint64_t k = 0; k < chunk_count(pairs * fmt::kFields[f].element_size); ++k)
+      items.push_back({f, k});
   }
   std::vector<Slot> slots(2 * batch_size());
   ContentHash content;
   uint64_t done = 0;
-  Statement insert(
-      s.db, "INSERT INTO chunks (table_id, field, chunk, codec, bytes, checksum, data) VALUES (?, ?, ?, ?, ?, ?, ?)",
-      what);
+  Statement insert(s.db,
+                   "INSERT INTO chunks (table_id, field, chunk, codec, bytes, checksum, data) "
+                   "VALUES (?, ?, ?, ?, ?, ?, ?)",
+                   what);
   in_batches(
       slots, items.size(),
       [&](size_t i, Slot& slot) {
         const Item& item = items[i];
         const size_t size = fmt::kFields[item.field].element_size;
         slot.length = chunk_length(pairs * size, item.chunk);
-        slot.raw = bases[item.field] + item.chunk * fmt::kChunkBytes;  // straight from the table's memory
+        slot.raw =
+            bases[item.field] + item.chunk * fmt::kChunkBytes;  // straight from the table's memory
         slot.failure = nullptr;
         if constexpr (!kLittleEndian) {
           std::byte* swapped = slot.swapped.get(slot.length);
@@ -998,7 +1059,8 @@ void Store::write(std::string_view name, const QTable& table, std::string_view l
           if (context != nullptr) {
             const size_t capacity = packed_capacity(slot.length);
             std::byte* packed = slot.packed.get(capacity);
-            const size_t size = ZSTD_compressCCtx(context, packed, capacity, slot.raw, slot.length, kZstdLevel);
+            const size_t size =
+                ZSTD_compressCCtx(context, packed, capacity, slot.raw, slot.length, kZstdLevel);
             if (!ZSTD_isError(size)) {  // dstSize_tooSmall: it would not save enough
               slot.codec = fmt::Codec::kZstd;
               slot.stored = packed;
@@ -1036,9 +1098,11 @@ void Store::write(std::string_view name, const QTable& table, std::string_view l
 void Store::put_record(std::string_view key, const StoredRecord& record) {
   const Impl& s = *impl_;
   s.require_writable();
-  if (key.empty()) throw Error(Error::Kind::kInvalid, s.file() + ": a record needs a non-empty key");
+  if (key.empty())
+    throw Error(Error::Kind::kInvalid, s.file() + ": a record needs a non-empty key");
   if (record.bytes.size() > static_cast<size_t>(fmt::kMaxValueBytes)) {
-    throw Error(Error::Kind::kUnsupported, s.file() + ": record " + in_quotes(key) + " is larger than " +
+    throw Error(Error::Kind::kUnsupported, s.file() + ": record " + in_quotes(key) +
+                                               " is larger than " +
                                                std::to_string(fmt::kMaxValueBytes) + " bytes");
   }
   const std::string what = "writing record " + in_quotes(key);
@@ -1048,8 +1112,10 @@ void Store::put_record(std::string_view key, const StoredRecord& record) {
     remove.bind_text(1, key);
     remove.step();
   }
-  Statement insert(s.db, "INSERT INTO records (key, kind, version, bytes, checksum, data) VALUES (?, ?, ?, ?, ?, ?)",
-                   what);
+  Statement insert(
+      s.db,
+      "INSERT INTO records (key, kind, version, bytes, checksum, data) VALUES (?, ?, ?, ?, ?, ?)",
+      what);
   insert.bind_text(1, key);
   insert.bind_text(2, record.kind);
   insert.bind_int(3, record.version);
@@ -1064,7 +1130,8 @@ void Store::put_record(std::string_view key, const StoredRecord& record) {
 std::optional<StoredRecord> Store::get_record(std::string_view key) const {
   const Impl& s = *impl_;
   ReadScope scope(s.db);
-  Statement st(s.db, std::string(kRecordColumns) + " WHERE key = ?", "reading record " + in_quotes(key));
+  Statement st(s.db, std::string(kRecordColumns) + " WHERE key = ?",
+               "reading record " + in_quotes(key));
   st.bind_text(1, key);
   if (!st.step()) return std::nullopt;
   BlobReader blob(s.db, "records", "data");
@@ -1082,7 +1149,8 @@ VerifyReport Store::verify(std::optional<std::string_view> table) const {
     try {
       rows.push_back(s.require_row(*table));
     } catch (const Error& error) {
-      if (error.kind() == Error::Kind::kNotFound) throw;  // an unknown table is an error, not damage
+      if (error.kind() == Error::Kind::kNotFound)
+        throw;  // an unknown table is an error, not damage
       collect.add(error);
     }
   }
@@ -1106,8 +1174,8 @@ VerifyReport Store::verify(std::optional<std::string_view> table) const {
       }
       if (const auto plan = s.plan(row, collect)) {
         s.read_chunks(
-            row, *plan, [](size_t, uint64_t) -> std::byte* { return nullptr; }, collect, &report.chunks_checked, {},
-            "verify");
+            row, *plan, [](size_t, uint64_t) -> std::byte* { return nullptr; }, collect,
+            &report.chunks_checked, {}, "verify");
       }
     } catch (const Error& error) {
       collect.add(error);
@@ -1116,7 +1184,8 @@ VerifyReport Store::verify(std::optional<std::string_view> table) const {
 
   if (!table) {
     try {
-      Statement orphans(s.db, "SELECT count(*) FROM chunks WHERE table_id NOT IN (SELECT id FROM tables)",
+      Statement orphans(s.db,
+                        "SELECT count(*) FROM chunks WHERE table_id NOT IN (SELECT id FROM tables)",
                         "checking the payloads");
       if (orphans.step() && orphans.int_at(0, "count") > 0) {
         collect.add(s.file() + ": " + std::to_string(orphans.int_at(0, "count")) +

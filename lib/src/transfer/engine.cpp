@@ -5,8 +5,8 @@
 #include <tbb/task_arena.h>
 
 #include <algorithm>
-#include <bit>
 #include <atomic>
+#include <bit>
 #include <cassert>
 #include <memory>
 #include <mutex>
@@ -165,7 +165,8 @@ class SourcePlan {
     radix_.assign(rules.size(), 1);
     uint64_t product = 1;
     for (size_t r = rules.size(); r-- > 0;) {
-      assert(!rules[r].sets.empty() && rules[r].set_of_projection.size() == rules[r].projection_count);
+      assert(!rules[r].sets.empty() &&
+             rules[r].set_of_projection.size() == rules[r].projection_count);
       radix_[r] = product;
       product = saturating_product(product, rules[r].sets.size());
     }
@@ -186,7 +187,8 @@ class SourcePlan {
     } else {
       key_count_ = product;
     }
-    const uint64_t dense_limit = std::min(tuning.dense_memo_limit, std::max<uint64_t>(target.pair_count, 4096));
+    const uint64_t dense_limit =
+        std::min(tuning.dense_memo_limit, std::max<uint64_t>(target.pair_count, 4096));
     // A memo pays when keys repeat. When the key space is dense or a large fraction of the
     // pairs (an identity-like relation), each key is met a few times at most: computing its
     // interval per pair is cheaper than a hashed memo's lookup and insert.
@@ -227,13 +229,15 @@ class SourcePlan {
     thread_local std::vector<uint32_t> ids;
     ids.resize(rules.size());
     if (!projection_keys_) {
-      for (size_t r = 0; r < rules.size(); ++r) ids[r] = uint32_t(key / radix_[r] % rules[r].sets.size());
+      for (size_t r = 0; r < rules.size(); ++r)
+        ids[r] = uint32_t(key / radix_[r] % rules[r].sets.size());
       return ids;
     }
     thread_local std::vector<uint64_t> digits;
     digits.assign(target_.sizes.size(), 0);
     for (size_t f : key_features_) digits[f] = key / key_strides_[f] % target_.sizes[f];
-    for (size_t r = 0; r < rules.size(); ++r) ids[r] = rules[r].set_of_projection[rules[r].projection_of(digits.data())];
+    for (size_t r = 0; r < rules.size(); ++r)
+      ids[r] = rules[r].set_of_projection[rules[r].projection_of(digits.data())];
     return ids;
   }
 
@@ -282,7 +286,8 @@ class SourcePlan {
 
     std::vector<size_t> residual;
     for (size_t r = 0; r < rules.size(); ++r)
-      if (!reduced[r]) residual.insert(residual.end(), rules[r].old_features.begin(), rules[r].old_features.end());
+      if (!reduced[r])
+        residual.insert(residual.end(), rules[r].old_features.begin(), rules[r].old_features.end());
     std::sort(residual.begin(), residual.end());
     std::vector<uint64_t> compact_stride(layout.sizes.size(), 0);
     uint64_t compact_count = 1;
@@ -300,7 +305,8 @@ class SourcePlan {
         compact.reserve(set.size());
         for (uint64_t offset : set) {
           uint64_t c = 0;
-          for (size_t f : rules[r].old_features) c += offset / layout.strides[f] % layout.sizes[f] * compact_stride[f];
+          for (size_t f : rules[r].old_features)
+            c += offset / layout.strides[f] % layout.sizes[f] * compact_stride[f];
           compact.push_back(c);
         }
         compact_sets_[r].push_back(std::move(compact));
@@ -316,24 +322,25 @@ class SourcePlan {
     min_table_.resize(compact_count);
     max_table_.resize(compact_count);
     const double* q = source_.q.data();
-    tbb::parallel_for(tbb::blocked_range<uint64_t>(0, compact_count, 256), [&](const tbb::blocked_range<uint64_t>& range) {
-      for (uint64_t c = range.begin(); c != range.end(); ++c) {
-        uint64_t base = 0, rest = c;
-        for (size_t i = residual.size(); i-- > 0;) {
-          const size_t f = residual[i];
-          base += rest % layout.sizes[f] * layout.strides[f];
-          rest /= layout.sizes[f];
-        }
-        double lo = q[base + fixed[0]], hi = lo;
-        for (size_t k = 1; k < fixed.size(); ++k) {
-          const double v = q[base + fixed[k]];
-          lo = total_min(lo, v);
-          hi = total_max(hi, v);
-        }
-        min_table_[c] = lo;
-        max_table_[c] = hi;
-      }
-    });
+    tbb::parallel_for(tbb::blocked_range<uint64_t>(0, compact_count, 256),
+                      [&](const tbb::blocked_range<uint64_t>& range) {
+                        for (uint64_t c = range.begin(); c != range.end(); ++c) {
+                          uint64_t base = 0, rest = c;
+                          for (size_t i = residual.size(); i-- > 0;) {
+                            const size_t f = residual[i];
+                            base += rest % layout.sizes[f] * layout.strides[f];
+                            rest /= layout.sizes[f];
+                          }
+                          double lo = q[base + fixed[0]], hi = lo;
+                          for (size_t k = 1; k < fixed.size(); ++k) {
+                            const double v = q[base + fixed[k]];
+                            lo = total_min(lo, v);
+                            hi = total_max(hi, v);
+                          }
+                          min_table_[c] = lo;
+                          max_table_[c] = hi;
+                        }
+                      });
   }
 
   const EngineSource& source_;
@@ -416,7 +423,8 @@ using Moves = std::vector<std::vector<std::pair<size_t, uint64_t>>>;
 // up to date with an odometer over the target digits (the last feature fastest).
 template <class OnPair>
 void walk_pairs(const PairLayout& target, const Moves& moves, uint64_t begin, uint64_t end,
-                std::vector<uint64_t>& digits, std::vector<uint64_t>& projection, OnPair&& on_pair) {
+                std::vector<uint64_t>& digits, std::vector<uint64_t>& projection,
+                OnPair&& on_pair) {
   const size_t feature_count = target.sizes.size();
   uint64_t rest = begin;
   for (size_t f = feature_count; f-- > 0;) {
@@ -434,7 +442,8 @@ void walk_pairs(const PairLayout& target, const Moves& moves, uint64_t begin, ui
         break;
       }
       digits[f] = 0;
-      for (const auto& [slot, weight] : moves[f]) projection[slot] -= (target.sizes[f] - 1) * weight;
+      for (const auto& [slot, weight] : moves[f])
+        projection[slot] -= (target.sizes[f] - 1) * weight;
     }
   }
 }
@@ -496,7 +505,8 @@ TransferStats run_engine(const PairLayout& target, std::span<const EngineSource>
   tbb::task_arena arena(options.threads > 0 ? options.threads : tbb::task_arena::automatic);
   arena.execute([&] {
     std::vector<std::unique_ptr<SourcePlan>> plans;
-    for (const EngineSource& source : sources) plans.push_back(std::make_unique<SourcePlan>(source, target, tuning));
+    for (const EngineSource& source : sources)
+      plans.push_back(std::make_unique<SourcePlan>(source, target, tuning));
 
     // The packed tuple: mixed radix over the sources' key counts, the last source fastest.
     std::vector<uint64_t> tuple_radix(source_count, 1);
@@ -507,12 +517,14 @@ TransferStats run_engine(const PairLayout& target, std::span<const EngineSource>
     }
     // Whole-pair memo by the packed tuple, unless the tuples are nearly as many as the pairs
     // (then it would be a hashed memo that is hardly ever hit: fuse per pair instead).
-    const uint64_t pair_dense_limit = std::min(tuning.dense_memo_limit, std::max<uint64_t>(pair_count, 4096));
+    const uint64_t pair_dense_limit =
+        std::min(tuning.dense_memo_limit, std::max<uint64_t>(pair_count, 4096));
     bool all_direct = true;
     for (const auto& plan : plans) all_direct = all_direct && plan->direct();
-    const bool tuples_repeat = tuple_count <= pair_dense_limit || tuple_count * tuning.memo_min_reuse < pair_count;
-    const bool packed = tuning.memoize_pairs && tuple_count <= kMaxKeySpace && source_count <= kMaxPackedSources &&
-                        (tuples_repeat || !all_direct);
+    const bool tuples_repeat =
+        tuple_count <= pair_dense_limit || tuple_count * tuning.memo_min_reuse < pair_count;
+    const bool packed = tuning.memoize_pairs && tuple_count <= kMaxKeySpace &&
+                        source_count <= kMaxPackedSources && (tuples_repeat || !all_direct);
 
     std::vector<Slot> slots;
     std::vector<size_t> first_slot(source_count + 1, 0);
@@ -521,7 +533,8 @@ TransferStats run_engine(const PairLayout& target, std::span<const EngineSource>
       first_slot[s] = slots.size();
       if (plans[s]->projection_keys()) {
         for (size_t f = 0; f < feature_count; ++f)
-          if (plans[s]->key_strides()[f] != 0) moves[f].emplace_back(slots.size(), plans[s]->key_strides()[f]);
+          if (plans[s]->key_strides()[f] != 0)
+            moves[f].emplace_back(slots.size(), plans[s]->key_strides()[f]);
         slots.push_back(Slot{nullptr, 1, tuple_radix[s]});
         continue;
       }
@@ -529,7 +542,8 @@ TransferStats run_engine(const PairLayout& target, std::span<const EngineSource>
         const RuleValueSets& rule = sources[s].rules[r];
         for (size_t i = 0; i < rule.new_features.size(); ++i)
           moves[rule.new_features[i]].emplace_back(slots.size(), rule.projection_strides[i]);
-        slots.push_back(Slot{rule.set_of_projection.data(), plans[s]->radix(r), plans[s]->radix(r) * tuple_radix[s]});
+        slots.push_back(Slot{rule.set_of_projection.data(), plans[s]->radix(r),
+                             plans[s]->radix(r) * tuple_radix[s]});
       }
     }
     first_slot[source_count] = slots.size();
@@ -540,7 +554,8 @@ TransferStats run_engine(const PairLayout& target, std::span<const EngineSource>
       PairResult result;
       for (size_t s = 0; s < source_count; ++s) {
         intervals[s] = plans[s]->interval(keys[s]);
-        if (intervals[s].covers() && s < kMaxPackedSources) result.covering_mask |= uint32_t{1} << s;
+        if (intervals[s].covers() && s < kMaxPackedSources)
+          result.covering_mask |= uint32_t{1} << s;
       }
       result.fused = fuse(intervals, options.fuse, options.on_conflict);
       result.q = options.default_value;
@@ -560,81 +575,97 @@ TransferStats run_engine(const PairLayout& target, std::span<const EngineSource>
     // Dense only when the key space is not much larger than what the pairs can realize.
     if (packed) pair_memo = std::make_unique<Memo<PairResult>>(tuple_count, pair_dense_limit);
     std::unique_ptr<ValueMemo> value_memo;
-    if (!packed && !from_interval && !all_direct) value_memo = std::make_unique<ValueMemo>(plans, tuning.dense_memo_limit);
+    if (!packed && !from_interval && !all_direct)
+      value_memo = std::make_unique<ValueMemo>(plans, tuning.dense_memo_limit);
 
     std::atomic<uint64_t> blocks_done{0};
     std::mutex progress_mutex;
     double last_reported = 0;
 
-    tbb::parallel_for(tbb::blocked_range<uint64_t>(0, block_count, 1), [&](const tbb::blocked_range<uint64_t>& range) {
-      std::vector<uint64_t> digits(feature_count);
-      std::vector<uint64_t> projection(slots.size());
-      std::vector<uint64_t> keys(source_count);
-      std::vector<uint64_t> tuple(source_count);
-      std::vector<SourceInterval> intervals(source_count);
-      std::vector<double> values;
-      std::unique_ptr<LocalPairCache> local_cache;  // hashed memo only
-      if (packed && !pair_memo->dense()) local_cache = std::make_unique<LocalPairCache>();
-      for (uint64_t block = range.begin(); block != range.end(); ++block) {
-        const uint64_t begin = block * tuning.block_pairs;
-        const uint64_t end = std::min(pair_count, begin + tuning.block_pairs);
-        BlockStats stats;
-        uint64_t* covered_by = &block_covered_by[block * source_count];
-        if (packed) {
-          // One memo lookup per pair: the packed tuple of the sources' keys.
-          walk_pairs(target, moves, begin, end, digits, projection, [&](uint64_t pair, const uint64_t* proj) {
-            uint64_t tuple_key = 0;
-            for (size_t k = 0; k < slots.size(); ++k) tuple_key += slots[k].value(proj[k]) * slots[k].packed_radix;
-            auto fetch = [&] {
-              return pair_memo->get(tuple_key, [&] {
-                for (size_t s = 0; s < source_count; ++s) keys[s] = tuple_key / tuple_radix[s] % plans[s]->key_count();
-                return compute_pair(keys, intervals, values);
-              });
-            };
-            const PairResult result = local_cache ? local_cache->get(tuple_key, fetch) : fetch();
-            write(output, pair, result.q, result.fused);
-            if (result.fused.sources == 0) return;
-            stats.add(result.fused);
-            for (uint32_t mask = result.covering_mask; mask != 0; mask &= mask - 1) ++covered_by[std::countr_zero(mask)];
-          });
-        } else {
-          // The general path: each source's interval by its key, fused per pair.
-          walk_pairs(target, moves, begin, end, digits, projection, [&](uint64_t pair, const uint64_t* proj) {
-            for (size_t s = 0; s < source_count; ++s) {
-              uint64_t key = 0;
-              for (size_t k = first_slot[s]; k != first_slot[s + 1]; ++k) key += slots[k].value(proj[k]) * slots[k].radix;
-              keys[s] = key;
-              intervals[s] = plans[s]->interval(key);
+    tbb::parallel_for(
+        tbb::blocked_range<uint64_t>(0, block_count, 1),
+        [&](const tbb::blocked_range<uint64_t>& range) {
+          std::vector<uint64_t> digits(feature_count);
+          std::vector<uint64_t> projection(slots.size());
+          std::vector<uint64_t> keys(source_count);
+          std::vector<uint64_t> tuple(source_count);
+          std::vector<SourceInterval> intervals(source_count);
+          std::vector<double> values;
+          std::unique_ptr<LocalPairCache> local_cache;  // hashed memo only
+          if (packed && !pair_memo->dense()) local_cache = std::make_unique<LocalPairCache>();
+          for (uint64_t block = range.begin(); block != range.end(); ++block) {
+            const uint64_t begin = block * tuning.block_pairs;
+            const uint64_t end = std::min(pair_count, begin + tuning.block_pairs);
+            BlockStats stats;
+            uint64_t* covered_by = &block_covered_by[block * source_count];
+            if (packed) {
+              // One memo lookup per pair: the packed tuple of the sources' keys.
+              walk_pairs(target, moves, begin, end, digits, projection,
+                         [&](uint64_t pair, const uint64_t* proj) {
+                           uint64_t tuple_key = 0;
+                           for (size_t k = 0; k < slots.size(); ++k)
+                             tuple_key += slots[k].value(proj[k]) * slots[k].packed_radix;
+                           auto fetch = [&] {
+                             return pair_memo->get(tuple_key, [&] {
+                               for (size_t s = 0; s < source_count; ++s)
+                                 keys[s] = tuple_key / tuple_radix[s] % plans[s]->key_count();
+                               return compute_pair(keys, intervals, values);
+                             });
+                           };
+                           const PairResult result =
+                               local_cache ? local_cache->get(tuple_key, fetch) : fetch();
+                           write(output, pair, result.q, result.fused);
+                           if (result.fused.sources == 0) return;
+                           stats.add(result.fused);
+                           for (uint32_t mask = result.covering_mask; mask != 0; mask &= mask - 1)
+                             ++covered_by[std::countr_zero(mask)];
+                         });
+            } else {
+              // The general path: each source's interval by its key, fused per pair.
+              walk_pairs(
+                  target, moves, begin, end, digits, projection,
+                  [&](uint64_t pair, const uint64_t* proj) {
+                    for (size_t s = 0; s < source_count; ++s) {
+                      uint64_t key = 0;
+                      for (size_t k = first_slot[s]; k != first_slot[s + 1]; ++k)
+                        key += slots[k].value(proj[k]) * slots[k].radix;
+                      keys[s] = key;
+                      intervals[s] = plans[s]->interval(key);
+                    }
+                    const FusedInterval fused = fuse(intervals, options.fuse, options.on_conflict);
+                    double q = options.default_value;
+                    if (fused.sources > 0) {
+                      if (from_interval) {
+                        q = estimate_from_interval(options.estimate, fused.lo, fused.hi);
+                      } else {
+                        for (size_t s = 0; s < source_count; ++s)
+                          tuple[s] = intervals[s].covers() ? keys[s] : plans[s]->key_count();
+                        q = value_memo
+                                ? value_memo->get(
+                                      tuple,
+                                      [&] { return compute_pair(keys, intervals, values).q; })
+                                : compute_pair(keys, intervals, values).q;
+                      }
+                      stats.add(fused);
+                      for (size_t s = 0; s < source_count; ++s)
+                        covered_by[s] += intervals[s].covers() ? 1 : 0;
+                    }
+                    write(output, pair, q, fused);
+                  });
             }
-            const FusedInterval fused = fuse(intervals, options.fuse, options.on_conflict);
-            double q = options.default_value;
-            if (fused.sources > 0) {
-              if (from_interval) {
-                q = estimate_from_interval(options.estimate, fused.lo, fused.hi);
-              } else {
-                for (size_t s = 0; s < source_count; ++s) tuple[s] = intervals[s].covers() ? keys[s] : plans[s]->key_count();
-                q = value_memo ? value_memo->get(tuple, [&] { return compute_pair(keys, intervals, values).q; })
-                               : compute_pair(keys, intervals, values).q;
-              }
-              stats.add(fused);
-              for (size_t s = 0; s < source_count; ++s) covered_by[s] += intervals[s].covers() ? 1 : 0;
-            }
-            write(output, pair, q, fused);
-          });
-        }
-        block_stats[block] = stats;
+            block_stats[block] = stats;
 
-        const uint64_t done = blocks_done.fetch_add(1, std::memory_order_relaxed) + 1;
-        if (options.progress && progress_mutex.try_lock()) {
-          const double fraction = double(done) / double(block_count);
-          if (fraction - last_reported >= 0.01 && done < block_count) {
-            last_reported = fraction;
-            options.progress("compute", fraction);
+            const uint64_t done = blocks_done.fetch_add(1, std::memory_order_relaxed) + 1;
+            if (options.progress && progress_mutex.try_lock()) {
+              const double fraction = double(done) / double(block_count);
+              if (fraction - last_reported >= 0.01 && done < block_count) {
+                last_reported = fraction;
+                options.progress("compute", fraction);
+              }
+              progress_mutex.unlock();
+            }
           }
-          progress_mutex.unlock();
-        }
-      }
-    });
+        });
   });
 
   TransferStats stats;
@@ -647,7 +678,8 @@ TransferStats run_engine(const PairLayout& target, std::span<const EngineSource>
     stats.conflicts += b.conflicts;
     uncertainty_sum += b.uncertainty_sum;
     if (b.uncertainty_max > stats.uncertainty_max) stats.uncertainty_max = b.uncertainty_max;
-    for (size_t s = 0; s < source_count; ++s) stats.covered_by_source[s] += block_covered_by[block * source_count + s];
+    for (size_t s = 0; s < source_count; ++s)
+      stats.covered_by_source[s] += block_covered_by[block * source_count + s];
   }
   stats.uncertainty_mean = stats.covered > 0 ? uncertainty_sum / double(stats.covered) : 0.0;
   if (options.progress) options.progress("compute", 1.0);

@@ -4,7 +4,8 @@
 
 namespace qmigrate::detail {
 
-FusedInterval fuse(std::span<const SourceInterval> intervals, Fusion fusion, ConflictPolicy on_conflict) {
+FusedInterval fuse(std::span<const SourceInterval> intervals, Fusion fusion,
+                   ConflictPolicy on_conflict) {
   FusedInterval fused;
   double meet_lo = 0, meet_hi = 0, hull_lo = 0, hull_hi = 0;
   for (const SourceInterval& interval : intervals) {
@@ -53,11 +54,15 @@ FusedInterval fuse(std::span<const SourceInterval> intervals, Fusion fusion, Con
 
 double estimate_from_interval(Estimate estimate, double lo, double hi) {
   switch (estimate) {
-    case Estimate::kMidrange: return midpoint(lo, hi);
-    case Estimate::kMin: return lo;
-    case Estimate::kMax: return hi;
+    case Estimate::kMidrange:
+      return midpoint(lo, hi);
+    case Estimate::kMin:
+      return lo;
+    case Estimate::kMax:
+      return hi;
     case Estimate::kMean:
-    case Estimate::kMedian: break;
+    case Estimate::kMedian:
+      break;
   }
   assert(false && "estimate needs the image values");
   return midpoint(lo, hi);

@@ -27,7 +27,7 @@ struct SourceInterval {
 struct FusedInterval {
   double lo = kNaN;  // NaN when no source covers the pair
   double hi = kNaN;
-  uint32_t sources = 0;  // covering sources
+  uint32_t sources = 0;   // covering sources
   bool conflict = false;  // kIntersect only: max lo_i > min hi_i
 };
 
@@ -37,11 +37,13 @@ struct FusedInterval {
 // max hi_i], or kNarrowest the covering source with the smallest hi - lo, the first on ties.
 // kHull (eq. 19): [min lo_i, max hi_i]. Min and max use total_min/total_max, so the result
 // does not depend on the order of the sources (except narrowest's tie rule).
-FusedInterval fuse(std::span<const SourceInterval> intervals, Fusion fusion, ConflictPolicy on_conflict);
+FusedInterval fuse(std::span<const SourceInterval> intervals, Fusion fusion,
+                   ConflictPolicy on_conflict);
 
 // True for the estimates that need only the fused interval (midrange, min, max).
 inline bool estimate_from_interval_only(Estimate estimate) {
-  return estimate == Estimate::kMidrange || estimate == Estimate::kMin || estimate == Estimate::kMax;
+  return estimate == Estimate::kMidrange || estimate == Estimate::kMin ||
+         estimate == Estimate::kMax;
 }
 
 // midrange (eq. 13-14, 17, 21: the centre of the fused interval), min, max.

@@ -5,27 +5,36 @@ namespace qmigrate {
 
 std::string_view to_string(Fusion fusion) {
   switch (fusion) {
-    case Fusion::kIntersect: return "intersect";
-    case Fusion::kHull: return "hull";
+    case Fusion::kIntersect:
+      return "intersect";
+    case Fusion::kHull:
+      return "hull";
   }
   return "?";
 }
 
 std::string_view to_string(ConflictPolicy policy) {
   switch (policy) {
-    case ConflictPolicy::kHull: return "hull";
-    case ConflictPolicy::kNarrowest: return "narrowest";
+    case ConflictPolicy::kHull:
+      return "hull";
+    case ConflictPolicy::kNarrowest:
+      return "narrowest";
   }
   return "?";
 }
 
 std::string_view to_string(Estimate estimate) {
   switch (estimate) {
-    case Estimate::kMidrange: return "midrange";
-    case Estimate::kMin: return "min";
-    case Estimate::kMax: return "max";
-    case Estimate::kMean: return "mean";
-    case Estimate::kMedian: return "median";
+    case Estimate::kMidrange:
+      return "midrange";
+    case Estimate::kMin:
+      return "min";
+    case Estimate::kMax:
+      return "max";
+    case Estimate::kMean:
+      return "mean";
+    case Estimate::kMedian:
+      return "median";
   }
   return "?";
 }
@@ -43,7 +52,8 @@ std::optional<ConflictPolicy> parse_conflict_policy(std::string_view name) {
 }
 
 std::optional<Estimate> parse_estimate(std::string_view name) {
-  for (Estimate e : {Estimate::kMidrange, Estimate::kMin, Estimate::kMax, Estimate::kMean, Estimate::kMedian})
+  for (Estimate e :
+       {Estimate::kMidrange, Estimate::kMin, Estimate::kMax, Estimate::kMean, Estimate::kMedian})
     if (to_string(e) == name) return e;
   return std::nullopt;
 }

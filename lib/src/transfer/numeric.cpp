@@ -68,10 +68,12 @@ double exact_mean(std::span<const double> values) {
 double median(std::vector<double>& values) {
   assert(!values.empty());
   const size_t middle = values.size() / 2;
-  std::nth_element(values.begin(), values.begin() + std::ptrdiff_t(middle), values.end(), total_less);
+  std::nth_element(values.begin(), values.begin() + std::ptrdiff_t(middle), values.end(),
+                   total_less);
   const double upper = values[middle];
   if (values.size() % 2 == 1) return upper;
-  const double lower = *std::max_element(values.begin(), values.begin() + std::ptrdiff_t(middle), total_less);
+  const double lower =
+      *std::max_element(values.begin(), values.begin() + std::ptrdiff_t(middle), total_less);
   return midpoint(lower, upper);
 }
 

@@ -25,27 +25,33 @@ std::string source_label(size_t index, const TransferSource& source) {
   return "source " + std::to_string(index + 1) + " (" + source.table->schema.id() + ")";
 }
 
-void validate(const Schema& target, std::span<const TransferSource> sources, const TransferOptions& options) {
-  if (sources.empty()) throw Error(Error::Kind::kInvalid, "a migration needs at least one source table");
+void validate(const Schema& target, std::span<const TransferSource> sources,
+              const TransferOptions& options) {
+  if (sources.empty())
+    throw Error(Error::Kind::kInvalid, "a migration needs at least one source table");
   if (!std::isfinite(options.default_value))
-    throw Error(Error::Kind::kInvalid, "the default value for uncovered pairs must be a finite number");
-  if (options.threads < 0)
     throw Error(Error::Kind::kInvalid,
-                "the thread count must be 0 (all cores) or positive, not " + std::to_string(options.threads));
+                "the default value for uncovered pairs must be a finite number");
+  if (options.threads < 0)
+    throw Error(Error::Kind::kInvalid, "the thread count must be 0 (all cores) or positive, not " +
+                                           std::to_string(options.threads));
   for (size_t i = 0; i < sources.size(); ++i) {
     const TransferSource& source = sources[i];
     assert(source.table != nullptr && source.relation != nullptr);
     const Relation& relation = *source.relation;
     const Schema& schema = source.table->schema;
     if (relation.from_id() != schema.id())
-      throw Error(Error::Kind::kInvalid, "the relation " + relation.origin() + " maps from " + relation.from_id() +
-                                             ", but " + source_label(i, source) + " has schema " + schema.id());
+      throw Error(Error::Kind::kInvalid,
+                  "the relation " + relation.origin() + " maps from " + relation.from_id() +
+                      ", but " + source_label(i, source) + " has schema " + schema.id());
     if (relation.to_id() != target.id())
-      throw Error(Error::Kind::kInvalid, "the relation " + relation.origin() + " maps to " + relation.to_id() +
-                                             ", but the target schema is " + target.id());
+      throw Error(Error::Kind::kInvalid, "the relation " + relation.origin() + " maps to " +
+                                             relation.to_id() + ", but the target schema is " +
+                                             target.id());
     if (source.table->q.size() != schema.pair_count())
       throw Error(Error::Kind::kInvalid, source_label(i, source) + " holds " +
-                                             std::to_string(source.table->q.size()) + " Q-values, but its schema has " +
+                                             std::to_string(source.table->q.size()) +
+                                             " Q-values, but its schema has " +
                                              std::to_string(schema.pair_count()) + " pairs");
   }
 }
@@ -73,23 +79,27 @@ struct Prepared {
   std::vector<detail::EngineSource> engine_sources;
 };
 
-Prepared prepare(const Schema& target, std::span<const TransferSource> sources, const TransferOptions& options) {
+Prepared prepare(const Schema& target, std::span<const TransferSource> sources,
+                 const TransferOptions& options) {
   validate(target, sources, options);
   if (options.progress) options.progress("compute", 0.0);
   Prepared prepared;
   prepared.target = detail::PairLayout::of(target);
   for (const TransferSource& source : sources) {
     prepared.layouts.push_back(detail::PairLayout::of(source.table->schema));
-    prepared.rules.push_back(detail::tabulate(*source.relation, source.table->schema, target, options.threads));
+    prepared.rules.push_back(
+        detail::tabulate(*source.relation, source.table->schema, target, options.threads));
   }
   for (size_t i = 0; i < sources.size(); ++i)
-    prepared.engine_sources.push_back(detail::EngineSource{prepared.rules[i], sources[i].table->q, &prepared.layouts[i]});
+    prepared.engine_sources.push_back(
+        detail::EngineSource{prepared.rules[i], sources[i].table->q, &prepared.layouts[i]});
   return prepared;
 }
 
 }  // namespace
 
-TransferResult transfer(const Schema& target, std::span<const TransferSource> sources, const TransferOptions& options) {
+TransferResult transfer(const Schema& target, std::span<const TransferSource> sources,
+                        const TransferOptions& options) {
   Prepared prepared = prepare(target, sources, options);
   TransferResult result{QTable{target, {}, {}, {}, {}}, {}};
   QTable& table = result.table;
@@ -98,24 +108,26 @@ TransferResult transfer(const Schema& target, std::span<const TransferSource> so
   resize_fresh(table.lo, pairs);
   resize_fresh(table.hi, pairs);
   resize_fresh(table.sources, pairs);
-  result.stats = detail::run_engine(prepared.target, prepared.engine_sources, options,
-                                    detail::EngineOutput{table.q.data(), table.lo.data(), table.hi.data(),
-                                                         table.sources.data()});
+  result.stats = detail::run_engine(
+      prepared.target, prepared.engine_sources, options,
+      detail::EngineOutput{table.q.data(), table.lo.data(), table.hi.data(), table.sources.data()});
   return result;
 }
 
 TransferStats transfer_stats(const Schema& target, std::span<const TransferSource> sources,
                              const TransferOptions& options) {
   Prepared prepared = prepare(target, sources, options);
-  return detail::run_engine(prepared.target, prepared.engine_sources, options, detail::EngineOutput{});
+  return detail::run_engine(prepared.target, prepared.engine_sources, options,
+                            detail::EngineOutput{});
 }
 
-PairExplanation explain(const Schema& target, std::span<const TransferSource> sources, uint64_t pair,
-                        const TransferOptions& options) {
+PairExplanation explain(const Schema& target, std::span<const TransferSource> sources,
+                        uint64_t pair, const TransferOptions& options) {
   validate(target, sources, options);
   if (pair >= target.pair_count())
     throw Error(Error::Kind::kInvalid, "pair " + std::to_string(pair) + " is outside the " +
-                                           std::to_string(target.pair_count()) + " pairs of " + target.id());
+                                           std::to_string(target.pair_count()) + " pairs of " +
+                                           target.id());
   PairExplanation explanation;
   explanation.pair = pair;
   std::vector<uint64_t> new_digits(target.features().size());
