@@ -33,6 +33,7 @@
 #include <utility>
 #include <vector>
 
+#include "qmigrate/learners.h"
 #include "qmigrate/schema.h"
 #include "qmigrate/store.h"
 #include "qmigrate/table.h"
@@ -102,6 +103,8 @@ struct AgentOptions {
   uint64_t seed = 1;
   // Default: off.
   UncertaintyStep uncertainty_step;
+  // The learning rule (qmigrate/learners.h). Default: kQLearning.
+  LearnerOptions learner;
 };
 
 // Throws Error(kInvalid) naming the first option that breaks its REQUIRES.
@@ -113,7 +116,7 @@ using FeatureValues = std::vector<std::pair<std::string, std::string>>;
 // The kind and version of the learner-state record (StoredRecord) that save() writes. These
 // are written to disk and must not be changed; a new layout gets a new version.
 inline constexpr std::string_view kLearnerRecordKind = "qmigrate.agent.learner";
-inline constexpr uint32_t kLearnerRecordVersion = 1;
+inline constexpr uint32_t kLearnerRecordVersion = 2;  // 2 adds the learning rule's state
 
 class Agent {
  public:
@@ -161,7 +164,8 @@ class Agent {
 
   // --- Learning: Q(s,a) += alpha_t * (r + gamma * max_a' Q(s',a') - Q(s,a)), without the
   // bootstrap term when `terminal` (then `next_state` is ignored). alpha_t is alpha unless
-  // options().uncertainty_step is enabled. Counts the visit of (s, a).
+  // options().uncertainty_step is enabled. Counts the visit of (s, a). With another
+  // options().learner.rule, Q is that rule's estimate and the update is the rule's.
   // REQUIRES: state, next_state < state_count(), action < action_count(), reward finite.
   void learn(uint64_t state, uint64_t action, double reward, uint64_t next_state, bool terminal);
   // The step size the next learn(state, action, ...) will use.
@@ -190,12 +194,17 @@ class Agent {
   // and the name, schema and content hash of the table it belongs to.
   void save(Store& store, std::string_view table, std::string_view record_key, bool replace) const;
 
+  // The learned table; with LearningRule::kPriorResidual the start table (its estimates are
+  // q(), and current_table() or save() write them into a table).
   const QTable& table() const { return table_; }
+  // The table with the learning rule's current estimates (a copy).
+  QTable current_table() const;
   const Schema& schema() const { return table_.schema; }
   const AgentOptions& options() const { return options_; }
   const std::string& from_table() const { return from_table_; }
   // How often learn() updated the pair state * |A| + action (saturates at 2^32 - 1).
   uint32_t visits(uint64_t state, uint64_t action) const;
+  // The learning rule's estimate of Q(state, action).
   double q(uint64_t state, uint64_t action) const;
 
   struct Access;  // for the persistence code in lib/src/agent
@@ -204,6 +213,8 @@ class Agent {
   Agent() = default;
   uint64_t uniform_below(uint64_t n);
   double uniform01();
+  // The values the policy acts on in `state`: the table's row, or the learning rule's.
+  const double* acting_row(uint64_t state) const;
 
   QTable table_;
   AgentOptions options_;
@@ -216,6 +227,7 @@ class Agent {
   bool in_episode_ = false;
   double episode_reward_ = 0.0;
   std::vector<double> scratch_;  // softmax weights, |A| entries; not part of the state
+  detail::RuleState rules_;      // the state of options_.learner.rule
 };
 
 }  // namespace qmigrate

@@ -8,6 +8,7 @@
 #include <optional>
 #include <string>
 
+#include "agent/learner_rules.h"
 #include "qmigrate/error.h"
 
 namespace qmigrate {
@@ -56,6 +57,11 @@ void validate(const AgentOptions& o) {
     throw invalid_option("uncertainty_step.width_scale must be finite and >= 0, not " +
                          std::to_string(o.uncertainty_step.width_scale));
   }
+  try {
+    agent::check_options(o.learner);
+  } catch (const std::string& why) {
+    throw invalid_option(why);
+  }
 }
 
 Agent Agent::create(QTable table, const AgentOptions& options, std::string from_table) {
@@ -93,6 +99,7 @@ Agent Agent::create(QTable table, const AgentOptions& options, std::string from_
       }
     }
   }
+  agent.rules_ = agent::make_rule_state(table, options.learner);
   agent.table_ = std::move(table);
   return agent;
 }
@@ -235,7 +242,7 @@ uint64_t Agent::uniform_below(uint64_t n) {
 uint64_t Agent::greedy_action(uint64_t state) {
   const uint64_t actions = table_.schema.action_count();
   assert(state < table_.schema.state_count());
-  const double* row = table_.q.data() + state * actions;
+  const double* row = acting_row(state);
   double best = row[0];
   uint64_t best_action = 0;
   uint64_t ties = 1;
@@ -269,7 +276,7 @@ uint64_t Agent::act(uint64_t state) {
   }
   // Softmax, stable: subtracting the row's maximum keeps every exponent <= 0, so no weight
   // overflows and the largest weight is exactly 1 (z >= 1).
-  const double* row = table_.q.data() + state * actions;
+  const double* row = acting_row(state);
   const double inverse_tau = 1.0 / temperature();
   const double max_q = *std::max_element(row, row + actions);
   double z = 0.0;
@@ -291,7 +298,7 @@ uint64_t Agent::act(uint64_t state) {
 std::vector<double> Agent::action_probabilities(uint64_t state) const {
   assert(state < table_.schema.state_count());
   const uint64_t actions = table_.schema.action_count();
-  const double* row = table_.q.data() + state * actions;
+  const double* row = acting_row(state);
   const double inverse_tau = 1.0 / temperature();
   const double max_q = *std::max_element(row, row + actions);
   std::vector<double> p(actions);
@@ -330,15 +337,22 @@ void Agent::learn(uint64_t state, uint64_t action, double reward, uint64_t next_
   assert(action < actions);
   assert(terminal || next_state < table_.schema.state_count());
   assert(std::isfinite(reward));
-  double target = reward;
-  if (!terminal) {
-    const double* next = table_.q.data() + next_state * actions;
-    target += options_.gamma * *std::max_element(next, next + actions);
-  }
-  const double alpha = step_size(state, action);  // before the visit is counted
   const uint64_t pair = state * actions + action;
-  double& q = table_.q[pair];
-  q += alpha * (target - q);
+  const double alpha = step_size(state, action);  // before the visit is counted
+  if (options_.learner.rule == LearningRule::kQLearning) {
+    double target = reward;
+    if (!terminal) {
+      const double* next = table_.q.data() + next_state * actions;
+      target += options_.gamma * *std::max_element(next, next + actions);
+    }
+    double& q = table_.q[pair];
+    q += alpha * (target - q);
+  } else {
+    const agent::StepContext c{options_.learner, table_, visits_, options_.alpha};
+    double target = reward;
+    if (!terminal) target += options_.gamma * agent::max_value(rules_, c, next_state);
+    agent::update(rules_, c, table_.q, state, action, target, alpha, options_.alpha);
+  }
   if (visits_[pair] != std::numeric_limits<uint32_t>::max()) ++visits_[pair];
   ++steps_;
   episode_reward_ += reward;
@@ -366,7 +380,20 @@ uint32_t Agent::visits(uint64_t state, uint64_t action) const {
 
 double Agent::q(uint64_t state, uint64_t action) const {
   assert(state < table_.schema.state_count() && action < table_.schema.action_count());
-  return table_.q[state * table_.schema.action_count() + action];
+  const agent::StepContext c{options_.learner, table_, visits_, options_.alpha};
+  return agent::value(rules_, c, state, action);
+}
+
+const double* Agent::acting_row(uint64_t state) const {
+  const agent::StepContext c{options_.learner, table_, visits_, options_.alpha};
+  return agent::acting_row(rules_, c, state);
+}
+
+QTable Agent::current_table() const {
+  QTable out = table_;
+  const agent::StepContext c{options_.learner, table_, visits_, options_.alpha};
+  agent::materialize(rules_, c, out.q);
+  return out;
 }
 
 }  // namespace qmigrate

@@ -107,12 +107,13 @@ void save(Archive& ar, const qmigrate::agent::LearnerState& s, unsigned /*versio
     ar << s.visited_pairs[i];
     ar << s.visit_counts[i];
   }
+  save_string(ar, s.rule_state);
 }
 
 template <class Archive>
 void load(Archive& ar, qmigrate::agent::LearnerState& s, unsigned version) {
   using namespace qmigrate::agent;
-  if (version != qmigrate::kLearnerRecordVersion) {
+  if (version < 1 || version > qmigrate::kLearnerRecordVersion) {
     throw qmigrate::Error(qmigrate::Error::Kind::kUnsupported,
                           "layout version " + std::to_string(version) +
                               " is not known to this qmigrate (it reads version " +
@@ -148,6 +149,7 @@ void load(Archive& ar, qmigrate::agent::LearnerState& s, unsigned version) {
     ar >> s.visited_pairs[i];
     ar >> s.visit_counts[i];
   }
+  if (version >= 2) load_string(ar, s.rule_state, "rule_state");
 }
 
 }  // namespace boost::serialization

@@ -22,6 +22,8 @@
 //   episode_reward                                       double bits
 //   rng_state                                            string
 //   visited pairs: count, then (pair, visits) per pair with visits > 0, pairs ascending
+// Version 2 appends:
+//   rule_state                                           string (agent/learner_rules.cpp)
 #pragma once
 
 #include <cstddef>
@@ -55,6 +57,7 @@ struct LearnerState {
 
   std::vector<uint64_t> visited_pairs;  // ascending
   std::vector<uint32_t> visit_counts;   // > 0, parallel to visited_pairs
+  std::string rule_state;               // the learning rule's options and state; "" in version 1
 };
 
 // Policy values in the record. Written to disk; never reuse a number.

@@ -10,6 +10,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "agent/learner_rules.h"
 #include "agent/learner_state.h"
 #include "qmigrate/agent.h"
 #include "qmigrate/error.h"
@@ -66,6 +67,11 @@ std::string lineage_json(const Agent& a, std::string_view record_key) {
       {"seed", o.seed},
       {"uncertainty_step",
        {{"enabled", o.uncertainty_step.enabled}, {"width_scale", o.uncertainty_step.width_scale}}},
+      {"learner",
+       {{"rule", to_string(o.learner.rule)},
+        {"shrink_visits", o.learner.shrink_visits},
+        {"guard_min_visits", o.learner.guard_min_visits},
+        {"guard_z", o.learner.guard_z}}},
   };
   nlohmann::ordered_json lineage = {
       {"kind", "training"},
@@ -121,6 +127,7 @@ agent::LearnerState Agent::Access::state_of(const Agent& a, std::string_view tab
       s.visit_counts.push_back(a.visits_[p]);
     }
   }
+  s.rule_state = agent::encode_rule(o.learner, a.rules_, a.visits_);
   return s;
 }
 
@@ -156,6 +163,11 @@ Agent Agent::Access::from_state(QTable table, const agent::LearnerState& s,
   o.uncertainty_step.enabled = s.uncertainty_enabled != 0;
   o.uncertainty_step.width_scale = s.uncertainty_width_scale;
   try {
+    o.learner = agent::decode_rule_options(s.rule_state);
+  } catch (const std::string& why) {
+    throw corrupt(why);
+  }
+  try {
     validate(o);
   } catch (const Error& e) {
     throw corrupt(e.what());
@@ -190,6 +202,11 @@ Agent Agent::Access::from_state(QTable table, const agent::LearnerState& s,
   a.steps_ = s.steps;
   a.in_episode_ = s.in_episode != 0;
   a.episode_reward_ = s.episode_reward;
+  try {
+    agent::decode_rule_state(s.rule_state, a.rules_, a.schema().action_count(), a.visits_);
+  } catch (const std::string& why) {
+    throw corrupt(why);
+  }
   return a;
 }
 
@@ -201,7 +218,11 @@ void Agent::save(Store& store, std::string_view table, std::string_view record_k
                                           std::string(record_key) +
                                           "' exists already (save with replace to overwrite it)");
   }
-  store.write(table, table_, lineage_json(*this, record_key), replace);
+  if (options_.learner.rule == LearningRule::kPriorResidual) {
+    store.write(table, current_table(), lineage_json(*this, record_key), replace);
+  } else {
+    store.write(table, table_, lineage_json(*this, record_key), replace);
+  }
   const std::optional<TableInfo> info = store.find(table);
   assert(info);  // just written in this transaction
   StoredRecord record;

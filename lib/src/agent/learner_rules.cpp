@@ -1,0 +1,400 @@
+// LearningRule updates (see qmigrate/learners.h for what they do and why).
+//
+// The rule's part of the learner record (encode_rule), little-endian, every double as its
+// IEEE-754 bit pattern; written to disk, so append, never reorder:
+//   u32 format (1), u32 rule (0 q-learning, 1 prior-residual, 2 guarded),
+//   f64 shrink_visits, u32 guard_min_visits, f64 guard_z, u64 group_count, u64 actions,
+//   then for prior-residual: group_count * actions f64 prior, u64 k, k x (u64 pair, f64 residual)
+//   for the pairs whose residual is not 0, pairs ascending;
+//   for guarded: group_count * actions f64 start values, u64 k, k x (u64 pair, f64 mean, f64
+//   variance of the pair's targets) for the visited pairs, ascending;
+//   u32 end mark 0x21444E45 ("END!": a truncated record cannot end in zero bytes that decode
+//   like the real ones).
+// The groups themselves are not stored: they are recomputed from the saved table's lo, hi and
+// sources, which the agent saves unchanged.
+#include "agent/learner_rules.h"
+
+#include <algorithm>
+#include <bit>
+#include <cassert>
+#include <cmath>
+#include <cstring>
+#include <limits>
+#include <string>
+#include <unordered_map>
+
+namespace qmigrate {
+
+const char* to_string(LearningRule rule) {
+  switch (rule) {
+    case LearningRule::kQLearning:
+      return "q-learning";
+    case LearningRule::kPriorResidual:
+      return "prior-residual";
+    case LearningRule::kGuarded:
+      return "guarded";
+  }
+  return "unknown";
+}
+
+std::optional<LearningRule> parse_learning_rule(const char* name) {
+  const std::string_view n = name ? name : "";
+  for (LearningRule r :
+       {LearningRule::kQLearning, LearningRule::kPriorResidual, LearningRule::kGuarded}) {
+    if (n == to_string(r)) return r;
+  }
+  return std::nullopt;
+}
+
+namespace agent {
+namespace {
+
+constexpr uint32_t kRuleFormat = 1;
+constexpr uint32_t kEndMark = 0x21444E45;
+
+uint32_t rule_code(LearningRule r) {
+  switch (r) {
+    case LearningRule::kQLearning:
+      return 0;
+    case LearningRule::kPriorResidual:
+      return 1;
+    case LearningRule::kGuarded:
+      return 2;
+  }
+  return 0;
+}
+
+// The first index of the largest value (a fixed choice: acting_row only compares actions).
+uint64_t first_argmax(const double* row, uint64_t n) {
+  return static_cast<uint64_t>(std::max_element(row, row + n) - row);
+}
+
+double shrink_weight(double visits, double shrink_visits) {
+  if (shrink_visits == 0.0) return 1.0;
+  return visits / (visits + shrink_visits);
+}
+
+class Writer {
+ public:
+  void u32(uint32_t x) { put(x, 4); }
+  void u64(uint64_t x) { put(x, 8); }
+  void f64(double x) { put(std::bit_cast<uint64_t>(x), 8); }
+  std::string take() { return std::move(out_); }
+
+ private:
+  void put(uint64_t x, int bytes) {
+    for (int i = 0; i < bytes; ++i) out_.push_back(static_cast<char>((x >> (8 * i)) & 0xFF));
+  }
+  std::string out_;
+};
+
+class Reader {
+ public:
+  explicit Reader(std::string_view in) : in_(in) {}
+  uint32_t u32() { return static_cast<uint32_t>(get(4)); }
+  uint64_t u64() { return get(8); }
+  double f64() { return std::bit_cast<double>(get(8)); }
+  size_t remaining() const { return in_.size() - at_; }
+  // A count of items of `item_bytes` each that must fit in the rest of the input.
+  uint64_t count(uint64_t item_bytes) {
+    const uint64_t n = u64();
+    if (n > remaining() / item_bytes) throw std::string("a count exceeds the learner state");
+    return n;
+  }
+
+ private:
+  uint64_t get(int bytes) {
+    if (remaining() < static_cast<size_t>(bytes)) {
+      throw std::string("the learner state ends early");
+    }
+    uint64_t x = 0;
+    for (int i = 0; i < bytes; ++i) {
+      x |= static_cast<uint64_t>(static_cast<unsigned char>(in_[at_ + i])) << (8 * i);
+    }
+    at_ += static_cast<size_t>(bytes);
+    return x;
+  }
+  std::string_view in_;
+  size_t at_ = 0;
+};
+
+void read_header(Reader& r, LearnerOptions& o, uint64_t& group_count, uint64_t& actions) {
+  if (r.u32() != kRuleFormat) throw std::string("unknown learner state format");
+  switch (r.u32()) {
+    case 0:
+      o.rule = LearningRule::kQLearning;
+      break;
+    case 1:
+      o.rule = LearningRule::kPriorResidual;
+      break;
+    case 2:
+      o.rule = LearningRule::kGuarded;
+      break;
+    default:
+      throw std::string("unknown learning rule");
+  }
+  o.shrink_visits = r.f64();
+  o.guard_min_visits = r.u32();
+  o.guard_z = r.f64();
+  group_count = r.u64();
+  actions = r.u64();
+}
+
+}  // namespace
+
+void check_options(const LearnerOptions& o) {
+  if (o.rule != LearningRule::kQLearning && o.rule != LearningRule::kPriorResidual &&
+      o.rule != LearningRule::kGuarded) {
+    throw std::string("learner.rule is not one of q-learning, prior-residual, guarded");
+  }
+  if (!std::isfinite(o.shrink_visits) || o.shrink_visits < 0.0) {
+    throw std::string("learner.shrink_visits must be finite and >= 0, not " +
+                      std::to_string(o.shrink_visits));
+  }
+  if (o.guard_min_visits < 1) throw std::string("learner.guard_min_visits must be >= 1");
+  if (!std::isfinite(o.guard_z) || o.guard_z < 0.0) {
+    throw std::string("learner.guard_z must be finite and >= 0, not " + std::to_string(o.guard_z));
+  }
+}
+
+std::vector<uint32_t> group_states(const QTable& table, uint64_t& count) {
+  const uint64_t states = table.schema.state_count();
+  const uint64_t actions = table.schema.action_count();
+  std::vector<uint32_t> group(states);
+  count = 0;
+  if (!table.migrated()) {
+    for (uint64_t s = 0; s < states; ++s) group[s] = static_cast<uint32_t>(count++);
+    return group;
+  }
+  // Key: the bit patterns of lo, hi and sources of every action of the state.
+  std::unordered_map<std::string, uint32_t> seen;
+  std::string key(actions * 20, '\0');
+  for (uint64_t s = 0; s < states; ++s) {
+    bool covered = true;
+    for (uint64_t a = 0; a < actions; ++a) {
+      const uint64_t p = s * actions + a;
+      if (table.sources[p] == 0) covered = false;
+      const uint64_t lo = std::bit_cast<uint64_t>(table.lo[p]);
+      const uint64_t hi = std::bit_cast<uint64_t>(table.hi[p]);
+      std::memcpy(key.data() + a * 20, &lo, 8);
+      std::memcpy(key.data() + a * 20 + 8, &hi, 8);
+      std::memcpy(key.data() + a * 20 + 16, &table.sources[p], 4);
+    }
+    if (!covered) {
+      group[s] = static_cast<uint32_t>(count++);
+      continue;
+    }
+    const auto [it, inserted] = seen.try_emplace(key, static_cast<uint32_t>(count));
+    if (inserted) ++count;
+    group[s] = it->second;
+  }
+  return group;
+}
+
+detail::RuleState make_rule_state(const QTable& table, const LearnerOptions& options) {
+  detail::RuleState rs;
+  const uint64_t actions = table.schema.action_count();
+  rs.row.resize(actions);
+  if (options.rule == LearningRule::kQLearning) return rs;
+  rs.group = group_states(table, rs.group_count);
+  // A group's start values: those of its first state (all its states share lo, hi, sources,
+  // so they were given the same values by the transfer).
+  std::vector<double> first(rs.group_count * actions);
+  rs.group_size.assign(rs.group_count, 0);
+  for (uint64_t s = 0; s < rs.group.size(); ++s) {
+    const uint32_t g = rs.group[s];
+    if (rs.group_size[g]++ > 0) continue;
+    std::copy_n(table.q.begin() + static_cast<std::ptrdiff_t>(s * actions), actions,
+                first.begin() + static_cast<std::ptrdiff_t>(g * actions));
+  }
+  if (options.rule == LearningRule::kPriorResidual) {
+    rs.prior = std::move(first);
+    rs.residual.assign(table.q.size(), 0.0);
+  } else {
+    rs.start = std::move(first);
+    rs.target_mean.assign(table.q.size(), 0.0);
+    rs.target_var.assign(table.q.size(), 0.0);
+  }
+  return rs;
+}
+
+double value(const detail::RuleState& rs, const StepContext& c, uint64_t state, uint64_t action) {
+  const uint64_t actions = c.table.schema.action_count();
+  const uint64_t p = state * actions + action;
+  if (c.options.rule != LearningRule::kPriorResidual) return c.table.q[p];
+  const double w = shrink_weight(static_cast<double>(c.visits[p]), c.options.shrink_visits);
+  return rs.prior[rs.group[state] * actions + action] + w * rs.residual[p];
+}
+
+double max_value(const detail::RuleState& rs, const StepContext& c, uint64_t state) {
+  const uint64_t actions = c.table.schema.action_count();
+  double best = -std::numeric_limits<double>::infinity();
+  for (uint64_t a = 0; a < actions; ++a) best = std::max(best, value(rs, c, state, a));
+  return best;
+}
+
+const double* acting_row(const detail::RuleState& rs, const StepContext& c, uint64_t state) {
+  const uint64_t actions = c.table.schema.action_count();
+  const double* learned = c.table.q.data() + state * actions;
+  switch (c.options.rule) {
+    case LearningRule::kQLearning:
+      return learned;
+    case LearningRule::kPriorResidual:
+      for (uint64_t a = 0; a < actions; ++a) rs.row[a] = value(rs, c, state, a);
+      return rs.row.data();
+    case LearningRule::kGuarded:
+      break;
+  }
+  const double* start = rs.start.data() + rs.group[state] * actions;
+  for (uint64_t a = 0; a < actions; ++a) {
+    if (c.visits[state * actions + a] < c.options.guard_min_visits) return start;
+  }
+  const uint64_t source_best = first_argmax(start, actions);
+  const uint64_t learned_best = first_argmax(learned, actions);
+  if (learned_best == source_best) return start;
+  // Standard error of a value learned with a constant step alpha from n samples: about
+  // sigma / sqrt(n) while n < 1/alpha, then the stationary sigma sqrt(alpha / (2 - alpha)).
+  const auto variance = [&](uint64_t a) {
+    const uint64_t p = state * actions + a;
+    const double n = static_cast<double>(c.visits[p]);
+    return rs.target_var[p] * std::max(1.0 / n, c.alpha / (2.0 - c.alpha));
+  };
+  const double margin =
+      c.options.guard_z * std::sqrt(variance(learned_best) + variance(source_best));
+  return learned[learned_best] - learned[source_best] > margin ? learned : start;
+}
+
+void update(detail::RuleState& rs, const StepContext& c, std::span<double> q, uint64_t state,
+            uint64_t action, double target, double step, double alpha) {
+  const uint64_t actions = c.table.schema.action_count();
+  const uint64_t p = state * actions + action;
+  if (c.options.rule == LearningRule::kPriorResidual) {
+    double& prior = rs.prior[rs.group[state] * actions + action];
+    const double before = prior;
+    prior += alpha * (target - before);
+    // A group of one state has nothing to share: its prior is its value (Q-learning).
+    if (rs.group_size[rs.group[state]] > 1) {
+      rs.residual[p] += step * (target - before - rs.residual[p]);
+    }
+    return;
+  }
+  assert(c.options.rule == LearningRule::kGuarded);
+  q[p] += step * (target - q[p]);
+  // Exponentially weighted mean and variance of the targets (the noise of the evidence; the
+  // TD error would also measure how far the value still is from its target).
+  double& mean = rs.target_mean[p];
+  double& var = rs.target_var[p];
+  if (c.visits[p] == 0) {
+    mean = target;
+    var = 0.0;
+  } else {
+    const double d = target - mean;
+    mean += alpha * d;
+    var = (1.0 - alpha) * (var + alpha * d * d);
+  }
+}
+
+void materialize(const detail::RuleState& rs, const StepContext& c, std::span<double> q) {
+  if (c.options.rule != LearningRule::kPriorResidual) return;
+  const uint64_t actions = c.table.schema.action_count();
+  for (uint64_t s = 0; s < rs.group.size(); ++s) {
+    for (uint64_t a = 0; a < actions; ++a) q[s * actions + a] = value(rs, c, s, a);
+  }
+}
+
+std::string encode_rule(const LearnerOptions& o, const detail::RuleState& rs,
+                        std::span<const uint32_t> visits) {
+  Writer w;
+  w.u32(kRuleFormat);
+  w.u32(rule_code(o.rule));
+  w.f64(o.shrink_visits);
+  w.u32(o.guard_min_visits);
+  w.f64(o.guard_z);
+  w.u64(rs.group_count);
+  w.u64(rs.row.size());
+  if (o.rule == LearningRule::kPriorResidual) {
+    for (double x : rs.prior) w.f64(x);
+    uint64_t k = 0;
+    for (double x : rs.residual) k += x != 0.0;
+    w.u64(k);
+    for (uint64_t p = 0; p < rs.residual.size(); ++p) {
+      if (rs.residual[p] != 0.0) {
+        w.u64(p);
+        w.f64(rs.residual[p]);
+      }
+    }
+  } else if (o.rule == LearningRule::kGuarded) {
+    for (double x : rs.start) w.f64(x);
+    uint64_t k = 0;
+    for (uint32_t v : visits) k += v > 0;
+    w.u64(k);
+    for (uint64_t p = 0; p < visits.size(); ++p) {
+      if (visits[p] > 0) {
+        w.u64(p);
+        w.f64(rs.target_mean[p]);
+        w.f64(rs.target_var[p]);
+      }
+    }
+  }
+  w.u32(kEndMark);
+  return w.take();
+}
+
+LearnerOptions decode_rule_options(std::string_view bytes) {
+  LearnerOptions o;
+  if (bytes.empty()) return o;
+  Reader r(bytes);
+  uint64_t groups = 0, actions = 0;
+  read_header(r, o, groups, actions);
+  check_options(o);
+  return o;
+}
+
+void decode_rule_state(std::string_view bytes, detail::RuleState& rs, uint64_t actions,
+                       std::span<const uint32_t> visits) {
+  if (bytes.empty()) return;
+  Reader r(bytes);
+  LearnerOptions o;
+  uint64_t groups = 0, stored_actions = 0;
+  read_header(r, o, groups, stored_actions);
+  const auto finish = [&] {
+    if (r.u32() != kEndMark) throw std::string("the learner state has no end mark");
+    if (r.remaining() != 0) throw std::string("trailing bytes after the learner state");
+  };
+  if (o.rule == LearningRule::kQLearning) return finish();
+  if (groups != rs.group_count || stored_actions != actions) {
+    throw std::string("the learner state's groups do not match the table's (" +
+                      std::to_string(groups) + " stored, " + std::to_string(rs.group_count) +
+                      " in the table)");
+  }
+  const bool prior = o.rule == LearningRule::kPriorResidual;
+  std::vector<double>& dense = prior ? rs.prior : rs.start;
+  if (r.remaining() / 8 < dense.size()) throw std::string("the learner state ends early");
+  const auto finite = [](double x) {
+    if (!std::isfinite(x)) throw std::string("a non-finite value in the learner state");
+    return x;
+  };
+  for (double& x : dense) x = finite(r.f64());
+  std::vector<double>& first = prior ? rs.residual : rs.target_mean;
+  std::fill(first.begin(), first.end(), 0.0);
+  if (!prior) std::fill(rs.target_var.begin(), rs.target_var.end(), 0.0);
+  const uint64_t k = r.count(prior ? 16 : 24);
+  uint64_t previous = 0;
+  for (uint64_t i = 0; i < k; ++i) {
+    const uint64_t p = r.u64();
+    if (p >= first.size() || (i > 0 && p <= previous)) {
+      throw std::string("learner state pairs out of order or out of range");
+    }
+    first[p] = finite(r.f64());
+    if (!prior) {
+      if (visits[p] == 0) throw std::string("target statistics for a pair never visited");
+      rs.target_var[p] = finite(r.f64());
+      if (rs.target_var[p] < 0.0) throw std::string("a negative variance in the learner state");
+    }
+    previous = p;
+  }
+  finish();
+}
+
+}  // namespace agent
+}  // namespace qmigrate

@@ -1,0 +1,64 @@
+// The update and acting rules of LearningRule (qmigrate/learners.h) on an Agent's table, visit
+// counts and detail::RuleState, and their part of the learner record.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <span>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "qmigrate/learners.h"
+#include "qmigrate/table.h"
+
+namespace qmigrate::agent {
+
+// Groups of states with identical rows of (lo, hi, sources) in a migrated table, numbered in
+// order of their first state; a state with an uncovered action, and every state of a table
+// that is not migrated, is a group of its own. Returns one group index per state and sets
+// `count`.
+std::vector<uint32_t> group_states(const QTable& table, uint64_t& count);
+
+// The rule's state for an agent starting from `table`.
+detail::RuleState make_rule_state(const QTable& table, const LearnerOptions& options);
+
+// What one step needs to know besides the rule's state.
+struct StepContext {
+  const LearnerOptions& options;
+  const QTable& table;               // learned values (kQLearning, kGuarded)
+  std::span<const uint32_t> visits;  // per pair, before the current update
+  double alpha;                      // AgentOptions::alpha
+};
+
+// The values the agent acts on in `state` (|A| entries; valid until the next call).
+const double* acting_row(const detail::RuleState& rs, const StepContext& c, uint64_t state);
+// The rule's estimate of Q(state, action).
+double value(const detail::RuleState& rs, const StepContext& c, uint64_t state, uint64_t action);
+// max_a value(state, a).
+double max_value(const detail::RuleState& rs, const StepContext& c, uint64_t state);
+
+// One update of a rule other than kQLearning: `target` is r + gamma max_a' value(s', a') (or r),
+// `step` the step size of the pair. Changes `q` (the table's values) for kGuarded.
+void update(detail::RuleState& rs, const StepContext& c, std::span<double> q, uint64_t state,
+            uint64_t action, double target, double step, double alpha);
+
+// The table to save: the rule's estimates written into q (only kPriorResidual differs).
+void materialize(const detail::RuleState& rs, const StepContext& c, std::span<double> q);
+
+// The rule's part of the learner record: options and state, a little-endian byte string
+// (format in learner_rules.cpp). Empty for kQLearning with default options.
+std::string encode_rule(const LearnerOptions& options, const detail::RuleState& rs,
+                        std::span<const uint32_t> visits);
+// The options stored by encode_rule (defaults for an empty string). Throws a std::string
+// reason when the bytes are malformed.
+LearnerOptions decode_rule_options(std::string_view bytes);
+// Restores the state into `rs` (made by make_rule_state for the same table and options).
+// Throws a std::string reason when the bytes do not fit.
+void decode_rule_state(std::string_view bytes, detail::RuleState& rs, uint64_t actions,
+                       std::span<const uint32_t> visits);
+
+// Throws a std::string naming the first option that breaks its REQUIRES.
+void check_options(const LearnerOptions& options);
+
+}  // namespace qmigrate::agent

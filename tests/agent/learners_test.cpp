@@ -1,0 +1,277 @@
+// The learning rules of qmigrate/learners.h: grouping, each update rule's behaviour, the guard,
+// validation, and a bit-identical resume of every rule through the learner record.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+#include <limits>
+#include <vector>
+
+#include "agent/learner_rules.h"
+#include "common/expect_error.h"
+#include "qmigrate/agent.h"
+#include "qmigrate/error.h"
+#include "qmigrate/learners.h"
+#include "qmigrate/store.h"
+#include "toy.h"
+
+namespace qmigrate {
+namespace {
+
+using testing::Chain;
+using testing::run_episode;
+using testing::TempDir;
+using testing_common::kind_of;
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+bool same_bits(const std::vector<double>& a, const std::vector<double>& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(double)) == 0;
+}
+
+// A migrated start for the 7-cell chain as a coarse old sensor would give it: cells 0-2 saw
+// the same old state (L in [-6, -4], R in [-3, -1]), cells 3-5 another (L in [0, 2], R in
+// [4, 6]), cell 6 is uncovered. q is the midrange.
+QTable migrated_chain(const Chain& env) {
+  QTable t = env.zero_table();
+  const size_t n = t.q.size();
+  t.lo.assign(n, 0.0);
+  t.hi.assign(n, 0.0);
+  t.sources.assign(n, 1);
+  for (uint64_t s = 0; s < 7; ++s) {
+    const bool far = s < 3;
+    const double lo[2] = {far ? -6.0 : 0.0, far ? -3.0 : 4.0};
+    for (uint64_t a = 0; a < 2; ++a) {
+      t.lo[s * 2 + a] = lo[a];
+      t.hi[s * 2 + a] = lo[a] + 2.0;
+      t.q[s * 2 + a] = lo[a] + 1.0;
+    }
+  }
+  for (uint64_t a = 0; a < 2; ++a) {
+    t.lo[12 + a] = t.hi[12 + a] = kNaN;
+    t.sources[12 + a] = 0;
+    t.q[12 + a] = 0.0;
+  }
+  return t;
+}
+
+AgentOptions with_rule(LearningRule rule, uint64_t seed = 1) {
+  AgentOptions o;
+  o.seed = seed;
+  o.learner.rule = rule;
+  return o;
+}
+
+TEST(LearnerGroups, StatesWithTheSameIntervalsShareAGroupUncoveredOnesDoNot) {
+  const Chain env(7);
+  uint64_t count = 0;
+  const std::vector<uint32_t> g = agent::group_states(migrated_chain(env), count);
+  EXPECT_EQ(g, (std::vector<uint32_t>{0, 0, 0, 1, 1, 1, 2}));
+  EXPECT_EQ(count, 3u);
+  const std::vector<uint32_t> plain = agent::group_states(env.zero_table(), count);
+  EXPECT_EQ(plain, (std::vector<uint32_t>{0, 1, 2, 3, 4, 5, 6}));
+  EXPECT_EQ(count, 7u);
+}
+
+TEST(PriorResidual, OneUpdateMovesTheWholeGroupAndAShrunkResidualOfTheState) {
+  const Chain env(7);
+  AgentOptions o = with_rule(LearningRule::kPriorResidual);
+  o.learner.shrink_visits = 3.0;
+  Agent agent = Agent::create(migrated_chain(env), o);
+  // Cell 1, action R (start -2), terminal reward 8: target 8.
+  agent.learn(1, 1, 8.0, 0, /*terminal=*/true);
+  const double prior = -2.0 + 0.1 * (8.0 - -2.0);  // -1
+  const double residual = 0.1 * (8.0 - -2.0);      // 1 (relative to the prior before)
+  EXPECT_DOUBLE_EQ(agent.q(0, 1), prior);          // same group, not visited: prior only
+  EXPECT_DOUBLE_EQ(agent.q(2, 1), prior);
+  EXPECT_DOUBLE_EQ(agent.q(1, 1), prior + residual * 1.0 / (1.0 + 3.0));
+  EXPECT_DOUBLE_EQ(agent.q(4, 1), 5.0);   // another group: unchanged
+  EXPECT_DOUBLE_EQ(agent.q(1, 0), -5.0);  // another action: unchanged
+  // The saved table holds the estimates.
+  const QTable now = agent.current_table();
+  EXPECT_DOUBLE_EQ(now.q[0 * 2 + 1], prior);
+  EXPECT_DOUBLE_EQ(now.q[1 * 2 + 1], agent.q(1, 1));
+  EXPECT_TRUE(same_bits(now.lo, migrated_chain(env).lo));
+}
+
+TEST(PriorResidual, TheBootstrapUsesTheGroupsEstimate) {
+  const Chain env(7);
+  Agent agent = Agent::create(migrated_chain(env), with_rule(LearningRule::kPriorResidual));
+  // From cell 2 by R into cell 3, whose best estimate is its group's R value 5.
+  agent.learn(2, 1, -1.0, 3, false);
+  const double target = -1.0 + 0.9 * 5.0;
+  EXPECT_DOUBLE_EQ(agent.q(0, 1), -2.0 + 0.1 * (target - -2.0));
+}
+
+TEST(PriorResidual, ResidualsDominateWithVisits) {
+  // Two states of one group with different true values: the prior settles between them and
+  // each state's estimate moves to its own value as its visits grow.
+  const Chain env(7);
+  AgentOptions o = with_rule(LearningRule::kPriorResidual);
+  o.learner.shrink_visits = 5.0;
+  Agent agent = Agent::create(migrated_chain(env), o);
+  for (int i = 0; i < 2000; ++i) {
+    agent.learn(0, 1, 10.0, 0, true);
+    agent.learn(1, 1, -10.0, 0, true);
+  }
+  // The prior moves by alpha at every update of the group, so it jitters by about
+  // alpha * 20 = 2 around 0; the residuals carry the states' difference of 20.
+  EXPECT_NEAR(agent.q(2, 1), 0.0, 2.5);  // the unvisited member sees the prior
+  EXPECT_GT(agent.q(0, 1), 8.0);
+  EXPECT_LT(agent.q(1, 1), -8.0);
+  EXPECT_NEAR(agent.q(0, 1) - agent.q(1, 1), 20.0, 2.5);
+}
+
+TEST(PriorResidual, OnSingletonGroupsItIsQLearning) {
+  // A table that is not migrated has nothing to share: the rule must be Q-learning exactly.
+  Chain env(7, 60);
+  Agent plain = Agent::create(env.zero_table(), with_rule(LearningRule::kQLearning, 5));
+  Agent rule = Agent::create(env.zero_table(), with_rule(LearningRule::kPriorResidual, 5));
+  for (int e = 0; e < 30; ++e) {
+    std::vector<uint64_t> a, b;
+    run_episode(plain, env, &a);
+    run_episode(rule, env, &b);
+    ASSERT_EQ(a, b);
+  }
+  EXPECT_TRUE(same_bits(rule.current_table().q, plain.table().q));
+}
+
+TEST(Guarded, ActsOnTheStartValuesUntilEveryActionHasEnoughVisits) {
+  const Chain env(7);
+  AgentOptions o = with_rule(LearningRule::kGuarded);
+  o.policy = Policy::kGreedy;
+  o.learner.guard_min_visits = 5;
+  Agent agent = Agent::create(migrated_chain(env), o);
+  // The start says R in cell 4 (5 against 1). Teach L to be far better, R a little worse.
+  for (int i = 0; i < 4; ++i) {
+    agent.learn(4, 0, 50.0, 0, true);
+    agent.learn(4, 1, 0.0, 0, true);
+  }
+  EXPECT_GT(agent.q(4, 0), agent.q(4, 1));  // learned: L is better ...
+  EXPECT_EQ(agent.greedy_action(4), 1u);    // ... but 4 visits are not enough
+  agent.learn(4, 0, 50.0, 0, true);
+  agent.learn(4, 1, 0.0, 0, true);
+  EXPECT_EQ(agent.greedy_action(4), 0u);  // 5 consistent visits each: the guard opens
+  EXPECT_EQ(agent.greedy_action(3), 1u);  // the rest of the group still follows the start
+}
+
+TEST(Guarded, NoisyEvidenceDoesNotMoveThePolicy) {
+  const Chain env(7);
+  AgentOptions o = with_rule(LearningRule::kGuarded);
+  o.policy = Policy::kGreedy;
+  o.learner.guard_min_visits = 5;
+  Agent agent = Agent::create(migrated_chain(env), o);
+  // L's rewards alternate +-60 around a learned value just above R's: not significant.
+  for (int i = 0; i < 40; ++i) {
+    agent.learn(4, 0, (i % 2 ? 60.0 : -60.0) + 8.0, 0, true);
+    agent.learn(4, 1, 5.0, 0, true);
+  }
+  ASSERT_NE(agent.q(4, 0), agent.q(4, 1));
+  EXPECT_EQ(agent.greedy_action(4), 1u);
+  // Without the margin (z = 0) the same evidence is enough whenever L's estimate is higher.
+  AgentOptions loose = o;
+  loose.learner.guard_z = 0.0;
+  Agent eager = Agent::create(migrated_chain(env), loose);
+  for (int i = 0; i < 40; ++i) {
+    eager.learn(4, 0, (i % 2 ? 60.0 : -60.0) + 8.0, 0, true);
+    eager.learn(4, 1, 5.0, 0, true);
+  }
+  EXPECT_EQ(eager.greedy_action(4), eager.q(4, 0) > eager.q(4, 1) ? 0u : 1u);
+}
+
+TEST(Guarded, SoftmaxProbabilitiesFollowTheActingValues) {
+  const Chain env(7);
+  AgentOptions o = with_rule(LearningRule::kGuarded);
+  o.temperature = constant_temperature(1.0);
+  Agent agent = Agent::create(migrated_chain(env), o);
+  agent.learn(4, 1, -100.0, 0, true);  // learned R collapses, but one visit is not evidence
+  const std::vector<double> p = agent.action_probabilities(4);
+  EXPECT_NEAR(p[1], 1.0 / (1.0 + std::exp(1.0 - 5.0)), 1e-12);
+}
+
+TEST(LearnerOptionsValidation, BadValuesAreInvalid) {
+  const Chain env(7);
+  AgentOptions o = with_rule(LearningRule::kPriorResidual);
+  o.learner.shrink_visits = -1;
+  EXPECT_EQ(kind_of([&] { Agent::create(env.zero_table(), o); }), Error::Kind::kInvalid);
+  o = with_rule(LearningRule::kGuarded);
+  o.learner.guard_min_visits = 0;
+  EXPECT_EQ(kind_of([&] { validate(o); }), Error::Kind::kInvalid);
+  o.learner.guard_min_visits = 1;
+  o.learner.guard_z = std::numeric_limits<double>::infinity();
+  EXPECT_EQ(kind_of([&] { validate(o); }), Error::Kind::kInvalid);
+  o.learner.guard_z = 1;
+  o.learner.rule = static_cast<LearningRule>(9);
+  EXPECT_EQ(kind_of([&] { validate(o); }), Error::Kind::kInvalid);
+  EXPECT_EQ(parse_learning_rule("guarded"), LearningRule::kGuarded);
+  EXPECT_EQ(parse_learning_rule("prior-residual"), LearningRule::kPriorResidual);
+  EXPECT_FALSE(parse_learning_rule("sarsa").has_value());
+}
+
+TEST(LearnerRecord, DamagedRuleStateIsReportedNotTrusted) {
+  const Chain env(7);
+  Agent agent = Agent::create(migrated_chain(env), with_rule(LearningRule::kGuarded));
+  agent.learn(1, 1, 1.0, 2, false);
+  const std::vector<uint32_t> visits = [&] {
+    std::vector<uint32_t> v(14);
+    for (uint64_t p = 0; p < 14; ++p) v[p] = agent.visits(p / 2, p % 2);
+    return v;
+  }();
+  detail::RuleState rs = agent::make_rule_state(migrated_chain(env), agent.options().learner);
+  const std::string bytes = agent::encode_rule(agent.options().learner, rs, visits);
+  EXPECT_NO_THROW(agent::decode_rule_state(bytes, rs, 2, visits));
+  EXPECT_THROW(agent::decode_rule_state(bytes.substr(0, bytes.size() - 1), rs, 2, visits),
+               std::string);
+  EXPECT_THROW(agent::decode_rule_state(bytes + "x", rs, 2, visits), std::string);
+  detail::RuleState other = agent::make_rule_state(env.zero_table(), agent.options().learner);
+  EXPECT_THROW(agent::decode_rule_state(bytes, other, 2, visits), std::string);  // 7 groups
+  EXPECT_EQ(agent::decode_rule_options(bytes).rule, LearningRule::kGuarded);
+  EXPECT_EQ(agent::decode_rule_options("").rule, LearningRule::kQLearning);  // version 1
+}
+
+// k episodes, save, restore, the rest; against the same episodes uninterrupted.
+void check_resume(const AgentOptions& o, const QTable& start) {
+  TempDir dir;
+  Store store = Store::open(dir.path() / "agent.db", Store::Access::kReadWrite);
+  Chain env(7, 40);
+  Agent straight = Agent::create(start, o, "start");
+  Agent first = Agent::create(start, o, "start");
+  for (int e = 0; e < 15; ++e) {
+    run_episode(straight, env);
+    run_episode(first, env);
+  }
+  first.save(store, "trained", "learner", false);
+  Agent resumed = Agent::restore(store, "trained", "learner");
+  EXPECT_EQ(resumed.options().learner.rule, o.learner.rule);
+  EXPECT_EQ(resumed.options().learner.shrink_visits, o.learner.shrink_visits);
+  EXPECT_EQ(resumed.options().learner.guard_min_visits, o.learner.guard_min_visits);
+  for (int e = 0; e < 15; ++e) {
+    std::vector<uint64_t> a, b;
+    run_episode(straight, env, &a);
+    run_episode(resumed, env, &b);
+    ASSERT_EQ(a, b) << "episode " << e;
+  }
+  EXPECT_TRUE(same_bits(resumed.current_table().q, straight.current_table().q));
+  for (uint64_t s = 0; s < 7; ++s)
+    for (uint64_t a = 0; a < 2; ++a) ASSERT_EQ(resumed.q(s, a), straight.q(s, a));
+}
+
+TEST(LearnerRecord, PriorResidualResumesBitIdentically) {
+  AgentOptions o = with_rule(LearningRule::kPriorResidual, 11);
+  o.learner.shrink_visits = 4.0;
+  check_resume(o, migrated_chain(Chain(7)));
+}
+
+TEST(LearnerRecord, GuardedResumesBitIdentically) {
+  AgentOptions o = with_rule(LearningRule::kGuarded, 12);
+  o.learner.guard_min_visits = 3;
+  o.temperature = constant_temperature(2.0);
+  check_resume(o, migrated_chain(Chain(7)));
+}
+
+TEST(LearnerRecord, QLearningResumesBitIdentically) {
+  check_resume(with_rule(LearningRule::kQLearning, 13), migrated_chain(Chain(7)));
+}
+
+}  // namespace
+}  // namespace qmigrate
