@@ -25,7 +25,7 @@ function(qmigrate_module name)
   set_property(GLOBAL APPEND PROPERTY QMIGRATE_MODULE_TARGETS qmigrate_${name})
 endfunction()
 
-qmigrate_module(common)
+qmigrate_module(common PRIVATE_DEPS nlohmann_json::nlohmann_json)
 qmigrate_module(schema PUBLIC_DEPS qmigrate_common PRIVATE_DEPS nlohmann_json::nlohmann_json)
 qmigrate_module(relation PUBLIC_DEPS qmigrate_schema PRIVATE_DEPS nlohmann_json::nlohmann_json TBB::tbb)
 qmigrate_module(transfer PUBLIC_DEPS qmigrate_relation PRIVATE_DEPS TBB::tbb)

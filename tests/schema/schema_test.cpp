@@ -97,7 +97,7 @@ TEST(Schema, ParseAssignmentErrors) {
 }
 
 TEST(Schema, ReportsErrorsWithTheJsonPath) {
-  EXPECT_THAT(error_of("{"), HasSubstr("s.json: invalid JSON: parse error at line 1"));
+  EXPECT_THAT(error_of("{"), HasSubstr("s.json: line 1, column 1: syntax error"));
   EXPECT_THAT(error_of("[]"), HasSubstr("s.json: $: expected an object"));
   EXPECT_THAT(error_of(R"({"name":"x","version":1,"state":[],"action":[]})"),
               HasSubstr("$.state: must not be empty"));

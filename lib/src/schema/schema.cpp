@@ -3,23 +3,20 @@
 
 #include <cassert>
 #include <charconv>
-#include <fstream>
 #include <limits>
-#include <regex>
 #include <set>
-#include <sstream>
 
 #include <nlohmann/json.hpp>
 
+#include "common/input_file.h"
+#include "common/json_parse.h"
+#include "common/names.h"
 #include "qmigrate/error.h"
 
 namespace qmigrate {
 namespace {
 
 using nlohmann::json;
-
-// Schema files are small; a larger file is certainly not a schema and is refused unread.
-constexpr std::uintmax_t kMaxSchemaFileBytes = 16u << 20;
 
 [[noreturn]] void fail(std::string_view origin, const std::string& path, const std::string& what) {
   throw Error(Error::Kind::kInvalid, std::string(origin) + ": " + path + ": " + what);
@@ -31,15 +28,9 @@ std::string type_name(const json& value) {
   return std::string("a ") + value.type_name();
 }
 
-bool is_schema_name(const std::string& s) {
-  static const std::regex pattern("[a-z0-9_-]+");
-  return std::regex_match(s, pattern);
-}
-
-bool is_identifier(const std::string& s) {
-  static const std::regex pattern("[A-Za-z_][A-Za-z0-9_]*");
-  return std::regex_match(s, pattern);
-}
+using detail::is_identifier;
+using detail::is_schema_name;
+using detail::quoted_name;
 
 void check_keys(const json& object, std::initializer_list<const char*> allowed,
                 std::string_view origin, const std::string& path) {
@@ -90,7 +81,9 @@ Feature parse_feature(const json& j, bool is_state, std::string_view origin,
   f.is_state = is_state;
   f.name = require_string(j, "name", origin, path);
   if (!is_identifier(f.name))
-    fail(origin, path + ".name", "'" + f.name + "' is not an identifier ([A-Za-z_][A-Za-z0-9_]*)");
+    fail(origin, path + ".name",
+         "'" + quoted_name(f.name) + "' is not an identifier ([A-Za-z_][A-Za-z0-9_]*, at most " +
+             std::to_string(detail::kMaxNameLength) + " characters)");
   f.doc = optional_string(j, "doc", origin, path);
   const std::string type = require_string(j, "type", origin, path);
   if (type == "int") {
@@ -171,24 +164,16 @@ std::optional<uint64_t> Feature::digit_of(std::string_view text) const {
 }
 
 Schema Schema::from_json(std::string_view json_text, std::string_view origin) {
-  json j;
-  try {
-    j = json::parse(json_text.begin(), json_text.end());
-  } catch (const json::parse_error& e) {
-    // nlohmann reports "... at line L, column C: ..."; keep its location text.
-    std::string what = e.what();
-    auto pos = what.find("] ");
-    throw Error(Error::Kind::kInvalid,
-                std::string(origin) +
-                    ": invalid JSON: " + (pos == std::string::npos ? what : what.substr(pos + 2)));
-  }
+  const json j = detail::parse_json(json_text, origin);
   if (!j.is_object()) fail(origin, "$", "expected an object, found " + type_name(j));
   check_keys(j, {"name", "version", "description", "state", "action"}, origin, "$");
 
   Schema s;
   s.name_ = require_string(j, "name", origin, "$");
   if (!is_schema_name(s.name_))
-    fail(origin, "$.name", "'" + s.name_ + "' is not a valid name ([a-z0-9_-]+)");
+    fail(origin, "$.name",
+         "'" + quoted_name(s.name_) + "' is not a valid name ([a-z0-9_-]+, at most " +
+             std::to_string(detail::kMaxNameLength) + " characters)");
   s.version_ = require_int(j, "version", origin, "$");
   if (s.version_ < 1) fail(origin, "$.version", "version must be an integer >= 1");
   s.description_ = optional_string(j, "description", origin, "$");
@@ -234,19 +219,8 @@ Schema Schema::from_json(std::string_view json_text, std::string_view origin) {
 }
 
 Schema Schema::load_file(const std::filesystem::path& path) {
-  std::error_code ec;
-  const auto size = std::filesystem::file_size(path, ec);
-  if (ec)
-    throw Error(Error::Kind::kNotFound,
-                path.string() + ": cannot read the schema file (" + ec.message() + ")");
-  if (size > kMaxSchemaFileBytes)
-    throw Error(Error::Kind::kInvalid, path.string() + ": file of " + std::to_string(size) +
-                                           " bytes is too large for a schema");
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw Error(Error::Kind::kNotFound, path.string() + ": cannot open the schema file");
-  std::ostringstream text;
-  text << in.rdbuf();
-  return from_json(text.str(), path.string());
+  return from_json(detail::read_regular_file(path, "schema file", detail::kMaxJsonFileBytes),
+                   path.string());
 }
 
 std::string Schema::to_json() const {
