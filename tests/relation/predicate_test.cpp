@@ -382,3 +382,56 @@ TEST_F(PredicateTest, DeepRightNestingNeedsABigStack) {
 
 }  // namespace
 }  // namespace qmigrate::detail
+
+namespace qmigrate::detail {
+namespace {
+
+// A flat chain of `terms` copies of `operand` joined by `op`.
+std::string chain(const std::string& operand, const std::string& op, int terms) {
+  std::string text = operand;
+  for (int i = 1; i < terms; ++i) text += " " + op + " " + operand;
+  return text;
+}
+
+// Long flat chains of binary operators build a left spine of any length; the checker, the code
+// generator and the tree's destructor walk it in a loop instead of recursing once per operator
+// (10 000 and 200 000 terms overflowed the native stack before).
+TEST_F(PredicateTest, LongFlatBinaryChainsCompileAndRun) {
+  for (int terms : {10'000, 200'000}) {
+    SCOPED_TRACE(terms);
+    EXPECT_EQ(eval(chain("1", "+", terms)), terms);
+    EXPECT_EQ(eval(chain("1", "*", terms)), 1);
+    EXPECT_EQ(eval(chain("1", "|", terms)), 1);
+    EXPECT_EQ(eval(chain("old.a", "-", terms), {1, 0}), 1 - (terms - 1));
+    EXPECT_EQ(eval(chain("true", "&&", terms)), 1);
+    EXPECT_EQ(eval(chain("false", "||", terms) + " || new.x == 3", {0, 0}, {3, 0, 0, 0}), 1);
+    EXPECT_EQ(eval(chain("true", "==", terms)), 1);
+  }
+}
+
+TEST_F(PredicateTest, LongChainsKeepTheirTypeErrorsAndColumns) {
+  // The type error is at the operand that breaks the chain, deep in the spine.
+  const std::string text = chain("1", "+", 5000) + " + true + 1";
+  const PredicateError e = load_error(text + " == 1");
+  EXPECT_THAT(e.message, HasSubstr("'+' needs integers"));
+  EXPECT_EQ(e.column, static_cast<int>(text.size() - std::string(" + true + 1").size() + 4));
+}
+
+TEST_F(PredicateTest, NestingBeyondTheLimitIsRejectedAtItsColumn) {
+  // Each construct that nests counts one level: unary operators, ?:, calls, parentheses.
+  for (const std::string& opener : {std::string("-"), std::string("!"), std::string("abs("),
+                                    std::string("(")}) {
+    SCOPED_TRACE(opener);
+    std::string text;
+    for (int i = 0; i < 5000; ++i) text += opener;
+    const PredicateError e = load_error(text + "1");
+    EXPECT_THAT(e.message, HasSubstr("nested too deeply (more than 200 levels"));
+    EXPECT_EQ(e.column, static_cast<int>(201 * opener.size() + 1));
+  }
+  std::string ternary;
+  for (int i = 0; i < 5000; ++i) ternary += "true ? 1 : ";
+  EXPECT_THAT(load_error(ternary + "1").message, HasSubstr("nested too deeply"));
+}
+
+}  // namespace
+}  // namespace qmigrate::detail
