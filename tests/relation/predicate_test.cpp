@@ -419,8 +419,8 @@ TEST_F(PredicateTest, LongChainsKeepTheirTypeErrorsAndColumns) {
 
 TEST_F(PredicateTest, NestingBeyondTheLimitIsRejectedAtItsColumn) {
   // Each construct that nests counts one level: unary operators, ?:, calls, parentheses.
-  for (const std::string& opener : {std::string("-"), std::string("!"), std::string("abs("),
-                                    std::string("(")}) {
+  for (const std::string& opener :
+       {std::string("-"), std::string("!"), std::string("abs("), std::string("(")}) {
     SCOPED_TRACE(opener);
     std::string text;
     for (int i = 0; i < 5000; ++i) text += opener;

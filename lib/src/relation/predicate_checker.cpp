@@ -63,7 +63,6 @@ class Checker {
     fail(operand.start, msg);
   }
 
-
   void resolve(Node& n) {
     if (n.is_old) {
       for (size_t i = 0; i < scope_.old_features.size(); ++i) {
@@ -230,7 +229,7 @@ class Checker {
 }  // namespace
 
 void enum_leaves(const Node& n, std::vector<const Node*>& features,
-                        std::vector<const Node*>& literals) {
+                 std::vector<const Node*>& literals) {
   if (n.kind == Node::Kind::kCond) {
     enum_leaves(*n.kids[1], features, literals);
     enum_leaves(*n.kids[2], features, literals);

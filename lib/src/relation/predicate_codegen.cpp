@@ -167,7 +167,6 @@ class CodeGenerator {
     emit(kOps.at(op), n, 0, -1);
   }
 
-
   // Enum comparisons become integer comparisons (SPEC section 2: by value name). When every
   // feature involved has the same domain, digits are compared directly; otherwise each digit
   // is mapped to the id of its value name within this comparison.

@@ -55,8 +55,7 @@ std::vector<Token> lex(std::string_view text) {
       for (std::string_view two : kTwo) {
         if (text.substr(i, 2) == two) op = two;
       }
-      if (op.empty() &&
-          std::string_view("+-*/%<>!~&^|?:(),.").find(c) != std::string_view::npos) {
+      if (op.empty() && std::string_view("+-*/%<>!~&^|?:(),.").find(c) != std::string_view::npos) {
         op = text.substr(i, 1);
       }
       if (op.empty()) {
