@@ -155,8 +155,10 @@ Heuristic select_reference(double arrival, uint64_t seed, size_t episodes) {
   return best;
 }
 
-AgentOptions agent_options(const CrossroadExperimentOptions& o, uint64_t seed) {
+AgentOptions agent_options(const CrossroadExperimentOptions& o, uint64_t seed,
+                           const qmigrate::LearnerOptions& learner = {}) {
   AgentOptions a;
+  a.learner = learner;
   a.policy = qmigrate::Policy::kSoftmax;
   a.temperature = o.temperature;
   a.alpha = o.alpha;
@@ -292,19 +294,25 @@ RateResult run_rate(const CrossroadExperimentOptions& o, double arrival, size_t 
     std::string name;
     const qmigrate::QTable* start;
     std::string from;
+    qmigrate::LearnerOptions learner;
   };
   const qmigrate::QTable zeros = zero_table(schema2);
-  const std::vector<VariantSpec> specs = {{"no transfer", &zeros, ""},
-                                          {"transfer", &migration.table, target_name}};
+  std::vector<VariantSpec> specs = {{"no transfer", &zeros, "", {}},
+                                    {"transfer", &migration.table, target_name, {}}};
+  for (const auto& l : o.learners)
+    specs.push_back({l.name, &migration.table, target_name, l.options});
+  const bool regret_vs_old = !o.learners.empty();
   Progress progress("crossroad arrival " + fmt(arrival), runs * episodes * specs.size(),
                     o.common.progress);
   for (const auto& spec : specs) {
     Stopwatch vw;
     auto curves = run_parallel(runs, o.common.threads, base, [&](size_t, uint64_t seed) {
-      Agent agent =
-          Agent::create(*spec.start, agent_options(o, sub_seed(seed, kAgentPurpose)), spec.from);
+      Agent agent = Agent::create(
+          *spec.start, agent_options(o, sub_seed(seed, kAgentPurpose), spec.learner), spec.from);
       Crossroad world(world_options(arrival));
       Crossroad ref_world(world_options(arrival));
+      Agent old = source;  // the old controller, greedy, on the same arrivals
+      double old_regret = 0;
       RunCurves c;
       c.reward.reserve(episodes);
       c.regret.reserve(episodes);
@@ -314,6 +322,8 @@ RateResult run_rate(const CrossroadExperimentOptions& o, double arrival, size_t 
         const double got = play_agent(world, agent, CrossroadSensor::kCamera, es, true).ret;
         c.reward.push_back(got);
         c.regret.push_back(ref - got);
+        if (regret_vs_old)
+          old_regret += play_agent(ref_world, old, CrossroadSensor::kDistance, es, false).ret - got;
         if ((e & 63) == 63) progress.add(64);
       }
       progress.add(episodes & 63);
@@ -323,6 +333,7 @@ RateResult run_rate(const CrossroadExperimentOptions& o, double arrival, size_t 
       c.final_greedy = final_eval.mean_return;
       c.measures = {{"final_greedy_changes_per_100_steps", final_eval.changes_per_100_steps},
                     {"final_greedy_truncated", final_eval.truncated}};
+      if (regret_vs_old) c.measures.emplace_back("total_regret_vs_old", old_regret);
       return c;
     });
     VariantResult v = aggregate(spec.name, std::move(curves), o.common.window);
@@ -428,6 +439,13 @@ int finish(const CrossroadExperimentOptions& o, const std::string& stem, const s
 }
 
 }  // namespace
+
+CrossroadRate run_crossroad_rate(const CrossroadExperimentOptions& o, double arrival,
+                                 qmigrate::Store& store, const std::string& suffix) {
+  RateResult r =
+      run_rate(o, arrival, o.common.runs, o.episodes, store, find_paths(o.common), suffix, false);
+  return {std::move(r.variants), std::move(r.info)};
+}
 
 void setup_crossroad(CLI::App& app, CrossroadExperimentOptions& o) {
   o.common.runs = 50;

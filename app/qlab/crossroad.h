@@ -8,6 +8,7 @@
 #include <CLI/CLI.hpp>
 
 #include "common.h"
+#include "learning_rules.h"
 
 namespace qlab {
 
@@ -31,7 +32,18 @@ struct CrossroadExperimentOptions {
   size_t sweep_episodes = 4000;
   // demo only: migrate with the qmigrate binary next to qlab when it exists.
   bool use_cli = true;
+  // More variants on the migrated start, one per learning rule (qlab learners); when not
+  // empty, every run also measures its regret against the old controller.
+  std::vector<LearnerVariant> learners;
 };
+
+// One arrival rate as `qlab crossroad` runs it (o.common.runs x o.episodes), for qlab learners.
+struct CrossroadRate {
+  std::vector<VariantResult> variants;
+  nlohmann::json info;
+};
+CrossroadRate run_crossroad_rate(const CrossroadExperimentOptions& o, double arrival,
+                                 qmigrate::Store& store, const std::string& suffix);
 
 void setup_crossroad(CLI::App& app, CrossroadExperimentOptions& options);
 void setup_demo(CLI::App& app, CrossroadExperimentOptions& options);

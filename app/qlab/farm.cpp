@@ -38,8 +38,10 @@ qmigrate::sim::FarmOptions world_options(const FarmExperimentOptions& o) {
   return f;
 }
 
-AgentOptions agent_options(const FarmExperimentOptions& o, uint64_t seed, bool ustep = false) {
+AgentOptions agent_options(const FarmExperimentOptions& o, uint64_t seed, bool ustep = false,
+                           const qmigrate::LearnerOptions& learner = {}) {
   AgentOptions a;
+  a.learner = learner;
   a.policy = qmigrate::Policy::kSoftmax;
   a.temperature = o.temperature;
   a.alpha = o.alpha;
@@ -201,6 +203,8 @@ int run_farm(const FarmExperimentOptions& o) {
     qmigrate::QTable start;
     std::string from;
     bool ustep = false;
+    qmigrate::LearnerOptions learner = {};
+    size_t base = 0;  // the variant with the same start and the plain rule (learner variants)
   };
   std::vector<VariantSpec> specs;
   nlohmann::json migrations = nlohmann::json::object();
@@ -238,6 +242,11 @@ int run_farm(const FarmExperimentOptions& o) {
     VariantSpec copy{"both intersect/hull +ustep", specs[3].start, specs[3].from, true};
     specs.push_back(std::move(copy));
   }
+  const size_t plain_variants = specs.size();
+  for (const auto& l : o.learners)
+    for (size_t base : {size_t{1}, size_t{2}, size_t{4}})
+      specs.push_back({specs[base].name + " + " + l.name, specs[base].start, specs[base].from,
+                       false, l.options, base});
 
   // 3. Target learning, R runs per variant.
   Progress progress("farm", o.common.runs * o.episodes * specs.size(), o.common.progress);
@@ -246,7 +255,8 @@ int run_farm(const FarmExperimentOptions& o) {
     Stopwatch vw;
     auto curves = run_parallel(o.common.runs, o.common.threads, base, [&](size_t, uint64_t seed) {
       Agent agent = Agent::create(
-          spec.start, agent_options(o, sub_seed(seed, kAgentPurpose), spec.ustep), spec.from);
+          spec.start, agent_options(o, sub_seed(seed, kAgentPurpose), spec.ustep, spec.learner),
+          spec.from);
       Farm world(world_options(o));
       RunCurves c;
       for (size_t e = 0; e < o.episodes; ++e) {
@@ -288,6 +298,15 @@ int run_farm(const FarmExperimentOptions& o) {
           {"early_reward", to_json(paired_difference(variants[single], variants[i], early))},
           {"total_regret", to_json(paired_difference(variants[single], variants[i], total))}};
 
+  for (size_t i = plain_variants; i < variants.size(); ++i) {
+    const auto& base = variants[specs[i].base];
+    paired[variants[i].name + " - " + base.name] = {
+        {"early_reward", to_json(paired_difference(base, variants[i], early))},
+        {"total_regret", to_json(paired_difference(base, variants[i], total))},
+        {"final_greedy", to_json(paired_difference(base, variants[i], [](const RunCurves& c) {
+           return c.final_greedy;
+         }))}};
+  }
   double vstar_mean = 0;
   {
     Farm world(world_options(o));

@@ -11,6 +11,7 @@
 #include <CLI/CLI.hpp>
 
 #include "common.h"
+#include "learning_rules.h"
 
 namespace qlab {
 
@@ -29,6 +30,9 @@ struct FarmExperimentOptions {
   size_t eval_episodes = 200;
   // Also run the fused start with the agent's UncertaintyStep (interval-driven step size).
   bool uncertainty_step = false;
+  // More variants, one per learning rule on each of the starts robot 1, robot 2 and both
+  // intersect/narrowest (qlab learners).
+  std::vector<LearnerVariant> learners;
 };
 
 void setup_farm(CLI::App& app, FarmExperimentOptions& options);

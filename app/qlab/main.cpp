@@ -10,6 +10,7 @@
 
 #include "crossroad.h"
 #include "farm.h"
+#include "learning_rules.h"
 #include "qmigrate/error.h"
 #include "qmigrate/version.h"
 
@@ -28,6 +29,10 @@ int main(int argc, char** argv) {
   qlab::setup_crossroad(*crossroad_cmd, crossroad);
   auto* farm_cmd = app.add_subcommand("farm", "paper Figures 3-4 and the fusion policies");
   qlab::setup_farm(*farm_cmd, farm);
+  qlab::LearnersExperimentOptions learners;
+  auto* learners_cmd = app.add_subcommand(
+      "learners", "learning rules after the upgrade: crossroad at several rates and the farm");
+  qlab::setup_learners(*learners_cmd, learners);
 
   try {
     app.parse(argc, argv);
@@ -39,6 +44,7 @@ int main(int argc, char** argv) {
     if (demo_cmd->parsed()) return qlab::run_demo(demo);
     if (crossroad_cmd->parsed()) return qlab::run_crossroad(crossroad);
     if (farm_cmd->parsed()) return qlab::run_farm(farm);
+    if (learners_cmd->parsed()) return qlab::run_learners(learners);
   } catch (const qmigrate::Error& e) {
     std::fprintf(stderr, "qlab: %s\n", e.what());
     return 1;
