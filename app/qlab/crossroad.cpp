@@ -8,9 +8,11 @@
 #include <fstream>
 #include <iostream>
 #include <limits>
+#include <optional>
 #include <string>
 
 #include "qmigrate/error.h"
+#include "qmigrate/keep_best.h"
 #include "qmigrate/sim/crossroad.h"
 
 namespace qlab {
@@ -313,6 +315,8 @@ RateResult run_rate(const CrossroadExperimentOptions& o, double arrival, size_t 
       Crossroad ref_world(world_options(arrival));
       Agent old = source;  // the old controller, greedy, on the same arrivals
       double old_regret = 0;
+      std::optional<qmigrate::KeepBest> keep;
+      if (o.keep_best_block > 0) keep.emplace(qmigrate::KeepBestOptions{o.keep_best_block});
       RunCurves c;
       c.reward.reserve(episodes);
       c.regret.reserve(episodes);
@@ -324,6 +328,7 @@ RateResult run_rate(const CrossroadExperimentOptions& o, double arrival, size_t 
         c.regret.push_back(ref - got);
         if (regret_vs_old)
           old_regret += play_agent(ref_world, old, CrossroadSensor::kDistance, es, false).ret - got;
+        if (keep) keep->record(agent, got);
         if ((e & 63) == 63) progress.add(64);
       }
       progress.add(episodes & 63);
@@ -334,6 +339,14 @@ RateResult run_rate(const CrossroadExperimentOptions& o, double arrival, size_t 
       c.measures = {{"final_greedy_changes_per_100_steps", final_eval.changes_per_100_steps},
                     {"final_greedy_truncated", final_eval.truncated}};
       if (regret_vs_old) c.measures.emplace_back("total_regret_vs_old", old_regret);
+      if (keep && keep->best()) {
+        Agent best = *keep->best();
+        c.measures.emplace_back("final_greedy_keep_best",
+                                evaluate(o.eval_episodes, base, [&](uint64_t s) {
+                                  return play_agent(world, best, CrossroadSensor::kCamera, s,
+                                                    false);
+                                }).mean_return);
+      }
       return c;
     });
     VariantResult v = aggregate(spec.name, std::move(curves), o.common.window);

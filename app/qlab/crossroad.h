@@ -35,6 +35,9 @@ struct CrossroadExperimentOptions {
   // More variants on the migrated start, one per learning rule (qlab learners); when not
   // empty, every run also measures its regret against the old controller.
   std::vector<LearnerVariant> learners;
+  // Blocks of a qmigrate::KeepBest per run (0: none); its best agent's greedy reward is the
+  // measure final_greedy_keep_best.
+  uint64_t keep_best_block = 0;
 };
 
 // One arrival rate as `qlab crossroad` runs it (o.common.runs x o.episodes), for qlab learners.

@@ -6,9 +6,11 @@
 #include <fstream>
 #include <iostream>
 #include <limits>
+#include <optional>
 #include <string>
 
 #include "qmigrate/error.h"
+#include "qmigrate/keep_best.h"
 #include "qmigrate/sim/farm.h"
 
 namespace qlab {
@@ -258,9 +260,12 @@ int run_farm(const FarmExperimentOptions& o) {
           spec.start, agent_options(o, sub_seed(seed, kAgentPurpose), spec.ustep, spec.learner),
           spec.from);
       Farm world(world_options(o));
+      std::optional<qmigrate::KeepBest> keep;
+      if (o.keep_best_block > 0) keep.emplace(qmigrate::KeepBestOptions{o.keep_best_block});
       RunCurves c;
       for (size_t e = 0; e < o.episodes; ++e) {
         const auto out = play(world, agent, Robot::k3, episode_seed(seed, e), true);
+        if (keep) keep->record(agent, out.ret);
         c.reward.push_back(out.ret);
         c.regret.push_back(vstar[out.start_world_state] - out.ret);
         progress.add(1);
@@ -268,6 +273,12 @@ int run_farm(const FarmExperimentOptions& o) {
       const Eval final_eval = evaluate(world, agent, Robot::k3, vstar, o.eval_episodes, base);
       c.final_greedy = final_eval.mean_return;
       c.measures = {{"final_greedy_success", final_eval.success}};
+      if (keep && keep->best()) {
+        Agent best = *keep->best();
+        c.measures.emplace_back(
+            "final_greedy_keep_best",
+            evaluate(world, best, Robot::k3, vstar, o.eval_episodes, base).mean_return);
+      }
       return c;
     });
     VariantResult v = aggregate(spec.name, std::move(curves), o.common.window);

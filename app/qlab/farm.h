@@ -33,6 +33,8 @@ struct FarmExperimentOptions {
   // More variants, one per learning rule on each of the starts robot 1, robot 2 and both
   // intersect/narrowest (qlab learners).
   std::vector<LearnerVariant> learners;
+  // Blocks of a qmigrate::KeepBest per run (0: none): measure final_greedy_keep_best.
+  uint64_t keep_best_block = 0;
 };
 
 void setup_farm(CLI::App& app, FarmExperimentOptions& options);

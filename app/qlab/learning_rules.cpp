@@ -107,6 +107,9 @@ void setup_learners(CLI::App& app, LearnersExperimentOptions& o) {
   app.add_option("--farm-runs", o.farm_runs, "farm runs per variant (0: no farm)");
   app.add_option("--farm-episodes", o.farm_episodes, "farm episodes per run");
   app.add_option("--rules", o.rules, "learning rules beside q-learning")->delimiter(',');
+  app.add_option("--keep-best-block", o.keep_best_block, "crossroad: episodes per keep-best block");
+  app.add_option("--farm-keep-best-block", o.farm_keep_best_block,
+                 "farm: episodes per keep-best block");
   app.add_option("--seed", o.seed, "base seed");
   app.add_option("--threads", o.threads, "worker threads, 0 = all cores");
   app.add_option("-o,--out", o.out, "output directory");
@@ -134,6 +137,7 @@ int run_learners(const LearnersExperimentOptions& o) {
   c.source_episodes = o.source_episodes;
   c.eval_episodes = o.eval_episodes;
   c.learners = learners;
+  c.keep_best_block = o.keep_best_block;
   fs::create_directories(c.common.out);
   auto store =
       qmigrate::Store::open(c.common.out / "crossroad.db", qmigrate::Store::Access::kReadWrite);
@@ -141,7 +145,8 @@ int run_learners(const LearnersExperimentOptions& o) {
   csv << "arrival,variant,early_reward,early_ci95,final_greedy,final_greedy_ci95,"
          "greedy_minus_old,regret_vs_reference,regret_vs_reference_ci95,regret_vs_old,"
          "regret_vs_old_ci95,regret_vs_none,regret_vs_none_ci95,greedy_vs_transfer,"
-         "greedy_vs_transfer_ci95,old_controller,reference,reference_policy\n";
+         "greedy_vs_transfer_ci95,keep_best_greedy,keep_best_greedy_ci95,old_controller,reference,"
+         "reference_policy\n";
   std::vector<CrossroadRate> results;
   for (double rate : o.rates) {
     const std::string suffix = "-arrival" + fmt(rate);
@@ -155,9 +160,9 @@ int run_learners(const LearnersExperimentOptions& o) {
         "crossroad arrival %.3g, %zu runs x %zu episodes: old controller %.0f, reference "
         "'%s' %.0f\n",
         rate, o.runs, o.episodes, old, ref_name.c_str(), ref);
-    std::printf("  %-16s %-18s %-18s %-24s %-24s %-24s %-16s\n", "variant", "early reward",
+    std::printf("  %-16s %-18s %-18s %-24s %-24s %-24s %-16s %-16s\n", "variant", "early reward",
                 "final greedy", "regret vs reference", "regret vs old", "regret vs none",
-                "greedy - transfer");
+                "greedy - transfer", "keep-best greedy");
     nlohmann::json rate_json = {{"arrival", rate}, {"info", r.info}, {"variants", {}}};
     const VariantResult& none = r.variants[0];
     const VariantResult& transfer = r.variants[1];
@@ -168,10 +173,13 @@ int run_learners(const LearnersExperimentOptions& o) {
       const MeanCi regret_none = paired_difference(none, v, total_of);
       const MeanCi greedy_gain =
           paired_difference(transfer, v, [](const RunCurves& run) { return run.final_greedy; });
-      std::printf("  %-16s %-18s %-18s %-24s %-24s %-24s %-16s\n", v.name.c_str(),
+      std::vector<double> kept;
+      for (const auto& run : v.runs) kept.push_back(measure(run, "final_greedy_keep_best"));
+      const MeanCi keep_best = mean_ci(kept);
+      std::printf("  %-16s %-18s %-18s %-24s %-24s %-24s %-16s %-16s\n", v.name.c_str(),
                   pm(v.early_reward, 4).c_str(), pm(v.final_greedy, 4).c_str(),
                   pm(v.total_regret).c_str(), pm(regret_old).c_str(), pm(regret_none).c_str(),
-                  pm(greedy_gain, 3).c_str());
+                  pm(greedy_gain, 3).c_str(), pm(keep_best, 4).c_str());
       csv << rate << ',' << v.name << ',' << v.early_reward.mean << ',' << v.early_reward.ci95
           << ',' << v.final_greedy.mean << ',' << v.final_greedy.ci95 << ','
           << v.final_greedy.mean - old << ',' << v.total_regret.mean << ',' << v.total_regret.ci95
@@ -182,6 +190,7 @@ int run_learners(const LearnersExperimentOptions& o) {
       j["total_regret_vs_old"] = to_json(regret_old);
       j["total_regret_vs_none_paired"] = to_json(regret_none);
       j["final_greedy_minus_transfer_paired"] = to_json(greedy_gain);
+      j["final_greedy_keep_best"] = to_json(keep_best);
       rate_json["variants"].push_back(j);
     }
     summary["rates"].push_back(rate_json);
@@ -201,6 +210,7 @@ int run_learners(const LearnersExperimentOptions& o) {
     f.common.progress = o.progress;
     f.episodes = o.farm_episodes;
     f.learners = learners;
+    f.keep_best_block = o.farm_keep_best_block;
     run_farm(f);
     summary["farm_summary"] = (out / "farm" / "farm-summary.json").string();
   }

@@ -31,6 +31,9 @@ struct LearnersExperimentOptions {
   size_t farm_episodes = 500;
   // Rules to compare with plain Q-learning, by name (to_string(LearningRule)).
   std::vector<std::string> rules = {"prior-residual", "guarded"};
+  // Episodes per block of the keep-best monitor on the crossroad and on the farm.
+  uint64_t keep_best_block = 100;
+  uint64_t farm_keep_best_block = 25;
   uint64_t seed = 1;
   int threads = 0;
   std::string out = "qlab-out/learners";

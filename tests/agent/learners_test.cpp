@@ -11,6 +11,7 @@
 #include "common/expect_error.h"
 #include "qmigrate/agent.h"
 #include "qmigrate/error.h"
+#include "qmigrate/keep_best.h"
 #include "qmigrate/learners.h"
 #include "qmigrate/store.h"
 #include "toy.h"
@@ -271,6 +272,76 @@ TEST(LearnerRecord, GuardedResumesBitIdentically) {
 
 TEST(LearnerRecord, QLearningResumesBitIdentically) {
   check_resume(with_rule(LearningRule::kQLearning, 13), migrated_chain(Chain(7)));
+}
+
+TEST(KeepBest, KeepsTheAgentOfTheBestBlockAndRollsBackToIt) {
+  const Chain env(7);
+  Agent agent = Agent::create(env.zero_table(), with_rule(LearningRule::kQLearning));
+  KeepBest keep(KeepBestOptions{2});
+  Agent scratch = agent;
+  EXPECT_FALSE(keep.roll_back(scratch));
+  // Block 1 (returns -5, -3: mean -4), then the agent learns; block 2 is better (mean 1).
+  keep.record(agent, -5);
+  keep.record(agent, -3);
+  EXPECT_EQ(keep.best_mean(), -4);
+  agent.learn(0, 1, 7.0, 1, false);
+  keep.record(agent, 0);
+  keep.record(agent, 2);
+  EXPECT_EQ(keep.best_mean(), 1);
+  EXPECT_EQ(keep.best_at_episode(), 4u);
+  const double best_q = agent.q(0, 1);
+  // Block 3 is worse: the best stays the agent as it was after block 2.
+  agent.learn(0, 1, -50.0, 1, false);
+  keep.record(agent, -9);
+  keep.record(agent, -9);
+  EXPECT_EQ(keep.best_mean(), 1);
+  ASSERT_TRUE(keep.roll_back(agent));
+  EXPECT_EQ(agent.q(0, 1), best_q);
+  EXPECT_EQ(agent.steps(), 1u);
+}
+
+TEST(KeepBest, BadInputIsAnError) {
+  EXPECT_EQ(kind_of([] { KeepBest k(KeepBestOptions{0}); }), Error::Kind::kInvalid);
+  const Chain env(7);
+  const Agent agent = Agent::create(env.zero_table(), AgentOptions{});
+  KeepBest keep;
+  EXPECT_EQ(kind_of([&] { keep.record(agent, std::nan("")); }), Error::Kind::kInvalid);
+  TempDir dir;
+  Store store = Store::open(dir.path() / "k.db", Store::Access::kReadWrite);
+  EXPECT_EQ(kind_of([&] { keep.save(store, "best", "r", false); }), Error::Kind::kInvalid);
+}
+
+TEST(KeepBest, SaveAndRestoreContinueTheSameWay) {
+  Chain env(7, 40);
+  const AgentOptions o = with_rule(LearningRule::kPriorResidual, 21);
+  Agent agent = Agent::create(migrated_chain(env), o, "start");
+  KeepBest keep(KeepBestOptions{3});
+  for (int e = 0; e < 10; ++e) keep.record(agent, run_episode(agent, env));  // mid-block
+  TempDir dir;
+  Store store = Store::open(dir.path() / "k.db", Store::Access::kReadWrite);
+  keep.save(store, "best", "agent/best", false);
+  EXPECT_EQ(kind_of([&] { keep.save(store, "best2", "agent/best", false); }), Error::Kind::kExists);
+  KeepBest back = KeepBest::restore(store, "best", "agent/best");
+  EXPECT_EQ(back.episodes(), keep.episodes());
+  EXPECT_EQ(back.best_mean(), keep.best_mean());
+  EXPECT_EQ(back.best_at_episode(), keep.best_at_episode());
+  ASSERT_TRUE(back.best().has_value());
+  EXPECT_TRUE(same_bits(back.best()->current_table().q, keep.best()->current_table().q));
+  Agent copy = agent;
+  for (int e = 0; e < 12; ++e) {
+    const double r = run_episode(agent, env);
+    keep.record(agent, r);
+    run_episode(copy, env);
+    back.record(copy, r);
+    ASSERT_EQ(back.best_mean(), keep.best_mean());
+    ASSERT_EQ(back.best_at_episode(), keep.best_at_episode());
+  }
+  // A damaged counter record is corruption, not a crash.
+  StoredRecord bad = *store.get_record("agent/best.keep_best");
+  bad.bytes.resize(3);
+  store.put_record("agent/best.keep_best", bad);
+  EXPECT_EQ(kind_of([&] { KeepBest::restore(store, "best", "agent/best"); }),
+            Error::Kind::kCorruption);
 }
 
 }  // namespace
