@@ -1,7 +1,9 @@
 // The agent runtime for deployed controllers: load a Q-table, turn observations into state
 // indices, act (greedy, epsilon-greedy, softmax with the paper's temperature schedules), keep
 // learning with tabular Q-learning, and persist the table and the learner state so that a
-// restarted controller continues bit-identically to one that never stopped.
+// restarted controller continues bit-identically to one that never stopped. Learning rules
+// that use a migrated table's structure (prior-residual, guarded) are AgentOptions::learner
+// (qmigrate/learners.h); a keep-best monitor is qmigrate/keep_best.h.
 //
 // Algorithm: one-step Q-learning (Watkins 1989; Sutton and Barto, 2nd ed., Section 6.5) with
 // the paper's settings (context-transfer.txt Section 7: softmax, alpha 0.1, gamma 0.9,
