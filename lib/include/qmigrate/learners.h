@@ -1,5 +1,5 @@
 // Learning rules of the agent runtime that keep what a transfer gave while a controller keeps
-// learning (AgentOptions::learner), and a keep-best monitor for deployment.
+// learning (AgentOptions::learner). The keep-best monitor for deployment is qmigrate/keep_best.h.
 //
 // The plain rule (kQLearning) updates one pair at a time. On a migrated table that is a weak
 // use of the transfer: every new state that the relation maps to the same old state starts
@@ -22,9 +22,9 @@
 //   each pair's update targets). So the policy moves away from the source only where evidence says
 //   it should.
 //
-// KeepBest is independent of the rule: it tracks episode returns in blocks and keeps a copy of
-// the agent whose block was the best so far, so that a controller in the field, with no
-// simulator to evaluate on, can roll back to the best table it has had.
+// KeepBest (qmigrate/keep_best.h) is independent of the rule: it tracks episode returns in blocks
+// and keeps a copy of the agent whose block was the best so far, so that a controller in the field,
+// with no simulator to evaluate on, can roll back to the best table it has had.
 #pragma once
 
 #include <cstdint>
@@ -45,7 +45,9 @@ const char* to_string(LearningRule rule);
 std::optional<LearningRule> parse_learning_rule(const char* name);
 
 struct LearnerOptions {
-  // Default: kQLearning (what the evidence in docs/results.md supports as the default).
+  // Default: kQLearning. Chosen by the measurements in docs/results.md: guarded is best on the
+  // crossroad but much worse than Q-learning from a poor source (farm, robot 2), and
+  // prior-residual helps nowhere reliably.
   LearningRule rule = LearningRule::kQLearning;
   // kPriorResidual: visits at which a residual counts half. REQUIRES: finite, >= 0.
   // Default: 10 (0: residuals count fully from the first visit).
