@@ -1,6 +1,6 @@
 // The transfer engine on the bundled crossroad@1 -> crossroad@2 migration (4,194,304 target
 // pairs), with a seeded random source table. Reports the tabulation of the relation and the
-// compute pass separately (issue 2 target: compute < 0.3 s on the 2-core machine).
+// compute pass separately (the target: compute < 0.3 s on a 2-core machine, docs/performance.md).
 //
 //   ninja -C build bench/transfer_bench && build/bench/transfer_bench --benchmark_min_time=1
 #include <benchmark/benchmark.h>

@@ -95,7 +95,7 @@ struct FusionChoice {
 
 struct StoredSource {
   std::string table;                    // name in the store
-  std::filesystem::path relation_path;  // a relation file (SPEC section 2)
+  std::filesystem::path relation_path;  // a relation file (docs/reference.md, "Relations")
 };
 
 struct Migration {

@@ -1,6 +1,7 @@
 // qlab farm: the harvesting robots of the paper's Section 7.1 (Figures 3-4): robot 3 learns
 // without transfer, from robot 1, from robot 2 and from both fused (every fusion policy of
-// SPEC section 3), with regret against the optimal policy computed by value iteration.
+// docs/reference.md, "Transfer semantics"), with regret against the optimal policy computed by
+// value iteration.
 #pragma once
 
 #include <cstddef>

@@ -1,5 +1,5 @@
-// The subcommands of qmigrate (SPEC section 4). Each file defines its options struct, a
-// setup_x that adds the subcommand to the app, and a run_x that does the work; run_x
+// The subcommands of qmigrate (docs/reference.md, "Commands"). Each file defines its options
+// struct, a setup_x that adds the subcommand to the app, and a run_x that does the work; run_x
 // reports failures by throwing (see cli_errors.h), and main maps them to exit codes.
 #pragma once
 

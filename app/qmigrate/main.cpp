@@ -1,6 +1,6 @@
-// qmigrate: migrate tabular Q-learning tables to new feature schemas (SPEC section 4).
-// main only assembles the subcommands (one file each, see commands.h), rewrites the short
-// form `qmigrate OLD.db NEW-SCHEMA.json ...` to `migrate`, and maps failures to exit codes:
+// qmigrate: migrate tabular Q-learning tables to new feature schemas (docs/reference.md,
+// "Commands"). main only assembles the subcommands (one file each, see commands.h), rewrites the
+// short form `qmigrate OLD.db NEW-SCHEMA.json ...` to `migrate`, and maps failures to exit codes:
 // 0 success, 2 usage error, 1 any other error.
 #include <algorithm>
 #include <exception>

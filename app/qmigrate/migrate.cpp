@@ -181,9 +181,9 @@ void setup_migrate(CLI::App& app) {
       ".\n\n"
       "Examples:\n"
       "  qmigrate old.db schemas/crossroad-2.json\n"
-      "  qmigrate migrate schemas/robot3.json --from r1.db --relation "
-      "migrations/robot1-to-robot3.json \\\n"
-      "                   --from r2.db --relation migrations/robot2-to-robot3.json -o r3.db --fuse "
+      "  qmigrate migrate schemas/robot-3.json --from r1.db --relation "
+      "migrations/robot-1-to-3.json \\\n"
+      "                   --from r2.db --relation migrations/robot-2-to-3.json -o r3.db --fuse "
       "hull");
   sub->callback([opt, sub] {
     opt->sources = opt->source_flags.pair(*sub, true);

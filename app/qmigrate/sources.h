@@ -1,6 +1,7 @@
 // Where a migration's data comes from: the --from/--relation options (each --relation pairs
 // with the --from before it), the choice of the table in a DB, and relation discovery in
-// ./migrations, $QMIGRATE_MIGRATIONS and the installed share directory (SPEC section 4).
+// ./migrations, $QMIGRATE_MIGRATIONS and the installed share directory (docs/reference.md, "Finding
+// relations").
 #pragma once
 
 #include <filesystem>

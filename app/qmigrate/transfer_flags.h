@@ -1,5 +1,6 @@
 // The transfer options shared by migrate, check and explain: --fuse, --on-conflict,
-// --estimate, --default (SPEC sections 3-4). Invalid values are usage errors (exit 2).
+// --estimate, --default (docs/reference.md, "Transfer semantics"). Invalid values are usage errors
+// (exit 2).
 #pragma once
 
 #include <string>
@@ -25,8 +26,8 @@ struct TransferFlags {
 
 void add_transfer_flags(CLI::App& sub, TransferFlags& flags);
 
-// The statistics of SPEC section 3 as JSON: pairs, covered, conflicts, uncertainty_mean,
-// uncertainty_max, covered_by_source.
+// The statistics of a migration (docs/reference.md, "Transfer semantics") as JSON: pairs, covered,
+// conflicts, uncertainty_mean, uncertainty_max, covered_by_source.
 nlohmann::json stats_json(const TransferStats& stats);
 // "4194304 pairs, 100.0% covered, 0 conflicts, uncertainty mean 1.23 max 4.5".
 std::string stats_text(const TransferStats& stats);

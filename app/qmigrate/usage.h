@@ -1,4 +1,4 @@
-// The short usage printed with a usage error (SPEC section 4).
+// The short usage printed with a usage error (docs/reference.md, "Exit status").
 #pragma once
 
 #include <string_view>

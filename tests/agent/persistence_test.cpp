@@ -118,7 +118,7 @@ TEST_F(AgentPersistence, RestoreRoundTripsTheLearnerState) {
   EXPECT_EQ(lineage["summary"], "trained 6 episodes from chain@1");
 }
 
-// The resume test of issue 3: N episodes uninterrupted versus k episodes, save, restore into a
+// The resume test: N episodes uninterrupted versus k episodes, save, restore into a
 // fresh Agent, N - k more. Q-tables, visit counts and every action must agree bit for bit.
 void check_resume(AgentOptions options, int total, int stop_at, int stop_step_in_episode,
                   Store& store, Chain env) {

@@ -1,5 +1,5 @@
 // A migration killed with SIGKILL while it stores its result leaves the DB with the old table
-// intact and no partial new table (SPEC section 4: "committed whole or not at all").
+// intact and no partial new table (docs/reference.md, "migrate": "committed whole or not at all").
 #include <gtest/gtest.h>
 
 #include <chrono>

@@ -1,5 +1,5 @@
 // Tests of the exchange formats: bit-exact round trips and every error path of read_csv and
-// read_npy (SPEC section 4, import/export).
+// read_npy (docs/reference.md, "import" and "export").
 #include <gtest/gtest.h>
 
 #include <algorithm>

@@ -1,6 +1,7 @@
 // Random expression trees, printed once fully parenthesized and once with the fewest
 // parentheses C precedence allows: both must parse to what an independent reference evaluator
-// of SPEC section 2's semantics computes (same value, or both an evaluation error).
+// of the language's semantics (docs/reference.md, "Predicate language") computes (same value, or
+// both an evaluation error).
 #include <gtest/gtest.h>
 #include <rapidcheck/gtest.h>
 
@@ -24,7 +25,7 @@ struct Tree {
 };
 using TreePtr = std::shared_ptr<Tree>;
 
-// C precedence, higher binds tighter (SPEC section 2).
+// C precedence, higher binds tighter.
 int level(const Tree& t) {
   switch (t.kind) {
     case Tree::Kind::kLiteral:
@@ -138,7 +139,7 @@ std::string print_min(const Tree& t) {
   return "";
 }
 
-// The reference: SPEC section 2 semantics written independently of the VM. nullopt is an
+// The reference: the documented semantics written independently of the VM. nullopt is an
 // evaluation error.
 std::optional<int64_t> reference(const Tree& t, const int64_t* vars) {
   constexpr int64_t kMin = std::numeric_limits<int64_t>::min();

@@ -1,5 +1,6 @@
-// The predicate language of SPEC section 2 in isolation: parsing with C precedence, every
-// operator and function, type errors with their columns, evaluation errors, short circuits.
+// The predicate language (docs/reference.md, "Predicate language") in isolation: parsing with C
+// precedence, every operator and function, type errors with their columns, evaluation errors, short
+// circuits.
 #include "relation/predicate.h"
 
 #include <gmock/gmock.h>

@@ -1,5 +1,5 @@
-// Loading relation files (SPEC section 2): the checks of the JSON document, the rule kinds and
-// their meaning through Relation::accepts, error messages, read_header.
+// Loading relation files (docs/reference.md, "Relations"): the checks of the JSON document, the
+// rule kinds and their meaning through Relation::accepts, error messages, read_header.
 #include "qmigrate/relation.h"
 
 #include <gmock/gmock.h>
@@ -316,7 +316,7 @@ TEST_F(RelationTest, LoadFileUsesThePathAsOrigin) {
   }
 }
 
-// The bundled example of SPEC section 2.
+// The bundled crossroad example (migrations/crossroad-1-to-2.json).
 class CrossroadTest : public ::testing::Test {
  protected:
   CrossroadTest()

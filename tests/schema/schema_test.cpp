@@ -166,7 +166,7 @@ TEST(Schema, CanonicalJsonRoundTrips) {
 }
 
 // Random small schemas: encode and decode are inverse, and the flat pair index is
-// state * |A| + action (SPEC section 1).
+// state * |A| + action (docs/reference.md, "Feature schemas").
 RC_GTEST_PROP(SchemaProperty, EncodingIsABijection, ()) {
   const auto state_sizes =
       *rc::gen::container<std::vector<int>>(*rc::gen::inRange(1, 4), rc::gen::inRange(1, 6));

@@ -1,7 +1,8 @@
-// A brute-force evaluator of SPEC section 3 that follows the definition literally, written
-// independently of the engine: given every target pair's image under every source (computed by
-// the caller, from Relation::accepts or from hand-built sets), it takes min and max, fuses and
-// estimates. The mean uses its own exact big-integer accumulator, not the engine's fsum.
+// A brute-force evaluator of the transfer semantics (docs/reference.md) that follows the definition
+// literally, written independently of the engine: given every target pair's image under every
+// source (computed by the caller, from Relation::accepts or from hand-built sets), it takes min and
+// max, fuses and estimates. The mean uses its own exact big-integer accumulator, not the engine's
+// fsum.
 #pragma once
 
 #include <gtest/gtest.h>

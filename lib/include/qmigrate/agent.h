@@ -4,7 +4,8 @@
 // restarted controller continues bit-identically to one that never stopped.
 //
 // Algorithm: one-step Q-learning (Watkins 1989; Sutton and Barto, 2nd ed., Section 6.5) with
-// the paper's settings (context-transfer.txt Section 7: softmax, alpha 0.1, gamma 0.9,
+// the settings of Mousavi, Araabi, Nili Ahmadabadi, "Context Transfer in Reinforcement Learning
+// Using Action-Value Functions" (2014), Section 7 (softmax, alpha 0.1, gamma 0.9,
 // tau = e^(-0.1 n) + 0.5 on the farm, tau = 5 e^(-0.1 n) + 0.5 on the crossroad).
 //
 // Thread safety: an Agent is used by one thread at a time. Agents do not share state.
@@ -69,8 +70,9 @@ inline constexpr TemperatureSchedule kCrossroadTemperature{5.0, 0.1, 0.5};
 // A constant temperature tau.
 constexpr TemperatureSchedule constant_temperature(double tau) { return {0.0, 0.0, tau}; }
 
-// Trust a transferred start value according to its interval (SPEC section 3: a migrated table
-// keeps lo, hi and the number of covering sources per pair). A pair's untrust is
+// Trust a transferred start value according to its interval (docs/reference.md, "Transfer
+// semantics": a migrated table keeps lo, hi and the number of covering sources per pair). A pair's
+// untrust is
 //   u = 1                                  when no source covers it (its q is only --default),
 //   u = min(1, (hi - lo) / width_scale)    otherwise,
 // and the update of a pair visited n times before uses the step size

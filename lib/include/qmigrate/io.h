@@ -1,5 +1,6 @@
-// Exchange formats for tables (SPEC section 4, import/export): CSV with feature names, and
-// NumPy .npy arrays of shape (|S|, |A|) in the encoding of SPEC section 1.
+// Exchange formats for tables (docs/reference.md, "import" and "export"): CSV with feature names,
+// and NumPy .npy arrays of shape (|S|, |A|) in the encoding of docs/reference.md, "Feature
+// schemas".
 #pragma once
 
 #include <cstdint>

@@ -1,7 +1,7 @@
-// Feature relations, "migrations" (SPEC section 2): the paper's one-to-many mapping K from a
-// target (new) feature vector to the source (old) feature vectors it may correspond to.
-// A relation is parsed and type-checked against both schemas when it is loaded, so every
-// error of the predicate language is reported before any table is read.
+// Feature relations, "migrations" (docs/reference.md, "Relations"): the paper's one-to-many mapping
+// K from a target (new) feature vector to the source (old) feature vectors it may correspond to. A
+// relation is parsed and type-checked against both schemas when it is loaded, so every error of the
+// predicate language is reported before any table is read.
 //
 // Thread safety: immutable after loading; all const methods may be called concurrently.
 #pragma once

@@ -1,7 +1,8 @@
-// Feature schemas (SPEC section 1): what every state and action index of a Q-table means.
-// The encoding is the paper's L mapping: mixed radix over the features in declared order,
-// the first most significant. A feature's *digit* is `value - min` for an int and the position
-// of the value for an enum; the flat pair index of a Q-table entry is `state * |A| + action`.
+// Feature schemas (docs/reference.md, "Feature schemas"): what every state and action index of a
+// Q-table means. The encoding is the paper's L mapping: mixed radix over the features in declared
+// order, the first most significant. A feature's *digit* is `value - min` for an int and the
+// position of the value for an enum; the flat pair index of a Q-table entry is `state * |A| +
+// action`.
 //
 // Thread safety: a Schema is immutable after loading; share it freely between threads.
 #pragma once
@@ -44,7 +45,7 @@ struct Feature {
 
 class Schema {
  public:
-  // Parses and validates SPEC section 1. `origin` names the source in error messages
+  // Parses and validates a schema document. `origin` names the source in error messages
   // (usually the file path). Throws Error naming the origin and the JSON path ("$.state[2].max").
   static Schema from_json(std::string_view json_text, std::string_view origin);
   static Schema load_file(const std::filesystem::path& path);

@@ -1,7 +1,7 @@
-// The transfer engine (SPEC section 3; paper Sections 5-6): for every pair of the target
-// schema, each source's image under its relation, the Q-interval [min, max] over it
-// (eq. 15-16), the fusion of the covering sources' intervals (eq. 12, see SPEC errata)
-// and the initial estimate (eq. 13/21).
+// The transfer engine (docs/reference.md, "Transfer semantics"; paper Sections 5-6): for every pair
+// of the target schema, each source's image under its relation, the Q-interval [min, max] over it
+// (eq. 15-16), the fusion of the covering sources' intervals (eq. 12, see "Errata to the paper"
+// there) and the initial estimate (eq. 13/21).
 #pragma once
 
 #include <cstdint>
@@ -28,7 +28,7 @@ struct TransferOptions {
   Fusion fuse = Fusion::kIntersect;
   // The interval of a pair whose intersection is empty. Default: kNarrowest, the policy that
   // measured best on the farm case study (docs/results.md: 27% less total regret than kHull).
-  // The command line keeps SPEC section 4's default, --on-conflict hull, for compatibility.
+  // The command line of version 1.0 keeps --on-conflict hull as its default, for compatibility.
   ConflictPolicy on_conflict = ConflictPolicy::kNarrowest;
   // The start value q from the fused interval or the image values. Default: kMidrange.
   Estimate estimate = Estimate::kMidrange;
@@ -61,7 +61,8 @@ struct TransferResult {
 };
 
 // Migrates the sources to `target`. Sources are fused in the order given (command-line order,
-// which matters only for kNarrowest's tie rule). Per pair: q, lo, hi, sources (SPEC section 3);
+// which matters only for kNarrowest's tie rule). Per pair: q, lo, hi, sources (docs/reference.md,
+// "Transfer semantics");
 // an uncovered pair has q = default_value and lo = hi = the quiet NaN 0x7ff8000000000000.
 // Min and max order -0.0 before +0.0, so results do not depend on enumeration order; the mean
 // is an exactly rounded sum (Shewchuk/fsum) divided by the count, bit-reproducible; results and
@@ -97,8 +98,8 @@ struct PairExplanation {
 PairExplanation explain(const Schema& target, std::span<const TransferSource> sources,
                         uint64_t pair, const TransferOptions& options);
 
-// The option names of SPEC section 4: "intersect", "hull"; "hull", "narrowest"; "midrange",
-// "min", "max", "mean", "median".
+// The option names of the command line (docs/reference.md, "migrate"): "intersect", "hull"; "hull",
+// "narrowest"; "midrange", "min", "max", "mean", "median".
 std::string_view to_string(Fusion);
 std::string_view to_string(ConflictPolicy);
 std::string_view to_string(Estimate);

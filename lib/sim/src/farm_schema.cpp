@@ -1,5 +1,6 @@
-// The farm robots' schemas (SPEC section 1) and relations to robot 3 (SPEC section 2), as
-// text for any farm size; for size 50 they are the bundled files (tests/sim checks it).
+// The farm robots' schemas and relations to robot 3 (docs/reference.md, "Feature schemas",
+// "Relations"), as text for any farm size; for size 50 they are the bundled files (tests/sim checks
+// it).
 #include <cassert>
 #include <string>
 

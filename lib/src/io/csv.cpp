@@ -1,7 +1,7 @@
-// CSV import/export (SPEC section 4). The reader makes one pass over the file read in one
-// piece: every field is a string_view, ints are parsed with std::from_chars, enum names are
-// looked up per column, q with std::from_chars (exact, locale-free). Quoted fields are not
-// supported (no feature name or value needs them) and are reported as such.
+// CSV import/export (docs/reference.md, "import" and "export"). The reader makes one pass over the
+// file read in one piece: every field is a string_view, ints are parsed with std::from_chars, enum
+// names are looked up per column, q with std::from_chars (exact, locale-free). Quoted fields are
+// not supported (no feature name or value needs them) and are reported as such.
 #include <algorithm>
 #include <charconv>
 #include <cmath>

@@ -1,6 +1,7 @@
-// NumPy .npy import/export (SPEC section 4). The header, a Python dict literal, is parsed by a
-// small bounded parser that accepts only what numpy writes (string keys; string, bool and
-// integer-tuple values). The file size is checked against the shape before any allocation.
+// NumPy .npy import/export (docs/reference.md, "import" and "export"). The header, a Python dict
+// literal, is parsed by a small bounded parser that accepts only what numpy writes (string keys;
+// string, bool and integer-tuple values). The file size is checked against the shape before any
+// allocation.
 #include <bit>
 #include <cmath>
 #include <cstring>

@@ -1,5 +1,5 @@
-// The predicate language of SPEC section 2: lexer, recursive-descent parser with C precedence,
-// static type checker, and code generator for the stack machine in Program::run.
+// The predicate language (docs/reference.md, "Predicate language"): lexer, recursive-descent parser
+// with C precedence, static type checker, and code generator for the stack machine in Program::run.
 #include "relation/predicate.h"
 
 #include <algorithm>
@@ -226,7 +226,7 @@ class Compiler {
     next();
   }
 
-  // ---- Parser (C precedence, SPEC section 2) ----
+  // ---- Parser (C precedence) ----
   NodePtr parse_ternary(int depth) {
     if (depth > kMaxNesting) fail(peek().offset, "the expression is nested too deeply");
     NodePtr cond = parse_binary(0, depth);
@@ -525,7 +525,7 @@ class Compiler {
     }
   }
 
-  // SPEC section 2: an enum literal must be a value of the feature it is compared with.
+  // An enum literal must be a value of the feature it is compared with.
   void check_enum_comparison(const Node& n) {
     std::vector<const Node*> features[2], literals[2];
     enum_leaves(*n.kids[0], features[0], literals[0]);
@@ -666,7 +666,7 @@ class Compiler {
     emit(kOps.at(op), n, 0, -1);
   }
 
-  // Enum comparisons become integer comparisons (SPEC section 2: by value name). When every
+  // Enum comparisons become integer comparisons (by value name). When every
   // feature involved has the same domain, digits are compared directly; otherwise each digit
   // is mapped to the id of its value name within this comparison.
   struct EnumMode {

@@ -1,10 +1,10 @@
-// Internal: the predicate language of "where" rules (SPEC section 2).
+// Internal: the predicate language of "where" rules (docs/reference.md, "Predicate language").
 //
 // Text -> tokens -> AST -> static type check -> flat postfix bytecode for a small stack machine.
 // Checking happens once when a relation is loaded; the bytecode is what runs 1e7+ times while a
 // relation is tabulated, so it has no allocation and no virtual dispatch per evaluation.
 //
-// Semantics decided here where SPEC section 2 is silent (also in README.md):
+// Semantics in the details (also in docs/reference.md, "Predicate language"):
 // - Values are int64; booleans are 0/1 on the stack; an enum value is a digit of its feature
 //   (or, when features with different domains meet in one comparison, the id of its value name).
 // - `/` and `%` truncate toward zero as in C; `%` takes the sign of the dividend.

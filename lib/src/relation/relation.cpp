@@ -1,4 +1,5 @@
-// Loading and checking relation files (SPEC section 2) and the per-rule definition (accepts).
+// Loading and checking relation files (docs/reference.md, "Relations") and the per-rule definition
+// (accepts).
 #include <algorithm>
 #include <cassert>
 #include <fstream>
@@ -184,7 +185,7 @@ Relation Relation::from_json(std::string_view json_text, std::string_view origin
   impl->from_id = header_id(doc, "from", origin);
   impl->to_id = header_id(doc, "to", origin);
   impl->description = header_description(doc, origin);
-  // SPEC section 2: a relation used with schemas of other identities is refused.
+  // A relation used with schemas of other identities is refused.
   if (impl->from_id != from.id()) {
     invalid(origin, "$.from: the relation is from " + impl->from_id + " but the source schema is " +
                         from.id());
@@ -311,7 +312,7 @@ Relation Relation::from_json(std::string_view json_text, std::string_view origin
     impl->rules.push_back(std::move(out));
   }
 
-  // SPEC section 2: every source feature appears in exactly one rule's old.
+  // Every source feature appears in exactly one rule's old.
   std::vector<std::string> missing;
   for (size_t f = 0; f < src.size(); ++f) {
     if (!owner[f]) missing.push_back("'" + src[f].name + "'");

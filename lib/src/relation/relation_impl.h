@@ -1,5 +1,5 @@
-// Internal: the loaded form of a relation (SPEC section 2), shared by relation.cpp (loading,
-// accepts) and value_sets.cpp (tabulate).
+// Internal: the loaded form of a relation (docs/reference.md, "Relations"), shared by relation.cpp
+// (loading, accepts) and value_sets.cpp (tabulate).
 #pragma once
 
 #include <cstdint>

@@ -1,5 +1,5 @@
-// tabulate(): every rule's value set per projection, computed once per migration (issue 2,
-// "transfer engine"; the paper's K mapping, Section 5, restricted to one rule).
+// tabulate(): every rule's value set per projection, computed once per migration (the
+// paper's K mapping, Section 5, restricted to one rule).
 //
 // Projections are processed in chunks, a wave of chunks in parallel; each chunk deduplicates
 // its sets locally, then the chunks are merged in projection order into one table of distinct

@@ -1,5 +1,6 @@
 // Internal: a relation's rules tabulated once per migration, so that the transfer engine never
-// re-evaluates a predicate per target pair (SPEC section 2-3; issue 2, "transfer engine").
+// re-evaluates a predicate per target pair (docs/reference.md, "Relations"
+// and "Transfer semantics").
 //
 // A rule's value set depends only on the digits of the new features it reads, so it is
 // evaluated once per distinct combination of those digits (a "projection"), and equal sets

@@ -1,4 +1,5 @@
-// Feature schemas: loading, validation (SPEC section 1) and the mixed-radix encoding.
+// Feature schemas: loading, validation (docs/reference.md, "Feature schemas") and the mixed-radix
+// encoding.
 #include "qmigrate/schema.h"
 
 #include <cassert>

@@ -49,8 +49,8 @@ uint64_t saturating_product(uint64_t a, uint64_t b) {
 }
 
 // Calls f(offset) for every sum of one offset from each set (the Cartesian product of the
-// rules' value sets, SPEC section 2), with an odometer over all but the last set. Nothing when
-// a set is empty; f(0) once when there are no sets.
+// rules' value sets, docs/reference.md, "Relations"), with an odometer over all but the last set.
+// Nothing when a set is empty; f(0) once when there are no sets.
 template <class F>
 void for_each_offset(std::span<const std::vector<uint64_t>* const> sets, F&& f) {
   const size_t n = sets.size();

@@ -1,7 +1,7 @@
 // Internal: the transfer engine's core, on tabulated value sets (relation/value_sets.h) and
 // plain arrays, without schemas or relations, so that it is testable on hand-built sets.
 //
-// The work is designed not to go through an image per target pair (issue 2, item 4):
+// The work is designed not to go through an image per target pair:
 //  - a rule's value set depends only on its projection (tabulated once by the relation module);
 //  - a source's interval (eq. 15-16) depends only on the combination of set ids, one per rule
 //    (its "key"), so each distinct key is computed once, on first use (a memo);

@@ -1,4 +1,5 @@
-// Fusion of the sources' Q-intervals and the initial estimate (SPEC section 3 and its errata;
+// Fusion of the sources' Q-intervals and the initial estimate (docs/reference.md,
+// "Transfer semantics" and "Errata to the paper";
 // paper eq. 12-16, 19-21). Pure functions of their arguments, shared by transfer() and
 // explain().
 #pragma once
@@ -32,11 +33,11 @@ struct FusedInterval {
 };
 
 // Fuses the covering sources' intervals, in command-line order.
-// kIntersect (eq. 12, the knowledge join; SPEC errata on eq. 19): [max lo_i, min hi_i]; when
-// that is empty it is a conflict and `on_conflict` gives the interval: kHull [min lo_i,
-// max hi_i], or kNarrowest the covering source with the smallest hi - lo, the first on ties.
-// kHull (eq. 19): [min lo_i, max hi_i]. Min and max use total_min/total_max, so the result
-// does not depend on the order of the sources (except narrowest's tie rule).
+// kIntersect (eq. 12, the knowledge join; "Errata to the paper" on eq. 19): [max lo_i, min hi_i];
+// when that is empty it is a conflict and `on_conflict` gives the interval: kHull [min lo_i, max
+// hi_i], or kNarrowest the covering source with the smallest hi - lo, the first on ties. kHull (eq.
+// 19): [min lo_i, max hi_i]. Min and max use total_min/total_max, so the result does not depend on
+// the order of the sources (except narrowest's tie rule).
 FusedInterval fuse(std::span<const SourceInterval> intervals, Fusion fusion,
                    ConflictPolicy on_conflict);
 

@@ -1,4 +1,4 @@
-// The option names of SPEC section 4 for the transfer options.
+// The command-line names of the transfer options (docs/reference.md, "migrate").
 #include "qmigrate/transfer.h"
 
 namespace qmigrate {

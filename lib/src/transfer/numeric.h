@@ -1,5 +1,5 @@
-// Scalar definitions of the transfer engine (SPEC section 3). transfer(), transfer_stats() and
-// explain() all go through these functions, so they agree bit for bit.
+// Scalar definitions of the transfer engine (docs/reference.md, "Transfer semantics"). transfer(),
+// transfer_stats() and explain() all go through these functions, so they agree bit for bit.
 //
 // Source Q-values are finite (the store and the importers refuse NaN and infinities), so the
 // order below is total on every value the engine sees.

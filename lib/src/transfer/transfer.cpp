@@ -163,7 +163,7 @@ PairExplanation explain(const Schema& target, std::span<const TransferSource> so
       }
     }
     SourceExplanation& out = explanation.sources.emplace_back();
-    // The image: the Cartesian product of the sets (SPEC section 2).
+    // The image: the Cartesian product of the sets (docs/reference.md, "Relations").
     std::vector<uint64_t> image{0};
     for (const auto& set : sets) {
       std::vector<uint64_t> next;

@@ -105,7 +105,7 @@ class Crossroad {
 
   // The encodings of the bundled schemas (mixed radix, first feature most significant).
   // dist_*: square 1..5 of the first car, 0 when none of squares 1..5 holds a car, that is
-  // lowest_bit(occupancy & 31) in the predicate language of SPEC section 2.
+  // lowest_bit(occupancy & 31) in the predicate language (docs/reference.md, "Predicate language").
   static uint64_t distance_reading(uint64_t occupancy);
   static uint64_t camera_reading(uint64_t occupancy) { return occupancy & 1023u; }
   static uint64_t distance_state(uint64_t dist_v, uint64_t dist_h, Lane green);

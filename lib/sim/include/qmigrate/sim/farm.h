@@ -199,11 +199,11 @@ class Farm {
   bool done_ = false;
 };
 
-// Schema JSON text (SPEC section 1) of robot r on a size x size farm: name "robot1".."robot3",
-// version 1. For size 50 it is the content of schemas/robot-{1,2,3}.json.
+// Schema JSON text (docs/reference.md, "Feature schemas") of robot r on a size x size farm: name
+// "robot1".."robot3", version 1. For size 50 it is the content of schemas/robot-{1,2,3}.json.
 std::string farm_schema_json(Robot robot, int size);
-// Relation JSON text (SPEC section 2) from robot 1 or 2 to robot 3 on a size x size farm; for
-// size 50 the content of migrations/robot-{1,2}-to-3.json. REQUIRES: from is k1 or k2.
+// Relation JSON text (docs/reference.md, "Relations") from robot 1 or 2 to robot 3 on a size x size
+// farm; for size 50 the content of migrations/robot-{1,2}-to-3.json. REQUIRES: from is k1 or k2.
 std::string farm_relation_json(Robot from, int size);
 
 }  // namespace qmigrate::sim
