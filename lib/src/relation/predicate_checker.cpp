@@ -1,6 +1,6 @@
 // Predicate compiler, stage 3: resolves old.X/new.X against the scope and checks the types
-// (SPEC's typing rules: booleans for && || ! and conditions, integers for arithmetic, enums
-// compared only with == and != against values of their domain).
+// (the typing rules of docs/reference.md: booleans for && || ! and conditions, integers for
+// arithmetic, enums compared only with == and != against values of their domain).
 #include <algorithm>
 #include <cassert>
 #include <string>
@@ -191,7 +191,7 @@ class Checker {
     }
   }
 
-  // SPEC section 2: an enum literal must be a value of the feature it is compared with.
+  // docs/reference.md: an enum literal must be a value of the feature it is compared with.
   void check_enum_comparison(const Node& n) {
     std::vector<const Node*> features[2], literals[2];
     enum_leaves(*n.kids[0], features[0], literals[0]);

@@ -1,6 +1,6 @@
 // Predicate compiler, stage 2: tokens -> syntax tree, recursive descent with C precedence
-// (SPEC's operator table). A chain of binary operators of one level is parsed in a loop and
-// builds a left spine; every other construct that nests counts against kMaxNesting.
+// (the operator table of docs/reference.md). A chain of binary operators of one level is parsed in
+// a loop and builds a left spine; every other construct that nests counts against kMaxNesting.
 #include <charconv>
 #include <map>
 #include <memory>
@@ -66,7 +66,7 @@ class Parser {
     next();
   }
 
-  // ---- Parser (C precedence, SPEC section 2) ----
+  // ---- Parser (C precedence, docs/reference.md) ----
   NodePtr parse_ternary(int depth) {
     check_nesting(depth);
     NodePtr cond = parse_binary(0, depth);
