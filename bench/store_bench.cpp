@@ -120,7 +120,7 @@ void BM_StoreWrite(benchmark::State& state) {
     remove_store(path);
     auto store = std::make_unique<Store>(Store::open(path, Store::Access::kReadWrite));
     state.ResumeTiming();
-    store->write("crossroad@2", table, "{}", false);
+    store->write("crossroad@2", table, "{}");
     if (include_close) store.reset();
     state.PauseTiming();
     store.reset();
@@ -141,7 +141,7 @@ void BM_StoreRead(benchmark::State& state) {
   const QTable& table = reference_table(state.range(0));
   const auto path = bench_file("read.db");
   remove_store(path);
-  { Store::open(path, Store::Access::kReadWrite).write("crossroad@2", table, "{}", false); }
+  { Store::open(path, Store::Access::kReadWrite).write("crossroad@2", table, "{}"); }
   Store store = Store::open(path, Store::Access::kReadOnly);
   for (auto _ : state) {
     QTable back = store.read("crossroad@2");
@@ -161,7 +161,7 @@ void BM_StoreVerify(benchmark::State& state) {
   const QTable& table = reference_table(state.range(0));
   const auto path = bench_file("verify.db");
   remove_store(path);
-  { Store::open(path, Store::Access::kReadWrite).write("crossroad@2", table, "{}", false); }
+  { Store::open(path, Store::Access::kReadWrite).write("crossroad@2", table, "{}"); }
   Store store = Store::open(path, Store::Access::kReadOnly);
   for (auto _ : state) {
     auto report = store.verify();

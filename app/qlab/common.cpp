@@ -107,7 +107,7 @@ Migration migrate(qmigrate::Store& store, const qmigrate::Schema& target,
       {"tool", "qlab " + std::string(qmigrate::version())},
       {"time", utc_now()},
       {"stats", stats_json(result.stats)}};
-  store.write(name, result.table, lineage.dump(), /*replace=*/true);
+  store.write(name, result.table, lineage.dump(), {.replace = true});
   Migration m;
   m.name = name;
   m.table = std::move(result.table);

@@ -65,7 +65,9 @@ void run_import(const ImportOptions& opt) {
   {
     Store store = with_file(db, [&] { return Store::open(db, Store::Access::kReadWrite); });
     progress.set_label(db.string());
-    with_file(db, [&] { store.write(name, table, lineage.dump(), opt.replace, progress.fn()); });
+    with_file(db, [&] {
+      store.write(name, table, lineage.dump(), {.replace = opt.replace}, progress.fn());
+    });
   }
   progress.clear();
   if (opt.json) {

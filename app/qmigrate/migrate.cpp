@@ -114,8 +114,9 @@ void run_migrate(const MigrateOptions& opt) {
   const std::string lineage_json = lineage(target, sources, opt.transfer, result.stats).dump();
   {
     Store out = with_file(out_db, [&] { return Store::open(out_db, Store::Access::kReadWrite); });
-    with_file(out_db,
-              [&] { out.write(name, result.table, lineage_json, opt.replace, progress.fn()); });
+    with_file(out_db, [&] {
+      out.write(name, result.table, lineage_json, {.replace = opt.replace}, progress.fn());
+    });
   }
   const double store_s = seconds_since(store_start);
   progress.clear();

@@ -39,7 +39,7 @@ class AgentPersistence : public ::testing::Test {
   // A store holding the start table "chain@1".
   Store store_with_start() {
     Store store = open();
-    store.write("chain@1", env_.zero_table(), "{}", false);
+    store.write("chain@1", env_.zero_table(), "{}");
     return store;
   }
 
@@ -222,7 +222,7 @@ TEST_F(AgentPersistence, ResumeOfAMigratedStartKeepsItsInterval) {
   start.sources[3] = 0;
   start.lo[3] = start.hi[3] = std::numeric_limits<double>::quiet_NaN();
   start.hi[5] = 3.0;
-  store.write("migrated", start, "{}", false);
+  store.write("migrated", start, "{}");
   AgentOptions o;
   o.uncertainty_step.enabled = true;
   o.seed = 17;
@@ -324,7 +324,7 @@ TEST_F(AgentRecordErrors, ATableReplacedAfterTheRecord) {
   Store store = open();
   QTable other = env_.zero_table();
   other.q[0] = 1.0;
-  store.write("t", other, "{}", true);
+  store.write("t", other, "{}", {.replace = true});
   EXPECT_THAT(message_of([&] { Agent::restore(store, "t", "r"); }),
               HasSubstr("replaced after the record"));
 }

@@ -49,7 +49,7 @@ int run(const std::filesystem::path& dir) {
   qmigrate::QTable start;
   start.schema = qmigrate::Schema::from_json(kSchema, "consumer schema");
   start.q.assign(start.schema.pair_count(), 0.0);
-  store.write(start.schema.id(), start, "{}", /*replace=*/false);
+  store.write(start.schema.id(), start, "{}");
 
   qmigrate::AgentOptions options;  // softmax, alpha 0.1, gamma 0.9
   options.temperature = qmigrate::kFarmTemperature;

@@ -84,7 +84,7 @@ class StoreCodec : public ::testing::Test {
   std::filesystem::path path() const { return dir_ / "a.db"; }
   void write(const std::string& name, const QTable& table) {
     Store store = Store::open(path(), Store::Access::kReadWrite);
-    store.write(name, table, "{}", false);
+    store.write(name, table, "{}");
   }
   QTable read(const std::string& name) {
     return Store::open(path(), Store::Access::kReadOnly).read(name);
@@ -243,7 +243,7 @@ TEST_F(StoreCodecDamage, RawChunkMarkedCompressedIsCorruption) {
     // A raw chunk of random bytes, then claimed to be zstd: its checksum passes, the frame does
     // not.
     Store store = Store::open(path(), Store::Access::kReadWrite);
-    store.write("p", plain_table(grid(), 3), "{}", true);
+    store.write("p", plain_table(grid(), 3), "{}", {.replace = true});
   }
   {
     RawDb raw(path());

@@ -32,8 +32,8 @@ class StoreDamage : public ::testing::Test {
     table_ = migrated_table(
         grid_schema("grid", 1, 1000, 300));  // 600k pairs, 2 chunks per float64 field
     Store store = Store::open(path(), Store::Access::kReadWrite);
-    store.write("grid@1", table_, "{}", false);
-    store.write("small", plain_table(grid_schema("small", 1, 3, 3)), "{}", false);
+    store.write("grid@1", table_, "{}");
+    store.write("small", plain_table(grid_schema("small", 1, 3, 3)), "{}");
   }
   std::filesystem::path path() const { return dir_ / "a.db"; }
 

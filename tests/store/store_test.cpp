@@ -42,7 +42,7 @@ TEST(Store, PlainTableRoundTripIsBitExact) {
   const QTable table = plain_table(schema);
   {
     Store store = Store::open(dir / "a.db", Store::Access::kReadWrite);
-    store.write("grid@1", table, "{}", false);
+    store.write("grid@1", table, "{}");
   }
   Store store = Store::open(dir / "a.db", Store::Access::kReadOnly);
   const QTable back = store.read("grid@1");
@@ -59,7 +59,7 @@ TEST(Store, MigratedTableRoundTripKeepsNanPayloads) {
   const std::string lineage =
       R"({"sources": [{"table": "grid@1"}], "options": {"fuse": "intersect"}})";
   Store store = Store::open(dir / "a.db", Store::Access::kReadWrite);
-  store.write("grid@2", table, lineage, false);
+  store.write("grid@2", table, lineage);
   const QTable back = store.read("grid@2");
   EXPECT_TRUE(back.migrated());
   EXPECT_TRUE(same_table(table, back));
@@ -82,10 +82,10 @@ TEST(Store, ContentHashDependsOnContentOnly) {
   const Schema schema = grid_schema("grid", 1, 3, 3);
   QTable table = plain_table(schema);
   Store store = Store::open(dir / "a.db", Store::Access::kReadWrite);
-  store.write("a", table, "{}", false);
-  store.write("b", table, "{\"x\": 1}", false);
+  store.write("a", table, "{}");
+  store.write("b", table, "{\"x\": 1}");
   table.q[4] = 1.5;
-  store.write("c", table, "{}", false);
+  store.write("c", table, "{}");
   EXPECT_EQ(store.find("a")->content_hash, store.find("b")->content_hash);
   EXPECT_NE(store.find("a")->content_hash, store.find("c")->content_hash);
 }
@@ -95,12 +95,12 @@ TEST(Store, ExistingNameNeedsReplace) {
   Store store = Store::open(dir / "a.db", Store::Access::kReadWrite);
   const QTable first = plain_table(grid_schema("grid", 1, 3, 4), 1);
   const QTable second = migrated_table(grid_schema("other", 1, 2, 2), 2);
-  store.write("t", first, "{}", false);
-  EXPECT_EQ(kind_of_failure([&] { store.write("t", second, "{}", false); }), Error::Kind::kExists);
-  EXPECT_THAT(message_of_failure([&] { store.write("t", second, "{}", false); }),
+  store.write("t", first, "{}");
+  EXPECT_EQ(kind_of_failure([&] { store.write("t", second, "{}"); }), Error::Kind::kExists);
+  EXPECT_THAT(message_of_failure([&] { store.write("t", second, "{}"); }),
               HasSubstr((dir / "a.db").string() + ": table 't' exists already"));
   EXPECT_TRUE(same_table(store.read("t"), first));
-  store.write("t", second, "{}", true);
+  store.write("t", second, "{}", {.replace = true});
   EXPECT_TRUE(same_table(store.read("t"), second));
   EXPECT_EQ(store.tables().size(), 1u);
   EXPECT_TRUE(store.verify().ok());
@@ -115,8 +115,7 @@ TEST(Store, ListsTablesByName) {
   Store store = Store::open(dir / "a.db", Store::Access::kReadWrite);
   EXPECT_TRUE(store.tables().empty());
   const Schema schema = grid_schema("grid", 1, 2, 2);
-  for (const char* name : {"zeta", "alpha", "mid@3"})
-    store.write(name, plain_table(schema), "{}", false);
+  for (const char* name : {"zeta", "alpha", "mid@3"}) store.write(name, plain_table(schema), "{}");
   const auto tables = store.tables();
   ASSERT_EQ(tables.size(), 3u);
   EXPECT_EQ(tables[0].name, "alpha");
@@ -132,8 +131,8 @@ TEST(Store, SchemaWithoutPayloadAndUnknownTables) {
   TempDir dir;
   Store store = Store::open(dir / "a.db", Store::Access::kReadWrite);
   const Schema schema = grid_schema("grid", 4, 3, 5);
-  store.write("grid@4", plain_table(schema), "{}", false);
-  store.write("copy", plain_table(schema), "{}", false);
+  store.write("grid@4", plain_table(schema), "{}");
+  store.write("copy", plain_table(schema), "{}");
   EXPECT_EQ(store.schema("grid@4"), schema);
   EXPECT_EQ(kind_of_failure([&] { store.schema("missing"); }), Error::Kind::kNotFound);
   EXPECT_EQ(message_of_failure([&] { store.read("missing"); }),
@@ -148,10 +147,9 @@ TEST(Store, RejectsInvalidLineageAndNames) {
   TempDir dir;
   Store store = Store::open(dir / "a.db", Store::Access::kReadWrite);
   const QTable table = plain_table(grid_schema("grid", 1, 2, 2));
-  EXPECT_EQ(kind_of_failure([&] { store.write("t", table, "[1, 2]", false); }),
-            Error::Kind::kInvalid);
-  EXPECT_EQ(kind_of_failure([&] { store.write("t", table, "{", false); }), Error::Kind::kInvalid);
-  EXPECT_EQ(kind_of_failure([&] { store.write("", table, "{}", false); }), Error::Kind::kInvalid);
+  EXPECT_EQ(kind_of_failure([&] { store.write("t", table, "[1, 2]"); }), Error::Kind::kInvalid);
+  EXPECT_EQ(kind_of_failure([&] { store.write("t", table, "{"); }), Error::Kind::kInvalid);
+  EXPECT_EQ(kind_of_failure([&] { store.write("", table, "{}"); }), Error::Kind::kInvalid);
   EXPECT_TRUE(store.tables().empty());
 }
 
@@ -184,7 +182,7 @@ TEST(Store, ProgressReportsEveryChunkUpToOne) {
   // 1000 x 600 states x 2 actions = 1.2M pairs: q, lo, hi 3 chunks each, sources 2.
   const QTable table = migrated_table(grid_schema("big", 1, 1000, 600));
   std::vector<double> stored, loaded;
-  store.write("big", table, "{}", false, [&](std::string_view phase, double f) {
+  store.write("big", table, "{}", {}, [&](std::string_view phase, double f) {
     EXPECT_EQ(phase, "store");
     stored.push_back(f);
   });
@@ -211,7 +209,7 @@ TEST(Store, LargeMultiChunkTable) {
   const QTable table = migrated_table(grid_schema("large", 1, 1000, 1000));
   {
     Store store = Store::open(dir / "a.db", Store::Access::kReadWrite);
-    store.write("large", table, "{}", false);
+    store.write("large", table, "{}");
   }
   Store store = Store::open(dir / "a.db", Store::Access::kReadOnly);
   EXPECT_TRUE(same_table(table, store.read("large")));
@@ -228,16 +226,16 @@ TEST(Store, ExceptionMidWriteRollsBackAndKeepsOldTables) {
   TempDir dir;
   Store store = Store::open(dir / "a.db", Store::Access::kReadWrite);
   const QTable old_table = plain_table(grid_schema("old", 1, 10, 10));
-  store.write("old", old_table, "{}", false);
+  store.write("old", old_table, "{}");
   const QTable big = migrated_table(grid_schema("big", 1, 1000, 600));
   int calls = 0;
   auto explode = [&](std::string_view, double) {
     if (++calls == 3) throw std::runtime_error("killed");
   };
-  EXPECT_THROW(store.write("big", big, "{}", false, explode), std::runtime_error);
+  EXPECT_THROW(store.write("big", big, "{}", {}, explode), std::runtime_error);
   // Replacing an existing table that fails half-way keeps the old one.
   calls = 0;
-  EXPECT_THROW(store.write("old", big, "{}", true, explode), std::runtime_error);
+  EXPECT_THROW(store.write("old", big, "{}", {.replace = true}, explode), std::runtime_error);
 
   ASSERT_EQ(store.tables().size(), 1u);
   EXPECT_TRUE(same_table(store.read("old"), old_table));
@@ -251,7 +249,7 @@ TEST(Store, KilledWriterLeavesOldTablesAndNoPartialTable) {
   TempDir dir;
   const auto path = dir / "a.db";
   const QTable old_table = plain_table(grid_schema("old", 1, 10, 10));
-  { Store::open(path, Store::Access::kReadWrite).write("old", old_table, "{}", false); }
+  { Store::open(path, Store::Access::kReadWrite).write("old", old_table, "{}"); }
   const QTable big = migrated_table(grid_schema("big", 1, 1000, 600));
   const pid_t child = fork();
   ASSERT_GE(child, 0);
@@ -259,7 +257,7 @@ TEST(Store, KilledWriterLeavesOldTablesAndNoPartialTable) {
     // Killed for real half-way through the write: no destructor, no rollback runs.
     Store store = Store::open(path, Store::Access::kReadWrite);
     int chunks = 0;
-    store.write("big", big, "{}", false, [&](std::string_view, double) {
+    store.write("big", big, "{}", {}, [&](std::string_view, double) {
       if (++chunks == 6) raise(SIGKILL);
     });
     _exit(0);
@@ -271,7 +269,7 @@ TEST(Store, KilledWriterLeavesOldTablesAndNoPartialTable) {
   ASSERT_EQ(store.tables().size(), 1u);
   EXPECT_TRUE(same_table(store.read("old"), old_table));
   EXPECT_TRUE(store.verify().ok());
-  store.write("big", big, "{}", false);  // and the name is free
+  store.write("big", big, "{}");  // and the name is free
   EXPECT_TRUE(same_table(store.read("big"), big));
 }
 
@@ -281,13 +279,13 @@ TEST(Store, TransactionGroupsWritesAndRollsBackUnlessCommitted) {
   const Schema schema = grid_schema("grid", 1, 3, 3);
   {
     Store::Transaction transaction(store);
-    store.write("a", plain_table(schema), "{}", false);
+    store.write("a", plain_table(schema), "{}");
     store.put_record("r", StoredRecord{"k", 1, {std::byte{1}}});
     // A failed write inside the transaction undoes only itself.
-    EXPECT_THROW(store.write("b", plain_table(schema), "{}", false,
+    EXPECT_THROW(store.write("b", plain_table(schema), "{}", {},
                              [](std::string_view, double) { throw std::runtime_error("stop"); }),
                  std::runtime_error);
-    EXPECT_EQ(kind_of_failure([&] { store.write("a", plain_table(schema), "{}", false); }),
+    EXPECT_EQ(kind_of_failure([&] { store.write("a", plain_table(schema), "{}"); }),
               Error::Kind::kExists);
     EXPECT_TRUE(store.find("a"));
     EXPECT_FALSE(store.find("b"));
@@ -297,8 +295,8 @@ TEST(Store, TransactionGroupsWritesAndRollsBackUnlessCommitted) {
   EXPECT_FALSE(store.get_record("r"));
   {
     Store::Transaction transaction(store);
-    store.write("a", plain_table(schema), "{}", false);
-    store.write("c", plain_table(schema), "{}", false);
+    store.write("a", plain_table(schema), "{}");
+    store.write("c", plain_table(schema), "{}");
     transaction.commit();
   }
   EXPECT_EQ(store.tables().size(), 2u);
@@ -309,11 +307,11 @@ TEST(Store, ReaderSeesLastCommitWhileWriterWorks) {
   TempDir dir;
   Store writer = Store::open(dir / "a.db", Store::Access::kReadWrite);
   const Schema schema = grid_schema("grid", 1, 3, 3);
-  writer.write("first", plain_table(schema), "{}", false);
+  writer.write("first", plain_table(schema), "{}");
   Store reader = Store::open(dir / "a.db", Store::Access::kReadOnly);
   {
     Store::Transaction transaction(writer);
-    writer.write("second", plain_table(schema), "{}", false);
+    writer.write("second", plain_table(schema), "{}");
     EXPECT_EQ(reader.tables().size(), 1u);  // not blocked, and not seeing the open write
     EXPECT_TRUE(same_table(reader.read("first"), plain_table(schema)));
     transaction.commit();
@@ -325,9 +323,9 @@ TEST(Store, WriteOnReadOnlyStoreFails) {
   TempDir dir;
   { Store::open(dir / "a.db", Store::Access::kReadWrite); }
   Store store = Store::open(dir / "a.db", Store::Access::kReadOnly);
-  EXPECT_EQ(kind_of_failure(
-                [&] { store.write("t", plain_table(grid_schema("g", 1, 2, 2)), "{}", false); }),
-            Error::Kind::kIo);
+  EXPECT_EQ(
+      kind_of_failure([&] { store.write("t", plain_table(grid_schema("g", 1, 2, 2)), "{}"); }),
+      Error::Kind::kIo);
   EXPECT_EQ(kind_of_failure([&] { store.put_record("k", StoredRecord{}); }), Error::Kind::kIo);
 }
 
@@ -337,7 +335,7 @@ TEST(Store, ReadOnlyAccessLeavesTheFileUnchanged) {
   const QTable table = migrated_table(grid_schema("grid", 1, 30, 30));
   {
     Store store = Store::open(path, Store::Access::kReadWrite);
-    store.write("t", table, "{}", false);
+    store.write("t", table, "{}");
     store.put_record("r", StoredRecord{"k", 1, {std::byte{7}}});
   }
   ASSERT_FALSE(std::filesystem::exists(path.string() + "-wal"));  // checkpointed on close
@@ -377,8 +375,7 @@ TEST(Store, FileFormatIsIdentifiedAndReadableWithSqlite) {
   TempDir dir;
   {
     Store store = Store::open(dir / "a.db", Store::Access::kReadWrite);
-    store.write("grid@1", migrated_table(grid_schema("grid", 1, 2, 3)), R"({"tool": "test"})",
-                false);
+    store.write("grid@1", migrated_table(grid_schema("grid", 1, 2, 3)), R"({"tool": "test"})");
   }
   RawDb raw(dir / "a.db");
   EXPECT_EQ(raw.query_int("PRAGMA application_id"), 0x514D4947);
@@ -400,7 +397,7 @@ TEST(Store, StoreObjectsMove) {
   TempDir dir;
   Store a = Store::open(dir / "a.db", Store::Access::kReadWrite);
   Store b = std::move(a);
-  b.write("t", plain_table(grid_schema("g", 1, 2, 2)), "{}", false);
+  b.write("t", plain_table(grid_schema("g", 1, 2, 2)), "{}");
   Store c = Store::open(dir / "c.db", Store::Access::kReadWrite);
   c = std::move(b);
   EXPECT_EQ(c.path(), dir / "a.db");

@@ -14,6 +14,7 @@
 // side files next to it, which the next read-write close removes.
 #pragma once
 
+#include <chrono>
 #include <cstddef>
 #include <cstdint>
 #include <filesystem>
@@ -57,6 +58,32 @@ struct VerifyReport {
   bool ok() const { return problems.empty(); }
 };
 
+// How a store is opened (LevelDB style: every field has its documented default).
+struct StoreOptions {
+  // How long an operation waits for another process's lock (a writer holds it for the store
+  // phase of one migration or save) before it fails with Error(kIo) saying the store is busy.
+  // Default: 10 s.
+  std::chrono::milliseconds busy_timeout{10000};
+  // Threads for checksums, compression and decompression of payload chunks (a TBB arena of
+  // this many threads, the calling thread included). 0 = all cores.
+  // Default: 0.
+  int threads = 0;
+};
+
+// How Store::write writes a table.
+struct WriteOptions {
+  // An existing table of the same name is replaced (in the same transaction); otherwise it is
+  // Error(kExists).
+  // Default: false.
+  bool replace = false;
+};
+
+// What Store::write did.
+struct WriteReport {
+  uint64_t chunks_written = 0;  // payload chunks stored by this write
+  uint64_t bytes_written = 0;   // their stored (possibly compressed) bytes
+};
+
 class Store {
  public:
   enum class Access {
@@ -66,7 +93,8 @@ class Store {
 
   // Throws Error: kNotFound (read-only and missing), kUnsupported (not a qmigrate store, or a
   // newer format version), kCorruption (damaged file), kIo.
-  static Store open(const std::filesystem::path& path, Access access);
+  static Store open(const std::filesystem::path& path, Access access,
+                    const StoreOptions& options = {});
 
   Store(Store&&) noexcept;
   Store& operator=(Store&&) noexcept;
@@ -82,10 +110,10 @@ class Store {
   QTable read(std::string_view table, const ProgressFn& progress = {}) const;
 
   // Writes a table in one transaction (committed whole or not at all). An existing name is
-  // Error(kExists) unless `replace`. `lineage_json` must be a JSON object.
+  // Error(kExists) unless options.replace. `lineage_json` must be a JSON object.
   // REQUIRES: table.q.size() == table.schema.pair_count() (and lo, hi, sources if migrated).
-  void write(std::string_view name, const QTable& table, std::string_view lineage_json,
-             bool replace, const ProgressFn& progress = {});
+  WriteReport write(std::string_view name, const QTable& table, std::string_view lineage_json,
+                    const WriteOptions& options = {}, const ProgressFn& progress = {});
 
   void put_record(std::string_view key, const StoredRecord& record);
   std::optional<StoredRecord> get_record(std::string_view key) const;

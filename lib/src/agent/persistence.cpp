@@ -201,7 +201,7 @@ void Agent::save(Store& store, std::string_view table, std::string_view record_k
                                           std::string(record_key) +
                                           "' exists already (save with replace to overwrite it)");
   }
-  store.write(table, table_, lineage_json(*this, record_key), replace);
+  store.write(table, table_, lineage_json(*this, record_key), {.replace = replace});
   const std::optional<TableInfo> info = store.find(table);
   assert(info);  // just written in this transaction
   StoredRecord record;

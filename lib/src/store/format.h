@@ -9,7 +9,7 @@
 #include <cstdint>
 #include <string_view>
 
-namespace qmigrate::store_format {
+namespace qmigrate::detail::store_format {
 
 // PRAGMA application_id: 'QMIG'.
 inline constexpr int32_t kApplicationId = 0x514D4947;
@@ -101,4 +101,4 @@ inline constexpr std::array<SchemaObject, 4> kSchemaObjects = {{
      ")"},
 }};
 
-}  // namespace qmigrate::store_format
+}  // namespace qmigrate::detail::store_format

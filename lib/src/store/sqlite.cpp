@@ -1,11 +1,12 @@
 #include "store/sqlite.h"
 
+#include <algorithm>
 #include <cassert>
 #include <climits>
 
 #include "store/format.h"
 
-namespace qmigrate::store_detail {
+namespace qmigrate::detail {
 
 Error::Kind kind_of(int rc) {
   switch (rc & 0xff) {
@@ -40,8 +41,8 @@ void set_limits(sqlite3* db) {
 
 }  // namespace
 
-Db::Db(const std::filesystem::path& path, bool read_only)
-    : name_(path.string()), read_only_(read_only) {
+Db::Db(const std::filesystem::path& path, bool read_only, std::chrono::milliseconds busy_timeout)
+    : name_(path.string()), read_only_(read_only), busy_timeout_(busy_timeout) {
   const int flags =
       (read_only ? SQLITE_OPEN_READONLY : SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE) |
       SQLITE_OPEN_NOMUTEX | SQLITE_OPEN_EXRESCODE;
@@ -64,8 +65,8 @@ Db::Db(const std::filesystem::path& path, bool read_only)
   sqlite3_db_config(raw, SQLITE_DBCONFIG_DQS_DML, 0, nullptr);
   sqlite3_db_config(raw, SQLITE_DBCONFIG_DQS_DDL, 0, nullptr);
   set_limits(raw);
-  // A writer holds the lock for the length of one migration's store phase (about a second).
-  sqlite3_busy_timeout(raw, 10000);
+  const auto timeout = std::clamp<std::chrono::milliseconds::rep>(busy_timeout.count(), 0, INT_MAX);
+  sqlite3_busy_timeout(raw, static_cast<int>(timeout));
 }
 
 void Db::fail(int rc, std::string_view what) const {
@@ -73,6 +74,13 @@ void Db::fail(int rc, std::string_view what) const {
   message += ": ";
   message += what;
   message += ": ";
+  if ((rc & 0xff) == SQLITE_BUSY || (rc & 0xff) == SQLITE_LOCKED) {
+    // The lock is held by another process (a migration, an import or a controller's save).
+    message += "the store is busy (another process holds its lock; waited " +
+               std::to_string(busy_timeout_.count()) +
+               " ms): retry when that process is done, or wait longer (StoreOptions::busy_timeout)";
+    throw Error(Error::Kind::kIo, std::move(message));
+  }
   const int current = sqlite3_errcode(db_.get());
   // sqlite3_errmsg() describes the last failing call; prefer it when it is about this one.
   message += (current == rc) ? sqlite3_errmsg(db_.get()) : sqlite3_errstr(rc);
@@ -186,4 +194,4 @@ void BlobReader::read(void* destination, size_t size, size_t offset, std::string
   if (rc != SQLITE_OK) db_.fail(rc, what);
 }
 
-}  // namespace qmigrate::store_detail
+}  // namespace qmigrate::detail

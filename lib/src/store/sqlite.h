@@ -4,6 +4,7 @@
 
 #include <sqlite3.h>
 
+#include <chrono>
 #include <cstddef>
 #include <cstdint>
 #include <filesystem>
@@ -13,7 +14,7 @@
 
 #include "qmigrate/error.h"
 
-namespace qmigrate::store_detail {
+namespace qmigrate::detail {
 
 // The error kind for an SQLite result code.
 Error::Kind kind_of(int rc);
@@ -22,8 +23,9 @@ Error::Kind kind_of(int rc);
 class Db {
  public:
   // Opens `path` (read-only, or read-write creating it) and applies the defensive settings.
-  // Does not read the file yet. Throws Error(kIo) when SQLite cannot open it.
-  Db(const std::filesystem::path& path, bool read_only);
+  // Does not read the file yet. Throws Error(kIo) when SQLite cannot open it. Waits up to
+  // `busy_timeout` for another connection's lock.
+  Db(const std::filesystem::path& path, bool read_only, std::chrono::milliseconds busy_timeout);
 
   sqlite3* get() const { return db_.get(); }
   // The file as it is named in messages.
@@ -46,6 +48,7 @@ class Db {
   std::unique_ptr<sqlite3, Closer> db_;
   std::string name_;
   bool read_only_;
+  std::chrono::milliseconds busy_timeout_;
 };
 
 // A prepared statement. Column accessors check the stored type, so a crafted file cannot
@@ -104,4 +107,4 @@ class BlobReader {
   sqlite3_blob* blob_ = nullptr;
 };
 
-}  // namespace qmigrate::store_detail
+}  // namespace qmigrate::detail

@@ -44,10 +44,10 @@
 
 namespace qmigrate {
 
-namespace fmt = store_format;
-using store_detail::BlobReader;
-using store_detail::Db;
-using store_detail::Statement;
+namespace store_format = detail::store_format;
+using detail::BlobReader;
+using detail::Db;
+using detail::Statement;
 
 namespace {
 
@@ -202,12 +202,12 @@ struct ChunkRef {
   int64_t rowid = 0;
   uint64_t bytes = 0;   // raw length
   uint64_t stored = 0;  // length of the stored value
-  fmt::Codec codec = fmt::Codec::kRaw;
+  store_format::Codec codec = store_format::Codec::kRaw;
   std::string checksum;  // of the stored bytes
 };
 
 struct FieldPlan {
-  size_t field = 0;  // index into fmt::kFields
+  size_t field = 0;  // index into store_format::kFields
   uint64_t bytes = 0;
   std::vector<ChunkRef> chunks;
 };
@@ -374,9 +374,60 @@ std::string unpack(const std::byte* stored, size_t stored_size, std::byte* desti
   return {};
 }
 
-uint64_t chunk_count(uint64_t bytes) { return (bytes + fmt::kChunkBytes - 1) / fmt::kChunkBytes; }
+// One chunk on its way into the store: loaded (in stored byte order) on the calling thread,
+// packed on TBB (compressed when that saves 10%, checksummed as stored).
+struct PackSlot {
+  Buffer swapped;  // big-endian hosts only: the chunk in stored byte order
+  Buffer packed;   // the zstd frame
+  uint64_t length = 0;
+  const std::byte* raw = nullptr;  // the chunk's little-endian bytes
+  store_format::Codec codec = store_format::Codec::kRaw;
+  const std::byte* stored = nullptr;
+  size_t stored_size = 0;
+  std::string checksum;
+  std::exception_ptr failure;
+
+  // `data` is the chunk in memory (native order), straight from the table.
+  void load(const std::byte* data, uint64_t size, size_t element_size) {
+    length = size;
+    raw = data;
+    failure = nullptr;
+    if constexpr (!kLittleEndian) {
+      std::byte* copy = swapped.get(length);
+      std::memcpy(copy, raw, length);
+      swap_elements(copy, length / element_size, element_size);
+      raw = copy;
+    }
+  }
+
+  void pack() noexcept {
+    try {
+      codec = store_format::Codec::kRaw;
+      stored = raw;
+      stored_size = length;
+      ZSTD_CCtx* context = length >= kMinCompressBytes ? thread_cctx() : nullptr;
+      if (context != nullptr) {
+        const size_t capacity = packed_capacity(length);
+        std::byte* frame = packed.get(capacity);
+        const size_t size = ZSTD_compressCCtx(context, frame, capacity, raw, length, kZstdLevel);
+        if (!ZSTD_isError(size)) {  // dstSize_tooSmall: it would not save enough
+          codec = store_format::Codec::kZstd;
+          stored = frame;
+          stored_size = size;
+        }
+      }
+      checksum = checksum_of(stored, stored_size);
+    } catch (...) {
+      failure = std::current_exception();
+    }
+  }
+};
+
+uint64_t chunk_count(uint64_t bytes) {
+  return (bytes + store_format::kChunkBytes - 1) / store_format::kChunkBytes;
+}
 uint64_t chunk_length(uint64_t bytes, uint64_t chunk) {
-  return std::min(fmt::kChunkBytes, bytes - chunk * fmt::kChunkBytes);
+  return std::min(store_format::kChunkBytes, bytes - chunk * store_format::kChunkBytes);
 }
 
 }  // namespace
@@ -384,13 +435,25 @@ uint64_t chunk_length(uint64_t bytes, uint64_t chunk) {
 struct Store::Impl {
   std::filesystem::path path;
   Db db;
+  // Bounds the TBB threads of chunk work (StoreOptions::threads); all cores when unset.
+  std::unique_ptr<tbb::task_arena> arena;
 
-  Impl(const std::filesystem::path& file, bool read_only) : path(file), db(file, read_only) {}
+  Impl(const std::filesystem::path& file, bool read_only, const StoreOptions& options)
+      : path(file), db(file, read_only, options.busy_timeout) {
+    if (options.threads > 0) arena = std::make_unique<tbb::task_arena>(options.threads);
+  }
+
+  // Runs `work` in the store's arena (or the caller's).
+  template <class Work>
+  decltype(auto) in_arena(Work&& work) const {
+    if (arena) return arena->execute(std::forward<Work>(work));
+    return work();
+  }
 
   const std::string& file() const { return db.name(); }
   std::string place(std::string_view table) const { return file() + ": table " + in_quotes(table); }
   std::string place(std::string_view table, size_t field, uint64_t chunk) const {
-    return place(table) + ", field " + std::string(fmt::kFields[field].name) + ", chunk " +
+    return place(table) + ", field " + std::string(store_format::kFields[field].name) + ", chunk " +
            std::to_string(chunk);
   }
 
@@ -441,7 +504,7 @@ struct Store::Impl {
   }
 
   void check_header(const Header& header) const {
-    if (header.application_id != fmt::kApplicationId) {
+    if (header.application_id != store_format::kApplicationId) {
       char id[16];
       std::snprintf(id, sizeof id, "0x%08" PRIx32, static_cast<uint32_t>(header.application_id));
       throw Error(Error::Kind::kUnsupported,
@@ -451,11 +514,11 @@ struct Store::Impl {
                             "application id)"
                       : file() + ": not a qmigrate store (SQLite application_id " + id + ")");
     }
-    if (header.format_version > fmt::kFormatVersion) {
+    if (header.format_version > store_format::kFormatVersion) {
       throw Error(Error::Kind::kUnsupported,
                   file() + ": store format version " + std::to_string(header.format_version) +
                       " is newer than this qmigrate supports (version " +
-                      std::to_string(fmt::kFormatVersion) + "); use a newer qmigrate");
+                      std::to_string(store_format::kFormatVersion) + "); use a newer qmigrate");
     }
     if (header.format_version < 1) {
       throw Error(Error::Kind::kCorruption, file() + ": damaged store (invalid format version " +
@@ -467,18 +530,18 @@ struct Store::Impl {
   // time: whoever gets the write lock first does it, the other finds it done.
   void initialize() const {
     db.exec("PRAGMA page_size = 65536", "initializing the store");  // before the first table
-    static_assert(fmt::kPageSize == 65536);
+    static_assert(store_format::kPageSize == 65536);
     WriteScope scope(db, "initializing the store");
     if (!read_header().empty) {
       scope.commit();
       return;
     }
-    for (const auto& object : fmt::kSchemaObjects) {
+    for (const auto& object : store_format::kSchemaObjects) {
       db.exec(std::string(object.sql).c_str(), "initializing the store");
     }
-    db.exec(("PRAGMA application_id = " + std::to_string(fmt::kApplicationId)).c_str(),
+    db.exec(("PRAGMA application_id = " + std::to_string(store_format::kApplicationId)).c_str(),
             "initializing the store");
-    db.exec(("PRAGMA user_version = " + std::to_string(fmt::kFormatVersion)).c_str(),
+    db.exec(("PRAGMA user_version = " + std::to_string(store_format::kFormatVersion)).c_str(),
             "initializing the store");
     scope.commit();
   }
@@ -488,7 +551,7 @@ struct Store::Impl {
   void check_objects() const {
     Statement st(db, "SELECT type, name, sql FROM sqlite_schema WHERE name = ?",
                  "reading the schema");
-    for (const auto& object : fmt::kSchemaObjects) {
+    for (const auto& object : store_format::kSchemaObjects) {
       st.bind_text(1, object.name);
       if (!st.step()) {
         throw Error(Error::Kind::kCorruption, file() + ": damaged store (its table " +
@@ -545,7 +608,7 @@ struct Store::Impl {
     }
     check_header(header);
     check_objects();
-    if (file_bytes() <= fmt::kQuickCheckMaxBytes) quick_check();
+    if (file_bytes() <= store_format::kQuickCheckMaxBytes) quick_check();
     // A modest page cache: a big write spills to the WAL instead of growing memory.
     db.exec("PRAGMA cache_size = -16384; PRAGMA journal_size_limit = 67108864",
             "configuring the connection");
@@ -624,7 +687,7 @@ struct Store::Impl {
     auto schema = load_schema(row, problems);
     if (!schema) return std::nullopt;
     const std::string& name = row.info.name;
-    const size_t field_count = row.info.migrated ? fmt::kFields.size() : 1;
+    const size_t field_count = row.info.migrated ? store_format::kFields.size() : 1;
     TablePlan result{*std::move(schema), {}, 0};
     bool intact = true;
     {
@@ -633,10 +696,11 @@ struct Store::Impl {
       st.bind_int(1, row.id);
       while (st.step()) {
         const std::string field = st.is_null(0) ? std::string("NULL") : st.text_at(0, "field");
-        const auto known = std::find_if(
-            fmt::kFields.begin(), fmt::kFields.begin() + static_cast<long>(field_count),
-            [&](const fmt::FieldInfo& info) { return info.name == field; });
-        if (known == fmt::kFields.begin() + static_cast<long>(field_count)) {
+        const auto known =
+            std::find_if(store_format::kFields.begin(),
+                         store_format::kFields.begin() + static_cast<long>(field_count),
+                         [&](const store_format::FieldInfo& info) { return info.name == field; });
+        if (known == store_format::kFields.begin() + static_cast<long>(field_count)) {
           problems.add(place(name) + ": unexpected payload field " + in_quotes(field));
           intact = false;
         }
@@ -648,17 +712,17 @@ struct Store::Impl {
         "WHERE table_id = ? AND field = ? ORDER BY chunk",
         "reading table " + in_quotes(name));
     for (size_t f = 0; f < field_count; ++f) {
-      FieldPlan field{f, result.schema.pair_count() * fmt::kFields[f].element_size, {}};
+      FieldPlan field{f, result.schema.pair_count() * store_format::kFields[f].element_size, {}};
       const uint64_t expected = chunk_count(field.bytes);
       st.bind_int(1, row.id);
-      st.bind_text(2, fmt::kFields[f].name);
+      st.bind_text(2, store_format::kFields[f].name);
       uint64_t k = 0;
       bool structure_ok = true;
       // Stops at the expected count, so the list never grows beyond what the schema implies.
       while (structure_ok && st.step()) {
         const int64_t index = st.int_at(1, "chunk");
         if (k == expected || index != static_cast<int64_t>(k)) {
-          problems.add(place(name) + ", field " + std::string(fmt::kFields[f].name) +
+          problems.add(place(name) + ", field " + std::string(store_format::kFields[f].name) +
                        ": unexpected chunk " + std::to_string(index) + " (expected chunks 0 to " +
                        std::to_string(expected - 1) + ")");
           structure_ok = false;
@@ -666,13 +730,13 @@ struct Store::Impl {
         }
         const uint64_t length = chunk_length(field.bytes, k);
         const int64_t codec = st.int_at(2, "codec");
-        if (codec != static_cast<int64_t>(fmt::Codec::kRaw) &&
-            codec != static_cast<int64_t>(fmt::Codec::kZstd)) {
+        if (codec != static_cast<int64_t>(store_format::Codec::kRaw) &&
+            codec != static_cast<int64_t>(store_format::Codec::kZstd)) {
           problems.add(place(name, f, k) + ": unknown codec " + std::to_string(codec));
           structure_ok = false;
           break;
         }
-        const bool zstd = codec == static_cast<int64_t>(fmt::Codec::kZstd);
+        const bool zstd = codec == static_cast<int64_t>(store_format::Codec::kZstd);
         const int64_t recorded = st.int_at(3, "bytes");
         const bool is_blob = !st.is_null(5) && st.text_at(5, "typeof(data)") == "blob";
         const int64_t actual = st.is_null(6) ? -1 : st.int_at(6, "length(data)");
@@ -687,7 +751,7 @@ struct Store::Impl {
           break;
         }
         field.chunks.push_back({st.int_at(0, "rowid"), length, static_cast<uint64_t>(actual),
-                                zstd ? fmt::Codec::kZstd : fmt::Codec::kRaw,
+                                zstd ? store_format::Codec::kZstd : store_format::Codec::kRaw,
                                 st.text_at(4, "checksum")});
         ++k;
       }
@@ -755,7 +819,7 @@ struct Store::Impl {
           const std::string where = where_of(item);
           try {
             slot.raw = destination(item.field, item.chunk);
-            if (slot.raw == nullptr) slot.raw = slot.scratch.get(fmt::kChunkBytes);
+            if (slot.raw == nullptr) slot.raw = slot.scratch.get(store_format::kChunkBytes);
             const int64_t length = blob.open(ref.rowid, where);
             if (length != static_cast<int64_t>(ref.stored)) {
               slot.problem =
@@ -763,7 +827,7 @@ struct Store::Impl {
               return;
             }
             std::byte* into =
-                ref.codec == fmt::Codec::kRaw ? slot.raw : slot.packed.get(ref.stored);
+                ref.codec == store_format::Codec::kRaw ? slot.raw : slot.packed.get(ref.stored);
             blob.read(into, ref.stored, 0, where);
             slot.stored = into;
             slot.loaded = true;
@@ -781,7 +845,7 @@ struct Store::Impl {
                   "checksum mismatch (stored " + ref.checksum + ", computed " + computed + ")";
               return;
             }
-            if (ref.codec == fmt::Codec::kZstd)
+            if (ref.codec == store_format::Codec::kZstd)
               slot.problem = unpack(slot.stored, ref.stored, slot.raw, ref.bytes);
           } catch (...) {
             slot.failure = std::current_exception();
@@ -828,6 +892,114 @@ struct Store::Impl {
     schema.step();
   }
 
+  // --- writing ---------------------------------------------------------------------------
+
+  // What a write must not store: an invalid name, a lineage that is not a JSON object.
+  void check_writable(std::string_view name, const QTable& table,
+                      std::string_view lineage_json) const {
+    const uint64_t pairs = table.schema.pair_count();
+    assert(pairs >= 1 && pairs <= kMaxPairs);
+    assert(table.q.size() == pairs);
+    assert(table.migrated() ? table.lo.size() == pairs && table.hi.size() == pairs &&
+                                  table.sources.size() == pairs
+                            : table.hi.empty() && table.sources.empty());
+    (void)pairs;
+    if (name.empty() || std::any_of(name.begin(), name.end(),
+                                    [](char c) { return static_cast<unsigned char>(c) < 0x20; })) {
+      throw Error(Error::Kind::kInvalid, file() + ": invalid table name " + in_quotes(name));
+    }
+    const auto lineage = nlohmann::json::parse(lineage_json, nullptr, false);
+    if (lineage.is_discarded() || !lineage.is_object()) {
+      throw Error(Error::Kind::kInvalid, place(name) + ": the lineage is not a JSON object");
+    }
+  }
+
+  // The table's row, with its content hash still empty; returns its id.
+  int64_t insert_table_row(std::string_view name, const QTable& table,
+                           std::string_view lineage_json, const std::string& what) const {
+    const int64_t schema_ref = put_schema(table.schema, what);
+    Statement insert(db,
+                     "INSERT INTO tables (name, schema, states, actions, migrated, created, "
+                     "content_hash, schema_ref, lineage) VALUES (?, ?, ?, ?, ?, ?, '', ?, ?)",
+                     what);
+    insert.bind_text(1, name);
+    insert.bind_text(2, table.schema.id());
+    insert.bind_int(3, static_cast<int64_t>(table.schema.state_count()));
+    insert.bind_int(4, static_cast<int64_t>(table.schema.action_count()));
+    insert.bind_int(5, table.migrated() ? 1 : 0);
+    insert.bind_text(6, utc_now());
+    insert.bind_int(7, schema_ref);
+    insert.bind_text(8, lineage_json);
+    insert.step();
+    return sqlite3_last_insert_rowid(db.get());
+  }
+
+  void set_content_hash(int64_t table_id, const std::string& hash, const std::string& what) const {
+    Statement update(db, "UPDATE tables SET content_hash = ? WHERE id = ?", what);
+    update.bind_text(1, hash);
+    update.bind_int(2, table_id);
+    update.step();
+  }
+
+  // Compresses (where it pays), checksums and inserts every payload chunk of `table`; returns
+  // the content hash of the raw bytes.
+  std::string write_chunks(int64_t table_id, const QTable& table, const std::string& what,
+                           const ProgressFn& progress, WriteReport& report) const {
+    const uint64_t pairs = table.schema.pair_count();
+    const std::array<const std::byte*, 4> bases = {
+        reinterpret_cast<const std::byte*>(table.q.data()),
+        reinterpret_cast<const std::byte*>(table.lo.data()),
+        reinterpret_cast<const std::byte*>(table.hi.data()),
+        reinterpret_cast<const std::byte*>(table.sources.data())};
+    const size_t field_count = table.migrated() ? store_format::kFields.size() : 1;
+    struct Item {
+      size_t field;
+      uint64_t chunk;
+    };
+    std::vector<Item> items;
+    uint64_t total = 0;
+    for (size_t f = 0; f < field_count; ++f) {
+      const uint64_t bytes = pairs * store_format::kFields[f].element_size;
+      total += bytes;
+      for (uint64_t k = 0; k < chunk_count(bytes); ++k) items.push_back({f, k});
+    }
+    std::vector<PackSlot> slots(2 * batch_size());
+    ContentHash content;
+    uint64_t done = 0;
+    Statement insert(db,
+                     "INSERT INTO chunks (table_id, field, chunk, codec, bytes, checksum, data) "
+                     "VALUES (?, ?, ?, ?, ?, ?, ?)",
+                     what);
+    in_batches(
+        slots, items.size(),
+        [&](size_t i, PackSlot& slot) {
+          const Item& item = items[i];
+          const size_t size = store_format::kFields[item.field].element_size;
+          slot.load(bases[item.field] + item.chunk * store_format::kChunkBytes,
+                    chunk_length(pairs * size, item.chunk), size);
+        },
+        [](PackSlot& slot) noexcept { slot.pack(); },
+        [&](size_t i, PackSlot& slot) {
+          if (slot.failure) std::rethrow_exception(slot.failure);
+          const Item& item = items[i];
+          content.update(slot.raw, slot.length);
+          insert.bind_int(1, table_id);
+          insert.bind_text(2, store_format::kFields[item.field].name);
+          insert.bind_int(3, static_cast<int64_t>(item.chunk));
+          insert.bind_int(4, static_cast<int64_t>(slot.codec));
+          insert.bind_int(5, static_cast<int64_t>(slot.length));
+          insert.bind_text(6, slot.checksum);
+          insert.bind_blob_static(7, slot.stored, slot.stored_size);
+          insert.step();
+          insert.reset();
+          ++report.chunks_written;
+          report.bytes_written += slot.stored_size;
+          done += slot.length;
+          if (progress) progress("store", static_cast<double>(done) / static_cast<double>(total));
+        });
+    return content.hex();
+  }
+
   // Stores each distinct schema once; returns its id.
   int64_t put_schema(const Schema& schema, const std::string& what) const {
     const std::string json = schema.to_json();
@@ -857,7 +1029,7 @@ struct Store::Impl {
       problems.add(where + ": invalid version " + std::to_string(version));
       return std::nullopt;
     }
-    if (!is_blob || length != stored || stored < 0 || stored > fmt::kMaxValueBytes) {
+    if (!is_blob || length != stored || stored < 0 || stored > store_format::kMaxValueBytes) {
       problems.add(where + ": length " + std::to_string(length) + (is_blob ? "" : " (not a blob)") +
                    ", recorded " + std::to_string(stored));
       return std::nullopt;
@@ -881,7 +1053,7 @@ struct Store::Impl {
 constexpr const char* kRecordColumns =
     "SELECT key, rowid, kind, version, bytes, checksum, typeof(data), length(data) FROM records";
 
-Store Store::open(const std::filesystem::path& path, Access access) {
+Store Store::open(const std::filesystem::path& path, Access access, const StoreOptions& options) {
   const bool read_only = access == Access::kReadOnly;
   std::error_code error;
   const auto status = std::filesystem::status(path, error);
@@ -891,7 +1063,12 @@ Store Store::open(const std::filesystem::path& path, Access access) {
   if (std::filesystem::is_directory(status)) {
     throw Error(Error::Kind::kIo, path.string() + ": is a directory, not a qmigrate store");
   }
-  auto impl = std::make_unique<Impl>(path, read_only);
+  if (options.threads < 0 || options.busy_timeout.count() < 0) {
+    throw Error(Error::Kind::kInvalid, path.string() + ": invalid store options (threads " +
+                                           std::to_string(options.threads) + ", busy timeout " +
+                                           std::to_string(options.busy_timeout.count()) + " ms)");
+  }
+  auto impl = std::make_unique<Impl>(path, read_only, options);
   impl->open();
   return Store(std::move(impl));
 }
@@ -941,158 +1118,41 @@ QTable Store::read(std::string_view table, const ProgressFn& progress) const {
                                            reinterpret_cast<std::byte*>(result.lo.data()),
                                            reinterpret_cast<std::byte*>(result.hi.data()),
                                            reinterpret_cast<std::byte*>(result.sources.data())};
-  s.read_chunks(
-      row, plan,
-      [&](size_t field, uint64_t chunk) { return bases[field] + chunk * fmt::kChunkBytes; },
-      throwing, nullptr, progress, "load");
+  s.in_arena([&] {
+    return s.read_chunks(
+        row, plan,
+        [&](size_t field, uint64_t chunk) {
+          return bases[field] + chunk * store_format::kChunkBytes;
+        },
+        throwing, nullptr, progress, "load");
+  });
   if constexpr (!kLittleEndian) {
     for (const FieldPlan& field : plan.fields) {
-      const size_t size = fmt::kFields[field.field].element_size;
+      const size_t size = store_format::kFields[field.field].element_size;
       swap_elements(bases[field.field], field.bytes / size, size);
     }
   }
   return result;
 }
 
-void Store::write(std::string_view name, const QTable& table, std::string_view lineage_json,
-                  bool replace, const ProgressFn& progress) {
+WriteReport Store::write(std::string_view name, const QTable& table, std::string_view lineage_json,
+                         const WriteOptions& options, const ProgressFn& progress) {
   const Impl& s = *impl_;
   s.require_writable();
-  const uint64_t pairs = table.schema.pair_count();
-  assert(pairs >= 1 && pairs <= kMaxPairs);
-  assert(table.q.size() == pairs);
-  assert(table.migrated()
-             ? table.lo.size() == pairs && table.hi.size() == pairs && table.sources.size() == pairs
-             : table.hi.empty() && table.sources.empty());
-  if (name.empty() || std::any_of(name.begin(), name.end(),
-                                  [](char c) { return static_cast<unsigned char>(c) < 0x20; })) {
-    throw Error(Error::Kind::kInvalid, s.file() + ": invalid table name " + in_quotes(name));
-  }
-  const auto lineage = nlohmann::json::parse(lineage_json, nullptr, false);
-  if (lineage.is_discarded() || !lineage.is_object()) {
-    throw Error(Error::Kind::kInvalid, s.place(name) + ": the lineage is not a JSON object");
-  }
-
+  s.check_writable(name, table, lineage_json);
   const std::string what = "writing table " + in_quotes(name);
   WriteScope scope(s.db, what);
   if (auto existing = s.find_row(name)) {
-    if (!replace) throw Error(Error::Kind::kExists, s.place(name) + " exists already");
+    if (!options.replace) throw Error(Error::Kind::kExists, s.place(name) + " exists already");
     s.delete_table(*existing);
   }
-  const int64_t schema_ref = s.put_schema(table.schema, what);
-  {
-    Statement insert(s.db,
-                     "INSERT INTO tables (name, schema, states, actions, migrated, created, "
-                     "content_hash, schema_ref, "
-                     "lineage) VALUES (?, ?, ?, ?, ?, ?, '', ?, ?)",
-                     what);
-    insert.bind_text(1, name);
-    insert.bind_text(2, table.schema.id());
-    insert.bind_int(3, static_cast<int64_t>(table.schema.state_count()));
-    insert.bind_int(4, static_cast<int64_t>(table.schema.action_count()));
-    insert.bind_int(5, table.migrated() ? 1 : 0);
-    insert.bind_text(6, utc_now());
-    insert.bind_int(7, schema_ref);
-    insert.bind_text(8, lineage_json);
-    insert.step();
-  }
-  const int64_t table_id = sqlite3_last_insert_rowid(s.db.get());
-
-  const std::array<const std::byte*, 4> bases = {
-      reinterpret_cast<const std::byte*>(table.q.data()),
-      reinterpret_cast<const std::byte*>(table.lo.data()),
-      reinterpret_cast<const std::byte*>(table.hi.data()),
-      reinterpret_cast<const std::byte*>(table.sources.data())};
-  const size_t field_count = table.migrated() ? fmt::kFields.size() : 1;
-  uint64_t total = 0;
-  for (size_t f = 0; f < field_count; ++f) total += pairs * fmt::kFields[f].element_size;
-
-  struct Item {
-    size_t field;
-    uint64_t chunk;
-  };
-  struct Slot {
-    Buffer swapped;  // big-endian hosts only: the chunk in stored byte order
-    Buffer packed;   // the zstd frame
-    uint64_t length = 0;
-    const std::byte* raw = nullptr;  // the chunk's little-endian bytes
-    fmt::Codec codec = fmt::Codec::kRaw;
-    const std::byte* stored = nullptr;
-    size_t stored_size = 0;
-    std::string checksum;
-    std::exception_ptr failure;
-  };
-  std::vector<Item> items;
-  for (size_t f = 0; f < field_count; ++f) {
-    for (uint64_t k = 0; k < chunk_count(pairs * fmt::kFields[f].element_size); ++k)
-      items.push_back({f, k});
-  }
-  std::vector<Slot> slots(2 * batch_size());
-  ContentHash content;
-  uint64_t done = 0;
-  Statement insert(s.db,
-                   "INSERT INTO chunks (table_id, field, chunk, codec, bytes, checksum, data) "
-                   "VALUES (?, ?, ?, ?, ?, ?, ?)",
-                   what);
-  in_batches(
-      slots, items.size(),
-      [&](size_t i, Slot& slot) {
-        const Item& item = items[i];
-        const size_t size = fmt::kFields[item.field].element_size;
-        slot.length = chunk_length(pairs * size, item.chunk);
-        slot.raw =
-            bases[item.field] + item.chunk * fmt::kChunkBytes;  // straight from the table's memory
-        slot.failure = nullptr;
-        if constexpr (!kLittleEndian) {
-          std::byte* swapped = slot.swapped.get(slot.length);
-          std::memcpy(swapped, slot.raw, slot.length);
-          swap_elements(swapped, slot.length / size, size);
-          slot.raw = swapped;
-        }
-      },
-      [](Slot& slot) noexcept {  // TBB: compress, keep it if it saves 10%, checksum what is stored
-        try {
-          slot.codec = fmt::Codec::kRaw;
-          slot.stored = slot.raw;
-          slot.stored_size = slot.length;
-          ZSTD_CCtx* context = slot.length >= kMinCompressBytes ? thread_cctx() : nullptr;
-          if (context != nullptr) {
-            const size_t capacity = packed_capacity(slot.length);
-            std::byte* packed = slot.packed.get(capacity);
-            const size_t size =
-                ZSTD_compressCCtx(context, packed, capacity, slot.raw, slot.length, kZstdLevel);
-            if (!ZSTD_isError(size)) {  // dstSize_tooSmall: it would not save enough
-              slot.codec = fmt::Codec::kZstd;
-              slot.stored = packed;
-              slot.stored_size = size;
-            }
-          }
-          slot.checksum = checksum_of(slot.stored, slot.stored_size);
-        } catch (...) {
-          slot.failure = std::current_exception();
-        }
-      },
-      [&](size_t i, Slot& slot) {
-        if (slot.failure) std::rethrow_exception(slot.failure);
-        const Item& item = items[i];
-        content.update(slot.raw, slot.length);
-        insert.bind_int(1, table_id);
-        insert.bind_text(2, fmt::kFields[item.field].name);
-        insert.bind_int(3, static_cast<int64_t>(item.chunk));
-        insert.bind_int(4, static_cast<int64_t>(slot.codec));
-        insert.bind_int(5, static_cast<int64_t>(slot.length));
-        insert.bind_text(6, slot.checksum);
-        insert.bind_blob_static(7, slot.stored, slot.stored_size);
-        insert.step();
-        insert.reset();
-        done += slot.length;
-        if (progress) progress("store", static_cast<double>(done) / static_cast<double>(total));
-      });
-  Statement hash(s.db, "UPDATE tables SET content_hash = ? WHERE id = ?", what);
-  hash.bind_text(1, content.hex());
-  hash.bind_int(2, table_id);
-  hash.step();
+  const int64_t table_id = s.insert_table_row(name, table, lineage_json, what);
+  WriteReport report;
+  const std::string content_hash =
+      s.in_arena([&] { return s.write_chunks(table_id, table, what, progress, report); });
+  s.set_content_hash(table_id, content_hash, what);
   scope.commit();
+  return report;
 }
 
 void Store::put_record(std::string_view key, const StoredRecord& record) {
@@ -1100,10 +1160,10 @@ void Store::put_record(std::string_view key, const StoredRecord& record) {
   s.require_writable();
   if (key.empty())
     throw Error(Error::Kind::kInvalid, s.file() + ": a record needs a non-empty key");
-  if (record.bytes.size() > static_cast<size_t>(fmt::kMaxValueBytes)) {
-    throw Error(Error::Kind::kUnsupported, s.file() + ": record " + in_quotes(key) +
-                                               " is larger than " +
-                                               std::to_string(fmt::kMaxValueBytes) + " bytes");
+  if (record.bytes.size() > static_cast<size_t>(store_format::kMaxValueBytes)) {
+    throw Error(Error::Kind::kUnsupported,
+                s.file() + ": record " + in_quotes(key) + " is larger than " +
+                    std::to_string(store_format::kMaxValueBytes) + " bytes");
   }
   const std::string what = "writing record " + in_quotes(key);
   WriteScope scope(s.db, what);
@@ -1173,9 +1233,11 @@ VerifyReport Store::verify(std::optional<std::string_view> table) const {
         collect.add(s.place(row.info.name) + ": its lineage is not a JSON object");
       }
       if (const auto plan = s.plan(row, collect)) {
-        s.read_chunks(
-            row, *plan, [](size_t, uint64_t) -> std::byte* { return nullptr; }, collect,
-            &report.chunks_checked, {}, "verify");
+        s.in_arena([&] {
+          return s.read_chunks(
+              row, *plan, [](size_t, uint64_t) -> std::byte* { return nullptr; }, collect,
+              &report.chunks_checked, {}, "verify");
+        });
       }
     } catch (const Error& error) {
       collect.add(error);
