@@ -1,6 +1,7 @@
 // The engine core on hand-built value sets (no parser involved), against the brute-force
 // reference of reference.h: bit-identical on random cases, every fusion, conflict policy and
-// estimate, every internal path (dense and hashed memos, reduction on and off, set-id and
+// estimate, every internal path (interval tables and per-pair intervals, the mean/median memo
+// by key tuple and by projection and none, reduction by blocks, by gather and off, set-id and
 // projection keys, block sizes, 1 and 2 threads).
 #include <gtest/gtest.h>
 #include <rapidcheck/gtest.h>
@@ -221,11 +222,13 @@ std::vector<TransferOptions> all_option_combinations(double default_value) {
 rc::Gen<EngineTuning> gen_tuning() {
   return rc::gen::exec([] {
     EngineTuning tuning;
-    tuning.dense_memo_limit = *rc::gen::element<uint64_t>(0, 5, uint64_t{1} << 20);
+    // 0: every key space tabulated; 1 << 30: every interval and estimate computed per pair.
+    tuning.min_reuse = *rc::gen::element<uint64_t>(0, 1, 4, uint64_t{1} << 30);
     tuning.block_pairs = *rc::gen::element<uint64_t>(1, 3, 7, 64, uint64_t{1} << 14);
     tuning.reduce_fixed_rules = *rc::gen::arbitrary<bool>();
+    tuning.block_reduction = *rc::gen::arbitrary<bool>();
     tuning.force_projection_keys = *rc::gen::arbitrary<bool>();
-    tuning.memoize_pairs = *rc::gen::arbitrary<bool>();
+    tuning.force_projection_value_keys = *rc::gen::arbitrary<bool>();
     return tuning;
   });
 }
@@ -247,6 +250,89 @@ RC_GTEST_PROP(EngineCore, EqualsBruteForceBitForBit, ()) {
       // The estimate lies in the fused interval.
       for (size_t t = 0; t < got.q.size(); ++t)
         if (got.sources[t] > 0) RC_ASSERT(got.lo[t] <= got.q[t] && got.q[t] <= got.hi[t]);
+    }
+  }
+}
+
+// A rule reading new feature `feature` of `target` whose set for value v is
+// {digit_of(v) * stride}, or empty when digit_of(v) < 0.
+RuleValueSets mapping_rule(const PairLayout& target, size_t feature, size_t old_feature,
+                           uint64_t stride, const std::vector<int>& digit_of) {
+  RuleValueSets rule;
+  rule.kind = Relation::RuleKind::kWhere;
+  rule.new_features = {feature};
+  rule.old_features = {old_feature};
+  rule.projection_strides = {1};
+  rule.projection_count = target.sizes[feature];
+  std::map<int, uint32_t> ids;
+  for (uint64_t v = 0; v < rule.projection_count; ++v) {
+    const int d = digit_of[v];
+    auto [it, inserted] = ids.emplace(d, uint32_t(rule.sets.size()));
+    if (inserted) {
+      rule.sets.push_back(d < 0 ? std::vector<uint64_t>{}
+                                : std::vector<uint64_t>{uint64_t(d) * stride});
+    }
+    rule.set_of_projection.push_back(it->second);
+  }
+  return rule;
+}
+
+// The shapes of the benchmarks, small enough for the brute force: a finer sensor
+// (old.a == new.a2 / 2), a broadcast feature (read by no rule), an `any` feature in the middle of
+// the old layout (reduced as whole axes), and `same` features with many values (many keys) and
+// some unmatched (uncovered pairs), on 1-3 sources; Q-values from a small pool with both zeros,
+// so that extremes tie and sources conflict.
+rc::Gen<HandCase> gen_benchmark_shaped_case() {
+  return rc::gen::exec([] {
+    const uint64_t a = *full_range<uint64_t>(1, 5), b = *full_range<uint64_t>(1, 25);
+    const uint64_t x = *full_range<uint64_t>(1, 4), c = *full_range<uint64_t>(1, 4);
+    HandCase hand;
+    hand.target = PairLayout::mixed_radix({2 * a, b, x, c});
+    const int source_count = *full_range(1, 4);
+    for (int s = 0; s < source_count; ++s) {
+      HandSource source;
+      const uint64_t d = *rc::gen::element<uint64_t>(1, 2, 3);  // 1: no `any` feature
+      source.layout =
+          d > 1 ? PairLayout::mixed_radix({a, b, d, c}) : PairLayout::mixed_radix({a, b, c});
+      const size_t c_feature = d > 1 ? 3 : 2;
+      std::vector<int> refine(2 * a), same_b(b), same_c(c);
+      for (uint64_t v = 0; v < 2 * a; ++v) refine[v] = int(v / 2);
+      for (uint64_t v = 0; v < b; ++v) same_b[v] = *full_range(0, 8) == 0 ? -1 : int(v);
+      for (uint64_t v = 0; v < c; ++v) same_c[v] = int(v);
+      source.rules.push_back(mapping_rule(hand.target, 0, 0, source.layout.strides[0], refine));
+      source.rules.push_back(mapping_rule(hand.target, 1, 1, source.layout.strides[1], same_b));
+      if (d > 1) {
+        RuleValueSets any;
+        any.old_features = {2};
+        any.sets = {all_tuples(source.layout, {2})};
+        any.set_of_projection = {0};
+        source.rules.push_back(any);
+      }
+      source.rules.push_back(
+          mapping_rule(hand.target, 3, c_feature, source.layout.strides[c_feature], same_c));
+      source.q = *rc::gen::container<std::vector<double>>(
+          source.layout.pair_count,
+          rc::gen::oneOf(rc::gen::element(0.0, -0.0, 1.0, -1.0, 2.5), gen_q_value()));
+      hand.sources.push_back(std::move(source));
+    }
+    return hand;
+  });
+}
+
+RC_GTEST_PROP(EngineCore, EqualsBruteForceOnBenchmarkShapes, ()) {
+  const HandCase c = *gen_benchmark_shaped_case();
+  const EngineTuning tuning = *gen_tuning();
+  const auto images = brute_force_images(c);
+  std::vector<std::vector<double>> values;
+  for (const auto& s : c.sources) values.push_back(s.q);
+  RC_CLASSIFY(c.sources.size() > 1, "several sources");
+  RC_CLASSIFY(c.target.pair_count >= 256, "256+ pairs");
+  for (TransferOptions options : all_option_combinations(-0.0)) {
+    const test::RefResult want =
+        test::reference_transfer(images, values, c.target.pair_count, options);
+    for (int threads : {1, 2}) {
+      options.threads = threads;
+      expect_equal(run(c, options, tuning), want, "", tuning.block_pairs >= c.target.pair_count);
     }
   }
 }

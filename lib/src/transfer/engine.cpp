@@ -4,14 +4,13 @@
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
 
+#include <Eigen/Core>
 #include <algorithm>
 #include <atomic>
-#include <bit>
 #include <cassert>
 #include <memory>
 #include <mutex>
-#include <string>
-#include <unordered_map>
+#include <optional>
 
 #include "transfer/fusion.h"
 
@@ -48,216 +47,94 @@ uint64_t saturating_product(uint64_t a, uint64_t b) {
   return a * b;
 }
 
-// Calls f(offset) for every sum of one offset from each set (the Cartesian product of the
-// rules' value sets, SPEC section 2), with an odometer over all but the last set. Nothing when
-// a set is empty; f(0) once when there are no sets.
-template <class F>
-void for_each_offset(std::span<const std::vector<uint64_t>* const> sets, F&& f) {
-  const size_t n = sets.size();
-  if (n == 0) {
-    f(uint64_t{0});
-    return;
-  }
-  for (const auto* set : sets)
-    if (set->empty()) return;
-  std::vector<size_t> index(n, 0);
-  std::vector<uint64_t> partial(n, 0);  // partial[k]: sum of the chosen offsets of sets 0..k-1
-  for (size_t k = 0; k + 1 < n; ++k) partial[k + 1] = partial[k] + (*sets[k])[0];
-  const std::vector<uint64_t>& last = *sets[n - 1];
-  for (;;) {
-    const uint64_t base = partial[n - 1];
-    for (uint64_t offset : last) f(base + offset);
-    size_t k = n - 1;
-    while (k > 0) {
-      --k;
-      if (++index[k] < sets[k]->size()) break;
-      index[k] = 0;
-      if (k == 0) return;
-    }
-    if (n == 1) return;
-    for (size_t j = k; j + 1 < n; ++j) partial[j + 1] = partial[j] + (*sets[j])[index[j]];
-  }
+// True when a key space of key_count keys is worth a table for pair_count pairs.
+bool worth_a_table(uint64_t key_count, uint64_t pair_count, const EngineTuning& tuning) {
+  return key_count <= pair_count && saturating_product(key_count, tuning.min_reuse) < pair_count;
 }
 
-// A thread-safe map from keys to values computed on first use. The values are deterministic
-// functions of their keys, so when two threads race on one key, both compute the same value
-// and either may be kept.
-template <class Key, class Value, class Hash = std::hash<Key>>
-class ShardedMemo {
- public:
-  template <class F>
-  Value get(const Key& key, F&& compute) {
-    Shard& shard = shards_[Hash{}(key) % kShards];
-    {
-      std::lock_guard lock(shard.mutex);
-      auto it = shard.map.find(key);
-      if (it != shard.map.end()) return it->second;
-    }
-    const Value value = compute();
-    std::lock_guard lock(shard.mutex);
-    shard.map.emplace(key, value);
-    return value;
-  }
+// A rule's value sets in one array (no heap block per set): set i is
+// offsets[begin[i] .. begin[i + 1]).
+struct FlatSets {
+  std::vector<uint64_t> offsets;
+  std::vector<uint64_t> begin{0};
 
- private:
-  static constexpr size_t kShards = 64;
-  struct Shard {
-    std::mutex mutex;
-    std::unordered_map<Key, Value, Hash> map;
-  };
-  std::unique_ptr<Shard[]> shards_ = std::make_unique<Shard[]>(kShards);
+  void add(std::span<const uint64_t> set) {
+    offsets.insert(offsets.end(), set.begin(), set.end());
+    begin.push_back(offsets.size());
+  }
+  uint64_t count() const { return begin.size() - 1; }
+  uint64_t size(uint32_t id) const { return begin[id + 1] - begin[id]; }
+  const uint64_t* data(uint32_t id) const { return offsets.data() + begin[id]; }
 };
 
-// Mixes the bits of a key before sharding and bucketing (keys are mixed-radix numbers whose
-// low bits are often constant).
-struct MixHash {
-  size_t operator()(uint64_t x) const {
-    x ^= x >> 33;
-    x *= 0xff51afd7ed558ccdULL;
-    x ^= x >> 33;
-    return size_t(x);
-  }
+// An interval in a table: plain doubles, so that the table is not initialized serially.
+struct Bounds {
+  double lo, hi;
 };
 
-// A memo over keys 0..key_count-1: a dense array with a publication flag per key when
-// key_count is small enough, else a sharded hash map.
-template <class Value>
-class Memo {
- public:
-  Memo(uint64_t key_count, uint64_t dense_limit) : dense_(key_count <= dense_limit) {
-    if (dense_) {
-      values_.resize(key_count);
-      state_ = std::make_unique<std::atomic<uint8_t>[]>(key_count);  // value-initialized: 0
-    }
-  }
-
-  bool dense() const { return dense_; }
-
-  template <class F>
-  Value get(uint64_t key, F&& compute) {
-    if (!dense_) return sparse_.get(key, compute);
-    std::atomic<uint8_t>& state = state_[key];
-    if (state.load(std::memory_order_acquire) == kReady) return values_[key];
-    const Value value = compute();
-    uint8_t expected = kEmpty;
-    if (state.compare_exchange_strong(expected, kWriting, std::memory_order_acq_rel)) {
-      values_[key] = value;
-      state.store(kReady, std::memory_order_release);
-    }
-    return value;
-  }
-
- private:
-  static constexpr uint8_t kEmpty = 0, kWriting = 1, kReady = 2;
-  bool dense_;
-  std::vector<Value> values_;
-  std::unique_ptr<std::atomic<uint8_t>[]> state_;
-  ShardedMemo<uint64_t, Value, MixHash> sparse_;
+// The per-task scratch of the per-pair pass and the table fills (allocated once per task).
+struct Scratch {
+  std::vector<uint32_t> ids;     // set id per rule, all sources
+  std::vector<uint64_t> digits;  // target digits
+  std::vector<uint64_t> keys;    // per source
+  std::vector<double> values;    // image values (mean/median)
+  std::vector<SourceInterval> intervals;
 };
 
-// Everything about one source that the per-pair pass needs.
+// Everything about one source that the per-pair pass needs: its key space, its reduction and,
+// when keys repeat, the dense table of its intervals per key.
 class SourcePlan {
  public:
   SourcePlan(const EngineSource& source, const PairLayout& target, const EngineTuning& tuning)
       : source_(source), target_(target) {
-    const auto& rules = source.rules;
-    // The key: mixed radix over the rules' set counts, the last rule fastest.
-    radix_.assign(rules.size(), 1);
-    uint64_t product = 1;
-    for (size_t r = rules.size(); r-- > 0;) {
-      assert(!rules[r].sets.empty() &&
-             rules[r].set_of_projection.size() == rules[r].projection_count);
-      radix_[r] = product;
-      product = saturating_product(product, rules[r].sets.size());
+    choose_key(tuning);
+    for (const RuleValueSets& rule : source.rules) {
+      FlatSets& flat = sets_.emplace_back();
+      for (const auto& set : rule.sets) flat.add(set);
     }
-    projection_keys_ = tuning.force_projection_keys || product > kMaxKeySpace;
-    if (projection_keys_) {
-      // Fallback key: the projection onto every new feature some rule reads (<= target pairs).
-      std::vector<bool> read(target.sizes.size(), false);
-      for (const auto& rule : rules)
-        for (size_t f : rule.new_features) read[f] = true;
-      key_count_ = 1;
-      key_strides_.assign(target.sizes.size(), 0);
-      for (size_t f = target.sizes.size(); f-- > 0;) {
-        if (!read[f]) continue;
-        key_features_.insert(key_features_.begin(), f);
-        key_strides_[f] = key_count_;
-        key_count_ *= target.sizes[f];
-      }
-    } else {
-      key_count_ = product;
+    if (tuning.reduce_fixed_rules) build_reduction(tuning.block_reduction);
+    if (residual_.empty() && reduced_.empty()) {  // no reduction: the residual is every rule
+      for (size_t r = 0; r < source.rules.size(); ++r) residual_.push_back(r);
     }
-    const uint64_t dense_limit =
-        std::min(tuning.dense_memo_limit, std::max<uint64_t>(target.pair_count, 4096));
-    // A memo pays when keys repeat. When the key space is dense or a large fraction of the
-    // pairs (an identity-like relation), each key is met a few times at most: computing its
-    // interval per pair is cheaper than a hashed memo's lookup and insert.
-    direct_ = key_count_ > dense_limit && key_count_ * tuning.memo_min_reuse >= target.pair_count;
-    if (!direct_) memo_ = std::make_unique<Memo<SourceInterval>>(key_count_, dense_limit);
-    if (tuning.reduce_fixed_rules) build_reduction();
+    singletons_ = true;
+    for (size_t r : residual_)
+      for (uint32_t id = 0; id < residual_sets(r).count(); ++id)
+        singletons_ = singletons_ && residual_sets(r).size(id) <= 1;
+    if (worth_a_table(key_count_, target.pair_count, tuning)) build_table();
   }
 
-  // True when intervals are computed per pair, without a memo.
-  bool direct() const { return direct_; }
-
+  size_t rule_count() const { return source_.rules.size(); }
   bool projection_keys() const { return projection_keys_; }
   uint64_t key_count() const { return key_count_; }
   uint64_t radix(size_t rule) const { return radix_[rule]; }
   const std::vector<uint64_t>& key_strides() const { return key_strides_; }
+  bool tabled() const { return table_ != nullptr; }
 
-  // The source's interval for a key (eq. 15-16), computed once per key.
-  SourceInterval interval(uint64_t key) {
-    if (direct_) return compute_interval(key);
-    return memo_->get(key, [&] { return compute_interval(key); });
+  // The interval of a key from the table. REQUIRES: tabled().
+  SourceInterval lookup(uint64_t key) const {
+    const Bounds& b = table_[key];
+    return SourceInterval{b.lo, b.hi};
   }
 
-  // Appends the Q-values of the key's image (all of them, with repetitions in the multiset).
-  void append_values(uint64_t key, std::vector<double>& values) const {
-    const auto& ids = set_ids(key);
-    thread_local std::vector<const std::vector<uint64_t>*> sets;
-    sets.clear();
-    for (size_t r = 0; r < ids.size(); ++r) sets.push_back(&source_.rules[r].sets[ids[r]]);
-    const double* q = source_.q.data();
-    for_each_offset(sets, [&](uint64_t offset) { values.push_back(q[offset]); });
-  }
-
- private:
-  // The rules' set ids of a key, in a per-thread buffer (valid until the next call; this runs
-  // once per pair on the direct path, so it must not allocate).
-  const std::vector<uint32_t>& set_ids(uint64_t key) const {
-    const auto& rules = source_.rules;
-    thread_local std::vector<uint32_t> ids;
-    ids.resize(rules.size());
-    if (!projection_keys_) {
-      for (size_t r = 0; r < rules.size(); ++r)
-        ids[r] = uint32_t(key / radix_[r] % rules[r].sets.size());
-      return ids;
-    }
-    thread_local std::vector<uint64_t> digits;
-    digits.assign(target_.sizes.size(), 0);
-    for (size_t f : key_features_) digits[f] = key / key_strides_[f] % target_.sizes[f];
-    for (size_t r = 0; r < rules.size(); ++r)
-      ids[r] = rules[r].set_of_projection[rules[r].projection_of(digits.data())];
-    return ids;
-  }
-
-  SourceInterval compute_interval(uint64_t key) const {
-    const auto& ids = set_ids(key);
-    thread_local std::vector<const std::vector<uint64_t>*> sets;
-    sets.clear();
-    for (size_t r = 0; r < ids.size(); ++r) {
-      if (reduced_.empty()) {
-        sets.push_back(&source_.rules[r].sets[ids[r]]);
-      } else if (!reduced_[r]) {
-        sets.push_back(&compact_sets_[r][ids[r]]);
-      }
-    }
-    const double* min_table = reduced_.empty() ? source_.q.data() : min_table_.data();
-    const double* max_table = reduced_.empty() ? source_.q.data() : max_table_.data();
+  // The interval of the image whose rules' set ids are ids[0..rule_count) (eq. 15-16).
+  SourceInterval interval(const uint32_t* ids) const {
     SourceInterval interval;
+    if (singletons_) {
+      uint64_t offset = 0;
+      for (size_t r : residual_) {
+        const FlatSets& sets = residual_sets(r);
+        if (sets.size(ids[r]) == 0) return interval;
+        offset += *sets.data(ids[r]);
+      }
+      interval.lo = min_q_[offset];
+      interval.hi = max_q_[offset];
+      return interval;
+    }
+    for (size_t r : residual_)
+      if (residual_sets(r).size(ids[r]) == 0) return interval;
     bool first = true;
-    for_each_offset(sets, [&](uint64_t offset) {
-      const double lo = min_table[offset], hi = max_table[offset];
+    for_each_residual_offset(ids, 0, 0, [&](uint64_t offset) {
+      const double lo = min_q_[offset], hi = max_q_[offset];
       if (first) {
         first = false;
         interval.lo = lo;
@@ -270,9 +147,111 @@ class SourcePlan {
     return interval;
   }
 
+  // Appends the Q-values of the image (all of them, with repetitions in the multiset).
+  void append_values(const uint32_t* ids, std::vector<double>& values) const {
+    for (size_t r = 0; r < sets_.size(); ++r)
+      if (sets_[r].size(ids[r]) == 0) return;
+    for_each_offset(ids, 0, 0, [&](uint64_t offset) { values.push_back(source_.q[offset]); });
+  }
+
+  // The rules' set ids of a key. `digits` is scratch of the target's feature count.
+  void ids_of_key(uint64_t key, uint32_t* ids, std::vector<uint64_t>& digits) const {
+    const auto& rules = source_.rules;
+    if (!projection_keys_) {
+      for (size_t r = 0; r < rules.size(); ++r)
+        ids[r] = uint32_t(key / radix_[r] % rules[r].sets.size());
+      return;
+    }
+    std::fill(digits.begin(), digits.end(), 0);
+    for (size_t f : key_features_) digits[f] = key / key_strides_[f] % target_.sizes[f];
+    for (size_t r = 0; r < rules.size(); ++r)
+      ids[r] = rules[r].set_of_projection[rules[r].projection_of(digits.data())];
+  }
+
+ private:
+  // The key: mixed radix over the rules' set counts (the last rule fastest), or the projection
+  // onto every new feature some rule reads when that is smaller (or forced).
+  void choose_key(const EngineTuning& tuning) {
+    const auto& rules = source_.rules;
+    radix_.assign(rules.size(), 1);
+    uint64_t product = 1;
+    for (size_t r = rules.size(); r-- > 0;) {
+      assert(!rules[r].sets.empty() &&
+             rules[r].set_of_projection.size() == rules[r].projection_count);
+      radix_[r] = product;
+      product = saturating_product(product, rules[r].sets.size());
+    }
+    std::vector<bool> read(target_.sizes.size(), false);
+    for (const auto& rule : rules)
+      for (size_t f : rule.new_features) read[f] = true;
+    uint64_t projections = 1;
+    key_strides_.assign(target_.sizes.size(), 0);
+    for (size_t f = target_.sizes.size(); f-- > 0;) {
+      if (!read[f]) continue;
+      key_features_.insert(key_features_.begin(), f);
+      key_strides_[f] = projections;
+      projections *= target_.sizes[f];
+    }
+    projection_keys_ = tuning.force_projection_keys || product > projections;
+    key_count_ = projection_keys_ ? projections : product;
+  }
+
+  const FlatSets& residual_sets(size_t rule) const {
+    return compact_sets_.empty() ? sets_[rule] : compact_sets_[rule];
+  }
+
+  // Calls f(offset) for every sum of one offset from each rule's set (the Cartesian product of
+  // the image, SPEC section 2), rules r.. of all rules; the caller checked no set is empty.
+  template <class F>
+  void for_each_offset(const uint32_t* ids, size_t r, uint64_t base, F&& f) const {
+    if (r == sets_.size()) {
+      f(base);
+      return;
+    }
+    const uint64_t* offsets = sets_[r].data(ids[r]);
+    const uint64_t n = sets_[r].size(ids[r]);
+    for (uint64_t i = 0; i < n; ++i) for_each_offset(ids, r + 1, base + offsets[i], f);
+  }
+
+  // The same over the residual rules (k-th onwards) in the compact index of the reduced tables.
+  template <class F>
+  void for_each_residual_offset(const uint32_t* ids, size_t k, uint64_t base, F&& f) const {
+    if (k == residual_.size()) {
+      f(base);
+      return;
+    }
+    const FlatSets& sets = residual_sets(residual_[k]);
+    const uint32_t id = ids[residual_[k]];
+    const uint64_t* offsets = sets.data(id);
+    const uint64_t n = sets.size(id);
+    for (uint64_t i = 0; i < n; ++i) for_each_residual_offset(ids, k + 1, base + offsets[i], f);
+  }
+
+  // Every key's interval, in parallel; set-id keys advance with an odometer over the ids.
+  void build_table() {
+    table_ = std::make_unique_for_overwrite<Bounds[]>(key_count_);
+    const size_t rules = rule_count();
+    tbb::parallel_for(tbb::blocked_range<uint64_t>(0, key_count_, 1024),
+                      [&](const tbb::blocked_range<uint64_t>& range) {
+                        std::vector<uint32_t> ids(rules);
+                        std::vector<uint64_t> digits(target_.sizes.size());
+                        ids_of_key(range.begin(), ids.data(), digits);
+                        for (uint64_t key = range.begin(); key != range.end(); ++key) {
+                          if (projection_keys_) ids_of_key(key, ids.data(), digits);
+                          const SourceInterval computed = interval(ids.data());
+                          table_[key] = Bounds{computed.lo, computed.hi};
+                          if (projection_keys_) continue;
+                          for (size_t r = rules; r-- > 0;) {  // the next key's ids
+                            if (++ids[r] < source_.rules[r].sets.size()) break;
+                            ids[r] = 0;
+                          }
+                        }
+                      });
+  }
+
   // Folds the rules with one fixed set of several tuples into min/max tables over the other
   // ("residual") source features, indexed compactly (mixed radix over the residual features).
-  void build_reduction() {
+  void build_reduction(bool block_reduction) {
     const auto& rules = source_.rules;
     const PairLayout& layout = *source_.layout;
     std::vector<bool> reduced(rules.size(), false);
@@ -283,23 +262,22 @@ class SourcePlan {
     }
     if (!any) return;
     reduced_ = reduced;
-
-    std::vector<size_t> residual;
     for (size_t r = 0; r < rules.size(); ++r)
-      if (!reduced[r])
-        residual.insert(residual.end(), rules[r].old_features.begin(), rules[r].old_features.end());
-    std::sort(residual.begin(), residual.end());
+      if (!reduced[r]) residual_.push_back(r);
+
+    std::vector<bool> residual_feature(layout.sizes.size(), false);
+    for (size_t r : residual_)
+      for (size_t f : rules[r].old_features) residual_feature[f] = true;
     std::vector<uint64_t> compact_stride(layout.sizes.size(), 0);
     uint64_t compact_count = 1;
-    for (size_t i = residual.size(); i-- > 0;) {
-      compact_stride[residual[i]] = compact_count;
-      compact_count *= layout.sizes[residual[i]];
+    for (size_t f = layout.sizes.size(); f-- > 0;) {
+      if (!residual_feature[f]) continue;
+      compact_stride[f] = compact_count;
+      compact_count *= layout.sizes[f];
     }
     // Re-express the residual rules' offsets in the compact index.
     compact_sets_.resize(rules.size());
-    for (size_t r = 0; r < rules.size(); ++r) {
-      if (reduced[r]) continue;
-      compact_sets_[r].reserve(rules[r].sets.size());
+    for (size_t r : residual_) {
       for (const auto& set : rules[r].sets) {
         std::vector<uint64_t> compact;
         compact.reserve(set.size());
@@ -309,18 +287,90 @@ class SourcePlan {
             c += offset / layout.strides[f] % layout.sizes[f] * compact_stride[f];
           compact.push_back(c);
         }
-        compact_sets_[r].push_back(std::move(compact));
+        compact_sets_[r].add(compact);
       }
     }
-    // The reduced rules' joint offsets: the product of their sets.
-    std::vector<const std::vector<uint64_t>*> fixed_sets;
-    for (size_t r = 0; r < rules.size(); ++r)
-      if (reduced[r]) fixed_sets.push_back(&rules[r].sets[0]);
-    std::vector<uint64_t> fixed;
-    for_each_offset(fixed_sets, [&](uint64_t offset) { fixed.push_back(offset); });
-
     min_table_.resize(compact_count);
     max_table_.resize(compact_count);
+    min_q_ = min_table_.data();
+    max_q_ = max_table_.data();
+    if (block_reduction && reduce_whole_axes(residual_feature)) return;
+    reduce_by_gather(residual_feature, compact_count);
+  }
+
+  // When the fixed tuples are every tuple of one run of consecutive source features, the source
+  // is an (outer x mid x inner) array and the reduction is min/max over its middle axis: rows of
+  // an (outer x mid*inner) row-major matrix, folded block by block with Eigen's cwiseMin/Max.
+  // Returns false (nothing done) when the fixed tuples are not of that shape.
+  bool reduce_whole_axes(const std::vector<bool>& residual_feature) {
+    const PairLayout& layout = *source_.layout;
+    const size_t n = layout.sizes.size();
+    size_t run_begin = 0;
+    while (run_begin < n && residual_feature[run_begin]) ++run_begin;
+    size_t run_end = run_begin;
+    while (run_end < n && !residual_feature[run_end]) ++run_end;
+    for (size_t f = run_end; f < n; ++f)
+      if (!residual_feature[f]) return false;  // the reduced features are not one run
+    uint64_t outer = 1, mid = 1, inner = 1;
+    for (size_t f = 0; f < n; ++f)
+      (f < run_begin ? outer : f < run_end ? mid : inner) *= layout.sizes[f];
+    uint64_t fixed_tuples = 1;
+    for (size_t r = 0; r < reduced_.size(); ++r)
+      if (reduced_[r]) fixed_tuples *= source_.rules[r].sets[0].size();
+    if (fixed_tuples != mid) return false;  // not every tuple of the run (sets are distinct)
+
+    using Matrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+    using Map = Eigen::Map<const Matrix>;
+    using MutableMap = Eigen::Map<Matrix>;
+    const uint64_t rows_per_task = std::max<uint64_t>(1, (uint64_t{1} << 12) / inner);
+    tbb::parallel_for(tbb::blocked_range<uint64_t>(0, outer, rows_per_task),
+                      [&](const tbb::blocked_range<uint64_t>& range) {
+                        const auto rows = Eigen::Index(range.size());
+                        const auto cols = Eigen::Index(inner);
+                        const Map q(source_.q.data() + range.begin() * mid * inner, rows,
+                                    Eigen::Index(mid) * cols);
+                        MutableMap lo(min_table_.data() + range.begin() * inner, rows, cols);
+                        MutableMap hi(max_table_.data() + range.begin() * inner, rows, cols);
+                        lo = q.leftCols(cols);
+                        hi = lo;
+                        for (uint64_t k = 1; k < mid; ++k) {
+                          lo = lo.cwiseMin(q.middleCols(Eigen::Index(k) * cols, cols));
+                          hi = hi.cwiseMax(q.middleCols(Eigen::Index(k) * cols, cols));
+                        }
+                        // cwiseMin/Max order -0.0 and +0.0 arbitrarily; a zero extreme is redone in
+                        // the total order (a nonzero one is exact: equal nonzero doubles have equal
+                        // bits).
+                        for (Eigen::Index i = 0; i < rows; ++i)
+                          for (Eigen::Index j = 0; j < cols; ++j) {
+                            if (lo(i, j) != 0 && hi(i, j) != 0) continue;
+                            double l = q(i, j), h = l;
+                            for (uint64_t k = 1; k < mid; ++k) {
+                              const double v = q(i, Eigen::Index(k) * cols + j);
+                              l = total_min(l, v);
+                              h = total_max(h, v);
+                            }
+                            lo(i, j) = l;
+                            hi(i, j) = h;
+                          }
+                      });
+    return true;
+  }
+
+  // The general reduction: per residual index, min/max over the fixed tuples' offsets.
+  void reduce_by_gather(const std::vector<bool>& residual_feature, uint64_t compact_count) {
+    const PairLayout& layout = *source_.layout;
+    std::vector<size_t> residual;
+    for (size_t f = 0; f < layout.sizes.size(); ++f)
+      if (residual_feature[f]) residual.push_back(f);
+    // The reduced rules' joint offsets: the product of their sets.
+    std::vector<uint64_t> fixed{0};
+    for (size_t r = 0; r < reduced_.size(); ++r) {
+      if (!reduced_[r]) continue;
+      std::vector<uint64_t> next;
+      for (uint64_t base : fixed)
+        for (uint64_t offset : source_.rules[r].sets[0]) next.push_back(base + offset);
+      fixed = std::move(next);
+    }
     const double* q = source_.q.data();
     tbb::parallel_for(tbb::blocked_range<uint64_t>(0, compact_count, 256),
                       [&](const tbb::blocked_range<uint64_t>& range) {
@@ -347,47 +397,48 @@ class SourcePlan {
   const PairLayout& target_;
   std::vector<uint64_t> radix_;
   bool projection_keys_ = false;
-  bool direct_ = false;
   uint64_t key_count_ = 1;
-  std::vector<size_t> key_features_;   // projection keys only
-  std::vector<uint64_t> key_strides_;  // per target feature; projection keys only
-  std::unique_ptr<Memo<SourceInterval>> memo_;
-  // Reduction (empty when no rule is folded).
+  std::vector<size_t> key_features_;   // the target features the rules read, ascending
+  std::vector<uint64_t> key_strides_;  // per target feature (0 if unread): weight in the projection
+  std::vector<FlatSets> sets_;         // per rule
+  // Reduction: reduced_ empty when no rule is folded; then residual_ is every rule, and the
+  // residual offsets are source offsets into q.
   std::vector<bool> reduced_;
-  std::vector<std::vector<std::vector<uint64_t>>> compact_sets_;
+  std::vector<size_t> residual_;
+  std::vector<FlatSets> compact_sets_;  // per rule (residual rules only), in the compact index
   std::vector<double> min_table_, max_table_;
+  const double* min_q_ = source_.q.data();
+  const double* max_q_ = source_.q.data();
+  bool singletons_ = false;  // every residual set has at most one tuple
+  std::unique_ptr<Bounds[]> table_;
 };
 
-// The memo of mean/median estimates, keyed by the tuple of the sources' keys (a source that
-// does not cover the pair contributes its key_count as a sentinel).
-class ValueMemo {
+// A dense map from keys 0..key_count-1 to values computed on first use, without locks: the
+// values are deterministic functions of their keys, so when two threads race on one key both
+// compute the same value and either may be kept.
+class DenseMemo {
  public:
-  ValueMemo(std::span<const std::unique_ptr<SourcePlan>> plans, uint64_t dense_limit) {
-    uint64_t product = 1;
-    for (size_t s = plans.size(); s-- > 0;) {
-      radix_.insert(radix_.begin(), product);
-      product = saturating_product(product, plans[s]->key_count() + 1);
-    }
-    packed_ = product <= kMaxKeySpace;
-    if (packed_) packed_memo_ = std::make_unique<Memo<double>>(product, dense_limit);
-  }
+  explicit DenseMemo(uint64_t key_count)
+      : values_(std::make_unique_for_overwrite<double[]>(key_count)),
+        state_(std::make_unique<std::atomic<uint8_t>[]>(key_count)) {}
 
   template <class F>
-  double get(std::span<const uint64_t> tuple, F&& compute) {
-    if (packed_) {
-      uint64_t key = 0;
-      for (size_t s = 0; s < tuple.size(); ++s) key += tuple[s] * radix_[s];
-      return packed_memo_->get(key, compute);
+  double get(uint64_t key, F&& compute) {
+    std::atomic<uint8_t>& state = state_[key];
+    if (state.load(std::memory_order_acquire) == kReady) return values_[key];
+    const double value = compute();
+    uint8_t expected = kEmpty;
+    if (state.compare_exchange_strong(expected, kWriting, std::memory_order_acq_rel)) {
+      values_[key] = value;
+      state.store(kReady, std::memory_order_release);
     }
-    std::string bytes(reinterpret_cast<const char*>(tuple.data()), tuple.size_bytes());
-    return unpacked_memo_.get(bytes, compute);
+    return value;
   }
 
  private:
-  std::vector<uint64_t> radix_;
-  bool packed_ = true;
-  std::unique_ptr<Memo<double>> packed_memo_;
-  ShardedMemo<std::string, double> unpacked_memo_;
+  static constexpr uint8_t kEmpty = 0, kWriting = 1, kReady = 2;
+  std::unique_ptr<double[]> values_;
+  std::unique_ptr<std::atomic<uint8_t>[]> state_;
 };
 
 struct BlockStats {
@@ -405,27 +456,35 @@ struct BlockStats {
   }
 };
 
-// A projection maintained by the odometer: one per rule (set-id keys) or one per source
-// (projection keys, set_of_projection == nullptr).
-struct Slot {
+// A projection maintained by the odometer: a rule's (set_of_projection gives its set id) or a
+// projection key's (set_of_projection == nullptr: the value is the projection).
+struct Projection {
   const uint32_t* set_of_projection = nullptr;
-  uint64_t radix = 0;         // weight in the source's key
-  uint64_t packed_radix = 0;  // weight in the packed tuple of all sources' keys
   uint64_t value(uint64_t projection) const {
     return set_of_projection ? set_of_projection[projection] : projection;
   }
 };
 
-// Per target feature, the (slot, weight) pairs its digit moves.
-using Moves = std::vector<std::vector<std::pair<size_t, uint64_t>>>;
+// The odometer's plan: the projections it maintains and, per target feature, the
+// (projection, weight) pairs its digit moves.
+struct Odometer {
+  std::vector<Projection> projections;
+  std::vector<std::vector<std::pair<size_t, uint64_t>>> moves;
 
-// Calls on_pair(pair, projections) for pair = begin..end-1, keeping every slot's projection
-// up to date with an odometer over the target digits (the last feature fastest).
+  size_t add(const uint32_t* set_of_projection) {
+    projections.push_back(Projection{set_of_projection});
+    return projections.size() - 1;
+  }
+};
+
+// Calls on_pair(pair, projections) for pair = begin..end-1, keeping every projection up to date
+// with an odometer over the target digits (the last feature fastest).
 template <class OnPair>
-void walk_pairs(const PairLayout& target, const Moves& moves, uint64_t begin, uint64_t end,
+void walk_pairs(const PairLayout& target, const Odometer& odometer, uint64_t begin, uint64_t end,
                 std::vector<uint64_t>& digits, std::vector<uint64_t>& projection,
                 OnPair&& on_pair) {
   const size_t feature_count = target.sizes.size();
+  const auto& moves = odometer.moves;
   uint64_t rest = begin;
   for (size_t f = feature_count; f-- > 0;) {
     digits[f] = rest % target.sizes[f];
@@ -448,44 +507,234 @@ void walk_pairs(const PairLayout& target, const Moves& moves, uint64_t begin, ui
   }
 }
 
-// The whole result of a pair, memoized per packed tuple of the sources' keys.
-struct PairResult {
-  double q = 0;
-  FusedInterval fused;
-  uint32_t covering_mask = 0;  // bit s: source s covers the pair
-};
+// The fused interval of one covering source is its own interval (eq. 12 and 19 agree).
+FusedInterval fuse_intervals(std::span<const SourceInterval> intervals,
+                             const TransferOptions& options) {
+  if (intervals.size() == 1) {
+    FusedInterval fused;
+    if (!intervals[0].covers()) return fused;
+    fused.lo = intervals[0].lo;
+    fused.hi = intervals[0].hi;
+    fused.sources = 1;
+    return fused;
+  }
+  return fuse(intervals, options.fuse, options.on_conflict);
+}
 
-constexpr size_t kMaxPackedSources = 32;
-
-// A small direct-mapped cache owned by one task, in front of a hashed memo: neighbouring pairs
-// mostly share their tuples, so most lookups avoid the memo's locks.
-class LocalPairCache {
+// The per-pair pass over all target pairs, in blocks, once the source plans are built.
+class PairPass {
  public:
-  template <class F>
-  PairResult get(uint64_t key, F&& fetch) {
-    Entry& entry = entries_[MixHash{}(key) & (kEntries - 1)];
-    if (entry.key != key) {
-      entry.key = key;
-      entry.result = fetch();
+  PairPass(const PairLayout& target, std::span<const std::unique_ptr<SourcePlan>> plans,
+           std::span<const EngineSource> sources, const TransferOptions& options,
+           const EngineOutput& output, const EngineTuning& tuning)
+      : target_(target),
+        plans_(plans),
+        sources_(sources),
+        options_(options),
+        output_(output),
+        tuning_(tuning),
+        from_interval_(estimate_from_interval_only(options.estimate)),
+        block_count_((target.pair_count + tuning.block_pairs - 1) / tuning.block_pairs),
+        block_stats_(block_count_),
+        block_covered_by_(block_count_ * plans.size(), 0) {
+    plan_odometer();
+    if (!from_interval_) plan_value_memo();
+  }
+
+  void run() {
+    tbb::parallel_for(tbb::blocked_range<uint64_t>(0, block_count_, 1),
+                      [&](const tbb::blocked_range<uint64_t>& range) {
+                        Scratch scratch;
+                        scratch.ids.resize(rule_ids_);
+                        scratch.digits.resize(target_.sizes.size());
+                        scratch.keys.resize(plans_.size());
+                        scratch.intervals.resize(plans_.size());
+                        std::vector<uint64_t> projection(odometer_.projections.size());
+                        for (uint64_t block = range.begin(); block != range.end(); ++block) {
+                          run_block(block, scratch, projection);
+                          report_progress();
+                        }
+                      });
+  }
+
+  // The statistics, summed over the blocks in order.
+  TransferStats stats() const {
+    const size_t source_count = plans_.size();
+    TransferStats stats;
+    stats.pairs = target_.pair_count;
+    stats.covered_by_source.assign(source_count, 0);
+    double uncertainty_sum = 0;
+    for (uint64_t block = 0; block < block_count_; ++block) {
+      const BlockStats& b = block_stats_[block];
+      stats.covered += b.covered;
+      stats.conflicts += b.conflicts;
+      uncertainty_sum += b.uncertainty_sum;
+      if (b.uncertainty_max > stats.uncertainty_max) stats.uncertainty_max = b.uncertainty_max;
+      for (size_t s = 0; s < source_count; ++s)
+        stats.covered_by_source[s] += block_covered_by_[block * source_count + s];
     }
-    return entry.result;
+    stats.uncertainty_mean = stats.covered > 0 ? uncertainty_sum / double(stats.covered) : 0.0;
+    return stats;
   }
 
  private:
-  static constexpr size_t kEntries = 1024;
-  struct Entry {
-    uint64_t key = ~uint64_t{0};  // never a packed tuple (those are <= 2^62)
-    PairResult result;
-  };
-  std::vector<Entry> entries_ = std::vector<Entry>(kEntries);
-};
+  // One projection per rule of every source, one per projection-keyed source, and one onto
+  // every read feature when the mean/median memo is keyed by it.
+  void plan_odometer() {
+    odometer_.moves.resize(target_.sizes.size());
+    auto add_projection = [&](const uint32_t* set_of_projection, std::span<const size_t> features,
+                              std::span<const uint64_t> strides) {
+      const size_t slot = odometer_.add(set_of_projection);
+      for (size_t i = 0; i < features.size(); ++i)
+        if (strides[i] != 0) odometer_.moves[features[i]].emplace_back(slot, strides[i]);
+      return slot;
+    };
+    std::vector<size_t> all_features(target_.sizes.size());
+    for (size_t f = 0; f < all_features.size(); ++f) all_features[f] = f;
+    for (size_t s = 0; s < plans_.size(); ++s) {
+      const SourcePlan& plan = *plans_[s];
+      first_rule_id_.push_back(rule_ids_);
+      rule_ids_ += plan.rule_count();
+      first_slot_.push_back(odometer_.projections.size());
+      for (const RuleValueSets& rule : rules_of(s))
+        add_projection(rule.set_of_projection.data(), rule.new_features, rule.projection_strides);
+      if (plan.projection_keys()) add_projection(nullptr, all_features, plan.key_strides());
+    }
+  }
 
-void write(const EngineOutput& output, uint64_t pair, double q, const FusedInterval& fused) {
-  if (output.q) output.q[pair] = q;
-  if (output.lo) output.lo[pair] = fused.lo;
-  if (output.hi) output.hi[pair] = fused.hi;
-  if (output.sources) output.sources[pair] = fused.sources;
-}
+  std::span<const RuleValueSets> rules_of(size_t s) const { return sources_[s].rules; }
+
+  // The mean/median memo's key: the packed tuple of the sources' keys (key_count as the
+  // "uncovered" digit), or the projection onto every read feature when that is smaller.
+  void plan_value_memo() {
+    uint64_t tuple_count = 1;
+    value_radix_.assign(plans_.size(), 1);
+    for (size_t s = plans_.size(); s-- > 0;) {
+      value_radix_[s] = tuple_count;
+      tuple_count = saturating_product(tuple_count, plans_[s]->key_count() + 1);
+    }
+    std::vector<bool> read(target_.sizes.size(), false);
+    for (size_t s = 0; s < plans_.size(); ++s)
+      for (const RuleValueSets& rule : rules_of(s))
+        for (size_t f : rule.new_features) read[f] = true;
+    std::vector<uint64_t> strides(target_.sizes.size(), 0);
+    uint64_t projections = 1;
+    for (size_t f = target_.sizes.size(); f-- > 0;) {
+      if (!read[f]) continue;
+      strides[f] = projections;
+      projections *= target_.sizes[f];
+    }
+    uint64_t key_count = tuple_count;
+    if (tuning_.force_projection_value_keys || projections < tuple_count) {
+      std::vector<size_t> features(target_.sizes.size());
+      for (size_t f = 0; f < features.size(); ++f) features[f] = f;
+      value_slot_ = odometer_.add(nullptr);
+      for (size_t f = 0; f < features.size(); ++f)
+        if (strides[f] != 0) odometer_.moves[f].emplace_back(*value_slot_, strides[f]);
+      key_count = projections;
+    }
+    if (worth_a_table(key_count, target_.pair_count, tuning_))
+      value_memo_ = std::make_unique<DenseMemo>(key_count);
+  }
+
+  // Each source's set ids, key and interval at the pair whose projections are `proj`.
+  void intervals_at(const uint64_t* proj, Scratch& scratch) const {
+    for (size_t s = 0; s < plans_.size(); ++s) {
+      const SourcePlan& plan = *plans_[s];
+      const size_t slot = first_slot_[s];
+      uint32_t* ids = &scratch.ids[first_rule_id_[s]];
+      uint64_t key = 0;
+      for (size_t r = 0; r < plan.rule_count(); ++r) {
+        ids[r] = uint32_t(odometer_.projections[slot + r].value(proj[slot + r]));
+        key += ids[r] * plan.radix(r);
+      }
+      if (plan.projection_keys()) key = proj[slot + plan.rule_count()];
+      scratch.keys[s] = key;
+      scratch.intervals[s] = plan.tabled() ? plan.lookup(key) : plan.interval(ids);
+    }
+  }
+
+  // mean or median of the covering sources' image values, clamped to the fused interval.
+  double estimate_from_images(const uint64_t* proj, const FusedInterval& fused,
+                              Scratch& scratch) const {
+    auto compute = [&] {
+      scratch.values.clear();
+      for (size_t s = 0; s < plans_.size(); ++s)
+        if (scratch.intervals[s].covers())
+          plans_[s]->append_values(&scratch.ids[first_rule_id_[s]], scratch.values);
+      return estimate_from_values(options_.estimate, scratch.values, fused.lo, fused.hi);
+    };
+    if (!value_memo_) return compute();
+    uint64_t key = 0;
+    if (value_slot_) {
+      key = proj[*value_slot_];
+    } else {
+      for (size_t s = 0; s < plans_.size(); ++s)
+        key += (scratch.intervals[s].covers() ? scratch.keys[s] : plans_[s]->key_count()) *
+               value_radix_[s];
+    }
+    return value_memo_->get(key, compute);
+  }
+
+  void run_block(uint64_t block, Scratch& scratch, std::vector<uint64_t>& projection) {
+    const size_t source_count = plans_.size();
+    const uint64_t begin = block * tuning_.block_pairs;
+    const uint64_t end = std::min(target_.pair_count, begin + tuning_.block_pairs);
+    BlockStats stats;
+    uint64_t* covered_by = &block_covered_by_[block * source_count];
+    walk_pairs(target_, odometer_, begin, end, scratch.digits, projection,
+               [&](uint64_t pair, const uint64_t* proj) {
+                 intervals_at(proj, scratch);
+                 const FusedInterval fused = fuse_intervals(scratch.intervals, options_);
+                 double q = options_.default_value;
+                 if (fused.sources > 0) {
+                   q = from_interval_
+                           ? estimate_from_interval(options_.estimate, fused.lo, fused.hi)
+                           : estimate_from_images(proj, fused, scratch);
+                   stats.add(fused);
+                   for (size_t s = 0; s < source_count; ++s)
+                     covered_by[s] += scratch.intervals[s].covers() ? 1 : 0;
+                 }
+                 if (output_.q) output_.q[pair] = q;
+                 if (output_.lo) output_.lo[pair] = fused.lo;
+                 if (output_.hi) output_.hi[pair] = fused.hi;
+                 if (output_.sources) output_.sources[pair] = fused.sources;
+               });
+    block_stats_[block] = stats;
+  }
+
+  void report_progress() {
+    const uint64_t done = blocks_done_.fetch_add(1, std::memory_order_relaxed) + 1;
+    if (!options_.progress || !progress_mutex_.try_lock()) return;
+    const double fraction = double(done) / double(block_count_);
+    if (fraction - last_reported_ >= 0.01 && done < block_count_) {
+      last_reported_ = fraction;
+      options_.progress("compute", fraction);
+    }
+    progress_mutex_.unlock();
+  }
+
+  const PairLayout& target_;
+  std::span<const std::unique_ptr<SourcePlan>> plans_;
+  std::span<const EngineSource> sources_;
+  const TransferOptions& options_;
+  const EngineOutput& output_;
+  const EngineTuning& tuning_;
+  const bool from_interval_;
+  const uint64_t block_count_;
+  std::vector<BlockStats> block_stats_;
+  std::vector<uint64_t> block_covered_by_;
+  Odometer odometer_;
+  size_t rule_ids_ = 0;                // set ids per pair, all sources
+  std::vector<size_t> first_rule_id_;  // per source, into Scratch::ids
+  std::vector<size_t> first_slot_;     // per source, its first projection in the odometer
+  std::vector<uint64_t> value_radix_;  // per source, weight in the packed tuple
+  std::optional<size_t> value_slot_;   // the projection keying the mean/median memo, if used
+  std::unique_ptr<DenseMemo> value_memo_;
+  std::atomic<uint64_t> blocks_done_{0};
+  std::mutex progress_mutex_;  // progress reports only, tried once per block
+  double last_reported_ = 0;
+};
 
 }  // namespace
 
@@ -493,195 +742,16 @@ TransferStats run_engine(const PairLayout& target, std::span<const EngineSource>
                          const TransferOptions& options, const EngineOutput& output,
                          const EngineTuning& tuning) {
   assert(tuning.block_pairs > 0);
-  const size_t source_count = sources.size();
-  const size_t feature_count = target.sizes.size();
-  const uint64_t pair_count = target.pair_count;
-  const uint64_t block_count = (pair_count + tuning.block_pairs - 1) / tuning.block_pairs;
-  const bool from_interval = estimate_from_interval_only(options.estimate);
-
-  std::vector<BlockStats> block_stats(block_count);
-  std::vector<uint64_t> block_covered_by(block_count * source_count, 0);
-
+  TransferStats stats;
   tbb::task_arena arena(options.threads > 0 ? options.threads : tbb::task_arena::automatic);
   arena.execute([&] {
     std::vector<std::unique_ptr<SourcePlan>> plans;
     for (const EngineSource& source : sources)
       plans.push_back(std::make_unique<SourcePlan>(source, target, tuning));
-
-    // The packed tuple: mixed radix over the sources' key counts, the last source fastest.
-    std::vector<uint64_t> tuple_radix(source_count, 1);
-    uint64_t tuple_count = 1;
-    for (size_t s = source_count; s-- > 0;) {
-      tuple_radix[s] = tuple_count;
-      tuple_count = saturating_product(tuple_count, plans[s]->key_count());
-    }
-    // Whole-pair memo by the packed tuple, unless the tuples are nearly as many as the pairs
-    // (then it would be a hashed memo that is hardly ever hit: fuse per pair instead).
-    const uint64_t pair_dense_limit =
-        std::min(tuning.dense_memo_limit, std::max<uint64_t>(pair_count, 4096));
-    bool all_direct = true;
-    for (const auto& plan : plans) all_direct = all_direct && plan->direct();
-    const bool tuples_repeat =
-        tuple_count <= pair_dense_limit || tuple_count * tuning.memo_min_reuse < pair_count;
-    const bool packed = tuning.memoize_pairs && tuple_count <= kMaxKeySpace &&
-                        source_count <= kMaxPackedSources && (tuples_repeat || !all_direct);
-
-    std::vector<Slot> slots;
-    std::vector<size_t> first_slot(source_count + 1, 0);
-    Moves moves(feature_count);
-    for (size_t s = 0; s < source_count; ++s) {
-      first_slot[s] = slots.size();
-      if (plans[s]->projection_keys()) {
-        for (size_t f = 0; f < feature_count; ++f)
-          if (plans[s]->key_strides()[f] != 0)
-            moves[f].emplace_back(slots.size(), plans[s]->key_strides()[f]);
-        slots.push_back(Slot{nullptr, 1, tuple_radix[s]});
-        continue;
-      }
-      for (size_t r = 0; r < sources[s].rules.size(); ++r) {
-        const RuleValueSets& rule = sources[s].rules[r];
-        for (size_t i = 0; i < rule.new_features.size(); ++i)
-          moves[rule.new_features[i]].emplace_back(slots.size(), rule.projection_strides[i]);
-        slots.push_back(Slot{rule.set_of_projection.data(), plans[s]->radix(r),
-                             plans[s]->radix(r) * tuple_radix[s]});
-      }
-    }
-    first_slot[source_count] = slots.size();
-
-    // The fused interval and estimate of one combination of the sources' keys (eq. 12-16, 19-21).
-    auto compute_pair = [&](std::span<const uint64_t> keys, std::span<SourceInterval> intervals,
-                            std::vector<double>& values) {
-      PairResult result;
-      for (size_t s = 0; s < source_count; ++s) {
-        intervals[s] = plans[s]->interval(keys[s]);
-        if (intervals[s].covers() && s < kMaxPackedSources)
-          result.covering_mask |= uint32_t{1} << s;
-      }
-      result.fused = fuse(intervals, options.fuse, options.on_conflict);
-      result.q = options.default_value;
-      if (result.fused.sources == 0) return result;
-      if (from_interval) {
-        result.q = estimate_from_interval(options.estimate, result.fused.lo, result.fused.hi);
-      } else {
-        values.clear();
-        for (size_t s = 0; s < source_count; ++s)
-          if (intervals[s].covers()) plans[s]->append_values(keys[s], values);
-        result.q = estimate_from_values(options.estimate, values, result.fused.lo, result.fused.hi);
-      }
-      return result;
-    };
-
-    std::unique_ptr<Memo<PairResult>> pair_memo;
-    // Dense only when the key space is not much larger than what the pairs can realize.
-    if (packed) pair_memo = std::make_unique<Memo<PairResult>>(tuple_count, pair_dense_limit);
-    std::unique_ptr<ValueMemo> value_memo;
-    if (!packed && !from_interval && !all_direct)
-      value_memo = std::make_unique<ValueMemo>(plans, tuning.dense_memo_limit);
-
-    std::atomic<uint64_t> blocks_done{0};
-    std::mutex progress_mutex;
-    double last_reported = 0;
-
-    tbb::parallel_for(
-        tbb::blocked_range<uint64_t>(0, block_count, 1),
-        [&](const tbb::blocked_range<uint64_t>& range) {
-          std::vector<uint64_t> digits(feature_count);
-          std::vector<uint64_t> projection(slots.size());
-          std::vector<uint64_t> keys(source_count);
-          std::vector<uint64_t> tuple(source_count);
-          std::vector<SourceInterval> intervals(source_count);
-          std::vector<double> values;
-          std::unique_ptr<LocalPairCache> local_cache;  // hashed memo only
-          if (packed && !pair_memo->dense()) local_cache = std::make_unique<LocalPairCache>();
-          for (uint64_t block = range.begin(); block != range.end(); ++block) {
-            const uint64_t begin = block * tuning.block_pairs;
-            const uint64_t end = std::min(pair_count, begin + tuning.block_pairs);
-            BlockStats stats;
-            uint64_t* covered_by = &block_covered_by[block * source_count];
-            if (packed) {
-              // One memo lookup per pair: the packed tuple of the sources' keys.
-              walk_pairs(target, moves, begin, end, digits, projection,
-                         [&](uint64_t pair, const uint64_t* proj) {
-                           uint64_t tuple_key = 0;
-                           for (size_t k = 0; k < slots.size(); ++k)
-                             tuple_key += slots[k].value(proj[k]) * slots[k].packed_radix;
-                           auto fetch = [&] {
-                             return pair_memo->get(tuple_key, [&] {
-                               for (size_t s = 0; s < source_count; ++s)
-                                 keys[s] = tuple_key / tuple_radix[s] % plans[s]->key_count();
-                               return compute_pair(keys, intervals, values);
-                             });
-                           };
-                           const PairResult result =
-                               local_cache ? local_cache->get(tuple_key, fetch) : fetch();
-                           write(output, pair, result.q, result.fused);
-                           if (result.fused.sources == 0) return;
-                           stats.add(result.fused);
-                           for (uint32_t mask = result.covering_mask; mask != 0; mask &= mask - 1)
-                             ++covered_by[std::countr_zero(mask)];
-                         });
-            } else {
-              // The general path: each source's interval by its key, fused per pair.
-              walk_pairs(
-                  target, moves, begin, end, digits, projection,
-                  [&](uint64_t pair, const uint64_t* proj) {
-                    for (size_t s = 0; s < source_count; ++s) {
-                      uint64_t key = 0;
-                      for (size_t k = first_slot[s]; k != first_slot[s + 1]; ++k)
-                        key += slots[k].value(proj[k]) * slots[k].radix;
-                      keys[s] = key;
-                      intervals[s] = plans[s]->interval(key);
-                    }
-                    const FusedInterval fused = fuse(intervals, options.fuse, options.on_conflict);
-                    double q = options.default_value;
-                    if (fused.sources > 0) {
-                      if (from_interval) {
-                        q = estimate_from_interval(options.estimate, fused.lo, fused.hi);
-                      } else {
-                        for (size_t s = 0; s < source_count; ++s)
-                          tuple[s] = intervals[s].covers() ? keys[s] : plans[s]->key_count();
-                        q = value_memo
-                                ? value_memo->get(
-                                      tuple,
-                                      [&] { return compute_pair(keys, intervals, values).q; })
-                                : compute_pair(keys, intervals, values).q;
-                      }
-                      stats.add(fused);
-                      for (size_t s = 0; s < source_count; ++s)
-                        covered_by[s] += intervals[s].covers() ? 1 : 0;
-                    }
-                    write(output, pair, q, fused);
-                  });
-            }
-            block_stats[block] = stats;
-
-            const uint64_t done = blocks_done.fetch_add(1, std::memory_order_relaxed) + 1;
-            if (options.progress && progress_mutex.try_lock()) {
-              const double fraction = double(done) / double(block_count);
-              if (fraction - last_reported >= 0.01 && done < block_count) {
-                last_reported = fraction;
-                options.progress("compute", fraction);
-              }
-              progress_mutex.unlock();
-            }
-          }
-        });
+    PairPass pass(target, plans, sources, options, output, tuning);
+    pass.run();
+    stats = pass.stats();
   });
-
-  TransferStats stats;
-  stats.pairs = pair_count;
-  stats.covered_by_source.assign(source_count, 0);
-  double uncertainty_sum = 0;
-  for (uint64_t block = 0; block < block_count; ++block) {
-    const BlockStats& b = block_stats[block];
-    stats.covered += b.covered;
-    stats.conflicts += b.conflicts;
-    uncertainty_sum += b.uncertainty_sum;
-    if (b.uncertainty_max > stats.uncertainty_max) stats.uncertainty_max = b.uncertainty_max;
-    for (size_t s = 0; s < source_count; ++s)
-      stats.covered_by_source[s] += block_covered_by[block * source_count + s];
-  }
-  stats.uncertainty_mean = stats.covered > 0 ? uncertainty_sum / double(stats.covered) : 0.0;
   if (options.progress) options.progress("compute", 1.0);
   return stats;
 }

@@ -1,19 +1,26 @@
 // Internal: the transfer engine's core, on tabulated value sets (relation/value_sets.h) and
 // plain arrays, without schemas or relations, so that it is testable on hand-built sets.
 //
-// The work is designed not to go through an image per target pair (issue 2, item 4):
+// The cost is linear in the target pairs and in the distinct keys, with no hashing, no per-key
+// heap allocation and no lock on the per-pair path (docs/performance.md, "The engine"):
 //  - a rule's value set depends only on its projection (tabulated once by the relation module);
-//  - a source's interval (eq. 15-16) depends only on the combination of set ids, one per rule
-//    (its "key"), so each distinct key is computed once, on first use (a memo);
-//  - rules with one fixed set of more than one tuple (`any`, or a `where` that reads no new
-//    feature) are folded into a reduced min-table and max-table of the source once, so the
-//    key's min/max enumerates only the other rules' products;
-//  - the fused interval (eq. 12/19) and estimate (eq. 13/21) depend only on the tuple of the
-//    sources' keys, so each distinct tuple is computed once too (a second memo);
-//  - the per-pair pass then walks the target pairs in blocks on all threads with an odometer
-//    that keeps every rule's projection up to date, packs the tuple and looks it up.
-// mean and median need the image values themselves: per distinct tuple they enumerate the
-// covering sources' images (no reduction).
+//  - a source's interval (eq. 15-16) depends only on its "key": the combination of its rules'
+//    set ids (mixed radix), or, when that product exceeds the target pairs, the projection of
+//    the pair onto the new features its rules read (never more than the target pairs);
+//  - rules with one fixed set of several tuples (`any`, or a `where` that reads no new feature)
+//    are folded into a reduced min-table and max-table of the source once (min/max over
+//    reshaped blocks with Eigen when the fixed tuples are whole axes), so a key's min/max
+//    enumerates only the other rules' products;
+//  - when keys repeat (fewer than pair_count / min_reuse of them), every key's interval is
+//    computed once, in parallel, into a dense array indexed by the key; otherwise (an
+//    identity-like relation) each pair computes its own, which is cheaper than any table;
+//  - the per-pair pass walks the target pairs in blocks on all threads with an odometer that
+//    keeps every rule's projection up to date, reads or computes each source's interval, fuses
+//    (eq. 12/19) and estimates (eq. 13/21), writing each output element once (the first touch
+//    of the output pages is therefore parallel too);
+//  - mean and median need the image values themselves: they are computed once per distinct
+//    tuple of the sources' keys (or per projection onto every read feature, if fewer) in a
+//    dense lock-free memo, and per pair when those do not repeat.
 #pragma once
 
 #include <cstdint>
@@ -57,24 +64,23 @@ struct EngineOutput {
 
 // Knobs that change how, never what, the engine computes; tests turn them to reach every path.
 struct EngineTuning {
-  // Memos with at most this many possible keys are dense arrays, larger ones hash maps.
-  // (A dense memo costs its whole key space in memory up front, 16-40 bytes per key.)
-  uint64_t dense_memo_limit = uint64_t{1} << 18;
   // Pairs per block of the per-pair pass; the statistics are summed per block, then over the
   // blocks in order, so they do not depend on the thread count.
   uint64_t block_pairs = uint64_t{1} << 14;
+  // A key space (a source's keys, or the keys of the mean/median memo) is tabulated when it has
+  // fewer than pair_count / min_reuse keys; else each pair computes its own. 0: always tabulate.
+  uint64_t min_reuse = 4;
   // Fold single-set rules into reduced min/max tables.
   bool reduce_fixed_rules = true;
-  // Memoize whole pair results per packed tuple of the sources' keys (when the tuple fits in
-  // 62 bits and there are at most 32 sources); else fuse per pair.
-  bool memoize_pairs = true;
-  // A source whose key space exceeds the dense limit and is at least pair_count /
-  // memo_min_reuse keys computes its intervals per pair, without a memo (keys hardly repeat).
-  // 0 disables that.
-  uint64_t memo_min_reuse = 4;
-  // Key a source by the projection of the target pair onto all the new features its rules read,
-  // instead of by its combination of set ids (the fallback when that product overflows).
+  // Reduce whole-axis fixed rules as min/max over reshaped blocks (Eigen) rather than by the
+  // general gather over the fixed tuples.
+  bool block_reduction = true;
+  // Key every source by its projection onto the new features its rules read, instead of by its
+  // combination of set ids (the fallback when that product exceeds the target pairs).
   bool force_projection_keys = false;
+  // Key the mean/median memo by the projection onto every read feature, instead of by the tuple
+  // of the sources' keys (the fallback when that tuple space is larger).
+  bool force_projection_value_keys = false;
 };
 
 // Computes every target pair (or only the statistics). Validation of user input is the

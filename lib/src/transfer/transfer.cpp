@@ -3,9 +3,14 @@
 // estimate functions (transfer/fusion.h).
 #include "qmigrate/transfer.h"
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
+
 #include <algorithm>
 #include <cassert>
 #include <cmath>
+#include <cstring>
 #include <string>
 
 #ifdef __linux__
@@ -58,16 +63,25 @@ void validate(const Schema& target, std::span<const TransferSource> sources,
 
 // Sizes `v` to n zeros. For large arrays, first asks the kernel to back the memory with huge
 // pages (Linux, advice only): the first touch of a 32 MiB array in 4 KiB pages costs about
-// 250 ms of page faults on the 2-core VM, against about 20 ms in 2 MiB pages.
+// 250 ms of page faults on the 2-core VM, against about 20 ms in 2 MiB pages. Then faults the
+// pages in on all threads, so that the kernel's zeroing of gigabytes is not serial either.
 template <class T>
-void resize_fresh(std::vector<T>& v, size_t n) {
+void resize_fresh(std::vector<T>& v, size_t n, tbb::task_arena& arena) {
   v.reserve(n);
+  auto* bytes = reinterpret_cast<unsigned char*>(v.data());
+  const size_t size = n * sizeof(T);
 #ifdef __linux__
   constexpr uintptr_t kHuge = uintptr_t{2} << 20;
-  const uintptr_t begin = (reinterpret_cast<uintptr_t>(v.data()) + kHuge - 1) & ~(kHuge - 1);
-  const uintptr_t end = reinterpret_cast<uintptr_t>(v.data() + n) & ~(kHuge - 1);
+  const uintptr_t begin = (reinterpret_cast<uintptr_t>(bytes) + kHuge - 1) & ~(kHuge - 1);
+  const uintptr_t end = (reinterpret_cast<uintptr_t>(bytes) + size) & ~(kHuge - 1);
   if (end > begin) (void)madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
 #endif
+  arena.execute([&] {
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, size, size_t{1} << 21),
+                      [&](const tbb::blocked_range<size_t>& r) {
+                        std::memset(bytes + r.begin(), 0, r.size());  // raw storage, no objects
+                      });
+  });
   v.resize(n);
 }
 
@@ -104,10 +118,11 @@ TransferResult transfer(const Schema& target, std::span<const TransferSource> so
   TransferResult result{QTable{target, {}, {}, {}, {}}, {}};
   QTable& table = result.table;
   const uint64_t pairs = target.pair_count();
-  resize_fresh(table.q, pairs);
-  resize_fresh(table.lo, pairs);
-  resize_fresh(table.hi, pairs);
-  resize_fresh(table.sources, pairs);
+  tbb::task_arena arena(options.threads > 0 ? options.threads : tbb::task_arena::automatic);
+  resize_fresh(table.q, pairs, arena);
+  resize_fresh(table.lo, pairs, arena);
+  resize_fresh(table.hi, pairs, arena);
+  resize_fresh(table.sources, pairs, arena);
   result.stats = detail::run_engine(
       prepared.target, prepared.engine_sources, options,
       detail::EngineOutput{table.q.data(), table.lo.data(), table.hi.data(), table.sources.data()});

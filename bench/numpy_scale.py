@@ -1,0 +1,65 @@
+#!/usr/bin/python3
+"""The user's alternative to `qmigrate` for the scaling cases of bench/scale_case.py: the same
+relation hand-coded in vectorized numpy (npy in; q.npy, lo.npy, hi.npy out, no fsync).
+
+    /usr/bin/python3 bench/numpy_scale.py SHAPE old.npy OUTDIR
+
+Prints the seconds spent loading, computing and storing.
+"""
+import os
+import sys
+import time
+
+import numpy as np
+
+
+def midrange(lo, hi):
+    q = (lo + hi) / 2
+    overflow = ~np.isfinite(q)
+    if overflow.any():
+        q[overflow] = lo[overflow] / 2 + hi[overflow] / 2
+    return q
+
+
+def migrate(shape, old):
+    actions = old.shape[1]
+    if shape == "refine":  # old (a, b | c) -> new (a2 = 2a, 2a+1; b; x: 2 | c)
+        q1 = old.reshape(64, -1, actions)
+        q = np.repeat(q1, 2, axis=0)                  # a2 -> a2 // 2
+        q = np.broadcast_to(q[:, :, None, :], q.shape[:2] + (2, actions))  # x
+        q = np.ascontiguousarray(q).reshape(-1, actions)
+        return q, q.copy(), q.copy()
+    if shape == "refine-any":  # the same, with old feature d (4 values) under `any`
+        q1 = old.reshape(64, -1, 4, actions)
+        lo1, hi1 = q1.min(axis=2), q1.max(axis=2)
+        out = []
+        for t in (lo1, hi1):
+            t = np.repeat(t, 2, axis=0)
+            t = np.broadcast_to(t[:, :, None, :], t.shape[:2] + (2, actions))
+            out.append(np.ascontiguousarray(t).reshape(-1, actions))
+        lo, hi = out
+        return midrange(lo, hi), lo, hi
+    if shape == "identity":
+        return old, old.copy(), old.copy()
+    raise SystemExit(f"unknown shape {shape}")
+
+
+def main():
+    if len(sys.argv) != 4:
+        raise SystemExit(__doc__)
+    shape, path, outdir = sys.argv[1:]
+    start = time.perf_counter()
+    old = np.load(path).astype(np.float64)
+    loaded = time.perf_counter()
+    q, lo, hi = migrate(shape, old)
+    computed = time.perf_counter()
+    os.makedirs(outdir, exist_ok=True)
+    for name, array in (("q", q), ("lo", lo), ("hi", hi)):
+        np.save(os.path.join(outdir, name + ".npy"), array)
+    stored = time.perf_counter()
+    print(f"load {loaded - start:.3f} s, compute {computed - loaded:.3f} s, "
+          f"store {stored - computed:.3f} s, total {stored - start:.3f} s")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,74 @@
+#!/usr/bin/python3
+"""Writes one scaling case of the transfer benchmark: an old schema, a new schema, the relation
+between them, and a seeded random old Q-table as .npy, for a given number of target pairs.
+
+Shapes (N target pairs, N a power of two >= 2^16):
+  refine      a finer sensor plus a feature the old controller did not have:
+              old (a: 64, b: N/1024 | c: 4), new (a2: 128, b, x: 2 | c: 4);
+              a: old.a == new.a2 / 2, b and c: same, x read by no rule (broadcast).
+              About four target pairs per distinct image.
+  refine-any  the same, plus an old feature d (4 values) the new controller lost: {"any": true},
+              so every image holds four old pairs.
+  identity    every feature `same`: (s: N/256, t: 64 | c: 4) on both sides.
+
+    /usr/bin/python3 bench/scale_case.py SHAPE PAIRS OUTDIR
+
+writes OUTDIR/old.json, new.json, relation.json, old.npy (shape (|S_old|, |A_old|)).
+"""
+import json
+import os
+import sys
+
+import numpy as np
+
+
+def feature(name, size):
+    return {"name": name, "type": "int", "min": 0, "max": size - 1}
+
+
+def schema(name, state, action):
+    return {"name": name, "version": 1,
+            "state": [feature(n, s) for n, s in state],
+            "action": [feature(n, s) for n, s in action]}
+
+
+def case(shape, pairs):
+    if shape in ("refine", "refine-any"):
+        b = pairs // 1024
+        old_state = [("a", 64), ("b", b)] + ([("d", 4)] if shape == "refine-any" else [])
+        old = schema("scale_old", old_state, [("c", 4)])
+        new = schema("scale_new", [("a2", 128), ("b", b), ("x", 2)], [("c", 4)])
+        rules = [{"old": "a", "where": "old.a == new.a2 / 2"},
+                 {"old": "b", "same": "b"}, {"old": "c", "same": "c"}]
+        if shape == "refine-any":
+            rules.append({"old": "d", "any": True})
+    elif shape == "identity":
+        state = [("s", pairs // 256), ("t", 64)]
+        old = schema("scale_old", state, [("c", 4)])
+        new = schema("scale_new", state, [("c", 4)])
+        rules = [{"old": n, "same": n} for n in ("s", "t", "c")]
+    else:
+        raise SystemExit(f"unknown shape {shape}")
+    relation = {"from": "scale_old@1", "to": "scale_new@1", "rules": rules}
+    return old, new, relation
+
+
+def main():
+    if len(sys.argv) != 4:
+        raise SystemExit(__doc__)
+    shape, pairs, outdir = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+    if pairs < 1 << 16 or pairs & (pairs - 1):
+        raise SystemExit("PAIRS must be a power of two >= 65536")
+    old, new, relation = case(shape, pairs)
+    os.makedirs(outdir, exist_ok=True)
+    for name, doc in (("old", old), ("new", new), ("relation", relation)):
+        with open(os.path.join(outdir, name + ".json"), "w") as f:
+            json.dump(doc, f, indent=1)
+    states = int(np.prod([f["max"] + 1 for f in old["state"]]))
+    actions = int(np.prod([f["max"] + 1 for f in old["action"]]))
+    rng = np.random.default_rng(20261216)
+    np.save(os.path.join(outdir, "old.npy"), rng.uniform(-10, 10, (states, actions)))
+
+
+if __name__ == "__main__":
+    main()
