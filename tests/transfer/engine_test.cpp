@@ -225,6 +225,7 @@ rc::Gen<EngineTuning> gen_tuning() {
     // 0: every key space tabulated; 1 << 30: every interval and estimate computed per pair.
     tuning.min_reuse = *rc::gen::element<uint64_t>(0, 1, 4, uint64_t{1} << 30);
     tuning.block_pairs = *rc::gen::element<uint64_t>(1, 3, 7, 64, uint64_t{1} << 14);
+    tuning.max_row_pairs = *rc::gen::element<uint64_t>(0, 4, 6, 16, uint64_t{1} << 12);
     tuning.reduce_fixed_rules = *rc::gen::arbitrary<bool>();
     tuning.block_reduction = *rc::gen::arbitrary<bool>();
     tuning.force_projection_keys = *rc::gen::arbitrary<bool>();

@@ -74,10 +74,11 @@ struct Bounds {
 
 // The per-task scratch of the per-pair pass and the table fills (allocated once per task).
 struct Scratch {
-  std::vector<uint32_t> ids;     // set id per rule, all sources
-  std::vector<uint64_t> digits;  // target digits
-  std::vector<uint64_t> keys;    // per source
-  std::vector<double> values;    // image values (mean/median)
+  std::vector<uint32_t> ids;        // set id per rule, all sources
+  std::vector<uint64_t> digits;     // target digits
+  std::vector<uint64_t> keys;       // per source (the row path: its head index)
+  std::vector<uint8_t> head_empty;  // per source, the row path: a head set is empty
+  std::vector<double> values;       // image values (mean/median)
   std::vector<SourceInterval> intervals;
 };
 
@@ -109,6 +110,23 @@ class SourcePlan {
   uint64_t radix(size_t rule) const { return radix_[rule]; }
   const std::vector<uint64_t>& key_strides() const { return key_strides_; }
   bool tabled() const { return table_ != nullptr; }
+  const Bounds* table() const { return table_.get(); }
+  // Every residual set has at most one tuple (the image is one offset into min_q/max_q).
+  bool singletons() const { return singletons_; }
+  const double* min_q() const { return min_q_; }
+  const double* max_q() const { return max_q_; }
+  // What rule r with set id `id` adds to a pair's row index (see PairPass::plan_rows): its
+  // digit in the set-id key when tabled, else its tuple's offset in min_q/max_q (0 for a
+  // folded rule); and whether its set is empty (the pair is uncovered).
+  uint64_t row_weight(size_t r, uint32_t id) const {
+    if (tabled()) return projection_keys_ ? 0 : id * radix_[r];
+    if (!reduced_.empty() && reduced_[r]) return 0;
+    return residual_sets(r).size(id) == 0 ? 0 : *residual_sets(r).data(id);
+  }
+  bool row_empty(size_t r, uint32_t id) const {
+    if (tabled() || (!reduced_.empty() && reduced_[r])) return false;
+    return residual_sets(r).size(id) == 0;
+  }
 
   // The interval of a key from the table. REQUIRES: tabled().
   SourceInterval lookup(uint64_t key) const {
@@ -290,10 +308,11 @@ class SourcePlan {
         compact_sets_[r].add(compact);
       }
     }
-    min_table_.resize(compact_count);
-    max_table_.resize(compact_count);
-    min_q_ = min_table_.data();
-    max_q_ = max_table_.data();
+    // Not initialized: the reduction writes every entry, in parallel (the first touch too).
+    min_table_ = std::make_unique_for_overwrite<double[]>(compact_count);
+    max_table_ = std::make_unique_for_overwrite<double[]>(compact_count);
+    min_q_ = min_table_.get();
+    max_q_ = max_table_.get();
     if (block_reduction && reduce_whole_axes(residual_feature)) return;
     reduce_by_gather(residual_feature, compact_count);
   }
@@ -329,8 +348,8 @@ class SourcePlan {
                         const auto cols = Eigen::Index(inner);
                         const Map q(source_.q.data() + range.begin() * mid * inner, rows,
                                     Eigen::Index(mid) * cols);
-                        MutableMap lo(min_table_.data() + range.begin() * inner, rows, cols);
-                        MutableMap hi(max_table_.data() + range.begin() * inner, rows, cols);
+                        MutableMap lo(min_table_.get() + range.begin() * inner, rows, cols);
+                        MutableMap hi(max_table_.get() + range.begin() * inner, rows, cols);
                         lo = q.leftCols(cols);
                         hi = lo;
                         for (uint64_t k = 1; k < mid; ++k) {
@@ -406,7 +425,7 @@ class SourcePlan {
   std::vector<bool> reduced_;
   std::vector<size_t> residual_;
   std::vector<FlatSets> compact_sets_;  // per rule (residual rules only), in the compact index
-  std::vector<double> min_table_, max_table_;
+  std::unique_ptr<double[]> min_table_, max_table_;
   const double* min_q_ = source_.q.data();
   const double* max_q_ = source_.q.data();
   bool singletons_ = false;  // every residual set has at most one tuple
@@ -539,6 +558,7 @@ class PairPass {
         block_covered_by_(block_count_ * plans.size(), 0) {
     plan_odometer();
     if (!from_interval_) plan_value_memo();
+    if (from_interval_) plan_rows();
   }
 
   void run() {
@@ -548,10 +568,15 @@ class PairPass {
                         scratch.ids.resize(rule_ids_);
                         scratch.digits.resize(target_.sizes.size());
                         scratch.keys.resize(plans_.size());
+                        scratch.head_empty.resize(plans_.size());
                         scratch.intervals.resize(plans_.size());
                         std::vector<uint64_t> projection(odometer_.projections.size());
                         for (uint64_t block = range.begin(); block != range.end(); ++block) {
-                          run_block(block, scratch, projection);
+                          if (tail_size_ > 0) {
+                            run_block_by_rows(block, scratch);
+                          } else {
+                            run_block(block, scratch, projection);
+                          }
                           report_progress();
                         }
                       });
@@ -695,12 +720,153 @@ class PairPass {
                    for (size_t s = 0; s < source_count; ++s)
                      covered_by[s] += scratch.intervals[s].covers() ? 1 : 0;
                  }
-                 if (output_.q) output_.q[pair] = q;
-                 if (output_.lo) output_.lo[pair] = fused.lo;
-                 if (output_.hi) output_.hi[pair] = fused.hi;
-                 if (output_.sources) output_.sources[pair] = fused.sources;
+                 write(pair, q, fused);
                });
     block_stats_[block] = stats;
+  }
+
+  // The row path, for estimates from the interval when every source reads its intervals from a
+  // table or from single offsets: the target features split into a head and a tail (the
+  // longest suffix of at most tuning.max_row_pairs pairs such that no rule reads features of both),
+  // so that each source's index (its key, or its image's offset) is head_index + tail_index[i],
+  // with tail_index computed once for the tail's pairs and head_index once per row.
+  void plan_rows() {
+    for (const auto& plan : plans_)
+      if (!plan->tabled() && !plan->singletons()) return;
+    const size_t feature_count = target_.sizes.size();
+    size_t begin = feature_count;
+    uint64_t size = 1;
+    while (begin > 0 && size * target_.sizes[begin - 1] <= tuning_.max_row_pairs) {
+      bool separable = true;  // no rule reads features on both sides of begin - 1
+      for (size_t s = 0; s < plans_.size() && separable; ++s)
+        for (const RuleValueSets& rule : rules_of(s)) {
+          size_t below = 0;
+          for (size_t f : rule.new_features) below += f < begin - 1 ? 1 : 0;
+          if (below != 0 && below != rule.new_features.size()) separable = false;
+        }
+      if (!separable) break;
+      size *= target_.sizes[--begin];
+    }
+    if (begin == feature_count || size < 4) return;  // rows too short to pay
+    tail_begin_ = begin;
+    tail_size_ = size;
+    rows_.resize(plans_.size());
+    std::vector<uint64_t> digits(feature_count, 0);
+    for (size_t s = 0; s < plans_.size(); ++s) {
+      RowPlan& row = rows_[s];
+      const auto rules = rules_of(s);
+      for (size_t r = 0; r < rules.size(); ++r) {
+        const bool head = rules[r].new_features.empty() || rules[r].new_features[0] < begin;
+        (head ? row.head_rules : row.tail_rules).push_back(r);
+      }
+      row.tail_index.resize(size);
+      row.tail_empty.resize(size);
+      for (uint64_t i = 0; i < size; ++i) {
+        uint64_t rest = i;
+        for (size_t f = feature_count; f-- > begin;) {
+          digits[f] = rest % target_.sizes[f];
+          rest /= target_.sizes[f];
+        }
+        row.tail_index[i] =
+            index_of(s, row.tail_rules, begin, feature_count, digits, row.tail_empty[i]);
+      }
+    }
+  }
+
+  // The part of source s's index from `rules`, whose new features are in [first, last) of
+  // `digits`; `empty` is set when one of their sets is empty.
+  uint64_t index_of(size_t s, std::span<const size_t> rules, size_t first, size_t last,
+                    const std::vector<uint64_t>& digits, uint8_t& empty) const {
+    const SourcePlan& plan = *plans_[s];
+    const auto all_rules = rules_of(s);
+    uint64_t index = 0;
+    empty = 0;
+    for (size_t r : rules) {
+      const uint32_t id = all_rules[r].set_of_projection[all_rules[r].projection_of(digits.data())];
+      index += plan.row_weight(r, id);
+      if (plan.row_empty(r, id)) empty = 1;
+    }
+    if (plan.tabled() && plan.projection_keys())
+      for (size_t f = first; f < last; ++f) index += digits[f] * plan.key_strides()[f];
+    return index;
+  }
+
+  void run_block_by_rows(uint64_t block, Scratch& scratch) {
+    const size_t source_count = plans_.size();
+    const uint64_t begin = block * tuning_.block_pairs;
+    const uint64_t end = std::min(target_.pair_count, begin + tuning_.block_pairs);
+    BlockStats stats;
+    uint64_t* covered_by = &block_covered_by_[block * source_count];
+    std::vector<uint64_t>& digits = scratch.digits;
+    std::fill(digits.begin(), digits.end(), 0);
+    for (uint64_t row = begin / tail_size_; row * tail_size_ < end; ++row) {
+      uint64_t rest = row;
+      for (size_t f = tail_begin_; f-- > 0;) {
+        digits[f] = rest % target_.sizes[f];
+        rest /= target_.sizes[f];
+      }
+      const uint64_t row_begin = row * tail_size_;
+      const uint64_t first = std::max(begin, row_begin) - row_begin;
+      const uint64_t last = std::min(end, row_begin + tail_size_) - row_begin;
+      for (size_t s = 0; s < source_count; ++s) {
+        scratch.keys[s] =
+            index_of(s, rows_[s].head_rules, 0, tail_begin_, digits, scratch.head_empty[s]);
+      }
+      if (source_count == 1) {
+        run_row_one_source(row_begin, first, last, scratch.keys[0], scratch.head_empty[0] != 0,
+                           stats, covered_by);
+        continue;
+      }
+      for (uint64_t i = first; i < last; ++i) {
+        for (size_t s = 0; s < source_count; ++s)
+          scratch.intervals[s] = row_interval(s, scratch.keys[s], scratch.head_empty[s] != 0, i);
+        const FusedInterval fused = fuse_intervals(scratch.intervals, options_);
+        double q = options_.default_value;
+        if (fused.sources > 0) {
+          q = estimate_from_interval(options_.estimate, fused.lo, fused.hi);
+          stats.add(fused);
+          for (size_t s = 0; s < source_count; ++s)
+            covered_by[s] += scratch.intervals[s].covers() ? 1 : 0;
+        }
+        write(row_begin + i, q, fused);
+      }
+    }
+    block_stats_[block] = stats;
+  }
+
+  SourceInterval row_interval(size_t s, uint64_t head_index, bool head_empty, uint64_t i) const {
+    const SourcePlan& plan = *plans_[s];
+    const RowPlan& row = rows_[s];
+    const uint64_t index = head_index + row.tail_index[i];
+    if (plan.tabled()) return SourceInterval{plan.table()[index].lo, plan.table()[index].hi};
+    if (head_empty || row.tail_empty[i]) return SourceInterval{};
+    return SourceInterval{plan.min_q()[index], plan.max_q()[index]};
+  }
+
+  // The common case in its own loop: one source (its interval is the fused interval).
+  void run_row_one_source(uint64_t row_begin, uint64_t first, uint64_t last, uint64_t head_index,
+                          bool head_empty, BlockStats& stats, uint64_t* covered_by) {
+    for (uint64_t i = first; i < last; ++i) {
+      const SourceInterval interval = row_interval(0, head_index, head_empty, i);
+      FusedInterval fused;
+      double q = options_.default_value;
+      if (interval.covers()) {
+        fused.lo = interval.lo;
+        fused.hi = interval.hi;
+        fused.sources = 1;
+        q = estimate_from_interval(options_.estimate, fused.lo, fused.hi);
+        stats.add(fused);
+        ++covered_by[0];
+      }
+      write(row_begin + i, q, fused);
+    }
+  }
+
+  void write(uint64_t pair, double q, const FusedInterval& fused) const {
+    if (output_.q) output_.q[pair] = q;
+    if (output_.lo) output_.lo[pair] = fused.lo;
+    if (output_.hi) output_.hi[pair] = fused.hi;
+    if (output_.sources) output_.sources[pair] = fused.sources;
   }
 
   void report_progress() {
@@ -731,6 +897,15 @@ class PairPass {
   std::vector<uint64_t> value_radix_;  // per source, weight in the packed tuple
   std::optional<size_t> value_slot_;   // the projection keying the mean/median memo, if used
   std::unique_ptr<DenseMemo> value_memo_;
+  // The row path (tail_size_ == 0: not used).
+  struct RowPlan {
+    std::vector<size_t> head_rules, tail_rules;
+    std::vector<uint64_t> tail_index;
+    std::vector<uint8_t> tail_empty;
+  };
+  size_t tail_begin_ = 0;
+  uint64_t tail_size_ = 0;
+  std::vector<RowPlan> rows_;
   std::atomic<uint64_t> blocks_done_{0};
   std::mutex progress_mutex_;  // progress reports only, tried once per block
   double last_reported_ = 0;

@@ -14,6 +14,9 @@
 //  - when keys repeat (fewer than pair_count / min_reuse of them), every key's interval is
 //    computed once, in parallel, into a dense array indexed by the key; otherwise (an
 //    identity-like relation) each pair computes its own, which is cheaper than any table;
+//  - the row path: when each source's interval comes from a table or is one source value, its
+//    index is head_index + tail_index[i], the tail being a suffix of the target features no
+//    rule reads together with the others (computed once), the head once per row; otherwise
 //  - the per-pair pass walks the target pairs in blocks on all threads with an odometer that
 //    keeps every rule's projection up to date, reads or computes each source's interval, fuses
 //    (eq. 12/19) and estimates (eq. 13/21), writing each output element once (the first touch
@@ -70,6 +73,10 @@ struct EngineTuning {
   // A key space (a source's keys, or the keys of the mean/median memo) is tabulated when it has
   // fewer than pair_count / min_reuse keys; else each pair computes its own. 0: always tabulate.
   uint64_t min_reuse = 4;
+  // The longest row of the row path (estimates from the interval, every source tabled or of
+  // single-offset images): a suffix of the target features that no rule reads together with
+  // the others, whose index parts are computed once. 0 disables the row path.
+  uint64_t max_row_pairs = uint64_t{1} << 12;
   // Fold single-set rules into reduced min/max tables.
   bool reduce_fixed_rules = true;
   // Reduce whole-axis fixed rules as min/max over reshaped blocks (Eigen) rather than by the

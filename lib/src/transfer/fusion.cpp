@@ -52,22 +52,6 @@ FusedInterval fuse(std::span<const SourceInterval> intervals, Fusion fusion,
   return fused;
 }
 
-double estimate_from_interval(Estimate estimate, double lo, double hi) {
-  switch (estimate) {
-    case Estimate::kMidrange:
-      return midpoint(lo, hi);
-    case Estimate::kMin:
-      return lo;
-    case Estimate::kMax:
-      return hi;
-    case Estimate::kMean:
-    case Estimate::kMedian:
-      break;
-  }
-  assert(false && "estimate needs the image values");
-  return midpoint(lo, hi);
-}
-
 double estimate_from_values(Estimate estimate, std::vector<double>& values, double lo, double hi) {
   assert(!values.empty());
   const double value = estimate == Estimate::kMean ? exact_mean(values) : median(values);

@@ -47,8 +47,17 @@ inline bool estimate_from_interval_only(Estimate estimate) {
 }
 
 // midrange (eq. 13-14, 17, 21: the centre of the fused interval), min, max.
-// REQUIRES: estimate_from_interval_only(estimate); lo <= hi.
-double estimate_from_interval(Estimate estimate, double lo, double hi);
+// REQUIRES: estimate_from_interval_only(estimate); lo <= hi. Inline: it runs once per pair.
+inline double estimate_from_interval(Estimate estimate, double lo, double hi) {
+  switch (estimate) {
+    case Estimate::kMin:
+      return lo;
+    case Estimate::kMax:
+      return hi;
+    default:
+      return midpoint(lo, hi);
+  }
+}
 
 // mean or median of the multiset union of the covering sources' image values, clamped to
 // [lo, hi]. Reorders `values`. REQUIRES: !estimate_from_interval_only(estimate); values
