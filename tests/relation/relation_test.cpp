@@ -215,9 +215,9 @@ TEST_F(RelationTest, DocumentShapeErrors) {
 TEST_F(RelationTest, RuleShapeErrors) {
   const std::string rest = R"({"old": ["b", "c", "m"], "any": true})";
   auto with = [&](const std::string& rule) { return rules_error("[" + rule + ", " + rest + "]"); };
-  EXPECT_THAT(
-      with(R"({"old": "a", "sme": "p"})"),
-      HasSubstr("m.json: $.rules[0]: unknown key \"sme\" (expected old, same, any or where)"));
+  EXPECT_THAT(with(R"({"old": "a", "sme": "p"})"),
+              HasSubstr("m.json: $.rules[0]: unknown key \"sme\" (expected old, same, any, where, "
+                        "table or doc)"));
   EXPECT_THAT(with(R"({"same": "p"})"), HasSubstr("$.rules[0]: missing key \"old\""));
   EXPECT_THAT(with(R"({"old": [], "same": "p"})"),
               HasSubstr("$.rules[0].old: expected a source feature name or a non-empty list"));
@@ -226,10 +226,12 @@ TEST_F(RelationTest, RuleShapeErrors) {
               HasSubstr("$.rules[0].old[1]: expected a feature name"));
   EXPECT_THAT(with(R"({"old": "zz", "any": true})"),
               HasSubstr("$.rules[0].old: 'zz' is not a feature of the source schema s@1"));
-  EXPECT_THAT(with(R"({"old": "a"})"),
-              HasSubstr("$.rules[0]: a rule needs one of \"same\", \"any\" or \"where\""));
-  EXPECT_THAT(with(R"({"old": "a", "same": "p", "where": "true"})"),
-              HasSubstr("$.rules[0]: a rule has exactly one of \"same\", \"any\" or \"where\""));
+  EXPECT_THAT(
+      with(R"({"old": "a"})"),
+      HasSubstr("$.rules[0]: a rule needs one of \"same\", \"any\", \"where\" or \"table\""));
+  EXPECT_THAT(
+      with(R"({"old": "a", "same": "p", "where": "true"})"),
+      HasSubstr("$.rules[0]: a rule has exactly one of \"same\", \"any\", \"where\" or \"table\""));
   EXPECT_THAT(with(R"({"old": "a", "any": false})"), HasSubstr("$.rules[0].any: expected true"));
   EXPECT_THAT(with(R"({"old": "a", "any": 1})"), HasSubstr("$.rules[0].any: expected true"));
   EXPECT_THAT(with(R"({"old": "a", "same": 1})"),

@@ -386,5 +386,182 @@ RC_GTEST_PROP(TabulateProperty, EqualsTheDefinitionOnRandomRelations, ()) {
   RC_ASSERT(difference_from_definition(rel, source, target, tab) == "");
 }
 
+// A random value of feature f as a table cell (ints as numbers, enums by name).
+nlohmann::json random_cell(const RandomFeature& f) {
+  if (f.is_enum) return *rc::gen::elementOf(f.values);
+  return f.min + *rc::gen::inRange<int64_t>(0, f.size);
+}
+
+nlohmann::json cell_of_digit(const RandomFeature& f, uint64_t digit) {
+  if (f.is_enum) return f.values[digit];
+  return f.min + int64_t(digit);
+}
+
+// Table rules against the brute-force definition read straight from the JSON rows: a new pair
+// relates to the old tuples of the rows whose new part equals its values; with no such row, to
+// nothing ("none") or to everything ("any"). Checks both Relation::accepts and tabulate().
+RC_GTEST_PROP(TableRuleProperty, EqualsTheRowsByBruteForce, ()) {
+  const auto src = gen_features(*rc::gen::inRange<size_t>(2, 4));
+  const auto dst = gen_features(*rc::gen::inRange<size_t>(2, 4));
+  const Schema source = make_schema("src", "o", src, 1);
+  const Schema target = make_schema("dst", "n", dst, 1);
+  // One table rule over a random non-empty subset of the old features (listed in a random
+  // order), an "any" rule for the rest.
+  std::vector<size_t> order(src.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::shuffle(order.begin(), order.end(), std::mt19937(*rc::gen::arbitrary<uint32_t>()));
+  const size_t n_old = *rc::gen::inRange<size_t>(1, src.size() + 1);
+  const std::vector<size_t> olds(order.begin(), order.begin() + long(n_old));
+  std::vector<size_t> news(dst.size());
+  for (size_t i = 0; i < news.size(); ++i) news[i] = i;
+  std::shuffle(news.begin(), news.end(), std::mt19937(*rc::gen::arbitrary<uint32_t>()));
+  news.resize(*rc::gen::inRange<size_t>(0, dst.size() + 1));
+
+  nlohmann::json rows = nlohmann::json::array();
+  const size_t row_count = *rc::gen::inRange<size_t>(0, 12);
+  for (size_t k = 0; k < row_count; ++k) {
+    nlohmann::json row = nlohmann::json::array();
+    for (size_t g : news) row.push_back(random_cell(dst[g]));
+    for (size_t f : olds) row.push_back(random_cell(src[f]));
+    if (std::find(rows.begin(), rows.end(), row) == rows.end()) rows.push_back(row);
+  }
+  const bool otherwise_any = *rc::gen::arbitrary<bool>();
+  nlohmann::json table = {{"rows", rows}};
+  table["new"] = nlohmann::json::array();
+  for (size_t g : news) table["new"].push_back("n" + std::to_string(g));
+  if (otherwise_any || *rc::gen::arbitrary<bool>())
+    table["otherwise"] = otherwise_any ? "any" : "none";
+  nlohmann::json old_names = nlohmann::json::array();
+  for (size_t f : olds) old_names.push_back("o" + std::to_string(f));
+  nlohmann::json rules = nlohmann::json::array({{{"old", old_names}, {"table", table}}});
+  if (n_old < src.size()) {
+    nlohmann::json rest = nlohmann::json::array();
+    for (size_t i = n_old; i < order.size(); ++i) rest.push_back("o" + std::to_string(order[i]));
+    rules.push_back({{"old", rest}, {"any", true}});
+  }
+  const nlohmann::json doc = {{"from", "src@1"}, {"to", "dst@1"}, {"rules", rules}};
+  RC_LOG() << doc.dump() << "\n";
+  const Relation rel = Relation::from_json(doc.dump(), "table.json", source, target);
+  RC_ASSERT(rel.rule_kind(0) == Relation::RuleKind::kTable);
+
+  // Every target digit combination x every old digit combination.
+  std::vector<uint64_t> new_digits(dst.size(), 0);
+  while (true) {
+    bool any_row = false;
+    for (const auto& row : rows) {
+      bool match = true;
+      for (size_t i = 0; i < news.size(); ++i) {
+        match = match && row[i] == cell_of_digit(dst[news[i]], new_digits[news[i]]);
+      }
+      any_row = any_row || match;
+    }
+    std::vector<uint64_t> old_digits(src.size(), 0);
+    while (true) {
+      bool expected = !any_row && otherwise_any;
+      for (const auto& row : rows) {
+        bool match = true;
+        for (size_t i = 0; i < news.size(); ++i) {
+          match = match && row[i] == cell_of_digit(dst[news[i]], new_digits[news[i]]);
+        }
+        for (size_t i = 0; i < olds.size(); ++i) {
+          match = match && row[news.size() + i] == cell_of_digit(src[olds[i]], old_digits[olds[i]]);
+        }
+        expected = expected || match;
+      }
+      RC_ASSERT(rel.accepts(0, new_digits, old_digits) == expected);
+      size_t i = 0;
+      while (i < src.size() &&
+             ++old_digits[i] == uint64_t(src[i].is_enum ? src[i].values.size() : src[i].size))
+        old_digits[i++] = 0;
+      if (i == src.size()) break;
+    }
+    // The rows shown for this pair are exactly the matching ones.
+    size_t matching = 0;
+    for (size_t row : rel.table_rows_matching(0, new_digits)) {
+      ++matching;
+      for (size_t i = 0; i < news.size(); ++i) {
+        RC_ASSERT(rows[row][i] == cell_of_digit(dst[news[i]], new_digits[news[i]]));
+      }
+    }
+    RC_ASSERT((matching > 0) == any_row);
+    size_t i = 0;
+    while (i < dst.size() &&
+           ++new_digits[i] == uint64_t(dst[i].is_enum ? dst[i].values.size() : dst[i].size))
+      new_digits[i++] = 0;
+    if (i == dst.size()) break;
+  }
+  const auto tab = detail::tabulate(rel, source, target, *rc::gen::inRange(0, 3));
+  RC_ASSERT(difference_from_definition(rel, source, target, tab) == "");
+}
+
+TEST(TableRuleTest, ErrorsNameTheRuleAndTheRow) {
+  const Schema source = Schema::from_json(
+      R"({"name":"s","version":1,"state":[{"name":"a","type":"int","min":0,"max":3},)"
+      R"({"name":"e","type":"enum","values":["X","Y"]}],)"
+      R"("action":[{"name":"u","type":"enum","values":["L","R"]}]})",
+      "s.json");
+  const Schema target = Schema::from_json(
+      R"({"name":"t","version":1,"state":[{"name":"p","type":"int","min":1,"max":4}],)"
+      R"("action":[{"name":"v","type":"enum","values":["L","R"]}]})",
+      "t.json");
+  auto error_of = [&](const std::string& table) -> std::string {
+    const std::string text = R"({"from":"s@1","to":"t@1","rules":[{"old":"u","same":"v"},)"
+                             R"({"old":["e","a"],"doc":"learned","table":)" +
+                             table + "}]}";
+    try {
+      Relation::from_json(text, "m.json", source, target);
+    } catch (const Error& e) {
+      EXPECT_EQ(e.kind(), Error::Kind::kInvalid);
+      return e.what();
+    }
+    return "";
+  };
+  EXPECT_EQ(error_of(R"({"new":["p"],"rows":[[1,"X",0],[4,"Y",3]],"otherwise":"any"})"), "");
+  EXPECT_THAT(error_of(R"({"new":["p"],"rows":[[1,"X",0],[4,"Y"]]})"),
+              HasSubstr("m.json: $.rules[1].table.rows[1]: expected a list of 3 values (1 new, "
+                        "then 2 old), got 2"));
+  EXPECT_THAT(error_of(R"({"new":["p"],"rows":[[1,"X",0],[0,"Y",3]]})"),
+              HasSubstr("$.rules[1].table.rows[1][0]: new.p = 0 is outside its domain 1..4"));
+  EXPECT_THAT(error_of(R"({"new":["p"],"rows":[[1,"Z",0]]})"),
+              HasSubstr("$.rules[1].table.rows[0][1]: old.e = \"Z\" is not one of its values"));
+  EXPECT_THAT(error_of(R"({"new":["p"],"rows":[[1,"X",0],[2,"X",0],[1,"X",0]]})"),
+              HasSubstr("$.rules[1].table.rows[2]: repeats rows[0]"));
+  EXPECT_THAT(error_of(R"({"new":["q"],"rows":[]})"),
+              HasSubstr("$.rules[1].table.new[0]: 'q' is not a feature of the target schema t@1"));
+  EXPECT_THAT(error_of(R"({"new":["p","p"],"rows":[]})"),
+              HasSubstr("$.rules[1].table.new[1]: target feature 'p' is listed twice"));
+  EXPECT_THAT(error_of(R"({"new":["p"],"rows":[],"otherwise":"all"})"),
+              HasSubstr("$.rules[1].table.otherwise: expected \"none\" or \"any\""));
+  EXPECT_THAT(error_of(R"({"new":["p"],"rows":[["1","X",0]]})"),
+              HasSubstr("$.rules[1].table.rows[0][0]: new.p: expected an integer"));
+  EXPECT_THAT(error_of(R"({"new":["p"]})"), HasSubstr("$.rules[1].table: missing key \"rows\""));
+  EXPECT_THAT(error_of(R"({"new":["p"],"rows":[],"extra":1})"),
+              HasSubstr("$.rules[1].table: unknown key \"extra\""));
+}
+
+TEST(TableRuleTest, DocAndRowsAreExposed) {
+  const Schema source = Schema::from_json(
+      R"({"name":"s","version":1,"state":[{"name":"a","type":"int","min":0,"max":3}],)"
+      R"("action":[{"name":"u","type":"enum","values":["L","R"]}]})",
+      "s.json");
+  const Schema target = Schema::from_json(
+      R"({"name":"t","version":1,"state":[{"name":"p","type":"int","min":1,"max":4}],)"
+      R"("action":[{"name":"v","type":"enum","values":["L","R"]}]})",
+      "t.json");
+  const Relation rel = Relation::from_json(
+      R"({"from":"s@1","to":"t@1","rules":[{"old":"u","same":"v","doc":"same actuator"},)"
+      R"({"old":"a","table":{"new":["p"],"rows":[[2,0],[3,1],[2,3]]}}]})",
+      "m.json", source, target);
+  EXPECT_EQ(rel.rule_doc(0), "same actuator");
+  EXPECT_EQ(rel.rule_doc(1), "");
+  EXPECT_EQ(rel.table_row_count(1), 3u);
+  EXPECT_FALSE(rel.table_otherwise_any(1));
+  const std::vector<uint64_t> p2 = {1, 0};  // p = 2, v = L
+  EXPECT_EQ(rel.table_rows_matching(1, p2), (std::vector<size_t>{0, 2}));
+  EXPECT_EQ(rel.table_row_text(1, 2), "p=2 -> a=3");
+  EXPECT_TRUE(rel.table_rows_matching(1, std::vector<uint64_t>{0, 0}).empty());
+  EXPECT_THROW(rel.table_row_count(0), Error);
+}
+
 }  // namespace
 }  // namespace qmigrate

@@ -27,7 +27,7 @@ struct RelationHeader {
 
 class Relation {
  public:
-  enum class RuleKind { kSame, kAny, kWhere };
+  enum class RuleKind { kSame, kAny, kWhere, kTable };
 
   // Reads only "from", "to" and "description". Throws Error naming the file.
   static RelationHeader read_header(const std::filesystem::path& path);
@@ -58,8 +58,20 @@ class Relation {
   std::string rule_label(size_t rule) const;
   // Indices into from().features() that the rule relates (its "old"), ascending.
   const std::vector<size_t>& rule_old_features(size_t rule) const;
-  // Indices into to().features() that the rule reads ("same" target or every new.X), ascending.
+  // Indices into to().features() that the rule reads ("same" target, every new.X, or a table's
+  // "new"), ascending.
   const std::vector<size_t>& rule_new_features(size_t rule) const;
+  // The rule's optional "doc" text ("" when it has none).
+  const std::string& rule_doc(size_t rule) const;
+
+  // "table" rules (REQUIRES: rule_kind(rule) == kTable).
+  size_t table_row_count(size_t rule) const;
+  bool table_otherwise_any(size_t rule) const;
+  // The rows (indices in file order) whose new part equals these digits of every target
+  // feature. A lookup, not a scan of the rows.
+  std::vector<size_t> table_rows_matching(size_t rule, std::span<const uint64_t> new_digits) const;
+  // A row's values by feature name: "occ_v=3 -> dist_v=2" (new part, then old part).
+  std::string table_row_text(size_t rule, size_t row) const;
 
   // The definition, one rule at a time: does the rule accept this combination?
   // `new_digits` has a digit for every target feature, `old_digits` for every source feature

@@ -4,13 +4,13 @@
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
-#include <regex>
 #include <set>
 #include <sstream>
 
 #include "qmigrate/error.h"
 #include "qmigrate/relation.h"
 #include "relation/relation_impl.h"
+#include "relation/table_rule.h"
 
 namespace qmigrate {
 
@@ -68,9 +68,28 @@ json parse_json(std::string_view text, const std::string& origin) {
   }
 }
 
-const std::regex& id_pattern() {
-  static const std::regex kId("[a-z0-9_-]+@[1-9][0-9]*");
-  return kId;
+// At most this many characters of a user's text are quoted back in a message.
+constexpr size_t kShownChars = 60;
+
+std::string shown(const std::string& text) {
+  if (text.size() <= kShownChars) return text;
+  return text.substr(0, kShownChars) + "... (" + std::to_string(text.size()) + " characters)";
+}
+
+// "name@version": name [a-z0-9_-]+, version a decimal integer >= 1 (SPEC section 1). A loop,
+// not std::regex, which recurses per character and overflows the stack on long names.
+bool is_schema_id(std::string_view id) {
+  const size_t at = id.find('@');
+  if (at == std::string_view::npos || at == 0) return false;
+  for (char c : id.substr(0, at)) {
+    if (!((c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '_' || c == '-')) return false;
+  }
+  const std::string_view version = id.substr(at + 1);
+  if (version.empty() || version.size() > 18 || version[0] == '0') return false;
+  for (char c : version) {
+    if (c < '0' || c > '9') return false;
+  }
+  return true;
 }
 
 std::string header_id(const json& doc, const char* key, const std::string& origin) {
@@ -80,9 +99,10 @@ std::string header_id(const json& doc, const char* key, const std::string& origi
     invalid(origin, std::string("$.") + key + ": expected a string \"name@version\"");
   }
   std::string id = it->get<std::string>();
-  if (!std::regex_match(id, id_pattern())) {
+  if (!is_schema_id(id)) {
     invalid(origin, std::string("$.") + key +
-                        ": expected \"name@version\" (like crossroad@1), got \"" + id + "\"");
+                        ": expected \"name@version\" (like crossroad@1), got \"" + shown(id) +
+                        "\"");
   }
   return id;
 }
@@ -115,6 +135,208 @@ std::string value_list(const detail::Rule& rule, const int64_t* slots) {
     add(rule.new_defs[i], false, slots[rule.old_defs.size() + i]);
   }
   return out;
+}
+
+using RuleKind = Relation::RuleKind;
+
+void read_identity(const json& doc, const Schema& from, const Schema& to, Relation::Impl& impl) {
+  const std::string& origin = impl.origin;
+  if (!doc.is_object()) invalid(origin, "$: expected a JSON object");
+  for (const auto& [key, value] : doc.items()) {
+    if (key != "from" && key != "to" && key != "description" && key != "rules") {
+      invalid(origin,
+              "$: unknown key \"" + shown(key) + "\" (expected from, to, description, rules)");
+    }
+  }
+  impl.from_id = header_id(doc, "from", origin);
+  impl.to_id = header_id(doc, "to", origin);
+  impl.description = header_description(doc, origin);
+  // SPEC section 2: a relation used with schemas of other identities is refused.
+  if (impl.from_id != from.id()) {
+    invalid(origin, "$.from: the relation is from " + impl.from_id + " but the source schema is " +
+                        from.id());
+  }
+  if (impl.to_id != to.id()) {
+    invalid(origin,
+            "$.to: the relation is to " + impl.to_id + " but the target schema is " + to.id());
+  }
+}
+
+const json& rules_array(const json& doc, const std::string& origin) {
+  auto it = doc.find("rules");
+  if (it == doc.end()) invalid(origin, "$: missing key \"rules\"");
+  if (!it->is_array() || it->empty()) {
+    invalid(origin, "$.rules: expected a non-empty array of rules");
+  }
+  return *it;
+}
+
+// The rule's one kind key ("same", "any", "where" or "table"); checks the other keys.
+std::string rule_kind_key(const json& rule, const std::string& path, const std::string& origin) {
+  if (!rule.is_object()) invalid(origin, path + ": expected a rule object");
+  std::vector<std::string> kinds;
+  for (const auto& [key, value] : rule.items()) {
+    if (key == "same" || key == "any" || key == "where" || key == "table") {
+      kinds.push_back(key);
+    } else if (key != "old" && key != "doc") {
+      invalid(origin, path + ": unknown key \"" + shown(key) +
+                          "\" (expected old, same, any, where, table or doc)");
+    }
+  }
+  if (kinds.empty()) {
+    invalid(origin, path + ": a rule needs one of \"same\", \"any\", \"where\" or \"table\"");
+  }
+  if (kinds.size() > 1) {
+    invalid(origin, path +
+                        ": a rule has exactly one of \"same\", \"any\", \"where\" or \"table\", "
+                        "this one has \"" +
+                        kinds[0] + "\" and \"" + kinds[1] + "\"");
+  }
+  return kinds[0];
+}
+
+// The "old" names in the order listed, as source feature indices; records their owner.
+std::vector<size_t> parse_old(const json& rule, size_t r, const std::string& path,
+                              const Schema& from, std::vector<std::optional<size_t>>& owner,
+                              const std::string& origin) {
+  auto old_it = rule.find("old");
+  if (old_it == rule.end()) invalid(origin, path + ": missing key \"old\"");
+  std::vector<std::string> names;
+  if (old_it->is_string()) {
+    names.push_back(old_it->get<std::string>());
+  } else if (old_it->is_array() && !old_it->empty()) {
+    for (size_t i = 0; i < old_it->size(); ++i) {
+      if (!(*old_it)[i].is_string()) {
+        invalid(origin, path + ".old[" + std::to_string(i) + "]: expected a feature name");
+      }
+      names.push_back((*old_it)[i].get<std::string>());
+    }
+  } else {
+    invalid(origin, path + ".old: expected a source feature name or a non-empty list of them");
+  }
+  std::vector<size_t> listed;
+  for (const std::string& name : names) {
+    auto f = from.find(name);
+    if (!f) {
+      invalid(origin, path + ".old: '" + shown(name) + "' is not a feature of the source schema " +
+                          from.id());
+    }
+    if (owner[*f]) {
+      invalid(origin, path + ".old: source feature '" + name +
+                          (*owner[*f] == r ? "' is listed twice"
+                                           : "' is already related by rules[" +
+                                                 std::to_string(*owner[*f]) + "]"));
+    }
+    owner[*f] = r;
+    listed.push_back(*f);
+  }
+  return listed;
+}
+
+void parse_same(const json& body, const std::string& path, const Schema& from, const Schema& to,
+                detail::Rule& out, const std::string& origin) {
+  if (!body.is_string()) invalid(origin, path + ".same: expected a target feature name");
+  const std::string name = body.get<std::string>();
+  auto g = to.find(name);
+  if (!g) {
+    invalid(origin,
+            path + ".same: '" + shown(name) + "' is not a feature of the target schema " + to.id());
+  }
+  if (out.old_features.size() != 1) {
+    invalid(origin, path + ": a \"same\" rule relates exactly one old feature, this one has " +
+                        std::to_string(out.old_features.size()));
+  }
+  const Feature& f = from.features()[out.old_features[0]];
+  const Feature& gf = to.features()[*g];
+  if (f.type != gf.type) {
+    auto type_name = [](const Feature& x) { return x.type == FeatureType::kInt ? "int" : "enum"; };
+    invalid(origin, path + ": \"same\" relates " + type_name(f) + " feature '" + f.name + "' to " +
+                        type_name(gf) + " feature '" + gf.name +
+                        "'; an enum matches only an enum, an int only an int");
+  }
+  out.new_features = {*g};
+  out.new_defs = {gf};
+  if (gf.type == FeatureType::kEnum) {
+    for (const std::string& v : gf.values) {
+      auto pos = std::find(f.values.begin(), f.values.end(), v);
+      out.same_enum_old_digit.push_back(pos == f.values.end() ? -1 : pos - f.values.begin());
+    }
+  }
+}
+
+detail::Rule parse_rule(const json& rule, size_t r, const Schema& from, const Schema& to,
+                        std::vector<std::optional<size_t>>& owner, const std::string& origin) {
+  const std::string path = "$.rules[" + std::to_string(r) + "]";
+  const std::string kind = rule_kind_key(rule, path, origin);
+  detail::Rule out;
+  out.index = r;
+  const std::vector<size_t> old_listed = parse_old(rule, r, path, from, owner, origin);
+  out.old_features = old_listed;
+  std::sort(out.old_features.begin(), out.old_features.end());
+  std::vector<std::string> sorted_names;
+  for (size_t f : out.old_features) {
+    out.old_defs.push_back(from.features()[f]);
+    sorted_names.push_back(from.features()[f].name);
+  }
+  out.label = "rules[" + std::to_string(r) + "] (old: " + join_names(sorted_names) + ")";
+  if (auto doc = rule.find("doc"); doc != rule.end()) {
+    if (!doc->is_string()) invalid(origin, path + ".doc: expected a string");
+    out.doc = doc->get<std::string>();
+  }
+  const json& body = rule.at(kind);
+  if (kind == "any") {
+    out.kind = RuleKind::kAny;
+    if (!body.is_boolean() || !body.get<bool>()) invalid(origin, path + ".any: expected true");
+  } else if (kind == "same") {
+    out.kind = RuleKind::kSame;
+    parse_same(body, path, from, to, out, origin);
+  } else if (kind == "where") {
+    out.kind = RuleKind::kWhere;
+    if (!body.is_string()) invalid(origin, path + ".where: expected a predicate string");
+    out.where_text = body.get<std::string>();
+  } else {
+    out.kind = RuleKind::kTable;
+    detail::parse_table(body, path + ".table", old_listed, to, out, origin);
+  }
+  return out;
+}
+
+// SPEC section 2: every source feature appears in exactly one rule's old.
+void check_every_source_feature_related(const Schema& from,
+                                        const std::vector<std::optional<size_t>>& owner,
+                                        const std::string& origin) {
+  std::vector<std::string> missing;
+  for (size_t f = 0; f < owner.size(); ++f) {
+    if (!owner[f]) missing.push_back("'" + from.features()[f].name + "'");
+  }
+  if (!missing.empty()) {
+    invalid(origin, "$.rules: source feature" + std::string(missing.size() > 1 ? "s " : " ") +
+                        join_names(missing) + (missing.size() > 1 ? " are" : " is") +
+                        " in no rule's \"old\"");
+  }
+}
+
+void compile_where(detail::Rule& rule, const Schema& from, const Schema& to,
+                   const std::vector<std::optional<size_t>>& owner, const std::string& origin) {
+  detail::PredicateScope scope;
+  scope.old_features = rule.old_defs;
+  scope.new_features = to.features();
+  scope.source_id = from.id();
+  scope.target_id = to.id();
+  scope.other_rule_of = [&](std::string_view name) -> std::string {
+    auto f = from.find(name);
+    if (!f || !owner[*f]) return "";
+    return "rules[" + std::to_string(*owner[*f]) + "]";
+  };
+  try {
+    detail::CompiledPredicate compiled = detail::compile_predicate(rule.where_text, scope);
+    rule.new_features = compiled.new_features;
+    for (size_t g : rule.new_features) rule.new_defs.push_back(to.features()[g]);
+    rule.program = std::move(compiled.program);
+  } catch (const detail::PredicateError& e) {
+    invalid(origin, "rules[" + std::to_string(rule.index) + "] \"where\", column " +
+                        std::to_string(e.column) + ": " + e.message);
+  }
 }
 
 }  // namespace
@@ -172,178 +394,21 @@ Relation Relation::from_json(std::string_view json_text, std::string_view origin
                              const Schema& from, const Schema& to) {
   const std::string origin(origin_view);
   const json doc = parse_json(json_text, origin);
-  if (!doc.is_object()) invalid(origin, "$: expected a JSON object");
-  for (const auto& [key, value] : doc.items()) {
-    if (key != "from" && key != "to" && key != "description" && key != "rules") {
-      invalid(origin, "$: unknown key \"" + key + "\" (expected from, to, description, rules)");
-    }
-  }
   auto impl = std::make_unique<Impl>();
   impl->origin = origin;
   impl->text = std::string(json_text);
-  impl->from_id = header_id(doc, "from", origin);
-  impl->to_id = header_id(doc, "to", origin);
-  impl->description = header_description(doc, origin);
-  // SPEC section 2: a relation used with schemas of other identities is refused.
-  if (impl->from_id != from.id()) {
-    invalid(origin, "$.from: the relation is from " + impl->from_id + " but the source schema is " +
-                        from.id());
-  }
-  if (impl->to_id != to.id()) {
-    invalid(origin,
-            "$.to: the relation is to " + impl->to_id + " but the target schema is " + to.id());
-  }
-
-  auto rules_it = doc.find("rules");
-  if (rules_it == doc.end()) invalid(origin, "$: missing key \"rules\"");
-  if (!rules_it->is_array() || rules_it->empty()) {
-    invalid(origin, "$.rules: expected a non-empty array of rules");
-  }
-  const json& rules = *rules_it;
-
+  read_identity(doc, from, to, *impl);
+  const json& rules = rules_array(doc, origin);
   // Pass 1: the shape of every rule and which rule owns each source feature, so that a
   // predicate reading another rule's old.X can say which rule that is.
-  const auto& src = from.features();
-  const auto& dst = to.features();
-  std::vector<std::optional<size_t>> owner(src.size());
+  std::vector<std::optional<size_t>> owner(from.features().size());
   for (size_t r = 0; r < rules.size(); ++r) {
-    const std::string path = "$.rules[" + std::to_string(r) + "]";
-    const json& rule = rules[r];
-    if (!rule.is_object()) invalid(origin, path + ": expected a rule object");
-    std::vector<std::string> kinds;
-    for (const auto& [key, value] : rule.items()) {
-      if (key == "same" || key == "any" || key == "where") {
-        kinds.push_back(key);
-      } else if (key != "old") {
-        invalid(origin, path + ": unknown key \"" + key + "\" (expected old, same, any or where)");
-      }
-    }
-    auto old_it = rule.find("old");
-    if (old_it == rule.end()) invalid(origin, path + ": missing key \"old\"");
-    std::vector<std::string> names;
-    if (old_it->is_string()) {
-      names.push_back(old_it->get<std::string>());
-    } else if (old_it->is_array() && !old_it->empty()) {
-      for (size_t i = 0; i < old_it->size(); ++i) {
-        if (!(*old_it)[i].is_string()) {
-          invalid(origin, path + ".old[" + std::to_string(i) + "]: expected a feature name");
-        }
-        names.push_back((*old_it)[i].get<std::string>());
-      }
-    } else {
-      invalid(origin, path + ".old: expected a source feature name or a non-empty list of them");
-    }
-    detail::Rule out;
-    out.index = r;
-    for (const std::string& name : names) {
-      auto f = from.find(name);
-      if (!f) {
-        invalid(origin,
-                path + ".old: '" + name + "' is not a feature of the source schema " + from.id());
-      }
-      if (owner[*f]) {
-        invalid(origin, path + ".old: source feature '" + name +
-                            (*owner[*f] == r ? "' is listed twice"
-                                             : "' is already related by rules[" +
-                                                   std::to_string(*owner[*f]) + "]"));
-      }
-      owner[*f] = r;
-      out.old_features.push_back(*f);
-    }
-    std::sort(out.old_features.begin(), out.old_features.end());
-    std::vector<std::string> sorted_names;
-    for (size_t f : out.old_features) {
-      out.old_defs.push_back(src[f]);
-      sorted_names.push_back(src[f].name);
-    }
-    out.label = "rules[" + std::to_string(r) + "] (old: " + join_names(sorted_names) + ")";
-
-    if (kinds.empty()) {
-      invalid(origin, path + ": a rule needs one of \"same\", \"any\" or \"where\"");
-    }
-    if (kinds.size() > 1) {
-      invalid(origin,
-              path + ": a rule has exactly one of \"same\", \"any\" or \"where\", this one has \"" +
-                  kinds[0] + "\" and \"" + kinds[1] + "\"");
-    }
-    const json& body = rule.at(kinds[0]);
-    if (kinds[0] == "any") {
-      out.kind = RuleKind::kAny;
-      if (!body.is_boolean() || !body.get<bool>()) {
-        invalid(origin, path + ".any: expected true");
-      }
-    } else if (kinds[0] == "same") {
-      out.kind = RuleKind::kSame;
-      if (!body.is_string()) invalid(origin, path + ".same: expected a target feature name");
-      const std::string name = body.get<std::string>();
-      auto g = to.find(name);
-      if (!g) {
-        invalid(origin,
-                path + ".same: '" + name + "' is not a feature of the target schema " + to.id());
-      }
-      if (out.old_features.size() != 1) {
-        invalid(origin, path + ": a \"same\" rule relates exactly one old feature, this one has " +
-                            std::to_string(out.old_features.size()));
-      }
-      const Feature& f = src[out.old_features[0]];
-      const Feature& gf = dst[*g];
-      if (f.type != gf.type) {
-        auto type_name = [](const Feature& x) {
-          return x.type == FeatureType::kInt ? "int" : "enum";
-        };
-        invalid(origin, path + ": \"same\" relates " + type_name(f) + " feature '" + f.name +
-                            "' to " + type_name(gf) + " feature '" + gf.name +
-                            "'; an enum matches only an enum, an int only an int");
-      }
-      out.new_features = {*g};
-      out.new_defs = {gf};
-      if (gf.type == FeatureType::kEnum) {
-        for (const std::string& v : gf.values) {
-          auto pos = std::find(f.values.begin(), f.values.end(), v);
-          out.same_enum_old_digit.push_back(pos == f.values.end() ? -1 : pos - f.values.begin());
-        }
-      }
-    } else {
-      out.kind = RuleKind::kWhere;
-      if (!body.is_string()) invalid(origin, path + ".where: expected a predicate string");
-      out.where_text = body.get<std::string>();
-    }
-    impl->rules.push_back(std::move(out));
+    impl->rules.push_back(parse_rule(rules[r], r, from, to, owner, origin));
   }
-
-  // SPEC section 2: every source feature appears in exactly one rule's old.
-  std::vector<std::string> missing;
-  for (size_t f = 0; f < src.size(); ++f) {
-    if (!owner[f]) missing.push_back("'" + src[f].name + "'");
-  }
-  if (!missing.empty()) {
-    invalid(origin, "$.rules: source feature" + std::string(missing.size() > 1 ? "s " : " ") +
-                        join_names(missing) + (missing.size() > 1 ? " are" : " is") +
-                        " in no rule's \"old\"");
-  }
-
+  check_every_source_feature_related(from, owner, origin);
   // Pass 2: compile the predicates.
   for (detail::Rule& rule : impl->rules) {
-    if (rule.kind != RuleKind::kWhere) continue;
-    detail::PredicateScope scope;
-    scope.old_features = rule.old_defs;
-    scope.new_features = dst;
-    scope.source_id = from.id();
-    scope.target_id = to.id();
-    scope.other_rule_of = [&](std::string_view name) -> std::string {
-      auto f = from.find(name);
-      if (!f || !owner[*f]) return "";
-      return "rules[" + std::to_string(*owner[*f]) + "]";
-    };
-    try {
-      detail::CompiledPredicate compiled = detail::compile_predicate(rule.where_text, scope);
-      rule.new_features = compiled.new_features;
-      for (size_t g : rule.new_features) rule.new_defs.push_back(dst[g]);
-      rule.program = std::move(compiled.program);
-    } catch (const detail::PredicateError& e) {
-      invalid(origin, "rules[" + std::to_string(rule.index) + "] \"where\", column " +
-                          std::to_string(e.column) + ": " + e.message);
-    }
+    if (rule.kind == RuleKind::kWhere) compile_where(rule, from, to, owner, origin);
   }
   return Relation(std::move(impl));
 }
@@ -362,6 +427,48 @@ const std::vector<size_t>& Relation::rule_old_features(size_t rule) const {
 const std::vector<size_t>& Relation::rule_new_features(size_t rule) const {
   return impl_->rules.at(rule).new_features;
 }
+const std::string& Relation::rule_doc(size_t rule) const { return impl_->rules.at(rule).doc; }
+
+namespace {
+const detail::Rule& table_rule(const Relation::Impl& impl, size_t rule) {
+  const detail::Rule& r = impl.rules.at(rule);
+  if (r.kind != RuleKind::kTable) {
+    throw Error(Error::Kind::kInvalid, impl.origin + ": " + r.label + " is not a \"table\" rule");
+  }
+  return r;
+}
+}  // namespace
+
+size_t Relation::table_row_count(size_t rule) const {
+  return table_rule(*impl_, rule).table_rows.size();
+}
+bool Relation::table_otherwise_any(size_t rule) const {
+  return table_rule(*impl_, rule).table_otherwise_any;
+}
+std::vector<size_t> Relation::table_rows_matching(size_t rule,
+                                                  std::span<const uint64_t> new_digits) const {
+  const detail::Rule& r = table_rule(*impl_, rule);
+  const uint64_t projection = r.table_projection(new_digits);
+  std::vector<size_t> out;
+  if (r.table_rows_of(projection).empty()) return out;
+  for (size_t i = 0; i < r.table_rows.size(); ++i) {
+    if (r.table_rows[i].first == projection) out.push_back(i);
+  }
+  return out;
+}
+std::string Relation::table_row_text(size_t rule, size_t row) const {
+  const detail::Rule& r = table_rule(*impl_, rule);
+  auto [projection, old_tuple] = r.table_rows.at(row);
+  auto part = [](const std::vector<Feature>& defs, uint64_t index) {
+    std::vector<std::string> items(defs.size());
+    for (size_t i = defs.size(); i-- > 0;) {
+      items[i] = defs[i].name + "=" + defs[i].value_text(index % defs[i].size());
+      index /= defs[i].size();
+    }
+    return join_names(items);
+  };
+  return part(r.new_defs, projection) + " -> " + part(r.old_defs, old_tuple);
+}
 
 bool Relation::accepts(size_t rule_index, std::span<const uint64_t> new_digits,
                        std::span<const uint64_t> old_digits) const {
@@ -372,6 +479,13 @@ bool Relation::accepts(size_t rule_index, std::span<const uint64_t> new_digits,
     case RuleKind::kSame: {
       auto d = rule.same_old_digit(new_digits[rule.new_features[0]]);
       return d && *d == old_digits[rule.old_features[0]];
+    }
+    case RuleKind::kTable: {
+      auto rows = rule.table_rows_of(rule.table_projection(new_digits));
+      if (rows.empty()) return rule.table_otherwise_any;
+      const uint64_t old_tuple = rule.table_old_tuple(old_digits);
+      return std::any_of(rows.begin(), rows.end(),
+                         [&](const auto& row) { return row.second == old_tuple; });
     }
     case RuleKind::kWhere:
       break;

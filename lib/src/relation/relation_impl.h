@@ -6,6 +6,7 @@
 #include <optional>
 #include <span>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "qmigrate/relation.h"
@@ -31,6 +32,21 @@ struct Rule {
   // kWhere
   std::string where_text;
   Program program;
+  // kTable: each row as (projection, old tuple). The projection is the mixed-radix index of the
+  // row's new digits over new_features (first most significant, as RuleValueSets numbers
+  // projections); the old tuple the mixed-radix index of its old digits over old_features.
+  std::vector<std::pair<uint64_t, uint64_t>> table_rows;    // in file order
+  std::vector<std::pair<uint64_t, uint64_t>> table_lookup;  // the same, sorted
+  bool table_otherwise_any = false;
+  // The rule's "doc", or "".
+  std::string doc;
+
+  // kTable: the projection of these digits of every target feature / old tuple of these digits
+  // of every source feature.
+  uint64_t table_projection(std::span<const uint64_t> new_digits) const;
+  uint64_t table_old_tuple(std::span<const uint64_t> old_digits) const;
+  // The rows of table_lookup with this projection.
+  std::span<const std::pair<uint64_t, uint64_t>> table_rows_of(uint64_t projection) const;
 
   // kSame: the old digit equal to this new digit, if any.
   std::optional<uint64_t> same_old_digit(uint64_t new_digit) const;

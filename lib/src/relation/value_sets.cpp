@@ -179,6 +179,49 @@ void for_each_old_tuple(const Rule& rule, const std::vector<uint64_t>& sizes,
   }
 }
 
+// A table rule by lookup: one pass over the projections in order, walking the sorted rows
+// alongside, so the cost is O(projections + rows) and never a scan of rows per pair. Set ids
+// are in order of first appearance, as fill() gives them.
+void fill_table(RuleValueSets& vs, const Rule& rule, const std::vector<uint64_t>& old_sizes,
+                const std::vector<uint64_t>& old_strides) {
+  std::vector<uint64_t> otherwise;
+  if (rule.table_otherwise_any) {
+    std::vector<int64_t> slots(rule.old_defs.size());
+    for_each_old_tuple(rule, old_sizes, old_strides, slots.data(),
+                       [&](uint64_t offset) { otherwise.push_back(offset); });
+  }
+  const uint64_t otherwise_hash = hash_set(otherwise);
+  std::optional<uint32_t> otherwise_id;
+  SetTable table(vs.sets);
+  vs.set_of_projection.assign(vs.projection_count, 0);
+  auto row = rule.table_lookup.begin();
+  const auto end = rule.table_lookup.end();
+  std::vector<uint64_t> set;
+  for (uint64_t p = 0; p < vs.projection_count; ++p) {
+    if (row == end || row->first != p) {
+      if (!otherwise_id) {
+        std::vector<uint64_t> copy = otherwise;
+        otherwise_id = table.intern(copy, otherwise_hash);
+      }
+      vs.set_of_projection[p] = *otherwise_id;
+      continue;
+    }
+    set.clear();
+    for (; row != end && row->first == p; ++row) {
+      // Old tuple (mixed radix over the rule's old features) -> source pair-index offset;
+      // ascending tuples give ascending offsets (old features are in schema order).
+      uint64_t tuple = row->second, offset = 0;
+      for (size_t i = old_sizes.size(); i-- > 0;) {
+        offset += (tuple % old_sizes[i]) * old_strides[i];
+        tuple /= old_sizes[i];
+      }
+      set.push_back(offset);
+    }
+    vs.set_of_projection[p] = table.intern(set, hash_set(set));
+  }
+  vs.sets.shrink_to_fit();
+}
+
 }  // namespace
 
 std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& source,
@@ -242,6 +285,9 @@ std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& sour
         }
         break;
       }
+      case Relation::RuleKind::kTable:
+        fill_table(vs, rule, old_sizes, old_strides);
+        break;
       case Relation::RuleKind::kWhere: {
         const size_t n_old = rule.old_defs.size();
         const uint64_t work = old_tuples * std::max<uint64_t>(rule.program.code.size(), 1);
