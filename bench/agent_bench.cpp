@@ -1,14 +1,21 @@
 // Agent runtime throughput: act + learn steps per second on a crossroad@2-sized table
 // (1024 x 1024 x 2 states x 2 actions = 4.2M pairs, 32 MiB of q), and the time to save and
-// restore such an agent through the store.
+// restore such an agent through the store. With --latency: the distribution of single calls
+// (p50, p99, max over 10^6 calls each) instead.
 //
 //   ninja -C build agent_bench && build/bench/agent_bench
+//   build/bench/agent_bench --latency
 #include <benchmark/benchmark.h>
 
+#include <algorithm>
+#include <chrono>
 #include <cstdint>
+#include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <random>
 #include <string>
+#include <vector>
 
 #include <unistd.h>
 
@@ -102,6 +109,77 @@ BENCHMARK(BM_EpsilonGreedyRandomStates);
 BENCHMARK(BM_GreedyRandomStates);
 BENCHMARK(BM_SaveRestore)->Unit(benchmark::kMillisecond)->Iterations(3);
 
+// --- Latency: every call timed on its own with steady_clock (its own cost, about 20 ns here,
+// is included and printed as "clock").
+
+using Clock = std::chrono::steady_clock;
+constexpr int kCalls = 1'000'000;
+
+struct Latency {
+  double p50, p99, max;
+};
+
+Latency summarize(std::vector<double>& ns) {
+  std::sort(ns.begin(), ns.end());
+  return {ns[ns.size() / 2], ns[ns.size() * 99 / 100], ns.back()};
+}
+
+template <class F>
+Latency time_calls(F&& call) {
+  std::vector<double> ns(kCalls);
+  for (int i = 0; i < kCalls; ++i) {
+    const auto t0 = Clock::now();
+    call(i);
+    const auto t1 = Clock::now();
+    ns[i] =
+        static_cast<double>(std::chrono::duration_cast<std::chrono::nanoseconds>(t1 - t0).count());
+  }
+  return summarize(ns);
+}
+
+void print(const char* what, Latency l) {
+  std::printf("%-28s p50 %6.0f ns   p99 %6.0f ns   max %8.0f ns\n", what, l.p50, l.p99, l.max);
+}
+
+int latency() {
+  print("clock", time_calls([](int) {}));
+  const uint8_t allow_first[] = {1, 0};
+  for (qmigrate::Policy policy :
+       {qmigrate::Policy::kGreedy, qmigrate::Policy::kEpsilonGreedy, qmigrate::Policy::kSoftmax}) {
+    qmigrate::AgentOptions options;
+    options.policy = policy;
+    options.temperature = qmigrate::kCrossroadTemperature;
+    qmigrate::Agent agent = qmigrate::Agent::create(table(), options, "crossroad@2");
+    const uint64_t states = agent.schema().state_count();
+    const char* name = policy == qmigrate::Policy::kGreedy          ? "greedy"
+                       : policy == qmigrate::Policy::kEpsilonGreedy ? "epsilon-greedy"
+                                                                    : "softmax";
+    std::vector<uint64_t> s(kCalls + 1);
+    uint64_t x = 88172645463325252ull;
+    for (uint64_t& v : s) v = next_state(0, states, x, false);  // random states: cache misses
+    uint64_t sink = 0;
+    char label[64];
+    std::snprintf(label, sizeof label, "act %s", name);
+    print(label, time_calls([&](int i) { sink += agent.act(s[i]); }));
+    std::snprintf(label, sizeof label, "act %s masked", name);
+    print(label, time_calls([&](int i) { sink += agent.act(s[i], allow_first); }));
+    if (policy == qmigrate::Policy::kSoftmax) {
+      print("learn", time_calls([&](int i) {
+              agent.learn(s[i], i & 1, -static_cast<double>(i & 3), s[i + 1], false);
+            }));
+    }
+    benchmark::DoNotOptimize(sink);
+  }
+  return 0;
+}
+
 }  // namespace
 
-BENCHMARK_MAIN();
+int main(int argc, char** argv) {
+  if (argc > 1 && std::strcmp(argv[1], "--latency") == 0) return latency();
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}

@@ -50,3 +50,18 @@ add_test(NAME consumer.build_and_run
                  -DCONSUMER_GENERATOR=${CMAKE_GENERATOR} -DCONSUMER_BUILD_TYPE=$<CONFIG>
                  -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/consumer_test.cmake)
 set_tests_properties(consumer.build_and_run PROPERTIES FIXTURES_REQUIRED qmigrate_installed TIMEOUT 600)
+
+# The README's example controller (the block after "<!-- controller example -->"), compiled with
+# the rest so that the README cannot drift from the API.
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS "${PROJECT_SOURCE_DIR}/README.md")
+file(READ "${PROJECT_SOURCE_DIR}/README.md" readme_text)
+string(REGEX MATCH "<!-- controller example -->\n```cpp\n(.*)" readme_example "${readme_text}")
+string(FIND "${CMAKE_MATCH_1}" "```" readme_example_end)
+if(readme_example_end LESS 1)
+  message(FATAL_ERROR "README.md: no C++ block after <!-- controller example -->")
+endif()
+string(SUBSTRING "${CMAKE_MATCH_1}" 0 ${readme_example_end} readme_example)
+file(CONFIGURE OUTPUT "${CMAKE_CURRENT_BINARY_DIR}/readme_controller.cpp" CONTENT "${readme_example}" @ONLY)
+add_executable(readme_controller "${CMAKE_CURRENT_BINARY_DIR}/readme_controller.cpp")
+target_link_libraries(readme_controller PRIVATE qmigrate::agent)
+qmigrate_set_warnings(readme_controller)

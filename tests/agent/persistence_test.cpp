@@ -338,7 +338,7 @@ TEST_F(AgentRecordErrors, AnotherKindOrANewerVersion) {
   StoredRecord newer = good_;
   newer.version = kLearnerRecordVersion + 1;
   EXPECT_EQ(restore_with(newer, &message), Error::Kind::kUnsupported);
-  EXPECT_THAT(message, HasSubstr("up to version 1"));
+  EXPECT_THAT(message, HasSubstr("up to version " + std::to_string(kLearnerRecordVersion)));
   StoredRecord zero = good_;
   zero.version = 0;
   EXPECT_EQ(restore_with(zero), Error::Kind::kCorruption);

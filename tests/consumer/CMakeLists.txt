@@ -11,3 +11,10 @@ message(STATUS "qmigrate ${qmigrate_VERSION} from ${qmigrate_DIR}")
 
 add_executable(consumer main.cpp)
 target_link_libraries(consumer PRIVATE qmigrate::qmigrate)  # brings C++20 and the includes
+
+# The same controller in C through qmigrate/c_api.h; it runs as part of the build, so a failing
+# C program fails the consumer test.
+enable_language(C)
+add_executable(c_consumer c_main.c)
+target_link_libraries(c_consumer PRIVATE qmigrate::capi m)
+add_custom_command(TARGET c_consumer POST_BUILD COMMAND c_consumer VERBATIM)

@@ -26,12 +26,15 @@
 
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <random>
 #include <span>
 #include <string>
 #include <string_view>
 #include <utility>
 #include <vector>
+
+#include <Eigen/Core>
 
 #include "qmigrate/schema.h"
 #include "qmigrate/store.h"
@@ -49,17 +52,21 @@ enum class Policy {
   kSoftmax,        // P(a) = exp(Q(s,a)/tau) / sum_b exp(Q(s,b)/tau), tau from the schedule
 };
 
-// Softmax temperature as a function of the episode number n (0 for the first episode):
+// What the temperature schedule counts: completed episodes (episodic tasks, the paper's
+// setting) or learn() calls (continuing tasks that never end an episode).
+enum class TemperatureClock { kEpisodes, kSteps };
+
+// Softmax temperature as a function of n, the clock's count (0 at the start):
 // tau(n) = scale * exp(-decay * n) + floor.
 // REQUIRES: all finite, scale >= 0, decay >= 0, floor > 0 (so tau > 0 always).
 struct TemperatureSchedule {
   double scale = 1.0;
   double decay = 0.1;
   double floor = 0.5;
+  // Default: kEpisodes. With kSteps choose a decay per step (e.g. 1e-5, not 0.1).
+  TemperatureClock clock = TemperatureClock::kEpisodes;
 
-  double tau(uint64_t episode) const {
-    return scale * std::exp(-decay * static_cast<double>(episode)) + floor;
-  }
+  double tau(uint64_t n) const { return scale * std::exp(-decay * static_cast<double>(n)) + floor; }
 };
 
 // The farm robots' schedule (Section 7.1): tau = e^(-0.1 n) + 0.5.
@@ -85,6 +92,22 @@ struct UncertaintyStep {
   // The width hi - lo that counts as fully untrusted. 0 means the largest finite hi - lo of
   // the table the agent starts from. REQUIRES: finite, >= 0. Default: 0.
   double width_scale = 0.0;
+
+  bool operator==(const UncertaintyStep&) const = default;
+};
+
+// What learn() does with a reward outside [min, max] (NaN and the infinities are always
+// outside). Such a reward is never learned as it is.
+enum class BadReward {
+  kRefuse,  // learn() throws Error(kInvalid); nothing is learned or counted
+  kClamp,   // clamped into [min, max] and learned; a NaN is skipped (see skipped_rewards())
+};
+struct RewardCheck {
+  // Default: kRefuse.
+  BadReward on_bad = BadReward::kRefuse;
+  // The accepted range. REQUIRES: finite, min <= max. Default: all finite rewards.
+  double min = std::numeric_limits<double>::lowest();
+  double max = std::numeric_limits<double>::max();
 };
 
 struct AgentOptions {
@@ -92,7 +115,7 @@ struct AgentOptions {
   Policy policy = Policy::kSoftmax;
   // Exploration probability of kEpsilonGreedy. REQUIRES: 0 <= epsilon <= 1. Default: 0.1.
   double epsilon = 0.1;
-  // Temperature of kSoftmax by episode. Default: kFarmTemperature (tau = e^(-0.1 n) + 0.5).
+  // Temperature of kSoftmax. Default: kFarmTemperature (tau = e^(-0.1 n) + 0.5 by episode).
   TemperatureSchedule temperature = kFarmTemperature;
   // Learning rate. REQUIRES: 0 < alpha <= 1. Default: kPaperAlpha (0.1).
   double alpha = kPaperAlpha;
@@ -102,6 +125,12 @@ struct AgentOptions {
   uint64_t seed = 1;
   // Default: off.
   UncertaintyStep uncertainty_step;
+  // Default: refuse non-finite rewards.
+  RewardCheck reward_check;
+  // Keep a migrated table's lo, hi and sources (interval(), and saved with the table) even when
+  // the uncertainty step is off. Default: false: they are dropped when the agent is created
+  // unless uncertainty_step.enabled (48 instead of 136 MiB for a 4.2M-pair table).
+  bool keep_intervals = false;
 };
 
 // Throws Error(kInvalid) naming the first option that breaks its REQUIRES.
@@ -113,12 +142,35 @@ using FeatureValues = std::vector<std::pair<std::string, std::string>>;
 // The kind and version of the learner-state record (StoredRecord) that save() writes. These
 // are written to disk and must not be changed; a new layout gets a new version.
 inline constexpr std::string_view kLearnerRecordKind = "qmigrate.agent.learner";
-inline constexpr uint32_t kLearnerRecordVersion = 1;
+inline constexpr uint32_t kLearnerRecordVersion = 2;
 
+// Actions a state allows: one byte per action of the schema, non-zero = allowed.
+using ActionMask = std::span<const uint8_t>;
+
+// How a learn() step ended. kTruncated (a time limit, a reset by the operator) bootstraps from
+// the next state like kContinues, since the state itself is not final (Pardo et al., "Time
+// Limits in Reinforcement Learning", 2018); only kTerminal drops the bootstrap term.
+enum class Transition { kContinues, kTerminal, kTruncated };
+
+// A migrated pair's transferred interval and the number of source pairs that cover it.
+struct PairInterval {
+  double lo = 0.0;
+  double hi = 0.0;
+  uint32_t sources = 0;
+};
+
+// Views of Q for controllers that compute with Eigen: row-major, |S| x |A| (one row a state).
+using QRowView = Eigen::Map<const Eigen::Matrix<double, 1, Eigen::Dynamic>>;
+using QTableView =
+    Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>;
+
+// Errors: every misuse and bad input is Error(kInvalid) (in Release builds too) and leaves the
+// agent unchanged; the message names the agent's table (name()): the table given to load() or
+// restore(), or create()'s from_table (the schema id without one).
 class Agent {
  public:
   // Starts learning from `table` (trained, imported or migrated). `from_table` names it in the
-  // lineage of saved tables ("trained N episodes from crossroad@2").
+  // lineage of saved tables ("trained N episodes from crossroad@2") and in errors.
   // Throws Error(kInvalid) for invalid options, a table whose size does not match its schema,
   // or a non-finite q value.
   static Agent create(QTable table, const AgentOptions& options, std::string from_table = {});
@@ -128,7 +180,14 @@ class Agent {
   // together by save(). The options are the saved ones. Throws Error: kNotFound (no such table
   // or record), kInvalid (a record of another kind or of another table), kUnsupported (a newer
   // record version), kCorruption (a record that does not decode or does not fit the table).
+  // The restored agent is in the state save() saw, inside an episode if it was saved in one
+  // (see begin_episode() for what a restarted controller does then).
   static Agent restore(const Store& store, std::string_view table, std::string_view record_key);
+  // restore() with `options` in place of the saved ones (all of them are applied, validated
+  // first), except the seed: the RNG continues from its saved state and options().seed stays
+  // the saved one.
+  static Agent restore(const Store& store, std::string_view table, std::string_view record_key,
+                       const AgentOptions& options);
 
   Agent(Agent&&) noexcept = default;
   Agent& operator=(Agent&&) noexcept = default;
@@ -138,6 +197,8 @@ class Agent {
   // --- Observations. Errors are Error(kInvalid) naming the feature or item.
   // Every state feature exactly once, by name; values as text ("3", "V").
   uint64_t encode_state(const FeatureValues& values) const;
+  // The state features' values as text in schema order ({"3", "0", "V"}); allocates nothing.
+  uint64_t encode_state_values(std::span<const std::string_view> values) const;
   // "occ_v=3,occ_h=0,green=V".
   uint64_t parse_state(std::string_view assignment) const;
   // One digit per state feature in schema order (an int's value - min, an enum's position).
@@ -148,55 +209,102 @@ class Agent {
   FeatureValues decode_action(uint64_t action) const;
   std::string format_action(uint64_t action) const;
 
-  // --- Acting. REQUIRES: state < schema().state_count().
+  // --- Acting. A state outside [0, state_count()) is Error(kInvalid). With a mask, only the
+  // allowed actions are chosen (a mask of another size than action_count(), or one that allows
+  // nothing, is Error(kInvalid)); without one, every action.
   // An action by the configured policy; draws from the RNG.
   uint64_t act(uint64_t state);
+  uint64_t act(uint64_t state, ActionMask allowed);
   // argmax_a Q(state, a); among equal maxima one uniformly at random (an RNG draw only when
   // there is a tie).
   uint64_t greedy_action(uint64_t state);
+  uint64_t greedy_action(uint64_t state, ActionMask allowed);
   // The softmax probabilities of the state's actions at the current temperature.
   std::vector<double> action_probabilities(uint64_t state) const;
-  // The current softmax temperature, tau(episodes()).
-  double temperature() const { return options_.temperature.tau(episodes_); }
+  // The same into the caller's buffer of action_count() entries (masked actions get 0).
+  void action_probabilities(uint64_t state, std::span<double> out, ActionMask allowed = {}) const;
+  // The current softmax temperature: tau(episodes()) or tau(steps()), by the schedule's clock.
+  double temperature() const {
+    const TemperatureSchedule& t = options_.temperature;
+    return t.tau(t.clock == TemperatureClock::kSteps ? steps_ : episodes_);
+  }
 
   // --- Learning: Q(s,a) += alpha_t * (r + gamma * max_a' Q(s',a') - Q(s,a)), without the
-  // bootstrap term when `terminal` (then `next_state` is ignored). alpha_t is alpha unless
-  // options().uncertainty_step is enabled. Counts the visit of (s, a).
-  // REQUIRES: state, next_state < state_count(), action < action_count(), reward finite.
-  void learn(uint64_t state, uint64_t action, double reward, uint64_t next_state, bool terminal);
+  // bootstrap term when the transition is kTerminal (then `next_state` is not used). The max
+  // runs over the actions `next_allowed` allows (all without a mask). alpha_t is alpha unless
+  // options().uncertainty_step is enabled. Counts the visit of (s, a) and the step.
+  // Error(kInvalid), nothing changed: a state or action out of range, a reward that
+  // options().reward_check refuses, or an update that would make Q(s,a) or the episode reward
+  // non-finite (overflow). Returns false when the reward was skipped (a NaN under kClamp).
+  bool learn(uint64_t state, uint64_t action, double reward, uint64_t next_state,
+             Transition transition, ActionMask next_allowed = {});
+  // `terminal` true is Transition::kTerminal, false kContinues.
+  bool learn(uint64_t state, uint64_t action, double reward, uint64_t next_state, bool terminal) {
+    return learn(state, action, reward, next_state,
+                 terminal ? Transition::kTerminal : Transition::kContinues);
+  }
   // The step size the next learn(state, action, ...) will use.
   double step_size(uint64_t state, uint64_t action) const;
 
-  // --- Episodes: the episode counter drives the temperature schedule.
-  // REQUIRES: not in an episode.
+  // --- Episodes: the episode counter drives an episode-clocked temperature schedule.
+  // Begins an episode. Inside an episode it first ends the open one as end_episode() would
+  // (it counts): that is what a controller restarted from a save made mid-episode does when it
+  // starts its loop afresh. To continue the saved episode instead, do not call it.
   void begin_episode();
-  // REQUIRES: in an episode. Increments episodes().
+  // Increments episodes(). Error(kInvalid) outside an episode (nothing is counted).
   void end_episode();
   bool in_episode() const { return in_episode_; }
   // Completed episodes, counted over the agent's whole life (across save and restore).
   uint64_t episodes() const { return episodes_; }
-  // learn() calls over the agent's whole life.
+  // learn() calls that learned, over the agent's whole life.
   uint64_t steps() const { return steps_; }
-  // Sum of the rewards given to learn() since begin_episode().
+  // Rewards that learn() skipped (NaN under BadReward::kClamp), over the agent's whole life.
+  uint64_t skipped_rewards() const { return skipped_rewards_; }
+  // Sum of the rewards learned since begin_episode() (after clamping).
   double episode_reward() const { return episode_reward_; }
+
+  // --- Configuration while running. Each validates like validate(AgentOptions) and throws
+  // Error(kInvalid) without changing anything. The seed cannot change (the RNG runs on).
+  void set_options(const AgentOptions& options);
+  void set_policy(Policy policy);
+  void set_epsilon(double epsilon);
+  void set_temperature(const TemperatureSchedule& schedule);
+  void set_alpha(double alpha);
+  void set_gamma(double gamma);
 
   // --- Persistence. Writes, in one Store::Transaction, the table under `table` (lineage
   // {"kind":"training","trained_episodes":N,"from_table":...}) and the learner state under
   // `record_key` (kLearnerRecordKind, kLearnerRecordVersion). An existing table or record is
   // Error(kExists) unless `replace`. May be called inside an episode. A migrated start's lo, hi
-  // and sources are kept in the saved table (the uncertainty step needs them after a restart).
-  // The record is a portable Boost.Serialization text archive (lib/src/agent/learner_state.h)
-  // holding the episode and step counts, the RNG state, the visit counts (sparse), the options
-  // and the name, schema and content hash of the table it belongs to.
+  // and sources are kept in the saved table when the agent keeps them (uncertainty step or
+  // keep_intervals). The record is a portable Boost.Serialization text archive
+  // (lib/src/agent/learner_state.h) holding the episode and step counts, the RNG state, the
+  // visit counts (sparse), the options and the name, schema and content hash of the table it
+  // belongs to. Everything save() writes is accepted by restore().
   void save(Store& store, std::string_view table, std::string_view record_key, bool replace) const;
 
+  // --- Accessors. A state or action out of range is Error(kInvalid).
   const QTable& table() const { return table_; }
   const Schema& schema() const { return table_.schema; }
   const AgentOptions& options() const { return options_; }
   const std::string& from_table() const { return from_table_; }
+  // The table this agent was loaded or restored from, the name its errors give.
+  const std::string& name() const { return name_; }
+  uint64_t state_count() const { return state_count_; }
+  uint64_t action_count() const { return action_count_; }
   // How often learn() updated the pair state * |A| + action (saturates at 2^32 - 1).
   uint32_t visits(uint64_t state, uint64_t action) const;
   double q(uint64_t state, uint64_t action) const;
+  // Q(state, .) and all of Q (row-major |S| x |A|). Valid until the agent is changed by
+  // anything but act() and learn() (which change values, not the storage), moved or destroyed.
+  std::span<const double> q_row(uint64_t state) const;
+  std::span<const double> q_values() const { return table_.q; }
+  QRowView q_row_view(uint64_t state) const;
+  QTableView q_table_view() const;
+  // Whether interval() has data: a migrated table whose intervals the agent keeps.
+  bool has_intervals() const { return table_.migrated(); }
+  // The pair's transferred interval. Error(kInvalid) when !has_intervals().
+  PairInterval interval(uint64_t state, uint64_t action) const;
 
   struct Access;  // for the persistence code in lib/src/agent
 
@@ -204,15 +312,39 @@ class Agent {
   Agent() = default;
   uint64_t uniform_below(uint64_t n);
   double uniform01();
+  // The learning rule proper (inputs checked): the one place another rule replaces.
+  void update(uint64_t state, uint64_t action, double reward, uint64_t next_state, bool bootstrap,
+              ActionMask next_allowed);
+  void check_state(uint64_t state) const {
+    if (state >= state_count_) [[unlikely]]
+      bad_state(state);
+  }
+  void check_action(uint64_t action) const {
+    if (action >= action_count_) [[unlikely]]
+      bad_action(action);
+  }
+  void check_mask(ActionMask allowed) const;
+  [[noreturn]] void bad_state(uint64_t state) const;
+  [[noreturn]] void bad_action(uint64_t action) const;
+  [[noreturn]] void fail(const std::string& what) const;
+  uint64_t softmax_draw(const double* row, ActionMask allowed);
+  void resolve_width_scale();
+  double step_size_of(uint64_t pair) const;  // step_size() without the checks
+  static Agent restore_with(const Store& store, std::string_view table, std::string_view record_key,
+                            const AgentOptions* options);
 
   QTable table_;
   AgentOptions options_;
   std::string from_table_;
+  std::string name_;
+  uint64_t state_count_ = 0;
+  uint64_t action_count_ = 0;
   double width_scale_ = 0.0;      // resolved uncertainty_step.width_scale
   std::vector<uint32_t> visits_;  // per pair
   std::mt19937_64 rng_;
   uint64_t episodes_ = 0;
   uint64_t steps_ = 0;
+  uint64_t skipped_rewards_ = 0;
   bool in_episode_ = false;
   double episode_reward_ = 0.0;
   std::vector<double> scratch_;  // softmax weights, |A| entries; not part of the state

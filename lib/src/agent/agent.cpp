@@ -52,6 +52,17 @@ void validate(const AgentOptions& o) {
   if (!finite(o.gamma) || o.gamma < 0.0 || o.gamma > 1.0) {
     throw invalid_option("gamma must be in [0, 1], not " + std::to_string(o.gamma));
   }
+  if (t.clock != TemperatureClock::kEpisodes && t.clock != TemperatureClock::kSteps) {
+    throw invalid_option("temperature clock is neither episodes nor steps");
+  }
+  const RewardCheck& r = o.reward_check;
+  if (r.on_bad != BadReward::kRefuse && r.on_bad != BadReward::kClamp) {
+    throw invalid_option("reward_check.on_bad is neither refuse nor clamp");
+  }
+  if (!finite(r.min) || !finite(r.max) || r.min > r.max) {
+    throw invalid_option("reward_check needs finite min <= max, not [" + std::to_string(r.min) +
+                         ", " + std::to_string(r.max) + "]");
+  }
   if (!finite(o.uncertainty_step.width_scale) || o.uncertainty_step.width_scale < 0.0) {
     throw invalid_option("uncertainty_step.width_scale must be finite and >= 0, not " +
                          std::to_string(o.uncertainty_step.width_scale));
@@ -77,29 +88,68 @@ Agent Agent::create(QTable table, const AgentOptions& options, std::string from_
                                              table.schema.format_pair(p));
     }
   }
+  if (!options.uncertainty_step.enabled && !options.keep_intervals) {
+    std::vector<double>().swap(table.lo);  // free the memory, not only the size
+    std::vector<double>().swap(table.hi);
+    std::vector<uint32_t>().swap(table.sources);
+  }
 
   Agent agent;
   agent.options_ = options;
   agent.from_table_ = std::move(from_table);
+  agent.name_ = name;
+  agent.state_count_ = table.schema.state_count();
+  agent.action_count_ = table.schema.action_count();
   agent.rng_.seed(options.seed);
   agent.visits_.assign(pairs, 0);
   agent.scratch_.resize(table.schema.action_count());
-  agent.width_scale_ = options.uncertainty_step.width_scale;
-  if (agent.width_scale_ == 0.0 && table.migrated()) {
-    for (uint64_t p = 0; p < pairs; ++p) {
-      const double width = table.hi[p] - table.lo[p];
-      if (table.sources[p] > 0 && std::isfinite(width)) {
-        agent.width_scale_ = std::max(agent.width_scale_, width);
-      }
+  agent.table_ = std::move(table);
+  agent.resolve_width_scale();
+  return agent;
+}
+
+void Agent::resolve_width_scale() {
+  width_scale_ = options_.uncertainty_step.width_scale;
+  if (width_scale_ == 0.0 && table_.migrated()) {
+    for (uint64_t p = 0; p < table_.q.size(); ++p) {
+      const double width = table_.hi[p] - table_.lo[p];
+      if (table_.sources[p] > 0 && std::isfinite(width))
+        width_scale_ = std::max(width_scale_, width);
     }
   }
-  agent.table_ = std::move(table);
-  return agent;
 }
 
 Agent Agent::load(const Store& store, std::string_view table, const AgentOptions& options) {
   validate(options);  // before reading a large table
   return create(store.read(table), options, std::string(table));
+}
+
+// ---------------------------------------------------------------------------------------------
+// Errors: cold paths out of line, so that a check on the hot path is one compare and a branch.
+
+void Agent::fail(const std::string& what) const {
+  throw Error(Error::Kind::kInvalid, "agent of table " + name_ + ": " + what);
+}
+
+void Agent::bad_state(uint64_t state) const {
+  fail("state " + std::to_string(state) + " is out of range (the schema " + schema().id() +
+       " has " + std::to_string(state_count_) + " states)");
+}
+
+void Agent::bad_action(uint64_t action) const {
+  fail("action " + std::to_string(action) + " is out of range (the schema " + schema().id() +
+       " has " + std::to_string(action_count_) + " actions)");
+}
+
+void Agent::check_mask(ActionMask allowed) const {
+  if (allowed.size() != action_count_) {
+    fail("the action mask has " + std::to_string(allowed.size()) + " entries, the schema " +
+         schema().id() + " has " + std::to_string(action_count_) + " actions");
+  }
+  if (std::find_if(allowed.begin(), allowed.end(), [](uint8_t m) { return m != 0; }) ==
+      allowed.end()) {
+    fail("the action mask allows no action");
+  }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -140,6 +190,28 @@ uint64_t Agent::encode_state(const FeatureValues& values) const {
   return schema.encode_state(digits);
 }
 
+uint64_t Agent::encode_state_values(std::span<const std::string_view> values) const {
+  const Schema& schema = table_.schema;
+  const size_t n = schema.state_feature_count();
+  if (values.size() != n) {
+    throw Error(Error::Kind::kInvalid, "observation: " + std::to_string(values.size()) +
+                                           " values given, schema " + schema.id() + " has " +
+                                           std::to_string(n) + " state features");
+  }
+  uint64_t state = 0;  // the mixed-radix encoding of Schema::encode_state, digit by digit
+  for (size_t i = 0; i < n; ++i) {
+    const Feature& feature = schema.features()[i];
+    const std::optional<uint64_t> digit = feature.digit_of(values[i]);
+    if (!digit) {
+      throw Error(Error::Kind::kInvalid, "observation: value '" + std::string(values[i]) +
+                                             "' is not in the domain of feature '" + feature.name +
+                                             "'");
+    }
+    state = state * feature.size() + *digit;
+  }
+  return state;
+}
+
 uint64_t Agent::parse_state(std::string_view assignment) const {
   const std::vector<uint64_t> digits =
       table_.schema.parse_assignment(assignment, /*with_actions=*/false, "observation");
@@ -166,8 +238,8 @@ uint64_t Agent::encode_state_digits(std::span<const uint64_t> digits) const {
 }
 
 FeatureValues Agent::decode_state(uint64_t state) const {
+  check_state(state);
   const Schema& schema = table_.schema;
-  assert(state < schema.state_count());
   std::vector<uint64_t> digits(schema.state_feature_count());
   schema.decode_state(state, digits);
   FeatureValues values;
@@ -179,13 +251,13 @@ FeatureValues Agent::decode_state(uint64_t state) const {
 }
 
 std::string Agent::format_state(uint64_t state) const {
-  assert(state < table_.schema.state_count());
+  check_state(state);
   return table_.schema.format_state(state);
 }
 
 FeatureValues Agent::decode_action(uint64_t action) const {
+  check_action(action);
   const Schema& schema = table_.schema;
-  assert(action < schema.action_count());
   const size_t first = schema.state_feature_count();
   std::vector<uint64_t> digits(schema.action_feature_count());
   schema.decode_action(action, digits);
@@ -233,8 +305,8 @@ uint64_t Agent::uniform_below(uint64_t n) {
 // Acting
 
 uint64_t Agent::greedy_action(uint64_t state) {
-  const uint64_t actions = table_.schema.action_count();
-  assert(state < table_.schema.state_count());
+  check_state(state);
+  const uint64_t actions = action_count_;
   const double* row = table_.q.data() + state * actions;
   double best = row[0];
   uint64_t best_action = 0;
@@ -255,26 +327,79 @@ uint64_t Agent::greedy_action(uint64_t state) {
   }
 }
 
+uint64_t Agent::greedy_action(uint64_t state, ActionMask allowed) {
+  check_state(state);
+  check_mask(allowed);
+  const double* row = table_.q.data() + state * action_count_;
+  double best = -std::numeric_limits<double>::infinity();
+  uint64_t best_action = 0;
+  uint64_t ties = 0;
+  for (uint64_t a = 0; a < action_count_; ++a) {
+    if (!allowed[a]) continue;
+    if (ties == 0 || row[a] > best) {
+      best = row[a];
+      best_action = a;
+      ties = 1;
+    } else if (row[a] == best) {
+      ++ties;
+    }
+  }
+  if (ties == 1) return best_action;
+  uint64_t k = uniform_below(ties);
+  for (uint64_t a = best_action;; ++a) {
+    if (allowed[a] && row[a] == best && k-- == 0) return a;
+  }
+}
+
 uint64_t Agent::act(uint64_t state) {
-  assert(state < table_.schema.state_count());
-  const uint64_t actions = table_.schema.action_count();
+  check_state(state);
   switch (options_.policy) {
     case Policy::kGreedy:
       return greedy_action(state);
     case Policy::kEpsilonGreedy:
-      if (uniform01() < options_.epsilon) return uniform_below(actions);
+      if (uniform01() < options_.epsilon) return uniform_below(action_count_);
       return greedy_action(state);
     case Policy::kSoftmax:
       break;
   }
-  // Softmax, stable: subtracting the row's maximum keeps every exponent <= 0, so no weight
-  // overflows and the largest weight is exactly 1 (z >= 1).
-  const double* row = table_.q.data() + state * actions;
+  return softmax_draw(table_.q.data() + state * action_count_, {});
+}
+
+uint64_t Agent::act(uint64_t state, ActionMask allowed) {
+  check_state(state);
+  check_mask(allowed);
+  switch (options_.policy) {
+    case Policy::kGreedy:
+      return greedy_action(state, allowed);
+    case Policy::kEpsilonGreedy:
+      if (uniform01() < options_.epsilon) {
+        const auto count = static_cast<uint64_t>(
+            std::count_if(allowed.begin(), allowed.end(), [](uint8_t m) { return m != 0; }));
+        uint64_t k = uniform_below(count);  // the k-th allowed action
+        for (uint64_t a = 0;; ++a) {
+          if (allowed[a] && k-- == 0) return a;
+        }
+      }
+      return greedy_action(state, allowed);
+    case Policy::kSoftmax:
+      break;
+  }
+  return softmax_draw(table_.q.data() + state * action_count_, allowed);
+}
+
+// Softmax, stable: subtracting the (allowed) row's maximum keeps every exponent <= 0, so no
+// weight overflows and the largest weight is exactly 1 (z >= 1). Masked actions weigh 0.
+uint64_t Agent::softmax_draw(const double* row, ActionMask allowed) {
+  const uint64_t actions = action_count_;
   const double inverse_tau = 1.0 / temperature();
-  const double max_q = *std::max_element(row, row + actions);
+  const bool masked = !allowed.empty();
+  double max_q = -std::numeric_limits<double>::infinity();
+  for (uint64_t a = 0; a < actions; ++a) {
+    if (!masked || allowed[a]) max_q = std::max(max_q, row[a]);
+  }
   double z = 0.0;
   for (uint64_t a = 0; a < actions; ++a) {
-    scratch_[a] = std::exp((row[a] - max_q) * inverse_tau);
+    scratch_[a] = masked && !allowed[a] ? 0.0 : std::exp((row[a] - max_q) * inverse_tau);
     z += scratch_[a];
   }
   const double u = uniform01() * z;
@@ -289,28 +414,45 @@ uint64_t Agent::act(uint64_t state) {
 }
 
 std::vector<double> Agent::action_probabilities(uint64_t state) const {
-  assert(state < table_.schema.state_count());
-  const uint64_t actions = table_.schema.action_count();
-  const double* row = table_.q.data() + state * actions;
-  const double inverse_tau = 1.0 / temperature();
-  const double max_q = *std::max_element(row, row + actions);
-  std::vector<double> p(actions);
-  double z = 0.0;
-  for (uint64_t a = 0; a < actions; ++a) {
-    p[a] = std::exp((row[a] - max_q) * inverse_tau);
-    z += p[a];
-  }
-  for (double& x : p) x /= z;
+  std::vector<double> p(action_count_);
+  action_probabilities(state, p);
   return p;
+}
+
+void Agent::action_probabilities(uint64_t state, std::span<double> out, ActionMask allowed) const {
+  check_state(state);
+  if (out.size() != action_count_) {
+    fail("the probability buffer has " + std::to_string(out.size()) + " entries, the schema " +
+         schema().id() + " has " + std::to_string(action_count_) + " actions");
+  }
+  const bool masked = !allowed.empty();
+  if (masked) check_mask(allowed);
+  const double* row = table_.q.data() + state * action_count_;
+  const double inverse_tau = 1.0 / temperature();
+  double max_q = -std::numeric_limits<double>::infinity();
+  for (uint64_t a = 0; a < action_count_; ++a) {
+    if (!masked || allowed[a]) max_q = std::max(max_q, row[a]);
+  }
+  double z = 0.0;
+  for (uint64_t a = 0; a < action_count_; ++a) {
+    out[a] = masked && !allowed[a] ? 0.0 : std::exp((row[a] - max_q) * inverse_tau);
+    z += out[a];
+  }
+  for (double& x : out) x /= z;
 }
 
 // ---------------------------------------------------------------------------------------------
 // Learning
 
 double Agent::step_size(uint64_t state, uint64_t action) const {
+  check_state(state);
+  check_action(action);
+  return step_size_of(state * action_count_ + action);
+}
+
+double Agent::step_size_of(uint64_t pair) const {
   const double alpha = options_.alpha;
   if (!options_.uncertainty_step.enabled || !table_.migrated()) return alpha;
-  const uint64_t pair = state * table_.schema.action_count() + action;
   const double width = table_.hi[pair] - table_.lo[pair];
   double untrust = 1.0;  // uncovered, or an interval without finite bounds
   if (table_.sources[pair] > 0 && std::isfinite(width)) {
@@ -323,50 +465,158 @@ double Agent::step_size(uint64_t state, uint64_t action) const {
   return std::max(alpha, untrust / (1.0 + static_cast<double>(visits_[pair])));
 }
 
-void Agent::learn(uint64_t state, uint64_t action, double reward, uint64_t next_state,
-                  bool terminal) {
-  const uint64_t actions = table_.schema.action_count();
-  assert(state < table_.schema.state_count());
-  assert(action < actions);
-  assert(terminal || next_state < table_.schema.state_count());
-  assert(std::isfinite(reward));
-  double target = reward;
-  if (!terminal) {
-    const double* next = table_.q.data() + next_state * actions;
-    target += options_.gamma * *std::max_element(next, next + actions);
+bool Agent::learn(uint64_t state, uint64_t action, double reward, uint64_t next_state,
+                  Transition transition, ActionMask next_allowed) {
+  check_state(state);
+  check_action(action);
+  const bool bootstrap = transition != Transition::kTerminal;
+  if (bootstrap) check_state(next_state);
+  if (!next_allowed.empty()) [[unlikely]]
+    check_mask(next_allowed);
+  const RewardCheck& check = options_.reward_check;
+  // One compare pair for the common case; NaN fails both and lands in the branch.
+  if (!(reward >= check.min && reward <= check.max)) [[unlikely]] {
+    if (check.on_bad == BadReward::kRefuse) {
+      fail("reward " + std::to_string(reward) + " for state " + std::to_string(state) +
+           " is outside the accepted range [" + std::to_string(check.min) + ", " +
+           std::to_string(check.max) + "] (nothing was learned)");
+    }
+    if (std::isnan(reward)) {
+      ++skipped_rewards_;
+      return false;
+    }
+    reward = std::clamp(reward, check.min, check.max);
   }
-  const double alpha = step_size(state, action);  // before the visit is counted
+  update(state, action, reward, next_state, bootstrap, next_allowed);
+  return true;
+}
+
+void Agent::update(uint64_t state, uint64_t action, double reward, uint64_t next_state,
+                   bool bootstrap, ActionMask next_allowed) {
+  const uint64_t actions = action_count_;
+  double target = reward;
+  if (bootstrap) {
+    const double* next = table_.q.data() + next_state * actions;
+    double best = -std::numeric_limits<double>::infinity();
+    for (uint64_t a = 0; a < actions; ++a) {
+      if (next_allowed.empty() || next_allowed[a]) best = std::max(best, next[a]);
+    }
+    target += options_.gamma * best;
+  }
   const uint64_t pair = state * actions + action;
+  const double alpha = step_size_of(pair);  // before the visit is counted
   double& q = table_.q[pair];
-  q += alpha * (target - q);
+  const double updated = q + alpha * (target - q);
+  const double episode_reward = episode_reward_ + reward;
+  if (!std::isfinite(updated) || !std::isfinite(episode_reward)) [[unlikely]] {
+    fail("the update of state " + std::to_string(state) + ", action " + std::to_string(action) +
+         " with reward " + std::to_string(reward) +
+         " overflows (nothing was learned; are the rewards scaled?)");
+  }
+  q = updated;
   if (visits_[pair] != std::numeric_limits<uint32_t>::max()) ++visits_[pair];
   ++steps_;
-  episode_reward_ += reward;
+  episode_reward_ = episode_reward;
 }
 
 // ---------------------------------------------------------------------------------------------
 // Episodes and accessors
 
 void Agent::begin_episode() {
-  assert(!in_episode_);
+  if (in_episode_) end_episode();  // the open episode (e.g. of a restored save) ends here
   in_episode_ = true;
   episode_reward_ = 0.0;
 }
 
 void Agent::end_episode() {
-  assert(in_episode_);
+  if (!in_episode_) fail("end_episode() without begin_episode() (no episode was counted)");
   in_episode_ = false;
   ++episodes_;
 }
 
+// ---------------------------------------------------------------------------------------------
+// Configuration
+
+void Agent::set_options(const AgentOptions& options) {
+  validate(options);
+  AgentOptions next = options;
+  next.seed = options_.seed;  // the RNG runs on from its state
+  const bool resolve = !(next.uncertainty_step == options_.uncertainty_step);
+  options_ = next;
+  if (resolve) resolve_width_scale();
+}
+
+void Agent::set_policy(Policy policy) {
+  AgentOptions o = options_;
+  o.policy = policy;
+  set_options(o);
+}
+
+void Agent::set_epsilon(double epsilon) {
+  AgentOptions o = options_;
+  o.epsilon = epsilon;
+  set_options(o);
+}
+
+void Agent::set_temperature(const TemperatureSchedule& schedule) {
+  AgentOptions o = options_;
+  o.temperature = schedule;
+  set_options(o);
+}
+
+void Agent::set_alpha(double alpha) {
+  AgentOptions o = options_;
+  o.alpha = alpha;
+  set_options(o);
+}
+
+void Agent::set_gamma(double gamma) {
+  AgentOptions o = options_;
+  o.gamma = gamma;
+  set_options(o);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Accessors
+
 uint32_t Agent::visits(uint64_t state, uint64_t action) const {
-  assert(state < table_.schema.state_count() && action < table_.schema.action_count());
-  return visits_[state * table_.schema.action_count() + action];
+  check_state(state);
+  check_action(action);
+  return visits_[state * action_count_ + action];
 }
 
 double Agent::q(uint64_t state, uint64_t action) const {
-  assert(state < table_.schema.state_count() && action < table_.schema.action_count());
-  return table_.q[state * table_.schema.action_count() + action];
+  check_state(state);
+  check_action(action);
+  return table_.q[state * action_count_ + action];
+}
+
+std::span<const double> Agent::q_row(uint64_t state) const {
+  check_state(state);
+  return {table_.q.data() + state * action_count_, action_count_};
+}
+
+QRowView Agent::q_row_view(uint64_t state) const {
+  check_state(state);
+  return QRowView(table_.q.data() + state * action_count_,
+                  static_cast<Eigen::Index>(action_count_));
+}
+
+QTableView Agent::q_table_view() const {
+  return QTableView(table_.q.data(), static_cast<Eigen::Index>(state_count_),
+                    static_cast<Eigen::Index>(action_count_));
+}
+
+PairInterval Agent::interval(uint64_t state, uint64_t action) const {
+  check_state(state);
+  check_action(action);
+  if (!table_.migrated()) {
+    fail(
+        "it keeps no intervals (the table is not migrated, or AgentOptions::keep_intervals and "
+        "uncertainty_step are off)");
+  }
+  const uint64_t pair = state * action_count_ + action;
+  return {table_.lo[pair], table_.hi[pair], table_.sources[pair]};
 }
 
 }  // namespace qmigrate

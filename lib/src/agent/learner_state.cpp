@@ -107,15 +107,21 @@ void save(Archive& ar, const qmigrate::agent::LearnerState& s, unsigned /*versio
     ar << s.visited_pairs[i];
     ar << s.visit_counts[i];
   }
+  ar << s.tau_clock;
+  ar << s.reward_on_bad;
+  save_double(ar, s.reward_min);
+  save_double(ar, s.reward_max);
+  ar << s.keep_intervals;
+  ar << s.skipped_rewards;
 }
 
 template <class Archive>
 void load(Archive& ar, qmigrate::agent::LearnerState& s, unsigned version) {
   using namespace qmigrate::agent;
-  if (version != qmigrate::kLearnerRecordVersion) {
+  if (version == 0 || version > qmigrate::kLearnerRecordVersion) {
     throw qmigrate::Error(qmigrate::Error::Kind::kUnsupported,
                           "layout version " + std::to_string(version) +
-                              " is not known to this qmigrate (it reads version " +
+                              " is not known to this qmigrate (it reads versions 1 to " +
                               std::to_string(qmigrate::kLearnerRecordVersion) + ")");
   }
   load_string(ar, s.table_name, "table_name");
@@ -147,6 +153,14 @@ void load(Archive& ar, qmigrate::agent::LearnerState& s, unsigned version) {
   for (uint64_t i = 0; i < visited; ++i) {
     ar >> s.visited_pairs[i];
     ar >> s.visit_counts[i];
+  }
+  if (version >= 2) {
+    ar >> s.tau_clock;
+    ar >> s.reward_on_bad;
+    load_double(ar, s.reward_min);
+    load_double(ar, s.reward_max);
+    load_flag(ar, s.keep_intervals, "keep_intervals");
+    ar >> s.skipped_rewards;
   }
 }
 

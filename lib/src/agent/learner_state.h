@@ -22,10 +22,16 @@
 //   episode_reward                                       double bits
 //   rng_state                                            string
 //   visited pairs: count, then (pair, visits) per pair with visits > 0, pairs ascending
+// Appended in version 2 (a version 1 record reads as their defaults):
+//   tau clock (0 episodes, 1 steps)                      uint32
+//   reward check: on_bad (0 refuse, 1 clamp), min, max   uint32, double bits x2
+//   keep_intervals (0/1)                                 uint32
+//   skipped_rewards                                      uint64
 #pragma once
 
 #include <cstddef>
 #include <cstdint>
+#include <limits>
 #include <span>
 #include <string>
 #include <string_view>
@@ -55,12 +61,24 @@ struct LearnerState {
 
   std::vector<uint64_t> visited_pairs;  // ascending
   std::vector<uint32_t> visit_counts;   // > 0, parallel to visited_pairs
+
+  // Version 2; the defaults are what a version 1 record means.
+  uint32_t tau_clock = 0;
+  uint32_t reward_on_bad = 0;
+  double reward_min = std::numeric_limits<double>::lowest();
+  double reward_max = std::numeric_limits<double>::max();
+  uint32_t keep_intervals = 0;
+  uint64_t skipped_rewards = 0;
 };
 
 // Policy values in the record. Written to disk; never reuse a number.
 inline constexpr uint32_t kPolicyGreedy = 0;
 inline constexpr uint32_t kPolicyEpsilonGreedy = 1;
 inline constexpr uint32_t kPolicySoftmax = 2;
+inline constexpr uint32_t kClockEpisodes = 0;
+inline constexpr uint32_t kClockSteps = 1;
+inline constexpr uint32_t kRewardRefuse = 0;
+inline constexpr uint32_t kRewardClamp = 1;
 
 std::vector<std::byte> encode(const LearnerState& state);
 // Throws Error(kCorruption) naming `origin` when the bytes do not decode (or

@@ -20,7 +20,8 @@ namespace qmigrate {
 struct Agent::Access {
   static agent::LearnerState state_of(const Agent& a, std::string_view table,
                                       std::string table_hash);
-  static Agent from_state(QTable table, const agent::LearnerState& s, std::string_view origin);
+  static Agent from_state(QTable table, std::string_view table_name, const agent::LearnerState& s,
+                          const AgentOptions* options, std::string_view origin);
 };
 
 namespace {
@@ -60,12 +61,18 @@ std::string lineage_json(const Agent& a, std::string_view record_key) {
       {"temperature",
        {{"scale", o.temperature.scale},
         {"decay", o.temperature.decay},
-        {"floor", o.temperature.floor}}},
+        {"floor", o.temperature.floor},
+        {"clock", o.temperature.clock == TemperatureClock::kSteps ? "steps" : "episodes"}}},
       {"alpha", o.alpha},
       {"gamma", o.gamma},
       {"seed", o.seed},
       {"uncertainty_step",
        {{"enabled", o.uncertainty_step.enabled}, {"width_scale", o.uncertainty_step.width_scale}}},
+      {"reward_check",
+       {{"on_bad", o.reward_check.on_bad == BadReward::kClamp ? "clamp" : "refuse"},
+        {"min", o.reward_check.min},
+        {"max", o.reward_check.max}}},
+      {"keep_intervals", o.keep_intervals},
   };
   nlohmann::ordered_json lineage = {
       {"kind", "training"},
@@ -121,10 +128,19 @@ agent::LearnerState Agent::Access::state_of(const Agent& a, std::string_view tab
       s.visit_counts.push_back(a.visits_[p]);
     }
   }
+  s.tau_clock =
+      o.temperature.clock == TemperatureClock::kSteps ? agent::kClockSteps : agent::kClockEpisodes;
+  s.reward_on_bad =
+      o.reward_check.on_bad == BadReward::kClamp ? agent::kRewardClamp : agent::kRewardRefuse;
+  s.reward_min = o.reward_check.min;
+  s.reward_max = o.reward_check.max;
+  s.keep_intervals = o.keep_intervals ? 1 : 0;
+  s.skipped_rewards = a.skipped_rewards_;
   return s;
 }
 
-Agent Agent::Access::from_state(QTable table, const agent::LearnerState& s,
+Agent Agent::Access::from_state(QTable table, std::string_view table_name,
+                                const agent::LearnerState& s, const AgentOptions* options,
                                 std::string_view origin) {
   const auto corrupt = [&](const std::string& why) {
     return Error(Error::Kind::kCorruption,
@@ -155,6 +171,29 @@ Agent Agent::Access::from_state(QTable table, const agent::LearnerState& s,
   o.seed = s.seed;
   o.uncertainty_step.enabled = s.uncertainty_enabled != 0;
   o.uncertainty_step.width_scale = s.uncertainty_width_scale;
+  switch (s.tau_clock) {
+    case agent::kClockEpisodes:
+      o.temperature.clock = TemperatureClock::kEpisodes;
+      break;
+    case agent::kClockSteps:
+      o.temperature.clock = TemperatureClock::kSteps;
+      break;
+    default:
+      throw corrupt("unknown temperature clock " + std::to_string(s.tau_clock));
+  }
+  switch (s.reward_on_bad) {
+    case agent::kRewardRefuse:
+      o.reward_check.on_bad = BadReward::kRefuse;
+      break;
+    case agent::kRewardClamp:
+      o.reward_check.on_bad = BadReward::kClamp;
+      break;
+    default:
+      throw corrupt("unknown reward check " + std::to_string(s.reward_on_bad));
+  }
+  o.reward_check.min = s.reward_min;
+  o.reward_check.max = s.reward_max;
+  o.keep_intervals = s.keep_intervals != 0;
   try {
     validate(o);
   } catch (const Error& e) {
@@ -181,9 +220,17 @@ Agent Agent::Access::from_state(QTable table, const agent::LearnerState& s,
     if (!in.eof()) throw corrupt("trailing text after the RNG state");
   }
 
-  // Table checks (size, finite q) and the derived members, then the saved state on top.
-  Agent a = create(std::move(table), o, s.from_table);
-  a.width_scale_ = s.width_scale;
+  // Table checks (size, finite q) and the derived members, then the saved state on top. The
+  // given options replace the saved ones (validated by create()); the RNG state stays.
+  AgentOptions applied = o;
+  if (options) {
+    applied = *options;
+    applied.seed = o.seed;
+  }
+  Agent a = create(std::move(table), applied, std::string(table_name));
+  a.from_table_ = s.from_table;
+  if (applied.uncertainty_step == o.uncertainty_step) a.width_scale_ = s.width_scale;
+  a.skipped_rewards_ = s.skipped_rewards;
   a.visits_ = std::move(visits);
   a.rng_ = rng;
   a.episodes_ = s.episodes;
@@ -213,6 +260,17 @@ void Agent::save(Store& store, std::string_view table, std::string_view record_k
 }
 
 Agent Agent::restore(const Store& store, std::string_view table, std::string_view record_key) {
+  return restore_with(store, table, record_key, nullptr);
+}
+
+Agent Agent::restore(const Store& store, std::string_view table, std::string_view record_key,
+                     const AgentOptions& options) {
+  validate(options);  // before reading a large table
+  return restore_with(store, table, record_key, &options);
+}
+
+Agent Agent::restore_with(const Store& store, std::string_view table, std::string_view record_key,
+                          const AgentOptions* options) {
   const std::string origin = store.path().string() + ": record '" + std::string(record_key) + "'";
   std::optional<StoredRecord> record = store.get_record(record_key);
   if (!record) {
@@ -250,7 +308,7 @@ Agent Agent::restore(const Store& store, std::string_view table, std::string_vie
                                            std::string(table) +
                                            "' (the table was replaced after the record)");
   }
-  return Access::from_state(store.read(table), state, origin);
+  return Access::from_state(store.read(table), table, state, options, origin);
 }
 
 }  // namespace qmigrate
