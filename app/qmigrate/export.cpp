@@ -23,7 +23,22 @@ struct ExportOptions {
   std::string csv;
   std::string npy;
   std::string field = "q";
+  bool force = false;
 };
+
+// The output must not be the store being read (nor its -wal, -shm or -journal file): the
+// export would truncate what it reads. Other SQLite files are refused by write_csv/write_npy
+// unless --force.
+void check_not_the_store(const fs::path& out, const fs::path& db) {
+  for (const char* suffix : {"", "-wal", "-shm", "-journal"}) {
+    const fs::path part(db.string() + suffix);
+    std::error_code ec;
+    if (fs::equivalent(out, part, ec) && !ec)
+      throw Error(Error::Kind::kInvalid, "refusing to export into " + out.string() + ": it is " +
+                                             (*suffix ? "a file of " : "") + "the store " +
+                                             db.string() + " being exported");
+  }
+}
 
 Field parse_field(const std::string& name) {
   if (name == "lo") return Field::kLo;
@@ -35,6 +50,10 @@ Field parse_field(const std::string& name) {
 void run_export(const ExportOptions& opt) {
   ProgressLine progress(true);
   const fs::path db(opt.db);
+  const std::string target = opt.csv.empty() ? opt.npy : opt.csv;
+  const bool to_stdout = target == "-";  // then nothing else is printed there
+  const fs::path out(to_stdout ? "/dev/stdout" : target);
+  if (!to_stdout) check_not_the_store(out, db);
   const Store store = with_file(db, [&] { return Store::open(db, Store::Access::kReadOnly); });
   const TableInfo info = with_file(db, [&] { return choose_table(store, opt.table); });
   const bool csv = !opt.csv.empty();
@@ -47,15 +66,12 @@ void run_export(const ExportOptions& opt) {
   progress.set_label(db.string());
   const QTable table = with_file(db, [&] { return store.read(info.name, progress.fn()); });
   progress.clear();
-  // "-" writes to standard output, and then nothing else is printed there.
-  const std::string target = csv ? opt.csv : opt.npy;
-  const bool to_stdout = target == "-";
-  const fs::path out(to_stdout ? "/dev/stdout" : target);
+  const OutputOptions output{.overwrite_database = opt.force};
   with_file(out, [&] {
     if (csv) {
-      write_csv(out, table);
+      write_csv(out, table, output);
     } else {
-      write_npy(out, table, field);
+      write_npy(out, table, field, output);
     }
   });
   if (!to_stdout) {
@@ -89,6 +105,9 @@ void setup_export(CLI::App& app) {
       ->check(CLI::IsMember({"q", "lo", "hi", "sources"}))
       ->needs(npy)
       ->default_str("q");
+  sub->add_flag("--force", opt->force,
+                "Overwrite FILE even when it is an SQLite database (never the store being "
+                "exported, which is always refused)");
   sub->footer(
       "Examples:\n"
       "  qmigrate export old.db crossroad@2 --csv new.csv\n"

@@ -40,6 +40,11 @@ void run_import(const ImportOptions& opt) {
   const fs::path db(opt.db);
   const std::string name = opt.name.empty() ? schema.id() : opt.name;
 
+  std::error_code same_ec;
+  if (fs::equivalent(input, db, same_ec) && !same_ec)
+    throw Error(Error::Kind::kInvalid, "the " + std::string(csv ? "CSV" : "npy") + " file " +
+                                           input.string() + " is the store " + db.string() +
+                                           " itself");
   // The input is read and validated completely before the DB is opened for writing, so a bad
   // file leaves the DB as it was.
   std::error_code ec;

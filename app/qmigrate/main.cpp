@@ -88,6 +88,7 @@ int main(int argc, char** argv) {
   try {
     std::reverse(args.begin(), args.end());  // CLI11 takes the arguments last first
     app.parse(args);
+    finish_stdout();  // a report that could not be written is a failure
     return kExitOk;
   } catch (const CLI::ParseError& e) {
     if (e.get_exit_code() == 0) return app.exit(e);  // --help, --version

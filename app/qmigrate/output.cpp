@@ -1,9 +1,12 @@
 #include "output.h"
 
+#include "qmigrate/error.h"
 #include "qmigrate/version.h"
 
+#include <cerrno>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <ctime>
 #include <iostream>
 
@@ -36,9 +39,29 @@ nlohmann::json json_number(double v) {
   return v;
 }
 
+namespace {
+
+[[noreturn]] void throw_stdout_failed(int err) {
+  throw Error(Error::Kind::kIo, std::string("cannot write the output to standard output") +
+                                    (err ? std::string(": ") + std::strerror(err)
+                                         : std::string(" (a write failed)")));
+}
+
+}  // namespace
+
 void print_json(const nlohmann::json& doc) {
+  errno = 0;
   std::cout << doc.dump(2) << '\n';
   std::cout.flush();
+  if (!std::cout.good()) throw_stdout_failed(errno);
+}
+
+void finish_stdout() {
+  errno = 0;  // the first failing write or flush leaves its reason here
+  std::cout.flush();
+  const bool flushed = std::fflush(stdout) == 0;
+  const int err = errno;
+  if (!flushed || std::ferror(stdout) || !std::cout.good()) throw_stdout_failed(err);
 }
 
 double seconds_since(std::chrono::steady_clock::time_point start) {

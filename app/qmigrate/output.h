@@ -22,8 +22,13 @@ std::string percent(uint64_t part, uint64_t whole);
 // A double for JSON: NaN and infinities become null.
 nlohmann::json json_number(double v);
 
-// Prints the document on stdout, indented, with a final newline.
+// Prints the document on stdout, indented, with a final newline; throws Error(kIo) when that
+// fails.
 void print_json(const nlohmann::json& doc);
+
+// Flushes standard output; throws Error(kIo) when any write to it failed (a full disk,
+// /dev/full, a closed pipe), so that a command whose report was lost does not exit 0.
+void finish_stdout();
 
 // Seconds elapsed since `start`.
 double seconds_since(std::chrono::steady_clock::time_point start);

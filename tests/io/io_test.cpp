@@ -220,11 +220,18 @@ TEST_F(IoTest, CsvOutOfDomainGivesLineAndColumn) {
 }
 
 TEST_F(IoTest, CsvBadQValues) {
-  for (const std::string bad : {"abc", "nan", "inf", "-inf", "1e400", "", "1.0x", "0x10"}) {
+  const std::pair<std::string, std::string> cases[] = {
+      {"abc", "is not a number"},        {"nan", "is not a finite number"},
+      {"inf", "is not a finite number"}, {"-inf", "is not a finite number"},
+      {"1e400", "overflows float64"},    {"-1e999999999", "overflows float64"},
+      {"1e-400", "underflows float64"},  {"-0.1e-9999", "underflows float64"},
+      {"", "is not a number"},           {"1.0x", "is not a number"},
+      {"0x10", "is not a number"}};
+  for (const auto& [bad, what] : cases) {
     auto rows = good_rows();
     rows[0] = "-2,off,L," + bad;
     const std::string e = csv_error(join(rows));
-    EXPECT_NE(e.find("t.csv:2: column 4 (q): '" + bad + "' is not a"), std::string::npos)
+    EXPECT_NE(e.find("t.csv:2: column 4 (q): '" + bad + "' " + what), std::string::npos)
         << bad << ": " << e;
   }
   auto rows = good_rows();

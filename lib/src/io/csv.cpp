@@ -5,13 +5,18 @@
 #include <algorithm>
 #include <charconv>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
+#include <functional>
+#include <limits>
 #include <optional>
 #include <string>
 #include <string_view>
 #include <unordered_map>
 #include <vector>
 
+#include "common/input_file.h"
+#include "common/names.h"
 #include "io/file_util.h"
 #include "qmigrate/error.h"
 #include "qmigrate/io.h"
@@ -20,7 +25,7 @@ namespace qmigrate {
 
 namespace {
 
-using io_detail::display;
+using detail::display;
 
 [[noreturn]] void fail(const std::string& where, const std::string& what) {
   throw Error(Error::Kind::kInvalid, where + ": " + what);
@@ -90,177 +95,233 @@ char* format_double(char* out, char* end, double v) {
   return std::to_chars(out, end, v).ptr;
 }
 
-}  // namespace
-
-std::vector<double> read_csv(const std::filesystem::path& path, const Schema& schema) {
-  const std::string file = display(path);
-  const std::string text = io_detail::read_file(path);
-  const char* p = text.data();
-  const char* const end = p + text.size();
-  if (text.size() >= 3 && std::memcmp(p, "\xEF\xBB\xBF", 3) == 0) p += 3;  // UTF-8 BOM
-
-  auto next_line = [&](const char*& cursor) {
-    const char* nl =
-        static_cast<const char*>(std::memchr(cursor, '\n', static_cast<size_t>(end - cursor)));
-    const char* line_end = nl ? nl : end;
-    std::string_view line(cursor, static_cast<size_t>(line_end - cursor));
+// The lines of the file's text (LF or CRLF), numbered from 1.
+class Lines {
+ public:
+  explicit Lines(std::string_view text) : p_(text.data()), end_(text.data() + text.size()) {
+    if (text.size() >= 3 && std::memcmp(p_, "\xEF\xBB\xBF", 3) == 0) p_ += 3;  // UTF-8 BOM
+  }
+  bool done() const { return p_ == end_; }
+  uint64_t number() const { return number_; }
+  // True when only line breaks are left: empty lines are tolerated at the end only.
+  bool rest_is_blank() const {
+    return std::all_of(p_, end_, [](char c) { return c == '\n' || c == '\r'; });
+  }
+  std::string_view next() {
+    const char* nl = static_cast<const char*>(std::memchr(p_, '\n', size_t(end_ - p_)));
+    const char* line_end = nl ? nl : end_;
+    std::string_view line(p_, size_t(line_end - p_));
     if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
-    cursor = nl ? nl + 1 : end;
+    p_ = nl ? nl + 1 : end_;
+    ++number_;
     return line;
-  };
+  }
 
-  if (p == end)
-    fail(file, "the file is empty (expected a header line with the feature names and q)");
+ private:
+  const char* p_;
+  const char* end_;
+  uint64_t number_ = 0;
+};
 
-  // Header: feature names and q in any order.
+// What each column of the header is: a feature index, kQColumn or kIgnored.
+struct Columns {
+  std::vector<size_t> role;
+  std::vector<std::string> name;
+};
+
+Columns parse_header(std::string_view header, const Schema& schema, const std::string& file) {
   const auto& features = schema.features();
-  std::vector<size_t> column_role;  // feature index, kQColumn or kIgnored
-  std::vector<std::string> column_name;
-  {
-    std::string_view header = next_line(p);
-    std::vector<int> seen(features.size(), 0);
-    bool has_q = false;
-    size_t start = 0;
-    while (true) {
-      const size_t comma = header.find(',', start);
-      const std::string_view name = trim(header.substr(
-          start, comma == std::string_view::npos ? std::string_view::npos : comma - start));
-      const std::string where = file + ":1";
-      if (!name.empty() && name.front() == '"')
-        fail(where, "quoted fields are not supported (column " +
-                        std::to_string(column_role.size() + 1) + ")");
-      for (const auto& other : column_name) {
-        if (other == name) fail(where, "column '" + std::string(name) + "' appears twice");
-      }
-      if (name == "q") {
-        column_role.push_back(kQColumn);
-        has_q = true;
-      } else if (name == "lo" || name == "hi" || name == "sources") {
-        column_role.push_back(kIgnored);
-      } else if (const auto f = schema.find(name)) {
-        column_role.push_back(*f);
-        seen[*f] = 1;
-      } else {
-        fail(where, "unknown column '" + std::string(name) + "' (expected the features of " +
-                        schema.id() + " and q; lo, hi and sources are ignored)");
-      }
-      column_name.emplace_back(name);
-      if (comma == std::string_view::npos) break;
-      start = comma + 1;
+  const std::string where = file + ":1";
+  Columns columns;
+  std::vector<int> seen(features.size(), 0);
+  bool has_q = false;
+  size_t start = 0;
+  while (true) {
+    const size_t comma = header.find(',', start);
+    const std::string_view name = trim(header.substr(
+        start, comma == std::string_view::npos ? std::string_view::npos : comma - start));
+    if (!name.empty() && name.front() == '"')
+      fail(where, "quoted fields are not supported (column " +
+                      std::to_string(columns.role.size() + 1) + ")");
+    for (const auto& other : columns.name) {
+      if (other == name) fail(where, "column '" + detail::quoted_name(name) + "' appears twice");
     }
-    for (size_t f = 0; f < features.size(); ++f) {
-      if (!seen[f])
-        fail(file + ":1", "missing column '" + features[f].name +
-                              "' (the header must name every feature of " + schema.id() +
-                              " and q)");
+    if (name == "q") {
+      columns.role.push_back(kQColumn);
+      has_q = true;
+    } else if (name == "lo" || name == "hi" || name == "sources") {
+      columns.role.push_back(kIgnored);
+    } else if (const auto f = schema.find(name)) {
+      columns.role.push_back(*f);
+      seen[*f] = 1;
+    } else {
+      fail(where, "unknown column '" + detail::quoted_name(name) + "' (expected the features of " +
+                      schema.id() + " and q; lo, hi and sources are ignored)");
     }
-    if (!has_q) fail(file + ":1", "missing column 'q'");
+    columns.name.emplace_back(name);
+    if (comma == std::string_view::npos) break;
+    start = comma + 1;
   }
-
-  std::vector<DigitLookup> lookups;
-  std::vector<uint64_t> strides;
-  lookups.reserve(features.size());
   for (size_t f = 0; f < features.size(); ++f) {
-    lookups.emplace_back(features[f]);
-    strides.push_back(schema.pair_stride(f));
+    if (!seen[f])
+      fail(where, "missing column '" + features[f].name +
+                      "' (the header must name every feature of " + schema.id() + " and q)");
+  }
+  if (!has_q) fail(where, "missing column 'q'");
+  return columns;
+}
+
+// A q field as std::from_chars reads it: a finite float64 (inf and nan are refused), within the
+// range (1e400 overflows) and not rounded to zero from a nonzero value (1e-400 underflows).
+double parse_q(std::string_view field, const std::function<std::string()>& where) {
+  const char* first = field.data();
+  const char* last = first + field.size();
+  if (first != last && *first == '+') ++first;
+  double value = 0;
+  const auto r = std::from_chars(first, last, value);
+  const std::string quoted = "'" + detail::quoted_name(field) + "'";
+  if (r.ptr != last || first == last ||
+      (r.ec != std::errc() && r.ec != std::errc::result_out_of_range))
+    fail(where(), quoted + " is not a number");
+  if (r.ec == std::errc::result_out_of_range) {
+    // from_chars leaves the value alone; strtod tells overflow (HUGE_VAL) from underflow.
+    const double approx = std::strtod(std::string(first, last).c_str(), nullptr);
+    if (std::isinf(approx))
+      fail(where(), quoted + " overflows float64 (its magnitude exceeds 1.8e308)");
+    if (approx != 0) return approx;  // a subnormal float64: representable, if not exactly
+    fail(where(), quoted +
+                      " underflows float64 (its magnitude is below 4.9e-324, the smallest "
+                      "nonzero float64); write 0 if that is meant");
+  }
+  if (!std::isfinite(value)) fail(where(), quoted + " is not a finite number");
+  return value;
+}
+
+// One data line: its pair index and q.
+struct Row {
+  uint64_t pair = 0;
+  double q = 0;
+};
+
+class RowParser {
+ public:
+  RowParser(const Schema& schema, const Columns& columns, const std::string& file)
+      : columns_(columns), file_(file) {
+    const auto& features = schema.features();
+    lookups_.reserve(features.size());
+    for (size_t f = 0; f < features.size(); ++f) {
+      lookups_.emplace_back(features[f]);
+      strides_.push_back(schema.pair_stride(f));
+    }
   }
 
-  const uint64_t pairs = schema.pair_count();
-  std::vector<double> q(pairs, 0.0);
-  std::vector<uint32_t> line_of_pair(pairs, 0);  // 0: not seen yet
-  const size_t columns = column_role.size();
-
-  uint64_t line_number = 1;
-  while (p < end) {
-    ++line_number;
-    const std::string_view line = next_line(p);
-    if (line.empty()) {
-      // Tolerate empty lines at the end of the file only.
-      const bool rest_blank = std::all_of(p, end, [](char c) { return c == '\n' || c == '\r'; });
-      if (rest_blank) break;
-      fail(file + ":" + std::to_string(line_number), "empty line");
-    }
-    uint64_t pair = 0;
-    double value = 0;
+  Row parse(std::string_view line, uint64_t line_number) const {
+    const size_t count = columns_.role.size();
+    auto where = [&] { return file_ + ":" + std::to_string(line_number); };
+    Row row;
     size_t start = 0;
-    for (size_t c = 0; c < columns; ++c) {
+    for (size_t c = 0; c < count; ++c) {
       size_t stop = line.size();
-      if (c + 1 < columns) {
+      if (c + 1 < count) {
         const size_t comma = line.find(',', start);
-        if (comma == std::string_view::npos) {
-          fail(file + ":" + std::to_string(line_number), "expected " + std::to_string(columns) +
-                                                             " fields as in the header, found " +
-                                                             std::to_string(c + 1));
-        }
+        if (comma == std::string_view::npos) fail(where(), field_count_text(c + 1));
         stop = comma;
       } else if (line.find(',', start) != std::string_view::npos) {
         const auto extra = static_cast<size_t>(
             std::count(line.begin() + static_cast<std::ptrdiff_t>(start), line.end(), ','));
-        fail(file + ":" + std::to_string(line_number), "expected " + std::to_string(columns) +
-                                                           " fields as in the header, found " +
-                                                           std::to_string(columns + extra));
+        fail(where(), field_count_text(count + extra));
       }
-      std::string_view field = line.substr(start, stop - start);
+      std::string_view field = trim(line.substr(start, stop - start));
       start = stop + 1;
-      if (!field.empty() && (field.front() == ' ' || field.back() == ' ' || field.front() == '\t' ||
-                             field.back() == '\t'))
-        field = trim(field);
-      const size_t role = column_role[c];
+      const size_t role = columns_.role[c];
       if (role == kIgnored) continue;
-      auto where = [&] { return file + ":" + std::to_string(line_number); };
-      auto column = [&] {
-        return "column " + std::to_string(c + 1) + " (" + column_name[c] + "): ";
+      auto where_column = [&] {
+        return where() + ": column " + std::to_string(c + 1) + " (" + columns_.name[c] + ")";
       };
       if (!field.empty() && field.front() == '"')
-        fail(where(), column() + "quoted fields are not supported");
+        fail(where_column(), "quoted fields are not supported");
       if (role == kQColumn) {
-        const char* first = field.data();
-        const char* last = first + field.size();
-        if (first != last && *first == '+') ++first;
-        const auto r = std::from_chars(first, last, value);
-        if (r.ptr != last || first == last ||
-            (r.ec != std::errc() && r.ec != std::errc::result_out_of_range)) {
-          fail(where(), column() + "'" + std::string(field) + "' is not a number");
-        }
-        if (r.ec == std::errc::result_out_of_range || !std::isfinite(value)) {
-          fail(where(), column() + "'" + std::string(field) + "' is not a finite float64");
-        }
-      } else {
-        const auto digit = lookups[role](field);
-        if (!digit)
-          fail(where(),
-               column() + "'" + std::string(field) + "' is not in " + lookups[role].domain());
-        pair += *digit * strides[role];
+        row.q = parse_q(field, where_column);
+        continue;
       }
+      const auto digit = lookups_[role](field);
+      if (!digit)
+        fail(where_column(),
+             "'" + detail::quoted_name(field) + "' is not in " + lookups_[role].domain());
+      row.pair += *digit * strides_[role];
     }
-    if (line_of_pair[pair] != 0) {
-      fail(file + ":" + std::to_string(line_number), "repeated pair " + schema.format_pair(pair) +
-                                                         " (first at line " +
-                                                         std::to_string(line_of_pair[pair]) + ")");
-    }
-    // Lines beyond 2^32 would mean more rows than pairs, reported above as repeated first.
-    line_of_pair[pair] = static_cast<uint32_t>(std::min<uint64_t>(line_number, UINT32_MAX));
-    q[pair] = value;
+    return row;
   }
 
-  const auto missing_it = std::find(line_of_pair.begin(), line_of_pair.end(), 0u);
-  if (missing_it != line_of_pair.end()) {
-    const auto missing = static_cast<uint64_t>(std::count(missing_it, line_of_pair.end(), 0u));
-    const auto first = static_cast<uint64_t>(missing_it - line_of_pair.begin());
-    std::string what = "no row for pair " + schema.format_pair(first);
-    if (missing > 1)
-      what +=
-          " (" + std::to_string(missing) + " of " + std::to_string(pairs) + " pairs are missing)";
-    fail(file, what);
+ private:
+  std::string field_count_text(size_t found) const {
+    return "expected " + std::to_string(columns_.role.size()) + " fields as in the header, found " +
+           std::to_string(found);
   }
+
+  const Columns& columns_;
+  const std::string& file_;
+  std::vector<DigitLookup> lookups_;
+  std::vector<uint64_t> strides_;
+};
+
+// Every pair must have had a row (line_of_pair[pair] != 0).
+void check_every_pair_given(const std::vector<uint32_t>& line_of_pair, const Schema& schema,
+                            const std::string& file) {
+  const auto missing_it = std::find(line_of_pair.begin(), line_of_pair.end(), 0u);
+  if (missing_it == line_of_pair.end()) return;
+  const auto missing = static_cast<uint64_t>(std::count(missing_it, line_of_pair.end(), 0u));
+  const auto first = static_cast<uint64_t>(missing_it - line_of_pair.begin());
+  std::string what = "no row for pair " + schema.format_pair(first);
+  if (missing > 1)
+    what += " (" + std::to_string(missing) + " of " + std::to_string(line_of_pair.size()) +
+            " pairs are missing)";
+  fail(file, what);
+}
+
+}  // namespace
+
+std::vector<double> read_csv(const std::filesystem::path& path, const Schema& schema) {
+  const std::string file = display(path);
+  // No size cap: a CSV holds one row per pair, and rows beyond that are reported as repeated.
+  const std::string text =
+      detail::read_regular_file(path, "CSV file", std::numeric_limits<uint64_t>::max());
+  Lines lines(text);
+  if (lines.done())
+    fail(file, "the file is empty (expected a header line with the feature names and q)");
+  const Columns columns = parse_header(lines.next(), schema, file);
+  const RowParser parser(schema, columns, file);
+
+  const uint64_t pairs = schema.pair_count();
+  std::vector<double> q(pairs, 0.0);
+  std::vector<uint32_t> line_of_pair(pairs, 0);  // 0: not seen yet
+  while (!lines.done()) {
+    const std::string_view line = lines.next();
+    const uint64_t number = lines.number();
+    if (line.empty()) {
+      if (lines.rest_is_blank()) break;
+      fail(file + ":" + std::to_string(number), "empty line");
+    }
+    const Row row = parser.parse(line, number);
+    if (line_of_pair[row.pair] != 0) {
+      fail(file + ":" + std::to_string(number), "repeated pair " + schema.format_pair(row.pair) +
+                                                    " (first at line " +
+                                                    std::to_string(line_of_pair[row.pair]) + ")");
+    }
+    // Lines beyond 2^32 would mean more rows than pairs, reported above as repeated first.
+    line_of_pair[row.pair] = static_cast<uint32_t>(std::min<uint64_t>(number, UINT32_MAX));
+    q[row.pair] = row.q;
+  }
+  check_every_pair_given(line_of_pair, schema, file);
   return q;
 }
 
-void write_csv(const std::filesystem::path& path, const QTable& table) {
+void write_csv(const std::filesystem::path& path, const QTable& table,
+               const OutputOptions& options) {
   const Schema& schema = table.schema;
   const auto& features = schema.features();
   const bool migrated = table.migrated();
-  io_detail::BufferedWriter out(path);
+  detail::BufferedWriter out(path, options);
 
   std::string header;
   for (const auto& f : features) header += f.name + ",";

@@ -2,14 +2,17 @@
 
 #include <cerrno>
 #include <cstring>
-#include <memory>
 
+#include <fcntl.h>
 #include <sys/stat.h>
+#include <unistd.h>
+
 #include <system_error>
 
+#include "common/input_file.h"
 #include "qmigrate/error.h"
 
-namespace qmigrate::io_detail {
+namespace qmigrate::detail {
 
 namespace {
 
@@ -19,43 +22,32 @@ namespace {
               "cannot " + std::string(what) + " " + display(path) + ": " + std::strerror(err));
 }
 
-struct FileCloser {
-  void operator()(std::FILE* f) const { std::fclose(f); }
-};
-
 }  // namespace
 
 std::string display(const std::filesystem::path& path) { return path.string(); }
 
-uint64_t regular_file_size(const std::filesystem::path& path) {
-  std::error_code ec;
-  const auto status = std::filesystem::status(path, ec);
-  if (ec) throw_errno(path, "read", ec.value());
-  if (std::filesystem::is_directory(status))
-    throw Error(Error::Kind::kInvalid, display(path) + " is a directory, not a file");
-  const auto size = std::filesystem::file_size(path, ec);
-  if (ec) throw_errno(path, "read", ec.value());
-  return size;
-}
-
-std::string read_file(const std::filesystem::path& path) {
-  std::unique_ptr<std::FILE, FileCloser> file(std::fopen(path.c_str(), "rb"));
-  if (!file) throw_errno(path, "open", errno);
-  const uint64_t size = regular_file_size(path);
-  std::string text;
-  text.resize(size);
-  const size_t got = size ? std::fread(text.data(), 1, size, file.get()) : 0;
-  if (got != size) {
-    if (std::ferror(file.get())) throw_errno(path, "read", errno);
-    text.resize(got);  // the file shrank while we read it; parse what is there
-  }
-  return text;
-}
-
-BufferedWriter::BufferedWriter(const std::filesystem::path& path)
+BufferedWriter::BufferedWriter(const std::filesystem::path& path, const OutputOptions& options)
     : path_(path), buffer_(size_t{1} << 20) {
-  file_ = std::fopen(path.c_str(), "wb");
-  if (!file_) throw_errno(path, "create", errno);
+  if (!options.overwrite_database && has_sqlite_header(path))
+    throw Error(Error::Kind::kExists,
+                display(path) +
+                    " is an SQLite database; refusing to overwrite it (choose another file name)");
+  // O_NONBLOCK: opening a FIFO without a reader fails with ENXIO instead of waiting forever.
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_NONBLOCK | O_CLOEXEC, 0666);
+  if (fd < 0) {
+    const int err = errno;
+    if (err == ENXIO)
+      throw Error(Error::Kind::kIo,
+                  "cannot write " + display(path) + ": it is a named pipe (FIFO) with no reader");
+    throw_errno(path, "create", err);
+  }
+  ::fcntl(fd, F_SETFL, ::fcntl(fd, F_GETFL) & ~O_NONBLOCK);  // a pipe's reader sets the pace
+  file_ = ::fdopen(fd, "wb");
+  if (!file_) {
+    const int err = errno;
+    ::close(fd);
+    throw_errno(path, "create", err);
+  }
   // Only a regular file named directly (not /dev/stdout, a symlink to whatever stdout is) is
   // ours to remove when the write fails.
   struct stat st {};
@@ -97,4 +89,4 @@ void BufferedWriter::close() {
   }
 }
 
-}  // namespace qmigrate::io_detail
+}  // namespace qmigrate::detail

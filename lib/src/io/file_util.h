@@ -1,5 +1,6 @@
 // Internal: whole-file reads and buffered writes for the exchange formats, with errors that
-// name the file.
+// name the file. Reads take regular files only (common/input_file.h); writes never block on a
+// FIFO and never overwrite an SQLite database unless told to.
 #pragma once
 
 #include <algorithm>
@@ -10,19 +11,18 @@
 #include <string_view>
 #include <vector>
 
-namespace qmigrate::io_detail {
+#include "qmigrate/io.h"
 
-// The whole file in one read. Throws Error(kNotFound / kIo) naming the file.
-std::string read_file(const std::filesystem::path& path);
-
-// Size of a regular file. Throws Error(kNotFound / kIo) naming the file.
-uint64_t regular_file_size(const std::filesystem::path& path);
+namespace qmigrate::detail {
 
 // Writes through a large buffer; close() reports failures (disk full) as Error(kIo). A writer
 // that is destroyed without close() (an exception on the way) removes its partial file.
+// The constructor refuses, before truncating anything, an existing SQLite database at `path`
+// (Error(kExists)) unless options.overwrite_database, and a FIFO nobody reads (Error(kIo)
+// at once instead of waiting for a reader).
 class BufferedWriter {
  public:
-  explicit BufferedWriter(const std::filesystem::path& path);
+  BufferedWriter(const std::filesystem::path& path, const OutputOptions& options);
   ~BufferedWriter();
   BufferedWriter(const BufferedWriter&) = delete;
   BufferedWriter& operator=(const BufferedWriter&) = delete;
@@ -62,4 +62,4 @@ class BufferedWriter {
 
 std::string display(const std::filesystem::path& path);
 
-}  // namespace qmigrate::io_detail
+}  // namespace qmigrate::detail

@@ -12,6 +12,7 @@
 #include <string_view>
 #include <vector>
 
+#include "common/input_file.h"
 #include "io/file_util.h"
 #include "qmigrate/error.h"
 #include "qmigrate/io.h"
@@ -20,7 +21,7 @@ namespace qmigrate {
 
 namespace {
 
-using io_detail::display;
+using detail::display;
 
 constexpr char kMagic[] = "\x93NUMPY";
 constexpr size_t kMagicSize = 6;
@@ -173,7 +174,7 @@ U byteswap_if(U v, bool swap) {
 
 std::vector<double> read_npy(const std::filesystem::path& path, const Schema& schema) {
   const std::string file = display(path);
-  const uint64_t size = io_detail::regular_file_size(path);
+  const uint64_t size = detail::require_regular_file(path, "npy file");
   std::ifstream in(path, std::ios::binary);
   if (!in) throw Error(Error::Kind::kIo, "cannot open " + file);
 
@@ -277,7 +278,8 @@ std::vector<double> read_npy(const std::filesystem::path& path, const Schema& sc
   return q;
 }
 
-void write_npy(const std::filesystem::path& path, const QTable& table, Field field) {
+void write_npy(const std::filesystem::path& path, const QTable& table, Field field,
+               const OutputOptions& options) {
   const Schema& schema = table.schema;
   const uint64_t count = schema.pair_count();
   if (field != Field::kQ && !table.migrated()) {
@@ -294,7 +296,7 @@ void write_npy(const std::filesystem::path& path, const QTable& table, Field fie
   dict.push_back('\n');
   const auto len = static_cast<uint16_t>(dict.size());
 
-  io_detail::BufferedWriter out(path);
+  detail::BufferedWriter out(path, options);
   out.write({kMagic, kMagicSize});
   out.put('\x01');
   out.put('\x00');
