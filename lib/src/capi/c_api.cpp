@@ -193,7 +193,8 @@ qmigrate_status qmigrate_store_create_table(qmigrate_store* store, const char* s
     t.schema =
         qmigrate::Schema::from_json(schema_json, "the schema of table " + std::string(table));
     t.q.assign(t.schema.pair_count(), fill);
-    store->store.write(table, t, R"({"kind":"untrained"})", replace != 0);
+    store->store.write(table, t, R"({"kind":"untrained"})",
+                       qmigrate::WriteOptions{.replace = replace != 0});
   });
 }
 
