@@ -11,6 +11,10 @@
 //   file_MB is the size of the closed file.
 // BM_StoreRead: Store::read() of the table (every chunk verified), file in the page cache.
 // BM_StoreVerify: Store::verify() of the whole file (chunk checksums plus integrity_check).
+// BM_StoreJournal: write plus close of the random table (117 MB stored raw) with the rollback
+//   journal (0, the default) or WAL (1, which writes every page twice: log, then checkpoint).
+// BM_StoreSaveChanged: a replace of the realistic table with only_changed_chunks, after
+//   changing one value in `changed` of its chunks (0 to all 15 of q) - the agent's save.
 #include <benchmark/benchmark.h>
 #include <sys/resource.h>
 
@@ -94,7 +98,8 @@ std::filesystem::path bench_file(const std::string& name) {
 }
 
 void remove_store(const std::filesystem::path& path) {
-  for (const char* suffix : {"", "-wal", "-shm"}) std::filesystem::remove(path.string() + suffix);
+  for (const char* suffix : {"", "-wal", "-shm", "-journal"})
+    std::filesystem::remove(path.string() + suffix);
 }
 
 double payload_bytes(const QTable& t) {
@@ -174,6 +179,58 @@ BENCHMARK(BM_StoreVerify)
     ->ArgName("random")
     ->Arg(0)
     ->Arg(1)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
+void BM_StoreJournal(benchmark::State& state) {
+  const QTable& table = random_table();
+  const auto path = bench_file("journal.db");
+  qmigrate::StoreOptions options;
+  options.journal = state.range(0) == 0 ? qmigrate::StoreOptions::Journal::kRollback
+                                        : qmigrate::StoreOptions::Journal::kWal;
+  for (auto _ : state) {
+    state.PauseTiming();
+    remove_store(path);
+    std::filesystem::remove(path.string() + "-journal");
+    auto store = std::make_unique<Store>(Store::open(path, Store::Access::kReadWrite, options));
+    state.ResumeTiming();
+    store->write("crossroad@2", table, "{}");
+    store.reset();  // WAL: the checkpoint writes the pages a second time
+  }
+  remove_store(path);
+  set_counters(state, table);
+}
+BENCHMARK(BM_StoreJournal)
+    ->ArgName("wal")
+    ->Arg(0)
+    ->Arg(1)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
+void BM_StoreSaveChanged(benchmark::State& state) {
+  QTable table = realistic_table();
+  const auto path = bench_file("save.db");
+  remove_store(path);
+  Store store = Store::open(path, Store::Access::kReadWrite);
+  store.write("crossroad@2", table, "{}");
+  const uint64_t per_chunk = (uint64_t{4} << 20) / 8;
+  uint64_t written = 0;
+  for (auto _ : state) {
+    state.PauseTiming();
+    for (int64_t k = 0; k < state.range(0); ++k) table.q[static_cast<size_t>(k) * per_chunk] += 1;
+    state.ResumeTiming();
+    written =
+        store.write("crossroad@2", table, "{}", {.replace = true, .only_changed_chunks = true})
+            .chunks_written;
+  }
+  state.counters["chunks_written"] = static_cast<double>(written);
+  remove_store(path);
+}
+BENCHMARK(BM_StoreSaveChanged)
+    ->ArgName("changed")
+    ->Arg(0)
+    ->Arg(1)
+    ->Arg(8)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 

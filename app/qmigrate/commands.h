@@ -14,5 +14,6 @@ void setup_import(CLI::App& app);
 void setup_export(CLI::App& app);
 void setup_inspect(CLI::App& app);
 void setup_verify(CLI::App& app);
+void setup_rm(CLI::App& app);
 
 }  // namespace qmigrate::cli

@@ -31,6 +31,7 @@ constexpr Synopsis kSynopses[] = {
     {"export", "qmigrate export DB [TABLE] (--csv FILE | --npy FILE [--field q|lo|hi|sources])"},
     {"inspect", "qmigrate inspect DB [TABLE] [--state \"F=V,...\"] [--json]"},
     {"verify", "qmigrate verify DB [TABLE] [--json]"},
+    {"rm", "qmigrate rm DB TABLE... [--force] [--json]"},
 };
 
 }  // namespace

@@ -1,5 +1,7 @@
-// qmigrate verify DB [TABLE] [--json]: reads every payload and checks checksums and the
-// database's integrity; exit 0 only if all is intact, else 1 with each problem on stderr.
+// qmigrate verify DB [TABLE] [--json]: the complete integrity check (Store::verify): checksums,
+// sizes, the values' invariants, the stored schemas and lineage against their checksum, and
+// the database's integrity; exit 0 only if all is intact, else 1 with each problem on stderr.
+// What could not be checked (a format-1 store) is said on stderr as a note.
 #include <cstdio>
 #include <memory>
 #include <optional>
@@ -35,8 +37,13 @@ void run_verify(const VerifyOptions& opt) {
                 {"ok", report.ok()},
                 {"tables_checked", report.tables_checked},
                 {"chunks_checked", report.chunks_checked},
-                {"problems", report.problems}});
-  } else if (report.ok()) {
+                {"problems", report.problems},
+                {"notes", report.notes}});
+  } else {
+    for (const auto& note : report.notes)
+      std::fprintf(stderr, "qmigrate: note: %s\n", note.c_str());
+  }
+  if (!opt.json && report.ok()) {
     std::printf("%s: intact (%llu table%s, %llu chunk%s checked)\n", opt.db.c_str(),
                 static_cast<unsigned long long>(report.tables_checked),
                 report.tables_checked == 1 ? "" : "s",
@@ -56,7 +63,9 @@ void run_verify(const VerifyOptions& opt) {
 void setup_verify(CLI::App& app) {
   auto opt = std::make_shared<VerifyOptions>();
   CLI::App* sub =
-      app.add_subcommand("verify", "Check every payload's checksums and the database's integrity");
+      app.add_subcommand("verify",
+                         "Check every payload's checksums, the values' invariants, the stored "
+                         "schemas and lineage, and the database's integrity");
   sub->add_option("DB", opt->db, "The store")->required();
   sub->add_option("TABLE", opt->table, "Check only this table");
   sub->add_flag("--json", opt->json, "Print the report as one JSON document");

@@ -73,6 +73,14 @@ QTable constant_table(const Schema& schema, double value) {
                 std::vector<double>(n, value), std::vector<uint32_t>(n, 1)};
 }
 
+// Covered by no source: q the default, lo and hi NaN (with a payload), sources 0.
+QTable uncovered_table(const Schema& schema) {
+  const size_t n = schema.pair_count();
+  const double nan = from_bits(0x7ff8000000abcdefULL);
+  return QTable{schema, std::vector<double>(n, 0.0), std::vector<double>(n, nan),
+                std::vector<double>(n, nan), std::vector<uint32_t>(n, 0)};
+}
+
 using testing_common::Failure;
 using testing_common::failure_of;
 
@@ -114,23 +122,25 @@ class StoreCodec : public ::testing::Test {
 TEST_F(StoreCodec, CompressibleTablesRoundTripBitExactAndAreStoredCompressed) {
   const QTable pattern = pattern_table(grid());
   const QTable zeros = constant_table(grid(), 0.0);
-  const QTable nans = constant_table(grid(), from_bits(0x7ff8000000abcdefULL));
+  const QTable nans = uncovered_table(grid());
   write("pattern", pattern);
   write("zeros", zeros);
   write("nans", nans);
   EXPECT_TRUE(same_table(read("pattern"), pattern));
   EXPECT_TRUE(same_table(read("zeros"), zeros));
   EXPECT_TRUE(same_table(read("nans"), nans));
-  for (const char* name : {"pattern", "zeros", "nans"}) {
+  for (const char* name : {"pattern", "nans"}) {
     EXPECT_EQ(codecs(name), "q0:1 q1:1 lo0:1 lo1:1 hi0:1 hi1:1 sources0:1") << name;
   }
+  // lo and hi equal to q bit for bit are stored as references to q's chunks.
+  EXPECT_EQ(codecs("zeros"), "q0:1 q1:1 lo0:2 lo1:2 hi0:2 hi1:2 sources0:1");
   // The content hash is over the raw bytes, whatever the codec.
   Store store = Store::open(path(), Store::Access::kReadOnly);
   EXPECT_EQ(store.find("pattern")->content_hash, raw_content_hash(pattern));
   EXPECT_EQ(store.find("nans")->content_hash, raw_content_hash(nans));
   const VerifyReport report = store.verify();
   EXPECT_TRUE(report.ok()) << report.problems.front();
-  EXPECT_EQ(report.chunks_checked, 21u);
+  EXPECT_EQ(report.chunks_checked, 17u);  // the 4 references are checked through q's chunks
   // And the file is small: 600k pairs are 16.8 MB of payload.
   EXPECT_LT(std::filesystem::file_size(path()), uint64_t{4} << 20);
 }
@@ -144,7 +154,7 @@ TEST_F(StoreCodec, RandomContentIsStoredRaw) {
             raw_content_hash(QTable{random.schema, random.q, {}, {}, {}}));
   // A tiny table is kept raw too: a zstd frame would not save anything.
   write("tiny", constant_table(grid_schema("tiny", 1, 2, 2), 1.0));
-  EXPECT_EQ(codecs("tiny"), "q0:0 lo0:0 hi0:0 sources0:0");
+  EXPECT_EQ(codecs("tiny"), "q0:0 lo0:2 hi0:2 sources0:0");  // lo, hi: references to q
   EXPECT_TRUE(verify().ok());
 }
 

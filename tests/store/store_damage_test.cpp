@@ -176,7 +176,12 @@ TEST_F(StoreDamage, TamperedContentHashIsCorruption) {
   }
   const Failure failure = read_failure("small");
   EXPECT_EQ(failure.kind, Error::Kind::kCorruption);
-  EXPECT_THAT(failure.message, HasSubstr("table 'small': content hash mismatch"));
+  EXPECT_THAT(failure.message, HasSubstr("table 'small': its metadata, lineage or stored schema "
+                                         "were changed"));
+  // With the table's checksum recomputed (as a crafted file would), the content hash over the
+  // payload still finds it.
+  recompute_table_checksum(path(), "small");
+  EXPECT_THAT(read_failure("small").message, HasSubstr("table 'small': content hash mismatch"));
 }
 
 TEST_F(StoreDamage, TextWhereTheFormatHasIntegersIsCorruption) {
@@ -270,13 +275,13 @@ TEST(StoreForeign, NewerFormatVersionIsRefused) {
   { Store::open(path, Store::Access::kReadWrite); }
   {
     RawDb raw(path);
-    raw.exec("PRAGMA user_version = 2");
+    raw.exec("PRAGMA user_version = 3");
   }
   const Failure failure = failure_of([&] { Store::open(path, Store::Access::kReadOnly); });
   EXPECT_EQ(failure.kind, Error::Kind::kUnsupported);
   EXPECT_EQ(failure.message,
             path.string() +
-                ": store format version 2 is newer than this qmigrate supports (version 1); use a "
+                ": store format version 3 is newer than this qmigrate supports (version 2); use a "
                 "newer qmigrate");
 }
 

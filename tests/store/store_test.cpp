@@ -49,7 +49,7 @@ TEST(Store, PlainTableRoundTripIsBitExact) {
   EXPECT_TRUE(same_table(table, back));
   EXPECT_FALSE(back.migrated());
   EXPECT_EQ(std::bit_cast<uint64_t>(back.q[0]), std::bit_cast<uint64_t>(-0.0));
-  EXPECT_EQ(std::bit_cast<uint64_t>(back.q[3]), 0x7ff0000000000123ULL);
+  EXPECT_EQ(std::bit_cast<uint64_t>(back.q[3]), 0x8000000000000001ULL);  // -denorm_min
 }
 
 TEST(Store, MigratedTableRoundTripKeepsNanPayloads) {
@@ -57,7 +57,8 @@ TEST(Store, MigratedTableRoundTripKeepsNanPayloads) {
   const Schema schema = grid_schema("grid", 2, 5, 7);
   const QTable table = migrated_table(schema);
   const std::string lineage =
-      R"({"sources": [{"table": "grid@1"}], "options": {"fuse": "intersect"}})";
+      R"({"sources": [{"table": "grid@1"}, {"table": "a"}, {"table": "b"}, {"table": "c"},)"
+      R"( {"table": "d"}], "options": {"fuse": "intersect"}})";
   Store store = Store::open(dir / "a.db", Store::Access::kReadWrite);
   store.write("grid@2", table, lineage);
   const QTable back = store.read("grid@2");
@@ -338,7 +339,8 @@ TEST(Store, ReadOnlyAccessLeavesTheFileUnchanged) {
     store.write("t", table, "{}");
     store.put_record("r", StoredRecord{"k", 1, {std::byte{7}}});
   }
-  ASSERT_FALSE(std::filesystem::exists(path.string() + "-wal"));  // checkpointed on close
+  ASSERT_FALSE(std::filesystem::exists(path.string() + "-wal"));  // a rollback journal
+  ASSERT_FALSE(std::filesystem::exists(path.string() + "-journal"));
   const auto bytes = file_bytes(path);
   const auto mtime = std::filesystem::last_write_time(path);
   {
@@ -351,10 +353,10 @@ TEST(Store, ReadOnlyAccessLeavesTheFileUnchanged) {
   }
   EXPECT_EQ(file_bytes(path), bytes);
   EXPECT_EQ(std::filesystem::last_write_time(path), mtime);
-  // SQLite may leave an empty -wal (and the -shm index) beside a WAL database that a read-only
-  // connection opened; they hold no data and the next read-write close removes them.
-  if (std::filesystem::exists(path.string() + "-wal"))
-    EXPECT_EQ(std::filesystem::file_size(path.string() + "-wal"), 0u);
+  // A store at rest is one file: reading it makes no side files.
+  EXPECT_FALSE(std::filesystem::exists(path.string() + "-wal"));
+  EXPECT_FALSE(std::filesystem::exists(path.string() + "-shm"));
+  EXPECT_FALSE(std::filesystem::exists(path.string() + "-journal"));
 }
 
 TEST(Store, ReadOnlyNeedsAnExistingStore) {
@@ -379,9 +381,9 @@ TEST(Store, FileFormatIsIdentifiedAndReadableWithSqlite) {
   }
   RawDb raw(dir / "a.db");
   EXPECT_EQ(raw.query_int("PRAGMA application_id"), 0x514D4947);
-  EXPECT_EQ(raw.query_int("PRAGMA user_version"), 1);
+  EXPECT_EQ(raw.query_int("PRAGMA user_version"), 2);
   EXPECT_EQ(raw.query_int("PRAGMA page_size"), 65536);
-  EXPECT_EQ(raw.query_text("PRAGMA journal_mode"), "wal");
+  EXPECT_EQ(raw.query_text("PRAGMA journal_mode"), "delete");
   EXPECT_EQ(
       raw.query_text(
           "SELECT name || '|' || schema || '|' || states || '|' || actions || '|' || migrated || "

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <sqlite3.h>
+#include <xxhash.h>
 
 #include <atomic>
 #include <bit>
@@ -58,18 +59,18 @@ inline Schema grid_schema(const std::string& name, int version, int a, int b) {
 
 inline double from_bits(uint64_t bits) { return std::bit_cast<double>(bits); }
 
-// A plain table whose values are a seeded pseudo-random sequence plus special values at the
-// start (NaN payloads, -0.0, infinities, a denormal).
+// A plain table whose values are a seeded pseudo-random sequence of finite values (every q a
+// store holds is finite) plus special values at the start (-0.0, denormals, the extremes).
 inline QTable plain_table(const Schema& schema, uint32_t seed = 1) {
   QTable table{schema, {}, {}, {}, {}};
   std::mt19937_64 random(seed);
   table.q.resize(schema.pair_count());
   for (auto& v : table.q) v = from_bits(random() & 0xbfefffffffffffffULL);  // finite
   const double special[] = {-0.0,
-                            std::numeric_limits<double>::infinity(),
-                            -std::numeric_limits<double>::infinity(),
-                            from_bits(0x7ff0000000000123ULL),
-                            from_bits(0xfff8000000abcdefULL),
+                            std::numeric_limits<double>::max(),
+                            -std::numeric_limits<double>::max(),
+                            -std::numeric_limits<double>::denorm_min(),
+                            std::numeric_limits<double>::min(),
                             std::numeric_limits<double>::denorm_min()};
   for (size_t i = 0; i < std::size(special) && i < table.q.size(); ++i) table.q[i] = special[i];
   return table;
@@ -199,5 +200,24 @@ class RawDb {
  private:
   sqlite3* db_ = nullptr;
 };
+
+// Recomputes the checksum over a table's metadata, lineage and stored schema after tampering
+// with them, as a crafted file would (the formula of store/format.h).
+inline void recompute_table_checksum(const std::filesystem::path& db, const std::string& name) {
+  RawDb raw(db);
+  const auto part = [](const char* column) {
+    return std::string("length(CAST(") + column + " AS BLOB)) || ':' || " + column + " || char(10)";
+  };
+  const std::string text = raw.query_text(
+      "SELECT " + part("t.name") + " || " + part("t.schema") + " || " + part("t.states") + " || " +
+      part("t.actions") + " || " + part("t.migrated") + " || " + part("t.created") + " || " +
+      part("t.content_hash") + " || " + part("t.lineage") + " || " + part("s.json") +
+      " FROM tables t JOIN schemas s ON s.id = t.schema_ref WHERE t.name = '" + name + "'");
+  char hex[17];
+  std::snprintf(hex, sizeof hex, "%016llx",
+                static_cast<unsigned long long>(XXH3_64bits(text.data(), text.size())));
+  raw.exec(std::string("UPDATE table_checks SET checksum = '") + hex +
+           "' WHERE table_id = (SELECT id FROM tables WHERE name = '" + name + "')");
+}
 
 }  // namespace qmigrate::store_test

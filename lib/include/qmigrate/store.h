@@ -1,23 +1,28 @@
 // The store: an SQLite file that holds Q-tables with their schemas, payloads and lineage.
 // Payloads are little-endian float64 (sources: uint32) in checksummed chunks; every chunk is
 // verified when it is read, so damaged bytes are reported as Error(kCorruption), never
-// returned as data. Files from elsewhere are opened defensively. The file carries its own
-// application id and format version; a newer or foreign file is refused.
+// returned as data. Every read also checks the values' invariants (finite q; lo and hi NaN
+// exactly where no source covers a pair; source counts in range; lo <= q <= hi for a migration)
+// and the checksum over the table's metadata, lineage and stored schema. Files from elsewhere
+// are opened defensively; a newer or foreign file is refused. The file format and the choices
+// below are described in docs/reference.md and docs/reliability.md.
 //
 // Thread safety: a Store object is used by one thread at a time. Several processes may use
-// one file (WAL mode): readers see the last committed state while a writer works.
+// one file: readers see the last committed state while a writer works.
 //
-// Durability: a write is atomic also when the process is killed. Read-write connections run
-// WAL with synchronous=NORMAL: after a power loss the file is consistent, but the last commits
-// before the next checkpoint (at the latest when the writer closes the store) may be lost.
-// Read-only access never writes the database file; SQLite may leave empty "-wal" and "-shm"
-// side files next to it, which the next read-write close removes.
+// Journal and durability (StoreOptions::journal): by default a rollback journal. A write is
+// atomic also when the process is killed, the payload is written once, and a store at rest is
+// one file that reads on read-only media; readers that arrive while a large write spills to
+// the file wait for it (busy_timeout). kWal lets readers run during writes without waiting, at
+// the cost of writing every page twice (log, then checkpoint); its log is checkpointed after
+// every write and truncated when the writer closes the store.
 #pragma once
 
 #include <chrono>
 #include <cstddef>
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <span>
@@ -55,6 +60,8 @@ struct VerifyReport {
   uint64_t tables_checked = 0;
   uint64_t chunks_checked = 0;
   std::vector<std::string> problems;  // one sentence each; empty when all is intact
+  // What could not be checked (a version-1 file has no checksum over schemas and lineage).
+  std::vector<std::string> notes;
   bool ok() const { return problems.empty(); }
 };
 
@@ -68,6 +75,19 @@ struct StoreOptions {
   // this many threads, the calling thread included). 0 = all cores.
   // Default: 0.
   int threads = 0;
+  enum class Journal {
+    kRollback,  // one file at rest; readers wait while a large write spills
+    kWal,       // readers never wait; pages are written twice
+  };
+  // The journal of read-write connections; ignored by read-only ones.
+  // Default: kRollback.
+  Journal journal = Journal::kRollback;
+  // Read-only access only: the file is on read-only media and nobody changes it, so it is read
+  // without locks and without "-shm" or "-journal" side files (SQLite's immutable=1). Set
+  // automatically when a read-only open fails because the medium or directory is not
+  // writable.
+  // Default: false.
+  bool immutable = false;
 };
 
 // How Store::write writes a table.
@@ -76,12 +96,60 @@ struct WriteOptions {
   // Error(kExists).
   // Default: false.
   bool replace = false;
+  // With replace: the chunks of the existing table whose content is unchanged (same length,
+  // same checksum of their raw bytes) are kept as they are and only the others are written, so
+  // saving a table of which few states changed costs little. The result is the same table as
+  // a full write.
+  // Default: false.
+  bool only_changed_chunks = false;
 };
 
 // What Store::write did.
 struct WriteReport {
-  uint64_t chunks_written = 0;  // payload chunks stored by this write
-  uint64_t bytes_written = 0;   // their stored (possibly compressed) bytes
+  uint64_t chunks_written = 0;    // payload chunks stored by this write
+  uint64_t chunks_unchanged = 0;  // chunks kept from the replaced table (only_changed_chunks)
+  uint64_t chunks_shared = 0;     // lo or hi chunks equal to q's, stored as a reference
+  uint64_t bytes_written = 0;     // the stored (possibly compressed) bytes written
+};
+
+// A contiguous range of pairs (pair index s * |A| + a).
+struct PairRange {
+  uint64_t first = 0;
+  uint64_t count = 0;
+};
+
+// What Store::read and Store::for_each_block read.
+struct ReadOptions {
+  // The fields to read; lo, hi and sources exist only for a migrated table (ignored
+  // otherwise). A field not read stays empty, so reading only q of a migrated table gives
+  // a QTable with migrated() false.
+  // Default: all.
+  bool q = true;
+  bool lo = true;
+  bool hi = true;
+  bool sources = true;
+  // for_each_block only: the pairs to visit; only the chunks that hold them are read.
+  // Default: all pairs.
+  std::optional<PairRange> pairs;
+};
+
+// One block of a table's values, pairs [first_pair, first_pair + size): the spans of the
+// fields read, empty for the others. Valid during the callback only.
+struct PairBlock {
+  uint64_t first_pair = 0;
+  uint64_t size = 0;
+  std::span<const double> q;
+  std::span<const double> lo;
+  std::span<const double> hi;
+  std::span<const uint32_t> sources;
+};
+
+// A stored record without its bytes.
+struct RecordInfo {
+  std::string key;
+  std::string kind;
+  uint32_t version = 0;
+  uint64_t bytes = 0;
 };
 
 class Store {
@@ -106,8 +174,17 @@ class Store {
   std::optional<TableInfo> find(std::string_view table) const;
   // The table's schema, without reading its payload. Throws Error(kNotFound) listing the tables.
   Schema schema(std::string_view table) const;
-  // Reads and verifies every chunk of the table.
+  // Reads and verifies the chunks of the fields asked for (every pair), and checks the values'
+  // invariants among the fields read.
   QTable read(std::string_view table, const ProgressFn& progress = {}) const;
+  QTable read(std::string_view table, const ReadOptions& options,
+              const ProgressFn& progress = {}) const;
+  // Streams the table's values in pair order, in blocks of at most 1Mi pairs (bounded memory:
+  // about 28 MiB whatever the table's size), reading only the chunks of options.pairs and the
+  // fields asked for; each block is checked like read() before `visit` sees it. The content
+  // hash over the whole table is not checked (read() and verify() do).
+  void for_each_block(std::string_view table, const ReadOptions& options,
+                      const std::function<void(const PairBlock&)>& visit) const;
 
   // Writes a table in one transaction (committed whole or not at all). An existing name is
   // Error(kExists) unless options.replace. `lineage_json` must be a JSON object.
@@ -115,8 +192,18 @@ class Store {
   WriteReport write(std::string_view name, const QTable& table, std::string_view lineage_json,
                     const WriteOptions& options = {}, const ProgressFn& progress = {});
 
+  // Removes the named tables (with their payloads) in one transaction. Every name must exist
+  // (else Error(kNotFound), nothing removed). A table that a stored learner record refers to
+  // (its lineage names a "learner_record" that exists: Agent::save writes both) is refused with
+  // Error(kExists) unless `force`; the record stays. Freed pages are reused by later writes.
+  void remove(const std::vector<std::string>& tables, bool force = false);
+
   void put_record(std::string_view key, const StoredRecord& record);
   std::optional<StoredRecord> get_record(std::string_view key) const;
+  std::vector<RecordInfo> records() const;  // by key
+  // Removes the records of these keys in one transaction; an unknown key is Error(kNotFound)
+  // and nothing is removed.
+  void remove_records(const std::vector<std::string>& keys);
 
   // Reads every payload of one table (or of all tables) and checks checksums, sizes and the
   // database's integrity.

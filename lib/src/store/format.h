@@ -1,7 +1,13 @@
-// The on-disk format of a qmigrate store, format version 1.
+// The on-disk format of a qmigrate store, format version 2 (reads version 1).
 //
 // These numbers and statements are written to disk and must not be changed: a change of the
 // layout is a new kFormatVersion, and readers refuse versions newer than their own.
+//
+// Version 2 adds, over version 1: the table `table_checks` (per table, a checksum of its
+// metadata, its lineage and its stored schema JSON), and the chunk codec kSameAsQ (a lo or hi
+// chunk whose bytes equal q's chunk bit for bit is not stored again). A version-1 file is read
+// as it is (its schema and lineage text are then covered by no checksum: verify says so); the
+// first write to it upgrades it to version 2 in the same transaction.
 #pragma once
 
 #include <array>
@@ -14,7 +20,9 @@ namespace qmigrate::detail::store_format {
 // PRAGMA application_id: 'QMIG'.
 inline constexpr int32_t kApplicationId = 0x514D4947;
 // PRAGMA user_version: the format version this code writes and the newest it reads.
-inline constexpr int32_t kFormatVersion = 1;
+inline constexpr int32_t kFormatVersion = 2;
+// The oldest version it reads (and upgrades on the first write).
+inline constexpr int32_t kOldestFormatVersion = 1;
 
 // Every payload chunk but the last of a field holds exactly kChunkBytes (512Ki float64 or
 // 1Mi uint32); the last holds the rest. Fixed for format 1, so a reader derives every chunk's
@@ -26,10 +34,18 @@ inline constexpr uint64_t kChunkBytes = uint64_t{4} << 20;
 // damage is found before anything is decoded; the table's content hash is over the raw bytes
 // and does not depend on the codec.
 enum class Codec : int64_t {
-  kRaw = 0,   // data is the chunk's little-endian bytes; length(data) = bytes
-  kZstd = 1,  // data is one zstd frame (with its content size, = bytes) of those bytes;
-              // 0 < length(data) <= bytes
+  kRaw = 0,      // data is the chunk's little-endian bytes; length(data) = bytes
+  kZstd = 1,     // data is one zstd frame (with its content size, = bytes) of those bytes;
+                 // 0 < length(data) <= bytes
+  kSameAsQ = 2,  // since version 2, fields lo and hi only: the raw bytes are those of field q's
+                 // chunk with the same index; data is empty and checksum is "" (q's chunk
+                 // carries the checksum)
 };
+
+// Bound on a pair's source count when the lineage does not list its sources (a trained table):
+// far above any migration's number of sources, low enough that a crafted count cannot make a
+// reader size anything by it.
+inline constexpr uint32_t kMaxSources = 1024;
 
 // Page size of new files: large pages keep the overflow chains of 4 MiB blobs short.
 inline constexpr int kPageSize = 65536;
@@ -59,7 +75,7 @@ struct SchemaObject {
   std::string_view name;
   std::string_view sql;
 };
-inline constexpr std::array<SchemaObject, 4> kSchemaObjects = {{
+inline constexpr std::array<SchemaObject, 5> kSchemaObjects = {{
     {"table", "schemas",
      "CREATE TABLE schemas (\n"
      "  id INTEGER PRIMARY KEY,\n"
@@ -99,6 +115,16 @@ inline constexpr std::array<SchemaObject, 4> kSchemaObjects = {{
      "  checksum TEXT NOT NULL,\n"
      "  data BLOB NOT NULL\n"
      ")"},
+    // Since version 2. checksum: XXH3-64 (16 hex digits) of the table's row and stored schema,
+    // see table_checksum() in store.cpp: each of name, schema, states, actions, migrated,
+    // created, content_hash, lineage and the schema's JSON as "<decimal length>:<text>\n".
+    {"table", "table_checks",
+     "CREATE TABLE table_checks (\n"
+     "  table_id INTEGER PRIMARY KEY REFERENCES tables(id),\n"
+     "  checksum TEXT NOT NULL\n"
+     ")"},
 }};
+// The objects of each version: the first kObjectsOfVersion1 for version 1, all for version 2.
+inline constexpr size_t kObjectsOfVersion1 = 4;
 
 }  // namespace qmigrate::detail::store_format

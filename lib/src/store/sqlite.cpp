@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cassert>
 #include <climits>
+#include <cstdio>
 
 #include "store/format.h"
 
@@ -41,13 +42,35 @@ void set_limits(sqlite3* db) {
 
 }  // namespace
 
-Db::Db(const std::filesystem::path& path, bool read_only, std::chrono::milliseconds busy_timeout)
+namespace {
+
+// "file:" URI of a path, with the characters that URIs reserve percent-encoded.
+std::string uri_of(const std::string& path, const char* query) {
+  std::string uri = "file:";
+  for (const char c : path) {
+    if (c == '%' || c == '?' || c == '#') {
+      char escaped[4];
+      std::snprintf(escaped, sizeof escaped, "%%%02X", static_cast<unsigned char>(c));
+      uri += escaped;
+    } else {
+      uri += c;
+    }
+  }
+  return uri + query;
+}
+
+}  // namespace
+
+Db::Db(const std::filesystem::path& path, bool read_only, std::chrono::milliseconds busy_timeout,
+       bool immutable)
     : name_(path.string()), read_only_(read_only), busy_timeout_(busy_timeout) {
+  assert(read_only || !immutable);
   const int flags =
       (read_only ? SQLITE_OPEN_READONLY : SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE) |
-      SQLITE_OPEN_NOMUTEX | SQLITE_OPEN_EXRESCODE;
+      SQLITE_OPEN_NOMUTEX | SQLITE_OPEN_EXRESCODE | (immutable ? SQLITE_OPEN_URI : 0);
+  const std::string target = immutable ? uri_of(name_, "?mode=ro&immutable=1") : name_;
   sqlite3* raw = nullptr;
-  const int rc = sqlite3_open_v2(name_.c_str(), &raw, flags, nullptr);
+  const int rc = sqlite3_open_v2(target.c_str(), &raw, flags, nullptr);
   db_.reset(raw);  // closes it also when opening failed
   if (rc != SQLITE_OK) {
     const std::string message = raw != nullptr ? sqlite3_errmsg(raw) : sqlite3_errstr(rc);
@@ -79,6 +102,10 @@ void Db::fail(int rc, std::string_view what) const {
     message += "the store is busy (another process holds its lock; waited " +
                std::to_string(busy_timeout_.count()) +
                " ms): retry when that process is done, or wait longer (StoreOptions::busy_timeout)";
+    throw Error(Error::Kind::kIo, std::move(message));
+  }
+  if ((rc & 0xff) == SQLITE_FULL) {
+    message += "the disk is full (free some space and retry; nothing was changed)";
     throw Error(Error::Kind::kIo, std::move(message));
   }
   const int current = sqlite3_errcode(db_.get());

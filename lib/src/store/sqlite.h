@@ -24,8 +24,10 @@ class Db {
  public:
   // Opens `path` (read-only, or read-write creating it) and applies the defensive settings.
   // Does not read the file yet. Throws Error(kIo) when SQLite cannot open it. Waits up to
-  // `busy_timeout` for another connection's lock.
-  Db(const std::filesystem::path& path, bool read_only, std::chrono::milliseconds busy_timeout);
+  // `busy_timeout` for another connection's lock. `immutable` (read-only only): no locks and
+  // no side files, for a file on read-only media (SQLite's URI parameter immutable=1).
+  Db(const std::filesystem::path& path, bool read_only, std::chrono::milliseconds busy_timeout,
+     bool immutable = false);
 
   sqlite3* get() const { return db_.get(); }
   // The file as it is named in messages.
@@ -34,6 +36,8 @@ class Db {
 
   // Throws Error "<file>: <what>: <sqlite message>" of the kind for `rc`.
   [[noreturn]] void fail(int rc, std::string_view what) const;
+  // The SQLite result code of the last failure (extended).
+  int last_error() const { return sqlite3_extended_errcode(db_.get()); }
   // Runs SQL without results; throws on failure.
   void exec(const char* sql, std::string_view what) const;
   // Runs SQL and ignores failure: for cleanup in destructors.

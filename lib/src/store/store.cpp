@@ -11,11 +11,14 @@
 // order, while compression, checksums and decompression of the neighbouring batch run on TBB.
 #include "qmigrate/store.h"
 
+#include <sys/stat.h>
+#include <sys/statvfs.h>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <tbb/partitioner.h>
 #include <tbb/task_arena.h>
 #include <tbb/task_group.h>
+#include <unistd.h>
 #include <xxhash.h>
 #include <zstd.h>
 
@@ -24,10 +27,12 @@
 #include <cassert>
 #include <chrono>
 #include <cinttypes>
+#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <ctime>
 #include <exception>
+#include <map>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <optional>
@@ -38,9 +43,12 @@
 #include <sys/mman.h>
 #endif
 
+#include "common/input_file.h"
+#include "common/json_parse.h"
 #include "qmigrate/error.h"
 #include "store/format.h"
 #include "store/sqlite.h"
+#include "store/values.h"
 
 namespace qmigrate {
 
@@ -200,10 +208,11 @@ struct TableRow {
 
 struct ChunkRef {
   int64_t rowid = 0;
-  uint64_t bytes = 0;   // raw length
-  uint64_t stored = 0;  // length of the stored value
-  store_format::Codec codec = store_format::Codec::kRaw;
-  std::string checksum;  // of the stored bytes
+  uint64_t bytes = 0;                                     // raw length
+  uint64_t stored = 0;                                    // length of the stored value
+  store_format::Codec codec = store_format::Codec::kRaw;  // never kSameAsQ: see shared
+  std::string checksum;                                   // of the stored bytes
+  bool shared = false;  // a kSameAsQ chunk: this is q's chunk, read in its place
 };
 
 struct FieldPlan {
@@ -212,12 +221,41 @@ struct FieldPlan {
   std::vector<ChunkRef> chunks;
 };
 
-// A table's payload layout, validated against its schema.
+// A table's payload layout, validated against its schema, and the rules of its values.
 struct TablePlan {
   Schema schema;
   std::vector<FieldPlan> fields;
   uint64_t total_bytes = 0;
+  detail::ValueRules rules;
 };
+
+// Which fields a read wants, by index into store_format::kFields.
+using FieldMask = std::array<bool, 4>;
+
+FieldMask mask_of(const ReadOptions& options) {
+  return {options.q, options.lo, options.hi, options.sources};
+}
+
+// The checksum of table_checks (see store/format.h).
+std::string table_checksum(const TableInfo& info, std::string_view schema_json) {
+  std::string text;
+  const auto add = [&](std::string_view part) {
+    text += std::to_string(part.size());
+    text += ':';
+    text += part;
+    text += '\n';
+  };
+  add(info.name);
+  add(info.schema_id);
+  add(std::to_string(info.states));
+  add(std::to_string(info.actions));
+  add(info.migrated ? "1" : "0");
+  add(info.created);
+  add(info.content_hash);
+  add(info.lineage_json);
+  add(schema_json);
+  return checksum_of(reinterpret_cast<const std::byte*>(text.data()), text.size());
+}
 
 constexpr const char* kTableColumns =
     "SELECT id, name, schema, states, actions, migrated, created, content_hash, lineage, "
@@ -386,11 +424,17 @@ struct PackSlot {
   size_t stored_size = 0;
   std::string checksum;
   std::exception_ptr failure;
+  const std::byte* native = nullptr;   // the chunk in the table's memory
+  const std::byte* same_as = nullptr;  // lo and hi: q's chunk of the same index, or nullptr
 
-  // `data` is the chunk in memory (native order), straight from the table.
-  void load(const std::byte* data, uint64_t size, size_t element_size) {
+  // `data` is the chunk in memory (native order), straight from the table; `q_chunk` the
+  // chunk of q it may equal (lo and hi only).
+  void load(const std::byte* data, uint64_t size, size_t element_size,
+            const std::byte* q_chunk = nullptr) {
     length = size;
     raw = data;
+    native = data;
+    same_as = q_chunk;
     failure = nullptr;
     if constexpr (!kLittleEndian) {
       std::byte* copy = swapped.get(length);
@@ -402,6 +446,13 @@ struct PackSlot {
 
   void pack() noexcept {
     try {
+      if (same_as != nullptr && std::memcmp(native, same_as, length) == 0) {
+        codec = store_format::Codec::kSameAsQ;  // bit for bit: an exact migration's lo and hi
+        stored = nullptr;
+        stored_size = 0;
+        checksum.clear();
+        return;
+      }
       codec = store_format::Codec::kRaw;
       stored = raw;
       stored_size = length;
@@ -435,13 +486,24 @@ uint64_t chunk_length(uint64_t bytes, uint64_t chunk) {
 struct Store::Impl {
   std::filesystem::path path;
   Db db;
+  StoreOptions options;
   // Bounds the TBB threads of chunk work (StoreOptions::threads); all cores when unset.
   std::unique_ptr<tbb::task_arena> arena;
 
-  Impl(const std::filesystem::path& file, bool read_only, const StoreOptions& options)
-      : path(file), db(file, read_only, options.busy_timeout) {
+  Impl(const std::filesystem::path& file, bool read_only, const StoreOptions& store_options)
+      : path(file),
+        db(file, read_only, store_options.busy_timeout, read_only && store_options.immutable),
+        options(store_options) {
     if (options.threads > 0) arena = std::make_unique<tbb::task_arena>(options.threads);
   }
+  ~Impl() {
+    // The log of a WAL writer is emptied when it closes (readers may still hold it: then the
+    // next writer's checkpoint does it).
+    if (!db.read_only() && options.journal == StoreOptions::Journal::kWal)
+      db.exec_noexcept("PRAGMA wal_checkpoint(TRUNCATE)");
+  }
+  Impl(const Impl&) = delete;
+  Impl& operator=(const Impl&) = delete;
 
   // Runs `work` in the store's arena (or the caller's).
   template <class Work>
@@ -469,6 +531,13 @@ struct Store::Impl {
     bool empty = false;  // no application id and no schema objects: a new file
   };
 
+  [[noreturn]] void damaged() const {
+    throw Error(Error::Kind::kCorruption,
+                file() + ": damaged or truncated database (" + sqlite3_errmsg(db.get()) + ")");
+  }
+
+  // REQUIRES: inside a transaction (ReadScope or WriteScope), so that the id, the version and
+  // the objects are of one state of the file, also when another process is creating it.
   Header read_header() const {
     Header header;
     try {
@@ -479,10 +548,7 @@ struct Store::Impl {
         throw Error(Error::Kind::kUnsupported,
                     file() + ": not a qmigrate store (not an SQLite database)");
       }
-      if (error.kind() == Error::Kind::kCorruption) {
-        throw Error(Error::Kind::kCorruption,
-                    file() + ": damaged or truncated database (" + sqlite3_errmsg(db.get()) + ")");
-      }
+      if (error.kind() == Error::Kind::kCorruption) damaged();
       throw;
     }
     if (header.application_id == 0) {
@@ -490,10 +556,7 @@ struct Store::Impl {
       try {
         objects = db.query_int("SELECT count(*) FROM sqlite_schema", "reading the schema");
       } catch (const Error& error) {
-        if (error.kind() == Error::Kind::kCorruption) {
-          throw Error(Error::Kind::kCorruption, file() + ": damaged or truncated database (" +
-                                                    sqlite3_errmsg(db.get()) + ")");
-        }
+        if (error.kind() == Error::Kind::kCorruption) damaged();
         throw Error(
             Error::Kind::kUnsupported,
             file() + ": not a qmigrate store (an SQLite database whose schema cannot be read)");
@@ -520,14 +583,25 @@ struct Store::Impl {
                       " is newer than this qmigrate supports (version " +
                       std::to_string(store_format::kFormatVersion) + "); use a newer qmigrate");
     }
-    if (header.format_version < 1) {
+    if (header.format_version < store_format::kOldestFormatVersion) {
       throw Error(Error::Kind::kCorruption, file() + ": damaged store (invalid format version " +
                                                 std::to_string(header.format_version) + ")");
     }
   }
 
-  // Creates the format-1 objects in a new file. Another process may initialize it at the same
-  // time: whoever gets the write lock first does it, the other finds it done.
+  // The format version of the file now (another process may have upgraded it since open).
+  int64_t format_version() const {
+    return db.query_int("PRAGMA user_version", "reading the header");
+  }
+
+  void create_objects(size_t first, size_t end) const {
+    for (size_t i = first; i < end; ++i) {
+      db.exec(std::string(store_format::kSchemaObjects[i].sql).c_str(), "initializing the store");
+    }
+  }
+
+  // Creates the objects in a new file. Another process may initialize it at the same time:
+  // whoever gets the write lock first does it, the other finds it done.
   void initialize() const {
     db.exec("PRAGMA page_size = 65536", "initializing the store");  // before the first table
     static_assert(store_format::kPageSize == 65536);
@@ -536,9 +610,7 @@ struct Store::Impl {
       scope.commit();
       return;
     }
-    for (const auto& object : store_format::kSchemaObjects) {
-      db.exec(std::string(object.sql).c_str(), "initializing the store");
-    }
+    create_objects(0, store_format::kSchemaObjects.size());
     db.exec(("PRAGMA application_id = " + std::to_string(store_format::kApplicationId)).c_str(),
             "initializing the store");
     db.exec(("PRAGMA user_version = " + std::to_string(store_format::kFormatVersion)).c_str(),
@@ -548,10 +620,13 @@ struct Store::Impl {
 
   // Our objects must be exactly those of the format; other objects are ignored (triggers
   // and views are disabled on this connection, so they cannot run).
-  void check_objects() const {
+  void check_objects(int64_t version) const {
+    const size_t count =
+        version == 1 ? store_format::kObjectsOfVersion1 : store_format::kSchemaObjects.size();
     Statement st(db, "SELECT type, name, sql FROM sqlite_schema WHERE name = ?",
                  "reading the schema");
-    for (const auto& object : store_format::kSchemaObjects) {
+    for (size_t i = 0; i < count; ++i) {
+      const auto& object = store_format::kSchemaObjects[i];
       st.bind_text(1, object.name);
       if (!st.step()) {
         throw Error(Error::Kind::kCorruption, file() + ": damaged store (its table " +
@@ -565,6 +640,23 @@ struct Store::Impl {
       }
       st.reset();
     }
+  }
+
+  // Inside a write transaction: brings a version-1 file to the current version (adds the
+  // checksums of its tables as they are now).
+  void upgrade_format() const {
+    if (format_version() >= store_format::kFormatVersion) return;
+    create_objects(store_format::kObjectsOfVersion1, store_format::kSchemaObjects.size());
+    const std::string what = "upgrading the store to format version 2";
+    Statement select(db, "SELECT json FROM schemas WHERE id = ?", what);
+    for (const TableRow& row : all_rows()) {
+      select.bind_int(1, row.schema_ref);
+      if (!select.step()) db.fail(SQLITE_CORRUPT, what);
+      put_checksum(row.id, table_checksum(row.info, select.text_at(0, "json")), what);
+      select.reset();
+    }
+    db.exec(("PRAGMA user_version = " + std::to_string(store_format::kFormatVersion)).c_str(),
+            what);
   }
 
   uint64_t file_bytes() const {
@@ -597,28 +689,54 @@ struct Store::Impl {
   void open() {
     db.exec("PRAGMA cell_size_check = ON; PRAGMA mmap_size = 0; PRAGMA trusted_schema = OFF",
             "configuring the connection");
-    Header header = read_header();
+    Header header;
+    {
+      ReadScope scope(db);
+      header = read_header();
+      if (!header.empty) {
+        check_header(header);
+        check_objects(header.format_version);
+      }
+    }
     if (header.empty) {
       if (db.read_only()) {
         throw Error(Error::Kind::kUnsupported,
-                    file() + ": not a qmigrate store (an empty database)");
+                    file() + ": not a qmigrate store (an empty database: no tables yet)");
       }
       initialize();
+      ReadScope scope(db);
       header = read_header();
+      check_header(header);
+      check_objects(header.format_version);
     }
-    check_header(header);
-    check_objects();
     if (file_bytes() <= store_format::kQuickCheckMaxBytes) quick_check();
-    // A modest page cache: a big write spills to the WAL instead of growing memory.
+    // A modest page cache: a big write spills to the file (or the log) instead of growing
+    // memory.
     db.exec("PRAGMA cache_size = -16384; PRAGMA journal_size_limit = 67108864",
             "configuring the connection");
-    if (!db.read_only()) {
-      // WAL: readers (a controller) see the last commit while the CLI writes. synchronous=NORMAL
-      // in WAL keeps every commit atomic and the file consistent after a crash or power loss; a
-      // power loss may forget the last commits before the next checkpoint (not a process kill).
+    if (!db.read_only()) configure_journal();
+  }
+
+  // Rollback journal: a store at rest is one file (reads on read-only media, no "-shm"), the
+  // payload is written once; synchronous=FULL makes every commit durable. WAL: readers never
+  // wait; synchronous=NORMAL keeps every commit atomic and the file consistent after a crash
+  // or power loss (a power loss may forget the last commits before the next checkpoint).
+  void configure_journal() const {
+    if (options.journal == StoreOptions::Journal::kWal) {
       db.exec("PRAGMA journal_mode = WAL; PRAGMA synchronous = NORMAL",
               "configuring the connection");
+      return;
     }
+    // Leaving WAL needs the only connection: when another process has the file open, it stays
+    // in WAL for now (readers still work) and a later writer switches it.
+    db.exec_noexcept("PRAGMA journal_mode = DELETE");
+    db.exec("PRAGMA synchronous = FULL", "configuring the connection");
+  }
+
+  // After a commit: WAL mode keeps its log bounded.
+  void after_commit() const {
+    if (options.journal == StoreOptions::Journal::kWal)
+      db.exec_noexcept("PRAGMA wal_checkpoint(PASSIVE)");
   }
 
   // --- tables ----------------------------------------------------------------------------
@@ -661,6 +779,22 @@ struct Store::Impl {
       }
       json = st.text_at(0, "json");
     }
+    if (format_version() >= 2) {
+      Statement st(db, "SELECT checksum FROM table_checks WHERE table_id = ?",
+                   "reading table " + in_quotes(row.info.name));
+      st.bind_int(1, row.id);
+      if (!st.step()) {
+        problems.add(where + ": its checksum over metadata, lineage and schema is missing");
+        return std::nullopt;
+      }
+      const std::string stored = st.text_at(0, "checksum");
+      const std::string computed = table_checksum(row.info, json);
+      if (stored != computed) {
+        problems.add(where + ": its metadata, lineage or stored schema were changed (checksum " +
+                     stored + ", computed " + computed + ")");
+        return std::nullopt;
+      }
+    }
     std::optional<Schema> schema;
     try {
       schema = Schema::from_json(json, where + ", stored schema");
@@ -682,13 +816,32 @@ struct Store::Impl {
     return schema;
   }
 
+  // The table's lineage, parsed with a depth limit, gives the rules of its values.
+  std::optional<detail::ValueRules> lineage_rules(const TableRow& row, Problems& problems) const {
+    try {
+      const nlohmann::json lineage =
+          detail::parse_json(row.info.lineage_json, place(row.info.name) + ", lineage");
+      if (!lineage.is_object()) {
+        problems.add(place(row.info.name) + ": its lineage is not a JSON object");
+        return std::nullopt;
+      }
+      return detail::value_rules(lineage);
+    } catch (const Error& error) {
+      problems.add(place(row.info.name) + ": unreadable lineage (" + error.what() + ")");
+      return std::nullopt;
+    }
+  }
+
   // Validates the chunk layout of a table against its schema without reading payloads.
   std::optional<TablePlan> plan(const TableRow& row, Problems& problems) const {
     auto schema = load_schema(row, problems);
     if (!schema) return std::nullopt;
+    auto rules = lineage_rules(row, problems);
+    if (!rules) return std::nullopt;
+    const bool shared_allowed = format_version() >= 2;
     const std::string& name = row.info.name;
     const size_t field_count = row.info.migrated ? store_format::kFields.size() : 1;
-    TablePlan result{*std::move(schema), {}, 0};
+    TablePlan result{*std::move(schema), {}, 0, *rules};
     bool intact = true;
     {
       Statement st(db, "SELECT DISTINCT field FROM chunks WHERE table_id = ?",
@@ -730,11 +883,28 @@ struct Store::Impl {
         }
         const uint64_t length = chunk_length(field.bytes, k);
         const int64_t codec = st.int_at(2, "codec");
+        const bool shared = codec == static_cast<int64_t>(store_format::Codec::kSameAsQ) &&
+                            shared_allowed && (f == 1 || f == 2);
         if (codec != static_cast<int64_t>(store_format::Codec::kRaw) &&
-            codec != static_cast<int64_t>(store_format::Codec::kZstd)) {
+            codec != static_cast<int64_t>(store_format::Codec::kZstd) && !shared) {
           problems.add(place(name, f, k) + ": unknown codec " + std::to_string(codec));
           structure_ok = false;
           break;
+        }
+        if (shared) {
+          // q's chunk k has the same length (both float64) and was planned already.
+          const bool empty = !st.is_null(6) && st.int_at(6, "length(data)") == 0;
+          if (!empty || st.int_at(3, "bytes") != static_cast<int64_t>(length) ||
+              st.text_at(4, "checksum") != "" || result.fields[0].chunks.size() <= k) {
+            problems.add(place(name, f, k) + ": invalid reference to field q's chunk");
+            structure_ok = false;
+            break;
+          }
+          ChunkRef ref = result.fields[0].chunks[k];
+          ref.shared = true;
+          field.chunks.push_back(std::move(ref));
+          ++k;
+          continue;
         }
         const bool zstd = codec == static_cast<int64_t>(store_format::Codec::kZstd);
         const int64_t recorded = st.int_at(3, "bytes");
@@ -769,19 +939,37 @@ struct Store::Impl {
     return result;
   }
 
-  // Reads and checks every chunk of a validated plan. `destination(field, chunk)` gives where
-  // the chunk's raw bytes go (at least kChunkBytes), or nullptr for a scratch buffer (verify).
-  // The stored bytes of every chunk are checked against their checksum before they are
-  // decoded. Returns whether every chunk was intact.
+  // A chunk to read: field (index into kFields), chunk index and where it is stored.
+  struct ReadItem {
+    size_t field;
+    uint64_t chunk;
+    const ChunkRef* ref;
+  };
+
+  // The chunks of the fields in `mask` whose pairs meet [first, end), in field then chunk order.
+  static std::vector<ReadItem> items_of(const TablePlan& plan, const FieldMask& mask,
+                                        uint64_t first, uint64_t end) {
+    std::vector<ReadItem> items;
+    for (const FieldPlan& field : plan.fields) {
+      if (!mask[field.field]) continue;
+      const uint64_t per_chunk =
+          store_format::kChunkBytes / store_format::kFields[field.field].element_size;
+      for (uint64_t k = first / per_chunk; k < field.chunks.size() && k * per_chunk < end; ++k)
+        items.push_back({field.field, k, &field.chunks[k]});
+    }
+    return items;
+  }
+
+  // Reads and checks the chunks `items` of a validated plan. `destination(field, chunk)` gives
+  // where the chunk's raw bytes go (at least kChunkBytes), or nullptr for a scratch buffer
+  // (verify). The stored bytes of every chunk are checked against their checksum before they
+  // are decoded; with `check_hash` (items are all chunks in order), the content hash too.
+  // Returns whether every chunk was intact.
   template <class Destination>
-  bool read_chunks(const TableRow& row, const TablePlan& plan, Destination destination,
-                   Problems& problems, uint64_t* chunks_checked, const ProgressFn& progress,
-                   std::string_view phase) const {
-    struct Item {
-      size_t field;
-      uint64_t chunk;
-      const ChunkRef* ref;
-    };
+  bool read_chunks(const TableRow& row, const std::vector<ReadItem>& items, bool check_hash,
+                   Destination destination, Problems& problems, uint64_t* chunks_checked,
+                   const ProgressFn& progress, std::string_view phase) const {
+    using Item = ReadItem;
     struct Slot {
       Buffer packed;   // the stored bytes of a zstd chunk
       Buffer scratch;  // the raw bytes when there is no destination
@@ -793,11 +981,8 @@ struct Store::Impl {
       std::string problem;                // from checking or decoding
       std::exception_ptr failure;         // anything else, rethrown in order
     };
-    std::vector<Item> items;
-    for (const FieldPlan& field : plan.fields) {
-      for (size_t k = 0; k < field.chunks.size(); ++k)
-        items.push_back({field.field, k, &field.chunks[k]});
-    }
+    uint64_t total_bytes = 0;
+    for (const Item& item : items) total_bytes += item.ref->bytes;
     std::vector<Slot> slots(2 * batch_size());
     BlobReader blob(db, "chunks", "data");
     ContentHash content;
@@ -854,7 +1039,7 @@ struct Store::Impl {
         [&](size_t, Slot& slot) {  // the calling thread, in chunk order
           const Item& item = *slot.item;
           if (slot.failure) std::rethrow_exception(slot.failure);
-          if (slot.loaded && chunks_checked != nullptr) ++*chunks_checked;
+          if (slot.loaded && chunks_checked != nullptr && !item.ref->shared) ++*chunks_checked;
           if (slot.error) {
             problems.add(*slot.error);
             intact = false;
@@ -866,9 +1051,9 @@ struct Store::Impl {
           }
           done += item.ref->bytes;
           if (progress)
-            progress(phase, static_cast<double>(done) / static_cast<double>(plan.total_bytes));
+            progress(phase, static_cast<double>(done) / static_cast<double>(total_bytes));
         });
-    if (intact && content.hex() != row.info.content_hash) {
+    if (check_hash && intact && content.hex() != row.info.content_hash) {
       problems.add(place(row.info.name) + ": content hash mismatch (stored " +
                    row.info.content_hash + ", computed " + content.hex() + ")");
       intact = false;
@@ -877,10 +1062,15 @@ struct Store::Impl {
   }
 
   void delete_table(const TableRow& row) const {
-    const std::string what = "replacing table " + in_quotes(row.info.name);
+    const std::string what = "removing table " + in_quotes(row.info.name);
     Statement chunks(db, "DELETE FROM chunks WHERE table_id = ?", what);
     chunks.bind_int(1, row.id);
     chunks.step();
+    if (format_version() >= 2) {
+      Statement check(db, "DELETE FROM table_checks WHERE table_id = ?", what);
+      check.bind_int(1, row.id);
+      check.step();
+    }
     Statement table(db, "DELETE FROM tables WHERE id = ?", what);
     table.bind_int(1, row.id);
     table.step();
@@ -890,6 +1080,56 @@ struct Store::Impl {
                      what);
     schema.bind_int(1, row.schema_ref);
     schema.step();
+  }
+
+  // Reads the pairs of `range` in blocks of kBlockPairs (two float64 chunks, one uint32 chunk),
+  // checks each block's values and passes it to `visit`. Memory: one block of each field.
+  template <class Visit>
+  void stream_blocks(const TableRow& row, const TablePlan& plan, const FieldMask& mask,
+                     const PairRange& range, Problems& problems, Visit&& visit) const {
+    constexpr uint64_t kBlockPairs = store_format::kChunkBytes / 4;
+    constexpr uint64_t kFloatPairs = store_format::kChunkBytes / 8;
+    std::array<std::vector<std::byte>, 4> buffers;
+    for (size_t f = 0; f < buffers.size(); ++f) {
+      if (mask[f]) buffers[f].resize(kBlockPairs * store_format::kFields[f].element_size);
+    }
+    const uint64_t end = range.first + range.count;
+    for (uint64_t block = range.first / kBlockPairs; block * kBlockPairs < end; ++block) {
+      const uint64_t block_first = block * kBlockPairs;
+      const uint64_t first = std::max(range.first, block_first);
+      const uint64_t last = std::min(end, block_first + kBlockPairs);
+      const auto items = items_of(plan, mask, first, last);
+      const bool intact = read_chunks(
+          row, items, false,
+          [&](size_t field, uint64_t chunk) {
+            const uint64_t chunk_first =
+                chunk * (field == 3 ? kBlockPairs : kFloatPairs);  // pair of its first value
+            return buffers[field].data() +
+                   (chunk_first - block_first) * store_format::kFields[field].element_size;
+          },
+          problems, nullptr, {}, "read");
+      if (!intact) return;  // collected (verify); a read has thrown
+      const uint64_t offset = first - block_first;
+      const uint64_t size = last - first;
+      const auto doubles = [&](size_t f) {
+        if (!mask[f]) return std::span<const double>();
+        auto* data = reinterpret_cast<double*>(buffers[f].data()) + offset;
+        if constexpr (!kLittleEndian) swap_elements(reinterpret_cast<std::byte*>(data), size, 8);
+        return std::span<const double>(data, size);
+      };
+      std::span<const uint32_t> sources;
+      if (mask[3]) {
+        auto* data = reinterpret_cast<uint32_t*>(buffers[3].data()) + offset;
+        if constexpr (!kLittleEndian) swap_elements(reinterpret_cast<std::byte*>(data), size, 4);
+        sources = {data, size};
+      }
+      const detail::ValueBlock values{first, size, doubles(0), doubles(1), doubles(2), sources};
+      if (const auto problem = detail::check_values(values, plan.rules, plan.schema)) {
+        problems.add(place(row.info.name) + ": " + *problem);
+        return;
+      }
+      visit(values);
+    }
   }
 
   // --- writing ---------------------------------------------------------------------------
@@ -903,20 +1143,39 @@ struct Store::Impl {
     assert(table.migrated() ? table.lo.size() == pairs && table.hi.size() == pairs &&
                                   table.sources.size() == pairs
                             : table.hi.empty() && table.sources.empty());
-    (void)pairs;
     if (name.empty() || std::any_of(name.begin(), name.end(),
                                     [](char c) { return static_cast<unsigned char>(c) < 0x20; })) {
       throw Error(Error::Kind::kInvalid, file() + ": invalid table name " + in_quotes(name));
     }
-    const auto lineage = nlohmann::json::parse(lineage_json, nullptr, false);
-    if (lineage.is_discarded() || !lineage.is_object()) {
-      throw Error(Error::Kind::kInvalid, place(name) + ": the lineage is not a JSON object");
+    nlohmann::json lineage;
+    try {
+      lineage = detail::parse_json(lineage_json, place(name) + ", lineage");
+    } catch (const Error& error) {
+      throw Error(Error::Kind::kInvalid, place(name) + ": invalid lineage (" + error.what() + ")");
     }
+    if (!lineage.is_object())
+      throw Error(Error::Kind::kInvalid, place(name) + ": the lineage is not a JSON object");
+    // The writer guarantees what every read checks.
+    const auto problem =
+        detail::check_values({0, pairs, table.q, table.lo, table.hi, table.sources},
+                             detail::value_rules(lineage), table.schema);
+    if (problem) {
+      throw Error(Error::Kind::kInvalid, place(name) + ": not written: " + *problem);
+    }
+  }
+
+  void put_checksum(int64_t table_id, const std::string& checksum, const std::string& what) const {
+    Statement insert(db, "INSERT OR REPLACE INTO table_checks (table_id, checksum) VALUES (?, ?)",
+                     what);
+    insert.bind_int(1, table_id);
+    insert.bind_text(2, checksum);
+    insert.step();
   }
 
   // The table's row, with its content hash still empty; returns its id.
   int64_t insert_table_row(std::string_view name, const QTable& table,
-                           std::string_view lineage_json, const std::string& what) const {
+                           std::string_view lineage_json, const std::string& created,
+                           const std::string& what) const {
     const int64_t schema_ref = put_schema(table.schema, what);
     Statement insert(db,
                      "INSERT INTO tables (name, schema, states, actions, migrated, created, "
@@ -927,7 +1186,7 @@ struct Store::Impl {
     insert.bind_int(3, static_cast<int64_t>(table.schema.state_count()));
     insert.bind_int(4, static_cast<int64_t>(table.schema.action_count()));
     insert.bind_int(5, table.migrated() ? 1 : 0);
-    insert.bind_text(6, utc_now());
+    insert.bind_text(6, created);
     insert.bind_int(7, schema_ref);
     insert.bind_text(8, lineage_json);
     insert.step();
@@ -941,10 +1200,37 @@ struct Store::Impl {
     update.step();
   }
 
-  // Compresses (where it pays), checksums and inserts every payload chunk of `table`; returns
-  // the content hash of the raw bytes.
+  // A stored chunk of the table being replaced, by (field, chunk).
+  struct StoredChunk {
+    int64_t rowid = 0;
+    int64_t codec = 0;
+    std::string checksum;
+    int64_t stored = 0;
+  };
+  using StoredChunks = std::map<std::pair<std::string, int64_t>, StoredChunk>;
+
+  StoredChunks stored_chunks(int64_t table_id, const std::string& what) const {
+    Statement st(db,
+                 "SELECT field, chunk, rowid, codec, checksum, length(data) FROM chunks WHERE "
+                 "table_id = ?",
+                 what);
+    st.bind_int(1, table_id);
+    StoredChunks chunks;
+    while (st.step()) {
+      if (st.is_null(0) || st.is_null(5)) continue;  // damaged: rewritten below
+      chunks[{st.text_at(0, "field"), st.int_at(1, "chunk")}] = {
+          st.int_at(2, "rowid"), st.int_at(3, "codec"), st.text_at(4, "checksum"),
+          st.int_at(5, "length(data)")};
+    }
+    return chunks;
+  }
+
+  // Compresses (where it pays), checksums and stores every payload chunk of `table`; returns
+  // the content hash of the raw bytes. With `previous` (the chunks of the same table before,
+  // same layout), a chunk whose stored form is unchanged is kept, a changed one updated.
   std::string write_chunks(int64_t table_id, const QTable& table, const std::string& what,
-                           const ProgressFn& progress, WriteReport& report) const {
+                           const ProgressFn& progress, WriteReport& report,
+                           const StoredChunks* previous = nullptr) const {
     const uint64_t pairs = table.schema.pair_count();
     const std::array<const std::byte*, 4> bases = {
         reinterpret_cast<const std::byte*>(table.q.data()),
@@ -970,34 +1256,86 @@ struct Store::Impl {
                      "INSERT INTO chunks (table_id, field, chunk, codec, bytes, checksum, data) "
                      "VALUES (?, ?, ?, ?, ?, ?, ?)",
                      what);
+    Statement update(db,
+                     "UPDATE chunks SET codec = ?, bytes = ?, checksum = ?, data = ? WHERE "
+                     "rowid = ?",
+                     what);
     in_batches(
         slots, items.size(),
         [&](size_t i, PackSlot& slot) {
           const Item& item = items[i];
           const size_t size = store_format::kFields[item.field].element_size;
-          slot.load(bases[item.field] + item.chunk * store_format::kChunkBytes,
-                    chunk_length(pairs * size, item.chunk), size);
+          const uint64_t offset = item.chunk * store_format::kChunkBytes;
+          const bool interval = item.field == 1 || item.field == 2;
+          slot.load(bases[item.field] + offset, chunk_length(pairs * size, item.chunk), size,
+                    interval ? bases[0] + offset : nullptr);
         },
         [](PackSlot& slot) noexcept { slot.pack(); },
         [&](size_t i, PackSlot& slot) {
           if (slot.failure) std::rethrow_exception(slot.failure);
           const Item& item = items[i];
           content.update(slot.raw, slot.length);
-          insert.bind_int(1, table_id);
-          insert.bind_text(2, store_format::kFields[item.field].name);
-          insert.bind_int(3, static_cast<int64_t>(item.chunk));
-          insert.bind_int(4, static_cast<int64_t>(slot.codec));
-          insert.bind_int(5, static_cast<int64_t>(slot.length));
-          insert.bind_text(6, slot.checksum);
-          insert.bind_blob_static(7, slot.stored, slot.stored_size);
-          insert.step();
-          insert.reset();
-          ++report.chunks_written;
-          report.bytes_written += slot.stored_size;
+          const std::string_view field = store_format::kFields[item.field].name;
+          const StoredChunk* before = nullptr;
+          if (previous != nullptr) {
+            const auto found =
+                previous->find({std::string(field), static_cast<int64_t>(item.chunk)});
+            if (found != previous->end()) before = &found->second;
+          }
+          if (before != nullptr && before->codec == static_cast<int64_t>(slot.codec) &&
+              before->checksum == slot.checksum &&
+              before->stored == static_cast<int64_t>(slot.stored_size)) {
+            ++report.chunks_unchanged;
+          } else if (before != nullptr) {
+            update.bind_int(1, static_cast<int64_t>(slot.codec));
+            update.bind_int(2, static_cast<int64_t>(slot.length));
+            update.bind_text(3, slot.checksum);
+            update.bind_blob_static(4, slot.stored, slot.stored_size);
+            update.bind_int(5, before->rowid);
+            update.step();
+            update.reset();
+            count_written(slot, report);
+          } else {
+            insert.bind_int(1, table_id);
+            insert.bind_text(2, field);
+            insert.bind_int(3, static_cast<int64_t>(item.chunk));
+            insert.bind_int(4, static_cast<int64_t>(slot.codec));
+            insert.bind_int(5, static_cast<int64_t>(slot.length));
+            insert.bind_text(6, slot.checksum);
+            insert.bind_blob_static(7, slot.stored, slot.stored_size);
+            insert.step();
+            insert.reset();
+            count_written(slot, report);
+          }
           done += slot.length;
           if (progress) progress("store", static_cast<double>(done) / static_cast<double>(total));
         });
     return content.hex();
+  }
+
+  static void count_written(const PackSlot& slot, WriteReport& report) {
+    if (slot.codec == store_format::Codec::kSameAsQ) {
+      ++report.chunks_shared;
+    } else {
+      ++report.chunks_written;
+      report.bytes_written += slot.stored_size;
+    }
+  }
+
+  // Updates the row of a table rewritten in place (only_changed_chunks).
+  void update_table_row(int64_t table_id, const TableInfo& info, const std::string& what) const {
+    Statement update(db, "UPDATE tables SET created = ?, lineage = ? WHERE id = ?", what);
+    update.bind_text(1, info.created);
+    update.bind_text(2, info.lineage_json);
+    update.bind_int(3, table_id);
+    update.step();
+  }
+
+  std::string schema_json_of(const TableRow& row, const std::string& what) const {
+    Statement st(db, "SELECT json FROM schemas WHERE id = ?", what);
+    st.bind_int(1, row.schema_ref);
+    if (!st.step()) return {};
+    return st.is_null(0) ? std::string() : st.text_at(0, "json");
   }
 
   // Stores each distinct schema once; returns its id.
@@ -1053,24 +1391,74 @@ struct Store::Impl {
 constexpr const char* kRecordColumns =
     "SELECT key, rowid, kind, version, bytes, checksum, typeof(data), length(data) FROM records";
 
+namespace {
+
+// Whether the directory of `path` (or the medium under it) refuses writes: then a read-only
+// open of a WAL-mode file cannot make its "-shm", and immutable=1 is the way to read it.
+bool on_unwritable_medium(const std::filesystem::path& path) {
+  std::filesystem::path directory = path.parent_path();
+  if (directory.empty()) directory = ".";
+  struct statvfs medium {};
+  if (statvfs(directory.c_str(), &medium) == 0 && (medium.f_flag & ST_RDONLY) != 0) return true;
+  return access(directory.c_str(), W_OK) != 0;
+}
+
+}  // namespace
+
 Store Store::open(const std::filesystem::path& path, Access access, const StoreOptions& options) {
   const bool read_only = access == Access::kReadOnly;
-  std::error_code error;
-  const auto status = std::filesystem::status(path, error);
-  if (read_only && !std::filesystem::exists(status)) {
-    throw Error(Error::Kind::kNotFound, path.string() + ": no such file");
-  }
-  if (std::filesystem::is_directory(status)) {
-    throw Error(Error::Kind::kIo, path.string() + ": is a directory, not a qmigrate store");
-  }
   if (options.threads < 0 || options.busy_timeout.count() < 0) {
     throw Error(Error::Kind::kInvalid, path.string() + ": invalid store options (threads " +
                                            std::to_string(options.threads) + ", busy timeout " +
                                            std::to_string(options.busy_timeout.count()) + " ms)");
   }
-  auto impl = std::make_unique<Impl>(path, read_only, options);
-  impl->open();
-  return Store(std::move(impl));
+  // Only regular files: a FIFO or a device would block SQLite or feed it without end.
+  struct stat st {};
+  if (::stat(path.c_str(), &st) != 0) {
+    if (read_only) throw Error(Error::Kind::kNotFound, path.string() + ": no such file");
+  } else if (!S_ISREG(st.st_mode)) {
+    throw Error(S_ISDIR(st.st_mode) ? Error::Kind::kIo : Error::Kind::kInvalid,
+                path.string() + ": is " + std::string(detail::file_kind_text(st.st_mode)) +
+                    ", not a qmigrate store");
+  }
+  const auto open_with = [&](const StoreOptions& with) {
+    auto impl = std::make_unique<Impl>(path, read_only, with);
+    impl->open();
+    return Store(std::move(impl));
+  };
+  if (!read_only || options.immutable) return open_with(options);
+  try {
+    return open_with(options);
+  } catch (const Error& error) {
+    if (error.kind() != Error::Kind::kIo && error.kind() != Error::Kind::kCorruption) throw;
+    // Two reasons a readable file may fail to open read-only. A hot journal left by a killed
+    // writer: a brief read-write connection rolls it back (as any writer would), then read.
+    // A WAL-mode file on a medium or in a directory that refuses writes: read it immutable.
+    bool retry = false;
+    try {
+      Db probe(path, true, options.busy_timeout);
+      probe.query_int("PRAGMA user_version", "reading the header");
+    } catch (const Error&) {
+      retry = true;
+    }
+    if (!retry) throw;
+    if (!on_unwritable_medium(path) && ::access(path.c_str(), W_OK) == 0) {
+      try {
+        Db writer(path, false, options.busy_timeout);
+        writer.query_int("SELECT count(*) FROM sqlite_schema", "recovering the journal");
+      } catch (const Error&) {
+        throw error;
+      }
+      return open_with(options);
+    }
+    StoreOptions immutable = options;
+    immutable.immutable = true;
+    try {
+      return open_with(immutable);
+    } catch (const Error&) {
+      throw error;
+    }
+  }
 }
 
 Store::Store(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
@@ -1100,27 +1488,34 @@ Schema Store::schema(std::string_view table) const {
 }
 
 QTable Store::read(std::string_view table, const ProgressFn& progress) const {
+  return read(table, ReadOptions{}, progress);
+}
+
+QTable Store::read(std::string_view table, const ReadOptions& options,
+                   const ProgressFn& progress) const {
   const Impl& s = *impl_;
   ReadScope scope(s.db);
   const TableRow row = s.require_row(table);
   Problems throwing;
   const TablePlan plan = *s.plan(row, throwing);
+  FieldMask mask = mask_of(options);
+  if (!row.info.migrated) mask = {mask[0], false, false, false};
   // Only now, with the layout checked against the schema (pair_count() <= kMaxPairs), allocate.
   QTable result{plan.schema, {}, {}, {}, {}};
   const size_t pairs = plan.schema.pair_count();
-  allocate(result.q, pairs);
-  if (row.info.migrated) {
-    allocate(result.lo, pairs);
-    allocate(result.hi, pairs);
-    allocate(result.sources, pairs);
-  }
+  if (mask[0]) allocate(result.q, pairs);
+  if (mask[1]) allocate(result.lo, pairs);
+  if (mask[2]) allocate(result.hi, pairs);
+  if (mask[3]) allocate(result.sources, pairs);
   const std::array<std::byte*, 4> bases = {reinterpret_cast<std::byte*>(result.q.data()),
                                            reinterpret_cast<std::byte*>(result.lo.data()),
                                            reinterpret_cast<std::byte*>(result.hi.data()),
                                            reinterpret_cast<std::byte*>(result.sources.data())};
+  const bool everything = mask[0] && (!row.info.migrated || (mask[1] && mask[2] && mask[3]));
+  const auto items = Impl::items_of(plan, mask, 0, pairs);
   s.in_arena([&] {
     return s.read_chunks(
-        row, plan,
+        row, items, everything,
         [&](size_t field, uint64_t chunk) {
           return bases[field] + chunk * store_format::kChunkBytes;
         },
@@ -1128,11 +1523,40 @@ QTable Store::read(std::string_view table, const ProgressFn& progress) const {
   });
   if constexpr (!kLittleEndian) {
     for (const FieldPlan& field : plan.fields) {
+      if (!mask[field.field]) continue;
       const size_t size = store_format::kFields[field.field].element_size;
       swap_elements(bases[field.field], field.bytes / size, size);
     }
   }
+  const auto problem = s.in_arena([&] {
+    return detail::check_values({0, pairs, result.q, result.lo, result.hi, result.sources},
+                                plan.rules, plan.schema);
+  });
+  if (problem) throwing.add(s.place(table) + ": " + *problem);
   return result;
+}
+
+void Store::for_each_block(std::string_view table, const ReadOptions& options,
+                           const std::function<void(const PairBlock&)>& visit) const {
+  const Impl& s = *impl_;
+  ReadScope scope(s.db);
+  const TableRow row = s.require_row(table);
+  Problems throwing;
+  const TablePlan plan = *s.plan(row, throwing);
+  const uint64_t pairs = plan.schema.pair_count();
+  const PairRange range = options.pairs.value_or(PairRange{0, pairs});
+  if (range.first > pairs || range.count > pairs - range.first) {
+    throw Error(Error::Kind::kInvalid, s.place(table) + ": pairs " + std::to_string(range.first) +
+                                           " to " + std::to_string(range.first + range.count) +
+                                           " are beyond its " + std::to_string(pairs) + " pairs");
+  }
+  FieldMask mask = mask_of(options);
+  if (!row.info.migrated) mask = {mask[0], false, false, false};
+  s.in_arena([&] {
+    s.stream_blocks(row, plan, mask, range, throwing, [&](const detail::ValueBlock& block) {
+      visit(PairBlock{block.first_pair, block.size, block.q, block.lo, block.hi, block.sources});
+    });
+  });
 }
 
 WriteReport Store::write(std::string_view name, const QTable& table, std::string_view lineage_json,
@@ -1142,16 +1566,40 @@ WriteReport Store::write(std::string_view name, const QTable& table, std::string
   s.check_writable(name, table, lineage_json);
   const std::string what = "writing table " + in_quotes(name);
   WriteScope scope(s.db, what);
-  if (auto existing = s.find_row(name)) {
-    if (!options.replace) throw Error(Error::Kind::kExists, s.place(name) + " exists already");
-    s.delete_table(*existing);
-  }
-  const int64_t table_id = s.insert_table_row(name, table, lineage_json, what);
+  s.upgrade_format();
+  const std::string schema_json = table.schema.to_json();
+  TableInfo info{std::string(name),
+                 table.schema.id(),
+                 table.schema.state_count(),
+                 table.schema.action_count(),
+                 table.migrated(),
+                 utc_now(),
+                 "",
+                 std::string(lineage_json)};
+  const auto existing = s.find_row(name);
+  if (existing && !options.replace)
+    throw Error(Error::Kind::kExists, s.place(name) + " exists already");
   WriteReport report;
-  const std::string content_hash =
-      s.in_arena([&] { return s.write_chunks(table_id, table, what, progress, report); });
+  int64_t table_id = 0;
+  std::string content_hash;
+  if (existing && options.only_changed_chunks && existing->info.migrated == info.migrated &&
+      s.schema_json_of(*existing, what) == schema_json) {
+    table_id = existing->id;
+    s.update_table_row(table_id, info, what);
+    const Impl::StoredChunks previous = s.stored_chunks(table_id, what);
+    content_hash = s.in_arena(
+        [&] { return s.write_chunks(table_id, table, what, progress, report, &previous); });
+  } else {
+    if (existing) s.delete_table(*existing);
+    table_id = s.insert_table_row(name, table, lineage_json, info.created, what);
+    content_hash =
+        s.in_arena([&] { return s.write_chunks(table_id, table, what, progress, report); });
+  }
   s.set_content_hash(table_id, content_hash, what);
+  info.content_hash = content_hash;
+  s.put_checksum(table_id, table_checksum(info, schema_json), what);
   scope.commit();
+  s.after_commit();
   return report;
 }
 
@@ -1185,6 +1633,7 @@ void Store::put_record(std::string_view key, const StoredRecord& record) {
   insert.step();
   insert.reset();
   scope.commit();
+  s.after_commit();
 }
 
 std::optional<StoredRecord> Store::get_record(std::string_view key) const {
@@ -1228,20 +1677,36 @@ VerifyReport Store::verify(std::optional<std::string_view> table) const {
   for (const TableRow& row : rows) {
     ++report.tables_checked;
     try {
-      const auto lineage = nlohmann::json::parse(row.info.lineage_json, nullptr, false);
-      if (lineage.is_discarded() || !lineage.is_object()) {
-        collect.add(s.place(row.info.name) + ": its lineage is not a JSON object");
-      }
       if (const auto plan = s.plan(row, collect)) {
-        s.in_arena([&] {
+        const auto items =
+            Impl::items_of(*plan, {true, true, true, true}, 0, plan->schema.pair_count());
+        const bool intact = s.in_arena([&] {
           return s.read_chunks(
-              row, *plan, [](size_t, uint64_t) -> std::byte* { return nullptr; }, collect,
+              row, items, true, [](size_t, uint64_t) -> std::byte* { return nullptr; }, collect,
               &report.chunks_checked, {}, "verify");
         });
+        // The values' invariants, in bounded memory (a second pass over the chunks).
+        if (intact) {
+          s.in_arena([&] {
+            s.stream_blocks(
+                row, *plan, {true, row.info.migrated, row.info.migrated, row.info.migrated},
+                {0, plan->schema.pair_count()}, collect, [](const detail::ValueBlock&) {});
+          });
+        }
       }
     } catch (const Error& error) {
       collect.add(error);
     }
+  }
+  try {
+    if (s.format_version() < 2) {
+      report.notes.push_back(s.file() +
+                             ": store format version 1: the stored schemas, lineage and table "
+                             "metadata are covered by no checksum and could not be checked "
+                             "against one (the next write upgrades the store to version 2)");
+    }
+  } catch (const Error& error) {
+    collect.add(error);
   }
 
   if (!table) {
@@ -1252,6 +1717,15 @@ VerifyReport Store::verify(std::optional<std::string_view> table) const {
       if (orphans.step() && orphans.int_at(0, "count") > 0) {
         collect.add(s.file() + ": " + std::to_string(orphans.int_at(0, "count")) +
                     " payload chunks belong to no table");
+      }
+      if (s.format_version() >= 2) {
+        Statement checks(
+            s.db, "SELECT count(*) FROM table_checks WHERE table_id NOT IN (SELECT id FROM tables)",
+            "checking the tables");
+        if (checks.step() && checks.int_at(0, "count") > 0) {
+          collect.add(s.file() + ": " + std::to_string(checks.int_at(0, "count")) +
+                      " table checksums belong to no table");
+        }
       }
       Statement st(s.db, std::string(kRecordColumns) + " ORDER BY key", "checking the records");
       BlobReader blob(s.db, "records", "data");
@@ -1269,6 +1743,79 @@ VerifyReport Store::verify(std::optional<std::string_view> table) const {
   return report;
 }
 
+void Store::remove(const std::vector<std::string>& tables, bool force) {
+  const Impl& s = *impl_;
+  s.require_writable();
+  WriteScope scope(s.db, "removing tables");
+  std::vector<TableRow> rows;
+  for (const std::string& name : tables) {
+    TableRow row = s.require_row(name);
+    if (!force) {
+      // Agent::save records which learner record belongs to the table in its lineage.
+      std::string record;
+      try {
+        const auto lineage = detail::parse_json(row.info.lineage_json, "lineage");
+        const auto key = lineage.find("learner_record");
+        if (key != lineage.end() && key->is_string()) record = key->get<std::string>();
+      } catch (const Error&) {  // an unreadable lineage names no record
+      }
+      if (!record.empty()) {
+        Statement st(s.db, "SELECT 1 FROM records WHERE key = ?", "removing tables");
+        st.bind_text(1, record);
+        if (st.step()) {
+          throw Error(Error::Kind::kExists, s.place(name) + " is the table of the learner record " +
+                                                in_quotes(record) +
+                                                "; nothing was removed (force it to remove it)");
+        }
+      }
+    }
+    rows.push_back(std::move(row));
+  }
+  for (const TableRow& row : rows) s.delete_table(row);
+  scope.commit();
+  s.after_commit();
+}
+
+std::vector<RecordInfo> Store::records() const {
+  const Impl& s = *impl_;
+  ReadScope scope(s.db);
+  Statement st(s.db, "SELECT key, kind, version, bytes FROM records ORDER BY key",
+               "listing the records");
+  std::vector<RecordInfo> result;
+  while (st.step()) {
+    const int64_t version = st.int_at(2, "version");
+    const int64_t bytes = st.int_at(3, "bytes");
+    if (version < 0 || version > int64_t{UINT32_MAX} || bytes < 0) {
+      throw Error(Error::Kind::kCorruption,
+                  s.file() + ": record " + in_quotes(st.text_at(0, "key")) +
+                      " has invalid metadata (version " + std::to_string(version) + ", bytes " +
+                      std::to_string(bytes) + ")");
+    }
+    result.push_back({st.text_at(0, "key"), st.text_at(1, "kind"), static_cast<uint32_t>(version),
+                      static_cast<uint64_t>(bytes)});
+  }
+  return result;
+}
+
+void Store::remove_records(const std::vector<std::string>& keys) {
+  const Impl& s = *impl_;
+  s.require_writable();
+  WriteScope scope(s.db, "removing records");
+  Statement remove(s.db, "DELETE FROM records WHERE key = ?", "removing records");
+  for (const std::string& key : keys) {
+    remove.bind_text(1, key);
+    remove.step();
+    const bool removed = sqlite3_changes(s.db.get()) > 0;
+    remove.reset();
+    if (!removed) {
+      throw Error(Error::Kind::kNotFound,
+                  s.file() + ": no record " + in_quotes(key) + "; nothing was removed");
+    }
+  }
+  scope.commit();
+  s.after_commit();
+}
+
 Store::Transaction::Transaction(Store& store) : store_(store) {
   const Db& db = store_.impl_->db;
   store_.impl_->require_writable();
@@ -1284,6 +1831,7 @@ void Store::Transaction::commit() {
   assert(!done_);
   store_.impl_->db.exec("COMMIT", "committing a transaction");
   done_ = true;
+  store_.impl_->after_commit();
 }
 
 }  // namespace qmigrate
