@@ -1,7 +1,7 @@
 # The qmigrate library: public API in include/qmigrate/, modules in src/<module>/.
 # Each module is a static library of its own so that its dependencies are explicit and point
 # one way; qmigrate::qmigrate is all of them together.
-#   common <- schema <- relation <- transfer ;  schema <- store ;  schema <- io ;  store <- agent
+#   common <- schema <- relation <- transfer ;  relation <- recording ;  schema <- store ;  schema <- io ;  store <- agent
 function(qmigrate_module name)
   cmake_parse_arguments(PARSE_ARGV 1 arg "" "" "PUBLIC_DEPS;PRIVATE_DEPS")
   file(GLOB sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/src/${name}/*.cpp")
@@ -33,6 +33,7 @@ qmigrate_module(store PUBLIC_DEPS qmigrate_schema
                 PRIVATE_DEPS SQLite::SQLite3 nlohmann_json::nlohmann_json PkgConfig::xxhash
                              PkgConfig::zstd TBB::tbb)
 qmigrate_module(io PUBLIC_DEPS qmigrate_schema)
+qmigrate_module(recording PUBLIC_DEPS qmigrate_relation PRIVATE_DEPS nlohmann_json::nlohmann_json)
 qmigrate_module(agent PUBLIC_DEPS qmigrate_store
                 PRIVATE_DEPS Boost::serialization nlohmann_json::nlohmann_json)
 
@@ -40,7 +41,7 @@ add_library(qmigrate_qmigrate INTERFACE)
 add_library(qmigrate::qmigrate ALIAS qmigrate_qmigrate)
 set_target_properties(qmigrate_qmigrate PROPERTIES EXPORT_NAME qmigrate)
 target_link_libraries(qmigrate_qmigrate INTERFACE qmigrate_common qmigrate_schema qmigrate_relation
-  qmigrate_transfer qmigrate_store qmigrate_io qmigrate_agent)
+  qmigrate_transfer qmigrate_store qmigrate_io qmigrate_agent qmigrate_recording)
 
 # Simulators of the paper's case studies: a library of their own, not part of the embedding API.
 file(GLOB sim_sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/sim/src/*.cpp")

@@ -14,5 +14,6 @@ void setup_import(CLI::App& app);
 void setup_export(CLI::App& app);
 void setup_inspect(CLI::App& app);
 void setup_verify(CLI::App& app);
+void setup_relation(CLI::App& app);  // relation init|test|fit
 
 }  // namespace qmigrate::cli

@@ -23,7 +23,7 @@ namespace {
 using namespace qmigrate::cli;
 
 const std::vector<std::string> kCommands{"migrate", "check",   "explain", "import",
-                                         "export",  "inspect", "verify"};
+                                         "export",  "inspect", "verify",  "relation"};
 
 // The short form names a DB first: an existing file or something that looks like a path.
 bool looks_like_path(const std::string& arg) {
@@ -84,6 +84,7 @@ int main(int argc, char** argv) {
   setup_export(app);
   setup_inspect(app);
   setup_verify(app);
+  setup_relation(app);
 
   try {
     std::reverse(args.begin(), args.end());  // CLI11 takes the arguments last first

@@ -31,6 +31,15 @@ constexpr Synopsis kSynopses[] = {
     {"export", "qmigrate export DB [TABLE] (--csv FILE | --npy FILE [--field q|lo|hi|sources])"},
     {"inspect", "qmigrate inspect DB [TABLE] [--state \"F=V,...\"] [--json]"},
     {"verify", "qmigrate verify DB [TABLE] [--json]"},
+    {"relation",
+     "qmigrate relation init OLD-SCHEMA.json NEW-SCHEMA.json [-o R.json] [--replace]\n"
+     "       qmigrate relation test R.json --log LOG.csv [--old-schema O.json] [--new-schema "
+     "N.json]\n"
+     "                              [--max-violations FRACTION] [--json]\n"
+     "       qmigrate relation fit OLD-SCHEMA.json NEW-SCHEMA.json --log LOG.csv [--base R.json]\n"
+     "                             [--fit OLDFEATS:NEWFEATS]... [--min-count N] [--holdout "
+     "FRACTION]\n"
+     "                             [-o R.json] [--replace] [--json]"},
 };
 
 }  // namespace
