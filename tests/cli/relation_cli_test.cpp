@@ -188,7 +188,7 @@ TEST_F(RelationCli, BadInputIsOneSentenceAndWritesNothing) {
       << r;
   r = run({"relation", "test", bundled, "--log", dir.str("missing.csv")}, env);
   EXPECT_EQ(r.code, 1) << r;
-  EXPECT_NE(r.err.find("missing.csv: no such log file"), std::string::npos) << r;
+  EXPECT_NE(r.err.find("missing.csv: cannot read the log"), std::string::npos) << r;
   r = run({"relation"});
   EXPECT_EQ(r.code, 2) << r;
 }

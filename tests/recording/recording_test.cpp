@@ -126,7 +126,7 @@ TEST_F(Crossroad, ReaderErrorsNameTheLineAndColumn) {
   EXPECT_THAT(reading("t,x\n1,2\n"), HasSubstr("line 1, column 1: the header names no old.X"));
   EXPECT_EQ(reading(""), name + ": the log is empty (no header line)");
   EXPECT_THAT(error_of([&] { PairedLogReader r(dir_ / "missing.csv", old_, new_); }),
-              HasSubstr("missing.csv: no such log file"));
+              HasSubstr("missing.csv: cannot read the log"));
   EXPECT_THAT(error_of([&] { PairedLogReader r(dir_.path(), old_, new_); }),
               HasSubstr("not a regular file"));
   // A line beyond the limit is an error, not an unbounded buffer.

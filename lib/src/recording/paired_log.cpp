@@ -2,8 +2,6 @@
 // fields as string_views, ints by std::from_chars and enum names through a hash map per column.
 #include "qmigrate/paired_log.h"
 
-#include <sys/stat.h>
-
 #include <algorithm>
 #include <charconv>
 #include <cstdio>
@@ -13,6 +11,7 @@
 #include <string_view>
 #include <unordered_map>
 
+#include "common/input_file.h"
 #include "qmigrate/error.h"
 
 namespace qmigrate {
@@ -185,13 +184,7 @@ PairedLogReader::PairedLogReader(const std::filesystem::path& path, const Schema
   m.path = path;
   m.name = path.string();
   m.options = options;
-  struct stat st {};
-  if (::stat(path.c_str(), &st) != 0) {
-    throw Error(Error::Kind::kNotFound, m.name + ": no such log file");
-  }
-  if (!S_ISREG(st.st_mode)) {
-    throw Error(Error::Kind::kInvalid, m.name + ": the log is not a regular file");
-  }
+  detail::require_regular_file(path, "log");  // a FIFO or a device would block or never end
   m.file = std::fopen(path.c_str(), "rb");
   if (!m.file) throw Error(Error::Kind::kIo, m.name + ": cannot open the log");
   m.buffer.resize(kReadChunk);

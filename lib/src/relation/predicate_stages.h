@@ -1,7 +1,7 @@
 // Internal: the four stages of the predicate compiler (predicate.h), one unit each:
 //   predicate_lexer.cpp    text -> tokens
 //   predicate_parser.cpp   tokens -> syntax tree (C precedence)
-//   predicate_checker.cpp  names resolved, types checked (SPEC's typing rules)
+//   predicate_checker.cpp  names resolved, types checked (docs/reference.md's typing rules)
 //   predicate_codegen.cpp  tree -> bytecode for the stack machine (predicate_vm.cpp)
 //
 // Depth: every stage but the parser's binary loop recurses on the tree. Parentheses, unary

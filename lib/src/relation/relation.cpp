@@ -1,12 +1,13 @@
-// Loading and checking relation files (SPEC section 2) and the per-rule definition (accepts).
+// Loading and checking relation files (docs/reference.md) and the per-rule definition (accepts).
 #include <algorithm>
 #include <cassert>
-#include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <set>
-#include <sstream>
 
+#include "common/input_file.h"
+#include "common/json_parse.h"
+#include "common/names.h"
 #include "qmigrate/error.h"
 #include "qmigrate/relation.h"
 #include "relation/relation_impl.h"
@@ -23,74 +24,15 @@ namespace {
 }
 
 std::string read_text(const std::filesystem::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) {
-    std::error_code ec;
-    if (!std::filesystem::exists(path, ec)) {
-      throw Error(Error::Kind::kNotFound, path.string() + ": no such relation file");
-    }
-    throw Error(Error::Kind::kIo, path.string() + ": cannot open the relation file");
-  }
-  std::ostringstream out;
-  out << in.rdbuf();
-  if (in.bad()) throw Error(Error::Kind::kIo, path.string() + ": cannot read the relation file");
-  return std::move(out).str();
+  return detail::read_regular_file(path, "relation file", detail::kMaxJsonFileBytes);
 }
 
-// Parses JSON and refuses duplicate keys (nlohmann keeps the last one silently; a user who
-// writes a key twice most likely made a mistake).
+// Duplicate keys, nesting deeper than a limit and nlohmann's own messages are handled there.
 json parse_json(std::string_view text, const std::string& origin) {
-  struct Duplicate {
-    std::string key;
-  };
-  std::vector<std::set<std::string>> open_objects;
-  json::parser_callback_t cb = [&](int, json::parse_event_t event, json& parsed) {
-    if (event == json::parse_event_t::object_start) {
-      open_objects.emplace_back();
-    } else if (event == json::parse_event_t::object_end) {
-      if (!open_objects.empty()) open_objects.pop_back();
-    } else if (event == json::parse_event_t::key && !open_objects.empty()) {
-      if (!open_objects.back().insert(parsed.get<std::string>()).second) {
-        throw Duplicate{parsed.get<std::string>()};
-      }
-    }
-    return true;
-  };
-  try {
-    return json::parse(text.begin(), text.end(), cb);
-  } catch (const Duplicate& d) {
-    invalid(origin, "key \"" + d.key + "\" appears twice in one object");
-  } catch (const json::parse_error& e) {
-    std::string what = e.what();
-    // Drop nlohmann's "[json.exception.parse_error.101] " prefix.
-    if (auto pos = what.find("] "); pos != std::string::npos) what = what.substr(pos + 2);
-    invalid(origin, "not valid JSON: " + what);
-  }
+  return detail::parse_json(text, origin);
 }
 
-// At most this many characters of a user's text are quoted back in a message.
-constexpr size_t kShownChars = 60;
-
-std::string shown(const std::string& text) {
-  if (text.size() <= kShownChars) return text;
-  return text.substr(0, kShownChars) + "... (" + std::to_string(text.size()) + " characters)";
-}
-
-// "name@version": name [a-z0-9_-]+, version a decimal integer >= 1 (SPEC section 1). A loop,
-// not std::regex, which recurses per character and overflows the stack on long names.
-bool is_schema_id(std::string_view id) {
-  const size_t at = id.find('@');
-  if (at == std::string_view::npos || at == 0) return false;
-  for (char c : id.substr(0, at)) {
-    if (!((c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '_' || c == '-')) return false;
-  }
-  const std::string_view version = id.substr(at + 1);
-  if (version.empty() || version.size() > 18 || version[0] == '0') return false;
-  for (char c : version) {
-    if (c < '0' || c > '9') return false;
-  }
-  return true;
-}
+std::string shown(const std::string& text) { return detail::quoted_name(text); }
 
 std::string header_id(const json& doc, const char* key, const std::string& origin) {
   auto it = doc.find(key);
@@ -99,7 +41,7 @@ std::string header_id(const json& doc, const char* key, const std::string& origi
     invalid(origin, std::string("$.") + key + ": expected a string \"name@version\"");
   }
   std::string id = it->get<std::string>();
-  if (!is_schema_id(id)) {
+  if (!detail::parse_schema_id(id)) {
     invalid(origin, std::string("$.") + key +
                         ": expected \"name@version\" (like crossroad@1), got \"" + shown(id) +
                         "\"");
@@ -151,7 +93,7 @@ void read_identity(const json& doc, const Schema& from, const Schema& to, Relati
   impl.from_id = header_id(doc, "from", origin);
   impl.to_id = header_id(doc, "to", origin);
   impl.description = header_description(doc, origin);
-  // SPEC section 2: a relation used with schemas of other identities is refused.
+  // docs/reference.md: a relation used with schemas of other identities is refused.
   if (impl.from_id != from.id()) {
     invalid(origin, "$.from: the relation is from " + impl.from_id + " but the source schema is " +
                         from.id());
@@ -301,7 +243,7 @@ detail::Rule parse_rule(const json& rule, size_t r, const Schema& from, const Sc
   return out;
 }
 
-// SPEC section 2: every source feature appears in exactly one rule's old.
+// docs/reference.md: every source feature appears in exactly one rule's old.
 void check_every_source_feature_related(const Schema& from,
                                         const std::vector<std::optional<size_t>>& owner,
                                         const std::string& origin) {

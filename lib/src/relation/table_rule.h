@@ -1,4 +1,4 @@
-// Internal: the "table" rule (SPEC section 2, since 1.1): an explicit relation given as rows of
+// Internal: the "table" rule (docs/reference.md): an explicit relation given as rows of
 // new values and old values, typically learned from a recorded log.
 #pragma once
 
