@@ -22,8 +22,8 @@ namespace {
 
 using namespace qmigrate::cli;
 
-const std::vector<std::string> kCommands{"migrate", "check",   "explain", "import",
-                                         "export",  "inspect", "verify",  "rm"};
+const std::vector<std::string> kCommands{"migrate", "check",  "explain", "import",  "export",
+                                         "inspect", "verify", "rm",      "relation"};
 
 // The short form names a DB first: an existing file or something that looks like a path.
 bool looks_like_path(const std::string& arg) {
@@ -85,6 +85,7 @@ int main(int argc, char** argv) {
   setup_inspect(app);
   setup_verify(app);
   setup_rm(app);
+  setup_relation(app);
 
   try {
     std::reverse(args.begin(), args.end());  // CLI11 takes the arguments last first

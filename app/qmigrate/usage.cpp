@@ -32,6 +32,15 @@ constexpr Synopsis kSynopses[] = {
     {"inspect", "qmigrate inspect DB [TABLE] [--state \"F=V,...\"] [--json]"},
     {"verify", "qmigrate verify DB [TABLE] [--json]"},
     {"rm", "qmigrate rm DB TABLE... [--force] [--json]"},
+    {"relation",
+     "qmigrate relation init OLD-SCHEMA.json NEW-SCHEMA.json [-o R.json] [--replace]\n"
+     "       qmigrate relation test R.json --log LOG.csv [--old-schema O.json] [--new-schema "
+     "N.json]\n"
+     "                              [--max-violations FRACTION] [--json]\n"
+     "       qmigrate relation fit OLD-SCHEMA.json NEW-SCHEMA.json --log LOG.csv [--base R.json]\n"
+     "                             [--fit OLDFEATS:NEWFEATS]... [--min-count N] [--holdout "
+     "FRACTION]\n"
+     "                             [-o R.json] [--replace] [--json]"},
 };
 
 }  // namespace
