@@ -65,3 +65,11 @@ file(CONFIGURE OUTPUT "${CMAKE_CURRENT_BINARY_DIR}/readme_controller.cpp" CONTEN
 add_executable(readme_controller "${CMAKE_CURRENT_BINARY_DIR}/readme_controller.cpp")
 target_link_libraries(readme_controller PRIVATE qmigrate::agent)
 qmigrate_set_warnings(readme_controller)
+
+# The control loop that the agent tests kill -9 in the middle of a background save, and the
+# qmigrate binary that then verifies the store.
+add_executable(background_save_driver agent/driver/background_save_driver.cpp)
+target_link_libraries(background_save_driver PRIVATE qmigrate::agent)
+target_compile_definitions(agent_tests PRIVATE
+  AGENT_SAVE_DRIVER="$<TARGET_FILE:background_save_driver>" QMIGRATE_BINARY="$<TARGET_FILE:qmigrate>")
+add_dependencies(agent_tests background_save_driver qmigrate)

@@ -24,13 +24,19 @@
 //   auto resumed = qmigrate::Agent::restore(store, "crossroad@2-trained", "agent/crossroad");
 #pragma once
 
+#include <atomic>
 #include <cmath>
 #include <cstdint>
+#include <exception>
+#include <filesystem>
 #include <limits>
+#include <memory>
+#include <optional>
 #include <random>
 #include <span>
 #include <string>
 #include <string_view>
+#include <thread>
 #include <utility>
 #include <vector>
 
@@ -164,6 +170,15 @@ using QRowView = Eigen::Map<const Eigen::Matrix<double, 1, Eigen::Dynamic>>;
 using QTableView =
     Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>;
 
+// A stored table read for Agent::adopt(): checked like Agent::create checks a table, and with
+// the identity (creation time, content hash) that Agent::table_replaced() compares.
+struct LoadedTable {
+  std::string name;
+  QTable table;
+  std::string created;
+  std::string content_hash;
+};
+
 // Errors: every misuse and bad input is Error(kInvalid) (in Release builds too) and leaves the
 // agent unchanged; the message names the agent's table (name()): the table given to load() or
 // restore(), or create()'s from_table (the schema id without one).
@@ -283,6 +298,29 @@ class Agent {
   // belongs to. Everything save() writes is accepted by restore().
   void save(Store& store, std::string_view table, std::string_view record_key, bool replace) const;
 
+  // --- Live reload: a controller that runs on while `qmigrate` migrates or retrains the table
+  // it started from (the table named name()).
+  // Whether name() in `store` is another table than the one this agent holds: another
+  // content hash or creation time (one indexed query). Error(kNotFound) when it was removed.
+  // false for an agent made by create() (nothing to compare).
+  bool table_replaced(const Store& store) const;
+  // Reads and checks `table` for adopt(), dropping lo, hi and sources unless `options` use
+  // them. Touches no agent: run it in another thread (with its own Store) to keep a 4.2M-pair
+  // read (tens to hundreds of ms) out of the control loop.
+  static LoadedTable read_table(const Store& store, std::string_view table,
+                                const AgentOptions& options);
+  // Continues on `next` (a move, no copy): the episode and step counts, the episode state, the
+  // RNG and the options stay. The visit counts stay when `next` has the agent's schema (the
+  // same pairs, e.g. a retrained table), and start again at 0 for another schema (a migrated
+  // table: its pairs are new to this agent, their start values unlearned); the uncertainty
+  // step's width scale is resolved anew. name() and from_table() become next.name. State
+  // indices of another schema mean other states: encode the next observation anew.
+  // Checks next.table again (a scan of q, a few ms for 4.2M pairs): Error(kInvalid), agent
+  // unchanged, when it does not fit its schema or has a non-finite value.
+  void adopt(LoadedTable next);
+  // read_table(store, name(), options()) then adopt(), in the caller's thread.
+  void reload(const Store& store);
+
   // --- Accessors. A state or action out of range is Error(kInvalid).
   const QTable& table() const { return table_; }
   const Schema& schema() const { return table_.schema; }
@@ -309,6 +347,7 @@ class Agent {
   struct Access;  // for the persistence code in lib/src/agent
 
  private:
+  friend class AgentSnapshot;
   Agent() = default;
   uint64_t uniform_below(uint64_t n);
   double uniform01();
@@ -329,6 +368,7 @@ class Agent {
   [[noreturn]] void fail(const std::string& what) const;
   uint64_t softmax_draw(const double* row, ActionMask allowed);
   void resolve_width_scale();
+  static void check_table(QTable& table, const AgentOptions& options, const std::string& name);
   double step_size_of(uint64_t pair) const;  // step_size() without the checks
   static Agent restore_with(const Store& store, std::string_view table, std::string_view record_key,
                             const AgentOptions* options);
@@ -337,6 +377,8 @@ class Agent {
   AgentOptions options_;
   std::string from_table_;
   std::string name_;
+  std::string table_created_;  // of the stored table name_ (empty after create())
+  std::string table_hash_;
   uint64_t state_count_ = 0;
   uint64_t action_count_ = 0;
   double width_scale_ = 0.0;      // resolved uncertainty_step.width_scale
@@ -348,6 +390,55 @@ class Agent {
   bool in_episode_ = false;
   double episode_reward_ = 0.0;
   std::vector<double> scratch_;  // softmax weights, |A| entries; not part of the state
+};
+
+// Everything save() writes, copied out of an agent so that another thread can write it while
+// the agent goes on learning. Taking a snapshot into one that held the same table before
+// costs about a memcpy of Q and the visit counts (the buffers are reused, no allocation).
+class AgentSnapshot {
+ public:
+  AgentSnapshot() = default;
+  // Copies `agent` (the caller's thread, which owns the agent).
+  void take(const Agent& agent);
+  bool empty() const { return !agent_; }
+  // Agent::save of the copy. REQUIRES: !empty().
+  void save(Store& store, std::string_view table, std::string_view record_key, bool replace) const;
+  // The copied agent. REQUIRES: !empty().
+  const Agent& agent() const { return *agent_; }
+
+ private:
+  std::optional<Agent> agent_;
+};
+
+// Saves an agent without stalling its control loop: start() takes a snapshot in the caller's
+// thread and writes it to the store at `store_path` from a thread of its own (with its own
+// connection, opened at the first save), one save at a time. A kill -9 during the write loses
+// only that save: the store keeps the previous one (every save is one transaction).
+class BackgroundSaver {
+ public:
+  explicit BackgroundSaver(std::filesystem::path store_path);
+  ~BackgroundSaver();  // waits for a running save; its error is dropped
+  BackgroundSaver(const BackgroundSaver&) = delete;
+  BackgroundSaver& operator=(const BackgroundSaver&) = delete;
+
+  // Starts saving `agent` like Agent::save. Returns false, copying nothing, while the previous
+  // save is still running. Rethrows the error of a finished save that nobody collected (so
+  // that no failure goes unseen) and then starts nothing.
+  bool start(const Agent& agent, std::string table, std::string record_key, bool replace);
+  // Whether a save is running.
+  bool busy() const;
+  // Waits for the running save; rethrows its error (qmigrate::Error), once.
+  void wait();
+
+ private:
+  void join_and_collect();
+
+  std::filesystem::path store_path_;
+  std::optional<Store> store_;  // used by the save thread only
+  AgentSnapshot snapshot_;
+  std::thread thread_;
+  std::exception_ptr error_;
+  std::shared_ptr<std::atomic<bool>> done_;
 };
 
 }  // namespace qmigrate

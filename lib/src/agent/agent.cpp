@@ -69,10 +69,8 @@ void validate(const AgentOptions& o) {
   }
 }
 
-Agent Agent::create(QTable table, const AgentOptions& options, std::string from_table) {
-  validate(options);
+void Agent::check_table(QTable& table, const AgentOptions& options, const std::string& name) {
   const uint64_t pairs = table.schema.pair_count();
-  const std::string name = from_table.empty() ? table.schema.id() : from_table;
   if (table.q.size() != pairs) {
     throw Error(Error::Kind::kInvalid, "table " + name + " has " + std::to_string(table.q.size()) +
                                            " q values, its schema needs " + std::to_string(pairs));
@@ -93,7 +91,12 @@ Agent Agent::create(QTable table, const AgentOptions& options, std::string from_
     std::vector<double>().swap(table.hi);
     std::vector<uint32_t>().swap(table.sources);
   }
+}
 
+Agent Agent::create(QTable table, const AgentOptions& options, std::string from_table) {
+  validate(options);
+  const std::string name = from_table.empty() ? table.schema.id() : from_table;
+  check_table(table, options, name);
   Agent agent;
   agent.options_ = options;
   agent.from_table_ = std::move(from_table);
@@ -101,7 +104,7 @@ Agent Agent::create(QTable table, const AgentOptions& options, std::string from_
   agent.state_count_ = table.schema.state_count();
   agent.action_count_ = table.schema.action_count();
   agent.rng_.seed(options.seed);
-  agent.visits_.assign(pairs, 0);
+  agent.visits_.assign(table.schema.pair_count(), 0);
   agent.scratch_.resize(table.schema.action_count());
   agent.table_ = std::move(table);
   agent.resolve_width_scale();
@@ -121,8 +124,62 @@ void Agent::resolve_width_scale() {
 
 Agent Agent::load(const Store& store, std::string_view table, const AgentOptions& options) {
   validate(options);  // before reading a large table
-  return create(store.read(table), options, std::string(table));
+  LoadedTable loaded = read_table(store, table, options);
+  Agent agent = create(std::move(loaded.table), options, std::string(table));
+  agent.table_created_ = std::move(loaded.created);
+  agent.table_hash_ = std::move(loaded.content_hash);
+  return agent;
 }
+
+// ---------------------------------------------------------------------------------------------
+// Live reload
+
+LoadedTable Agent::read_table(const Store& store, std::string_view table,
+                              const AgentOptions& options) {
+  LoadedTable loaded;
+  loaded.name = std::string(table);
+  // The identity first: a replacement between the two reads then shows as replaced later.
+  const std::optional<TableInfo> info = store.find(table);
+  if (!info) {
+    throw Error(Error::Kind::kNotFound,
+                store.path().string() + ": there is no table '" + std::string(table) + "'");
+  }
+  loaded.created = info->created;
+  loaded.content_hash = info->content_hash;
+  loaded.table = store.read(table);
+  check_table(loaded.table, options, loaded.name);
+  return loaded;
+}
+
+bool Agent::table_replaced(const Store& store) const {
+  if (table_hash_.empty()) return false;
+  const std::optional<TableInfo> info = store.find(name_);
+  if (!info) {
+    throw Error(Error::Kind::kNotFound, store.path().string() + ": the table '" + name_ +
+                                            "' that the agent runs on was removed");
+  }
+  return info->content_hash != table_hash_ || info->created != table_created_;
+}
+
+void Agent::adopt(LoadedTable next) {
+  check_table(next.table, options_, next.name);  // cheap next to the read; guards hand-made ones
+  const bool same_pairs = next.table.schema.id() == table_.schema.id() &&
+                          next.table.schema.pair_count() == table_.schema.pair_count();
+  if (!same_pairs) {
+    visits_.assign(next.table.schema.pair_count(), 0);
+    scratch_.resize(next.table.schema.action_count());
+  }
+  state_count_ = next.table.schema.state_count();
+  action_count_ = next.table.schema.action_count();
+  table_ = std::move(next.table);
+  name_ = next.name;
+  from_table_ = std::move(next.name);
+  table_created_ = std::move(next.created);
+  table_hash_ = std::move(next.content_hash);
+  resolve_width_scale();
+}
+
+void Agent::reload(const Store& store) { adopt(read_table(store, name_, options_)); }
 
 // ---------------------------------------------------------------------------------------------
 // Errors: cold paths out of line, so that a check on the hot path is one compare and a branch.

@@ -308,7 +308,10 @@ Agent Agent::restore_with(const Store& store, std::string_view table, std::strin
                                            std::string(table) +
                                            "' (the table was replaced after the record)");
   }
-  return Access::from_state(store.read(table), table, state, options, origin);
+  Agent agent = Access::from_state(store.read(table), table, state, options, origin);
+  agent.table_created_ = info->created;
+  agent.table_hash_ = info->content_hash;
+  return agent;
 }
 
 }  // namespace qmigrate

@@ -1,0 +1,59 @@
+// AgentSnapshot and BackgroundSaver: saving from another thread (see qmigrate/agent.h).
+#include <cassert>
+#include <utility>
+
+#include "qmigrate/agent.h"
+
+namespace qmigrate {
+
+void AgentSnapshot::take(const Agent& agent) {
+  if (agent_) {
+    *agent_ = agent;  // copy-assignment reuses the vectors' storage: a memcpy, no page faults
+  } else {
+    agent_.emplace(agent);
+  }
+}
+
+void AgentSnapshot::save(Store& store, std::string_view table, std::string_view record_key,
+                         bool replace) const {
+  assert(agent_);
+  agent_->save(store, table, record_key, replace);
+}
+
+BackgroundSaver::BackgroundSaver(std::filesystem::path store_path)
+    : store_path_(std::move(store_path)) {}
+
+BackgroundSaver::~BackgroundSaver() {
+  if (thread_.joinable()) thread_.join();
+}
+
+bool BackgroundSaver::busy() const { return done_ && !done_->load(std::memory_order_acquire); }
+
+void BackgroundSaver::join_and_collect() {
+  if (thread_.joinable()) thread_.join();
+  done_.reset();
+  if (error_) std::rethrow_exception(std::exchange(error_, nullptr));
+}
+
+bool BackgroundSaver::start(const Agent& agent, std::string table, std::string record_key,
+                            bool replace) {
+  if (busy()) return false;
+  join_and_collect();  // the finished thread; rethrows its error
+  snapshot_.take(agent);
+  done_ = std::make_shared<std::atomic<bool>>(false);
+  thread_ = std::thread(
+      [this, done = done_, table = std::move(table), record_key = std::move(record_key), replace] {
+        try {
+          if (!store_) store_.emplace(Store::open(store_path_, Store::Access::kReadWrite));
+          snapshot_.save(*store_, table, record_key, replace);
+        } catch (...) {
+          error_ = std::current_exception();
+        }
+        done->store(true, std::memory_order_release);
+      });
+  return true;
+}
+
+void BackgroundSaver::wait() { join_and_collect(); }
+
+}  // namespace qmigrate

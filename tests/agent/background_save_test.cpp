@@ -1,0 +1,163 @@
+// Saving from another thread: snapshots, a save racing with learning, kill -9 mid-save.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <csignal>
+#include <cstdio>
+#include <cstring>
+#include <random>
+#include <string>
+#include <thread>
+
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include "common/expect_error.h"
+#include "qmigrate/agent.h"
+#include "qmigrate/error.h"
+#include "qmigrate/store.h"
+#include "toy.h"
+
+namespace qmigrate {
+namespace {
+
+using testing::Chain;
+using testing::run_episode;
+using testing::TempDir;
+using testing_common::kind_of;
+
+bool same_bits(const std::vector<double>& a, const std::vector<double>& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(double)) == 0;
+}
+
+TEST(AgentSnapshot, IsTheAgentAtTheTimeItWasTaken) {
+  Chain env(7, 60);
+  Agent agent = Agent::create(env.zero_table(), {});
+  for (int e = 0; e < 5; ++e) run_episode(agent, env);
+  AgentSnapshot snapshot;
+  EXPECT_TRUE(snapshot.empty());
+  snapshot.take(agent);
+  const std::vector<double> at_snapshot = agent.table().q;
+  const double* storage = snapshot.agent().table().q.data();
+  for (int e = 0; e < 5; ++e) run_episode(agent, env);
+  EXPECT_TRUE(same_bits(snapshot.agent().table().q, at_snapshot));
+  snapshot.take(agent);  // again: the same storage
+  EXPECT_EQ(snapshot.agent().table().q.data(), storage);
+  EXPECT_TRUE(same_bits(snapshot.agent().table().q, agent.table().q));
+}
+
+TEST(BackgroundSaver, SavesWhileTheAgentLearns) {
+  TempDir dir;
+  const auto path = dir.path() / "agent.db";
+  Chain env(7, 60);
+  AgentOptions o;
+  o.seed = 11;
+  Agent agent = Agent::create(env.zero_table(), o, "chain@1");
+  for (int e = 0; e < 10; ++e) run_episode(agent, env);
+  const Agent at_save = agent;
+  BackgroundSaver saver(path);
+  ASSERT_TRUE(saver.start(agent, "trained", "learner", false));
+  int episodes_during_save = 0;
+  do {  // the loop goes on while the save runs
+    run_episode(agent, env);
+    ++episodes_during_save;
+    EXPECT_FALSE(saver.busy() && saver.start(agent, "other", "other", false));
+  } while (saver.busy() && episodes_during_save < 100000);
+  saver.wait();
+  Store store = Store::open(path, Store::Access::kReadOnly);
+  Agent back = Agent::restore(store, "trained", "learner");
+  EXPECT_TRUE(same_bits(back.table().q, at_save.table().q));
+  EXPECT_EQ(back.episodes(), at_save.episodes());
+  EXPECT_EQ(back.steps(), at_save.steps());
+  // It continues exactly like the agent at the time of the snapshot.
+  Agent twin = at_save;
+  for (int e = 0; e < 3; ++e) {
+    run_episode(back, env);
+    run_episode(twin, env);
+  }
+  EXPECT_TRUE(same_bits(back.table().q, twin.table().q));
+}
+
+TEST(BackgroundSaver, ErrorsReachTheCaller) {
+  TempDir dir;
+  Chain env(7, 60);
+  Agent agent = Agent::create(env.zero_table(), {});
+  BackgroundSaver saver(dir.path() / "agent.db");
+  ASSERT_TRUE(saver.start(agent, "trained", "learner", false));
+  saver.wait();
+  ASSERT_TRUE(saver.start(agent, "trained", "learner", false));  // exists: fails in the thread
+  EXPECT_EQ(kind_of([&] { saver.wait(); }), Error::Kind::kExists);
+  EXPECT_NO_THROW(saver.wait());  // reported once
+  ASSERT_TRUE(saver.start(agent, "trained", "learner", false));
+  while (saver.busy()) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  // Not collected by wait(): the next start() reports it and starts nothing.
+  EXPECT_EQ(kind_of([&] { saver.start(agent, "trained", "learner", true); }), Error::Kind::kExists);
+  EXPECT_TRUE(saver.start(agent, "trained", "learner", true));
+  saver.wait();
+}
+
+// Runs `argv` with stdout into a pipe; returns the pid and the read end.
+pid_t spawn(const std::vector<std::string>& args, int* out) {
+  int fds[2];
+  if (pipe(fds) != 0) return -1;
+  const pid_t pid = fork();
+  if (pid == 0) {
+    dup2(fds[1], 1);
+    close(fds[0]);
+    close(fds[1]);
+    std::vector<char*> argv;
+    for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    execv(argv[0], argv.data());
+    _exit(127);
+  }
+  close(fds[1]);
+  *out = fds[0];
+  return pid;
+}
+
+int run_verify(const std::filesystem::path& db) {
+  const std::string command =
+      std::string(QMIGRATE_BINARY) + " verify " + db.string() + " > /dev/null";
+  const int status = std::system(command.c_str());
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+TEST(BackgroundSaver, KillNineDuringASaveKeepsThePreviousOne) {
+  std::mt19937 rng(std::random_device{}());
+  for (int round = 0; round < 3; ++round) {
+    TempDir dir;
+    const auto db = dir.path() / "agent.db";
+    int out = -1;
+    const pid_t pid = spawn({AGENT_SAVE_DRIVER, db.string()}, &out);
+    ASSERT_GT(pid, 0);
+    FILE* lines = fdopen(out, "r");
+    char line[128];
+    uint64_t last_reported = 0;
+    // Wait for the first finished save, then kill at a random point of the following ones.
+    ASSERT_NE(std::fgets(line, sizeof line, lines), nullptr) << "the driver printed nothing";
+    ASSERT_EQ(
+        std::sscanf(line, "saved %llu", reinterpret_cast<unsigned long long*>(&last_reported)), 1);
+    std::this_thread::sleep_for(std::chrono::milliseconds(rng() % 400));
+    kill(pid, SIGKILL);
+    int status = 0;
+    waitpid(pid, &status, 0);
+    ASSERT_TRUE(WIFSIGNALED(status));
+    while (std::fgets(line, sizeof line, lines)) {
+      unsigned long long steps = 0;
+      if (std::sscanf(line, "saved %llu", &steps) == 1) last_reported = steps;
+    }
+    std::fclose(lines);
+
+    EXPECT_EQ(run_verify(db), 0) << "qmigrate verify after kill -9, round " << round;
+    Store store = Store::open(db, Store::Access::kReadOnly);
+    const Agent back = Agent::restore(store, "trained", "learner");
+    // The last save that finished, or one that committed just before the kill.
+    EXPECT_GE(back.steps(), last_reported);
+    EXPECT_EQ(back.steps() % 1000, 0u);
+  }
+}
+
+}  // namespace
+}  // namespace qmigrate
