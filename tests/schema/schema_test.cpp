@@ -97,7 +97,7 @@ TEST(Schema, ParseAssignmentErrors) {
 }
 
 TEST(Schema, ReportsErrorsWithTheJsonPath) {
-  EXPECT_THAT(error_of("{"), HasSubstr("s.json: invalid JSON: parse error at line 1"));
+  EXPECT_THAT(error_of("{"), HasSubstr("s.json: line 1, column 1: syntax error"));
   EXPECT_THAT(error_of("[]"), HasSubstr("s.json: $: expected an object"));
   EXPECT_THAT(error_of(R"({"name":"x","version":1,"state":[],"action":[]})"),
               HasSubstr("$.state: must not be empty"));
@@ -166,7 +166,7 @@ TEST(Schema, CanonicalJsonRoundTrips) {
 }
 
 // Random small schemas: encode and decode are inverse, and the flat pair index is
-// state * |A| + action (SPEC section 1).
+// state * |A| + action (docs/reference.md, "Feature schemas").
 RC_GTEST_PROP(SchemaProperty, EncodingIsABijection, ()) {
   const auto state_sizes =
       *rc::gen::container<std::vector<int>>(*rc::gen::inRange(1, 4), rc::gen::inRange(1, 6));
