@@ -12,7 +12,7 @@ file(GLOB qlab_sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/qlab/*.cpp
 if(qlab_sources AND TARGET qmigrate_sim)
   add_executable(qlab ${qlab_sources})
   target_link_libraries(qlab PRIVATE qmigrate::qmigrate qmigrate::sim CLI11::CLI11
-                                     nlohmann_json::nlohmann_json TBB::tbb)
+                                     nlohmann_json::nlohmann_json TBB::tbb Eigen3::Eigen)
   target_compile_definitions(qlab PRIVATE QMIGRATE_VERSION="${PROJECT_VERSION}")
   qmigrate_set_warnings(qlab)
 endif()

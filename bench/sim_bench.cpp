@@ -1,5 +1,5 @@
 // Steps per second of the case-study simulators (qmigrate::sim), and the cost of enumerating a
-// robot's whole tabular model (what value iteration reads once per sweep).
+// robot's whole tabular model and of its value iteration.
 //   ninja -C build sim_bench && build/bench/sim_bench
 // Actions come from a cheap xorshift so that the policy costs little next to the step.
 #include <cstdint>
@@ -86,6 +86,15 @@ void BM_FarmModelSweep(benchmark::State& state) {
   state.SetItemsProcessed(int64_t(state.iterations() * states * actions));
 }
 BENCHMARK(BM_FarmModelSweep)->Arg(1)->Arg(2)->Arg(3)->Unit(benchmark::kMillisecond);
+
+// Robot r's optimum on the 50x50 farm (qmigrate/sim/value_iteration.h): building the sparse
+// model and the sweeps until it converges, what qlab farm computes once for its regret.
+void BM_FarmOptimalValues(benchmark::State& state) {
+  const auto robot = Robot(state.range(0));
+  const Farm farm;
+  for (auto _ : state) benchmark::DoNotOptimize(qmigrate::sim::optimal_values(farm, robot));
+}
+BENCHMARK(BM_FarmOptimalValues)->Arg(1)->Arg(3)->Unit(benchmark::kMillisecond);
 
 }  // namespace
 

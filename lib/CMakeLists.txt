@@ -26,6 +26,13 @@ function(qmigrate_module name)
 endfunction()
 
 qmigrate_module(common)
+# installed_share_dir(): the install layout's path from bin/ to share/qmigrate, so that the
+# share directory is found from the executable, wherever the prefix was moved.
+include(GNUInstallDirs)
+file(RELATIVE_PATH qmigrate_bin_to_share "${CMAKE_INSTALL_FULL_BINDIR}"
+     "${CMAKE_INSTALL_FULL_DATADIR}/qmigrate")
+target_compile_definitions(qmigrate_common PRIVATE
+                           QMIGRATE_BIN_TO_SHARE_DIR="${qmigrate_bin_to_share}")
 qmigrate_module(schema PUBLIC_DEPS qmigrate_common PRIVATE_DEPS nlohmann_json::nlohmann_json)
 qmigrate_module(relation PUBLIC_DEPS qmigrate_schema PRIVATE_DEPS nlohmann_json::nlohmann_json TBB::tbb)
 qmigrate_module(transfer PUBLIC_DEPS qmigrate_relation PRIVATE_DEPS TBB::tbb)
@@ -50,6 +57,7 @@ if(sim_sources)
   target_compile_features(qmigrate_sim PUBLIC cxx_std_20)
   target_include_directories(qmigrate_sim PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/sim/include
                                           PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/sim/src)
-  target_link_libraries(qmigrate_sim PUBLIC qmigrate_qmigrate)
+  # Only the error type of the library; Eigen for value iteration, private.
+  target_link_libraries(qmigrate_sim PUBLIC qmigrate_common PRIVATE Eigen3::Eigen)
   qmigrate_set_warnings(qmigrate_sim)
 endif()

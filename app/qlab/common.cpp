@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include "qmigrate/error.h"
+#include "qmigrate/install_dirs.h"
 #include "qmigrate/relation.h"
 #include "qmigrate/version.h"
 
@@ -19,12 +20,6 @@ namespace fs = std::filesystem;
 using qmigrate::Error;
 
 namespace {
-
-fs::path executable_dir() {
-  std::error_code ec;
-  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
-  return ec ? fs::path(".") : exe.parent_path();
-}
 
 bool is_data_dir(const fs::path& dir) {
   std::error_code ec;
@@ -40,9 +35,9 @@ fs::path find_data_dir(const fs::path& given) {
                   "--data-dir " + given.string() + " has no schemas/ and migrations/ folders");
     return given;
   }
-  const fs::path exe = executable_dir();
+  const fs::path exe = qmigrate::executable_dir();
   const std::vector<fs::path> candidates = {fs::current_path(), exe.parent_path().parent_path(),
-                                            exe.parent_path() / "share" / "qmigrate"};
+                                            qmigrate::installed_share_dir()};
   for (const auto& c : candidates)
     if (is_data_dir(c)) return c;
   std::string where;
@@ -67,7 +62,28 @@ nlohmann::json stats_json(const qmigrate::TransferStats& s) {
           {"covered_by_source", s.covered_by_source}};
 }
 
-std::string utc_now() { return qmigrate::utc_timestamp(); }
+nlohmann::json to_json(const MigrationReport& r) {
+  nlohmann::json j = {{"table", r.table}, {"seconds", r.seconds}, {"stats", stats_json(r.stats)}};
+  if (!r.via.empty()) j["via"] = r.via;
+  if (!r.fusion.empty()) j["fusion"] = r.fusion;
+  return j;
+}
+
+qmigrate::AgentOptions agent_options(const LearnerOptions& learner, uint64_t seed,
+                                     bool uncertainty_step) {
+  qmigrate::AgentOptions a;
+  a.policy = qmigrate::Policy::kSoftmax;
+  a.temperature = learner.temperature;
+  a.alpha = learner.alpha;
+  a.gamma = learner.gamma;
+  a.seed = seed;
+  a.uncertainty_step.enabled = uncertainty_step;
+  return a;
+}
+
+qmigrate::QTable zero_table(const qmigrate::Schema& schema) {
+  return qmigrate::QTable{schema, std::vector<double>(schema.pair_count(), 0.0), {}, {}, {}};
+}
 
 Migration migrate(qmigrate::Store& store, const qmigrate::Schema& target,
                   const std::vector<StoredSource>& sources,
@@ -105,7 +121,7 @@ Migration migrate(qmigrate::Store& store, const qmigrate::Schema& target,
         {"estimate", std::string(qmigrate::to_string(options.estimate))},
         {"default", options.default_value}}},
       {"tool", "qlab " + std::string(qmigrate::version())},
-      {"time", utc_now()},
+      {"time", qmigrate::utc_timestamp()},
       {"stats", stats_json(result.stats)}};
   store.write(name, result.table, lineage.dump(), /*replace=*/true);
   Migration m;
@@ -132,7 +148,9 @@ void write_outputs(const CommonOptions& common, const std::string& stem, const s
 }
 
 void print_table(const std::vector<VariantResult>& vs, const std::string& indent) {
-  auto pm = [](const MeanCi& m, int p = 4) { return fmt(m.mean, p) + " +- " + fmt(m.ci95, 2); };
+  auto pm = [](const MeanCi& m, int p = 4) {
+    return format_number(m.mean, p) + " +- " + format_number(m.ci95, 2);
+  };
   std::printf("%s%-22s %-22s %-22s %-18s %-24s %-18s\n", indent.c_str(), "variant",
               "early reward (10%)", "final reward (10%)", "episodes to 90%", "total regret",
               "final greedy");
@@ -173,15 +191,14 @@ void add_common_options(CLI::App& app, CommonOptions& c) {
   app.add_flag("!--no-progress", c.progress, "no progress on stderr");
 }
 
-void add_learning_options(CLI::App& app, qmigrate::TemperatureSchedule& temperature, double& alpha,
-                          double& gamma, size_t& eval_episodes) {
-  app.add_option("--tau-scale", temperature.scale,
+void add_learning_options(CLI::App& app, LearnerOptions& learner) {
+  app.add_option("--tau-scale", learner.temperature.scale,
                  "softmax temperature: scale in scale*e^(-decay n)+floor");
-  app.add_option("--tau-decay", temperature.decay, "softmax temperature: decay");
-  app.add_option("--tau-floor", temperature.floor, "softmax temperature: floor");
-  app.add_option("--alpha", alpha, "learning rate");
-  app.add_option("--gamma", gamma, "discount factor");
-  app.add_option("--eval-episodes", eval_episodes, "episodes of each greedy evaluation");
+  app.add_option("--tau-decay", learner.temperature.decay, "softmax temperature: decay");
+  app.add_option("--tau-floor", learner.temperature.floor, "softmax temperature: floor");
+  app.add_option("--alpha", learner.alpha, "learning rate");
+  app.add_option("--gamma", learner.gamma, "discount factor");
+  app.add_option("--eval-episodes", learner.eval_episodes, "episodes of each greedy evaluation");
 }
 
 }  // namespace qlab

@@ -14,6 +14,7 @@
 #include "experiment.h"
 #include "qmigrate/agent.h"
 #include "qmigrate/schema.h"
+#include "qmigrate/sim/environment.h"
 #include "qmigrate/store.h"
 #include "qmigrate/table.h"
 #include "qmigrate/transfer.h"
@@ -51,6 +52,33 @@ EpisodeReturn run_agent_episode(qmigrate::Agent& agent, uint64_t state, bool lea
   return out;
 }
 
+// One episode of `agent` on `env` from the start that `seed` draws (reseed, reset).
+inline EpisodeReturn play_episode(qmigrate::Agent& agent, qmigrate::sim::Environment& env,
+                                  uint64_t seed, bool learn) {
+  env.reseed(seed);
+  const uint64_t start = env.reset();
+  return run_agent_episode(agent, start, learn, [&](uint64_t a) { return env.step(a); });
+}
+
+// The learner of every experiment: softmax Q-learning with the paper's parameters unless the
+// command line changes them.
+struct LearnerOptions {
+  // Softmax schedule tau = scale e^(-decay n) + floor. Set per experiment.
+  qmigrate::TemperatureSchedule temperature = qmigrate::kFarmTemperature;
+  double alpha = qmigrate::kPaperAlpha;  // Default: 0.1
+  double gamma = qmigrate::kPaperGamma;  // Default: 0.9
+  // Episodes of each greedy evaluation. Set per experiment.
+  size_t eval_episodes = 100;
+};
+
+// The agent options of `learner` with `seed`; `uncertainty_step` turns on the agent's
+// interval-driven step size.
+qmigrate::AgentOptions agent_options(const LearnerOptions& learner, uint64_t seed,
+                                     bool uncertainty_step = false);
+
+// A table of zeros: the start without transfer.
+qmigrate::QTable zero_table(const qmigrate::Schema& schema);
+
 struct CommonOptions {
   // Independent seeded runs per variant. Set per experiment.
   size_t runs = 50;
@@ -77,13 +105,13 @@ struct CommonOptions {
 void add_common_options(CLI::App& app, CommonOptions& c);
 
 // The learner's options every experiment takes (--tau-scale, --tau-decay, --tau-floor,
-// --alpha, --gamma, --eval-episodes), bound to the given fields; defaults are their values.
-void add_learning_options(CLI::App& app, qmigrate::TemperatureSchedule& temperature, double& alpha,
-                          double& gamma, size_t& eval_episodes);
+// --alpha, --gamma, --eval-episodes), bound to `learner`; defaults are its values.
+void add_learning_options(CLI::App& app, LearnerOptions& learner);
 
 // The directory holding schemas/ and migrations/: `given` if not empty, else the first of
 // the current directory, the executable's ../.. (a build tree inside the source tree) and
-// ../share/qmigrate. Throws qmigrate::Error(kNotFound) saying where it looked.
+// the installed share directory (qmigrate/install_dirs.h). Throws qmigrate::Error(kNotFound) saying
+// where it looked.
 std::filesystem::path find_data_dir(const std::filesystem::path& given);
 
 // The options of a transfer as qlab names them on its command line.
@@ -114,6 +142,16 @@ Migration migrate(qmigrate::Store& store, const qmigrate::Schema& target,
 
 nlohmann::json stats_json(const qmigrate::TransferStats& stats);
 
+// What the summary of an experiment says about one migration.
+struct MigrationReport {
+  std::string table;   // the table written to the store
+  std::string via;     // how it was migrated (crossroad demo: the qmigrate binary or the library)
+  std::string fusion;  // FusionChoice::label(); empty when there is one source
+  double seconds = 0;
+  qmigrate::TransferStats stats;
+};
+nlohmann::json to_json(const MigrationReport& report);
+
 // Greedy-policy evaluation result.
 struct GreedyEval {
   double mean_return = 0;
@@ -126,9 +164,6 @@ void write_outputs(const CommonOptions& common, const std::string& stem, const s
 
 // A human-readable table of the summary metrics.
 void print_table(const std::vector<VariantResult>& variants, const std::string& indent = "  ");
-
-// "2026-12-14T17:30:00Z".
-std::string utc_now();
 
 // Splits "0.1,0.2" into numbers. Throws qmigrate::Error(kInvalid).
 std::vector<double> parse_list(const std::string& text, const std::string& what);

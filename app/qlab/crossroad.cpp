@@ -1,25 +1,33 @@
 // qlab crossroad / qlab demo (paper Section 7.2, Figures 6-7). See docs/experiments.md for
-// the metrics and the regret reference.
+// the metrics and the regret reference. One arrival rate (run_rate) has the stages: train and
+// store the old controller, choose the regret reference, migrate, learn with and without the
+// migrated start.
 #include "crossroad.h"
 
+#include <algorithm>
 #include <bit>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <functional>
 #include <iostream>
 #include <limits>
+#include <memory>
 #include <string>
+
+#include <CLI/CLI.hpp>
 
 #include "qmigrate/error.h"
 #include "qmigrate/sim/crossroad.h"
+#include "registry.h"
 
 namespace qlab {
 namespace {
 
 namespace fs = std::filesystem;
 using qmigrate::Agent;
-using qmigrate::AgentOptions;
 using qmigrate::sim::Crossroad;
+using qmigrate::sim::CrossroadEnvironment;
 using qmigrate::sim::CrossroadSensor;
 using qmigrate::sim::Lane;
 
@@ -27,12 +35,6 @@ constexpr uint64_t kEvalPurpose = 7;
 constexpr uint64_t kSelectPurpose = 8;
 constexpr uint64_t kSourcePurpose = 9;
 constexpr uint64_t kAgentPurpose = 2;
-
-// The episode's arrival seed: a function of the run seed and the episode only, so that every
-// variant and the reference policy see the same arrival draws in episode e of run r.
-uint64_t episode_seed(uint64_t seed, uint64_t episode) {
-  return splitmix64(seed ^ splitmix64(episode + 1));
-}
 
 qmigrate::sim::CrossroadOptions world_options(double arrival) {
   qmigrate::sim::CrossroadOptions o;
@@ -88,17 +90,16 @@ EpisodeOutcome play_heuristic(Crossroad& world, const Heuristic& h, uint64_t see
   }
 }
 
-// One episode of `agent` on `view`; learns when `learn`, else acts greedily.
-EpisodeOutcome play_agent(Crossroad& world, Agent& agent, CrossroadSensor view, uint64_t seed,
-                          bool learn) {
-  world.reseed(seed);
-  world.reset();
+// One episode of `agent` on `env`; learns when `learn`, else acts greedily.
+EpisodeOutcome play_agent(CrossroadEnvironment& env, Agent& agent, uint64_t seed, bool learn) {
+  env.reseed(seed);
+  const uint64_t start = env.reset();
   EpisodeOutcome out;
-  const EpisodeReturn r = run_agent_episode(agent, world.observe(view), learn, [&](uint64_t a) {
-    out.changes +=
-        world.state().switch_remaining == 0 && Crossroad::is_change(view, a, world.state().green);
+  const EpisodeReturn r = run_agent_episode(agent, start, learn, [&](uint64_t a) {
+    const auto& st = env.world().state();
+    out.changes += st.switch_remaining == 0 && Crossroad::is_change(env.view(), a, st.green);
     ++out.steps;
-    return world.step(view, a);
+    return env.step(a);
   });
   out.ret = r.ret;
   out.truncated = r.truncated;
@@ -129,7 +130,7 @@ Eval evaluate(size_t episodes, uint64_t base_seed, Play&& play) {
   return e;
 }
 
-nlohmann::json eval_json(const Eval& e) {
+nlohmann::json to_json(const Eval& e) {
   return {{"mean_return", e.mean_return},
           {"changes_per_100_steps", e.changes_per_100_steps},
           {"truncated_fraction", e.truncated}};
@@ -154,28 +155,6 @@ Heuristic select_reference(double arrival, uint64_t seed, size_t episodes) {
     }
   return best;
 }
-
-AgentOptions agent_options(const CrossroadExperimentOptions& o, uint64_t seed) {
-  AgentOptions a;
-  a.policy = qmigrate::Policy::kSoftmax;
-  a.temperature = o.temperature;
-  a.alpha = o.alpha;
-  a.gamma = o.gamma;
-  a.seed = seed;
-  return a;
-}
-
-qmigrate::QTable zero_table(const qmigrate::Schema& schema) {
-  qmigrate::QTable t{schema, std::vector<double>(schema.pair_count(), 0.0), {}, {}, {}};
-  return t;
-}
-
-// Everything one arrival rate produces.
-struct RateResult {
-  double arrival = 0;
-  std::vector<VariantResult> variants;
-  nlohmann::json info;  // source quality, reference, transfer statistics, temperatures
-};
 
 struct Paths {
   fs::path schema1, schema2, relation;
@@ -216,193 +195,261 @@ bool migrate_with_cli(const fs::path& db, const Paths& paths, const std::string&
   return true;
 }
 
+// The old controller (crossroad@1) after training.
+struct Source {
+  std::string table;
+  size_t episodes = 0;
+  Eval greedy;
+  double q_min = 0, q_max = 0;  // the spread of its values, against the temperature
+  double seconds = 0;
+};
+
+// Trains the old controller from zeros and stores it (the same API as a deployed one).
+Source train_source(const CrossroadExperimentOptions& o, double arrival, qmigrate::Store& store,
+                    const qmigrate::Schema& schema, const std::string& name) {
+  Stopwatch watch;
+  const uint64_t base = o.common.seed;
+  Agent agent =
+      Agent::create(zero_table(schema), agent_options(o.learner, sub_seed(base, kSourcePurpose)));
+  {
+    CrossroadEnvironment env(world_options(arrival), CrossroadSensor::kDistance);
+    for (size_t e = 0; e < o.source_episodes; ++e)
+      play_agent(env, agent, episode_seed(sub_seed(base, kSourcePurpose), e), true);
+  }
+  agent.save(store, name, "agent/" + name, /*replace=*/true);
+  Source s;
+  s.table = name;
+  s.episodes = o.source_episodes;
+  CrossroadEnvironment eval_env(world_options(arrival), CrossroadSensor::kDistance);
+  s.greedy = evaluate(o.learner.eval_episodes, base,
+                      [&](uint64_t seed) { return play_agent(eval_env, agent, seed, false); });
+  const auto [lo, hi] = std::minmax_element(agent.table().q.begin(), agent.table().q.end());
+  s.q_min = *lo;
+  s.q_max = *hi;
+  s.seconds = watch.seconds();
+  return s;
+}
+
+// The regret reference: the best hand-written camera policy of a small family.
+struct Reference {
+  Heuristic policy;
+  Eval greedy;
+  Eval never_switch;
+};
+
+Reference choose_reference(const CrossroadExperimentOptions& o, double arrival) {
+  const uint64_t base = o.common.seed;
+  Reference r;
+  r.policy = select_reference(arrival, base, std::max<size_t>(20, o.learner.eval_episodes / 2));
+  Crossroad world(world_options(arrival));
+  r.greedy = evaluate(o.learner.eval_episodes, base,
+                      [&](uint64_t s) { return play_heuristic(world, r.policy, s); });
+  r.never_switch = evaluate(o.learner.eval_episodes, base,
+                            [&](uint64_t s) { return play_heuristic(world, Heuristic{}, s); });
+  return r;
+}
+
+// The statistics of a one-source migration from the stored table (no conflicts).
+qmigrate::TransferStats stats_of_stored(const qmigrate::QTable& table) {
+  qmigrate::TransferStats st;
+  st.pairs = table.schema.pair_count();
+  double width_sum = 0;
+  for (size_t i = 0; i < table.sources.size(); ++i) {
+    if (table.sources[i] == 0) continue;
+    ++st.covered;
+    const double w = table.hi[i] - table.lo[i];
+    width_sum += w;
+    st.uncertainty_max = std::max(st.uncertainty_max, w);
+  }
+  st.uncertainty_mean = st.covered ? width_sum / static_cast<double>(st.covered) : 0.0;
+  st.covered_by_source = {st.covered};
+  return st;
+}
+
+// The upgrade crossroad@1 -> crossroad@2: with the qmigrate binary when allowed and present,
+// else through the library.
+struct Upgrade {
+  qmigrate::QTable table;
+  MigrationReport report;
+  nlohmann::json qmigrate_report;  // the binary's --json report, when it ran
+};
+
+Upgrade migrate_upgrade(const CrossroadExperimentOptions& o, qmigrate::Store& store,
+                        const Paths& paths, const qmigrate::Schema& target,
+                        const std::string& source_table, const std::string& name, bool allow_cli) {
+  Upgrade u;
+  Stopwatch watch;
+  if (allow_cli && o.use_cli &&
+      migrate_with_cli(store.path(), paths, source_table, name, u.qmigrate_report)) {
+    u.table = store.read(name);
+    u.report = {name, "qmigrate binary", "", watch.seconds(), stats_of_stored(u.table)};
+    return u;
+  }
+  Migration m =
+      migrate(store, target, {{source_table, paths.relation}}, qmigrate::TransferOptions{}, name);
+  u.table = std::move(m.table);
+  u.report = {name, "library (Relation::load_file, qmigrate::transfer, Store::write)", "",
+              m.seconds, m.stats};
+  return u;
+}
+
+// Everything one arrival rate produces.
+struct RateResult {
+  double arrival = 0;
+  size_t runs = 0, episodes = 0;
+  Source source;
+  Reference reference;
+  MigrationReport migration;
+  nlohmann::json qmigrate_report;  // output only
+  MeanCi early_gain, regret_gain;  // paired, transfer minus no transfer
+  double wall_seconds = 0;
+  std::vector<VariantResult> variants;
+};
+
+struct Start {
+  std::string name;
+  const qmigrate::QTable* table;
+  std::string from;
+};
+
+// The camera controller learns from each start, R runs each, with regret against the
+// reference policy on the same arrivals.
+std::vector<VariantResult> learn_camera(const CrossroadExperimentOptions& o, double arrival,
+                                        size_t runs, size_t episodes,
+                                        const std::vector<Start>& starts,
+                                        const Heuristic& reference) {
+  Progress progress("crossroad arrival " + format_number(arrival), runs * episodes * starts.size(),
+                    o.common.progress);
+  const uint64_t base = o.common.seed;
+  return run_variants(
+      starts, runs, o.common.threads, base, o.common.window,
+      [&](const Start& start, uint64_t seed) {
+        Agent agent = Agent::create(
+            *start.table, agent_options(o.learner, sub_seed(seed, kAgentPurpose)), start.from);
+        CrossroadEnvironment env(world_options(arrival), CrossroadSensor::kCamera);
+        Crossroad ref_world(world_options(arrival));
+        RunCurves c;
+        c.reward.reserve(episodes);
+        c.regret.reserve(episodes);
+        for (size_t e = 0; e < episodes; ++e) {
+          const uint64_t es = episode_seed(seed, e);
+          const double ref = play_heuristic(ref_world, reference, es).ret;
+          const double got = play_agent(env, agent, es, true).ret;
+          c.reward.push_back(got);
+          c.regret.push_back(ref - got);
+          if ((e & 63) == 63) progress.add(64);
+        }
+        progress.add(episodes & 63);
+        const Eval final_eval = evaluate(o.learner.eval_episodes, base, [&](uint64_t s) {
+          return play_agent(env, agent, s, false);
+        });
+        c.final_greedy = final_eval.mean_return;
+        c.measures = {{"final_greedy_changes_per_100_steps", final_eval.changes_per_100_steps},
+                      {"final_greedy_truncated", final_eval.truncated}};
+        return c;
+      });
+}
+
 RateResult run_rate(const CrossroadExperimentOptions& o, double arrival, size_t runs,
                     size_t episodes, qmigrate::Store& store, const Paths& paths,
                     const std::string& suffix, bool allow_cli) {
+  Stopwatch watch;
   RateResult result;
   result.arrival = arrival;
-  Stopwatch watch;
+  result.runs = runs;
+  result.episodes = episodes;
   const qmigrate::Schema schema1 = qmigrate::Schema::load_file(paths.schema1);
   const qmigrate::Schema schema2 = qmigrate::Schema::load_file(paths.schema2);
-  const uint64_t base = o.common.seed;
-
-  // 1. The old controller: crossroad@1, trained and stored (same API as a deployed one).
-  Agent source =
-      Agent::create(zero_table(schema1), agent_options(o, sub_seed(base, kSourcePurpose)));
-  {
-    Crossroad world(world_options(arrival));
-    for (size_t e = 0; e < o.source_episodes; ++e)
-      play_agent(world, source, CrossroadSensor::kDistance,
-                 episode_seed(sub_seed(base, kSourcePurpose), e), true);
-  }
-  const std::string source_name = "crossroad@1" + suffix;
-  source.save(store, source_name, "agent/" + source_name, /*replace=*/true);
-  Crossroad eval_world(world_options(arrival));
-  const Eval source_eval = evaluate(o.eval_episodes, base, [&](uint64_t s) {
-    return play_agent(eval_world, source, CrossroadSensor::kDistance, s, false);
-  });
-  const double source_seconds = watch.seconds();
-
-  // 2. The regret reference: the best hand-written camera policy of a small family.
-  const Heuristic reference =
-      select_reference(arrival, base, std::max<size_t>(20, o.eval_episodes / 2));
-  const Eval reference_eval = evaluate(
-      o.eval_episodes, base, [&](uint64_t s) { return play_heuristic(eval_world, reference, s); });
-  const Eval never_eval = evaluate(o.eval_episodes, base, [&](uint64_t s) {
-    return play_heuristic(eval_world, Heuristic{}, s);
-  });
-
-  // 3. The upgrade: migrate crossroad@1 -> crossroad@2.
+  result.source = train_source(o, arrival, store, schema1, "crossroad@1" + suffix);
+  result.reference = choose_reference(o, arrival);
   const std::string target_name = "crossroad@2" + suffix;
-  nlohmann::json migration_info;
-  Migration migration;
-  nlohmann::json cli_report;
-  Stopwatch migration_watch;
-  if (allow_cli && o.use_cli &&
-      migrate_with_cli(store.path(), paths, source_name, target_name, cli_report)) {
-    // The statistics from the stored table (one source: no conflicts).
-    migration.name = target_name;
-    migration.table = store.read(target_name);
-    auto& st = migration.stats;
-    st.pairs = migration.table.schema.pair_count();
-    double width_sum = 0;
-    for (size_t i = 0; i < migration.table.sources.size(); ++i) {
-      if (migration.table.sources[i] == 0) continue;
-      ++st.covered;
-      const double w = migration.table.hi[i] - migration.table.lo[i];
-      width_sum += w;
-      st.uncertainty_max = std::max(st.uncertainty_max, w);
-    }
-    st.uncertainty_mean = st.covered ? width_sum / static_cast<double>(st.covered) : 0.0;
-    st.covered_by_source = {st.covered};
-    migration_info["via"] = "qmigrate binary";
-    migration_info["qmigrate_report"] = cli_report;
-    migration.seconds = migration_watch.seconds();
-  } else {
-    migration = migrate(store, schema2, {{source_name, paths.relation}},
-                        qmigrate::TransferOptions{}, target_name);
-    migration_info["via"] = "library (Relation::load_file, qmigrate::transfer, Store::write)";
-  }
-  migration_info["table"] = target_name;
-  migration_info["seconds"] = migration.seconds;
-  migration_info["stats"] = stats_json(migration.stats);
+  Upgrade upgrade =
+      migrate_upgrade(o, store, paths, schema2, result.source.table, target_name, allow_cli);
+  result.migration = upgrade.report;
+  result.qmigrate_report = std::move(upgrade.qmigrate_report);
 
-  // 4. Target learning with and without the migrated start, R runs each.
-  struct VariantSpec {
-    std::string name;
-    const qmigrate::QTable* start;
-    std::string from;
-  };
   const qmigrate::QTable zeros = zero_table(schema2);
-  const std::vector<VariantSpec> specs = {{"no transfer", &zeros, ""},
-                                          {"transfer", &migration.table, target_name}};
-  Progress progress("crossroad arrival " + fmt(arrival), runs * episodes * specs.size(),
-                    o.common.progress);
-  for (const auto& spec : specs) {
-    Stopwatch vw;
-    auto curves = run_parallel(runs, o.common.threads, base, [&](size_t, uint64_t seed) {
-      Agent agent =
-          Agent::create(*spec.start, agent_options(o, sub_seed(seed, kAgentPurpose)), spec.from);
-      Crossroad world(world_options(arrival));
-      Crossroad ref_world(world_options(arrival));
-      RunCurves c;
-      c.reward.reserve(episodes);
-      c.regret.reserve(episodes);
-      for (size_t e = 0; e < episodes; ++e) {
-        const uint64_t es = episode_seed(seed, e);
-        const double ref = play_heuristic(ref_world, reference, es).ret;
-        const double got = play_agent(world, agent, CrossroadSensor::kCamera, es, true).ret;
-        c.reward.push_back(got);
-        c.regret.push_back(ref - got);
-        if ((e & 63) == 63) progress.add(64);
-      }
-      progress.add(episodes & 63);
-      const Eval final_eval = evaluate(o.eval_episodes, base, [&](uint64_t s) {
-        return play_agent(world, agent, CrossroadSensor::kCamera, s, false);
-      });
-      c.final_greedy = final_eval.mean_return;
-      c.measures = {{"final_greedy_changes_per_100_steps", final_eval.changes_per_100_steps},
-                    {"final_greedy_truncated", final_eval.truncated}};
-      return c;
-    });
-    VariantResult v = aggregate(spec.name, std::move(curves), o.common.window);
-    v.wall_seconds = vw.seconds();
-    result.variants.push_back(std::move(v));
-  }
+  const std::vector<Start> starts = {{"no transfer", &zeros, ""},
+                                     {"transfer", &upgrade.table, target_name}};
+  result.variants = learn_camera(o, arrival, runs, episodes, starts, result.reference.policy);
   const auto& a = result.variants[0];
   const auto& b = result.variants[1];
-  const MeanCi early_gain =
+  result.early_gain =
       paired_difference(a, b, [](const RunCurves& c) { return mean_of_first(c.reward, 0.1); });
-  const MeanCi regret_gain = paired_difference(a, b, [](const RunCurves& c) {
+  result.regret_gain = paired_difference(a, b, [](const RunCurves& c) {
     double s = 0;
     for (double x : c.regret) s += x;
     return s;
   });
-  // Q-value scale: the spread of the source's values against the temperature.
-  double qmin = std::numeric_limits<double>::infinity(), qmax = -qmin;
-  for (double q : source.table().q) qmin = std::min(qmin, q), qmax = std::max(qmax, q);
-  result.info = {
-      {"arrival", arrival},
-      {"runs", runs},
-      {"episodes", episodes},
-      {"source",
-       {{"table", source_name},
-        {"episodes", o.source_episodes},
-        {"greedy", eval_json(source_eval)},
-        {"q_min", qmin},
-        {"q_max", qmax},
-        {"seconds", source_seconds}}},
-      {"reference", {{"policy", reference.name()}, {"greedy", eval_json(reference_eval)}}},
-      {"never_switch", eval_json(never_eval)},
-      {"temperature",
-       {{"start", o.temperature.tau(0)},
-        {"after_50", o.temperature.tau(50)},
-        {"floor", o.temperature.floor}}},
-      {"migration", migration_info},
-      {"paired_gain_transfer_minus_none",
-       {{"early_reward", to_json(early_gain)}, {"total_regret", to_json(regret_gain)}}},
-      {"wall_seconds", watch.seconds()}};
+  result.wall_seconds = watch.seconds();
   return result;
 }
 
-void print_rate(const RateResult& r) {
-  const auto& i = r.info;
-  std::printf("arrival %.3g per lane and step, %zu runs x %zu episodes\n", r.arrival,
-              static_cast<size_t>(i["runs"]), static_cast<size_t>(i["episodes"]));
+void print_rate(const CrossroadExperimentOptions& o, const RateResult& r) {
+  std::printf("arrival %.3g per lane and step, %zu runs x %zu episodes\n", r.arrival, r.runs,
+              r.episodes);
   std::printf(
       "  old controller crossroad@1 (%zu episodes): greedy return %.1f, %.2f changes/100 steps\n",
-      static_cast<size_t>(i["source"]["episodes"]),
-      static_cast<double>(i["source"]["greedy"]["mean_return"]),
-      static_cast<double>(i["source"]["greedy"]["changes_per_100_steps"]));
+      r.source.episodes, r.source.greedy.mean_return, r.source.greedy.changes_per_100_steps);
   std::printf("  reference policy '%s': return %.1f; never switching: %.1f\n",
-              std::string(i["reference"]["policy"]).c_str(),
-              static_cast<double>(i["reference"]["greedy"]["mean_return"]),
-              static_cast<double>(i["never_switch"]["mean_return"]));
-  const auto& st = i["migration"]["stats"];
+              r.reference.policy.name().c_str(), r.reference.greedy.mean_return,
+              r.reference.never_switch.mean_return);
+  const auto& st = r.migration.stats;
   std::printf(
       "  migration (%s): %llu pairs, %llu uncovered, %llu conflicts, uncertainty mean %.3g max "
       "%.3g, %.1f s\n",
-      std::string(i["migration"]["via"]).c_str(), static_cast<unsigned long long>(st["pairs"]),
-      static_cast<unsigned long long>(st["uncovered"]),
-      static_cast<unsigned long long>(st["conflicts"]), static_cast<double>(st["uncertainty_mean"]),
-      static_cast<double>(st["uncertainty_max"]), static_cast<double>(i["migration"]["seconds"]));
-  std::printf("  source Q range [%.1f, %.1f], temperature %.2f -> %.2f\n",
-              static_cast<double>(i["source"]["q_min"]), static_cast<double>(i["source"]["q_max"]),
-              static_cast<double>(i["temperature"]["start"]),
-              static_cast<double>(i["temperature"]["floor"]));
+      r.migration.via.c_str(), static_cast<unsigned long long>(st.pairs),
+      static_cast<unsigned long long>(st.pairs - st.covered),
+      static_cast<unsigned long long>(st.conflicts), st.uncertainty_mean, st.uncertainty_max,
+      r.migration.seconds);
+  std::printf("  source Q range [%.1f, %.1f], temperature %.2f -> %.2f\n", r.source.q_min,
+              r.source.q_max, o.learner.temperature.tau(0), o.learner.temperature.floor);
   print_table(r.variants);
   for (const auto& v : r.variants)
-    if (v.extra.contains("per_run"))
-      std::printf(
-          "  %s: final greedy policy changes the light %.2f times per 100 steps\n", v.name.c_str(),
-          static_cast<double>(v.extra["per_run"]["final_greedy_changes_per_100_steps"]["mean"]));
+    std::printf("  %s: final greedy policy changes the light %.2f times per 100 steps\n",
+                v.name.c_str(), v.measure("final_greedy_changes_per_100_steps").mean);
 }
 
-nlohmann::json rate_json(const RateResult& r) {
-  nlohmann::json j = r.info;
-  j["variants"] = nlohmann::json::array();
+nlohmann::json rate_json(const CrossroadExperimentOptions& o, const RateResult& r) {
+  const qmigrate::TemperatureSchedule& t = o.learner.temperature;
+  nlohmann::json migration = to_json(r.migration);
+  if (!r.qmigrate_report.is_null()) migration["qmigrate_report"] = r.qmigrate_report;
+  nlohmann::json j = {
+      {"arrival", r.arrival},
+      {"runs", r.runs},
+      {"episodes", r.episodes},
+      {"source",
+       {{"table", r.source.table},
+        {"episodes", r.source.episodes},
+        {"greedy", to_json(r.source.greedy)},
+        {"q_min", r.source.q_min},
+        {"q_max", r.source.q_max},
+        {"seconds", r.source.seconds}}},
+      {"reference",
+       {{"policy", r.reference.policy.name()}, {"greedy", to_json(r.reference.greedy)}}},
+      {"never_switch", to_json(r.reference.never_switch)},
+      {"temperature", {{"start", t.tau(0)}, {"after_50", t.tau(50)}, {"floor", t.floor}}},
+      {"migration", migration},
+      {"paired_gain_transfer_minus_none",
+       {{"early_reward", to_json(r.early_gain)}, {"total_regret", to_json(r.regret_gain)}}},
+      {"wall_seconds", r.wall_seconds},
+      {"variants", nlohmann::json::array()}};
   for (const auto& v : r.variants) j["variants"].push_back(summary_json(v));
   return j;
+}
+
+// One row per variant of sweep.csv.
+void write_sweep_rows(std::ostream& csv, const RateResult& r) {
+  for (const auto& v : r.variants)
+    csv << r.arrival << ',' << v.name << ',' << v.early_reward.mean << ',' << v.early_reward.ci95
+        << ',' << v.final_reward.mean << ',' << v.final_reward.ci95 << ',' << v.episodes_to_90.mean
+        << ',' << v.episodes_to_90.ci95 << ',' << v.total_regret.mean << ',' << v.total_regret.ci95
+        << ',' << v.final_greedy.mean << ',' << v.final_greedy.ci95 << ','
+        << r.source.greedy.mean_return << ',' << r.reference.greedy.mean_return << ','
+        << r.reference.never_switch.mean_return << ','
+        << v.measure("final_greedy_changes_per_100_steps").mean << ','
+        << r.source.greedy.changes_per_100_steps << ',' << r.reference.greedy.changes_per_100_steps
+        << '\n';
 }
 
 void add_crossroad_options(CLI::App& app, CrossroadExperimentOptions& o) {
@@ -411,14 +458,14 @@ void add_crossroad_options(CLI::App& app, CrossroadExperimentOptions& o) {
   app.add_option("--source-episodes", o.source_episodes, "training episodes of the old controller");
   app.add_option("--arrival", o.arrival, "car arrival probability per step and lane")
       ->check(CLI::Range(0.0, 1.0));
-  add_learning_options(app, o.temperature, o.alpha, o.gamma, o.eval_episodes);
+  add_learning_options(app, o.learner);
 }
 
 int finish(const CrossroadExperimentOptions& o, const std::string& stem, const std::string& title,
            const std::vector<RateResult>& rates, const nlohmann::json& extra, double seconds) {
   nlohmann::json summary = {
       {"experiment", stem}, {"wall_seconds", seconds}, {"rates", nlohmann::json::array()}};
-  for (const auto& r : rates) summary["rates"].push_back(rate_json(r));
+  for (const auto& r : rates) summary["rates"].push_back(rate_json(o, r));
   for (auto& [k, v] : extra.items()) summary[k] = v;
   write_outputs(o.common, stem, title, rates.front().variants,
                 "reward per episode (- cars waiting, summed)");
@@ -426,8 +473,6 @@ int finish(const CrossroadExperimentOptions& o, const std::string& stem, const s
   if (o.common.json) std::cout << summary.dump(2) << "\n";
   return 0;
 }
-
-}  // namespace
 
 void setup_crossroad(CLI::App& app, CrossroadExperimentOptions& o) {
   o.common.runs = 50;
@@ -446,11 +491,55 @@ void setup_demo(CLI::App& app, CrossroadExperimentOptions& o) {
   o.common.window = 20;
   o.episodes = 300;
   o.source_episodes = 2000;
-  o.eval_episodes = 20;
+  o.learner.eval_episodes = 20;
   add_crossroad_options(app, o);
   app.add_flag("!--no-cli", o.use_cli,
                "migrate with the library even when the qmigrate binary is there");
 }
+
+// The arrival-rate sweep of `qlab crossroad --sweep-rates`, into <out>/sweep/.
+nlohmann::json run_sweep(const CrossroadExperimentOptions& o, qmigrate::Store& store,
+                         const Paths& paths) {
+  CrossroadExperimentOptions so = o;
+  so.common.out = o.common.out / "sweep";
+  fs::create_directories(so.common.out);
+  std::ofstream csv(so.common.out / "sweep.csv");
+  csv << "arrival,variant,early_reward,early_ci95,final_reward,final_ci95,episodes_to_90,"
+         "episodes_to_90_ci95,total_regret,total_regret_ci95,final_greedy,final_greedy_ci95,"
+         "source_greedy,reference_return,never_switch_return,final_greedy_changes_per_100_steps,"
+         "source_changes_per_100_steps,reference_changes_per_100_steps\n";
+  nlohmann::json sweep = nlohmann::json::array();
+  for (double rate : o.sweep_rates) {
+    const std::string suffix = "-arrival" + format_number(rate);
+    const RateResult r =
+        run_rate(so, rate, o.sweep_runs, o.sweep_episodes, store, paths, suffix, false);
+    if (!o.common.json) print_rate(so, r);
+    write_outputs(so.common, "sweep" + suffix, "crossroad, arrival " + format_number(rate),
+                  r.variants, "reward per episode");
+    write_sweep_rows(csv, r);
+    sweep.push_back(rate_json(so, r));
+  }
+  return sweep;
+}
+
+Experiment crossroad_experiment(std::string name, std::string summary,
+                                void (*setup)(CLI::App&, CrossroadExperimentOptions&),
+                                int (*run)(const CrossroadExperimentOptions&)) {
+  return {std::move(name), std::move(summary), [setup, run](CLI::App& app) -> std::function<int()> {
+            auto o = std::make_shared<CrossroadExperimentOptions>();
+            setup(app, *o);
+            return [o, run] { return run(*o); };
+          }};
+}
+
+const Registration kCrossroad{crossroad_experiment(
+    "crossroad", "paper Figures 6-7, and --sweep-rates", setup_crossroad, run_crossroad)};
+const Registration kDemo{crossroad_experiment(
+    "demo",
+    "sensor upgrade on the crossroad: train, store, migrate, learn with and without transfer",
+    setup_demo, run_demo)};
+
+}  // namespace
 
 int run_crossroad(const CrossroadExperimentOptions& o) {
   Stopwatch watch;
@@ -460,43 +549,9 @@ int run_crossroad(const CrossroadExperimentOptions& o) {
       qmigrate::Store::open(o.common.out / "crossroad.db", qmigrate::Store::Access::kReadWrite);
   std::vector<RateResult> rates;
   rates.push_back(run_rate(o, o.arrival, o.common.runs, o.episodes, store, paths, "", false));
-  if (!o.common.json) print_rate(rates.back());
+  if (!o.common.json) print_rate(o, rates.back());
   nlohmann::json extra = nlohmann::json::object();
-  if (!o.sweep_rates.empty()) {
-    CrossroadExperimentOptions so = o;
-    so.common.out = o.common.out / "sweep";
-    fs::create_directories(so.common.out);
-    std::vector<RateResult> sweep;
-    std::ofstream csv(so.common.out / "sweep.csv");
-    csv << "arrival,variant,early_reward,early_ci95,final_reward,final_ci95,episodes_to_90,"
-           "episodes_to_90_ci95,total_regret,total_regret_ci95,final_greedy,final_greedy_ci95,"
-           "source_greedy,reference_return,never_switch_return,final_greedy_changes_per_100_steps,"
-           "source_changes_per_100_steps,reference_changes_per_100_steps\n";
-    for (double rate : o.sweep_rates) {
-      const std::string suffix = "-arrival" + fmt(rate);
-      RateResult r =
-          run_rate(so, rate, o.sweep_runs, o.sweep_episodes, store, paths, suffix, false);
-      if (!o.common.json) print_rate(r);
-      write_outputs(so.common, "sweep" + suffix, "crossroad, arrival " + fmt(rate), r.variants,
-                    "reward per episode");
-      for (const auto& v : r.variants)
-        csv << rate << ',' << v.name << ',' << v.early_reward.mean << ',' << v.early_reward.ci95
-            << ',' << v.final_reward.mean << ',' << v.final_reward.ci95 << ','
-            << v.episodes_to_90.mean << ',' << v.episodes_to_90.ci95 << ',' << v.total_regret.mean
-            << ',' << v.total_regret.ci95 << ',' << v.final_greedy.mean << ','
-            << v.final_greedy.ci95 << ','
-            << static_cast<double>(r.info["source"]["greedy"]["mean_return"]) << ','
-            << static_cast<double>(r.info["reference"]["greedy"]["mean_return"]) << ','
-            << static_cast<double>(r.info["never_switch"]["mean_return"]) << ','
-            << static_cast<double>(v.extra["per_run"]["final_greedy_changes_per_100_steps"]["mean"])
-            << ',' << static_cast<double>(r.info["source"]["greedy"]["changes_per_100_steps"])
-            << ',' << static_cast<double>(r.info["reference"]["greedy"]["changes_per_100_steps"])
-            << '\n';
-      sweep.push_back(std::move(r));
-    }
-    extra["sweep"] = nlohmann::json::array();
-    for (const auto& r : sweep) extra["sweep"].push_back(rate_json(r));
-  }
+  if (!o.sweep_rates.empty()) extra["sweep"] = run_sweep(o, store, paths);
   return finish(o, "crossroad", "Crossroad", rates, extra, watch.seconds());
 }
 
@@ -520,7 +575,7 @@ int run_demo(const CrossroadExperimentOptions& o) {
   const int rc = finish(o, "demo", "Crossroad sensor upgrade (demo)", rates,
                         nlohmann::json::object(), watch.seconds());
   if (!o.common.json) {
-    print_rate(r);
+    print_rate(o, r);
     const auto& a = r.variants[0];
     const auto& b = r.variants[1];
     auto pct = [](double without, double with) {
@@ -532,8 +587,8 @@ int run_demo(const CrossroadExperimentOptions& o) {
         a.early_reward.mean, b.early_reward.mean, pct(a.early_reward.mean, b.early_reward.mean));
     std::printf(
         "total regret against the '%s' policy: %.0f without, %.0f with transfer (%+.0f%%)\n",
-        std::string(r.info["reference"]["policy"]).c_str(), a.total_regret.mean,
-        b.total_regret.mean, pct(a.total_regret.mean, b.total_regret.mean));
+        r.reference.policy.name().c_str(), a.total_regret.mean, b.total_regret.mean,
+        pct(a.total_regret.mean, b.total_regret.mean));
     std::printf("plot: %s\n", (o.common.out / "demo-reward.png").c_str());
     std::printf("csv: %s, store: %s\n", (o.common.out / "demo.csv").c_str(), db.c_str());
     std::printf("wall time %.1f s\n", watch.seconds());

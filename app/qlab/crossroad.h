@@ -5,8 +5,6 @@
 #include <cstddef>
 #include <vector>
 
-#include <CLI/CLI.hpp>
-
 #include "common.h"
 
 namespace qlab {
@@ -19,12 +17,10 @@ struct CrossroadExperimentOptions {
   size_t source_episodes = 5000;
   // Arrival probability per step and lane (both lanes).
   double arrival = 0.3;
-  // Softmax schedule tau = scale e^(-decay n) + floor (paper: 5 e^(-0.1 n) + 0.5).
-  qmigrate::TemperatureSchedule temperature = qmigrate::kCrossroadTemperature;
-  double alpha = qmigrate::kPaperAlpha;
-  double gamma = qmigrate::kPaperGamma;
-  // Greedy evaluation episodes (source quality, reference, final tables).
-  size_t eval_episodes = 100;
+  // Softmax schedule tau = 5 e^(-0.1 n) + 0.5 (the paper's), alpha, gamma; greedy evaluation
+  // episodes (source quality, reference, final tables).
+  LearnerOptions learner{qmigrate::kCrossroadTemperature, qmigrate::kPaperAlpha,
+                         qmigrate::kPaperGamma, 100};
   // Arrival-rate sweep (empty: none), each at sweep_runs x sweep_episodes.
   std::vector<double> sweep_rates;
   size_t sweep_runs = 10;
@@ -33,8 +29,6 @@ struct CrossroadExperimentOptions {
   bool use_cli = true;
 };
 
-void setup_crossroad(CLI::App& app, CrossroadExperimentOptions& options);
-void setup_demo(CLI::App& app, CrossroadExperimentOptions& options);
 int run_crossroad(const CrossroadExperimentOptions& options);
 int run_demo(const CrossroadExperimentOptions& options);
 

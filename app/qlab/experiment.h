@@ -23,6 +23,7 @@
 #include <sstream>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <utility>
 #include <vector>
 
@@ -49,6 +50,11 @@ inline uint64_t run_seed(uint64_t base_seed, uint64_t run) {
 inline uint64_t sub_seed(uint64_t seed, uint64_t purpose) {
   return splitmix64(seed ^ (purpose << 56));
 }
+// The seed of episode e: a function of the run seed and the episode only, so that every
+// variant (and a reference policy) sees the same world draws in episode e of run r.
+inline uint64_t episode_seed(uint64_t seed, uint64_t episode) {
+  return splitmix64(seed ^ splitmix64(episode + 1));
+}
 
 // What one run of one variant produces, one entry per episode.
 struct RunCurves {
@@ -56,7 +62,7 @@ struct RunCurves {
   std::vector<double> regret;  // reference return - achieved return, per episode
   double final_greedy = 0;     // mean return of the final table's greedy policy (evaluation)
   // Further per-run numbers (same names in every run); aggregate() puts their mean and CI
-  // into VariantResult::extra["per_run"][name].
+  // into VariantResult::per_run.
   std::vector<std::pair<std::string, double>> measures;
 };
 
@@ -116,8 +122,16 @@ struct VariantResult {
   MeanCi episodes_to_90;  // episodes until the smoothed reward reaches 90% of its final value
   MeanCi total_regret;    // cumulative regret at the last episode
   MeanCi final_greedy;    // the learned table's greedy policy at the end
+  // RunCurves::measures over the runs, in the runs' order.
+  std::vector<std::pair<std::string, MeanCi>> per_run;
   double wall_seconds = 0;
-  nlohmann::json extra = nlohmann::json::object();  // transfer statistics and the like
+
+  // The per-run measure `name`. Throws std::logic_error when the runs did not measure it.
+  const MeanCi& measure(std::string_view measure_name) const {
+    for (const auto& [n, m] : per_run)
+      if (n == measure_name) return m;
+    throw std::logic_error("no per-run measure " + std::string(measure_name));
+  }
 };
 
 inline VariantResult aggregate(std::string name, std::vector<RunCurves> runs, size_t window,
@@ -128,27 +142,29 @@ inline VariantResult aggregate(std::string name, std::vector<RunCurves> runs, si
   if (v.runs.empty()) return v;
   const size_t episodes = v.runs.front().reward.size();
   const size_t n = v.runs.size();
+  // runs x episodes: the rewards and the cumulative regrets.
+  Eigen::MatrixXd reward(static_cast<Eigen::Index>(n), static_cast<Eigen::Index>(episodes));
+  Eigen::MatrixXd cum_regret(reward.rows(), reward.cols());
   std::vector<std::vector<double>> cum(n);
   for (size_t r = 0; r < n; ++r) {
     if (v.runs[r].reward.size() != episodes || v.runs[r].regret.size() != episodes)
       throw std::logic_error("runs of one variant must have the same number of episodes");
     cum[r] = cumulative(v.runs[r].regret);
+    const auto row = static_cast<Eigen::Index>(r);
+    reward.row(row) = Eigen::Map<const Eigen::RowVectorXd>(v.runs[r].reward.data(),
+                                                           static_cast<Eigen::Index>(episodes));
+    cum_regret.row(row) =
+        Eigen::Map<const Eigen::RowVectorXd>(cum[r].data(), static_cast<Eigen::Index>(episodes));
   }
-  v.mean_reward.resize(episodes);
-  v.ci_reward.resize(episodes);
-  v.mean_cum_regret.resize(episodes);
-  v.ci_cum_regret.resize(episodes);
-  std::vector<double> column(n);
-  for (size_t e = 0; e < episodes; ++e) {
-    for (size_t r = 0; r < n; ++r) column[r] = v.runs[r].reward[e];
-    const MeanCi m = mean_ci(column);
-    v.mean_reward[e] = m.mean;
-    v.ci_reward[e] = m.ci95;
-    for (size_t r = 0; r < n; ++r) column[r] = cum[r][e];
-    const MeanCi c = mean_ci(column);
-    v.mean_cum_regret[e] = c.mean;
-    v.ci_cum_regret[e] = c.ci95;
-  }
+  auto to_vector = [](const Eigen::RowVectorXd& x) {
+    return std::vector<double>(x.data(), x.data() + x.size());
+  };
+  const ColumnMeanCi per_episode_reward = column_mean_ci(reward);
+  const ColumnMeanCi per_episode_regret = column_mean_ci(cum_regret);
+  v.mean_reward = to_vector(per_episode_reward.mean);
+  v.ci_reward = to_vector(per_episode_reward.ci95);
+  v.mean_cum_regret = to_vector(per_episode_regret.mean);
+  v.ci_cum_regret = to_vector(per_episode_regret.ci95);
   v.smoothed_reward = moving_average(v.mean_reward, window);
   std::vector<double> early(n), final(n), to90(n), total(n), greedy(n);
   for (size_t r = 0; r < n; ++r) {
@@ -167,11 +183,27 @@ inline VariantResult aggregate(std::string name, std::vector<RunCurves> runs, si
     std::vector<double> xs;
     for (const auto& run : v.runs)
       if (m < run.measures.size()) xs.push_back(run.measures[m].second);
-    const MeanCi c = mean_ci(xs);
-    v.extra["per_run"][v.runs.front().measures[m].first] = {
-        {"mean", c.mean}, {"ci95", c.ci95}, {"n", c.n}};
+    v.per_run.emplace_back(v.runs.front().measures[m].first, mean_ci(xs));
   }
   return v;
+}
+
+// Runs every variant `runs` times in parallel (run_parallel) and aggregates each:
+// `run(variant, seed)` is one run and returns its RunCurves. Variant needs a `name`.
+template <class Variant, class Run>
+std::vector<VariantResult> run_variants(const std::vector<Variant>& variants, size_t runs,
+                                        int threads, uint64_t base_seed, size_t window, Run&& run) {
+  std::vector<VariantResult> out;
+  for (const Variant& variant : variants) {
+    const auto start = std::chrono::steady_clock::now();
+    auto curves = run_parallel(runs, threads, base_seed,
+                               [&](size_t, uint64_t seed) { return run(variant, seed); });
+    VariantResult v = aggregate(variant.name, std::move(curves), window);
+    v.wall_seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    out.push_back(std::move(v));
+  }
+  return out;
 }
 
 // A paired difference of a per-run metric between two variants run on the same seeds
@@ -185,7 +217,7 @@ inline MeanCi paired_difference(const VariantResult& a, const VariantResult& b,
 }
 
 // "%.6g" without locale surprises.
-inline std::string fmt(double x, int precision = 6) {
+inline std::string format_number(double x, int precision = 6) {
   std::ostringstream s;
   s << std::setprecision(precision) << x;
   return s.str();
@@ -221,7 +253,10 @@ inline nlohmann::json summary_json(const VariantResult& v) {
                       {"total_regret", to_json(v.total_regret)},
                       {"final_greedy", to_json(v.final_greedy)},
                       {"wall_seconds", v.wall_seconds}};
-  for (auto& [k, val] : v.extra.items()) j[k] = val;
+  if (!v.per_run.empty()) {
+    j["per_run"] = nlohmann::json::object();
+    for (const auto& [name, m] : v.per_run) j["per_run"][name] = to_json(m);
+  }
   return j;
 }
 

@@ -1,32 +1,37 @@
 // qlab farm (paper Section 7.1, Figures 3-4). See docs/experiments.md for the metrics.
+// Stages: the files, the optimum, the sources, the migrations, target learning, the paired
+// comparisons, the summary.
 #include "farm.h"
 
-#include <cmath>
+#include <algorithm>
 #include <cstdio>
 #include <fstream>
+#include <functional>
 #include <iostream>
 #include <limits>
+#include <memory>
+#include <optional>
 #include <string>
+
+#include <CLI/CLI.hpp>
 
 #include "qmigrate/error.h"
 #include "qmigrate/sim/farm.h"
+#include "registry.h"
 
 namespace qlab {
 namespace {
 
 namespace fs = std::filesystem;
 using qmigrate::Agent;
-using qmigrate::AgentOptions;
 using qmigrate::sim::Farm;
+using qmigrate::sim::FarmEnvironment;
 using qmigrate::sim::Robot;
 
 constexpr uint64_t kEvalPurpose = 7;
 constexpr uint64_t kSourcePurpose = 9;
 constexpr uint64_t kAgentPurpose = 2;
-
-uint64_t episode_seed(uint64_t seed, uint64_t episode) {
-  return splitmix64(seed ^ splitmix64(episode + 1));
-}
+constexpr uint64_t kStartPurpose = 11;  // the random starts of the optimal mean return
 
 qmigrate::sim::FarmOptions world_options(const FarmExperimentOptions& o) {
   qmigrate::sim::FarmOptions f;
@@ -38,30 +43,19 @@ qmigrate::sim::FarmOptions world_options(const FarmExperimentOptions& o) {
   return f;
 }
 
-AgentOptions agent_options(const FarmExperimentOptions& o, uint64_t seed, bool ustep = false) {
-  AgentOptions a;
-  a.policy = qmigrate::Policy::kSoftmax;
-  a.temperature = o.temperature;
-  a.alpha = o.alpha;
-  a.gamma = o.gamma;
-  a.seed = seed;
-  a.uncertainty_step.enabled = ustep;
-  return a;
-}
-
 struct EpisodeOutcome {
   double ret = 0;
   bool truncated = false;
   uint64_t start_world_state = 0;  // robot 3's observation of the start (for V*)
 };
 
-EpisodeOutcome play(Farm& farm, Agent& agent, Robot robot, uint64_t seed, bool learn) {
-  farm.reseed(seed);
-  farm.reset();
+EpisodeOutcome play(FarmEnvironment& env, Agent& agent, uint64_t seed, bool learn) {
+  env.reseed(seed);
+  const uint64_t start = env.reset();
   EpisodeOutcome out;
-  out.start_world_state = farm.observe(Robot::k3);
-  const EpisodeReturn r = run_agent_episode(agent, farm.observe(robot), learn,
-                                            [&](uint64_t a) { return farm.step(robot, a); });
+  out.start_world_state = env.world().observe(Robot::k3);
+  const EpisodeReturn r =
+      run_agent_episode(agent, start, learn, [&](uint64_t a) { return env.step(a); });
   out.ret = r.ret;
   out.truncated = r.truncated;
   return out;
@@ -73,11 +67,11 @@ struct Eval {
   double success = 0;
 };
 
-Eval evaluate(Farm& farm, Agent& agent, Robot robot, const std::vector<double>& vstar,
-              size_t episodes, uint64_t base) {
+Eval evaluate(FarmEnvironment& env, Agent& agent, const std::vector<double>& vstar, size_t episodes,
+              uint64_t base) {
   Eval e;
   for (size_t i = 0; i < episodes; ++i) {
-    const auto o = play(farm, agent, robot, episode_seed(sub_seed(base, kEvalPurpose), i), false);
+    const auto o = play(env, agent, episode_seed(sub_seed(base, kEvalPurpose), i), false);
     e.mean_return += o.ret;
     e.optimal_return += vstar[o.start_world_state];
     e.success += !o.truncated;
@@ -89,25 +83,9 @@ Eval evaluate(Farm& farm, Agent& agent, Robot robot, const std::vector<double>& 
   return e;
 }
 
-nlohmann::json eval_json(const Eval& e) {
+nlohmann::json to_json(const Eval& e) {
   return {
       {"mean_return", e.mean_return}, {"optimal_return", e.optimal_return}, {"success", e.success}};
-}
-
-std::vector<double> optimal_values(const Farm& farm) {
-  const size_t n = farm.state_count(Robot::k3);
-  const size_t m = Farm::action_count(Robot::k3);
-  std::vector<uint64_t> next(n * m);
-  std::vector<double> reward(n * m);
-  std::vector<uint8_t> terminal(n * m);
-  for (size_t s = 0; s < n; ++s)
-    for (size_t a = 0; a < m; ++a) {
-      const auto t = farm.transition(Robot::k3, s, a);
-      next[s * m + a] = t.next_state;
-      reward[s * m + a] = t.reward;
-      terminal[s * m + a] = t.terminal;
-    }
-  return value_iteration(n, m, next, reward, terminal);
 }
 
 // The bundled file when the farm is the bundled 50x50 one, else the simulator's text written
@@ -128,7 +106,195 @@ fs::path data_file(const FarmExperimentOptions& o, const std::string& sub, const
   return p;
 }
 
-}  // namespace
+struct FarmFiles {
+  qmigrate::Schema schema1, schema2, schema3;
+  fs::path relation1, relation2;  // robot 1 -> 3, robot 2 -> 3
+};
+
+FarmFiles load_files(const FarmExperimentOptions& o, const Farm& farm) {
+  auto schema = [&](Robot r, const std::string& file) {
+    return qmigrate::Schema::load_file(data_file(o, "schemas", file, farm.schema_json(r)));
+  };
+  auto relation = [&](Robot r, const std::string& file) {
+    return data_file(o, "migrations", file, qmigrate::sim::farm_relation_json(r, o.size));
+  };
+  return {schema(Robot::k1, "robot-1.json"), schema(Robot::k2, "robot-2.json"),
+          schema(Robot::k3, "robot-3.json"), relation(Robot::k1, "robot-1-to-3.json"),
+          relation(Robot::k2, "robot-2-to-3.json")};
+}
+
+// A source robot after training.
+struct SourceReport {
+  std::string table;
+  size_t episodes = 0;
+  Eval greedy;
+  double last_10pct_training_return = 0;
+  double q_min = 0, q_max = 0;
+  double seconds = 0;
+};
+
+nlohmann::json to_json(const SourceReport& s) {
+  return {{"episodes", s.episodes},
+          {"greedy", to_json(s.greedy)},
+          {"last_10pct_training_return", s.last_10pct_training_return},
+          {"q_min", s.q_min},
+          {"q_max", s.q_max},
+          {"seconds", s.seconds}};
+}
+
+// Robot `robot` learns source_episodes from zeros and is stored as `name`.
+SourceReport train_source(const FarmExperimentOptions& o, qmigrate::Store& store, Robot robot,
+                          const qmigrate::Schema& schema, const std::string& name, uint64_t purpose,
+                          const std::vector<double>& vstar) {
+  Stopwatch w;
+  const uint64_t base = o.common.seed;
+  Agent agent =
+      Agent::create(zero_table(schema), agent_options(o.learner, sub_seed(base, purpose)));
+  FarmEnvironment env(world_options(o), robot);
+  std::vector<double> returns;
+  for (size_t e = 0; e < o.source_episodes; ++e)
+    returns.push_back(play(env, agent, episode_seed(sub_seed(base, purpose), e), true).ret);
+  agent.save(store, name, "agent/" + name, /*replace=*/true);
+  SourceReport r;
+  r.table = name;
+  r.episodes = o.source_episodes;
+  r.greedy = evaluate(env, agent, vstar, o.learner.eval_episodes, base);
+  r.last_10pct_training_return = mean_of_last(returns, 0.1);
+  const auto [lo, hi] = std::minmax_element(agent.table().q.begin(), agent.table().q.end());
+  r.q_min = *lo;
+  r.q_max = *hi;
+  r.seconds = w.seconds();
+  return r;
+}
+
+// One start of robot 3: zeros or a migrated table.
+struct Start {
+  std::string name;
+  qmigrate::QTable table;
+  std::string from;  // the stored table it came from, empty for zeros
+  bool uncertainty_step = false;
+  std::optional<MigrationReport> migration;
+};
+
+// Robot 3's starts: no transfer, from robot 1, from robot 2, from both with every fusion policy
+// (and, with --uncertainty-step, the first fused start once more with the interval-driven step).
+std::vector<Start> make_starts(const FarmExperimentOptions& o, qmigrate::Store& store,
+                               const FarmFiles& files) {
+  std::vector<Start> starts;
+  starts.push_back({"no transfer", zero_table(files.schema3), "", false, std::nullopt});
+  auto add = [&](const std::string& variant, const std::string& table,
+                 const std::vector<StoredSource>& from, const FusionChoice& fusion) {
+    qmigrate::TransferOptions to;
+    to.fuse = fusion.fuse;
+    to.on_conflict = fusion.on_conflict;
+    to.threads = o.common.threads;
+    Migration m = migrate(store, files.schema3, from, to, table);
+    MigrationReport report{table, "", fusion.label(), m.seconds, m.stats};
+    starts.push_back({variant, std::move(m.table), table, false, std::move(report)});
+  };
+  add("robot 1", "robot3@1-from-robot1", {{"robot1@1", files.relation1}}, {});
+  add("robot 2", "robot3@1-from-robot2", {{"robot2@1", files.relation2}}, {});
+  const std::vector<FusionChoice> fusions = {
+      {qmigrate::Fusion::kIntersect, qmigrate::ConflictPolicy::kHull},
+      {qmigrate::Fusion::kIntersect, qmigrate::ConflictPolicy::kNarrowest},
+      {qmigrate::Fusion::kHull, qmigrate::ConflictPolicy::kHull}};
+  for (const auto& f : fusions) {
+    std::string tag = f.label();
+    std::replace(tag.begin(), tag.end(), '/', '-');
+    add("both " + f.label(), "robot3@1-from-both-" + tag,
+        {{"robot1@1", files.relation1}, {"robot2@1", files.relation2}}, f);
+  }
+  if (o.uncertainty_step) {
+    const Start& fused = starts[3];
+    starts.push_back({"both intersect/hull +ustep", fused.table, fused.from, true, std::nullopt});
+  }
+  return starts;
+}
+
+// Robot 3 learns from each start, R runs each, with regret against V*.
+std::vector<VariantResult> learn_robot3(const FarmExperimentOptions& o,
+                                        const std::vector<Start>& starts,
+                                        const std::vector<double>& vstar) {
+  Progress progress("farm", o.common.runs * o.episodes * starts.size(), o.common.progress);
+  const uint64_t base = o.common.seed;
+  return run_variants(
+      starts, o.common.runs, o.common.threads, base, o.common.window,
+      [&](const Start& start, uint64_t seed) {
+        Agent agent = Agent::create(
+            start.table,
+            agent_options(o.learner, sub_seed(seed, kAgentPurpose), start.uncertainty_step),
+            start.from);
+        FarmEnvironment env(world_options(o), Robot::k3);
+        RunCurves c;
+        for (size_t e = 0; e < o.episodes; ++e) {
+          const auto out = play(env, agent, episode_seed(seed, e), true);
+          c.reward.push_back(out.ret);
+          c.regret.push_back(vstar[out.start_world_state] - out.ret);
+          progress.add(1);
+        }
+        const Eval final_eval = evaluate(env, agent, vstar, o.learner.eval_episodes, base);
+        c.final_greedy = final_eval.mean_return;
+        c.measures = {{"final_greedy_success", final_eval.success}};
+        return c;
+      });
+}
+
+// Paired differences on the same seeds: every start against no transfer, the other fusion
+// policies against intersect/hull, and each fused start against each single source.
+nlohmann::json paired_comparisons(const std::vector<VariantResult>& v) {
+  nlohmann::json paired = nlohmann::json::object();
+  auto early = [](const RunCurves& c) { return mean_of_first(c.reward, 0.1); };
+  auto total = [](const RunCurves& c) {
+    double s = 0;
+    for (double x : c.regret) s += x;
+    return s;
+  };
+  auto compare = [&](size_t a, size_t b) {
+    paired[v[b].name + " - " + v[a].name] = {
+        {"early_reward", to_json(paired_difference(v[a], v[b], early))},
+        {"total_regret", to_json(paired_difference(v[a], v[b], total))}};
+  };
+  for (size_t i = 1; i < v.size(); ++i) compare(0, i);
+  for (size_t i = 4; i < std::min<size_t>(v.size(), 6); ++i) compare(3, i);
+  for (size_t i = 3; i < std::min<size_t>(v.size(), 6); ++i)
+    for (size_t single = 1; single <= 2; ++single) compare(single, i);
+  return paired;
+}
+
+// V* averaged over 1000 random starts.
+double mean_optimal_return(const FarmExperimentOptions& o, const std::vector<double>& vstar) {
+  FarmEnvironment env(world_options(o), Robot::k3);
+  double sum = 0;
+  for (size_t i = 0; i < 1000; ++i) {
+    env.reseed(episode_seed(sub_seed(o.common.seed, kStartPurpose), i));
+    sum += vstar[env.reset()];
+  }
+  return sum / 1000;
+}
+
+void print_summary(const FarmExperimentOptions& o, double vstar_mean,
+                   const std::vector<SourceReport>& sources, const std::vector<Start>& starts,
+                   const std::vector<VariantResult>& variants, double seconds) {
+  std::printf("farm %dx%d, %zu runs x %zu episodes; optimal return from a random start %.1f\n",
+              o.size, o.size, o.common.runs, o.episodes, vstar_mean);
+  for (const auto& s : sources)
+    std::printf(
+        "  source %s (%zu episodes): greedy return %.1f (optimal %.1f, success %.0f%%), Q in "
+        "[%.1f, %.1f]\n",
+        s.table.c_str(), s.episodes, s.greedy.mean_return, s.greedy.optimal_return,
+        100 * s.greedy.success, s.q_min, s.q_max);
+  for (const auto& start : starts) {
+    if (!start.migration) continue;
+    const qmigrate::TransferStats& st = start.migration->stats;
+    std::printf(
+        "  migration %-26s %llu pairs, %llu uncovered, %llu conflicts, uncertainty mean %.3g\n",
+        start.name.c_str(), static_cast<unsigned long long>(st.pairs),
+        static_cast<unsigned long long>(st.pairs - st.covered),
+        static_cast<unsigned long long>(st.conflicts), st.uncertainty_mean);
+  }
+  print_table(variants);
+  std::printf("wall time %.1f s\n", seconds);
+}
 
 void setup_farm(CLI::App& app, FarmExperimentOptions& o) {
   o.common.runs = 50;
@@ -142,162 +308,39 @@ void setup_farm(CLI::App& app, FarmExperimentOptions& o) {
   app.add_option("--puddles", o.puddle_density, "fraction of free cells that are puddles");
   app.add_option("--layout-seed", o.layout_seed, "seed of the farm layout");
   app.add_option("--max-steps", o.max_steps, "steps after which an episode is truncated");
-  add_learning_options(app, o.temperature, o.alpha, o.gamma, o.eval_episodes);
+  add_learning_options(app, o.learner);
   app.add_flag("--uncertainty-step", o.uncertainty_step,
                "also run the fused start with the interval-driven step size");
 }
 
+const Registration kRegistration{{"farm", "paper Figures 3-4 and the fusion policies",
+                                  [](CLI::App& app) -> std::function<int()> {
+                                    auto o = std::make_shared<FarmExperimentOptions>();
+                                    setup_farm(app, *o);
+                                    return [o] { return run_farm(*o); };
+                                  }}};
+
+}  // namespace
+
 int run_farm(const FarmExperimentOptions& o) {
   Stopwatch watch;
   fs::create_directories(o.common.out);
-  const uint64_t base = o.common.seed;
   const Farm farm(world_options(o));
-  const qmigrate::Schema schema1 = qmigrate::Schema::load_file(
-      data_file(o, "schemas", "robot-1.json", farm.schema_json(Robot::k1)));
-  const qmigrate::Schema schema2 = qmigrate::Schema::load_file(
-      data_file(o, "schemas", "robot-2.json", farm.schema_json(Robot::k2)));
-  const qmigrate::Schema schema3 = qmigrate::Schema::load_file(
-      data_file(o, "schemas", "robot-3.json", farm.schema_json(Robot::k3)));
-  const fs::path rel1 = data_file(o, "migrations", "robot-1-to-3.json",
-                                  qmigrate::sim::farm_relation_json(Robot::k1, o.size));
-  const fs::path rel2 = data_file(o, "migrations", "robot-2-to-3.json",
-                                  qmigrate::sim::farm_relation_json(Robot::k2, o.size));
+  const FarmFiles files = load_files(o, farm);
 
   // The optimal values of robot 3 (= of the abstract MDP) for the regret.
   Stopwatch vi_watch;
-  const std::vector<double> vstar = optimal_values(farm);
+  const std::vector<double> vstar = qmigrate::sim::optimal_values(farm, Robot::k3);
   const double vi_seconds = vi_watch.seconds();
 
-  // 1. Sources: robots 1 and 2 learn source_episodes each and are stored.
   auto store = qmigrate::Store::open(o.common.out / "farm.db", qmigrate::Store::Access::kReadWrite);
-  nlohmann::json sources = nlohmann::json::object();
-  auto train = [&](Robot robot, const qmigrate::Schema& schema, const std::string& name,
-                   uint64_t purpose) {
-    Stopwatch w;
-    qmigrate::QTable zeros{schema, std::vector<double>(schema.pair_count(), 0.0), {}, {}, {}};
-    Agent agent = Agent::create(std::move(zeros), agent_options(o, sub_seed(base, purpose)));
-    Farm world(world_options(o));
-    std::vector<double> returns;
-    for (size_t e = 0; e < o.source_episodes; ++e)
-      returns.push_back(
-          play(world, agent, robot, episode_seed(sub_seed(base, purpose), e), true).ret);
-    agent.save(store, name, "agent/" + name, /*replace=*/true);
-    const Eval ev = evaluate(world, agent, robot, vstar, o.eval_episodes, base);
-    double qmin = std::numeric_limits<double>::infinity(), qmax = -qmin;
-    for (double q : agent.table().q) qmin = std::min(qmin, q), qmax = std::max(qmax, q);
-    sources[name] = {{"episodes", o.source_episodes},
-                     {"greedy", eval_json(ev)},
-                     {"last_10pct_training_return", mean_of_last(returns, 0.1)},
-                     {"q_min", qmin},
-                     {"q_max", qmax},
-                     {"seconds", w.seconds()}};
-  };
-  train(Robot::k1, schema1, "robot1@1", kSourcePurpose);
-  train(Robot::k2, schema2, "robot2@1", kSourcePurpose + 1);
+  const std::vector<SourceReport> sources = {
+      train_source(o, store, Robot::k1, files.schema1, "robot1@1", kSourcePurpose, vstar),
+      train_source(o, store, Robot::k2, files.schema2, "robot2@1", kSourcePurpose + 1, vstar)};
+  const std::vector<Start> starts = make_starts(o, store, files);
+  const std::vector<VariantResult> variants = learn_robot3(o, starts, vstar);
+  const double vstar_mean = mean_optimal_return(o, vstar);
 
-  // 2. Migrations to robot 3.
-  struct VariantSpec {
-    std::string name;
-    qmigrate::QTable start;
-    std::string from;
-    bool ustep = false;
-  };
-  std::vector<VariantSpec> specs;
-  nlohmann::json migrations = nlohmann::json::object();
-  specs.push_back(
-      {"no transfer",
-       qmigrate::QTable{schema3, std::vector<double>(schema3.pair_count(), 0.0), {}, {}, {}}, "",
-       false});
-  auto add_migration = [&](const std::string& variant, const std::string& table,
-                           const std::vector<StoredSource>& from, const FusionChoice& fusion) {
-    qmigrate::TransferOptions to;
-    to.fuse = fusion.fuse;
-    to.on_conflict = fusion.on_conflict;
-    to.threads = o.common.threads;
-    Migration m = migrate(store, schema3, from, to, table);
-    migrations[variant] = {{"table", table},
-                           {"fusion", fusion.label()},
-                           {"seconds", m.seconds},
-                           {"stats", stats_json(m.stats)}};
-    specs.push_back({variant, std::move(m.table), table, false});
-  };
-  add_migration("robot 1", "robot3@1-from-robot1", {{"robot1@1", rel1}}, {});
-  add_migration("robot 2", "robot3@1-from-robot2", {{"robot2@1", rel2}}, {});
-  const std::vector<FusionChoice> fusions = {
-      {qmigrate::Fusion::kIntersect, qmigrate::ConflictPolicy::kHull},
-      {qmigrate::Fusion::kIntersect, qmigrate::ConflictPolicy::kNarrowest},
-      {qmigrate::Fusion::kHull, qmigrate::ConflictPolicy::kHull}};
-  for (const auto& f : fusions) {
-    std::string tag = f.label();
-    for (char& ch : tag)
-      if (ch == '/') ch = '-';
-    add_migration("both " + f.label(), "robot3@1-from-both-" + tag,
-                  {{"robot1@1", rel1}, {"robot2@1", rel2}}, f);
-  }
-  if (o.uncertainty_step) {
-    VariantSpec copy{"both intersect/hull +ustep", specs[3].start, specs[3].from, true};
-    specs.push_back(std::move(copy));
-  }
-
-  // 3. Target learning, R runs per variant.
-  Progress progress("farm", o.common.runs * o.episodes * specs.size(), o.common.progress);
-  std::vector<VariantResult> variants;
-  for (const auto& spec : specs) {
-    Stopwatch vw;
-    auto curves = run_parallel(o.common.runs, o.common.threads, base, [&](size_t, uint64_t seed) {
-      Agent agent = Agent::create(
-          spec.start, agent_options(o, sub_seed(seed, kAgentPurpose), spec.ustep), spec.from);
-      Farm world(world_options(o));
-      RunCurves c;
-      for (size_t e = 0; e < o.episodes; ++e) {
-        const auto out = play(world, agent, Robot::k3, episode_seed(seed, e), true);
-        c.reward.push_back(out.ret);
-        c.regret.push_back(vstar[out.start_world_state] - out.ret);
-        progress.add(1);
-      }
-      const Eval final_eval = evaluate(world, agent, Robot::k3, vstar, o.eval_episodes, base);
-      c.final_greedy = final_eval.mean_return;
-      c.measures = {{"final_greedy_success", final_eval.success}};
-      return c;
-    });
-    VariantResult v = aggregate(spec.name, std::move(curves), o.common.window);
-    v.wall_seconds = vw.seconds();
-    if (migrations.contains(spec.name)) v.extra["migration"] = migrations[spec.name];
-    variants.push_back(std::move(v));
-  }
-
-  // 4. Paired comparisons on the same seeds.
-  nlohmann::json paired = nlohmann::json::object();
-  auto early = [](const RunCurves& c) { return mean_of_first(c.reward, 0.1); };
-  auto total = [](const RunCurves& c) {
-    double s = 0;
-    for (double x : c.regret) s += x;
-    return s;
-  };
-  for (size_t i = 1; i < variants.size(); ++i)
-    paired[variants[i].name + " - no transfer"] = {
-        {"early_reward", to_json(paired_difference(variants[0], variants[i], early))},
-        {"total_regret", to_json(paired_difference(variants[0], variants[i], total))}};
-  for (size_t i = 4; i < std::min<size_t>(variants.size(), 6); ++i)
-    paired[variants[i].name + " - " + variants[3].name] = {
-        {"early_reward", to_json(paired_difference(variants[3], variants[i], early))},
-        {"total_regret", to_json(paired_difference(variants[3], variants[i], total))}};
-  for (size_t i = 3; i < std::min<size_t>(variants.size(), 6); ++i)
-    for (size_t single = 1; single <= 2; ++single)
-      paired[variants[i].name + " - " + variants[single].name] = {
-          {"early_reward", to_json(paired_difference(variants[single], variants[i], early))},
-          {"total_regret", to_json(paired_difference(variants[single], variants[i], total))}};
-
-  double vstar_mean = 0;
-  {
-    Farm world(world_options(o));
-    for (size_t i = 0; i < 1000; ++i) {
-      world.reseed(episode_seed(sub_seed(base, 11), i));
-      world.reset();
-      vstar_mean += vstar[world.observe(Robot::k3)];
-    }
-    vstar_mean /= 1000;
-  }
   nlohmann::json summary = {
       {"experiment", "farm"},
       {"size", o.size},
@@ -305,38 +348,24 @@ int run_farm(const FarmExperimentOptions& o) {
       {"episodes", o.episodes},
       {"optimal_mean_return_random_start", vstar_mean},
       {"value_iteration_seconds", vi_seconds},
-      {"temperature", {{"start", o.temperature.tau(0)}, {"floor", o.temperature.floor}}},
-      {"sources", sources},
+      {"temperature",
+       {{"start", o.learner.temperature.tau(0)}, {"floor", o.learner.temperature.floor}}},
+      {"sources", nlohmann::json::object()},
       {"variants", nlohmann::json::array()},
-      {"paired", paired},
-      {"wall_seconds", watch.seconds()}};
-  for (const auto& v : variants) summary["variants"].push_back(summary_json(v));
+      {"paired", paired_comparisons(variants)}};
+  for (const auto& s : sources) summary["sources"][s.table] = to_json(s);
+  for (size_t i = 0; i < variants.size(); ++i) {
+    nlohmann::json v = summary_json(variants[i]);
+    if (starts[i].migration) v["migration"] = to_json(*starts[i].migration);
+    summary["variants"].push_back(std::move(v));
+  }
   write_outputs(o.common, "farm", "Farm robot 3", variants, "reward per episode");
   summary["wall_seconds"] = watch.seconds();
   std::ofstream(o.common.out / "farm-summary.json") << summary.dump(2) << "\n";
-  if (o.common.json) {
+  if (o.common.json)
     std::cout << summary.dump(2) << "\n";
-    return 0;
-  }
-  std::printf("farm %dx%d, %zu runs x %zu episodes; optimal return from a random start %.1f\n",
-              o.size, o.size, o.common.runs, o.episodes, vstar_mean);
-  for (auto& [name, s] : sources.items())
-    std::printf(
-        "  source %s (%zu episodes): greedy return %.1f (optimal %.1f, success %.0f%%), Q in "
-        "[%.1f, %.1f]\n",
-        name.c_str(), o.source_episodes, static_cast<double>(s["greedy"]["mean_return"]),
-        static_cast<double>(s["greedy"]["optimal_return"]),
-        100 * static_cast<double>(s["greedy"]["success"]), static_cast<double>(s["q_min"]),
-        static_cast<double>(s["q_max"]));
-  for (auto& [name, m] : migrations.items())
-    std::printf(
-        "  migration %-26s %llu pairs, %llu uncovered, %llu conflicts, uncertainty mean %.3g\n",
-        name.c_str(), static_cast<unsigned long long>(m["stats"]["pairs"]),
-        static_cast<unsigned long long>(m["stats"]["uncovered"]),
-        static_cast<unsigned long long>(m["stats"]["conflicts"]),
-        static_cast<double>(m["stats"]["uncertainty_mean"]));
-  print_table(variants);
-  std::printf("wall time %.1f s\n", watch.seconds());
+  else
+    print_summary(o, vstar_mean, sources, starts, variants, watch.seconds());
   return 0;
 }
 

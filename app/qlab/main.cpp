@@ -1,33 +1,35 @@
-// qlab: the experiments of the paper's Section 7 on this machine. Subcommands:
+// qlab: the experiments of Section 7 of Mousavi, Araabi, Nili Ahmadabadi, "Context Transfer
+// in Reinforcement Learning Using Action-Value Functions" (2014), on this machine. One
+// subcommand per registered experiment (registry.h), for example:
 //   qlab demo       the sensor-upgrade story on the crossroad in under two minutes
 //   qlab crossroad  Figures 6-7 (with and without transfer), plus an arrival-rate sweep
 //   qlab farm       Figures 3-4 (robot 3 from robot 1, robot 2, both fused)
 // docs/experiments.md defines the metrics; docs/results.md holds the results.
 #include <cstdio>
 #include <exception>
+#include <functional>
+#include <vector>
 
 #include <CLI/CLI.hpp>
 
-#include "crossroad.h"
-#include "farm.h"
 #include "qmigrate/error.h"
 #include "qmigrate/version.h"
+#include "registry.h"
 
 int main(int argc, char** argv) {
   CLI::App app{"qlab: context-transfer experiments (paper Section 7)", "qlab"};
   app.set_version_flag("--version", "qlab " + std::string(qmigrate::version()));
   app.require_subcommand(1);
 
-  qlab::CrossroadExperimentOptions demo, crossroad;
-  qlab::FarmExperimentOptions farm;
-  auto* demo_cmd = app.add_subcommand(
-      "demo",
-      "sensor upgrade on the crossroad: train, store, migrate, learn with and without transfer");
-  qlab::setup_demo(*demo_cmd, demo);
-  auto* crossroad_cmd = app.add_subcommand("crossroad", "paper Figures 6-7, and --sweep-rates");
-  qlab::setup_crossroad(*crossroad_cmd, crossroad);
-  auto* farm_cmd = app.add_subcommand("farm", "paper Figures 3-4 and the fusion policies");
-  qlab::setup_farm(*farm_cmd, farm);
+  struct Command {
+    CLI::App* subcommand;
+    std::function<int()> run;
+  };
+  std::vector<Command> commands;
+  for (const qlab::Experiment& e : qlab::registered_experiments()) {
+    CLI::App* sub = app.add_subcommand(e.name, e.summary);
+    commands.push_back({sub, e.setup(*sub)});
+  }
 
   try {
     app.parse(argc, argv);
@@ -36,13 +38,9 @@ int main(int argc, char** argv) {
     return rc == 0 ? 0 : 2;
   }
   try {
-    if (demo_cmd->parsed()) return qlab::run_demo(demo);
-    if (crossroad_cmd->parsed()) return qlab::run_crossroad(crossroad);
-    if (farm_cmd->parsed()) return qlab::run_farm(farm);
-  } catch (const qmigrate::Error& e) {
-    std::fprintf(stderr, "qlab: %s\n", e.what());
-    return 1;
-  } catch (const std::exception& e) {
+    for (const Command& c : commands)
+      if (c.subcommand->parsed()) return c.run();
+  } catch (const std::exception& e) {  // qmigrate::Error and the rest: one sentence, exit 1
     std::fprintf(stderr, "qlab: %s\n", e.what());
     return 1;
   }

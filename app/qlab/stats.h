@@ -1,4 +1,5 @@
-// Statistics of learning curves for qlab (header-only, so tests/qlab can test it directly).
+// Statistics of learning curves for qlab (header-only, so tests/qlab can test it directly),
+// on Eigen: a variant's curves are a runs x episodes matrix, reduced per column.
 //
 // Confidence intervals are Student-t intervals over independent runs: for R runs with sample
 // mean m and sample standard deviation s, the 95% interval is m +- t_{0.975, R-1} s / sqrt(R).
@@ -14,6 +15,8 @@
 #include <numeric>
 #include <span>
 #include <vector>
+
+#include <Eigen/Core>
 
 namespace qlab {
 
@@ -44,12 +47,29 @@ inline MeanCi mean_ci(std::span<const double> xs) {
   MeanCi r;
   r.n = xs.size();
   if (xs.empty()) return r;
-  r.mean = std::accumulate(xs.begin(), xs.end(), 0.0) / static_cast<double>(xs.size());
+  const Eigen::Map<const Eigen::ArrayXd> x(xs.data(), static_cast<Eigen::Index>(xs.size()));
+  r.mean = x.mean();
   if (xs.size() < 2) return r;
-  double ss = 0;
-  for (double x : xs) ss += (x - r.mean) * (x - r.mean);
-  r.stddev = std::sqrt(ss / static_cast<double>(xs.size() - 1));
+  r.stddev = std::sqrt((x - r.mean).square().sum() / static_cast<double>(xs.size() - 1));
   r.ci95 = t975(xs.size() - 1) * r.stddev / std::sqrt(static_cast<double>(xs.size()));
+  return r;
+}
+
+// Per column of `samples` (one row per independent run, one column per episode): the mean
+// over the runs and the half-width of its 95% t-interval (0 for fewer than two runs).
+struct ColumnMeanCi {
+  Eigen::RowVectorXd mean;
+  Eigen::RowVectorXd ci95;
+};
+inline ColumnMeanCi column_mean_ci(const Eigen::MatrixXd& samples) {
+  const Eigen::Index runs = samples.rows();
+  ColumnMeanCi r;
+  r.mean = samples.colwise().mean();
+  r.ci95 = Eigen::RowVectorXd::Zero(samples.cols());
+  if (runs < 2) return r;
+  const Eigen::RowVectorXd variance =
+      (samples.rowwise() - r.mean).colwise().squaredNorm() / static_cast<double>(runs - 1);
+  r.ci95 = t975(static_cast<size_t>(runs - 1)) * (variance / static_cast<double>(runs)).cwiseSqrt();
   return r;
 }
 

@@ -10,7 +10,6 @@
 #include <vector>
 
 #include "../../app/qlab/experiment.h"
-#include "../../app/qlab/farm.h"
 #include "../../app/qlab/stats.h"
 #include "qmigrate/agent.h"
 
@@ -66,20 +65,12 @@ TEST(QlabStats, EpisodesTo90PercentOfTheFinalValue) {
   EXPECT_DOUBLE_EQ(qlab::mean_of_last(up, 0.2), 100);
 }
 
-// A corridor 0 - 1 - 2 - 3(goal): moving right costs -1, entering the goal pays +100 and ends,
-// moving left costs -1 (a wall at 0: stay). Optimal undiscounted return from s is 100 - (2 - s).
-TEST(QlabRegret, ValueIterationAndRegretOnAHandCase) {
-  const size_t n = 3, m = 2;  // action 0: left, 1: right
-  std::vector<uint64_t> next = {0, 1, 0, 2, 1, 0};
-  std::vector<double> reward = {-1, -1, -1, -1, -1, 100};
-  std::vector<uint8_t> terminal = {0, 0, 0, 0, 0, 1};
-  const auto v = qlab::value_iteration(n, m, next, reward, terminal);
-  EXPECT_NEAR(v[0], 98, 1e-9);
-  EXPECT_NEAR(v[1], 99, 1e-9);
-  EXPECT_NEAR(v[2], 100, 1e-9);
-  // An episode from state 0 that wandered left once before going right: -1 -1 -1 +100 = 97;
-  // one from state 1 that went straight: 99. Regret per episode 1 and 0, cumulative 1, 1.
-  const std::vector<double> reference = {v[0], v[1]};
+// Regret per episode is reference minus achieved; cumulative regret sums it. The optimum of
+// the corridor 0 - 1 - 2 - goal (tests/sim/value_iteration_test.cpp) is 98 from state 0 and
+// 99 from state 1; an episode from 0 that wandered left once (97) and one from 1 that went
+// straight (99) have regret 1 and 0.
+TEST(QlabRegret, RegretAgainstTheOptimumOnAHandCase) {
+  const std::vector<double> reference = {98, 99};
   const std::vector<double> achieved = {97, 99};
   const auto regret = qlab::episode_regret(reference, achieved);
   EXPECT_NEAR(regret[0], 1, 1e-9);

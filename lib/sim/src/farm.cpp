@@ -6,6 +6,7 @@
 #include <utility>
 
 #include "qmigrate/error.h"
+#include "qmigrate/sim/value_iteration.h"
 #include "random.h"
 
 namespace qmigrate::sim {
@@ -363,5 +364,12 @@ uint64_t Farm::state_count(Robot robot) const {
 uint64_t Farm::action_count(Robot robot) { return robot == Robot::k1 ? 7 : 9; }
 
 std::string Farm::schema_json(Robot robot) const { return farm_schema_json(robot, size()); }
+
+std::vector<double> optimal_values(const Farm& farm, Robot robot) {
+  return optimal_values(farm.state_count(robot), Farm::action_count(robot),
+                        [&](uint64_t s, uint64_t a, std::vector<Transition>& out) {
+                          out.push_back(farm.transition(robot, s, a));
+                        });
+}
 
 }  // namespace qmigrate::sim

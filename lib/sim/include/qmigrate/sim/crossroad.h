@@ -26,6 +26,7 @@
 #include <random>
 
 #include "qmigrate/sim/common.h"
+#include "qmigrate/sim/environment.h"
 
 namespace qmigrate::sim {
 
@@ -124,6 +125,28 @@ class Crossroad {
   std::mt19937_64 rng_;
   bool done_ = false;
   uint64_t turned_away_ = 0;
+};
+
+// One view of a crossroad as an Environment (it owns its Crossroad).
+class CrossroadEnvironment final : public Environment {
+ public:
+  CrossroadEnvironment(const CrossroadOptions& options, CrossroadSensor view)
+      : world_(options), view_(view) {}
+  uint64_t state_count() const override { return Crossroad::state_count(view_); }
+  uint64_t action_count() const override { return Crossroad::action_count(view_); }
+  void reseed(uint64_t seed) override { world_.reseed(seed); }
+  uint64_t reset() override {
+    world_.reset();
+    return world_.observe(view_);
+  }
+  StepResult step(uint64_t action) override { return world_.step(view_, action); }
+  uint64_t observe() const override { return world_.observe(view_); }
+  const Crossroad& world() const { return world_; }
+  CrossroadSensor view() const { return view_; }
+
+ private:
+  Crossroad world_;
+  CrossroadSensor view_;
 };
 
 }  // namespace qmigrate::sim

@@ -44,6 +44,7 @@
 #include <vector>
 
 #include "qmigrate/sim/common.h"
+#include "qmigrate/sim/environment.h"
 
 namespace qmigrate::sim {
 
@@ -205,5 +206,30 @@ std::string farm_schema_json(Robot robot, int size);
 // Relation JSON text (docs/reference.md, "Relations") from robot 1 or 2 to robot 3 on a size x size
 // farm; for size 50 the content of migrations/robot-{1,2}-to-3.json. REQUIRES: from is k1 or k2.
 std::string farm_relation_json(Robot from, int size);
+
+// One robot's view of a farm as an Environment (it owns its Farm).
+class FarmEnvironment final : public Environment {
+ public:
+  FarmEnvironment(const FarmOptions& options, Robot robot) : world_(options), robot_(robot) {}
+  uint64_t state_count() const override { return world_.state_count(robot_); }
+  uint64_t action_count() const override { return Farm::action_count(robot_); }
+  void reseed(uint64_t seed) override { world_.reseed(seed); }
+  uint64_t reset() override {
+    world_.reset();
+    return world_.observe(robot_);
+  }
+  StepResult step(uint64_t action) override { return world_.step(robot_, action); }
+  uint64_t observe() const override { return world_.observe(robot_); }
+  const Farm& world() const { return world_; }
+  Robot robot() const { return robot_; }
+
+ private:
+  Farm world_;
+  Robot robot_;
+};
+
+// The optimal undiscounted values of robot r's MDP (value_iteration.h), per state index of
+// its schema: the optimal expected return from there.
+std::vector<double> optimal_values(const Farm& farm, Robot robot);
 
 }  // namespace qmigrate::sim
