@@ -16,14 +16,18 @@ pkg_check_modules(zstd REQUIRED IMPORTED_TARGET libzstd)
 add_subdirectory(lib)
 add_subdirectory(app)
 
+option(QMIGRATE_BUILD_BENCH "Build the benchmarks in bench/" ON)  # before tests: the kill loop needs it
 include(CTest)
 if(BUILD_TESTING)
   add_subdirectory(tests)
 endif()
 
-option(QMIGRATE_BUILD_BENCH "Build the benchmarks in bench/" ON)
 if(QMIGRATE_BUILD_BENCH)
   add_subdirectory(bench)
+endif()
+
+if(QMIGRATE_FUZZ)
+  add_subdirectory(fuzz)
 endif()
 
 include(cmake/Install.cmake)

@@ -7,6 +7,7 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 
 option(QMIGRATE_SANITIZE "Build with AddressSanitizer and UBSan" OFF)
 option(QMIGRATE_WERROR "Treat warnings as errors" OFF)
+option(QMIGRATE_FUZZ "Build the libFuzzer targets in fuzz/ (clang; see scripts/fuzz.sh)" OFF)
 
 function(qmigrate_set_warnings target)
   target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion)
@@ -18,5 +19,12 @@ endfunction()
 # Sanitizers must reach every object and the final link, so they are the one global flag.
 if(QMIGRATE_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+# Fuzzing: coverage instrumentation and the sanitizers everywhere; the fuzz targets link libFuzzer.
+if(QMIGRATE_FUZZ)
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined
+                      -fno-omit-frame-pointer)
   add_link_options(-fsanitize=address,undefined)
 endif()

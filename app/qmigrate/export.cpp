@@ -1,4 +1,4 @@
-// qmigrate export DB [TABLE] (--csv FILE | --npy FILE [--field q|lo|hi|sources])
+// qmigrate export DB [TABLE] (--csv FILE | --npy FILE [--field q|lo|hi|sources]) [--force]
 #include <cstdio>
 #include <memory>
 #include <optional>

@@ -28,7 +28,8 @@ constexpr Synopsis kSynopses[] = {
      "\"F=V,...\" [--json]"},
     {"import",
      "qmigrate import DB --schema S.json (--csv FILE | --npy FILE) [--name NAME] [--replace]"},
-    {"export", "qmigrate export DB [TABLE] (--csv FILE | --npy FILE [--field q|lo|hi|sources])"},
+    {"export",
+     "qmigrate export DB [TABLE] (--csv FILE | --npy FILE [--field q|lo|hi|sources]) [--force]"},
     {"inspect", "qmigrate inspect DB [TABLE] [--state \"F=V,...\"] [--json]"},
     {"verify", "qmigrate verify DB [TABLE] [--json]"},
 };
