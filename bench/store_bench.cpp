@@ -18,6 +18,7 @@
 #include <benchmark/benchmark.h>
 #include <sys/resource.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <random>
@@ -71,17 +72,19 @@ const QTable& realistic_table() {
   return table;
 }
 
-// Random doubles: nothing to compress, stored raw.
+// Random doubles (valid intervals, 1 to 3 sources): nothing to compress, stored raw.
 const QTable& random_table() {
   static const QTable table = [] {
     QTable t = empty_reference();
     std::mt19937_64 random(42);
     std::uniform_real_distribution<double> value(-10.0, 10.0);
     for (size_t i = 0; i < t.q.size(); ++i) {
-      t.lo[i] = value(random);
-      t.hi[i] = value(random);
+      const double a = value(random);
+      const double b = value(random);
+      t.lo[i] = std::min(a, b);  // a valid interval: the store refuses lo > hi
+      t.hi[i] = std::max(a, b);
       t.q[i] = value(random);
-      t.sources[i] = static_cast<uint32_t>(random() % 3);
+      t.sources[i] = static_cast<uint32_t>(1 + random() % 3);
     }
     return t;
   }();

@@ -43,8 +43,10 @@ TEST(Atomicity, SigkillDuringTheStorePhaseLeavesNoPartialTable) {
   ASSERT_EQ(r.code, 0) << r;
   const std::string hash = json::parse(r.out)["content_hash"];
 
-  // The WAL grows only once the transaction writes pages: kill then.
-  const fs::path wal = dir.path() / "old.db-wal";
+  // The database file grows only once the transaction spills its pages (rollback journal):
+  // kill then; a hot journal is left behind, and the next reader rolls it back.
+  const fs::path db = dir.path() / "old.db";
+  const uint64_t size_before = fs::file_size(db);
   const std::vector<std::string> migrate = {dir.str("old.db"), dir.str("big2.json"), "--relation",
                                             dir.str("id.json")};
   const pid_t pid = start(migrate, {});
@@ -53,8 +55,8 @@ TEST(Atomicity, SigkillDuringTheStorePhaseLeavesNoPartialTable) {
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
   while (std::chrono::steady_clock::now() < deadline) {
     std::error_code ec;
-    const auto size = fs::file_size(wal, ec);
-    if (!ec && size > (uint64_t{16} << 20)) {
+    const auto size = fs::file_size(db, ec);
+    if (!ec && size > size_before + (uint64_t{16} << 20)) {
       ::kill(pid, SIGKILL);
       killed = true;
       break;

@@ -25,7 +25,8 @@ class Rm : public ::testing::Test {
     const auto r = run({"inspect", dir.str("a.db"), "--json"});
     EXPECT_EQ(r.code, 0) << r;
     std::vector<std::string> names;
-    for (const auto& t : nlohmann::json::parse(r.out)["tables"]) names.push_back(t["name"]);
+    const nlohmann::json report = nlohmann::json::parse(r.out);
+    for (const auto& t : report["tables"]) names.push_back(t["name"]);
     return names;
   }
   TempDir dir;
