@@ -196,7 +196,7 @@ TEST_F(RelationTest, FromAndToMustMatchTheSchemas) {
 
 TEST_F(RelationTest, DocumentShapeErrors) {
   EXPECT_THAT(load_error("[]"), HasSubstr("m.json: $: expected a JSON object"));
-  EXPECT_THAT(load_error("{"), HasSubstr("m.json: not valid JSON"));
+  EXPECT_THAT(load_error("{"), HasSubstr("m.json: line 1, column 1: syntax error"));
   EXPECT_THAT(
       load_error(R"({"from": "s@1", "to": "d@2", "rules": )" + kValidRules + R"(, "comment": 1})"),
       HasSubstr("m.json: $: unknown key \"comment\""));
