@@ -219,7 +219,8 @@ class SourcePlan {
   }
 
   // Calls f(offset) for every sum of one offset from each rule's set (the Cartesian product of
-  // the image, SPEC section 2), rules r.. of all rules; the caller checked no set is empty.
+  // the image, docs/reference.md, "Relations"), rules r.. of all rules; the caller checked no set
+  // is empty.
   template <class F>
   void for_each_offset(const uint32_t* ids, size_t r, uint64_t base, F&& f) const {
     if (r == sets_.size()) {
