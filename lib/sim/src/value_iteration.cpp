@@ -3,7 +3,10 @@
 #include <Eigen/Core>
 #include <Eigen/SparseCore>
 
+#include <algorithm>
 #include <cassert>
+#include <cmath>
+#include <limits>
 
 namespace qmigrate::sim {
 
@@ -33,21 +36,29 @@ std::vector<double> optimal_values(uint64_t states, uint64_t actions,
   p.makeCompressed();
   p *= options.gamma;
 
-  Eigen::VectorXd v = Eigen::VectorXd::Zero(static_cast<Index>(states));
-  Eigen::VectorXd q(pairs);
+  // Gauss-Seidel: each state's new value is used at once by the states after it, and the
+  // sweeps alternate direction, so values travel both ways along a path in one pair of sweeps
+  // (Jacobi sweeps, Q = r + P V for all pairs at once, needed several times as many here).
+  std::vector<double> v(states, 0.0);
   for (size_t sweep = 0; sweep < options.max_sweeps; ++sweep) {
-    q.noalias() = p * v;
-    q += r;
-    // Q as |A| x |S| (column s holds state s's actions): V(s) is the column's max.
-    const Eigen::VectorXd next = q.reshaped(static_cast<Index>(actions), static_cast<Index>(states))
-                                     .colwise()
-                                     .maxCoeff()
-                                     .transpose();
-    const double delta = (next - v).cwiseAbs().maxCoeff();
-    v = next;
+    const bool forward = sweep % 2 == 0;
+    double delta = 0;
+    for (uint64_t i = 0; i < states; ++i) {
+      const uint64_t s = forward ? i : states - 1 - i;
+      double best = -std::numeric_limits<double>::infinity();
+      for (uint64_t a = 0; a < actions; ++a) {
+        const Index row = static_cast<Index>(s * actions + a);
+        double q = r[row];
+        for (decltype(p)::InnerIterator it(p, row); it; ++it)
+          q += it.value() * v[static_cast<size_t>(it.index())];
+        best = std::max(best, q);
+      }
+      delta = std::max(delta, std::abs(best - v[s]));
+      v[s] = best;
+    }
     if (delta < options.tolerance) break;
   }
-  return {v.data(), v.data() + v.size()};
+  return v;
 }
 
 }  // namespace qmigrate::sim

@@ -3,9 +3,9 @@
 //
 // The model is a sparse transition matrix P (|S||A| x |S|, row state * |A| + action, entry the
 // probability of the next state, no entry when the step ends the episode) and the expected
-// reward r of each pair, the textbook form. Each sweep is the Bellman optimality update
-//   Q = r + gamma P V,   V(s) = max_a Q(s, a)
-// over all states at once (Jacobi), an Eigen sparse matrix-vector product and a row-wise max.
+// reward r of each pair, the textbook form (an Eigen row-major sparse matrix). Each state's
+// update is the Bellman optimality backup V(s) = max_a (r(s, a) + gamma P(s, a) V), applied in
+// place (Gauss-Seidel), in sweeps of alternating direction.
 #pragma once
 
 #include <cstddef>
