@@ -56,6 +56,9 @@ if [[ -x "$qm" ]]; then
   "$qm" import "$seeds/store/one.db" --schema "$seeds/small-schema.json" --csv "$seeds/csv/reordered.csv" --name second > /dev/null
   "$qm" export "$seeds/store/one.db" fuzz@1 --npy "$seeds/npy/q.npy" > /dev/null
   "$qm" export "$seeds/store/one.db" second --npy "$seeds/npy/second.npy" > /dev/null
+  # 512-byte pages instead of the store's 64 KiB: a 7 KiB seed instead of 576 KiB, so each
+  # run mutates and opens a small file (SQLite reads any page size).
+  sqlite3 "$seeds/store/one.db" "PRAGMA journal_mode=DELETE; PRAGMA page_size=512; VACUUM;" > /dev/null
   rm -f "$seeds"/store/*-wal "$seeds"/store/*-shm
 else
   echo "fuzz: no qmigrate at $qm; the npy and store targets start without seeds"

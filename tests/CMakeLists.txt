@@ -50,3 +50,11 @@ add_test(NAME consumer.build_and_run
                  -DCONSUMER_GENERATOR=${CMAKE_GENERATOR} -DCONSUMER_BUILD_TYPE=$<CONFIG>
                  -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/consumer_test.cmake)
 set_tests_properties(consumer.build_and_run PROPERTIES FIXTURES_REQUIRED qmigrate_installed TIMEOUT 600)
+
+# Crash consistency, short: 10 seeded SIGKILLs of import, migrate and an agent save, each store
+# checked with verify (scripts/kill-loop.sh runs 100 and more).
+if(TARGET qmigrate AND QMIGRATE_BUILD_BENCH)
+  add_test(NAME kill_loop.short COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/kill-loop.sh 10 7)
+  set_tests_properties(kill_loop.short PROPERTIES
+    ENVIRONMENT "QMIGRATE_BUILD_DIR=${CMAKE_BINARY_DIR}" TIMEOUT 600 RUN_SERIAL TRUE)
+endif()
