@@ -74,3 +74,10 @@ target_link_libraries(background_save_driver PRIVATE qmigrate::agent)
 target_compile_definitions(agent_tests PRIVATE
   AGENT_SAVE_DRIVER="$<TARGET_FILE:background_save_driver>" QMIGRATE_BINARY="$<TARGET_FILE:qmigrate>")
 add_dependencies(agent_tests background_save_driver qmigrate)
+# Crash consistency, short: 10 seeded SIGKILLs of import, migrate and an agent save, each store
+# checked with verify (scripts/kill-loop.sh runs 100 and more).
+if(TARGET qmigrate AND QMIGRATE_BUILD_BENCH)
+  add_test(NAME kill_loop.short COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/kill-loop.sh 10 7)
+  set_tests_properties(kill_loop.short PROPERTIES
+    ENVIRONMENT "QMIGRATE_BUILD_DIR=${CMAKE_BINARY_DIR}" TIMEOUT 600 RUN_SERIAL TRUE)
+endif()
