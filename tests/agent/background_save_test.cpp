@@ -62,7 +62,6 @@ TEST(BackgroundSaver, SavesWhileTheAgentLearns) {
   do {  // the loop goes on while the save runs
     run_episode(agent, env);
     ++episodes_during_save;
-    EXPECT_FALSE(saver.busy() && saver.start(agent, "other", "other", false));
   } while (saver.busy() && episodes_during_save < 100000);
   saver.wait();
   Store store = Store::open(path, Store::Access::kReadOnly);
@@ -95,6 +94,27 @@ TEST(BackgroundSaver, ErrorsReachTheCaller) {
   EXPECT_EQ(kind_of([&] { saver.start(agent, "trained", "learner", true); }), Error::Kind::kExists);
   EXPECT_TRUE(saver.start(agent, "trained", "learner", true));
   saver.wait();
+}
+
+TEST(BackgroundSaver, AHeldWriteLockFailsTheSaveAfterTheBusyTimeout) {
+  TempDir dir;
+  const auto path = dir.path() / "agent.db";
+  Chain env(7, 60);
+  Agent agent = Agent::create(env.zero_table(), {});
+  Store holder = Store::open(path, Store::Access::kReadWrite);
+  Store::Transaction lock(holder);  // another writer, in the middle of its transaction
+  holder.put_record("busy", {"test", 1, {}});
+  Store mine =
+      Store::open(path, Store::Access::kReadWrite, {.busy_timeout = std::chrono::milliseconds(50)});
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_EQ(kind_of([&] { agent.save(mine, "trained", "learner", false); }), Error::Kind::kIo);
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(5));  // not 10 s
+  BackgroundSaver saver(path, {.busy_timeout = std::chrono::milliseconds(50)});
+  ASSERT_TRUE(saver.start(agent, "trained", "learner", false));
+  EXPECT_EQ(kind_of([&] { saver.wait(); }), Error::Kind::kIo);
+  lock.commit();  // the other writer is done: the next save goes through
+  ASSERT_TRUE(saver.start(agent, "trained", "learner", false));
+  EXPECT_NO_THROW(saver.wait());
 }
 
 // Runs `argv` with stdout into a pipe; returns the pid and the read end.

@@ -36,7 +36,7 @@ class AgentReload : public ::testing::Test {
 
 TEST_F(AgentReload, AdoptsAReplacedTableMidRunKeepingCountersAndRng) {
   Store store = open();
-  store.write("chain@1", env_.zero_table(), "{}", false);
+  store.write("chain@1", env_.zero_table(), "{}");
   AgentOptions o;
   o.seed = 21;
   Agent agent = Agent::load(store, "chain@1", o);
@@ -45,7 +45,7 @@ TEST_F(AgentReload, AdoptsAReplacedTableMidRunKeepingCountersAndRng) {
   agent.learn(0, 1, -1.0, 1, false);
   EXPECT_FALSE(agent.table_replaced(store));
 
-  store.write("chain@1", filled(env_, 3.0), "{}", /*replace=*/true);  // qmigrate retrained it
+  store.write("chain@1", filled(env_, 3.0), "{}", {.replace = true});  // qmigrate retrained it
   EXPECT_TRUE(agent.table_replaced(store));
   Agent twin = agent;
   const uint64_t episodes = agent.episodes(), steps = agent.steps();
@@ -65,7 +65,7 @@ TEST_F(AgentReload, AdoptsAReplacedTableMidRunKeepingCountersAndRng) {
 
 TEST_F(AgentReload, AMigratedTableOfAnotherSchemaStartsItsVisitsAgain) {
   Store store = open();
-  store.write("chain@1", env_.zero_table(), "{}", false);
+  store.write("chain@1", env_.zero_table(), "{}");
   Agent agent = Agent::load(store, "chain@1", {});
   for (int e = 0; e < 3; ++e) run_episode(agent, env_);
   Chain longer(12, 60);
@@ -74,7 +74,7 @@ TEST_F(AgentReload, AMigratedTableOfAnotherSchemaStartsItsVisitsAgain) {
       R"({"name":"chain","version":2,"state":[{"name":"pos","type":"int","min":0,"max":11}],
           "action":[{"name":"move","type":"enum","values":["L","R"]}]})",
       "chain-2.json");
-  store.write("chain@2", migrated, "{}", false);
+  store.write("chain@2", migrated, "{}");
   const uint64_t episodes = agent.episodes();
   agent.adopt(Agent::read_table(store, "chain@2", agent.options()));
   EXPECT_EQ(agent.name(), "chain@2");

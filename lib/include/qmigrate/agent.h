@@ -414,11 +414,13 @@ class AgentSnapshot {
 
 // Saves an agent without stalling its control loop: start() takes a snapshot in the caller's
 // thread and writes it to the store at `store_path` from a thread of its own (with its own
-// connection, opened at the first save), one save at a time. A kill -9 during the write loses
-// only that save: the store keeps the previous one (every save is one transaction).
+// connection, opened at the first save with `options`), one save at a time. A kill -9 during
+// the write loses only that save: the store keeps the previous one (every save is one
+// transaction). A store locked by another writer for longer than options.busy_timeout makes
+// that save fail with Error(kIo), reported by wait() or the next start().
 class BackgroundSaver {
  public:
-  explicit BackgroundSaver(std::filesystem::path store_path);
+  explicit BackgroundSaver(std::filesystem::path store_path, StoreOptions options = {});
   ~BackgroundSaver();  // waits for a running save; its error is dropped
   BackgroundSaver(const BackgroundSaver&) = delete;
   BackgroundSaver& operator=(const BackgroundSaver&) = delete;
@@ -436,6 +438,7 @@ class BackgroundSaver {
   void join_and_collect();
 
   std::filesystem::path store_path_;
+  StoreOptions store_options_;
   std::optional<Store> store_;  // used by the save thread only
   AgentSnapshot snapshot_;
   std::thread thread_;

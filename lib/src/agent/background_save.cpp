@@ -20,8 +20,8 @@ void AgentSnapshot::save(Store& store, std::string_view table, std::string_view 
   agent_->save(store, table, record_key, replace);
 }
 
-BackgroundSaver::BackgroundSaver(std::filesystem::path store_path)
-    : store_path_(std::move(store_path)) {}
+BackgroundSaver::BackgroundSaver(std::filesystem::path store_path, StoreOptions options)
+    : store_path_(std::move(store_path)), store_options_(options) {}
 
 BackgroundSaver::~BackgroundSaver() {
   if (thread_.joinable()) thread_.join();
@@ -44,7 +44,8 @@ bool BackgroundSaver::start(const Agent& agent, std::string table, std::string r
   thread_ = std::thread(
       [this, done = done_, table = std::move(table), record_key = std::move(record_key), replace] {
         try {
-          if (!store_) store_.emplace(Store::open(store_path_, Store::Access::kReadWrite));
+          if (!store_)
+            store_.emplace(Store::open(store_path_, Store::Access::kReadWrite, store_options_));
           snapshot_.save(*store_, table, record_key, replace);
         } catch (...) {
           error_ = std::current_exception();
