@@ -3,8 +3,7 @@ file(GLOB qmigrate_app_sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/qm
 if(qmigrate_app_sources)
   add_executable(qmigrate ${qmigrate_app_sources})
   target_link_libraries(qmigrate PRIVATE qmigrate::qmigrate CLI11::CLI11 nlohmann_json::nlohmann_json)
-  target_compile_definitions(qmigrate PRIVATE QMIGRATE_VERSION="${PROJECT_VERSION}"
-    QMIGRATE_SHARE_DIR="${CMAKE_INSTALL_PREFIX}/share/qmigrate/migrations")
+  target_compile_definitions(qmigrate PRIVATE QMIGRATE_VERSION="${PROJECT_VERSION}")
   qmigrate_set_warnings(qmigrate)
 endif()
 

@@ -1,6 +1,6 @@
 # The qmigrate library: public API in include/qmigrate/, modules in src/<module>/.
-# Each module is a static library of its own so that its dependencies are explicit and point
-# one way; qmigrate::qmigrate is all of them together.
+# Each module is a library of its own (static, or shared with BUILD_SHARED_LIBS) so that its
+# dependencies are explicit and point one way; qmigrate::qmigrate is all of them together.
 #   common <- schema <- relation <- transfer ;  schema <- store ;  schema <- io ;  store <- agent
 function(qmigrate_module name)
   cmake_parse_arguments(PARSE_ARGV 1 arg "" "" "PUBLIC_DEPS;PRIVATE_DEPS")
@@ -9,7 +9,7 @@ function(qmigrate_module name)
     set(sources "${CMAKE_CURRENT_BINARY_DIR}/empty_${name}.cpp")
     file(WRITE "${sources}" "")
   endif()
-  add_library(qmigrate_${name} STATIC ${sources})
+  add_library(qmigrate_${name} ${sources})
   add_library(qmigrate::${name} ALIAS qmigrate_${name})
   set_target_properties(qmigrate_${name} PROPERTIES OUTPUT_NAME qmigrate_${name}
                                                     EXPORT_NAME ${name}

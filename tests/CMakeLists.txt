@@ -39,15 +39,53 @@ foreach(dir IN LISTS test_dirs)
   gtest_discover_tests(${target} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 endforeach()
 
-# The consumer project (tests/consumer) builds against the installed package and runs a short
-# control loop: proves that find_package(qmigrate) works for a controller.
-set(consumer_prefix "${CMAKE_BINARY_DIR}/consumer-prefix")
-add_test(NAME consumer.install
-         COMMAND ${CMAKE_COMMAND} --install ${CMAKE_BINARY_DIR} --prefix ${consumer_prefix} --config $<CONFIG>)
-set_tests_properties(consumer.install PROPERTIES FIXTURES_SETUP qmigrate_installed)
-add_test(NAME consumer.build_and_run
-         COMMAND ${CMAKE_COMMAND} -DQMIGRATE_PREFIX=${consumer_prefix}
-                 -DCONSUMER_BINARY_DIR=${CMAKE_BINARY_DIR}/consumer-build
-                 -DCONSUMER_GENERATOR=${CMAKE_GENERATOR} -DCONSUMER_BUILD_TYPE=$<CONFIG>
+# The consumer project (tests/consumer) builds against qmigrate and runs a short control loop:
+# proves that a controller can use it (consumer_test.cmake). consumer.package installs this
+# build, moves the prefix and uses it from there (find_package, and the installed qmigrate's
+# relation discovery); consumer.shared does the same with BUILD_SHARED_LIBS=ON;
+# consumer.subdirectory includes the source tree with add_subdirectory().
+set(consumer_common -DCONSUMER_GENERATOR=${CMAKE_GENERATOR} -DCONSUMER_BUILD_TYPE=$<CONFIG>
+                    -DCONSUMER_LAUNCHER=${CMAKE_CXX_COMPILER_LAUNCHER})
+add_test(NAME consumer.package
+         COMMAND ${CMAKE_COMMAND} -DQMIGRATE_BUILD_DIR=${CMAKE_BINARY_DIR}
+                 -DQMIGRATE_PREFIX=${CMAKE_BINARY_DIR}/consumer-prefix
+                 -DMOVE_PREFIX_TO=${CMAKE_BINARY_DIR}/consumer-prefix-moved
+                 -DCONSUMER_BINARY_DIR=${CMAKE_BINARY_DIR}/consumer-build ${consumer_common}
                  -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/consumer_test.cmake)
-set_tests_properties(consumer.build_and_run PROPERTIES FIXTURES_REQUIRED qmigrate_installed TIMEOUT 600)
+set(shared_build "${CMAKE_BINARY_DIR}/consumer-shared-qmigrate")
+add_test(NAME consumer.shared_build
+         COMMAND ${CMAKE_COMMAND} -E env CMAKE_BUILD_PARALLEL_LEVEL=2
+                 ${CMAKE_COMMAND} -S ${PROJECT_SOURCE_DIR} -B ${shared_build} -G ${CMAKE_GENERATOR}
+                 -DCMAKE_BUILD_TYPE=$<CONFIG> -DBUILD_SHARED_LIBS=ON -DBUILD_TESTING=OFF
+                 -DQMIGRATE_BUILD_BENCH=OFF -DCMAKE_CXX_COMPILER_LAUNCHER=${CMAKE_CXX_COMPILER_LAUNCHER})
+add_test(NAME consumer.shared_compile
+         COMMAND ${CMAKE_COMMAND} --build ${shared_build} --target qmigrate --parallel 2)
+add_test(NAME consumer.shared
+         COMMAND ${CMAKE_COMMAND} -DQMIGRATE_BUILD_DIR=${shared_build}
+                 -DQMIGRATE_PREFIX=${CMAKE_BINARY_DIR}/consumer-shared-prefix
+                 -DMOVE_PREFIX_TO=${CMAKE_BINARY_DIR}/consumer-shared-prefix-moved
+                 -DCONSUMER_BINARY_DIR=${CMAKE_BINARY_DIR}/consumer-shared-build ${consumer_common}
+                 -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/consumer_test.cmake)
+set_tests_properties(consumer.shared_build PROPERTIES FIXTURES_SETUP qmigrate_shared_configured)
+set_tests_properties(consumer.shared_compile PROPERTIES FIXTURES_REQUIRED qmigrate_shared_configured
+                                                        FIXTURES_SETUP qmigrate_shared_built)
+set_tests_properties(consumer.shared PROPERTIES FIXTURES_REQUIRED qmigrate_shared_built)
+add_test(NAME consumer.subdirectory
+         COMMAND ${CMAKE_COMMAND} -DQMIGRATE_SOURCE_DIR=${PROJECT_SOURCE_DIR}
+                 -DCONSUMER_BINARY_DIR=${CMAKE_BINARY_DIR}/consumer-subdirectory-build
+                 ${consumer_common} -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/consumer_test.cmake)
+set_tests_properties(consumer.package consumer.shared_build consumer.shared_compile
+                     consumer.shared consumer.subdirectory
+                     PROPERTIES TIMEOUT 1800 RESOURCE_LOCK qmigrate_consumer_builds)
+
+# Every repository path that README.md, docs/ and the --help texts name exists.
+set(paths_binaries)
+foreach(tool IN ITEMS qmigrate qlab)
+  if(TARGET ${tool})
+    string(TOUPPER ${tool} var)
+    list(APPEND paths_binaries -D${var}=$<TARGET_FILE:${tool}>)
+  endif()
+endforeach()
+add_test(NAME docs.paths_exist
+         COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR} ${paths_binaries}
+                 -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR} -P ${CMAKE_CURRENT_SOURCE_DIR}/paths/paths_test.cmake)

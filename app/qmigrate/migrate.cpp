@@ -177,8 +177,8 @@ void setup_migrate(CLI::App& app) {
   sub->footer(
       "Each --relation belongs to the --from before it. Without --relation, the relation is found "
       "by its\n"
-      "from/to in ./migrations, $QMIGRATE_MIGRATIONS, then " QMIGRATE_SHARE_DIR
-      ".\n\n"
+      "from/to in ./migrations, $QMIGRATE_MIGRATIONS, then the installed "
+      "share/qmigrate/migrations.\n\n"
       "Examples:\n"
       "  qmigrate old.db schemas/crossroad-2.json\n"
       "  qmigrate migrate schemas/robot-3.json --from r1.db --relation "

@@ -6,6 +6,7 @@
 #include <system_error>
 
 #include "cli_errors.h"
+#include "qmigrate/install_dirs.h"
 
 namespace qmigrate::cli {
 
@@ -48,7 +49,8 @@ void add_source_flags(CLI::App& sub, SourceFlags& flags, bool multiple) {
   flags.relation_option = sub.add_option("--relation", flags.relations,
                                          "The relation file for the --from before it (default: "
                                          "found by from/to in ./migrations, "
-                                         "$QMIGRATE_MIGRATIONS, then " QMIGRATE_SHARE_DIR ")")
+                                         "$QMIGRATE_MIGRATIONS, then the installed "
+                                         "share/qmigrate/migrations)")
                               ->expected(1)
                               ->allow_extra_args(false)
                               ->take_all()
@@ -101,7 +103,8 @@ std::vector<std::string> discovery_directories() {
       rest.remove_prefix(colon + 1);
     }
   }
-  dirs.emplace_back(QMIGRATE_SHARE_DIR);
+  if (const fs::path share = installed_share_dir(); !share.empty())
+    dirs.push_back(share / "migrations");
   return dirs;
 }
 
