@@ -28,18 +28,22 @@ add_subdirectory(app)
 # Tests and benchmarks only for qmigrate's own build, not when a controller project includes
 # it with add_subdirectory().
 if(PROJECT_IS_TOP_LEVEL)
+  # Google Benchmark is optional: the benchmarks are built when it is found (or forced with
+  # -DQMIGRATE_BUILD_BENCH=ON, which then requires it). Before tests: the kill loop needs it.
+  find_package(benchmark QUIET)
+  option(QMIGRATE_BUILD_BENCH "Build the benchmarks in bench/ (needs Google Benchmark)"
+         ${benchmark_FOUND})
   include(CTest)
   if(BUILD_TESTING)
     add_subdirectory(tests)
   endif()
-  # Google Benchmark is optional: the benchmarks are built when it is found (or forced with
-  # -DQMIGRATE_BUILD_BENCH=ON, which then requires it).
-  find_package(benchmark QUIET)
-  option(QMIGRATE_BUILD_BENCH "Build the benchmarks in bench/ (needs Google Benchmark)"
-         ${benchmark_FOUND})
   if(QMIGRATE_BUILD_BENCH)
     add_subdirectory(bench)
   endif()
+endif()
+
+if(QMIGRATE_FUZZ)
+  add_subdirectory(fuzz)
 endif()
 
 include(cmake/Install.cmake)

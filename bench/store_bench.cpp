@@ -11,9 +11,14 @@
 //   file_MB is the size of the closed file.
 // BM_StoreRead: Store::read() of the table (every chunk verified), file in the page cache.
 // BM_StoreVerify: Store::verify() of the whole file (chunk checksums plus integrity_check).
+// BM_StoreJournal: write plus close of the random table (117 MB stored raw) with the rollback
+//   journal (0, the default) or WAL (1, which writes every page twice: log, then checkpoint).
+// BM_StoreSaveChanged: a replace of the realistic table with only_changed_chunks, after
+//   changing one value in `changed` of its chunks (0 to all 15 of q) - the agent's save.
 #include <benchmark/benchmark.h>
 #include <sys/resource.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <random>
@@ -67,17 +72,19 @@ const QTable& realistic_table() {
   return table;
 }
 
-// Random doubles: nothing to compress, stored raw.
+// Random doubles (valid intervals, 1 to 3 sources): nothing to compress, stored raw.
 const QTable& random_table() {
   static const QTable table = [] {
     QTable t = empty_reference();
     std::mt19937_64 random(42);
     std::uniform_real_distribution<double> value(-10.0, 10.0);
     for (size_t i = 0; i < t.q.size(); ++i) {
-      t.lo[i] = value(random);
-      t.hi[i] = value(random);
+      const double a = value(random);
+      const double b = value(random);
+      t.lo[i] = std::min(a, b);  // a valid interval: the store refuses lo > hi
+      t.hi[i] = std::max(a, b);
       t.q[i] = value(random);
-      t.sources[i] = static_cast<uint32_t>(random() % 3);
+      t.sources[i] = static_cast<uint32_t>(1 + random() % 3);
     }
     return t;
   }();
@@ -94,7 +101,8 @@ std::filesystem::path bench_file(const std::string& name) {
 }
 
 void remove_store(const std::filesystem::path& path) {
-  for (const char* suffix : {"", "-wal", "-shm"}) std::filesystem::remove(path.string() + suffix);
+  for (const char* suffix : {"", "-wal", "-shm", "-journal"})
+    std::filesystem::remove(path.string() + suffix);
 }
 
 double payload_bytes(const QTable& t) {
@@ -120,7 +128,7 @@ void BM_StoreWrite(benchmark::State& state) {
     remove_store(path);
     auto store = std::make_unique<Store>(Store::open(path, Store::Access::kReadWrite));
     state.ResumeTiming();
-    store->write("crossroad@2", table, "{}", false);
+    store->write("crossroad@2", table, "{}");
     if (include_close) store.reset();
     state.PauseTiming();
     store.reset();
@@ -141,7 +149,7 @@ void BM_StoreRead(benchmark::State& state) {
   const QTable& table = reference_table(state.range(0));
   const auto path = bench_file("read.db");
   remove_store(path);
-  { Store::open(path, Store::Access::kReadWrite).write("crossroad@2", table, "{}", false); }
+  { Store::open(path, Store::Access::kReadWrite).write("crossroad@2", table, "{}"); }
   Store store = Store::open(path, Store::Access::kReadOnly);
   for (auto _ : state) {
     QTable back = store.read("crossroad@2");
@@ -161,7 +169,7 @@ void BM_StoreVerify(benchmark::State& state) {
   const QTable& table = reference_table(state.range(0));
   const auto path = bench_file("verify.db");
   remove_store(path);
-  { Store::open(path, Store::Access::kReadWrite).write("crossroad@2", table, "{}", false); }
+  { Store::open(path, Store::Access::kReadWrite).write("crossroad@2", table, "{}"); }
   Store store = Store::open(path, Store::Access::kReadOnly);
   for (auto _ : state) {
     auto report = store.verify();
@@ -174,6 +182,58 @@ BENCHMARK(BM_StoreVerify)
     ->ArgName("random")
     ->Arg(0)
     ->Arg(1)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
+void BM_StoreJournal(benchmark::State& state) {
+  const QTable& table = random_table();
+  const auto path = bench_file("journal.db");
+  qmigrate::StoreOptions options;
+  options.journal = state.range(0) == 0 ? qmigrate::StoreOptions::Journal::kRollback
+                                        : qmigrate::StoreOptions::Journal::kWal;
+  for (auto _ : state) {
+    state.PauseTiming();
+    remove_store(path);
+    std::filesystem::remove(path.string() + "-journal");
+    auto store = std::make_unique<Store>(Store::open(path, Store::Access::kReadWrite, options));
+    state.ResumeTiming();
+    store->write("crossroad@2", table, "{}");
+    store.reset();  // WAL: the checkpoint writes the pages a second time
+  }
+  remove_store(path);
+  set_counters(state, table);
+}
+BENCHMARK(BM_StoreJournal)
+    ->ArgName("wal")
+    ->Arg(0)
+    ->Arg(1)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
+void BM_StoreSaveChanged(benchmark::State& state) {
+  QTable table = realistic_table();
+  const auto path = bench_file("save.db");
+  remove_store(path);
+  Store store = Store::open(path, Store::Access::kReadWrite);
+  store.write("crossroad@2", table, "{}");
+  const uint64_t per_chunk = (uint64_t{4} << 20) / 8;
+  uint64_t written = 0;
+  for (auto _ : state) {
+    state.PauseTiming();
+    for (int64_t k = 0; k < state.range(0); ++k) table.q[static_cast<size_t>(k) * per_chunk] += 1;
+    state.ResumeTiming();
+    written =
+        store.write("crossroad@2", table, "{}", {.replace = true, .only_changed_chunks = true})
+            .chunks_written;
+  }
+  state.counters["chunks_written"] = static_cast<double>(written);
+  remove_store(path);
+}
+BENCHMARK(BM_StoreSaveChanged)
+    ->ArgName("changed")
+    ->Arg(0)
+    ->Arg(1)
+    ->Arg(8)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 

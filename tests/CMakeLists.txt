@@ -89,3 +89,33 @@ endforeach()
 add_test(NAME docs.paths_exist
          COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR} ${paths_binaries}
                  -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR} -P ${CMAKE_CURRENT_SOURCE_DIR}/paths/paths_test.cmake)
+
+# The README's example controller (the block after "<!-- controller example -->"), compiled with
+# the rest so that the README cannot drift from the API.
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS "${PROJECT_SOURCE_DIR}/README.md")
+file(READ "${PROJECT_SOURCE_DIR}/README.md" readme_text)
+string(REGEX MATCH "<!-- controller example -->\n```cpp\n(.*)" readme_example "${readme_text}")
+string(FIND "${CMAKE_MATCH_1}" "```" readme_example_end)
+if(readme_example_end LESS 1)
+  message(FATAL_ERROR "README.md: no C++ block after <!-- controller example -->")
+endif()
+string(SUBSTRING "${CMAKE_MATCH_1}" 0 ${readme_example_end} readme_example)
+file(CONFIGURE OUTPUT "${CMAKE_CURRENT_BINARY_DIR}/readme_controller.cpp" CONTENT "${readme_example}" @ONLY)
+add_executable(readme_controller "${CMAKE_CURRENT_BINARY_DIR}/readme_controller.cpp")
+target_link_libraries(readme_controller PRIVATE qmigrate::agent)
+qmigrate_set_warnings(readme_controller)
+
+# The control loop that the agent tests kill -9 in the middle of a background save, and the
+# qmigrate binary that then verifies the store.
+add_executable(background_save_driver agent/driver/background_save_driver.cpp)
+target_link_libraries(background_save_driver PRIVATE qmigrate::agent)
+target_compile_definitions(agent_tests PRIVATE
+  AGENT_SAVE_DRIVER="$<TARGET_FILE:background_save_driver>" QMIGRATE_BINARY="$<TARGET_FILE:qmigrate>")
+add_dependencies(agent_tests background_save_driver qmigrate)
+# Crash consistency, short: 10 seeded SIGKILLs of import, migrate and an agent save, each store
+# checked with verify (scripts/kill-loop.sh runs 100 and more).
+if(TARGET qmigrate AND QMIGRATE_BUILD_BENCH)
+  add_test(NAME kill_loop.short COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/kill-loop.sh 10 7)
+  set_tests_properties(kill_loop.short PROPERTIES
+    ENVIRONMENT "QMIGRATE_BUILD_DIR=${CMAKE_BINARY_DIR}" TIMEOUT 600 RUN_SERIAL TRUE)
+endif()

@@ -123,7 +123,7 @@ Migration migrate(qmigrate::Store& store, const qmigrate::Schema& target,
       {"tool", "qlab " + std::string(qmigrate::version())},
       {"time", qmigrate::utc_timestamp()},
       {"stats", stats_json(result.stats)}};
-  store.write(name, result.table, lineage.dump(), /*replace=*/true);
+  store.write(name, result.table, lineage.dump(), {.replace = true});
   Migration m;
   m.name = name;
   m.table = std::move(result.table);

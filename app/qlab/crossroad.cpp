@@ -18,6 +18,7 @@
 #include <CLI/CLI.hpp>
 
 #include "qmigrate/error.h"
+#include "qmigrate/install_dirs.h"
 #include "qmigrate/sim/crossroad.h"
 #include "registry.h"
 
@@ -170,10 +171,10 @@ Paths find_paths(const CommonOptions& common) {
 // --relation R -o DB --name NAME --replace --json`. Returns false when there is no binary.
 bool migrate_with_cli(const fs::path& db, const Paths& paths, const std::string& source_table,
                       const std::string& name, nlohmann::json& report) {
+  const fs::path dir = qmigrate::executable_dir();
+  if (dir.empty()) return false;
+  const fs::path tool = dir / "qmigrate";
   std::error_code ec;
-  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
-  if (ec) return false;
-  const fs::path tool = exe.parent_path() / "qmigrate";
   if (!fs::exists(tool, ec)) return false;
   const std::string cmd = "'" + tool.string() + "' migrate '" + paths.schema2.string() +
                           "' --from '" + db.string() + ":" + source_table + "' --relation '" +

@@ -22,8 +22,8 @@ namespace {
 
 using namespace qmigrate::cli;
 
-const std::vector<std::string> kCommands{"migrate", "check",   "explain", "import",
-                                         "export",  "inspect", "verify"};
+const std::vector<std::string> kCommands{"migrate", "check",  "explain", "import",  "export",
+                                         "inspect", "verify", "rm",      "relation"};
 
 // The short form names a DB first: an existing file or something that looks like a path.
 bool looks_like_path(const std::string& arg) {
@@ -84,10 +84,13 @@ int main(int argc, char** argv) {
   setup_export(app);
   setup_inspect(app);
   setup_verify(app);
+  setup_rm(app);
+  setup_relation(app);
 
   try {
     std::reverse(args.begin(), args.end());  // CLI11 takes the arguments last first
     app.parse(args);
+    finish_stdout();  // a report that could not be written is a failure
     return kExitOk;
   } catch (const CLI::ParseError& e) {
     if (e.get_exit_code() == 0) return app.exit(e);  // --help, --version

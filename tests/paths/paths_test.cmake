@@ -50,7 +50,7 @@ macro(check_path base path where)
 endmacro()
 
 # The repository paths in `text`, checked against SOURCE_DIR.
-macro(check_text text where)
+function(check_text text where)
   # A path starts at the beginning or after a character that cannot be part of it, so that
   # build/app/qlab is not read as app/qlab.
   string(REGEX MATCHALL "(^|[^${word_chars}])((${top_dirs})/[${word_chars}]*|(${top_files}))"
@@ -61,12 +61,15 @@ macro(check_text text where)
     string(REGEX REPLACE "/$" "" w "${w}")
     check_path("${SOURCE_DIR}" "${w}" "${where}")
   endforeach()
-endmacro()
+  set(missing "${missing}" PARENT_SCOPE)
+  set(checked "${checked}" PARENT_SCOPE)
+endfunction()
 
 # CMake lists do not split inside [...], and ; separates them: neither may reach a list.
 function(read_clean file out)
   file(READ "${file}" text)
   string(REPLACE ";" " " text "${text}")
+  string(REPLACE "\\" " " text "${text}")
   string(REPLACE "](" " LINK:" text "${text}")
   string(REPLACE "[" " " text "${text}")
   string(REPLACE "]" " " text "${text}")
