@@ -9,6 +9,7 @@
 #include "cli_errors.h"
 #include "commands.h"
 #include "qmigrate/error.h"
+#include "qmigrate/install_dirs.h"
 #include "qmigrate/schema_search.h"
 
 namespace qmigrate::cli {
@@ -24,8 +25,9 @@ Schema schema_by_identity(const std::string& id, const std::optional<std::string
     }
     return schema;
   }
-  // The share directory holds migrations/ and schemas/ side by side.
-  const fs::path share_schemas = fs::path(QMIGRATE_SHARE_DIR).parent_path() / "schemas";
+  // The installed share directory holds migrations/ and schemas/ side by side.
+  const fs::path share = installed_share_dir();
+  const fs::path share_schemas = share.empty() ? fs::path() : share / "schemas";
   return find_schema(id, default_schema_search(share_schemas));
 }
 

@@ -77,7 +77,7 @@ struct RelationFitOptions {
   // Rows are held out by a hash of their line number, so the split is deterministic.
   // REQUIRES: 0 <= holdout < 1. Default: 0.
   double holdout = 0.0;
-  // Default: 2 (SPEC's limit).
+  // Default: 2 (the limit of docs/reference.md, "relation fit").
   size_t max_auto_features = 2;
 };
 
