@@ -1,5 +1,5 @@
 cmake_minimum_required(VERSION 3.25)
-project(qmigrate VERSION 0.1.0 DESCRIPTION "Context transfer of Q-tables" LANGUAGES CXX)
+project(qmigrate VERSION 0.2.0 DESCRIPTION "Context transfer of Q-tables" LANGUAGES CXX)
 
 include(cmake/ProjectOptions.cmake)
 

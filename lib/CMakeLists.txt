@@ -2,6 +2,7 @@
 # Each module is a static library of its own so that its dependencies are explicit and point
 # one way; qmigrate::qmigrate is all of them together.
 #   common <- schema <- relation <- transfer ;  schema <- store ;  schema <- io ;  store <- agent
+#   transfer, store <- migration
 function(qmigrate_module name)
   cmake_parse_arguments(PARSE_ARGV 1 arg "" "" "PUBLIC_DEPS;PRIVATE_DEPS")
   file(GLOB sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/src/${name}/*.cpp")
@@ -35,12 +36,17 @@ qmigrate_module(store PUBLIC_DEPS qmigrate_schema
 qmigrate_module(io PUBLIC_DEPS qmigrate_schema)
 qmigrate_module(agent PUBLIC_DEPS qmigrate_store
                 PRIVATE_DEPS Boost::serialization nlohmann_json::nlohmann_json)
+qmigrate_module(migration PUBLIC_DEPS qmigrate_transfer qmigrate_store
+                PRIVATE_DEPS nlohmann_json::nlohmann_json)
+# Relation discovery's last directory (see installed_migrations_dir()).
+target_compile_definitions(qmigrate_migration PRIVATE
+  QMIGRATE_SHARE_DIR="${CMAKE_INSTALL_PREFIX}/share/qmigrate")
 
 add_library(qmigrate_qmigrate INTERFACE)
 add_library(qmigrate::qmigrate ALIAS qmigrate_qmigrate)
 set_target_properties(qmigrate_qmigrate PROPERTIES EXPORT_NAME qmigrate)
 target_link_libraries(qmigrate_qmigrate INTERFACE qmigrate_common qmigrate_schema qmigrate_relation
-  qmigrate_transfer qmigrate_store qmigrate_io qmigrate_agent)
+  qmigrate_transfer qmigrate_store qmigrate_io qmigrate_agent qmigrate_migration)
 
 # Simulators of the paper's case studies: a library of their own, not part of the embedding API.
 file(GLOB sim_sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/sim/src/*.cpp")

@@ -29,7 +29,7 @@ foreach(dir IN LISTS test_dirs)
                                           nlohmann_json::nlohmann_json)
   target_compile_definitions(${target} PRIVATE QMIGRATE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   if(dir STREQUAL "qlab" AND TARGET qlab)
-    add_dependencies(${target} qlab)
+    add_dependencies(${target} qlab qmigrate)  # lineage_test inspects qlab's tables
   endif()
   if(dir STREQUAL "cli")
     target_compile_definitions(${target} PRIVATE QMIGRATE_BINARY="$<TARGET_FILE:qmigrate>")

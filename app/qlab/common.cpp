@@ -11,7 +11,7 @@
 #include <sstream>
 
 #include "qmigrate/error.h"
-#include "qmigrate/relation.h"
+#include "qmigrate/migration.h"
 #include "qmigrate/version.h"
 
 namespace qlab {
@@ -73,45 +73,19 @@ Migration migrate(qmigrate::Store& store, const qmigrate::Schema& target,
                   const std::vector<StoredSource>& sources,
                   const qmigrate::TransferOptions& options, const std::string& name) {
   Stopwatch watch;
-  std::vector<qmigrate::QTable> tables;
-  std::vector<qmigrate::Relation> relations;
-  tables.reserve(sources.size());
-  relations.reserve(sources.size());
-  nlohmann::json lineage_sources = nlohmann::json::array();
-  nlohmann::json lineage_relations = nlohmann::json::array();
-  for (const auto& s : sources) {
-    tables.push_back(store.read(s.table));
-    relations.push_back(
-        qmigrate::Relation::load_file(s.relation_path, tables.back().schema, target));
-    const auto info = store.find(s.table);
-    lineage_sources.push_back({{"db", store.path().string()},
-                               {"table", s.table},
-                               {"schema", tables.back().schema.id()},
-                               {"content_hash", info ? info->content_hash : ""}});
-    lineage_relations.push_back(
-        {{"file", s.relation_path.string()}, {"text", relations.back().text()}});
-  }
-  std::vector<qmigrate::TransferSource> ts;
-  for (size_t i = 0; i < tables.size(); ++i) ts.push_back({&tables[i], &relations[i]});
-  qmigrate::TransferResult result = qmigrate::transfer(target, ts, options);
-  nlohmann::json lineage = {
-      {"kind", "migration"},
-      {"sources", lineage_sources},
-      {"relations", lineage_relations},
-      {"target_schema", target.id()},
-      {"options",
-       {{"fuse", std::string(qmigrate::to_string(options.fuse))},
-        {"on_conflict", std::string(qmigrate::to_string(options.on_conflict))},
-        {"estimate", std::string(qmigrate::to_string(options.estimate))},
-        {"default", options.default_value}}},
-      {"tool", "qlab " + std::string(qmigrate::version())},
-      {"time", utc_now()},
-      {"stats", stats_json(result.stats)}};
-  store.write(name, result.table, lineage.dump(), /*replace=*/true);
+  qmigrate::MigrationRequest request;
+  request.target = target;
+  for (const auto& s : sources)
+    request.sources.push_back({store.path(), s.table, {s.relation_path}});
+  request.options = options;
+  request.output.store = store.path();
+  request.output.table = name;
+  request.output.replace = true;
+  qmigrate::MigrationReport report = qmigrate::migrate(request);
   Migration m;
   m.name = name;
-  m.table = std::move(result.table);
-  m.stats = result.stats;
+  m.table = std::move(report.table_data);
+  m.stats = std::move(report.stats);
   m.seconds = watch.seconds();
   return m;
 }

@@ -1,7 +1,7 @@
 // Shared parts of the qlab experiments: common options, locating the bundled schemas and
-// relations, migrating stored tables with the library's transfer path (the same calls as the
-// qmigrate tool: Relation::load_file, qmigrate::transfer, Store::write with lineage), and the
-// outputs (CSV, plots, summary JSON, the printed table).
+// relations, migrating stored tables through the library's migration call (qmigrate/migration.h,
+// the same as the qmigrate tool's, lineage included), and the outputs (CSV, plots, summary JSON,
+// the printed table).
 #pragma once
 
 #include <cstdint>
@@ -105,9 +105,8 @@ struct Migration {
   double seconds = 0;
 };
 
-// Reads the source tables from `store`, loads each relation against its source's schema and
-// `target`, runs qmigrate::transfer and writes the result as `name` (replacing it) with a
-// lineage like the qmigrate tool's. The library path of `qmigrate migrate`.
+// Migrates the source tables of `store` to `target` with qmigrate::migrate and stores the
+// result in `store` as `name` (replacing it), with the library's lineage.
 Migration migrate(qmigrate::Store& store, const qmigrate::Schema& target,
                   const std::vector<StoredSource>& sources,
                   const qmigrate::TransferOptions& options, const std::string& name);

@@ -281,7 +281,7 @@ RateResult run_rate(const CrossroadExperimentOptions& o, double arrival, size_t 
   } else {
     migration = migrate(store, schema2, {{source_name, paths.relation}},
                         qmigrate::TransferOptions{}, target_name);
-    migration_info["via"] = "library (Relation::load_file, qmigrate::transfer, Store::write)";
+    migration_info["via"] = "library (qmigrate::migrate)";
   }
   migration_info["table"] = target_name;
   migration_info["seconds"] = migration.seconds;

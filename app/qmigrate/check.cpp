@@ -4,6 +4,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -12,9 +13,9 @@
 #include "commands.h"
 #include "output.h"
 #include "progress_line.h"
+#include "qmigrate/migration.h"
 #include "qmigrate/relation.h"
 #include "qmigrate/schema.h"
-#include "qmigrate/transfer.h"
 #include "sources.h"
 #include "transfer_flags.h"
 
@@ -27,7 +28,6 @@ namespace {
 struct CheckOptions {
   std::string new_schema;
   SourceFlags source_flags;
-  std::vector<SourceSpec> sources;
   std::string old_schema;
   TransferFlags transfer;
   bool json = false;
@@ -62,7 +62,8 @@ std::string relation_line(const fs::path& file, const Relation& r) {
          (r.rule_count() == 1 ? " rule" : " rules");
 }
 
-void run_check(const CheckOptions& opt, const std::vector<std::string>& standalone_relation) {
+void run_check(const CheckOptions& opt, std::vector<MigrationSource> sources,
+               const std::vector<std::string>& standalone_relation) {
   ProgressLine progress(!opt.json);
   const fs::path schema_path(opt.new_schema);
   const Schema target = with_file(schema_path, [&] { return Schema::load_file(schema_path); });
@@ -77,35 +78,29 @@ void run_check(const CheckOptions& opt, const std::vector<std::string>& standalo
     const Schema old = with_file(old_path, [&] { return Schema::load_file(old_path); });
     lines.push_back(old_path.string() + ": schema " + old.id() +
                     " is valid: " + schema_summary(old));
-    std::optional<fs::path> given;
-    if (!standalone_relation.empty()) given = fs::path(standalone_relation.front());
-    const fs::path rel_path = relation_path_for(given, old, target);
+    const fs::path rel_path = standalone_relation.empty() ? discover_relation(old.id(), target.id())
+                                                          : fs::path(standalone_relation.front());
     const Relation relation =
         with_file(rel_path, [&] { return Relation::load_file(rel_path, old, target); });
     doc["relations"].push_back(relation_json(rel_path, relation));
     lines.push_back(relation_line(rel_path, relation));
-  } else if (!opt.sources.empty()) {
-    std::vector<LoadedSource> sources;
-    for (const auto& spec : opt.sources) {
-      progress.set_label(spec.db.string());
-      sources.push_back(load_source(spec, target, true, progress.fn()));
-      const auto& s = sources.back();
-      doc["relations"].push_back(relation_json(s.resolved.relation_path, *s.relation));
-      lines.push_back(relation_line(s.resolved.relation_path, *s.relation) + " (source " +
-                      source_label(s) + ")");
-    }
-    progress.set_label(target.id());
-    TransferOptions options = opt.transfer.options();
-    options.progress = progress.fn();
-    const auto inputs = transfer_sources(sources);
-    const TransferStats stats =
-        sources.size() == 1 ? with_file(sources.front().resolved.relation_path,
-                                        [&] { return transfer_stats(target, inputs, options); })
-                            : transfer_stats(target, inputs, options);
+  } else if (!sources.empty()) {
+    MigrationRequest request;
+    request.target = target;
+    request.sources = std::move(sources);
+    request.options = opt.transfer.options();
+    const MigrationReport report = dry_run(request, migration_progress(progress));
     progress.clear();
-    doc["dry_run"] = stats_json(stats);
-    doc["options"] = opt.transfer.to_json();
-    lines.push_back("dry run: " + stats_text(stats) + "; nothing was written");
+    for (const auto& s : report.sources) {
+      for (size_t k = 0; k < s.relations.size(); ++k) {
+        doc["relations"].push_back(relation_json(s.relation_files[k], s.relations[k]));
+        lines.push_back(relation_line(s.relation_files[k], s.relations[k]) + " (source " +
+                        s.label() + ")");
+      }
+    }
+    doc["dry_run"] = stats_json(report.stats);
+    doc["options"] = options_json(request.options);
+    lines.push_back("dry run: " + stats_text(report.stats) + "; nothing was written");
   }
 
   if (opt.json) {
@@ -139,17 +134,18 @@ void setup_check(CLI::App& app) {
       "uncertainty)");
   sub->callback([opt, sub] {
     std::vector<std::string> standalone;
+    std::vector<MigrationSource> sources;
     if (!opt->old_schema.empty()) {
       if (opt->source_flags.relations.size() > 1) throw UsageError("check takes one --relation");
       standalone = opt->source_flags.relations;
     } else {
-      opt->sources = opt->source_flags.pair(*sub, false);
-      if (opt->sources.empty() && !opt->source_flags.relations.empty()) {
+      sources = opt->source_flags.pair(*sub, false);
+      if (sources.empty() && !opt->source_flags.relations.empty()) {
         throw UsageError(
             "--relation needs the old schema: give --from OLD.db or --old-schema OLD.json");
       }
     }
-    run_check(*opt, standalone);
+    run_check(*opt, std::move(sources), standalone);
   });
 }
 

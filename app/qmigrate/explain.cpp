@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -12,8 +13,8 @@
 #include "commands.h"
 #include "output.h"
 #include "progress_line.h"
+#include "qmigrate/migration.h"
 #include "qmigrate/schema.h"
-#include "qmigrate/transfer.h"
 #include "sources.h"
 #include "transfer_flags.h"
 
@@ -28,7 +29,6 @@ constexpr size_t kMaxImageLines = 20;  // human output; --json lists the whole i
 struct ExplainOptions {
   std::string new_schema;
   SourceFlags source_flags;
-  std::vector<SourceSpec> sources;
   std::string pair;
   TransferFlags transfer;
   bool json = false;
@@ -36,39 +36,39 @@ struct ExplainOptions {
 
 std::string interval(double lo, double hi) { return "[" + human(lo) + ", " + human(hi) + "]"; }
 
-void run_explain(const ExplainOptions& opt) {
+void run_explain(const ExplainOptions& opt, std::vector<MigrationSource> sources_given) {
   ProgressLine progress(!opt.json);
   const fs::path schema_path(opt.new_schema);
-  const Schema target = with_file(schema_path, [&] { return Schema::load_file(schema_path); });
+  MigrationRequest request;
+  request.target = with_file(schema_path, [&] { return Schema::load_file(schema_path); });
+  request.sources = std::move(sources_given);
+  request.options = opt.transfer.options();
+  const Schema& target = request.target;
   const auto digits = target.parse_assignment(opt.pair, true, "--pair");
   const uint64_t pair = target.encode_pair(digits);
-
-  std::vector<LoadedSource> sources;
-  for (const auto& spec : opt.sources) {
-    progress.set_label(spec.db.string());
-    sources.push_back(load_source(spec, target, true, progress.fn()));
-  }
+  const PairReport report = explain_pair(request, pair, migration_progress(progress));
   progress.clear();
-  const TransferOptions options = opt.transfer.options();
-  const auto inputs = transfer_sources(sources);
-  const PairExplanation e = sources.size() == 1
-                                ? with_file(sources.front().resolved.relation_path,
-                                            [&] { return explain(target, inputs, pair, options); })
-                                : explain(target, inputs, pair, options);
+  const PairExplanation& e = report.explanation;
+  const auto& sources = report.sources;
+  const auto relation_text = [](const ResolvedSource& s) {
+    std::string text;
+    for (const auto& file : s.relation_files) text += (text.empty() ? "" : ", ") + file.string();
+    return text;
+  };
 
   if (opt.json) {
     nlohmann::json list = nlohmann::json::array();
     for (size_t i = 0; i < sources.size(); ++i) {
       const auto& se = e.sources[i];
-      const Schema& old = sources[i].resolved.schema;
+      const Schema& old = sources[i].schema;
       nlohmann::json image = nlohmann::json::array();
       for (size_t k = 0; k < se.image.size(); ++k) {
         image.push_back(
             {{"pair", old.format_pair(se.image[k])}, {"index", se.image[k]}, {"q", se.values[k]}});
       }
-      list.push_back({{"db", sources[i].spec.db.string()},
-                      {"table", sources[i].resolved.info.name},
-                      {"relation", sources[i].resolved.relation_path.string()},
+      list.push_back({{"db", sources[i].store.string()},
+                      {"table", sources[i].table.name},
+                      {"relation", relation_text(sources[i])},
                       {"covers", se.covers},
                       {"lo", se.covers ? json_number(se.lo) : nlohmann::json(nullptr)},
                       {"hi", se.covers ? json_number(se.hi) : nlohmann::json(nullptr)},
@@ -83,7 +83,7 @@ void run_explain(const ExplainOptions& opt) {
                 {"lo", json_number(e.lo)},
                 {"hi", json_number(e.hi)},
                 {"q", json_number(e.q)},
-                {"options", opt.transfer.to_json()}});
+                {"options", options_json(request.options)}});
     return;
   }
 
@@ -91,9 +91,9 @@ void run_explain(const ExplainOptions& opt) {
               static_cast<unsigned long long>(pair));
   for (size_t i = 0; i < sources.size(); ++i) {
     const auto& se = e.sources[i];
-    const Schema& old = sources[i].resolved.schema;
-    std::printf("source %zu, %s (relation %s): ", i + 1, source_label(sources[i]).c_str(),
-                sources[i].resolved.relation_path.string().c_str());
+    const Schema& old = sources[i].schema;
+    std::printf("source %zu, %s (relation %s): ", i + 1, sources[i].label().c_str(),
+                relation_text(sources[i]).c_str());
     if (!se.covers) {
       std::printf("no old pair, not covered\n");
       continue;
@@ -141,10 +141,7 @@ void setup_explain(CLI::App& app) {
       "Example:\n"
       "  qmigrate explain schemas/crossroad-2.json --from old.db --pair "
       "\"occ_v=3,occ_h=0,green=V,act=C\"");
-  sub->callback([opt, sub] {
-    opt->sources = opt->source_flags.pair(*sub, true);
-    run_explain(*opt);
-  });
+  sub->callback([opt, sub] { run_explain(*opt, opt->source_flags.pair(*sub, true)); });
 }
 
 }  // namespace qmigrate::cli

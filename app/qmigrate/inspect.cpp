@@ -16,6 +16,7 @@
 #include "commands.h"
 #include "output.h"
 #include "progress_line.h"
+#include "qmigrate/lineage.h"
 #include "qmigrate/schema.h"
 #include "qmigrate/store.h"
 #include "sources.h"
@@ -33,10 +34,24 @@ struct InspectOptions {
   bool json = false;
 };
 
-nlohmann::json parse_lineage(const std::string& text) {
-  nlohmann::json j = nlohmann::json::parse(text, nullptr, false);
-  if (j.is_discarded() || !j.is_object()) return nlohmann::json::object();
-  return j;
+// A table's lineage as the library reads it, or why it cannot be read.
+struct LineageView {
+  std::optional<Lineage> lineage;
+  std::string error;
+};
+
+LineageView read_lineage(const std::string& db, const TableInfo& info) {
+  try {
+    return {parse_lineage(info.lineage_json, db + ": table '" + info.name + "'"), {}};
+  } catch (const Error& e) {
+    return {std::nullopt, e.what()};
+  }
+}
+
+// The lineage for --json: the library's shape, other kinds verbatim, null when unreadable.
+void add_lineage_json(nlohmann::json& doc, const LineageView& view) {
+  doc["lineage"] = view.lineage ? nlohmann::json::parse(view.lineage->to_json()) : nullptr;
+  if (!view.error.empty()) doc["lineage_error"] = view.error;
 }
 
 std::string text_of(const nlohmann::json& j, const char* key) {
@@ -44,26 +59,52 @@ std::string text_of(const nlohmann::json& j, const char* key) {
   return it != j.end() && it->is_string() ? it->get<std::string>() : std::string();
 }
 
+// The object of a lineage kind this tool does not type (import, training).
+nlohmann::json other_of(const Lineage& lineage) {
+  return nlohmann::json::parse(lineage.other_json, nullptr, false);
+}
+
 std::string basename_of(const std::string& path) { return fs::path(path).filename().string(); }
 
 // "migrated from old.db:crossroad@1 + b.db:t (intersect)", "imported from q.csv", "-".
-std::string lineage_short(const nlohmann::json& lineage) {
-  const std::string kind = text_of(lineage, "kind");
-  if (kind == "migration") {
+std::string lineage_short(const LineageView& view) {
+  if (!view.lineage) return "unreadable lineage";
+  const Lineage& l = *view.lineage;
+  if (l.is_migration()) {
     std::string s = "migrated from ";
-    const auto sources = lineage.value("sources", nlohmann::json::array());
-    for (size_t i = 0; i < sources.size(); ++i) {
-      s += (i ? " + " : "") + basename_of(text_of(sources[i], "db")) + ":" +
-           text_of(sources[i], "table");
-    }
-    if (const auto options = lineage.find("options");
-        options != lineage.end() && options->is_object()) {
-      s += " (" + text_of(*options, "fuse") + ")";
-    }
-    return s;
+    for (size_t i = 0; i < l.sources.size(); ++i)
+      s += (i ? " + " : "") + basename_of(l.sources[i].store) + ":" + l.sources[i].table;
+    return s + " (" + std::string(to_string(l.options.fuse)) + ")";
   }
-  if (kind == "import") return "imported from " + basename_of(text_of(lineage, "file"));
-  return kind.empty() ? "-" : kind;
+  if (l.kind == "import") return "imported from " + basename_of(text_of(other_of(l), "file"));
+  return l.kind.empty() ? "-" : l.kind;
+}
+
+void print_lineage_detail(const LineageView& view) {
+  std::printf("lineage   %s\n", lineage_short(view).c_str());
+  if (!view.lineage) {
+    std::printf("  error   %s\n", view.error.c_str());
+    return;
+  }
+  const Lineage& l = *view.lineage;
+  if (l.is_migration()) {
+    for (const auto& s : l.sources) {
+      std::printf("  source  %s:%s (%s, hash %s)\n", s.store.c_str(), s.table.c_str(),
+                  s.schema.c_str(), s.content_hash.c_str());
+      for (const auto& rel : s.relations)
+        std::printf("          relation %s\n", rel.file.empty() ? "(text only)" : rel.file.c_str());
+    }
+    std::printf("  options fuse %s, on-conflict %s, estimate %s, default %s\n",
+                std::string(to_string(l.options.fuse)).c_str(),
+                std::string(to_string(l.options.on_conflict)).c_str(),
+                std::string(to_string(l.options.estimate)).c_str(),
+                human(l.options.default_value).c_str());
+    std::printf("  by      %s at %s\n", l.tool.c_str(), l.created.c_str());
+  } else if (l.kind == "import") {
+    const nlohmann::json other = other_of(l);
+    std::printf("  file    %s (%s) by %s at %s\n", text_of(other, "file").c_str(),
+                text_of(other, "format").c_str(), l.tool.c_str(), l.created.c_str());
+  }
 }
 
 std::string size_text(const TableInfo& t) {
@@ -76,15 +117,12 @@ void list_tables(const Store& store, const InspectOptions& opt) {
   if (opt.json) {
     nlohmann::json list = nlohmann::json::array();
     for (const auto& t : tables) {
-      list.push_back({{"name", t.name},
-                      {"schema", t.schema_id},
-                      {"states", t.states},
-                      {"actions", t.actions},
-                      {"pairs", t.states * t.actions},
-                      {"migrated", t.migrated},
-                      {"created", t.created},
-                      {"content_hash", t.content_hash},
-                      {"lineage", parse_lineage(t.lineage_json)}});
+      nlohmann::json entry{
+          {"name", t.name},       {"schema", t.schema_id},         {"states", t.states},
+          {"actions", t.actions}, {"pairs", t.states * t.actions}, {"migrated", t.migrated},
+          {"created", t.created}, {"content_hash", t.content_hash}};
+      add_lineage_json(entry, read_lineage(opt.db, t));
+      list.push_back(std::move(entry));
     }
     print_json({{"db", opt.db}, {"tables", list}});
     return;
@@ -95,8 +133,8 @@ void list_tables(const Store& store, const InspectOptions& opt) {
   }
   std::vector<std::vector<std::string>> rows{{"NAME", "SCHEMA", "SIZE", "CREATED", "LINEAGE"}};
   for (const auto& t : tables) {
-    rows.push_back({t.name, t.schema_id, size_text(t), t.created,
-                    lineage_short(parse_lineage(t.lineage_json))});
+    rows.push_back(
+        {t.name, t.schema_id, size_text(t), t.created, lineage_short(read_lineage(opt.db, t))});
   }
   std::vector<size_t> width(5, 0);
   for (const auto& r : rows) {
@@ -206,7 +244,7 @@ void show_table(const Store& store, const TableInfo& info, const InspectOptions&
     }
   }
   const double umean = covered ? usum / static_cast<double>(covered) : 0;
-  const nlohmann::json lineage = parse_lineage(info.lineage_json);
+  const LineageView lineage = read_lineage(opt.db, info);
 
   if (opt.json) {
     nlohmann::json doc{
@@ -220,8 +258,8 @@ void show_table(const Store& store, const TableInfo& info, const InspectOptions&
         {"created", info.created},
         {"content_hash", info.content_hash},
         {"q",
-         {{"min", json_number(qmin)}, {"max", json_number(qmax)}, {"mean", json_number(qmean)}}},
-        {"lineage", lineage}};
+         {{"min", json_number(qmin)}, {"max", json_number(qmax)}, {"mean", json_number(qmean)}}}};
+    add_lineage_json(doc, lineage);
     if (table.migrated()) {
       doc["coverage"] = {{"covered", covered},
                          {"pairs", pairs},
@@ -256,27 +294,7 @@ void show_table(const Store& store, const TableInfo& info, const InspectOptions&
   }
   std::printf("created   %s\n", info.created.c_str());
   std::printf("hash      %s\n", info.content_hash.c_str());
-  std::printf("lineage   %s\n", lineage_short(lineage).c_str());
-  const std::string kind = text_of(lineage, "kind");
-  if (kind == "migration") {
-    for (const auto& s : lineage.value("sources", nlohmann::json::array())) {
-      std::printf("  source  %s:%s (%s, hash %s)\n", text_of(s, "db").c_str(),
-                  text_of(s, "table").c_str(), text_of(s, "schema").c_str(),
-                  text_of(s, "content_hash").c_str());
-      if (const auto rel = s.find("relation"); rel != s.end() && rel->is_object()) {
-        std::printf("          relation %s\n", text_of(*rel, "file").c_str());
-      }
-    }
-    if (const auto o = lineage.find("options"); o != lineage.end() && o->is_object()) {
-      std::printf("  options %s\n", o->dump().c_str());
-    }
-    std::printf("  by      %s at %s\n", text_of(lineage, "tool").c_str(),
-                text_of(lineage, "time").c_str());
-  } else if (kind == "import") {
-    std::printf("  file    %s (%s) by %s at %s\n", text_of(lineage, "file").c_str(),
-                text_of(lineage, "format").c_str(), text_of(lineage, "tool").c_str(),
-                text_of(lineage, "time").c_str());
-  }
+  print_lineage_detail(lineage);
 }
 
 void run_inspect(const InspectOptions& opt) {

@@ -1,10 +1,9 @@
 // qmigrate migrate NEW-SCHEMA.json --from A.db[:TABLE] [--relation RA.json] ... [-o OUT.db]
 // (and the short form `qmigrate OLD.db NEW-SCHEMA.json`, which main rewrites to this one).
-#include <chrono>
 #include <cstdio>
 #include <memory>
 #include <string>
-#include <system_error>
+#include <utility>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -13,10 +12,8 @@
 #include "commands.h"
 #include "output.h"
 #include "progress_line.h"
-#include "qmigrate/error.h"
+#include "qmigrate/migration.h"
 #include "qmigrate/schema.h"
-#include "qmigrate/store.h"
-#include "qmigrate/transfer.h"
 #include "sources.h"
 #include "transfer_flags.h"
 
@@ -29,127 +26,65 @@ namespace {
 struct MigrateOptions {
   std::string new_schema;
   SourceFlags source_flags;
-  std::vector<SourceSpec> sources;  // from source_flags, in command-line order
-  std::string output;               // default: the first source's DB
-  std::string name;                 // default: NAME@VERSION of the new schema
+  std::string output;  // default: the first source's DB
+  std::string name;    // default: NAME@VERSION of the new schema
   TransferFlags transfer;
   bool replace = false;
   bool json = false;
 };
 
-bool same_file(const fs::path& a, const fs::path& b) {
-  std::error_code ec;
-  const bool eq = fs::equivalent(a, b, ec);
-  return !ec && eq;
-}
-
-// Refuses an existing output name (without --replace) and replacing a source table before any
-// work is done; the output DB is only looked at, never changed, here.
-void check_output(const fs::path& db, const std::string& name, bool replace,
-                  const std::vector<LoadedSource>& sources) {
-  for (const auto& s : sources) {
-    if (s.resolved.info.name == name && same_file(s.spec.db, db)) {
-      throw Error(Error::Kind::kExists,
-                  "the new table '" + name + "' would replace its source table in " + db.string() +
-                      "; choose another name with --name or another DB with -o");
-    }
-  }
-  std::error_code ec;
-  if (!fs::exists(db, ec)) return;
-  const Store store = with_file(db, [&] { return Store::open(db, Store::Access::kReadOnly); });
-  if (!replace && store.find(name)) {
-    throw Error(Error::Kind::kExists,
-                "a table '" + name + "' exists already in " + db.string() +
-                    "; use --replace to overwrite it or --name to choose another name");
-  }
-}
-
-nlohmann::json lineage(const Schema& target, const std::vector<LoadedSource>& sources,
-                       const TransferFlags& flags, const TransferStats& stats) {
+nlohmann::json sources_json(const std::vector<ResolvedSource>& sources) {
   nlohmann::json list = nlohmann::json::array();
   for (const auto& s : sources) {
-    list.push_back(
-        {{"db", lineage_path(s.spec.db)},
-         {"table", s.resolved.info.name},
-         {"schema", s.resolved.info.schema_id},
-         {"content_hash", s.resolved.info.content_hash},
-         {"relation",
-          {{"file", lineage_path(s.resolved.relation_path)}, {"text", s.relation->text()}}}});
+    nlohmann::json relations = nlohmann::json::array();
+    for (const auto& file : s.relation_files) relations.push_back(file.string());
+    list.push_back({{"db", s.store.string()},
+                    {"table", s.table.name},
+                    {"schema", s.table.schema_id},
+                    {"relation", relations.size() == 1 ? relations[0] : nlohmann::json(nullptr)},
+                    {"relations", relations}});
   }
-  return {{"kind", "migration"},          {"tool", tool_name()}, {"time", utc_now()},
-          {"target_schema", target.id()}, {"sources", list},     {"options", flags.to_json()},
-          {"stats", stats_json(stats)}};
+  return list;
 }
 
-void run_migrate(const MigrateOptions& opt) {
-  const auto start = std::chrono::steady_clock::now();
+void run_migrate(const MigrateOptions& opt, std::vector<MigrationSource> sources) {
   ProgressLine progress(!opt.json);
-
   const fs::path schema_path(opt.new_schema);
-  const Schema target = with_file(schema_path, [&] { return Schema::load_file(schema_path); });
-  const fs::path out_db = opt.output.empty() ? opt.sources.front().db : fs::path(opt.output);
-  const std::string name = opt.name.empty() ? target.id() : opt.name;
-
-  std::vector<LoadedSource> sources;
-  for (const auto& spec : opt.sources) {
-    progress.set_label(spec.db.string());
-    sources.push_back(load_source(spec, target, true, progress.fn()));
-  }
-  check_output(out_db, name, opt.replace, sources);
-  const double load_s = seconds_since(start);
-
-  const auto compute_start = std::chrono::steady_clock::now();
-  progress.set_label(target.id());
-  TransferOptions options = opt.transfer.options();
-  options.progress = progress.fn();
-  const auto inputs = transfer_sources(sources);
-  TransferResult result = sources.size() == 1
-                              ? with_file(sources.front().resolved.relation_path,
-                                          [&] { return transfer(target, inputs, options); })
-                              : transfer(target, inputs, options);
-  const double compute_s = seconds_since(compute_start);
-
-  const auto store_start = std::chrono::steady_clock::now();
-  progress.set_label(out_db.string());
-  const std::string lineage_json = lineage(target, sources, opt.transfer, result.stats).dump();
-  {
-    Store out = with_file(out_db, [&] { return Store::open(out_db, Store::Access::kReadWrite); });
-    with_file(out_db,
-              [&] { out.write(name, result.table, lineage_json, opt.replace, progress.fn()); });
-  }
-  const double store_s = seconds_since(store_start);
+  MigrationRequest request;
+  request.target = with_file(schema_path, [&] { return Schema::load_file(schema_path); });
+  request.sources = std::move(sources);
+  request.options = opt.transfer.options();
+  request.output.store = opt.output;
+  request.output.table = opt.name;
+  request.output.replace = opt.replace;
+  const MigrationReport report = migrate(request, migration_progress(progress));
   progress.clear();
-  const double total_s = seconds_since(start);
 
   if (opt.json) {
-    nlohmann::json list = nlohmann::json::array();
-    for (const auto& s : sources) {
-      list.push_back({{"db", s.spec.db.string()},
-                      {"table", s.resolved.info.name},
-                      {"schema", s.resolved.info.schema_id},
-                      {"relation", s.resolved.relation_path.string()}});
-    }
-    print_json(
-        {{"table", name},
-         {"db", out_db.string()},
-         {"schema", target.id()},
-         {"sources", list},
-         {"options", opt.transfer.to_json()},
-         {"stats", stats_json(result.stats)},
-         {"timings",
-          {{"load", load_s}, {"compute", compute_s}, {"store", store_s}, {"total", total_s}}}});
+    print_json({{"table", report.table},
+                {"db", report.store.string()},
+                {"schema", request.target.id()},
+                {"sources", sources_json(report.sources)},
+                {"options", options_json(request.options)},
+                {"stats", stats_json(report.stats)},
+                {"timings",
+                 {{"load", report.seconds.load},
+                  {"compute", report.seconds.compute},
+                  {"store", report.seconds.store},
+                  {"total", report.seconds.total}}}});
     return;
   }
-  std::string line = name + ": " + stats_text(result.stats) + "; stored in " + out_db.string();
+  std::string line =
+      report.table + ": " + stats_text(report.stats) + "; stored in " + report.store.string();
   char timings[128];
-  std::snprintf(timings, sizeof timings, " (load %.2f s, compute %.2f s, store %.2f s)", load_s,
-                compute_s, store_s);
+  std::snprintf(timings, sizeof timings, " (load %.2f s, compute %.2f s, store %.2f s)",
+                report.seconds.load, report.seconds.compute, report.seconds.store);
   std::printf("%s%s\n", line.c_str(), timings);
-  if (sources.size() > 1) {
+  if (report.sources.size() > 1) {
     std::string by = "covered by source:";
-    for (size_t i = 0; i < sources.size(); ++i) {
-      by += (i ? ", " : " ") + source_label(sources[i]) + " " +
-            std::to_string(result.stats.covered_by_source[i]);
+    for (size_t i = 0; i < report.sources.size(); ++i) {
+      by += (i ? ", " : " ") + report.sources[i].label() + " " +
+            std::to_string(report.stats.covered_by_source[i]);
     }
     std::printf("%s\n", by.c_str());
   }
@@ -177,18 +112,16 @@ void setup_migrate(CLI::App& app) {
   sub->footer(
       "Each --relation belongs to the --from before it. Without --relation, the relation is found "
       "by its\n"
-      "from/to in ./migrations, $QMIGRATE_MIGRATIONS, then " QMIGRATE_SHARE_DIR
+      "from/to in " +
+      discovery_text() +
       ".\n\n"
       "Examples:\n"
       "  qmigrate old.db schemas/crossroad-2.json\n"
-      "  qmigrate migrate schemas/robot3.json --from r1.db --relation "
-      "migrations/robot1-to-robot3.json \\\n"
-      "                   --from r2.db --relation migrations/robot2-to-robot3.json -o r3.db --fuse "
+      "  qmigrate migrate schemas/robot-3.json --from r1.db --relation "
+      "migrations/robot-1-to-3.json \\\n"
+      "                   --from r2.db --relation migrations/robot-2-to-3.json -o r3.db --fuse "
       "hull");
-  sub->callback([opt, sub] {
-    opt->sources = opt->source_flags.pair(*sub, true);
-    run_migrate(*opt);
-  });
+  sub->callback([opt, sub] { run_migrate(*opt, opt->source_flags.pair(*sub, true)); });
 }
 
 }  // namespace qmigrate::cli

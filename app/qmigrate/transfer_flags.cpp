@@ -2,6 +2,9 @@
 
 #include <charconv>
 #include <cmath>
+#include <initializer_list>
+#include <optional>
+#include <string_view>
 
 #include "output.h"
 
@@ -17,53 +20,56 @@ bool parse_finite(const std::string& text, double& value) {
   return first != last && r.ec == std::errc() && r.ptr == last && std::isfinite(value);
 }
 
+// A validator that accepts the names `parse` knows; its message lists `all` by name.
+template <class Enum>
+CLI::Validator one_of(std::optional<Enum> (*parse)(std::string_view),
+                      std::initializer_list<Enum> all) {
+  std::string names;
+  for (Enum e : all) names += (names.empty() ? "" : "|") + std::string(to_string(e));
+  return CLI::Validator(
+      [parse, names](std::string& text) {
+        return parse(text) ? std::string() : "'" + text + "' is not one of " + names;
+      },
+      names);
+}
+
 }  // namespace
 
 TransferOptions TransferFlags::options() const {
   TransferOptions o;
-  o.fuse = fuse == "hull" ? Fusion::kHull : Fusion::kIntersect;
-  o.on_conflict = on_conflict == "narrowest" ? ConflictPolicy::kNarrowest : ConflictPolicy::kHull;
-  if (estimate == "min") {
-    o.estimate = Estimate::kMin;
-  } else if (estimate == "max") {
-    o.estimate = Estimate::kMax;
-  } else if (estimate == "mean") {
-    o.estimate = Estimate::kMean;
-  } else if (estimate == "median") {
-    o.estimate = Estimate::kMedian;
-  } else {
-    o.estimate = Estimate::kMidrange;
-  }
+  o.fuse = parse_fusion(fuse).value();
+  o.on_conflict = parse_conflict_policy(on_conflict).value();
+  o.estimate = parse_estimate(estimate).value();
   double v = 0;
   parse_finite(default_value, v);
   o.default_value = v;
   return o;
 }
 
-nlohmann::json TransferFlags::to_json() const {
-  return {{"fuse", fuse},
-          {"on_conflict", on_conflict},
-          {"estimate", estimate},
-          {"default", options().default_value}};
+nlohmann::json options_json(const TransferOptions& o) {
+  return {{"fuse", std::string(to_string(o.fuse))},
+          {"on_conflict", std::string(to_string(o.on_conflict))},
+          {"estimate", std::string(to_string(o.estimate))},
+          {"default", o.default_value}};
 }
 
 void add_transfer_flags(CLI::App& sub, TransferFlags& flags) {
   sub.add_option("--fuse", flags.fuse,
                  "How the covering sources' intervals combine: intersect (max lo, min hi) or hull "
                  "(min lo, max hi)")
-      ->check(CLI::IsMember({"intersect", "hull"}))
-      ->default_str("intersect");
+      ->check(one_of(parse_fusion, {Fusion::kIntersect, Fusion::kHull}))
+      ->default_str(flags.fuse);
   sub.add_option("--on-conflict", flags.on_conflict,
-                 "Interval of a pair whose intersection is empty: hull, or narrowest (the covering "
-                 "source with the "
-                 "smallest hi - lo)")
-      ->check(CLI::IsMember({"hull", "narrowest"}))
-      ->default_str("hull");
+                 "Interval of a pair whose intersection is empty: narrowest (the covering source "
+                 "with the smallest hi - lo), or hull")
+      ->check(one_of(parse_conflict_policy, {ConflictPolicy::kNarrowest, ConflictPolicy::kHull}))
+      ->default_str(flags.on_conflict);
   sub.add_option(
          "--estimate", flags.estimate,
          "Initial q from the interval or the image values: midrange, min, max, mean or median")
-      ->check(CLI::IsMember({"midrange", "min", "max", "mean", "median"}))
-      ->default_str("midrange");
+      ->check(one_of(parse_estimate, {Estimate::kMidrange, Estimate::kMin, Estimate::kMax,
+                                      Estimate::kMean, Estimate::kMedian}))
+      ->default_str(flags.estimate);
   sub.add_option("--default", flags.default_value,
                  "q of a pair that no source covers (a finite number)")
       ->check(CLI::Validator(
@@ -74,10 +80,6 @@ void add_transfer_flags(CLI::App& sub, TransferFlags& flags) {
           "NUMBER"))
       ->default_str("0");
 }
-
-}  // namespace qmigrate::cli
-
-namespace qmigrate::cli {
 
 nlohmann::json stats_json(const TransferStats& stats) {
   return {{"pairs", stats.pairs},

@@ -17,7 +17,7 @@ constexpr Synopsis kSynopses[] = {
      "qmigrate OLD.db NEW-SCHEMA.json [--relation R.json] [-o OUT.db] [options]\n"
      "       qmigrate migrate NEW-SCHEMA.json --from A.db[:TABLE] [--relation RA.json]\n"
      "                        [--from B.db[:TABLE] [--relation RB.json]]... [-o OUT.db] [options]\n"
-     "         options: --name NAME  --fuse intersect|hull  --on-conflict hull|narrowest\n"
+     "         options: --name NAME  --fuse intersect|hull  --on-conflict narrowest|hull\n"
      "                  --estimate midrange|min|max|mean|median  --default VALUE  --replace  "
      "--json"},
     {"check",

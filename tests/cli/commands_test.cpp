@@ -230,9 +230,7 @@ TEST(CommandLine, UsageErrorsExitWith2) {
       {"migrate", toy.schema2.string(), "--from", "a.db", "--default", "1e999"},
       {"migrate", toy.schema2.string(), "--from", "a.db", "--default", "abc"},
       {"migrate", toy.schema2.string(), "--relation", "r.json", "--from",
-       "a.db"},  // --relation first
-      {"migrate", toy.schema2.string(), "--from", "a.db", "--relation", "r.json", "--relation",
-       "s.json"},
+       "a.db"},                                                       // --relation first
       {"import", dir.str("a.db"), "--schema", toy.schema1.string()},  // neither --csv nor --npy
       {"import", dir.str("a.db")},                                    // missing --schema
       {"export", dir.str("a.db"), "--csv", "a", "--npy", "b"},

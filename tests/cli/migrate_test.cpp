@@ -65,9 +65,14 @@ TEST_F(CrossroadMigration, ShortFormFindsTheBundledRelationAndComputesTheInterva
   ASSERT_EQ(lineage["sources"].size(), 1u);
   EXPECT_EQ(lineage["sources"][0]["table"], "crossroad@1");
   EXPECT_EQ(lineage["sources"][0]["content_hash"], old_hash);
-  EXPECT_EQ(lineage["sources"][0]["relation"]["text"],
+  EXPECT_EQ(lineage["format_version"], 1);
+  EXPECT_EQ(lineage["sources"][0]["store"],
+            fs::absolute(dir / "old.db").lexically_normal().string());
+  ASSERT_EQ(lineage["sources"][0]["relations"].size(), 1u);
+  EXPECT_EQ(lineage["sources"][0]["relations"][0]["text"],
             read_bytes(kSourceDir / "migrations/crossroad-1-to-2.json"));
   EXPECT_EQ(lineage["options"]["fuse"], "intersect");
+  EXPECT_EQ(lineage["options"]["on_conflict"], "narrowest");
   EXPECT_EQ(lineage["stats"]["pairs"], 4194304);
   EXPECT_EQ(detail["coverage"]["covered"], 4194304);
 
@@ -145,8 +150,8 @@ TEST_F(CrossroadMigration, OutputDbLeavesTheSourceFileUnchanged) {
   EXPECT_EQ(snapshot(dir / "old.db"), before);
 }
 
-// Two toy sources that disagree: intersect counts conflicts and falls back to the hull (or the
-// narrowest source); hull fuses to [min, max].
+// Two toy sources that disagree: intersect counts conflicts and falls back to the narrowest
+// source (by default) or the hull; hull fuses to [min, max].
 class MultiSource : public ::testing::Test {
  protected:
   void SetUp() override {
@@ -189,21 +194,23 @@ class MultiSource : public ::testing::Test {
   std::vector<double> qa, qb;
 };
 
-TEST_F(MultiSource, IntersectCountsConflictsAndFallsBackToTheHull) {
+TEST_F(MultiSource, IntersectCountsConflictsAndFallsBackToTheNarrowestByDefault) {
   json report;
   const auto rows = migrate({}, &report);
   ASSERT_EQ(rows.size(), 17u);
   EXPECT_EQ(rows[0], (std::vector<std::string>{"x", "act", "q", "lo", "hi", "sources"}));
+  EXPECT_EQ(report["options"]["on_conflict"], "narrowest");
   EXPECT_EQ(report["stats"]["covered"], 16);
   EXPECT_EQ(report["stats"]["conflicts"], 8);
   EXPECT_EQ(report["stats"]["covered_by_source"], json({16, 8}));
   // x = 1, act = b: only a.db covers it (old x 0): q = a[1].
   EXPECT_EQ(rows[1 + 3], (std::vector<std::string>{"1", "b", "1", "1", "1", "1"}));
-  // x = 5, act = a: a.db gives old x 2 (q 4), b.db old x 1 (q 12): a conflict, hull [4, 12].
-  EXPECT_EQ(rows[1 + 10], (std::vector<std::string>{"5", "a", "8", "4", "12", "2"}));
-  const auto narrow = migrate({"--on-conflict", "narrowest"});
-  EXPECT_EQ(narrow[1 + 10],
-            (std::vector<std::string>{"5", "a", "4", "4", "4", "2"}));  // the first source
+  // x = 5, act = a: a.db gives old x 2 (q 4), b.db old x 1 (q 12): a conflict; both intervals
+  // are points, so the narrowest is the first source's [4, 4].
+  EXPECT_EQ(rows[1 + 10], (std::vector<std::string>{"5", "a", "4", "4", "4", "2"}));
+  const auto hull = migrate({"--on-conflict", "hull"}, &report);
+  EXPECT_EQ(report["options"]["on_conflict"], "hull");
+  EXPECT_EQ(hull[1 + 10], (std::vector<std::string>{"5", "a", "8", "4", "12", "2"}));
 }
 
 TEST_F(MultiSource, HullFusionAndEstimates) {

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <cstdint>
+#include <string_view>
 #include <vector>
 
 #include "qmigrate/schema.h"
@@ -20,5 +21,10 @@ struct QTable {
 
   bool migrated() const { return !lo.empty(); }
 };
+
+// Checks that the arrays fit the schema: q has pair_count() entries, and for a migrated table
+// lo, hi and sources as many (else all three empty). Throws Error (kInvalid) that starts with
+// `what` ("source 1 (crossroad@1)", "table 'crossroad@2'").
+void validate(const QTable& table, std::string_view what);
 
 }  // namespace qmigrate

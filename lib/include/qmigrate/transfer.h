@@ -27,8 +27,8 @@ struct TransferOptions {
   // How the covering sources' intervals are combined. Default: kIntersect.
   Fusion fuse = Fusion::kIntersect;
   // The interval of a pair whose intersection is empty. Default: kNarrowest, the policy that
-  // measured best on the farm case study (docs/results.md: 27% less total regret than kHull).
-  // The command line keeps SPEC section 4's default, --on-conflict hull, for compatibility.
+  // measured best on the farm case study (docs/results.md: 27% less total regret than kHull);
+  // the command line's --on-conflict has the same default, so both give the same table.
   ConflictPolicy on_conflict = ConflictPolicy::kNarrowest;
   // The start value q from the fused interval or the image values. Default: kMidrange.
   Estimate estimate = Estimate::kMidrange;

@@ -62,15 +62,7 @@ Agent Agent::create(QTable table, const AgentOptions& options, std::string from_
   validate(options);
   const uint64_t pairs = table.schema.pair_count();
   const std::string name = from_table.empty() ? table.schema.id() : from_table;
-  if (table.q.size() != pairs) {
-    throw Error(Error::Kind::kInvalid, "table " + name + " has " + std::to_string(table.q.size()) +
-                                           " q values, its schema needs " + std::to_string(pairs));
-  }
-  if (table.migrated() &&
-      (table.lo.size() != pairs || table.hi.size() != pairs || table.sources.size() != pairs)) {
-    throw Error(Error::Kind::kInvalid,
-                "table " + name + " has lo, hi or sources of the wrong size for its schema");
-  }
+  validate(table, "table " + name);
   for (uint64_t p = 0; p < pairs; ++p) {
     if (!std::isfinite(table.q[p])) {
       throw Error(Error::Kind::kInvalid, "table " + name + " has a non-finite q value at pair " +

@@ -48,11 +48,7 @@ void validate(const Schema& target, std::span<const TransferSource> sources,
       throw Error(Error::Kind::kInvalid, "the relation " + relation.origin() + " maps to " +
                                              relation.to_id() + ", but the target schema is " +
                                              target.id());
-    if (source.table->q.size() != schema.pair_count())
-      throw Error(Error::Kind::kInvalid, source_label(i, source) + " holds " +
-                                             std::to_string(source.table->q.size()) +
-                                             " Q-values, but its schema has " +
-                                             std::to_string(schema.pair_count()) + " pairs");
+    validate(*source.table, source_label(i, source));
   }
 }
 

@@ -1,0 +1,195 @@
+// Relation discovery and the choice of a source table in a store.
+#include "migration/discovery.h"
+
+#include <algorithm>
+#include <cstdlib>
+#include <map>
+#include <system_error>
+
+#include "qmigrate/error.h"
+#include "qmigrate/migration.h"
+
+namespace qmigrate {
+
+namespace fs = std::filesystem;
+
+// The one place that knows where the installed relations are.
+fs::path installed_migrations_dir() { return fs::path(QMIGRATE_SHARE_DIR) / "migrations"; }
+
+std::vector<fs::path> relation_search_path() {
+  std::vector<fs::path> dirs{"./migrations"};
+  if (const char* env = std::getenv("QMIGRATE_MIGRATIONS")) {
+    std::string_view rest(env);
+    while (!rest.empty()) {
+      const size_t colon = rest.find(':');
+      const std::string_view item = rest.substr(0, colon);
+      if (!item.empty()) dirs.emplace_back(item);
+      if (colon == std::string_view::npos) break;
+      rest.remove_prefix(colon + 1);
+    }
+  }
+  dirs.push_back(installed_migrations_dir());
+  return dirs;
+}
+
+namespace migration {
+
+const std::vector<RelationIndex::Directory>& RelationIndex::dirs() const {
+  if (dirs_) return *dirs_;
+  dirs_.emplace();
+  for (const auto& path : relation_search_path()) {
+    Directory dir;
+    dir.name = path.string();
+    std::error_code ec;
+    dir.exists = fs::is_directory(path, ec);
+    if (dir.exists) {
+      std::vector<fs::path> files;
+      for (fs::directory_iterator it(path, ec), end; !ec && it != end; it.increment(ec)) {
+        if (it->path().extension() == ".json" && it->is_regular_file(ec))
+          files.push_back(it->path());
+      }
+      std::sort(files.begin(), files.end());
+      for (const auto& file : files) {
+        try {
+          dir.relations.emplace_back(file, Relation::read_header(file));
+        } catch (const Error&) {
+          // not a relation (or a broken one): not a candidate
+        }
+      }
+    }
+    dirs_->push_back(std::move(dir));
+  }
+  return *dirs_;
+}
+
+std::vector<fs::path> RelationIndex::find(std::string_view from_id, std::string_view to_id,
+                                          std::string* dir) const {
+  for (const auto& d : dirs()) {
+    std::vector<fs::path> matches;
+    for (const auto& [file, header] : d.relations) {
+      if (header.from == from_id && header.to == to_id) matches.push_back(file);
+    }
+    if (!matches.empty()) {
+      if (dir) *dir = d.name;
+      return matches;
+    }
+  }
+  return {};
+}
+
+std::string RelationIndex::looked_where() const {
+  std::string s;
+  for (const auto& d : dirs()) {
+    if (!s.empty()) s += ", ";
+    s += d.name;
+    if (!d.exists) {
+      s += " (no such directory)";
+      continue;
+    }
+    if (d.relations.empty()) {
+      s += " (no relations)";
+      continue;
+    }
+    s += " (";
+    for (size_t i = 0; i < d.relations.size() && i < 5; ++i) {
+      const auto& [file, header] = d.relations[i];
+      s += (i ? ", " : "") + file.filename().string() + ": " + header.from + " -> " + header.to;
+    }
+    if (d.relations.size() > 5) s += ", and " + std::to_string(d.relations.size() - 5) + " more";
+    s += ")";
+  }
+  return s;
+}
+
+fs::path RelationIndex::discover(std::string_view from_id, std::string_view to_id) const {
+  std::string dir;
+  const auto matches = find(from_id, to_id, &dir);
+  const std::string between = std::string(from_id) + " to " + std::string(to_id);
+  if (matches.empty()) {
+    throw Error(Error::Kind::kNotFound, "no relation from " + between + " found; looked in " +
+                                            looked_where() + "; give one with --relation");
+  }
+  if (matches.size() > 1) {
+    std::string names;
+    for (const auto& m : matches) names += (names.empty() ? "" : ", ") + m.filename().string();
+    throw Error(Error::Kind::kInvalid, "several relations from " + between + " in " + dir + " (" +
+                                           names + "); choose one with --relation");
+  }
+  return matches.front();
+}
+
+namespace {
+
+[[noreturn]] void throw_ambiguous_table(const Store& store, const std::vector<TableInfo>& tables,
+                                        const std::string& why) {
+  const std::string db = store.path().string();
+  throw Error(Error::Kind::kInvalid, db + " holds " + std::to_string(tables.size()) + " tables, " +
+                                         list_tables(tables) + ", and " + why + "; name one as " +
+                                         db + ":TABLE");
+}
+
+std::string how_many(size_t n) { return n == 0 ? std::string("none") : std::to_string(n); }
+
+}  // namespace
+
+TableInfo choose_source_table(const Store& store, const std::optional<std::string>& table,
+                              const std::optional<fs::path>& relation, const Schema& target,
+                              const RelationIndex& index) {
+  const std::string db = store.path().string();
+  const auto tables = store.tables();
+  if (table) {
+    if (auto info = store.find(*table)) return *info;
+    throw Error(Error::Kind::kNotFound, "no table '" + *table + "' in " + db +
+                                            (tables.empty() ? std::string(", which holds no tables")
+                                                            : "; it holds " + list_tables(tables)));
+  }
+  if (tables.empty()) throw Error(Error::Kind::kNotFound, db + " holds no tables");
+  if (tables.size() == 1) return tables.front();
+  std::vector<TableInfo> candidates;
+  if (relation) {
+    const RelationHeader header = Relation::read_header(*relation);
+    for (const auto& t : tables) {
+      if (t.schema_id == header.from) candidates.push_back(t);
+    }
+    if (candidates.size() != 1) {
+      throw_ambiguous_table(store, tables,
+                            how_many(candidates.size()) + " of them have the schema " +
+                                header.from + " of " + relation->string());
+    }
+    return candidates.front();
+  }
+  std::map<std::string, bool> has_relation;  // by schema id
+  for (const auto& t : tables) {
+    auto [it, inserted] = has_relation.try_emplace(t.schema_id, false);
+    if (inserted) it->second = !index.find(t.schema_id, target.id()).empty();
+    if (it->second) candidates.push_back(t);
+  }
+  if (candidates.size() != 1) {
+    throw_ambiguous_table(store, tables,
+                          how_many(candidates.size()) + " of them have a relation to " +
+                              target.id() + " in " + index.looked_where());
+  }
+  return candidates.front();
+}
+
+}  // namespace migration
+
+fs::path discover_relation(std::string_view from_id, std::string_view to_id) {
+  return migration::RelationIndex().discover(from_id, to_id);
+}
+
+TableInfo choose_source_table(const Store& store, const std::optional<std::string>& table,
+                              const std::optional<fs::path>& relation, const Schema& target) {
+  return migration::choose_source_table(store, table, relation, target, migration::RelationIndex());
+}
+
+std::string list_tables(const std::vector<TableInfo>& tables) {
+  std::string s;
+  for (size_t i = 0; i < tables.size() && i < 10; ++i) {
+    s += (i ? ", " : "") + tables[i].name + " (" + tables[i].schema_id + ")";
+  }
+  if (tables.size() > 10) s += ", and " + std::to_string(tables.size() - 10) + " more";
+  return s;
+}
+
+}  // namespace qmigrate

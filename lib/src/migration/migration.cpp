@@ -1,0 +1,278 @@
+// migrate(), dry_run() and explain_pair(): one request, resolved and read the same way, then
+// transferred and (for migrate) written with its lineage in one store transaction.
+#include "qmigrate/migration.h"
+
+#include <chrono>
+#include <cmath>
+#include <string>
+#include <system_error>
+#include <utility>
+
+#include "migration/discovery.h"
+#include "qmigrate/error.h"
+#include "qmigrate/version.h"
+
+namespace qmigrate {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double seconds_since(Clock::time_point start) {
+  return std::chrono::duration<double>(Clock::now() - start).count();
+}
+
+// Runs `fn`; an Error whose message does not name `file` is rethrown with "FILE: " in front.
+template <class Fn>
+decltype(auto) naming(const fs::path& file, Fn&& fn) {
+  try {
+    return fn();
+  } catch (const Error& e) {
+    const std::string name = file.string();
+    if (std::string_view(e.what()).find(name) != std::string_view::npos) throw;
+    throw Error(e.kind(), name + ": " + e.what());
+  }
+}
+
+bool same_file(const fs::path& a, const fs::path& b) {
+  std::error_code ec;
+  const bool eq = fs::equivalent(a, b, ec);
+  return !ec && eq;
+}
+
+void validate(const MigrationRequest& request) {
+  if (request.sources.empty())
+    throw Error(Error::Kind::kInvalid, "a migration needs at least one source table");
+  for (size_t i = 0; i < request.sources.size(); ++i) {
+    const MigrationSource& s = request.sources[i];
+    const std::string which = "source " + std::to_string(i + 1);
+    if (s.store.empty()) throw Error(Error::Kind::kInvalid, which + " names no store");
+    if (s.relations.size() > 1) {
+      throw Error(Error::Kind::kUnsupported,
+                  which + " (" + s.store.string() + ") has a chain of " +
+                      std::to_string(s.relations.size()) +
+                      " relations, and chains are not supported yet; give one relation from "
+                      "its schema to " +
+                      request.target.id());
+    }
+  }
+  if (!std::isfinite(request.options.default_value))
+    throw Error(Error::Kind::kInvalid,
+                "the default value for uncovered pairs must be a finite number");
+  if (request.options.threads < 0)
+    throw Error(Error::Kind::kInvalid, "the thread count must be 0 (all cores) or positive, not " +
+                                           std::to_string(request.options.threads));
+}
+
+void tell(const MigrationProgress& progress, std::string_view subject) {
+  if (progress.subject) progress.subject(subject);
+}
+
+TransferOptions with_progress(const MigrationRequest& request, const MigrationProgress& progress) {
+  TransferOptions options = request.options;
+  if (progress.progress) options.progress = progress.progress;
+  return options;
+}
+
+// The sources of a request, resolved (tables, schemas, relations) and, when asked, read.
+struct Inputs {
+  std::vector<ResolvedSource> sources;
+  std::vector<QTable> tables;  // per source; empty values until read
+
+  std::vector<TransferSource> transfer_sources() const {
+    std::vector<TransferSource> out;
+    for (size_t i = 0; i < sources.size(); ++i)
+      out.push_back({&tables[i], &sources[i].relations.front()});
+    return out;
+  }
+};
+
+ResolvedSource resolve(const Store& store, const MigrationSource& source, const Schema& target,
+                       const migration::RelationIndex& index) {
+  std::optional<fs::path> given;
+  if (!source.relations.empty()) given = source.relations.front();
+  ResolvedSource r;
+  r.store = source.store;
+  r.table = naming(source.store, [&] {
+    return migration::choose_source_table(store, source.table, given, target, index);
+  });
+  r.schema = naming(source.store, [&] { return store.schema(r.table.name); });
+  const fs::path file = given ? *given : index.discover(r.schema.id(), target.id());
+  r.relations.push_back(naming(file, [&] { return Relation::load_file(file, r.schema, target); }));
+  r.relation_files.push_back(file);
+  return r;
+}
+
+// Resolves every source, then (if `check` is given) lets it look at them, then reads the
+// payloads.
+template <class Check>
+Inputs load(const MigrationRequest& request, const MigrationProgress& progress, Check&& check) {
+  const migration::RelationIndex index;
+  std::vector<Store> stores;
+  Inputs in;
+  for (const MigrationSource& source : request.sources) {
+    tell(progress, source.store.string());
+    stores.push_back(
+        naming(source.store, [&] { return Store::open(source.store, Store::Access::kReadOnly); }));
+    in.sources.push_back(resolve(stores.back(), source, request.target, index));
+  }
+  check(in.sources);
+  for (size_t i = 0; i < in.sources.size(); ++i) {
+    const ResolvedSource& s = in.sources[i];
+    tell(progress, s.label());
+    in.tables.push_back(
+        naming(s.store, [&] { return stores[i].read(s.table.name, progress.progress); }));
+  }
+  return in;
+}
+
+// Runs the engine; with one source, its errors name the relation file.
+template <class Fn>
+auto compute(const Inputs& in, Fn&& fn) {
+  const auto sources = in.transfer_sources();
+  if (in.sources.size() == 1)
+    return naming(in.sources.front().relation_files.front(), [&] { return fn(sources); });
+  return fn(sources);
+}
+
+fs::path output_store(const MigrationRequest& request) {
+  return request.output.store.empty() ? request.sources.front().store : request.output.store;
+}
+
+std::string output_table(const MigrationRequest& request) {
+  return request.output.table.empty() ? request.target.id() : request.output.table;
+}
+
+// Refuses an existing output name (without replace) and replacing a source table before any
+// payload is read; the output store is only looked at here.
+void check_output(const fs::path& db, const std::string& name, bool replace,
+                  const std::vector<ResolvedSource>& sources) {
+  for (const auto& s : sources) {
+    if (s.table.name == name && same_file(s.store, db)) {
+      throw Error(Error::Kind::kExists,
+                  "the new table '" + name + "' would replace its source table in " + db.string() +
+                      "; choose another name with --name or another DB with -o");
+    }
+  }
+  std::error_code ec;
+  if (!fs::exists(db, ec)) return;
+  const Store store = naming(db, [&] { return Store::open(db, Store::Access::kReadOnly); });
+  if (!replace && store.find(name)) {
+    throw Error(Error::Kind::kExists,
+                "a table '" + name + "' exists already in " + db.string() +
+                    "; use --replace to overwrite it or --name to choose another name");
+  }
+}
+
+Lineage lineage_of(const MigrationRequest& request, const std::vector<ResolvedSource>& sources,
+                   const TransferStats& stats) {
+  Lineage l;
+  l.kind = "migration";
+  l.target_schema = request.target.id();
+  for (const auto& s : sources) {
+    LineageSource ls{
+        lineage_path(s.store), s.table.name, s.table.schema_id, s.table.content_hash, {}};
+    for (size_t k = 0; k < s.relations.size(); ++k)
+      ls.relations.push_back({lineage_path(s.relation_files[k]), s.relations[k].text()});
+    l.sources.push_back(std::move(ls));
+  }
+  l.options = LineageOptions::of(request.options);
+  l.tool = "qmigrate " + std::string(version());
+  l.created = utc_timestamp();
+  l.stats = stats;
+  return l;
+}
+
+// A source that lives in the output store must still be the table that was read, so that the
+// lineage's content hash is the one of the values used.
+void check_unchanged(const Store& out, const std::vector<ResolvedSource>& sources) {
+  for (const auto& s : sources) {
+    if (!same_file(s.store, out.path())) continue;
+    const auto now = out.find(s.table.name);
+    if (!now || now->content_hash != s.table.content_hash) {
+      throw Error(Error::Kind::kInvalid, out.path().string() + ": the source table '" +
+                                             s.table.name +
+                                             "' changed during the migration; run it again");
+    }
+  }
+}
+
+}  // namespace
+
+std::string ResolvedSource::label() const { return store.string() + ":" + table.name; }
+
+MigrationReport migrate(const MigrationRequest& request, const MigrationProgress& progress) {
+  const auto start = Clock::now();
+  validate(request);
+  MigrationReport report;
+  report.store = output_store(request);
+  report.table = output_table(request);
+  Inputs in = load(request, progress, [&](const std::vector<ResolvedSource>& sources) {
+    check_output(report.store, report.table, request.output.replace, sources);
+  });
+  report.seconds.load = seconds_since(start);
+
+  const auto compute_start = Clock::now();
+  tell(progress, request.target.id());
+  const TransferOptions options = with_progress(request, progress);
+  TransferResult result =
+      compute(in, [&](const auto& sources) { return transfer(request.target, sources, options); });
+  report.seconds.compute = seconds_since(compute_start);
+
+  const auto store_start = Clock::now();
+  tell(progress, report.store.string());
+  report.lineage = lineage_of(request, in.sources, result.stats);
+  const std::string lineage_json = report.lineage.to_json();
+  naming(report.store, [&] {
+    Store out = Store::open(report.store, Store::Access::kReadWrite);
+    Store::Transaction transaction(out);
+    check_unchanged(out, in.sources);
+    out.write(report.table, result.table, lineage_json, request.output.replace, progress.progress);
+    report.written = out.find(report.table);
+    transaction.commit();
+  });
+  report.seconds.store = seconds_since(store_start);
+  report.seconds.total = seconds_since(start);
+  report.sources = std::move(in.sources);
+  report.stats = std::move(result.stats);
+  report.table_data = std::move(result.table);
+  return report;
+}
+
+MigrationReport dry_run(const MigrationRequest& request, const MigrationProgress& progress) {
+  const auto start = Clock::now();
+  validate(request);
+  MigrationReport report;
+  report.store = output_store(request);
+  report.table = output_table(request);
+  Inputs in = load(request, progress, [](const auto&) {});
+  report.seconds.load = seconds_since(start);
+
+  const auto compute_start = Clock::now();
+  tell(progress, request.target.id());
+  const TransferOptions options = with_progress(request, progress);
+  report.stats = compute(
+      in, [&](const auto& sources) { return transfer_stats(request.target, sources, options); });
+  report.seconds.compute = seconds_since(compute_start);
+  report.seconds.total = seconds_since(start);
+  report.lineage = lineage_of(request, in.sources, report.stats);
+  report.table_data.schema = request.target;
+  report.sources = std::move(in.sources);
+  return report;
+}
+
+PairReport explain_pair(const MigrationRequest& request, uint64_t pair,
+                        const MigrationProgress& progress) {
+  validate(request);
+  Inputs in = load(request, progress, [](const auto&) {});
+  PairReport report;
+  report.explanation = compute(in, [&](const auto& sources) {
+    return explain(request.target, sources, pair, request.options);
+  });
+  report.sources = std::move(in.sources);
+  return report;
+}
+
+}  // namespace qmigrate

@@ -1,0 +1,26 @@
+#include "qmigrate/table.h"
+
+#include <string>
+
+#include "qmigrate/error.h"
+
+namespace qmigrate {
+
+void validate(const QTable& table, std::string_view what) {
+  const uint64_t pairs = table.schema.pair_count();
+  if (table.q.size() != pairs) {
+    throw Error(Error::Kind::kInvalid,
+                std::string(what) + " holds " + std::to_string(table.q.size()) +
+                    " Q-values, but its schema has " + std::to_string(pairs) + " pairs");
+  }
+  const bool sized = table.migrated() ? table.lo.size() == pairs && table.hi.size() == pairs &&
+                                            table.sources.size() == pairs
+                                      : table.hi.empty() && table.sources.empty();
+  if (!sized) {
+    throw Error(Error::Kind::kInvalid,
+                std::string(what) + " has lo, hi or sources arrays of the wrong size for its " +
+                    std::to_string(pairs) + " pairs (all three hold one entry per pair, or none)");
+  }
+}
+
+}  // namespace qmigrate
