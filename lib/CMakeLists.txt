@@ -3,6 +3,7 @@
 # one way; qmigrate::qmigrate is all of them together.
 #   common <- schema <- relation <- transfer ;  schema <- store ;  schema <- io ;  store <- agent
 #   transfer, store <- migration
+#   agent <- capi
 function(qmigrate_module name)
   cmake_parse_arguments(PARSE_ARGV 1 arg "" "" "PUBLIC_DEPS;PRIVATE_DEPS")
   file(GLOB sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/src/${name}/*.cpp")
@@ -26,27 +27,29 @@ function(qmigrate_module name)
   set_property(GLOBAL APPEND PROPERTY QMIGRATE_MODULE_TARGETS qmigrate_${name})
 endfunction()
 
-qmigrate_module(common)
+qmigrate_module(common PRIVATE_DEPS nlohmann_json::nlohmann_json)
 qmigrate_module(schema PUBLIC_DEPS qmigrate_common PRIVATE_DEPS nlohmann_json::nlohmann_json)
 qmigrate_module(relation PUBLIC_DEPS qmigrate_schema PRIVATE_DEPS nlohmann_json::nlohmann_json TBB::tbb)
-qmigrate_module(transfer PUBLIC_DEPS qmigrate_relation PRIVATE_DEPS TBB::tbb)
+qmigrate_module(transfer PUBLIC_DEPS qmigrate_relation PRIVATE_DEPS TBB::tbb $<BUILD_INTERFACE:Eigen3::Eigen>)
 qmigrate_module(store PUBLIC_DEPS qmigrate_schema
                 PRIVATE_DEPS SQLite::SQLite3 nlohmann_json::nlohmann_json PkgConfig::xxhash
                              PkgConfig::zstd TBB::tbb)
 qmigrate_module(io PUBLIC_DEPS qmigrate_schema)
-qmigrate_module(agent PUBLIC_DEPS qmigrate_store
+qmigrate_module(agent PUBLIC_DEPS qmigrate_store Eigen3::Eigen
                 PRIVATE_DEPS Boost::serialization nlohmann_json::nlohmann_json)
 qmigrate_module(migration PUBLIC_DEPS qmigrate_transfer qmigrate_store
                 PRIVATE_DEPS nlohmann_json::nlohmann_json)
 # Relation discovery's last directory (see installed_migrations_dir()).
 target_compile_definitions(qmigrate_migration PRIVATE
   QMIGRATE_SHARE_DIR="${CMAKE_INSTALL_PREFIX}/share/qmigrate")
+qmigrate_module(capi PUBLIC_DEPS qmigrate_agent)  # qmigrate/c_api.h
 
 add_library(qmigrate_qmigrate INTERFACE)
 add_library(qmigrate::qmigrate ALIAS qmigrate_qmigrate)
 set_target_properties(qmigrate_qmigrate PROPERTIES EXPORT_NAME qmigrate)
 target_link_libraries(qmigrate_qmigrate INTERFACE qmigrate_common qmigrate_schema qmigrate_relation
-  qmigrate_transfer qmigrate_store qmigrate_io qmigrate_agent qmigrate_migration)
+  qmigrate_transfer qmigrate_store qmigrate_io qmigrate_agent qmigrate_capi
+  qmigrate_migration)
 
 # Simulators of the paper's case studies: a library of their own, not part of the embedding API.
 file(GLOB sim_sources CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/sim/src/*.cpp")

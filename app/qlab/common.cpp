@@ -80,7 +80,7 @@ Migration migrate(qmigrate::Store& store, const qmigrate::Schema& target,
   request.options = options;
   request.output.store = store.path();
   request.output.table = name;
-  request.output.replace = true;
+  request.output.write.replace = true;
   qmigrate::MigrationReport report = qmigrate::migrate(request);
   Migration m;
   m.name = name;

@@ -1,6 +1,6 @@
-// qmigrate: migrate tabular Q-learning tables to new feature schemas (SPEC section 4).
-// main only assembles the subcommands (one file each, see commands.h), rewrites the short
-// form `qmigrate OLD.db NEW-SCHEMA.json ...` to `migrate`, and maps failures to exit codes:
+// qmigrate: migrate tabular Q-learning tables to new feature schemas (docs/reference.md,
+// "Commands"). main only assembles the subcommands (one file each, see commands.h), rewrites the
+// short form `qmigrate OLD.db NEW-SCHEMA.json ...` to `migrate`, and maps failures to exit codes:
 // 0 success, 2 usage error, 1 any other error.
 #include <algorithm>
 #include <exception>
@@ -88,6 +88,7 @@ int main(int argc, char** argv) {
   try {
     std::reverse(args.begin(), args.end());  // CLI11 takes the arguments last first
     app.parse(args);
+    finish_stdout();  // a report that could not be written is a failure
     return kExitOk;
   } catch (const CLI::ParseError& e) {
     if (e.get_exit_code() == 0) return app.exit(e);  // --help, --version

@@ -56,7 +56,7 @@ void run_migrate(const MigrateOptions& opt, std::vector<MigrationSource> sources
   request.options = opt.transfer.options();
   request.output.store = opt.output;
   request.output.table = opt.name;
-  request.output.replace = opt.replace;
+  request.output.write.replace = opt.replace;
   const MigrationReport report = migrate(request, migration_progress(progress));
   progress.clear();
 

@@ -1,6 +1,7 @@
 // Where a migration's data comes from on the command line: the --from and --relation options
 // (each --relation belongs to the --from before it; several form a chain) as the library's
-// MigrationSource, and the choice of a table in a DB for the commands that read one table.
+// MigrationSource, and the choice of a table in a DB for the commands that read one table
+// (docs/reference.md, "Finding relations").
 #pragma once
 
 #include <filesystem>

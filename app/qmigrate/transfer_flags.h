@@ -1,6 +1,7 @@
 // The transfer options shared by migrate, check and explain: --fuse, --on-conflict,
-// --estimate, --default. Names are the library's (parse_fusion, ...), and so are the defaults
-// (TransferOptions{}); an invalid value is a usage error (exit 2).
+// --estimate, --default (docs/reference.md, "Transfer semantics"). Names are the library's
+// (parse_fusion, ...), and so are the defaults (TransferOptions{}); an invalid value is a usage
+// error (exit 2).
 #pragma once
 
 #include <string>
@@ -27,8 +28,8 @@ void add_transfer_flags(CLI::App& sub, TransferFlags& flags);
 // {"fuse": ..., "on_conflict": ..., "estimate": ..., "default": ...} for --json.
 nlohmann::json options_json(const TransferOptions& options);
 
-// The statistics (pairs, covered, conflicts, uncertainty_mean, uncertainty_max,
-// covered_by_source) as JSON.
+// The statistics of a migration (docs/reference.md, "Transfer semantics") as JSON: pairs, covered,
+// conflicts, uncertainty_mean, uncertainty_max, covered_by_source.
 nlohmann::json stats_json(const TransferStats& stats);
 // "4194304 pairs, 100.0% covered, 0 conflicts, uncertainty mean 1.23 max 4.5".
 std::string stats_text(const TransferStats& stats);

@@ -150,8 +150,8 @@ TEST(HostileLineage, DeepNestingIsRefusedBeforeParsing) {
   const size_t depth = 100000;  // would exhaust a recursive parser's stack
   const std::string deep = std::string(depth, '[') + std::string(depth, ']');
   auto f = refused(deep);
-  EXPECT_EQ(f.kind, Error::Kind::kCorruption);
-  EXPECT_THAT(f.message, HasSubstr("deeper than 64 levels"));
+  EXPECT_EQ(f.kind, Error::Kind::kInvalid);
+  EXPECT_THAT(f.message, HasSubstr("nested deeper than 64 levels"));
   f = refused("{\"kind\": " + std::string(65, '[') + std::string(65, ']') + "}");
   EXPECT_THAT(f.message, HasSubstr("deeper than 64"));
   // Brackets inside strings are text, not nesting.
@@ -161,9 +161,10 @@ TEST(HostileLineage, DeepNestingIsRefusedBeforeParsing) {
 }
 
 TEST(HostileLineage, NotJsonOrNotAnObject) {
-  EXPECT_THAT(refused("{\"kind\": ").message, HasSubstr("not valid JSON (at byte"));
+  EXPECT_THAT(refused("{\"kind\": ").message, HasSubstr("line 1"));
   EXPECT_THAT(refused("[1]").message, HasSubstr("lineage $ is an array, not an object"));
-  EXPECT_EQ(refused("").kind, Error::Kind::kCorruption);
+  EXPECT_EQ(refused("").kind, Error::Kind::kInvalid);
+  EXPECT_THAT(refused(R"({"kind": "a", "kind": "b"})").message, HasSubstr("appears twice"));
 }
 
 TEST(HostileLineage, WrongTypesNameTheJsonPath) {
@@ -189,7 +190,7 @@ TEST(HostileLineage, CountsAreRangeChecked) {
   EXPECT_THAT(refused(with(R"("pairs":16)", R"("pairs":-1)")).message,
               HasSubstr("$.stats.pairs is an integer, not a count"));
   EXPECT_THAT(refused(with(R"("pairs":16)", R"("pairs":1e400)")).message,
-              HasSubstr("number out of range"));
+              HasSubstr("out of the float64 range"));
   EXPECT_THAT(refused(with(R"("covered":12)", R"("covered":17)")).message,
               HasSubstr("$.stats.covered is 17, more than 16"));
   EXPECT_THAT(refused(with(R"("covered_by_source":[12,8])", R"("covered_by_source":[12])")).message,

@@ -104,7 +104,7 @@ TEST_F(Migration, RefusesAnExistingNameUnlessReplaceAndNeverASourceTable) {
   EXPECT_EQ(exists.kind, Error::Kind::kExists);
   EXPECT_THAT(exists.message, HasSubstr("exists already"));
   MigrationRequest r = request();
-  r.output.replace = true;
+  r.output.write.replace = true;
   EXPECT_NO_THROW(migrate(r));
 
   r.output.table = "toy@1";  // the source itself

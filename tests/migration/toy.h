@@ -50,7 +50,7 @@ class ToyDir : public ::testing::Test {
     QTable t{toy1, {}, {}, {}, {}};
     for (uint64_t i = 0; i < toy1.pair_count(); ++i) t.q.push_back(double(i) + offset);
     Store store = Store::open(db, Store::Access::kReadWrite);
-    store.write(name, t, "{}", false);
+    store.write(name, t, "{}", {});
   }
 
   fs::path dir;

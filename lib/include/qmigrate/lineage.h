@@ -70,10 +70,11 @@ struct Lineage {
 };
 
 // Parses a stored lineage of any shape written so far. `origin` names the table in messages
-// ("old.db: table 'crossroad@2'"). Safe against hostile text: size and nesting depth are
-// limited before parsing, every field is type- and range-checked. Throws Error (kCorruption)
-// naming `origin` and the JSON path ("$.sources[1].relations[0].text") of what cannot be read,
-// Error (kUnsupported) for a format_version newer than this library's.
+// ("old.db: table 'crossroad@2'"). Safe against hostile text: the size is limited, nesting
+// deeper than 64 levels and duplicate keys are refused while parsing (before any recursion),
+// every field is type- and range-checked. Throws Error (kInvalid) for text that is not JSON,
+// (kCorruption) naming `origin` and the JSON path ("$.sources[1].relations[0].text") of a
+// field that cannot be read, (kUnsupported) for a format_version newer than this library's.
 Lineage parse_lineage(std::string_view json_text, std::string_view origin = "the lineage");
 
 // How a lineage names a file: absolute and normalized ("/data/plant.db").

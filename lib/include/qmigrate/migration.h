@@ -49,8 +49,9 @@ struct MigrationOutput {
   std::filesystem::path store;
   // The new table's name. Default: empty, NAME@VERSION of the target schema.
   std::string table;
-  // Overwrite an existing table of that name (never a source table). Default: false.
-  bool replace = false;
+  // write.replace: overwrite an existing table of that name (never a source table).
+  // Default: WriteOptions{} (no replacing).
+  WriteOptions write;
 };
 
 struct MigrationRequest {

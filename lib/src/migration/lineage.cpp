@@ -12,7 +12,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "migration/untrusted_json.h"
+#include "common/json_parse.h"
 #include "qmigrate/error.h"
 
 namespace qmigrate {
@@ -23,6 +23,7 @@ using Json = nlohmann::json;
 using OrderedJson = nlohmann::ordered_json;
 
 // Far above any real lineage (the relations are verbatim, and a relation file is small).
+constexpr size_t kMaxLineageBytes = size_t{256} << 20;
 constexpr size_t kMaxSources = 4096;
 constexpr size_t kMaxChain = 64;
 
@@ -226,7 +227,13 @@ std::string Lineage::to_json() const {
 
 Lineage parse_lineage(std::string_view json_text, std::string_view origin) {
   const Reader r(origin);
-  const Json doc = migration::parse_untrusted_json(json_text, std::string(origin) + ": lineage");
+  if (json_text.size() > kMaxLineageBytes) {
+    throw Error(Error::Kind::kCorruption,
+                std::string(origin) + ": the lineage is " + std::to_string(json_text.size()) +
+                    " bytes, more than the " + std::to_string(kMaxLineageBytes) + " allowed");
+  }
+  // Nesting depth, duplicate keys and numbers out of range are refused while parsing.
+  const Json doc = detail::parse_json(json_text, std::string(origin) + ": lineage");
   r.object(doc, "$");
   Lineage l;
   l.format_version = 0;

@@ -137,12 +137,14 @@ auto compute(const Inputs& in, Fn&& fn) {
   return fn(sources);
 }
 
-fs::path output_store(const MigrationRequest& request) {
-  return request.output.store.empty() ? request.sources.front().store : request.output.store;
-}
-
-std::string output_table(const MigrationRequest& request) {
-  return request.output.table.empty() ? request.target.id() : request.output.table;
+// Validates the request; the report names the output store and table (the defaults applied).
+MigrationReport validated_report(const MigrationRequest& request) {
+  validate(request);
+  MigrationReport report;
+  report.store =
+      request.output.store.empty() ? request.sources.front().store : request.output.store;
+  report.table = request.output.table.empty() ? request.target.id() : request.output.table;
+  return report;
 }
 
 // Refuses an existing output name (without replace) and replacing a source table before any
@@ -205,12 +207,9 @@ std::string ResolvedSource::label() const { return store.string() + ":" + table.
 
 MigrationReport migrate(const MigrationRequest& request, const MigrationProgress& progress) {
   const auto start = Clock::now();
-  validate(request);
-  MigrationReport report;
-  report.store = output_store(request);
-  report.table = output_table(request);
+  MigrationReport report = validated_report(request);
   Inputs in = load(request, progress, [&](const std::vector<ResolvedSource>& sources) {
-    check_output(report.store, report.table, request.output.replace, sources);
+    check_output(report.store, report.table, request.output.write.replace, sources);
   });
   report.seconds.load = seconds_since(start);
 
@@ -229,7 +228,7 @@ MigrationReport migrate(const MigrationRequest& request, const MigrationProgress
     Store out = Store::open(report.store, Store::Access::kReadWrite);
     Store::Transaction transaction(out);
     check_unchanged(out, in.sources);
-    out.write(report.table, result.table, lineage_json, request.output.replace, progress.progress);
+    out.write(report.table, result.table, lineage_json, request.output.write, progress.progress);
     report.written = out.find(report.table);
     transaction.commit();
   });
@@ -243,10 +242,7 @@ MigrationReport migrate(const MigrationRequest& request, const MigrationProgress
 
 MigrationReport dry_run(const MigrationRequest& request, const MigrationProgress& progress) {
   const auto start = Clock::now();
-  validate(request);
-  MigrationReport report;
-  report.store = output_store(request);
-  report.table = output_table(request);
+  MigrationReport report = validated_report(request);
   Inputs in = load(request, progress, [](const auto&) {});
   report.seconds.load = seconds_since(start);
 
