@@ -289,8 +289,7 @@ Upgrade migrate_upgrade(const CrossroadExperimentOptions& o, qmigrate::Store& st
   Migration m =
       migrate(store, target, {{source_table, paths.relation}}, qmigrate::TransferOptions{}, name);
   u.table = std::move(m.table);
-  u.report = {name, "library (Relation::load_file, qmigrate::transfer, Store::write)", "",
-              m.seconds, m.stats};
+  u.report = {name, "library (qmigrate::migrate)", "", m.seconds, m.stats};
   return u;
 }
 

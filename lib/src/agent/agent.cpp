@@ -71,15 +71,7 @@ void validate(const AgentOptions& o) {
 
 void Agent::check_table(QTable& table, const AgentOptions& options, const std::string& name) {
   const uint64_t pairs = table.schema.pair_count();
-  if (table.q.size() != pairs) {
-    throw Error(Error::Kind::kInvalid, "table " + name + " has " + std::to_string(table.q.size()) +
-                                           " q values, its schema needs " + std::to_string(pairs));
-  }
-  if (table.migrated() &&
-      (table.lo.size() != pairs || table.hi.size() != pairs || table.sources.size() != pairs)) {
-    throw Error(Error::Kind::kInvalid,
-                "table " + name + " has lo, hi or sources of the wrong size for its schema");
-  }
+  validate(table, "table " + name);
   for (uint64_t p = 0; p < pairs; ++p) {
     if (!std::isfinite(table.q[p])) {
       throw Error(Error::Kind::kInvalid, "table " + name + " has a non-finite q value at pair " +
