@@ -9,7 +9,7 @@ project(qmigrate_consumer LANGUAGES CXX)
 if(DEFINED QMIGRATE_SOURCE_DIR)  # a controller that builds qmigrate as part of itself
   add_subdirectory("${QMIGRATE_SOURCE_DIR}" qmigrate)
 else()
-  find_package(qmigrate 0.1 REQUIRED)
+  find_package(qmigrate 0.2 REQUIRED)
   message(STATUS "qmigrate ${qmigrate_VERSION} from ${qmigrate_DIR}")
 endif()
 
