@@ -95,7 +95,7 @@ void BM_SaveRestore(benchmark::State& state) {
     qmigrate::Store store =
         qmigrate::Store::open(dir / "bench.db", qmigrate::Store::Access::kReadWrite);
     for (auto _ : state) {
-      agent.save(store, "trained", "learner", true);
+      agent.save(store, "trained", "learner", {.replace = true});
       const qmigrate::Agent back = qmigrate::Agent::restore(store, "trained", "learner");
       benchmark::DoNotOptimize(back.steps());
     }

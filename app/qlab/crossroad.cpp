@@ -217,7 +217,7 @@ Source train_source(const CrossroadExperimentOptions& o, double arrival, qmigrat
     for (size_t e = 0; e < o.source_episodes; ++e)
       play_agent(env, agent, episode_seed(sub_seed(base, kSourcePurpose), e), true);
   }
-  agent.save(store, name, "agent/" + name, /*replace=*/true);
+  agent.save(store, name, "agent/" + name, {.replace = true});
   Source s;
   s.table = name;
   s.episodes = o.source_episodes;

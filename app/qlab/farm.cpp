@@ -154,7 +154,7 @@ SourceReport train_source(const FarmExperimentOptions& o, qmigrate::Store& store
   std::vector<double> returns;
   for (size_t e = 0; e < o.source_episodes; ++e)
     returns.push_back(play(env, agent, episode_seed(sub_seed(base, purpose), e), true).ret);
-  agent.save(store, name, "agent/" + name, /*replace=*/true);
+  agent.save(store, name, "agent/" + name, {.replace = true});
   SourceReport r;
   r.table = name;
   r.episodes = o.source_episodes;

@@ -57,7 +57,7 @@ TEST(BackgroundSaver, SavesWhileTheAgentLearns) {
   for (int e = 0; e < 10; ++e) run_episode(agent, env);
   const Agent at_save = agent;
   BackgroundSaver saver(path);
-  ASSERT_TRUE(saver.start(agent, "trained", "learner", false));
+  ASSERT_TRUE(saver.start(agent, "trained", "learner"));
   int episodes_during_save = 0;
   do {  // the loop goes on while the save runs
     run_episode(agent, env);
@@ -83,16 +83,17 @@ TEST(BackgroundSaver, ErrorsReachTheCaller) {
   Chain env(7, 60);
   Agent agent = Agent::create(env.zero_table(), {});
   BackgroundSaver saver(dir.path() / "agent.db");
-  ASSERT_TRUE(saver.start(agent, "trained", "learner", false));
+  ASSERT_TRUE(saver.start(agent, "trained", "learner"));
   saver.wait();
-  ASSERT_TRUE(saver.start(agent, "trained", "learner", false));  // exists: fails in the thread
+  ASSERT_TRUE(saver.start(agent, "trained", "learner"));  // exists: fails in the thread
   EXPECT_EQ(kind_of([&] { saver.wait(); }), Error::Kind::kExists);
   EXPECT_NO_THROW(saver.wait());  // reported once
-  ASSERT_TRUE(saver.start(agent, "trained", "learner", false));
+  ASSERT_TRUE(saver.start(agent, "trained", "learner"));
   while (saver.busy()) std::this_thread::sleep_for(std::chrono::milliseconds(1));
   // Not collected by wait(): the next start() reports it and starts nothing.
-  EXPECT_EQ(kind_of([&] { saver.start(agent, "trained", "learner", true); }), Error::Kind::kExists);
-  EXPECT_TRUE(saver.start(agent, "trained", "learner", true));
+  EXPECT_EQ(kind_of([&] { saver.start(agent, "trained", "learner", {.replace = true}); }),
+            Error::Kind::kExists);
+  EXPECT_TRUE(saver.start(agent, "trained", "learner", {.replace = true}));
   saver.wait();
 }
 
@@ -107,13 +108,13 @@ TEST(BackgroundSaver, AHeldWriteLockFailsTheSaveAfterTheBusyTimeout) {
   Store mine =
       Store::open(path, Store::Access::kReadWrite, {.busy_timeout = std::chrono::milliseconds(50)});
   const auto t0 = std::chrono::steady_clock::now();
-  EXPECT_EQ(kind_of([&] { agent.save(mine, "trained", "learner", false); }), Error::Kind::kIo);
+  EXPECT_EQ(kind_of([&] { agent.save(mine, "trained", "learner"); }), Error::Kind::kIo);
   EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(5));  // not 10 s
   BackgroundSaver saver(path, {.busy_timeout = std::chrono::milliseconds(50)});
-  ASSERT_TRUE(saver.start(agent, "trained", "learner", false));
+  ASSERT_TRUE(saver.start(agent, "trained", "learner"));
   EXPECT_EQ(kind_of([&] { saver.wait(); }), Error::Kind::kIo);
   lock.commit();  // the other writer is done: the next save goes through
-  ASSERT_TRUE(saver.start(agent, "trained", "learner", false));
+  ASSERT_TRUE(saver.start(agent, "trained", "learner"));
   EXPECT_NO_THROW(saver.wait());
 }
 

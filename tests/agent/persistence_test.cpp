@@ -54,7 +54,7 @@ TEST_F(AgentPersistence, SaveWritesTableLineageAndRecord) {
   Agent agent = Agent::load(store, "chain@1", o);
   EXPECT_EQ(agent.from_table(), "chain@1");
   for (int i = 0; i < 12; ++i) run_episode(agent, env_);
-  agent.save(store, "chain@1-trained", "agent/chain", false);
+  agent.save(store, "chain@1-trained", "agent/chain");
 
   const std::optional<TableInfo> info = store.find("chain@1-trained");
   ASSERT_TRUE(info);
@@ -92,7 +92,7 @@ TEST_F(AgentPersistence, RestoreRoundTripsTheLearnerState) {
   o.uncertainty_step.width_scale = 2.5;
   Agent agent = Agent::load(store, "chain@1", o);
   for (int i = 0; i < 5; ++i) run_episode(agent, env_);
-  agent.save(store, "t", "r", false);
+  agent.save(store, "t", "r");
 
   const Agent back = Agent::restore(store, "t", "r");
   EXPECT_EQ(back.options().policy, Policy::kEpsilonGreedy);
@@ -113,7 +113,7 @@ TEST_F(AgentPersistence, RestoreRoundTripsTheLearnerState) {
   // A second save of the restored agent keeps counting from the original start.
   Agent more = back;
   run_episode(more, env_);
-  more.save(store, "t2", "r2", false);
+  more.save(store, "t2", "r2");
   const nlohmann::json lineage = nlohmann::json::parse(store.find("t2")->lineage_json);
   EXPECT_EQ(lineage["summary"], "trained 6 episodes from chain@1");
 }
@@ -136,7 +136,7 @@ void check_resume(AgentOptions options, int total, int stop_at, int stop_step_in
     Agent first = Agent::create(env.zero_table(), options, "chain@1");
     for (int e = 0; e < stop_at; ++e) run_episode(first, env);
     if (stop_step_in_episode < 0) {
-      first.save(store, "trained", "learner", true);
+      first.save(store, "trained", "learner", {.replace = true});
     } else {
       // Stop in the middle of episode `stop_at`: the environment's own state (the position)
       // is the controller's business; the agent's state is saved mid-episode.
@@ -151,7 +151,7 @@ void check_resume(AgentOptions options, int total, int stop_at, int stop_step_in
         s = st.next;
         ASSERT_FALSE(st.terminal || st.cut) << "choose an earlier stop step";
       }
-      first.save(store, "trained", "learner", true);
+      first.save(store, "trained", "learner", {.replace = true});
     }
   }  // the first controller is gone
 
@@ -232,7 +232,7 @@ TEST_F(AgentPersistence, ResumeOfAMigratedStartKeepsItsInterval) {
     run_episode(straight, env_);
     run_episode(first, env_);
   }
-  first.save(store, "trained", "learner", false);
+  first.save(store, "trained", "learner");
   Agent resumed = Agent::restore(store, "trained", "learner");
   EXPECT_TRUE(resumed.table().migrated());
   EXPECT_TRUE(same_bits(resumed.table().lo, start.lo));
@@ -247,14 +247,14 @@ TEST_F(AgentPersistence, ResumeOfAMigratedStartKeepsItsInterval) {
 TEST_F(AgentPersistence, ExistingNamesNeedReplace) {
   Store store = store_with_start();
   Agent agent = Agent::load(store, "chain@1", {});
-  agent.save(store, "t", "r", false);
-  EXPECT_EQ(kind_of([&] { agent.save(store, "t", "r-other", false); }), Error::Kind::kExists);
-  EXPECT_EQ(kind_of([&] { agent.save(store, "t-other", "r", false); }), Error::Kind::kExists);
+  agent.save(store, "t", "r");
+  EXPECT_EQ(kind_of([&] { agent.save(store, "t", "r-other"); }), Error::Kind::kExists);
+  EXPECT_EQ(kind_of([&] { agent.save(store, "t-other", "r"); }), Error::Kind::kExists);
   // Nothing of a refused save is written: the transaction rolled back.
   EXPECT_FALSE(store.find("t-other"));
   EXPECT_FALSE(store.get_record("r-other"));
   run_episode(agent, env_);
-  agent.save(store, "t", "r", true);
+  agent.save(store, "t", "r", {.replace = true});
   EXPECT_EQ(Agent::restore(store, "t", "r").episodes(), 1u);
 }
 
@@ -263,7 +263,7 @@ TEST_F(AgentPersistence, WorksWithAReadOnlyStore) {
     Store store = store_with_start();
     Agent agent = Agent::load(store, "chain@1", {});
     run_episode(agent, env_);
-    agent.save(store, "t", "r", false);
+    agent.save(store, "t", "r");
   }
   const Store read_only = Store::open(dir_.path() / "agent.db", Store::Access::kReadOnly);
   EXPECT_EQ(Agent::restore(read_only, "t", "r").episodes(), 1u);
@@ -278,8 +278,8 @@ class AgentRecordErrors : public AgentPersistence {
     Store store = store_with_start();
     Agent agent = Agent::load(store, "chain@1", {});
     for (int i = 0; i < 3; ++i) run_episode(agent, env_);
-    agent.save(store, "t", "r", false);
-    agent.save(store, "u", "r-of-u", false);
+    agent.save(store, "t", "r");
+    agent.save(store, "u", "r-of-u");
     good_ = *store.get_record("r");
   }
   // Stores `record` under "bad" and restores table "t" with it.

@@ -107,12 +107,12 @@ TEST_F(AgentReload, ARestoredAgentWatchesTheTableItWasRestoredFrom) {
   Store store = open();
   Agent agent = Agent::create(env_.zero_table(), {}, "chain@1");
   run_episode(agent, env_);
-  agent.save(store, "trained", "learner", false);
+  agent.save(store, "trained", "learner");
   Agent back = Agent::restore(store, "trained", "learner");
   EXPECT_FALSE(back.table_replaced(store));
-  agent.save(store, "trained", "learner", true);  // another process saved over it
+  agent.save(store, "trained", "learner", {.replace = true});  // another process saved over it
   run_episode(agent, env_);
-  agent.save(store, "trained", "learner", true);
+  agent.save(store, "trained", "learner", {.replace = true});
   EXPECT_TRUE(back.table_replaced(store));
 }
 

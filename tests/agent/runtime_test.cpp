@@ -139,7 +139,7 @@ TEST_F(AgentRuntime, WhatSaveWritesRestoreAccepts) {
   agent.begin_episode();
   agent.learn(0, 1, -1.0, 1, false);
   EXPECT_ANY_THROW(agent.learn(1, 1, kNaN, 2, false));
-  agent.save(store, "trained", "learner", false);
+  agent.save(store, "trained", "learner");
   const Agent back = Agent::restore(store, "trained", "learner");
   EXPECT_TRUE(same_bits(back.table().q, agent.table().q));
   EXPECT_EQ(back.episode_reward(), -1.0);
@@ -148,7 +148,7 @@ TEST_F(AgentRuntime, WhatSaveWritesRestoreAccepts) {
 TEST_F(AgentRuntime, RestoreErrorsNameTheTableTheUserGave) {
   Store store = open();
   Agent agent = fresh();
-  agent.save(store, "trained", "learner", false);
+  agent.save(store, "trained", "learner");
   Agent back = Agent::restore(store, "trained", "learner");
   EXPECT_EQ(back.name(), "trained");
   EXPECT_EQ(back.from_table(), "chain@1-live");
@@ -185,7 +185,7 @@ TEST_F(AgentRuntime, MidEpisodeRestoreThenTheNaturalBeginEpisode) {
   run_episode(agent, env_);
   agent.begin_episode();
   agent.learn(0, 1, -1.0, 1, false);
-  agent.save(store, "trained", "learner", false);
+  agent.save(store, "trained", "learner");
 
   Agent resumed = Agent::restore(store, "trained", "learner");
   EXPECT_TRUE(resumed.in_episode());
@@ -213,7 +213,7 @@ TEST_F(AgentRuntime, StepClockedTemperatureDecaysWithoutEpisodes) {
   EXPECT_DOUBLE_EQ(agent.temperature(), 5.0 * std::exp(-1.0) + 0.5);
   // The clock survives a restart.
   Store store = open();
-  agent.save(store, "trained", "learner", false);
+  agent.save(store, "trained", "learner");
   const Agent back = Agent::restore(store, "trained", "learner");
   EXPECT_EQ(back.options().temperature.clock, TemperatureClock::kSteps);
   EXPECT_EQ(back.temperature(), agent.temperature());
@@ -240,7 +240,7 @@ TEST_F(AgentRuntime, RestoreWithChangedOptionsAppliesThem) {
   o.seed = 3;
   Agent agent = fresh(o);
   run_episode(agent, env_);
-  agent.save(store, "trained", "learner", false);
+  agent.save(store, "trained", "learner");
 
   AgentOptions changed;
   changed.policy = Policy::kEpsilonGreedy;

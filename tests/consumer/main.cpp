@@ -56,7 +56,7 @@ int run(const std::filesystem::path& dir) {
   options.seed = 42;
   qmigrate::Agent agent = qmigrate::Agent::load(store, "corridor@1", options);
   for (int e = 0; e < 40; ++e) run_episode(agent);
-  agent.save(store, "corridor@1-trained", "agent/corridor", /*replace=*/false);
+  agent.save(store, "corridor@1-trained", "agent/corridor");
 
   qmigrate::Agent restarted =
       qmigrate::Agent::restore(store, "corridor@1-trained", "agent/corridor");

@@ -21,7 +21,7 @@
 //   ...                                 // apply a, observe reward r and next state s2
 //   agent.learn(s, a, r, s2, /*terminal=*/false);
 //   agent.end_episode();
-//   agent.save(store, "crossroad@2-trained", "agent/crossroad", /*replace=*/true);
+//   agent.save(store, "crossroad@2-trained", "agent/crossroad", {.replace = true});
 //   auto resumed = qmigrate::Agent::restore(store, "crossroad@2-trained", "agent/crossroad");
 #pragma once
 
@@ -292,13 +292,15 @@ class Agent {
   // --- Persistence. Writes, in one Store::Transaction, the table under `table` (lineage
   // {"kind":"training","trained_episodes":N,"from_table":...}) and the learner state under
   // `record_key` (kLearnerRecordKind, kLearnerRecordVersion). An existing table or record is
-  // Error(kExists) unless `replace`. May be called inside an episode. A migrated start's lo, hi
-  // and sources are kept in the saved table when the agent keeps them (uncertainty step or
-  // keep_intervals). The record is a portable Boost.Serialization text archive
+  // Error(kExists) unless `options.replace`; `options.only_changed_chunks` rewrites only the
+  // table chunks that changed since the last save. May be called inside an episode. A migrated
+  // start's lo, hi and sources are kept in the saved table when the agent keeps them (uncertainty
+  // step or keep_intervals). The record is a portable Boost.Serialization text archive
   // (lib/src/agent/learner_state.h) holding the episode and step counts, the RNG state, the
   // visit counts (sparse), the options and the name, schema and content hash of the table it
   // belongs to. Everything save() writes is accepted by restore().
-  void save(Store& store, std::string_view table, std::string_view record_key, bool replace) const;
+  void save(Store& store, std::string_view table, std::string_view record_key,
+            const WriteOptions& options = {}) const;
 
   // --- Live reload: a controller that runs on while `qmigrate` migrates or retrains the table
   // it started from (the table named name()).
@@ -404,7 +406,8 @@ class AgentSnapshot {
   void take(const Agent& agent);
   bool empty() const { return !agent_; }
   // Agent::save of the copy. REQUIRES: !empty().
-  void save(Store& store, std::string_view table, std::string_view record_key, bool replace) const;
+  void save(Store& store, std::string_view table, std::string_view record_key,
+            const WriteOptions& options = {}) const;
   // The copied agent. REQUIRES: !empty().
   const Agent& agent() const { return *agent_; }
 
@@ -428,7 +431,8 @@ class BackgroundSaver {
   // Starts saving `agent` like Agent::save. Returns false, copying nothing, while the previous
   // save is still running. Rethrows the error of a finished save that nobody collected (so
   // that no failure goes unseen) and then starts nothing.
-  bool start(const Agent& agent, std::string table, std::string record_key, bool replace);
+  bool start(const Agent& agent, std::string table, std::string record_key,
+             const WriteOptions& options = {});
   // Whether a save is running.
   bool busy() const;
   // Waits for the running save; rethrows its error (qmigrate::Error), once.

@@ -15,9 +15,9 @@ void AgentSnapshot::take(const Agent& agent) {
 }
 
 void AgentSnapshot::save(Store& store, std::string_view table, std::string_view record_key,
-                         bool replace) const {
+                         const WriteOptions& options) const {
   assert(agent_);
-  agent_->save(store, table, record_key, replace);
+  agent_->save(store, table, record_key, options);
 }
 
 BackgroundSaver::BackgroundSaver(std::filesystem::path store_path, StoreOptions options)
@@ -36,17 +36,17 @@ void BackgroundSaver::join_and_collect() {
 }
 
 bool BackgroundSaver::start(const Agent& agent, std::string table, std::string record_key,
-                            bool replace) {
+                            const WriteOptions& options) {
   if (busy()) return false;
   join_and_collect();  // the finished thread; rethrows its error
   snapshot_.take(agent);
   done_ = std::make_shared<std::atomic<bool>>(false);
   thread_ = std::thread(
-      [this, done = done_, table = std::move(table), record_key = std::move(record_key), replace] {
+      [this, done = done_, table = std::move(table), record_key = std::move(record_key), options] {
         try {
           if (!store_)
             store_.emplace(Store::open(store_path_, Store::Access::kReadWrite, store_options_));
-          snapshot_.save(*store_, table, record_key, replace);
+          snapshot_.save(*store_, table, record_key, options);
         } catch (...) {
           error_ = std::current_exception();
         }

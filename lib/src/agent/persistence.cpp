@@ -241,14 +241,14 @@ Agent Agent::Access::from_state(QTable table, std::string_view table_name,
 }
 
 void Agent::save(Store& store, std::string_view table, std::string_view record_key,
-                 bool replace) const {
+                 const WriteOptions& options) const {
   Store::Transaction transaction(store);
-  if (!replace && store.get_record(record_key)) {
+  if (!options.replace && store.get_record(record_key)) {
     throw Error(Error::Kind::kExists, store.path().string() + ": a record '" +
                                           std::string(record_key) +
                                           "' exists already (save with replace to overwrite it)");
   }
-  store.write(table, table_, lineage_json(*this, record_key), {.replace = replace});
+  store.write(table, table_, lineage_json(*this, record_key), options);
   const std::optional<TableInfo> info = store.find(table);
   assert(info);  // just written in this transaction
   StoredRecord record;

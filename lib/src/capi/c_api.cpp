@@ -250,7 +250,7 @@ qmigrate_status qmigrate_agent_save(const qmigrate_agent* agent, qmigrate_store*
     require(store, "store");
     require(table, "table");
     require(record, "record");
-    agent->agent.save(store->store, table, record, replace != 0);
+    agent->agent.save(store->store, table, record, {.replace = replace != 0});
   });
 }
 

@@ -44,7 +44,7 @@ int main(int argc, char** argv) {
           std::printf("saved %llu\n", static_cast<unsigned long long>(saved_steps));
         std::fflush(stdout);
         saved_steps = agent.steps();
-        saver.start(agent, "trained", "learner", /*replace=*/true);
+        saver.start(agent, "trained", "learner", {.replace = true});
       }
     }
   } catch (const qmigrate::Error& e) {
