@@ -13,6 +13,7 @@
 #include "qmigrate/io.h"
 #include "qmigrate/schema.h"
 #include "qmigrate/store.h"
+#include "qmigrate/version.h"
 #include "sources.h"
 
 namespace qmigrate::cli {
@@ -65,7 +66,7 @@ void run_import(const ImportOptions& opt) {
   const nlohmann::json lineage{{"kind", "import"},
                                {"file", lineage_path(input)},
                                {"format", csv ? "csv" : "npy"},
-                               {"time", utc_now()},
+                               {"time", utc_timestamp()},
                                {"tool", tool_name()}};
   {
     Store store = with_file(db, [&] { return Store::open(db, Store::Access::kReadWrite); });

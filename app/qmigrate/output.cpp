@@ -14,8 +14,6 @@ namespace qmigrate::cli {
 
 std::string tool_name() { return "qmigrate " + std::string(version()); }
 
-std::string utc_now() { return utc_timestamp(); }
-
 std::string human(double v) {
   if (std::isnan(v)) return "nan";
   char buf[32];

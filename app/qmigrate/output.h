@@ -12,8 +12,6 @@ namespace qmigrate::cli {
 
 // "qmigrate X.Y.Z".
 std::string tool_name();
-// The current time in UTC, ISO 8601 ("2026-12-14T17:30:00Z").
-std::string utc_now();
 
 // A double for people: up to 6 significant digits ("1.23457", "nan").
 std::string human(double v);

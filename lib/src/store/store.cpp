@@ -39,13 +39,11 @@
 #include <system_error>
 #include <utility>
 
-#if defined(__linux__)
-#include <sys/mman.h>
-#endif
-
+#include "common/huge_pages.h"
 #include "common/input_file.h"
 #include "common/json_parse.h"
 #include "qmigrate/error.h"
+#include "qmigrate/version.h"
 #include "store/format.h"
 #include "store/sqlite.h"
 #include "store/values.h"
@@ -76,15 +74,6 @@ std::string checksum_of(const std::byte* data, size_t size) {
   return hex64(XXH3_64bits(data, size));
 }
 
-std::string utc_now() {
-  const std::time_t now = std::chrono::system_clock::to_time_t(std::chrono::system_clock::now());
-  std::tm utc{};
-  gmtime_r(&now, &utc);
-  char text[32];
-  std::strftime(text, sizeof text, "%Y-%m-%dT%H:%M:%SZ", &utc);
-  return text;
-}
-
 std::string in_quotes(std::string_view name) {
   std::string text;  // built by appending: GCC 12 warns (-Wrestrict) falsely on "'" + std::string
   text.reserve(name.size() + 2);
@@ -104,14 +93,7 @@ void swap_elements(std::byte* data, size_t count, size_t size) {
 template <class T>
 void allocate(std::vector<T>& values, size_t n) {
   values.reserve(n);
-#if defined(__linux__) && defined(MADV_HUGEPAGE)
-  constexpr uintptr_t kHuge = uintptr_t{2} << 20;
-  const auto begin = reinterpret_cast<uintptr_t>(values.data());
-  const uintptr_t first = (begin + kHuge - 1) & ~(kHuge - 1);
-  const uintptr_t last = (begin + n * sizeof(T)) & ~(kHuge - 1);
-  if (last > first)
-    madvise(reinterpret_cast<void*>(first), last - first, MADV_HUGEPAGE);  // a hint only
-#endif
+  detail::advise_huge_pages(values.data(), n * sizeof(T));
   values.resize(n);
 }
 
@@ -1573,7 +1555,7 @@ WriteReport Store::write(std::string_view name, const QTable& table, std::string
                  table.schema.state_count(),
                  table.schema.action_count(),
                  table.migrated(),
-                 utc_now(),
+                 utc_timestamp(),
                  "",
                  std::string(lineage_json)};
   const auto existing = s.find_row(name);

@@ -13,10 +13,7 @@
 #include <cstring>
 #include <string>
 
-#ifdef __linux__
-#include <sys/mman.h>
-#endif
-
+#include "common/huge_pages.h"
 #include "qmigrate/error.h"
 #include "relation/value_sets.h"
 #include "transfer/engine.h"
@@ -66,12 +63,7 @@ void resize_fresh(std::vector<T>& v, size_t n, tbb::task_arena& arena) {
   v.reserve(n);
   auto* bytes = reinterpret_cast<unsigned char*>(v.data());
   const size_t size = n * sizeof(T);
-#ifdef __linux__
-  constexpr uintptr_t kHuge = uintptr_t{2} << 20;
-  const uintptr_t begin = (reinterpret_cast<uintptr_t>(bytes) + kHuge - 1) & ~(kHuge - 1);
-  const uintptr_t end = (reinterpret_cast<uintptr_t>(bytes) + size) & ~(kHuge - 1);
-  if (end > begin) (void)madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
-#endif
+  detail::advise_huge_pages(bytes, size);
   arena.execute([&] {
     tbb::parallel_for(tbb::blocked_range<size_t>(0, size, size_t{1} << 21),
                       [&](const tbb::blocked_range<size_t>& r) {
