@@ -36,6 +36,7 @@ foreach(dir IN LISTS test_dirs)
     target_compile_definitions(${target} PRIVATE QMIGRATE_BINARY="$<TARGET_FILE:qmigrate>")
     add_dependencies(${target} qmigrate)
   endif()
+  qmigrate_set_warnings(${target})  # the same warnings as the library
   gtest_discover_tests(${target} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 endforeach()
 

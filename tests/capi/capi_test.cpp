@@ -49,7 +49,7 @@ TEST_F(CApi, ErrorsAreStatusesWithAMessage) {
   EXPECT_EQ(qmigrate_agent_end_episode(agent_), QMIGRATE_INVALID);
   EXPECT_EQ(qmigrate_agent_act(nullptr, 0, nullptr, &a), QMIGRATE_INVALID);
   EXPECT_THAT(qmigrate_last_error(), HasSubstr("agent is NULL"));
-  EXPECT_EQ(qmigrate_agent_learn(agent_, 0, 0, 1.0, 1, static_cast<qmigrate_transition>(9)),
+  EXPECT_EQ(qmigrate_agent_learn(agent_, 0, 0, 1.0, 1, static_cast<qmigrate_transition>(3)),
             QMIGRATE_INVALID);
   qmigrate_agent* other = nullptr;
   EXPECT_EQ(qmigrate_agent_load(store_, "missing", &options_, &other), QMIGRATE_NOT_FOUND);
@@ -112,7 +112,7 @@ TEST_F(CApi, LearnSaveRestoreContinue) {
   EXPECT_EQ(qmigrate_agent_set_temperature(back, 1.0, 0.01, 0.5, 1), QMIGRATE_OK);
   EXPECT_DOUBLE_EQ(qmigrate_agent_temperature(back), std::exp(-0.5) + 0.5);  // 50 steps
   EXPECT_EQ(qmigrate_agent_set_epsilon(back, 1.5), QMIGRATE_INVALID);
-  EXPECT_EQ(qmigrate_agent_set_policy(back, static_cast<qmigrate_policy>(5)), QMIGRATE_INVALID);
+  EXPECT_EQ(qmigrate_agent_set_policy(back, static_cast<qmigrate_policy>(3)), QMIGRATE_INVALID);
   qmigrate_agent_free(back);
 }
 

@@ -14,6 +14,16 @@ namespace {
 
 using nlohmann::json;
 
+// "(S, A)", appended: GCC 12 warns (-Wrestrict) falsely on "(" + std::string.
+std::string shape_text(uint64_t states, uint64_t actions) {
+  std::string text = "(";
+  text += std::to_string(states);
+  text += ", ";
+  text += std::to_string(actions);
+  text += ')';
+  return text;
+}
+
 TEST(Atomicity, SigkillDuringTheStorePhaseLeavesNoPartialTable) {
   // An identity migration of 4M random Q-values: q, lo and hi of the result are random, so the
   // store cannot compress them and its phase writes ~100 MB, long enough to be caught writing.
@@ -33,9 +43,7 @@ TEST(Atomicity, SigkillDuringTheStorePhaseLeavesNoPartialTable) {
   std::mt19937_64 rng(11);
   std::vector<double> q(states * actions);
   for (double& v : q) v = std::ldexp(double(rng() >> 11), -53) * 200.0 - 100.0;
-  write_bytes(dir / "q.npy",
-              npy_bytes("<f8", "(" + std::to_string(states) + ", " + std::to_string(actions) + ")",
-                        f8_bytes(q)));
+  write_bytes(dir / "q.npy", npy_bytes("<f8", shape_text(states, actions), f8_bytes(q)));
   auto r = run(
       {"import", dir.str("old.db"), "--schema", dir.str("big1.json"), "--npy", dir.str("q.npy")});
   ASSERT_EQ(r.code, 0) << r;

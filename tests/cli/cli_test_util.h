@@ -181,17 +181,19 @@ class TempDir {
 
 // Asserts the shape of an error: the exit status, one line on stderr starting with
 // "qmigrate: " and naming `needle` (usually the file).
-#define EXPECT_ONE_LINE_ERROR(result, expected_code, needle)      \
-  do {                                                            \
-    const auto& r_ = (result);                                    \
-    EXPECT_EQ(r_.code, (expected_code)) << r_;                    \
-    const auto lines_ = r_.err_lines();                           \
-    ASSERT_FALSE(lines_.empty()) << r_;                           \
-    EXPECT_EQ(lines_[0].rfind("qmigrate: ", 0), 0u) << r_;        \
-    EXPECT_NE(lines_[0].find(needle), std::string::npos)          \
-        << "expected '" << (needle) << "' in " << r_;             \
-    if ((expected_code) == 1) EXPECT_EQ(lines_.size(), 1u) << r_; \
-    EXPECT_TRUE(r_.out.empty()) << r_;                            \
+#define EXPECT_ONE_LINE_ERROR(result, expected_code, needle) \
+  do {                                                       \
+    const auto& r_ = (result);                               \
+    EXPECT_EQ(r_.code, (expected_code)) << r_;               \
+    const auto lines_ = r_.err_lines();                      \
+    ASSERT_FALSE(lines_.empty()) << r_;                      \
+    EXPECT_EQ(lines_[0].rfind("qmigrate: ", 0), 0u) << r_;   \
+    EXPECT_NE(lines_[0].find(needle), std::string::npos)     \
+        << "expected '" << (needle) << "' in " << r_;        \
+    if ((expected_code) == 1) {                              \
+      EXPECT_EQ(lines_.size(), 1u) << r_;                    \
+    }                                                        \
+    EXPECT_TRUE(r_.out.empty()) << r_;                       \
   } while (0)
 
 // Doubles with awkward bit patterns (-0.0, subnormals, extremes) and random finite ones.

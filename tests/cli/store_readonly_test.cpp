@@ -18,7 +18,9 @@ int run_unprivileged(const std::vector<std::string>& args, const fs::path& out,
                      const fs::path& err) {
   std::string command;
   if (::geteuid() == 0) command = "setpriv --reuid=65534 --regid=65534 --clear-groups ";
-  command += "'" + kBinary.string() + "'";
+  command += '\'';  // appended: GCC 12 warns (-Wrestrict) falsely on "'" + std::string
+  command += kBinary.string();
+  command += '\'';
   for (const auto& a : args) command += " '" + a + "'";
   command += " > '" + out.string() + "' 2> '" + err.string() + "'";
   const int status = std::system(command.c_str());

@@ -179,7 +179,9 @@ double parse_q(std::string_view field, const std::function<std::string()>& where
   if (first != last && *first == '+') ++first;
   double value = 0;
   const auto r = std::from_chars(first, last, value);
-  const std::string quoted = "'" + detail::quoted_name(field) + "'";
+  std::string quoted = "'";  // appended: GCC 12 warns (-Wrestrict) falsely on "'" + std::string
+  quoted += detail::quoted_name(field);
+  quoted += '\'';
   if (r.ptr != last || first == last ||
       (r.ec != std::errc() && r.ec != std::errc::result_out_of_range))
     fail(where(), quoted + " is not a number");
@@ -245,9 +247,13 @@ class RowParser {
         continue;
       }
       const auto digit = lookups_[role](field);
-      if (!digit)
-        fail(where_column(),
-             "'" + detail::quoted_name(field) + "' is not in " + lookups_[role].domain());
+      if (!digit) {
+        std::string message = "'";  // appended, as above
+        message += detail::quoted_name(field);
+        message += "' is not in ";
+        message += lookups_[role].domain();
+        fail(where_column(), message);
+      }
       row.pair += *digit * strides_[role];
     }
     return row;

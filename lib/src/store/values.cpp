@@ -70,7 +70,14 @@ Violation violation_at(const ValueBlock& b, const ValueRules& rules, size_t i) {
 }
 
 std::string describe(const ValueBlock& b, const ValueRules& rules, size_t i) {
-  const auto interval = [&] { return "[" + number(b.lo[i]) + ", " + number(b.hi[i]) + "]"; };
+  const auto interval = [&] {
+    std::string text = "[";  // appended: GCC 12 warns (-Wrestrict) falsely on "[" + std::string
+    text += number(b.lo[i]);
+    text += ", ";
+    text += number(b.hi[i]);
+    text += ']';
+    return text;
+  };
   switch (violation_at(b, rules, i)) {
     case Violation::kQNotFinite:
       return "a non-finite q value (" + number(b.q[i]) + ")";
