@@ -11,7 +11,7 @@
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 seconds="${FUZZ_SECONDS:-60}"
-targets="${FUZZ_TARGETS:-relation schema csv npy store}"
+targets="${FUZZ_TARGETS:-relation schema csv npy store paired_log}"
 build="${FUZZ_BUILD_DIR:-$root/build-fuzz}"
 
 launcher=()
@@ -28,7 +28,7 @@ cmake --build "$build" --parallel "$(nproc)" --target "${fuzz_bins[@]}"
 # regular qmigrate (the fuzz targets' small schema: x in -1..2, g in A|B; a in L|R).
 seeds="$build/seeds"
 rm -rf "$seeds"
-mkdir -p "$seeds"/{relation,schema,csv,npy,store}
+mkdir -p "$seeds"/{relation,schema,csv,npy,store,paired_log}
 cp "$root"/schemas/*.json "$seeds/schema/"
 cp "$root"/migrations/*.json "$seeds/relation/"
 cat > "$seeds/small-schema.json" << 'JSON'
@@ -50,6 +50,12 @@ cp "$seeds/small-schema.json" "$seeds/schema/"
   echo "q , a,x,g,lo"
   for x in 2 1 0 -1; do for g in B A; do for a in R L; do echo "-1e300, $a,$x,$g,nan"; done; done; done
 } > "$seeds/csv/reordered.csv"
+{
+  echo "time,old.x,old.g,new.x,new.g,new.a,note"
+  echo "0.01,-1,A,-1,A,L,first"
+  echo "0.02,2,,2,B,,partly observed"
+  echo "0.03,,B,0,,R,"
+} > "$seeds/paired_log/log.csv"
 qm="${QMIGRATE_BIN:-$root/build/app/qmigrate}"
 if [[ -x "$qm" ]]; then
   "$qm" import "$seeds/store/one.db" --schema "$seeds/small-schema.json" --csv "$seeds/csv/plain.csv" > /dev/null
