@@ -1,26 +1,32 @@
 #!/usr/bin/env bash
-# The learning rules after the upgrade (docs/results.md, "Learning after the upgrade"):
-# `qlab learners` at the paper's scale, 50 runs x 40 000 episodes per arrival rate 0.1-0.5 on
-# the crossroad (4 variants: no transfer, transfer with Q-learning, prior-residual, guarded,
-# each with its keep-best monitor) and 50 runs x 500 episodes on the farm (12 variants).
-# Expect about 7 minutes of CPU per 2 crossroad variants and rate on an idle 2-core machine,
-# i.e. roughly 70 CPU minutes for the crossroad and 20 for the farm.
-# Usage: bench/learners.sh [BUILD_DIR] [OUT_DIR] [reduced]
-#   reduced: the scale of the figures in docs/results.md (10 runs x 8000 episodes, farm 10 runs).
+# The learning rules after the upgrade (docs/results.md, "The learning rules after the
+# upgrade"): every rule of qmigrate/learners.h on the migrated start, with a keep-best monitor
+# per run, against Q-learning from the same start, no transfer, the old controller and the best
+# hand-written camera policy ("gap 2" at arrival 0.3):
+#   crossroad at arrival 0.3 (qlab crossroad) and 0.1, 0.2, 0.4, 0.5 (its --sweep-rates),
+#   farm (qlab farm): robot 3 from robot 1, robot 2 and both fused, regret against the optimum.
+# Usage: bench/learners.sh [BUILD_DIR] [OUT_DIR] [RUNS] [EPISODES] [FARM_RUNS]
+#   Default: the paper's scale, 50 runs x 40 000 episodes per rate and 50 farm runs x 500
+#   episodes: on the order of 100 CPU hours for the crossroad (6 variants x 5 rates; the 4.2M-pair
+#   tables dominate), 1 for the farm. docs/results.md gives the scale of its figures.
 set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
 build="${1:-$here/build}"
 out="${2:-$here/qlab-learners}"
+runs="${3:-50}"
+episodes="${4:-40000}"
+farm_runs="${5:-50}"
 qlab="$build/app/qlab"
 [ -x "$qlab" ] || { echo "learners: no $qlab; build it: cmake --build $build --target qlab" >&2; exit 1; }
-if [ "${3:-full}" = reduced ]; then
-  scale=(--runs 10 --episodes 8000 --farm-runs 10 --farm-episodes 500)
-else
-  scale=(--runs 50 --episodes 40000 --farm-runs 50 --farm-episodes 500 --keep-best-block 500)
-fi
+rules=prior-tiles,guarded,prior-residual
 mkdir -p "$out"
 cd "$here"  # qlab finds schemas/ and migrations/ here
-nice -n 10 /usr/bin/time -v "$qlab" learners "${scale[@]}" --rates 0.1,0.2,0.3,0.4,0.5 \
-  --source-episodes 5000 -o "$out" --no-progress >"$out/stdout.txt" 2>"$out/time.txt"
-grep -E "Elapsed|User time|Maximum resident" "$out/time.txt"
-echo "results: $out/stdout.txt, $out/learners-crossroad.csv, $out/farm/farm-summary.json"
+nice -n 10 /usr/bin/time -v "$qlab" crossroad --arrival 0.3 --runs "$runs" --episodes "$episodes" \
+  --sweep-rates 0.1,0.2,0.4,0.5 --sweep-runs "$runs" --sweep-episodes "$episodes" \
+  --source-episodes 5000 --rules "$rules" --keep-best-block 500 -o "$out/crossroad" \
+  --no-progress >"$out/crossroad.txt" 2>"$out/crossroad-time.txt"
+nice -n 10 /usr/bin/time -v "$qlab" farm --runs "$farm_runs" --rules "$rules" --keep-best-block 25 \
+  -o "$out/farm" --no-progress >"$out/farm.txt" 2>"$out/farm-time.txt"
+grep -hE "Elapsed|Maximum resident" "$out/crossroad-time.txt" "$out/farm-time.txt"
+echo "results: $out/crossroad.txt, $out/crossroad/crossroad-summary.json (rate 0.3),"
+echo "  $out/crossroad/sweep/sweep.csv (the other rates), $out/farm/farm-summary.json"

@@ -11,7 +11,8 @@
 #include <sstream>
 
 #include "qmigrate/error.h"
-#include "qmigrate/relation.h"
+#include "qmigrate/install_dirs.h"
+#include "qmigrate/migration.h"
 #include "qmigrate/version.h"
 
 namespace qlab {
@@ -19,12 +20,6 @@ namespace fs = std::filesystem;
 using qmigrate::Error;
 
 namespace {
-
-fs::path executable_dir() {
-  std::error_code ec;
-  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
-  return ec ? fs::path(".") : exe.parent_path();
-}
 
 bool is_data_dir(const fs::path& dir) {
   std::error_code ec;
@@ -40,9 +35,9 @@ fs::path find_data_dir(const fs::path& given) {
                   "--data-dir " + given.string() + " has no schemas/ and migrations/ folders");
     return given;
   }
-  const fs::path exe = executable_dir();
+  const fs::path exe = qmigrate::executable_dir();
   const std::vector<fs::path> candidates = {fs::current_path(), exe.parent_path().parent_path(),
-                                            exe.parent_path() / "share" / "qmigrate"};
+                                            qmigrate::installed_share_dir()};
   for (const auto& c : candidates)
     if (is_data_dir(c)) return c;
   std::string where;
@@ -67,51 +62,46 @@ nlohmann::json stats_json(const qmigrate::TransferStats& s) {
           {"covered_by_source", s.covered_by_source}};
 }
 
-std::string utc_now() { return qmigrate::utc_timestamp(); }
+nlohmann::json to_json(const MigrationReport& r) {
+  nlohmann::json j = {{"table", r.table}, {"seconds", r.seconds}, {"stats", stats_json(r.stats)}};
+  if (!r.via.empty()) j["via"] = r.via;
+  if (!r.fusion.empty()) j["fusion"] = r.fusion;
+  return j;
+}
+
+qmigrate::AgentOptions agent_options(const LearnerOptions& learner, uint64_t seed,
+                                     bool uncertainty_step) {
+  qmigrate::AgentOptions a;
+  a.policy = qmigrate::Policy::kSoftmax;
+  a.temperature = learner.temperature;
+  a.alpha = learner.alpha;
+  a.gamma = learner.gamma;
+  a.seed = seed;
+  a.uncertainty_step.enabled = uncertainty_step;
+  return a;
+}
+
+qmigrate::QTable zero_table(const qmigrate::Schema& schema) {
+  return qmigrate::QTable{schema, std::vector<double>(schema.pair_count(), 0.0), {}, {}, {}};
+}
 
 Migration migrate(qmigrate::Store& store, const qmigrate::Schema& target,
                   const std::vector<StoredSource>& sources,
                   const qmigrate::TransferOptions& options, const std::string& name) {
   Stopwatch watch;
-  std::vector<qmigrate::QTable> tables;
-  std::vector<qmigrate::Relation> relations;
-  tables.reserve(sources.size());
-  relations.reserve(sources.size());
-  nlohmann::json lineage_sources = nlohmann::json::array();
-  nlohmann::json lineage_relations = nlohmann::json::array();
-  for (const auto& s : sources) {
-    tables.push_back(store.read(s.table));
-    relations.push_back(
-        qmigrate::Relation::load_file(s.relation_path, tables.back().schema, target));
-    const auto info = store.find(s.table);
-    lineage_sources.push_back({{"db", store.path().string()},
-                               {"table", s.table},
-                               {"schema", tables.back().schema.id()},
-                               {"content_hash", info ? info->content_hash : ""}});
-    lineage_relations.push_back(
-        {{"file", s.relation_path.string()}, {"text", relations.back().text()}});
-  }
-  std::vector<qmigrate::TransferSource> ts;
-  for (size_t i = 0; i < tables.size(); ++i) ts.push_back({&tables[i], &relations[i]});
-  qmigrate::TransferResult result = qmigrate::transfer(target, ts, options);
-  nlohmann::json lineage = {
-      {"kind", "migration"},
-      {"sources", lineage_sources},
-      {"relations", lineage_relations},
-      {"target_schema", target.id()},
-      {"options",
-       {{"fuse", std::string(qmigrate::to_string(options.fuse))},
-        {"on_conflict", std::string(qmigrate::to_string(options.on_conflict))},
-        {"estimate", std::string(qmigrate::to_string(options.estimate))},
-        {"default", options.default_value}}},
-      {"tool", "qlab " + std::string(qmigrate::version())},
-      {"time", utc_now()},
-      {"stats", stats_json(result.stats)}};
-  store.write(name, result.table, lineage.dump(), /*replace=*/true);
+  qmigrate::MigrationRequest request;
+  request.target = target;
+  for (const auto& s : sources)
+    request.sources.push_back({store.path(), s.table, {s.relation_path}});
+  request.options = options;
+  request.output.store = store.path();
+  request.output.table = name;
+  request.output.write.replace = true;
+  qmigrate::MigrationReport report = qmigrate::migrate(request);
   Migration m;
   m.name = name;
-  m.table = std::move(result.table);
-  m.stats = result.stats;
+  m.table = std::move(report.table_data);
+  m.stats = std::move(report.stats);
   m.seconds = watch.seconds();
   return m;
 }
@@ -132,7 +122,9 @@ void write_outputs(const CommonOptions& common, const std::string& stem, const s
 }
 
 void print_table(const std::vector<VariantResult>& vs, const std::string& indent) {
-  auto pm = [](const MeanCi& m, int p = 4) { return fmt(m.mean, p) + " +- " + fmt(m.ci95, 2); };
+  auto pm = [](const MeanCi& m, int p = 4) {
+    return format_number(m.mean, p) + " +- " + format_number(m.ci95, 2);
+  };
   std::printf("%s%-22s %-22s %-22s %-18s %-24s %-18s\n", indent.c_str(), "variant",
               "early reward (10%)", "final reward (10%)", "episodes to 90%", "total regret",
               "final greedy");
@@ -173,15 +165,14 @@ void add_common_options(CLI::App& app, CommonOptions& c) {
   app.add_flag("!--no-progress", c.progress, "no progress on stderr");
 }
 
-void add_learning_options(CLI::App& app, qmigrate::TemperatureSchedule& temperature, double& alpha,
-                          double& gamma, size_t& eval_episodes) {
-  app.add_option("--tau-scale", temperature.scale,
+void add_learning_options(CLI::App& app, LearnerOptions& learner) {
+  app.add_option("--tau-scale", learner.temperature.scale,
                  "softmax temperature: scale in scale*e^(-decay n)+floor");
-  app.add_option("--tau-decay", temperature.decay, "softmax temperature: decay");
-  app.add_option("--tau-floor", temperature.floor, "softmax temperature: floor");
-  app.add_option("--alpha", alpha, "learning rate");
-  app.add_option("--gamma", gamma, "discount factor");
-  app.add_option("--eval-episodes", eval_episodes, "episodes of each greedy evaluation");
+  app.add_option("--tau-decay", learner.temperature.decay, "softmax temperature: decay");
+  app.add_option("--tau-floor", learner.temperature.floor, "softmax temperature: floor");
+  app.add_option("--alpha", learner.alpha, "learning rate");
+  app.add_option("--gamma", learner.gamma, "discount factor");
+  app.add_option("--eval-episodes", learner.eval_episodes, "episodes of each greedy evaluation");
 }
 
 }  // namespace qlab

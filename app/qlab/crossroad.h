@@ -5,8 +5,6 @@
 #include <cstddef>
 #include <vector>
 
-#include <CLI/CLI.hpp>
-
 #include "common.h"
 #include "learning_rules.h"
 
@@ -20,36 +18,21 @@ struct CrossroadExperimentOptions {
   size_t source_episodes = 5000;
   // Arrival probability per step and lane (both lanes).
   double arrival = 0.3;
-  // Softmax schedule tau = scale e^(-decay n) + floor (paper: 5 e^(-0.1 n) + 0.5).
-  qmigrate::TemperatureSchedule temperature = qmigrate::kCrossroadTemperature;
-  double alpha = qmigrate::kPaperAlpha;
-  double gamma = qmigrate::kPaperGamma;
-  // Greedy evaluation episodes (source quality, reference, final tables).
-  size_t eval_episodes = 100;
+  // Softmax schedule tau = 5 e^(-0.1 n) + 0.5 (the paper's), alpha, gamma; greedy evaluation
+  // episodes (source quality, reference, final tables).
+  LearnerOptions learner{qmigrate::kCrossroadTemperature, qmigrate::kPaperAlpha,
+                         qmigrate::kPaperGamma, 100};
   // Arrival-rate sweep (empty: none), each at sweep_runs x sweep_episodes.
   std::vector<double> sweep_rates;
   size_t sweep_runs = 10;
   size_t sweep_episodes = 4000;
   // demo only: migrate with the qmigrate binary next to qlab when it exists.
   bool use_cli = true;
-  // More variants on the migrated start, one per learning rule (qlab learners); when not
-  // empty, every run also measures its regret against the old controller.
-  std::vector<LearnerVariant> learners;
-  // Blocks of a qmigrate::KeepBest per run (0: none); its best agent's greedy reward is the
-  // measure final_greedy_keep_best.
-  uint64_t keep_best_block = 0;
+  // Learning rules run on the migrated start besides Q-learning ("transfer + <rule>"), and the
+  // keep-best monitor of every run (learning_rules.h). Default: none.
+  RuleOptions rules;
 };
 
-// One arrival rate as `qlab crossroad` runs it (o.common.runs x o.episodes), for qlab learners.
-struct CrossroadRate {
-  std::vector<VariantResult> variants;
-  nlohmann::json info;
-};
-CrossroadRate run_crossroad_rate(const CrossroadExperimentOptions& o, double arrival,
-                                 qmigrate::Store& store, const std::string& suffix);
-
-void setup_crossroad(CLI::App& app, CrossroadExperimentOptions& options);
-void setup_demo(CLI::App& app, CrossroadExperimentOptions& options);
 int run_crossroad(const CrossroadExperimentOptions& options);
 int run_demo(const CrossroadExperimentOptions& options);
 

@@ -1,47 +1,61 @@
-// qlab learners: the agent's learning rules (qmigrate/learners.h) on the crossroad over a
-// range of arrival rates and on the farm, against the old controller, the no-transfer
-// learner, the best hand-written camera policy and the optimum.
+// The agent's learning rules (qmigrate/learners.h) in the qlab experiments: `qlab crossroad
+// --rules ...` and `qlab farm --rules ...` add, for each named rule, variants that learn from the
+// migrated start with that rule, a keep-best monitor's result per run, and paired comparisons
+// of every rule with plain Q-learning from the same start (docs/experiments.md).
 #pragma once
 
-#include <cstddef>
+#include <cstdint>
 #include <string>
 #include <vector>
 
-#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
 
+#include "experiment.h"
+#include "qmigrate/agent.h"
 #include "qmigrate/learners.h"
+
+namespace CLI {
+class App;
+}
 
 namespace qlab {
 
-// A learner variant: a name for the tables and plots, and the rule's options.
-struct LearnerVariant {
+// A learning rule as a variant: its name (to_string(LearningRule)) and options.
+struct RuleVariant {
   std::string name;
   qmigrate::LearnerOptions options;
 };
 
-struct LearnersExperimentOptions {
-  // Crossroad: runs x episodes per rate, rates, old controller's training.
-  size_t runs = 10;
-  size_t episodes = 8000;
-  std::vector<double> rates = {0.1, 0.2, 0.3, 0.4, 0.5};
-  size_t source_episodes = 5000;
-  size_t eval_episodes = 100;
-  // Farm: runs x episodes (0 runs: no farm).
-  size_t farm_runs = 10;
-  size_t farm_episodes = 500;
-  // Rules to compare with plain Q-learning, by name (to_string(LearningRule)).
-  std::vector<std::string> rules = {"prior-residual", "guarded"};
-  // Episodes per block of the keep-best monitor on the crossroad and on the farm.
-  uint64_t keep_best_block = 100;
-  uint64_t farm_keep_best_block = 25;
-  uint64_t seed = 1;
-  int threads = 0;
-  std::string out = "qlab-out/learners";
-  bool no_plot = false;
-  bool progress = true;
+// The rules of an experiment's command line: --rules (names, comma-separated; each rule with
+// its default options), --keep-best-block N (0: no monitor).
+struct RuleOptions {
+  std::vector<std::string> names;
+  uint64_t keep_best_block = 0;
+  // The named rules. Throws qmigrate::Error(kInvalid) for an unknown name.
+  std::vector<RuleVariant> variants() const;
+};
+void add_rule_options(CLI::App& app, RuleOptions& rules, const std::string& keep_best_help);
+
+// Feeds a keep-best monitor of `block` episodes (0: none) during a run and gives, at the end,
+// the agent to evaluate as the monitor's result: the best block's copy (or the agent itself
+// when no block ended or no monitor runs).
+class KeepBestRun {
+ public:
+  explicit KeepBestRun(uint64_t block);
+  void record(const qmigrate::Agent& agent, double episode_return);
+  bool enabled() const { return block_ > 0; }
+  const qmigrate::Agent& best_or(const qmigrate::Agent& agent) const;
+
+ private:
+  uint64_t block_;
+  struct Monitor;
+  std::shared_ptr<Monitor> monitor_;
 };
 
-void setup_learners(CLI::App& app, LearnersExperimentOptions& options);
-int run_learners(const LearnersExperimentOptions& options);
+// Paired comparisons (same seeds) of the variants named "<base> + <rule>" with `base`:
+// differences of early reward, final greedy reward, total regret and (when measured) the
+// keep-best final greedy reward, rule minus base.
+nlohmann::json rule_comparisons(const std::vector<VariantResult>& variants,
+                                const std::vector<std::string>& bases);
 
 }  // namespace qlab

@@ -12,8 +12,6 @@ namespace qmigrate::cli {
 
 // "qmigrate X.Y.Z".
 std::string tool_name();
-// The current time in UTC, ISO 8601 ("2026-12-14T17:30:00Z").
-std::string utc_now();
 
 // A double for people: up to 6 significant digits ("1.23457", "nan").
 std::string human(double v);
@@ -22,8 +20,13 @@ std::string percent(uint64_t part, uint64_t whole);
 // A double for JSON: NaN and infinities become null.
 nlohmann::json json_number(double v);
 
-// Prints the document on stdout, indented, with a final newline.
+// Prints the document on stdout, indented, with a final newline; throws Error(kIo) when that
+// fails.
 void print_json(const nlohmann::json& doc);
+
+// Flushes standard output; throws Error(kIo) when any write to it failed (a full disk,
+// /dev/full, a closed pipe), so that a command whose report was lost does not exit 0.
+void finish_stdout();
 
 // Seconds elapsed since `start`.
 double seconds_since(std::chrono::steady_clock::time_point start);

@@ -137,6 +137,135 @@ TEST(PriorResidual, OnSingletonGroupsItIsQLearning) {
   EXPECT_TRUE(same_bits(rule.current_table().q, plain.table().q));
 }
 
+// A grid x 0..3, y 0..2 (state = x * 3 + y), actions L, R, migrated from an old sensor that
+// saw x only: the states of one x share their intervals (group x), and y is what the new sensor
+// adds. q is the midrange x + a.
+QTable migrated_grid(int xs = 4, int ys = 3, int group_width = 1) {
+  const std::string json =
+      R"({"name":"grid","version":1,"state":[{"name":"x","type":"int","min":0,"max":)" +
+      std::to_string(xs - 1) + R"(},{"name":"y","type":"int","min":0,"max":)" +
+      std::to_string(ys - 1) + R"(}],"action":[{"name":"move","type":"enum","values":["L","R"]}]})";
+  QTable t{Schema::from_json(json, "grid.json"), {}, {}, {}, {}};
+  const size_t n = t.schema.pair_count();
+  t.q.assign(n, 0.0);
+  t.lo.assign(n, 0.0);
+  t.hi.assign(n, 0.0);
+  t.sources.assign(n, 1);
+  for (uint64_t p = 0; p < n; ++p) {
+    const uint64_t x = p / 2 / static_cast<uint64_t>(ys), a = p % 2;
+    const double old = static_cast<double>(x / static_cast<uint64_t>(group_width) + a);
+    t.lo[p] = old - 1.0;
+    t.hi[p] = old + 1.0;
+    t.q[p] = old;
+  }
+  return t;
+}
+
+TEST(PriorTiles, TilesTheFeaturesTheGroupDoesNotDetermine) {
+  const QTable t = migrated_grid();
+  const detail::RuleState rs = agent::make_rule_state(t, {.rule = LearningRule::kPriorTiles});
+  EXPECT_EQ(rs.group_count, 4u);
+  EXPECT_EQ(rs.tile_features, (std::vector<uint32_t>{1}));  // y; x is the group's
+  EXPECT_EQ(rs.tiles_per_group, 3u);
+  EXPECT_EQ(rs.tiles.size(), 4u * 3u * 2u);
+}
+
+TEST(PriorTiles, OneUpdateMovesThePriorAndTheStatesTileBySharedSteps) {
+  Agent agent = Agent::create(migrated_grid(), with_rule(LearningRule::kPriorTiles));
+  // State (x 1, y 2), action R: start 2, terminal reward 8. Two active weights (prior, tile
+  // y=2) each move by alpha / 2 * (8 - 2) = 0.3.
+  agent.learn(1 * 3 + 2, 1, 8.0, 0, /*terminal=*/true);
+  EXPECT_DOUBLE_EQ(agent.q(1 * 3 + 2, 1), 2.0 + 0.6);  // the state: both
+  EXPECT_DOUBLE_EQ(agent.q(1 * 3 + 0, 1), 2.0 + 0.3);  // the group's other y: the prior
+  EXPECT_DOUBLE_EQ(agent.q(2 * 3 + 2, 1), 3.0);        // another group: its own tiles
+  EXPECT_DOUBLE_EQ(agent.q(1 * 3 + 2, 0), 1.0);        // another action
+  EXPECT_DOUBLE_EQ(agent.current_table().q[(1 * 3 + 2) * 2 + 1], 2.6);
+  EXPECT_DOUBLE_EQ(agent.q_row(1 * 3 + 2)[1], 2.6);
+  EXPECT_DOUBLE_EQ(agent.table().q[(1 * 3 + 2) * 2 + 1], 2.0);  // the start stays
+}
+
+TEST(PriorTiles, LearnsWhatTheNewFeatureAddsAcrossTheGroup) {
+  // Groups of two x values. Reward 1 for R where y == 0, else -1, taught in x 0 only: the tile
+  // of y is shared with x 1, so its states, never visited, learn the difference too (tabular
+  // learning would leave them at their common start value).
+  Agent agent = Agent::create(migrated_grid(4, 3, 2), with_rule(LearningRule::kPriorTiles));
+  for (int i = 0; i < 200; ++i)
+    for (uint64_t y = 0; y < 3; ++y) agent.learn(0 * 3 + y, 1, y == 0 ? 1.0 : -1.0, 0, true);
+  EXPECT_NEAR(agent.q(0 * 3 + 0, 1), 1.0, 1e-2);
+  EXPECT_NEAR(agent.q(0 * 3 + 1, 1), -1.0, 1e-2);
+  EXPECT_EQ(agent.visits(1 * 3 + 0, 1), 0u);
+  EXPECT_NEAR(agent.q(1 * 3 + 0, 1) - agent.q(1 * 3 + 1, 1), 2.0, 1e-2);
+  EXPECT_DOUBLE_EQ(agent.q(2 * 3 + 0, 1), 2.0);  // the other group did not move
+}
+
+TEST(PriorTiles, OnSingletonGroupsItIsQLearning) {
+  Chain env(7, 60);
+  Agent plain = Agent::create(env.zero_table(), with_rule(LearningRule::kQLearning, 5));
+  Agent rule = Agent::create(env.zero_table(), with_rule(LearningRule::kPriorTiles, 5));
+  for (int e = 0; e < 30; ++e) {
+    std::vector<uint64_t> a, b;
+    run_episode(plain, env, &a);
+    run_episode(rule, env, &b);
+    ASSERT_EQ(a, b);
+  }
+  EXPECT_TRUE(same_bits(rule.current_table().q, plain.table().q));
+}
+
+TEST(PriorTiles, TooManyTilesIsInvalid) {
+  // 64 x values paired into 32 groups: x and y vary in the groups, 64 + 2 tiles per group and
+  // action, 32 * 66 * 2 = 4224 values against at most 4 * 256 pairs.
+  const std::string message = testing_common::message_of(
+      [] { Agent::create(migrated_grid(64, 2, 2), with_rule(LearningRule::kPriorTiles)); });
+  EXPECT_NE(message.find("prior-tiles would need 4224 tile values"), std::string::npos) << message;
+}
+
+TEST(LearnerRuntime, SetOptionsToAnotherRuleStartsItFromTheCurrentEstimates) {
+  Agent agent = Agent::create(migrated_grid(), with_rule(LearningRule::kPriorTiles));
+  agent.learn(1 * 3 + 2, 1, 8.0, 0, true);
+  const QTable before = agent.current_table();
+  AgentOptions o = agent.options();
+  o.learner.rule = LearningRule::kGuarded;
+  agent.set_options(o);
+  EXPECT_TRUE(same_bits(agent.current_table().q, before.q));
+  EXPECT_TRUE(same_bits(agent.table().q, before.q));
+  // Guarded starts from these values: the learned and the start rows are the same.
+  EXPECT_DOUBLE_EQ(agent.q(1 * 3 + 2, 1), 2.6);
+  // Parameters of the same rule keep its state.
+  o.learner.guard_z = 1.0;
+  agent.learn(0, 1, 5.0, 0, true);
+  const double q = agent.q(0, 1);
+  agent.set_options(o);
+  EXPECT_EQ(agent.q(0, 1), q);
+}
+
+TEST(LearnerRuntime, AdoptStartsTheRuleAgainFromTheNewTable) {
+  Agent agent = Agent::create(migrated_grid(), with_rule(LearningRule::kPriorTiles));
+  agent.learn(1 * 3 + 2, 1, 8.0, 0, true);
+  QTable next = migrated_grid();
+  for (double& q : next.q) q += 10.0;
+  agent.adopt(LoadedTable{"next", next, "", ""});
+  EXPECT_TRUE(same_bits(agent.current_table().q, next.q));
+  EXPECT_EQ(agent.steps(), 1u);
+  agent.learn(1 * 3 + 2, 1, 8.0, 0, true);  // moves from the new start, 12
+  EXPECT_DOUBLE_EQ(agent.q(1 * 3 + 2, 1), 12.0 + 0.1 * (8.0 - 12.0));
+}
+
+TEST(Guarded, TheGuardComparesOnlyAllowedActions) {
+  Agent agent = Agent::create(migrated_grid(), [] {
+    AgentOptions o = with_rule(LearningRule::kGuarded);
+    o.policy = Policy::kGreedy;
+    o.learner.guard_min_visits = 1;
+    return o;
+  }());
+  // In state 0 the start prefers R (1 against 0); L learns to be far better.
+  for (int i = 0; i < 20; ++i) agent.learn(0, 0, 50.0, 0, true);
+  const uint8_t only_l[] = {1, 0};
+  EXPECT_EQ(agent.greedy_action(0, only_l), 0u);
+  EXPECT_EQ(agent.greedy_action(0), 1u);  // R was never updated: the guard stays closed
+  agent.learn(0, 1, 0.0, 0, true);
+  EXPECT_EQ(agent.greedy_action(0), 0u);
+}
+
 TEST(Guarded, ActsOnTheStartValuesUntilEveryActionHasEnoughVisits) {
   const Chain env(7);
   AgentOptions o = with_rule(LearningRule::kGuarded);
@@ -212,22 +341,18 @@ TEST(LearnerOptionsValidation, BadValuesAreInvalid) {
 TEST(LearnerRecord, DamagedRuleStateIsReportedNotTrusted) {
   const Chain env(7);
   Agent agent = Agent::create(migrated_chain(env), with_rule(LearningRule::kGuarded));
-  agent.learn(1, 1, 1.0, 2, false);
-  const std::vector<uint32_t> visits = [&] {
-    std::vector<uint32_t> v(14);
-    for (uint64_t p = 0; p < 14; ++p) v[p] = agent.visits(p / 2, p % 2);
-    return v;
-  }();
   detail::RuleState rs = agent::make_rule_state(migrated_chain(env), agent.options().learner);
-  const std::string bytes = agent::encode_rule(agent.options().learner, rs, visits);
-  EXPECT_NO_THROW(agent::decode_rule_state(bytes, rs, 2, visits));
-  EXPECT_THROW(agent::decode_rule_state(bytes.substr(0, bytes.size() - 1), rs, 2, visits),
-               std::string);
-  EXPECT_THROW(agent::decode_rule_state(bytes + "x", rs, 2, visits), std::string);
+  const agent::StepContext c{agent.options().learner, migrated_chain(env), 0.1};
+  std::vector<double> q = migrated_chain(env).q;
+  ASSERT_TRUE(agent::update(rs, c, q, 1, 1, 1.0, 0.1));
+  const std::string bytes = agent::encode_rule(agent.options().learner, rs);
+  EXPECT_NO_THROW(agent::decode_rule_state(bytes, rs, 2));
+  EXPECT_THROW(agent::decode_rule_state(bytes.substr(0, bytes.size() - 1), rs, 2), std::string);
+  EXPECT_THROW(agent::decode_rule_state(bytes + "x", rs, 2), std::string);
   detail::RuleState other = agent::make_rule_state(env.zero_table(), agent.options().learner);
-  EXPECT_THROW(agent::decode_rule_state(bytes, other, 2, visits), std::string);  // 7 groups
+  EXPECT_THROW(agent::decode_rule_state(bytes, other, 2), std::string);  // 7 groups
   EXPECT_EQ(agent::decode_rule_options(bytes).rule, LearningRule::kGuarded);
-  EXPECT_EQ(agent::decode_rule_options("").rule, LearningRule::kQLearning);  // version 1
+  EXPECT_EQ(agent::decode_rule_options("").rule, LearningRule::kQLearning);  // older records
 }
 
 // k episodes, save, restore, the rest; against the same episodes uninterrupted.
@@ -241,7 +366,7 @@ void check_resume(const AgentOptions& o, const QTable& start) {
     run_episode(straight, env);
     run_episode(first, env);
   }
-  first.save(store, "trained", "learner", false);
+  first.save(store, "trained", "learner");
   Agent resumed = Agent::restore(store, "trained", "learner");
   EXPECT_EQ(resumed.options().learner.rule, o.learner.rule);
   EXPECT_EQ(resumed.options().learner.shrink_visits, o.learner.shrink_visits);
@@ -268,6 +393,10 @@ TEST(LearnerRecord, GuardedResumesBitIdentically) {
   o.learner.guard_min_visits = 3;
   o.temperature = constant_temperature(2.0);
   check_resume(o, migrated_chain(Chain(7)));
+}
+
+TEST(LearnerRecord, PriorTilesResumesBitIdentically) {
+  check_resume(with_rule(LearningRule::kPriorTiles, 14), migrated_chain(Chain(7)));
 }
 
 TEST(LearnerRecord, QLearningResumesBitIdentically) {

@@ -1,5 +1,5 @@
 // A migration killed with SIGKILL while it stores its result leaves the DB with the old table
-// intact and no partial new table (SPEC section 4: "committed whole or not at all").
+// intact and no partial new table (docs/reference.md, "migrate": "committed whole or not at all").
 #include <gtest/gtest.h>
 
 #include <chrono>
@@ -13,6 +13,16 @@ namespace qmigrate::cli_test {
 namespace {
 
 using nlohmann::json;
+
+// "(S, A)", appended: GCC 12 warns (-Wrestrict) falsely on "(" + std::string.
+std::string shape_text(uint64_t states, uint64_t actions) {
+  std::string text = "(";
+  text += std::to_string(states);
+  text += ", ";
+  text += std::to_string(actions);
+  text += ')';
+  return text;
+}
 
 TEST(Atomicity, SigkillDuringTheStorePhaseLeavesNoPartialTable) {
   // An identity migration of 4M random Q-values: q, lo and hi of the result are random, so the
@@ -33,9 +43,7 @@ TEST(Atomicity, SigkillDuringTheStorePhaseLeavesNoPartialTable) {
   std::mt19937_64 rng(11);
   std::vector<double> q(states * actions);
   for (double& v : q) v = std::ldexp(double(rng() >> 11), -53) * 200.0 - 100.0;
-  write_bytes(dir / "q.npy",
-              npy_bytes("<f8", "(" + std::to_string(states) + ", " + std::to_string(actions) + ")",
-                        f8_bytes(q)));
+  write_bytes(dir / "q.npy", npy_bytes("<f8", shape_text(states, actions), f8_bytes(q)));
   auto r = run(
       {"import", dir.str("old.db"), "--schema", dir.str("big1.json"), "--npy", dir.str("q.npy")});
   ASSERT_EQ(r.code, 0) << r;
@@ -43,8 +51,10 @@ TEST(Atomicity, SigkillDuringTheStorePhaseLeavesNoPartialTable) {
   ASSERT_EQ(r.code, 0) << r;
   const std::string hash = json::parse(r.out)["content_hash"];
 
-  // The WAL grows only once the transaction writes pages: kill then.
-  const fs::path wal = dir.path() / "old.db-wal";
+  // The database file grows only once the transaction spills its pages (rollback journal):
+  // kill then; a hot journal is left behind, and the next reader rolls it back.
+  const fs::path db = dir.path() / "old.db";
+  const uint64_t size_before = fs::file_size(db);
   const std::vector<std::string> migrate = {dir.str("old.db"), dir.str("big2.json"), "--relation",
                                             dir.str("id.json")};
   const pid_t pid = start(migrate, {});
@@ -53,8 +63,8 @@ TEST(Atomicity, SigkillDuringTheStorePhaseLeavesNoPartialTable) {
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
   while (std::chrono::steady_clock::now() < deadline) {
     std::error_code ec;
-    const auto size = fs::file_size(wal, ec);
-    if (!ec && size > (uint64_t{16} << 20)) {
+    const auto size = fs::file_size(db, ec);
+    if (!ec && size > size_before + (uint64_t{16} << 20)) {
       ::kill(pid, SIGKILL);
       killed = true;
       break;

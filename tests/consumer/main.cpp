@@ -49,14 +49,14 @@ int run(const std::filesystem::path& dir) {
   qmigrate::QTable start;
   start.schema = qmigrate::Schema::from_json(kSchema, "consumer schema");
   start.q.assign(start.schema.pair_count(), 0.0);
-  store.write(start.schema.id(), start, "{}", /*replace=*/false);
+  store.write(start.schema.id(), start, "{}");
 
   qmigrate::AgentOptions options;  // softmax, alpha 0.1, gamma 0.9
   options.temperature = qmigrate::kFarmTemperature;
   options.seed = 42;
   qmigrate::Agent agent = qmigrate::Agent::load(store, "corridor@1", options);
   for (int e = 0; e < 40; ++e) run_episode(agent);
-  agent.save(store, "corridor@1-trained", "agent/corridor", /*replace=*/false);
+  agent.save(store, "corridor@1-trained", "agent/corridor");
 
   qmigrate::Agent restarted =
       qmigrate::Agent::restore(store, "corridor@1-trained", "agent/corridor");

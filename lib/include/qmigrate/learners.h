@@ -2,29 +2,34 @@
 // learning (AgentOptions::learner). The keep-best monitor for deployment is qmigrate/keep_best.h.
 //
 // The plain rule (kQLearning) updates one pair at a time. On a migrated table that is a weak
-// use of the transfer: every new state that the relation maps to the same old state starts
+// use of the transfer: every new state that the relation maps to the same old states starts
 // with the same values, and tabular updates then change them one new state at a time, so the
 // shared knowledge erodes while the refinement the new sensor allows is learned slowly. The
-// other rules use the migrated table's structure:
+// other rules use the migrated table's structure. States whose rows of (lo, hi, sources) are
+// identical in the start table form one group g (the transfer gave them the same values: the
+// relation maps them to the same old states); a state with an uncovered action, and every
+// state of a table that is not migrated, is a group of its own.
 //
-// - kPriorResidual: a hierarchical estimate Q(s,a) = P(g(s),a) + w(n) R(s,a). States whose
-//   rows of (lo, hi, sources) are identical in the start table form one group g (they were
-//   given the same old values: the relation maps them to the same old states); P is a prior
-//   over groups, updated by every state of the group; R is a per-state residual learned on top
-//   and shrunk toward zero by w(n) = n / (n + shrink_visits) until the pair has been visited
-//   n times (as in state aggregation and tile coding: the coarse estimate generalises, the
-//   fine one refines). A state with an uncovered action, and every state of a table that is
-//   not migrated, is a group of its own (nothing to share), where the rule is Q-learning.
+// - kPriorResidual: Q(s,a) = P(g(s),a) + w(n) R(s,a). P is a prior over groups, updated by every
+//   state of the group; R a per-state residual learned on top and shrunk toward zero by
+//   w(n) = n / (n + shrink_visits) until the pair has been updated n times by the rule.
+// - kPriorTiles: Q(s,a) = P(g(s),a) + sum_i T_i(g(s), d_i(s), a): the prior plus one tile per
+//   state feature i whose value d_i(s) the group does not determine (tile coding, Sutton and
+//   Barto, 2nd ed., Section 9.5.4, with the relation's groups as the coarse partition). A tile
+//   is shared by every state of the group with that feature value, so it is updated far more
+//   often than one state (crossroad: a camera state is one of 2^20 lane patterns, a tile one
+//   lane's pattern within its group). Every active weight moves by step / (1 + tiles) times the
+//   TD error, so the sum learns at the agent's step size.
 // - kGuarded: Q-learning, but the agent acts (greedy and softmax alike) on the start values
-//   of a state until its learned values are better with confidence: every action of the state
-//   visited at least guard_min_visits times, and the learned best action beating the start
-//   table's best by guard_z standard errors of the learned values (from a running variance of
-//   each pair's update targets). So the policy moves away from the source only where evidence says
-//   it should.
+//   of a state until its learned values are better with confidence: every allowed action of the
+//   state updated at least guard_min_visits times, and the learned best action beating the
+//   start table's best by guard_z standard errors of the learned values (from a running
+//   variance of each pair's update targets). So the policy moves away from the source only where
+//   evidence says it should.
 //
-// KeepBest (qmigrate/keep_best.h) is independent of the rule: it tracks episode returns in blocks
-// and keeps a copy of the agent whose block was the best so far, so that a controller in the field,
-// with no simulator to evaluate on, can roll back to the best table it has had.
+// A hierarchical rule (prior-residual, prior-tiles) keeps its estimates beside the table: the
+// agent's table() stays the start table, q() and current_table() give the estimates, and save()
+// writes them (Agent in qmigrate/agent.h).
 #pragma once
 
 #include <cstdint>
@@ -37,27 +42,33 @@ enum class LearningRule {
   kQLearning,      // one-step Q-learning, pair by pair (the paper's learner)
   kPriorResidual,  // group prior plus shrunk per-state residual
   kGuarded,        // Q-learning, acting on the start values until the learned ones are better
+  kPriorTiles,     // group prior plus per-feature tiles within the group
 };
 
-// "q-learning", "prior-residual", "guarded".
+// "q-learning", "prior-residual", "guarded", "prior-tiles".
 const char* to_string(LearningRule rule);
 // The rule of a name of to_string(); std::nullopt for any other text.
 std::optional<LearningRule> parse_learning_rule(const char* name);
 
 struct LearnerOptions {
-  // Default: kQLearning. Chosen by the measurements in docs/results.md: guarded is best on the
-  // crossroad but much worse than Q-learning from a poor source (farm, robot 2), and
-  // prior-residual helps nowhere reliably.
+  // Default: kQLearning, chosen by the measurements in docs/results.md ("The learning rules
+  // after the upgrade").
   LearningRule rule = LearningRule::kQLearning;
-  // kPriorResidual: visits at which a residual counts half. REQUIRES: finite, >= 0.
-  // Default: 10 (0: residuals count fully from the first visit).
+  // kPriorResidual: updates at which a residual counts half. REQUIRES: finite, >= 0.
+  // Default: 10 (0: residuals count fully from the first update).
   double shrink_visits = 10.0;
-  // kGuarded: visits of every action of a state before its learned values may be acted on.
+  // kGuarded: updates of every action of a state before its learned values may be acted on.
   // REQUIRES: >= 1. Default: 10.
   uint32_t guard_min_visits = 10;
   // kGuarded: standard errors by which the learned best action must beat the start table's
   // best. REQUIRES: finite, >= 0. Default: 2 (about a one-sided 97.5% test).
   double guard_z = 2.0;
+
+  // Whether the rule's estimates live beside the table (prior-residual, prior-tiles).
+  bool hierarchical() const {
+    return rule == LearningRule::kPriorResidual || rule == LearningRule::kPriorTiles;
+  }
+  bool operator==(const LearnerOptions&) const = default;
 };
 
 namespace detail {
@@ -66,13 +77,24 @@ struct RuleState {
   std::vector<uint32_t> group;  // per state; empty for kQLearning
   uint64_t group_count = 0;
   std::vector<uint32_t> group_size;  // states per group
-  std::vector<double> prior;         // kPriorResidual: group * |A| + action
+  std::vector<uint32_t> count;       // per pair: the rule's updates of the pair
+  std::vector<double> prior;         // hierarchical: group * |A| + action
   std::vector<double> residual;      // kPriorResidual: per pair
-  std::vector<double> start;         // kGuarded: the start values, group * |A| + action
-  std::vector<double> target_mean;   // kGuarded: running mean of the pair's targets
-  std::vector<double> target_var;    // kGuarded: running variance of the pair's targets
-  mutable std::vector<double> row;   // scratch: one row of acting values, |A| entries
+  // kPriorTiles: the tiled state features, the offset of each one's block within a group's
+  // tiles, the tiles per group, the block of each group (kNoTiles for a group of one state).
+  std::vector<uint32_t> tile_features;
+  std::vector<uint64_t> tile_offset;
+  uint64_t tiles_per_group = 0;
+  std::vector<uint64_t> tile_block;
+  std::vector<double> tiles;        // (block * tiles_per_group + offset + digit) * |A| + action
+  std::vector<double> start;        // kGuarded: the start values, group * |A| + action
+  std::vector<double> target_mean;  // kGuarded: running mean of the pair's targets
+  std::vector<double> target_var;   // kGuarded: running variance of the pair's targets
+  mutable std::vector<double> row;  // scratch: one row of values, |A| entries
+  mutable std::vector<uint64_t> tile_index;  // scratch: a state's active tiles (pair 0)
+  mutable std::vector<uint64_t> digits;      // scratch: a state's digits
 };
+inline constexpr uint64_t kNoTiles = ~uint64_t{0};
 }  // namespace detail
 
 }  // namespace qmigrate

@@ -77,7 +77,7 @@ void KeepBest::save(Store& store, std::string_view table, std::string_view recor
   }
   // Two transactions (Agent::save has its own and the store does not nest them): the agent
   // first, so that an interrupted save leaves the old counters beside a complete agent.
-  best_->save(store, table, record_key, replace);
+  best_->save(store, table, record_key, {.replace = replace});
   store.put_record(key, record);
 }
 

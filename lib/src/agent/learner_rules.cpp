@@ -2,16 +2,18 @@
 //
 // The rule's part of the learner record (encode_rule), little-endian, every double as its
 // IEEE-754 bit pattern; written to disk, so append, never reorder:
-//   u32 format (1), u32 rule (0 q-learning, 1 prior-residual, 2 guarded),
+//   u32 format (1), u32 rule (0 q-learning, 1 prior-residual, 2 guarded, 3 prior-tiles),
 //   f64 shrink_visits, u32 guard_min_visits, f64 guard_z, u64 group_count, u64 actions,
-//   then for prior-residual: group_count * actions f64 prior, u64 k, k x (u64 pair, f64 residual)
-//   for the pairs whose residual is not 0, pairs ascending;
-//   for guarded: group_count * actions f64 start values, u64 k, k x (u64 pair, f64 mean, f64
-//   variance of the pair's targets) for the visited pairs, ascending;
+//   then, for the rules other than q-learning:
+//   prior-residual and prior-tiles: group_count * actions f64 prior;
+//   prior-tiles: u64 n, n f64 tile values (the rule's layout, recomputed from the table);
+//   guarded: group_count * actions f64 start values;
+//   u64 k, k x (u64 pair, u32 updates, then f64 residual for prior-residual, f64 mean and f64
+//   variance of the pair's targets for guarded) for the pairs the rule updated, ascending;
 //   u32 end mark 0x21444E45 ("END!": a truncated record cannot end in zero bytes that decode
 //   like the real ones).
-// The groups themselves are not stored: they are recomputed from the saved table's lo, hi and
-// sources, which the agent saves unchanged.
+// The groups and the tile layout are not stored: they are recomputed from the saved table's
+// lo, hi and sources, which the agent saves unchanged.
 #include "agent/learner_rules.h"
 
 #include <algorithm>
@@ -33,14 +35,16 @@ const char* to_string(LearningRule rule) {
       return "prior-residual";
     case LearningRule::kGuarded:
       return "guarded";
+    case LearningRule::kPriorTiles:
+      return "prior-tiles";
   }
   return "unknown";
 }
 
 std::optional<LearningRule> parse_learning_rule(const char* name) {
   const std::string_view n = name ? name : "";
-  for (LearningRule r :
-       {LearningRule::kQLearning, LearningRule::kPriorResidual, LearningRule::kGuarded}) {
+  for (LearningRule r : {LearningRule::kQLearning, LearningRule::kPriorResidual,
+                         LearningRule::kGuarded, LearningRule::kPriorTiles}) {
     if (n == to_string(r)) return r;
   }
   return std::nullopt;
@@ -60,13 +64,21 @@ uint32_t rule_code(LearningRule r) {
       return 1;
     case LearningRule::kGuarded:
       return 2;
+    case LearningRule::kPriorTiles:
+      return 3;
   }
   return 0;
 }
 
-// The first index of the largest value (a fixed choice: acting_row only compares actions).
-uint64_t first_argmax(const double* row, uint64_t n) {
-  return static_cast<uint64_t>(std::max_element(row, row + n) - row);
+// The first allowed index of the largest value (a fixed choice: acting_row only compares
+// actions).
+uint64_t first_argmax(const double* row, uint64_t n, std::span<const uint8_t> allowed) {
+  uint64_t best = n;
+  for (uint64_t a = 0; a < n; ++a) {
+    if (!allowed.empty() && !allowed[a]) continue;
+    if (best == n || row[a] > row[best]) best = a;
+  }
+  return best;
 }
 
 double shrink_weight(double visits, double shrink_visits) {
@@ -130,6 +142,9 @@ void read_header(Reader& r, LearnerOptions& o, uint64_t& group_count, uint64_t& 
     case 2:
       o.rule = LearningRule::kGuarded;
       break;
+    case 3:
+      o.rule = LearningRule::kPriorTiles;
+      break;
     default:
       throw std::string("unknown learning rule");
   }
@@ -140,12 +155,75 @@ void read_header(Reader& r, LearnerOptions& o, uint64_t& group_count, uint64_t& 
   actions = r.u64();
 }
 
+// The tiles of prior-tiles: one block per group of more than one state, in it one tile per
+// value of every state feature that is not constant within the groups.
+void lay_out_tiles(const QTable& table, detail::RuleState& rs) {
+  const Schema& schema = table.schema;
+  const uint64_t states = schema.state_count();
+  const size_t features = schema.state_feature_count();
+  std::vector<uint64_t> digits(features);
+  // The first state's digits of each group, and whether a feature varies inside a group.
+  std::vector<uint64_t> first(rs.group_count * features, ~uint64_t{0});
+  std::vector<bool> varies(features, false);
+  for (uint64_t s = 0; s < states; ++s) {
+    const uint32_t g = rs.group[s];
+    if (rs.group_size[g] < 2) continue;
+    schema.decode_state(s, digits);
+    uint64_t* f = first.data() + g * features;
+    for (size_t i = 0; i < features; ++i) {
+      if (f[i] == ~uint64_t{0}) {
+        f[i] = digits[i];
+      } else if (f[i] != digits[i]) {
+        varies[i] = true;
+      }
+    }
+  }
+  rs.tiles_per_group = 0;
+  for (size_t i = 0; i < features; ++i) {
+    if (!varies[i]) continue;
+    rs.tile_features.push_back(static_cast<uint32_t>(i));
+    rs.tile_offset.push_back(rs.tiles_per_group);
+    rs.tiles_per_group += schema.features()[i].size();
+  }
+  rs.tile_block.assign(rs.group_count, detail::kNoTiles);
+  uint64_t blocks = 0;
+  if (rs.tiles_per_group > 0) {
+    for (uint64_t g = 0; g < rs.group_count; ++g) {
+      if (rs.group_size[g] > 1) rs.tile_block[g] = blocks++;
+    }
+  }
+  const uint64_t actions = schema.action_count();
+  const uint64_t values = blocks * rs.tiles_per_group * actions;
+  if (values / 4 > table.q.size()) {
+    throw std::string("learner.rule prior-tiles would need " + std::to_string(values) +
+                      " tile values for a table of " + std::to_string(table.q.size()) +
+                      " pairs (more than 4 times as many; use prior-residual)");
+  }
+  rs.tiles.assign(values, 0.0);
+  rs.tile_index.resize(rs.tile_features.size());
+  rs.digits.resize(features);
+}
+
+// The first value index of each active tile of `state` in rs.tile_index; their number.
+size_t active_tiles(const detail::RuleState& rs, const Schema& schema, uint64_t state) {
+  const uint64_t block = rs.tile_block[rs.group[state]];
+  if (block == detail::kNoTiles) return 0;
+  schema.decode_state(state, rs.digits);
+  const uint64_t actions = schema.action_count();
+  for (size_t i = 0; i < rs.tile_features.size(); ++i) {
+    rs.tile_index[i] =
+        (block * rs.tiles_per_group + rs.tile_offset[i] + rs.digits[rs.tile_features[i]]) * actions;
+  }
+  return rs.tile_features.size();
+}
+
 }  // namespace
 
 void check_options(const LearnerOptions& o) {
   if (o.rule != LearningRule::kQLearning && o.rule != LearningRule::kPriorResidual &&
-      o.rule != LearningRule::kGuarded) {
-    throw std::string("learner.rule is not one of q-learning, prior-residual, guarded");
+      o.rule != LearningRule::kGuarded && o.rule != LearningRule::kPriorTiles) {
+    throw std::string(
+        "learner.rule is not one of q-learning, prior-residual, guarded, prior-tiles");
   }
   if (!std::isfinite(o.shrink_visits) || o.shrink_visits < 0.0) {
     throw std::string("learner.shrink_visits must be finite and >= 0, not " +
@@ -207,13 +285,23 @@ detail::RuleState make_rule_state(const QTable& table, const LearnerOptions& opt
     std::copy_n(table.q.begin() + static_cast<std::ptrdiff_t>(s * actions), actions,
                 first.begin() + static_cast<std::ptrdiff_t>(g * actions));
   }
-  if (options.rule == LearningRule::kPriorResidual) {
-    rs.prior = std::move(first);
-    rs.residual.assign(table.q.size(), 0.0);
-  } else {
-    rs.start = std::move(first);
-    rs.target_mean.assign(table.q.size(), 0.0);
-    rs.target_var.assign(table.q.size(), 0.0);
+  rs.count.assign(table.q.size(), 0);
+  switch (options.rule) {
+    case LearningRule::kQLearning:
+      break;
+    case LearningRule::kPriorResidual:
+      rs.prior = std::move(first);
+      rs.residual.assign(table.q.size(), 0.0);
+      break;
+    case LearningRule::kPriorTiles:
+      rs.prior = std::move(first);
+      lay_out_tiles(table, rs);
+      break;
+    case LearningRule::kGuarded:
+      rs.start = std::move(first);
+      rs.target_mean.assign(table.q.size(), 0.0);
+      rs.target_var.assign(table.q.size(), 0.0);
+      break;
   }
   return rs;
 }
@@ -221,42 +309,63 @@ detail::RuleState make_rule_state(const QTable& table, const LearnerOptions& opt
 double value(const detail::RuleState& rs, const StepContext& c, uint64_t state, uint64_t action) {
   const uint64_t actions = c.table.schema.action_count();
   const uint64_t p = state * actions + action;
-  if (c.options.rule != LearningRule::kPriorResidual) return c.table.q[p];
-  const double w = shrink_weight(static_cast<double>(c.visits[p]), c.options.shrink_visits);
-  return rs.prior[rs.group[state] * actions + action] + w * rs.residual[p];
-}
-
-double max_value(const detail::RuleState& rs, const StepContext& c, uint64_t state) {
-  const uint64_t actions = c.table.schema.action_count();
-  double best = -std::numeric_limits<double>::infinity();
-  for (uint64_t a = 0; a < actions; ++a) best = std::max(best, value(rs, c, state, a));
-  return best;
-}
-
-const double* acting_row(const detail::RuleState& rs, const StepContext& c, uint64_t state) {
-  const uint64_t actions = c.table.schema.action_count();
-  const double* learned = c.table.q.data() + state * actions;
   switch (c.options.rule) {
     case LearningRule::kQLearning:
-      return learned;
+    case LearningRule::kGuarded:
+      return c.table.q[p];
+    case LearningRule::kPriorResidual: {
+      const double w = shrink_weight(static_cast<double>(rs.count[p]), c.options.shrink_visits);
+      return rs.prior[rs.group[state] * actions + action] + w * rs.residual[p];
+    }
+    case LearningRule::kPriorTiles:
+      break;
+  }
+  double q = rs.prior[rs.group[state] * actions + action];
+  const size_t n = active_tiles(rs, c.table.schema, state);
+  for (size_t i = 0; i < n; ++i) q += rs.tiles[rs.tile_index[i] + action];
+  return q;
+}
+
+const double* value_row(const detail::RuleState& rs, const StepContext& c, uint64_t state) {
+  const uint64_t actions = c.table.schema.action_count();
+  switch (c.options.rule) {
+    case LearningRule::kQLearning:
+    case LearningRule::kGuarded:
+      return c.table.q.data() + state * actions;
     case LearningRule::kPriorResidual:
       for (uint64_t a = 0; a < actions; ++a) rs.row[a] = value(rs, c, state, a);
       return rs.row.data();
-    case LearningRule::kGuarded:
+    case LearningRule::kPriorTiles:
       break;
   }
+  std::copy_n(rs.prior.begin() + static_cast<std::ptrdiff_t>(rs.group[state] * actions), actions,
+              rs.row.begin());
+  const size_t n = active_tiles(rs, c.table.schema, state);
+  for (size_t i = 0; i < n; ++i) {
+    const double* tile = rs.tiles.data() + rs.tile_index[i];
+    for (uint64_t a = 0; a < actions; ++a) rs.row[a] += tile[a];
+  }
+  return rs.row.data();
+}
+
+const double* acting_row(const detail::RuleState& rs, const StepContext& c, uint64_t state,
+                         std::span<const uint8_t> allowed) {
+  if (c.options.rule != LearningRule::kGuarded) return value_row(rs, c, state);
+  const uint64_t actions = c.table.schema.action_count();
+  const double* learned = c.table.q.data() + state * actions;
   const double* start = rs.start.data() + rs.group[state] * actions;
   for (uint64_t a = 0; a < actions; ++a) {
-    if (c.visits[state * actions + a] < c.options.guard_min_visits) return start;
+    if (!allowed.empty() && !allowed[a]) continue;
+    if (rs.count[state * actions + a] < c.options.guard_min_visits) return start;
   }
-  const uint64_t source_best = first_argmax(start, actions);
-  const uint64_t learned_best = first_argmax(learned, actions);
+  const uint64_t source_best = first_argmax(start, actions, allowed);
+  const uint64_t learned_best = first_argmax(learned, actions, allowed);
   if (learned_best == source_best) return start;
   // Standard error of a value learned with a constant step alpha from n samples: about
   // sigma / sqrt(n) while n < 1/alpha, then the stationary sigma sqrt(alpha / (2 - alpha)).
   const auto variance = [&](uint64_t a) {
     const uint64_t p = state * actions + a;
-    const double n = static_cast<double>(c.visits[p]);
+    const double n = static_cast<double>(rs.count[p]);
     return rs.target_var[p] * std::max(1.0 / n, c.alpha / (2.0 - c.alpha));
   };
   const double margin =
@@ -264,46 +373,78 @@ const double* acting_row(const detail::RuleState& rs, const StepContext& c, uint
   return learned[learned_best] - learned[source_best] > margin ? learned : start;
 }
 
-void update(detail::RuleState& rs, const StepContext& c, std::span<double> q, uint64_t state,
-            uint64_t action, double target, double step, double alpha) {
+bool update(detail::RuleState& rs, const StepContext& c, std::span<double> q, uint64_t state,
+            uint64_t action, double target, double step) {
   const uint64_t actions = c.table.schema.action_count();
   const uint64_t p = state * actions + action;
-  if (c.options.rule == LearningRule::kPriorResidual) {
-    double& prior = rs.prior[rs.group[state] * actions + action];
-    const double before = prior;
-    prior += alpha * (target - before);
-    // A group of one state has nothing to share: its prior is its value (Q-learning).
-    if (rs.group_size[rs.group[state]] > 1) {
-      rs.residual[p] += step * (target - before - rs.residual[p]);
+  const auto count = [&] {
+    if (rs.count[p] != std::numeric_limits<uint32_t>::max()) ++rs.count[p];
+  };
+  switch (c.options.rule) {
+    case LearningRule::kQLearning:
+      assert(false);
+      return true;
+    case LearningRule::kPriorResidual: {
+      double& prior = rs.prior[rs.group[state] * actions + action];
+      const double before = prior;
+      const double next_prior = prior + c.alpha * (target - before);
+      double next_residual = rs.residual[p];
+      // A group of one state has nothing to share: its prior is its value (Q-learning).
+      if (rs.group_size[rs.group[state]] > 1) {
+        next_residual += step * (target - before - next_residual);
+      }
+      if (!std::isfinite(next_prior) || !std::isfinite(next_residual)) return false;
+      prior = next_prior;
+      rs.residual[p] = next_residual;
+      count();
+      return true;
     }
-    return;
+    case LearningRule::kPriorTiles: {
+      const double delta = target - value(rs, c, state, action);  // sets rs.tile_index
+      const size_t n = active_tiles(rs, c.table.schema, state);
+      const double move = step / static_cast<double>(1 + n) * delta;
+      double& prior = rs.prior[rs.group[state] * actions + action];
+      if (!std::isfinite(prior + move)) return false;
+      for (size_t i = 0; i < n; ++i) {
+        if (!std::isfinite(rs.tiles[rs.tile_index[i] + action] + move)) return false;
+      }
+      prior += move;
+      for (size_t i = 0; i < n; ++i) rs.tiles[rs.tile_index[i] + action] += move;
+      count();
+      return true;
+    }
+    case LearningRule::kGuarded:
+      break;
   }
-  assert(c.options.rule == LearningRule::kGuarded);
-  q[p] += step * (target - q[p]);
+  const double next_q = q[p] + step * (target - q[p]);
+  if (!std::isfinite(next_q)) return false;
+  q[p] = next_q;
   // Exponentially weighted mean and variance of the targets (the noise of the evidence; the
   // TD error would also measure how far the value still is from its target).
   double& mean = rs.target_mean[p];
   double& var = rs.target_var[p];
-  if (c.visits[p] == 0) {
+  if (rs.count[p] == 0) {
     mean = target;
     var = 0.0;
   } else {
     const double d = target - mean;
-    mean += alpha * d;
-    var = (1.0 - alpha) * (var + alpha * d * d);
+    mean += c.alpha * d;
+    var = (1.0 - c.alpha) * (var + c.alpha * d * d);
   }
+  count();
+  return true;
 }
 
 void materialize(const detail::RuleState& rs, const StepContext& c, std::span<double> q) {
-  if (c.options.rule != LearningRule::kPriorResidual) return;
+  if (!c.options.hierarchical()) return;
   const uint64_t actions = c.table.schema.action_count();
   for (uint64_t s = 0; s < rs.group.size(); ++s) {
-    for (uint64_t a = 0; a < actions; ++a) q[s * actions + a] = value(rs, c, s, a);
+    const double* row = value_row(rs, c, s);
+    std::copy_n(row, actions, q.begin() + static_cast<std::ptrdiff_t>(s * actions));
   }
 }
 
-std::string encode_rule(const LearnerOptions& o, const detail::RuleState& rs,
-                        std::span<const uint32_t> visits) {
+std::string encode_rule(const LearnerOptions& o, const detail::RuleState& rs) {
   Writer w;
   w.u32(kRuleFormat);
   w.u32(rule_code(o.rule));
@@ -312,25 +453,22 @@ std::string encode_rule(const LearnerOptions& o, const detail::RuleState& rs,
   w.f64(o.guard_z);
   w.u64(rs.group_count);
   w.u64(rs.row.size());
-  if (o.rule == LearningRule::kPriorResidual) {
-    for (double x : rs.prior) w.f64(x);
-    uint64_t k = 0;
-    for (double x : rs.residual) k += x != 0.0;
-    w.u64(k);
-    for (uint64_t p = 0; p < rs.residual.size(); ++p) {
-      if (rs.residual[p] != 0.0) {
-        w.u64(p);
-        w.f64(rs.residual[p]);
-      }
+  if (o.rule != LearningRule::kQLearning) {
+    for (double x : o.rule == LearningRule::kGuarded ? rs.start : rs.prior) w.f64(x);
+    if (o.rule == LearningRule::kPriorTiles) {
+      w.u64(rs.tiles.size());
+      for (double x : rs.tiles) w.f64(x);
     }
-  } else if (o.rule == LearningRule::kGuarded) {
-    for (double x : rs.start) w.f64(x);
     uint64_t k = 0;
-    for (uint32_t v : visits) k += v > 0;
+    for (uint32_t n : rs.count) k += n > 0;
     w.u64(k);
-    for (uint64_t p = 0; p < visits.size(); ++p) {
-      if (visits[p] > 0) {
-        w.u64(p);
+    for (uint64_t p = 0; p < rs.count.size(); ++p) {
+      if (rs.count[p] == 0) continue;
+      w.u64(p);
+      w.u32(rs.count[p]);
+      if (o.rule == LearningRule::kPriorResidual) {
+        w.f64(rs.residual[p]);
+      } else if (o.rule == LearningRule::kGuarded) {
         w.f64(rs.target_mean[p]);
         w.f64(rs.target_var[p]);
       }
@@ -350,8 +488,7 @@ LearnerOptions decode_rule_options(std::string_view bytes) {
   return o;
 }
 
-void decode_rule_state(std::string_view bytes, detail::RuleState& rs, uint64_t actions,
-                       std::span<const uint32_t> visits) {
+void decode_rule_state(std::string_view bytes, detail::RuleState& rs, uint64_t actions) {
   if (bytes.empty()) return;
   Reader r(bytes);
   LearnerOptions o;
@@ -367,27 +504,40 @@ void decode_rule_state(std::string_view bytes, detail::RuleState& rs, uint64_t a
                       std::to_string(groups) + " stored, " + std::to_string(rs.group_count) +
                       " in the table)");
   }
-  const bool prior = o.rule == LearningRule::kPriorResidual;
-  std::vector<double>& dense = prior ? rs.prior : rs.start;
-  if (r.remaining() / 8 < dense.size()) throw std::string("the learner state ends early");
   const auto finite = [](double x) {
     if (!std::isfinite(x)) throw std::string("a non-finite value in the learner state");
     return x;
   };
-  for (double& x : dense) x = finite(r.f64());
-  std::vector<double>& first = prior ? rs.residual : rs.target_mean;
-  std::fill(first.begin(), first.end(), 0.0);
-  if (!prior) std::fill(rs.target_var.begin(), rs.target_var.end(), 0.0);
-  const uint64_t k = r.count(prior ? 16 : 24);
+  const auto read_dense = [&](std::vector<double>& dense) {
+    if (r.remaining() / 8 < dense.size()) throw std::string("the learner state ends early");
+    for (double& x : dense) x = finite(r.f64());
+  };
+  read_dense(o.rule == LearningRule::kGuarded ? rs.start : rs.prior);
+  if (o.rule == LearningRule::kPriorTiles) {
+    if (r.count(8) != rs.tiles.size()) {
+      throw std::string("the learner state's tiles do not match the table's");
+    }
+    read_dense(rs.tiles);
+  }
+  std::fill(rs.count.begin(), rs.count.end(), 0);
+  std::fill(rs.residual.begin(), rs.residual.end(), 0.0);
+  std::fill(rs.target_mean.begin(), rs.target_mean.end(), 0.0);
+  std::fill(rs.target_var.begin(), rs.target_var.end(), 0.0);
+  const uint64_t item = o.rule == LearningRule::kGuarded         ? 28
+                        : o.rule == LearningRule::kPriorResidual ? 20
+                                                                 : 12;
+  const uint64_t k = r.count(item);
   uint64_t previous = 0;
   for (uint64_t i = 0; i < k; ++i) {
     const uint64_t p = r.u64();
-    if (p >= first.size() || (i > 0 && p <= previous)) {
+    if (p >= rs.count.size() || (i > 0 && p <= previous)) {
       throw std::string("learner state pairs out of order or out of range");
     }
-    first[p] = finite(r.f64());
-    if (!prior) {
-      if (visits[p] == 0) throw std::string("target statistics for a pair never visited");
+    rs.count[p] = r.u32();
+    if (rs.count[p] == 0) throw std::string("a pair listed with 0 updates in the learner state");
+    if (o.rule == LearningRule::kPriorResidual) rs.residual[p] = finite(r.f64());
+    if (o.rule == LearningRule::kGuarded) {
+      rs.target_mean[p] = finite(r.f64());
       rs.target_var[p] = finite(r.f64());
       if (rs.target_var[p] < 0.0) throw std::string("a negative variance in the learner state");
     }

@@ -1,5 +1,5 @@
-// The update and acting rules of LearningRule (qmigrate/learners.h) on an Agent's table, visit
-// counts and detail::RuleState, and their part of the learner record.
+// The update and acting rules of LearningRule (qmigrate/learners.h) on an Agent's table and
+// detail::RuleState, and their part of the learner record.
 #pragma once
 
 #include <cstddef>
@@ -20,43 +20,44 @@ namespace qmigrate::agent {
 // `count`.
 std::vector<uint32_t> group_states(const QTable& table, uint64_t& count);
 
-// The rule's state for an agent starting from `table`.
+// The rule's state for an agent starting from `table`. Throws a std::string reason when the
+// rule cannot run on the table (prior-tiles with more tile values than 4 times its pairs).
 detail::RuleState make_rule_state(const QTable& table, const LearnerOptions& options);
 
 // What one step needs to know besides the rule's state.
 struct StepContext {
   const LearnerOptions& options;
-  const QTable& table;               // learned values (kQLearning, kGuarded)
-  std::span<const uint32_t> visits;  // per pair, before the current update
-  double alpha;                      // AgentOptions::alpha
+  const QTable& table;  // learned values (kQLearning, kGuarded); the start (hierarchical)
+  double alpha;         // AgentOptions::alpha
 };
 
-// The values the agent acts on in `state` (|A| entries; valid until the next call).
-const double* acting_row(const detail::RuleState& rs, const StepContext& c, uint64_t state);
+// The values the agent acts on in `state` (|A| entries; valid until the next call). `allowed`
+// (empty: every action) limits the actions the guard compares.
+const double* acting_row(const detail::RuleState& rs, const StepContext& c, uint64_t state,
+                         std::span<const uint8_t> allowed);
+// The rule's estimates of Q(state, .) (|A| entries; valid until the next call).
+const double* value_row(const detail::RuleState& rs, const StepContext& c, uint64_t state);
 // The rule's estimate of Q(state, action).
 double value(const detail::RuleState& rs, const StepContext& c, uint64_t state, uint64_t action);
-// max_a value(state, a).
-double max_value(const detail::RuleState& rs, const StepContext& c, uint64_t state);
 
 // One update of a rule other than kQLearning: `target` is r + gamma max_a' value(s', a') (or r),
-// `step` the step size of the pair. Changes `q` (the table's values) for kGuarded.
-void update(detail::RuleState& rs, const StepContext& c, std::span<double> q, uint64_t state,
-            uint64_t action, double target, double step, double alpha);
+// `step` the step size of the pair. Changes `q` (the table's values) for kGuarded. Returns
+// false, changing nothing, when an estimate would become non-finite.
+bool update(detail::RuleState& rs, const StepContext& c, std::span<double> q, uint64_t state,
+            uint64_t action, double target, double step);
 
-// The table to save: the rule's estimates written into q (only kPriorResidual differs).
+// The table to save: the rule's estimates written into q (only the hierarchical rules differ).
 void materialize(const detail::RuleState& rs, const StepContext& c, std::span<double> q);
 
 // The rule's part of the learner record: options and state, a little-endian byte string
-// (format in learner_rules.cpp). Empty for kQLearning with default options.
-std::string encode_rule(const LearnerOptions& options, const detail::RuleState& rs,
-                        std::span<const uint32_t> visits);
+// (format in learner_rules.cpp).
+std::string encode_rule(const LearnerOptions& options, const detail::RuleState& rs);
 // The options stored by encode_rule (defaults for an empty string). Throws a std::string
 // reason when the bytes are malformed.
 LearnerOptions decode_rule_options(std::string_view bytes);
 // Restores the state into `rs` (made by make_rule_state for the same table and options).
 // Throws a std::string reason when the bytes do not fit.
-void decode_rule_state(std::string_view bytes, detail::RuleState& rs, uint64_t actions,
-                       std::span<const uint32_t> visits);
+void decode_rule_state(std::string_view bytes, detail::RuleState& rs, uint64_t actions);
 
 // Throws a std::string naming the first option that breaks its REQUIRES.
 void check_options(const LearnerOptions& options);

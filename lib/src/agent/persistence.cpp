@@ -21,7 +21,8 @@ namespace qmigrate {
 struct Agent::Access {
   static agent::LearnerState state_of(const Agent& a, std::string_view table,
                                       std::string table_hash);
-  static Agent from_state(QTable table, const agent::LearnerState& s, std::string_view origin);
+  static Agent from_state(QTable table, std::string_view table_name, const agent::LearnerState& s,
+                          const AgentOptions* options, std::string_view origin);
 };
 
 namespace {
@@ -61,12 +62,18 @@ std::string lineage_json(const Agent& a, std::string_view record_key) {
       {"temperature",
        {{"scale", o.temperature.scale},
         {"decay", o.temperature.decay},
-        {"floor", o.temperature.floor}}},
+        {"floor", o.temperature.floor},
+        {"clock", o.temperature.clock == TemperatureClock::kSteps ? "steps" : "episodes"}}},
       {"alpha", o.alpha},
       {"gamma", o.gamma},
       {"seed", o.seed},
       {"uncertainty_step",
        {{"enabled", o.uncertainty_step.enabled}, {"width_scale", o.uncertainty_step.width_scale}}},
+      {"reward_check",
+       {{"on_bad", o.reward_check.on_bad == BadReward::kClamp ? "clamp" : "refuse"},
+        {"min", o.reward_check.min},
+        {"max", o.reward_check.max}}},
+      {"keep_intervals", o.keep_intervals},
       {"learner",
        {{"rule", to_string(o.learner.rule)},
         {"shrink_visits", o.learner.shrink_visits},
@@ -127,11 +134,20 @@ agent::LearnerState Agent::Access::state_of(const Agent& a, std::string_view tab
       s.visit_counts.push_back(a.visits_[p]);
     }
   }
-  s.rule_state = agent::encode_rule(o.learner, a.rules_, a.visits_);
+  s.tau_clock =
+      o.temperature.clock == TemperatureClock::kSteps ? agent::kClockSteps : agent::kClockEpisodes;
+  s.reward_on_bad =
+      o.reward_check.on_bad == BadReward::kClamp ? agent::kRewardClamp : agent::kRewardRefuse;
+  s.reward_min = o.reward_check.min;
+  s.reward_max = o.reward_check.max;
+  s.keep_intervals = o.keep_intervals ? 1 : 0;
+  s.skipped_rewards = a.skipped_rewards_;
+  s.rule_state = agent::encode_rule(o.learner, a.rules_);
   return s;
 }
 
-Agent Agent::Access::from_state(QTable table, const agent::LearnerState& s,
+Agent Agent::Access::from_state(QTable table, std::string_view table_name,
+                                const agent::LearnerState& s, const AgentOptions* options,
                                 std::string_view origin) {
   const auto corrupt = [&](const std::string& why) {
     return Error(Error::Kind::kCorruption,
@@ -162,6 +178,29 @@ Agent Agent::Access::from_state(QTable table, const agent::LearnerState& s,
   o.seed = s.seed;
   o.uncertainty_step.enabled = s.uncertainty_enabled != 0;
   o.uncertainty_step.width_scale = s.uncertainty_width_scale;
+  switch (s.tau_clock) {
+    case agent::kClockEpisodes:
+      o.temperature.clock = TemperatureClock::kEpisodes;
+      break;
+    case agent::kClockSteps:
+      o.temperature.clock = TemperatureClock::kSteps;
+      break;
+    default:
+      throw corrupt("unknown temperature clock " + std::to_string(s.tau_clock));
+  }
+  switch (s.reward_on_bad) {
+    case agent::kRewardRefuse:
+      o.reward_check.on_bad = BadReward::kRefuse;
+      break;
+    case agent::kRewardClamp:
+      o.reward_check.on_bad = BadReward::kClamp;
+      break;
+    default:
+      throw corrupt("unknown reward check " + std::to_string(s.reward_on_bad));
+  }
+  o.reward_check.min = s.reward_min;
+  o.reward_check.max = s.reward_max;
+  o.keep_intervals = s.keep_intervals != 0;
   try {
     o.learner = agent::decode_rule_options(s.rule_state);
   } catch (const std::string& why) {
@@ -193,35 +232,46 @@ Agent Agent::Access::from_state(QTable table, const agent::LearnerState& s,
     if (!in.eof()) throw corrupt("trailing text after the RNG state");
   }
 
-  // Table checks (size, finite q) and the derived members, then the saved state on top.
-  Agent a = create(std::move(table), o, s.from_table);
-  a.width_scale_ = s.width_scale;
+  // Table checks (size, finite q) and the derived members, then the saved state on top. The
+  // given options replace the saved ones (validated by create()); the RNG state stays.
+  AgentOptions applied = o;
+  if (options) {
+    applied = *options;
+    applied.seed = o.seed;
+  }
+  Agent a = create(std::move(table), applied, std::string(table_name));
+  a.from_table_ = s.from_table;
+  if (applied.uncertainty_step == o.uncertainty_step) a.width_scale_ = s.width_scale;
+  a.skipped_rewards_ = s.skipped_rewards;
   a.visits_ = std::move(visits);
   a.rng_ = rng;
   a.episodes_ = s.episodes;
   a.steps_ = s.steps;
   a.in_episode_ = s.in_episode != 0;
   a.episode_reward_ = s.episode_reward;
-  try {
-    agent::decode_rule_state(s.rule_state, a.rules_, a.schema().action_count(), a.visits_);
-  } catch (const std::string& why) {
-    throw corrupt(why);
+  // The saved rule state continues only under the saved rule; another rule starts afresh.
+  if (applied.learner.rule == o.learner.rule) {
+    try {
+      agent::decode_rule_state(s.rule_state, a.rules_, a.action_count_);
+    } catch (const std::string& why) {
+      throw corrupt(why);
+    }
   }
   return a;
 }
 
 void Agent::save(Store& store, std::string_view table, std::string_view record_key,
-                 bool replace) const {
+                 const WriteOptions& options) const {
   Store::Transaction transaction(store);
-  if (!replace && store.get_record(record_key)) {
+  if (!options.replace && store.get_record(record_key)) {
     throw Error(Error::Kind::kExists, store.path().string() + ": a record '" +
                                           std::string(record_key) +
                                           "' exists already (save with replace to overwrite it)");
   }
-  if (options_.learner.rule == LearningRule::kPriorResidual) {
-    store.write(table, current_table(), lineage_json(*this, record_key), replace);
+  if (options_.learner.hierarchical()) {
+    store.write(table, current_table(), lineage_json(*this, record_key), options);
   } else {
-    store.write(table, table_, lineage_json(*this, record_key), replace);
+    store.write(table, table_, lineage_json(*this, record_key), options);
   }
   const std::optional<TableInfo> info = store.find(table);
   assert(info);  // just written in this transaction
@@ -234,6 +284,17 @@ void Agent::save(Store& store, std::string_view table, std::string_view record_k
 }
 
 Agent Agent::restore(const Store& store, std::string_view table, std::string_view record_key) {
+  return restore_with(store, table, record_key, nullptr);
+}
+
+Agent Agent::restore(const Store& store, std::string_view table, std::string_view record_key,
+                     const AgentOptions& options) {
+  validate(options);  // before reading a large table
+  return restore_with(store, table, record_key, &options);
+}
+
+Agent Agent::restore_with(const Store& store, std::string_view table, std::string_view record_key,
+                          const AgentOptions* options) {
   const std::string origin = store.path().string() + ": record '" + std::string(record_key) + "'";
   std::optional<StoredRecord> record = store.get_record(record_key);
   if (!record) {
@@ -271,7 +332,10 @@ Agent Agent::restore(const Store& store, std::string_view table, std::string_vie
                                            std::string(table) +
                                            "' (the table was replaced after the record)");
   }
-  return Access::from_state(store.read(table), state, origin);
+  Agent agent = Access::from_state(store.read(table), table, state, options, origin);
+  agent.table_created_ = info->created;
+  agent.table_hash_ = info->content_hash;
+  return agent;
 }
 
 }  // namespace qmigrate

@@ -1,5 +1,5 @@
-// The predicate language of SPEC section 2: the compiler's entry points, gluing its stages
-// (predicate_stages.h) together, and the helpers they share.
+// The predicate language (docs/reference.md, "Predicate language"): the compiler's entry points,
+// gluing its stages (predicate_stages.h) together, and the helpers they share.
 #include "relation/predicate.h"
 
 #include <string>

@@ -26,6 +26,7 @@
 #include <random>
 
 #include "qmigrate/sim/common.h"
+#include "qmigrate/sim/environment.h"
 
 namespace qmigrate::sim {
 
@@ -105,7 +106,7 @@ class Crossroad {
 
   // The encodings of the bundled schemas (mixed radix, first feature most significant).
   // dist_*: square 1..5 of the first car, 0 when none of squares 1..5 holds a car, that is
-  // lowest_bit(occupancy & 31) in the predicate language of SPEC section 2.
+  // lowest_bit(occupancy & 31) in the predicate language (docs/reference.md, "Predicate language").
   static uint64_t distance_reading(uint64_t occupancy);
   static uint64_t camera_reading(uint64_t occupancy) { return occupancy & 1023u; }
   static uint64_t distance_state(uint64_t dist_v, uint64_t dist_h, Lane green);
@@ -124,6 +125,28 @@ class Crossroad {
   std::mt19937_64 rng_;
   bool done_ = false;
   uint64_t turned_away_ = 0;
+};
+
+// One view of a crossroad as an Environment (it owns its Crossroad).
+class CrossroadEnvironment final : public Environment {
+ public:
+  CrossroadEnvironment(const CrossroadOptions& options, CrossroadSensor view)
+      : world_(options), view_(view) {}
+  uint64_t state_count() const override { return Crossroad::state_count(view_); }
+  uint64_t action_count() const override { return Crossroad::action_count(view_); }
+  void reseed(uint64_t seed) override { world_.reseed(seed); }
+  uint64_t reset() override {
+    world_.reset();
+    return world_.observe(view_);
+  }
+  StepResult step(uint64_t action) override { return world_.step(view_, action); }
+  uint64_t observe() const override { return world_.observe(view_); }
+  const Crossroad& world() const { return world_; }
+  CrossroadSensor view() const { return view_; }
+
+ private:
+  Crossroad world_;
+  CrossroadSensor view_;
 };
 
 }  // namespace qmigrate::sim
