@@ -5,7 +5,7 @@
 # hand-written camera policy ("gap 2" at arrival 0.3):
 #   crossroad at arrival 0.3 (qlab crossroad) and 0.1, 0.2, 0.4, 0.5 (its --sweep-rates),
 #   farm (qlab farm): robot 3 from robot 1, robot 2 and both fused, regret against the optimum.
-# Usage: bench/learners.sh [BUILD_DIR] [OUT_DIR] [RUNS] [EPISODES] [FARM_RUNS]
+# Usage: [RULES=a,b] bench/learners.sh [BUILD_DIR] [OUT_DIR] [RUNS] [EPISODES] [FARM_RUNS]
 #   Default: the paper's scale, 50 runs x 40 000 episodes per rate and 50 farm runs x 500
 #   episodes: on the order of 100 CPU hours for the crossroad (6 variants x 5 rates; the 4.2M-pair
 #   tables dominate), 1 for the farm. docs/results.md gives the scale of its figures.
@@ -18,7 +18,7 @@ episodes="${4:-40000}"
 farm_runs="${5:-50}"
 qlab="$build/app/qlab"
 [ -x "$qlab" ] || { echo "learners: no $qlab; build it: cmake --build $build --target qlab" >&2; exit 1; }
-rules=prior-tiles,guarded,prior-residual
+rules="${RULES:-prior-tiles,guarded,prior-residual}"
 mkdir -p "$out"
 cd "$here"  # qlab finds schemas/ and migrations/ here
 nice -n 10 /usr/bin/time -v "$qlab" crossroad --arrival 0.3 --runs "$runs" --episodes "$episodes" \
