@@ -27,9 +27,7 @@ using testing::run_episode;
 using testing::TempDir;
 using testing_common::kind_of;
 
-bool same_bits(const std::vector<double>& a, const std::vector<double>& b) {
-  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(double)) == 0;
-}
+using testing::same_bits;
 
 TEST(AgentSnapshot, IsTheAgentAtTheTimeItWasTaken) {
   Chain env(7, 60);

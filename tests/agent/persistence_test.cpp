@@ -27,25 +27,8 @@ using testing::TempDir;
 using testing_common::kind_of;
 using testing_common::message_of;
 
-// Bitwise equality of two Q-tables (0.0 vs -0.0 and NaN payloads count).
-bool same_bits(const std::vector<double>& a, const std::vector<double>& b) {
-  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(double)) == 0;
-}
-
-class AgentPersistence : public ::testing::Test {
- protected:
-  Store open() { return Store::open(dir_.path() / "agent.db", Store::Access::kReadWrite); }
-
-  // A store holding the start table "chain@1".
-  Store store_with_start() {
-    Store store = open();
-    store.write("chain@1", env_.zero_table(), "{}");
-    return store;
-  }
-
-  TempDir dir_;
-  Chain env_{7, 60};
-};
+using AgentPersistence = testing::ChainStoreTest;
+using testing::same_bits;
 
 TEST_F(AgentPersistence, SaveWritesTableLineageAndRecord) {
   Store store = store_with_start();
@@ -272,7 +255,7 @@ TEST_F(AgentPersistence, WorksWithAReadOnlyStore) {
 
 // --- Missing, mismatched, newer and damaged records
 
-class AgentRecordErrors : public AgentPersistence {
+class AgentRecordErrors : public testing::ChainStoreTest {
  protected:
   void SetUp() override {
     Store store = store_with_start();
@@ -282,10 +265,15 @@ class AgentRecordErrors : public AgentPersistence {
     agent.save(store, "u", "r-of-u");
     good_ = *store.get_record("r");
   }
-  // Stores `record` under "bad" and restores table "t" with it.
+  // Stores `record` under "bad" (with a copy of the payload chunks of "r") and restores table
+  // "t" with it.
   Error::Kind restore_with(const StoredRecord& record, std::string* message = nullptr) {
     Store store = open();
     store.put_record("bad", record);
+    for (const RecordInfo& info : store.records()) {
+      if (info.key.starts_with("r#"))
+        store.put_record("bad" + info.key.substr(1), *store.get_record(info.key));
+    }
     try {
       Agent::restore(store, "t", "bad");
     } catch (const Error& e) {
@@ -385,18 +373,25 @@ TEST_F(AgentRecordErrors, FieldsThatDoNotFitTheTable) {
             Error::Kind::kCorruption);
   EXPECT_EQ(restore_state([](agent::LearnerState& s) { s.rng_state = "1 2 3"; }),
             Error::Kind::kCorruption);
-  EXPECT_EQ(restore_state([](agent::LearnerState& s) {
-              s.visited_pairs.push_back(1000);
-              s.visit_counts.push_back(1);
-            }),
+  // The manifest of the visit counts' payload chunks.
+  ASSERT_EQ(good.arrays.size(), 1u);
+  ASSERT_EQ(good.arrays[0].chunks.size(), 1u);
+  EXPECT_EQ(restore_state([](agent::LearnerState& s) { s.arrays[0].elements = 13; }),
             Error::Kind::kCorruption);
-  EXPECT_EQ(restore_state([](agent::LearnerState& s) {
-              ASSERT_GE(s.visited_pairs.size(), 2u);
-              std::swap(s.visited_pairs[0], s.visited_pairs[1]);
-            }),
+  EXPECT_EQ(restore_state([](agent::LearnerState& s) { s.arrays[0].element_size = 8; }),
             Error::Kind::kCorruption);
-  EXPECT_EQ(restore_state([](agent::LearnerState& s) { s.visit_counts[0] = 0; }),
+  EXPECT_EQ(restore_state([](agent::LearnerState& s) { s.arrays[0].chunks.clear(); }),
             Error::Kind::kCorruption);
+  EXPECT_EQ(restore_state([](agent::LearnerState& s) { s.arrays[0].chunks[0].checksum ^= 1; }),
+            Error::Kind::kCorruption);
+  EXPECT_EQ(restore_state([](agent::LearnerState& s) { s.arrays[0].chunks[0].codec = 7; }),
+            Error::Kind::kCorruption);
+  EXPECT_EQ(restore_state([](agent::LearnerState& s) { s.arrays[0].chunks[0].stored_bytes += 1; }),
+            Error::Kind::kCorruption);
+  EXPECT_EQ(restore_state([](agent::LearnerState& s) { s.arrays.push_back(s.arrays[0]); }),
+            Error::Kind::kCorruption);
+  EXPECT_EQ(restore_state([](agent::LearnerState& s) { s.arrays[0].name = "traces"; }),
+            Error::Kind::kUnsupported);  // an array of a newer qmigrate
   EXPECT_EQ(restore_state([](agent::LearnerState& s) { s.schema_id = "chain@2"; }),
             Error::Kind::kInvalid);
   // An untouched re-encoding restores fine.

@@ -21,22 +21,10 @@ using testing::run_episode;
 using testing::TempDir;
 using testing_common::kind_of;
 
-class AgentReload : public ::testing::Test {
- protected:
-  Store open() { return Store::open(dir_.path() / "agent.db", Store::Access::kReadWrite); }
-  QTable filled(const Chain& env, double value) {
-    QTable t = env.zero_table();
-    for (double& q : t.q) q = value;
-    return t;
-  }
-
-  TempDir dir_;
-  Chain env_{7, 60};
-};
+using AgentReload = testing::ChainStoreTest;
 
 TEST_F(AgentReload, AdoptsAReplacedTableMidRunKeepingCountersAndRng) {
-  Store store = open();
-  store.write("chain@1", env_.zero_table(), "{}");
+  Store store = store_with_start();
   AgentOptions o;
   o.seed = 21;
   Agent agent = Agent::load(store, "chain@1", o);
@@ -45,7 +33,7 @@ TEST_F(AgentReload, AdoptsAReplacedTableMidRunKeepingCountersAndRng) {
   agent.learn(0, 1, -1.0, 1, false);
   EXPECT_FALSE(agent.table_replaced(store));
 
-  store.write("chain@1", filled(env_, 3.0), "{}", {.replace = true});  // qmigrate retrained it
+  store.write("chain@1", filled(3.0), "{}", {.replace = true});  // qmigrate retrained it
   EXPECT_TRUE(agent.table_replaced(store));
   Agent twin = agent;
   const uint64_t episodes = agent.episodes(), steps = agent.steps();
@@ -64,8 +52,7 @@ TEST_F(AgentReload, AdoptsAReplacedTableMidRunKeepingCountersAndRng) {
 }
 
 TEST_F(AgentReload, AMigratedTableOfAnotherSchemaStartsItsVisitsAgain) {
-  Store store = open();
-  store.write("chain@1", env_.zero_table(), "{}");
+  Store store = store_with_start();
   Agent agent = Agent::load(store, "chain@1", {});
   for (int e = 0; e < 3; ++e) run_episode(agent, env_);
   Chain longer(12, 60);
@@ -91,11 +78,11 @@ TEST_F(AgentReload, AMigratedTableOfAnotherSchemaStartsItsVisitsAgain) {
 TEST_F(AgentReload, ABadTableIsRefusedAndTheAgentRunsOn) {
   Agent agent = Agent::create(env_.zero_table(), {}, "chain@1");
   EXPECT_FALSE(agent.table_replaced(open()));  // made by create(): nothing to compare
-  LoadedTable bad{"chain@1", filled(env_, 1.0), "", ""};
+  LoadedTable bad{"chain@1", filled(1.0), "", ""};
   bad.table.q[3] = std::numeric_limits<double>::quiet_NaN();
   EXPECT_THAT(testing_common::message_of([&] { agent.adopt(bad); }),
               HasSubstr("non-finite q value"));
-  LoadedTable short_table{"chain@1", filled(env_, 1.0), "", ""};
+  LoadedTable short_table{"chain@1", filled(1.0), "", ""};
   short_table.table.q.pop_back();
   EXPECT_EQ(kind_of([&] { agent.adopt(short_table); }), Error::Kind::kInvalid);
   EXPECT_EQ(agent.q(0, 0), 0.0);

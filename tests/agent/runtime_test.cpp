@@ -29,17 +29,11 @@ using testing_common::message_of;
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
-bool same_bits(const std::vector<double>& a, const std::vector<double>& b) {
-  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(double)) == 0;
-}
+using testing::same_bits;
 
-class AgentRuntime : public ::testing::Test {
+class AgentRuntime : public testing::ChainStoreTest {
  protected:
   Agent fresh(AgentOptions o = {}) { return Agent::create(env_.zero_table(), o, "chain@1-live"); }
-  Store open() { return Store::open(dir_.path() / "agent.db", Store::Access::kReadWrite); }
-
-  TempDir dir_;
-  Chain env_{7, 60};  // 7 states, 2 actions
 };
 
 // --- Checked inputs

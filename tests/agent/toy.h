@@ -1,7 +1,10 @@
 // Small deterministic environments and helpers for the agent tests.
 #pragma once
 
+#include <gtest/gtest.h>
+
 #include <cstdint>
+#include <cstring>
 #include <filesystem>
 #include <random>
 #include <string>
@@ -9,6 +12,7 @@
 
 #include "qmigrate/agent.h"
 #include "qmigrate/schema.h"
+#include "qmigrate/store.h"
 #include "qmigrate/table.h"
 
 namespace qmigrate::testing {
@@ -96,6 +100,35 @@ class TempDir {
 
  private:
   std::filesystem::path path_;
+};
+
+// Bitwise equality of two Q-tables (0.0 vs -0.0 and NaN payloads count).
+inline bool same_bits(const std::vector<double>& a, const std::vector<double>& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(double)) == 0;
+}
+
+// The fixture of the agent tests: a 7-cell chain (7 states, 2 actions; episodes cut after 60
+// steps) and a store "agent.db" in a fresh directory.
+class ChainStoreTest : public ::testing::Test {
+ protected:
+  Store open(const StoreOptions& options = {}) {
+    return Store::open(dir_.path() / "agent.db", Store::Access::kReadWrite, options);
+  }
+  // A store holding the start table "chain@1" (all zeros).
+  Store store_with_start() {
+    Store store = open();
+    store.write("chain@1", env_.zero_table(), "{}");
+    return store;
+  }
+  // The chain's table with every q = `value`.
+  QTable filled(double value) const {
+    QTable t = env_.zero_table();
+    for (double& q : t.q) q = value;
+    return t;
+  }
+
+  TempDir dir_;
+  Chain env_{7, 60};
 };
 
 }  // namespace qmigrate::testing

@@ -150,7 +150,15 @@ using FeatureValues = std::vector<std::pair<std::string, std::string>>;
 // The kind and version of the learner-state record (StoredRecord) that save() writes. These
 // are written to disk and must not be changed; a new layout gets a new version.
 inline constexpr std::string_view kLearnerRecordKind = "qmigrate.agent.learner";
-inline constexpr uint32_t kLearnerRecordVersion = 2;
+inline constexpr uint32_t kLearnerRecordVersion = 3;
+
+// What Agent::save wrote: the table (Store::write's report) and the payload chunks of the
+// learner's per-pair arrays (visit counts), of which only_changed_chunks keeps the unchanged.
+struct SaveReport {
+  WriteReport table;
+  uint64_t payload_chunks_written = 0;
+  uint64_t payload_chunks_unchanged = 0;
+};
 
 // Actions a state allows: one byte per action of the schema, non-zero = allowed.
 using ActionMask = std::span<const uint8_t>;
@@ -295,12 +303,16 @@ class Agent {
   // Error(kExists) unless `options.replace`; `options.only_changed_chunks` rewrites only the
   // table chunks that changed since the last save. May be called inside an episode. A migrated
   // start's lo, hi and sources are kept in the saved table when the agent keeps them (uncertainty
-  // step or keep_intervals). The record is a portable Boost.Serialization text archive
+  // step or keep_intervals). The record is a small portable Boost.Serialization text archive
   // (lib/src/agent/learner_state.h) holding the episode and step counts, the RNG state, the
-  // visit counts (sparse), the options and the name, schema and content hash of the table it
-  // belongs to. Everything save() writes is accepted by restore().
-  void save(Store& store, std::string_view table, std::string_view record_key,
-            const WriteOptions& options = {}) const;
+  // options, the name, schema and content hash of the table it belongs to, and the manifest of
+  // the per-pair arrays (the visit counts), which are stored like a table's payload: 4 MiB
+  // chunks, checksummed, compressed when that pays, as records "<record_key>#visits.<i>"
+  // (only_changed_chunks keeps those unchanged since the last save too). Everything save()
+  // writes is accepted by restore(). Records of versions 1 and 2 (sparse visit counts in the
+  // archive) are still restored.
+  SaveReport save(Store& store, std::string_view table, std::string_view record_key,
+                  const WriteOptions& options = {}) const;
 
   // --- Live reload: a controller that runs on while `qmigrate` migrates or retrains the table
   // it started from (the table named name()).
@@ -406,8 +418,8 @@ class AgentSnapshot {
   void take(const Agent& agent);
   bool empty() const { return !agent_; }
   // Agent::save of the copy. REQUIRES: !empty().
-  void save(Store& store, std::string_view table, std::string_view record_key,
-            const WriteOptions& options = {}) const;
+  SaveReport save(Store& store, std::string_view table, std::string_view record_key,
+                  const WriteOptions& options = {}) const;
   // The copied agent. REQUIRES: !empty().
   const Agent& agent() const { return *agent_; }
 

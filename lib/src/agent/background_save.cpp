@@ -14,10 +14,10 @@ void AgentSnapshot::take(const Agent& agent) {
   }
 }
 
-void AgentSnapshot::save(Store& store, std::string_view table, std::string_view record_key,
-                         const WriteOptions& options) const {
+SaveReport AgentSnapshot::save(Store& store, std::string_view table, std::string_view record_key,
+                               const WriteOptions& options) const {
   assert(agent_);
-  agent_->save(store, table, record_key, options);
+  return agent_->save(store, table, record_key, options);
 }
 
 BackgroundSaver::BackgroundSaver(std::filesystem::path store_path, StoreOptions options)

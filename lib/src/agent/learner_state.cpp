@@ -37,6 +37,10 @@ struct Limits {
 };
 thread_local Limits g_limits;
 
+// Since version 3 the last field: a record cut after a number's first digits (which would read
+// as another number) is found by its missing marker.
+constexpr std::string_view kEndMarker = "end";
+
 template <class Archive>
 void save_double(Archive& ar, double x) {
   const uint64_t bits = std::bit_cast<uint64_t>(x);
@@ -101,18 +105,29 @@ void save(Archive& ar, const qmigrate::agent::LearnerState& s, unsigned /*versio
   ar << s.in_episode;
   save_double(ar, s.episode_reward);
   save_string(ar, s.rng_state);
-  const uint64_t visited = s.visited_pairs.size();
-  ar << visited;
-  for (uint64_t i = 0; i < visited; ++i) {
-    ar << s.visited_pairs[i];
-    ar << s.visit_counts[i];
-  }
+  // (versions 1 and 2 had the sparse visit counts here)
   ar << s.tau_clock;
   ar << s.reward_on_bad;
   save_double(ar, s.reward_min);
   save_double(ar, s.reward_max);
   ar << s.keep_intervals;
   ar << s.skipped_rewards;
+  const uint64_t arrays = s.arrays.size();
+  ar << arrays;
+  for (const PayloadArray& a : s.arrays) {
+    save_string(ar, a.name);
+    ar << a.element_size;
+    ar << a.elements;
+    const uint64_t chunks = a.chunks.size();
+    ar << chunks;
+    for (const PayloadChunk& c : a.chunks) {
+      ar << c.codec;
+      ar << c.stored_bytes;
+      ar << c.checksum;
+    }
+  }
+  // (a later version's fields go here)
+  save_string(ar, std::string(kEndMarker));  // always last
 }
 
 template <class Archive>
@@ -145,14 +160,16 @@ void load(Archive& ar, qmigrate::agent::LearnerState& s, unsigned version) {
   load_flag(ar, s.in_episode, "in_episode");
   load_double(ar, s.episode_reward);
   load_string(ar, s.rng_state, "rng_state");
-  uint64_t visited = 0;
-  ar >> visited;
-  if (visited > g_limits.max_length) throw Malformed{"the visit count list exceeds the record"};
-  s.visited_pairs.resize(static_cast<size_t>(visited));
-  s.visit_counts.resize(static_cast<size_t>(visited));
-  for (uint64_t i = 0; i < visited; ++i) {
-    ar >> s.visited_pairs[i];
-    ar >> s.visit_counts[i];
+  if (version < 3) {
+    uint64_t visited = 0;
+    ar >> visited;
+    if (visited > g_limits.max_length) throw Malformed{"the visit count list exceeds the record"};
+    s.visited_pairs.resize(static_cast<size_t>(visited));
+    s.visit_counts.resize(static_cast<size_t>(visited));
+    for (uint64_t i = 0; i < visited; ++i) {
+      ar >> s.visited_pairs[i];
+      ar >> s.visit_counts[i];
+    }
   }
   if (version >= 2) {
     ar >> s.tau_clock;
@@ -161,6 +178,32 @@ void load(Archive& ar, qmigrate::agent::LearnerState& s, unsigned version) {
     load_double(ar, s.reward_max);
     load_flag(ar, s.keep_intervals, "keep_intervals");
     ar >> s.skipped_rewards;
+  }
+  if (version >= 3) {
+    uint64_t arrays = 0;
+    ar >> arrays;
+    if (arrays > g_limits.max_length) throw Malformed{"the array list exceeds the record"};
+    s.arrays.resize(static_cast<size_t>(arrays));
+    for (PayloadArray& a : s.arrays) {
+      load_string(ar, a.name, "an array name");
+      ar >> a.element_size;
+      ar >> a.elements;
+      uint64_t chunks = 0;
+      ar >> chunks;
+      if (chunks > g_limits.max_length) throw Malformed{"a chunk list exceeds the record"};
+      a.chunks.resize(static_cast<size_t>(chunks));
+      for (PayloadChunk& c : a.chunks) {
+        ar >> c.codec;
+        ar >> c.stored_bytes;
+        ar >> c.checksum;
+      }
+    }
+  }
+  // (a later version's fields go here)
+  if (version >= 3) {  // always last
+    std::string end;
+    load_string(ar, end, "the end marker");
+    if (end != kEndMarker) throw Malformed{"the record does not end with its end marker"};
   }
 }
 
@@ -171,7 +214,7 @@ BOOST_SERIALIZATION_SPLIT_FREE(qmigrate::agent::LearnerState)
 namespace qmigrate::agent {
 
 std::vector<std::byte> encode(const LearnerState& state) {
-  assert(state.visited_pairs.size() == state.visit_counts.size());
+  assert(state.visited_pairs.empty());  // since version 3 the visit counts are an array
   std::ostringstream os;
   os.imbue(std::locale::classic());
   {

@@ -22,11 +22,28 @@
 //   episode_reward                                       double bits
 //   rng_state                                            string
 //   visited pairs: count, then (pair, visits) per pair with visits > 0, pairs ascending
+//                                                        (versions 1 and 2 only; since version
+//                                                        3 the visit counts are a payload array)
 // Appended in version 2 (a version 1 record reads as their defaults):
 //   tau clock (0 episodes, 1 steps)                      uint32
 //   reward check: on_bad (0 refuse, 1 clamp), min, max   uint32, double bits x2
 //   keep_intervals (0/1)                                 uint32
 //   skipped_rewards                                      uint64
+// Appended in version 3: the manifest of the per-pair arrays, stored as payload chunks next to
+// the record (agent/learner_payload.h):
+//   array count                                          uint64
+//   per array: name                                      string
+//              element_size, elements, chunk count       uint32, uint64, uint64
+//              per chunk: codec, stored bytes, XXH3-64 of the raw bytes   uint32, uint64 x2
+//   the end marker "end"                                 string; always the last field (a
+//                                                        later version appends before it)
+//
+// Adding to the record: a small field goes into LearnerState, then into save() and, under
+// `if (version >= N)`, load() in learner_state.cpp (before the end marker), with
+// kLearnerRecordVersion raised to N (a record of an older version reads as the field's default); a
+// per-pair array is one line in for_each_array() (agent/persistence.cpp) and needs no new version,
+// since the manifest lists the arrays by name (an array an older record does not list restores as
+// create() sets it; a name this library does not know is Error(kUnsupported)).
 #pragma once
 
 #include <cstddef>
@@ -38,6 +55,21 @@
 #include <vector>
 
 namespace qmigrate::agent {
+
+// One payload chunk of a per-pair array (agent/learner_payload.h).
+struct PayloadChunk {
+  uint32_t codec = 0;         // store_format::Codec: kRaw or kZstd
+  uint64_t stored_bytes = 0;  // the length of the chunk record's bytes
+  uint64_t checksum = 0;      // XXH3-64 of the chunk's raw little-endian bytes
+};
+// A per-pair array of the learner: every chunk holds store_format::kChunkBytes raw bytes but
+// the last, which holds the rest.
+struct PayloadArray {
+  std::string name;           // e.g. "visits"; no '#' or '.'
+  uint32_t element_size = 0;  // bytes per element
+  uint64_t elements = 0;      // the table's pair count
+  std::vector<PayloadChunk> chunks;
+};
 
 struct LearnerState {
   std::string table_name;
@@ -59,6 +91,7 @@ struct LearnerState {
   double episode_reward = 0;
   std::string rng_state;
 
+  // Versions 1 and 2 only (read, never written): the visit counts, sparse.
   std::vector<uint64_t> visited_pairs;  // ascending
   std::vector<uint32_t> visit_counts;   // > 0, parallel to visited_pairs
 
@@ -69,6 +102,9 @@ struct LearnerState {
   double reward_max = std::numeric_limits<double>::max();
   uint32_t keep_intervals = 0;
   uint64_t skipped_rewards = 0;
+
+  // Version 3: the per-pair arrays saved as payload chunks.
+  std::vector<PayloadArray> arrays;
 };
 
 // Policy values in the record. Written to disk; never reuse a number.

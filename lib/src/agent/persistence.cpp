@@ -5,11 +5,14 @@
 #include <ctime>
 #include <locale>
 #include <optional>
+#include <span>
 #include <sstream>
 #include <string>
+#include <type_traits>
 
 #include <nlohmann/json.hpp>
 
+#include "agent/learner_payload.h"
 #include "agent/learner_state.h"
 #include "qmigrate/agent.h"
 #include "qmigrate/error.h"
@@ -18,10 +21,24 @@
 namespace qmigrate {
 
 struct Agent::Access {
+  // The learner's per-pair arrays, saved as payload chunks (agent/learner_payload.h) under
+  // these names. Adding one is a line here (and its member in Agent, sized pair_count() by
+  // create() and adopt()); `visit(name, vector)` sees each array of `a` (const or not).
+  template <class A, class Visit>
+  static void for_each_array(A& a, Visit&& visit) {
+    visit(std::string_view("visits"), a.visits_);
+  }
+
   static agent::LearnerState state_of(const Agent& a, std::string_view table,
                                       std::string table_hash);
   static Agent from_state(QTable table, std::string_view table_name, const agent::LearnerState& s,
                           const AgentOptions* options, std::string_view origin);
+  // The arrays of a version-3 record (payload chunks), or the sparse visit counts of an older one.
+  static void read_arrays(const Store& store, std::string_view record_key,
+                          const agent::LearnerState& s, Agent& a, std::string_view origin);
+  // save() inside the caller's transaction.
+  static SaveReport save_within(const Agent& a, Store& store, std::string_view table,
+                                std::string_view record_key, const WriteOptions& options);
 };
 
 namespace {
@@ -122,12 +139,6 @@ agent::LearnerState Agent::Access::state_of(const Agent& a, std::string_view tab
   rng.imbue(std::locale::classic());
   rng << a.rng_;  // the textual representation fixed by [rand.eng.mers]
   s.rng_state = std::move(rng).str();
-  for (uint64_t p = 0; p < a.visits_.size(); ++p) {
-    if (a.visits_[p] > 0) {
-      s.visited_pairs.push_back(p);
-      s.visit_counts.push_back(a.visits_[p]);
-    }
-  }
   s.tau_clock =
       o.temperature.clock == TemperatureClock::kSteps ? agent::kClockSteps : agent::kClockEpisodes;
   s.reward_on_bad =
@@ -202,14 +213,6 @@ Agent Agent::Access::from_state(QTable table, std::string_view table_name,
   if (!std::isfinite(s.width_scale) || s.width_scale < 0.0) throw corrupt("bad width scale");
   if (!std::isfinite(s.episode_reward)) throw corrupt("non-finite episode reward");
 
-  std::vector<uint32_t> visits(table.schema.pair_count(), 0);
-  for (size_t i = 0; i < s.visited_pairs.size(); ++i) {
-    const uint64_t p = s.visited_pairs[i];
-    if (p >= visits.size() || (i > 0 && p <= s.visited_pairs[i - 1]) || s.visit_counts[i] == 0) {
-      throw corrupt("visit counts out of order or out of range");
-    }
-    visits[p] = s.visit_counts[i];
-  }
   std::mt19937_64 rng;
   {
     std::istringstream in(s.rng_state);
@@ -231,7 +234,6 @@ Agent Agent::Access::from_state(QTable table, std::string_view table_name,
   a.from_table_ = s.from_table;
   if (applied.uncertainty_step == o.uncertainty_step) a.width_scale_ = s.width_scale;
   a.skipped_rewards_ = s.skipped_rewards;
-  a.visits_ = std::move(visits);
   a.rng_ = rng;
   a.episodes_ = s.episodes;
   a.steps_ = s.steps;
@@ -240,23 +242,96 @@ Agent Agent::Access::from_state(QTable table, std::string_view table_name,
   return a;
 }
 
-void Agent::save(Store& store, std::string_view table, std::string_view record_key,
-                 const WriteOptions& options) const {
-  Store::Transaction transaction(store);
-  if (!options.replace && store.get_record(record_key)) {
+void Agent::Access::read_arrays(const Store& store, std::string_view record_key,
+                                const agent::LearnerState& s, Agent& a, std::string_view origin) {
+  const auto corrupt = [&](const std::string& why) {
+    return Error(Error::Kind::kCorruption,
+                 std::string(origin) + ": the learner record is damaged (" + why + ")");
+  };
+  std::vector<uint32_t>& visits = a.visits_;
+  for (size_t i = 0; i < s.visited_pairs.size(); ++i) {  // versions 1 and 2
+    const uint64_t p = s.visited_pairs[i];
+    if (p >= visits.size() || (i > 0 && p <= s.visited_pairs[i - 1]) || s.visit_counts[i] == 0) {
+      throw corrupt("visit counts out of order or out of range");
+    }
+    visits[p] = s.visit_counts[i];
+  }
+  for (size_t i = 0; i < s.arrays.size(); ++i) {  // version 3
+    const agent::PayloadArray& entry = s.arrays[i];
+    for (size_t j = 0; j < i; ++j) {
+      if (s.arrays[j].name == entry.name) throw corrupt("the array " + entry.name + " twice");
+    }
+    bool known = false;
+    for_each_array(a, [&](std::string_view name, auto& values) {
+      if (name != entry.name) return;
+      known = true;
+      using Element = typename std::remove_reference_t<decltype(values)>::value_type;
+      agent::read_array(store, record_key, entry, std::as_writable_bytes(std::span(values)),
+                        sizeof(Element), origin);
+    });
+    if (!known) {
+      throw Error(Error::Kind::kUnsupported,
+                  std::string(origin) + " holds an array '" + entry.name +
+                      "' that this qmigrate does not know (written by a newer version)");
+    }
+  }
+}
+
+SaveReport Agent::Access::save_within(const Agent& a, Store& store, std::string_view table,
+                                      std::string_view record_key, const WriteOptions& options) {
+  SaveReport report;
+  std::optional<StoredRecord> previous_record = store.get_record(record_key);
+  if (!options.replace && previous_record) {
     throw Error(Error::Kind::kExists, store.path().string() + ": a record '" +
                                           std::string(record_key) +
                                           "' exists already (save with replace to overwrite it)");
   }
-  store.write(table, table_, lineage_json(*this, record_key), options);
+  report.table = store.write(table, a.table_, lineage_json(a, record_key), options);
   const std::optional<TableInfo> info = store.find(table);
   assert(info);  // just written in this transaction
+  agent::LearnerState state = state_of(a, table, info ? info->content_hash : "");
+
+  // The replaced record's manifest tells which payload chunks can stay (only_changed_chunks);
+  // a record that does not decode keeps none.
+  std::vector<agent::PayloadArray> previous;
+  if (options.only_changed_chunks && previous_record &&
+      previous_record->kind == kLearnerRecordKind && previous_record->version >= 3) {
+    try {
+      previous = agent::decode(previous_record->bytes, record_key).arrays;
+    } catch (const Error&) {
+      previous.clear();
+    }
+  }
+  const std::vector<RecordInfo> existing = store.records();
+  agent::PayloadWrite payload;
+  for_each_array(a, [&](std::string_view name, const auto& values) {
+    using Element = typename std::remove_reference_t<decltype(values)>::value_type;
+    const agent::PayloadArray* before = nullptr;
+    for (const agent::PayloadArray& p : previous) {
+      if (p.name == name) before = &p;
+    }
+    state.arrays.push_back(agent::write_array(store, record_key, name,
+                                              std::as_bytes(std::span(values)), sizeof(Element),
+                                              before, existing, payload));
+  });
+  agent::remove_stale_chunks(store, record_key, state.arrays, existing);
+
   StoredRecord record;
   record.kind = std::string(kLearnerRecordKind);
   record.version = kLearnerRecordVersion;
-  record.bytes = agent::encode(Access::state_of(*this, table, info ? info->content_hash : ""));
+  record.bytes = agent::encode(state);
   store.put_record(record_key, record);
+  report.payload_chunks_written = payload.chunks_written;
+  report.payload_chunks_unchanged = payload.chunks_unchanged;
+  return report;
+}
+
+SaveReport Agent::save(Store& store, std::string_view table, std::string_view record_key,
+                       const WriteOptions& options) const {
+  Store::Transaction transaction(store);
+  SaveReport report = Access::save_within(*this, store, table, record_key, options);
   transaction.commit();
+  return report;
 }
 
 Agent Agent::restore(const Store& store, std::string_view table, std::string_view record_key) {
@@ -309,6 +384,7 @@ Agent Agent::restore_with(const Store& store, std::string_view table, std::strin
                                            "' (the table was replaced after the record)");
   }
   Agent agent = Access::from_state(store.read(table), table, state, options, origin);
+  Access::read_arrays(store, record_key, state, agent, origin);
   agent.table_created_ = info->created;
   agent.table_hash_ = info->content_hash;
   return agent;
