@@ -101,6 +101,7 @@ Migration migrate(qmigrate::Store& store, const qmigrate::Schema& target,
   Migration m;
   m.name = name;
   m.table = std::move(report.table_data);
+  qmigrate::expand(m.table);  // the analyses index lo, hi and sources
   m.stats = std::move(report.stats);
   m.seconds = watch.seconds();
   return m;

@@ -158,6 +158,48 @@ TEST_F(StoreCodec, RandomContentIsStoredRaw) {
   EXPECT_TRUE(verify().ok());
 }
 
+// A compact (exact) migrated table is stored as its full form: the same file content, lo and hi
+// as references to q, the constant sources compressed; reads give the full form.
+TEST_F(StoreCodec, CompactTableIsStoredAsItsFullForm) {
+  QTable random = plain_table(grid(), 11);
+  QTable compact{random.schema, random.q, {}, {}, {}, 2};
+  ASSERT_TRUE(compact.migrated() && compact.compact());
+  QTable full = compact;
+  expand(full);
+  ASSERT_FALSE(full.compact());
+  EXPECT_EQ(full.sources, std::vector<uint32_t>(full.q.size(), 2u));
+  WriteReport report;
+  {
+    Store store = Store::open(path(), Store::Access::kReadWrite);
+    report = store.write("compact", compact, "{}");
+    store.write("full", full, "{}");
+  }
+  EXPECT_EQ(report.chunks_shared, 4u);
+  EXPECT_EQ(report.chunks_written, 3u);  // q's 2 chunks raw, one of sources compressed
+  EXPECT_EQ(codecs("compact"), "q0:0 q1:0 lo0:2 lo1:2 hi0:2 hi1:2 sources0:1");
+  EXPECT_EQ(codecs("compact"), codecs("full"));
+  const QTable back = read("compact");
+  EXPECT_FALSE(back.compact());
+  EXPECT_TRUE(same_table(back, full));
+  Store store = Store::open(path(), Store::Access::kReadOnly);
+  EXPECT_EQ(store.find("compact")->content_hash, raw_content_hash(full));
+  EXPECT_EQ(store.find("compact")->content_hash, store.find("full")->content_hash);
+  EXPECT_TRUE(store.verify().ok());
+}
+
+// A compact table whose source count the lineage does not allow is refused like a full one.
+TEST_F(StoreCodec, CompactTableWithTooManySourcesIsRefused) {
+  QTable compact{grid(), std::vector<double>(grid().pair_count(), 1.0), {}, {}, {}, 3};
+  Store store = Store::open(path(), Store::Access::kReadWrite);
+  const Failure failure = failure_of(
+      [&] { store.write("c", compact, R"({"kind": "migration", "sources": [{}, {}]})"); });
+  EXPECT_EQ(failure.kind, Error::Kind::kInvalid);
+  EXPECT_THAT(
+      failure.message,
+      HasSubstr("not written: every pair has a source count of 3, more than the 2 sources"));
+  EXPECT_FALSE(store.find("c"));
+}
+
 class StoreCodecDamage : public StoreCodec {
  protected:
   void SetUp() override {

@@ -161,22 +161,62 @@ struct EngineRun {
   std::vector<double> q, lo, hi;
   std::vector<uint32_t> sources;
   TransferStats stats;
+  bool exact = false;  // exact-only output: the q-only pass stood (lo, hi, sources filled in)
 };
 
-EngineRun run(const HandCase& c, const TransferOptions& options, const EngineTuning& tuning) {
+// Runs the engine into fresh arrays; with `exact_only`, through the exact-only output, whose
+// compact result is then expanded (lo = hi = q, sources = the source count) for comparison.
+EngineRun run(const HandCase& c, const TransferOptions& options, const EngineTuning& tuning,
+              bool exact_only = false) {
   std::vector<EngineSource> sources;
   for (const auto& s : c.sources) sources.push_back(EngineSource{s.rules, s.q, &s.layout});
   EngineRun out;
   const uint64_t n = c.target.pair_count;
   out.q.assign(n, 123.0);
-  out.lo.assign(n, 123.0);
-  out.hi.assign(n, 123.0);
-  out.sources.assign(n, 99);
+  const auto full = [&] {
+    out.lo.assign(n, 123.0);
+    out.hi.assign(n, 123.0);
+    out.sources.assign(n, 99);
+    return detail::EngineOutput{out.q.data(), out.lo.data(), out.hi.data(), out.sources.data(), {}};
+  };
+  if (!exact_only) {
+    out.stats = detail::run_engine(c.target, sources, options, full(), tuning);
+    return out;
+  }
   out.stats = detail::run_engine(
       c.target, sources, options,
-      detail::EngineOutput{out.q.data(), out.lo.data(), out.hi.data(), out.sources.data()}, tuning);
+      detail::EngineOutput{out.q.data(), nullptr, nullptr, nullptr, full}, tuning, &out.exact);
+  if (out.exact) {
+    RC_ASSERT(out.lo.empty());  // widen() was not called
+    out.lo = out.q;
+    out.hi = out.q;
+    out.sources.assign(n, uint32_t(c.sources.size()));
+  }
   return out;
 }
+
+// Whether every pair is covered by every source with lo == hi == q bit for bit.
+bool is_exact(const test::RefResult& r, size_t source_count) {
+  for (size_t t = 0; t < r.q.size(); ++t)
+    if (r.sources[t] != source_count || !test::same_bits(r.lo[t], r.q[t]) ||
+        !test::same_bits(r.hi[t], r.q[t]))
+      return false;
+  return true;
+}
+
+// Whether every set of every rule has at most one tuple (the exact-only pass is tried).
+bool single_tuple_sets(const HandCase& c) {
+  for (const auto& s : c.sources)
+    for (const auto& rule : s.rules)
+      for (const auto& set : rule.sets)
+        if (set.size() > 1) return false;
+  return true;
+}
+
+// The exact-only output equals the full one, and is taken exactly when the result is exact
+// and every image has at most one tuple.
+void check_exact_only(const HandCase& c, const TransferOptions& options, const EngineTuning& tuning,
+                      const test::RefResult& want, bool exact_mean);
 
 bool close(double a, double b) {
   return test::same_bits(a, b) || std::fabs(a - b) <= 1e-12 * std::max(std::fabs(a), std::fabs(b));
@@ -199,6 +239,15 @@ void expect_equal(const EngineRun& got, const test::RefResult& want, const std::
     RC_ASSERT(close(got.stats.uncertainty_mean, want.stats.uncertainty_mean));
   }
   (void)what;
+}
+
+void check_exact_only(const HandCase& c, const TransferOptions& options, const EngineTuning& tuning,
+                      const test::RefResult& want, bool exact_mean) {
+  const EngineRun got = run(c, options, tuning, true);
+  expect_equal(got, want, "exact-only", exact_mean);
+  const bool exact = is_exact(want, c.sources.size());
+  RC_ASSERT(got.exact == (exact && single_tuple_sets(c)));
+  RC_CLASSIFY(got.exact, "exact-only output stood");
 }
 
 std::vector<TransferOptions> all_option_combinations(double default_value) {
@@ -248,6 +297,7 @@ RC_GTEST_PROP(EngineCore, EqualsBruteForceBitForBit, ()) {
       options.threads = threads;
       const EngineRun got = run(c, options, tuning);
       expect_equal(got, want, "", tuning.block_pairs >= c.target.pair_count);
+      check_exact_only(c, options, tuning, want, tuning.block_pairs >= c.target.pair_count);
       // The estimate lies in the fused interval.
       for (size_t t = 0; t < got.q.size(); ++t)
         if (got.sources[t] > 0) RC_ASSERT(got.lo[t] <= got.q[t] && got.q[t] <= got.hi[t]);
@@ -334,6 +384,7 @@ RC_GTEST_PROP(EngineCore, EqualsBruteForceOnBenchmarkShapes, ()) {
     for (int threads : {1, 2}) {
       options.threads = threads;
       expect_equal(run(c, options, tuning), want, "", tuning.block_pairs >= c.target.pair_count);
+      check_exact_only(c, options, tuning, want, tuning.block_pairs >= c.target.pair_count);
     }
   }
 }
@@ -408,6 +459,10 @@ RC_GTEST_PROP(EngineCore, IdentityReproducesTheTable, ()) {
         std::all_of(got.sources.begin(), got.sources.end(), [](uint32_t n) { return n == 1; }));
     RC_ASSERT(got.stats.covered == c.target.pair_count);
     RC_ASSERT(got.stats.uncertainty_max == 0.0);
+    // Exact: the q-only output stands.
+    const EngineRun compact = run(c, options, tuning, true);
+    RC_ASSERT(compact.exact);
+    RC_ASSERT(test::first_difference(compact.q, source.q) == -1);
   }
 }
 

@@ -294,6 +294,15 @@ std::vector<TransferOptions> all_option_combinations(double default_value) {
   return all;
 }
 
+// Whether every pair is covered by every source with lo == hi == q bit for bit.
+bool is_exact(const test::RefResult& r, size_t source_count) {
+  for (size_t t = 0; t < r.q.size(); ++t)
+    if (r.sources[t] != source_count || !test::same_bits(r.lo[t], r.q[t]) ||
+        !test::same_bits(r.hi[t], r.q[t]))
+      return false;
+  return true;
+}
+
 void check_against_brute_force(const Case& c) {
   const auto sources = c.sources();
   std::vector<std::vector<std::vector<uint64_t>>> images;
@@ -341,6 +350,27 @@ void check_against_brute_force(const Case& c) {
       for (size_t t = 0; t < got.table.q.size(); ++t)
         if (got.table.sources[t] > 0)
           RC_ASSERT(got.table.lo[t] <= got.table.q[t] && got.table.q[t] <= got.table.hi[t]);
+      // The compact form when exact: the same table once expanded, compact only when exact.
+      TransferOptions compact_options = options;
+      compact_options.exact_only = true;
+      TransferResult compact = transfer(c.target, sources, compact_options);
+      RC_ASSERT(!compact.table.compact() || is_exact(want, c.tables.size()));
+      RC_CLASSIFY(compact.table.compact(), "compact");
+      if (compact.table.compact()) {
+        RC_ASSERT(compact.table.lo.empty() && compact.table.sources.empty());
+        for (size_t t = 0; t < want.q.size(); ++t) {
+          RC_ASSERT(test::same_bits(compact.table.lo_at(t), want.lo[t]));
+          RC_ASSERT(compact.table.sources_at(t) == want.sources[t]);
+        }
+      }
+      expand(compact.table);
+      RC_ASSERT(!compact.table.compact());
+      RC_ASSERT(test::first_difference(compact.table.q, want.q) == -1);
+      RC_ASSERT(test::first_difference(compact.table.lo, want.lo) == -1);
+      RC_ASSERT(test::first_difference(compact.table.hi, want.hi) == -1);
+      RC_ASSERT(compact.table.sources == want.sources);
+      RC_ASSERT(compact.stats.covered == want.stats.covered);
+      RC_ASSERT(compact.stats.covered_by_source == want.stats.covered_by_source);
     }
     const TransferStats stats = transfer_stats(c.target, sources, options);
     RC_ASSERT(stats.covered == want.stats.covered);
@@ -399,6 +429,11 @@ RC_GTEST_PROP(Transfer, IdentityRelationReproducesTheTable, ()) {
                           [](uint32_t n) { return n == 1; }));
     RC_ASSERT(got.stats.covered == source.pair_count());
     RC_ASSERT(got.stats.uncertainty_max == 0.0);
+    TransferOptions compact_options = options;
+    compact_options.exact_only = true;
+    const TransferResult compact = transfer(target, sources, compact_options);
+    RC_ASSERT(compact.table.compact() && compact.table.exact_sources == 1);
+    RC_ASSERT(test::first_difference(compact.table.q, table.q) == -1);
   }
 }
 

@@ -86,8 +86,10 @@ struct MigrationReport {
   std::filesystem::path store;       // the output store (the one a dry run would write)
   std::string table;                 // the output table's name
   std::optional<TableInfo> written;  // the stored table's info; empty for a dry run
-  QTable table_data;                 // the migrated table; empty (no values) for a dry run
-  Lineage lineage;                   // as stored (a dry run: as it would be stored)
+  // The migrated table (in compact form when exact: QTable::compact(), expand()); empty (no
+  // values) for a dry run.
+  QTable table_data;
+  Lineage lineage;  // as stored (a dry run: as it would be stored)
 };
 
 // Observes a migration. `subject` is told what the next phases work on (a source's label,

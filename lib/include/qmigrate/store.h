@@ -188,7 +188,9 @@ class Store {
 
   // Writes a table in one transaction (committed whole or not at all). An existing name is
   // Error(kExists) unless options.replace. `lineage_json` must be a JSON object.
-  // REQUIRES: table.q.size() == table.schema.pair_count() (and lo, hi, sources if migrated).
+  // REQUIRES: table.q.size() == table.schema.pair_count() (and lo, hi, sources if migrated and
+  // not compact). A compact table (QTable::compact()) is stored as its full form: lo and hi
+  // as references to q's chunks, its constant sources compressed; reads give the full form.
   WriteReport write(std::string_view name, const QTable& table, std::string_view lineage_json,
                     const WriteOptions& options = {}, const ProgressFn& progress = {});
 

@@ -36,6 +36,11 @@ struct TransferOptions {
   double default_value = 0.0;
   // Worker threads; 0 means all cores. Default: 0.
   int threads = 0;
+  // transfer() only: when the migration is exact (every pair covered by every source, with
+  // lo == hi == q bit for bit), return it in compact form (QTable::exact_sources; no lo, hi
+  // and sources arrays: a third of the memory and of the output to write). Otherwise, or
+  // when false, the full form. Default: false.
+  bool exact_only = false;
   ProgressFn progress;
 };
 
@@ -56,7 +61,7 @@ struct TransferStats {
 };
 
 struct TransferResult {
-  QTable table;  // migrated: q, lo, hi, sources
+  QTable table;  // migrated: q, lo, hi, sources (or compact, see TransferOptions::exact_only)
   TransferStats stats;
 };
 

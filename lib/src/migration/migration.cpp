@@ -215,7 +215,8 @@ MigrationReport migrate(const MigrationRequest& request, const MigrationProgress
 
   const auto compute_start = Clock::now();
   tell(progress, request.target.id());
-  const TransferOptions options = with_progress(request, progress);
+  TransferOptions options = with_progress(request, progress);
+  options.exact_only = true;  // an exact migration is stored and returned in compact form
   TransferResult result =
       compute(in, [&](const auto& sources) { return transfer(request.target, sources, options); });
   report.seconds.compute = seconds_since(compute_start);

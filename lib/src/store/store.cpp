@@ -428,7 +428,7 @@ struct PackSlot {
 
   void pack() noexcept {
     try {
-      if (same_as != nullptr && std::memcmp(native, same_as, length) == 0) {
+      if (same_as != nullptr && (same_as == native || std::memcmp(native, same_as, length) == 0)) {
         codec = store_format::Codec::kSameAsQ;  // bit for bit: an exact migration's lo and hi
         stored = nullptr;
         stored_size = 0;
@@ -1122,9 +1122,10 @@ struct Store::Impl {
     const uint64_t pairs = table.schema.pair_count();
     assert(pairs >= 1 && pairs <= kMaxPairs);
     assert(table.q.size() == pairs);
-    assert(table.migrated() ? table.lo.size() == pairs && table.hi.size() == pairs &&
-                                  table.sources.size() == pairs
-                            : table.hi.empty() && table.sources.empty());
+    assert(table.migrated() && !table.compact()
+               ? table.lo.size() == pairs && table.hi.size() == pairs &&
+                     table.sources.size() == pairs
+               : table.lo.empty() && table.hi.empty() && table.sources.empty());
     if (name.empty() || std::any_of(name.begin(), name.end(),
                                     [](char c) { return static_cast<unsigned char>(c) < 0x20; })) {
       throw Error(Error::Kind::kInvalid, file() + ": invalid table name " + in_quotes(name));
@@ -1137,10 +1138,20 @@ struct Store::Impl {
     }
     if (!lineage.is_object())
       throw Error(Error::Kind::kInvalid, place(name) + ": the lineage is not a JSON object");
-    // The writer guarantees what every read checks.
-    const auto problem =
-        detail::check_values({0, pairs, table.q, table.lo, table.hi, table.sources},
-                             detail::value_rules(lineage), table.schema);
+    // The writer guarantees what every read checks (of a compact table: lo = hi = q and one
+    // source count for all pairs).
+    const detail::ValueRules rules = detail::value_rules(lineage);
+    std::optional<std::string> problem;
+    if (table.compact() && table.exact_sources > rules.max_sources) {
+      problem = "every pair has a source count of " + std::to_string(table.exact_sources) +
+                ", more than the " + std::to_string(rules.max_sources) + " sources of its lineage";
+    } else if (table.compact()) {
+      problem =
+          detail::check_values({0, pairs, table.q, table.q, table.q, {}}, rules, table.schema);
+    } else {
+      problem = detail::check_values({0, pairs, table.q, table.lo, table.hi, table.sources}, rules,
+                                     table.schema);
+    }
     if (problem) {
       throw Error(Error::Kind::kInvalid, place(name) + ": not written: " + *problem);
     }
@@ -1214,11 +1225,20 @@ struct Store::Impl {
                            const ProgressFn& progress, WriteReport& report,
                            const StoredChunks* previous = nullptr) const {
     const uint64_t pairs = table.schema.pair_count();
+    const auto* q = reinterpret_cast<const std::byte*>(table.q.data());
+    // A compact table's lo and hi are q's chunks; its sources chunks are all one constant.
+    std::vector<uint32_t> constant_sources;
+    if (table.compact())
+      constant_sources.assign(store_format::kChunkBytes / sizeof(uint32_t), table.exact_sources);
     const std::array<const std::byte*, 4> bases = {
-        reinterpret_cast<const std::byte*>(table.q.data()),
-        reinterpret_cast<const std::byte*>(table.lo.data()),
-        reinterpret_cast<const std::byte*>(table.hi.data()),
+        q, table.compact() ? q : reinterpret_cast<const std::byte*>(table.lo.data()),
+        table.compact() ? q : reinterpret_cast<const std::byte*>(table.hi.data()),
         reinterpret_cast<const std::byte*>(table.sources.data())};
+    const auto chunk_data = [&](size_t field, uint64_t chunk) {
+      if (field == 3 && table.compact())
+        return reinterpret_cast<const std::byte*>(constant_sources.data());
+      return bases[field] + chunk * store_format::kChunkBytes;
+    };
     const size_t field_count = table.migrated() ? store_format::kFields.size() : 1;
     struct Item {
       size_t field;
@@ -1247,10 +1267,9 @@ struct Store::Impl {
         [&](size_t i, PackSlot& slot) {
           const Item& item = items[i];
           const size_t size = store_format::kFields[item.field].element_size;
-          const uint64_t offset = item.chunk * store_format::kChunkBytes;
           const bool interval = item.field == 1 || item.field == 2;
-          slot.load(bases[item.field] + offset, chunk_length(pairs * size, item.chunk), size,
-                    interval ? bases[0] + offset : nullptr);
+          slot.load(chunk_data(item.field, item.chunk), chunk_length(pairs * size, item.chunk),
+                    size, interval ? chunk_data(0, item.chunk) : nullptr);
         },
         [](PackSlot& slot) noexcept { slot.pack(); },
         [&](size_t i, PackSlot& slot) {

@@ -7,6 +7,7 @@
 #include <Eigen/Core>
 #include <algorithm>
 #include <atomic>
+#include <bit>
 #include <cassert>
 #include <memory>
 #include <mutex>
@@ -113,6 +114,8 @@ class SourcePlan {
   const Bounds* table() const { return table_.get(); }
   // Every residual set has at most one tuple (the image is one offset into min_q/max_q).
   bool singletons() const { return singletons_; }
+  // Every image has at most one tuple: each interval is a single value (or uncovered).
+  bool points() const { return singletons_ && reduced_.empty(); }
   const double* min_q() const { return min_q_; }
   const double* max_q() const { return max_q_; }
   // What rule r with set id `id` adds to a pair's row index (see PairPass::plan_rows): its
@@ -554,6 +557,7 @@ class PairPass {
         output_(output),
         tuning_(tuning),
         from_interval_(estimate_from_interval_only(options.estimate)),
+        exact_only_(static_cast<bool>(output.widen)),
         block_count_((target.pair_count + tuning.block_pairs - 1) / tuning.block_pairs),
         block_stats_(block_count_),
         block_covered_by_(block_count_ * plans.size(), 0) {
@@ -573,6 +577,8 @@ class PairPass {
                         scratch.intervals.resize(plans_.size());
                         std::vector<uint64_t> projection(odometer_.projections.size());
                         for (uint64_t block = range.begin(); block != range.end(); ++block) {
+                          // An exact-only pass that found an inexact pair is redone in full.
+                          if (exact_only_ && inexact_.load(std::memory_order_relaxed)) break;
                           if (tail_size_ > 0) {
                             run_block_by_rows(block, scratch);
                           } else {
@@ -582,6 +588,9 @@ class PairPass {
                         }
                       });
   }
+
+  // Exact-only output: whether every pair was exact (the q written stands).
+  bool exact() const { return !inexact_.load(); }
 
   // The statistics, summed over the blocks in order.
   TransferStats stats() const {
@@ -863,7 +872,14 @@ class PairPass {
     }
   }
 
-  void write(uint64_t pair, double q, const FusedInterval& fused) const {
+  void write(uint64_t pair, double q, const FusedInterval& fused) {
+    if (exact_only_) {
+      output_.q[pair] = q;
+      const auto bits = [](double v) { return std::bit_cast<uint64_t>(v); };
+      if (fused.sources != plans_.size() || bits(fused.lo) != bits(q) || bits(fused.hi) != bits(q))
+        inexact_.store(true, std::memory_order_relaxed);
+      return;
+    }
     if (output_.q) output_.q[pair] = q;
     if (output_.lo) output_.lo[pair] = fused.lo;
     if (output_.hi) output_.hi[pair] = fused.hi;
@@ -888,6 +904,8 @@ class PairPass {
   const EngineOutput& output_;
   const EngineTuning& tuning_;
   const bool from_interval_;
+  const bool exact_only_;
+  std::atomic<bool> inexact_{false};
   const uint64_t block_count_;
   std::vector<BlockStats> block_stats_;
   std::vector<uint64_t> block_covered_by_;
@@ -916,18 +934,35 @@ class PairPass {
 
 TransferStats run_engine(const PairLayout& target, std::span<const EngineSource> sources,
                          const TransferOptions& options, const EngineOutput& output,
-                         const EngineTuning& tuning) {
+                         const EngineTuning& tuning, bool* exact) {
   assert(tuning.block_pairs > 0);
+  assert(!output.widen || (output.q != nullptr && output.lo == nullptr && output.hi == nullptr &&
+                           output.sources == nullptr));
   TransferStats stats;
+  bool stood = static_cast<bool>(output.widen);
   tbb::task_arena arena(options.threads > 0 ? options.threads : tbb::task_arena::automatic);
   arena.execute([&] {
     std::vector<std::unique_ptr<SourcePlan>> plans;
     for (const EngineSource& source : sources)
       plans.push_back(std::make_unique<SourcePlan>(source, target, tuning));
-    PairPass pass(target, plans, sources, options, output, tuning);
+    for (const auto& plan : plans) stood = stood && plan->points();
+    if (stood) {
+      PairPass pass(target, plans, sources, options, output, tuning);
+      pass.run();
+      stood = pass.exact();
+      if (stood) {
+        stats = pass.stats();
+        return;
+      }
+    }
+    const EngineOutput full =
+        output.widen ? output.widen()
+                     : EngineOutput{output.q, output.lo, output.hi, output.sources, {}};
+    PairPass pass(target, plans, sources, options, full, tuning);
     pass.run();
     stats = pass.stats();
   });
+  if (exact != nullptr) *exact = stood;
   if (options.progress) options.progress("compute", 1.0);
   return stats;
 }

@@ -27,6 +27,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <span>
 #include <vector>
 
@@ -63,6 +64,11 @@ struct EngineOutput {
   double* lo = nullptr;
   double* hi = nullptr;
   uint32_t* sources = nullptr;
+  // Exact-only output (q set, lo, hi and sources null): when every source's images are single
+  // tuples, the pass writes q only and checks that every pair is covered by every source with
+  // lo == hi == q bit for bit; when one is not (or the images are not single tuples), it calls
+  // widen() for the full arrays and runs the pass into them. Empty: no exact-only output.
+  std::function<EngineOutput()> widen;
 };
 
 // Knobs that change how, never what, the engine computes; tests turn them to reach every path.
@@ -92,8 +98,9 @@ struct EngineTuning {
 
 // Computes every target pair (or only the statistics). Validation of user input is the
 // caller's (transfer.cpp); violated REQUIREs are assertions. Uses options.threads threads.
+// With exact-only output, `*exact` (when given) tells whether the q-only output stood.
 TransferStats run_engine(const PairLayout& target, std::span<const EngineSource> sources,
                          const TransferOptions& options, const EngineOutput& output,
-                         const EngineTuning& tuning = {});
+                         const EngineTuning& tuning = {}, bool* exact = nullptr);
 
 }  // namespace qmigrate::detail

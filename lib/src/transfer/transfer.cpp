@@ -103,17 +103,27 @@ Prepared prepare(const Schema& target, std::span<const TransferSource> sources,
 TransferResult transfer(const Schema& target, std::span<const TransferSource> sources,
                         const TransferOptions& options) {
   Prepared prepared = prepare(target, sources, options);
-  TransferResult result{QTable{target, {}, {}, {}, {}}, {}};
+  TransferResult result{QTable{target, {}, {}, {}, {}, 0}, {}};
   QTable& table = result.table;
   const uint64_t pairs = target.pair_count();
   tbb::task_arena arena(options.threads > 0 ? options.threads : tbb::task_arena::automatic);
   resize_fresh(table.q, pairs, arena);
-  resize_fresh(table.lo, pairs, arena);
-  resize_fresh(table.hi, pairs, arena);
-  resize_fresh(table.sources, pairs, arena);
+  const auto full = [&] {
+    resize_fresh(table.lo, pairs, arena);
+    resize_fresh(table.hi, pairs, arena);
+    resize_fresh(table.sources, pairs, arena);
+    return detail::EngineOutput{
+        table.q.data(), table.lo.data(), table.hi.data(), table.sources.data(), {}};
+  };
+  if (!options.exact_only) {
+    result.stats = detail::run_engine(prepared.target, prepared.engine_sources, options, full());
+    return result;
+  }
+  bool exact = false;
   result.stats = detail::run_engine(
       prepared.target, prepared.engine_sources, options,
-      detail::EngineOutput{table.q.data(), table.lo.data(), table.hi.data(), table.sources.data()});
+      detail::EngineOutput{table.q.data(), nullptr, nullptr, nullptr, full}, {}, &exact);
+  if (exact) table.exact_sources = static_cast<uint32_t>(sources.size());
   return result;
 }
 
