@@ -13,6 +13,7 @@
 #include <iostream>
 #include <limits>
 #include <memory>
+#include <optional>
 #include <string>
 
 #include <CLI/CLI.hpp>
@@ -302,6 +303,9 @@ struct RateResult {
   MigrationReport migration;
   nlohmann::json qmigrate_report;  // output only
   MeanCi early_gain, regret_gain;  // paired, transfer minus no transfer
+  // With options.fitted_relation: its migration, and transfer (fitted) minus transfer.
+  std::optional<MigrationReport> fitted_migration;
+  MeanCi fitted_early_gain, fitted_regret_gain;
   double wall_seconds = 0;
   std::vector<VariantResult> variants;
 };
@@ -369,11 +373,29 @@ RateResult run_rate(const CrossroadExperimentOptions& o, double arrival, size_t 
   result.qmigrate_report = std::move(upgrade.qmigrate_report);
 
   const qmigrate::QTable zeros = zero_table(schema2);
-  const std::vector<Start> starts = {{"no transfer", &zeros, ""},
-                                     {"transfer", &upgrade.table, target_name}};
+  std::vector<Start> starts = {{"no transfer", &zeros, ""},
+                               {"transfer", &upgrade.table, target_name}};
+  std::optional<Migration> fitted;
+  if (!o.fitted_relation.empty() && suffix.empty()) {
+    fitted = migrate(store, schema2, {{result.source.table, o.fitted_relation}},
+                     qmigrate::TransferOptions{}, target_name + "-fitted");
+    result.fitted_migration = MigrationReport{fitted->name, "library (qmigrate::migrate)", "",
+                                              fitted->seconds, fitted->stats};
+    starts.push_back({"transfer (fitted)", &fitted->table, fitted->name});
+  }
   result.variants = learn_camera(o, arrival, runs, episodes, starts, result.reference.policy);
   const auto& a = result.variants[0];
   const auto& b = result.variants[1];
+  if (fitted) {
+    const auto& f = result.variants[2];
+    result.fitted_early_gain =
+        paired_difference(b, f, [](const RunCurves& c) { return mean_of_first(c.reward, 0.1); });
+    result.fitted_regret_gain = paired_difference(b, f, [](const RunCurves& c) {
+      double s = 0;
+      for (double x : c.regret) s += x;
+      return s;
+    });
+  }
   result.early_gain =
       paired_difference(a, b, [](const RunCurves& c) { return mean_of_first(c.reward, 0.1); });
   result.regret_gain = paired_difference(a, b, [](const RunCurves& c) {
@@ -434,6 +456,11 @@ nlohmann::json rate_json(const CrossroadExperimentOptions& o, const RateResult& 
        {{"early_reward", to_json(r.early_gain)}, {"total_regret", to_json(r.regret_gain)}}},
       {"wall_seconds", r.wall_seconds},
       {"variants", nlohmann::json::array()}};
+  if (r.fitted_migration) {
+    j["fitted_migration"] = to_json(*r.fitted_migration);
+    j["paired_gain_fitted_minus_transfer"] = {{"early_reward", to_json(r.fitted_early_gain)},
+                                              {"total_regret", to_json(r.fitted_regret_gain)}};
+  }
   for (const auto& v : r.variants) j["variants"].push_back(summary_json(v));
   return j;
 }

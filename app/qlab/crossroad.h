@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstddef>
+#include <filesystem>
 #include <vector>
 
 #include "common.h"
@@ -27,6 +28,10 @@ struct CrossroadExperimentOptions {
   size_t sweep_episodes = 4000;
   // demo only: migrate with the qmigrate binary next to qlab when it exists.
   bool use_cli = true;
+  // A second relation (e.g. one fitted from a paired log) migrated from the same old
+  // controller into "crossroad@2-fitted": a third start, "transfer (fitted)", compared paired
+  // with "transfer". Empty: none. Not used by the sweep.
+  std::filesystem::path fitted_relation;
 };
 
 int run_crossroad(const CrossroadExperimentOptions& options);

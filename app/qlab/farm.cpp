@@ -34,13 +34,7 @@ constexpr uint64_t kAgentPurpose = 2;
 constexpr uint64_t kStartPurpose = 11;  // the random starts of the optimal mean return
 
 qmigrate::sim::FarmOptions world_options(const FarmExperimentOptions& o) {
-  qmigrate::sim::FarmOptions f;
-  f.size = o.size;
-  f.crops_per_kind = o.crops_per_kind;
-  f.puddle_density = o.puddle_density;
-  f.layout_seed = o.layout_seed;
-  f.max_steps = o.max_steps;
-  return f;
+  return farm_world_options(o);
 }
 
 struct EpisodeOutcome {
@@ -208,6 +202,15 @@ std::vector<Start> make_starts(const FarmExperimentOptions& o, qmigrate::Store& 
     const Start& fused = starts[3];
     starts.push_back({"both intersect/hull +ustep", fused.table, fused.from, true, std::nullopt});
   }
+  if (!o.fitted_relation2.empty()) {
+    add("robot 2 (fitted)", "robot3@1-from-robot2-fitted", {{"robot2@1", o.fitted_relation2}}, {});
+    for (size_t i = 0; i < 2; ++i) {
+      std::string tag = fusions[i].label();
+      std::replace(tag.begin(), tag.end(), '/', '-');
+      add("both (fitted) " + fusions[i].label(), "robot3@1-from-both-fitted-" + tag,
+          {{"robot1@1", files.relation1}, {"robot2@1", o.fitted_relation2}}, fusions[i]);
+    }
+  }
   return starts;
 }
 
@@ -258,6 +261,23 @@ nlohmann::json paired_comparisons(const std::vector<VariantResult>& v) {
   for (size_t i = 4; i < std::min<size_t>(v.size(), 6); ++i) compare(3, i);
   for (size_t i = 3; i < std::min<size_t>(v.size(), 6); ++i)
     for (size_t single = 1; single <= 2; ++single) compare(single, i);
+  // With a fitted relation: it against the declared one, and its fused starts against each
+  // single source and the declared fused start.
+  auto find = [&](const std::string& name) {
+    for (size_t i = 0; i < v.size(); ++i)
+      if (v[i].name == name) return i;
+    return v.size();
+  };
+  const size_t fitted2 = find("robot 2 (fitted)");
+  if (fitted2 < v.size()) {
+    compare(2, fitted2);
+    for (size_t i = fitted2 + 1; i < v.size(); ++i) {
+      compare(1, i);
+      compare(fitted2, i);
+      const std::string declared = "both " + v[i].name.substr(std::string("both (fitted) ").size());
+      if (find(declared) < v.size()) compare(find(declared), i);
+    }
+  }
   return paired;
 }
 
@@ -321,6 +341,16 @@ const Registration kRegistration{{"farm", "paper Figures 3-4 and the fusion poli
                                   }}};
 
 }  // namespace
+
+qmigrate::sim::FarmOptions farm_world_options(const FarmExperimentOptions& o) {
+  qmigrate::sim::FarmOptions f;
+  f.size = o.size;
+  f.crops_per_kind = o.crops_per_kind;
+  f.puddle_density = o.puddle_density;
+  f.layout_seed = o.layout_seed;
+  f.max_steps = o.max_steps;
+  return f;
+}
 
 int run_farm(const FarmExperimentOptions& o) {
   Stopwatch watch;

@@ -6,8 +6,10 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <filesystem>
 
 #include "common.h"
+#include "qmigrate/sim/farm.h"
 
 namespace qlab {
 
@@ -24,8 +26,15 @@ struct FarmExperimentOptions {
                          200};
   // Also run the fused start with the agent's UncertaintyStep (interval-driven step size).
   bool uncertainty_step = false;
+  // A second relation from robot 2 to robot 3 (e.g. one fitted from a paired log): adds the
+  // starts "robot 2 (fitted)" and "both (fitted) <fusion>" for intersect/hull and
+  // intersect/narrowest. Empty: none.
+  std::filesystem::path fitted_relation2;
 };
 
 int run_farm(const FarmExperimentOptions& options);
+
+// The simulator's options of the experiment's farm (size, beds, puddles, layout, truncation).
+qmigrate::sim::FarmOptions farm_world_options(const FarmExperimentOptions& options);
 
 }  // namespace qlab

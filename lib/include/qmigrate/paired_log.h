@@ -10,6 +10,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <memory>
+#include <span>
 #include <vector>
 
 #include "qmigrate/schema.h"
@@ -52,6 +53,36 @@ class PairedLogReader {
   bool next(PairedLogRow& row);
 
   const std::filesystem::path& path() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// Writes a paired log that PairedLogReader reads back: a header "old.X,...,new.Y,..." with every
+// feature of both schemas (state features, then actions, in schema order), then one row per
+// observation, ints in decimal and enums by name (the recording side of a side-by-side trial:
+// a simulator or a controller observes each step with both sensor suites).
+class PairedLogWriter {
+ public:
+  // Creates or truncates `path` and writes the header. Throws Error(kIo) naming the file.
+  PairedLogWriter(const std::filesystem::path& path, const Schema& old_schema,
+                  const Schema& new_schema);
+  ~PairedLogWriter();  // closes the file; a failure there is lost: call close() to see it
+  PairedLogWriter(const PairedLogWriter&) = delete;
+  PairedLogWriter& operator=(const PairedLogWriter&) = delete;
+
+  // One row from the digits of a pair of each schema (Schema::decode_pair). Throws
+  // Error(kInvalid) for a wrong digit count or a digit outside its feature's domain, Error(kIo)
+  // when the file cannot be written.
+  void write(std::span<const uint64_t> old_digits, std::span<const uint64_t> new_digits);
+  // One row from the pair indices (Schema::encode_pair). Throws as write() and for an index
+  // beyond the schema's pair count.
+  void write_pairs(uint64_t old_pair, uint64_t new_pair);
+
+  uint64_t rows() const;
+  // Flushes and closes the file. Throws Error(kIo) naming the file.
+  void close();
 
  private:
   struct Impl;

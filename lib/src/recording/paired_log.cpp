@@ -247,4 +247,101 @@ bool PairedLogReader::next(PairedLogRow& row) {
   return true;
 }
 
+// ---- writer ----
+
+struct PairedLogWriter::Impl {
+  std::filesystem::path path;
+  std::FILE* file = nullptr;
+  const Schema* old_schema = nullptr;
+  const Schema* new_schema = nullptr;
+  std::vector<uint64_t> old_digits, new_digits;
+  std::string line;
+  uint64_t rows = 0;
+
+  [[noreturn]] void io_error(const std::string& what) const {
+    throw Error(Error::Kind::kIo, path.string() + ": " + what);
+  }
+  void put(const std::string& text) {
+    if (std::fwrite(text.data(), 1, text.size(), file) != text.size()) {
+      io_error("cannot write the log");
+    }
+  }
+  void append_values(const Schema& schema, std::span<const uint64_t> digits, const char* side) {
+    const auto& features = schema.features();
+    if (digits.size() != features.size()) {
+      throw Error(Error::Kind::kInvalid, path.string() + ": row " + std::to_string(rows + 1) +
+                                             ": " + std::to_string(digits.size()) + " " + side +
+                                             " digits for the " + std::to_string(features.size()) +
+                                             " features of " + schema.id());
+    }
+    for (size_t f = 0; f < features.size(); ++f) {
+      if (digits[f] >= features[f].size()) {
+        throw Error(Error::Kind::kInvalid, path.string() + ": row " + std::to_string(rows + 1) +
+                                               ": digit " + std::to_string(digits[f]) + " of " +
+                                               side + "." + features[f].name +
+                                               " is outside its domain");
+      }
+      if (!line.empty()) line += ',';
+      line += features[f].value_text(digits[f]);
+    }
+  }
+};
+
+PairedLogWriter::PairedLogWriter(const std::filesystem::path& path, const Schema& old_schema,
+                                 const Schema& new_schema)
+    : impl_(std::make_unique<Impl>()) {
+  Impl& m = *impl_;
+  m.path = path;
+  m.old_schema = &old_schema;
+  m.new_schema = &new_schema;
+  m.old_digits.resize(old_schema.features().size());
+  m.new_digits.resize(new_schema.features().size());
+  m.file = std::fopen(path.c_str(), "wb");
+  if (!m.file) m.io_error("cannot create the log");
+  std::string header;
+  for (const Feature& f : old_schema.features())
+    header += (header.empty() ? "old." : ",old.") + f.name;
+  for (const Feature& f : new_schema.features()) header += ",new." + f.name;
+  m.put(header + "\n");
+}
+
+PairedLogWriter::~PairedLogWriter() {
+  if (impl_ && impl_->file) std::fclose(impl_->file);
+}
+
+void PairedLogWriter::write(std::span<const uint64_t> old_digits,
+                            std::span<const uint64_t> new_digits) {
+  Impl& m = *impl_;
+  if (!m.file) m.io_error("the log is closed");
+  m.line.clear();
+  m.append_values(*m.old_schema, old_digits, "old");
+  m.append_values(*m.new_schema, new_digits, "new");
+  m.line += '\n';
+  m.put(m.line);
+  ++m.rows;
+}
+
+void PairedLogWriter::write_pairs(uint64_t old_pair, uint64_t new_pair) {
+  Impl& m = *impl_;
+  if (old_pair >= m.old_schema->pair_count() || new_pair >= m.new_schema->pair_count()) {
+    throw Error(Error::Kind::kInvalid, m.path.string() + ": row " + std::to_string(m.rows + 1) +
+                                           ": a pair index beyond the schemas' pairs");
+  }
+  m.old_schema->decode_pair(old_pair, m.old_digits);
+  m.new_schema->decode_pair(new_pair, m.new_digits);
+  write(m.old_digits, m.new_digits);
+}
+
+uint64_t PairedLogWriter::rows() const { return impl_->rows; }
+
+void PairedLogWriter::close() {
+  Impl& m = *impl_;
+  if (!m.file) return;
+  std::FILE* f = m.file;
+  m.file = nullptr;
+  const bool flushed = std::fflush(f) == 0 && !std::ferror(f);
+  const bool closed = std::fclose(f) == 0;
+  if (!flushed || !closed) m.io_error("cannot write the log");
+}
+
 }  // namespace qmigrate
