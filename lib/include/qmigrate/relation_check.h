@@ -79,6 +79,12 @@ struct RelationFitOptions {
   double holdout = 0.0;
   // Default: 2 (the limit of docs/reference.md, "relation fit").
   size_t max_auto_features = 2;
+  // Automatic choice only: a candidate set of new features with more combinations than this
+  // is not counted on the first pass over the log; that pass keeps only its rows and the
+  // combinations it sees (a bit each), which bound its score from below, and a second pass
+  // counts it only when that bound leaves it a chance among the five best candidates (the
+  // ones reported). The result does not depend on it; memory and time do. Default: 65536.
+  uint64_t first_pass_domain = uint64_t{1} << 16;
 };
 
 struct FittedRule {

@@ -7,7 +7,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <map>
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <numeric>
 #include <set>
@@ -202,15 +204,97 @@ RelationTestReport test_relation(const Relation& relation, const Schema& from, c
 
 namespace {
 
+constexpr uint32_t kNoSlot = ~uint32_t{0};
+// Projection domains up to this size get a direct projection -> slot table (4 bytes each);
+// larger ones a hash map (a pair of very wide features, which the log can only cover sparsely).
+constexpr uint64_t kMaxSlotTable = uint64_t{1} << 24;
+
+// Counts of (projection, old tuple) for one candidate set of new features: each projection
+// seen gets a slot of `old_tuples` counters (first-seen order), found through a direct table,
+// so a row costs an array lookup and an increment. Memory: the slot table plus one counter per
+// old tuple per projection seen, bounded by the domains, whatever the length of the log.
+class JointCounts {
+ public:
+  JointCounts(uint64_t projections, uint64_t old_tuples, bool holdout)
+      : old_tuples_(old_tuples), holdout_(holdout) {
+    if (projections <= kMaxSlotTable) table_.assign(projections, kNoSlot);
+  }
+
+  void add(uint64_t projection, uint64_t old_tuple, bool held) {
+    uint32_t& slot =
+        table_.empty() ? map_.try_emplace(projection, kNoSlot).first->second : table_[projection];
+    if (slot == kNoSlot) {
+      if (projection_of_.size() >= kNoSlot - 1) {
+        throw Error(Error::Kind::kUnsupported, "relation fit: too many distinct combinations");
+      }
+      slot = uint32_t(projection_of_.size());
+      projection_of_.push_back(projection);
+      fit_.resize(fit_.size() + old_tuples_, 0);
+      if (holdout_) held_.resize(held_.size() + old_tuples_, 0);
+    }
+    ++(held ? held_ : fit_)[slot * old_tuples_ + old_tuple];
+    ++(held ? held_rows : fit_rows);
+  }
+
+  // Visits every projection seen (on any row), ascending, with its fitting and held-out
+  // counters per old tuple (`held` is null without a holdout).
+  template <class Visit>
+  void for_each(Visit&& visit) const {
+    std::vector<std::pair<uint64_t, uint32_t>> order(projection_of_.size());
+    for (size_t k = 0; k < order.size(); ++k) order[k] = {projection_of_[k], uint32_t(k)};
+    std::sort(order.begin(), order.end());
+    for (const auto& [projection, slot] : order) {
+      visit(projection, fit_.data() + size_t(slot) * old_tuples_,
+            holdout_ ? held_.data() + size_t(slot) * old_tuples_ : nullptr);
+    }
+  }
+
+  uint64_t old_tuples() const { return old_tuples_; }
+  uint64_t fit_rows = 0, held_rows = 0;
+
+ private:
+  uint64_t old_tuples_;
+  bool holdout_;
+  std::vector<uint32_t> table_;
+  std::unordered_map<uint64_t, uint32_t> map_;  // only for domains above kMaxSlotTable
+  std::vector<uint64_t> projection_of_;
+  std::vector<uint64_t> fit_, held_;
+};
+
+// What the first pass keeps of a wide automatic candidate: its rows and the projections it
+// sees on fitting rows (one bit each), which give its exact BIC penalty and so a lower bound
+// of its score (the entropy term is >= 0).
+struct SeenOnly {
+  explicit SeenOnly(uint64_t projections)
+      : bits(projections <= kMaxSlotTable ? (projections + 63) / 64 : 0, 0) {}
+  void add(uint64_t projection, bool held) {
+    if (held) {
+      ++held_rows;
+      return;
+    }
+    ++fit_rows;
+    if (bits.empty()) return;
+    uint64_t& word = bits[projection / 64];
+    const uint64_t bit = uint64_t{1} << (projection % 64);
+    seen += (word & bit) == 0;
+    word |= bit;
+  }
+  std::vector<uint64_t> bits;  // empty above kMaxSlotTable: then 1 is the bound
+  uint64_t seen = 0, fit_rows = 0, held_rows = 0;
+};
+
 // A rule to learn: old features (in the order they will be listed) and the candidate sets of
 // new features (one for --fit; the empty set, singles and pairs for an automatic choice).
 struct FitTask {
   std::vector<size_t> olds;
   std::vector<std::vector<size_t>> candidates;
   bool automatic = false;
-  // Per candidate: counts of (projection, old tuple) on fitting and held-out rows.
-  std::vector<std::unordered_map<PairKey, uint64_t, PairKeyHash>> fit_counts, held_counts;
-  std::vector<uint64_t> fit_rows, held_rows;
+  uint64_t old_tuples = 1;
+  // Per candidate: its counts (null while it is only bounded, or once pruned), and its
+  // first-pass bound (wide automatic candidates).
+  std::vector<std::unique_ptr<JointCounts>> counts;
+  std::vector<std::unique_ptr<SeenOnly>> bounds;
+  std::vector<uint8_t> active;  // counted (or bounded) in the current pass
 };
 
 uint64_t splitmix64(uint64_t x) {
@@ -220,17 +304,49 @@ uint64_t splitmix64(uint64_t x) {
   return x ^ (x >> 31);
 }
 
-// H(old | new) in bits from joint counts.
-double conditional_entropy(const std::unordered_map<PairKey, uint64_t, PairKeyHash>& counts,
-                           uint64_t rows) {
-  if (rows == 0) return 0.0;
-  std::unordered_map<uint64_t, uint64_t> marginal;
-  for (const auto& [key, c] : counts) marginal[key.projection] += c;
+// What a candidate's fitting counts say: H(old | new) in bits, and the projections seen.
+struct CountSummary {
+  double entropy = 0.0;
+  uint64_t seen = 0;
+};
+
+CountSummary summarize(const JointCounts& counts) {
+  CountSummary out;
+  if (counts.fit_rows == 0) return out;
+  const uint64_t k = counts.old_tuples();
   double h = 0.0;
-  for (const auto& [key, c] : counts) {
-    h -= double(c) * std::log2(double(c) / double(marginal[key.projection]));
+  counts.for_each([&](uint64_t, const uint64_t* fit, const uint64_t*) {
+    uint64_t marginal = 0;
+    for (uint64_t o = 0; o < k; ++o) marginal += fit[o];
+    if (marginal == 0) return;  // seen on held-out rows only
+    ++out.seen;
+    for (uint64_t o = 0; o < k; ++o) {
+      if (fit[o]) h -= double(fit[o]) * std::log2(double(fit[o]) / double(marginal));
+    }
+  });
+  out.entropy = h / double(counts.fit_rows);
+  return out;
+}
+
+// H(old) in bits on a candidate's fitting rows.
+double old_entropy(const JointCounts& counts) {
+  if (counts.fit_rows == 0) return 0.0;
+  std::vector<uint64_t> marginal(counts.old_tuples(), 0);
+  counts.for_each([&](uint64_t, const uint64_t* fit, const uint64_t*) {
+    for (uint64_t o = 0; o < marginal.size(); ++o) marginal[o] += fit[o];
+  });
+  double h = 0.0;
+  for (uint64_t c : marginal) {
+    if (c) h -= double(c) * std::log2(double(c) / double(counts.fit_rows));
   }
-  return h / double(rows);
+  return h / double(counts.fit_rows);
+}
+
+// Bayesian information criterion (bits): n * H(old | S) plus half a log2(n) per free parameter
+// (seen combinations of S times old values - 1).
+double bic(double rows, double entropy, uint64_t seen, double old_domain_bits) {
+  const double params = double(seen) * (std::exp2(old_domain_bits) - 1);
+  return rows * entropy + 0.5 * params * std::log2(rows);
 }
 
 std::vector<size_t> feature_indices(const std::vector<std::string>& names, const Schema& schema,
@@ -256,6 +372,35 @@ std::string fmt_fraction(double x) {
   char buf[32];
   std::snprintf(buf, sizeof buf, "%g", x);
   return buf;
+}
+
+// One pass over the log: every task's counted candidates get the row (and, in the first pass,
+// the bounded ones their rows and projections). Returns the rows read.
+uint64_t count_pass(PairedLogReader& reader, std::vector<FitTask>& tasks,
+                    const std::vector<Feature>& src, const std::vector<Feature>& dst,
+                    uint64_t holdout_threshold) {
+  uint64_t rows = 0;
+  PairedLogRow row;
+  while (reader.next(row)) {
+    ++rows;
+    const bool held = holdout_threshold > 0 && splitmix64(row.line) < holdout_threshold;
+    for (FitTask& t : tasks) {
+      if (!all_observed(t.olds, row.old_observed)) continue;
+      const uint64_t old_tuple = index_of(t.olds, src, row.old_digits);
+      for (size_t c = 0; c < t.candidates.size(); ++c) {
+        if (!t.active[c] || !all_observed(t.candidates[c], row.new_observed)) continue;
+        JointCounts* counts = t.counts[c].get();
+        SeenOnly* bound = t.bounds[c].get();
+        const uint64_t projection = index_of(t.candidates[c], dst, row.new_digits);
+        if (counts) {
+          counts->add(projection, old_tuple, held);
+        } else {
+          bound->add(projection, held);
+        }
+      }
+    }
+  }
+  return rows;
 }
 
 }  // namespace
@@ -341,31 +486,65 @@ RelationFitResult fit_relation(const Schema& from, const Schema& to,
       }
     }
   }
+  const bool holdout = options.holdout > 0;
   for (FitTask& t : tasks) {
-    t.fit_counts.resize(t.candidates.size());
-    t.held_counts.resize(t.candidates.size());
-    t.fit_rows.assign(t.candidates.size(), 0);
-    t.held_rows.assign(t.candidates.size(), 0);
-  }
-
-  // One pass over the log.
-  RelationFitResult result;
-  const uint64_t holdout_threshold =
-      options.holdout > 0 ? uint64_t(options.holdout * 18446744073709551616.0) : 0;
-  PairedLogRow row;
-  while (reader.next(row)) {
-    ++result.rows;
-    const bool held = options.holdout > 0 && splitmix64(row.line) < holdout_threshold;
-    for (FitTask& t : tasks) {
-      if (!all_observed(t.olds, row.old_observed)) continue;
-      const uint64_t old_tuple = index_of(t.olds, src, row.old_digits);
-      for (size_t c = 0; c < t.candidates.size(); ++c) {
-        if (!all_observed(t.candidates[c], row.new_observed)) continue;
-        const PairKey key{index_of(t.candidates[c], dst, row.new_digits), old_tuple};
-        ++(held ? t.held_counts : t.fit_counts)[c][key];
-        ++(held ? t.held_rows : t.fit_rows)[c];
+    t.old_tuples = domain_size(t.olds, src);
+    t.counts.resize(t.candidates.size());
+    t.bounds.resize(t.candidates.size());
+    t.active.assign(t.candidates.size(), 1);
+    for (size_t c = 0; c < t.candidates.size(); ++c) {
+      const uint64_t projections = domain_size(t.candidates[c], dst);
+      if (t.automatic && projections > std::max<uint64_t>(1, options.first_pass_domain)) {
+        t.bounds[c] = std::make_unique<SeenOnly>(projections);
+      } else {
+        t.counts[c] = std::make_unique<JointCounts>(projections, t.old_tuples, holdout);
       }
     }
+  }
+
+  // The first pass: counts of the narrow candidates and of every explicit fit; rows and seen
+  // projections of the wide ones.
+  RelationFitResult result;
+  const uint64_t holdout_threshold =
+      holdout ? uint64_t(options.holdout * 18446744073709551616.0) : 0;
+  result.rows = count_pass(reader, tasks, src, dst, holdout_threshold);
+
+  // A wide candidate is counted in a second pass only when its lower bound (the exact penalty
+  // of its seen projections) leaves it a chance among the five best of its task, the ones
+  // reported; the others cannot be chosen or listed.
+  bool second_pass = false;
+  for (FitTask& t : tasks) {
+    std::fill(t.active.begin(), t.active.end(), 0);
+    if (!t.automatic) continue;
+    const double old_domain_bits = std::log2(double(t.old_tuples));
+    std::vector<double> exact;
+    for (size_t c = 0; c < t.candidates.size(); ++c) {
+      if (!t.counts[c] || t.counts[c]->fit_rows == 0) continue;
+      const CountSummary cs = summarize(*t.counts[c]);
+      exact.push_back(bic(double(t.counts[c]->fit_rows), cs.entropy, cs.seen, old_domain_bits));
+    }
+    std::sort(exact.begin(), exact.end());
+    const double fifth = exact.size() >= 5 ? exact[4] : std::numeric_limits<double>::infinity();
+    for (size_t c = 0; c < t.candidates.size(); ++c) {
+      SeenOnly* bound = t.bounds[c].get();
+      if (!bound) continue;
+      const double lower = bound->fit_rows == 0
+                               ? std::numeric_limits<double>::infinity()
+                               : bic(double(bound->fit_rows), 0.0,
+                                     bound->bits.empty() ? 1 : bound->seen, old_domain_bits);
+      // A margin above the reference's 1e-9 tie tolerance, so rounding cannot prune a tie.
+      if (bound->fit_rows > 0 && lower <= fifth + 1e-6 * (1.0 + std::abs(fifth))) {
+        t.counts[c] =
+            std::make_unique<JointCounts>(domain_size(t.candidates[c], dst), t.old_tuples, holdout);
+        t.active[c] = 1;
+        second_pass = true;
+      }
+      t.bounds[c].reset();
+    }
+  }
+  if (second_pass) {
+    PairedLogReader again(log, from, to);
+    count_pass(again, tasks, src, dst, holdout_threshold);
   }
 
   // Choose, tabulate and report each task.
@@ -376,25 +555,23 @@ RelationFitResult fit_relation(const Schema& from, const Schema& to,
     FittedRule out;
     for (size_t f : t.olds) out.old_features.push_back(src[f].name);
     out.automatic = t.automatic;
-    const double old_domain_bits = std::log2(double(domain_size(t.olds, src)));
+    const double old_domain_bits = std::log2(double(t.old_tuples));
+    std::vector<CountSummary> summaries(t.candidates.size());
+    for (size_t c = 0; c < t.candidates.size(); ++c) {
+      if (t.counts[c]) summaries[c] = summarize(*t.counts[c]);
+    }
     if (t.automatic) {
-      // Bayesian information criterion (bits): n * H(old | S) plus half a log2(n) per free
-      // parameter (seen combinations of S times old values - 1); "any" costs n * log2 |old|.
-      // Ties go to the smaller set, then to the earlier features.
+      // "any" costs n * log2 |old|. Ties go to the smaller set, then to the earlier features.
       std::vector<std::pair<double, size_t>> scored;
       for (size_t c = 0; c < t.candidates.size(); ++c) {
-        const double rows = double(t.fit_rows[c]);
-        if (rows == 0) continue;
-        std::set<uint64_t> seen;
-        for (const auto& [key, count] : t.fit_counts[c]) seen.insert(key.projection);
-        const double params = double(seen.size()) * (std::exp2(old_domain_bits) - 1);
-        scored.emplace_back(rows * conditional_entropy(t.fit_counts[c], t.fit_rows[c]) +
-                                0.5 * params * std::log2(rows),
+        if (!t.counts[c] || t.counts[c]->fit_rows == 0) continue;
+        scored.emplace_back(bic(double(t.counts[c]->fit_rows), summaries[c].entropy,
+                                summaries[c].seen, old_domain_bits),
                             c);
       }
       std::stable_sort(scored.begin(), scored.end(),
                        [](const auto& a, const auto& b) { return a.first < b.first - 1e-9; });
-      const double any_cost = double(t.fit_rows[0]) * old_domain_bits;
+      const double any_cost = double(t.counts[0]->fit_rows) * old_domain_bits;
       if (scored.empty() || scored.front().first >= any_cost) {
         kept_any_features.push_back(t.olds[0]);
         continue;
@@ -406,37 +583,37 @@ RelationFitResult fit_relation(const Schema& from, const Schema& to,
         for (size_t i = 0; i < t.candidates[c].size(); ++i)
           names += (i ? "," : "") + dst[t.candidates[c][i]].name;
         char buf[96];
-        std::snprintf(buf, sizeof buf, ": H(old | new) = %.3f bits",
-                      conditional_entropy(t.fit_counts[c], t.fit_rows[c]));
+        std::snprintf(buf, sizeof buf, ": H(old | new) = %.3f bits", summaries[c].entropy);
         out.candidates.push_back(names + buf);
       }
     }
+    const JointCounts& counts = *t.counts[chosen];
     const std::vector<size_t>& news = t.candidates[chosen];
     for (size_t g : news) out.new_features.push_back(dst[g].name);
-    out.rows_used = t.fit_rows[chosen];
-    out.entropy_after = conditional_entropy(t.fit_counts[chosen], t.fit_rows[chosen]);
-    {
-      std::unordered_map<PairKey, uint64_t, PairKeyHash> marginal_old;
-      for (const auto& [key, c] : t.fit_counts[chosen]) marginal_old[{0, key.old_tuple}] += c;
-      out.entropy_before = conditional_entropy(marginal_old, t.fit_rows[chosen]);
-    }
-    std::vector<PairKey> rows;
-    for (const auto& [key, c] : t.fit_counts[chosen]) {
-      if (c >= options.min_count) rows.push_back(key);
-    }
-    std::sort(rows.begin(), rows.end());
-    out.combinations = rows.size();
-    std::set<uint64_t> covered;
-    for (const PairKey& k : rows) covered.insert(k.projection);
-    out.domain_coverage = double(covered.size()) / double(domain_size(news, dst));
-    if (options.holdout > 0) {
-      uint64_t violations = 0;
-      for (const auto& [key, c] : t.held_counts[chosen]) {
-        if (covered.count(key.projection) && !std::binary_search(rows.begin(), rows.end(), key)) {
-          violations += c;
+    out.rows_used = counts.fit_rows;
+    out.entropy_after = summaries[chosen].entropy;
+    out.entropy_before = old_entropy(counts);
+    // The rows (projection, old tuple) seen at least min_count times, sorted; the projections
+    // they cover; held-out rows of a covered projection outside the rows are violations.
+    std::vector<std::pair<uint64_t, uint64_t>> rows;
+    uint64_t covered = 0, violations = 0;
+    counts.for_each([&](uint64_t projection, const uint64_t* fit, const uint64_t* held) {
+      const size_t before = rows.size();
+      for (uint64_t o = 0; o < t.old_tuples; ++o) {
+        if (fit[o] >= options.min_count) rows.emplace_back(projection, o);
+      }
+      if (rows.size() == before) return;
+      ++covered;
+      if (held) {
+        for (uint64_t o = 0; o < t.old_tuples; ++o) {
+          if (fit[o] < options.min_count) violations += held[o];
         }
       }
-      out.holdout_rows = t.held_rows[chosen];
+    });
+    out.combinations = rows.size();
+    out.domain_coverage = double(covered) / double(domain_size(news, dst));
+    if (holdout) {
+      out.holdout_rows = counts.held_rows;
       out.holdout_violations = violations;
     }
     ordered_json rule;
@@ -457,9 +634,9 @@ RelationFitResult fit_relation(const Schema& from, const Schema& to,
     std::string rows_text = "[";
     for (size_t k = 0; k < rows.size(); ++k) {
       ordered_json cells = ordered_json::array();
-      const auto nd = digits_of(rows[k].projection, news, dst);
+      const auto nd = digits_of(rows[k].first, news, dst);
       for (size_t i = 0; i < news.size(); ++i) cells.push_back(cell(dst[news[i]], nd[i]));
-      const auto od = digits_of(rows[k].old_tuple, t.olds, src);
+      const auto od = digits_of(rows[k].second, t.olds, src);
       for (size_t i = 0; i < t.olds.size(); ++i) cells.push_back(cell(src[t.olds[i]], od[i]));
       rows_text += (k ? ",\n          " : "\n          ") + cells.dump();
     }
