@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstddef>
+#include <filesystem>
 #include <vector>
 
 #include "common.h"
@@ -31,6 +32,10 @@ struct CrossroadExperimentOptions {
   // Learning rules run on the migrated start besides Q-learning ("transfer + <rule>"), and the
   // keep-best monitor of every run (learning_rules.h). Default: none.
   RuleOptions rules;
+  // A second relation (e.g. one fitted from a paired log) migrated from the same old
+  // controller into "crossroad@2-fitted": a third start, "transfer (fitted)", compared paired
+  // with "transfer". Empty: none. Not used by the sweep.
+  std::filesystem::path fitted_relation;
 };
 
 int run_crossroad(const CrossroadExperimentOptions& options);

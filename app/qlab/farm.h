@@ -6,9 +6,11 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <filesystem>
 
 #include "common.h"
 #include "learning_rules.h"
+#include "qmigrate/sim/farm.h"
 
 namespace qlab {
 
@@ -29,8 +31,15 @@ struct FarmExperimentOptions {
   // (intersect/hull) ("<start> + <rule>"), and the keep-best monitor of every run
   // (learning_rules.h). Default: none.
   RuleOptions rules;
+  // A second relation from robot 2 to robot 3 (e.g. one fitted from a paired log): adds the
+  // starts "robot 2 (fitted)" and "both (fitted) <fusion>" for intersect/hull and
+  // intersect/narrowest. Empty: none.
+  std::filesystem::path fitted_relation2;
 };
 
 int run_farm(const FarmExperimentOptions& options);
+
+// The simulator's options of the experiment's farm (size, beds, puddles, layout, truncation).
+qmigrate::sim::FarmOptions farm_world_options(const FarmExperimentOptions& options);
 
 }  // namespace qlab

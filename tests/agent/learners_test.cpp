@@ -340,19 +340,49 @@ TEST(LearnerOptionsValidation, BadValuesAreInvalid) {
 
 TEST(LearnerRecord, DamagedRuleStateIsReportedNotTrusted) {
   const Chain env(7);
-  Agent agent = Agent::create(migrated_chain(env), with_rule(LearningRule::kGuarded));
-  detail::RuleState rs = agent::make_rule_state(migrated_chain(env), agent.options().learner);
-  const agent::StepContext c{agent.options().learner, migrated_chain(env), 0.1};
-  std::vector<double> q = migrated_chain(env).q;
-  ASSERT_TRUE(agent::update(rs, c, q, 1, 1, 1.0, 0.1));
-  const std::string bytes = agent::encode_rule(agent.options().learner, rs);
-  EXPECT_NO_THROW(agent::decode_rule_state(bytes, rs, 2));
-  EXPECT_THROW(agent::decode_rule_state(bytes.substr(0, bytes.size() - 1), rs, 2), std::string);
-  EXPECT_THROW(agent::decode_rule_state(bytes + "x", rs, 2), std::string);
-  detail::RuleState other = agent::make_rule_state(env.zero_table(), agent.options().learner);
-  EXPECT_THROW(agent::decode_rule_state(bytes, other, 2), std::string);  // 7 groups
+  const LearnerOptions guarded{.rule = LearningRule::kGuarded};
+  detail::RuleState rs = agent::make_rule_state(migrated_chain(env), guarded);
+  const std::string bytes = agent::encode_rule(guarded, rs);
+  EXPECT_NO_THROW(agent::check_rule_layout(bytes, rs, 2));
+  EXPECT_THROW(agent::check_rule_layout(bytes.substr(0, bytes.size() - 1), rs, 2), std::string);
+  EXPECT_THROW(agent::check_rule_layout(bytes + "x", rs, 2), std::string);
+  const detail::RuleState other = agent::make_rule_state(env.zero_table(), guarded);
+  EXPECT_THROW(agent::check_rule_layout(bytes, other, 2), std::string);  // 7 groups, not 3
   EXPECT_EQ(agent::decode_rule_options(bytes).rule, LearningRule::kGuarded);
   EXPECT_EQ(agent::decode_rule_options("").rule, LearningRule::kQLearning);  // older records
+  // Values the rule never writes.
+  EXPECT_NO_THROW(agent::check_rule_values(rs));
+  rs.target_var[3] = 1.0;  // pair 3 was never updated
+  EXPECT_THROW(agent::check_rule_values(rs), std::string);
+  rs.count[3] = 1;
+  EXPECT_NO_THROW(agent::check_rule_values(rs));
+  rs.target_var[3] = -1.0;
+  EXPECT_THROW(agent::check_rule_values(rs), std::string);
+  rs.target_var[3] = 0.0;
+  rs.start[0] = std::numeric_limits<double>::infinity();
+  EXPECT_THROW(agent::check_rule_values(rs), std::string);
+}
+
+// A damaged rule array in the store is corruption at restore, and a restore with another rule
+// than the saved one starts that rule afresh.
+TEST(LearnerRecord, RuleArraysInTheStore) {
+  TempDir dir;
+  Store store = Store::open(dir.path() / "agent.db", Store::Access::kReadWrite);
+  Chain env(7, 40);
+  Agent agent = Agent::create(migrated_chain(env), with_rule(LearningRule::kPriorTiles, 3), "s");
+  for (int e = 0; e < 5; ++e) run_episode(agent, env);
+  agent.save(store, "trained", "learner");
+  ASSERT_TRUE(store.get_record("learner#rule_tiles.0").has_value());
+  AgentOptions plain = agent.options();
+  plain.learner.rule = LearningRule::kQLearning;
+  const Agent other = Agent::restore(store, "trained", "learner", plain);
+  EXPECT_TRUE(same_bits(other.table().q, agent.current_table().q));  // the saved estimates
+  StoredRecord chunk = *store.get_record("learner#rule_tiles.0");
+  chunk.bytes[0] = static_cast<std::byte>(static_cast<unsigned>(chunk.bytes[0]) ^ 1u);
+  store.put_record("learner#rule_tiles.0", chunk);
+  EXPECT_EQ(kind_of([&] { Agent::restore(store, "trained", "learner"); }),
+            Error::Kind::kCorruption);
+  EXPECT_NO_THROW(Agent::restore(store, "trained", "learner", plain));  // tiles not read
 }
 
 // k episodes, save, restore, the rest; against the same episodes uninterrupted.

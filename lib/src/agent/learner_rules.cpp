@@ -4,16 +4,11 @@
 // IEEE-754 bit pattern; written to disk, so append, never reorder:
 //   u32 format (1), u32 rule (0 q-learning, 1 prior-residual, 2 guarded, 3 prior-tiles),
 //   f64 shrink_visits, u32 guard_min_visits, f64 guard_z, u64 group_count, u64 actions,
-//   then, for the rules other than q-learning:
-//   prior-residual and prior-tiles: group_count * actions f64 prior;
-//   prior-tiles: u64 n, n f64 tile values (the rule's layout, recomputed from the table);
-//   guarded: group_count * actions f64 start values;
-//   u64 k, k x (u64 pair, u32 updates, then f64 residual for prior-residual, f64 mean and f64
-//   variance of the pair's targets for guarded) for the pairs the rule updated, ascending;
-//   u32 end mark 0x21444E45 ("END!": a truncated record cannot end in zero bytes that decode
-//   like the real ones).
-// The groups and the tile layout are not stored: they are recomputed from the saved table's
-// lo, hi and sources, which the agent saves unchanged.
+//   u64 tile values, u32 end mark 0x21444E45 ("END!").
+// The rule's arrays (updates per pair, prior, residuals, tiles, start values, target
+// statistics) are payload arrays of the record (agent/persistence.cpp). The groups and the tile
+// layout are not stored: they are recomputed from the saved table's lo, hi and sources, which
+// the agent saves unchanged; the header's counts check that they come out the same.
 #include "agent/learner_rules.h"
 
 #include <algorithm>
@@ -251,12 +246,13 @@ std::vector<uint32_t> group_states(const QTable& table, uint64_t& count) {
     bool covered = true;
     for (uint64_t a = 0; a < actions; ++a) {
       const uint64_t p = s * actions + a;
-      if (table.sources[p] == 0) covered = false;
-      const uint64_t lo = std::bit_cast<uint64_t>(table.lo[p]);
-      const uint64_t hi = std::bit_cast<uint64_t>(table.hi[p]);
+      const uint32_t sources = table.sources_at(p);
+      if (sources == 0) covered = false;
+      const uint64_t lo = std::bit_cast<uint64_t>(table.lo_at(p));
+      const uint64_t hi = std::bit_cast<uint64_t>(table.hi_at(p));
       std::memcpy(key.data() + a * 20, &lo, 8);
       std::memcpy(key.data() + a * 20 + 8, &hi, 8);
-      std::memcpy(key.data() + a * 20 + 16, &table.sources[p], 4);
+      std::memcpy(key.data() + a * 20 + 16, &sources, 4);
     }
     if (!covered) {
       group[s] = static_cast<uint32_t>(count++);
@@ -453,27 +449,7 @@ std::string encode_rule(const LearnerOptions& o, const detail::RuleState& rs) {
   w.f64(o.guard_z);
   w.u64(rs.group_count);
   w.u64(rs.row.size());
-  if (o.rule != LearningRule::kQLearning) {
-    for (double x : o.rule == LearningRule::kGuarded ? rs.start : rs.prior) w.f64(x);
-    if (o.rule == LearningRule::kPriorTiles) {
-      w.u64(rs.tiles.size());
-      for (double x : rs.tiles) w.f64(x);
-    }
-    uint64_t k = 0;
-    for (uint32_t n : rs.count) k += n > 0;
-    w.u64(k);
-    for (uint64_t p = 0; p < rs.count.size(); ++p) {
-      if (rs.count[p] == 0) continue;
-      w.u64(p);
-      w.u32(rs.count[p]);
-      if (o.rule == LearningRule::kPriorResidual) {
-        w.f64(rs.residual[p]);
-      } else if (o.rule == LearningRule::kGuarded) {
-        w.f64(rs.target_mean[p]);
-        w.f64(rs.target_var[p]);
-      }
-    }
-  }
+  w.u64(rs.tiles.size());
   w.u32(kEndMark);
   return w.take();
 }
@@ -488,62 +464,44 @@ LearnerOptions decode_rule_options(std::string_view bytes) {
   return o;
 }
 
-void decode_rule_state(std::string_view bytes, detail::RuleState& rs, uint64_t actions) {
+void check_rule_layout(std::string_view bytes, const detail::RuleState& rs, uint64_t actions) {
   if (bytes.empty()) return;
   Reader r(bytes);
   LearnerOptions o;
   uint64_t groups = 0, stored_actions = 0;
   read_header(r, o, groups, stored_actions);
-  const auto finish = [&] {
-    if (r.u32() != kEndMark) throw std::string("the learner state has no end mark");
-    if (r.remaining() != 0) throw std::string("trailing bytes after the learner state");
-  };
-  if (o.rule == LearningRule::kQLearning) return finish();
-  if (groups != rs.group_count || stored_actions != actions) {
+  const uint64_t tiles = r.u64();
+  if (r.u32() != kEndMark) throw std::string("the learner state has no end mark");
+  if (r.remaining() != 0) throw std::string("trailing bytes after the learner state");
+  if (o.rule == LearningRule::kQLearning) return;
+  if (groups != rs.group_count || stored_actions != actions || tiles != rs.tiles.size()) {
     throw std::string("the learner state's groups do not match the table's (" +
                       std::to_string(groups) + " stored, " + std::to_string(rs.group_count) +
                       " in the table)");
   }
-  const auto finite = [](double x) {
-    if (!std::isfinite(x)) throw std::string("a non-finite value in the learner state");
-    return x;
+}
+
+void check_rule_values(const detail::RuleState& rs) {
+  const auto finite = [](const std::vector<double>& xs) {
+    for (double x : xs)
+      if (!std::isfinite(x)) throw std::string("a non-finite value in the learner state");
   };
-  const auto read_dense = [&](std::vector<double>& dense) {
-    if (r.remaining() / 8 < dense.size()) throw std::string("the learner state ends early");
-    for (double& x : dense) x = finite(r.f64());
+  finite(rs.prior);
+  finite(rs.residual);
+  finite(rs.tiles);
+  finite(rs.start);
+  finite(rs.target_mean);
+  finite(rs.target_var);
+  for (double v : rs.target_var)
+    if (v < 0.0) throw std::string("a negative variance in the learner state");
+  const auto only_updated = [&](const std::vector<double>& xs) {
+    for (size_t p = 0; p < xs.size(); ++p)
+      if (xs[p] != 0.0 && rs.count[p] == 0) {
+        throw std::string("a learned value for a pair the rule never updated");
+      }
   };
-  read_dense(o.rule == LearningRule::kGuarded ? rs.start : rs.prior);
-  if (o.rule == LearningRule::kPriorTiles) {
-    if (r.count(8) != rs.tiles.size()) {
-      throw std::string("the learner state's tiles do not match the table's");
-    }
-    read_dense(rs.tiles);
-  }
-  std::fill(rs.count.begin(), rs.count.end(), 0);
-  std::fill(rs.residual.begin(), rs.residual.end(), 0.0);
-  std::fill(rs.target_mean.begin(), rs.target_mean.end(), 0.0);
-  std::fill(rs.target_var.begin(), rs.target_var.end(), 0.0);
-  const uint64_t item = o.rule == LearningRule::kGuarded         ? 28
-                        : o.rule == LearningRule::kPriorResidual ? 20
-                                                                 : 12;
-  const uint64_t k = r.count(item);
-  uint64_t previous = 0;
-  for (uint64_t i = 0; i < k; ++i) {
-    const uint64_t p = r.u64();
-    if (p >= rs.count.size() || (i > 0 && p <= previous)) {
-      throw std::string("learner state pairs out of order or out of range");
-    }
-    rs.count[p] = r.u32();
-    if (rs.count[p] == 0) throw std::string("a pair listed with 0 updates in the learner state");
-    if (o.rule == LearningRule::kPriorResidual) rs.residual[p] = finite(r.f64());
-    if (o.rule == LearningRule::kGuarded) {
-      rs.target_mean[p] = finite(r.f64());
-      rs.target_var[p] = finite(r.f64());
-      if (rs.target_var[p] < 0.0) throw std::string("a negative variance in the learner state");
-    }
-    previous = p;
-  }
-  finish();
+  only_updated(rs.residual);
+  only_updated(rs.target_var);
 }
 
 }  // namespace agent

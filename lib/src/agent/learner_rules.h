@@ -49,15 +49,19 @@ bool update(detail::RuleState& rs, const StepContext& c, std::span<double> q, ui
 // The table to save: the rule's estimates written into q (only the hierarchical rules differ).
 void materialize(const detail::RuleState& rs, const StepContext& c, std::span<double> q);
 
-// The rule's part of the learner record: options and state, a little-endian byte string
-// (format in learner_rules.cpp).
+// The rule's part of the small learner record: its options and the sizes of its state, a
+// little-endian byte string (format in learner_rules.cpp); the state itself is saved as the
+// record's payload arrays.
 std::string encode_rule(const LearnerOptions& options, const detail::RuleState& rs);
-// The options stored by encode_rule (defaults for an empty string). Throws a std::string
-// reason when the bytes are malformed.
+// The options stored by encode_rule (defaults for an empty string, an older record). Throws a
+// std::string reason when the bytes are malformed.
 LearnerOptions decode_rule_options(std::string_view bytes);
-// Restores the state into `rs` (made by make_rule_state for the same table and options).
-// Throws a std::string reason when the bytes do not fit.
-void decode_rule_state(std::string_view bytes, detail::RuleState& rs, uint64_t actions);
+// Throws a std::string reason when the sizes stored by encode_rule do not fit `rs` (made by
+// make_rule_state for the same table and options).
+void check_rule_layout(std::string_view bytes, const detail::RuleState& rs, uint64_t actions);
+// Throws a std::string reason when restored arrays hold what the rule never writes (a
+// non-finite value, a negative variance, a residual of a pair never updated).
+void check_rule_values(const detail::RuleState& rs);
 
 // Throws a std::string naming the first option that breaks its REQUIRES.
 void check_options(const LearnerOptions& options);
