@@ -7,8 +7,8 @@
 #   farm (qlab farm): robot 3 from robot 1, robot 2 and both fused, regret against the optimum.
 # Usage: [RULES=a,b] bench/learners.sh [BUILD_DIR] [OUT_DIR] [RUNS] [EPISODES] [FARM_RUNS]
 #   Default: the paper's scale, 50 runs x 40 000 episodes per rate and 50 farm runs x 500
-#   episodes: on the order of 100 CPU hours for the crossroad (6 variants x 5 rates; the 4.2M-pair
-#   tables dominate), 1 for the farm. docs/results.md gives the scale of its figures.
+#   episodes: about 7.5 CPU hours for the crossroad (5 variants x 5 rates) and 20 CPU minutes for
+#   the farm, scaled from the reduced run in docs/results.md (4 runs x 4000 episodes, 4 farm runs).
 set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
 build="${1:-$here/build}"

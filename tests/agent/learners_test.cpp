@@ -123,18 +123,20 @@ TEST(PriorResidual, ResidualsDominateWithVisits) {
   EXPECT_NEAR(agent.q(0, 1) - agent.q(1, 1), 20.0, 2.5);
 }
 
-TEST(PriorResidual, OnSingletonGroupsItIsQLearning) {
-  // A table that is not migrated has nothing to share: the rule must be Q-learning exactly.
-  Chain env(7, 60);
-  Agent plain = Agent::create(env.zero_table(), with_rule(LearningRule::kQLearning, 5));
-  Agent rule = Agent::create(env.zero_table(), with_rule(LearningRule::kPriorResidual, 5));
-  for (int e = 0; e < 30; ++e) {
-    std::vector<uint64_t> a, b;
-    run_episode(plain, env, &a);
-    run_episode(rule, env, &b);
-    ASSERT_EQ(a, b);
+TEST(HierarchicalRules, OnSingletonGroupsTheyAreQLearning) {
+  // A table that is not migrated has nothing to share: each rule must be Q-learning exactly.
+  for (LearningRule r : {LearningRule::kPriorResidual, LearningRule::kPriorTiles}) {
+    Chain env(7, 60);
+    Agent plain = Agent::create(env.zero_table(), with_rule(LearningRule::kQLearning, 5));
+    Agent rule = Agent::create(env.zero_table(), with_rule(r, 5));
+    for (int e = 0; e < 30; ++e) {
+      std::vector<uint64_t> x, y;
+      run_episode(plain, env, &x);
+      run_episode(rule, env, &y);
+      ASSERT_EQ(x, y) << to_string(r) << ", episode " << e;
+    }
+    EXPECT_TRUE(same_bits(rule.current_table().q, plain.table().q)) << to_string(r);
   }
-  EXPECT_TRUE(same_bits(rule.current_table().q, plain.table().q));
 }
 
 // A grid x 0..3, y 0..2 (state = x * 3 + y), actions L, R, migrated from an old sensor that
@@ -196,19 +198,6 @@ TEST(PriorTiles, LearnsWhatTheNewFeatureAddsAcrossTheGroup) {
   EXPECT_EQ(agent.visits(1 * 3 + 0, 1), 0u);
   EXPECT_NEAR(agent.q(1 * 3 + 0, 1) - agent.q(1 * 3 + 1, 1), 2.0, 1e-2);
   EXPECT_DOUBLE_EQ(agent.q(2 * 3 + 0, 1), 2.0);  // the other group did not move
-}
-
-TEST(PriorTiles, OnSingletonGroupsItIsQLearning) {
-  Chain env(7, 60);
-  Agent plain = Agent::create(env.zero_table(), with_rule(LearningRule::kQLearning, 5));
-  Agent rule = Agent::create(env.zero_table(), with_rule(LearningRule::kPriorTiles, 5));
-  for (int e = 0; e < 30; ++e) {
-    std::vector<uint64_t> a, b;
-    run_episode(plain, env, &a);
-    run_episode(rule, env, &b);
-    ASSERT_EQ(a, b);
-  }
-  EXPECT_TRUE(same_bits(rule.current_table().q, plain.table().q));
 }
 
 TEST(PriorTiles, TooManyTilesIsInvalid) {
