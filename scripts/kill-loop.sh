@@ -106,6 +106,9 @@ for ((trial = 1; trial <= trials; ++trial)); do
   if [[ $kind == agent ]]; then
     db=$(ls -d "$work"/qmigrate-agent-bench-*/bench.db 2> /dev/null | head -1 || true)
     [[ -n "$db" && -s "$db" ]] || continue  # killed before the store existed
+    # Killed while the store was being created: SQLite rolls the creation back, leaving a
+    # database with no tables, which is "nothing committed yet", not damage.
+    if "$qm" verify "$db" 2>&1 | grep -q "an empty database: no tables yet"; then continue; fi
   fi
   check_store "$db" "$must" "$may" || failures=$((failures + 1))
   checked=$((checked + 1))
