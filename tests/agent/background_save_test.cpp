@@ -106,14 +106,87 @@ TEST(BackgroundSaver, AHeldWriteLockFailsTheSaveAfterTheBusyTimeout) {
   Store mine =
       Store::open(path, Store::Access::kReadWrite, {.busy_timeout = std::chrono::milliseconds(50)});
   const auto t0 = std::chrono::steady_clock::now();
-  EXPECT_EQ(kind_of([&] { agent.save(mine, "trained", "learner"); }), Error::Kind::kIo);
+  EXPECT_EQ(kind_of([&] { agent.save(mine, "trained", "learner"); }), Error::Kind::kBusy);
   EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(5));  // not 10 s
   BackgroundSaver saver(path, {.busy_timeout = std::chrono::milliseconds(50)});
   ASSERT_TRUE(saver.start(agent, "trained", "learner"));
-  EXPECT_EQ(kind_of([&] { saver.wait(); }), Error::Kind::kIo);
+  EXPECT_EQ(kind_of([&] { saver.wait(); }), Error::Kind::kBusy);
   lock.commit();  // the other writer is done: the next save goes through
   ASSERT_TRUE(saver.start(agent, "trained", "learner"));
   EXPECT_NO_THROW(saver.wait());
+}
+
+TEST(TrySave, ReturnsAtOnceWhileAnotherConnectionHoldsTheWriteLock) {
+  TempDir dir;
+  const auto path = dir.path() / "agent.db";
+  Chain env(7, 60);
+  Agent agent = Agent::create(env.zero_table(), {}, "chain@1");
+  for (int e = 0; e < 5; ++e) run_episode(agent, env);
+  // A long busy timeout: try_save must not wait for it.
+  Store mine =
+      Store::open(path, Store::Access::kReadWrite, {.busy_timeout = std::chrono::seconds(20)});
+  {
+    Store holder = Store::open(path, Store::Access::kReadWrite);
+    Store::Transaction lock(holder);
+    holder.put_record("busy", {"test", 1, {}});
+    const auto t0 = std::chrono::steady_clock::now();
+    EXPECT_FALSE(agent.try_save(mine, "trained", "learner"));
+    EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(2));
+    EXPECT_FALSE(mine.find("trained"));  // nothing written
+    // The connection works on after the refusal, with its own timeout restored: a save waits
+    // for the holder (which commits from another thread after 300 ms) instead of failing.
+    std::thread release([&] {
+      std::this_thread::sleep_for(std::chrono::milliseconds(300));
+      lock.commit();
+    });
+    EXPECT_NO_THROW(agent.save(mine, "trained", "learner"));
+    release.join();
+  }
+  run_episode(agent, env);
+  const std::optional<SaveReport> saved =
+      agent.try_save(mine, "trained", "learner", {.replace = true, .only_changed_chunks = true});
+  ASSERT_TRUE(saved);
+  EXPECT_EQ(Agent::restore(mine, "trained", "learner").steps(), agent.steps());
+}
+
+TEST(TrySave, ReturnsAtOnceWhileAnotherProcessHoldsTheWriteLock) {
+  TempDir dir;
+  const auto path = dir.path() / "agent.db";
+  { Store::open(path, Store::Access::kReadWrite); }
+  int ready[2];
+  ASSERT_EQ(pipe(ready), 0);
+  const pid_t holder = fork();
+  ASSERT_GE(holder, 0);
+  if (holder == 0) {  // the other writer: takes the lock, says so, and keeps it until killed
+    close(ready[0]);
+    try {
+      Store store = Store::open(path, Store::Access::kReadWrite);
+      Store::Transaction lock(store);
+      store.put_record("busy", {"test", 1, {}});
+      if (write(ready[1], "L", 1) != 1) _exit(1);
+      for (;;) pause();
+    } catch (...) {
+      _exit(1);
+    }
+  }
+  close(ready[1]);
+  char byte = 0;
+  ASSERT_EQ(read(ready[0], &byte, 1), 1);
+  close(ready[0]);
+  Chain env(7, 60);
+  Agent agent = Agent::create(env.zero_table(), {}, "chain@1");
+  run_episode(agent, env);
+  Store mine =
+      Store::open(path, Store::Access::kReadWrite, {.busy_timeout = std::chrono::seconds(20)});
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_FALSE(agent.try_save(mine, "trained", "learner"));
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(2));
+  kill(holder, SIGKILL);  // its transaction is rolled back by the next writer
+  int status = 0;
+  waitpid(holder, &status, 0);
+  EXPECT_TRUE(agent.try_save(mine, "trained", "learner"));
+  EXPECT_FALSE(mine.get_record("busy"));
+  EXPECT_EQ(Agent::restore(mine, "trained", "learner").steps(), agent.steps());
 }
 
 // Runs `argv` with stdout into a pipe; returns the pid and the read end.

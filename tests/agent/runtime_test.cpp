@@ -15,6 +15,8 @@
 #include "qmigrate/store.h"
 #include "toy.h"
 
+#include <sqlite3.h>
+
 namespace qmigrate {
 namespace {
 
@@ -374,6 +376,46 @@ TEST_F(AgentRuntime, IntervalsAreKeptOnlyWhenUsed) {
   o.keep_intervals = false;
   o.uncertainty_step.enabled = true;
   EXPECT_TRUE(Agent::create(t, o).has_intervals());
+}
+
+// Agent::load, restore and read_table read lo, hi and sources only when the agent uses them:
+// with those chunks damaged, an agent without intervals still loads (it never read them).
+TEST_F(AgentRuntime, LoadAndRestoreReadTheIntervalsOnlyWhenUsed) {
+  QTable t = env_.zero_table();
+  t.lo.assign(t.q.size(), -1.0);
+  t.hi.assign(t.q.size(), 2.0);
+  t.sources.assign(t.q.size(), 3);
+  {
+    Store store = open();
+    store.write("migrated", t, "{}");
+    AgentOptions keep;
+    keep.keep_intervals = true;
+    Agent::load(store, "migrated", keep).save(store, "trained-keep", "keep");
+    Agent::load(store, "migrated", {}).save(store, "trained-plain", "plain");
+    EXPECT_TRUE(Agent::load(store, "migrated", keep).has_intervals());
+  }
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open((dir_.path() / "agent.db").c_str(), &db), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(db,
+                         "UPDATE chunks SET data = zeroblob(length(data)) "
+                         "WHERE field IN ('lo', 'hi', 'sources')",
+                         nullptr, nullptr, nullptr),
+            SQLITE_OK);
+  sqlite3_close(db);
+
+  Store store = open();
+  const Agent plain = Agent::load(store, "migrated", {});
+  EXPECT_FALSE(plain.has_intervals());
+  EXPECT_FALSE(Agent::read_table(store, "migrated", {}).table.migrated());
+  AgentOptions keep;
+  keep.keep_intervals = true;
+  EXPECT_EQ(kind_of([&] { Agent::load(store, "migrated", keep); }), Error::Kind::kCorruption);
+  EXPECT_EQ(kind_of([&] { Agent::restore(store, "trained-keep", "keep"); }),
+            Error::Kind::kCorruption);
+  // Restored with options that do not use them: not read.
+  AgentOptions plain_options;
+  EXPECT_FALSE(Agent::restore(store, "trained-keep", "keep", plain_options).has_intervals());
+  EXPECT_NO_THROW(Agent::restore(store, "trained-plain", "plain"));
 }
 
 }  // namespace

@@ -9,6 +9,8 @@
 #include <random>
 #include <string>
 
+#include "qmigrate/store.h"
+
 namespace {
 
 using ::testing::HasSubstr;
@@ -114,6 +116,34 @@ TEST_F(CApi, LearnSaveRestoreContinue) {
   EXPECT_EQ(qmigrate_agent_set_epsilon(back, 1.5), QMIGRATE_INVALID);
   EXPECT_EQ(qmigrate_agent_set_policy(back, static_cast<qmigrate_policy>(3)), QMIGRATE_INVALID);
   qmigrate_agent_free(back);
+}
+
+}  // namespace
+
+namespace {
+
+// Another connection holds the write lock: try_save is QMIGRATE_BUSY at once, save after the
+// busy timeout; both write nothing, and both succeed once the lock is free.
+TEST_F(CApi, TrySaveIsBusyAtOnceUnderAHeldWriteLock) {
+  qmigrate_store* mine = nullptr;
+  ASSERT_EQ(qmigrate_store_open_with_timeout((dir_ / "c.db").c_str(), 1, 100, &mine), QMIGRATE_OK);
+  {
+    qmigrate::Store holder =
+        qmigrate::Store::open(dir_ / "c.db", qmigrate::Store::Access::kReadWrite);
+    qmigrate::Store::Transaction lock(holder);
+    holder.put_record("busy", {"test", 1, {}});
+    EXPECT_EQ(qmigrate_agent_try_save(agent_, mine, "trained", "learner", 0, 0), QMIGRATE_BUSY);
+    EXPECT_THAT(qmigrate_last_error(), HasSubstr("busy"));
+    EXPECT_STREQ(qmigrate_status_name(QMIGRATE_BUSY), "busy");
+    EXPECT_EQ(qmigrate_agent_save(agent_, mine, "trained", "learner", 0), QMIGRATE_BUSY);
+    EXPECT_THAT(qmigrate_last_error(), HasSubstr("waited 100 ms"));
+  }  // rolled back
+  EXPECT_EQ(qmigrate_agent_try_save(agent_, mine, "trained", "learner", 0, 0), QMIGRATE_OK);
+  EXPECT_EQ(qmigrate_agent_try_save(agent_, mine, "trained", "learner", 1, 1), QMIGRATE_OK);
+  qmigrate_store* bad = nullptr;
+  EXPECT_EQ(qmigrate_store_open_with_timeout((dir_ / "c.db").c_str(), 1, -1, &bad),
+            QMIGRATE_INVALID);
+  qmigrate_store_close(mine);
 }
 
 }  // namespace

@@ -264,7 +264,7 @@ TEST(StoreOpen, BusyStoreWaitsTheConfiguredTimeAndSaysWhatToDo) {
   const auto waited = std::chrono::steady_clock::now() - start;
   EXPECT_GE(waited, std::chrono::milliseconds(150));
   EXPECT_LT(waited, std::chrono::seconds(5));
-  EXPECT_EQ(failure.kind, Error::Kind::kIo);
+  EXPECT_EQ(failure.kind, Error::Kind::kBusy);
   EXPECT_THAT(failure.message, HasSubstr("the store is busy (another process holds its lock; "
                                          "waited 200 ms)"));
   holder.exec("ROLLBACK");

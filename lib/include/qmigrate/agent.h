@@ -136,13 +136,24 @@ struct AgentOptions {
   // Default: refuse non-finite rewards.
   RewardCheck reward_check;
   // Keep a migrated table's lo, hi and sources (interval(), and saved with the table) even when
-  // the uncertainty step is off. Default: false: they are dropped when the agent is created
-  // unless uncertainty_step.enabled (48 instead of 136 MiB for a 4.2M-pair table).
+  // the uncertainty step is off. Default: false: unless uncertainty_step.enabled they are not
+  // read by load(), restore() and read_table() and are dropped by create() (a 4.2M-pair
+  // migrated table then takes 48 instead of 136 MiB).
   bool keep_intervals = false;
 };
 
 // Throws Error(kInvalid) naming the first option that breaks its REQUIRES.
 void validate(const AgentOptions& options);
+
+// Whether an agent with these options keeps a migrated table's lo, hi and sources
+// (uncertainty_step.enabled or keep_intervals).
+inline bool uses_intervals(const AgentOptions& options) {
+  return options.uncertainty_step.enabled || options.keep_intervals;
+}
+// The fields Agent::load, restore and read_table read: q, and lo, hi, sources only when
+// uses_intervals(options), so that a 4.2M-pair migrated table never takes more than its q
+// (and the visit counts) in memory.
+ReadOptions fields_to_read(const AgentOptions& options);
 
 // Feature values by name, e.g. {{"occ_v", "3"}, {"occ_h", "0"}, {"green", "V"}}.
 using FeatureValues = std::vector<std::pair<std::string, std::string>>;
@@ -313,6 +324,13 @@ class Agent {
   // archive) are still restored.
   SaveReport save(Store& store, std::string_view table, std::string_view record_key,
                   const WriteOptions& options = {}) const;
+  // save() that never waits for another writer: nullopt at once, nothing written, when another
+  // connection holds the store's write lock (where save() waits up to the store's busy timeout
+  // and then throws Error(kBusy)). Other failures throw like save(). With the rollback journal
+  // the commit may still wait for a reader in the middle of a read; with StoreOptions kWal not.
+  std::optional<SaveReport> try_save(Store& store, std::string_view table,
+                                     std::string_view record_key,
+                                     const WriteOptions& options = {}) const;
 
   // --- Live reload: a controller that runs on while `qmigrate` migrates or retrains the table
   // it started from (the table named name()).
@@ -432,7 +450,7 @@ class AgentSnapshot {
 // connection, opened at the first save with `options`), one save at a time. A kill -9 during
 // the write loses only that save: the store keeps the previous one (every save is one
 // transaction). A store locked by another writer for longer than options.busy_timeout makes
-// that save fail with Error(kIo), reported by wait() or the next start().
+// that save fail with Error(kBusy), reported by wait() or the next start().
 class BackgroundSaver {
  public:
   explicit BackgroundSaver(std::filesystem::path store_path, StoreOptions options = {});

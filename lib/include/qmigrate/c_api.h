@@ -47,7 +47,8 @@ typedef enum qmigrate_status {
   QMIGRATE_IO = 6,            /* the operating system or SQLite refused (e.g. database locked) */
   QMIGRATE_EVALUATION = 7,    /* not returned by the agent calls */
   QMIGRATE_OUT_OF_MEMORY = 8, /* an allocation failed */
-  QMIGRATE_INTERNAL = 9       /* a bug: please report the message */
+  QMIGRATE_INTERNAL = 9,      /* a bug: please report the message */
+  QMIGRATE_BUSY = 10          /* another connection holds the store's lock: retry later */
 } qmigrate_status;
 
 typedef enum qmigrate_policy {
@@ -92,6 +93,10 @@ const char* qmigrate_status_name(qmigrate_status status);
 
 /* read_write 0 opens an existing store read-only; 1 creates the file when needed. */
 qmigrate_status qmigrate_store_open(const char* path, int read_write, qmigrate_store** out);
+/* qmigrate_store_open with how long a call waits for another connection's lock before it
+ * fails with QMIGRATE_BUSY (qmigrate_store_open: 10000 ms). */
+qmigrate_status qmigrate_store_open_with_timeout(const char* path, int read_write,
+                                                 int64_t busy_timeout_ms, qmigrate_store** out);
 void qmigrate_store_close(qmigrate_store* store);
 /* Stores an untrained table of a schema (JSON text, as in schemas/): every q is `fill`.
  * An existing table is QMIGRATE_EXISTS unless replace. */
@@ -107,6 +112,12 @@ qmigrate_status qmigrate_agent_restore(const qmigrate_store* store, const char* 
                                        qmigrate_agent** out);
 qmigrate_status qmigrate_agent_save(const qmigrate_agent* agent, qmigrate_store* store,
                                     const char* table, const char* record, int replace);
+/* qmigrate_agent_save that never waits: QMIGRATE_BUSY at once, nothing written, when another
+ * connection holds the store's write lock. only_changed_chunks 1 rewrites only the chunks
+ * that changed since the last save (with replace). */
+qmigrate_status qmigrate_agent_try_save(const qmigrate_agent* agent, qmigrate_store* store,
+                                        const char* table, const char* record, int replace,
+                                        int only_changed_chunks);
 void qmigrate_agent_free(qmigrate_agent* agent);
 
 uint64_t qmigrate_agent_state_count(const qmigrate_agent* agent);

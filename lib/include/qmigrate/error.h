@@ -19,6 +19,8 @@ class Error : public std::runtime_error {
     kUnsupported,  // a newer file format, a foreign database, a size beyond the tool's limits
     kIo,           // the operating system or SQLite refused an operation
     kEvaluation,   // a relation predicate failed while evaluating (division by zero, overflow)
+    kBusy,         // another connection holds the store's lock (longer than the busy timeout,
+                   // or at all for a call that does not wait): nothing was changed, retry later
   };
 
   // `message` is one sentence that names the file and the place, without a trailing period.

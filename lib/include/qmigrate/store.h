@@ -68,7 +68,7 @@ struct VerifyReport {
 // How a store is opened (LevelDB style: every field has its documented default).
 struct StoreOptions {
   // How long an operation waits for another process's lock (a writer holds it for the store
-  // phase of one migration or save) before it fails with Error(kIo) saying the store is busy.
+  // phase of one migration or save) before it fails with Error(kBusy) saying the store is busy.
   // Default: 10 s.
   std::chrono::milliseconds busy_timeout{10000};
   // Threads for checksums, compression and decompression of payload chunks (a TBB arena of
@@ -213,7 +213,13 @@ class Store {
   // the destructor unless commit() was called. write() and put_record() join it.
   class Transaction {
    public:
-    explicit Transaction(Store& store);
+    enum class Wait {
+      kBusyTimeout,  // wait up to StoreOptions::busy_timeout for another writer's lock
+      kNever,        // Error(kBusy) at once when another connection holds the write lock
+    };
+    // With kNever only taking the write lock does not wait: with the rollback journal, commit()
+    // may still wait (up to the busy timeout) for readers in the middle of a read.
+    explicit Transaction(Store& store, Wait wait = Wait::kBusyTimeout);
     ~Transaction();
     Transaction(const Transaction&) = delete;
     Transaction& operator=(const Transaction&) = delete;

@@ -69,6 +69,12 @@ void validate(const AgentOptions& o) {
   }
 }
 
+ReadOptions fields_to_read(const AgentOptions& options) {
+  ReadOptions read;
+  read.lo = read.hi = read.sources = uses_intervals(options);
+  return read;
+}
+
 void Agent::check_table(QTable& table, const AgentOptions& options, const std::string& name) {
   const uint64_t pairs = table.schema.pair_count();
   validate(table, "table " + name);
@@ -78,7 +84,7 @@ void Agent::check_table(QTable& table, const AgentOptions& options, const std::s
                                              table.schema.format_pair(p));
     }
   }
-  if (!options.uncertainty_step.enabled && !options.keep_intervals) {
+  if (!uses_intervals(options)) {
     std::vector<double>().swap(table.lo);  // free the memory, not only the size
     std::vector<double>().swap(table.hi);
     std::vector<uint32_t>().swap(table.sources);
@@ -138,7 +144,7 @@ LoadedTable Agent::read_table(const Store& store, std::string_view table,
   }
   loaded.created = info->created;
   loaded.content_hash = info->content_hash;
-  loaded.table = store.read(table);
+  loaded.table = store.read(table, fields_to_read(options));
   check_table(loaded.table, options, loaded.name);
   return loaded;
 }

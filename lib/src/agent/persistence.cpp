@@ -334,6 +334,21 @@ SaveReport Agent::save(Store& store, std::string_view table, std::string_view re
   return report;
 }
 
+std::optional<SaveReport> Agent::try_save(Store& store, std::string_view table,
+                                          std::string_view record_key,
+                                          const WriteOptions& options) const {
+  std::optional<Store::Transaction> transaction;
+  try {
+    transaction.emplace(store, Store::Transaction::Wait::kNever);
+  } catch (const Error& e) {
+    if (e.kind() == Error::Kind::kBusy) return std::nullopt;
+    throw;
+  }
+  SaveReport report = Access::save_within(*this, store, table, record_key, options);
+  transaction->commit();
+  return report;
+}
+
 Agent Agent::restore(const Store& store, std::string_view table, std::string_view record_key) {
   return restore_with(store, table, record_key, nullptr);
 }
@@ -383,7 +398,13 @@ Agent Agent::restore_with(const Store& store, std::string_view table, std::strin
                                            std::string(table) +
                                            "' (the table was replaced after the record)");
   }
-  Agent agent = Access::from_state(store.read(table), table, state, options, origin);
+  // Only the fields the restored agent uses (its options: the given or the saved ones).
+  AgentOptions reading;
+  reading.uncertainty_step.enabled = state.uncertainty_enabled != 0;
+  reading.keep_intervals = state.keep_intervals != 0;
+  if (options) reading = *options;
+  Agent agent =
+      Access::from_state(store.read(table, fields_to_read(reading)), table, state, options, origin);
   Access::read_arrays(store, record_key, state, agent, origin);
   agent.table_created_ = info->created;
   agent.table_hash_ = info->content_hash;

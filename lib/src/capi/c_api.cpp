@@ -2,6 +2,7 @@
 // into a status and a thread-local message.
 #include "qmigrate/c_api.h"
 
+#include <chrono>
 #include <cstring>
 #include <exception>
 #include <new>
@@ -45,6 +46,8 @@ qmigrate_status status_of(qmigrate::Error::Kind kind) {
       return QMIGRATE_IO;
     case Kind::kEvaluation:
       return QMIGRATE_EVALUATION;
+    case Kind::kBusy:
+      return QMIGRATE_BUSY;
   }
   return QMIGRATE_INTERNAL;
 }
@@ -167,6 +170,8 @@ const char* qmigrate_status_name(qmigrate_status status) {
       return "out of memory";
     case QMIGRATE_INTERNAL:
       return "internal";
+    case QMIGRATE_BUSY:
+      return "busy";
   }
   return "unknown status";
 }
@@ -178,6 +183,19 @@ qmigrate_status qmigrate_store_open(const char* path, int read_write, qmigrate_s
     auto access =
         read_write ? qmigrate::Store::Access::kReadWrite : qmigrate::Store::Access::kReadOnly;
     *out = new qmigrate_store{qmigrate::Store::open(path, access)};
+  });
+}
+
+qmigrate_status qmigrate_store_open_with_timeout(const char* path, int read_write,
+                                                 int64_t busy_timeout_ms, qmigrate_store** out) {
+  return guarded([&] {
+    require(path, "path");
+    require(out, "out");
+    auto access =
+        read_write ? qmigrate::Store::Access::kReadWrite : qmigrate::Store::Access::kReadOnly;
+    qmigrate::StoreOptions options;
+    options.busy_timeout = std::chrono::milliseconds(busy_timeout_ms);  // < 0: Store::open refuses
+    *out = new qmigrate_store{qmigrate::Store::open(path, access, options)};
   });
 }
 
@@ -251,6 +269,25 @@ qmigrate_status qmigrate_agent_save(const qmigrate_agent* agent, qmigrate_store*
     require(table, "table");
     require(record, "record");
     agent->agent.save(store->store, table, record, {.replace = replace != 0});
+  });
+}
+
+qmigrate_status qmigrate_agent_try_save(const qmigrate_agent* agent, qmigrate_store* store,
+                                        const char* table, const char* record, int replace,
+                                        int only_changed_chunks) {
+  return guarded([&] {
+    require(agent, "agent");
+    require(store, "store");
+    require(table, "table");
+    require(record, "record");
+    const qmigrate::WriteOptions options{.replace = replace != 0,
+                                         .only_changed_chunks = only_changed_chunks != 0};
+    if (!agent->agent.try_save(store->store, table, record, options)) {
+      throw qmigrate::Error(qmigrate::Error::Kind::kBusy,
+                            store->store.path().string() +
+                                ": the store is busy (another connection holds its write lock); "
+                                "nothing was written");
+    }
   });
 }
 

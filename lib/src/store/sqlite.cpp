@@ -17,6 +17,9 @@ Error::Kind kind_of(int rc) {
       return Error::Kind::kCorruption;
     case SQLITE_NOTADB:
       return Error::Kind::kUnsupported;
+    case SQLITE_BUSY:
+    case SQLITE_LOCKED:
+      return Error::Kind::kBusy;
     default:
       return Error::Kind::kIo;
   }
@@ -102,7 +105,7 @@ void Db::fail(int rc, std::string_view what) const {
     message += "the store is busy (another process holds its lock; waited " +
                std::to_string(busy_timeout_.count()) +
                " ms): retry when that process is done, or wait longer (StoreOptions::busy_timeout)";
-    throw Error(Error::Kind::kIo, std::move(message));
+    throw Error(Error::Kind::kBusy, std::move(message));
   }
   if ((rc & 0xff) == SQLITE_FULL) {
     message += "the disk is full (free some space and retry; nothing was changed)";

@@ -27,6 +27,7 @@
 #include <cassert>
 #include <chrono>
 #include <cinttypes>
+#include <climits>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -1798,11 +1799,25 @@ void Store::remove_records(const std::vector<std::string>& keys) {
   s.after_commit();
 }
 
-Store::Transaction::Transaction(Store& store) : store_(store) {
+Store::Transaction::Transaction(Store& store, Wait wait) : store_(store) {
   const Db& db = store_.impl_->db;
   store_.impl_->require_writable();
   assert(sqlite3_get_autocommit(db.get()) != 0 && "Store::Transaction does not nest");
-  db.exec("BEGIN IMMEDIATE", "starting a transaction");
+  if (wait == Wait::kBusyTimeout) {
+    db.exec("BEGIN IMMEDIATE", "starting a transaction");
+    return;
+  }
+  const auto timeout = std::clamp<std::chrono::milliseconds::rep>(
+      store_.impl_->options.busy_timeout.count(), 0, INT_MAX);
+  sqlite3_busy_timeout(db.get(), 0);
+  const int rc = sqlite3_exec(db.get(), "BEGIN IMMEDIATE", nullptr, nullptr, nullptr);
+  sqlite3_busy_timeout(db.get(), static_cast<int>(timeout));
+  if ((rc & 0xff) == SQLITE_BUSY || (rc & 0xff) == SQLITE_LOCKED) {
+    throw Error(Error::Kind::kBusy, store_.impl_->file() +
+                                        ": the store is busy (another connection holds its write "
+                                        "lock); nothing was written");
+  }
+  if (rc != SQLITE_OK) db.exec("BEGIN IMMEDIATE", "starting a transaction");  // its error
 }
 
 Store::Transaction::~Transaction() {
