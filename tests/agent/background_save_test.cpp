@@ -2,10 +2,12 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <chrono>
 #include <csignal>
 #include <cstdio>
 #include <cstring>
+#include <filesystem>
 #include <random>
 #include <string>
 #include <thread>
@@ -187,6 +189,39 @@ TEST(TrySave, ReturnsAtOnceWhileAnotherProcessHoldsTheWriteLock) {
   EXPECT_TRUE(agent.try_save(mine, "trained", "learner"));
   EXPECT_FALSE(mine.get_record("busy"));
   EXPECT_EQ(Agent::restore(mine, "trained", "learner").steps(), agent.steps());
+}
+
+// A controller saving into a WAL-mode store, with a reader between saves: the log is
+// checkpointed after every save, so it stays at about one save's pages instead of growing with
+// the number of saves, and it is removed when the writer closes the store.
+TEST(AgentSaveWal, TheLogIsCheckpointedAfterEverySaveAndStaysBounded) {
+  TempDir dir;
+  const auto path = dir.path() / "agent.db";
+  const std::string wal = path.string() + "-wal";
+  const Chain big(uint64_t{1} << 18, 10);  // 2^19 pairs: 4 MiB of q
+  QTable start = big.zero_table();
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> value(-10.0, 0.0);
+  for (double& q : start.q) q = value(rng);  // incompressible: every save writes 4 MiB
+  Agent agent = Agent::create(std::move(start), {}, "big");
+  uintmax_t first = 0, largest = 0;
+  {
+    Store store =
+        Store::open(path, Store::Access::kReadWrite, {.journal = StoreOptions::Journal::kWal});
+    Store reader = Store::open(path, Store::Access::kReadOnly);
+    for (int i = 0; i < 12; ++i) {
+      for (uint64_t s = uint64_t(i); s < big.length; s += 4096) agent.learn(s, 1, -1.0, s, false);
+      agent.save(store, "t", "r", {.replace = true});
+      ASSERT_TRUE(reader.find("t"));  // a reader between the saves
+      const uintmax_t size = std::filesystem::file_size(wal);
+      if (i == 0) first = size;
+      largest = std::max(largest, size);
+    }
+    EXPECT_GT(first, uintmax_t{4} << 20);
+    EXPECT_LE(largest, 2 * first);  // 12 saves of 4 MiB each did not pile up
+    EXPECT_EQ(Agent::restore(reader, "t", "r").steps(), agent.steps());
+  }
+  EXPECT_FALSE(std::filesystem::exists(wal));  // truncated when the writer closed
 }
 
 // Runs `argv` with stdout into a pipe; returns the pid and the read end.
