@@ -64,19 +64,37 @@ void run_export(const ExportOptions& opt) {
                                            "' (only q)");
   }
   progress.set_label(db.string());
-  const QTable table = with_file(db, [&] { return store.read(info.name, progress.fn()); });
+  // npy: only the field written is read, and written as the q of a table of that one field.
+  ReadOptions read;
+  if (!csv) {
+    read.q = field == Field::kQ;
+    read.lo = field == Field::kLo;
+    read.hi = field == Field::kHi;
+    read.sources = field == Field::kSources;
+  }
+  QTable table = with_file(db, [&] { return store.read(info.name, read, progress.fn()); });
   progress.clear();
+  if (!csv && field != Field::kQ) {
+    if (field == Field::kSources) {
+      table.q.assign(table.sources.begin(), table.sources.end());
+      std::vector<uint32_t>().swap(table.sources);
+    } else {
+      table.q = std::move(field == Field::kLo ? table.lo : table.hi);
+      table.lo.clear();
+      table.hi.clear();
+    }
+  }
   const OutputOptions output{.overwrite_database = opt.force};
   with_file(out, [&] {
     if (csv) {
       write_csv(out, table, output);
     } else {
-      write_npy(out, table, field, output);
+      write_npy(out, table, Field::kQ, output);
     }
   });
   if (!to_stdout) {
     const std::string fields =
-        csv ? (table.migrated() ? " (q, lo, hi, sources)" : "") : " (" + opt.field + ")";
+        csv ? (info.migrated ? " (q, lo, hi, sources)" : "") : " (" + opt.field + ")";
     std::printf("%s: exported %llu pairs%s to %s\n", info.name.c_str(),
                 static_cast<unsigned long long>(table.schema.pair_count()), fields.c_str(),
                 out.string().c_str());

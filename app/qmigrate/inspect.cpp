@@ -175,15 +175,24 @@ void show_state(const Store& store, const TableInfo& info, const InspectOptions&
   const Schema schema = with_file(store.path(), [&] { return store.schema(info.name); });
   const auto digits = schema.parse_assignment(*opt.state, false, "--state");
   const uint64_t state = schema.encode_state(digits);
-  progress.set_label(opt.db);
-  const QTable table =
-      with_file(store.path(), [&] { return store.read(info.name, progress.fn()); });
-  progress.clear();
+  // Only the chunks that hold the state's pairs are read.
   const uint64_t actions = schema.action_count();
+  QTable table{schema, {}, {}, {}, {}};
+  ReadOptions read;
+  read.pairs = PairRange{state * actions, actions};
+  with_file(store.path(), [&] {
+    store.for_each_block(info.name, read, [&](const PairBlock& block) {
+      table.q.insert(table.q.end(), block.q.begin(), block.q.end());
+      table.lo.insert(table.lo.end(), block.lo.begin(), block.lo.end());
+      table.hi.insert(table.hi.end(), block.hi.begin(), block.hi.end());
+      table.sources.insert(table.sources.end(), block.sources.begin(), block.sources.end());
+    });
+  });
+  (void)progress;  // a few chunks: no progress line
   if (opt.json) {
     nlohmann::json rows = nlohmann::json::array();
     for (uint64_t a = 0; a < actions; ++a) {
-      const uint64_t p = state * actions + a;
+      const uint64_t p = a;
       nlohmann::json row{{"action", format_action(schema, a)}, {"q", table.q[p]}};
       if (table.migrated()) {
         row["lo"] = json_number(table.lo[p]);
@@ -203,7 +212,7 @@ void show_state(const Store& store, const TableInfo& info, const InspectOptions&
   std::printf("%s in %s: state %s (index %llu)\n", info.name.c_str(), opt.db.c_str(),
               schema.format_state(state).c_str(), static_cast<unsigned long long>(state));
   for (uint64_t a = 0; a < actions; ++a) {
-    const uint64_t p = state * actions + a;
+    const uint64_t p = a;
     std::string line = "  " + format_action(schema, a) + "  q " + human(table.q[p]);
     if (table.migrated()) {
       line += "  lo " + human(table.lo[p]) + "  hi " + human(table.hi[p]) + "  sources " +
@@ -215,34 +224,40 @@ void show_state(const Store& store, const TableInfo& info, const InspectOptions&
 
 void show_table(const Store& store, const TableInfo& info, const InspectOptions& opt,
                 ProgressLine& progress) {
-  progress.set_label(opt.db);
-  const QTable table =
-      with_file(store.path(), [&] { return store.read(info.name, progress.fn()); });
-  progress.clear();
-  const Schema& schema = table.schema;
+  // Streamed block by block (bounded memory), in pair order: the sums are those of one pass.
+  const Schema schema = with_file(store.path(), [&] { return store.schema(info.name); });
   const uint64_t pairs = schema.pair_count();
+  const bool migrated = info.migrated;
   double qmin = std::numeric_limits<double>::infinity(), qmax = -qmin, qsum = 0;
-  for (double v : table.q) {
-    qmin = std::min(qmin, v);
-    qmax = std::max(qmax, v);
-    qsum += v;
-  }
-  const double qmean = pairs ? qsum / static_cast<double>(pairs) : 0;
   uint64_t covered = 0;
   double umax = 0, usum = 0;
   std::vector<uint64_t> by_count;  // pairs per number of covering sources
-  if (table.migrated()) {
-    for (uint64_t p = 0; p < pairs; ++p) {
-      const uint32_t n = table.sources[p];
-      if (n >= by_count.size()) by_count.resize(n + 1, 0);
-      ++by_count[n];
-      if (n == 0) continue;
-      ++covered;
-      const double u = table.hi[p] - table.lo[p];
-      usum += u;
-      umax = std::max(umax, u);
-    }
-  }
+  progress.set_label(opt.db);
+  const ProgressFn report = progress.fn();
+  with_file(store.path(), [&] {
+    store.for_each_block(info.name, ReadOptions{}, [&](const PairBlock& block) {
+      for (double v : block.q) {
+        qmin = std::min(qmin, v);
+        qmax = std::max(qmax, v);
+        qsum += v;
+      }
+      for (uint64_t i = 0; i < block.sources.size(); ++i) {
+        const uint32_t n = block.sources[i];
+        if (n >= by_count.size()) by_count.resize(n + 1, 0);
+        ++by_count[n];
+        if (n == 0) continue;
+        ++covered;
+        const double u = block.hi[i] - block.lo[i];
+        usum += u;
+        umax = std::max(umax, u);
+      }
+      if (report)
+        report("read",
+               static_cast<double>(block.first_pair + block.size) / static_cast<double>(pairs));
+    });
+  });
+  progress.clear();
+  const double qmean = pairs ? qsum / static_cast<double>(pairs) : 0;
   const double umean = covered ? usum / static_cast<double>(covered) : 0;
   const LineageView lineage = read_lineage(opt.db, info);
 
@@ -254,13 +269,13 @@ void show_table(const Store& store, const TableInfo& info, const InspectOptions&
         {"states", schema.state_count()},
         {"actions", schema.action_count()},
         {"pairs", pairs},
-        {"migrated", table.migrated()},
+        {"migrated", migrated},
         {"created", info.created},
         {"content_hash", info.content_hash},
         {"q",
          {{"min", json_number(qmin)}, {"max", json_number(qmax)}, {"mean", json_number(qmean)}}}};
     add_lineage_json(doc, lineage);
-    if (table.migrated()) {
+    if (migrated) {
       doc["coverage"] = {{"covered", covered},
                          {"pairs", pairs},
                          {"uncertainty_mean", umean},
@@ -281,7 +296,7 @@ void show_table(const Store& store, const TableInfo& info, const InspectOptions&
   }
   std::printf("q         min %s  max %s  mean %s\n", human(qmin).c_str(), human(qmax).c_str(),
               human(qmean).c_str());
-  if (table.migrated()) {
+  if (migrated) {
     std::printf("coverage  %llu of %llu pairs (%s) covered; uncertainty mean %s max %s\n",
                 static_cast<unsigned long long>(covered), static_cast<unsigned long long>(pairs),
                 percent(covered, pairs).c_str(), human(umean).c_str(), human(umax).c_str());

@@ -139,9 +139,23 @@ TEST(Schema, ReportsErrorsWithTheJsonPath) {
       error_of(
           head +
           R"({"name":"v","type":"int","min":0,"max":99999},{"name":"w","type":"int","min":0,"max":99999}]})"),
-      HasSubstr("the state space exceeds the supported"));
+      HasSubstr("$: 10000000000 states x 1 actions = 10000000000 pairs exceeds the supported "
+                "268435456 pairs"));
   EXPECT_THAT(error_of(head + R"("v"]})"),
               HasSubstr("$.state[0]: expected an object, found a string"));
+}
+
+// The limit: 2^28 pairs load; one more state row is refused with the actual pair count.
+TEST(Schema, LimitIsTwoToThe28PairsAndItsErrorGivesThePairCount) {
+  const auto schema_with = [](int states) {
+    return R"({"name":"x","version":1,"state":[{"name":"s","type":"int","min":0,"max":)" +
+           std::to_string(states - 1) +
+           R"(}],"action":[{"name":"a","type":"int","min":0,"max":16383}]})";
+  };
+  EXPECT_EQ(Schema::from_json(schema_with(16384), "x.json").pair_count(), uint64_t{1} << 28);
+  EXPECT_THAT(error_of(schema_with(16385)),
+              HasSubstr("s.json: $: 16385 states x 16384 actions = 268451840 pairs exceeds the "
+                        "supported 268435456 pairs"));
 }
 
 TEST(Schema, LoadFileNamesTheFile) {

@@ -6,6 +6,8 @@
 #include <charconv>
 #include <limits>
 #include <set>
+#include <string>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -129,12 +131,53 @@ Feature parse_feature(const json& j, bool is_state, std::string_view origin,
   return f;
 }
 
-// Product of domain sizes, refused above kMaxPairs (so later products cannot overflow).
-uint64_t checked_product(uint64_t a, uint64_t b, std::string_view origin, const char* what) {
-  if (b != 0 && a > kMaxPairs / b)
-    fail(origin, "$",
-         std::string(what) + " exceeds the supported " + std::to_string(kMaxPairs) + " pairs");
-  return a * b;
+// An exact product of domain sizes of any magnitude, for the message of a schema above the
+// limit: decimal limbs of 9 digits, least significant first.
+class ExactCount {
+ public:
+  void multiply(uint64_t factor) {  // REQUIRES: factor < 2^32 (a domain is at most kMaxPairs)
+    uint64_t carry = 0;
+    for (uint64_t& limb : limbs_) {
+      const uint64_t product = limb * factor + carry;
+      limb = product % kBase;
+      carry = product / kBase;
+    }
+    for (; carry != 0; carry /= kBase) limbs_.push_back(carry % kBase);
+  }
+  bool above(uint64_t limit) const {
+    uint64_t value = 0;  // the leading limbs' value: it only grows
+    for (size_t i = limbs_.size(); i-- > 0;) {
+      value = value * kBase + limbs_[i];
+      if (value > limit) return true;  // so value * kBase (value <= 2^28) never overflows
+    }
+    return false;
+  }
+  std::string text() const {
+    std::string text = std::to_string(limbs_.back());
+    for (size_t i = limbs_.size() - 1; i-- > 0;) {
+      const std::string digits = std::to_string(limbs_[i]);
+      text += std::string(9 - digits.size(), '0') + digits;
+    }
+    return text;
+  }
+
+ private:
+  static constexpr uint64_t kBase = 1000000000;
+  std::vector<uint64_t> limbs_{1};
+};
+
+// Refuses a schema of more than kMaxPairs pairs, naming its actual size.
+void check_pair_count(const std::vector<Feature>& features, size_t state_features,
+                      std::string_view origin) {
+  ExactCount states, actions, pairs;
+  for (size_t i = 0; i < features.size(); ++i) {
+    (i < state_features ? states : actions).multiply(features[i].size());
+    pairs.multiply(features[i].size());
+  }
+  if (!pairs.above(kMaxPairs)) return;
+  fail(origin, "$",
+       states.text() + " states x " + actions.text() + " actions = " + pairs.text() +
+           " pairs exceeds the supported " + std::to_string(kMaxPairs) + " pairs");
 }
 
 }  // namespace
@@ -195,15 +238,12 @@ Schema Schema::from_json(std::string_view json_text, std::string_view origin) {
     if (part[0] == 's') s.state_feature_count_ = s.features_.size();
   }
 
+  check_pair_count(s.features_, s.state_feature_count_, origin);  // so no product overflows
   s.state_count_ = 1;
-  for (size_t i = 0; i < s.state_feature_count_; ++i)
-    s.state_count_ =
-        checked_product(s.state_count_, s.features_[i].size(), origin, "the state space");
+  for (size_t i = 0; i < s.state_feature_count_; ++i) s.state_count_ *= s.features_[i].size();
   s.action_count_ = 1;
   for (size_t i = s.state_feature_count_; i < s.features_.size(); ++i)
-    s.action_count_ =
-        checked_product(s.action_count_, s.features_[i].size(), origin, "the action space");
-  checked_product(s.state_count_, s.action_count_, origin, "|S| x |A|");
+    s.action_count_ *= s.features_[i].size();
 
   // Strides in the flat pair index: actions are the fastest digits, then the state digits.
   s.pair_strides_.assign(s.features_.size(), 0);

@@ -333,6 +333,12 @@ constexpr uint64_t kMinCompressBytes = 256;
 // The capacity for a compressed chunk: it is kept only when it saves at least 10%.
 uint64_t packed_capacity(uint64_t length) { return length - length / 10; }
 
+// A chunk larger than this is compressed only when its first kSampleBytes save 10% at the same
+// level: on incompressible content (random Q-values) that costs 1/32 of compressing the chunk
+// (180 MB/s per core at level 3 on the 2-core machine). A chunk whose redundancy lies only
+// beyond its first 128 KiB is then stored raw (still correct, only larger).
+constexpr uint64_t kSampleBytes = uint64_t{128} << 10;
+
 struct ZstdFree {
   void operator()(ZSTD_CCtx* context) const noexcept { ZSTD_freeCCtx(context); }
   void operator()(ZSTD_DCtx* context) const noexcept { ZSTD_freeDCtx(context); }
@@ -398,7 +404,7 @@ std::string unpack(const std::byte* stored, size_t stored_size, std::byte* desti
 // packed on TBB (compressed when that saves 10%, checksummed as stored).
 struct PackSlot {
   Buffer swapped;  // big-endian hosts only: the chunk in stored byte order
-  Buffer packed;   // the zstd frame
+  Buffer packed;   // the zstd frame (also of the sample)
   uint64_t length = 0;
   const std::byte* raw = nullptr;  // the chunk's little-endian bytes
   store_format::Codec codec = store_format::Codec::kRaw;
@@ -439,6 +445,12 @@ struct PackSlot {
       stored = raw;
       stored_size = length;
       ZSTD_CCtx* context = length >= kMinCompressBytes ? thread_cctx() : nullptr;
+      if (context != nullptr && length > 2 * kSampleBytes) {
+        const size_t capacity = packed_capacity(kSampleBytes);
+        const size_t size = ZSTD_compressCCtx(context, packed.get(capacity), capacity, raw,
+                                              kSampleBytes, kZstdLevel);
+        if (ZSTD_isError(size)) context = nullptr;  // the sample does not save enough
+      }
       if (context != nullptr) {
         const size_t capacity = packed_capacity(length);
         std::byte* frame = packed.get(capacity);
