@@ -3,8 +3,13 @@
 // by page faults, which 2 MiB pages cut by a factor of 512.
 #pragma once
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
 #include <cstddef>
 #include <cstdint>
+#include <cstring>
+#include <vector>
 
 #if defined(__linux__)
 #include <sys/mman.h>
@@ -23,6 +28,23 @@ inline void advise_huge_pages(void* data, size_t bytes) {
   (void)data;
   (void)bytes;
 #endif
+}
+
+// Sizes `values` to n zeros, for a large buffer about to be filled: offers it huge pages,
+// then faults its pages in on all threads of the current TBB arena (the kernel's zeroing of
+// gigabytes is otherwise serial), before the vector is sized (which writes the zeros again,
+// into pages already present). Filling ~100 MB of fresh memory is dominated by these faults.
+template <class T>
+void resize_fresh(std::vector<T>& values, size_t n) {
+  values.reserve(n);
+  auto* bytes = reinterpret_cast<unsigned char*>(values.data());
+  const size_t size = n * sizeof(T);
+  advise_huge_pages(bytes, size);
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, size, size_t{1} << 21),
+                    [&](const tbb::blocked_range<size_t>& r) {
+                      std::memset(bytes + r.begin(), 0, r.size());  // raw storage, no objects
+                    });
+  values.resize(n);
 }
 
 }  // namespace qmigrate::detail

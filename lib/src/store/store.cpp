@@ -88,15 +88,6 @@ void swap_elements(std::byte* data, size_t count, size_t size) {
   for (size_t i = 0; i < count; ++i) std::reverse(data + i * size, data + (i + 1) * size);
 }
 
-// Sizes a result vector of `n` elements. Filling ~100 MB of fresh memory is dominated by page
-// faults, so on Linux the buffer is offered transparent huge pages before it is first touched.
-template <class T>
-void allocate(std::vector<T>& values, size_t n) {
-  values.reserve(n);
-  detail::advise_huge_pages(values.data(), n * sizeof(T));
-  values.resize(n);
-}
-
 // The streaming XXH3-128 content hash of a table's payload.
 class ContentHash {
  public:
@@ -1516,10 +1507,12 @@ QTable Store::read(std::string_view table, const ReadOptions& options,
   // Only now, with the layout checked against the schema (pair_count() <= kMaxPairs), allocate.
   QTable result{plan.schema, {}, {}, {}, {}};
   const size_t pairs = plan.schema.pair_count();
-  if (mask[0]) allocate(result.q, pairs);
-  if (mask[1]) allocate(result.lo, pairs);
-  if (mask[2]) allocate(result.hi, pairs);
-  if (mask[3]) allocate(result.sources, pairs);
+  s.in_arena([&] {  // the pages are first touched on all threads
+    if (mask[0]) detail::resize_fresh(result.q, pairs);
+    if (mask[1]) detail::resize_fresh(result.lo, pairs);
+    if (mask[2]) detail::resize_fresh(result.hi, pairs);
+    if (mask[3]) detail::resize_fresh(result.sources, pairs);
+  });
   const std::array<std::byte*, 4> bases = {reinterpret_cast<std::byte*>(result.q.data()),
                                            reinterpret_cast<std::byte*>(result.lo.data()),
                                            reinterpret_cast<std::byte*>(result.hi.data()),
@@ -1565,11 +1558,7 @@ void Store::for_each_block(std::string_view table, const ReadOptions& options,
   }
   FieldMask mask = mask_of(options);
   if (!row.info.migrated) mask = {mask[0], false, false, false};
-  s.in_arena([&] {
-    s.stream_blocks(row, plan, mask, range, throwing, [&](const detail::ValueBlock& block) {
-      visit(PairBlock{block.first_pair, block.size, block.q, block.lo, block.hi, block.sources});
-    });
-  });
+  s.in_arena([&] { s.stream_blocks(row, plan, mask, range, throwing, visit); });
 }
 
 WriteReport Store::write(std::string_view name, const QTable& table, std::string_view lineage_json,

@@ -13,6 +13,7 @@
 #include <nlohmann/json.hpp>
 
 #include "qmigrate/schema.h"
+#include "qmigrate/store.h"
 
 namespace qmigrate::detail {
 
@@ -26,16 +27,10 @@ struct ValueRules {
 // REQUIRES: `lineage` is a JSON object.
 ValueRules value_rules(const nlohmann::json& lineage);
 
-// The values of pairs [first_pair, first_pair + size); a span is empty when its field was not
-// read (or the table has none), and then the rules that need it are skipped.
-struct ValueBlock {
-  uint64_t first_pair = 0;
-  uint64_t size = 0;
-  std::span<const double> q;
-  std::span<const double> lo;
-  std::span<const double> hi;
-  std::span<const uint32_t> sources;
-};
+// The values of pairs [first_pair, first_pair + size) (the public PairBlock); a span is empty
+// when its field was not read (or the table has none), and then the rules that need it are
+// skipped.
+using ValueBlock = PairBlock;
 
 // The first violation in the block, as "pair (x=1, ..., act=C) has ..." (without the place), or
 // nullopt when every value keeps the rules. Runs on TBB for large blocks.

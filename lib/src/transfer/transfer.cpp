@@ -3,14 +3,11 @@
 // estimate functions (transfer/fusion.h).
 #include "qmigrate/transfer.h"
 
-#include <tbb/blocked_range.h>
-#include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
 
 #include <algorithm>
 #include <cassert>
 #include <cmath>
-#include <cstring>
 #include <string>
 
 #include "common/huge_pages.h"
@@ -54,23 +51,11 @@ void validate(const Schema& target, std::span<const TransferSource> sources,
   }
 }
 
-// Sizes `v` to n zeros. For large arrays, first asks the kernel to back the memory with huge
-// pages (Linux, advice only): the first touch of a 32 MiB array in 4 KiB pages costs about
-// 250 ms of page faults on the 2-core VM, against about 20 ms in 2 MiB pages. Then faults the
-// pages in on all threads, so that the kernel's zeroing of gigabytes is not serial either.
+// Sizes `v` to n zeros, first touched on the arena's threads. In 2 MiB pages the first touch of
+// a 32 MiB array costs about 20 ms on the 2-core VM, against about 250 ms in 4 KiB pages.
 template <class T>
 void resize_fresh(std::vector<T>& v, size_t n, tbb::task_arena& arena) {
-  v.reserve(n);
-  auto* bytes = reinterpret_cast<unsigned char*>(v.data());
-  const size_t size = n * sizeof(T);
-  detail::advise_huge_pages(bytes, size);
-  arena.execute([&] {
-    tbb::parallel_for(tbb::blocked_range<size_t>(0, size, size_t{1} << 21),
-                      [&](const tbb::blocked_range<size_t>& r) {
-                        std::memset(bytes + r.begin(), 0, r.size());  // raw storage, no objects
-                      });
-  });
-  v.resize(n);
+  arena.execute([&] { detail::resize_fresh(v, n); });
 }
 
 // The tabulated relations and layouts the engine borrows.
