@@ -89,15 +89,6 @@ void swap_elements(std::byte* data, size_t count, size_t size) {
   for (size_t i = 0; i < count; ++i) std::reverse(data + i * size, data + (i + 1) * size);
 }
 
-// Sizes a result vector of `n` elements. Filling ~100 MB of fresh memory is dominated by page
-// faults, so on Linux the buffer is offered transparent huge pages before it is first touched.
-template <class T>
-void allocate(std::vector<T>& values, size_t n) {
-  values.reserve(n);
-  detail::advise_huge_pages(values.data(), n * sizeof(T));
-  values.resize(n);
-}
-
 // The streaming XXH3-128 content hash of a table's payload.
 class ContentHash {
  public:
@@ -334,6 +325,12 @@ constexpr uint64_t kMinCompressBytes = 256;
 // The capacity for a compressed chunk: it is kept only when it saves at least 10%.
 uint64_t packed_capacity(uint64_t length) { return length - length / 10; }
 
+// A chunk larger than this is compressed only when its first kSampleBytes save 10% at the same
+// level: on incompressible content (random Q-values) that costs 1/32 of compressing the chunk
+// (180 MB/s per core at level 3 on the 2-core machine). A chunk whose redundancy lies only
+// beyond its first 128 KiB is then stored raw (still correct, only larger).
+constexpr uint64_t kSampleBytes = uint64_t{128} << 10;
+
 struct ZstdFree {
   void operator()(ZSTD_CCtx* context) const noexcept { ZSTD_freeCCtx(context); }
   void operator()(ZSTD_DCtx* context) const noexcept { ZSTD_freeDCtx(context); }
@@ -399,7 +396,7 @@ std::string unpack(const std::byte* stored, size_t stored_size, std::byte* desti
 // packed on TBB (compressed when that saves 10%, checksummed as stored).
 struct PackSlot {
   Buffer swapped;  // big-endian hosts only: the chunk in stored byte order
-  Buffer packed;   // the zstd frame
+  Buffer packed;   // the zstd frame (also of the sample)
   uint64_t length = 0;
   const std::byte* raw = nullptr;  // the chunk's little-endian bytes
   store_format::Codec codec = store_format::Codec::kRaw;
@@ -440,6 +437,12 @@ struct PackSlot {
       stored = raw;
       stored_size = length;
       ZSTD_CCtx* context = length >= kMinCompressBytes ? thread_cctx() : nullptr;
+      if (context != nullptr && length > 2 * kSampleBytes) {
+        const size_t capacity = packed_capacity(kSampleBytes);
+        const size_t size = ZSTD_compressCCtx(context, packed.get(capacity), capacity, raw,
+                                              kSampleBytes, kZstdLevel);
+        if (ZSTD_isError(size)) context = nullptr;  // the sample does not save enough
+      }
       if (context != nullptr) {
         const size_t capacity = packed_capacity(length);
         std::byte* frame = packed.get(capacity);
@@ -1505,10 +1508,12 @@ QTable Store::read(std::string_view table, const ReadOptions& options,
   // Only now, with the layout checked against the schema (pair_count() <= kMaxPairs), allocate.
   QTable result{plan.schema, {}, {}, {}, {}};
   const size_t pairs = plan.schema.pair_count();
-  if (mask[0]) allocate(result.q, pairs);
-  if (mask[1]) allocate(result.lo, pairs);
-  if (mask[2]) allocate(result.hi, pairs);
-  if (mask[3]) allocate(result.sources, pairs);
+  s.in_arena([&] {  // the pages are first touched on all threads
+    if (mask[0]) detail::resize_fresh(result.q, pairs);
+    if (mask[1]) detail::resize_fresh(result.lo, pairs);
+    if (mask[2]) detail::resize_fresh(result.hi, pairs);
+    if (mask[3]) detail::resize_fresh(result.sources, pairs);
+  });
   const std::array<std::byte*, 4> bases = {reinterpret_cast<std::byte*>(result.q.data()),
                                            reinterpret_cast<std::byte*>(result.lo.data()),
                                            reinterpret_cast<std::byte*>(result.hi.data()),
@@ -1554,11 +1559,7 @@ void Store::for_each_block(std::string_view table, const ReadOptions& options,
   }
   FieldMask mask = mask_of(options);
   if (!row.info.migrated) mask = {mask[0], false, false, false};
-  s.in_arena([&] {
-    s.stream_blocks(row, plan, mask, range, throwing, [&](const detail::ValueBlock& block) {
-      visit(PairBlock{block.first_pair, block.size, block.q, block.lo, block.hi, block.sources});
-    });
-  });
+  s.in_arena([&] { s.stream_blocks(row, plan, mask, range, throwing, visit); });
 }
 
 WriteReport Store::write(std::string_view name, const QTable& table, std::string_view lineage_json,
