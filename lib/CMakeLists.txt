@@ -44,7 +44,7 @@ qmigrate_module(io PUBLIC_DEPS qmigrate_schema)
 qmigrate_module(recording PUBLIC_DEPS qmigrate_relation PRIVATE_DEPS nlohmann_json::nlohmann_json)
 qmigrate_module(agent PUBLIC_DEPS qmigrate_store Eigen3::Eigen
                 PRIVATE_DEPS Boost::serialization nlohmann_json::nlohmann_json)
-qmigrate_module(migration PUBLIC_DEPS qmigrate_transfer qmigrate_store
+qmigrate_module(migration PUBLIC_DEPS qmigrate_transfer qmigrate_store qmigrate_recording
                 PRIVATE_DEPS nlohmann_json::nlohmann_json)
 qmigrate_module(capi PUBLIC_DEPS qmigrate_agent)  # qmigrate/c_api.h
 

@@ -62,6 +62,33 @@ std::string relation_line(const fs::path& file, const Relation& r) {
          (r.rule_count() == 1 ? " rule" : " rules");
 }
 
+// The lines and JSON of a relation or a chain: each step, and for a chain its schemas and the
+// size of its composition.
+void add_chain(const RelationChain& chain, const std::string& suffix, nlohmann::json& doc,
+               std::vector<std::string>& lines) {
+  for (size_t k = 0; k < chain.relations.size(); ++k) {
+    doc["relations"].push_back(relation_json(chain.relation_files[k], chain.relations[k]));
+    lines.push_back(relation_line(chain.relation_files[k], chain.relations[k]) + suffix);
+  }
+  if (chain.relations.size() < 2) return;
+  std::string path = chain.relations.front().from_id();
+  nlohmann::json via = nlohmann::json::array();
+  for (size_t k = 0; k < chain.via.size(); ++k) {
+    path += " -> " + chain.via[k].id() +
+            (chain.via_files[k].empty() ? "" : " (" + chain.via_files[k].string() + ")");
+    via.push_back(
+        {{"schema", chain.via[k].id()},
+         {"file", chain.via_files[k].empty() ? nlohmann::json(nullptr)
+                                             : nlohmann::json(chain.via_files[k].string())}});
+  }
+  path += " -> " + chain.relations.back().to_id();
+  doc["chains"].push_back({{"steps", chain.relations.size()},
+                           {"via", via},
+                           {"composed_rules", chain.relation().rule_count()}});
+  lines.push_back("chain " + path + " connects: composed into " +
+                  std::to_string(chain.relation().rule_count()) + " rules" + suffix);
+}
+
 void run_check(const CheckOptions& opt, std::vector<MigrationSource> sources,
                const std::vector<std::string>& standalone_relation) {
   ProgressLine progress(!opt.json);
@@ -69,6 +96,7 @@ void run_check(const CheckOptions& opt, std::vector<MigrationSource> sources,
   const Schema target = with_file(schema_path, [&] { return Schema::load_file(schema_path); });
   nlohmann::json doc{{"schema", schema_json(schema_path, target)},
                      {"relations", nlohmann::json::array()},
+                     {"chains", nlohmann::json::array()},
                      {"dry_run", nullptr}};
   std::vector<std::string> lines{schema_path.string() + ": schema " + target.id() +
                                  " is valid: " + schema_summary(target)};
@@ -78,26 +106,19 @@ void run_check(const CheckOptions& opt, std::vector<MigrationSource> sources,
     const Schema old = with_file(old_path, [&] { return Schema::load_file(old_path); });
     lines.push_back(old_path.string() + ": schema " + old.id() +
                     " is valid: " + schema_summary(old));
-    const fs::path rel_path = standalone_relation.empty() ? discover_relation(old.id(), target.id())
-                                                          : fs::path(standalone_relation.front());
-    const Relation relation =
-        with_file(rel_path, [&] { return Relation::load_file(rel_path, old, target); });
-    doc["relations"].push_back(relation_json(rel_path, relation));
-    lines.push_back(relation_line(rel_path, relation));
+    const std::vector<fs::path> files(standalone_relation.begin(), standalone_relation.end());
+    const RelationChain chain = load_chain(old, target, files, opt.source_flags.via_paths(),
+                                           opt.transfer.options().threads);
+    add_chain(chain, "", doc, lines);
   } else if (!sources.empty()) {
     MigrationRequest request;
     request.target = target;
     request.sources = std::move(sources);
     request.options = opt.transfer.options();
+    request.via = opt.source_flags.via_paths();
     const MigrationReport report = dry_run(request, migration_progress(progress));
     progress.clear();
-    for (const auto& s : report.sources) {
-      for (size_t k = 0; k < s.relations.size(); ++k) {
-        doc["relations"].push_back(relation_json(s.relation_files[k], s.relations[k]));
-        lines.push_back(relation_line(s.relation_files[k], s.relations[k]) + " (source " +
-                        s.label() + ")");
-      }
-    }
+    for (const auto& s : report.sources) add_chain(s, " (source " + s.label() + ")", doc, lines);
     doc["dry_run"] = stats_json(report.stats);
     doc["options"] = options_json(request.options);
     lines.push_back("dry run: " + stats_text(report.stats) + "; nothing was written");
@@ -130,14 +151,16 @@ void setup_check(CLI::App& app) {
       "Examples:\n"
       "  qmigrate check schemas/crossroad-2.json\n"
       "  qmigrate check schemas/crossroad-2.json --old-schema schemas/crossroad-1.json\n"
+      "  qmigrate check schemas/crossroad-2.json --old-schema schemas/crossroad-1.json \\\n"
+      "      --relation migrations/crossroad-1-to-cam.json --relation "
+      "migrations/crossroad-cam-to-2.json\n"
       "  qmigrate check schemas/crossroad-2.json --from old.db      (dry run: coverage, conflicts, "
       "uncertainty)");
   sub->callback([opt, sub] {
     std::vector<std::string> standalone;
     std::vector<MigrationSource> sources;
     if (!opt->old_schema.empty()) {
-      if (opt->source_flags.relations.size() > 1) throw UsageError("check takes one --relation");
-      standalone = opt->source_flags.relations;
+      standalone = opt->source_flags.relations;  // one relation, or a chain
     } else {
       sources = opt->source_flags.pair(*sub, false);
       if (sources.empty() && !opt->source_flags.relations.empty()) {

@@ -27,18 +27,8 @@ struct ExitStatus {
   int code = kExitFailure;
 };
 
-// Runs `fn`; a qmigrate::Error whose message does not name `file` is rethrown with
-// "FILE: " in front, so that every message names the file it is about.
-template <class Fn>
-decltype(auto) with_file(const std::filesystem::path& file, Fn&& fn) {
-  try {
-    return fn();
-  } catch (const Error& e) {
-    const std::string name = file.string();
-    if (std::string_view(e.what()).find(name) != std::string_view::npos) throw;
-    throw Error(e.kind(), name + ": " + e.what());
-  }
-}
+// with_file(FILE, fn) (qmigrate/error.h) names the file in every message of fn's errors.
+using qmigrate::with_file;
 
 // Prints "qmigrate: MESSAGE" on stderr as one line (newlines in MESSAGE become spaces).
 void print_error(std::string_view message);

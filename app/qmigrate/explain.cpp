@@ -3,6 +3,7 @@
 // and the estimate.
 #include <cstdio>
 #include <memory>
+#include <set>
 #include <string>
 #include <utility>
 #include <vector>
@@ -36,6 +37,44 @@ struct ExplainOptions {
 
 std::string interval(double lo, double hi) { return "[" + human(lo) + ", " + human(hi) + "]"; }
 
+// The rows of a `table` rule that a step's new pairs match (docs/reference.md, "explain").
+struct MatchedRows {
+  std::string relation;  // the step's file
+  size_t rule = 0;
+  std::string label;
+  std::vector<std::string> rows;  // "occ_v=3 -> dist_v=2", in file order
+  bool otherwise_any = false;     // what a new combination without rows relates to
+};
+
+// For every step of the source's chain, the rows of its table rules matched by the pairs the
+// target pair reaches at the step's `to` schema: the target pair itself for the last step, the
+// listed intermediate pairs for the others.
+std::vector<MatchedRows> matched_rows(const ResolvedSource& s, const Schema& target, uint64_t pair,
+                                      const std::vector<IntermediatePairs>& intermediate) {
+  std::vector<MatchedRows> out;
+  const size_t n = s.relations.size();
+  for (size_t k = 0; k < n; ++k) {
+    const Relation& rel = s.relations[k];
+    const Schema& to = k + 1 == n ? target : s.via[k];
+    const std::vector<uint64_t> last{pair};
+    const std::vector<uint64_t>& pairs = k + 1 == n ? last : intermediate[k].pairs;
+    std::vector<uint64_t> digits(to.features().size());
+    for (size_t r = 0; r < rel.rule_count(); ++r) {
+      if (rel.rule_kind(r) != Relation::RuleKind::kTable) continue;
+      std::set<size_t> rows;
+      for (uint64_t p : pairs) {
+        to.decode_pair(p, digits);
+        for (size_t row : rel.table_rows_matching(r, digits)) rows.insert(row);
+      }
+      MatchedRows m{
+          s.relation_files[k].string(), r, rel.rule_label(r), {}, rel.table_otherwise_any(r)};
+      for (size_t row : rows) m.rows.push_back(rel.table_row_text(r, row));
+      out.push_back(std::move(m));
+    }
+  }
+  return out;
+}
+
 void run_explain(const ExplainOptions& opt, std::vector<MigrationSource> sources_given) {
   ProgressLine progress(!opt.json);
   const fs::path schema_path(opt.new_schema);
@@ -43,6 +82,7 @@ void run_explain(const ExplainOptions& opt, std::vector<MigrationSource> sources
   request.target = with_file(schema_path, [&] { return Schema::load_file(schema_path); });
   request.sources = std::move(sources_given);
   request.options = opt.transfer.options();
+  request.via = opt.source_flags.via_paths();
   const Schema& target = request.target;
   const auto digits = target.parse_assignment(opt.pair, true, "--pair");
   const uint64_t pair = target.encode_pair(digits);
@@ -52,7 +92,8 @@ void run_explain(const ExplainOptions& opt, std::vector<MigrationSource> sources
   const auto& sources = report.sources;
   const auto relation_text = [](const ResolvedSource& s) {
     std::string text;
-    for (const auto& file : s.relation_files) text += (text.empty() ? "" : ", ") + file.string();
+    for (const auto& file : s.relation_files)
+      text += (text.empty() ? "" : " then ") + file.string();
     return text;
   };
 
@@ -66,9 +107,29 @@ void run_explain(const ExplainOptions& opt, std::vector<MigrationSource> sources
         image.push_back(
             {{"pair", old.format_pair(se.image[k])}, {"index", se.image[k]}, {"q", se.values[k]}});
       }
+      nlohmann::json via = nlohmann::json::array();
+      for (const IntermediatePairs& level : report.intermediate[i]) {
+        const Schema& mid = sources[i].via[via.size()];
+        nlohmann::json pairs = nlohmann::json::array();
+        for (uint64_t p : level.pairs)
+          pairs.push_back({{"pair", mid.format_pair(p)}, {"index", p}});
+        via.push_back(
+            {{"schema", level.schema},
+             {"count", level.count > kMaxListedIntermediatePairs ? nlohmann::json(nullptr)
+                                                                 : nlohmann::json(level.count)},
+             {"pairs", pairs}});
+      }
+      nlohmann::json tables = nlohmann::json::array();
+      for (const auto& m : matched_rows(sources[i], target, pair, report.intermediate[i]))
+        tables.push_back({{"relation", m.relation},
+                          {"rule", m.label},
+                          {"rows", m.rows},
+                          {"otherwise", m.otherwise_any ? "any" : "none"}});
       list.push_back({{"db", sources[i].store.string()},
                       {"table", sources[i].table.name},
                       {"relation", relation_text(sources[i])},
+                      {"intermediate", via},
+                      {"table_rows", tables},
                       {"covers", se.covers},
                       {"lo", se.covers ? json_number(se.lo) : nlohmann::json(nullptr)},
                       {"hi", se.covers ? json_number(se.hi) : nlohmann::json(nullptr)},
@@ -94,11 +155,40 @@ void run_explain(const ExplainOptions& opt, std::vector<MigrationSource> sources
     const Schema& old = sources[i].schema;
     std::printf("source %zu, %s (relation %s): ", i + 1, sources[i].label().c_str(),
                 relation_text(sources[i]).c_str());
+    std::string details;
+    for (size_t k = 0; k < report.intermediate[i].size(); ++k) {
+      const IntermediatePairs& level = report.intermediate[i][k];
+      const Schema& mid = sources[i].via[k];
+      if (level.count > kMaxListedIntermediatePairs) {
+        details += "  via " + level.schema + ": more than " +
+                   std::to_string(kMaxListedIntermediatePairs) + " intermediate pairs\n";
+        continue;
+      }
+      details += "  via " + level.schema + ": " + std::to_string(level.count) +
+                 " intermediate pair" + (level.count == 1 ? "" : "s") + "\n";
+      for (size_t k2 = 0; k2 < level.pairs.size() && k2 < kMaxImageLines; ++k2)
+        details += "    " + mid.format_pair(level.pairs[k2]) + "\n";
+      if (level.pairs.size() > kMaxImageLines)
+        details += "    ... " + std::to_string(level.pairs.size() - kMaxImageLines) + " more\n";
+    }
+    for (const auto& m : matched_rows(sources[i], target, pair, report.intermediate[i])) {
+      details +=
+          "  " + m.relation + " " + m.label + ": " + std::to_string(m.rows.size()) +
+          " matching table row" + (m.rows.size() == 1 ? "" : "s") +
+          (m.rows.empty() ? std::string(m.otherwise_any ? ", otherwise any" : ", otherwise none")
+                          : std::string()) +
+          "\n";
+      for (size_t r = 0; r < m.rows.size() && r < kMaxImageLines; ++r)
+        details += "    " + m.rows[r] + "\n";
+      if (m.rows.size() > kMaxImageLines)
+        details += "    ... " + std::to_string(m.rows.size() - kMaxImageLines) + " more\n";
+    }
     if (!se.covers) {
-      std::printf("no old pair, not covered\n");
+      std::printf("no old pair, not covered\n%s", details.c_str());
       continue;
     }
-    std::printf("%zu old pair%s\n", se.image.size(), se.image.size() == 1 ? "" : "s");
+    std::printf("%zu old pair%s\n%s", se.image.size(), se.image.size() == 1 ? "" : "s",
+                details.c_str());
     for (size_t k = 0; k < se.image.size() && k < kMaxImageLines; ++k) {
       std::printf("  %s  q %s\n", old.format_pair(se.image[k]).c_str(),
                   human(se.values[k]).c_str());

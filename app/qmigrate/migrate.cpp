@@ -38,13 +38,30 @@ nlohmann::json sources_json(const std::vector<ResolvedSource>& sources) {
   for (const auto& s : sources) {
     nlohmann::json relations = nlohmann::json::array();
     for (const auto& file : s.relation_files) relations.push_back(file.string());
+    nlohmann::json via = nlohmann::json::array();
+    for (size_t k = 0; k < s.via.size(); ++k) {
+      via.push_back({{"schema", s.via[k].id()},
+                     {"file", s.via_files[k].empty() ? nlohmann::json(nullptr)
+                                                     : nlohmann::json(s.via_files[k].string())}});
+    }
     list.push_back({{"db", s.store.string()},
                     {"table", s.table.name},
                     {"schema", s.table.schema_id},
                     {"relation", relations.size() == 1 ? relations[0] : nlohmann::json(nullptr)},
-                    {"relations", relations}});
+                    {"relations", relations},
+                    {"via", via}});
   }
   return list;
+}
+
+// "a.json (x@1 -> y@1), then b.json (y@1 -> z@1)": every step of a chain.
+std::string chain_text(const ResolvedSource& s) {
+  std::string text = "chain of " + std::to_string(s.relations.size()) + " relations: ";
+  for (size_t k = 0; k < s.relations.size(); ++k) {
+    text += (k ? ", then " : "") + s.relation_files[k].string() + " (" + s.relations[k].from_id() +
+            " -> " + s.relations[k].to_id() + ")";
+  }
+  return text;
 }
 
 void run_migrate(const MigrateOptions& opt, std::vector<MigrationSource> sources) {
@@ -57,6 +74,7 @@ void run_migrate(const MigrateOptions& opt, std::vector<MigrationSource> sources
   request.output.store = opt.output;
   request.output.table = opt.name;
   request.output.write.replace = opt.replace;
+  request.via = opt.source_flags.via_paths();
   const MigrationReport report = migrate(request, migration_progress(progress));
   progress.clear();
 
@@ -80,6 +98,10 @@ void run_migrate(const MigrateOptions& opt, std::vector<MigrationSource> sources
   std::snprintf(timings, sizeof timings, " (load %.2f s, compute %.2f s, store %.2f s)",
                 report.seconds.load, report.seconds.compute, report.seconds.store);
   std::printf("%s%s\n", line.c_str(), timings);
+  for (const auto& s : report.sources) {
+    if (s.relations.size() > 1)
+      std::printf("source %s: %s\n", s.label().c_str(), chain_text(s).c_str());
+  }
   if (report.sources.size() > 1) {
     std::string by = "covered by source:";
     for (size_t i = 0; i < report.sources.size(); ++i) {
@@ -110,17 +132,18 @@ void setup_migrate(CLI::App& app) {
                 "Overwrite an existing table of that name (never a source table)");
   sub->add_flag("--json", opt->json, "Print the report as one JSON document");
   sub->footer(
-      "Each --relation belongs to the --from before it. Without --relation, the relation is found "
-      "by its\n"
-      "from/to in " +
+      "Each --relation belongs to the --from before it; several after one --from are a chain, in\n"
+      "order. Without --relation, the relation is found by its from/to in\n" +
       discovery_text() +
-      ".\n\n"
+      ", or where no directory has one, the shortest chain of one directory's relations.\n\n"
       "Examples:\n"
       "  qmigrate old.db schemas/crossroad-2.json\n"
       "  qmigrate migrate schemas/robot-3.json --from r1.db --relation "
       "migrations/robot-1-to-3.json \\\n"
       "                   --from r2.db --relation migrations/robot-2-to-3.json -o r3.db --fuse "
-      "hull");
+      "hull\n"
+      "  qmigrate migrate schemas/robot-3.json --from r1.db --relation r1-to-2.json --relation "
+      "r2-to-3.json");
   sub->callback([opt, sub] { run_migrate(*opt, opt->source_flags.pair(*sub, true)); });
 }
 

@@ -47,13 +47,22 @@ void add_source_flags(CLI::App& sub, SourceFlags& flags, bool multiple) {
           ->take_all()
           ->type_name("DB[:TABLE]");
   flags.relation_option = sub.add_option("--relation", flags.relations,
-                                         "The relation file for the --from before it (default: "
-                                         "found by from/to in " +
+                                         "The relation file for the --from before it; repeat for "
+                                         "a chain, in order (default: the relation or shortest "
+                                         "chain found by from/to in " +
                                              discovery_text() + ")")
                               ->expected(1)
                               ->allow_extra_args(false)
                               ->take_all()
                               ->type_name("R.json");
+  flags.via_option = sub.add_option("--via", flags.via,
+                                    "An intermediate schema of a chain; repeatable (default: found "
+                                    "by identity in ./schemas, $QMIGRATE_SCHEMAS, then the share "
+                                    "directory's schemas/)")
+                         ->expected(1)
+                         ->allow_extra_args(false)
+                         ->take_all()
+                         ->type_name("S.json");
 }
 
 std::vector<MigrationSource> SourceFlags::pair(const CLI::App& sub, bool required) const {

@@ -1,7 +1,7 @@
-// Where a migration's data comes from on the command line: the --from and --relation options
-// (each --relation belongs to the --from before it; several form a chain) as the library's
-// MigrationSource, and the choice of a table in a DB for the commands that read one table
-// (docs/reference.md, "Finding relations").
+// Where a migration's data comes from on the command line: the --from, --relation and --via
+// options (each --relation belongs to the --from before it; several form a chain whose
+// intermediate schemas --via may name) as the library's MigrationSource, and the choice of a table
+// in a DB for the commands that read one table (docs/reference.md, "Finding relations").
 #pragma once
 
 #include <filesystem>
@@ -25,15 +25,19 @@ MigrationSource parse_source(std::string_view text);
 struct SourceFlags {
   std::vector<std::string> from;
   std::vector<std::string> relations;
+  std::vector<std::string> via;
   CLI::Option* from_option = nullptr;
   CLI::Option* relation_option = nullptr;
+  CLI::Option* via_option = nullptr;
+
+  std::vector<std::filesystem::path> via_paths() const { return {via.begin(), via.end()}; }
 
   // The sources in command-line order, each with the --relation options given after it.
   // Throws UsageError for a --relation before any --from, or (when `required`) no --from.
   std::vector<MigrationSource> pair(const CLI::App& sub, bool required) const;
 };
 
-// Adds --from (repeatable when `multiple`) and --relation to `sub`.
+// Adds --from (repeatable when `multiple`), --relation and --via to `sub`.
 void add_source_flags(CLI::App& sub, SourceFlags& flags, bool multiple);
 
 // "./migrations, $QMIGRATE_MIGRATIONS, then /usr/local/share/qmigrate/migrations" for help texts.

@@ -109,7 +109,7 @@ TEST(LibraryMigration, ConflictingSourcesWithDefaultOptionsAgreeWithTheCommandLi
   expect_same(exported(dir, "cli.db", "toy@2"), exported(dir, "lib.db", "toy@2"));
 }
 
-TEST(LibraryMigration, ChainsAreRefusedClearlyForNow) {
+TEST(LibraryMigration, ChainsThatDoNotConnectAreRefused) {
   TempDir dir;
   const Toy toy = write_toy(dir.path());
   write_toy1_csv(dir / "a.csv", {0, 1, 2, 3, 4, 5, 6, 7});
@@ -120,8 +120,9 @@ TEST(LibraryMigration, ChainsAreRefusedClearlyForNow) {
   const std::string before = snapshot(dir / "a.db");
   const auto r = run({"migrate", toy.schema2.string(), "--from", dir.str("a.db"), "--relation",
                       toy.half.string(), "--relation", toy.upper.string()});
-  EXPECT_ONE_LINE_ERROR(r, 1, dir.str("a.db"));
-  EXPECT_NE(r.err.find("chains are not supported yet"), std::string::npos) << r;
+  EXPECT_ONE_LINE_ERROR(r, 1, toy.upper.string());
+  EXPECT_NE(r.err.find("the chain does not connect"), std::string::npos) << r;
+  EXPECT_NE(r.err.find(toy.half.string()), std::string::npos) << r;
   EXPECT_EQ(snapshot(dir / "a.db"), before);
 }
 

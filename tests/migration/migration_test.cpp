@@ -73,9 +73,10 @@ TEST_F(Migration, InvalidRequestsFailBeforeAnythingIsWritten) {
   MigrationRequest chain = r;
   chain.sources[0].relations.push_back(dir / "half.json");
   const auto f = failure_of([&] { migrate(chain); });
-  EXPECT_EQ(f.kind, Error::Kind::kUnsupported);
-  EXPECT_THAT(f.message, HasSubstr("chains are not supported yet"));
-  EXPECT_THAT(f.message, HasSubstr("old.db"));
+  EXPECT_EQ(f.kind, Error::Kind::kInvalid);
+  EXPECT_THAT(f.message, HasSubstr("the chain does not connect"));
+  EXPECT_THAT(f.message, HasSubstr("half.json"));
+  EXPECT_FALSE(fs::exists(dir / "out.db"));
 
   MigrationRequest nan = r;
   nan.options.default_value = std::nan("");

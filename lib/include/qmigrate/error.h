@@ -4,8 +4,10 @@
 // The library never exits the process.
 #pragma once
 
+#include <filesystem>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 
 namespace qmigrate {
 
@@ -29,5 +31,18 @@ class Error : public std::runtime_error {
  private:
   Kind kind_;
 };
+
+// Runs `fn`; an Error whose message does not name `file` is rethrown with "FILE: " in front, so
+// that every message names the file it is about.
+template <class Fn>
+decltype(auto) with_file(const std::filesystem::path& file, Fn&& fn) {
+  try {
+    return fn();
+  } catch (const Error& e) {
+    const std::string name = file.string();
+    if (std::string_view(e.what()).find(name) != std::string_view::npos) throw;
+    throw Error(e.kind(), name + ": " + e.what());
+  }
+}
 
 }  // namespace qmigrate

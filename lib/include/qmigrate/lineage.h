@@ -22,8 +22,19 @@ namespace qmigrate {
 // read by parse_lineage (qmigrate 0.1.0's and qlab 0.1.0's).
 inline constexpr int kLineageFormatVersion = 1;
 
-// One relation as it was used: its file (absolute, may be empty) and its text verbatim.
+// One relation as it was used: its file (absolute, may be empty) and its text verbatim, and the
+// schema ids it maps between (empty when read from a lineage written before qmigrate 0.3.0).
 struct LineageRelation {
+  std::string file;
+  std::string text;
+  std::string from;
+  std::string to;
+};
+
+// An intermediate schema of a chain: its id, the --via file it came from (absolute; empty when
+// it was found by identity) and its canonical JSON text (Schema::to_json).
+struct LineageSchema {
+  std::string id;
   std::string file;
   std::string text;
 };
@@ -36,6 +47,9 @@ struct LineageSource {
   // The chain of relations from the source's schema to the target schema, in order; one
   // relation for a direct migration.
   std::vector<LineageRelation> relations;
+  // The intermediate schemas of a chain (relations[k].to for k < relations.size() - 1), in
+  // order; empty for a direct migration.
+  std::vector<LineageSchema> via;
 };
 
 // The transfer options that decide the values (threads and progress do not).

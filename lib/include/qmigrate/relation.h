@@ -83,9 +83,11 @@ class Relation {
 
   struct Impl;
   const Impl& impl() const { return *impl_; }
+  // Internal: a relation built by the library (loaded, or composed from a chain). Impl is
+  // defined only inside the library.
+  explicit Relation(std::unique_ptr<Impl> impl);
 
  private:
-  explicit Relation(std::unique_ptr<Impl> impl);
   std::unique_ptr<Impl> impl_;
 };
 

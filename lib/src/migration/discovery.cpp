@@ -124,6 +124,84 @@ fs::path RelationIndex::discover(std::string_view from_id, std::string_view to_i
   return matches.front();
 }
 
+std::vector<std::vector<size_t>> RelationIndex::shortest_chains(const Directory& dir,
+                                                                std::string_view from_id,
+                                                                std::string_view to_id) {
+  if (from_id == to_id) return {};  // a chain has at least one step
+  // Breadth-first over schema ids; every schema is reached once, so cycles end the search.
+  std::map<std::string, size_t, std::less<>> distance{{std::string(from_id), 0}};
+  std::vector<std::string> frontier{std::string(from_id)};
+  while (!frontier.empty() && !distance.count(to_id)) {
+    std::vector<std::string> next;
+    for (const auto& id : frontier) {
+      for (const auto& [file, header] : dir.relations) {
+        if (header.from != id || header.from == header.to) continue;
+        if (distance.try_emplace(header.to, distance[id] + 1).second) next.push_back(header.to);
+      }
+    }
+    frontier = std::move(next);
+  }
+  const auto reached = distance.find(to_id);
+  if (reached == distance.end()) return {};
+  // Every shortest chain walks the distances down from the target; stop at two.
+  std::vector<std::vector<size_t>> chains;
+  std::vector<size_t> steps;
+  const auto walk = [&](const auto& self, const std::string& id, size_t d) -> void {
+    if (chains.size() >= 2) return;
+    if (d == 0) {
+      chains.emplace_back(steps.rbegin(), steps.rend());
+      return;
+    }
+    for (size_t i = 0; i < dir.relations.size(); ++i) {
+      const RelationHeader& h = dir.relations[i].second;
+      if (h.to != id || h.from == h.to) continue;
+      const auto it = distance.find(h.from);
+      if (it == distance.end() || it->second != d - 1) continue;
+      steps.push_back(i);
+      self(self, h.from, d - 1);
+      steps.pop_back();
+    }
+  };
+  walk(walk, reached->first, reached->second);
+  return chains;
+}
+
+std::vector<fs::path> RelationIndex::discover_chain(std::string_view from_id,
+                                                    std::string_view to_id) const {
+  if (!find(from_id, to_id).empty()) return {discover(from_id, to_id)};
+  for (const auto& d : dirs()) {
+    const auto chains = shortest_chains(d, from_id, to_id);
+    if (chains.empty()) continue;
+    const auto text = [&](const std::vector<size_t>& chain) {
+      std::string s;
+      for (size_t i : chain)
+        s += (s.empty() ? "" : " then ") + d.relations[i].first.filename().string();
+      return s;
+    };
+    if (chains.size() > 1) {
+      throw Error(Error::Kind::kInvalid,
+                  "two shortest chains of relations from " + std::string(from_id) + " to " +
+                      std::string(to_id) + " in " + d.name + ": " + text(chains[0]) + ", and " +
+                      text(chains[1]) + "; choose one with --relation (repeated, in order)");
+    }
+    std::vector<fs::path> files;
+    for (size_t i : chains.front()) files.push_back(d.relations[i].first);
+    return files;
+  }
+  throw Error(Error::Kind::kNotFound, "no relation and no chain of relations from " +
+                                          std::string(from_id) + " to " + std::string(to_id) +
+                                          " found; looked in " + looked_where() +
+                                          "; give one with --relation");
+}
+
+bool RelationIndex::reachable(std::string_view from_id, std::string_view to_id) const {
+  if (!find(from_id, to_id).empty()) return true;
+  for (const auto& d : dirs()) {
+    if (!shortest_chains(d, from_id, to_id).empty()) return true;
+  }
+  return false;
+}
+
 namespace {
 
 [[noreturn]] void throw_ambiguous_table(const Store& store, const std::vector<TableInfo>& tables,
@@ -167,12 +245,12 @@ TableInfo choose_source_table(const Store& store, const std::optional<std::strin
   std::map<std::string, bool> has_relation;  // by schema id
   for (const auto& t : tables) {
     auto [it, inserted] = has_relation.try_emplace(t.schema_id, false);
-    if (inserted) it->second = !index.find(t.schema_id, target.id()).empty();
+    if (inserted) it->second = index.reachable(t.schema_id, target.id());
     if (it->second) candidates.push_back(t);
   }
   if (candidates.size() != 1) {
     throw_ambiguous_table(store, tables,
-                          how_many(candidates.size()) + " of them have a relation to " +
+                          how_many(candidates.size()) + " of them have a relation (or chain) to " +
                               target.id() + " in " + index.looked_where());
   }
   return candidates.front();

@@ -22,6 +22,15 @@ class RelationIndex {
                                           std::string* dir = nullptr) const;
   // The one match, or Error (kNotFound, kInvalid) saying where it looked.
   std::filesystem::path discover(std::string_view from_id, std::string_view to_id) const;
+  // The relation files from `from_id` to `to_id`: the direct relation of the first directory
+  // that holds one (as discover()); when no directory does, the shortest chain of one
+  // directory's relations, in the first directory that has a chain. Error (kInvalid) when that
+  // directory has two shortest chains (both listed) or two direct relations, (kNotFound) saying
+  // where it looked when there is neither. Relations from a schema to itself are never steps.
+  std::vector<std::filesystem::path> discover_chain(std::string_view from_id,
+                                                    std::string_view to_id) const;
+  // Whether discover_chain() would find a direct relation or a chain (ties included).
+  bool reachable(std::string_view from_id, std::string_view to_id) const;
   // "./migrations (no such directory), m (a.json: x@1 -> y@1)", for messages.
   std::string looked_where() const;
 
@@ -31,6 +40,11 @@ class RelationIndex {
     bool exists = false;
     std::vector<std::pair<std::filesystem::path, RelationHeader>> relations;  // by file name
   };
+  // The shortest chains from `from_id` to `to_id` in `dir`, at most two (a tie), each as indices
+  // into dir.relations.
+  static std::vector<std::vector<size_t>> shortest_chains(const Directory& dir,
+                                                          std::string_view from_id,
+                                                          std::string_view to_id);
   // Scans on the first call; unreadable files are not candidates.
   const std::vector<Directory>& dirs() const;
   mutable std::optional<std::vector<Directory>> dirs_;

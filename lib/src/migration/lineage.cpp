@@ -116,7 +116,16 @@ class Reader {
 
 LineageRelation read_relation(const Reader& r, const Json& j, const std::string& path) {
   r.object(j, path);
-  return {r.text(j, path, "file"), r.text(j, path, "text")};
+  LineageRelation rel{r.text(j, path, "file"), r.text(j, path, "text"), {}, {}};
+  // Since qmigrate 0.3.0; absent in lineages written before.
+  if (r.optional_member(j, "from")) rel.from = r.text(j, path, "from");
+  if (r.optional_member(j, "to")) rel.to = r.text(j, path, "to");
+  return rel;
+}
+
+LineageSchema read_schema(const Reader& r, const Json& j, const std::string& path) {
+  r.object(j, path);
+  return {r.text(j, path, "id"), r.text(j, path, "file"), r.text(j, path, "text")};
 }
 
 LineageOptions read_options(const Reader& r, const Json& j, const std::string& path) {
@@ -175,6 +184,15 @@ std::vector<LineageSource> read_sources(const Reader& r, const Json& doc, int fo
       for (size_t k = 0; k < chain.size(); ++k)
         s.relations.push_back(
             read_relation(r, chain[k], chain_path + "[" + std::to_string(k) + "]"));
+      if (const Json* via = r.optional_member(j, "via")) {
+        const std::string via_path = path + ".via";
+        r.array(*via, via_path, kMaxChain);
+        if (via->size() + 1 != s.relations.size())
+          r.fail(via_path, "has " + std::to_string(via->size()) + " schemas for a chain of " +
+                               std::to_string(s.relations.size()) + " relations");
+        for (size_t k = 0; k < via->size(); ++k)
+          s.via.push_back(read_schema(r, (*via)[k], via_path + "[" + std::to_string(k) + "]"));
+      }
     } else if (qlab_relations) {
       s.relations.push_back(
           read_relation(r, (*qlab_relations)[i], "$.relations[" + std::to_string(i) + "]"));
@@ -203,12 +221,23 @@ std::string Lineage::to_json() const {
   OrderedJson list = OrderedJson::array();
   for (const auto& s : sources) {
     OrderedJson chain = OrderedJson::array();
-    for (const auto& rel : s.relations) chain.push_back({{"file", rel.file}, {"text", rel.text}});
-    list.push_back({{"store", s.store},
-                    {"table", s.table},
-                    {"schema", s.schema},
-                    {"content_hash", s.content_hash},
-                    {"relations", chain}});
+    for (const auto& rel : s.relations) {
+      OrderedJson item = {{"file", rel.file}, {"text", rel.text}};
+      if (!rel.from.empty()) item["from"] = rel.from;
+      if (!rel.to.empty()) item["to"] = rel.to;
+      chain.push_back(std::move(item));
+    }
+    OrderedJson source = {{"store", s.store},
+                          {"table", s.table},
+                          {"schema", s.schema},
+                          {"content_hash", s.content_hash},
+                          {"relations", chain}};
+    if (!s.via.empty()) {
+      OrderedJson via = OrderedJson::array();
+      for (const auto& v : s.via) via.push_back({{"id", v.id}, {"file", v.file}, {"text", v.text}});
+      source["via"] = std::move(via);
+    }
+    list.push_back(std::move(source));
   }
   const OrderedJson doc = {{"format_version", kLineageFormatVersion},
                            {"kind", kind},

@@ -8,6 +8,7 @@
 #include <system_error>
 #include <utility>
 
+#include "migration/chain.h"
 #include "migration/discovery.h"
 #include "qmigrate/error.h"
 #include "qmigrate/version.h"
@@ -24,18 +25,6 @@ double seconds_since(Clock::time_point start) {
   return std::chrono::duration<double>(Clock::now() - start).count();
 }
 
-// Runs `fn`; an Error whose message does not name `file` is rethrown with "FILE: " in front.
-template <class Fn>
-decltype(auto) naming(const fs::path& file, Fn&& fn) {
-  try {
-    return fn();
-  } catch (const Error& e) {
-    const std::string name = file.string();
-    if (std::string_view(e.what()).find(name) != std::string_view::npos) throw;
-    throw Error(e.kind(), name + ": " + e.what());
-  }
-}
-
 bool same_file(const fs::path& a, const fs::path& b) {
   std::error_code ec;
   const bool eq = fs::equivalent(a, b, ec);
@@ -49,14 +38,6 @@ void validate(const MigrationRequest& request) {
     const MigrationSource& s = request.sources[i];
     const std::string which = "source " + std::to_string(i + 1);
     if (s.store.empty()) throw Error(Error::Kind::kInvalid, which + " names no store");
-    if (s.relations.size() > 1) {
-      throw Error(Error::Kind::kUnsupported,
-                  which + " (" + s.store.string() + ") has a chain of " +
-                      std::to_string(s.relations.size()) +
-                      " relations, and chains are not supported yet; give one relation from "
-                      "its schema to " +
-                      request.target.id());
-    }
   }
   if (!std::isfinite(request.options.default_value))
     throw Error(Error::Kind::kInvalid,
@@ -83,25 +64,25 @@ struct Inputs {
 
   std::vector<TransferSource> transfer_sources() const {
     std::vector<TransferSource> out;
-    for (size_t i = 0; i < sources.size(); ++i)
-      out.push_back({&tables[i], &sources[i].relations.front()});
+    for (size_t i = 0; i < sources.size(); ++i) out.push_back({&tables[i], &sources[i].relation()});
     return out;
   }
 };
 
 ResolvedSource resolve(const Store& store, const MigrationSource& source, const Schema& target,
-                       const migration::RelationIndex& index) {
+                       const migration::RelationIndex& index, migration::ViaSchemas& via,
+                       int threads) {
   std::optional<fs::path> given;
   if (!source.relations.empty()) given = source.relations.front();
   ResolvedSource r;
   r.store = source.store;
-  r.table = naming(source.store, [&] {
+  r.table = with_file(source.store, [&] {
     return migration::choose_source_table(store, source.table, given, target, index);
   });
-  r.schema = naming(source.store, [&] { return store.schema(r.table.name); });
-  const fs::path file = given ? *given : index.discover(r.schema.id(), target.id());
-  r.relations.push_back(naming(file, [&] { return Relation::load_file(file, r.schema, target); }));
-  r.relation_files.push_back(file);
+  r.schema = with_file(source.store, [&] { return store.schema(r.table.name); });
+  const std::vector<fs::path> files =
+      given ? source.relations : index.discover_chain(r.schema.id(), target.id());
+  static_cast<RelationChain&>(r) = migration::load_chain(r.schema, target, files, via, threads);
   return r;
 }
 
@@ -110,30 +91,34 @@ ResolvedSource resolve(const Store& store, const MigrationSource& source, const 
 template <class Check>
 Inputs load(const MigrationRequest& request, const MigrationProgress& progress, Check&& check) {
   const migration::RelationIndex index;
+  migration::ViaSchemas via(request.via, request.target);
   std::vector<Store> stores;
   Inputs in;
   for (const MigrationSource& source : request.sources) {
     tell(progress, source.store.string());
-    stores.push_back(
-        naming(source.store, [&] { return Store::open(source.store, Store::Access::kReadOnly); }));
-    in.sources.push_back(resolve(stores.back(), source, request.target, index));
+    stores.push_back(with_file(
+        source.store, [&] { return Store::open(source.store, Store::Access::kReadOnly); }));
+    in.sources.push_back(
+        resolve(stores.back(), source, request.target, index, via, request.options.threads));
   }
+  via.check_all_used();
   check(in.sources);
   for (size_t i = 0; i < in.sources.size(); ++i) {
     const ResolvedSource& s = in.sources[i];
     tell(progress, s.label());
     in.tables.push_back(
-        naming(s.store, [&] { return stores[i].read(s.table.name, progress.progress); }));
+        with_file(s.store, [&] { return stores[i].read(s.table.name, progress.progress); }));
   }
   return in;
 }
 
-// Runs the engine; with one source, its errors name the relation file.
+// Runs the engine; with one source of one relation, its errors name the relation file (a
+// composed relation names its files in its origin).
 template <class Fn>
 auto compute(const Inputs& in, Fn&& fn) {
   const auto sources = in.transfer_sources();
-  if (in.sources.size() == 1)
-    return naming(in.sources.front().relation_files.front(), [&] { return fn(sources); });
+  if (in.sources.size() == 1 && in.sources.front().relation_files.size() == 1)
+    return with_file(in.sources.front().relation_files.front(), [&] { return fn(sources); });
   return fn(sources);
 }
 
@@ -160,7 +145,7 @@ void check_output(const fs::path& db, const std::string& name, bool replace,
   }
   std::error_code ec;
   if (!fs::exists(db, ec)) return;
-  const Store store = naming(db, [&] { return Store::open(db, Store::Access::kReadOnly); });
+  const Store store = with_file(db, [&] { return Store::open(db, Store::Access::kReadOnly); });
   if (!replace && store.find(name)) {
     throw Error(Error::Kind::kExists,
                 "a table '" + name + "' exists already in " + db.string() +
@@ -174,10 +159,17 @@ Lineage lineage_of(const MigrationRequest& request, const std::vector<ResolvedSo
   l.kind = "migration";
   l.target_schema = request.target.id();
   for (const auto& s : sources) {
-    LineageSource ls{
-        lineage_path(s.store), s.table.name, s.table.schema_id, s.table.content_hash, {}};
-    for (size_t k = 0; k < s.relations.size(); ++k)
-      ls.relations.push_back({lineage_path(s.relation_files[k]), s.relations[k].text()});
+    LineageSource ls{lineage_path(s.store), s.table.name, s.table.schema_id,
+                     s.table.content_hash,  {},           {}};
+    for (size_t k = 0; k < s.relations.size(); ++k) {
+      const Relation& rel = s.relations[k];
+      ls.relations.push_back(
+          {lineage_path(s.relation_files[k]), rel.text(), rel.from_id(), rel.to_id()});
+    }
+    for (size_t k = 0; k < s.via.size(); ++k) {
+      ls.via.push_back({s.via[k].id(), s.via_files[k].empty() ? "" : lineage_path(s.via_files[k]),
+                        s.via[k].to_json()});
+    }
     l.sources.push_back(std::move(ls));
   }
   l.options = LineageOptions::of(request.options);
@@ -224,7 +216,7 @@ MigrationReport migrate(const MigrationRequest& request, const MigrationProgress
   tell(progress, report.store.string());
   report.lineage = lineage_of(request, in.sources, result.stats);
   const std::string lineage_json = report.lineage.to_json();
-  naming(report.store, [&] {
+  with_file(report.store, [&] {
     Store out = Store::open(report.store, Store::Access::kReadWrite);
     Store::Transaction transaction(out);
     check_unchanged(out, in.sources);
@@ -267,6 +259,10 @@ PairReport explain_pair(const MigrationRequest& request, uint64_t pair,
   report.explanation = compute(in, [&](const auto& sources) {
     return explain(request.target, sources, pair, request.options);
   });
+  for (const ResolvedSource& s : in.sources) {
+    report.intermediate.push_back(
+        migration::intermediate_pairs(s, request.target, pair, request.options.threads));
+  }
   report.sources = std::move(in.sources);
   return report;
 }
