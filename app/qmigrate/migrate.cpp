@@ -142,8 +142,9 @@ void setup_migrate(CLI::App& app) {
       "migrations/robot-1-to-3.json \\\n"
       "                   --from r2.db --relation migrations/robot-2-to-3.json -o r3.db --fuse "
       "hull\n"
-      "  qmigrate migrate schemas/robot-3.json --from r1.db --relation r1-to-2.json --relation "
-      "r2-to-3.json");
+      "  qmigrate migrate schemas/crossroad-2.json --from old.db \\\n"
+      "      --relation migrations/crossroad-1-to-cam.json --relation "
+      "migrations/crossroad-cam-to-2.json");
   sub->callback([opt, sub] { run_migrate(*opt, opt->source_flags.pair(*sub, true)); });
 }
 

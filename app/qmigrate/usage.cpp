@@ -15,17 +15,20 @@ struct Synopsis {
 constexpr Synopsis kSynopses[] = {
     {"migrate",
      "qmigrate OLD.db NEW-SCHEMA.json [--relation R.json] [-o OUT.db] [options]\n"
-     "       qmigrate migrate NEW-SCHEMA.json --from A.db[:TABLE] [--relation RA.json]\n"
-     "                        [--from B.db[:TABLE] [--relation RB.json]]... [-o OUT.db] [options]\n"
-     "         options: --name NAME  --fuse intersect|hull  --on-conflict narrowest|hull\n"
+     "       qmigrate migrate NEW-SCHEMA.json --from A.db[:TABLE] [--relation RA.json]...\n"
+     "                        [--from B.db[:TABLE] [--relation RB.json]...]... [-o OUT.db] "
+     "[options]\n"
+     "         options: --name NAME  --fuse intersect|hull  --on-conflict narrowest|hull  --via "
+     "S.json\n"
      "                  --estimate midrange|min|max|mean|median  --default VALUE  --replace  "
      "--json"},
     {"check",
-     "qmigrate check NEW-SCHEMA.json [--from OLD.db[:TABLE] | --old-schema OLD.json] [--relation "
-     "R.json] [--json]"},
+     "qmigrate check NEW-SCHEMA.json [--from OLD.db[:TABLE] | --old-schema OLD.json]\n"
+     "                      [--relation R.json]... [--via S.json]... [--json]"},
     {"explain",
-     "qmigrate explain NEW-SCHEMA.json --from OLD.db[:TABLE] [--relation R.json] --pair "
-     "\"F=V,...\" [--json]"},
+     "qmigrate explain NEW-SCHEMA.json --from OLD.db[:TABLE] [--relation R.json]... [--via "
+     "S.json]...\n"
+     "                        --pair \"F=V,...\" [--json]"},
     {"import",
      "qmigrate import DB --schema S.json (--csv FILE | --npy FILE) [--name NAME] [--replace]"},
     {"export",

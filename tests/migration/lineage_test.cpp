@@ -23,8 +23,10 @@ Lineage sample() {
   Lineage l;
   l.kind = "migration";
   l.target_schema = "toy@2";
-  l.sources.push_back({"/data/a.db", "toy@1", "toy@1", "abc", {{"/m/half.json", "{\"x\": 1}"}}});
-  l.sources.push_back({"/data/b.db", "t", "toy@1", "def", {{"", "{}"}, {"/m/two.json", "[]"}}});
+  l.sources.push_back(
+      {"/data/a.db", "toy@1", "toy@1", "abc", {{"/m/half.json", "{\"x\": 1}", "", ""}}, {}});
+  l.sources.push_back(
+      {"/data/b.db", "t", "toy@1", "def", {{"", "{}", "", ""}, {"/m/two.json", "[]", "", ""}}, {}});
   l.options = {Fusion::kHull, ConflictPolicy::kHull, Estimate::kMedian, -2.5};
   l.tool = "qmigrate 0.2.0";
   l.created = "2026-12-16T15:00:00Z";
@@ -59,6 +61,35 @@ TEST(Lineage, RoundTrip) {
   EXPECT_EQ(b.stats.uncertainty_max, 4.0);
   EXPECT_EQ(b.stats.covered_by_source, a.stats.covered_by_source);
   EXPECT_EQ(b.to_json(), a.to_json());
+}
+
+TEST(Lineage, AChainRecordsEveryStepAndItsIntermediateSchemas) {
+  Lineage a = sample();
+  a.sources[1].relations[0].from = "toy@1";
+  a.sources[1].relations[0].to = "mid@1";
+  a.sources[1].relations[1].from = "mid@1";
+  a.sources[1].relations[1].to = "toy@2";
+  a.sources[1].via.push_back({"mid@1", "/s/mid.json", "{\"name\":\"mid\"}"});
+  const auto j = nlohmann::json::parse(a.to_json());
+  EXPECT_EQ(j["sources"][1]["relations"][0]["to"], "mid@1");
+  EXPECT_EQ(j["sources"][1]["via"][0]["id"], "mid@1");
+  EXPECT_FALSE(j["sources"][0].contains("via"));  // a direct migration has none
+  const Lineage b = parse_lineage(a.to_json());
+  ASSERT_EQ(b.sources[1].via.size(), 1u);
+  EXPECT_EQ(b.sources[1].via[0].file, "/s/mid.json");
+  EXPECT_EQ(b.sources[1].via[0].text, "{\"name\":\"mid\"}");
+  EXPECT_EQ(b.sources[1].relations[1].from, "mid@1");
+  EXPECT_EQ(b.to_json(), a.to_json());
+  // A lineage of qmigrate 0.2.0 (no from, to or via) reads with them empty.
+  const Lineage old = parse_lineage(sample().to_json());
+  EXPECT_TRUE(old.sources[1].via.empty());
+  EXPECT_EQ(old.sources[1].relations[0].from, "");
+  // A via that does not fit the chain is refused naming its path.
+  std::string bad = a.to_json();
+  bad.replace(bad.find("\"via\":["), 7, "\"via\":[{\"id\":\"x@1\",\"file\":\"\",\"text\":\"\"},");
+  const auto f = failure_of([&] { parse_lineage(bad, "t"); });
+  EXPECT_EQ(f.kind, Error::Kind::kCorruption);
+  EXPECT_THAT(f.message, HasSubstr("$.sources[1].via has 2 schemas for a chain of 2 relations"));
 }
 
 TEST(Lineage, TheDocumentedShape) {
