@@ -2,8 +2,9 @@
 # Throughput of `qmigrate relation test` and `relation fit` on a long paired log of the
 # crossroad upgrade (rows that agree with the bundled relation), with peak RSS.
 #   bench/relation_bench.sh BUILD_DIR [ROWS]      (default 10 000 000 rows)
-# Prints rows/s and the peak RSS of each command; run it twice with different ROWS to see that
-# the peak RSS does not grow with the log's length.
+# Prints wall and CPU seconds, rows/s by each, and the peak RSS of each command; run it twice
+# with different ROWS to see that the peak RSS does not grow with the log's length. (On a shared
+# machine the CPU rate is the steadier figure.)
 set -euo pipefail
 build=${1:?usage: bench/relation_bench.sh BUILD_DIR [ROWS]}
 rows=${2:-10000000}
@@ -27,11 +28,12 @@ echo "log: $rows rows, $(du -h "$work/log.csv" | cut -f1)"
 measure() {  # name, command...
   local name=$1; shift
   /usr/bin/time -v "$@" > /dev/null 2> "$work/time.txt" || true
-  local secs rss
+  local secs cpu rss
   secs=$(awk -F': ' '/Elapsed \(wall clock\)/ { n = split($2, p, ":"); s = 0; for (i = 1; i <= n; i++) s = s * 60 + p[i]; print s }' "$work/time.txt")
+  cpu=$(awk -F': ' '/User time|System time/ { s += $2 } END { print s }' "$work/time.txt")
   rss=$(awk -F': ' '/Maximum resident set size/ { print $2 }' "$work/time.txt")
-  awk -v name="$name" -v rows="$rows" -v s="$secs" -v rss="$rss" \
-    'BEGIN { printf "%-28s %8.2f s  %12.0f rows/s  peak RSS %6.1f MiB\n", name, s, rows / s, rss / 1024 }'
+  awk -v name="$name" -v rows="$rows" -v s="$secs" -v cpu="$cpu" -v rss="$rss" \
+    'BEGIN { printf "%-28s %8.2f s wall %10.0f rows/s  %8.2f s CPU %10.0f rows/s  peak RSS %6.1f MiB\n", name, s, rows / s, cpu, rows / cpu, rss / 1024 }'
 }
 
 export QMIGRATE_SCHEMAS="$repo/schemas"
