@@ -184,8 +184,8 @@ nlohmann::json compare_crossroad_starts(const qmigrate::QTable& declared,
   uint64_t same = 0, differ = 0, unseen_v = 0, unseen_h = 0, unseen_both = 0, unexplained = 0,
            wider = 0;
   for (uint64_t p = 0; p < s.pair_count(); ++p) {
-    if (declared.q[p] == fitted.q[p] && declared.lo[p] == fitted.lo[p] &&
-        declared.hi[p] == fitted.hi[p] && declared.sources[p] == fitted.sources[p]) {
+    if (declared.q[p] == fitted.q[p] && declared.lo_at(p) == fitted.lo_at(p) &&
+        declared.hi_at(p) == fitted.hi_at(p) && declared.sources_at(p) == fitted.sources_at(p)) {
       ++same;
       continue;
     }
@@ -196,7 +196,7 @@ nlohmann::json compare_crossroad_starts(const qmigrate::QTable& declared,
     unseen_v += v && !h;
     unseen_h += h && !v;
     unexplained += !v && !h;
-    wider += fitted.lo[p] <= declared.lo[p] && fitted.hi[p] >= declared.hi[p];
+    wider += fitted.lo_at(p) <= declared.lo_at(p) && fitted.hi_at(p) >= declared.hi_at(p);
   }
   const auto seen = [](const std::vector<uint8_t>& xs) {
     return static_cast<uint64_t>(std::count(xs.begin(), xs.end(), 1));
