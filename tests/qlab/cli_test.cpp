@@ -15,24 +15,14 @@
 
 #include <nlohmann/json.hpp>
 
+#include "binary_util.h"
+
 namespace {
 
 namespace fs = std::filesystem;
 
-fs::path qlab_binary() {
-  std::error_code ec;
-  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
-  if (ec) return {};
-  const fs::path qlab = exe.parent_path().parent_path() / "app" / "qlab";
-  return fs::exists(qlab, ec) ? qlab : fs::path{};
-}
-
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
+fs::path qlab_binary() { return qlab_test::built_tool("qlab"); }
+using qlab_test::slurp;
 
 int run(const std::string& cmd) { return std::system((cmd + " >/dev/null 2>&1").c_str()); }
 

@@ -8,39 +8,26 @@
 
 #include <cstdlib>
 #include <filesystem>
-#include <fstream>
-#include <sstream>
 #include <string>
 
 #include <nlohmann/json.hpp>
+
+#include "binary_util.h"
 
 namespace {
 
 namespace fs = std::filesystem;
 using nlohmann::json;
 
-fs::path tool(const std::string& name) {
-  std::error_code ec;
-  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
-  if (ec) return {};
-  const fs::path p = exe.parent_path().parent_path() / "app" / name;
-  return fs::exists(p, ec) ? p : fs::path{};
-}
-
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
+using qlab_test::slurp;
 
 int run(const std::string& cmd) { return std::system((cmd + " >/dev/null 2>&1").c_str()); }
 
 class RelationStory : public ::testing::Test {
  protected:
   void SetUp() override {
-    qlab_ = tool("qlab");
-    qmigrate_ = tool("qmigrate");
+    qlab_ = qlab_test::built_tool("qlab");
+    qmigrate_ = qlab_test::built_tool("qmigrate");
     if (qlab_.empty() || qmigrate_.empty()) GTEST_SKIP() << "qlab is not built next to the tests";
     dir_ = fs::temp_directory_path() / ("qlab_relation_story_" + std::to_string(::getpid()));
     fs::remove_all(dir_);
