@@ -376,6 +376,18 @@ TEST_F(AgentRuntime, IntervalsAreKeptOnlyWhenUsed) {
   o.keep_intervals = false;
   o.uncertainty_step.enabled = true;
   EXPECT_TRUE(Agent::create(t, o).has_intervals());
+
+  // An exact migration in compact form (lo == hi == q, a constant source count).
+  QTable compact = env_.zero_table();
+  compact.q[5] = 1.5;
+  compact.exact_sources = 2;
+  EXPECT_FALSE(Agent::create(compact, {}).has_intervals());
+  const Agent exact = Agent::create(compact, o);
+  ASSERT_TRUE(exact.has_intervals());
+  EXPECT_EQ(exact.interval(2, 1).lo, 1.5);
+  EXPECT_EQ(exact.interval(2, 1).hi, 1.5);
+  EXPECT_EQ(exact.interval(2, 1).sources, 2u);
+  EXPECT_EQ(exact.step_size(0, 0), o.alpha);  // an exact transfer learns at alpha
 }
 
 // Agent::load, restore and read_table read lo, hi and sources only when the agent uses them:

@@ -88,6 +88,9 @@ void Agent::check_table(QTable& table, const AgentOptions& options, const std::s
     std::vector<double>().swap(table.lo);  // free the memory, not only the size
     std::vector<double>().swap(table.hi);
     std::vector<uint32_t>().swap(table.sources);
+    table.exact_sources = 0;
+  } else {
+    expand(table);  // an exact migration's compact form: the agent indexes lo, hi, sources
   }
 }
 
@@ -553,8 +556,12 @@ void Agent::update(uint64_t state, uint64_t action, double reward, uint64_t next
   if (bootstrap) {
     const double* next = table_.q.data() + next_state * actions;
     double best = -std::numeric_limits<double>::infinity();
-    for (uint64_t a = 0; a < actions; ++a) {
-      if (next_allowed.empty() || next_allowed[a]) best = std::max(best, next[a]);
+    if (next_allowed.empty()) {  // the common case without a branch per action
+      best = *std::max_element(next, next + actions);
+    } else {
+      for (uint64_t a = 0; a < actions; ++a) {
+        if (next_allowed[a]) best = std::max(best, next[a]);
+      }
     }
     target += options_.gamma * best;
   }
