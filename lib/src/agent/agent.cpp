@@ -552,6 +552,10 @@ bool Agent::learn(uint64_t state, uint64_t action, double reward, uint64_t next_
 void Agent::update(uint64_t state, uint64_t action, double reward, uint64_t next_state,
                    bool bootstrap, ActionMask next_allowed) {
   const uint64_t actions = action_count_;
+  const uint64_t pair = state * actions + action;
+  // The visit count is a cache miss on a large table, like the next state's row: ask for it
+  // now so that the two misses overlap (the checks between them otherwise serialize them).
+  __builtin_prefetch(visits_.data() + pair, 1);
   double target = reward;
   if (bootstrap) {
     const double* next = table_.q.data() + next_state * actions;
@@ -565,7 +569,6 @@ void Agent::update(uint64_t state, uint64_t action, double reward, uint64_t next
     }
     target += options_.gamma * best;
   }
-  const uint64_t pair = state * actions + action;
   const double alpha = step_size_of(pair);  // before the visit is counted
   double& q = table_.q[pair];
   const double updated = q + alpha * (target - q);
