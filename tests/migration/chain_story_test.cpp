@@ -10,6 +10,7 @@
 
 #include "qmigrate/lineage.h"
 #include "qmigrate/migration.h"
+#include "qmigrate/table.h"
 #include "toy.h"
 
 namespace qmigrate::migration_test {
@@ -48,11 +49,13 @@ class CrossroadChain : public ToyDir {
 TEST_F(CrossroadChain, TheChainGivesTheDirectTable) {
   for (Estimate e : {Estimate::kMidrange, Estimate::kMean}) {
     const std::string suffix(to_string(e));
-    const MigrationReport chain = run({kRepo / "migrations/crossroad-1-to-cam.json",
-                                       kRepo / "migrations/crossroad-cam-to-2.json"},
-                                      "chain-" + suffix, e);
-    const MigrationReport direct =
+    MigrationReport chain = run({kRepo / "migrations/crossroad-1-to-cam.json",
+                                 kRepo / "migrations/crossroad-cam-to-2.json"},
+                                "chain-" + suffix, e);
+    MigrationReport direct =
         run({kRepo / "migrations/crossroad-1-to-2.json"}, "direct-" + suffix, e);
+    expand(chain.table_data);  // a no-op unless the migration was exact (compact form)
+    expand(direct.table_data);
     EXPECT_TRUE(same_bits(chain.table_data.q, direct.table_data.q)) << suffix;
     EXPECT_TRUE(same_bits(chain.table_data.lo, direct.table_data.lo)) << suffix;
     EXPECT_TRUE(same_bits(chain.table_data.hi, direct.table_data.hi)) << suffix;
