@@ -259,7 +259,7 @@ TEST_F(MultiSource, RelationDiscoveryThroughTheEnvironment) {
   // No match anywhere: says where it looked.
   r = run({"migrate", toy.schema2.string(), "--from", dir.str("a.db"), "--name", "x"},
           {dir.path(), {{"QMIGRATE_MIGRATIONS", dir.str("m1")}}});
-  EXPECT_ONE_LINE_ERROR(r, 1, "no relation from toy@1 to toy@2");
+  EXPECT_ONE_LINE_ERROR(r, 1, "no relation and no chain of relations from toy@1 to toy@2");
   EXPECT_NE(r.err.find("./migrations"), std::string::npos) << r;
   EXPECT_NE(r.err.find(dir.str("m1")), std::string::npos) << r;
 }
