@@ -4,6 +4,8 @@
 // it with qmigrate::fit_relation, tests the bundled hand-written relation against it with
 // qmigrate::test_relation, and then runs the case study's learning experiment with the
 // declared and with the fitted relation side by side (same seeds, so the comparison is paired).
+#include <unistd.h>
+
 #include <algorithm>
 #include <cstdio>
 #include <fstream>
@@ -126,6 +128,31 @@ void write_text(const fs::path& path, const std::string& text) {
   out << text;
   if (!out) throw qmigrate::Error(qmigrate::Error::Kind::kIo, "cannot write " + path.string());
 }
+
+// Sends what the inner experiment prints to stderr while it lives (with --json, stdout is the
+// story's one JSON document).
+class StdoutToStderr {
+ public:
+  explicit StdoutToStderr(bool active) {
+    if (!active) return;
+    std::fflush(stdout);
+    std::cout.flush();
+    saved_ = ::dup(1);
+    if (saved_ >= 0) ::dup2(2, 1);
+  }
+  ~StdoutToStderr() {
+    if (saved_ < 0) return;
+    std::fflush(stdout);
+    std::cout.flush();
+    ::dup2(saved_, 1);
+    ::close(saved_);
+  }
+  StdoutToStderr(const StdoutToStderr&) = delete;
+  StdoutToStderr& operator=(const StdoutToStderr&) = delete;
+
+ private:
+  int saved_ = -1;
+};
 
 // ---- the crossroad ----
 
@@ -264,7 +291,12 @@ int run_relation_crossroad(const RelationCrossroadOptions& ro) {
   }
 
   o.fitted_relation = fitted;
-  const int rc = run_crossroad(o);
+  o.common.json = false;  // the story's summary is the JSON document
+  int rc = 0;
+  {
+    const StdoutToStderr quiet(ro.crossroad.common.json);
+    rc = run_crossroad(o);
+  }
   if (rc != 0) return rc;
 
   const auto store =
@@ -293,7 +325,7 @@ int run_relation_crossroad(const RelationCrossroadOptions& ro) {
       {"variants", rate["variants"]},
       {"wall_seconds", watch.seconds()}};
   std::ofstream(o.common.out / "relation-crossroad-summary.json") << summary.dump(2) << "\n";
-  if (o.common.json) {
+  if (ro.crossroad.common.json) {
     std::cout << summary.dump(2) << "\n";
   } else {
     std::printf(
@@ -425,7 +457,12 @@ int run_relation_farm(const RelationFarmOptions& ro) {
   }
 
   o.fitted_relation2 = fitted;
-  const int rc = run_farm(o);
+  o.common.json = false;
+  int rc = 0;
+  {
+    const StdoutToStderr quiet(ro.farm.common.json);
+    rc = run_farm(o);
+  }
   if (rc != 0) return rc;
   const nlohmann::json farm_summary = read_json(o.common.out / "farm-summary.json");
   nlohmann::json loads = nlohmann::json::object();
@@ -446,7 +483,7 @@ int run_relation_farm(const RelationFarmOptions& ro) {
                             {"paired", farm_summary["paired"]},
                             {"wall_seconds", watch.seconds()}};
   std::ofstream(o.common.out / "relation-farm-summary.json") << summary.dump(2) << "\n";
-  if (o.common.json) {
+  if (ro.farm.common.json) {
     std::cout << summary.dump(2) << "\n";
   } else {
     for (const char* key : {"robot 2 (fitted) - robot 2", "both (fitted) intersect/hull - robot 1",

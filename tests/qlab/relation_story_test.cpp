@@ -22,6 +22,9 @@ using nlohmann::json;
 using qlab_test::slurp;
 
 int run(const std::string& cmd) { return std::system((cmd + " >/dev/null 2>&1").c_str()); }
+int run_to(const std::string& cmd, const std::string& out) {
+  return std::system((cmd + " >'" + out + "' 2>/dev/null").c_str());
+}
 
 class RelationStory : public ::testing::Test {
  protected:
@@ -78,13 +81,18 @@ TEST_F(RelationStory, CrossroadFitsTheDistanceRulesAndTheDeclaredRelationPasses)
 }
 
 TEST_F(RelationStory, FarmLearnsWhatTheCameraMeans) {
-  ASSERT_EQ(run(qlab_.string() +
-                " relation-farm --size 10 --crops 2 --runs 2 --episodes 5 --source-episodes 5"
-                " --max-steps 300 --log-rows 30000 --log-episode-steps 500 --eval-episodes 2"
-                " --no-plot --no-progress --threads 1 -o " +
-                dir_.string()),
-            0);
+  ASSERT_EQ(
+      run_to(qlab_.string() +
+                 " relation-farm --size 10 --crops 2 --runs 2 --episodes 5 --source-episodes 5"
+                 " --max-steps 300 --log-rows 30000 --log-episode-steps 500 --eval-episodes 2"
+                 " --no-plot --no-progress --threads 1 --json -o " +
+                 dir_.string(),
+             dir_.string() + ".stdout"),
+      0);
   const json s = json::parse(slurp(dir_ / "relation-farm-summary.json"));
+  // With --json, stdout is that one document (what the farm run prints goes to stderr).
+  EXPECT_EQ(json::parse(slurp(dir_.string() + ".stdout")), s);
+  fs::remove(dir_.string() + ".stdout");
   for (const auto& [load, rows] : s["log"]["rows_per_load"].items())
     ASSERT_GT(rows.get<uint64_t>(), 0u) << load;
   EXPECT_TRUE(s["test_declared"]["passed"]);
