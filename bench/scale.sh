@@ -28,17 +28,25 @@ for shape in ${shapes//,/ }; do
     "$qm" import "$case_dir/old.db" --schema "$case_dir/old.json" --npy "$case_dir/old.npy" >/dev/null
     qw=() qc=() qs=() qr=() nw=() nc=() nr=()
     for i in $(seq 1 "$runs"); do
-      rm -f "$case_dir"/new.db*
-      /usr/bin/time -v -o "$work/time.txt" "$qm" "$case_dir/old.db" "$case_dir/new.json" \
-        --relation "$case_dir/relation.json" -o "$case_dir/new.db" --json >"$work/out.json"
-      read -r load compute store < <($py -c '
+      # The order alternates (by run and by size), so that neither tool always meets the fresh
+      # memory and the cold page cache the other one left.
+      if (((i + k / 2) % 2)); then order="qm np"; else order="np qm"; fi
+      for tool in $order; do
+        if [ "$tool" = qm ]; then
+          rm -f "$case_dir"/new.db*
+          /usr/bin/time -v -o "$work/time.txt" "$qm" "$case_dir/old.db" "$case_dir/new.json" \
+            --relation "$case_dir/relation.json" -o "$case_dir/new.db" --json >"$work/out.json"
+          read -r load compute store < <($py -c '
 import json,sys; t=json.load(open(sys.argv[1]))["timings"]; print(t["load"], t["compute"], t["store"])' "$work/out.json")
-      qw+=("$(wall_s "$work/time.txt")") qc+=("$compute") qs+=("$store") qr+=("$(peak_mib "$work/time.txt")")
-      rm -f "$case_dir"/new.db*
-      rm -rf "$case_dir/np"
-      /usr/bin/time -v -o "$work/time.txt" $py "$root/bench/numpy_scale.py" "$shape" "$case_dir/old.npy" "$case_dir/np" >"$work/np.txt"
-      nw+=("$(wall_s "$work/time.txt")") nc+=("$(sed -n 's/.*compute \([0-9.]*\) s.*/\1/p' "$work/np.txt")") nr+=("$(peak_mib "$work/time.txt")")
-      rm -rf "$case_dir/np"
+          qw+=("$(wall_s "$work/time.txt")") qc+=("$compute") qs+=("$store") qr+=("$(peak_mib "$work/time.txt")")
+          rm -f "$case_dir"/new.db*
+        else
+          rm -rf "$case_dir/np"
+          /usr/bin/time -v -o "$work/time.txt" $py "$root/bench/numpy_scale.py" "$shape" "$case_dir/old.npy" "$case_dir/np" >"$work/np.txt"
+          nw+=("$(wall_s "$work/time.txt")") nc+=("$(sed -n 's/.*compute \([0-9.]*\) s.*/\1/p' "$work/np.txt")") nr+=("$(peak_mib "$work/time.txt")")
+          rm -rf "$case_dir/np"
+        fi
+      done
       printf "%-11s 2^%-4s %-4s %-8s %-6.3f %-8.3f %-6.3f %-7s %-8s %-11s %s\n" "$shape" "$k" "$i" "${qw[-1]}" "$load" "$compute" "$store" "${qr[-1]}" "${nw[-1]}" "${nc[-1]}" "${nr[-1]}"
     done
     echo -e "$shape\t$k\t$pairs\t$(echo "${qw[@]}" | median)\t$(echo "${qc[@]}" | median)\t$(echo "${qs[@]}" | median)\t$(echo "${qr[@]}" | median)\t$(echo "${nw[@]}" | median)\t$(echo "${nc[@]}" | median)\t$(echo "${nr[@]}" | median)" >>"$out"
