@@ -4,8 +4,10 @@
 // The library never exits the process.
 #pragma once
 
+#include <filesystem>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 
 namespace qmigrate {
 
@@ -19,6 +21,8 @@ class Error : public std::runtime_error {
     kUnsupported,  // a newer file format, a foreign database, a size beyond the tool's limits
     kIo,           // the operating system or SQLite refused an operation
     kEvaluation,   // a relation predicate failed while evaluating (division by zero, overflow)
+    kBusy,         // another connection holds the store's lock (longer than the busy timeout,
+                   // or at all for a call that does not wait): nothing was changed, retry later
   };
 
   // `message` is one sentence that names the file and the place, without a trailing period.
@@ -29,5 +33,18 @@ class Error : public std::runtime_error {
  private:
   Kind kind_;
 };
+
+// Runs `fn`; an Error whose message does not name `file` is rethrown with "FILE: " in front, so
+// that every message names the file it is about.
+template <class Fn>
+decltype(auto) with_file(const std::filesystem::path& file, Fn&& fn) {
+  try {
+    return fn();
+  } catch (const Error& e) {
+    const std::string name = file.string();
+    if (std::string_view(e.what()).find(name) != std::string_view::npos) throw;
+    throw Error(e.kind(), name + ": " + e.what());
+  }
+}
 
 }  // namespace qmigrate
