@@ -94,6 +94,9 @@ void Agent::check_table(QTable& table, const AgentOptions& options, const std::s
     std::vector<double>().swap(table.lo);  // free the memory, not only the size
     std::vector<double>().swap(table.hi);
     std::vector<uint32_t>().swap(table.sources);
+    table.exact_sources = 0;
+  } else {
+    expand(table);  // an exact migration's compact form: the agent indexes lo, hi, sources
   }
 }
 
@@ -560,17 +563,24 @@ void Agent::update(uint64_t state, uint64_t action, double reward, uint64_t next
   const uint64_t actions = action_count_;
   const agent::StepContext context{options_.learner, table_, options_.alpha};
   const bool plain = options_.learner.rule == LearningRule::kQLearning;
+  const uint64_t pair = state * actions + action;
+  // The visit count is a cache miss on a large table, like the next state's row: ask for it
+  // now so that the two misses overlap (the checks between them otherwise serialize them).
+  __builtin_prefetch(visits_.data() + pair, 1);
   double target = reward;
   if (bootstrap) {
     const double* next = plain ? table_.q.data() + next_state * actions
                                : agent::value_row(rules_, context, next_state);
     double best = -std::numeric_limits<double>::infinity();
-    for (uint64_t a = 0; a < actions; ++a) {
-      if (next_allowed.empty() || next_allowed[a]) best = std::max(best, next[a]);
+    if (next_allowed.empty()) {  // the common case without a branch per action
+      best = *std::max_element(next, next + actions);
+    } else {
+      for (uint64_t a = 0; a < actions; ++a) {
+        if (next_allowed[a]) best = std::max(best, next[a]);
+      }
     }
     target += options_.gamma * best;
   }
-  const uint64_t pair = state * actions + action;
   const double alpha = step_size_of(pair);  // before the visit is counted
   double& q = table_.q[pair];
   const double updated = q + alpha * (target - q);
