@@ -449,6 +449,11 @@ Agent Agent::restore_with(const Store& store, std::string_view table, std::strin
   AgentOptions reading;
   reading.uncertainty_step.enabled = state.uncertainty_enabled != 0;
   reading.keep_intervals = state.keep_intervals != 0;
+  try {
+    reading.learner = agent::decode_rule_options(state.rule_state);
+  } catch (const std::string& why) {
+    throw Error(Error::Kind::kCorruption, origin + ": the learner record is damaged (" + why + ")");
+  }
   if (options) reading = *options;
   Agent agent =
       Access::from_state(store.read(table, fields_to_read(reading)), table, state, options, origin);
