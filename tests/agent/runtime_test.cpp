@@ -68,7 +68,9 @@ TEST_F(AgentRuntime, OutOfRangeStatesAndActionsAreInvalidAndNameTheTable) {
   EXPECT_EQ(agent.visits(0, 1), 1u);
   for (uint64_t s = 0; s < n; ++s) {
     for (uint64_t a = 0; a < 2; ++a) {
-      if (s != 0 || a != 1) EXPECT_EQ(agent.q(s, a), 0.0);
+      if (s != 0 || a != 1) {
+        EXPECT_EQ(agent.q(s, a), 0.0);
+      }
     }
   }
 }

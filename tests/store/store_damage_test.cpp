@@ -23,7 +23,9 @@ using testing_common::failure_of;
 void expect_sentence(const std::string& message) {
   EXPECT_EQ(message.find('\n'), std::string::npos) << message;
   EXPECT_FALSE(message.empty());
-  if (!message.empty()) EXPECT_NE(message.back(), '.') << message;
+  if (!message.empty()) {
+    EXPECT_NE(message.back(), '.') << message;
+  }
 }
 
 class StoreDamage : public ::testing::Test {

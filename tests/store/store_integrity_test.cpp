@@ -161,7 +161,8 @@ TEST(StoreIntegrity, SelectiveAndStreamingReadsReadWhatTheyAreAskedFor) {
   const QTable table = migrated_table(grid_schema("grid", 1, 2000, 300));  // 1.2M pairs
   { Store::open(path, Store::Access::kReadWrite).write("t", table, "{}"); }
   Store store = Store::open(path, Store::Access::kReadOnly);
-  const QTable q_only = store.read("t", ReadOptions{.lo = false, .hi = false, .sources = false});
+  const QTable q_only =
+      store.read("t", ReadOptions{.lo = false, .hi = false, .sources = false, .pairs = {}});
   EXPECT_TRUE(same_bits(q_only.q, table.q));
   EXPECT_TRUE(q_only.lo.empty() && q_only.hi.empty() && q_only.sources.empty());
   // A range across the boundary of two blocks (1Mi pairs).

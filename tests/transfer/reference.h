@@ -54,7 +54,8 @@ class ExactAccumulator {
     }
     const int64_t sign = x < 0 ? -1 : 1;
     size_t limb = size_t(shift) / 32;
-    unsigned __int128 wide = static_cast<unsigned __int128>(mantissa) << (shift % 32);
+    __extension__ typedef unsigned __int128 u128;  // GCC/Clang; the exact sum needs 117 bits
+    u128 wide = static_cast<u128>(mantissa) << (shift % 32);
     while (wide != 0) {
       limbs_[limb++] += sign * int64_t(uint64_t(wide) & 0xffffffffu);
       wide >>= 32;
