@@ -11,6 +11,11 @@ option(QMIGRATE_FUZZ "Build the libFuzzer targets in fuzz/ (clang; see scripts/f
 
 function(qmigrate_set_warnings target)
   target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion)
+  # GCC 12 warns falsely about overlapping memcpy inside std::string's operator+ at -O3
+  # (GCC bug 105329); the warning says nothing about our code.
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
+    target_compile_options(${target} PRIVATE -Wno-restrict)
+  endif()
   if(QMIGRATE_WERROR)
     target_compile_options(${target} PRIVATE -Werror)
   endif()

@@ -129,7 +129,6 @@ TEST(FarmRelationTest, ImagesFollowTheHomomorphisms) {
 // holds robot 3's optimal value, and is that value where the relation is exact (1 -> 3).
 TEST(FarmRelationTest, IntervalsOfOptimalSourceValuesHoldTheTargetsOptimum) {
   const testing::SmallFarmTransfer world;
-  const int size = world.kSize;
   const Farm& farm = world.farm;
   const Schema &s1 = world.s1, &s2 = world.s2, &s3 = world.s3;
   const Relation &r13 = world.r13, &r23 = world.r23;

@@ -119,328 +119,324 @@ class PredicateGen {
       if (!old_[f].is_enum) refs.push_back("old.o" + std::to_string(f));
     for (size_t g = 0; g < new_.size(); ++g)
       if (!new_[g].is_enum) refs.push_back("new.n" + std::to_string(g));
-    auto sub =
-        [&] {
-          return std::string("(") + integer(depth - 1) +
-                 ")";  // not "(" + ...: GCC 12 -Wrestrict false positive };
-          switch (*full_range(0, depth > 0 ? 7 : 2)) {
-            case 0:
-              return std::to_string(*full_range(-3, 5));
-            case 1:
-              return refs.empty() ? "2" : *rc::gen::elementOf(refs);
-            case 2:
-              return sub() + " " +
-                     *rc::gen::elementOf(std::vector<std::string>{"+", "-", "*", "&", "|", "^"}) +
-                     " " + sub();
-            case 3:
-              return sub() + (*rc::gen::arbitrary<bool>() ? " / " : " % ") + "(" + sub() + " | 1)";
-            case 4:
-              return *rc::gen::elementOf(std::vector<std::string>{"abs", "popcount", "lowest_bit",
-                                                                  "highest_bit", "-", "~"}) +
-                     sub();
-            case 5:
-              return *rc::gen::elementOf(std::vector<std::string>{"min", "max"}) + "(" + sub() +
-                     ", " + sub() + ")";
-            default:
-              return "bit(" + sub() + ", " + sub() + " & 7)";
-          }
+    // std::string("("), not "(": GCC 12 warns falsely (-Wrestrict) on "(" + std::string.
+    auto sub = [&] { return std::string("(") + integer(depth - 1) + ")"; };
+    switch (*full_range(0, depth > 0 ? 7 : 2)) {
+      case 0:
+        return std::to_string(*full_range(-3, 5));
+      case 1:
+        return refs.empty() ? "2" : *rc::gen::elementOf(refs);
+      case 2:
+        return sub() + " " +
+               *rc::gen::elementOf(std::vector<std::string>{"+", "-", "*", "&", "|", "^"}) + " " +
+               sub();
+      case 3:
+        return sub() + (*rc::gen::arbitrary<bool>() ? " / " : " % ") + "(" + sub() + " | 1)";
+      case 4:
+        return *rc::gen::elementOf(std::vector<std::string>{"abs", "popcount", "lowest_bit",
+                                                            "highest_bit", "-", "~"}) +
+               sub();
+      case 5:
+        return *rc::gen::elementOf(std::vector<std::string>{"min", "max"}) + "(" + sub() + ", " +
+               sub() + ")";
+      default:
+        return "bit(" + sub() + ", " + sub() + " & 7)";
+    }
+  }
+
+ private:
+  std::vector<std::pair<std::string, const GenFeature*>> enum_refs() const {
+    std::vector<std::pair<std::string, const GenFeature*>> out;
+    for (size_t f : own_)
+      if (old_[f].is_enum) out.emplace_back("old.o" + std::to_string(f), &old_[f]);
+    for (size_t g = 0; g < new_.size(); ++g)
+      if (new_[g].is_enum) out.emplace_back("new.n" + std::to_string(g), &new_[g]);
+    return out;
+  }
+  static std::string literal(const GenFeature& f) {
+    return "'" + *rc::gen::elementOf(f.values) + "'";
+  }
+
+  const std::vector<GenFeature>& old_;
+  const std::vector<size_t>& own_;
+  const std::vector<GenFeature>& new_;
+};
+
+// A random relation from `old_features` to `new_features` as JSON text.
+// `narrow` prefers "same" rules (small images, so that sources often conflict).
+std::string relation_json(const std::string& from, const std::string& to,
+                          const std::vector<GenFeature>& old_features,
+                          const std::vector<GenFeature>& new_features, bool narrow) {
+  std::vector<size_t> order(old_features.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::shuffle(order.begin(), order.end(), std::mt19937(*rc::gen::arbitrary<uint32_t>()));
+  nlohmann::json rules = nlohmann::json::array();
+  for (size_t i = 0; i < order.size();) {
+    const size_t n = std::min(order.size() - i, *full_range<size_t>(1, 3));
+    std::vector<size_t> own(order.begin() + long(i), order.begin() + long(i + n));
+    i += n;
+    nlohmann::json rule;
+    if (own.size() == 1) {
+      rule["old"] = "o" + std::to_string(own[0]);
+    } else {
+      for (size_t f : own) rule["old"].push_back("o" + std::to_string(f));
+    }
+    std::vector<size_t> same_candidates;
+    for (size_t g = 0; g < new_features.size(); ++g)
+      if (own.size() == 1 && new_features[g].is_enum == old_features[own[0]].is_enum)
+        same_candidates.push_back(g);
+    const int kind = narrow ? *rc::gen::element(0, 1, 1, 1, 1, 2) : *full_range(0, 4);
+    if (kind == 0) {
+      rule["any"] = true;
+    } else if (kind == 1 && !same_candidates.empty()) {
+      rule["same"] = "n" + std::to_string(*rc::gen::elementOf(same_candidates));
+    } else {
+      rule["where"] = PredicateGen(old_features, own, new_features).boolean(*full_range(0, 4));
+    }
+    rules.push_back(rule);
+  }
+  return nlohmann::json{{"from", from}, {"to", to}, {"rules", rules}}.dump();
+}
+
+rc::Gen<double> gen_q_value() {
+  return rc::gen::oneOf(
+      rc::gen::element(0.0, -0.0, 1.0, -1.0, 2.5, -3.75),
+      rc::gen::map(full_range(-64, 64), [](int v) { return v / 4.0; }),
+      rc::gen::map(full_range(-1000000, 1000000), [](int v) { return v * 1.0000001234567; }),
+      rc::gen::element(1.5e308, -1.7976931348623157e308));
+}
+
+struct Case {
+  Schema target;
+  std::vector<QTable> tables;
+  std::vector<Relation> relations;
+  std::vector<std::string> texts;
+  std::vector<TransferSource> sources() const {
+    std::vector<TransferSource> out;
+    for (size_t i = 0; i < tables.size(); ++i)
+      out.push_back(TransferSource{&tables[i], &relations[i]});
+    return out;
+  }
+};
+
+Case gen_case(int min_sources, int max_sources, bool narrow) {
+  const size_t target_state = *full_range<size_t>(1, 4);
+  const auto new_features = gen_features(target_state + *full_range<size_t>(1, 3));
+  Case c{Schema::from_json(schema_json("dst", "n", new_features, target_state), "dst.json"),
+         {},
+         {},
+         {}};
+  const int source_count = *full_range(min_sources, max_sources + 1);
+  c.tables.reserve(size_t(source_count));
+  for (int s = 0; s < source_count; ++s) {
+    // Narrow sources have the target's features (so "same" rules match them), wide ones their own.
+    const size_t state = narrow ? target_state : *full_range<size_t>(1, 4);
+    const auto old_features =
+        narrow ? new_features : gen_features(state + *full_range<size_t>(1, 3));
+    const std::string name = "src" + std::to_string(s);
+    Schema schema = Schema::from_json(schema_json(name, "o", old_features, state), name + ".json");
+    const std::string text =
+        relation_json(name + "@1", "dst@1", old_features, new_features, narrow);
+    RC_LOG() << text << "\n";
+    c.relations.push_back(Relation::from_json(text, name + "-to-dst.json", schema, c.target));
+    QTable table{schema,
+                 *rc::gen::container<std::vector<double>>(schema.pair_count(), gen_q_value()),
+                 {},
+                 {},
+                 {}};
+    c.tables.push_back(std::move(table));
+    c.texts.push_back(text);
+  }
+  return c;
+}
+
+// images[s][t] by the definition. Returns false when a predicate fails while evaluating.
+bool brute_force_images(const Case& c, std::vector<std::vector<std::vector<uint64_t>>>& images) {
+  images.assign(c.tables.size(), {});
+  std::vector<uint64_t> new_digits(c.target.features().size());
+  for (size_t s = 0; s < c.tables.size(); ++s) {
+    const Schema& schema = c.tables[s].schema;
+    std::vector<uint64_t> old_digits(schema.features().size());
+    images[s].resize(c.target.pair_count());
+    for (uint64_t t = 0; t < c.target.pair_count(); ++t) {
+      c.target.decode_pair(t, new_digits);
+      for (uint64_t j = 0; j < schema.pair_count(); ++j) {
+        schema.decode_pair(j, old_digits);
+        bool accepted = true;
+        try {
+          for (size_t r = 0; r < c.relations[s].rule_count(); ++r)
+            accepted = c.relations[s].accepts(r, new_digits, old_digits) && accepted;
+        } catch (const Error& e) {
+          RC_ASSERT(e.kind() == Error::Kind::kEvaluation);
+          return false;
         }
-
-    private : std::vector<std::pair<std::string, const GenFeature*>>
-              enum_refs() const {
-      std::vector<std::pair<std::string, const GenFeature*>> out;
-      for (size_t f : own_)
-        if (old_[f].is_enum) out.emplace_back("old.o" + std::to_string(f), &old_[f]);
-      for (size_t g = 0; g < new_.size(); ++g)
-        if (new_[g].is_enum) out.emplace_back("new.n" + std::to_string(g), &new_[g]);
-      return out;
-    }
-    static std::string literal(const GenFeature& f) {
-      return "'" + *rc::gen::elementOf(f.values) + "'";
-    }
-
-    const std::vector<GenFeature>& old_;
-    const std::vector<size_t>& own_;
-    const std::vector<GenFeature>& new_;
-  };
-
-  // A random relation from `old_features` to `new_features` as JSON text.
-  // `narrow` prefers "same" rules (small images, so that sources often conflict).
-  std::string relation_json(const std::string& from, const std::string& to,
-                            const std::vector<GenFeature>& old_features,
-                            const std::vector<GenFeature>& new_features, bool narrow) {
-    std::vector<size_t> order(old_features.size());
-    for (size_t i = 0; i < order.size(); ++i) order[i] = i;
-    std::shuffle(order.begin(), order.end(), std::mt19937(*rc::gen::arbitrary<uint32_t>()));
-    nlohmann::json rules = nlohmann::json::array();
-    for (size_t i = 0; i < order.size();) {
-      const size_t n = std::min(order.size() - i, *full_range<size_t>(1, 3));
-      std::vector<size_t> own(order.begin() + long(i), order.begin() + long(i + n));
-      i += n;
-      nlohmann::json rule;
-      if (own.size() == 1) {
-        rule["old"] = "o" + std::to_string(own[0]);
-      } else {
-        for (size_t f : own) rule["old"].push_back("o" + std::to_string(f));
-      }
-      std::vector<size_t> same_candidates;
-      for (size_t g = 0; g < new_features.size(); ++g)
-        if (own.size() == 1 && new_features[g].is_enum == old_features[own[0]].is_enum)
-          same_candidates.push_back(g);
-      const int kind = narrow ? *rc::gen::element(0, 1, 1, 1, 1, 2) : *full_range(0, 4);
-      if (kind == 0) {
-        rule["any"] = true;
-      } else if (kind == 1 && !same_candidates.empty()) {
-        rule["same"] = "n" + std::to_string(*rc::gen::elementOf(same_candidates));
-      } else {
-        rule["where"] = PredicateGen(old_features, own, new_features).boolean(*full_range(0, 4));
-      }
-      rules.push_back(rule);
-    }
-    return nlohmann::json{{"from", from}, {"to", to}, {"rules", rules}}.dump();
-  }
-
-  rc::Gen<double> gen_q_value() {
-    return rc::gen::oneOf(
-        rc::gen::element(0.0, -0.0, 1.0, -1.0, 2.5, -3.75),
-        rc::gen::map(full_range(-64, 64), [](int v) { return v / 4.0; }),
-        rc::gen::map(full_range(-1000000, 1000000), [](int v) { return v * 1.0000001234567; }),
-        rc::gen::element(1.5e308, -1.7976931348623157e308));
-  }
-
-  struct Case {
-    Schema target;
-    std::vector<QTable> tables;
-    std::vector<Relation> relations;
-    std::vector<std::string> texts;
-    std::vector<TransferSource> sources() const {
-      std::vector<TransferSource> out;
-      for (size_t i = 0; i < tables.size(); ++i)
-        out.push_back(TransferSource{&tables[i], &relations[i]});
-      return out;
-    }
-  };
-
-  Case gen_case(int min_sources, int max_sources, bool narrow) {
-    const size_t target_state = *full_range<size_t>(1, 4);
-    const auto new_features = gen_features(target_state + *full_range<size_t>(1, 3));
-    Case c{Schema::from_json(schema_json("dst", "n", new_features, target_state), "dst.json"),
-           {},
-           {},
-           {}};
-    const int source_count = *full_range(min_sources, max_sources + 1);
-    c.tables.reserve(size_t(source_count));
-    for (int s = 0; s < source_count; ++s) {
-      // Narrow sources have the target's features (so "same" rules match them), wide ones their
-      // own.
-      const size_t state = narrow ? target_state : *full_range<size_t>(1, 4);
-      const auto old_features =
-          narrow ? new_features : gen_features(state + *full_range<size_t>(1, 3));
-      const std::string name = "src" + std::to_string(s);
-      Schema schema =
-          Schema::from_json(schema_json(name, "o", old_features, state), name + ".json");
-      const std::string text =
-          relation_json(name + "@1", "dst@1", old_features, new_features, narrow);
-      RC_LOG() << text << "\n";
-      c.relations.push_back(Relation::from_json(text, name + "-to-dst.json", schema, c.target));
-      QTable table{schema,
-                   *rc::gen::container<std::vector<double>>(schema.pair_count(), gen_q_value()),
-                   {},
-                   {},
-                   {}};
-      c.tables.push_back(std::move(table));
-      c.texts.push_back(text);
-    }
-    return c;
-  }
-
-  // images[s][t] by the definition. Returns false when a predicate fails while evaluating.
-  bool brute_force_images(const Case& c, std::vector<std::vector<std::vector<uint64_t>>>& images) {
-    images.assign(c.tables.size(), {});
-    std::vector<uint64_t> new_digits(c.target.features().size());
-    for (size_t s = 0; s < c.tables.size(); ++s) {
-      const Schema& schema = c.tables[s].schema;
-      std::vector<uint64_t> old_digits(schema.features().size());
-      images[s].resize(c.target.pair_count());
-      for (uint64_t t = 0; t < c.target.pair_count(); ++t) {
-        c.target.decode_pair(t, new_digits);
-        for (uint64_t j = 0; j < schema.pair_count(); ++j) {
-          schema.decode_pair(j, old_digits);
-          bool accepted = true;
-          try {
-            for (size_t r = 0; r < c.relations[s].rule_count(); ++r)
-              accepted = c.relations[s].accepts(r, new_digits, old_digits) && accepted;
-          } catch (const Error& e) {
-            RC_ASSERT(e.kind() == Error::Kind::kEvaluation);
-            return false;
-          }
-          if (accepted) images[s][t].push_back(j);
-        }
+        if (accepted) images[s][t].push_back(j);
       }
     }
-    return true;
   }
+  return true;
+}
 
-  std::vector<TransferOptions> all_option_combinations(double default_value) {
-    std::vector<TransferOptions> all;
-    for (Fusion fuse : {Fusion::kIntersect, Fusion::kHull})
-      for (ConflictPolicy policy : {ConflictPolicy::kHull, ConflictPolicy::kNarrowest}) {
-        if (fuse == Fusion::kHull && policy == ConflictPolicy::kNarrowest) continue;
-        for (Estimate estimate : {Estimate::kMidrange, Estimate::kMin, Estimate::kMax,
-                                  Estimate::kMean, Estimate::kMedian}) {
-          TransferOptions options;
-          options.fuse = fuse;
-          options.on_conflict = policy;
-          options.estimate = estimate;
-          options.default_value = default_value;
-          all.push_back(options);
-        }
+std::vector<TransferOptions> all_option_combinations(double default_value) {
+  std::vector<TransferOptions> all;
+  for (Fusion fuse : {Fusion::kIntersect, Fusion::kHull})
+    for (ConflictPolicy policy : {ConflictPolicy::kHull, ConflictPolicy::kNarrowest}) {
+      if (fuse == Fusion::kHull && policy == ConflictPolicy::kNarrowest) continue;
+      for (Estimate estimate : {Estimate::kMidrange, Estimate::kMin, Estimate::kMax,
+                                Estimate::kMean, Estimate::kMedian}) {
+        TransferOptions options;
+        options.fuse = fuse;
+        options.on_conflict = policy;
+        options.estimate = estimate;
+        options.default_value = default_value;
+        all.push_back(options);
       }
-    return all;
-  }
-
-  // Whether every pair is covered by every source with lo == hi == q bit for bit.
-  bool is_exact(const test::RefResult& r, size_t source_count) {
-    for (size_t t = 0; t < r.q.size(); ++t)
-      if (r.sources[t] != source_count || !test::same_bits(r.lo[t], r.q[t]) ||
-          !test::same_bits(r.hi[t], r.q[t]))
-        return false;
-    return true;
-  }
-
-  void check_against_brute_force(const Case& c) {
-    const auto sources = c.sources();
-    std::vector<std::vector<std::vector<uint64_t>>> images;
-    if (!brute_force_images(c, images)) {
-      // A predicate fails for some pair: the migration must fail with an evaluation error too.
-      try {
-        (void)transfer(c.target, sources, TransferOptions{});
-        RC_FAIL("transfer() did not report the evaluation error");
-      } catch (const Error& e) {
-        RC_ASSERT(e.kind() == Error::Kind::kEvaluation);
-      }
-      RC_TAG("evaluation error");
-      return;
     }
-    std::vector<std::vector<double>> values;
-    for (const auto& table : c.tables) values.push_back(table.q);
-    RC_CLASSIFY(c.tables.size() > 1, "several sources");
-    RC_CLASSIFY(c.target.pair_count() >= 16, "16+ target pairs");
-    {
-      const test::RefResult r =
-          test::reference_transfer(images, values, c.target.pair_count(), TransferOptions{});
-      RC_CLASSIFY(r.stats.conflicts > 0, "conflicts");
-      RC_CLASSIFY(r.stats.covered < r.stats.pairs, "uncovered pairs");
-      RC_CLASSIFY(r.stats.covered > 0, "covered pairs");
+  return all;
+}
+
+// Whether every pair is covered by every source with lo == hi == q bit for bit.
+bool is_exact(const test::RefResult& r, size_t source_count) {
+  for (size_t t = 0; t < r.q.size(); ++t)
+    if (r.sources[t] != source_count || !test::same_bits(r.lo[t], r.q[t]) ||
+        !test::same_bits(r.hi[t], r.q[t]))
+      return false;
+  return true;
+}
+
+void check_against_brute_force(const Case& c) {
+  const auto sources = c.sources();
+  std::vector<std::vector<std::vector<uint64_t>>> images;
+  if (!brute_force_images(c, images)) {
+    // A predicate fails for some pair: the migration must fail with an evaluation error too.
+    try {
+      (void)transfer(c.target, sources, TransferOptions{});
+      RC_FAIL("transfer() did not report the evaluation error");
+    } catch (const Error& e) {
+      RC_ASSERT(e.kind() == Error::Kind::kEvaluation);
     }
-    const double default_value = *rc::gen::element(0.0, -0.0, -7.5, 42.0);
-    const uint64_t probe = *full_range<uint64_t>(0, c.target.pair_count());
-    for (TransferOptions options : all_option_combinations(default_value)) {
-      const test::RefResult want =
-          test::reference_transfer(images, values, c.target.pair_count(), options);
-      for (int threads : {1, 2}) {
-        options.threads = threads;
-        const TransferResult got = transfer(c.target, sources, options);
-        RC_ASSERT(got.table.schema == c.target);
-        RC_ASSERT(test::first_difference(got.table.q, want.q) == -1);
-        RC_ASSERT(test::first_difference(got.table.lo, want.lo) == -1);
-        RC_ASSERT(test::first_difference(got.table.hi, want.hi) == -1);
-        RC_ASSERT(got.table.sources == want.sources);
-        RC_ASSERT(got.stats.pairs == want.stats.pairs);
-        RC_ASSERT(got.stats.covered == want.stats.covered);
-        RC_ASSERT(got.stats.conflicts == want.stats.conflicts);
-        RC_ASSERT(got.stats.covered_by_source == want.stats.covered_by_source);
-        RC_ASSERT(test::same_bits(got.stats.uncertainty_mean, want.stats.uncertainty_mean));
-        RC_ASSERT(test::same_bits(got.stats.uncertainty_max, want.stats.uncertainty_max));
-        for (size_t t = 0; t < got.table.q.size(); ++t)
-          if (got.table.sources[t] > 0)
-            RC_ASSERT(got.table.lo[t] <= got.table.q[t] && got.table.q[t] <= got.table.hi[t]);
-        // The compact form when exact: the same table once expanded, compact only when exact.
-        TransferOptions compact_options = options;
-        compact_options.exact_only = true;
-        TransferResult compact = transfer(c.target, sources, compact_options);
-        RC_ASSERT(!compact.table.compact() || is_exact(want, c.tables.size()));
-        RC_CLASSIFY(compact.table.compact(), "compact");
-        if (compact.table.compact()) {
-          RC_ASSERT(compact.table.lo.empty() && compact.table.sources.empty());
-          for (size_t t = 0; t < want.q.size(); ++t) {
-            RC_ASSERT(test::same_bits(compact.table.lo_at(t), want.lo[t]));
-            RC_ASSERT(compact.table.sources_at(t) == want.sources[t]);
-          }
-        }
-        expand(compact.table);
-        RC_ASSERT(!compact.table.compact());
-        RC_ASSERT(test::first_difference(compact.table.q, want.q) == -1);
-        RC_ASSERT(test::first_difference(compact.table.lo, want.lo) == -1);
-        RC_ASSERT(test::first_difference(compact.table.hi, want.hi) == -1);
-        RC_ASSERT(compact.table.sources == want.sources);
-        RC_ASSERT(compact.stats.covered == want.stats.covered);
-        RC_ASSERT(compact.stats.covered_by_source == want.stats.covered_by_source);
-      }
-      const TransferStats stats = transfer_stats(c.target, sources, options);
-      RC_ASSERT(stats.covered == want.stats.covered);
-      RC_ASSERT(stats.conflicts == want.stats.conflicts);
-      RC_ASSERT(test::same_bits(stats.uncertainty_mean, want.stats.uncertainty_mean));
-
-      const PairExplanation e = explain(c.target, sources, probe, options);
-      RC_ASSERT(e.pair == probe);
-      RC_ASSERT(e.sources.size() == c.tables.size());
-      for (size_t s = 0; s < c.tables.size(); ++s) {
-        RC_ASSERT(e.sources[s].image == images[s][probe]);
-        RC_ASSERT(e.sources[s].covers == !images[s][probe].empty());
-        for (size_t k = 0; k < e.sources[s].image.size(); ++k)
-          RC_ASSERT(test::same_bits(e.sources[s].values[k], c.tables[s].q[e.sources[s].image[k]]));
-      }
-      RC_ASSERT(e.covering == want.sources[probe]);
-      RC_ASSERT(test::same_bits(e.q, want.q[probe]));
-      RC_ASSERT(test::same_bits(e.lo, want.lo[probe]));
-      RC_ASSERT(test::same_bits(e.hi, want.hi[probe]));
-    }
+    RC_TAG("evaluation error");
+    return;
   }
-
-  RC_GTEST_PROP(Transfer, EqualsBruteForceOnRandomRelations, ()) {
-    check_against_brute_force(gen_case(1, 3, false));
+  std::vector<std::vector<double>> values;
+  for (const auto& table : c.tables) values.push_back(table.q);
+  RC_CLASSIFY(c.tables.size() > 1, "several sources");
+  RC_CLASSIFY(c.target.pair_count() >= 16, "16+ target pairs");
+  {
+    const test::RefResult r =
+        test::reference_transfer(images, values, c.target.pair_count(), TransferOptions{});
+    RC_CLASSIFY(r.stats.conflicts > 0, "conflicts");
+    RC_CLASSIFY(r.stats.covered < r.stats.pairs, "uncovered pairs");
+    RC_CLASSIFY(r.stats.covered > 0, "covered pairs");
   }
-
-  // Several sources with small images: conflicts are frequent.
-  RC_GTEST_PROP(Transfer, EqualsBruteForceWithSeveralNarrowSources, ()) {
-    check_against_brute_force(gen_case(2, 3, true));
-  }
-
-  // The identity relation ("same" for every feature) reproduces the table bit for bit.
-  RC_GTEST_PROP(Transfer, IdentityRelationReproducesTheTable, ()) {
-    const size_t state = *full_range<size_t>(1, 4);
-    const auto features = gen_features(state + *full_range<size_t>(1, 3));
-    const Schema source = Schema::from_json(schema_json("src", "o", features, state), "src.json");
-    const Schema target = Schema::from_json(schema_json("dst", "o", features, state), "dst.json");
-    nlohmann::json rules = nlohmann::json::array();
-    for (size_t f = 0; f < features.size(); ++f)
-      rules.push_back({{"old", "o" + std::to_string(f)}, {"same", "o" + std::to_string(f)}});
-    const Relation relation = Relation::from_json(
-        nlohmann::json{{"from", "src@1"}, {"to", "dst@1"}, {"rules", rules}}.dump(),
-        "identity.json", source, target);
-    const QTable table{source,
-                       *rc::gen::container<std::vector<double>>(source.pair_count(), gen_q_value()),
-                       {},
-                       {},
-                       {}};
-    const TransferSource sources[] = {{&table, &relation}};
-    for (const TransferOptions& options : all_option_combinations(3.0)) {
-      const TransferResult got = transfer(target, sources, options);
-      RC_ASSERT(test::first_difference(got.table.q, table.q) == -1);
-      RC_ASSERT(test::first_difference(got.table.lo, table.q) == -1);
-      RC_ASSERT(test::first_difference(got.table.hi, table.q) == -1);
-      RC_ASSERT(std::all_of(got.table.sources.begin(), got.table.sources.end(),
-                            [](uint32_t n) { return n == 1; }));
-      RC_ASSERT(got.stats.covered == source.pair_count());
-      RC_ASSERT(got.stats.uncertainty_max == 0.0);
+  const double default_value = *rc::gen::element(0.0, -0.0, -7.5, 42.0);
+  const uint64_t probe = *full_range<uint64_t>(0, c.target.pair_count());
+  for (TransferOptions options : all_option_combinations(default_value)) {
+    const test::RefResult want =
+        test::reference_transfer(images, values, c.target.pair_count(), options);
+    for (int threads : {1, 2}) {
+      options.threads = threads;
+      const TransferResult got = transfer(c.target, sources, options);
+      RC_ASSERT(got.table.schema == c.target);
+      RC_ASSERT(test::first_difference(got.table.q, want.q) == -1);
+      RC_ASSERT(test::first_difference(got.table.lo, want.lo) == -1);
+      RC_ASSERT(test::first_difference(got.table.hi, want.hi) == -1);
+      RC_ASSERT(got.table.sources == want.sources);
+      RC_ASSERT(got.stats.pairs == want.stats.pairs);
+      RC_ASSERT(got.stats.covered == want.stats.covered);
+      RC_ASSERT(got.stats.conflicts == want.stats.conflicts);
+      RC_ASSERT(got.stats.covered_by_source == want.stats.covered_by_source);
+      RC_ASSERT(test::same_bits(got.stats.uncertainty_mean, want.stats.uncertainty_mean));
+      RC_ASSERT(test::same_bits(got.stats.uncertainty_max, want.stats.uncertainty_max));
+      for (size_t t = 0; t < got.table.q.size(); ++t)
+        if (got.table.sources[t] > 0)
+          RC_ASSERT(got.table.lo[t] <= got.table.q[t] && got.table.q[t] <= got.table.hi[t]);
+      // The compact form when exact: the same table once expanded, compact only when exact.
       TransferOptions compact_options = options;
       compact_options.exact_only = true;
-      const TransferResult compact = transfer(target, sources, compact_options);
-      RC_ASSERT(compact.table.compact() && compact.table.exact_sources == 1);
-      RC_ASSERT(test::first_difference(compact.table.q, table.q) == -1);
+      TransferResult compact = transfer(c.target, sources, compact_options);
+      RC_ASSERT(!compact.table.compact() || is_exact(want, c.tables.size()));
+      RC_CLASSIFY(compact.table.compact(), "compact");
+      if (compact.table.compact()) {
+        RC_ASSERT(compact.table.lo.empty() && compact.table.sources.empty());
+        for (size_t t = 0; t < want.q.size(); ++t) {
+          RC_ASSERT(test::same_bits(compact.table.lo_at(t), want.lo[t]));
+          RC_ASSERT(compact.table.sources_at(t) == want.sources[t]);
+        }
+      }
+      expand(compact.table);
+      RC_ASSERT(!compact.table.compact());
+      RC_ASSERT(test::first_difference(compact.table.q, want.q) == -1);
+      RC_ASSERT(test::first_difference(compact.table.lo, want.lo) == -1);
+      RC_ASSERT(test::first_difference(compact.table.hi, want.hi) == -1);
+      RC_ASSERT(compact.table.sources == want.sources);
+      RC_ASSERT(compact.stats.covered == want.stats.covered);
+      RC_ASSERT(compact.stats.covered_by_source == want.stats.covered_by_source);
     }
+    const TransferStats stats = transfer_stats(c.target, sources, options);
+    RC_ASSERT(stats.covered == want.stats.covered);
+    RC_ASSERT(stats.conflicts == want.stats.conflicts);
+    RC_ASSERT(test::same_bits(stats.uncertainty_mean, want.stats.uncertainty_mean));
+
+    const PairExplanation e = explain(c.target, sources, probe, options);
+    RC_ASSERT(e.pair == probe);
+    RC_ASSERT(e.sources.size() == c.tables.size());
+    for (size_t s = 0; s < c.tables.size(); ++s) {
+      RC_ASSERT(e.sources[s].image == images[s][probe]);
+      RC_ASSERT(e.sources[s].covers == !images[s][probe].empty());
+      for (size_t k = 0; k < e.sources[s].image.size(); ++k)
+        RC_ASSERT(test::same_bits(e.sources[s].values[k], c.tables[s].q[e.sources[s].image[k]]));
+    }
+    RC_ASSERT(e.covering == want.sources[probe]);
+    RC_ASSERT(test::same_bits(e.q, want.q[probe]));
+    RC_ASSERT(test::same_bits(e.lo, want.lo[probe]));
+    RC_ASSERT(test::same_bits(e.hi, want.hi[probe]));
   }
+}
+
+RC_GTEST_PROP(Transfer, EqualsBruteForceOnRandomRelations, ()) {
+  check_against_brute_force(gen_case(1, 3, false));
+}
+
+// Several sources with small images: conflicts are frequent.
+RC_GTEST_PROP(Transfer, EqualsBruteForceWithSeveralNarrowSources, ()) {
+  check_against_brute_force(gen_case(2, 3, true));
+}
+
+// The identity relation ("same" for every feature) reproduces the table bit for bit.
+RC_GTEST_PROP(Transfer, IdentityRelationReproducesTheTable, ()) {
+  const size_t state = *full_range<size_t>(1, 4);
+  const auto features = gen_features(state + *full_range<size_t>(1, 3));
+  const Schema source = Schema::from_json(schema_json("src", "o", features, state), "src.json");
+  const Schema target = Schema::from_json(schema_json("dst", "o", features, state), "dst.json");
+  nlohmann::json rules = nlohmann::json::array();
+  for (size_t f = 0; f < features.size(); ++f)
+    rules.push_back({{"old", "o" + std::to_string(f)}, {"same", "o" + std::to_string(f)}});
+  const Relation relation = Relation::from_json(
+      nlohmann::json{{"from", "src@1"}, {"to", "dst@1"}, {"rules", rules}}.dump(), "identity.json",
+      source, target);
+  const QTable table{source,
+                     *rc::gen::container<std::vector<double>>(source.pair_count(), gen_q_value()),
+                     {},
+                     {},
+                     {}};
+  const TransferSource sources[] = {{&table, &relation}};
+  for (const TransferOptions& options : all_option_combinations(3.0)) {
+    const TransferResult got = transfer(target, sources, options);
+    RC_ASSERT(test::first_difference(got.table.q, table.q) == -1);
+    RC_ASSERT(test::first_difference(got.table.lo, table.q) == -1);
+    RC_ASSERT(test::first_difference(got.table.hi, table.q) == -1);
+    RC_ASSERT(std::all_of(got.table.sources.begin(), got.table.sources.end(),
+                          [](uint32_t n) { return n == 1; }));
+    RC_ASSERT(got.stats.covered == source.pair_count());
+    RC_ASSERT(got.stats.uncertainty_max == 0.0);
+    TransferOptions compact_options = options;
+    compact_options.exact_only = true;
+    const TransferResult compact = transfer(target, sources, compact_options);
+    RC_ASSERT(compact.table.compact() && compact.table.exact_sources == 1);
+    RC_ASSERT(test::first_difference(compact.table.q, table.q) == -1);
+  }
+}
 
 }  // namespace
 }  // namespace qmigrate
