@@ -407,9 +407,6 @@ class Agent {
   Agent() = default;
   uint64_t uniform_below(uint64_t n);
   double uniform01();
-  // The learning rule proper (inputs checked): the one place another rule replaces.
-  void update(uint64_t state, uint64_t action, double reward, uint64_t next_state, bool bootstrap,
-              ActionMask next_allowed);
   // The values the policy acts on in `state` (the table's row, or the learning rule's), and
   // the estimates of Q(state, .).
   const double* acting_row(uint64_t state, ActionMask allowed) const;
@@ -428,10 +425,23 @@ class Agent {
   [[noreturn]] void bad_state(uint64_t state) const;
   [[noreturn]] void bad_action(uint64_t action) const;
   [[noreturn]] void fail(const std::string& what) const;
+  // learn() when its one combined check failed: throws for a bad index or a refused reward,
+  // skips a NaN reward (false), learns a clamped one, or throws for an overflowing update.
+  bool learn_unusual(uint64_t state, uint64_t action, double reward, uint64_t next_state,
+                     Transition transition, ActionMask next_allowed);
+  [[noreturn]] void overflow(uint64_t state, uint64_t action, double reward) const;
+  // act() and greedy_action() after their checks.
+  uint64_t greedy_unchecked(uint64_t state);
+  uint64_t greedy_unchecked(uint64_t state, ActionMask allowed);
   uint64_t softmax_draw(const double* row, ActionMask allowed);
   void resolve_width_scale();
   static void check_table(QTable& table, const AgentOptions& options, const std::string& name);
-  double step_size_of(uint64_t pair) const;  // step_size() without the checks
+  // step_size() without the checks; the plain step size inline (the hot path's common case).
+  double step_size_of(uint64_t pair) const {
+    if (!options_.uncertainty_step.enabled || !table_.migrated()) return options_.alpha;
+    return uncertain_step_size(pair);
+  }
+  double uncertain_step_size(uint64_t pair) const;
   static Agent restore_with(const Store& store, std::string_view table, std::string_view record_key,
                             const AgentOptions* options);
 

@@ -373,6 +373,16 @@ uint64_t Agent::uniform_below(uint64_t n) {
 
 uint64_t Agent::greedy_action(uint64_t state) {
   check_state(state);
+  return greedy_unchecked(state);
+}
+
+uint64_t Agent::greedy_action(uint64_t state, ActionMask allowed) {
+  check_state(state);
+  check_mask(allowed);
+  return greedy_unchecked(state, allowed);
+}
+
+uint64_t Agent::greedy_unchecked(uint64_t state) {
   const uint64_t actions = action_count_;
   const double* row = acting_row(state, {});
   double best = row[0];
@@ -394,9 +404,7 @@ uint64_t Agent::greedy_action(uint64_t state) {
   }
 }
 
-uint64_t Agent::greedy_action(uint64_t state, ActionMask allowed) {
-  check_state(state);
-  check_mask(allowed);
+uint64_t Agent::greedy_unchecked(uint64_t state, ActionMask allowed) {
   const double* row = acting_row(state, allowed);
   double best = -std::numeric_limits<double>::infinity();
   uint64_t best_action = 0;
@@ -422,10 +430,10 @@ uint64_t Agent::act(uint64_t state) {
   check_state(state);
   switch (options_.policy) {
     case Policy::kGreedy:
-      return greedy_action(state);
+      return greedy_unchecked(state);
     case Policy::kEpsilonGreedy:
       if (uniform01() < options_.epsilon) return uniform_below(action_count_);
-      return greedy_action(state);
+      return greedy_unchecked(state);
     case Policy::kSoftmax:
       break;
   }
@@ -437,7 +445,7 @@ uint64_t Agent::act(uint64_t state, ActionMask allowed) {
   check_mask(allowed);
   switch (options_.policy) {
     case Policy::kGreedy:
-      return greedy_action(state, allowed);
+      return greedy_unchecked(state, allowed);
     case Policy::kEpsilonGreedy:
       if (uniform01() < options_.epsilon) {
         const auto count = static_cast<uint64_t>(
@@ -447,7 +455,7 @@ uint64_t Agent::act(uint64_t state, ActionMask allowed) {
           if (allowed[a] && k-- == 0) return a;
         }
       }
-      return greedy_action(state, allowed);
+      return greedy_unchecked(state, allowed);
     case Policy::kSoftmax:
       break;
   }
@@ -517,9 +525,8 @@ double Agent::step_size(uint64_t state, uint64_t action) const {
   return step_size_of(state * action_count_ + action);
 }
 
-double Agent::step_size_of(uint64_t pair) const {
+double Agent::uncertain_step_size(uint64_t pair) const {
   const double alpha = options_.alpha;
-  if (!options_.uncertainty_step.enabled || !table_.migrated()) return alpha;
   const double width = table_.hi[pair] - table_.lo[pair];
   double untrust = 1.0;  // uncovered, or an interval without finite bounds
   if (table_.sources[pair] > 0 && std::isfinite(width)) {
@@ -534,15 +541,67 @@ double Agent::step_size_of(uint64_t pair) const {
 
 bool Agent::learn(uint64_t state, uint64_t action, double reward, uint64_t next_state,
                   Transition transition, ActionMask next_allowed) {
+  const bool bootstrap = transition != Transition::kTerminal;
+  // Every check of the common case is folded into one branch, taken last, just before the
+  // first write: a branch early in this function measurably slowed a loop whose states miss
+  // the cache (its misses overlapped less). Until then an out-of-range index reads pair 0, in
+  // bounds, and the branch sends the step to learn_unusual(), which says what was wrong.
+  const bool indices_ok = (state < state_count_) & (action < action_count_) &
+                          (!bootstrap | (next_state < state_count_));
+  const uint64_t keep = -static_cast<uint64_t>(indices_ok);  // all ones, or 0
+  const uint64_t s = state & keep;
+  const uint64_t next = next_state & keep;
+  const uint64_t actions = action_count_;
+  const uint64_t pair = s * actions + (action & keep);
+  // The visit count is a cache miss on a large table, like the next state's row: ask for it
+  // now so that the two misses overlap.
+  __builtin_prefetch(visits_.data() + pair, 1);
+  const agent::StepContext context{options_.learner, table_, options_.alpha};
+  const bool plain = options_.learner.rule == LearningRule::kQLearning;
+  double target = reward;
+  if (bootstrap) {
+    const double* row =
+        plain ? table_.q.data() + next * actions : agent::value_row(rules_, context, next);
+    double best = -std::numeric_limits<double>::infinity();
+    if (next_allowed.empty()) {  // the common case without a branch per action
+      best = *std::max_element(row, row + actions);
+    } else {
+      check_mask(next_allowed);
+      for (uint64_t a = 0; a < actions; ++a) {
+        if (next_allowed[a]) best = std::max(best, row[a]);
+      }
+    }
+    target += options_.gamma * best;
+  }
+  const double alpha = step_size_of(pair);  // before the visit is counted
+  double& q = table_.q[pair];
+  const double updated = q + alpha * (target - q);
+  const double episode_reward = episode_reward_ + reward;
+  const RewardCheck& check = options_.reward_check;
+  // q is finite and alpha > 0, so a non-finite target (or reward) makes `updated` non-finite
+  // too; NaN fails both reward compares. Each `&` is a flag, not a jump.
+  const bool ok = indices_ok & (reward >= check.min) & (reward <= check.max) &
+                  std::isfinite(plain ? updated : target) & std::isfinite(episode_reward);
+  if (!ok) [[unlikely]]
+    return learn_unusual(state, action, reward, next_state, transition, next_allowed);
+  if (plain) {
+    q = updated;
+  } else if (!agent::update(rules_, context, table_.q, state, action, target, alpha)) {
+    overflow(state, action, reward);
+  }
+  if (visits_[pair] != std::numeric_limits<uint32_t>::max()) ++visits_[pair];
+  ++steps_;
+  episode_reward_ = episode_reward;
+  return true;
+}
+
+bool Agent::learn_unusual(uint64_t state, uint64_t action, double reward, uint64_t next_state,
+                          Transition transition, ActionMask next_allowed) {
   check_state(state);
   check_action(action);
-  const bool bootstrap = transition != Transition::kTerminal;
-  if (bootstrap) check_state(next_state);
-  if (!next_allowed.empty()) [[unlikely]]
-    check_mask(next_allowed);
+  if (transition != Transition::kTerminal) check_state(next_state);
   const RewardCheck& check = options_.reward_check;
-  // One compare pair for the common case; NaN fails both and lands in the branch.
-  if (!(reward >= check.min && reward <= check.max)) [[unlikely]] {
+  if (!(reward >= check.min && reward <= check.max)) {
     if (check.on_bad == BadReward::kRefuse) {
       fail("reward " + std::to_string(reward) + " for state " + std::to_string(state) +
            " is outside the accepted range [" + std::to_string(check.min) + ", " +
@@ -552,56 +611,17 @@ bool Agent::learn(uint64_t state, uint64_t action, double reward, uint64_t next_
       ++skipped_rewards_;
       return false;
     }
-    reward = std::clamp(reward, check.min, check.max);
+    // In range now: this second call either learns or finds an overflow.
+    return learn(state, action, std::clamp(reward, check.min, check.max), next_state, transition,
+                 next_allowed);
   }
-  update(state, action, reward, next_state, bootstrap, next_allowed);
-  return true;
+  overflow(state, action, reward);  // the inputs are fine: the update itself overflows
 }
 
-void Agent::update(uint64_t state, uint64_t action, double reward, uint64_t next_state,
-                   bool bootstrap, ActionMask next_allowed) {
-  const uint64_t actions = action_count_;
-  const agent::StepContext context{options_.learner, table_, options_.alpha};
-  const bool plain = options_.learner.rule == LearningRule::kQLearning;
-  const uint64_t pair = state * actions + action;
-  // The visit count is a cache miss on a large table, like the next state's row: ask for it
-  // now so that the two misses overlap (the checks between them otherwise serialize them).
-  __builtin_prefetch(visits_.data() + pair, 1);
-  double target = reward;
-  if (bootstrap) {
-    const double* next = plain ? table_.q.data() + next_state * actions
-                               : agent::value_row(rules_, context, next_state);
-    double best = -std::numeric_limits<double>::infinity();
-    if (next_allowed.empty()) {  // the common case without a branch per action
-      best = *std::max_element(next, next + actions);
-    } else {
-      for (uint64_t a = 0; a < actions; ++a) {
-        if (next_allowed[a]) best = std::max(best, next[a]);
-      }
-    }
-    target += options_.gamma * best;
-  }
-  const double alpha = step_size_of(pair);  // before the visit is counted
-  double& q = table_.q[pair];
-  const double updated = q + alpha * (target - q);
-  const double episode_reward = episode_reward_ + reward;
-  const auto overflow = [&] {
-    fail("the update of state " + std::to_string(state) + ", action " + std::to_string(action) +
-         " with reward " + std::to_string(reward) +
-         " overflows (nothing was learned; are the rewards scaled?)");
-  };
-  if (!std::isfinite(episode_reward) || !std::isfinite(target)) [[unlikely]]
-    overflow();
-  if (plain) {
-    if (!std::isfinite(updated)) [[unlikely]]
-      overflow();
-    q = updated;
-  } else if (!agent::update(rules_, context, table_.q, state, action, target, alpha)) {
-    overflow();
-  }
-  if (visits_[pair] != std::numeric_limits<uint32_t>::max()) ++visits_[pair];
-  ++steps_;
-  episode_reward_ = episode_reward;
+void Agent::overflow(uint64_t state, uint64_t action, double reward) const {
+  fail("the update of state " + std::to_string(state) + ", action " + std::to_string(action) +
+       " with reward " + std::to_string(reward) +
+       " overflows (nothing was learned; are the rewards scaled?)");
 }
 
 // ---------------------------------------------------------------------------------------------
