@@ -207,6 +207,30 @@ TEST(StoreIntegrity, OnlyChangedChunksAreRewritten) {
   EXPECT_EQ(store.write("t", table, "{}", {.replace = true}).chunks_written, 2u);
 }
 
+// A raw chunk is compared by the checksum of its raw bytes before any compression is tried; a
+// chunk whose new content compresses is stored compressed, and a compressed chunk that did not
+// change is kept too.
+TEST(StoreIntegrity, OnlyChangedChunksAcrossCodecs) {
+  TempDir dir;
+  Store store = Store::open(dir / "a.db", Store::Access::kReadWrite);
+  QTable table = plain_table(big(), 4);  // random bits: both q chunks stored raw
+  store.write("t", table, "{}");
+  WriteReport report =
+      store.write("t", table, "{}", {.replace = true, .only_changed_chunks = true});
+  EXPECT_EQ(report.chunks_written, 0u);
+  EXPECT_EQ(report.chunks_unchanged, 2u);
+  std::fill(table.q.begin() + (1 << 19), table.q.end(), 0.5);  // chunk 1 now compresses
+  report = store.write("t", table, "{}", {.replace = true, .only_changed_chunks = true});
+  EXPECT_EQ(report.chunks_written, 1u);
+  EXPECT_EQ(report.chunks_unchanged, 1u);
+  EXPECT_LT(report.bytes_written, 10000u);
+  EXPECT_TRUE(same_table(store.read("t"), table));
+  report = store.write("t", table, "{}", {.replace = true, .only_changed_chunks = true});
+  EXPECT_EQ(report.chunks_written, 0u);
+  EXPECT_EQ(report.chunks_unchanged, 2u);
+  EXPECT_TRUE(store.verify().ok());
+}
+
 TEST(StoreIntegrity, RemoveTakesAllNamesOrNone) {
   TempDir dir;
   Store store = Store::open(dir / "a.db", Store::Access::kReadWrite);

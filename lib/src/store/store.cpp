@@ -319,6 +319,11 @@ size_t batch_size() {
 // every level costs about the same (the chunks stay raw); real migrations store ~5 KB per chunk
 // at any level.
 constexpr int kZstdLevel = 3;
+// A large chunk is compressed at this level instead when its sample comes out at most 10%
+// larger than at kZstdLevel: twice as fast (zstd 1.5, 2-core machine: 540 against 250 MB/s on
+// a migrated table's lo values, both 2.11x smaller), while a table whose repeats only
+// kZstdLevel finds keeps kZstdLevel.
+constexpr int kFastZstdLevel = 1;
 // Chunks smaller than this are kept raw (a zstd frame has ~10-20 bytes of overhead).
 constexpr uint64_t kMinCompressBytes = 256;
 
@@ -406,15 +411,19 @@ struct PackSlot {
   std::exception_ptr failure;
   const std::byte* native = nullptr;   // the chunk in the table's memory
   const std::byte* same_as = nullptr;  // lo and hi: q's chunk of the same index, or nullptr
+  // The checksum of the stored chunk this one replaces, when that one is raw and as long: a
+  // chunk with the same raw checksum is kept as it is, without trying to compress it.
+  const std::string* unchanged_if = nullptr;
 
   // `data` is the chunk in memory (native order), straight from the table; `q_chunk` the
   // chunk of q it may equal (lo and hi only).
   void load(const std::byte* data, uint64_t size, size_t element_size,
-            const std::byte* q_chunk = nullptr) {
+            const std::byte* q_chunk = nullptr, const std::string* previous_raw = nullptr) {
     length = size;
     raw = data;
     native = data;
     same_as = q_chunk;
+    unchanged_if = previous_raw;
     failure = nullptr;
     if constexpr (!kLittleEndian) {
       std::byte* copy = swapped.get(length);
@@ -436,17 +445,30 @@ struct PackSlot {
       codec = store_format::Codec::kRaw;
       stored = raw;
       stored_size = length;
+      if (unchanged_if != nullptr) {
+        checksum = checksum_of(raw, length);
+        if (checksum == *unchanged_if) return;  // kept: a hash instead of a compression
+      }
       ZSTD_CCtx* context = length >= kMinCompressBytes ? thread_cctx() : nullptr;
+      int level = kZstdLevel;
       if (context != nullptr && length > 2 * kSampleBytes) {
         const size_t capacity = packed_capacity(kSampleBytes);
         const size_t size = ZSTD_compressCCtx(context, packed.get(capacity), capacity, raw,
                                               kSampleBytes, kZstdLevel);
-        if (ZSTD_isError(size)) context = nullptr;  // the sample does not save enough
+        if (ZSTD_isError(size)) {
+          context = nullptr;  // the sample does not save enough
+        } else {
+          // The fast level, when its sample is at most 10% larger.
+          const size_t fast_capacity = size + size / 10;
+          const size_t fast = ZSTD_compressCCtx(context, packed.get(fast_capacity), fast_capacity,
+                                                raw, kSampleBytes, kFastZstdLevel);
+          if (!ZSTD_isError(fast)) level = kFastZstdLevel;
+        }
       }
       if (context != nullptr) {
         const size_t capacity = packed_capacity(length);
         std::byte* frame = packed.get(capacity);
-        const size_t size = ZSTD_compressCCtx(context, frame, capacity, raw, length, kZstdLevel);
+        const size_t size = ZSTD_compressCCtx(context, frame, capacity, raw, length, level);
         if (!ZSTD_isError(size)) {  // dstSize_tooSmall: it would not save enough
           codec = store_format::Codec::kZstd;
           stored = frame;
@@ -1266,14 +1288,31 @@ struct Store::Impl {
                      "UPDATE chunks SET codec = ?, bytes = ?, checksum = ?, data = ? WHERE "
                      "rowid = ?",
                      what);
+    // The chunk each item replaces (only_changed_chunks), looked up before it is packed.
+    const auto previous_of = [&](const Item& item) -> const StoredChunk* {
+      if (previous == nullptr) return nullptr;
+      const auto found = previous->find(
+          {std::string(store_format::kFields[item.field].name), static_cast<int64_t>(item.chunk)});
+      return found == previous->end() ? nullptr : &found->second;
+    };
+    std::vector<const StoredChunk*> befores(slots.size(), nullptr);  // by slot
+    const auto slot_index = [&](const PackSlot& slot) { return &slot - slots.data(); };
     in_batches(
         slots, items.size(),
         [&](size_t i, PackSlot& slot) {
           const Item& item = items[i];
           const size_t size = store_format::kFields[item.field].element_size;
           const bool interval = item.field == 1 || item.field == 2;
-          slot.load(chunk_data(item.field, item.chunk), chunk_length(pairs * size, item.chunk),
-                    size, interval ? chunk_data(0, item.chunk) : nullptr);
+          const uint64_t length = chunk_length(pairs * size, item.chunk);
+          const StoredChunk* before = previous_of(item);
+          befores[slot_index(slot)] = before;
+          const bool raw_before =
+              before != nullptr &&
+              before->codec == static_cast<int64_t>(store_format::Codec::kRaw) &&
+              before->stored == static_cast<int64_t>(length);
+          slot.load(chunk_data(item.field, item.chunk), length, size,
+                    interval ? chunk_data(0, item.chunk) : nullptr,
+                    raw_before ? &before->checksum : nullptr);
         },
         [](PackSlot& slot) noexcept { slot.pack(); },
         [&](size_t i, PackSlot& slot) {
@@ -1281,12 +1320,7 @@ struct Store::Impl {
           const Item& item = items[i];
           content.update(slot.raw, slot.length);
           const std::string_view field = store_format::kFields[item.field].name;
-          const StoredChunk* before = nullptr;
-          if (previous != nullptr) {
-            const auto found =
-                previous->find({std::string(field), static_cast<int64_t>(item.chunk)});
-            if (found != previous->end()) before = &found->second;
-          }
+          const StoredChunk* before = befores[slot_index(slot)];
           if (before != nullptr && before->codec == static_cast<int64_t>(slot.codec) &&
               before->checksum == slot.checksum &&
               before->stored == static_cast<int64_t>(slot.stored_size)) {
