@@ -153,20 +153,23 @@ std::vector<double> parse_list(const std::string& text, const std::string& what)
   return out;
 }
 
-void add_common_options(CLI::App& app, CommonOptions& c) {
+void add_experiment_options(CLI::App& app, CommonOptions& common, LearnerOptions& learner,
+                            size_t& episodes, const std::string& episodes_help,
+                            size_t& source_episodes, const std::string& source_episodes_help,
+                            const std::function<void()>& add_own) {
   app.option_defaults()->always_capture_default();
-  app.add_option("--runs", c.runs, "independent seeded runs per variant");
-  app.add_option("--seed", c.seed, "base seed (run r uses a seed derived from it)");
-  app.add_option("--threads", c.threads, "worker threads, 0 = all cores");
-  app.add_option("-o,--out", c.out, "output directory");
-  app.add_option("--data-dir", c.data_dir, "directory with schemas/ and migrations/");
-  app.add_option("--window", c.window, "moving-average window (plots, episodes to 90%)");
-  app.add_flag("--json", c.json, "print the summary as JSON on stdout");
-  app.add_flag("--no-plot", c.no_plot, "do not run gnuplot");
-  app.add_flag("!--no-progress", c.progress, "no progress on stderr");
-}
-
-void add_learning_options(CLI::App& app, LearnerOptions& learner) {
+  app.add_option("--runs", common.runs, "independent seeded runs per variant");
+  app.add_option("--seed", common.seed, "base seed (run r uses a seed derived from it)");
+  app.add_option("--threads", common.threads, "worker threads, 0 = all cores");
+  app.add_option("-o,--out", common.out, "output directory");
+  app.add_option("--data-dir", common.data_dir, "directory with schemas/ and migrations/");
+  app.add_option("--window", common.window, "moving-average window (plots, episodes to 90%)");
+  app.add_flag("--json", common.json, "print the summary as JSON on stdout");
+  app.add_flag("--no-plot", common.no_plot, "do not run gnuplot");
+  app.add_flag("!--no-progress", common.progress, "no progress on stderr");
+  app.add_option("--episodes", episodes, episodes_help);
+  app.add_option("--source-episodes", source_episodes, source_episodes_help);
+  add_own();
   app.add_option("--tau-scale", learner.temperature.scale,
                  "softmax temperature: scale in scale*e^(-decay n)+floor");
   app.add_option("--tau-decay", learner.temperature.decay, "softmax temperature: decay");

@@ -6,6 +6,7 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -100,13 +101,15 @@ struct CommonOptions {
   bool no_plot = false;
 };
 
-// The options every experiment takes (--runs, --seed, --threads, -o, --data-dir, --window,
-// --json, --no-plot, --no-progress), bound to `c`; their defaults are c's current values.
-void add_common_options(CLI::App& app, CommonOptions& c);
-
-// The learner's options every experiment takes (--tau-scale, --tau-decay, --tau-floor,
-// --alpha, --gamma, --eval-episodes), bound to `learner`; defaults are its values.
-void add_learning_options(CLI::App& app, LearnerOptions& learner);
+// The options of every experiment, in the order of its help: the common options (--runs,
+// --seed, --threads, -o, --data-dir, --window, --json, --no-plot, --no-progress), --episodes
+// and --source-episodes (the help texts say whose episodes), the experiment's own options
+// (what `add_own` adds), then the learner's (--tau-scale, --tau-decay, --tau-floor, --alpha,
+// --gamma, --eval-episodes). Each is bound to its field; its default is the field's value now.
+void add_experiment_options(CLI::App& app, CommonOptions& common, LearnerOptions& learner,
+                            size_t& episodes, const std::string& episodes_help,
+                            size_t& source_episodes, const std::string& source_episodes_help,
+                            const std::function<void()>& add_own);
 
 // The directory holding schemas/ and migrations/: `given` if not empty, else the first of
 // the current directory, the executable's ../.. (a build tree inside the source tree) and

@@ -513,12 +513,12 @@ void write_sweep_rows(std::ostream& csv, const RateResult& r) {
 }
 
 void add_crossroad_options(CLI::App& app, CrossroadExperimentOptions& o) {
-  add_common_options(app, o.common);
-  app.add_option("--episodes", o.episodes, "target learning episodes per run");
-  app.add_option("--source-episodes", o.source_episodes, "training episodes of the old controller");
-  app.add_option("--arrival", o.arrival, "car arrival probability per step and lane")
-      ->check(CLI::Range(0.0, 1.0));
-  add_learning_options(app, o.learner);
+  add_experiment_options(app, o.common, o.learner, o.episodes, "target learning episodes per run",
+                         o.source_episodes, "training episodes of the old controller", [&] {
+                           app.add_option("--arrival", o.arrival,
+                                          "car arrival probability per step and lane")
+                               ->check(CLI::Range(0.0, 1.0));
+                         });
   add_rule_options(app, o.rules,
                    "episodes per block of a keep-best monitor in every run (0: none)");
 }

@@ -336,15 +336,15 @@ void setup_farm(CLI::App& app, FarmExperimentOptions& o) {
   o.common.runs = 50;
   o.common.out = "qlab-out/farm";
   o.common.window = 10;
-  add_common_options(app, o.common);
-  app.add_option("--episodes", o.episodes, "target (robot 3) episodes per run");
-  app.add_option("--source-episodes", o.source_episodes, "training episodes of robots 1 and 2");
-  app.add_option("--size", o.size, "farm cells per side");
-  app.add_option("--crops", o.crops_per_kind, "crop beds of each kind");
-  app.add_option("--puddles", o.puddle_density, "fraction of free cells that are puddles");
-  app.add_option("--layout-seed", o.layout_seed, "seed of the farm layout");
-  app.add_option("--max-steps", o.max_steps, "steps after which an episode is truncated");
-  add_learning_options(app, o.learner);
+  add_experiment_options(
+      app, o.common, o.learner, o.episodes, "target (robot 3) episodes per run", o.source_episodes,
+      "training episodes of robots 1 and 2", [&] {
+        app.add_option("--size", o.size, "farm cells per side");
+        app.add_option("--crops", o.crops_per_kind, "crop beds of each kind");
+        app.add_option("--puddles", o.puddle_density, "fraction of free cells that are puddles");
+        app.add_option("--layout-seed", o.layout_seed, "seed of the farm layout");
+        app.add_option("--max-steps", o.max_steps, "steps after which an episode is truncated");
+      });
   app.add_flag("--uncertainty-step", o.uncertainty_step,
                "also run the fused start with the interval-driven step size");
   add_rule_options(app, o.rules,

@@ -349,20 +349,25 @@ int run_relation_crossroad(const RelationCrossroadOptions& ro) {
   return test.passed ? 0 : 1;
 }
 
+// --log-rows of both stories.
+void add_log_rows_option(CLI::App& app, uint64_t& log_rows) {
+  app.add_option("--log-rows", log_rows, "rows of the recorded paired log")
+      ->check(CLI::Range(uint64_t{1}, uint64_t{1} << 32));
+}
+
 void setup_relation_crossroad(CLI::App& app, RelationCrossroadOptions& ro) {
   CrossroadExperimentOptions& o = ro.crossroad;
   o.common.runs = 10;
   o.common.out = "qlab-out/relation-crossroad";
   o.common.window = 50;
   o.episodes = 4000;
-  add_common_options(app, o.common);
-  app.add_option("--episodes", o.episodes, "target learning episodes per run");
-  app.add_option("--source-episodes", o.source_episodes, "training episodes of the old controller");
-  app.add_option("--arrival", o.arrival, "car arrival probability per step and lane")
-      ->check(CLI::Range(0.0, 1.0));
-  app.add_option("--log-rows", ro.log_rows, "rows of the recorded paired log")
-      ->check(CLI::Range(uint64_t{1}, uint64_t{1} << 32));
-  add_learning_options(app, o.learner);
+  add_experiment_options(app, o.common, o.learner, o.episodes, "target learning episodes per run",
+                         o.source_episodes, "training episodes of the old controller", [&] {
+                           app.add_option("--arrival", o.arrival,
+                                          "car arrival probability per step and lane")
+                               ->check(CLI::Range(0.0, 1.0));
+                           add_log_rows_option(app, ro.log_rows);
+                         });
 }
 
 // ---- the farm ----
@@ -504,18 +509,17 @@ void setup_relation_farm(CLI::App& app, RelationFarmOptions& ro) {
   o.common.runs = 10;
   o.common.out = "qlab-out/relation-farm";
   o.common.window = 10;
-  add_common_options(app, o.common);
-  app.add_option("--episodes", o.episodes, "target (robot 3) episodes per run");
-  app.add_option("--source-episodes", o.source_episodes, "training episodes of robots 1 and 2");
-  app.add_option("--size", o.size, "farm cells per side");
-  app.add_option("--crops", o.crops_per_kind, "crop beds of each kind");
-  app.add_option("--max-steps", o.max_steps, "steps after which an episode is truncated");
-  app.add_option("--log-rows", ro.log_rows, "rows of the recorded paired log")
-      ->check(CLI::Range(uint64_t{1}, uint64_t{1} << 32));
-  app.add_option("--log-episode-steps", ro.log_episode_steps,
-                 "steps per episode of the recorded trial")
-      ->check(CLI::Range(uint64_t{1}, uint64_t{1} << 32));
-  add_learning_options(app, o.learner);
+  add_experiment_options(app, o.common, o.learner, o.episodes, "target (robot 3) episodes per run",
+                         o.source_episodes, "training episodes of robots 1 and 2", [&] {
+                           app.add_option("--size", o.size, "farm cells per side");
+                           app.add_option("--crops", o.crops_per_kind, "crop beds of each kind");
+                           app.add_option("--max-steps", o.max_steps,
+                                          "steps after which an episode is truncated");
+                           add_log_rows_option(app, ro.log_rows);
+                           app.add_option("--log-episode-steps", ro.log_episode_steps,
+                                          "steps per episode of the recorded trial")
+                               ->check(CLI::Range(uint64_t{1}, uint64_t{1} << 32));
+                         });
 }
 
 template <class Options>
