@@ -6,15 +6,14 @@
 #include <gtest/gtest.h>
 #include <rapidcheck/gtest.h>
 
-#include <algorithm>
 #include <cstring>
 #include <nlohmann/json.hpp>
 #include <optional>
-#include <random>
 #include <set>
 #include <string>
 #include <vector>
 
+#include "common/random_schema.h"
 #include "qmigrate/error.h"
 #include "qmigrate/relation.h"
 #include "qmigrate/schema.h"
@@ -27,52 +26,27 @@ namespace {
 
 using nlohmann::json;
 
-struct RandomFeature {
-  bool is_enum = false;
-  int64_t min = 0;
-  int64_t size = 1;
-  std::vector<std::string> values;
-};
+using testing_common::cell;
+using testing_common::RandomFeature;
 
 struct RandomSchema {
   std::vector<RandomFeature> features;
   Schema schema;
 };
 
-json cell(const RandomFeature& f, uint64_t digit) {
-  if (f.is_enum) return f.values[digit];
-  return f.min + int64_t(digit);
-}
-
+// One or two state and one or two action features of up to three values, named f<i> on both
+// sides of every relation (the middle schemas of a chain are old and new).
 RandomSchema gen_schema(const std::string& name) {
   const size_t state = *rc::gen::inRange<size_t>(1, 3);
   const size_t action = *rc::gen::inRange<size_t>(1, 3);
-  std::vector<RandomFeature> features;
-  json doc = {{"name", name}, {"version", 1}, {"state", json::array()}, {"action", json::array()}};
-  for (size_t i = 0; i < state + action; ++i) {
-    RandomFeature f;
-    f.is_enum = *rc::gen::arbitrary<bool>();
-    const std::string fname = "f" + std::to_string(i);
-    if (f.is_enum) {
-      const std::vector<std::string> pool{"A", "B", "C"};
-      f.values.assign(pool.begin(), pool.begin() + long(*rc::gen::inRange<size_t>(1, 4)));
-      f.size = int64_t(f.values.size());
-      doc[i < state ? "state" : "action"].push_back(
-          {{"name", fname}, {"type", "enum"}, {"values", f.values}});
-    } else {
-      f.min = *rc::gen::inRange<int64_t>(-1, 2);
-      f.size = *rc::gen::inRange<int64_t>(1, 4);
-      doc[i < state ? "state" : "action"].push_back(
-          {{"name", fname}, {"type", "int"}, {"min", f.min}, {"max", f.min + f.size - 1}});
-    }
-    features.push_back(f);
-  }
-  return {features, Schema::from_json(doc.dump(), name + ".json")};
+  std::vector<RandomFeature> features = testing_common::gen_features(state + action, 3);
+  Schema schema = testing_common::make_schema(name, "f", features, state);
+  return {std::move(features), std::move(schema)};
 }
 
 std::string literal(const RandomFeature& f) {
-  if (f.is_enum) return "'" + *rc::gen::elementOf(f.values) + "'";
-  return std::to_string(f.min + *rc::gen::inRange<int64_t>(0, f.size));
+  const json value = testing_common::random_cell(f);
+  return f.is_enum ? "'" + value.get<std::string>() + "'" : value.dump();
 }
 
 // A random boolean predicate over the rule's old features and every new feature.
@@ -128,23 +102,15 @@ std::vector<std::vector<uint64_t>> combinations(const std::vector<uint64_t>& siz
 // A random relation from `from` to `to`: the old features in rules of one or two, each any,
 // same, where or table.
 std::string gen_relation(const RandomSchema& from, const RandomSchema& to) {
-  std::vector<size_t> order(from.features.size());
-  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
-  std::shuffle(order.begin(), order.end(), std::mt19937(*rc::gen::arbitrary<uint32_t>()));
   json rules = json::array();
-  for (size_t i = 0; i < order.size();) {
-    const size_t count = std::min(order.size() - i, *rc::gen::inRange<size_t>(1, 3));
-    const std::vector<size_t> own(order.begin() + long(i), order.begin() + long(i + count));
-    i += count;
+  for (const std::vector<size_t>& own :
+       testing_common::random_rule_groups(from.features.size(), 2)) {
     json rule;
     json old = json::array();
     for (size_t f : own) old.push_back("f" + std::to_string(f));
     rule["old"] = old;
-    std::vector<size_t> same;
-    for (size_t g = 0; g < to.features.size(); ++g) {
-      if (own.size() == 1 && to.features[g].is_enum == from.features[own[0]].is_enum)
-        same.push_back(g);
-    }
+    const std::vector<size_t> same =
+        testing_common::same_candidates(from.features, own, to.features);
     const int kind = *rc::gen::inRange(0, 8);
     if (kind == 0) {
       rule["any"] = true;

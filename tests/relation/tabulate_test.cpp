@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "common/random_schema.h"
 #include "qmigrate/error.h"
 #include "qmigrate/relation.h"
 #include "qmigrate/schema.h"
@@ -202,145 +203,10 @@ TEST_F(HandWrittenTest, FirstEvaluationErrorInProjectionOrderIsReported) {
 
 // ---- Random schemas and relations ----
 
-struct RandomFeature {
-  bool is_enum = false;
-  int64_t min = 0;
-  int64_t size = 1;
-  std::vector<std::string> values;
-};
-
-nlohmann::json feature_json(const std::string& name, const RandomFeature& f) {
-  if (f.is_enum) return {{"name", name}, {"type", "enum"}, {"values", f.values}};
-  return {{"name", name}, {"type", "int"}, {"min", f.min}, {"max", f.min + f.size - 1}};
-}
-
-std::vector<RandomFeature> gen_features(size_t count) {
-  std::vector<RandomFeature> out;
-  for (size_t i = 0; i < count; ++i) {
-    RandomFeature f;
-    f.is_enum = *rc::gen::arbitrary<bool>();
-    if (f.is_enum) {
-      std::vector<std::string> pool = {"A", "B", "C", "D"};
-      pool = *rc::gen::container<std::vector<std::string>>(4, rc::gen::elementOf(pool));
-      std::vector<std::string> unique;
-      for (const auto& v : pool) {
-        if (std::find(unique.begin(), unique.end(), v) == unique.end()) unique.push_back(v);
-      }
-      unique.resize(std::min<size_t>(unique.size(), *rc::gen::inRange<size_t>(1, 4)));
-      f.values = unique;
-    } else {
-      f.min = *rc::gen::inRange<int64_t>(-3, 4);
-      f.size = *rc::gen::inRange<int64_t>(1, 5);
-    }
-    out.push_back(f);
-  }
-  return out;
-}
-
-Schema make_schema(const std::string& name, const std::string& prefix,
-                   const std::vector<RandomFeature>& features, size_t state_count) {
-  nlohmann::json doc = {{"name", name}, {"version", 1}};
-  doc["state"] = nlohmann::json::array();
-  doc["action"] = nlohmann::json::array();
-  for (size_t i = 0; i < features.size(); ++i) {
-    doc[i < state_count ? "state" : "action"].push_back(
-        feature_json(prefix + std::to_string(i), features[i]));
-  }
-  return Schema::from_json(doc.dump(), name + ".json");
-}
-
-// Random well-typed predicates over the rule's old features and the target's features.
-class PredicateGen {
- public:
-  PredicateGen(const std::vector<RandomFeature>& src, const std::vector<size_t>& own,
-               const std::vector<RandomFeature>& dst)
-      : src_(src), own_(own), dst_(dst) {}
-
-  std::string boolean(int depth) {
-    const int choice = *rc::gen::inRange(0, depth > 0 ? 7 : 3);
-    switch (choice) {
-      case 0:
-        return "(" + integer(depth) + ") " +
-               *rc::gen::elementOf(std::vector<std::string>{"<", "<=", ">", ">=", "==", "!="}) +
-               " (" + integer(depth) + ")";
-      case 1:
-      case 2: {
-        auto refs = enum_refs();
-        if (refs.empty()) return *rc::gen::arbitrary<bool>() ? "true" : "false";
-        const auto& [text, feature] = *rc::gen::elementOf(refs);
-        const std::string op = *rc::gen::arbitrary<bool>() ? " == " : " != ";
-        const int kind = *rc::gen::inRange(0, 3);
-        if (kind == 0) return text + op + literal_of(feature);
-        if (kind == 1) return text + op + (*rc::gen::elementOf(refs)).first;
-        return text + op + "((" + boolean(depth - 1) + ") ? " + literal_of(feature) + " : " +
-               literal_of(feature) + ")";
-      }
-      case 3:
-        return "(" + boolean(depth - 1) + ") && (" + boolean(depth - 1) + ")";
-      case 4:
-        return "(" + boolean(depth - 1) + ") || (" + boolean(depth - 1) + ")";
-      case 5:
-        return "!(" + boolean(depth - 1) + ")";
-      default:
-        return "(" + boolean(depth - 1) + ") ? (" + boolean(depth - 1) + ") : (" +
-               boolean(depth - 1) + ")";
-    }
-  }
-
-  std::string integer(int depth) {
-    std::vector<std::string> refs;
-    for (size_t i = 0; i < own_.size(); ++i) {
-      if (!src_[own_[i]].is_enum) refs.push_back("old.o" + std::to_string(own_[i]));
-    }
-    for (size_t i = 0; i < dst_.size(); ++i) {
-      if (!dst_[i].is_enum) refs.push_back("new.n" + std::to_string(i));
-    }
-    const int choice = *rc::gen::inRange(0, depth > 0 ? 8 : 2);
-    auto sub = [&] { return "(" + integer(depth - 1) + ")"; };
-    switch (choice) {
-      case 0:
-        return std::to_string(*rc::gen::inRange(-4, 5));
-      case 1:
-        return refs.empty() ? "3" : *rc::gen::elementOf(refs);
-      case 2:
-        return sub() + " " +
-               *rc::gen::elementOf(std::vector<std::string>{"+", "-", "*", "&", "|", "^"}) + " " +
-               sub();
-      case 3:
-        return sub() + (*rc::gen::arbitrary<bool>() ? " / " : " % ") + "(" + sub() + " | 1)";
-      case 4:
-        return sub() + (*rc::gen::arbitrary<bool>() ? " << " : " >> ") + "(" + sub() + " & 3)";
-      case 5:
-        return *rc::gen::elementOf(std::vector<std::string>{"abs", "popcount", "lowest_bit",
-                                                            "highest_bit", "-", "~"}) +
-               sub();
-      case 6:
-        return *rc::gen::elementOf(std::vector<std::string>{"min", "max"}) + "(" + sub() + ", " +
-               sub() + ")";
-      default:
-        return "bit(" + sub() + ", " + sub() + " & 7)";
-    }
-  }
-
- private:
-  std::vector<std::pair<std::string, const RandomFeature*>> enum_refs() const {
-    std::vector<std::pair<std::string, const RandomFeature*>> out;
-    for (size_t f : own_) {
-      if (src_[f].is_enum) out.emplace_back("old.o" + std::to_string(f), &src_[f]);
-    }
-    for (size_t i = 0; i < dst_.size(); ++i) {
-      if (dst_[i].is_enum) out.emplace_back("new.n" + std::to_string(i), &dst_[i]);
-    }
-    return out;
-  }
-  static std::string literal_of(const RandomFeature* f) {
-    return "'" + *rc::gen::elementOf(f->values) + "'";
-  }
-
-  const std::vector<RandomFeature>& src_;
-  const std::vector<size_t>& own_;
-  const std::vector<RandomFeature>& dst_;
-};
+using testing_common::cell;
+using testing_common::gen_features;
+using testing_common::make_schema;
+using testing_common::random_cell;
 
 RC_GTEST_PROP(TabulateProperty, EqualsTheDefinitionOnRandomRelations, ()) {
   const size_t src_state = *rc::gen::inRange<size_t>(1, 4);
@@ -352,49 +218,12 @@ RC_GTEST_PROP(TabulateProperty, EqualsTheDefinitionOnRandomRelations, ()) {
   const Schema source = make_schema("src", "o", src, src_state);
   const Schema target = make_schema("dst", "n", dst, dst_state);
 
-  // Partition the source features into rules of one to three features.
-  std::vector<size_t> order(src.size());
-  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
-  std::shuffle(order.begin(), order.end(), std::mt19937(*rc::gen::arbitrary<uint32_t>()));
-  nlohmann::json rules = nlohmann::json::array();
-  for (size_t i = 0; i < order.size();) {
-    const size_t n = std::min(order.size() - i, *rc::gen::inRange<size_t>(1, 4));
-    std::vector<size_t> own(order.begin() + long(i), order.begin() + long(i + n));
-    i += n;
-    nlohmann::json rule;
-    nlohmann::json old = nlohmann::json::array();
-    for (size_t f : own) old.push_back("o" + std::to_string(f));
-    rule["old"] = old;
-    std::vector<size_t> same_candidates;
-    for (size_t g = 0; g < dst.size(); ++g) {
-      if (own.size() == 1 && dst[g].is_enum == src[own[0]].is_enum) same_candidates.push_back(g);
-    }
-    const int kind = *rc::gen::inRange(0, 4);
-    if (kind == 0) {
-      rule["any"] = true;
-    } else if (kind == 1 && !same_candidates.empty()) {
-      rule["same"] = "n" + std::to_string(*rc::gen::elementOf(same_candidates));
-    } else {
-      rule["where"] = PredicateGen(src, own, dst).boolean(*rc::gen::inRange(0, 4));
-    }
-    rules.push_back(rule);
-  }
-  const nlohmann::json doc = {{"from", "src@1"}, {"to", "dst@1"}, {"rules", rules}};
-  RC_LOG() << doc.dump() << "\n";
-  const Relation rel = Relation::from_json(doc.dump(), "random.json", source, target);
+  // The source features in rules of one to three.
+  const std::string text = testing_common::random_relation_json("src@1", "dst@1", src, dst, 3);
+  RC_LOG() << text << "\n";
+  const Relation rel = Relation::from_json(text, "random.json", source, target);
   const auto tab = detail::tabulate(rel, source, target, *rc::gen::inRange(0, 3));
   RC_ASSERT(difference_from_definition(rel, source, target, tab) == "");
-}
-
-// A random value of feature f as a table cell (ints as numbers, enums by name).
-nlohmann::json random_cell(const RandomFeature& f) {
-  if (f.is_enum) return *rc::gen::elementOf(f.values);
-  return f.min + *rc::gen::inRange<int64_t>(0, f.size);
-}
-
-nlohmann::json cell_of_digit(const RandomFeature& f, uint64_t digit) {
-  if (f.is_enum) return f.values[digit];
-  return f.min + int64_t(digit);
 }
 
 // Table rules against the brute-force definition read straight from the JSON rows: a new pair
@@ -451,7 +280,7 @@ RC_GTEST_PROP(TableRuleProperty, EqualsTheRowsByBruteForce, ()) {
     for (const auto& row : rows) {
       bool match = true;
       for (size_t i = 0; i < news.size(); ++i) {
-        match = match && row[i] == cell_of_digit(dst[news[i]], new_digits[news[i]]);
+        match = match && row[i] == cell(dst[news[i]], new_digits[news[i]]);
       }
       any_row = any_row || match;
     }
@@ -461,18 +290,16 @@ RC_GTEST_PROP(TableRuleProperty, EqualsTheRowsByBruteForce, ()) {
       for (const auto& row : rows) {
         bool match = true;
         for (size_t i = 0; i < news.size(); ++i) {
-          match = match && row[i] == cell_of_digit(dst[news[i]], new_digits[news[i]]);
+          match = match && row[i] == cell(dst[news[i]], new_digits[news[i]]);
         }
         for (size_t i = 0; i < olds.size(); ++i) {
-          match = match && row[news.size() + i] == cell_of_digit(src[olds[i]], old_digits[olds[i]]);
+          match = match && row[news.size() + i] == cell(src[olds[i]], old_digits[olds[i]]);
         }
         expected = expected || match;
       }
       RC_ASSERT(rel.accepts(0, new_digits, old_digits) == expected);
       size_t i = 0;
-      while (i < src.size() &&
-             ++old_digits[i] == uint64_t(src[i].is_enum ? src[i].values.size() : src[i].size))
-        old_digits[i++] = 0;
+      while (i < src.size() && ++old_digits[i] == uint64_t(src[i].size)) old_digits[i++] = 0;
       if (i == src.size()) break;
     }
     // The rows shown for this pair are exactly the matching ones.
@@ -480,14 +307,12 @@ RC_GTEST_PROP(TableRuleProperty, EqualsTheRowsByBruteForce, ()) {
     for (size_t row : rel.table_rows_matching(0, new_digits)) {
       ++matching;
       for (size_t i = 0; i < news.size(); ++i) {
-        RC_ASSERT(rows[row][i] == cell_of_digit(dst[news[i]], new_digits[news[i]]));
+        RC_ASSERT(rows[row][i] == cell(dst[news[i]], new_digits[news[i]]));
       }
     }
     RC_ASSERT((matching > 0) == any_row);
     size_t i = 0;
-    while (i < dst.size() &&
-           ++new_digits[i] == uint64_t(dst[i].is_enum ? dst[i].values.size() : dst[i].size))
-      new_digits[i++] = 0;
+    while (i < dst.size() && ++new_digits[i] == uint64_t(dst[i].size)) new_digits[i++] = 0;
     if (i == dst.size()) break;
   }
   const auto tab = detail::tabulate(rel, source, target, *rc::gen::inRange(0, 3));

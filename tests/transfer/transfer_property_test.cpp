@@ -6,10 +6,10 @@
 
 #include <algorithm>
 #include <nlohmann/json.hpp>
-#include <random>
 #include <string>
 #include <vector>
 
+#include "common/random_schema.h"
 #include "qmigrate/error.h"
 #include "qmigrate/relation.h"
 #include "qmigrate/schema.h"
@@ -20,183 +20,9 @@ namespace qmigrate {
 namespace {
 
 using test::full_range;
-
-struct GenFeature {
-  bool is_enum = false;
-  int64_t min = 0;
-  int64_t size = 1;
-  std::vector<std::string> values;
-};
-
-std::vector<GenFeature> gen_features(size_t count) {
-  std::vector<GenFeature> out;
-  for (size_t i = 0; i < count; ++i) {
-    GenFeature f;
-    f.is_enum = *rc::gen::arbitrary<bool>();
-    if (f.is_enum) {
-      const std::vector<std::string> pool = {"A", "B", "C"};
-      const auto picks = *rc::gen::container<std::vector<bool>>(3, rc::gen::arbitrary<bool>());
-      for (size_t k = 0; k < pool.size(); ++k)
-        if (picks[k]) f.values.push_back(pool[k]);
-      if (f.values.size() < 2 && *full_range(0, 4) > 0) f.values = {"A", "C"};
-      if (f.values.empty()) f.values.push_back(*rc::gen::elementOf(pool));
-    } else {
-      f.min = *full_range<int64_t>(-2, 3);
-      f.size = *rc::gen::weightedOneOf<int64_t>(
-          {{1, rc::gen::just<int64_t>(1)}, {4, full_range<int64_t>(2, 5)}});
-    }
-    out.push_back(f);
-  }
-  return out;
-}
-
-std::string schema_json(const std::string& name, const std::string& prefix,
-                        const std::vector<GenFeature>& features, size_t state_count) {
-  nlohmann::json doc = {{"name", name},
-                        {"version", 1},
-                        {"state", nlohmann::json::array()},
-                        {"action", nlohmann::json::array()}};
-  for (size_t i = 0; i < features.size(); ++i) {
-    const GenFeature& f = features[i];
-    nlohmann::json j = {{"name", prefix + std::to_string(i)}};
-    if (f.is_enum) {
-      j["type"] = "enum";
-      j["values"] = f.values;
-    } else {
-      j["type"] = "int";
-      j["min"] = f.min;
-      j["max"] = f.min + f.size - 1;
-    }
-    doc[i < state_count ? "state" : "action"].push_back(j);
-  }
-  return doc.dump();
-}
-
-// Well-typed random predicates over a rule's own old features and all new features.
-class PredicateGen {
- public:
-  PredicateGen(const std::vector<GenFeature>& old_features, const std::vector<size_t>& own,
-               const std::vector<GenFeature>& new_features)
-      : old_(old_features), own_(own), new_(new_features) {}
-
-  std::string boolean(int depth) {
-    switch (*full_range(0, depth > 0 ? 7 : 3)) {
-      case 0:
-        return "(" + integer(depth) + ") " +
-               *rc::gen::elementOf(std::vector<std::string>{"<", "<=", ">", ">=", "==", "!="}) +
-               " (" + integer(depth) + ")";
-      case 1:
-      case 2: {
-        const auto refs = enum_refs();
-        if (refs.empty()) return *rc::gen::arbitrary<bool>() ? "true" : "false";
-        const auto& [text, feature] = *rc::gen::elementOf(refs);
-        const std::string op = *rc::gen::arbitrary<bool>() ? " == " : " != ";
-        switch (*full_range(0, 3)) {
-          case 0:
-            return text + op + literal(*feature);
-          case 1:
-            return text + op + (*rc::gen::elementOf(refs)).first;
-          default:
-            return text + op + "((" + boolean(depth - 1) + ") ? " + literal(*feature) + " : " +
-                   literal(*feature) + ")";
-        }
-      }
-      case 3:
-        return "(" + boolean(depth - 1) + ") && (" + boolean(depth - 1) + ")";
-      case 4:
-        return "(" + boolean(depth - 1) + ") || (" + boolean(depth - 1) + ")";
-      case 5:
-        return "!(" + boolean(depth - 1) + ")";
-      default:
-        return "(" + boolean(depth - 1) + ") ? (" + boolean(depth - 1) + ") : (" +
-               boolean(depth - 1) + ")";
-    }
-  }
-
-  std::string integer(int depth) {
-    std::vector<std::string> refs;
-    for (size_t f : own_)
-      if (!old_[f].is_enum) refs.push_back("old.o" + std::to_string(f));
-    for (size_t g = 0; g < new_.size(); ++g)
-      if (!new_[g].is_enum) refs.push_back("new.n" + std::to_string(g));
-    // std::string("("), not "(": GCC 12 warns falsely (-Wrestrict) on "(" + std::string.
-    auto sub = [&] { return std::string("(") + integer(depth - 1) + ")"; };
-    switch (*full_range(0, depth > 0 ? 7 : 2)) {
-      case 0:
-        return std::to_string(*full_range(-3, 5));
-      case 1:
-        return refs.empty() ? "2" : *rc::gen::elementOf(refs);
-      case 2:
-        return sub() + " " +
-               *rc::gen::elementOf(std::vector<std::string>{"+", "-", "*", "&", "|", "^"}) + " " +
-               sub();
-      case 3:
-        return sub() + (*rc::gen::arbitrary<bool>() ? " / " : " % ") + "(" + sub() + " | 1)";
-      case 4:
-        return *rc::gen::elementOf(std::vector<std::string>{"abs", "popcount", "lowest_bit",
-                                                            "highest_bit", "-", "~"}) +
-               sub();
-      case 5:
-        return *rc::gen::elementOf(std::vector<std::string>{"min", "max"}) + "(" + sub() + ", " +
-               sub() + ")";
-      default:
-        return "bit(" + sub() + ", " + sub() + " & 7)";
-    }
-  }
-
- private:
-  std::vector<std::pair<std::string, const GenFeature*>> enum_refs() const {
-    std::vector<std::pair<std::string, const GenFeature*>> out;
-    for (size_t f : own_)
-      if (old_[f].is_enum) out.emplace_back("old.o" + std::to_string(f), &old_[f]);
-    for (size_t g = 0; g < new_.size(); ++g)
-      if (new_[g].is_enum) out.emplace_back("new.n" + std::to_string(g), &new_[g]);
-    return out;
-  }
-  static std::string literal(const GenFeature& f) {
-    return "'" + *rc::gen::elementOf(f.values) + "'";
-  }
-
-  const std::vector<GenFeature>& old_;
-  const std::vector<size_t>& own_;
-  const std::vector<GenFeature>& new_;
-};
-
-// A random relation from `old_features` to `new_features` as JSON text.
-// `narrow` prefers "same" rules (small images, so that sources often conflict).
-std::string relation_json(const std::string& from, const std::string& to,
-                          const std::vector<GenFeature>& old_features,
-                          const std::vector<GenFeature>& new_features, bool narrow) {
-  std::vector<size_t> order(old_features.size());
-  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
-  std::shuffle(order.begin(), order.end(), std::mt19937(*rc::gen::arbitrary<uint32_t>()));
-  nlohmann::json rules = nlohmann::json::array();
-  for (size_t i = 0; i < order.size();) {
-    const size_t n = std::min(order.size() - i, *full_range<size_t>(1, 3));
-    std::vector<size_t> own(order.begin() + long(i), order.begin() + long(i + n));
-    i += n;
-    nlohmann::json rule;
-    if (own.size() == 1) {
-      rule["old"] = "o" + std::to_string(own[0]);
-    } else {
-      for (size_t f : own) rule["old"].push_back("o" + std::to_string(f));
-    }
-    std::vector<size_t> same_candidates;
-    for (size_t g = 0; g < new_features.size(); ++g)
-      if (own.size() == 1 && new_features[g].is_enum == old_features[own[0]].is_enum)
-        same_candidates.push_back(g);
-    const int kind = narrow ? *rc::gen::element(0, 1, 1, 1, 1, 2) : *full_range(0, 4);
-    if (kind == 0) {
-      rule["any"] = true;
-    } else if (kind == 1 && !same_candidates.empty()) {
-      rule["same"] = "n" + std::to_string(*rc::gen::elementOf(same_candidates));
-    } else {
-      rule["where"] = PredicateGen(old_features, own, new_features).boolean(*full_range(0, 4));
-    }
-    rules.push_back(rule);
-  }
-  return nlohmann::json{{"from", from}, {"to", to}, {"rules", rules}}.dump();
-}
+using testing_common::gen_features;
+using testing_common::random_relation_json;
+using testing_common::schema_json;
 
 rc::Gen<double> gen_q_value() {
   return rc::gen::oneOf(
@@ -236,7 +62,7 @@ Case gen_case(int min_sources, int max_sources, bool narrow) {
     const std::string name = "src" + std::to_string(s);
     Schema schema = Schema::from_json(schema_json(name, "o", old_features, state), name + ".json");
     const std::string text =
-        relation_json(name + "@1", "dst@1", old_features, new_features, narrow);
+        random_relation_json(name + "@1", "dst@1", old_features, new_features, 2, narrow);
     RC_LOG() << text << "\n";
     c.relations.push_back(Relation::from_json(text, name + "-to-dst.json", schema, c.target));
     QTable table{schema,
