@@ -9,6 +9,7 @@
 namespace qmigrate::sim::detail {
 
 // Uniform in [0, n) by rejection. REQUIRES: n >= 1.
+// Not Agent::uniform_below, which rejects the lowest draws: sharing would change a stream.
 inline uint64_t uniform_below(std::mt19937_64& rng, uint64_t n) {
   assert(n >= 1);
   const uint64_t limit = UINT64_MAX - UINT64_MAX % n;  // a multiple of n

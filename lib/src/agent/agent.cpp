@@ -359,6 +359,7 @@ double Agent::uniform01() { return static_cast<double>(rng_() >> 11) * 0x1.0p-53
 
 // An integer uniform in [0, n) without modulo bias: draws below 2^64 mod n are rejected so that
 // the accepted range [2^64 mod n, 2^64) holds a whole multiple of n values.
+// Not sim::detail::uniform_below, which rejects the top draws: sharing would change a stream.
 uint64_t Agent::uniform_below(uint64_t n) {
   assert(n > 0);
   const uint64_t reject_below = (0 - n) % n;  // == 2^64 mod n
