@@ -5,7 +5,6 @@
 #include <sqlite3.h>
 
 #include <chrono>
-#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
@@ -60,15 +59,6 @@ class BusyStore : public ::testing::Test {
     EXPECT_LT(waited, kBusyTimeout + kSlack) << r;
   }
 
-  std::vector<std::string> table_names() {
-    const auto r = run({"inspect", dir.str("out.db"), "--json"});
-    EXPECT_EQ(r.code, 0) << r;
-    std::vector<std::string> names;
-    const nlohmann::json report = nlohmann::json::parse(r.out);
-    for (const auto& t : report["tables"]) names.push_back(t["name"]);
-    return names;
-  }
-
   TempDir dir;
   Toy toy = write_toy(dir.path());
   sqlite3* holder_ = nullptr;
@@ -80,7 +70,7 @@ TEST_F(BusyStore, MigrateIntoItFailsWithinTheTimeoutAndWritesNothing) {
                        toy.half.string(), "-o", dir.str("out.db"), "--name", "new"});
   release();
   EXPECT_EQ(snapshot(dir / "out.db"), before_);
-  EXPECT_EQ(table_names(), std::vector<std::string>{"kept"});
+  EXPECT_EQ(table_names(dir / "out.db"), std::vector<std::string>{"kept"});
   // Once the lock is free the same command works.
   const auto r = run({"migrate", toy.schema2.string(), "--from", dir.str("src.db"), "--relation",
                       toy.half.string(), "-o", dir.str("out.db"), "--name", "new"});
@@ -91,7 +81,7 @@ TEST_F(BusyStore, RmFailsWithinTheTimeoutAndRemovesNothing) {
   expect_busy_failure({"rm", dir.str("out.db"), "kept"});
   release();
   EXPECT_EQ(snapshot(dir / "out.db"), before_);
-  EXPECT_EQ(table_names(), std::vector<std::string>{"kept"});
+  EXPECT_EQ(table_names(dir / "out.db"), std::vector<std::string>{"kept"});
 }
 
 }  // namespace

@@ -22,6 +22,8 @@
 #include <utility>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include <fcntl.h>
 #include <poll.h>
 #include <sys/wait.h>
@@ -156,6 +158,17 @@ inline std::string snapshot(const fs::path& db) {
   std::error_code ec;
   if (fs::exists(wal) && fs::file_size(wal, ec) > 0) s += " wal " + digest(read_bytes(wal));
   return s;
+}
+
+// The names of the tables in the store `db`, in the order of `qmigrate inspect`.
+inline std::vector<std::string> table_names(const fs::path& db) {
+  const RunResult r = run({"inspect", db.string(), "--json"});
+  EXPECT_EQ(r.code, 0) << r;
+  std::vector<std::string> names;
+  if (r.code != 0) return names;
+  const nlohmann::json report = nlohmann::json::parse(r.out);
+  for (const auto& t : report["tables"]) names.push_back(t["name"]);
+  return names;
 }
 
 class TempDir {

@@ -21,14 +21,6 @@ class Rm : public ::testing::Test {
       ASSERT_EQ(r.code, 0) << r;
     }
   }
-  std::vector<std::string> table_names() {
-    const auto r = run({"inspect", dir.str("a.db"), "--json"});
-    EXPECT_EQ(r.code, 0) << r;
-    std::vector<std::string> names;
-    const nlohmann::json report = nlohmann::json::parse(r.out);
-    for (const auto& t : report["tables"]) names.push_back(t["name"]);
-    return names;
-  }
   TempDir dir;
   Toy toy = write_toy(dir.path());
 };
@@ -37,7 +29,7 @@ TEST_F(Rm, RemovesTheNamedTables) {
   auto r = run({"rm", dir.str("a.db"), "one", "three"});
   ASSERT_EQ(r.code, 0) << r;
   EXPECT_EQ(r.out, "removed one\nremoved three\n");
-  EXPECT_EQ(table_names(), std::vector<std::string>{"two"});
+  EXPECT_EQ(table_names(dir / "a.db"), std::vector<std::string>{"two"});
   EXPECT_EQ(run({"verify", dir.str("a.db")}).code, 0);
   r = run({"rm", dir.str("a.db"), "two", "--json"});
   ASSERT_EQ(r.code, 0) << r;
@@ -51,7 +43,7 @@ TEST_F(Rm, UnknownNameRemovesNothing) {
   EXPECT_NE(r.err.find("no table 'nope'"), std::string::npos) << r;
   EXPECT_NE(r.err.find(dir.str("a.db")), std::string::npos) << r;
   EXPECT_EQ(snapshot(dir / "a.db"), before);
-  EXPECT_EQ(table_names().size(), 3u);
+  EXPECT_EQ(table_names(dir / "a.db").size(), 3u);
 }
 
 TEST_F(Rm, MissingStoreAndMissingNamesAreErrors) {
