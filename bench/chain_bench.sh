@@ -13,7 +13,9 @@ set -euo pipefail
 build=${1:?usage: bench/chain_bench.sh BUILD_DIR [REPS]}
 reps=${2:-5}
 repo=$(cd "$(dirname "$0")/.." && pwd)
+. "$repo/bench/common.sh"
 qmigrate="$build/app/qmigrate"
+require_binary chain_bench "$qmigrate" "$build" qmigrate
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 
@@ -31,8 +33,6 @@ direct=(--relation "$repo/migrations/crossroad-1-to-2.json")
 chain=(--relation "$repo/migrations/crossroad-1-to-cam.json" --relation "$repo/migrations/crossroad-cam-to-2.json" "${via[@]}")
 joint=(--relation "$work/1-to-cam-joint.json" --relation "$repo/migrations/crossroad-cam-to-2.json" "${via[@]}")
 
-median() { sort -g | awk '{ v[NR] = $1 } END { print (NR % 2) ? v[(NR + 1) / 2] : (v[NR / 2] + v[NR / 2 + 1]) / 2 }'; }
-
 measure() {  # name, relation options...
   local name=$1; shift
   : > "$work/wall" ; : > "$work/rss" ; : > "$work/load" ; : > "$work/compute"
@@ -40,8 +40,8 @@ measure() {  # name, relation options...
     rm -f "$work/out.db"
     /usr/bin/time -v "$qmigrate" migrate "$repo/schemas/crossroad-2.json" --from "$work/old.db" "$@" \
       -o "$work/out.db" --json > "$work/report.json" 2> "$work/time.txt"
-    awk -F': ' '/Elapsed \(wall clock\)/ { n = split($2, p, ":"); s = 0; for (i = 1; i <= n; i++) s = s * 60 + p[i]; print s }' "$work/time.txt" >> "$work/wall"
-    awk -F': ' '/Maximum resident set size/ { print $2 / 1024 }' "$work/time.txt" >> "$work/rss"
+    time_wall_s "$work/time.txt" >> "$work/wall"
+    time_peak_mib "$work/time.txt" >> "$work/rss"
     python3 -c 'import json,sys; t = json.load(open(sys.argv[1]))["timings"]; print(t["load"]); print(t["compute"], file=sys.stderr)' \
       "$work/report.json" >> "$work/load" 2>> "$work/compute"
   done

@@ -6,13 +6,14 @@
 #   experiment, wall seconds, user seconds, system seconds, load average at the start, nproc.
 set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
+. "$here/bench/common.sh"
 build="${1:-$here/build-qlab}"
 out="${2:-$here/qlab-bench}"
 shift $(( $# > 2 ? 2 : $# )) || true
 experiments=("$@")
 [ ${#experiments[@]} -eq 0 ] && experiments=(demo farm crossroad sweep)
 qlab="$build/app/qlab"
-[ -x "$qlab" ] || { echo "qlab_bench: no $qlab; build it: ninja -C $build qlab" >&2; exit 1; }
+require_binary qlab_bench "$qlab" "$build" qlab
 mkdir -p "$out"
 for e in "${experiments[@]}"; do
   case "$e" in
@@ -23,14 +24,6 @@ for e in "${experiments[@]}"; do
                      --sweep-rates 0.1,0.2,0.3,0.4,0.5 --sweep-runs 10 --sweep-episodes 4000) ;;
     *) echo "qlab_bench: unknown experiment $e" >&2; exit 2 ;;
   esac
-  mkdir -p "$out/$e"
-  load="$(cut -d' ' -f1 /proc/loadavg)"
-  start=$(date +%s.%N)
-  /usr/bin/time -f "%U %S" -o "$out/$e/time.txt" \
-    "$qlab" "${args[@]}" --data-dir "$here" -o "$out/$e" --no-progress \
-    >"$out/$e/stdout.txt" 2>"$out/$e/stderr.txt"
-  end=$(date +%s.%N)
-  wall=$(echo "$end - $start" | bc)
-  read -r user sys <"$out/$e/time.txt"
-  printf '%s\t%.1f\t%s\t%s\t%s\t%s\n' "$e" "$wall" "$user" "$sys" "$load" "$(nproc)" | tee -a "$out/times.tsv"
+  times=$(run_qlab "$qlab" "$here" "$out/$e" "${args[@]}")
+  printf '%s\t%s\t%s\n' "$e" "$times" "$(nproc)" | tee -a "$out/times.tsv"
 done

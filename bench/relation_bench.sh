@@ -9,7 +9,9 @@ set -euo pipefail
 build=${1:?usage: bench/relation_bench.sh BUILD_DIR [ROWS]}
 rows=${2:-10000000}
 repo=$(cd "$(dirname "$0")/.." && pwd)
+. "$repo/bench/common.sh"
 qmigrate="$build/app/qmigrate"
+require_binary relation_bench "$qmigrate" "$build" qmigrate
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 
@@ -29,11 +31,11 @@ measure() {  # name, command...
   local name=$1; shift
   /usr/bin/time -v "$@" > /dev/null 2> "$work/time.txt" || true
   local secs cpu rss
-  secs=$(awk -F': ' '/Elapsed \(wall clock\)/ { n = split($2, p, ":"); s = 0; for (i = 1; i <= n; i++) s = s * 60 + p[i]; print s }' "$work/time.txt")
-  cpu=$(awk -F': ' '/User time|System time/ { s += $2 } END { print s }' "$work/time.txt")
-  rss=$(awk -F': ' '/Maximum resident set size/ { print $2 }' "$work/time.txt")
+  secs=$(time_wall_s "$work/time.txt")
+  cpu=$(time_cpu_s "$work/time.txt")
+  rss=$(time_peak_mib "$work/time.txt")
   awk -v name="$name" -v rows="$rows" -v s="$secs" -v cpu="$cpu" -v rss="$rss" \
-    'BEGIN { printf "%-28s %8.2f s wall %10.0f rows/s  %8.2f s CPU %10.0f rows/s  peak RSS %6.1f MiB\n", name, s, rows / s, cpu, rows / cpu, rss / 1024 }'
+    'BEGIN { printf "%-28s %8.2f s wall %10.0f rows/s  %8.2f s CPU %10.0f rows/s  peak RSS %6.1f MiB\n", name, s, rows / s, cpu, rows / cpu, rss }'
 }
 
 export QMIGRATE_SCHEMAS="$repo/schemas"

@@ -8,13 +8,14 @@
 # OUT_DIR/times.tsv gets: experiment, wall seconds, user seconds, system seconds, load average.
 set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
+. "$here/bench/common.sh"
 build="${1:?usage: bench/relation_story.sh BUILD_DIR OUT_DIR [experiment]...}"
 out="${2:?usage: bench/relation_story.sh BUILD_DIR OUT_DIR [experiment]...}"
 shift 2
 experiments=("$@")
 [ ${#experiments[@]} -eq 0 ] && experiments=(crossroad farm)
 qlab="$build/app/qlab"
-[ -x "$qlab" ] || { echo "relation_story: no $qlab; build it: cmake --build $build --target qlab" >&2; exit 1; }
+require_binary relation_story "$qlab" "$build" qlab
 mkdir -p "$out"
 for e in "${experiments[@]}"; do
   case "$e" in
@@ -24,16 +25,8 @@ for e in "${experiments[@]}"; do
     farm-full)      args=(relation-farm --runs 50 --episodes 500 --source-episodes 1000 --log-rows 200000) ;;
     *) echo "relation_story: unknown experiment $e" >&2; exit 2 ;;
   esac
-  mkdir -p "$out/$e"
-  load="$(cut -d' ' -f1 /proc/loadavg)"
-  start=$(date +%s.%N)
-  /usr/bin/time -f "%U %S" -o "$out/$e/time.txt" \
-    "$qlab" "${args[@]}" --data-dir "$here" -o "$out/$e" --no-progress \
-    >"$out/$e/stdout.txt" 2>"$out/$e/stderr.txt"
-  end=$(date +%s.%N)
-  wall=$(echo "$end - $start" | bc)
-  read -r user sys <"$out/$e/time.txt"
-  printf '%s\t%.1f\t%s\t%s\t%s\n' "$e" "$wall" "$user" "$sys" "$load" | tee -a "$out/times.tsv"
+  times=$(run_qlab "$qlab" "$here" "$out/$e" "${args[@]}")
+  printf '%s\t%s\n' "$e" "$times" | tee -a "$out/times.tsv"
   case "$e" in
     crossroad*) stem=crossroad ;;
     farm*)      stem=farm ;;
