@@ -195,15 +195,6 @@ EngineRun run(const HandCase& c, const TransferOptions& options, const EngineTun
   return out;
 }
 
-// Whether every pair is covered by every source with lo == hi == q bit for bit.
-bool is_exact(const test::RefResult& r, size_t source_count) {
-  for (size_t t = 0; t < r.q.size(); ++t)
-    if (r.sources[t] != source_count || !test::same_bits(r.lo[t], r.q[t]) ||
-        !test::same_bits(r.hi[t], r.q[t]))
-      return false;
-  return true;
-}
-
 // Whether every set of every rule has at most one tuple (the exact-only pass is tried).
 bool single_tuple_sets(const HandCase& c) {
   for (const auto& s : c.sources)
@@ -245,27 +236,9 @@ void check_exact_only(const HandCase& c, const TransferOptions& options, const E
                       const test::RefResult& want, bool exact_mean) {
   const EngineRun got = run(c, options, tuning, true);
   expect_equal(got, want, "exact-only", exact_mean);
-  const bool exact = is_exact(want, c.sources.size());
+  const bool exact = test::is_exact(want, c.sources.size());
   RC_ASSERT(got.exact == (exact && single_tuple_sets(c)));
   RC_CLASSIFY(got.exact, "exact-only output stood");
-}
-
-std::vector<TransferOptions> all_option_combinations(double default_value) {
-  std::vector<TransferOptions> all;
-  for (Fusion fuse : {Fusion::kIntersect, Fusion::kHull})
-    for (ConflictPolicy policy : {ConflictPolicy::kHull, ConflictPolicy::kNarrowest}) {
-      if (fuse == Fusion::kHull && policy == ConflictPolicy::kNarrowest) continue;
-      for (Estimate estimate : {Estimate::kMidrange, Estimate::kMin, Estimate::kMax,
-                                Estimate::kMean, Estimate::kMedian}) {
-        TransferOptions options;
-        options.fuse = fuse;
-        options.on_conflict = policy;
-        options.estimate = estimate;
-        options.default_value = default_value;
-        all.push_back(options);
-      }
-    }
-  return all;
 }
 
 rc::Gen<EngineTuning> gen_tuning() {
@@ -290,7 +263,7 @@ RC_GTEST_PROP(EngineCore, EqualsBruteForceBitForBit, ()) {
   const auto images = brute_force_images(c);
   std::vector<std::vector<double>> values;
   for (const auto& s : c.sources) values.push_back(s.q);
-  for (TransferOptions options : all_option_combinations(default_value)) {
+  for (TransferOptions options : test::all_option_combinations(default_value)) {
     const test::RefResult want =
         test::reference_transfer(images, values, c.target.pair_count, options);
     for (int threads : {1, 2}) {
@@ -378,7 +351,7 @@ RC_GTEST_PROP(EngineCore, EqualsBruteForceOnBenchmarkShapes, ()) {
   for (const auto& s : c.sources) values.push_back(s.q);
   RC_CLASSIFY(c.sources.size() > 1, "several sources");
   RC_CLASSIFY(c.target.pair_count >= 256, "256+ pairs");
-  for (TransferOptions options : all_option_combinations(-0.0)) {
+  for (TransferOptions options : test::all_option_combinations(-0.0)) {
     const test::RefResult want =
         test::reference_transfer(images, values, c.target.pair_count, options);
     for (int threads : {1, 2}) {
@@ -392,7 +365,7 @@ RC_GTEST_PROP(EngineCore, EqualsBruteForceOnBenchmarkShapes, ()) {
 RC_GTEST_PROP(EngineCore, StatisticsOnlyEqualsFullRun, ()) {
   const HandCase c = *gen_hand_case(2);
   const EngineTuning tuning = *gen_tuning();
-  for (const TransferOptions& options : all_option_combinations(0.0)) {
+  for (const TransferOptions& options : test::all_option_combinations(0.0)) {
     const EngineRun full = run(c, options, tuning);
     std::vector<EngineSource> sources;
     for (const auto& s : c.sources) sources.push_back(EngineSource{s.rules, s.q, &s.layout});
@@ -413,7 +386,7 @@ RC_GTEST_PROP(EngineCore, FusionIsOrderIndependent, ()) {
   HandCase permuted = c;
   std::mt19937 rng(*rc::gen::arbitrary<uint32_t>());
   std::shuffle(permuted.sources.begin(), permuted.sources.end(), rng);
-  for (const TransferOptions& options : all_option_combinations(1.0)) {
+  for (const TransferOptions& options : test::all_option_combinations(1.0)) {
     if (options.fuse == Fusion::kIntersect && options.on_conflict == ConflictPolicy::kNarrowest)
       continue;
     const EngineRun a = run(c, options, tuning);
@@ -450,7 +423,7 @@ RC_GTEST_PROP(EngineCore, IdentityReproducesTheTable, ()) {
   source.q = *rc::gen::container<std::vector<double>>(source.layout.pair_count, gen_q_value());
   c.sources.push_back(source);
   const EngineTuning tuning = *gen_tuning();
-  for (const TransferOptions& options : all_option_combinations(5.0)) {
+  for (const TransferOptions& options : test::all_option_combinations(5.0)) {
     const EngineRun got = run(c, options, tuning);
     RC_ASSERT(test::first_difference(got.q, source.q) == -1);
     RC_ASSERT(test::first_difference(got.lo, source.q) == -1);

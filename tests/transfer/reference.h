@@ -243,4 +243,32 @@ inline int64_t first_difference(const std::vector<double>& a, const std::vector<
   return -1;
 }
 
+// Whether every pair is covered by every source with lo == hi == q bit for bit.
+inline bool is_exact(const RefResult& r, size_t source_count) {
+  for (size_t t = 0; t < r.q.size(); ++t)
+    if (r.sources[t] != source_count || !same_bits(r.lo[t], r.q[t]) || !same_bits(r.hi[t], r.q[t]))
+      return false;
+  return true;
+}
+
+// Every fusion, conflict policy (hull fusion has none of its own) and estimate, with
+// `default_value` for uncovered pairs.
+inline std::vector<TransferOptions> all_option_combinations(double default_value) {
+  std::vector<TransferOptions> all;
+  for (Fusion fuse : {Fusion::kIntersect, Fusion::kHull})
+    for (ConflictPolicy policy : {ConflictPolicy::kHull, ConflictPolicy::kNarrowest}) {
+      if (fuse == Fusion::kHull && policy == ConflictPolicy::kNarrowest) continue;
+      for (Estimate estimate : {Estimate::kMidrange, Estimate::kMin, Estimate::kMax,
+                                Estimate::kMean, Estimate::kMedian}) {
+        TransferOptions options;
+        options.fuse = fuse;
+        options.on_conflict = policy;
+        options.estimate = estimate;
+        options.default_value = default_value;
+        all.push_back(options);
+      }
+    }
+  return all;
+}
+
 }  // namespace qmigrate::test

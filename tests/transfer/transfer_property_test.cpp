@@ -103,33 +103,6 @@ bool brute_force_images(const Case& c, std::vector<std::vector<std::vector<uint6
   return true;
 }
 
-std::vector<TransferOptions> all_option_combinations(double default_value) {
-  std::vector<TransferOptions> all;
-  for (Fusion fuse : {Fusion::kIntersect, Fusion::kHull})
-    for (ConflictPolicy policy : {ConflictPolicy::kHull, ConflictPolicy::kNarrowest}) {
-      if (fuse == Fusion::kHull && policy == ConflictPolicy::kNarrowest) continue;
-      for (Estimate estimate : {Estimate::kMidrange, Estimate::kMin, Estimate::kMax,
-                                Estimate::kMean, Estimate::kMedian}) {
-        TransferOptions options;
-        options.fuse = fuse;
-        options.on_conflict = policy;
-        options.estimate = estimate;
-        options.default_value = default_value;
-        all.push_back(options);
-      }
-    }
-  return all;
-}
-
-// Whether every pair is covered by every source with lo == hi == q bit for bit.
-bool is_exact(const test::RefResult& r, size_t source_count) {
-  for (size_t t = 0; t < r.q.size(); ++t)
-    if (r.sources[t] != source_count || !test::same_bits(r.lo[t], r.q[t]) ||
-        !test::same_bits(r.hi[t], r.q[t]))
-      return false;
-  return true;
-}
-
 void check_against_brute_force(const Case& c) {
   const auto sources = c.sources();
   std::vector<std::vector<std::vector<uint64_t>>> images;
@@ -157,7 +130,7 @@ void check_against_brute_force(const Case& c) {
   }
   const double default_value = *rc::gen::element(0.0, -0.0, -7.5, 42.0);
   const uint64_t probe = *full_range<uint64_t>(0, c.target.pair_count());
-  for (TransferOptions options : all_option_combinations(default_value)) {
+  for (TransferOptions options : test::all_option_combinations(default_value)) {
     const test::RefResult want =
         test::reference_transfer(images, values, c.target.pair_count(), options);
     for (int threads : {1, 2}) {
@@ -181,7 +154,7 @@ void check_against_brute_force(const Case& c) {
       TransferOptions compact_options = options;
       compact_options.exact_only = true;
       TransferResult compact = transfer(c.target, sources, compact_options);
-      RC_ASSERT(!compact.table.compact() || is_exact(want, c.tables.size()));
+      RC_ASSERT(!compact.table.compact() || test::is_exact(want, c.tables.size()));
       RC_CLASSIFY(compact.table.compact(), "compact");
       if (compact.table.compact()) {
         RC_ASSERT(compact.table.lo.empty() && compact.table.sources.empty());
@@ -247,7 +220,7 @@ RC_GTEST_PROP(Transfer, IdentityRelationReproducesTheTable, ()) {
                      {},
                      {}};
   const TransferSource sources[] = {{&table, &relation}};
-  for (const TransferOptions& options : all_option_combinations(3.0)) {
+  for (const TransferOptions& options : test::all_option_combinations(3.0)) {
     const TransferResult got = transfer(target, sources, options);
     RC_ASSERT(test::first_difference(got.table.q, table.q) == -1);
     RC_ASSERT(test::first_difference(got.table.lo, table.q) == -1);
