@@ -18,7 +18,7 @@ std::vector<RuleVariant> RuleOptions::variants() const {
       throw qmigrate::Error(qmigrate::Error::Kind::kInvalid,
                             "--rules: '" + name +
                                 "' is not a learning rule (q-learning, prior-residual, guarded, "
-                                "prior-tiles)");
+                                "prior-tiles, guarded-tiles)");
     }
     qmigrate::LearnerOptions o;
     o.rule = *rule;
@@ -30,7 +30,7 @@ std::vector<RuleVariant> RuleOptions::variants() const {
 void add_rule_options(CLI::App& app, RuleOptions& rules, const std::string& keep_best_help) {
   app.add_option("--rules", rules.names,
                  "learning rules to run on the migrated starts besides Q-learning: "
-                 "prior-residual, guarded, prior-tiles (comma-separated)")
+                 "prior-residual, guarded, prior-tiles, guarded-tiles (comma-separated)")
       ->delimiter(',');
   app.add_option("--keep-best-block", rules.keep_best_block, keep_best_help);
 }

@@ -125,7 +125,8 @@ TEST(PriorResidual, ResidualsDominateWithVisits) {
 
 TEST(HierarchicalRules, OnSingletonGroupsTheyAreQLearning) {
   // A table that is not migrated has nothing to share: each rule must be Q-learning exactly.
-  for (LearningRule r : {LearningRule::kPriorResidual, LearningRule::kPriorTiles}) {
+  for (LearningRule r :
+       {LearningRule::kPriorResidual, LearningRule::kPriorTiles, LearningRule::kGuardedTiles}) {
     Chain env(7, 60);
     Agent plain = Agent::create(env.zero_table(), with_rule(LearningRule::kQLearning, 5));
     Agent rule = Agent::create(env.zero_table(), with_rule(r, 5));
@@ -206,6 +207,107 @@ TEST(PriorTiles, TooManyTilesIsInvalid) {
   const std::string message = testing_common::message_of(
       [] { Agent::create(migrated_grid(64, 2, 2), with_rule(LearningRule::kPriorTiles)); });
   EXPECT_NE(message.find("prior-tiles would need 4224 tile values"), std::string::npos) << message;
+}
+
+TEST(GuardedTiles, LearnsPriorTilesEstimatesExactly) {
+  Agent tiles = Agent::create(migrated_grid(4, 3, 2), with_rule(LearningRule::kPriorTiles));
+  Agent guarded = Agent::create(migrated_grid(4, 3, 2), with_rule(LearningRule::kGuardedTiles));
+  for (int i = 0; i < 50; ++i) {
+    for (uint64_t s = 0; s < 12; ++s) {
+      const double reward = static_cast<double>((s * 7 + static_cast<uint64_t>(i)) % 5) - 2.0;
+      tiles.learn(s, i % 2, reward, (s + 3) % 12, s == 11);
+      guarded.learn(s, i % 2, reward, (s + 3) % 12, s == 11);
+    }
+  }
+  EXPECT_TRUE(same_bits(guarded.current_table().q, tiles.current_table().q));
+  EXPECT_TRUE(same_bits(guarded.table().q, migrated_grid(4, 3, 2).q));  // the start stays
+}
+
+// Group x 1 (start L 1, R 2): R earns 10 where y is 1 or 2, L earns 10 where y is 0, the
+// other action 0; `rounds` rounds over y.
+void teach_refinement(Agent& agent, int rounds) {
+  for (int i = 0; i < rounds; ++i) {
+    for (uint64_t y = 0; y < 3; ++y) {
+      agent.learn(1 * 3 + y, 0, y == 0 ? 10.0 : 0.0, 0, true);
+      agent.learn(1 * 3 + y, 1, y == 0 ? 0.0 : 10.0, 0, true);
+    }
+  }
+}
+
+AgentOptions greedy_guarded_tiles(uint32_t min_visits, double z = 2.0) {
+  AgentOptions o = with_rule(LearningRule::kGuardedTiles);
+  o.policy = Policy::kGreedy;
+  o.learner.guard_min_visits = min_visits;
+  o.learner.guard_z = z;
+  return o;
+}
+
+TEST(GuardedTiles, ActsOnTheStartUntilTheRefinementIsConfident) {
+  Agent agent = Agent::create(migrated_grid(), greedy_guarded_tiles(100));
+  // 90 updates of each action of the group's prior.
+  teach_refinement(agent, 30);
+  EXPECT_GT(agent.q(1 * 3 + 0, 0), agent.q(1 * 3 + 0, 1));  // estimated: L where y is 0 ...
+  EXPECT_EQ(agent.greedy_action(1 * 3 + 0), 1u);            // ... but 90 updates are too few
+  teach_refinement(agent, 200);
+  EXPECT_EQ(agent.greedy_action(1 * 3 + 0), 0u);  // the tile of y 0 is confident: L
+  EXPECT_EQ(agent.greedy_action(1 * 3 + 1), 1u);  // elsewhere the source's R
+  EXPECT_EQ(agent.greedy_action(2 * 3 + 0), 1u);  // another group: never updated
+  // With a margin no evidence reaches, the start's policy stays.
+  Agent strict = Agent::create(migrated_grid(), greedy_guarded_tiles(100, 1e9));
+  teach_refinement(strict, 230);
+  EXPECT_EQ(strict.greedy_action(1 * 3 + 0), 1u);
+}
+
+TEST(GuardedTiles, AGroupWhosePriorLeavesTheSourceKeepsTheSourcesPolicy) {
+  // L earns 10 and R 0 in every state of group x 1: the group-level decision changes, which
+  // the guard never follows (prior-tiles does).
+  Agent agent = Agent::create(migrated_grid(), greedy_guarded_tiles(1));
+  AgentOptions o = greedy_guarded_tiles(1);
+  o.learner.rule = LearningRule::kPriorTiles;
+  Agent tiles = Agent::create(migrated_grid(), o);
+  for (int i = 0; i < 100; ++i) {
+    for (uint64_t y = 0; y < 3; ++y) {
+      for (Agent* a : {&agent, &tiles}) {
+        a->learn(1 * 3 + y, 0, 10.0, 0, true);
+        a->learn(1 * 3 + y, 1, 0.0, 0, true);
+      }
+    }
+  }
+  for (uint64_t y = 0; y < 3; ++y) {
+    EXPECT_GT(agent.q(1 * 3 + y, 0), agent.q(1 * 3 + y, 1));
+    EXPECT_EQ(agent.greedy_action(1 * 3 + y), 1u) << y;
+    EXPECT_EQ(tiles.greedy_action(1 * 3 + y), 0u) << y;
+  }
+}
+
+TEST(GuardedTiles, NoisyEvidenceDoesNotMoveThePolicy) {
+  // Where y is 0, L's rewards alternate +-60 around 10: its estimate is above R's, but the
+  // TD errors are too noisy for the guard; without the margin (z = 0) the guard opens.
+  const auto teach = [](Agent& agent) {
+    for (int i = 0; i < 300; ++i) {
+      for (uint64_t y = 0; y < 3; ++y) {
+        const double l = y == 0 ? 10.0 + (i % 2 ? 60.0 : -60.0) : 0.0;
+        agent.learn(1 * 3 + y, 0, l, 0, true);
+        agent.learn(1 * 3 + y, 1, y == 0 ? 0.0 : 10.0, 0, true);
+      }
+    }
+  };
+  Agent agent = Agent::create(migrated_grid(), greedy_guarded_tiles(10));
+  teach(agent);
+  ASSERT_GT(agent.q(1 * 3 + 0, 0), agent.q(1 * 3 + 0, 1));
+  EXPECT_EQ(agent.greedy_action(1 * 3 + 0), 1u);
+  Agent eager = Agent::create(migrated_grid(), greedy_guarded_tiles(10, 0.0));
+  teach(eager);
+  EXPECT_EQ(eager.greedy_action(1 * 3 + 0), 0u);
+}
+
+TEST(GuardedTiles, SoftmaxFollowsTheActingValues) {
+  AgentOptions o = with_rule(LearningRule::kGuardedTiles);
+  o.temperature = constant_temperature(1.0);
+  Agent agent = Agent::create(migrated_grid(), o);
+  agent.learn(1 * 3 + 0, 1, -100.0, 0, true);  // the estimate of R collapses: one update
+  const std::vector<double> p = agent.action_probabilities(1 * 3 + 0);
+  EXPECT_NEAR(p[1], 1.0 / (1.0 + std::exp(1.0 - 2.0)), 1e-12);  // the start's L 1, R 2
 }
 
 TEST(LearnerRuntime, SetOptionsToAnotherRuleStartsItFromTheCurrentEstimates) {
@@ -324,6 +426,11 @@ TEST(LearnerOptionsValidation, BadValuesAreInvalid) {
   EXPECT_EQ(kind_of([&] { validate(o); }), Error::Kind::kInvalid);
   EXPECT_EQ(parse_learning_rule("guarded"), LearningRule::kGuarded);
   EXPECT_EQ(parse_learning_rule("prior-residual"), LearningRule::kPriorResidual);
+  EXPECT_EQ(parse_learning_rule("guarded-tiles"), LearningRule::kGuardedTiles);
+  EXPECT_STREQ(to_string(LearningRule::kGuardedTiles), "guarded-tiles");
+  o = with_rule(LearningRule::kGuardedTiles);
+  o.learner.guard_min_visits = 0;
+  EXPECT_EQ(kind_of([&] { validate(o); }), Error::Kind::kInvalid);
   EXPECT_FALSE(parse_learning_rule("sarsa").has_value());
 }
 
@@ -416,6 +523,30 @@ TEST(LearnerRecord, GuardedResumesBitIdentically) {
 
 TEST(LearnerRecord, PriorTilesResumesBitIdentically) {
   check_resume(with_rule(LearningRule::kPriorTiles, 14), migrated_chain(Chain(7)));
+}
+
+TEST(LearnerRecord, GuardedTilesResumesBitIdentically) {
+  AgentOptions o = with_rule(LearningRule::kGuardedTiles, 15);
+  o.learner.guard_min_visits = 2;
+  o.learner.guard_z = 0.5;
+  o.temperature = constant_temperature(2.0);
+  check_resume(o, migrated_chain(Chain(7)));
+}
+
+TEST(LearnerRecord, GuardedTilesStateIsCheckedAtRestore) {
+  const Chain env(7);
+  const LearnerOptions o{.rule = LearningRule::kGuardedTiles};
+  detail::RuleState rs = agent::make_rule_state(migrated_chain(env), o);
+  // One count and target statistic per part: 3 groups x 2 actions of prior, 7 cells x 2
+  // actions of tiles (the cell varies within the groups).
+  EXPECT_EQ(rs.count.size(), rs.prior.size() + rs.tiles.size());
+  EXPECT_EQ(rs.target_var.size(), rs.count.size());
+  const std::string bytes = agent::encode_rule(o, rs);
+  EXPECT_EQ(agent::decode_rule_options(bytes).rule, LearningRule::kGuardedTiles);
+  EXPECT_NO_THROW(agent::check_rule_layout(bytes, rs, 2));
+  EXPECT_NO_THROW(agent::check_rule_values(rs));
+  rs.target_var[rs.prior.size() + 1] = 1.0;  // a tile part never updated
+  EXPECT_THROW(agent::check_rule_values(rs), std::string);
 }
 
 TEST(LearnerRecord, QLearningResumesBitIdentically) {

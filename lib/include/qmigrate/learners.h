@@ -26,10 +26,20 @@
 //   start table's best by guard_z standard errors of the learned values (from a running
 //   variance of each pair's update targets). So the policy moves away from the source only where
 //   evidence says it should.
+// - kGuardedTiles: the estimates of kPriorTiles (learned by the same update), acted on as
+//   kGuarded acts: on the start values of a state's group until the estimates are better with
+//   confidence. The evidence is the estimate's parts (the group's prior and the state's tiles):
+//   every allowed action's least-updated part updated at least guard_min_visits times, and the
+//   estimated best action beating the start table's best by guard_z standard errors (from a
+//   running variance of the targets of each part). A tile is updated far more often than a
+//   pair, so the guard can open where kGuarded's per-pair evidence never suffices; and as the
+//   agent acts on the source policy until then, the data the shared values learn from stays the
+//   source's, not that of a policy the shared values are still changing. A group of one state
+//   (nothing shared) is acted on directly: there the rule is Q-learning.
 //
-// A hierarchical rule (prior-residual, prior-tiles) keeps its estimates beside the table: the
-// agent's table() stays the start table, q() and current_table() give the estimates, and save()
-// writes them (Agent in qmigrate/agent.h).
+// A hierarchical rule (prior-residual, prior-tiles, guarded-tiles) keeps its estimates beside the
+// table: the agent's table() stays the start table, q() and current_table() give the estimates, and
+// save() writes them (Agent in qmigrate/agent.h).
 #pragma once
 
 #include <cstdint>
@@ -43,9 +53,10 @@ enum class LearningRule {
   kPriorResidual,  // group prior plus shrunk per-state residual
   kGuarded,        // Q-learning, acting on the start values until the learned ones are better
   kPriorTiles,     // group prior plus per-feature tiles within the group
+  kGuardedTiles,   // prior-tiles' estimates, acting on the start values until they are better
 };
 
-// "q-learning", "prior-residual", "guarded", "prior-tiles".
+// "q-learning", "prior-residual", "guarded", "prior-tiles", "guarded-tiles".
 const char* to_string(LearningRule rule);
 // The rule of a name of to_string(); std::nullopt for any other text.
 std::optional<LearningRule> parse_learning_rule(const char* name);
@@ -57,16 +68,23 @@ struct LearnerOptions {
   // kPriorResidual: updates at which a residual counts half. REQUIRES: finite, >= 0.
   // Default: 10 (0: residuals count fully from the first update).
   double shrink_visits = 10.0;
-  // kGuarded: updates of every action of a state before its learned values may be acted on.
-  // REQUIRES: >= 1. Default: 10.
+  // kGuarded: updates of every action of a state before its learned values may be acted on
+  // (kGuardedTiles: of the least-updated part of every action's estimate). REQUIRES: >= 1.
+  // Default: 10.
   uint32_t guard_min_visits = 10;
-  // kGuarded: standard errors by which the learned best action must beat the start table's
-  // best. REQUIRES: finite, >= 0. Default: 2 (about a one-sided 97.5% test).
+  // kGuarded, kGuardedTiles: standard errors by which the learned best action must beat the
+  // start table's best. REQUIRES: finite, >= 0. Default: 2 (about a one-sided 97.5% test).
   double guard_z = 2.0;
 
-  // Whether the rule's estimates live beside the table (prior-residual, prior-tiles).
+  // Whether the rule's estimates live beside the table (prior-residual, prior-tiles,
+  // guarded-tiles).
   bool hierarchical() const {
-    return rule == LearningRule::kPriorResidual || rule == LearningRule::kPriorTiles;
+    return rule == LearningRule::kPriorResidual || rule == LearningRule::kPriorTiles ||
+           rule == LearningRule::kGuardedTiles;
+  }
+  // Whether the rule learns prior-tiles' estimates (prior-tiles, guarded-tiles).
+  bool tiled() const {
+    return rule == LearningRule::kPriorTiles || rule == LearningRule::kGuardedTiles;
   }
   bool operator==(const LearnerOptions&) const = default;
 };
@@ -77,20 +95,24 @@ struct RuleState {
   std::vector<uint32_t> group;  // per state; empty for kQLearning
   uint64_t group_count = 0;
   std::vector<uint32_t> group_size;  // states per group
-  std::vector<uint32_t> count;       // per pair: the rule's updates of the pair
-  std::vector<double> prior;         // hierarchical: group * |A| + action
-  std::vector<double> residual;      // kPriorResidual: per pair
+  // Per pair: the rule's updates of the pair; kGuardedTiles: per part of the estimates (the
+  // prior's values, then the tiles' values, in their order).
+  std::vector<uint32_t> count;
+  std::vector<double> prior;     // hierarchical: group * |A| + action
+  std::vector<double> residual;  // kPriorResidual: per pair
   // kPriorTiles: the tiled state features, the offset of each one's block within a group's
   // tiles, the tiles per group, the block of each group (kNoTiles for a group of one state).
   std::vector<uint32_t> tile_features;
   std::vector<uint64_t> tile_offset;
   uint64_t tiles_per_group = 0;
   std::vector<uint64_t> tile_block;
-  std::vector<double> tiles;        // (block * tiles_per_group + offset + digit) * |A| + action
-  std::vector<double> start;        // kGuarded: the start values, group * |A| + action
-  std::vector<double> target_mean;  // kGuarded: running mean of the pair's targets
-  std::vector<double> target_var;   // kGuarded: running variance of the pair's targets
-  mutable std::vector<double> row;  // scratch: one row of values, |A| entries
+  std::vector<double> tiles;  // (block * tiles_per_group + offset + digit) * |A| + action
+  std::vector<double> start;  // kGuarded, kGuardedTiles: the start values, group * |A| + action
+  // kGuarded: running mean and variance of each pair's targets; kGuardedTiles: of each part's
+  // (indexed as count).
+  std::vector<double> target_mean;
+  std::vector<double> target_var;
+  mutable std::vector<double> row;           // scratch: one row of values, |A| entries
   mutable std::vector<uint64_t> tile_index;  // scratch: a state's active tiles (pair 0)
   mutable std::vector<uint64_t> digits;      // scratch: a state's digits
 };

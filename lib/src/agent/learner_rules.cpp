@@ -2,7 +2,8 @@
 //
 // The rule's part of the learner record (encode_rule), little-endian, every double as its
 // IEEE-754 bit pattern; written to disk, so append, never reorder:
-//   u32 format (1), u32 rule (0 q-learning, 1 prior-residual, 2 guarded, 3 prior-tiles),
+//   u32 format (1), u32 rule (0 q-learning, 1 prior-residual, 2 guarded, 3 prior-tiles,
+//   4 guarded-tiles),
 //   f64 shrink_visits, u32 guard_min_visits, f64 guard_z, u64 group_count, u64 actions,
 //   u64 tile values, u32 end mark 0x21444E45 ("END!").
 // The rule's arrays (updates per pair, prior, residuals, tiles, start values, target
@@ -32,14 +33,17 @@ const char* to_string(LearningRule rule) {
       return "guarded";
     case LearningRule::kPriorTiles:
       return "prior-tiles";
+    case LearningRule::kGuardedTiles:
+      return "guarded-tiles";
   }
   return "unknown";
 }
 
 std::optional<LearningRule> parse_learning_rule(const char* name) {
   const std::string_view n = name ? name : "";
-  for (LearningRule r : {LearningRule::kQLearning, LearningRule::kPriorResidual,
-                         LearningRule::kGuarded, LearningRule::kPriorTiles}) {
+  for (LearningRule r :
+       {LearningRule::kQLearning, LearningRule::kPriorResidual, LearningRule::kGuarded,
+        LearningRule::kPriorTiles, LearningRule::kGuardedTiles}) {
     if (n == to_string(r)) return r;
   }
   return std::nullopt;
@@ -61,6 +65,8 @@ uint32_t rule_code(LearningRule r) {
       return 2;
     case LearningRule::kPriorTiles:
       return 3;
+    case LearningRule::kGuardedTiles:
+      return 4;
   }
   return 0;
 }
@@ -74,6 +80,27 @@ uint64_t first_argmax(const double* row, uint64_t n, std::span<const uint8_t> al
     if (best == n || row[a] > row[best]) best = a;
   }
   return best;
+}
+
+// The exponentially weighted mean and variance (step alpha) of the targets a value learns from
+// (the noise of the evidence; the TD error would also measure how far the value still is from
+// its target). `updates`: the value's updates before this one.
+void track_target(double& mean, double& var, uint32_t updates, double target, double alpha) {
+  if (updates == 0) {
+    mean = target;
+    var = 0.0;
+    return;
+  }
+  const double d = target - mean;
+  mean += alpha * d;
+  var = (1.0 - alpha) * (var + alpha * d * d);
+}
+
+// The squared standard error of a value learned with a constant step alpha from n samples of
+// variance `var`: the standard error is about sigma / sqrt(n) while n < 1/alpha, then the
+// stationary sigma sqrt(alpha / (2 - alpha)).
+double estimate_variance(double var, double n, double alpha) {
+  return var * std::max(1.0 / n, alpha / (2.0 - alpha));
 }
 
 double shrink_weight(double visits, double shrink_visits) {
@@ -140,6 +167,9 @@ void read_header(Reader& r, LearnerOptions& o, uint64_t& group_count, uint64_t& 
     case 3:
       o.rule = LearningRule::kPriorTiles;
       break;
+    case 4:
+      o.rule = LearningRule::kGuardedTiles;
+      break;
     default:
       throw std::string("unknown learning rule");
   }
@@ -152,7 +182,7 @@ void read_header(Reader& r, LearnerOptions& o, uint64_t& group_count, uint64_t& 
 
 // The tiles of prior-tiles: one block per group of more than one state, in it one tile per
 // value of every state feature that is not constant within the groups.
-void lay_out_tiles(const QTable& table, detail::RuleState& rs) {
+void lay_out_tiles(const QTable& table, LearningRule rule, detail::RuleState& rs) {
   const Schema& schema = table.schema;
   const uint64_t states = schema.state_count();
   const size_t features = schema.state_feature_count();
@@ -190,8 +220,9 @@ void lay_out_tiles(const QTable& table, detail::RuleState& rs) {
   const uint64_t actions = schema.action_count();
   const uint64_t values = blocks * rs.tiles_per_group * actions;
   if (values / 4 > table.q.size()) {
-    throw std::string("learner.rule prior-tiles would need " + std::to_string(values) +
-                      " tile values for a table of " + std::to_string(table.q.size()) +
+    throw std::string("learner.rule " + std::string(to_string(rule)) + " would need " +
+                      std::to_string(values) + " tile values for a table of " +
+                      std::to_string(table.q.size()) +
                       " pairs (more than 4 times as many; use prior-residual)");
   }
   rs.tiles.assign(values, 0.0);
@@ -212,13 +243,58 @@ size_t active_tiles(const detail::RuleState& rs, const Schema& schema, uint64_t 
   return rs.tile_features.size();
 }
 
+// guarded-tiles: the index in rs.count (and the target statistics) of the tile value
+// `tile_index` (the prior's values come first, at their own indices).
+uint64_t tile_part(const detail::RuleState& rs, uint64_t tile_index) {
+  return rs.prior.size() + tile_index;
+}
+
+// The update of prior-tiles' estimates (prior-tiles, guarded-tiles): every active weight moves
+// by step / (1 + tiles) of the TD error `delta` (set here). Sets rs.tile_index and `n`, the
+// state's active tiles. Returns false, changing nothing, when a weight would become non-finite.
+bool update_tiles(detail::RuleState& rs, const StepContext& c, uint64_t state, uint64_t action,
+                  double target, double step, size_t& n, double& delta) {
+  const uint64_t actions = c.table.schema.action_count();
+  delta = target - value(rs, c, state, action);
+  n = active_tiles(rs, c.table.schema, state);
+  const double move = step / static_cast<double>(1 + n) * delta;
+  double& prior = rs.prior[rs.group[state] * actions + action];
+  if (!std::isfinite(prior + move)) return false;
+  for (size_t i = 0; i < n; ++i) {
+    if (!std::isfinite(rs.tiles[rs.tile_index[i] + action] + move)) return false;
+  }
+  prior += move;
+  for (size_t i = 0; i < n; ++i) rs.tiles[rs.tile_index[i] + action] += move;
+  return true;
+}
+
+// guarded-tiles: the standard deviation of the estimate of (state, action) as a result of the
+// noise of the TD errors its parts learned from; rs.tile_index must hold the state's n active
+// tiles. A part w moved n times by beta times a TD error of variance sigma^2 (from 0 or its
+// start) has the variance sigma^2 beta / (2 - beta) (1 - (1 - beta)^(2n)): a tile updated
+// rarely has stayed near 0 and adds little noise. The parts move by the same TD errors, so
+// their deviations add (the bound for fully correlated parts).
+double estimate_deviation(const detail::RuleState& rs, uint64_t prior_index, size_t n,
+                          uint64_t action, double alpha) {
+  const double beta = alpha / static_cast<double>(1 + n);
+  const auto deviation = [&](uint64_t part) {
+    const double kept = std::pow(1.0 - beta, 2.0 * static_cast<double>(rs.count[part]));
+    return std::sqrt(rs.target_var[part] * beta / (2.0 - beta) * (1.0 - kept));
+  };
+  double sd = deviation(prior_index);
+  for (size_t i = 0; i < n; ++i) sd += deviation(tile_part(rs, rs.tile_index[i] + action));
+  return sd;
+}
+
 }  // namespace
 
 void check_options(const LearnerOptions& o) {
   if (o.rule != LearningRule::kQLearning && o.rule != LearningRule::kPriorResidual &&
-      o.rule != LearningRule::kGuarded && o.rule != LearningRule::kPriorTiles) {
+      o.rule != LearningRule::kGuarded && o.rule != LearningRule::kPriorTiles &&
+      o.rule != LearningRule::kGuardedTiles) {
     throw std::string(
-        "learner.rule is not one of q-learning, prior-residual, guarded, prior-tiles");
+        "learner.rule is not one of q-learning, prior-residual, guarded, prior-tiles, "
+        "guarded-tiles");
   }
   if (!std::isfinite(o.shrink_visits) || o.shrink_visits < 0.0) {
     throw std::string("learner.shrink_visits must be finite and >= 0, not " +
@@ -291,7 +367,15 @@ detail::RuleState make_rule_state(const QTable& table, const LearnerOptions& opt
       break;
     case LearningRule::kPriorTiles:
       rs.prior = std::move(first);
-      lay_out_tiles(table, rs);
+      lay_out_tiles(table, options.rule, rs);
+      break;
+    case LearningRule::kGuardedTiles:
+      rs.start = first;
+      rs.prior = std::move(first);
+      lay_out_tiles(table, options.rule, rs);
+      rs.count.assign(rs.prior.size() + rs.tiles.size(), 0);
+      rs.target_mean.assign(rs.count.size(), 0.0);
+      rs.target_var.assign(rs.count.size(), 0.0);
       break;
     case LearningRule::kGuarded:
       rs.start = std::move(first);
@@ -314,6 +398,7 @@ double value(const detail::RuleState& rs, const StepContext& c, uint64_t state, 
       return rs.prior[rs.group[state] * actions + action] + w * rs.residual[p];
     }
     case LearningRule::kPriorTiles:
+    case LearningRule::kGuardedTiles:
       break;
   }
   double q = rs.prior[rs.group[state] * actions + action];
@@ -332,6 +417,7 @@ const double* value_row(const detail::RuleState& rs, const StepContext& c, uint6
       for (uint64_t a = 0; a < actions; ++a) rs.row[a] = value(rs, c, state, a);
       return rs.row.data();
     case LearningRule::kPriorTiles:
+    case LearningRule::kGuardedTiles:
       break;
   }
   std::copy_n(rs.prior.begin() + static_cast<std::ptrdiff_t>(rs.group[state] * actions), actions,
@@ -344,8 +430,47 @@ const double* value_row(const detail::RuleState& rs, const StepContext& c, uint6
   return rs.row.data();
 }
 
+namespace {
+
+// acting_row of guarded-tiles.
+const double* guarded_tiles_row(const detail::RuleState& rs, const StepContext& c, uint64_t state,
+                                std::span<const uint8_t> allowed) {
+  const uint32_t g = rs.group[state];
+  if (rs.group_size[g] < 2) return value_row(rs, c, state);  // nothing shared: Q-learning
+  const uint64_t actions = c.table.schema.action_count();
+  const double* start = rs.start.data() + g * actions;
+  const size_t n = active_tiles(rs, c.table.schema, state);
+  const double* estimate = value_row(rs, c, state);
+  for (uint64_t a = 0; a < actions; ++a) {
+    if (!allowed.empty() && !allowed[a]) continue;
+    if (rs.count[g * actions + a] < c.options.guard_min_visits) {
+      return start;
+    }
+  }
+  const uint64_t source_best = first_argmax(start, actions, allowed);
+  const uint64_t learned_best = first_argmax(estimate, actions, allowed);
+  // Only the refinement within the group may move the policy: where the group's prior no
+  // longer picks the source's action, the group-level values have wandered (the old sensor's
+  // decision, learned by the source from far more data) and the guard stays closed.
+  if (learned_best == source_best ||
+      first_argmax(rs.prior.data() + g * actions, actions, allowed) != source_best) {
+    return start;
+  }
+  const auto variance = [&](uint64_t a) {
+    return std::pow(estimate_deviation(rs, g * actions + a, n, a, c.alpha), 2);
+  };
+  const double margin =
+      c.options.guard_z * std::sqrt(variance(learned_best) + variance(source_best));
+  return estimate[learned_best] - estimate[source_best] > margin ? estimate : start;
+}
+
+}  // namespace
+
 const double* acting_row(const detail::RuleState& rs, const StepContext& c, uint64_t state,
                          std::span<const uint8_t> allowed) {
+  if (c.options.rule == LearningRule::kGuardedTiles) {
+    return guarded_tiles_row(rs, c, state, allowed);
+  }
   if (c.options.rule != LearningRule::kGuarded) return value_row(rs, c, state);
   const uint64_t actions = c.table.schema.action_count();
   const double* learned = c.table.q.data() + state * actions;
@@ -357,12 +482,9 @@ const double* acting_row(const detail::RuleState& rs, const StepContext& c, uint
   const uint64_t source_best = first_argmax(start, actions, allowed);
   const uint64_t learned_best = first_argmax(learned, actions, allowed);
   if (learned_best == source_best) return start;
-  // Standard error of a value learned with a constant step alpha from n samples: about
-  // sigma / sqrt(n) while n < 1/alpha, then the stationary sigma sqrt(alpha / (2 - alpha)).
   const auto variance = [&](uint64_t a) {
     const uint64_t p = state * actions + a;
-    const double n = static_cast<double>(rs.count[p]);
-    return rs.target_var[p] * std::max(1.0 / n, c.alpha / (2.0 - c.alpha));
+    return estimate_variance(rs.target_var[p], static_cast<double>(rs.count[p]), c.alpha);
   };
   const double margin =
       c.options.guard_z * std::sqrt(variance(learned_best) + variance(source_best));
@@ -396,17 +518,24 @@ bool update(detail::RuleState& rs, const StepContext& c, std::span<double> q, ui
       return true;
     }
     case LearningRule::kPriorTiles: {
-      const double delta = target - value(rs, c, state, action);  // sets rs.tile_index
-      const size_t n = active_tiles(rs, c.table.schema, state);
-      const double move = step / static_cast<double>(1 + n) * delta;
-      double& prior = rs.prior[rs.group[state] * actions + action];
-      if (!std::isfinite(prior + move)) return false;
-      for (size_t i = 0; i < n; ++i) {
-        if (!std::isfinite(rs.tiles[rs.tile_index[i] + action] + move)) return false;
-      }
-      prior += move;
-      for (size_t i = 0; i < n; ++i) rs.tiles[rs.tile_index[i] + action] += move;
+      size_t n = 0;
+      double delta = 0.0;
+      if (!update_tiles(rs, c, state, action, target, step, n, delta)) return false;
       count();
+      return true;
+    }
+    case LearningRule::kGuardedTiles: {
+      size_t n = 0;
+      double delta = 0.0;
+      if (!update_tiles(rs, c, state, action, target, step, n, delta)) return false;
+      // The noise is the spread of the TD errors, not of the targets: a part's targets also
+      // differ by what the other parts of the sum explain (the states sharing a tile differ).
+      const auto track = [&](uint64_t part) {
+        track_target(rs.target_mean[part], rs.target_var[part], rs.count[part], delta, c.alpha);
+        if (rs.count[part] != std::numeric_limits<uint32_t>::max()) ++rs.count[part];
+      };
+      track(rs.group[state] * actions + action);
+      for (size_t i = 0; i < n; ++i) track(tile_part(rs, rs.tile_index[i] + action));
       return true;
     }
     case LearningRule::kGuarded:
@@ -415,18 +544,7 @@ bool update(detail::RuleState& rs, const StepContext& c, std::span<double> q, ui
   const double next_q = q[p] + step * (target - q[p]);
   if (!std::isfinite(next_q)) return false;
   q[p] = next_q;
-  // Exponentially weighted mean and variance of the targets (the noise of the evidence; the
-  // TD error would also measure how far the value still is from its target).
-  double& mean = rs.target_mean[p];
-  double& var = rs.target_var[p];
-  if (rs.count[p] == 0) {
-    mean = target;
-    var = 0.0;
-  } else {
-    const double d = target - mean;
-    mean += c.alpha * d;
-    var = (1.0 - c.alpha) * (var + c.alpha * d * d);
-  }
+  track_target(rs.target_mean[p], rs.target_var[p], rs.count[p], target, c.alpha);
   count();
   return true;
 }
