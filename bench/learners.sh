@@ -7,7 +7,7 @@
 #   farm (qlab farm): robot 3 from robot 1, robot 2 and both fused, regret against the optimum.
 # Usage: [RULES=a,b] bench/learners.sh [BUILD_DIR] [OUT_DIR] [RUNS] [EPISODES] [FARM_RUNS]
 #   Default: the paper's scale, 50 runs x 40 000 episodes per rate and 50 farm runs x 500
-#   episodes: about 7.5 CPU hours for the crossroad (5 variants x 5 rates) and 20 CPU minutes for
+#   episodes: about 9 CPU hours for the crossroad (6 variants x 5 rates) and 20 CPU minutes for
 #   the farm, scaled from the reduced run in docs/results.md (4 runs x 4000 episodes, 4 farm runs).
 set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
@@ -18,7 +18,7 @@ episodes="${4:-40000}"
 farm_runs="${5:-50}"
 qlab="$build/app/qlab"
 [ -x "$qlab" ] || { echo "learners: no $qlab; build it: cmake --build $build --target qlab" >&2; exit 1; }
-rules="${RULES:-prior-tiles,guarded,prior-residual}"
+rules="${RULES:-prior-tiles,guarded,prior-residual,guarded-tiles}"
 mkdir -p "$out"
 cd "$here"  # qlab finds schemas/ and migrations/ here
 nice -n 10 /usr/bin/time -v "$qlab" crossroad --arrival 0.3 --runs "$runs" --episodes "$episodes" \
