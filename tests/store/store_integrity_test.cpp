@@ -231,6 +231,34 @@ TEST(StoreIntegrity, OnlyChangedChunksAcrossCodecs) {
   EXPECT_TRUE(store.verify().ok());
 }
 
+// Compressed chunks on both sides of a rewritten one: every unchanged one is found by decoding
+// the stored frame (read while the same transaction updates other chunks), the changed ones
+// are written, and the result reads back whole.
+TEST(StoreIntegrity, OnlyChangedCompressedChunksAreRewritten) {
+  TempDir dir;
+  Store store = Store::open(dir / "a.db", Store::Access::kReadWrite);
+  QTable table = migrated_table(big(), 6);
+  for (size_t i = 0; i < table.q.size(); ++i) {
+    table.q[i] = static_cast<double>(i % 97);
+    table.lo[i] = table.q[i] - 1.0;
+    table.hi[i] = table.q[i] + static_cast<double>(i % 3);
+    table.sources[i] = 1;
+  }
+  WriteReport report = store.write("t", table, "{}");
+  EXPECT_EQ(report.chunks_written, 7u);  // q, lo, hi 2 chunks each, sources 1
+  EXPECT_LT(report.bytes_written, 8000000u);
+  table.q[3] = 0.25;           // q chunk 0
+  table.lo[600000 - 1] = 7.5;  // lo chunk 1
+  report = store.write("t", table, "{}", {.replace = true, .only_changed_chunks = true});
+  EXPECT_EQ(report.chunks_written, 2u);
+  EXPECT_EQ(report.chunks_unchanged, 5u);
+  EXPECT_TRUE(same_table(store.read("t"), table));
+  EXPECT_TRUE(store.verify().ok());
+  report = store.write("t", table, "{}", {.replace = true, .only_changed_chunks = true});
+  EXPECT_EQ(report.chunks_written, 0u);
+  EXPECT_EQ(report.chunks_unchanged, 7u);
+}
+
 TEST(StoreIntegrity, RemoveTakesAllNamesOrNone) {
   TempDir dir;
   Store store = Store::open(dir / "a.db", Store::Access::kReadWrite);

@@ -411,19 +411,24 @@ struct PackSlot {
   std::exception_ptr failure;
   const std::byte* native = nullptr;   // the chunk in the table's memory
   const std::byte* same_as = nullptr;  // lo and hi: q's chunk of the same index, or nullptr
-  // The checksum of the stored chunk this one replaces, when that one is raw and as long: a
-  // chunk with the same raw checksum is kept as it is, without trying to compress it.
-  const std::string* unchanged_if = nullptr;
+  // The stored chunk this one replaces (only_changed_chunks), when it is as long: a chunk equal
+  // to it is kept as it is, found without compressing (a raw one by its checksum, a zstd one by
+  // decoding its frame, several times faster than compressing).
+  store_format::Codec previous_codec = store_format::Codec::kRaw;
+  const std::string* previous_checksum = nullptr;
+  Buffer previous_frame;  // the replaced zstd chunk's stored bytes
+  size_t previous_size = 0;
+  Buffer decoded;  // ... decoded
 
   // `data` is the chunk in memory (native order), straight from the table; `q_chunk` the
   // chunk of q it may equal (lo and hi only).
   void load(const std::byte* data, uint64_t size, size_t element_size,
-            const std::byte* q_chunk = nullptr, const std::string* previous_raw = nullptr) {
+            const std::byte* q_chunk = nullptr) {
     length = size;
     raw = data;
     native = data;
     same_as = q_chunk;
-    unchanged_if = previous_raw;
+    previous_checksum = nullptr;
     failure = nullptr;
     if constexpr (!kLittleEndian) {
       std::byte* copy = swapped.get(length);
@@ -431,6 +436,25 @@ struct PackSlot {
       swap_elements(copy, length / element_size, element_size);
       raw = copy;
     }
+  }
+
+  // Whether the chunk equals the one it replaces; then that one's stored form is kept.
+  bool is_previous() {
+    if (previous_codec == store_format::Codec::kRaw) {
+      checksum = checksum_of(raw, length);
+      return checksum == *previous_checksum;
+    }
+    const std::byte* frame = previous_frame.get(previous_size);
+    // A replaced chunk that fails its checksum or does not decode is simply written again.
+    if (checksum_of(frame, previous_size) != *previous_checksum) return false;
+    std::byte* bytes = decoded.get(length);
+    if (!unpack(frame, previous_size, bytes, length).empty()) return false;
+    if (std::memcmp(bytes, raw, length) != 0) return false;
+    codec = store_format::Codec::kZstd;
+    stored = frame;
+    stored_size = previous_size;
+    checksum = *previous_checksum;
+    return true;
   }
 
   void pack() noexcept {
@@ -445,10 +469,7 @@ struct PackSlot {
       codec = store_format::Codec::kRaw;
       stored = raw;
       stored_size = length;
-      if (unchanged_if != nullptr) {
-        checksum = checksum_of(raw, length);
-        if (checksum == *unchanged_if) return;  // kept: a hash instead of a compression
-      }
+      if (previous_checksum != nullptr && is_previous()) return;
       ZSTD_CCtx* context = length >= kMinCompressBytes ? thread_cctx() : nullptr;
       int level = kZstdLevel;
       if (context != nullptr && length > 2 * kSampleBytes) {
@@ -1296,6 +1317,8 @@ struct Store::Impl {
       return found == previous->end() ? nullptr : &found->second;
     };
     std::vector<const StoredChunk*> befores(slots.size(), nullptr);  // by slot
+    std::optional<BlobReader> previous_blob;  // reads the replaced zstd chunks
+    if (previous != nullptr) previous_blob.emplace(db, "chunks", "data");
     const auto slot_index = [&](const PackSlot& slot) { return &slot - slots.data(); };
     in_batches(
         slots, items.size(),
@@ -1306,13 +1329,22 @@ struct Store::Impl {
           const uint64_t length = chunk_length(pairs * size, item.chunk);
           const StoredChunk* before = previous_of(item);
           befores[slot_index(slot)] = before;
-          const bool raw_before =
-              before != nullptr &&
-              before->codec == static_cast<int64_t>(store_format::Codec::kRaw) &&
-              before->stored == static_cast<int64_t>(length);
           slot.load(chunk_data(item.field, item.chunk), length, size,
-                    interval ? chunk_data(0, item.chunk) : nullptr,
-                    raw_before ? &before->checksum : nullptr);
+                    interval ? chunk_data(0, item.chunk) : nullptr);
+          if (before == nullptr) return;
+          if (before->codec == static_cast<int64_t>(store_format::Codec::kRaw) &&
+              before->stored == static_cast<int64_t>(length)) {
+            slot.previous_codec = store_format::Codec::kRaw;
+            slot.previous_checksum = &before->checksum;
+          } else if (before->codec == static_cast<int64_t>(store_format::Codec::kZstd) &&
+                     before->stored > 0 && before->stored < static_cast<int64_t>(length)) {
+            const auto stored = static_cast<size_t>(before->stored);
+            if (previous_blob->open(before->rowid, what) != before->stored) return;
+            previous_blob->read(slot.previous_frame.get(stored), stored, 0, what);
+            slot.previous_codec = store_format::Codec::kZstd;
+            slot.previous_size = stored;
+            slot.previous_checksum = &before->checksum;
+          }
         },
         [](PackSlot& slot) noexcept { slot.pack(); },
         [&](size_t i, PackSlot& slot) {
