@@ -32,6 +32,9 @@ for shape in ${shapes//,/ }; do
       # memory and the cold page cache the other one left.
       if (((i + k / 2) % 2)); then order="qm np"; else order="np qm"; fi
       for tool in $order; do
+        # Each run starts with nothing left to write back: numpy's files are not fsync'd, and
+        # an fsync (qmigrate's commit) would otherwise wait for the other tool's dirty pages.
+        sync
         if [ "$tool" = qm ]; then
           rm -f "$case_dir"/new.db*
           /usr/bin/time -v -o "$work/time.txt" "$qm" "$case_dir/old.db" "$case_dir/new.json" \
