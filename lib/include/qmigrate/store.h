@@ -144,6 +144,15 @@ struct PairBlock {
   std::span<const uint32_t> sources;
 };
 
+// The values of chosen pairs of a table (Store::read_pairs): element i of a field is the value
+// of the i-th pair asked for; a field not read is empty.
+struct PairValues {
+  std::vector<double> q;
+  std::vector<double> lo;
+  std::vector<double> hi;
+  std::vector<uint32_t> sources;
+};
+
 // A stored record without its bytes.
 struct RecordInfo {
   std::string key;
@@ -185,6 +194,14 @@ class Store {
   // hash over the whole table is not checked (read() and verify() do).
   void for_each_block(std::string_view table, const ReadOptions& options,
                       const std::function<void(const PairBlock&)>& visit) const;
+  // The values of `pairs` (ascending, repeats allowed) for the fields asked for, reading only
+  // the chunks that hold them (for a few pairs of a large table: explain). Each chunk read is
+  // verified like read() does, with the same errors, and the values of each 1Mi-pair block
+  // read are checked from its first to its last pair asked for; the content hash is not
+  // checked. Throws Error(kInvalid) when `pairs` is not ascending, a pair is beyond the table's
+  // pairs or options.pairs is set.
+  PairValues read_pairs(std::string_view table, std::span<const uint64_t> pairs,
+                        const ReadOptions& options = {}) const;
 
   // Writes a table in one transaction (committed whole or not at all). An existing name is
   // Error(kExists) unless options.replace. `lineage_json` must be a JSON object.

@@ -1068,17 +1068,30 @@ struct Store::Impl {
     schema.step();
   }
 
-  // Reads the pairs of `range` in blocks of kBlockPairs (two float64 chunks, one uint32 chunk),
-  // checks each block's values and passes it to `visit`. Memory: one block of each field.
+  // Pairs per block of stream_blocks: two float64 chunks, one uint32 chunk.
+  static constexpr uint64_t kBlockPairs = store_format::kChunkBytes / 4;
+
+  // Reads the pairs of `ranges` (ascending, disjoint) in blocks of at most kBlockPairs, reading
+  // only the chunks that hold them, checks each block's values and passes it to `visit`.
+  // Memory: one block of each field.
   template <class Visit>
   void stream_blocks(const TableRow& row, const TablePlan& plan, const FieldMask& mask,
-                     const PairRange& range, Problems& problems, Visit&& visit) const {
-    constexpr uint64_t kBlockPairs = store_format::kChunkBytes / 4;
-    constexpr uint64_t kFloatPairs = store_format::kChunkBytes / 8;
+                     std::span<const PairRange> ranges, Problems& problems, Visit&& visit) const {
     std::array<std::vector<std::byte>, 4> buffers;
     for (size_t f = 0; f < buffers.size(); ++f) {
       if (mask[f]) buffers[f].resize(kBlockPairs * store_format::kFields[f].element_size);
     }
+    for (const PairRange& range : ranges) {
+      if (!stream_range(row, plan, mask, range, buffers, problems, visit)) return;
+    }
+  }
+
+  // One range of stream_blocks; false after a collected problem.
+  template <class Visit>
+  bool stream_range(const TableRow& row, const TablePlan& plan, const FieldMask& mask,
+                    const PairRange& range, std::array<std::vector<std::byte>, 4>& buffers,
+                    Problems& problems, Visit&& visit) const {
+    constexpr uint64_t kFloatPairs = store_format::kChunkBytes / 8;
     const uint64_t end = range.first + range.count;
     for (uint64_t block = range.first / kBlockPairs; block * kBlockPairs < end; ++block) {
       const uint64_t block_first = block * kBlockPairs;
@@ -1094,7 +1107,7 @@ struct Store::Impl {
                    (chunk_first - block_first) * store_format::kFields[field].element_size;
           },
           problems, nullptr, {}, "read");
-      if (!intact) return;  // collected (verify); a read has thrown
+      if (!intact) return false;  // collected (verify); a read has thrown
       const uint64_t offset = first - block_first;
       const uint64_t size = last - first;
       const auto doubles = [&](size_t f) {
@@ -1112,10 +1125,11 @@ struct Store::Impl {
       const detail::ValueBlock values{first, size, doubles(0), doubles(1), doubles(2), sources};
       if (const auto problem = detail::check_values(values, plan.rules, plan.schema)) {
         problems.add(place(row.info.name) + ": " + *problem);
-        return;
+        return false;
       }
       visit(values);
     }
+    return true;
   }
 
   // --- writing ---------------------------------------------------------------------------
@@ -1559,7 +1573,61 @@ void Store::for_each_block(std::string_view table, const ReadOptions& options,
   }
   FieldMask mask = mask_of(options);
   if (!row.info.migrated) mask = {mask[0], false, false, false};
-  s.in_arena([&] { s.stream_blocks(row, plan, mask, range, throwing, visit); });
+  s.in_arena([&] { s.stream_blocks(row, plan, mask, {&range, 1}, throwing, visit); });
+}
+
+PairValues Store::read_pairs(std::string_view table, std::span<const uint64_t> pairs,
+                             const ReadOptions& options) const {
+  const Impl& s = *impl_;
+  if (options.pairs) {
+    throw Error(Error::Kind::kInvalid,
+                s.place(table) + ": read_pairs takes its pairs as a list, not ReadOptions::pairs");
+  }
+  ReadScope scope(s.db);
+  const TableRow row = s.require_row(table);
+  Problems throwing;
+  const TablePlan plan = *s.plan(row, throwing);
+  const uint64_t count = plan.schema.pair_count();
+  // One range per block that holds pairs asked for, from its first such pair to its last: only
+  // the chunks meeting it are read (a float64 chunk is half a block).
+  std::vector<PairRange> ranges;
+  for (size_t i = 0; i < pairs.size(); ++i) {
+    const uint64_t pair = pairs[i];
+    if (pair >= count || (i > 0 && pair < pairs[i - 1])) {
+      throw Error(Error::Kind::kInvalid,
+                  s.place(table) + ": pair " + std::to_string(pair) +
+                      (pair >= count ? " is beyond its " + std::to_string(count) + " pairs"
+                                     : " is below the pair before it (pairs must be ascending)"));
+    }
+    if (!ranges.empty() && pair / Impl::kBlockPairs == ranges.back().first / Impl::kBlockPairs) {
+      ranges.back().count = pair - ranges.back().first + 1;
+    } else {
+      ranges.push_back({pair, 1});
+    }
+  }
+  FieldMask mask = mask_of(options);
+  if (!row.info.migrated) mask = {mask[0], false, false, false};
+  PairValues values;
+  const auto reserve = [&](auto& field, size_t f) {
+    if (mask[f]) field.reserve(pairs.size());
+  };
+  reserve(values.q, 0);
+  reserve(values.lo, 1);
+  reserve(values.hi, 2);
+  reserve(values.sources, 3);
+  size_t next = 0;  // the first pair asked for that is not copied yet
+  s.in_arena([&] {
+    s.stream_blocks(row, plan, mask, ranges, throwing, [&](const PairBlock& block) {
+      for (; next < pairs.size() && pairs[next] < block.first_pair + block.size; ++next) {
+        const uint64_t at = pairs[next] - block.first_pair;
+        if (mask[0]) values.q.push_back(block.q[at]);
+        if (mask[1]) values.lo.push_back(block.lo[at]);
+        if (mask[2]) values.hi.push_back(block.hi[at]);
+        if (mask[3]) values.sources.push_back(block.sources[at]);
+      }
+    });
+  });
+  return values;
 }
 
 WriteReport Store::write(std::string_view name, const QTable& table, std::string_view lineage_json,
@@ -1691,9 +1759,10 @@ VerifyReport Store::verify(std::optional<std::string_view> table) const {
         // The values' invariants, in bounded memory (a second pass over the chunks).
         if (intact) {
           s.in_arena([&] {
-            s.stream_blocks(
-                row, *plan, {true, row.info.migrated, row.info.migrated, row.info.migrated},
-                {0, plan->schema.pair_count()}, collect, [](const detail::ValueBlock&) {});
+            const PairRange all{0, plan->schema.pair_count()};
+            s.stream_blocks(row, *plan,
+                            {true, row.info.migrated, row.info.migrated, row.info.migrated},
+                            {&all, 1}, collect, [](const detail::ValueBlock&) {});
           });
         }
       }
