@@ -64,7 +64,8 @@ void run_export(const ExportOptions& opt) {
                                            "' (only q)");
   }
   progress.set_label(db.string());
-  // npy: only the field written is read, and written as the q of a table of that one field.
+  // The table is streamed block by block into the file (bounded memory); npy reads only the
+  // field it writes, written as float64 (sources too).
   ReadOptions read;
   if (!csv) {
     read.q = field == Field::kQ;
@@ -72,31 +73,49 @@ void run_export(const ExportOptions& opt) {
     read.hi = field == Field::kHi;
     read.sources = field == Field::kSources;
   }
-  QTable table = with_file(db, [&] { return store.read(info.name, read, progress.fn()); });
-  progress.clear();
-  if (!csv && field != Field::kQ) {
-    if (field == Field::kSources) {
-      table.q.assign(table.sources.begin(), table.sources.end());
-      std::vector<uint32_t>().swap(table.sources);
-    } else {
-      table.q = std::move(field == Field::kLo ? table.lo : table.hi);
-      table.lo.clear();
-      table.hi.clear();
-    }
-  }
+  const Schema schema = with_file(db, [&] { return store.schema(info.name); });
+  const double pairs = static_cast<double>(schema.pair_count());
+  const ProgressFn report = progress.fn();
   const OutputOptions output{.overwrite_database = opt.force};
-  with_file(out, [&] {
-    if (csv) {
-      write_csv(out, table, output);
-    } else {
-      write_npy(out, table, Field::kQ, output);
-    }
-  });
+  const auto stream = [&](auto&& write_block) {
+    with_file(db, [&] {
+      store.for_each_block(info.name, read, [&](const PairBlock& block) {
+        with_file(out, [&] { write_block(block); });
+        if (report) report("load", static_cast<double>(block.first_pair + block.size) / pairs);
+      });
+    });
+  };
+  if (csv) {
+    CsvWriter writer =
+        with_file(out, [&] { return CsvWriter(out, schema, info.migrated, output); });
+    stream([&](const PairBlock& b) { writer.append(b.q, b.lo, b.hi, b.sources); });
+    with_file(out, [&] { writer.close(); });
+  } else {
+    NpyWriter writer = with_file(out, [&] { return NpyWriter(out, schema, output); });
+    stream([&](const PairBlock& b) {
+      switch (field) {
+        case Field::kQ:
+          writer.append(b.q);
+          break;
+        case Field::kLo:
+          writer.append(b.lo);
+          break;
+        case Field::kHi:
+          writer.append(b.hi);
+          break;
+        case Field::kSources:
+          writer.append(b.sources);
+          break;
+      }
+    });
+    with_file(out, [&] { writer.close(); });
+  }
+  progress.clear();
   if (!to_stdout) {
     const std::string fields =
         csv ? (info.migrated ? " (q, lo, hi, sources)" : "") : " (" + opt.field + ")";
     std::printf("%s: exported %llu pairs%s to %s\n", info.name.c_str(),
-                static_cast<unsigned long long>(table.schema.pair_count()), fields.c_str(),
+                static_cast<unsigned long long>(schema.pair_count()), fields.c_str(),
                 out.string().c_str());
   }
 }

@@ -322,29 +322,36 @@ std::vector<double> read_csv(const std::filesystem::path& path, const Schema& sc
   return q;
 }
 
-void write_csv(const std::filesystem::path& path, const QTable& table,
-               const OutputOptions& options) {
-  const Schema& schema = table.schema;
-  const auto& features = schema.features();
-  const bool migrated = table.migrated();
-  detail::BufferedWriter out(path, options);
+struct CsvWriter::Impl {
+  detail::BufferedWriter out;
+  std::string file;
+  Schema schema;
+  bool migrated = false;
+  uint64_t count = 0;
+  uint64_t written = 0;
+  std::vector<uint64_t> digits;  // the features' digits of the next pair
+  size_t row_max = 0;            // the longest a row can be
 
-  std::string header;
-  for (const auto& f : features) header += f.name + ",";
-  header += migrated ? "q,lo,hi,sources\n" : "q\n";
-  out.write(header);
-
-  const uint64_t pairs = schema.pair_count();
-  std::vector<uint64_t> digits(features.size(), 0);
-  // A row is at most: per feature 20 digits or the longest enum name, 4 doubles of <= 24
-  // characters, a uint32 and separators.
-  size_t row_max = 4 * 26 + 12;
-  for (const auto& f : features) {
-    size_t width = 21;
-    for (const auto& v : f.values) width = std::max(width, v.size());
-    row_max += width + 1;
+  Impl(const std::filesystem::path& path, const Schema& table_schema, bool with_intervals,
+       const OutputOptions& options)
+      : out(path, options),
+        file(display(path)),
+        schema(table_schema),
+        migrated(with_intervals),
+        count(table_schema.pair_count()),
+        digits(table_schema.features().size(), 0) {
+    // A row is at most: per feature 20 digits or the longest enum name, 4 doubles of <= 24
+    // characters, a uint32 and separators.
+    row_max = 4 * 26 + 12;
+    for (const auto& f : schema.features()) {
+      size_t width = 21;
+      for (const auto& v : f.values) width = std::max(width, v.size());
+      row_max += width + 1;
+    }
   }
-  for (uint64_t pair = 0; pair < pairs; ++pair) {
+
+  void row(double q, double lo, double hi, uint32_t sources) {
+    const auto& features = schema.features();
     char* const row = out.reserve(row_max);
     char* w = row;
     char* const row_end = row + row_max;
@@ -359,14 +366,14 @@ void write_csv(const std::filesystem::path& path, const QTable& table,
       }
       *w++ = ',';
     }
-    w = format_double(w, row_end, table.q[pair]);
+    w = format_double(w, row_end, q);
     if (migrated) {
       *w++ = ',';
-      w = format_double(w, row_end, table.lo[pair]);
+      w = format_double(w, row_end, lo);
       *w++ = ',';
-      w = format_double(w, row_end, table.hi[pair]);
+      w = format_double(w, row_end, hi);
       *w++ = ',';
-      w = std::to_chars(w, row_end, table.sources[pair]).ptr;
+      w = std::to_chars(w, row_end, sources).ptr;
     }
     *w++ = '\n';
     out.commit(static_cast<size_t>(w - row));
@@ -375,6 +382,62 @@ void write_csv(const std::filesystem::path& path, const QTable& table,
       if (++digits[f] < features[f].size()) break;
       digits[f] = 0;
     }
+  }
+};
+
+CsvWriter::CsvWriter(const std::filesystem::path& path, const Schema& schema, bool migrated,
+                     const OutputOptions& options)
+    : impl_(std::make_unique<Impl>(path, schema, migrated, options)) {
+  std::string header;
+  for (const auto& f : schema.features()) header += f.name + ",";
+  header += migrated ? "q,lo,hi,sources\n" : "q\n";
+  impl_->out.write(header);
+}
+
+CsvWriter::~CsvWriter() = default;
+
+void CsvWriter::append(std::span<const double> q, std::span<const double> lo,
+                       std::span<const double> hi, std::span<const uint32_t> sources) {
+  Impl& s = *impl_;
+  const size_t n = q.size();
+  const size_t others = s.migrated ? n : 0;
+  if (lo.size() != others || hi.size() != others || sources.size() != others)
+    throw Error(Error::Kind::kInvalid,
+                "cannot write " + s.file + ": " +
+                    (s.migrated ? "lo, hi and sources must be as long as q"
+                                : "a table that is not migrated has no lo, hi and sources"));
+  if (n > s.count - s.written)
+    throw Error(Error::Kind::kInvalid,
+                "cannot write " + s.file + ": more than its " + std::to_string(s.count) + " rows");
+  for (size_t i = 0; i < n; ++i) {
+    if (s.migrated) {
+      s.row(q[i], lo[i], hi[i], sources[i]);
+    } else {
+      s.row(q[i], 0, 0, 0);
+    }
+  }
+  s.written += n;
+}
+
+void CsvWriter::close() {
+  if (impl_->written != impl_->count)
+    throw Error(Error::Kind::kInvalid, "cannot write " + impl_->file + ": " +
+                                           std::to_string(impl_->written) + " of its " +
+                                           std::to_string(impl_->count) + " rows were given");
+  impl_->out.close();
+}
+
+void write_csv(const std::filesystem::path& path, const QTable& table,
+               const OutputOptions& options) {
+  const bool migrated = table.migrated();
+  CsvWriter out(path, table.schema, migrated, options);
+  if (!migrated) {
+    out.append(table.q);
+  } else if (table.compact()) {
+    const std::vector<uint32_t> sources(table.q.size(), table.exact_sources);
+    out.append(table.q, table.q, table.q, sources);
+  } else {
+    out.append(table.q, table.lo, table.hi, table.sources);
   }
   out.close();
 }

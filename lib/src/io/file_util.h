@@ -15,11 +15,12 @@
 
 namespace qmigrate::detail {
 
-// Writes through a large buffer; close() reports failures (disk full) as Error(kIo). A writer
-// that is destroyed without close() (an exception on the way) removes its partial file.
-// The constructor refuses, before truncating anything, an existing SQLite database at `path`
-// (Error(kExists)) unless options.overwrite_database, and a FIFO nobody reads (Error(kIo)
-// at once instead of waiting for a reader).
+// Writes through a large buffer; close() reports failures (disk full) as Error(kIo). A regular
+// file is written as a temporary file in its directory and renamed over `path` by close()
+// (OutputOptions); a writer destroyed without close() (an exception on the way) removes its
+// temporary or partial file. The constructor refuses, before anything is written, an existing
+// SQLite database at `path` (Error(kExists)) unless options.overwrite_database, and a FIFO
+// nobody reads (Error(kIo) at once instead of waiting for a reader).
 class BufferedWriter {
  public:
   BufferedWriter(const std::filesystem::path& path, const OutputOptions& options);
@@ -52,8 +53,10 @@ class BufferedWriter {
  private:
   void flush();
   void write_direct(std::string_view bytes);
+  void discard() noexcept;
 
   std::filesystem::path path_;
+  std::filesystem::path temporary_;  // written instead of path_, renamed by close(); or empty
   std::FILE* file_ = nullptr;
   bool remove_on_failure_ = false;  // only a regular file named directly, never /dev/stdout
   std::vector<char> buffer_;

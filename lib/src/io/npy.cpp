@@ -279,15 +279,35 @@ std::vector<double> read_npy(const std::filesystem::path& path, const Schema& sc
   return q;
 }
 
-void write_npy(const std::filesystem::path& path, const QTable& table, Field field,
-               const OutputOptions& options) {
-  const Schema& schema = table.schema;
-  const uint64_t count = schema.pair_count();
-  if (field != Field::kQ && !table.migrated()) {
-    throw Error(Error::Kind::kInvalid,
-                "cannot write " + display(path) +
-                    ": only a migrated table has the fields lo, hi and sources");
+struct NpyWriter::Impl {
+  detail::BufferedWriter out;
+  std::string file;
+  uint64_t count = 0;
+  uint64_t written = 0;
+
+  Impl(const std::filesystem::path& path, const OutputOptions& options)
+      : out(path, options), file(display(path)) {}
+
+  // Room for `n` more values, else Error(kInvalid).
+  void expect(uint64_t n) const {
+    if (n > count - written)
+      throw Error(Error::Kind::kInvalid,
+                  "cannot write " + file + ": more than its " + std::to_string(count) + " values");
   }
+
+  void put(double v) {
+    const bool swap = std::endian::native == std::endian::big;
+    const uint64_t bits = byteswap_if(std::bit_cast<uint64_t>(v), swap);
+    char* w = out.reserve(8);
+    std::memcpy(w, &bits, 8);
+    out.commit(8);
+  }
+};
+
+NpyWriter::NpyWriter(const std::filesystem::path& path, const Schema& schema,
+                     const OutputOptions& options)
+    : impl_(std::make_unique<Impl>(path, options)) {
+  impl_->count = schema.pair_count();
   std::string dict = "{'descr': '<f8', 'fortran_order': False, 'shape': (" +
                      std::to_string(schema.state_count()) + ", " +
                      std::to_string(schema.action_count()) + "), }";
@@ -296,35 +316,63 @@ void write_npy(const std::filesystem::path& path, const QTable& table, Field fie
   dict.append(total - 10 - dict.size() - 1, ' ');
   dict.push_back('\n');
   const auto len = static_cast<uint16_t>(dict.size());
-
-  detail::BufferedWriter out(path, options);
+  detail::BufferedWriter& out = impl_->out;
   out.write({kMagic, kMagicSize});
   out.put('\x01');
   out.put('\x00');
   out.put(static_cast<char>(len & 0xff));
   out.put(static_cast<char>(len >> 8));
   out.write(dict);
-  const bool swap = std::endian::native == std::endian::big;
-  for (uint64_t i = 0; i < count; ++i) {
-    double v = 0;
-    switch (field) {
-      case Field::kQ:
-        v = table.q[i];
-        break;
-      case Field::kLo:
-        v = table.lo[i];
-        break;
-      case Field::kHi:
-        v = table.hi[i];
-        break;
-      case Field::kSources:
-        v = static_cast<double>(table.sources[i]);
-        break;
-    }
-    const uint64_t bits = byteswap_if(std::bit_cast<uint64_t>(v), swap);
-    char* w = out.reserve(8);
-    std::memcpy(w, &bits, 8);
-    out.commit(8);
+}
+
+NpyWriter::~NpyWriter() = default;
+
+void NpyWriter::append(std::span<const double> values) {
+  impl_->expect(values.size());
+  for (double v : values) impl_->put(v);
+  impl_->written += values.size();
+}
+
+void NpyWriter::append(std::span<const uint32_t> values) {
+  impl_->expect(values.size());
+  for (uint32_t v : values) impl_->put(static_cast<double>(v));
+  impl_->written += values.size();
+}
+
+void NpyWriter::close() {
+  if (impl_->written != impl_->count)
+    throw Error(Error::Kind::kInvalid, "cannot write " + impl_->file + ": " +
+                                           std::to_string(impl_->written) + " of its " +
+                                           std::to_string(impl_->count) + " values were given");
+  impl_->out.close();
+}
+
+void write_npy(const std::filesystem::path& path, const QTable& table, Field field,
+               const OutputOptions& options) {
+  if (field != Field::kQ && !table.migrated()) {
+    throw Error(Error::Kind::kInvalid,
+                "cannot write " + display(path) +
+                    ": only a migrated table has the fields lo, hi and sources");
+  }
+  NpyWriter out(path, table.schema, options);
+  switch (field) {
+    case Field::kQ:
+      out.append(std::span<const double>(table.q));
+      break;
+    case Field::kLo:
+      out.append(std::span<const double>(table.compact() ? table.q : table.lo));
+      break;
+    case Field::kHi:
+      out.append(std::span<const double>(table.compact() ? table.q : table.hi));
+      break;
+    case Field::kSources:
+      if (table.compact()) {
+        out.append(
+            std::span<const uint32_t>(std::vector<uint32_t>(table.q.size(), table.exact_sources)));
+      } else {
+        out.append(std::span<const uint32_t>(table.sources));
+      }
+      break;
   }
   out.close();
 }
