@@ -3,7 +3,9 @@
 #include <gtest/gtest.h>
 
 #include <random>
+#include <span>
 #include <string>
+#include <vector>
 
 #include "qmigrate/error.h"
 #include "qmigrate/relation.h"
@@ -106,6 +108,48 @@ TEST(CrossroadMigration, ExplainsOnePair) {
   EXPECT_FALSE(e.conflict);
   const TransferResult result = transfer(c.new_schema, sources, TransferOptions{});
   EXPECT_TRUE(test::same_bits(result.table.q[pair], e.q));
+}
+
+// A source read on demand (ExplainSource) gives the same explanation, and is asked once, for
+// exactly its image.
+TEST(CrossroadMigration, ExplainsOnePairFromValuesReadOnDemand) {
+  const Crossroad& c = crossroad();
+  const TransferSource in_memory[] = {{&c.table, &c.relation}};
+  std::vector<std::vector<uint64_t>> asked;
+  const auto reader = [&](std::span<const uint64_t> pairs) {
+    asked.emplace_back(pairs.begin(), pairs.end());
+    std::vector<double> values;
+    for (uint64_t p : pairs) values.push_back(c.table.q[p]);
+    return values;
+  };
+  const ExplainSource on_demand[] = {{&c.old_schema, &c.relation, reader}};
+  for (const char* text : {"occ_v=3,occ_h=0,green=V,act=N", "occ_v=0,occ_h=31,green=H,act=C"}) {
+    const uint64_t pair =
+        c.new_schema.encode_pair(c.new_schema.parse_assignment(text, true, "--pair"));
+    asked.clear();
+    const PairExplanation a = explain(c.new_schema, in_memory, pair, TransferOptions{});
+    const PairExplanation b = explain(c.new_schema, on_demand, pair, TransferOptions{});
+    ASSERT_EQ(asked.size(), 1u) << text;
+    EXPECT_EQ(asked[0], b.sources[0].image) << text;
+    EXPECT_EQ(a.sources[0].image, b.sources[0].image) << text;
+    EXPECT_EQ(a.sources[0].values, b.sources[0].values) << text;
+    EXPECT_TRUE(test::same_bits(a.lo, b.lo) && test::same_bits(a.hi, b.hi) &&
+                test::same_bits(a.q, b.q))
+        << text;
+  }
+  // A reader that answers with another number of values is refused.
+  const ExplainSource short_reader[] = {{&c.old_schema, &c.relation, [](std::span<const uint64_t>) {
+                                           return std::vector<double>{};
+                                         }}};
+  const uint64_t pair = c.new_schema.encode_pair(
+      c.new_schema.parse_assignment("occ_v=3,occ_h=0,green=V,act=N", true, "--pair"));
+  try {
+    (void)explain(c.new_schema, short_reader, pair, TransferOptions{});
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.kind(), Error::Kind::kInvalid);
+    EXPECT_THAT(e.what(), HasSubstr("0 values for 2 pairs"));
+  }
 }
 
 TEST(CrossroadMigration, StatisticsEqualTheFullRun) {

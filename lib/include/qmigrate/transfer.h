@@ -102,6 +102,17 @@ struct PairExplanation {
 };
 PairExplanation explain(const Schema& target, std::span<const TransferSource> sources,
                         uint64_t pair, const TransferOptions& options);
+// The same for sources whose tables are not in memory: each gives its schema, its relation and
+// a reader of its Q-values, called at most once with the source's image (ascending, not empty)
+// and returning their values in that order (Store::read_pairs reads only their chunks). Throws
+// like explain(), and Error (kInvalid) when a reader returns another number of values.
+struct ExplainSource {
+  const Schema* schema = nullptr;
+  const Relation* relation = nullptr;
+  std::function<std::vector<double>(std::span<const uint64_t> pairs)> values;
+};
+PairExplanation explain(const Schema& target, std::span<const ExplainSource> sources, uint64_t pair,
+                        const TransferOptions& options);
 
 // The option names of the command line (docs/reference.md, "migrate"): "intersect", "hull"; "hull",
 // "narrowest"; "midrange", "min", "max", "mean", "median".

@@ -86,40 +86,62 @@ ResolvedSource resolve(const Store& store, const MigrationSource& source, const 
   return r;
 }
 
+// The sources of a request resolved (tables, schemas, relations), their stores open, nothing
+// read yet.
+struct Resolved {
+  std::vector<Store> stores;  // per source
+  std::vector<ResolvedSource> sources;
+};
+
+// Resolves every source, then lets `check` look at them.
+template <class Check>
+Resolved resolve_all(const MigrationRequest& request, const MigrationProgress& progress,
+                     Check&& check) {
+  const migration::RelationIndex index;
+  migration::ViaSchemas via(request.via, request.target);
+  Resolved r;
+  for (const MigrationSource& source : request.sources) {
+    tell(progress, source.store.string());
+    r.stores.push_back(with_file(
+        source.store, [&] { return Store::open(source.store, Store::Access::kReadOnly); }));
+    r.sources.push_back(
+        resolve(r.stores.back(), source, request.target, index, via, request.options.threads));
+  }
+  via.check_all_used();
+  check(r.sources);
+  return r;
+}
+
 // Resolves every source, then (if `check` is given) lets it look at them, then reads the
 // payloads.
 template <class Check>
 Inputs load(const MigrationRequest& request, const MigrationProgress& progress, Check&& check) {
-  const migration::RelationIndex index;
-  migration::ViaSchemas via(request.via, request.target);
-  std::vector<Store> stores;
+  Resolved r = resolve_all(request, progress, check);
   Inputs in;
-  for (const MigrationSource& source : request.sources) {
-    tell(progress, source.store.string());
-    stores.push_back(with_file(
-        source.store, [&] { return Store::open(source.store, Store::Access::kReadOnly); }));
-    in.sources.push_back(
-        resolve(stores.back(), source, request.target, index, via, request.options.threads));
-  }
-  via.check_all_used();
-  check(in.sources);
-  for (size_t i = 0; i < in.sources.size(); ++i) {
-    const ResolvedSource& s = in.sources[i];
+  for (size_t i = 0; i < r.sources.size(); ++i) {
+    const ResolvedSource& s = r.sources[i];
     tell(progress, s.label());
     in.tables.push_back(
-        with_file(s.store, [&] { return stores[i].read(s.table.name, progress.progress); }));
+        with_file(s.store, [&] { return r.stores[i].read(s.table.name, progress.progress); }));
   }
+  in.sources = std::move(r.sources);
   return in;
 }
 
-// Runs the engine; with one source of one relation, its errors name the relation file (a
-// composed relation names its files in its origin).
+// Runs `fn`; with one source of one relation, its errors name the relation file (a composed
+// relation names its files in its origin).
+template <class Fn>
+auto named_by_relation(const std::vector<ResolvedSource>& sources, Fn&& fn) {
+  if (sources.size() == 1 && sources.front().relation_files.size() == 1)
+    return with_file(sources.front().relation_files.front(), fn);
+  return fn();
+}
+
+// Runs the engine (see named_by_relation).
 template <class Fn>
 auto compute(const Inputs& in, Fn&& fn) {
   const auto sources = in.transfer_sources();
-  if (in.sources.size() == 1 && in.sources.front().relation_files.size() == 1)
-    return with_file(in.sources.front().relation_files.front(), [&] { return fn(sources); });
-  return fn(sources);
+  return named_by_relation(in.sources, [&] { return fn(sources); });
 }
 
 // Validates the request; the report names the output store and table (the defaults applied).
@@ -255,11 +277,39 @@ MigrationReport dry_run(const MigrationRequest& request, const MigrationProgress
 PairReport explain_pair(const MigrationRequest& request, uint64_t pair,
                         const MigrationProgress& progress) {
   validate(request);
-  Inputs in = load(request, progress, [](const auto&) {});
+  Resolved in = resolve_all(request, progress, [](const auto&) {});
+  // Each source's values are read at its image only (Store::read_pairs). A store's error
+  // passes the relation's naming unchanged: it names its own file.
+  struct StoreFailure {
+    Error error;
+  };
+  std::vector<ExplainSource> sources;
+  for (size_t i = 0; i < in.sources.size(); ++i) {
+    const ResolvedSource& s = in.sources[i];
+    const Store& store = in.stores[i];
+    sources.push_back(
+        {&s.schema, &s.relation(), [&s, &store](std::span<const uint64_t> pairs) {
+           try {
+             return with_file(s.store, [&] {
+               return store
+                   .read_pairs(
+                       s.table.name, pairs,
+                       ReadOptions{
+                           .q = true, .lo = false, .hi = false, .sources = false, .pairs = {}})
+                   .q;
+             });
+           } catch (const Error& error) {
+             throw StoreFailure{error};
+           }
+         }});
+  }
   PairReport report;
-  report.explanation = compute(in, [&](const auto& sources) {
-    return explain(request.target, sources, pair, request.options);
-  });
+  try {
+    report.explanation = named_by_relation(
+        in.sources, [&] { return explain(request.target, sources, pair, request.options); });
+  } catch (const StoreFailure& failure) {
+    throw failure.error;
+  }
   for (const ResolvedSource& s : in.sources) {
     report.intermediate.push_back(
         migration::intermediate_pairs(s, request.target, pair, request.options.threads));

@@ -20,13 +20,12 @@ namespace qmigrate {
 
 namespace {
 
-std::string source_label(size_t index, const TransferSource& source) {
-  return "source " + std::to_string(index + 1) + " (" + source.table->schema.id() + ")";
+std::string source_label(size_t index, const Schema& schema) {
+  return "source " + std::to_string(index + 1) + " (" + schema.id() + ")";
 }
 
-void validate(const Schema& target, std::span<const TransferSource> sources,
-              const TransferOptions& options) {
-  if (sources.empty())
+void validate_options(size_t sources, const TransferOptions& options) {
+  if (sources == 0)
     throw Error(Error::Kind::kInvalid, "a migration needs at least one source table");
   if (!std::isfinite(options.default_value))
     throw Error(Error::Kind::kInvalid,
@@ -34,20 +33,29 @@ void validate(const Schema& target, std::span<const TransferSource> sources,
   if (options.threads < 0)
     throw Error(Error::Kind::kInvalid, "the thread count must be 0 (all cores) or positive, not " +
                                            std::to_string(options.threads));
+}
+
+// The relation of source `index` maps its schema to the target.
+void validate_relation(const Schema& target, size_t index, const Schema& schema,
+                       const Relation& relation) {
+  if (relation.from_id() != schema.id())
+    throw Error(Error::Kind::kInvalid,
+                "the relation " + relation.origin() + " maps from " + relation.from_id() +
+                    ", but " + source_label(index, schema) + " has schema " + schema.id());
+  if (relation.to_id() != target.id())
+    throw Error(Error::Kind::kInvalid, "the relation " + relation.origin() + " maps to " +
+                                           relation.to_id() + ", but the target schema is " +
+                                           target.id());
+}
+
+void validate(const Schema& target, std::span<const TransferSource> sources,
+              const TransferOptions& options) {
+  validate_options(sources.size(), options);
   for (size_t i = 0; i < sources.size(); ++i) {
     const TransferSource& source = sources[i];
     assert(source.table != nullptr && source.relation != nullptr);
-    const Relation& relation = *source.relation;
-    const Schema& schema = source.table->schema;
-    if (relation.from_id() != schema.id())
-      throw Error(Error::Kind::kInvalid,
-                  "the relation " + relation.origin() + " maps from " + relation.from_id() +
-                      ", but " + source_label(i, source) + " has schema " + schema.id());
-    if (relation.to_id() != target.id())
-      throw Error(Error::Kind::kInvalid, "the relation " + relation.origin() + " maps to " +
-                                             relation.to_id() + ", but the target schema is " +
-                                             target.id());
-    validate(*source.table, source_label(i, source));
+    validate_relation(target, i, source.table->schema, *source.relation);
+    validate(*source.table, source_label(i, source.table->schema));
   }
 }
 
@@ -122,6 +130,26 @@ TransferStats transfer_stats(const Schema& target, std::span<const TransferSourc
 PairExplanation explain(const Schema& target, std::span<const TransferSource> sources,
                         uint64_t pair, const TransferOptions& options) {
   validate(target, sources, options);
+  std::vector<ExplainSource> readers;
+  for (const TransferSource& source : sources) {
+    const std::vector<double>& q = source.table->q;
+    readers.push_back({&source.table->schema, source.relation, [&q](std::span<const uint64_t> at) {
+                         std::vector<double> values;
+                         values.reserve(at.size());
+                         for (uint64_t index : at) values.push_back(q[index]);
+                         return values;
+                       }});
+  }
+  return explain(target, readers, pair, options);
+}
+
+PairExplanation explain(const Schema& target, std::span<const ExplainSource> sources, uint64_t pair,
+                        const TransferOptions& options) {
+  validate_options(sources.size(), options);
+  for (size_t i = 0; i < sources.size(); ++i) {
+    assert(sources[i].schema != nullptr && sources[i].relation != nullptr && sources[i].values);
+    validate_relation(target, i, *sources[i].schema, *sources[i].relation);
+  }
   if (pair >= target.pair_count())
     throw Error(Error::Kind::kInvalid, "pair " + std::to_string(pair) + " is outside the " +
                                            std::to_string(target.pair_count()) + " pairs of " +
@@ -133,9 +161,10 @@ PairExplanation explain(const Schema& target, std::span<const TransferSource> so
 
   std::vector<detail::SourceInterval> intervals;
   std::vector<double> all_values;
-  for (const TransferSource& source : sources) {
+  for (size_t i = 0; i < sources.size(); ++i) {
+    const ExplainSource& source = sources[i];
     const Relation& relation = *source.relation;
-    const Schema& schema = source.table->schema;
+    const Schema& schema = *source.schema;
     // Each rule's value set by the definition (Relation::accepts), as source pair-index offsets.
     std::vector<std::vector<uint64_t>> sets(relation.rule_count());
     std::vector<uint64_t> old_digits(schema.features().size(), 0);
@@ -172,7 +201,11 @@ PairExplanation explain(const Schema& target, std::span<const TransferSource> so
     }
     std::sort(image.begin(), image.end());
     out.image = image;
-    for (uint64_t index : image) out.values.push_back(source.table->q[index]);
+    if (!image.empty()) out.values = source.values(out.image);
+    if (out.values.size() != image.size())
+      throw Error(Error::Kind::kInvalid, source_label(i, schema) + ": " +
+                                             std::to_string(out.values.size()) + " values for " +
+                                             std::to_string(image.size()) + " pairs");
     detail::SourceInterval interval;
     if (!out.values.empty()) {
       out.covers = true;
