@@ -951,25 +951,39 @@ struct Store::Impl {
   // (verify). The stored bytes of every chunk are checked against their checksum before they
   // are decoded; with `check_hash` (items are all chunks in order), the content hash too.
   // Returns whether every chunk was intact.
+  // One chunk in flight in read_chunks; its buffers are kept for the next chunks.
+  struct ReadSlot {
+    Buffer packed;   // the stored bytes of a zstd chunk
+    Buffer scratch;  // the raw bytes when there is no destination
+    const ReadItem* item = nullptr;
+    std::byte* raw = nullptr;           // where the raw bytes go
+    const std::byte* stored = nullptr;  // the stored bytes (raw or packed)
+    bool loaded = false;                // the stored bytes were read
+    std::optional<Error> error;         // from SQLite, while reading
+    std::string problem;                // from checking or decoding
+    std::exception_ptr failure;         // anything else, rethrown in order
+  };
+
   template <class Destination>
   bool read_chunks(const TableRow& row, const std::vector<ReadItem>& items, bool check_hash,
                    Destination destination, Problems& problems, uint64_t* chunks_checked,
                    const ProgressFn& progress, std::string_view phase) const {
+    std::vector<ReadSlot> slots(2 * batch_size());
+    return read_chunks(row, items, check_hash, destination, problems, chunks_checked, progress,
+                       phase, slots);
+  }
+
+  // The same with the slots (and their buffers) of the caller, who reads in several calls
+  // (stream_blocks): a block's chunks then need no fresh memory.
+  template <class Destination>
+  bool read_chunks(const TableRow& row, const std::vector<ReadItem>& items, bool check_hash,
+                   Destination destination, Problems& problems, uint64_t* chunks_checked,
+                   const ProgressFn& progress, std::string_view phase,
+                   std::vector<ReadSlot>& slots) const {
     using Item = ReadItem;
-    struct Slot {
-      Buffer packed;   // the stored bytes of a zstd chunk
-      Buffer scratch;  // the raw bytes when there is no destination
-      const Item* item = nullptr;
-      std::byte* raw = nullptr;           // where the raw bytes go
-      const std::byte* stored = nullptr;  // the stored bytes (raw or packed)
-      bool loaded = false;                // the stored bytes were read
-      std::optional<Error> error;         // from SQLite, while reading
-      std::string problem;                // from checking or decoding
-      std::exception_ptr failure;         // anything else, rethrown in order
-    };
+    using Slot = ReadSlot;
     uint64_t total_bytes = 0;
     for (const Item& item : items) total_bytes += item.ref->bytes;
-    std::vector<Slot> slots(2 * batch_size());
     BlobReader blob(db, "chunks", "data");
     ContentHash content;
     bool intact = true;
@@ -1081,8 +1095,9 @@ struct Store::Impl {
     for (size_t f = 0; f < buffers.size(); ++f) {
       if (mask[f]) buffers[f].resize(kBlockPairs * store_format::kFields[f].element_size);
     }
+    std::vector<ReadSlot> slots(2 * batch_size());
     for (const PairRange& range : ranges) {
-      if (!stream_range(row, plan, mask, range, buffers, problems, visit)) return;
+      if (!stream_range(row, plan, mask, range, buffers, slots, problems, visit)) return;
     }
   }
 
@@ -1090,7 +1105,7 @@ struct Store::Impl {
   template <class Visit>
   bool stream_range(const TableRow& row, const TablePlan& plan, const FieldMask& mask,
                     const PairRange& range, std::array<std::vector<std::byte>, 4>& buffers,
-                    Problems& problems, Visit&& visit) const {
+                    std::vector<ReadSlot>& slots, Problems& problems, Visit&& visit) const {
     constexpr uint64_t kFloatPairs = store_format::kChunkBytes / 8;
     const uint64_t end = range.first + range.count;
     for (uint64_t block = range.first / kBlockPairs; block * kBlockPairs < end; ++block) {
@@ -1106,7 +1121,7 @@ struct Store::Impl {
             return buffers[field].data() +
                    (chunk_first - block_first) * store_format::kFields[field].element_size;
           },
-          problems, nullptr, {}, "read");
+          problems, nullptr, {}, "read", slots);
       if (!intact) return false;  // collected (verify); a read has thrown
       const uint64_t offset = first - block_first;
       const uint64_t size = last - first;
