@@ -30,18 +30,17 @@ std::string display(const std::filesystem::path& path) { return path.string(); }
 
 namespace {
 
-// A file descriptor open for writing at `path`, created with mode 0666 less the umask. Throws
-// Error naming `named`: kIo at once for a FIFO without a reader, else as the error says.
-int open_for_writing(const std::filesystem::path& path, int flags,
-                     const std::filesystem::path& named) {
+// `path` opened for writing in place (truncated; created with mode 0666 less the umask).
+// Throws Error: kIo at once for a FIFO without a reader, else as the error says.
+int open_in_place(const std::filesystem::path& path) {
   // O_NONBLOCK: opening a FIFO without a reader fails with ENXIO instead of waiting forever.
-  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_NONBLOCK | O_CLOEXEC | flags, 0666);
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_NONBLOCK | O_CLOEXEC, 0666);
   if (fd < 0) {
     const int err = errno;
     if (err == ENXIO)
       throw Error(Error::Kind::kIo,
-                  "cannot write " + display(named) + ": it is a named pipe (FIFO) with no reader");
-    throw_errno(named, "create", err);
+                  "cannot write " + display(path) + ": it is a named pipe (FIFO) with no reader");
+    throw_errno(path, "create", err);
   }
   ::fcntl(fd, F_SETFL, ::fcntl(fd, F_GETFL) & ~O_NONBLOCK);  // a pipe's reader sets the pace
   return fd;
@@ -86,7 +85,7 @@ BufferedWriter::BufferedWriter(const std::filesystem::path& path, const OutputOp
     if (fd >= 0 && exists) ::fchmod(fd, st.st_mode & 07777);  // the replaced file's permissions
   }
   if (fd < 0) {
-    fd = open_for_writing(path, O_TRUNC, path);
+    fd = open_in_place(path);
     remove_on_failure_ = ::lstat(path.c_str(), &st) == 0 && S_ISREG(st.st_mode);
   }
   file_ = ::fdopen(fd, "wb");

@@ -946,11 +946,6 @@ struct Store::Impl {
     return items;
   }
 
-  // Reads and checks the chunks `items` of a validated plan. `destination(field, chunk)` gives
-  // where the chunk's raw bytes go (at least kChunkBytes), or nullptr for a scratch buffer
-  // (verify). The stored bytes of every chunk are checked against their checksum before they
-  // are decoded; with `check_hash` (items are all chunks in order), the content hash too.
-  // Returns whether every chunk was intact.
   // One chunk in flight in read_chunks; its buffers are kept for the next chunks.
   struct ReadSlot {
     Buffer packed;   // the stored bytes of a zstd chunk
@@ -964,6 +959,11 @@ struct Store::Impl {
     std::exception_ptr failure;         // anything else, rethrown in order
   };
 
+  // Reads and checks the chunks `items` of a validated plan. `destination(field, chunk)` gives
+  // where the chunk's raw bytes go (at least kChunkBytes), or nullptr for a scratch buffer
+  // (verify). The stored bytes of every chunk are checked against their checksum before they
+  // are decoded; with `check_hash` (items are all chunks in order), the content hash too.
+  // Returns whether every chunk was intact.
   template <class Destination>
   bool read_chunks(const TableRow& row, const std::vector<ReadItem>& items, bool check_hash,
                    Destination destination, Problems& problems, uint64_t* chunks_checked,
