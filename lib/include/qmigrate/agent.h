@@ -2,7 +2,7 @@
 // indices, act (greedy, epsilon-greedy, softmax with the paper's temperature schedules), keep
 // learning with tabular Q-learning, and persist the table and the learner state so that a
 // restarted controller continues bit-identically to one that never stopped. Learning rules
-// that use a migrated table's structure (prior-residual, prior-tiles, guarded) are
+// that use a migrated table's structure (prior-residual, prior-tiles, guarded, guarded-tiles) are
 // AgentOptions::learner (qmigrate/learners.h); a keep-best monitor is qmigrate/keep_best.h.
 //
 // Algorithm: one-step Q-learning (Watkins 1989; Sutton and Barto, 2nd ed., Section 6.5) with
@@ -372,8 +372,8 @@ class Agent {
 
   // --- Accessors. A state or action out of range is Error(kInvalid).
   // The learned table. With a hierarchical rule (LearnerOptions::hierarchical(): prior-residual,
-  // prior-tiles) it is the table the agent was created, restored or adopted with, and the
-  // rule's estimates are q(), q_row(), current_table() and what save() writes.
+  // prior-tiles, guarded-tiles) it is the table the agent was created, restored or adopted with,
+  // and the rule's estimates are q(), q_row(), current_table() and what save() writes.
   const QTable& table() const { return table_; }
   // table() with the learning rule's current estimates (a copy).
   QTable current_table() const;
@@ -407,9 +407,6 @@ class Agent {
   Agent() = default;
   uint64_t uniform_below(uint64_t n);
   double uniform01();
-  // The learning rule proper (inputs checked): the one place another rule replaces.
-  void update(uint64_t state, uint64_t action, double reward, uint64_t next_state, bool bootstrap,
-              ActionMask next_allowed);
   // The values the policy acts on in `state` (the table's row, or the learning rule's), and
   // the estimates of Q(state, .).
   const double* acting_row(uint64_t state, ActionMask allowed) const;
@@ -428,10 +425,23 @@ class Agent {
   [[noreturn]] void bad_state(uint64_t state) const;
   [[noreturn]] void bad_action(uint64_t action) const;
   [[noreturn]] void fail(const std::string& what) const;
+  // learn() when its one combined check failed: throws for a bad index or a refused reward,
+  // skips a NaN reward (false), learns a clamped one, or throws for an overflowing update.
+  bool learn_unusual(uint64_t state, uint64_t action, double reward, uint64_t next_state,
+                     Transition transition, ActionMask next_allowed);
+  [[noreturn]] void overflow(uint64_t state, uint64_t action, double reward) const;
+  // act() and greedy_action() after their checks.
+  uint64_t greedy_unchecked(uint64_t state);
+  uint64_t greedy_unchecked(uint64_t state, ActionMask allowed);
   uint64_t softmax_draw(const double* row, ActionMask allowed);
   void resolve_width_scale();
   static void check_table(QTable& table, const AgentOptions& options, const std::string& name);
-  double step_size_of(uint64_t pair) const;  // step_size() without the checks
+  // step_size() without the checks; the plain step size inline (the hot path's common case).
+  double step_size_of(uint64_t pair) const {
+    if (!options_.uncertainty_step.enabled || !table_.migrated()) return options_.alpha;
+    return uncertain_step_size(pair);
+  }
+  double uncertain_step_size(uint64_t pair) const;
   static Agent restore_with(const Store& store, std::string_view table, std::string_view record_key,
                             const AgentOptions* options);
 
