@@ -7,15 +7,13 @@
 #   e.g. bash bench/readers.sh build 26
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+. "$root/bench/common.sh"
 build=$1 k=$2
 qm="$build/app/qmigrate"
-[ -x "$qm" ] || { echo "readers: build qmigrate first ($qm not found)" >&2; exit 1; }
+require_binary readers "$qm" "$build" qmigrate
 py=/usr/bin/python3
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
-
-wall_s() { sed -n 's/.*Elapsed (wall clock) time (h:mm:ss or m:ss): //p' "$1" | awk -F: '{print $(NF-1)*60+$NF}'; }
-peak_mib() { sed -n 's/.*Maximum resident set size (kbytes): //p' "$1" | awk '{printf "%d", $1/1024}'; }
 
 pairs=$((1 << k))
 $py "$root/bench/scale_case.py" refine-any "$pairs" "$work"
@@ -33,8 +31,8 @@ run() {
   shift
   /usr/bin/time -v -o "$work/time.txt" "$@" >/dev/null
   local rss
-  rss=$(peak_mib "$work/time.txt")
-  printf "%-40s %8s %8s %8.3f\n" "$name" "$(wall_s "$work/time.txt")" "$rss" \
+  rss=$(time_peak_mib "$work/time.txt" | awk '{printf "%d", $1}')
+  printf "%-40s %8s %8s %8.3f\n" "$name" "$(time_wall_s "$work/time.txt")" "$rss" \
     "$(echo "$rss / $payload_mib" | bc -l)"
 }
 run "export --npy --field q" "$qm" export "$work/new.db" --npy "$work/q.npy" --field q
