@@ -23,6 +23,7 @@
 #include <zstd.h>
 
 #include <algorithm>
+#include <array>
 #include <bit>
 #include <cassert>
 #include <chrono>
@@ -319,11 +320,12 @@ size_t batch_size() {
 // every level costs about the same (the chunks stay raw); real migrations store ~5 KB per chunk
 // at any level.
 constexpr int kZstdLevel = 3;
-// A large chunk is compressed at this level instead when its sample comes out at most 10%
-// larger than at kZstdLevel: twice as fast (zstd 1.5, 2-core machine: 540 against 250 MB/s on
-// a migrated table's lo values, both 2.11x smaller), while a table whose repeats only
+// A large chunk is compressed at the first (fastest) of these levels whose sample comes out at
+// most 10% larger than at kZstdLevel. On a migrated table's lo values (zstd 1.5, 2-core
+// machine, zstd's own benchmark on one 4 MiB chunk): level 3 2.11x smaller at 120-250 MB/s,
+// level 1 2.11x at 270-540 MB/s, level -1 2.02x at 560 MB/s; a table whose repeats only
 // kZstdLevel finds keeps kZstdLevel.
-constexpr int kFastZstdLevel = 1;
+constexpr std::array<int, 2> kFastZstdLevels = {-1, 1};
 // Chunks smaller than this are kept raw (a zstd frame has ~10-20 bytes of overhead).
 constexpr uint64_t kMinCompressBytes = 256;
 
@@ -479,11 +481,16 @@ struct PackSlot {
         if (ZSTD_isError(size)) {
           context = nullptr;  // the sample does not save enough
         } else {
-          // The fast level, when its sample is at most 10% larger.
+          // The fastest level whose sample is at most 10% larger.
           const size_t fast_capacity = size + size / 10;
-          const size_t fast = ZSTD_compressCCtx(context, packed.get(fast_capacity), fast_capacity,
-                                                raw, kSampleBytes, kFastZstdLevel);
-          if (!ZSTD_isError(fast)) level = kFastZstdLevel;
+          for (const int fast_level : kFastZstdLevels) {
+            const size_t fast = ZSTD_compressCCtx(context, packed.get(fast_capacity), fast_capacity,
+                                                  raw, kSampleBytes, fast_level);
+            if (!ZSTD_isError(fast)) {
+              level = fast_level;
+              break;
+            }
+          }
         }
       }
       if (context != nullptr) {
