@@ -660,35 +660,27 @@ void Agent::set_options(const AgentOptions& options) {
   if (resolve) resolve_width_scale();
 }
 
+namespace {
+// `options` with one field replaced: each setter is set_options() of the changed copy, so that
+// it is validated, and takes effect, exactly as the whole options would.
+template <class T>
+AgentOptions with(AgentOptions options, T AgentOptions::*field, T value) {
+  options.*field = std::move(value);
+  return options;
+}
+}  // namespace
+
 void Agent::set_policy(Policy policy) {
-  AgentOptions o = options_;
-  o.policy = policy;
-  set_options(o);
+  set_options(with(options_, &AgentOptions::policy, policy));
 }
-
 void Agent::set_epsilon(double epsilon) {
-  AgentOptions o = options_;
-  o.epsilon = epsilon;
-  set_options(o);
+  set_options(with(options_, &AgentOptions::epsilon, epsilon));
 }
-
 void Agent::set_temperature(const TemperatureSchedule& schedule) {
-  AgentOptions o = options_;
-  o.temperature = schedule;
-  set_options(o);
+  set_options(with(options_, &AgentOptions::temperature, schedule));
 }
-
-void Agent::set_alpha(double alpha) {
-  AgentOptions o = options_;
-  o.alpha = alpha;
-  set_options(o);
-}
-
-void Agent::set_gamma(double gamma) {
-  AgentOptions o = options_;
-  o.gamma = gamma;
-  set_options(o);
-}
+void Agent::set_alpha(double alpha) { set_options(with(options_, &AgentOptions::alpha, alpha)); }
+void Agent::set_gamma(double gamma) { set_options(with(options_, &AgentOptions::gamma, gamma)); }
 
 // ---------------------------------------------------------------------------------------------
 // Accessors
