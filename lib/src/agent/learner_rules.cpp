@@ -13,6 +13,7 @@
 #include "agent/learner_rules.h"
 
 #include <algorithm>
+#include <array>
 #include <bit>
 #include <cassert>
 #include <cmath>
@@ -55,20 +56,14 @@ namespace {
 constexpr uint32_t kRuleFormat = 1;
 constexpr uint32_t kEndMark = 0x21444E45;
 
+// A rule's code in a saved record is its index here: append only, never reorder.
+constexpr std::array<LearningRule, 5> kRuleByCode = {
+    LearningRule::kQLearning, LearningRule::kPriorResidual, LearningRule::kGuarded,
+    LearningRule::kPriorTiles, LearningRule::kGuardedTiles};
+
 uint32_t rule_code(LearningRule r) {
-  switch (r) {
-    case LearningRule::kQLearning:
-      return 0;
-    case LearningRule::kPriorResidual:
-      return 1;
-    case LearningRule::kGuarded:
-      return 2;
-    case LearningRule::kPriorTiles:
-      return 3;
-    case LearningRule::kGuardedTiles:
-      return 4;
-  }
-  return 0;
+  return static_cast<uint32_t>(std::find(kRuleByCode.begin(), kRuleByCode.end(), r) -
+                               kRuleByCode.begin());
 }
 
 // The first allowed index of the largest value (a fixed choice: acting_row only compares
@@ -154,25 +149,9 @@ class Reader {
 
 void read_header(Reader& r, LearnerOptions& o, uint64_t& group_count, uint64_t& actions) {
   if (r.u32() != kRuleFormat) throw std::string("unknown learner state format");
-  switch (r.u32()) {
-    case 0:
-      o.rule = LearningRule::kQLearning;
-      break;
-    case 1:
-      o.rule = LearningRule::kPriorResidual;
-      break;
-    case 2:
-      o.rule = LearningRule::kGuarded;
-      break;
-    case 3:
-      o.rule = LearningRule::kPriorTiles;
-      break;
-    case 4:
-      o.rule = LearningRule::kGuardedTiles;
-      break;
-    default:
-      throw std::string("unknown learning rule");
-  }
+  const uint32_t code = r.u32();
+  if (code >= kRuleByCode.size()) throw std::string("unknown learning rule");
+  o.rule = kRuleByCode[code];
   o.shrink_visits = r.f64();
   o.guard_min_visits = r.u32();
   o.guard_z = r.f64();

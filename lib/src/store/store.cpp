@@ -471,6 +471,7 @@ struct PackSlot {
       codec = store_format::Codec::kRaw;
       stored = raw;
       stored_size = length;
+      checksum.clear();  // is_previous() may leave the raw bytes' checksum here
       if (previous_checksum != nullptr && is_previous()) return;
       ZSTD_CCtx* context = length >= kMinCompressBytes ? thread_cctx() : nullptr;
       int level = kZstdLevel;
@@ -503,7 +504,8 @@ struct PackSlot {
           stored_size = size;
         }
       }
-      checksum = checksum_of(stored, stored_size);
+      if (codec != store_format::Codec::kRaw || checksum.empty())
+        checksum = checksum_of(stored, stored_size);
     } catch (...) {
       failure = std::current_exception();
     }
