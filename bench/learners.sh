@@ -18,14 +18,17 @@ episodes="${4:-40000}"
 farm_runs="${5:-50}"
 qlab="$build/app/qlab"
 [ -x "$qlab" ] || { echo "learners: no $qlab; build it: cmake --build $build --target qlab" >&2; exit 1; }
-rules="${RULES:-prior-tiles,guarded,prior-residual,guarded-tiles}"
+rules="${RULES:-prior-tiles,guarded,prior-residual,guarded-tiles,proven-tiles}"
 mkdir -p "$out"
 cd "$here"  # qlab finds schemas/ and migrations/ here
 nice -n 10 /usr/bin/time -v "$qlab" crossroad --arrival 0.3 --runs "$runs" --episodes "$episodes" \
   --sweep-rates 0.1,0.2,0.4,0.5 --sweep-runs "$runs" --sweep-episodes "$episodes" \
   --source-episodes 5000 --rules "$rules" --keep-best-block 500 -o "$out/crossroad" \
   --no-progress >"$out/crossroad.txt" 2>"$out/crossroad-time.txt"
+# The farm runs 500 episodes, not 40 000: its keep-best blocks and proven-tiles' trials are
+# shorter in proportion.
 nice -n 10 /usr/bin/time -v "$qlab" farm --runs "$farm_runs" --rules "$rules" --keep-best-block 25 \
+  --trial-episodes 10 --trial-gap 10 \
   -o "$out/farm" --no-progress >"$out/farm.txt" 2>"$out/farm-time.txt"
 grep -hE "Elapsed|Maximum resident" "$out/crossroad-time.txt" "$out/farm-time.txt"
 echo "results: $out/crossroad.txt, $out/crossroad/crossroad-summary.json (rate 0.3),"

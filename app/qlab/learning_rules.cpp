@@ -18,10 +18,12 @@ std::vector<RuleVariant> RuleOptions::variants() const {
       throw qmigrate::Error(qmigrate::Error::Kind::kInvalid,
                             "--rules: '" + name +
                                 "' is not a learning rule (q-learning, prior-residual, guarded, "
-                                "prior-tiles, guarded-tiles)");
+                                "prior-tiles, guarded-tiles, proven-tiles)");
     }
     qmigrate::LearnerOptions o;
     o.rule = *rule;
+    o.trial_episodes = trial_episodes;
+    o.trial_gap = trial_gap;
     out.push_back({name, o});
   }
   return out;
@@ -30,9 +32,18 @@ std::vector<RuleVariant> RuleOptions::variants() const {
 void add_rule_options(CLI::App& app, RuleOptions& rules, const std::string& keep_best_help) {
   app.add_option("--rules", rules.names,
                  "learning rules to run on the migrated starts besides Q-learning: "
-                 "prior-residual, guarded, prior-tiles, guarded-tiles (comma-separated)")
+                 "prior-residual, guarded, prior-tiles, guarded-tiles, proven-tiles "
+                 "(comma-separated)")
       ->delimiter(',');
   app.add_option("--keep-best-block", rules.keep_best_block, keep_best_help);
+  app.add_option("--trial-episodes", rules.trial_episodes,
+                 "proven-tiles: episodes of a trial on each side, champion and challenger")
+      ->capture_default_str()
+      ->check(CLI::Range(2u, 1u << 30));
+  app.add_option("--trial-gap", rules.trial_gap,
+                 "proven-tiles: episodes on the champion alone before each trial")
+      ->capture_default_str()
+      ->check(CLI::Range(1u, 1u << 30));
 }
 
 struct KeepBestRun::Monitor {

@@ -27,10 +27,13 @@ struct RuleVariant {
 };
 
 // The rules of an experiment's command line: --rules (names, comma-separated; each rule with
-// its default options), --keep-best-block N (0: no monitor).
+// its default options but the trial lengths), --keep-best-block N (0: no monitor),
+// --trial-episodes N and --trial-gap N (proven-tiles).
 struct RuleOptions {
   std::vector<std::string> names;
   uint64_t keep_best_block = 0;
+  uint32_t trial_episodes = qmigrate::LearnerOptions{}.trial_episodes;
+  uint32_t trial_gap = qmigrate::LearnerOptions{}.trial_gap;
   // The named rules. Throws qmigrate::Error(kInvalid) for an unknown name.
   std::vector<RuleVariant> variants() const;
 };

@@ -1,5 +1,6 @@
 // The learning rules of qmigrate/learners.h: grouping, each update rule's behaviour, the guard,
-// validation, and a bit-identical resume of every rule through the learner record.
+// proven-tiles' trials, validation, and a bit-identical resume of every rule through the learner
+// record.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -310,6 +311,180 @@ TEST(GuardedTiles, SoftmaxFollowsTheActingValues) {
   EXPECT_NEAR(p[1], 1.0 / (1.0 + std::exp(1.0 - 2.0)), 1e-12);  // the start's L 1, R 2
 }
 
+TEST(ProvenTiles, LearnsPriorTilesEstimatesExactly) {
+  Agent tiles = Agent::create(migrated_grid(4, 3, 2), with_rule(LearningRule::kPriorTiles));
+  Agent proven = Agent::create(migrated_grid(4, 3, 2), with_rule(LearningRule::kProvenTiles));
+  for (int i = 0; i < 50; ++i) {
+    proven.begin_episode();
+    for (uint64_t s = 0; s < 12; ++s) {
+      const double reward = static_cast<double>((s * 7 + static_cast<uint64_t>(i)) % 5) - 2.0;
+      tiles.learn(s, i % 2, reward, (s + 3) % 12, s == 11);
+      proven.learn(s, i % 2, reward, (s + 3) % 12, s == 11);
+    }
+    proven.end_episode();  // trials come and go; the estimates do not depend on them
+  }
+  EXPECT_TRUE(same_bits(proven.current_table().q, tiles.current_table().q));
+  EXPECT_TRUE(same_bits(proven.table().q, migrated_grid(4, 3, 2).q));
+}
+
+// The trial protocol on the rule's state: a gap, then alternating champion and challenger
+// episodes, and a decision by the returns.
+TEST(ProvenTiles, ATrialPromotesAChallengerThatEarnsMore) {
+  const QTable start = migrated_grid();
+  LearnerOptions o{.rule = LearningRule::kProvenTiles, .trial_episodes = 3, .trial_gap = 2};
+  detail::RuleState rs = agent::make_rule_state(start, o);
+  std::vector<double> q = start.q;
+  const auto row = [&](bool in_episode, uint64_t state) {
+    const agent::StepContext c{o, start, 0.1, in_episode};
+    const double* r = agent::acting_row(rs, c, state, {});
+    return std::vector<double>(r, r + 2);
+  };
+  const auto estimate = [&](uint64_t state) {
+    const double* r = agent::value_row(rs, {o, start, 0.1}, state);
+    return std::vector<double>(r, r + 2);
+  };
+  const auto teach = [&](double l_reward) {  // state (x 1, y 0): L earns l_reward, R 0
+    for (int i = 0; i < 100; ++i) {
+      ASSERT_TRUE(agent::update(rs, {o, start, 0.1}, q, 1 * 3 + 0, 0, l_reward, 0.1));
+      ASSERT_TRUE(agent::update(rs, {o, start, 0.1}, q, 1 * 3 + 0, 1, 0.0, 0.1));
+    }
+  };
+  teach(10.0);
+  const std::vector<double> source{1.0, 2.0};  // x 1: L 1, R 2
+  ASSERT_GT(estimate(3)[0], estimate(3)[1]);   // the estimates prefer L ...
+  EXPECT_EQ(row(false, 3), source);            // ... the agent still acts on the start
+  EXPECT_EQ(row(true, 3), source);
+  agent::end_episode(rs, o, -1.0);  // the gap: two episodes
+  EXPECT_EQ(rs.trial[detail::kTrialRunning], 0.0);
+  agent::end_episode(rs, o, -1.0);
+  ASSERT_EQ(rs.trial[detail::kTrialRunning], 1.0);
+  const std::vector<double> challenger = estimate(3);
+  teach(-10.0);  // learning goes on; the challenger is the frozen copy
+  ASSERT_LT(estimate(3)[0], estimate(3)[1]);
+  const double champion_returns[3] = {0.0, 1.0, 2.0}, challenger_returns[3] = {10.0, 11.0, 12.0};
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_EQ(row(true, 3), source) << i;  // even episodes: the champion
+    agent::end_episode(rs, o, champion_returns[i]);
+    EXPECT_EQ(row(true, 3), challenger) << i;  // odd ones: the challenger
+    EXPECT_EQ(row(false, 3), source) << i;     // between episodes always the champion
+    agent::end_episode(rs, o, challenger_returns[i]);
+  }
+  EXPECT_EQ(rs.trial[detail::kTrialRunning], 0.0);
+  EXPECT_EQ(rs.trial[detail::kTrialCount], 1.0);
+  EXPECT_EQ(rs.trial[detail::kTrialPromotions], 1.0);
+  EXPECT_EQ(row(false, 3), challenger);  // the champion now
+  EXPECT_EQ(row(true, 3), challenger);
+  // The next trial's challenger (the estimates now prefer R) earns no more: it is not
+  // promoted, although the values say it is better.
+  agent::end_episode(rs, o, 0.0);
+  agent::end_episode(rs, o, 0.0);
+  for (int i = 0; i < 6; ++i)
+    agent::end_episode(rs, o, static_cast<double>(i % 2 == 0 ? i : i - 1));
+  EXPECT_EQ(rs.trial[detail::kTrialCount], 2.0);
+  EXPECT_EQ(rs.trial[detail::kTrialPromotions], 1.0);
+  EXPECT_EQ(row(false, 3), challenger);
+}
+
+TEST(ProvenTiles, TheMarginIsGuardZStandardErrorsOfTheDifference) {
+  // Champion returns 0, 2 (mean 1, variance 2), challenger 1 + d, 3 + d (mean 2 + d,
+  // variance 2): the standard error of the difference is sqrt(2/2 + 2/2) = sqrt(2), so with
+  // guard_z 1 a challenger is promoted when 1 + d > sqrt(2).
+  const QTable start = migrated_grid();
+  for (const double d : {0.40, 0.43}) {
+    LearnerOptions o{
+        .rule = LearningRule::kProvenTiles, .guard_z = 1.0, .trial_episodes = 2, .trial_gap = 1};
+    detail::RuleState rs = agent::make_rule_state(start, o);
+    agent::end_episode(rs, o, 0.0);  // the gap
+    for (const double r : {0.0, 1.0 + d, 2.0, 3.0 + d}) agent::end_episode(rs, o, r);
+    EXPECT_EQ(rs.trial[detail::kTrialPromotions], d > std::sqrt(2.0) - 1.0 ? 1.0 : 0.0) << d;
+  }
+}
+
+TEST(ProvenTiles, AClearlyWorseChallengerStopsItsTrialEarly) {
+  const QTable start = migrated_grid();
+  const LearnerOptions o{.rule = LearningRule::kProvenTiles, .trial_episodes = 10, .trial_gap = 1};
+  detail::RuleState rs = agent::make_rule_state(start, o);
+  agent::end_episode(rs, o, 0.0);  // the gap
+  ASSERT_EQ(rs.trial[detail::kTrialRunning], 1.0);
+  // Champion 10, 12; challenger 8, 8: worse by 3, within twice the margin, 2 x 2 sqrt(2/2 +
+  // 0/2) = 4 (a margin alone would stop it): the trial goes on.
+  for (const double r : {10.0, 8.0, 12.0, 8.0}) agent::end_episode(rs, o, r);
+  EXPECT_EQ(rs.trial[detail::kTrialRunning], 1.0);
+  // Champion 11, challenger 8: still worse by 3, now against 2 x 2 sqrt(1/3) = 2.3: the trial
+  // ends, 14 episodes early, without a promotion.
+  for (const double r : {11.0, 8.0}) agent::end_episode(rs, o, r);
+  EXPECT_EQ(rs.trial[detail::kTrialRunning], 0.0);
+  EXPECT_EQ(rs.trial[detail::kTrialCount], 1.0);
+  EXPECT_EQ(rs.trial[detail::kTrialPromotions], 0.0);
+  agent::end_episode(rs, o, 0.0);  // the next gap, then the next trial
+  EXPECT_EQ(rs.trial[detail::kTrialRunning], 1.0);
+  EXPECT_EQ(rs.trial[detail::kTrialCount], 2.0);
+}
+
+TEST(ProvenTiles, AChallengersEpisodeFarBelowTheChampionsWorstFinishesOnTheChampion) {
+  const QTable start = migrated_grid();
+  const LearnerOptions o{.rule = LearningRule::kProvenTiles, .trial_episodes = 5, .trial_gap = 2};
+  detail::RuleState rs = agent::make_rule_state(start, o);
+  std::vector<double> q = start.q;
+  for (int i = 0; i < 100; ++i) {  // the estimates prefer L in state (x 1, y 0), the start R
+    ASSERT_TRUE(agent::update(rs, {o, start, 0.1}, q, 3, 0, 10.0, 0.1));
+  }
+  const auto greedy = [&] {  // in an episode
+    const double* r = agent::acting_row(rs, {o, start, 0.1, true}, 3, {});
+    return r[0] > r[1] ? 0 : 1;
+  };
+  agent::end_episode(rs, o, -12.0);  // the gap: the champion's worst is -12 ...
+  agent::end_episode(rs, o, -10.0);
+  agent::end_episode(rs, o, -11.0);  // ... the trial's first champion episode does not lower it
+  ASSERT_EQ(greedy(), 0);            // the challenger's episode
+  agent::watch_episode(rs, -24.0);   // the floor is -24: not below it
+  EXPECT_EQ(greedy(), 0);
+  agent::watch_episode(rs, -24.5);
+  EXPECT_EQ(greedy(), 1);  // cut off: the rest of the episode is the champion's
+  agent::end_episode(rs, o, -40.0);
+  EXPECT_EQ(rs.trial[detail::kTrialRunning], 0.0);  // and the trial has failed
+  EXPECT_EQ(rs.trial[detail::kTrialPromotions], 0.0);
+  EXPECT_EQ(rs.trial[detail::kTrialCutOff], 0.0);
+}
+
+// The chain with a start that prefers the wrong way in cells 3-5, by a margin that softmax at
+// temperature 1 overrides in a third of the steps: L 5.5 against R 5.
+QTable wrong_way_chain(const Chain& env) {
+  QTable t = migrated_chain(env);
+  for (uint64_t s = 3; s < 6; ++s) t.q[s * 2] = t.q[s * 2 + 1] + 0.5;
+  return t;
+}
+
+TEST(ProvenTiles, EpisodesDriveTheTrialsAndOnlyBetterReturnsChangeThePolicy) {
+  Chain env(7, 40);
+  AgentOptions o = with_rule(LearningRule::kProvenTiles, 5);
+  o.temperature = constant_temperature(1.0);  // R in cells 3-5 is tried now and then
+  o.learner.trial_episodes = 5;
+  o.learner.trial_gap = 5;
+  Agent agent = Agent::create(wrong_way_chain(env), o);
+  AgentOptions strict = o;
+  strict.learner.guard_z = 1e9;  // no return difference is enough
+  Agent never = Agent::create(wrong_way_chain(env), strict);
+  int promoted_at = -1;
+  double late = 0.0, late_never = 0.0;
+  for (int e = 0; e < 300; ++e) {
+    const double r = run_episode(agent, env);
+    const double r_never = run_episode(never, env);
+    if (e >= 250) {
+      late += r / 50.0;
+      late_never += r_never / 50.0;
+    }
+    ASSERT_EQ(never.greedy_action(4), 0u) << e;  // the start's L, for ever
+    if (promoted_at < 0 && agent.greedy_action(4) == 1u) promoted_at = e;
+  }
+  // The estimates learn that L in cells 3-5 leads nowhere, so the first trial's challenger
+  // (episodes 5-14 after the gap of 5) arrives more often than the champion and is promoted at
+  // the end of that trial, not before.
+  EXPECT_EQ(promoted_at, 14);
+  EXPECT_GT(late, late_never + 10.0);       // the champion arrives now
+  EXPECT_LT(never.q(4, 0), never.q(4, 1));  // where the values alone had said so long ago
+}
+
 TEST(LearnerRuntime, SetOptionsToAnotherRuleStartsItFromTheCurrentEstimates) {
   Agent agent = Agent::create(migrated_grid(), with_rule(LearningRule::kPriorTiles));
   agent.learn(1 * 3 + 2, 1, 8.0, 0, true);
@@ -431,6 +606,16 @@ TEST(LearnerOptionsValidation, BadValuesAreInvalid) {
   o = with_rule(LearningRule::kGuardedTiles);
   o.learner.guard_min_visits = 0;
   EXPECT_EQ(kind_of([&] { validate(o); }), Error::Kind::kInvalid);
+  EXPECT_EQ(parse_learning_rule("proven-tiles"), LearningRule::kProvenTiles);
+  EXPECT_STREQ(to_string(LearningRule::kProvenTiles), "proven-tiles");
+  o = with_rule(LearningRule::kProvenTiles);
+  o.learner.trial_episodes = 1;
+  EXPECT_EQ(kind_of([&] { validate(o); }), Error::Kind::kInvalid);
+  o.learner.trial_episodes = 2;
+  o.learner.trial_gap = 0;
+  EXPECT_EQ(kind_of([&] { validate(o); }), Error::Kind::kInvalid);
+  o.learner.trial_gap = 1;
+  EXPECT_NO_THROW(validate(o));
   EXPECT_FALSE(parse_learning_rule("sarsa").has_value());
 }
 
@@ -546,6 +731,46 @@ TEST(LearnerRecord, GuardedTilesStateIsCheckedAtRestore) {
   EXPECT_NO_THROW(agent::check_rule_layout(bytes, rs, 2));
   EXPECT_NO_THROW(agent::check_rule_values(rs));
   rs.target_var[rs.prior.size() + 1] = 1.0;  // a tile part never updated
+  EXPECT_THROW(agent::check_rule_values(rs), std::string);
+}
+
+TEST(LearnerRecord, ProvenTilesResumesBitIdentically) {
+  // Trials of 2 + 2 episodes after gaps of 2: the save after 15 episodes falls in a trial.
+  AgentOptions o = with_rule(LearningRule::kProvenTiles, 16);
+  o.learner.trial_episodes = 2;
+  o.learner.trial_gap = 2;
+  o.learner.guard_z = 0.0;
+  o.temperature = constant_temperature(2.0);
+  check_resume(o, wrong_way_chain(Chain(7)));
+}
+
+TEST(LearnerRecord, ProvenTilesStateIsCheckedAtRestore) {
+  const Chain env(7);
+  const LearnerOptions o{.rule = LearningRule::kProvenTiles, .trial_episodes = 7, .trial_gap = 9};
+  detail::RuleState rs = agent::make_rule_state(migrated_chain(env), o);
+  EXPECT_EQ(rs.champion.size(), rs.prior.size() + rs.tiles.size());
+  const std::string bytes = agent::encode_rule(o, rs);
+  const LearnerOptions back = agent::decode_rule_options(bytes);
+  EXPECT_EQ(back, o);
+  EXPECT_NO_THROW(agent::check_rule_layout(bytes, rs, 2));
+  // A record of format 1 (no trial options) is still read, with the default trial options.
+  std::string v1 = bytes.substr(0, 28) + bytes.substr(36);
+  v1[0] = 1;
+  EXPECT_EQ(agent::decode_rule_options(v1).rule, LearningRule::kProvenTiles);
+  EXPECT_EQ(agent::decode_rule_options(v1).trial_gap, LearnerOptions{}.trial_gap);
+  EXPECT_NO_THROW(agent::check_rule_layout(v1, rs, 2));
+  EXPECT_NO_THROW(agent::check_rule_values(rs));
+  rs.trial[detail::kTrialRunning] = 2.0;
+  EXPECT_THROW(agent::check_rule_values(rs), std::string);
+  rs.trial[detail::kTrialRunning] = 1.0;
+  rs.trial[detail::kTrialPhaseEpisodes] = 0.5;
+  EXPECT_THROW(agent::check_rule_values(rs), std::string);
+  rs.trial[detail::kTrialPhaseEpisodes] = 3.0;
+  rs.trial[detail::kTrialChampionM2] = -1.0;
+  EXPECT_THROW(agent::check_rule_values(rs), std::string);
+  rs.trial[detail::kTrialChampionM2] = 0.0;
+  EXPECT_NO_THROW(agent::check_rule_values(rs));
+  rs.challenger[0] = kNaN;
   EXPECT_THROW(agent::check_rule_values(rs), std::string);
 }
 

@@ -2,8 +2,9 @@
 // indices, act (greedy, epsilon-greedy, softmax with the paper's temperature schedules), keep
 // learning with tabular Q-learning, and persist the table and the learner state so that a
 // restarted controller continues bit-identically to one that never stopped. Learning rules
-// that use a migrated table's structure (prior-residual, prior-tiles, guarded, guarded-tiles) are
-// AgentOptions::learner (qmigrate/learners.h); a keep-best monitor is qmigrate/keep_best.h.
+// that use a migrated table's structure (prior-residual, prior-tiles, guarded, guarded-tiles,
+// proven-tiles) are AgentOptions::learner (qmigrate/learners.h); a keep-best monitor is
+// qmigrate/keep_best.h.
 //
 // Algorithm: one-step Q-learning (Watkins 1989; Sutton and Barto, 2nd ed., Section 6.5) with
 // the settings of Mousavi, Araabi, Nili Ahmadabadi, "Context Transfer in Reinforcement Learning
@@ -372,8 +373,9 @@ class Agent {
 
   // --- Accessors. A state or action out of range is Error(kInvalid).
   // The learned table. With a hierarchical rule (LearnerOptions::hierarchical(): prior-residual,
-  // prior-tiles, guarded-tiles) it is the table the agent was created, restored or adopted with,
-  // and the rule's estimates are q(), q_row(), current_table() and what save() writes.
+  // prior-tiles, guarded-tiles, proven-tiles) it is the table the agent was created, restored or
+  // adopted with, and the rule's estimates are q(), q_row(), current_table() and what save()
+  // writes (proven-tiles acts on its champion, which the learner record keeps).
   const QTable& table() const { return table_; }
   // table() with the learning rule's current estimates (a copy).
   QTable current_table() const;

@@ -36,12 +36,30 @@
 //   agent acts on the source policy until then, the data the shared values learn from stays the
 //   source's, not that of a policy the shared values are still changing. A group of one state
 //   (nothing shared) is acted on directly: there the rule is Q-learning.
+// - kProvenTiles: the estimates of kPriorTiles (learned by the same update), acted on only once
+//   their policy has earned better returns than the policy in use. The agent acts on a
+//   champion, at first the start table. After trial_gap episodes on it, a trial freezes a copy
+//   of the estimates (the challenger) and alternates episodes between champion and challenger,
+//   trial_episodes each; the challenger becomes the champion when its mean episode return beats
+//   the champion's in the same trial by guard_z standard errors of the difference (Welch). The
+//   values alone cannot tell a group's drift from an improvement (both are confident); the
+//   returns the changed policy earns can, and alternating episodes exposes both policies to the
+//   same conditions (the same temperature, the same time of day). Two stops keep a bad
+//   challenger cheap: its trial ends early when it is worse by twice guard_z standard errors
+//   (looked at after each of its episodes, once each side has a fifth of trial_episodes and at
+//   least 2), and an episode of it whose return so far falls below w - |w| (w the champion's
+//   lowest return since the last trial; twice w when w < 0) is finished on the champion and
+//   fails the trial (a light that switches at every step never ends its episode). The
+//   challenger acts inside its own episodes only: outside an episode (greedy_action() between
+//   episodes, an evaluation) the agent acts on the champion. The returns are episode_reward()
+//   at end_episode(), so the rule needs episodes: without them it acts on the start table.
 //
-// A hierarchical rule (prior-residual, prior-tiles, guarded-tiles) keeps its estimates beside the
-// table: the agent's table() stays the start table, q() and current_table() give the estimates, and
-// save() writes them (Agent in qmigrate/agent.h).
+// A hierarchical rule (prior-residual, prior-tiles, guarded-tiles, proven-tiles) keeps its
+// estimates beside the table: the agent's table() stays the start table, q() and current_table()
+// give the estimates, and save() writes them (Agent in qmigrate/agent.h).
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
 #include <optional>
 #include <vector>
@@ -54,9 +72,10 @@ enum class LearningRule {
   kGuarded,        // Q-learning, acting on the start values until the learned ones are better
   kPriorTiles,     // group prior plus per-feature tiles within the group
   kGuardedTiles,   // prior-tiles' estimates, acting on the start values until they are better
+  kProvenTiles,    // prior-tiles' estimates, acted on once a trial of them earned better returns
 };
 
-// "q-learning", "prior-residual", "guarded", "prior-tiles", "guarded-tiles".
+// "q-learning", "prior-residual", "guarded", "prior-tiles", "guarded-tiles", "proven-tiles".
 const char* to_string(LearningRule rule);
 // The rule of a name of to_string(); std::nullopt for any other text.
 std::optional<LearningRule> parse_learning_rule(const char* name);
@@ -73,18 +92,22 @@ struct LearnerOptions {
   // Default: 10.
   uint32_t guard_min_visits = 10;
   // kGuarded, kGuardedTiles: standard errors by which the learned best action must beat the
-  // start table's best. REQUIRES: finite, >= 0. Default: 2 (about a one-sided 97.5% test).
+  // start table's best; kProvenTiles: by which a challenger's mean return must beat the
+  // champion's. REQUIRES: finite, >= 0. Default: 2 (about a one-sided 97.5% test).
   double guard_z = 2.0;
+  // kProvenTiles: a trial's episodes on each side (champion, challenger), and the episodes on
+  // the champion alone before each trial (the first one too). REQUIRES: trial_episodes >= 2,
+  // trial_gap >= 1. Default: 50 and 50 (a third of the episodes act on a challenger).
+  uint32_t trial_episodes = 50;
+  uint32_t trial_gap = 50;
 
   // Whether the rule's estimates live beside the table (prior-residual, prior-tiles,
-  // guarded-tiles).
-  bool hierarchical() const {
-    return rule == LearningRule::kPriorResidual || rule == LearningRule::kPriorTiles ||
-           rule == LearningRule::kGuardedTiles;
-  }
-  // Whether the rule learns prior-tiles' estimates (prior-tiles, guarded-tiles).
+  // guarded-tiles, proven-tiles).
+  bool hierarchical() const { return rule == LearningRule::kPriorResidual || tiled(); }
+  // Whether the rule learns prior-tiles' estimates (prior-tiles, guarded-tiles, proven-tiles).
   bool tiled() const {
-    return rule == LearningRule::kPriorTiles || rule == LearningRule::kGuardedTiles;
+    return rule == LearningRule::kPriorTiles || rule == LearningRule::kGuardedTiles ||
+           rule == LearningRule::kProvenTiles;
   }
   bool operator==(const LearnerOptions&) const = default;
 };
@@ -112,11 +135,35 @@ struct RuleState {
   // (indexed as count).
   std::vector<double> target_mean;
   std::vector<double> target_var;
+  // kProvenTiles: the champion's and the challenger's prior and tile values (each prior's
+  // values, then the tiles', laid out as prior and tiles), and the trial's counters and return
+  // statistics (kTrial* below).
+  std::vector<double> champion;
+  std::vector<double> challenger;
+  std::vector<double> trial;
   mutable std::vector<double> row;           // scratch: one row of values, |A| entries
   mutable std::vector<uint64_t> tile_index;  // scratch: a state's active tiles (pair 0)
   mutable std::vector<uint64_t> digits;      // scratch: a state's digits
 };
 inline constexpr uint64_t kNoTiles = ~uint64_t{0};
+// RuleState::trial: whether a trial runs (0 or 1), the episodes so far of the current phase (the
+// gap or the trial), then count, mean and sum of squared deviations (Welford) of the trial's
+// champion returns and of its challenger returns, and the trials and promotions so far.
+enum TrialField : size_t {
+  kTrialRunning,
+  kTrialPhaseEpisodes,
+  kTrialChampionN,
+  kTrialChampionMean,
+  kTrialChampionM2,
+  kTrialChallengerN,
+  kTrialChallengerMean,
+  kTrialChallengerM2,
+  kTrialCount,
+  kTrialPromotions,
+  kTrialChampionWorst,  // the champion's lowest return since the last trial (gap and trial)
+  kTrialCutOff,         // 1: the challenger's episode under way fell below the floor
+  kTrialFields
+};
 }  // namespace detail
 
 }  // namespace qmigrate

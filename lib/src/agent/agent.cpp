@@ -587,8 +587,13 @@ bool Agent::learn(uint64_t state, uint64_t action, double reward, uint64_t next_
     return learn_unusual(state, action, reward, next_state, transition, next_allowed);
   if (plain) {
     q = updated;
-  } else if (!agent::update(rules_, context, table_.q, state, action, target, alpha)) {
-    overflow(state, action, reward);
+  } else {
+    if (!agent::update(rules_, context, table_.q, state, action, target, alpha)) {
+      overflow(state, action, reward);
+    }
+    if (options_.learner.rule == LearningRule::kProvenTiles && in_episode_) {
+      agent::watch_episode(rules_, episode_reward);
+    }
   }
   if (visits_[pair] != std::numeric_limits<uint32_t>::max()) ++visits_[pair];
   ++steps_;
@@ -638,6 +643,7 @@ void Agent::end_episode() {
   if (!in_episode_) fail("end_episode() without begin_episode() (no episode was counted)");
   in_episode_ = false;
   ++episodes_;
+  agent::end_episode(rules_, options_.learner, episode_reward_);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -707,7 +713,8 @@ const double* Agent::acting_row(uint64_t state, ActionMask allowed) const {
   if (options_.learner.rule == LearningRule::kQLearning) {
     return table_.q.data() + state * action_count_;
   }
-  return agent::acting_row(rules_, {options_.learner, table_, options_.alpha}, state, allowed);
+  return agent::acting_row(rules_, {options_.learner, table_, options_.alpha, in_episode_}, state,
+                           allowed);
 }
 
 detail::RuleState Agent::make_rule_state(const QTable& table, const LearnerOptions& learner) const {

@@ -2,14 +2,17 @@
 //
 // The rule's part of the learner record (encode_rule), little-endian, every double as its
 // IEEE-754 bit pattern; written to disk, so append, never reorder:
-//   u32 format (1), u32 rule (0 q-learning, 1 prior-residual, 2 guarded, 3 prior-tiles,
-//   4 guarded-tiles),
-//   f64 shrink_visits, u32 guard_min_visits, f64 guard_z, u64 group_count, u64 actions,
-//   u64 tile values, u32 end mark 0x21444E45 ("END!").
+//   u32 format (2), u32 rule (0 q-learning, 1 prior-residual, 2 guarded, 3 prior-tiles,
+//   4 guarded-tiles, 5 proven-tiles),
+//   f64 shrink_visits, u32 guard_min_visits, f64 guard_z,
+//   (since format 2) u32 trial_episodes, u32 trial_gap,
+//   u64 group_count, u64 actions, u64 tile values, u32 end mark 0x21444E45 ("END!").
+// Format 1 (without the trial options) is still read.
 // The rule's arrays (updates per pair, prior, residuals, tiles, start values, target
-// statistics) are payload arrays of the record (agent/persistence.cpp). The groups and the tile
-// layout are not stored: they are recomputed from the saved table's lo, hi and sources, which
-// the agent saves unchanged; the header's counts check that they come out the same.
+// statistics, champion, challenger, trial counters) are payload arrays of the record
+// (agent/persistence.cpp). The groups and the tile layout are not stored: they are recomputed from
+// the saved table's lo, hi and sources, which the agent saves unchanged; the header's counts check
+// that they come out the same.
 #include "agent/learner_rules.h"
 
 #include <algorithm>
@@ -24,6 +27,15 @@
 
 namespace qmigrate {
 
+namespace agent {
+namespace {
+// A rule's code in a saved record is its index here: append only, never reorder.
+constexpr std::array<LearningRule, 6> kRuleByCode = {
+    LearningRule::kQLearning,  LearningRule::kPriorResidual, LearningRule::kGuarded,
+    LearningRule::kPriorTiles, LearningRule::kGuardedTiles,  LearningRule::kProvenTiles};
+}  // namespace
+}  // namespace agent
+
 const char* to_string(LearningRule rule) {
   switch (rule) {
     case LearningRule::kQLearning:
@@ -36,15 +48,15 @@ const char* to_string(LearningRule rule) {
       return "prior-tiles";
     case LearningRule::kGuardedTiles:
       return "guarded-tiles";
+    case LearningRule::kProvenTiles:
+      return "proven-tiles";
   }
   return "unknown";
 }
 
 std::optional<LearningRule> parse_learning_rule(const char* name) {
   const std::string_view n = name ? name : "";
-  for (LearningRule r :
-       {LearningRule::kQLearning, LearningRule::kPriorResidual, LearningRule::kGuarded,
-        LearningRule::kPriorTiles, LearningRule::kGuardedTiles}) {
+  for (LearningRule r : agent::kRuleByCode) {
     if (n == to_string(r)) return r;
   }
   return std::nullopt;
@@ -53,13 +65,8 @@ std::optional<LearningRule> parse_learning_rule(const char* name) {
 namespace agent {
 namespace {
 
-constexpr uint32_t kRuleFormat = 1;
+constexpr uint32_t kRuleFormat = 2;
 constexpr uint32_t kEndMark = 0x21444E45;
-
-// A rule's code in a saved record is its index here: append only, never reorder.
-constexpr std::array<LearningRule, 5> kRuleByCode = {
-    LearningRule::kQLearning, LearningRule::kPriorResidual, LearningRule::kGuarded,
-    LearningRule::kPriorTiles, LearningRule::kGuardedTiles};
 
 uint32_t rule_code(LearningRule r) {
   return static_cast<uint32_t>(std::find(kRuleByCode.begin(), kRuleByCode.end(), r) -
@@ -148,13 +155,18 @@ class Reader {
 };
 
 void read_header(Reader& r, LearnerOptions& o, uint64_t& group_count, uint64_t& actions) {
-  if (r.u32() != kRuleFormat) throw std::string("unknown learner state format");
+  const uint32_t format = r.u32();
+  if (format != 1 && format != kRuleFormat) throw std::string("unknown learner state format");
   const uint32_t code = r.u32();
   if (code >= kRuleByCode.size()) throw std::string("unknown learning rule");
   o.rule = kRuleByCode[code];
   o.shrink_visits = r.f64();
   o.guard_min_visits = r.u32();
   o.guard_z = r.f64();
+  if (format >= 2) {
+    o.trial_episodes = r.u32();
+    o.trial_gap = r.u32();
+  }
   group_count = r.u64();
   actions = r.u64();
 }
@@ -222,6 +234,20 @@ size_t active_tiles(const detail::RuleState& rs, const Schema& schema, uint64_t 
   return rs.tile_features.size();
 }
 
+// The row of a prior-tiles estimate with the prior values `prior` and the tile values `tiles`
+// (rs.prior and rs.tiles, or proven-tiles' copies of them), in rs.row.
+const double* tiled_row(const detail::RuleState& rs, const StepContext& c, uint64_t state,
+                        const double* prior, const double* tiles) {
+  const uint64_t actions = c.table.schema.action_count();
+  std::copy_n(prior + rs.group[state] * actions, actions, rs.row.begin());
+  const size_t n = active_tiles(rs, c.table.schema, state);
+  for (size_t i = 0; i < n; ++i) {
+    const double* tile = tiles + rs.tile_index[i];
+    for (uint64_t a = 0; a < actions; ++a) rs.row[a] += tile[a];
+  }
+  return rs.row.data();
+}
+
 // guarded-tiles: the index in rs.count (and the target statistics) of the tile value
 // `tile_index` (the prior's values come first, at their own indices).
 uint64_t tile_part(const detail::RuleState& rs, uint64_t tile_index) {
@@ -247,6 +273,25 @@ bool update_tiles(detail::RuleState& rs, const StepContext& c, uint64_t state, u
   return true;
 }
 
+// proven-tiles: whether the episode under way (or the next one, between episodes) is the
+// challenger's: the odd episodes of a trial.
+bool on_challenger(const detail::RuleState& rs) {
+  return rs.trial[detail::kTrialRunning] != 0.0 &&
+         std::fmod(rs.trial[detail::kTrialPhaseEpisodes], 2.0) == 1.0;
+}
+
+// Welford's update of the count, mean and sum of squared deviations at t[first], t[first + 1],
+// t[first + 2] by x.
+void add_sample(std::vector<double>& t, size_t first, double x) {
+  double& n = t[first];
+  double& mean = t[first + 1];
+  double& m2 = t[first + 2];
+  n += 1.0;
+  const double d = x - mean;
+  mean += d / n;
+  m2 += d * (x - mean);
+}
+
 // guarded-tiles: the standard deviation of the estimate of (state, action) as a result of the
 // noise of the TD errors its parts learned from; rs.tile_index must hold the state's n active
 // tiles. A part w moved n times by beta times a TD error of variance sigma^2 (from 0 or its
@@ -268,12 +313,10 @@ double estimate_deviation(const detail::RuleState& rs, uint64_t prior_index, siz
 }  // namespace
 
 void check_options(const LearnerOptions& o) {
-  if (o.rule != LearningRule::kQLearning && o.rule != LearningRule::kPriorResidual &&
-      o.rule != LearningRule::kGuarded && o.rule != LearningRule::kPriorTiles &&
-      o.rule != LearningRule::kGuardedTiles) {
+  if (std::find(kRuleByCode.begin(), kRuleByCode.end(), o.rule) == kRuleByCode.end()) {
     throw std::string(
         "learner.rule is not one of q-learning, prior-residual, guarded, prior-tiles, "
-        "guarded-tiles");
+        "guarded-tiles, proven-tiles");
   }
   if (!std::isfinite(o.shrink_visits) || o.shrink_visits < 0.0) {
     throw std::string("learner.shrink_visits must be finite and >= 0, not " +
@@ -283,6 +326,8 @@ void check_options(const LearnerOptions& o) {
   if (!std::isfinite(o.guard_z) || o.guard_z < 0.0) {
     throw std::string("learner.guard_z must be finite and >= 0, not " + std::to_string(o.guard_z));
   }
+  if (o.trial_episodes < 2) throw std::string("learner.trial_episodes must be >= 2");
+  if (o.trial_gap < 1) throw std::string("learner.trial_gap must be >= 1");
 }
 
 std::vector<uint32_t> group_states(const QTable& table, uint64_t& count) {
@@ -348,6 +393,14 @@ detail::RuleState make_rule_state(const QTable& table, const LearnerOptions& opt
       rs.prior = std::move(first);
       lay_out_tiles(table, options.rule, rs);
       break;
+    case LearningRule::kProvenTiles:
+      rs.prior = std::move(first);
+      lay_out_tiles(table, options.rule, rs);
+      rs.champion = rs.prior;  // the start table: the prior at the start values, no tiles
+      rs.champion.insert(rs.champion.end(), rs.tiles.begin(), rs.tiles.end());
+      rs.challenger = rs.champion;
+      rs.trial.assign(detail::kTrialFields, 0.0);
+      break;
     case LearningRule::kGuardedTiles:
       rs.start = first;
       rs.prior = std::move(first);
@@ -378,6 +431,7 @@ double value(const detail::RuleState& rs, const StepContext& c, uint64_t state, 
     }
     case LearningRule::kPriorTiles:
     case LearningRule::kGuardedTiles:
+    case LearningRule::kProvenTiles:
       break;
   }
   double q = rs.prior[rs.group[state] * actions + action];
@@ -397,16 +451,10 @@ const double* value_row(const detail::RuleState& rs, const StepContext& c, uint6
       return rs.row.data();
     case LearningRule::kPriorTiles:
     case LearningRule::kGuardedTiles:
+    case LearningRule::kProvenTiles:
       break;
   }
-  std::copy_n(rs.prior.begin() + static_cast<std::ptrdiff_t>(rs.group[state] * actions), actions,
-              rs.row.begin());
-  const size_t n = active_tiles(rs, c.table.schema, state);
-  for (size_t i = 0; i < n; ++i) {
-    const double* tile = rs.tiles.data() + rs.tile_index[i];
-    for (uint64_t a = 0; a < actions; ++a) rs.row[a] += tile[a];
-  }
-  return rs.row.data();
+  return tiled_row(rs, c, state, rs.prior.data(), rs.tiles.data());
 }
 
 namespace {
@@ -449,6 +497,12 @@ const double* acting_row(const detail::RuleState& rs, const StepContext& c, uint
                          std::span<const uint8_t> allowed) {
   if (c.options.rule == LearningRule::kGuardedTiles) {
     return guarded_tiles_row(rs, c, state, allowed);
+  }
+  if (c.options.rule == LearningRule::kProvenTiles) {
+    const bool challenger =
+        c.in_episode && on_challenger(rs) && rs.trial[detail::kTrialCutOff] == 0.0;
+    const std::vector<double>& values = challenger ? rs.challenger : rs.champion;
+    return tiled_row(rs, c, state, values.data(), values.data() + rs.prior.size());
   }
   if (c.options.rule != LearningRule::kGuarded) return value_row(rs, c, state);
   const uint64_t actions = c.table.schema.action_count();
@@ -496,7 +550,8 @@ bool update(detail::RuleState& rs, const StepContext& c, std::span<double> q, ui
       count();
       return true;
     }
-    case LearningRule::kPriorTiles: {
+    case LearningRule::kPriorTiles:
+    case LearningRule::kProvenTiles: {
       size_t n = 0;
       double delta = 0.0;
       if (!update_tiles(rs, c, state, action, target, step, n, delta)) return false;
@@ -528,6 +583,63 @@ bool update(detail::RuleState& rs, const StepContext& c, std::span<double> q, ui
   return true;
 }
 
+void end_episode(detail::RuleState& rs, const LearnerOptions& o, double episode_return) {
+  if (o.rule != LearningRule::kProvenTiles) return;
+  std::vector<double>& t = rs.trial;
+  using namespace detail;
+  if (t[kTrialRunning] == 0.0) {
+    t[kTrialChampionWorst] = t[kTrialPhaseEpisodes] == 0.0
+                                 ? episode_return
+                                 : std::min(t[kTrialChampionWorst], episode_return);
+    if (++t[kTrialPhaseEpisodes] < o.trial_gap) return;
+    // The challenger is the estimates as they are now, frozen for the trial.
+    std::copy(rs.prior.begin(), rs.prior.end(), rs.challenger.begin());
+    std::copy(rs.tiles.begin(), rs.tiles.end(),
+              rs.challenger.begin() + static_cast<std::ptrdiff_t>(rs.prior.size()));
+    std::fill(t.begin() + kTrialChampionN, t.begin() + kTrialCount, 0.0);
+    t[kTrialCutOff] = 0.0;
+    t[kTrialRunning] = 1.0;
+    t[kTrialPhaseEpisodes] = 0.0;
+    t[kTrialCount] += 1.0;
+    return;
+  }
+  const bool challenger_side = on_challenger(rs);
+  const bool cut_off = t[kTrialCutOff] != 0.0;
+  if (!challenger_side) t[kTrialChampionWorst] = std::min(t[kTrialChampionWorst], episode_return);
+  add_sample(t, challenger_side ? kTrialChallengerN : kTrialChampionN, episode_return);
+  ++t[kTrialPhaseEpisodes];
+  // Welch: the difference of the means against its standard error.
+  const double n1 = t[kTrialChampionN], n2 = t[kTrialChallengerN];
+  const double lead = t[kTrialChallengerMean] - t[kTrialChampionMean];
+  const auto margin = [&] {
+    return o.guard_z * std::sqrt(t[kTrialChampionM2] / (n1 - 1.0) / n1 +
+                                 t[kTrialChallengerM2] / (n2 - 1.0) / n2);
+  };
+  const bool complete = t[kTrialPhaseEpisodes] >= 2.0 * o.trial_episodes;
+  // A challenger that is clearly worse stops its trial early (a bad challenger costs returns):
+  // by twice the margin, since it is looked at after every episode; a promotion needs the whole
+  // trial, so the early looks never promote.
+  const double min_n = std::max(2.0, std::floor(o.trial_episodes / 5.0));
+  const bool futile =
+      cut_off || (challenger_side && n1 >= min_n && n2 >= min_n && lead < -2.0 * margin());
+  if (!complete && !futile) return;
+  if (complete && !cut_off && lead > margin()) {
+    rs.champion.swap(rs.challenger);
+    t[kTrialPromotions] += 1.0;
+  }
+  t[kTrialRunning] = 0.0;
+  t[kTrialPhaseEpisodes] = 0.0;
+  t[kTrialCutOff] = 0.0;
+}
+
+void watch_episode(detail::RuleState& rs, double episode_reward) {
+  std::vector<double>& t = rs.trial;
+  using namespace detail;
+  if (!on_challenger(rs) || t[kTrialCutOff] != 0.0) return;
+  const double worst = t[kTrialChampionWorst];
+  if (episode_reward < worst - std::abs(worst)) t[kTrialCutOff] = 1.0;
+}
+
 void materialize(const detail::RuleState& rs, const StepContext& c, std::span<double> q) {
   if (!c.options.hierarchical()) return;
   const uint64_t actions = c.table.schema.action_count();
@@ -544,6 +656,8 @@ std::string encode_rule(const LearnerOptions& o, const detail::RuleState& rs) {
   w.f64(o.shrink_visits);
   w.u32(o.guard_min_visits);
   w.f64(o.guard_z);
+  w.u32(o.trial_episodes);
+  w.u32(o.trial_gap);
   w.u64(rs.group_count);
   w.u64(rs.row.size());
   w.u64(rs.tiles.size());
@@ -599,6 +713,21 @@ void check_rule_values(const detail::RuleState& rs) {
   };
   only_updated(rs.residual);
   only_updated(rs.target_var);
+  finite(rs.champion);
+  finite(rs.challenger);
+  finite(rs.trial);
+  if (!rs.trial.empty()) {
+    using namespace detail;
+    const auto whole = [&](size_t i) {
+      return rs.trial[i] >= 0.0 && std::floor(rs.trial[i]) == rs.trial[i];
+    };
+    if (!whole(kTrialRunning) || rs.trial[kTrialRunning] > 1.0 || !whole(kTrialPhaseEpisodes) ||
+        !whole(kTrialChampionN) || !whole(kTrialChallengerN) || !whole(kTrialCount) ||
+        !whole(kTrialPromotions) || !whole(kTrialCutOff) || rs.trial[kTrialCutOff] > 1.0 ||
+        rs.trial[kTrialChampionM2] < 0.0 || rs.trial[kTrialChallengerM2] < 0.0) {
+      throw std::string("the trial counters of the learner state are out of range");
+    }
+  }
 }
 
 }  // namespace agent

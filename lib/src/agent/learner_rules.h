@@ -27,8 +27,9 @@ detail::RuleState make_rule_state(const QTable& table, const LearnerOptions& opt
 // What one step needs to know besides the rule's state.
 struct StepContext {
   const LearnerOptions& options;
-  const QTable& table;  // learned values (kQLearning, kGuarded); the start (hierarchical)
-  double alpha;         // AgentOptions::alpha
+  const QTable& table;      // learned values (kQLearning, kGuarded); the start (hierarchical)
+  double alpha;             // AgentOptions::alpha
+  bool in_episode = false;  // kProvenTiles acts on a challenger inside a trial's episodes only
 };
 
 // The values the agent acts on in `state` (|A| entries; valid until the next call). `allowed`
@@ -45,6 +46,14 @@ double value(const detail::RuleState& rs, const StepContext& c, uint64_t state, 
 // false, changing nothing, when an estimate would become non-finite.
 bool update(detail::RuleState& rs, const StepContext& c, std::span<double> q, uint64_t state,
             uint64_t action, double target, double step);
+
+// kProvenTiles: counts an ended episode of return `episode_return` (finite): starts a trial,
+// or ends one and promotes its challenger when it earned more (qmigrate/learners.h).
+void end_episode(detail::RuleState& rs, const LearnerOptions& options, double episode_return);
+
+// kProvenTiles, after every learned step of an episode with its reward so far: cuts a
+// challenger's episode off when it falls below the trial's floor (qmigrate/learners.h).
+void watch_episode(detail::RuleState& rs, double episode_reward);
 
 // The table to save: the rule's estimates written into q (only the hierarchical rules differ).
 void materialize(const detail::RuleState& rs, const StepContext& c, std::span<double> q);

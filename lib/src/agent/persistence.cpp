@@ -36,6 +36,9 @@ struct Agent::Access {
     visit(std::string_view("rule_start"), a.rules_.start);
     visit(std::string_view("rule_target_mean"), a.rules_.target_mean);
     visit(std::string_view("rule_target_var"), a.rules_.target_var);
+    visit(std::string_view("rule_champion"), a.rules_.champion);
+    visit(std::string_view("rule_challenger"), a.rules_.challenger);
+    visit(std::string_view("rule_trial"), a.rules_.trial);
   }
 
   static agent::LearnerState state_of(const Agent& a, std::string_view table,
