@@ -421,7 +421,7 @@ TEST(ProvenTiles, AClearlyWorseChallengerStopsItsTrialEarly) {
   EXPECT_EQ(rs.trial[detail::kTrialCount], 2.0);
 }
 
-TEST(ProvenTiles, AChallengersEpisodeFarBelowTheChampionsWorstFinishesOnTheChampion) {
+TEST(ProvenTiles, AChallengersEpisodeFarBelowTheChampionsDeepestFinishesOnTheChampion) {
   const QTable start = migrated_grid();
   const LearnerOptions o{.rule = LearningRule::kProvenTiles, .trial_episodes = 5, .trial_gap = 2};
   detail::RuleState rs = agent::make_rule_state(start, o);
@@ -433,11 +433,16 @@ TEST(ProvenTiles, AChallengersEpisodeFarBelowTheChampionsWorstFinishesOnTheChamp
     const double* r = agent::acting_row(rs, {o, start, 0.1, true}, 3, {});
     return r[0] > r[1] ? 0 : 1;
   };
-  agent::end_episode(rs, o, -12.0);  // the gap: the champion's worst is -12 ...
+  // The gap's two episodes: the champion's return so far goes as low as -12 (and ends at -2,
+  // a late reward); then the trial's first champion episode.
+  for (const double r : {-3.0, -12.0, -2.0}) agent::watch_episode(rs, r);
+  agent::end_episode(rs, o, -2.0);
+  agent::watch_episode(rs, -10.0);
   agent::end_episode(rs, o, -10.0);
-  agent::end_episode(rs, o, -11.0);  // ... the trial's first champion episode does not lower it
-  ASSERT_EQ(greedy(), 0);            // the challenger's episode
-  agent::watch_episode(rs, -24.0);   // the floor is -24: not below it
+  agent::watch_episode(rs, -11.0);
+  agent::end_episode(rs, o, -11.0);
+  ASSERT_EQ(greedy(), 0);           // the challenger's episode
+  agent::watch_episode(rs, -24.0);  // the floor is twice -12: not below it
   EXPECT_EQ(greedy(), 0);
   agent::watch_episode(rs, -24.5);
   EXPECT_EQ(greedy(), 1);  // cut off: the rest of the episode is the champion's
@@ -445,6 +450,23 @@ TEST(ProvenTiles, AChallengersEpisodeFarBelowTheChampionsWorstFinishesOnTheChamp
   EXPECT_EQ(rs.trial[detail::kTrialRunning], 0.0);  // and the trial has failed
   EXPECT_EQ(rs.trial[detail::kTrialPromotions], 0.0);
   EXPECT_EQ(rs.trial[detail::kTrialCutOff], 0.0);
+  EXPECT_EQ(rs.trial[detail::kTrialDipSeen], 0.0);  // the next gap measures it again
+}
+
+TEST(ProvenTiles, AFloorAbovePositiveReturnsIsZero) {
+  // Returns that only grow (a reward per step survived): the champion never goes below +1,
+  // so a challenger is cut off only below 0.
+  const QTable start = migrated_grid();
+  const LearnerOptions o{.rule = LearningRule::kProvenTiles, .trial_episodes = 5, .trial_gap = 1};
+  detail::RuleState rs = agent::make_rule_state(start, o);
+  for (const double r : {1.0, 2.0, 3.0}) agent::watch_episode(rs, r);
+  agent::end_episode(rs, o, 3.0);  // the gap; the trial starts
+  agent::watch_episode(rs, 1.0);
+  agent::end_episode(rs, o, 1.0);  // its first champion episode
+  agent::watch_episode(rs, 0.0);   // the challenger's
+  EXPECT_EQ(rs.trial[detail::kTrialCutOff], 0.0);
+  agent::watch_episode(rs, -0.5);
+  EXPECT_EQ(rs.trial[detail::kTrialCutOff], 1.0);
 }
 
 // The chain with a start that prefers the wrong way in cells 3-5, by a margin that softmax at
@@ -666,14 +688,14 @@ TEST(LearnerRecord, RuleArraysInTheStore) {
   EXPECT_NO_THROW(Agent::restore(store, "trained", "learner", plain));  // tiles not read
 }
 
-// k episodes, save, restore, the rest; against the same episodes uninterrupted.
-void check_resume(const AgentOptions& o, const QTable& start) {
+// `before` episodes, save, restore, 15 more; against the same episodes uninterrupted.
+void check_resume(const AgentOptions& o, const QTable& start, int before = 15) {
   TempDir dir;
   Store store = Store::open(dir.path() / "agent.db", Store::Access::kReadWrite);
   Chain env(7, 40);
   Agent straight = Agent::create(start, o, "start");
   Agent first = Agent::create(start, o, "start");
-  for (int e = 0; e < 15; ++e) {
+  for (int e = 0; e < before; ++e) {
     run_episode(straight, env);
     run_episode(first, env);
   }
@@ -735,13 +757,46 @@ TEST(LearnerRecord, GuardedTilesStateIsCheckedAtRestore) {
 }
 
 TEST(LearnerRecord, ProvenTilesResumesBitIdentically) {
-  // Trials of 2 + 2 episodes after gaps of 2: the save after 15 episodes falls in a trial.
+  // Trials of 2 + 2 episodes after gaps of 2, saved after 10 to 15 episodes: in gaps, before
+  // champion and before challenger episodes, whose values differ from the champion's (the
+  // start's wrong way) by more than the temperature.
   AgentOptions o = with_rule(LearningRule::kProvenTiles, 16);
+  o.temperature = constant_temperature(1.0);
   o.learner.trial_episodes = 2;
   o.learner.trial_gap = 2;
-  o.learner.guard_z = 0.0;
-  o.temperature = constant_temperature(2.0);
-  check_resume(o, wrong_way_chain(Chain(7)));
+  for (int before = 10; before <= 15; ++before) {
+    SCOPED_TRACE(before);
+    check_resume(o, wrong_way_chain(Chain(7)), before);
+  }
+}
+
+TEST(LearnerRecord, ProvenTilesActsTheSameAfterARestoreInEveryPhase) {
+  // After each of episodes 10-15 (gaps, champion and challenger turns of the trials): the
+  // restored agent's next episode acts on the same values, state by state, bit for bit.
+  AgentOptions o = with_rule(LearningRule::kProvenTiles, 16);
+  o.temperature = constant_temperature(1.0);
+  o.learner.trial_episodes = 2;
+  o.learner.trial_gap = 2;
+  TempDir dir;
+  Store store = Store::open(dir.path() / "agent.db", Store::Access::kReadWrite);
+  Chain env(7, 40);
+  Agent agent = Agent::create(wrong_way_chain(env), o, "start");
+  for (int e = 0; e < 10; ++e) run_episode(agent, env);
+  for (int e = 10; e <= 15; ++e) {
+    agent.save(store, "trained", "learner", {.replace = true});
+    for (const char* array : {"rule_champion", "rule_challenger", "rule_trial"}) {
+      ASSERT_TRUE(store.get_record(std::string("learner#") + array + ".0").has_value()) << array;
+    }
+    Agent resumed = Agent::restore(store, "trained", "learner");
+    Agent original = agent;
+    original.begin_episode();
+    resumed.begin_episode();
+    for (uint64_t s = 0; s < 7; ++s) {
+      ASSERT_TRUE(same_bits(original.action_probabilities(s), resumed.action_probabilities(s)))
+          << "after episode " << e << ", state " << s;
+    }
+    run_episode(agent, env);
+  }
 }
 
 TEST(LearnerRecord, ProvenTilesStateIsCheckedAtRestore) {

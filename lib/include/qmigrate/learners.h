@@ -47,9 +47,11 @@
 //   same conditions (the same temperature, the same time of day). Two stops keep a bad
 //   challenger cheap: its trial ends early when it is worse by twice guard_z standard errors
 //   (looked at after each of its episodes, once each side has a fifth of trial_episodes and at
-//   least 2), and an episode of it whose return so far falls below w - |w| (w the champion's
-//   lowest return since the last trial; twice w when w < 0) is finished on the champion and
-//   fails the trial (a light that switches at every step never ends its episode). The
+//   least 2), and an episode of it whose return so far falls below d - |d| is finished on the
+//   champion and fails the trial, d being the lowest return so far that any step of the
+//   champion's episodes since the last trial reached (twice d when d < 0: a light that
+//   switches at every step never ends its episode, and goes twice as deep as the champion
+//   within a few hundred steps). The
 //   challenger acts inside its own episodes only: outside an episode (greedy_action() between
 //   episodes, an evaluation) the agent acts on the champion. The returns are episode_reward()
 //   at end_episode(), so the rule needs episodes: without them it acts on the start table.
@@ -160,8 +162,9 @@ enum TrialField : size_t {
   kTrialChallengerM2,
   kTrialCount,
   kTrialPromotions,
-  kTrialChampionWorst,  // the champion's lowest return since the last trial (gap and trial)
-  kTrialCutOff,         // 1: the challenger's episode under way fell below the floor
+  kTrialChampionDip,  // the lowest return so far of the champion's episodes since the last trial
+  kTrialDipSeen,      // 1: kTrialChampionDip has been measured
+  kTrialCutOff,       // 1: the challenger's episode under way fell below the floor
   kTrialFields
 };
 }  // namespace detail

@@ -588,9 +588,6 @@ void end_episode(detail::RuleState& rs, const LearnerOptions& o, double episode_
   std::vector<double>& t = rs.trial;
   using namespace detail;
   if (t[kTrialRunning] == 0.0) {
-    t[kTrialChampionWorst] = t[kTrialPhaseEpisodes] == 0.0
-                                 ? episode_return
-                                 : std::min(t[kTrialChampionWorst], episode_return);
     if (++t[kTrialPhaseEpisodes] < o.trial_gap) return;
     // The challenger is the estimates as they are now, frozen for the trial.
     std::copy(rs.prior.begin(), rs.prior.end(), rs.challenger.begin());
@@ -605,7 +602,6 @@ void end_episode(detail::RuleState& rs, const LearnerOptions& o, double episode_
   }
   const bool challenger_side = on_challenger(rs);
   const bool cut_off = t[kTrialCutOff] != 0.0;
-  if (!challenger_side) t[kTrialChampionWorst] = std::min(t[kTrialChampionWorst], episode_return);
   add_sample(t, challenger_side ? kTrialChallengerN : kTrialChampionN, episode_return);
   ++t[kTrialPhaseEpisodes];
   // Welch: the difference of the means against its standard error.
@@ -630,14 +626,21 @@ void end_episode(detail::RuleState& rs, const LearnerOptions& o, double episode_
   t[kTrialRunning] = 0.0;
   t[kTrialPhaseEpisodes] = 0.0;
   t[kTrialCutOff] = 0.0;
+  t[kTrialDipSeen] = 0.0;  // the next gap measures the champion's dip afresh
 }
 
 void watch_episode(detail::RuleState& rs, double episode_reward) {
   std::vector<double>& t = rs.trial;
   using namespace detail;
-  if (!on_challenger(rs) || t[kTrialCutOff] != 0.0) return;
-  const double worst = t[kTrialChampionWorst];
-  if (episode_reward < worst - std::abs(worst)) t[kTrialCutOff] = 1.0;
+  if (!on_challenger(rs)) {  // the champion's episode: how low its return so far goes
+    t[kTrialChampionDip] =
+        t[kTrialDipSeen] != 0.0 ? std::min(t[kTrialChampionDip], episode_reward) : episode_reward;
+    t[kTrialDipSeen] = 1.0;
+    return;
+  }
+  if (t[kTrialCutOff] != 0.0 || t[kTrialDipSeen] == 0.0) return;
+  const double dip = t[kTrialChampionDip];
+  if (episode_reward < dip - std::abs(dip)) t[kTrialCutOff] = 1.0;
 }
 
 void materialize(const detail::RuleState& rs, const StepContext& c, std::span<double> q) {
@@ -724,6 +727,7 @@ void check_rule_values(const detail::RuleState& rs) {
     if (!whole(kTrialRunning) || rs.trial[kTrialRunning] > 1.0 || !whole(kTrialPhaseEpisodes) ||
         !whole(kTrialChampionN) || !whole(kTrialChallengerN) || !whole(kTrialCount) ||
         !whole(kTrialPromotions) || !whole(kTrialCutOff) || rs.trial[kTrialCutOff] > 1.0 ||
+        !whole(kTrialDipSeen) || rs.trial[kTrialDipSeen] > 1.0 ||
         rs.trial[kTrialChampionM2] < 0.0 || rs.trial[kTrialChallengerM2] < 0.0) {
       throw std::string("the trial counters of the learner state are out of range");
     }

@@ -51,8 +51,9 @@ bool update(detail::RuleState& rs, const StepContext& c, std::span<double> q, ui
 // or ends one and promotes its challenger when it earned more (qmigrate/learners.h).
 void end_episode(detail::RuleState& rs, const LearnerOptions& options, double episode_return);
 
-// kProvenTiles, after every learned step of an episode with its reward so far: cuts a
-// challenger's episode off when it falls below the trial's floor (qmigrate/learners.h).
+// kProvenTiles, after every learned step of an episode with its reward so far: measures how
+// low the champion's episodes go, and cuts a challenger's episode off when it falls below the
+// trial's floor (qmigrate/learners.h).
 void watch_episode(detail::RuleState& rs, double episode_reward);
 
 // The table to save: the rule's estimates written into q (only the hierarchical rules differ).
