@@ -223,6 +223,27 @@ TEST(Store, LargeMultiChunkTable) {
             16000000 - 3 * (4 << 20));
 }
 
+TEST(Store, AWriteLargerThanTheWritebackStepRoundTripsInBothJournals) {
+  // 3000 x 1000 x 2 pairs of random q: 48 MB that do not compress, past the 32 MiB after which
+  // a write starts the kernel's writeback of the store (rollback journal) or its log (WAL).
+  QTable table{grid_schema("big", 1, 3000, 1000), {}, {}, {}, {}};
+  std::mt19937_64 random(7);
+  std::uniform_real_distribution<double> value(-100.0, 100.0);
+  table.q.resize(table.schema.pair_count());
+  for (double& q : table.q) q = value(random);
+  for (const auto journal : {StoreOptions::Journal::kRollback, StoreOptions::Journal::kWal}) {
+    TempDir dir;
+    {
+      Store store = Store::open(dir / "a.db", Store::Access::kReadWrite, {.journal = journal});
+      const WriteReport report = store.write("big", table, "{}");
+      EXPECT_EQ(report.bytes_written, table.q.size() * sizeof(double));  // raw: it did not pack
+    }
+    Store store = Store::open(dir / "a.db", Store::Access::kReadOnly);
+    EXPECT_TRUE(same_table(table, store.read("big")));
+    EXPECT_TRUE(store.verify().ok());
+  }
+}
+
 TEST(Store, ExceptionMidWriteRollsBackAndKeepsOldTables) {
   TempDir dir;
   Store store = Store::open(dir / "a.db", Store::Access::kReadWrite);

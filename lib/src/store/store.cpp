@@ -49,6 +49,7 @@
 #include "store/format.h"
 #include "store/sqlite.h"
 #include "store/values.h"
+#include "store/writeback.h"
 
 namespace qmigrate {
 
@@ -1339,6 +1340,11 @@ struct Store::Impl {
     std::vector<PackSlot> slots(2 * batch_size());
     ContentHash content;
     uint64_t done = 0;
+    // SQLite writes the pages of the new chunks as its cache spills: the rollback journal's into
+    // the store itself, WAL's into its log.
+    detail::EarlyWriteback writeback(options.journal == StoreOptions::Journal::kWal
+                                         ? std::filesystem::path(path.string() + "-wal")
+                                         : path);
     Statement insert(db,
                      "INSERT INTO chunks (table_id, field, chunk, codec, bytes, checksum, data) "
                      "VALUES (?, ?, ?, ?, ?, ?, ?)",
@@ -1417,6 +1423,7 @@ struct Store::Impl {
             count_written(slot, report);
           }
           done += slot.length;
+          if (slot.codec != store_format::Codec::kSameAsQ) writeback.wrote(slot.stored_size);
           if (progress) progress("store", static_cast<double>(done) / static_cast<double>(total));
         });
     return content.hex();
