@@ -7,8 +7,8 @@
 #   farm (qlab farm): robot 3 from robot 1, robot 2 and both fused, regret against the optimum.
 # Usage: [RULES=a,b] bench/learners.sh [BUILD_DIR] [OUT_DIR] [RUNS] [EPISODES] [FARM_RUNS]
 #   Default: the paper's scale, 50 runs x 40 000 episodes per rate and 50 farm runs x 500
-#   episodes: about 9 CPU hours for the crossroad (6 variants x 5 rates) and 20 CPU minutes for
-#   the farm, scaled from the reduced run in docs/results.md (4 runs x 4000 episodes, 4 farm runs).
+#   episodes: about 2.5 CPU hours for the crossroad (7 variants x 5 rates, 4.9 CPU s per variant,
+#   run and rate on an idle machine, docs/results.md) and 20 CPU minutes for the farm.
 set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
 build="${1:-$here/build}"

@@ -51,10 +51,10 @@
 //   champion and fails the trial, d being the lowest return so far that any step of the
 //   champion's episodes since the last trial reached (twice d when d < 0: a light that
 //   switches at every step never ends its episode, and goes twice as deep as the champion
-//   within a few hundred steps). The
-//   challenger acts inside its own episodes only: outside an episode (greedy_action() between
-//   episodes, an evaluation) the agent acts on the champion. The returns are episode_reward()
-//   at end_episode(), so the rule needs episodes: without them it acts on the start table.
+//   within a few hundred steps). The challenger acts inside its own episodes only: outside an
+//   episode (greedy_action() between episodes, an evaluation) the agent acts on the champion.
+//   The returns are episode_reward() at end_episode(), so the rule needs episodes: without
+//   them it acts on the start table.
 //
 // A hierarchical rule (prior-residual, prior-tiles, guarded-tiles, proven-tiles) keeps its
 // estimates beside the table: the agent's table() stays the start table, q() and current_table()
