@@ -171,7 +171,8 @@ Paths find_paths(const CommonOptions& common) {
 // Migrates with the qmigrate binary next to qlab: `qmigrate migrate NEW --from DB:TABLE
 // --relation R -o DB --name NAME --replace --json`. Returns false when there is no binary.
 bool migrate_with_cli(const fs::path& db, const Paths& paths, const std::string& source_table,
-                      const std::string& name, nlohmann::json& report) {
+                      const std::string& name, qmigrate::Estimate estimate,
+                      nlohmann::json& report) {
   const fs::path dir = qmigrate::executable_dir();
   if (dir.empty()) return false;
   const fs::path tool = dir / "qmigrate";
@@ -180,7 +181,8 @@ bool migrate_with_cli(const fs::path& db, const Paths& paths, const std::string&
   const std::string cmd = "'" + tool.string() + "' migrate '" + paths.schema2.string() +
                           "' --from '" + db.string() + ":" + source_table + "' --relation '" +
                           paths.relation.string() + "' -o '" + db.string() + "' --name '" + name +
-                          "' --replace --json";
+                          "' --estimate " + std::string(qmigrate::to_string(estimate)) +
+                          " --replace --json";
   FILE* p = popen(cmd.c_str(), "r");
   if (!p) return false;
   std::string text;
@@ -282,13 +284,14 @@ Upgrade migrate_upgrade(const CrossroadExperimentOptions& o, qmigrate::Store& st
   Upgrade u;
   Stopwatch watch;
   if (allow_cli && o.use_cli &&
-      migrate_with_cli(store.path(), paths, source_table, name, u.qmigrate_report)) {
+      migrate_with_cli(store.path(), paths, source_table, name, o.estimate, u.qmigrate_report)) {
     u.table = store.read(name);
     u.report = {name, "qmigrate binary", "", watch.seconds(), stats_of_stored(u.table)};
     return u;
   }
-  Migration m =
-      migrate(store, target, {{source_table, paths.relation}}, qmigrate::TransferOptions{}, name);
+  qmigrate::TransferOptions transfer;
+  transfer.estimate = o.estimate;
+  Migration m = migrate(store, target, {{source_table, paths.relation}}, transfer, name);
   u.table = std::move(m.table);
   u.report = {name, "library (qmigrate::migrate)", "", m.seconds, m.stats};
   return u;
@@ -518,6 +521,14 @@ void add_crossroad_options(CLI::App& app, CrossroadExperimentOptions& o) {
                            app.add_option("--arrival", o.arrival,
                                           "car arrival probability per step and lane")
                                ->check(CLI::Range(0.0, 1.0));
+                           app.add_option_function<std::string>(
+                                  "--estimate",
+                                  [&o](const std::string& name) {
+                                    o.estimate = *qmigrate::parse_estimate(name);
+                                  },
+                                  "start value of the migrated pairs (as qmigrate's --estimate)")
+                               ->check(CLI::IsMember({"midrange", "min", "max", "mean", "median"}))
+                               ->default_str("midrange");
                          });
   add_rule_options(app, o.rules,
                    "episodes per block of a keep-best monitor in every run (0: none)");

@@ -29,6 +29,9 @@ struct CrossroadExperimentOptions {
   size_t sweep_episodes = 4000;
   // demo only: migrate with the qmigrate binary next to qlab when it exists.
   bool use_cli = true;
+  // The start value of the migrated pairs (qmigrate/transfer.h, --estimate). Default: the
+  // paper's midrange.
+  qmigrate::Estimate estimate = qmigrate::Estimate::kMidrange;
   // Learning rules run on the migrated start besides Q-learning ("transfer + <rule>"), and the
   // keep-best monitor of every run (learning_rules.h). Default: none.
   RuleOptions rules;

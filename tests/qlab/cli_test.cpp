@@ -55,6 +55,9 @@ TEST(QlabBinary, UsageErrorsExitTwo) {
   EXPECT_EQ(WEXITSTATUS(run(qlab.string())), 2);
   EXPECT_EQ(WEXITSTATUS(run(qlab.string() + " farm --no-such-option")), 2);
   EXPECT_EQ(WEXITSTATUS(run(qlab.string() + " --help")), 0);
+  EXPECT_EQ(WEXITSTATUS(run(qlab.string() + " crossroad --estimate best")), 2);
+  EXPECT_EQ(WEXITSTATUS(run(qlab.string() + " crossroad --trial-episodes 1")), 2);
+  EXPECT_EQ(WEXITSTATUS(run(qlab.string() + " farm --trial-gap 0")), 2);
 }
 
 }  // namespace

@@ -72,4 +72,25 @@ TEST(QlabLineage, InspectShowsTheRelationsOfAQlabTable) {
   fs::remove_all(dir);
 }
 
+TEST(QlabLineage, TheCrossroadsEstimateReachesTheMigration) {
+  const fs::path qlab = app_binary("qlab");
+  const fs::path qmigrate = app_binary("qmigrate");
+  if (qlab.empty() || qmigrate.empty()) GTEST_SKIP() << "qlab or qmigrate is not built";
+  const fs::path dir =
+      fs::temp_directory_path() / ("qlab_estimate_test_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  int status = -1;
+  output_of(qlab.string() +
+                " crossroad --estimate max --runs 1 --episodes 2 --source-episodes 2 "
+                "--eval-episodes 1 --no-plot --no-progress --threads 1 -o " + dir.string(),
+            status);
+  ASSERT_EQ(status, 0);
+  const auto doc = nlohmann::json::parse(output_of(
+      qmigrate.string() + " inspect " + (dir / "crossroad.db").string() + " crossroad@2 --json",
+      status));
+  ASSERT_EQ(status, 0);
+  EXPECT_EQ(doc["lineage"]["options"]["estimate"], "max");
+  fs::remove_all(dir);
+}
+
 }  // namespace
