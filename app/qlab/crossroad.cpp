@@ -516,20 +516,18 @@ void write_sweep_rows(std::ostream& csv, const RateResult& r) {
 }
 
 void add_crossroad_options(CLI::App& app, CrossroadExperimentOptions& o) {
-  add_experiment_options(app, o.common, o.learner, o.episodes, "target learning episodes per run",
-                         o.source_episodes, "training episodes of the old controller", [&] {
-                           app.add_option("--arrival", o.arrival,
-                                          "car arrival probability per step and lane")
-                               ->check(CLI::Range(0.0, 1.0));
-                           app.add_option_function<std::string>(
-                                  "--estimate",
-                                  [&o](const std::string& name) {
-                                    o.estimate = *qmigrate::parse_estimate(name);
-                                  },
-                                  "start value of the migrated pairs (as qmigrate's --estimate)")
-                               ->check(CLI::IsMember({"midrange", "min", "max", "mean", "median"}))
-                               ->default_str("midrange");
-                         });
+  add_experiment_options(
+      app, o.common, o.learner, o.episodes, "target learning episodes per run", o.source_episodes,
+      "training episodes of the old controller", [&] {
+        app.add_option("--arrival", o.arrival, "car arrival probability per step and lane")
+            ->check(CLI::Range(0.0, 1.0));
+        app.add_option_function<std::string>(
+               "--estimate",
+               [&o](const std::string& name) { o.estimate = *qmigrate::parse_estimate(name); },
+               "start value of the migrated pairs (as qmigrate's --estimate)")
+            ->check(CLI::IsMember({"midrange", "min", "max", "mean", "median"}))
+            ->default_str("midrange");
+      });
   add_rule_options(app, o.rules,
                    "episodes per block of a keep-best monitor in every run (0: none)");
 }

@@ -82,7 +82,8 @@ TEST(QlabLineage, TheCrossroadsEstimateReachesTheMigration) {
   int status = -1;
   output_of(qlab.string() +
                 " crossroad --estimate max --runs 1 --episodes 2 --source-episodes 2 "
-                "--eval-episodes 1 --no-plot --no-progress --threads 1 -o " + dir.string(),
+                "--eval-episodes 1 --no-plot --no-progress --threads 1 -o " +
+                dir.string(),
             status);
   ASSERT_EQ(status, 0);
   const auto doc = nlohmann::json::parse(output_of(
