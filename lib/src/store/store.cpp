@@ -1340,6 +1340,7 @@ struct Store::Impl {
     std::vector<PackSlot> slots(2 * batch_size());
     ContentHash content;
     uint64_t done = 0;
+    uint64_t written_before = report.bytes_written;  // what the writeback hint has counted
     // SQLite writes the pages of the new chunks as its cache spills: the rollback journal's into
     // the store itself, WAL's into its log.
     detail::EarlyWriteback writeback(options.journal == StoreOptions::Journal::kWal
@@ -1423,7 +1424,8 @@ struct Store::Impl {
             count_written(slot, report);
           }
           done += slot.length;
-          if (slot.codec != store_format::Codec::kSameAsQ) writeback.wrote(slot.stored_size);
+          writeback.wrote(report.bytes_written - written_before);
+          written_before = report.bytes_written;
           if (progress) progress("store", static_cast<double>(done) / static_cast<double>(total));
         });
     return content.hex();

@@ -15,9 +15,9 @@ class EarlyWriteback {
   // Bytes handed to the file between two starts of its writeback.
   static constexpr uint64_t kEvery = uint64_t{32} << 20;
 
-  // Opens `file` for reading (the writeback is the inode's, whoever opened it); a file that
-  // cannot be opened gets no hints.
-  explicit EarlyWriteback(const std::filesystem::path& file);
+  // Hints for `file`, opened for reading at the first hint (the writeback is the inode's,
+  // whoever opened it); a file that cannot be opened gets no hints.
+  explicit EarlyWriteback(std::filesystem::path file);
   ~EarlyWriteback();
   EarlyWriteback(const EarlyWriteback&) = delete;
   EarlyWriteback& operator=(const EarlyWriteback&) = delete;
@@ -27,6 +27,7 @@ class EarlyWriteback {
   void wrote(uint64_t bytes);
 
  private:
+  std::filesystem::path file_;
   int fd_ = -1;
   uint64_t pending_ = 0;
 };
