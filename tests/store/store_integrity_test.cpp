@@ -8,6 +8,8 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <random>
+#include <span>
 
 #include "common/expect_error.h"
 #include "store/values.h"
@@ -78,6 +80,89 @@ TEST(StoreIntegrity, ValueRulesFindEachViolation) {
   q[5] = 1.0;
   lo[6] = 5.0;
   EXPECT_THAT(check().value_or(""), HasSubstr("an invalid interval [5, 2]"));
+}
+
+// The rules of values.h, pair by pair, written out plainly: the oracle for check_values, whose
+// scan first tests whole runs of pairs without branches.
+bool keeps_rules(const detail::ValueBlock& b, const detail::ValueRules& rules, size_t i) {
+  const bool has_q = !b.q.empty(), has_lo = !b.lo.empty(), has_hi = !b.hi.empty();
+  if (has_q && !std::isfinite(b.q[i])) return false;
+  const bool lo_nan = has_lo && std::isnan(b.lo[i]);
+  const bool hi_nan = has_hi && std::isnan(b.hi[i]);
+  if (!b.sources.empty()) {
+    if (b.sources[i] > rules.max_sources) return false;
+    if (b.sources[i] == 0 && ((has_lo && !lo_nan) || (has_hi && !hi_nan))) return false;
+    if (b.sources[i] > 0 && (lo_nan || hi_nan)) return false;
+  }
+  if (has_lo && has_hi) {
+    if (lo_nan != hi_nan) return false;
+    if (lo_nan) return true;
+    if (!std::isfinite(b.lo[i]) || !std::isfinite(b.hi[i]) || b.lo[i] > b.hi[i]) return false;
+    if (has_q && rules.q_within_interval && (b.q[i] < b.lo[i] || b.q[i] > b.hi[i])) return false;
+  }
+  return true;
+}
+
+TEST(StoreIntegrity, ValueCheckFindsTheFirstViolationOfAnyFieldSet) {
+  const Schema schema = grid_schema("g", 1, 300, 500);  // 300k pairs: several TBB ranges
+  const size_t n = schema.pair_count();
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const double inf = std::numeric_limits<double>::infinity();
+  const double specials[] = {nan, -nan, inf, -inf, 7.0, -7.0, 0.0, -0.0, 1e308};
+  std::mt19937_64 random(11);
+  for (int trial = 0; trial < 200; ++trial) {
+    std::vector<double> q(n, 0.5), lo(n, 0.0), hi(n, 1.0);
+    std::vector<uint32_t> sources(n, 1);
+    for (size_t i = 0; i < n; i += 1 + random() % 5000) {  // uncovered pairs, kept valid
+      sources[i] = 0;
+      lo[i] = hi[i] = nan;
+    }
+    const int faults = static_cast<int>(random() % 4);
+    for (int f = 0; f < faults; ++f) {
+      const size_t i = random() % n;
+      const double v = specials[random() % std::size(specials)];
+      switch (random() % 4) {
+        case 0:
+          q[i] = v;
+          break;
+        case 1:
+          lo[i] = v;
+          break;
+        case 2:
+          hi[i] = v;
+          break;
+        default:
+          sources[i] = static_cast<uint32_t>(random() % 4);
+          break;
+      }
+    }
+    // Fields 1, 2, 4, 8: q, lo, hi, sources; 16: lo and hi are q itself (a compact table).
+    const auto mask = static_cast<unsigned>(random() % 20);
+    const auto field = [&](unsigned bit, const std::vector<double>& values) {
+      if (mask >= 16) return std::span<const double>(q);
+      return (mask & bit) ? std::span<const double>(values) : std::span<const double>();
+    };
+    const detail::ValueBlock block{0,
+                                   n,
+                                   field(1, q),
+                                   field(2, lo),
+                                   field(4, hi),
+                                   (mask < 16 && (mask & 8)) ? std::span<const uint32_t>(sources)
+                                                             : std::span<const uint32_t>()};
+    const detail::ValueRules rules{static_cast<uint32_t>(1 + random() % 2), random() % 2 == 0};
+    size_t first = n;
+    for (size_t i = 0; i < n && first == n; ++i) {
+      if (!keeps_rules(block, rules, i)) first = i;
+    }
+    const auto problem = detail::check_values(block, rules, schema);
+    SCOPED_TRACE("trial " + std::to_string(trial) + ", fields " + std::to_string(mask));
+    if (first == n) {
+      EXPECT_FALSE(problem) << *problem;
+    } else {
+      ASSERT_TRUE(problem) << "pair " << first;
+      EXPECT_THAT(*problem, HasSubstr("pair (" + schema.format_pair(first) + ") has"));
+    }
+  }
 }
 
 TEST(StoreIntegrity, WriterRefusesWhatReadsWouldRefuse) {

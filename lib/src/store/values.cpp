@@ -4,6 +4,7 @@
 #include <tbb/parallel_reduce.h>
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <cstdio>
 
@@ -100,16 +101,46 @@ std::string describe(const ValueBlock& b, const ValueRules& rules, size_t i) {
   return "no problem";
 }
 
+// Whether q[begin, end) is all finite, with no comparison, so that it vectorizes on SSE2 (an
+// all-ones exponent plus 1 carries into the sign bit).
+bool all_finite(std::span<const double> q, size_t begin, size_t end) {
+  constexpr uint64_t kExponent = 0x7ff0000000000000;
+  constexpr uint64_t kExponentOne = 0x0010000000000000;
+  uint64_t carry = 0;
+  for (size_t i = begin; i < end; ++i)
+    carry |= (std::bit_cast<uint64_t>(q[i]) & kExponent) + kExponentOne;
+  return (carry >> 63) == 0;
+}
+
+// Whether the rules reduce to a finite q: q alone, or lo and hi the very same values (a compact
+// table). Other field sets need 64-bit comparisons, which baseline x86-64 (SSE2) does not
+// vectorize; a branch-free scalar test of them was 10% slower than the scan pair by pair
+// (bench/store_bench, the save of a full table).
+bool q_alone(const ValueBlock& b) {
+  const auto same_as_q = [&](std::span<const double> field) {
+    return field.empty() || (field.data() == b.q.data() && field.size() == b.q.size());
+  };
+  return !b.q.empty() && b.sources.empty() && same_as_q(b.lo) && same_as_q(b.hi);
+}
+
 }  // namespace
 
 std::optional<std::string> check_values(const ValueBlock& block, const ValueRules& rules,
                                         const Schema& schema) {
   constexpr size_t kNone = SIZE_MAX;
+  // A run of 4096 pairs is first tested whole where it can be cheaply (q alone); the first
+  // violation is then found pair by pair.
+  const bool fast = q_alone(block);
   const size_t first_bad = tbb::parallel_reduce(
       tbb::blocked_range<size_t>(0, block.size, size_t{1} << 16), kNone,
       [&](const tbb::blocked_range<size_t>& range, size_t found) {
-        for (size_t i = range.begin(); i != range.end() && i < found; ++i) {
-          if (violation_at(block, rules, i) != Violation::kNone) return i;
+        constexpr size_t kStep = 4096;
+        for (size_t begin = range.begin(); begin < range.end() && begin < found; begin += kStep) {
+          const size_t end = std::min(begin + kStep, range.end());
+          if (fast && all_finite(block.q, begin, end)) continue;
+          for (size_t i = begin; i != end; ++i) {
+            if (violation_at(block, rules, i) != Violation::kNone) return std::min(i, found);
+          }
         }
         return found;
       },
