@@ -13,6 +13,7 @@
 #include <mutex>
 #include <optional>
 
+#include "common/huge_pages.h"
 #include "transfer/fusion.h"
 
 namespace qmigrate::detail {
@@ -252,6 +253,7 @@ class SourcePlan {
   // Every key's interval, in parallel; set-id keys advance with an odometer over the ids.
   void build_table() {
     table_ = std::make_unique_for_overwrite<Bounds[]>(key_count_);
+    advise_huge_pages(table_.get(), key_count_ * sizeof(Bounds));
     const size_t rules = rule_count();
     tbb::parallel_for(tbb::blocked_range<uint64_t>(0, key_count_, 1024),
                       [&](const tbb::blocked_range<uint64_t>& range) {
@@ -315,6 +317,8 @@ class SourcePlan {
     // Not initialized: the reduction writes every entry, in parallel (the first touch too).
     min_table_ = std::make_unique_for_overwrite<double[]>(compact_count);
     max_table_ = std::make_unique_for_overwrite<double[]>(compact_count);
+    advise_huge_pages(min_table_.get(), compact_count * sizeof(double));
+    advise_huge_pages(max_table_.get(), compact_count * sizeof(double));
     min_q_ = min_table_.get();
     max_q_ = max_table_.get();
     if (block_reduction && reduce_whole_axes(residual_feature)) return;
