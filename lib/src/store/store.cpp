@@ -361,6 +361,7 @@ class Buffer {
     if (size > capacity_) {
       data_.reset();
       data_ = std::make_unique_for_overwrite<std::byte[]>(size);
+      detail::advise_huge_pages(data_.get(), size);  // a chunk's buffer: fresh 4 MiB
       capacity_ = size;
     }
     return data_.get();
