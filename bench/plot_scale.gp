@@ -3,10 +3,10 @@
 #   gnuplot -e "in='scale.tsv'; out='docs/img/scale-throughput.png'" bench/plot_scale.gp
 if (!exists("in")) in = 'scale.tsv'
 if (!exists("out")) out = 'scale-throughput.png'
-set terminal pngcairo size 900,560 font ",11"
+set terminal pngcairo size 900,640 font ",11"
 set output out
 set datafile separator "\t"
-set key outside right top
+set key outside bottom center horizontal maxrows 3
 set logscale x 2
 set logscale y 10
 set format x "2^{%L}"
