@@ -48,8 +48,10 @@ int64_t Program::run(const int64_t* slots, const HoistFaults* faults) const {
   constexpr size_t kInlineStack = 64;
   // Not zeroed: this is the hot loop. Every slot is written before it is read (the compiler
   // checked max_stack), which GCC's -Wmaybe-uninitialized cannot see through the VM.
+#if defined(__GNUC__) && !defined(__clang__)  // clang has no such warning
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
   int64_t inline_stack[kInlineStack];
   std::vector<int64_t> heap_stack;
   int64_t* stack = inline_stack;
@@ -206,7 +208,9 @@ int64_t Program::run(const int64_t* slots, const HoistFaults* faults) const {
   }
   assert(sp == stack + 1);
   return stack[0];
+#if defined(__GNUC__) && !defined(__clang__)
 #pragma GCC diagnostic pop
+#endif
 }
 
 }  // namespace qmigrate::detail

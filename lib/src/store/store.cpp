@@ -86,8 +86,9 @@ std::string in_quotes(std::string_view name) {
   return text;
 }
 
-// Converts `count` elements of `size` bytes between little-endian and native order, in place.
-void swap_elements(std::byte* data, size_t count, size_t size) {
+// Converts `count` elements of `size` bytes between little-endian and native order, in place
+// (big-endian hosts only: its calls are discarded elsewhere).
+[[maybe_unused]] void swap_elements(std::byte* data, size_t count, size_t size) {
   for (size_t i = 0; i < count; ++i) std::reverse(data + i * size, data + (i + 1) * size);
 }
 
