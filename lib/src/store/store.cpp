@@ -727,30 +727,6 @@ struct Store::Impl {
     }
   }
 
-  // SQLite's page cache, per connection: 16 MiB, kept between operations, so that a
-  // long-lived connection's next save finds the pages of its last one (the agent's save of
-  // changed chunks, 8-10% faster than with 2 MiB in bench/store_bench).
-  static constexpr int kCacheKib = 16384;
-  // While a payload streams through the connection (a table read, a new table written), its
-  // pages are used once: a 2 MiB cache recycles them instead of growing to 16 MiB of fresh
-  // memory, whose page faults were half of a small migration's time (bench/scale.sh at 2^22).
-  static constexpr int kStreamingCacheKib = 2048;
-  class StreamingCache {
-   public:
-    explicit StreamingCache(const Db& db) : db_(db) { set(kStreamingCacheKib); }
-    ~StreamingCache() { set(kCacheKib); }
-    StreamingCache(const StreamingCache&) = delete;
-    StreamingCache& operator=(const StreamingCache&) = delete;
-
-   private:
-    void set(int kib) const noexcept {
-      char sql[48];
-      std::snprintf(sql, sizeof sql, "PRAGMA cache_size = -%d", kib);
-      db_.exec_noexcept(sql);
-    }
-    const Db& db_;
-  };
-
   void open() {
     db.exec("PRAGMA cell_size_check = ON; PRAGMA mmap_size = 0; PRAGMA trusted_schema = OFF",
             "configuring the connection");
@@ -775,11 +751,11 @@ struct Store::Impl {
       check_objects(header.format_version);
     }
     if (file_bytes() <= store_format::kQuickCheckMaxBytes) quick_check();
-    // A modest page cache: a big write spills to the file (or the log) instead of growing
-    // memory.
-    db.exec(("PRAGMA cache_size = -" + std::to_string(kCacheKib) +
-             "; PRAGMA journal_size_limit = 67108864")
-                .c_str(),
+    // A small page cache (2 MiB): a payload's pages are used once, so a big write spills to
+    // the file (or the log) and a big read recycles its pages. 16 MiB of cache pages, fresh
+    // memory in a short process, were half of a small migration's time (bench/scale.sh at
+    // 2^22), and gained nothing elsewhere (bench/store_bench, the agent's save included).
+    db.exec("PRAGMA cache_size = -2048; PRAGMA journal_size_limit = 67108864",
             "configuring the connection");
     if (!db.read_only()) configure_journal();
   }
@@ -1065,7 +1041,6 @@ struct Store::Impl {
     using Slot = ReadSlot;
     uint64_t total_bytes = 0;
     for (const Item& item : items) total_bytes += item.ref->bytes;
-    const StreamingCache cache(db);
     BlobReader blob(db, "chunks", "data");
     ContentHash content;
     bool intact = true;
@@ -1367,9 +1342,6 @@ struct Store::Impl {
       for (uint64_t k = 0; k < chunk_count(bytes); ++k) items.push_back({f, k});
     }
     std::vector<PackSlot> slots(2 * batch_size());
-    // A replaced table's chunks may be in the cache from the last save (see kCacheKib).
-    std::optional<StreamingCache> cache;
-    if (previous == nullptr) cache.emplace(db);
     ContentHash content;
     uint64_t done = 0;
     uint64_t written_before = report.bytes_written;  // what the writeback hint has counted

@@ -114,7 +114,7 @@ bool all_finite(std::span<const double> q, size_t begin, size_t end) {
 
 // Whether the rules reduce to a finite q: q alone, or lo and hi the very same values (a compact
 // table). Other field sets need 64-bit comparisons, which baseline x86-64 (SSE2) does not
-// vectorize; a branch-free scalar test of them was 10% slower than the scan pair by pair
+// vectorize; a branch-free scalar test of them was about 8% slower than the scan pair by pair
 // (bench/store_bench, the save of a full table).
 bool q_alone(const ValueBlock& b) {
   const auto same_as_q = [&](std::span<const double> field) {
