@@ -1,8 +1,9 @@
 #!/usr/bin/python3
 """The user's alternative to `qmigrate` for the scaling cases of bench/scale_case.py: the same
-relation hand-coded in vectorized numpy (npy in; q.npy, lo.npy, hi.npy out, no fsync).
+relation hand-coded in vectorized numpy (npy in; q.npy, lo.npy, hi.npy out, no fsync unless
+--fsync, which makes the files durable as qmigrate's commit makes its table).
 
-    /usr/bin/python3 bench/numpy_scale.py SHAPE old.npy OUTDIR
+    /usr/bin/python3 bench/numpy_scale.py SHAPE old.npy OUTDIR [--fsync]
 
 Prints the seconds spent loading, computing and storing.
 """
@@ -45,9 +46,10 @@ def migrate(shape, old):
 
 
 def main():
-    if len(sys.argv) != 4:
+    if len(sys.argv) not in (4, 5) or (len(sys.argv) == 5 and sys.argv[4] != "--fsync"):
         raise SystemExit(__doc__)
-    shape, path, outdir = sys.argv[1:]
+    shape, path, outdir = sys.argv[1:4]
+    durable = len(sys.argv) == 5
     start = time.perf_counter()
     old = np.load(path).astype(np.float64)
     loaded = time.perf_counter()
@@ -55,7 +57,15 @@ def main():
     computed = time.perf_counter()
     os.makedirs(outdir, exist_ok=True)
     for name, array in (("q", q), ("lo", lo), ("hi", hi)):
-        np.save(os.path.join(outdir, name + ".npy"), array)
+        with open(os.path.join(outdir, name + ".npy"), "wb") as f:
+            np.save(f, array)
+            if durable:
+                f.flush()
+                os.fsync(f.fileno())
+    if durable:
+        directory = os.open(outdir, os.O_RDONLY)
+        os.fsync(directory)
+        os.close(directory)
     stored = time.perf_counter()
     print(f"load {loaded - start:.3f} s, compute {computed - loaded:.3f} s, "
           f"store {stored - computed:.3f} s, total {stored - start:.3f} s")

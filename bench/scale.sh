@@ -5,6 +5,7 @@
 # Prints one row per run and writes the medians as a table (OUT.tsv) for bench/plot_scale.gp.
 #   bash bench/scale.sh BUILD_DIR OUT.tsv RUNS SHAPE[,SHAPE...] LOG2_PAIRS[,LOG2_PAIRS...]
 #   e.g. bash bench/scale.sh build /tmp/scale.tsv 3 refine,refine-any,identity 22,24,26
+# NUMPY_FSYNC=1 makes the numpy script fsync its files (durable, as qmigrate's commit is).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 build=$1 out=$2 runs=$3 shapes=$4 sizes=$5
@@ -45,7 +46,7 @@ import json,sys; t=json.load(open(sys.argv[1]))["timings"]; print(t["load"], t["
           rm -f "$case_dir"/new.db*
         else
           rm -rf "$case_dir/np"
-          /usr/bin/time -v -o "$work/time.txt" $py "$root/bench/numpy_scale.py" "$shape" "$case_dir/old.npy" "$case_dir/np" >"$work/np.txt"
+          /usr/bin/time -v -o "$work/time.txt" $py "$root/bench/numpy_scale.py" "$shape" "$case_dir/old.npy" "$case_dir/np" ${NUMPY_FSYNC:+--fsync} >"$work/np.txt"
           nw+=("$(wall_s "$work/time.txt")") nc+=("$(sed -n 's/.*compute \([0-9.]*\) s.*/\1/p' "$work/np.txt")") nr+=("$(peak_mib "$work/time.txt")")
           rm -rf "$case_dir/np"
         fi
