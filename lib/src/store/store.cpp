@@ -1236,8 +1236,8 @@ struct Store::Impl {
       problem = "every pair has a source count of " + std::to_string(table.exact_sources) +
                 ", more than the " + std::to_string(rules.max_sources) + " sources of its lineage";
     } else if (table.compact()) {
-      problem =
-          detail::check_values({0, pairs, table.q, table.q, table.q, {}}, rules, table.schema);
+      // lo = hi = q, covered: every rule holds exactly when q is finite, so q alone is checked.
+      problem = detail::check_values({0, pairs, table.q, {}, {}, {}}, rules, table.schema);
     } else {
       problem = detail::check_values({0, pairs, table.q, table.lo, table.hi, table.sources}, rules,
                                      table.schema);

@@ -112,15 +112,12 @@ bool all_finite(std::span<const double> q, size_t begin, size_t end) {
   return (carry >> 63) == 0;
 }
 
-// Whether the rules reduce to a finite q: q alone, or lo and hi the very same values (a compact
-// table). Other field sets need 64-bit comparisons, which baseline x86-64 (SSE2) does not
-// vectorize; a branch-free scalar test of them was about 8% slower than the scan pair by pair
-// (bench/store_bench, the save of a full table).
+// Whether the block holds q alone (a plain table; the writer checks a compact one so), whose
+// only rule is a finite q. Other field sets need 64-bit comparisons, which baseline x86-64
+// (SSE2) does not vectorize; a branch-free scalar test of them was about 8% slower than the
+// scan pair by pair (bench/store_bench, the save of a full table).
 bool q_alone(const ValueBlock& b) {
-  const auto same_as_q = [&](std::span<const double> field) {
-    return field.empty() || (field.data() == b.q.data() && field.size() == b.q.size());
-  };
-  return !b.q.empty() && b.sources.empty() && same_as_q(b.lo) && same_as_q(b.hi);
+  return !b.q.empty() && b.lo.empty() && b.hi.empty() && b.sources.empty();
 }
 
 }  // namespace
