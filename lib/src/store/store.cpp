@@ -326,8 +326,9 @@ constexpr int kZstdLevel = 3;
 // most 10% larger than at kZstdLevel. On a migrated table's lo values (zstd 1.5, 2-core
 // machine, zstd's own benchmark on one 4 MiB chunk): level 3 2.11x smaller at 120-250 MB/s,
 // level 1 2.11x at 270-540 MB/s, level -1 2.02x at 560 MB/s; a table whose repeats only
-// kZstdLevel finds keeps kZstdLevel.
-constexpr std::array<int, 2> kFastZstdLevels = {-1, 1};
+// kZstdLevel finds keeps kZstdLevel. Level -3 (zstd 1.5.4, `zstd -b --fast=3`, on a 4 MiB chunk
+// of a refinement's lo) is as small as -1 (2.02x) at 2.0 GB/s against 1.4 GB/s.
+constexpr std::array<int, 3> kFastZstdLevels = {-3, -1, 1};
 // Chunks smaller than this are kept raw (a zstd frame has ~10-20 bytes of overhead).
 constexpr uint64_t kMinCompressBytes = 256;
 
