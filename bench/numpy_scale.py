@@ -40,6 +40,14 @@ def migrate(shape, old):
             out.append(np.ascontiguousarray(t).reshape(-1, actions))
         lo, hi = out
         return midrange(lo, hi), lo, hi
+    if shape == "coarsen":  # old (a: 256, b | c) -> new (a2 = a // 2; b; x: 2 | c)
+        q1 = old.reshape(128, 2, -1, actions)
+        out = []
+        for t in (q1.min(axis=1), q1.max(axis=1)):
+            t = np.broadcast_to(t[:, :, None, :], t.shape[:2] + (2, actions))
+            out.append(np.ascontiguousarray(t).reshape(-1, actions))
+        lo, hi = out
+        return midrange(lo, hi), lo, hi
     if shape == "identity":
         return old, old.copy(), old.copy()
     raise SystemExit(f"unknown shape {shape}")

@@ -9,6 +9,8 @@ Shapes (N target pairs, N a power of two >= 2^16):
               About four target pairs per distinct image.
   refine-any  the same, plus an old feature d (4 values) the new controller lost: {"any": true},
               so every image holds four old pairs.
+  coarsen     a coarser sensor, the same new schema as refine: old (a: 256, b: N/1024 | c: 4);
+              a: old.a / 2 == new.a2, so every image holds two old pairs.
   identity    every feature `same`: (s: N/256, t: 64 | c: 4) on both sides.
 
     /usr/bin/python3 bench/scale_case.py SHAPE PAIRS OUTDIR
@@ -42,6 +44,12 @@ def case(shape, pairs):
                  {"old": "b", "same": "b"}, {"old": "c", "same": "c"}]
         if shape == "refine-any":
             rules.append({"old": "d", "any": True})
+    elif shape == "coarsen":
+        b = pairs // 1024
+        old = schema("scale_old", [("a", 256), ("b", b)], [("c", 4)])
+        new = schema("scale_new", [("a2", 128), ("b", b), ("x", 2)], [("c", 4)])
+        rules = [{"old": "a", "where": "old.a / 2 == new.a2"},
+                 {"old": "b", "same": "b"}, {"old": "c", "same": "c"}]
     elif shape == "identity":
         state = [("s", pairs // 256), ("t", 64)]
         old = schema("scale_old", state, [("c", 4)])

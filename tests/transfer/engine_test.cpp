@@ -301,11 +301,33 @@ RuleValueSets mapping_rule(const PairLayout& target, size_t feature, size_t old_
   return rule;
 }
 
+// A rule reading new feature `feature` whose set for value v is {2v, 2v + 1} (those below
+// old_size) times `stride`: a coarser new sensor, `old.a / 2 == new.a2`, two tuples per image.
+RuleValueSets coarsening_rule(const PairLayout& target, size_t feature, size_t old_feature,
+                              uint64_t stride, uint64_t old_size) {
+  RuleValueSets rule;
+  rule.kind = Relation::RuleKind::kWhere;
+  rule.new_features = {feature};
+  rule.old_features = {old_feature};
+  rule.projection_strides = {1};
+  rule.projection_count = target.sizes[feature];
+  std::map<std::vector<uint64_t>, uint32_t> ids;
+  for (uint64_t v = 0; v < rule.projection_count; ++v) {
+    std::vector<uint64_t> set;
+    for (uint64_t d = 2 * v; d < std::min(2 * v + 2, old_size); ++d) set.push_back(d * stride);
+    auto [it, inserted] = ids.emplace(set, uint32_t(rule.sets.size()));
+    if (inserted) rule.sets.push_back(set);
+    rule.set_of_projection.push_back(it->second);
+  }
+  return rule;
+}
+
 // The shapes of the benchmarks, small enough for the brute force: a finer sensor
-// (old.a == new.a2 / 2), a broadcast feature (read by no rule), an `any` feature in the middle of
-// the old layout (reduced as whole axes), and `same` features with many values (many keys) and
-// some unmatched (uncovered pairs), on 1-3 sources; Q-values from a small pool with both zeros,
-// so that extremes tie and sources conflict.
+// (old.a == new.a2 / 2) or a coarser one (old.a / 2 == new.a2, also on the last feature), a
+// broadcast feature (read by no rule), an `any` feature in the middle of the old layout (reduced
+// as whole axes), and `same` features with many values (many keys) and some unmatched (uncovered
+// pairs), on 1-3 sources; Q-values from a small pool with both zeros, so that extremes tie and
+// sources conflict.
 rc::Gen<HandCase> gen_benchmark_shaped_case() {
   return rc::gen::exec([] {
     const uint64_t a = *full_range<uint64_t>(1, 5), b = *full_range<uint64_t>(1, 25);
@@ -316,14 +338,19 @@ rc::Gen<HandCase> gen_benchmark_shaped_case() {
     for (int s = 0; s < source_count; ++s) {
       HandSource source;
       const uint64_t d = *rc::gen::element<uint64_t>(1, 2, 3);  // 1: no `any` feature
-      source.layout =
-          d > 1 ? PairLayout::mixed_radix({a, b, d, c}) : PairLayout::mixed_radix({a, b, c});
+      // The old sizes of a and c: finer (4a, or 2c - 1 for a last, partial pair) when coarsened.
+      const bool coarse_a = *full_range(0, 3) == 0, coarse_c = *full_range(0, 3) == 0;
+      const uint64_t old_a = coarse_a ? 4 * a : a, old_c = coarse_c ? 2 * c - c % 2 : c;
+      source.layout = d > 1 ? PairLayout::mixed_radix({old_a, b, d, old_c})
+                            : PairLayout::mixed_radix({old_a, b, old_c});
       const size_t c_feature = d > 1 ? 3 : 2;
       std::vector<int> refine(2 * a), same_b(b), same_c(c);
       for (uint64_t v = 0; v < 2 * a; ++v) refine[v] = int(v / 2);
       for (uint64_t v = 0; v < b; ++v) same_b[v] = *full_range(0, 8) == 0 ? -1 : int(v);
       for (uint64_t v = 0; v < c; ++v) same_c[v] = int(v);
-      source.rules.push_back(mapping_rule(hand.target, 0, 0, source.layout.strides[0], refine));
+      source.rules.push_back(
+          coarse_a ? coarsening_rule(hand.target, 0, 0, source.layout.strides[0], old_a)
+                   : mapping_rule(hand.target, 0, 0, source.layout.strides[0], refine));
       source.rules.push_back(mapping_rule(hand.target, 1, 1, source.layout.strides[1], same_b));
       if (d > 1) {
         RuleValueSets any;
@@ -333,7 +360,9 @@ rc::Gen<HandCase> gen_benchmark_shaped_case() {
         source.rules.push_back(any);
       }
       source.rules.push_back(
-          mapping_rule(hand.target, 3, c_feature, source.layout.strides[c_feature], same_c));
+          coarse_c
+              ? coarsening_rule(hand.target, 3, c_feature, source.layout.strides[c_feature], old_c)
+              : mapping_rule(hand.target, 3, c_feature, source.layout.strides[c_feature], same_c));
       source.q = *rc::gen::container<std::vector<double>>(
           source.layout.pair_count,
           rc::gen::oneOf(rc::gen::element(0.0, -0.0, 1.0, -1.0, 2.5), gen_q_value()));
@@ -351,6 +380,12 @@ RC_GTEST_PROP(EngineCore, EqualsBruteForceOnBenchmarkShapes, ()) {
   for (const auto& s : c.sources) values.push_back(s.q);
   RC_CLASSIFY(c.sources.size() > 1, "several sources");
   RC_CLASSIFY(c.target.pair_count >= 256, "256+ pairs");
+  bool coarsening = false;  // a rule reading a new feature with a two-tuple set
+  for (const auto& s : c.sources)
+    for (const auto& rule : s.rules)
+      for (const auto& set : rule.sets)
+        coarsening = coarsening || (!rule.new_features.empty() && set.size() > 1);
+  RC_CLASSIFY(coarsening, "coarsening");
   for (TransferOptions options : test::all_option_combinations(-0.0)) {
     const test::RefResult want =
         test::reference_transfer(images, values, c.target.pair_count, options);

@@ -42,6 +42,9 @@ PairLayout PairLayout::mixed_radix(std::vector<uint64_t> sizes) {
 namespace {
 
 constexpr uint64_t kMaxKeySpace = uint64_t{1} << 62;
+// The row path's bound on a row's list of image heads (and on the mean tail list): larger
+// images are enumerated pair by pair without a list.
+constexpr uint64_t kMaxRowImage = uint64_t{1} << 16;
 
 // a * b, or kMaxKeySpace + 1 when that exceeds kMaxKeySpace.
 uint64_t saturating_product(uint64_t a, uint64_t b) {
@@ -82,6 +85,7 @@ struct Scratch {
   std::vector<uint8_t> head_empty;  // per source, the row path: a head set is empty
   std::vector<double> values;       // image values (mean/median)
   std::vector<SourceInterval> intervals;
+  std::vector<std::vector<uint64_t>> head_offsets;  // per source, the row path's image heads
 };
 
 // Everything about one source that the per-pair pass needs: its key space, its reduction and,
@@ -130,6 +134,20 @@ class SourcePlan {
   bool row_empty(size_t r, uint32_t id) const {
     if (tabled() || (!reduced_.empty() && reduced_[r])) return false;
     return residual_sets(r).size(id) == 0;
+  }
+  // Untabled: the offsets into min_q/max_q that rule r with set id `id` adds to an image's
+  // tuples (its residual set; one 0 for a folded rule), and the largest number over its ids.
+  std::span<const uint64_t> row_offsets(size_t r, uint32_t id) const {
+    static constexpr uint64_t kFolded[1] = {0};
+    if (!reduced_.empty() && reduced_[r]) return kFolded;
+    return {residual_sets(r).data(id), residual_sets(r).size(id)};
+  }
+  uint64_t max_row_offsets(size_t r) const {
+    if (!reduced_.empty() && reduced_[r]) return 1;
+    uint64_t most = 0;
+    for (uint32_t id = 0; id < residual_sets(r).count(); ++id)
+      most = std::max(most, residual_sets(r).size(id));
+    return most;
   }
 
   // The interval of a key from the table. REQUIRES: tabled().
@@ -579,6 +597,7 @@ class PairPass {
                         scratch.keys.resize(plans_.size());
                         scratch.head_empty.resize(plans_.size());
                         scratch.intervals.resize(plans_.size());
+                        scratch.head_offsets.resize(plans_.size());
                         std::vector<uint64_t> projection(odometer_.projections.size());
                         for (uint64_t block = range.begin(); block != range.end(); ++block) {
                           // An exact-only pass that found an inexact pair is redone in full.
@@ -739,14 +758,15 @@ class PairPass {
     block_stats_[block] = stats;
   }
 
-  // The row path, for estimates from the interval when every source reads its intervals from a
-  // table or from single offsets: the target features split into a head and a tail (the
-  // longest suffix of at most tuning.max_row_pairs pairs such that no rule reads features of both),
-  // so that each source's index (its key, or its image's offset) is head_index + tail_index[i],
-  // with tail_index computed once for the tail's pairs and head_index once per row.
+  // The row path, for estimates from the interval: the target features split into a head and a
+  // tail (the longest suffix of at most tuning.max_row_pairs pairs such that no rule reads
+  // features of both), so that each source's index (its key, or its image's offset) is
+  // head_index + tail_index[i], with tail_index computed once for the tail's pairs and
+  // head_index once per row. A source without a table whose images have several tuples (a
+  // coarser new feature: `old.a / 2 == new.a2`) has instead, per row, the list of its image's
+  // head offsets and, per tail pair, the list of tail offsets (computed once); its interval is
+  // the min and max over their sums, as in SourcePlan::interval.
   void plan_rows() {
-    for (const auto& plan : plans_)
-      if (!plan->tabled() && !plan->singletons()) return;
     const size_t feature_count = target_.sizes.size();
     size_t begin = feature_count;
     uint64_t size = 1;
@@ -762,18 +782,26 @@ class PairPass {
       size *= target_.sizes[--begin];
     }
     if (begin == feature_count || size < 4) return;  // rows too short to pay
-    tail_begin_ = begin;
-    tail_size_ = size;
-    rows_.resize(plans_.size());
+    std::vector<RowPlan> rows(plans_.size());
     std::vector<uint64_t> digits(feature_count, 0);
     for (size_t s = 0; s < plans_.size(); ++s) {
-      RowPlan& row = rows_[s];
+      RowPlan& row = rows[s];
+      const SourcePlan& plan = *plans_[s];
       const auto rules = rules_of(s);
       for (size_t r = 0; r < rules.size(); ++r) {
         const bool head = rules[r].new_features.empty() || rules[r].new_features[0] < begin;
         (head ? row.head_rules : row.tail_rules).push_back(r);
       }
-      row.tail_index.resize(size);
+      row.multi = !plan.tabled() && !plan.singletons();
+      if (row.multi) {
+        uint64_t head_bound = 1;  // the longest head list a row can have
+        for (size_t r : row.head_rules)
+          head_bound = saturating_product(head_bound, plan.max_row_offsets(r));
+        if (head_bound > kMaxRowImage) return;  // the per-pair path enumerates without a list
+        row.tail_first.push_back(0);
+      } else {
+        row.tail_index.resize(size);
+      }
       row.tail_empty.resize(size);
       for (uint64_t i = 0; i < size; ++i) {
         uint64_t rest = i;
@@ -781,10 +809,43 @@ class PairPass {
           digits[f] = rest % target_.sizes[f];
           rest /= target_.sizes[f];
         }
-        row.tail_index[i] =
-            index_of(s, row.tail_rules, begin, feature_count, digits, row.tail_empty[i]);
+        if (!row.multi) {
+          row.tail_index[i] =
+              index_of(s, row.tail_rules, begin, feature_count, digits, row.tail_empty[i]);
+          continue;
+        }
+        row.tail_empty[i] = offsets_of(s, row.tail_rules, digits, row.tail_offsets) ? 0 : 1;
+        if (row.tail_offsets.size() > kMaxRowImage * size) return;
+        row.tail_first.push_back(row.tail_offsets.size());
       }
     }
+    rows_ = std::move(rows);
+    tail_begin_ = begin;
+    tail_size_ = size;
+  }
+
+  // Appends to `out` every sum of one offset per rule of `rules` (source s, untabled) at the
+  // pair of `digits`, the Cartesian product of their sets; false (nothing appended) when one
+  // set is empty.
+  bool offsets_of(size_t s, std::span<const size_t> rules, const std::vector<uint64_t>& digits,
+                  std::vector<uint64_t>& out) const {
+    const SourcePlan& plan = *plans_[s];
+    const auto all_rules = rules_of(s);
+    const size_t first = out.size();
+    out.push_back(0);
+    for (size_t r : rules) {
+      const uint32_t id = all_rules[r].set_of_projection[all_rules[r].projection_of(digits.data())];
+      const std::span<const uint64_t> offsets = plan.row_offsets(r, id);
+      if (offsets.empty()) {
+        out.resize(first);
+        return false;
+      }
+      const size_t partial = out.size() - first;
+      for (size_t k = 1; k < offsets.size(); ++k)
+        for (size_t j = 0; j < partial; ++j) out.push_back(out[first + j] + offsets[k]);
+      for (size_t j = 0; j < partial; ++j) out[first + j] += offsets[0];
+    }
+    return true;
   }
 
   // The part of source s's index from `rules`, whose new features are in [first, last) of
@@ -823,17 +884,33 @@ class PairPass {
       const uint64_t first = std::max(begin, row_begin) - row_begin;
       const uint64_t last = std::min(end, row_begin + tail_size_) - row_begin;
       for (size_t s = 0; s < source_count; ++s) {
-        scratch.keys[s] =
-            index_of(s, rows_[s].head_rules, 0, tail_begin_, digits, scratch.head_empty[s]);
+        if (rows_[s].multi) {
+          scratch.head_offsets[s].clear();
+          scratch.head_empty[s] =
+              offsets_of(s, rows_[s].head_rules, digits, scratch.head_offsets[s]) ? 0 : 1;
+        } else {
+          scratch.keys[s] =
+              index_of(s, rows_[s].head_rules, 0, tail_begin_, digits, scratch.head_empty[s]);
+        }
       }
       if (source_count == 1) {
-        run_row_one_source(row_begin, first, last, scratch.keys[0], scratch.head_empty[0] != 0,
-                           stats, covered_by);
+        if (rows_[0].multi) {
+          run_row_one_source(row_begin, first, last, stats, covered_by, [&](uint64_t i) {
+            return multi_row_interval(0, scratch.head_offsets[0], scratch.head_empty[0] != 0, i);
+          });
+        } else {
+          run_row_one_source(row_begin, first, last, stats, covered_by, [&](uint64_t i) {
+            return row_interval(0, scratch.keys[0], scratch.head_empty[0] != 0, i);
+          });
+        }
         continue;
       }
       for (uint64_t i = first; i < last; ++i) {
         for (size_t s = 0; s < source_count; ++s)
-          scratch.intervals[s] = row_interval(s, scratch.keys[s], scratch.head_empty[s] != 0, i);
+          scratch.intervals[s] =
+              rows_[s].multi
+                  ? multi_row_interval(s, scratch.head_offsets[s], scratch.head_empty[s] != 0, i)
+                  : row_interval(s, scratch.keys[s], scratch.head_empty[s] != 0, i);
         const FusedInterval fused = fuse_intervals(scratch.intervals, options_);
         double q = options_.default_value;
         if (fused.sources > 0) {
@@ -857,11 +934,32 @@ class PairPass {
     return SourceInterval{plan.min_q()[index], plan.max_q()[index]};
   }
 
-  // The common case in its own loop: one source (its interval is the fused interval).
-  void run_row_one_source(uint64_t row_begin, uint64_t first, uint64_t last, uint64_t head_index,
-                          bool head_empty, BlockStats& stats, uint64_t* covered_by) {
+  // The interval of a multi-tuple source at tail pair i of a row whose image heads are `head`.
+  SourceInterval multi_row_interval(size_t s, std::span<const uint64_t> head, bool head_empty,
+                                    uint64_t i) const {
+    const RowPlan& row = rows_[s];
+    if (head_empty || row.tail_empty[i]) return SourceInterval{};
+    const SourcePlan& plan = *plans_[s];
+    const double* min_q = plan.min_q();
+    const double* max_q = plan.max_q();
+    const uint64_t* tail = row.tail_offsets.data() + row.tail_first[i];
+    const uint64_t tail_count = row.tail_first[i + 1] - row.tail_first[i];
+    SourceInterval interval{min_q[head[0] + tail[0]], max_q[head[0] + tail[0]]};
+    for (const uint64_t h : head)
+      for (uint64_t k = 0; k < tail_count; ++k) {
+        interval.lo = total_min(interval.lo, min_q[h + tail[k]]);
+        interval.hi = total_max(interval.hi, max_q[h + tail[k]]);
+      }
+    return interval;
+  }
+
+  // The common case in its own loop: one source (its interval is the fused interval), whose
+  // interval at tail pair i is interval_at(i).
+  template <class IntervalAt>
+  void run_row_one_source(uint64_t row_begin, uint64_t first, uint64_t last, BlockStats& stats,
+                          uint64_t* covered_by, IntervalAt&& interval_at) {
     for (uint64_t i = first; i < last; ++i) {
-      const SourceInterval interval = row_interval(0, head_index, head_empty, i);
+      const SourceInterval interval = interval_at(i);
       FusedInterval fused;
       double q = options_.default_value;
       if (interval.covers()) {
@@ -923,8 +1021,11 @@ class PairPass {
   // The row path (tail_size_ == 0: not used).
   struct RowPlan {
     std::vector<size_t> head_rules, tail_rules;
-    std::vector<uint64_t> tail_index;
+    std::vector<uint64_t> tail_index;  // not multi
     std::vector<uint8_t> tail_empty;
+    // Multi-tuple images: tail pair i's offsets are tail_offsets[tail_first[i] .. [i + 1]).
+    bool multi = false;
+    std::vector<uint64_t> tail_first, tail_offsets;
   };
   size_t tail_begin_ = 0;
   uint64_t tail_size_ = 0;

@@ -16,7 +16,9 @@
 //    identity-like relation) each pair computes its own, which is cheaper than any table;
 //  - the row path: when each source's interval comes from a table or is one source value, its
 //    index is head_index + tail_index[i], the tail being a suffix of the target features no
-//    rule reads together with the others (computed once), the head once per row; otherwise
+//    rule reads together with the others (computed once), the head once per row; an untabled
+//    image of several tuples (a coarser new feature) is the min and max over the sums of a row's
+//    list of head offsets and a tail pair's list of tail offsets (computed once); otherwise
 //  - the per-pair pass walks the target pairs in blocks on all threads with an odometer that
 //    keeps every rule's projection up to date, reads or computes each source's interval, fuses
 //    (eq. 12/19) and estimates (eq. 13/21), writing each output element once (the first touch
