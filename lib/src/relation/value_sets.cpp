@@ -18,6 +18,7 @@
 #include <unordered_map>
 
 #include "qmigrate/error.h"
+#include "relation/predicate_solver.h"
 #include "relation/relation_impl.h"
 #include "relation/value_sets.h"
 
@@ -225,7 +226,8 @@ void fill_table(RuleValueSets& vs, const Rule& rule, const std::vector<uint64_t>
 }  // namespace
 
 std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& source,
-                                    [[maybe_unused]] const Schema& target, int threads) {
+                                    [[maybe_unused]] const Schema& target, int threads,
+                                    bool solve_predicates) {
   assert(relation.from_id() == source.id() && relation.to_id() == target.id());
   const Relation::Impl& impl = relation.impl();
   tbb::task_arena arena(threads > 0 ? threads : tbb::info::default_concurrency());
@@ -290,7 +292,14 @@ std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& sour
         break;
       case Relation::RuleKind::kWhere: {
         const size_t n_old = rule.old_defs.size();
-        const uint64_t work = old_tuples * std::max<uint64_t>(rule.program.code.size(), 1);
+        // One old feature: its candidates solved per projection, when the predicate bounds it.
+        std::optional<CandidateSolver> solver;
+        if (n_old == 1 && solve_predicates) {
+          const Feature& f = rule.old_defs[0];
+          solver = CandidateSolver::make(rule.program, f.value_of(0), f.value_of(f.size() - 1));
+        }
+        const uint64_t work =
+            (solver ? 8 : old_tuples) * std::max<uint64_t>(rule.program.code.size(), 1);
         fill(vs, new_sizes, work, arena,
              [&](uint64_t, const uint64_t* digits, std::vector<uint64_t>& set) {
                const size_t n_slots = rule.program.slot_count();
@@ -302,6 +311,20 @@ std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& sour
                }
                std::optional<HoistFaults> faults;
                rule.prepare(slots, faults);  // reads only the new slots
+               if (solver && !faults) {      // no evaluation can fault: only the candidates
+                 std::vector<std::pair<int64_t, int64_t>> ranges;
+                 solver->candidates(slots, ranges);
+                 const int64_t first = rule.old_defs[0].value_of(0);
+                 for (const auto& [lo, hi] : ranges) {
+                   for (int64_t v = lo;; ++v) {
+                     slots[0] = v;
+                     if (rule.evaluate(slots, nullptr, impl.origin))
+                       set.push_back(uint64_t(v - first) * old_strides[0]);
+                     if (v == hi) break;
+                   }
+                 }
+                 return;
+               }
                const HoistFaults* f = faults ? &*faults : nullptr;
                for_each_old_tuple(rule, old_sizes, old_strides, slots, [&](uint64_t offset) {
                  if (rule.evaluate(slots, f, impl.origin)) set.push_back(offset);

@@ -1,0 +1,488 @@
+#include "relation/predicate_solver.h"
+
+#include <algorithm>
+#include <limits>
+#include <map>
+
+namespace qmigrate::detail {
+namespace {
+
+using i128 = SolverWide;
+constexpr int kAll = -1;   // a node: every value
+constexpr int kNone = -2;  // a node: no value (a path on which the value is false)
+
+i128 floor_div(i128 a, i128 b) {
+  i128 q = a / b;
+  if (a % b != 0 && ((a < 0) != (b < 0))) --q;
+  return q;
+}
+i128 ceil_div(i128 a, i128 b) {
+  i128 q = a / b;
+  if (a % b != 0 && ((a < 0) == (b < 0))) ++q;
+  return q;
+}
+bool fits(i128 v) {
+  return v >= std::numeric_limits<int64_t>::min() && v <= std::numeric_limits<int64_t>::max();
+}
+
+// What the abstract interpretation knows of a stack value.
+struct Abs {
+  enum class Kind { kOld, kTerm, kBool, kOther } kind = Kind::kOther;
+  int chain = -1;              // kOld: old.X through chains_[chain]
+  CandidateSolver::Term term;  // kTerm
+  int node = kAll;             // kBool: a superset of the values for which it is true
+};
+
+// A path reaching a jump target: the stack there and what it contributes to the truth of the
+// top (kNone on the short-circuit path of &&, whose value is false).
+struct Arrival {
+  std::vector<Abs> stack;
+  int contribution = kAll;
+  bool pops = false;  // from kJumpIfFalsePop: the top is not a value of the construct
+};
+
+// Code in (from, to] runs only when `node` holds: the right operand of && and the then-branch
+// of ?: (up to its jump target).
+struct Guard {
+  size_t from, to;
+  int node;
+};
+
+}  // namespace
+
+class SolverBuilder {
+ public:
+  using Node = CandidateSolver::Node;
+  using Term = CandidateSolver::Term;
+  using Step = CandidateSolver::Step;
+
+  SolverBuilder(const Program& program, int64_t min_value, int64_t max_value) : program_(program) {
+    solver_.min_value_ = min_value;
+    solver_.max_value_ = max_value;
+    solver_.hoisted_base_ = program.hoisted_base;
+  }
+
+  std::optional<CandidateSolver> build() {
+    const std::vector<Instr>& code = program_.code;
+    const size_t n = code.size();
+    std::vector<Abs> stack;
+    bool reachable = true;
+    std::map<size_t, std::vector<Arrival>> pending;
+    for (size_t pc = 0; pc <= n; ++pc) {
+      if (auto it = pending.find(pc); it != pending.end()) {
+        std::vector<Arrival> arrivals = std::move(it->second);
+        pending.erase(it);
+        if (reachable && !stack.empty())
+          arrivals.push_back({stack, guarded(pc, truth(stack.back())), false});
+        else if (reachable)
+          return std::nullopt;
+        if (!merge(arrivals, stack)) return std::nullopt;
+        std::erase_if(guards_, [&](const Guard& g) { return g.to <= pc; });
+        reachable = true;
+      }
+      if (pc == n) break;
+      if (!reachable) continue;  // dead code between an unconditional jump and its target
+      if (!step(code[pc], pc, stack, pending, reachable)) return std::nullopt;
+    }
+    if (!reachable || stack.size() != 1 || !pending.empty()) return std::nullopt;
+    const int root = truth(stack.back());
+    if (root == kAll) return std::nullopt;  // nothing bounds old.X
+    solver_.root_ = root;
+    return std::move(solver_);
+  }
+
+ private:
+  int add(Node node) {
+    solver_.nodes_.push_back(node);
+    return int(solver_.nodes_.size() - 1);
+  }
+  int conj(int a, int b) {
+    if (a == kNone || b == kNone) return kNone;
+    if (a == kAll) return b;
+    if (b == kAll || a == b) return a;
+    return add(Node{Node::Kind::kAnd, OpCode::kEq, -1, {}, a, b});
+  }
+  int disj(int a, int b) {
+    if (a == kNone) return b;
+    if (b == kNone) return a;
+    if (a == kAll || b == kAll) return kAll;
+    if (a == b) return a;
+    return add(Node{Node::Kind::kOr, OpCode::kEq, -1, {}, a, b});
+  }
+  static int truth(const Abs& v) { return v.kind == Abs::Kind::kBool ? v.node : kAll; }
+  // `node` on a path at pc, within every guard that holds there.
+  int guarded(size_t pc, int node) {
+    int out = node;
+    for (const Guard& g : guards_)
+      if (g.from < pc && pc <= g.to) out = conj(out, g.node);
+    return out;
+  }
+
+  // The stack at a jump target from every path that reaches it.
+  bool merge(std::vector<Arrival>& arrivals, std::vector<Abs>& stack) {
+    if (arrivals.size() == 1 && arrivals[0].pops) {  // the else branch of ?:
+      stack = std::move(arrivals[0].stack);
+      return true;
+    }
+    const size_t depth = arrivals[0].stack.size();
+    bool boolean = true;
+    int truth_set = kNone;
+    for (const Arrival& a : arrivals) {
+      if (a.pops || a.stack.size() != depth || depth == 0) return false;
+      const Abs::Kind kind = a.stack.back().kind;
+      boolean = boolean && (kind == Abs::Kind::kBool || kind == Abs::Kind::kOther);
+      truth_set = disj(truth_set, a.contribution);
+    }
+    stack = std::move(arrivals[0].stack);
+    stack.back() =
+        boolean ? Abs{Abs::Kind::kBool, -1, {}, truth_set == kNone ? kAll : truth_set} : Abs{};
+    return true;
+  }
+
+  // A new chain: `base` (or old.X itself) followed by `op constant`; false when it may fault
+  // somewhere in the domain.
+  bool extend(const Abs& base, Step step, Abs& out) {
+    CandidateSolver::Chain chain;
+    if (base.chain >= 0) {
+      chain = solver_.chains_[size_t(base.chain)];
+    } else {
+      chain.out_lo = solver_.min_value_;
+      chain.out_hi = solver_.max_value_;
+    }
+    const i128 lo = chain.out_lo, hi = chain.out_hi, c = step.constant;
+    i128 a = 0, b = 0;
+    switch (step.op) {
+      case OpCode::kAdd:
+        a = lo + c, b = hi + c;
+        break;
+      case OpCode::kSub:
+        a = lo - c, b = hi - c;
+        break;
+      case OpCode::kNeg:  // c - x
+        a = c - hi, b = c - lo;
+        break;
+      case OpCode::kMul:
+        a = lo * c, b = hi * c;
+        break;
+      case OpCode::kDiv:
+        if (c == 0 || (c == -1 && lo == std::numeric_limits<int64_t>::min())) return false;
+        a = lo / c, b = hi / c;
+        break;
+      case OpCode::kShl:
+        if (c < 0 || c > 63) return false;
+        a = lo * (i128{1} << int(c)), b = hi * (i128{1} << int(c));
+        break;
+      case OpCode::kShr:
+        if (c < 0 || c > 63) return false;
+        a = floor_div(lo, i128{1} << int(c)), b = floor_div(hi, i128{1} << int(c));
+        break;
+      default:
+        return false;
+    }
+    if (!fits(a) || !fits(b)) return false;  // it may overflow
+    step.in_lo = chain.out_lo;
+    step.in_hi = chain.out_hi;
+    chain.steps.push_back(step);
+    chain.out_lo = int64_t(std::min(a, b));
+    chain.out_hi = int64_t(std::max(a, b));
+    solver_.chains_.push_back(std::move(chain));
+    out = Abs{Abs::Kind::kOld, int(solver_.chains_.size() - 1), {}, kAll};
+    return true;
+  }
+
+  static bool is_const(const Abs& v) {
+    return v.kind == Abs::Kind::kTerm && v.term.kind == Term::Kind::kConst;
+  }
+  static OpCode mirrored(OpCode op) {
+    switch (op) {
+      case OpCode::kLt:
+        return OpCode::kGt;
+      case OpCode::kLe:
+        return OpCode::kGe;
+      case OpCode::kGt:
+        return OpCode::kLt;
+      case OpCode::kGe:
+        return OpCode::kLe;
+      default:
+        return op;
+    }
+  }
+
+  // One instruction; false when the body may fault (or its code is not understood).
+  bool step(const Instr& in, size_t pc, std::vector<Abs>& stack,
+            std::map<size_t, std::vector<Arrival>>& pending, bool& reachable) {
+    auto pop = [&] {
+      Abs v = stack.back();
+      stack.pop_back();
+      return v;
+    };
+    const auto is_jump = [&] {
+      return in.op == OpCode::kJump || in.op == OpCode::kJumpIfFalsePop ||
+             in.op == OpCode::kJumpIfFalseKeep || in.op == OpCode::kJumpIfTrueKeep;
+    };
+    if (is_jump() && (in.arg <= int64_t(pc) || size_t(in.arg) > program_.code.size()))
+      return false;  // backward or out of range: not the code generator's
+    const size_t target = size_t(in.arg);
+    switch (in.op) {
+      case OpCode::kConst:
+        stack.push_back(Abs{Abs::Kind::kTerm, -1, Term{Term::Kind::kConst, in.arg}, kAll});
+        return true;
+      case OpCode::kLoad:
+        if (in.arg == 0) {
+          stack.push_back(Abs{Abs::Kind::kOld, -1, {}, kAll});
+        } else {
+          stack.push_back(Abs{Abs::Kind::kTerm, -1, Term{Term::Kind::kSlot, in.arg}, kAll});
+        }
+        return true;
+      case OpCode::kLoadHoisted:
+        stack.push_back(Abs{Abs::Kind::kTerm, -1, Term{Term::Kind::kHoisted, in.arg}, kAll});
+        return true;
+      case OpCode::kMapEnum:
+      case OpCode::kNot:
+      case OpCode::kBitNot:
+      case OpCode::kPopcount:
+      case OpCode::kLowestBit:
+      case OpCode::kHighestBit:
+        if (stack.empty()) return false;
+        stack.back() = Abs{};
+        return true;
+      case OpCode::kNeg:
+      case OpCode::kAbs: {  // fault only on INT64_MIN
+        if (stack.empty()) return false;
+        const Abs v = pop();
+        if (v.kind != Abs::Kind::kOld) return false;
+        const int64_t lo =
+            v.chain >= 0 ? solver_.chains_[size_t(v.chain)].out_lo : solver_.min_value_;
+        if (lo == std::numeric_limits<int64_t>::min()) return false;
+        if (in.op == OpCode::kNeg) {
+          Abs out;
+          if (!extend(v, Step{OpCode::kNeg, 0}, out)) return false;
+          stack.push_back(out);
+        } else {
+          stack.push_back(Abs{});
+        }
+        return true;
+      }
+      case OpCode::kJump:
+        if (stack.empty()) return false;
+        pending[target].push_back({stack, guarded(pc, truth(stack.back())), false});
+        reachable = false;
+        return true;
+      case OpCode::kJumpIfFalsePop: {
+        if (stack.empty()) return false;
+        const Abs cond = pop();
+        pending[target].push_back({stack, kAll, true});
+        guards_.push_back({pc, target, truth(cond)});
+        return true;
+      }
+      case OpCode::kJumpIfFalseKeep:
+        if (stack.empty()) return false;
+        pending[target].push_back({stack, kNone, false});
+        guards_.push_back({pc, target, truth(stack.back())});
+        stack.pop_back();
+        return true;
+      case OpCode::kJumpIfTrueKeep:
+        if (stack.empty()) return false;
+        pending[target].push_back({stack, guarded(pc, truth(stack.back())), false});
+        stack.pop_back();
+        return true;
+      default:
+        break;
+    }
+    // Binary operations: a (below) op b (top).
+    if (stack.size() < 2) return false;
+    const Abs b = pop();
+    const Abs a = pop();
+    switch (in.op) {
+      case OpCode::kEq:
+      case OpCode::kLt:
+      case OpCode::kLe:
+      case OpCode::kGt:
+      case OpCode::kGe: {
+        Abs out{Abs::Kind::kBool, -1, {}, kAll};
+        if (a.kind == Abs::Kind::kOld && b.kind == Abs::Kind::kTerm) {
+          out.node = add(Node{Node::Kind::kCompare, in.op, chain_of(a), b.term, -1, -1});
+        } else if (a.kind == Abs::Kind::kTerm && b.kind == Abs::Kind::kOld) {
+          out.node = add(Node{Node::Kind::kCompare, mirrored(in.op), chain_of(b), a.term, -1, -1});
+        }
+        stack.push_back(out);
+        return true;
+      }
+      case OpCode::kNe:
+        stack.push_back(Abs{Abs::Kind::kBool, -1, {}, kAll});
+        return true;
+      case OpCode::kBitAnd:
+      case OpCode::kBitXor:
+      case OpCode::kBitOr:
+      case OpCode::kMin:
+      case OpCode::kMax:
+        stack.push_back(Abs{});
+        return true;
+      case OpCode::kMod:  // faults only on a zero divisor
+      case OpCode::kBit:  // faults only on an index outside 0..63
+        if (!is_const(b)) return false;
+        if (in.op == OpCode::kMod && b.term.value == 0) return false;
+        if (in.op == OpCode::kBit && (b.term.value < 0 || b.term.value > 63)) return false;
+        stack.push_back(Abs{});
+        return true;
+      case OpCode::kAdd:
+      case OpCode::kSub:
+      case OpCode::kMul:
+      case OpCode::kDiv:
+      case OpCode::kShl:
+      case OpCode::kShr: {
+        Abs out;
+        if (a.kind == Abs::Kind::kOld && is_const(b)) {
+          if (!extend(a, Step{in.op, b.term.value}, out)) return false;
+        } else if (is_const(a) && b.kind == Abs::Kind::kOld &&
+                   (in.op == OpCode::kAdd || in.op == OpCode::kMul || in.op == OpCode::kSub)) {
+          // c + x, c * x; c - x is the chain's kNeg step with constant c.
+          const OpCode op = in.op == OpCode::kSub ? OpCode::kNeg : in.op;
+          if (!extend(b, Step{op, a.term.value}, out)) return false;
+        } else {
+          return false;  // an operation we cannot prove fault-free
+        }
+        stack.push_back(out);
+        return true;
+      }
+      default:
+        return false;
+    }
+  }
+
+  // The chain index of an old.X value, making the empty chain on first use.
+  int chain_of(const Abs& v) {
+    if (v.chain >= 0) return v.chain;
+    CandidateSolver::Chain chain;
+    chain.out_lo = solver_.min_value_;
+    chain.out_hi = solver_.max_value_;
+    solver_.chains_.push_back(std::move(chain));
+    return int(solver_.chains_.size() - 1);
+  }
+
+  const Program& program_;
+  CandidateSolver solver_;
+  std::vector<Guard> guards_;
+};
+
+std::optional<CandidateSolver> CandidateSolver::make(const Program& program, int64_t min_value,
+                                                     int64_t max_value) {
+  if (min_value > max_value) return std::nullopt;
+  return SolverBuilder(program, min_value, max_value).build();
+}
+
+int64_t CandidateSolver::term_value(const Term& term, const int64_t* slots) const {
+  switch (term.kind) {
+    case Term::Kind::kConst:
+      return term.value;
+    case Term::Kind::kSlot:
+      return slots[term.value];
+    case Term::Kind::kHoisted:
+      break;
+  }
+  return slots[hoisted_base_ + size_t(term.value)];
+}
+
+CandidateSolver::Ranges CandidateSolver::eval(int index, const int64_t* slots) const {
+  const Node& node = nodes_[size_t(index)];
+  if (node.kind == Node::Kind::kAnd || node.kind == Node::Kind::kOr) {
+    const Ranges a = node.a < 0 ? Ranges{{min_value_, max_value_}} : eval(node.a, slots);
+    const Ranges b = node.b < 0 ? Ranges{{min_value_, max_value_}} : eval(node.b, slots);
+    Ranges out;
+    if (node.kind == Node::Kind::kAnd) {
+      size_t i = 0, j = 0;
+      while (i < a.size() && j < b.size()) {
+        const i128 lo = std::max(a[i].first, b[j].first), hi = std::min(a[i].second, b[j].second);
+        if (lo <= hi) out.emplace_back(lo, hi);
+        (a[i].second < b[j].second) ? ++i : ++j;
+      }
+      return out;
+    }
+    Ranges all(a);
+    all.insert(all.end(), b.begin(), b.end());
+    std::sort(all.begin(), all.end());
+    for (const auto& r : all) {
+      if (!out.empty() && r.first <= out.back().second + 1) {
+        out.back().second = std::max(out.back().second, r.second);
+      } else {
+        out.push_back(r);
+      }
+    }
+    return out;
+  }
+  // chain(x) OP t: the range of the chain's value, then its preimage step by step.
+  const Chain& chain = chains_[size_t(node.chain)];
+  const i128 t = term_value(node.term, slots);
+  i128 lo = chain.out_lo, hi = chain.out_hi;
+  switch (node.compare) {
+    case OpCode::kEq:
+      lo = std::max(lo, t), hi = std::min(hi, t);
+      break;
+    case OpCode::kLt:
+      hi = std::min(hi, t - 1);
+      break;
+    case OpCode::kLe:
+      hi = std::min(hi, t);
+      break;
+    case OpCode::kGt:
+      lo = std::max(lo, t + 1);
+      break;
+    default:  // kGe
+      lo = std::max(lo, t);
+      break;
+  }
+  for (size_t k = chain.steps.size(); k-- > 0 && lo <= hi;) {
+    const Step& s = chain.steps[k];
+    const i128 c = s.constant;
+    i128 a = lo, b = hi;  // the input range whose output may lie in [lo, hi]
+    switch (s.op) {
+      case OpCode::kAdd:
+        a = lo - c, b = hi - c;
+        break;
+      case OpCode::kSub:
+        a = lo + c, b = hi + c;
+        break;
+      case OpCode::kNeg:  // c - x
+        a = c - hi, b = c - lo;
+        break;
+      case OpCode::kMul:
+        if (c == 0) {
+          a = s.in_lo, b = s.in_hi;  // 0 is in [lo, hi]: the output is within the chain's range
+        } else if (c > 0) {
+          a = ceil_div(lo, c), b = floor_div(hi, c);
+        } else {
+          a = ceil_div(hi, c), b = floor_div(lo, c);
+        }
+        break;
+      case OpCode::kDiv: {  // truncation: x / c == q for x within |c| - 1 of q * c
+        const i128 m = c < 0 ? -c : c;
+        a = std::min(lo * c, hi * c) - (m - 1), b = std::max(lo * c, hi * c) + (m - 1);
+        break;
+      }
+      case OpCode::kShl: {
+        const i128 p = i128{1} << int(c);
+        a = ceil_div(lo, p), b = floor_div(hi, p);
+        break;
+      }
+      default: {  // kShr: floor(x / 2^c)
+        const i128 p = i128{1} << int(c);
+        a = lo * p, b = hi * p + (p - 1);
+        break;
+      }
+    }
+    lo = std::max(a, i128{s.in_lo});
+    hi = std::min(b, i128{s.in_hi});
+  }
+  lo = std::max(lo, i128{min_value_});
+  hi = std::min(hi, i128{max_value_});
+  if (lo > hi) return {};
+  return {{lo, hi}};
+}
+
+void CandidateSolver::candidates(const int64_t* slots,
+                                 std::vector<std::pair<int64_t, int64_t>>& out) const {
+  out.clear();
+  for (const auto& [lo, hi] : eval(root_, slots)) out.emplace_back(int64_t(lo), int64_t(hi));
+}
+
+}  // namespace qmigrate::detail

@@ -1,0 +1,277 @@
+// The candidate solver of one-feature `where` rules (relation/predicate_solver.h): tabulate()
+// with it gives the sets and the errors of the full enumeration, on random relations and on
+// predicates of the shapes it solves, and it is taken where it pays.
+#include <gtest/gtest.h>
+#include <rapidcheck.h>
+#include <rapidcheck/gtest.h>
+
+#include <string>
+#include <vector>
+
+#include "common/random_schema.h"
+#include "qmigrate/error.h"
+#include "qmigrate/relation.h"
+#include "qmigrate/schema.h"
+#include "relation/predicate.h"
+#include "relation/predicate_solver.h"
+#include "relation/value_sets.h"
+
+namespace qmigrate {
+namespace {
+
+using testing_common::any_in;
+using testing_common::gen_features;
+using testing_common::make_schema;
+using testing_common::RandomFeature;
+
+// The tables, or the error message, of tabulate() with or without the solver.
+struct Outcome {
+  std::vector<detail::RuleValueSets> tables;
+  std::string error;
+};
+Outcome tabulate(const Relation& rel, const Schema& source, const Schema& target, bool solve) {
+  Outcome out;
+  try {
+    out.tables = detail::tabulate(rel, source, target, *rc::gen::inRange(0, 3), solve);
+  } catch (const Error& e) {
+    out.error = e.what();
+  }
+  return out;
+}
+
+void expect_same(const Outcome& a, const Outcome& b) {
+  RC_ASSERT(a.error == b.error);
+  RC_ASSERT(a.tables.size() == b.tables.size());
+  for (size_t r = 0; r < a.tables.size(); ++r) {
+    RC_ASSERT(a.tables[r].set_of_projection == b.tables[r].set_of_projection);
+    RC_ASSERT(a.tables[r].sets == b.tables[r].sets);
+  }
+}
+
+RC_GTEST_PROP(PredicateSolver, EqualsTheFullEnumerationOnRandomRelations, ()) {
+  const auto src = gen_features(*any_in<size_t>(2, 4), 6);
+  const auto dst = gen_features(*any_in<size_t>(2, 4), 6);
+  const Schema source = make_schema("src", "o", src, 1);
+  const Schema target = make_schema("dst", "n", dst, 1);
+  const std::string text = testing_common::random_relation_json("src@1", "dst@1", src, dst, 2);
+  RC_LOG() << text << "\n";
+  const Relation rel = Relation::from_json(text, "random.json", source, target);
+  expect_same(tabulate(rel, source, target, true), tabulate(rel, source, target, false));
+}
+
+// Predicates of the shapes the solver reads, over old.o0 (an int of up to 40 values, from
+// -20..20 on, or near INT64_MIN or INT64_MAX so that arithmetic may overflow) and the new ints:
+// comparisons of old.o0 through + - * / << >> and negation by constants (zero among them) with
+// constants, new features and hoisted expressions (which may fault), combined by && || ! ?:
+// and mixed with any other predicate.
+class SolvableGen {
+ public:
+  SolvableGen(const std::vector<RandomFeature>& old_features,
+              const std::vector<RandomFeature>& new_features)
+      : old_(old_features), new_(new_features), own_{0}, other_(old_, own_, new_) {}
+
+  std::string boolean(int depth) {
+    switch (*any_in(0, depth > 0 ? 8 : 1)) {
+      case 0:
+      case 1:
+        return compare();
+      case 2:
+      case 3:
+        return "(" + boolean(depth - 1) + ") && (" + boolean(depth - 1) + ")";
+      case 4:
+        return "(" + boolean(depth - 1) + ") || (" + boolean(depth - 1) + ")";
+      case 5:
+        return "(" + boolean(depth - 1) + ") ? (" + boolean(depth - 1) + ") : (" +
+               boolean(depth - 1) + ")";
+      case 6:
+        return "!(" + boolean(depth - 1) + ")";
+      default:
+        return other_.boolean(1);
+    }
+  }
+
+ private:
+  std::string compare() {
+    const std::string op = *rc::gen::element<std::string>("==", "==", "<", "<=", ">", ">=", "!=");
+    if (*rc::gen::arbitrary<bool>()) return old_side(*any_in(0, 3)) + " " + op + " " + term();
+    return term() + " " + op + " " + old_side(*any_in(0, 3));
+  }
+  std::string old_side(int depth) {
+    if (depth == 0) return "old.o0";
+    const std::string x = "(" + old_side(depth - 1) + ")";
+    const std::string k = std::to_string(*any_in(-3, 4));
+    switch (*any_in(0, 8)) {
+      case 0:
+        return x + " + " + k;
+      case 1:
+        return x + " - " + k;
+      case 2:
+        return k + " - " + x;
+      case 3:
+        return x + " * " + k;
+      case 4:
+        return x + " / " + k;
+      case 5:
+        return x + (*rc::gen::arbitrary<bool>() ? " >> " : " << ") + std::to_string(*any_in(0, 3));
+      case 6:
+        return "-" + x;
+      default:
+        return k + " * " + x;
+    }
+  }
+  std::string term() {
+    std::vector<std::string> ints;
+    for (size_t g = 0; g < new_.size(); ++g)
+      if (!new_[g].is_enum) ints.push_back("new.n" + std::to_string(g));
+    if (ints.empty() || *any_in(0, 5) == 0) return std::to_string(*any_in(-25, 26));
+    const std::string n = *rc::gen::elementOf(ints);
+    switch (*any_in(0, 4)) {
+      case 0:
+        return n;
+      case 1:
+        return n + " / 2 + " + std::to_string(*any_in(-3, 4));
+      case 2:
+        return n + " * " + std::to_string(*any_in(-3, 4));
+      default:  // faults where n == 1: the solver must then enumerate in full
+        return "12 / (" + n + " - 1)";
+    }
+  }
+
+  const std::vector<RandomFeature>& old_;
+  const std::vector<RandomFeature>& new_;
+  std::vector<size_t> own_;
+  testing_common::PredicateGen other_;
+};
+
+RC_GTEST_PROP(PredicateSolver, EqualsTheFullEnumerationOnSolvableShapes, ()) {
+  RandomFeature old;
+  old.size = *any_in<int64_t>(1, 41);
+  old.min = *rc::gen::weightedOneOf<int64_t>(
+      {{6, any_in<int64_t>(-20, 21)},
+       {1, rc::gen::just(std::numeric_limits<int64_t>::min())},
+       {1, rc::gen::just(std::numeric_limits<int64_t>::max() - old.size + 1)}});
+  RandomFeature action;
+  action.size = 2;
+  const std::vector<RandomFeature> src = {old, action};
+  const auto dst = gen_features(*any_in<size_t>(2, 4), 8);
+  const Schema source = make_schema("src", "o", src, 1);
+  const Schema target = make_schema("dst", "n", dst, 1);
+  const std::string predicate = SolvableGen(src, dst).boolean(*any_in(0, 3));
+  const nlohmann::json doc = {
+      {"from", "src@1"},
+      {"to", "dst@1"},
+      {"rules", {{{"old", "o0"}, {"where", predicate}}, {{"old", "o1"}, {"any", true}}}}};
+  RC_LOG() << doc.dump() << "\n";
+  const Relation rel = Relation::from_json(doc.dump(), "solvable.json", source, target);
+
+  const Feature& f = source.features()[0];
+  detail::PredicateScope scope;
+  scope.old_features = std::span<const Feature>(&f, 1);
+  scope.new_features = target.features();
+  const auto compiled = detail::compile_predicate(predicate, scope);
+  const bool solved =
+      detail::CandidateSolver::make(compiled.program, f.value_of(0), f.value_of(f.size() - 1))
+          .has_value();
+  RC_CLASSIFY(solved, "solved");
+  const Outcome with = tabulate(rel, source, target, true);
+  RC_CLASSIFY(!with.error.empty(), "error");
+  expect_same(with, tabulate(rel, source, target, false));
+}
+
+// A refinement and a coarsening of a large feature: solved, and equal to the definition.
+TEST(PredicateSolverTest, SolvesRefinementsOfALargeFeature) {
+  const Schema source = Schema::from_json(
+      R"({"name":"s","version":1,"state":[{"name":"b","type":"int","min":-5,"max":65530}],)"
+      R"("action":[{"name":"c","type":"int","min":0,"max":1}]})",
+      "s.json");
+  const Schema target = Schema::from_json(
+      R"({"name":"t","version":1,"state":[{"name":"b2","type":"int","min":0,"max":131071}],)"
+      R"("action":[{"name":"c","type":"int","min":0,"max":1}]})",
+      "t.json");
+  for (const std::string where :
+       {"old.b == new.b2 / 2", "old.b / 2 == new.b2 % 1000", "old.b >> 1 == new.b2 / 4",
+        "old.b >= new.b2 - 1 && old.b <= new.b2 + 1", "2 * old.b + 3 == new.b2 || old.b == -5"}) {
+    const std::string text = R"({"from":"s@1","to":"t@1","rules":[{"old":"b","where":")" + where +
+                             R"("},{"old":"c","same":"c"}]})";
+    const Relation rel = Relation::from_json(text, "r.json", source, target);
+    const Feature& f = source.features()[0];
+    detail::PredicateScope scope;
+    scope.old_features = std::span<const Feature>(&f, 1);
+    scope.new_features = target.features();
+    EXPECT_TRUE(detail::CandidateSolver::make(detail::compile_predicate(where, scope).program,
+                                              f.value_of(0), f.value_of(f.size() - 1)))
+        << where;
+    const auto tables = detail::tabulate(rel, source, target, 0);
+    // Every projection's set against the definition, at every old value near it and at the ends.
+    const auto& rule = tables[0];
+    for (uint64_t p = 0; p < rule.projection_count; p += 97) {
+      const auto& set = rule.sets[rule.set_of_projection[p]];
+      for (uint64_t d : {uint64_t{0}, uint64_t{1}, p / 2, p / 2 + 1, p / 2 + 2, p / 4, p / 4 + 3,
+                         (p % 1000) * 2 + 5, (p - 3) / 2 + 5, uint64_t{65535}}) {
+        if (d >= f.size()) continue;
+        const bool in_set = std::binary_search(set.begin(), set.end(), d * source.pair_stride(0));
+        const std::vector<uint64_t> new_digits = {p, 0}, old_digits = {d, 0};
+        EXPECT_EQ(in_set, rel.accepts(0, new_digits, old_digits)) << where << " at new " << p;
+      }
+    }
+  }
+}
+
+// Short circuits and conditionals whose jumps meet at one place, where a bound may hold on
+// some paths and not on others.
+TEST(PredicateSolverTest, KeepsEveryPathOfAShortCircuit) {
+  const Schema source = Schema::from_json(
+      R"({"name":"s","version":1,"state":[{"name":"b","type":"int","min":-3,"max":12}],)"
+      R"("action":[{"name":"c","type":"int","min":0,"max":1}]})",
+      "s.json");
+  const Schema target = Schema::from_json(
+      R"({"name":"t","version":1,"state":[{"name":"x","type":"int","min":0,"max":9}],)"
+      R"("action":[{"name":"c","type":"int","min":0,"max":1}]})",
+      "t.json");
+  for (const std::string where : {
+           "old.b == new.x || (old.b == 5 && old.b > 0)",
+           "(old.b == new.x && old.b > 2) || old.b == 7",
+           "new.x > 3 ? old.b == new.x : old.b == 2",
+           "(new.x > 3 ? old.b == 1 : old.b == 2) && old.b >= 0",
+           "old.b > 2 && (old.b == new.x || old.b == 9)",
+           "!(old.b == new.x) && old.b <= 4 && old.b >= 2",
+           "old.b == (new.x > 3 ? 4 : 6)",
+           "old.b == 1 || old.b == 2 && old.b == 3 || old.b == new.x",
+           "(old.b == 5 || old.b == 6) && (old.b == 6 || old.b == new.x)",
+           "new.x == 2 && old.b == 3 || old.b == 4",
+           "old.b == new.x ? old.b == 2 : old.b == 3",
+           "old.b == new.x ? true : old.b == 3 && old.b < new.x",
+           "(old.b < 2 || old.b > 8) && (old.b == new.x || old.b == new.x + 5)",
+       }) {
+    const std::string text = R"({"from":"s@1","to":"t@1","rules":[{"old":"b","where":")" + where +
+                             R"("},{"old":"c","same":"c"}]})";
+    const Relation rel = Relation::from_json(text, "r.json", source, target);
+    const auto with = detail::tabulate(rel, source, target, 1, true);
+    const auto without = detail::tabulate(rel, source, target, 1, false);
+    EXPECT_EQ(with[0].set_of_projection, without[0].set_of_projection) << where;
+    EXPECT_EQ(with[0].sets, without[0].sets) << where;
+  }
+}
+
+TEST(PredicateSolverTest, GivesUpWhereItCannotBoundOrProve) {
+  const Feature b{"b", FeatureType::kInt, -5, 100, {}, "", true};
+  const Feature x{"x", FeatureType::kInt, 0, 9, {}, "", true};
+  const std::vector<Feature> news = {x};
+  detail::PredicateScope scope;
+  scope.old_features = std::span<const Feature>(&b, 1);
+  scope.new_features = news;
+  auto solves = [&](const std::string& where) {
+    return detail::CandidateSolver::make(detail::compile_predicate(where, scope).program, -5, 100)
+        .has_value();
+  };
+  EXPECT_TRUE(solves("old.b == new.x"));
+  EXPECT_TRUE(solves("new.x < old.b && old.b <= new.x + 3"));
+  EXPECT_FALSE(solves("old.b != new.x"));                    // bounds nothing
+  EXPECT_FALSE(solves("old.b == new.x || old.b % 3 == 1"));  // one side bounds nothing
+  EXPECT_FALSE(solves("old.b / new.x == 1"));                // may divide by zero
+  EXPECT_FALSE(solves("old.b + new.x == 1"));                // a sum that is not by a constant
+  EXPECT_FALSE(solves("old.b / 0 == new.x"));                // faults everywhere
+}
+
+}  // namespace
+}  // namespace qmigrate
