@@ -48,6 +48,9 @@ def migrate(shape, old):
             out.append(np.ascontiguousarray(t).reshape(-1, actions))
         lo, hi = out
         return midrange(lo, hi), lo, hi
+    if shape == "refine-wide":  # old (a, b | c) -> new (a; b2 = 2b, 2b+1 | c)
+        q = np.repeat(old.reshape(64, -1, actions), 2, axis=1).reshape(-1, actions)
+        return q, q.copy(), q.copy()
     if shape == "identity":
         return old, old.copy(), old.copy()
     raise SystemExit(f"unknown shape {shape}")

@@ -11,6 +11,8 @@ Shapes (N target pairs, N a power of two >= 2^16):
               so every image holds four old pairs.
   coarsen     a coarser sensor, the same new schema as refine: old (a: 256, b: N/1024 | c: 4);
               a: old.a / 2 == new.a2, so every image holds two old pairs.
+  refine-wide a finer sensor on the large feature: old (a: 64, b: N/512 | c: 4),
+              new (a: 64, b2: N/256 | c: 4); b: old.b == new.b2 / 2, a and c: same.
   identity    every feature `same`: (s: N/256, t: 64 | c: 4) on both sides.
 
     /usr/bin/python3 bench/scale_case.py SHAPE PAIRS OUTDIR
@@ -50,6 +52,12 @@ def case(shape, pairs):
         new = schema("scale_new", [("a2", 128), ("b", b), ("x", 2)], [("c", 4)])
         rules = [{"old": "a", "where": "old.a / 2 == new.a2"},
                  {"old": "b", "same": "b"}, {"old": "c", "same": "c"}]
+    elif shape == "refine-wide":
+        b = pairs // 512
+        old = schema("scale_old", [("a", 64), ("b", b)], [("c", 4)])
+        new = schema("scale_new", [("a", 64), ("b2", 2 * b)], [("c", 4)])
+        rules = [{"old": "a", "same": "a"}, {"old": "b", "where": "old.b == new.b2 / 2"},
+                 {"old": "c", "same": "c"}]
     elif shape == "identity":
         state = [("s", pairs // 256), ("t", 64)]
         old = schema("scale_old", state, [("c", 4)])
