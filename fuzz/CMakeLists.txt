@@ -14,7 +14,9 @@ set(fuzz_paired_log_module qmigrate::recording)
 foreach(name relation schema csv npy store paired_log)
   add_executable(fuzz_${name} fuzz_${name}.cpp)
   target_link_libraries(fuzz_${name} PRIVATE ${fuzz_${name}_module})
-  target_include_directories(fuzz_${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  # The internal headers too (fuzz_relation compares two internal tabulations).
+  target_include_directories(fuzz_${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}
+                                                  ${PROJECT_SOURCE_DIR}/lib/src)
   target_compile_definitions(fuzz_${name} PRIVATE QMIGRATE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   target_link_options(fuzz_${name} PRIVATE -fsanitize=fuzzer)
   qmigrate_set_warnings(fuzz_${name})
