@@ -178,22 +178,30 @@ RC_GTEST_PROP(PredicateSolver, EqualsTheFullEnumerationOnSolvableShapes, ()) {
   expect_same(with, tabulate(rel, source, target, false));
 }
 
+// A schema `id` ("s" or "t") with one int state feature `name` in [min, max] and an action c.
+Schema one_state_schema(const std::string& id, const std::string& name, int64_t min, int64_t max) {
+  return Schema::from_json(R"({"name":")" + id + R"(","version":1,"state":[{"name":")" + name +
+                               R"(","type":"int","min":)" + std::to_string(min) + R"(,"max":)" +
+                               std::to_string(max) +
+                               R"(}],"action":[{"name":"c","type":"int","min":0,"max":1}]})",
+                           id + ".json");
+}
+
+// A relation from s@1 to t@1: old b by `where`, c the same.
+Relation b_relation(const std::string& where, const Schema& source, const Schema& target) {
+  const std::string text = R"({"from":"s@1","to":"t@1","rules":[{"old":"b","where":")" + where +
+                           R"("},{"old":"c","same":"c"}]})";
+  return Relation::from_json(text, "r.json", source, target);
+}
+
 // A refinement and a coarsening of a large feature: solved, and equal to the definition.
 TEST(PredicateSolverTest, SolvesRefinementsOfALargeFeature) {
-  const Schema source = Schema::from_json(
-      R"({"name":"s","version":1,"state":[{"name":"b","type":"int","min":-5,"max":65530}],)"
-      R"("action":[{"name":"c","type":"int","min":0,"max":1}]})",
-      "s.json");
-  const Schema target = Schema::from_json(
-      R"({"name":"t","version":1,"state":[{"name":"b2","type":"int","min":0,"max":131071}],)"
-      R"("action":[{"name":"c","type":"int","min":0,"max":1}]})",
-      "t.json");
+  const Schema source = one_state_schema("s", "b", -5, 65530);
+  const Schema target = one_state_schema("t", "b2", 0, 131071);
   for (const std::string where :
        {"old.b == new.b2 / 2", "old.b / 2 == new.b2 % 1000", "old.b >> 1 == new.b2 / 4",
         "old.b >= new.b2 - 1 && old.b <= new.b2 + 1", "2 * old.b + 3 == new.b2 || old.b == -5"}) {
-    const std::string text = R"({"from":"s@1","to":"t@1","rules":[{"old":"b","where":")" + where +
-                             R"("},{"old":"c","same":"c"}]})";
-    const Relation rel = Relation::from_json(text, "r.json", source, target);
+    const Relation rel = b_relation(where, source, target);
     const Feature& f = source.features()[0];
     detail::PredicateScope scope;
     scope.old_features = std::span<const Feature>(&f, 1);
@@ -220,14 +228,8 @@ TEST(PredicateSolverTest, SolvesRefinementsOfALargeFeature) {
 // Short circuits and conditionals whose jumps meet at one place, where a bound may hold on
 // some paths and not on others.
 TEST(PredicateSolverTest, KeepsEveryPathOfAShortCircuit) {
-  const Schema source = Schema::from_json(
-      R"({"name":"s","version":1,"state":[{"name":"b","type":"int","min":-3,"max":12}],)"
-      R"("action":[{"name":"c","type":"int","min":0,"max":1}]})",
-      "s.json");
-  const Schema target = Schema::from_json(
-      R"({"name":"t","version":1,"state":[{"name":"x","type":"int","min":0,"max":9}],)"
-      R"("action":[{"name":"c","type":"int","min":0,"max":1}]})",
-      "t.json");
+  const Schema source = one_state_schema("s", "b", -3, 12);
+  const Schema target = one_state_schema("t", "x", 0, 9);
   for (const std::string where : {
            "old.b == new.x || (old.b == 5 && old.b > 0)",
            "(old.b == new.x && old.b > 2) || old.b == 7",
@@ -243,9 +245,7 @@ TEST(PredicateSolverTest, KeepsEveryPathOfAShortCircuit) {
            "old.b == new.x ? true : old.b == 3 && old.b < new.x",
            "(old.b < 2 || old.b > 8) && (old.b == new.x || old.b == new.x + 5)",
        }) {
-    const std::string text = R"({"from":"s@1","to":"t@1","rules":[{"old":"b","where":")" + where +
-                             R"("},{"old":"c","same":"c"}]})";
-    const Relation rel = Relation::from_json(text, "r.json", source, target);
+    const Relation rel = b_relation(where, source, target);
     const auto with = detail::tabulate(rel, source, target, 1, true);
     const auto without = detail::tabulate(rel, source, target, 1, false);
     EXPECT_EQ(with[0].set_of_projection, without[0].set_of_projection) << where;

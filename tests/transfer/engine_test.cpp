@@ -278,33 +278,10 @@ RC_GTEST_PROP(EngineCore, EqualsBruteForceBitForBit, ()) {
   }
 }
 
-// A rule reading new feature `feature` of `target` whose set for value v is
-// {digit_of(v) * stride}, or empty when digit_of(v) < 0.
-RuleValueSets mapping_rule(const PairLayout& target, size_t feature, size_t old_feature,
-                           uint64_t stride, const std::vector<int>& digit_of) {
-  RuleValueSets rule;
-  rule.kind = Relation::RuleKind::kWhere;
-  rule.new_features = {feature};
-  rule.old_features = {old_feature};
-  rule.projection_strides = {1};
-  rule.projection_count = target.sizes[feature];
-  std::map<int, uint32_t> ids;
-  for (uint64_t v = 0; v < rule.projection_count; ++v) {
-    const int d = digit_of[v];
-    auto [it, inserted] = ids.emplace(d, uint32_t(rule.sets.size()));
-    if (inserted) {
-      rule.sets.push_back(d < 0 ? std::vector<uint64_t>{}
-                                : std::vector<uint64_t>{uint64_t(d) * stride});
-    }
-    rule.set_of_projection.push_back(it->second);
-  }
-  return rule;
-}
-
-// A rule reading new feature `feature` whose set for value v is {2v, 2v + 1} (those below
-// old_size) times `stride`: a coarser new sensor, `old.a / 2 == new.a2`, two tuples per image.
-RuleValueSets coarsening_rule(const PairLayout& target, size_t feature, size_t old_feature,
-                              uint64_t stride, uint64_t old_size) {
+// A rule reading new feature `feature` of `target` whose set for value v is set_of(v).
+template <class SetOf>
+RuleValueSets one_feature_rule(const PairLayout& target, size_t feature, size_t old_feature,
+                               SetOf&& set_of) {
   RuleValueSets rule;
   rule.kind = Relation::RuleKind::kWhere;
   rule.new_features = {feature};
@@ -313,13 +290,32 @@ RuleValueSets coarsening_rule(const PairLayout& target, size_t feature, size_t o
   rule.projection_count = target.sizes[feature];
   std::map<std::vector<uint64_t>, uint32_t> ids;
   for (uint64_t v = 0; v < rule.projection_count; ++v) {
-    std::vector<uint64_t> set;
-    for (uint64_t d = 2 * v; d < std::min(2 * v + 2, old_size); ++d) set.push_back(d * stride);
+    std::vector<uint64_t> set = set_of(v);
     auto [it, inserted] = ids.emplace(set, uint32_t(rule.sets.size()));
-    if (inserted) rule.sets.push_back(set);
+    if (inserted) rule.sets.push_back(std::move(set));
     rule.set_of_projection.push_back(it->second);
   }
   return rule;
+}
+
+// {digit_of(v) * stride}, or empty when digit_of(v) < 0.
+RuleValueSets mapping_rule(const PairLayout& target, size_t feature, size_t old_feature,
+                           uint64_t stride, const std::vector<int>& digit_of) {
+  return one_feature_rule(target, feature, old_feature, [&](uint64_t v) {
+    const int d = digit_of[v];
+    return d < 0 ? std::vector<uint64_t>{} : std::vector<uint64_t>{uint64_t(d) * stride};
+  });
+}
+
+// {2v, 2v + 1} (those below old_size) times `stride`: a coarser new sensor,
+// `old.a / 2 == new.a2`, two tuples per image.
+RuleValueSets coarsening_rule(const PairLayout& target, size_t feature, size_t old_feature,
+                              uint64_t stride, uint64_t old_size) {
+  return one_feature_rule(target, feature, old_feature, [&](uint64_t v) {
+    std::vector<uint64_t> set;
+    for (uint64_t d = 2 * v; d < std::min(2 * v + 2, old_size); ++d) set.push_back(d * stride);
+    return set;
+  });
 }
 
 // The shapes of the benchmarks, small enough for the brute force: a finer sensor
