@@ -42,8 +42,8 @@ PairLayout PairLayout::mixed_radix(std::vector<uint64_t> sizes) {
 namespace {
 
 constexpr uint64_t kMaxKeySpace = uint64_t{1} << 62;
-// The row path's bound on a row's list of image heads (and on the mean tail list): larger
-// images are enumerated pair by pair without a list.
+// The row path's bound on a row's list of image heads and on the average length of a tail
+// pair's list: larger images are enumerated pair by pair without a list.
 constexpr uint64_t kMaxRowImage = uint64_t{1} << 16;
 
 // a * b, or kMaxKeySpace + 1 when that exceeds kMaxKeySpace.
