@@ -59,16 +59,18 @@ RC_GTEST_PROP(PredicateSolver, EqualsTheFullEnumerationOnRandomRelations, ()) {
   expect_same(tabulate(rel, source, target, true), tabulate(rel, source, target, false));
 }
 
-// Predicates of the shapes the solver reads, over old.o0 (an int of up to 40 values, from
-// -20..20 on, or near INT64_MIN or INT64_MAX so that arithmetic may overflow) and the new ints:
-// comparisons of old.o0 through + - * / << >> and negation by constants (zero among them) with
-// constants, new features and hoisted expressions (which may fault), combined by && || ! ?:
-// and mixed with any other predicate.
+// Predicates of the shapes the solver reads, over the old features old.o0 .. old.o<n-1> (ints of
+// up to 40 values, from -20..20 on, or near INT64_MIN or INT64_MAX so that arithmetic may
+// overflow) and the new ints: comparisons of an old feature through + - * / << >> and negation by
+// constants (zero among them) with constants, new features and hoisted expressions (which may
+// fault), combined by && || ! ?: and mixed with any other predicate.
 class SolvableGen {
  public:
   SolvableGen(const std::vector<RandomFeature>& old_features,
-              const std::vector<RandomFeature>& new_features)
-      : old_(old_features), new_(new_features), own_{0}, other_(old_, own_, new_) {}
+              const std::vector<RandomFeature>& new_features, size_t old_count)
+      : old_(old_features), new_(new_features), own_(old_count), other_(old_, own_, new_) {
+    for (size_t i = 0; i < old_count; ++i) own_[i] = i;
+  }
 
   std::string boolean(int depth) {
     switch (*any_in(0, depth > 0 ? 8 : 1)) {
@@ -97,7 +99,7 @@ class SolvableGen {
     return term() + " " + op + " " + old_side(*any_in(0, 3));
   }
   std::string old_side(int depth) {
-    if (depth == 0) return "old.o0";
+    if (depth == 0) return "old.o" + std::to_string(*rc::gen::elementOf(own_));
     const std::string x = "(" + old_side(depth - 1) + ")";
     const std::string k = std::to_string(*any_in(-3, 4));
     switch (*any_in(0, 8)) {
@@ -143,36 +145,53 @@ class SolvableGen {
   testing_common::PredicateGen other_;
 };
 
-RC_GTEST_PROP(PredicateSolver, EqualsTheFullEnumerationOnSolvableShapes, ()) {
-  RandomFeature old;
-  old.size = *any_in<int64_t>(1, 41);
-  old.min = *rc::gen::weightedOneOf<int64_t>(
+// An int old feature for SolvableGen: up to `max_size` values, mostly near zero, sometimes at
+// an end of int64.
+RandomFeature gen_solvable_feature(int64_t max_size) {
+  RandomFeature f;
+  f.size = *any_in<int64_t>(1, max_size + 1);
+  f.min = *rc::gen::weightedOneOf<int64_t>(
       {{6, any_in<int64_t>(-20, 21)},
        {1, rc::gen::just(std::numeric_limits<int64_t>::min())},
-       {1, rc::gen::just(std::numeric_limits<int64_t>::max() - old.size + 1)}});
+       {1, rc::gen::just(std::numeric_limits<int64_t>::max() - f.size + 1)}});
+  return f;
+}
+
+// A `where` over one or two old features (a joint rule) of solvable shape, with and without the
+// solver.
+RC_GTEST_PROP(PredicateSolver, EqualsTheFullEnumerationOnSolvableShapes, ()) {
+  const size_t old_count = *rc::gen::element<size_t>(1, 1, 2);
+  std::vector<RandomFeature> src;
+  for (size_t i = 0; i < old_count; ++i)
+    src.push_back(gen_solvable_feature(old_count == 1 ? 40 : 12));
   RandomFeature action;
   action.size = 2;
-  const std::vector<RandomFeature> src = {old, action};
+  src.push_back(action);
   const auto dst = gen_features(*any_in<size_t>(2, 4), 8);
-  const Schema source = make_schema("src", "o", src, 1);
+  const Schema source = make_schema("src", "o", src, old_count);
   const Schema target = make_schema("dst", "n", dst, 1);
-  const std::string predicate = SolvableGen(src, dst).boolean(*any_in(0, 3));
-  const nlohmann::json doc = {
-      {"from", "src@1"},
-      {"to", "dst@1"},
-      {"rules", {{{"old", "o0"}, {"where", predicate}}, {{"old", "o1"}, {"any", true}}}}};
+  const std::string predicate = SolvableGen(src, dst, old_count).boolean(*any_in(0, 3));
+  nlohmann::json olds = nlohmann::json::array();
+  for (size_t i = 0; i < old_count; ++i) olds.push_back("o" + std::to_string(i));
+  const nlohmann::json doc = {{"from", "src@1"},
+                              {"to", "dst@1"},
+                              {"rules",
+                               {{{"old", olds}, {"where", predicate}},
+                                {{"old", "o" + std::to_string(old_count)}, {"any", true}}}}};
   RC_LOG() << doc.dump() << "\n";
   const Relation rel = Relation::from_json(doc.dump(), "solvable.json", source, target);
 
-  const Feature& f = source.features()[0];
+  const std::span<const Feature> olds_defs =
+      std::span<const Feature>(source.features()).subspan(0, old_count);
   detail::PredicateScope scope;
-  scope.old_features = std::span<const Feature>(&f, 1);
+  scope.old_features = olds_defs;
   scope.new_features = target.features();
   const auto compiled = detail::compile_predicate(predicate, scope);
-  const bool solved =
-      detail::CandidateSolver::make(compiled.program, f.value_of(0), f.value_of(f.size() - 1))
-          .has_value();
+  std::vector<detail::CandidateSolver::Range> domains;
+  for (const Feature& f : olds_defs) domains.emplace_back(f.value_of(0), f.value_of(f.size() - 1));
+  const bool solved = detail::CandidateSolver::make(compiled.program, domains).has_value();
   RC_CLASSIFY(solved, "solved");
+  RC_CLASSIFY(old_count == 2, "joint");
   const Outcome with = tabulate(rel, source, target, true);
   RC_CLASSIFY(!with.error.empty(), "error");
   expect_same(with, tabulate(rel, source, target, false));
@@ -206,8 +225,10 @@ TEST(PredicateSolverTest, SolvesRefinementsOfALargeFeature) {
     detail::PredicateScope scope;
     scope.old_features = std::span<const Feature>(&f, 1);
     scope.new_features = target.features();
-    EXPECT_TRUE(detail::CandidateSolver::make(detail::compile_predicate(where, scope).program,
-                                              f.value_of(0), f.value_of(f.size() - 1)))
+    const std::vector<detail::CandidateSolver::Range> domains = {
+        {f.value_of(0), f.value_of(f.size() - 1)}};
+    EXPECT_TRUE(
+        detail::CandidateSolver::make(detail::compile_predicate(where, scope).program, domains))
         << where;
     const auto tables = detail::tabulate(rel, source, target, 0);
     // Every projection's set against the definition, at every old value near it and at the ends.
@@ -261,7 +282,8 @@ TEST(PredicateSolverTest, GivesUpWhereItCannotBoundOrProve) {
   scope.old_features = std::span<const Feature>(&b, 1);
   scope.new_features = news;
   auto solves = [&](const std::string& where) {
-    return detail::CandidateSolver::make(detail::compile_predicate(where, scope).program, -5, 100)
+    const std::vector<detail::CandidateSolver::Range> domains = {{-5, 100}};
+    return detail::CandidateSolver::make(detail::compile_predicate(where, scope).program, domains)
         .has_value();
   };
   EXPECT_TRUE(solves("old.b == new.x"));

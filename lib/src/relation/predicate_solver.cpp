@@ -28,7 +28,8 @@ bool fits(i128 v) {
 // What the abstract interpretation knows of a stack value.
 struct Abs {
   enum class Kind { kOld, kTerm, kBool, kOther } kind = Kind::kOther;
-  int chain = -1;              // kOld: old.X through chains_[chain]
+  int chain = -1;              // kOld: old feature `slot` through chains_[chain] (-1: none)
+  size_t slot = 0;             // kOld
   CandidateSolver::Term term;  // kTerm
   int node = kAll;             // kBool: a superset of the values for which it is true
 };
@@ -56,9 +57,9 @@ class SolverBuilder {
   using Term = CandidateSolver::Term;
   using Step = CandidateSolver::Step;
 
-  SolverBuilder(const Program& program, int64_t min_value, int64_t max_value) : program_(program) {
-    solver_.min_value_ = min_value;
-    solver_.max_value_ = max_value;
+  SolverBuilder(const Program& program, std::span<const CandidateSolver::Range> domains)
+      : program_(program) {
+    solver_.domains_.assign(domains.begin(), domains.end());
     solver_.hoisted_base_ = program.hoisted_base;
   }
 
@@ -86,7 +87,7 @@ class SolverBuilder {
     }
     if (!reachable || stack.size() != 1 || !pending.empty()) return std::nullopt;
     const int root = truth(stack.back());
-    if (root == kAll) return std::nullopt;  // nothing bounds old.X
+    if (root == kAll) return std::nullopt;  // nothing bounds an old feature
     solver_.root_ = root;
     return std::move(solver_);
   }
@@ -135,7 +136,7 @@ class SolverBuilder {
     }
     stack = std::move(arrivals[0].stack);
     stack.back() =
-        boolean ? Abs{Abs::Kind::kBool, -1, {}, truth_set == kNone ? kAll : truth_set} : Abs{};
+        boolean ? Abs{Abs::Kind::kBool, -1, 0, {}, truth_set == kNone ? kAll : truth_set} : Abs{};
     return true;
   }
 
@@ -146,8 +147,9 @@ class SolverBuilder {
     if (base.chain >= 0) {
       chain = solver_.chains_[size_t(base.chain)];
     } else {
-      chain.out_lo = solver_.min_value_;
-      chain.out_hi = solver_.max_value_;
+      chain.slot = base.slot;
+      chain.out_lo = solver_.domains_[base.slot].first;
+      chain.out_hi = solver_.domains_[base.slot].second;
     }
     const i128 lo = chain.out_lo, hi = chain.out_hi, c = step.constant;
     i128 a = 0, b = 0;
@@ -186,7 +188,7 @@ class SolverBuilder {
     chain.out_lo = int64_t(std::min(a, b));
     chain.out_hi = int64_t(std::max(a, b));
     solver_.chains_.push_back(std::move(chain));
-    out = Abs{Abs::Kind::kOld, int(solver_.chains_.size() - 1), {}, kAll};
+    out = Abs{Abs::Kind::kOld, int(solver_.chains_.size() - 1), base.slot, {}, kAll};
     return true;
   }
 
@@ -225,17 +227,17 @@ class SolverBuilder {
     const size_t target = size_t(in.arg);
     switch (in.op) {
       case OpCode::kConst:
-        stack.push_back(Abs{Abs::Kind::kTerm, -1, Term{Term::Kind::kConst, in.arg}, kAll});
+        stack.push_back(Abs{Abs::Kind::kTerm, -1, 0, Term{Term::Kind::kConst, in.arg}, kAll});
         return true;
       case OpCode::kLoad:
-        if (in.arg == 0) {
-          stack.push_back(Abs{Abs::Kind::kOld, -1, {}, kAll});
+        if (in.arg >= 0 && size_t(in.arg) < solver_.domains_.size()) {
+          stack.push_back(Abs{Abs::Kind::kOld, -1, size_t(in.arg), {}, kAll});
         } else {
-          stack.push_back(Abs{Abs::Kind::kTerm, -1, Term{Term::Kind::kSlot, in.arg}, kAll});
+          stack.push_back(Abs{Abs::Kind::kTerm, -1, 0, Term{Term::Kind::kSlot, in.arg}, kAll});
         }
         return true;
       case OpCode::kLoadHoisted:
-        stack.push_back(Abs{Abs::Kind::kTerm, -1, Term{Term::Kind::kHoisted, in.arg}, kAll});
+        stack.push_back(Abs{Abs::Kind::kTerm, -1, 0, Term{Term::Kind::kHoisted, in.arg}, kAll});
         return true;
       case OpCode::kMapEnum:
       case OpCode::kNot:
@@ -252,7 +254,7 @@ class SolverBuilder {
         const Abs v = pop();
         if (v.kind != Abs::Kind::kOld) return false;
         const int64_t lo =
-            v.chain >= 0 ? solver_.chains_[size_t(v.chain)].out_lo : solver_.min_value_;
+            v.chain >= 0 ? solver_.chains_[size_t(v.chain)].out_lo : solver_.domains_[v.slot].first;
         if (lo == std::numeric_limits<int64_t>::min()) return false;
         if (in.op == OpCode::kNeg) {
           Abs out;
@@ -299,7 +301,7 @@ class SolverBuilder {
       case OpCode::kLe:
       case OpCode::kGt:
       case OpCode::kGe: {
-        Abs out{Abs::Kind::kBool, -1, {}, kAll};
+        Abs out{Abs::Kind::kBool, -1, 0, {}, kAll};
         if (a.kind == Abs::Kind::kOld && b.kind == Abs::Kind::kTerm) {
           out.node = add(Node{Node::Kind::kCompare, in.op, chain_of(a), b.term, -1, -1});
         } else if (a.kind == Abs::Kind::kTerm && b.kind == Abs::Kind::kOld) {
@@ -309,7 +311,7 @@ class SolverBuilder {
         return true;
       }
       case OpCode::kNe:
-        stack.push_back(Abs{Abs::Kind::kBool, -1, {}, kAll});
+        stack.push_back(Abs{Abs::Kind::kBool, -1, 0, {}, kAll});
         return true;
       case OpCode::kBitAnd:
       case OpCode::kBitXor:
@@ -354,8 +356,9 @@ class SolverBuilder {
   int chain_of(const Abs& v) {
     if (v.chain >= 0) return v.chain;
     CandidateSolver::Chain chain;
-    chain.out_lo = solver_.min_value_;
-    chain.out_hi = solver_.max_value_;
+    chain.slot = v.slot;
+    chain.out_lo = solver_.domains_[v.slot].first;
+    chain.out_hi = solver_.domains_[v.slot].second;
     solver_.chains_.push_back(std::move(chain));
     return int(solver_.chains_.size() - 1);
   }
@@ -365,10 +368,12 @@ class SolverBuilder {
   std::vector<Guard> guards_;
 };
 
-std::optional<CandidateSolver> CandidateSolver::make(const Program& program, int64_t min_value,
-                                                     int64_t max_value) {
-  if (min_value > max_value) return std::nullopt;
-  return SolverBuilder(program, min_value, max_value).build();
+std::optional<CandidateSolver> CandidateSolver::make(const Program& program,
+                                                     std::span<const Range> domains) {
+  if (domains.empty()) return std::nullopt;
+  for (const Range& d : domains)
+    if (d.first > d.second) return std::nullopt;
+  return SolverBuilder(program, domains).build();
 }
 
 int64_t CandidateSolver::term_value(const Term& term, const int64_t* slots) const {
@@ -383,31 +388,36 @@ int64_t CandidateSolver::term_value(const Term& term, const int64_t* slots) cons
   return slots[hoisted_base_ + size_t(term.value)];
 }
 
-CandidateSolver::Ranges CandidateSolver::eval(int index, const int64_t* slots) const {
+CandidateSolver::WideBox CandidateSolver::whole() const {
+  WideBox box;
+  for (const Range& d : domains_) box.emplace_back(d.first, d.second);
+  return box;
+}
+
+std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::eval(
+    int index, const int64_t* slots) const {
   const Node& node = nodes_[size_t(index)];
   if (node.kind == Node::Kind::kAnd || node.kind == Node::Kind::kOr) {
-    const Ranges a = node.a < 0 ? Ranges{{min_value_, max_value_}} : eval(node.a, slots);
-    const Ranges b = node.b < 0 ? Ranges{{min_value_, max_value_}} : eval(node.b, slots);
-    Ranges out;
-    if (node.kind == Node::Kind::kAnd) {
-      size_t i = 0, j = 0;
-      while (i < a.size() && j < b.size()) {
-        const i128 lo = std::max(a[i].first, b[j].first), hi = std::min(a[i].second, b[j].second);
-        if (lo <= hi) out.emplace_back(lo, hi);
-        (a[i].second < b[j].second) ? ++i : ++j;
-      }
-      return out;
+    auto a = node.a < 0 ? std::optional(std::vector<WideBox>{whole()}) : eval(node.a, slots);
+    auto b = node.b < 0 ? std::optional(std::vector<WideBox>{whole()}) : eval(node.b, slots);
+    if (!a || !b) return std::nullopt;
+    std::vector<WideBox> out;
+    if (node.kind == Node::Kind::kOr) {
+      out = std::move(*a);
+      out.insert(out.end(), b->begin(), b->end());
+    } else {
+      for (const WideBox& x : *a)
+        for (const WideBox& y : *b) {
+          WideBox box(x.size());
+          bool empty = false;
+          for (size_t k = 0; k < x.size(); ++k) {
+            box[k] = {std::max(x[k].first, y[k].first), std::min(x[k].second, y[k].second)};
+            empty = empty || box[k].first > box[k].second;
+          }
+          if (!empty) out.push_back(std::move(box));
+        }
     }
-    Ranges all(a);
-    all.insert(all.end(), b.begin(), b.end());
-    std::sort(all.begin(), all.end());
-    for (const auto& r : all) {
-      if (!out.empty() && r.first <= out.back().second + 1) {
-        out.back().second = std::max(out.back().second, r.second);
-      } else {
-        out.push_back(r);
-      }
-    }
+    if (out.size() > kMaxBoxes) return std::nullopt;
     return out;
   }
   // chain(x) OP t: the range of the chain's value, then its preimage step by step.
@@ -473,16 +483,36 @@ CandidateSolver::Ranges CandidateSolver::eval(int index, const int64_t* slots) c
     lo = std::max(a, i128{s.in_lo});
     hi = std::min(b, i128{s.in_hi});
   }
-  lo = std::max(lo, i128{min_value_});
-  hi = std::min(hi, i128{max_value_});
-  if (lo > hi) return {};
-  return {{lo, hi}};
+  const Range& domain = domains_[chain.slot];
+  lo = std::max(lo, i128{domain.first});
+  hi = std::min(hi, i128{domain.second});
+  if (lo > hi) return std::vector<WideBox>{};
+  WideBox box = whole();
+  box[chain.slot] = {lo, hi};
+  return std::vector<WideBox>{std::move(box)};
 }
 
-void CandidateSolver::candidates(const int64_t* slots,
-                                 std::vector<std::pair<int64_t, int64_t>>& out) const {
+bool CandidateSolver::candidates(const int64_t* slots, std::vector<Box>& out) const {
   out.clear();
-  for (const auto& [lo, hi] : eval(root_, slots)) out.emplace_back(int64_t(lo), int64_t(hi));
+  auto boxes = eval(root_, slots);
+  if (!boxes) return false;
+  if (domains_.size() == 1) {  // one feature: ranges sorted and merged, so the set is ascending
+    std::sort(boxes->begin(), boxes->end());
+    for (const WideBox& box : *boxes) {
+      if (!out.empty() && box[0].first <= i128{out.back()[0].second} + 1) {
+        out.back()[0].second = std::max(out.back()[0].second, int64_t(box[0].second));
+      } else {
+        out.push_back(Box{{int64_t(box[0].first), int64_t(box[0].second)}});
+      }
+    }
+    return true;
+  }
+  for (const WideBox& box : *boxes) {
+    Box narrow;
+    for (const auto& [lo, hi] : box) narrow.emplace_back(int64_t(lo), int64_t(hi));
+    out.push_back(std::move(narrow));
+  }
+  return true;
 }
 
 }  // namespace qmigrate::detail

@@ -1,23 +1,25 @@
-// Internal: candidate values for the old feature of a one-feature `where` rule, solved from the
-// predicate, so that tabulate() evaluates it at a few values per projection instead of at every
-// value of the old domain. `old.b == new.b2 / 2` over 65,536 values of b costs 2 evaluations
+// Internal: candidate values for the old features of a `where` rule, solved from the
+// predicate, so that tabulate() evaluates it at a few tuples per projection instead of at every
+// tuple of the old domain. `old.b == new.b2 / 2` over 65,536 values of b costs 2 evaluations
 // per projection instead of 65,536; without this a refinement of a large feature is quadratic
 // in its size.
 //
-// The solver reads the compiled body (predicate.h): comparisons of old.X, through + - * and /
-// by constants, with a value that reads no old feature (a constant, a new feature, a hoisted
-// subexpression) bound old.X to a range per projection; && intersects, || and ?: unite, and
-// anything else bounds nothing. Exact by construction:
-//  - the ranges are a superset of the values for which the predicate holds, and the predicate
+// The solver reads the compiled body (predicate.h): comparisons of an old feature, through
+// + - * / << >> by constants, with a value that reads no old feature (a constant, a new feature,
+// a hoisted subexpression) bound that feature to a range per projection; the candidates are a
+// union of boxes (a range per old feature): && intersects, || and ?: unite, and anything else
+// bounds nothing. Exact by construction:
+//  - the boxes are a superset of the tuples for which the predicate holds, and the predicate
 //    still decides every candidate, so the set is the one the full enumeration gives;
 //  - a solver is made only when no evaluation of the body can fault (every operation that may
-//    fault is a + - * / % by a constant on old.X, checked over its whole domain), and a
-//    projection where a hoisted subexpression faulted is enumerated in full, so the errors are
-//    those of the full enumeration too.
+//    fault is a step by a constant on an old feature, checked over its whole domain, or % and
+//    bit() by a safe constant), and a projection where a hoisted subexpression faulted is
+//    enumerated in full, so the errors are those of the full enumeration too.
 #pragma once
 
 #include <cstdint>
 #include <optional>
+#include <span>
 #include <utility>
 #include <vector>
 
@@ -30,23 +32,30 @@ __extension__ typedef __int128 SolverWide;
 
 class CandidateSolver {
  public:
-  // A solver for `program`, whose slot 0 is the rule's only old feature with values
-  // [min_value, max_value] (every value between them is in the domain); nullopt when the body
-  // may fault or the predicate bounds old.X by nothing.
-  static std::optional<CandidateSolver> make(const Program& program, int64_t min_value,
-                                             int64_t max_value);
+  // The values [min, max] of an old feature (every value between them is in its domain).
+  using Range = std::pair<int64_t, int64_t>;
+  // One range per old feature (slot order): the tuples of their Cartesian product.
+  using Box = std::vector<Range>;
+
+  // A solver for `program`, whose slots 0..domains.size()-1 are the rule's old features with
+  // these domains; nullopt when the body may fault or the predicate bounds no old feature.
+  static std::optional<CandidateSolver> make(const Program& program,
+                                             std::span<const Range> domains);
 
   // The candidates at the projection whose new and hoisted slots are filled (prepare() without
-  // a fault): ascending, disjoint, non-adjacent closed ranges within [min_value, max_value].
-  void candidates(const int64_t* slots, std::vector<std::pair<int64_t, int64_t>>& out) const;
+  // a fault): boxes within the domains, or false when there would be more than kMaxBoxes of
+  // them (then every tuple is a candidate). With one old feature, the boxes are disjoint and
+  // ascending; with more they may overlap.
+  bool candidates(const int64_t* slots, std::vector<Box>& out) const;
+  static constexpr size_t kMaxBoxes = 64;
 
   // A value that reads no old feature: a constant, a slot, or a hoisted subexpression.
   struct Term {
     enum class Kind { kConst, kSlot, kHoisted } kind = Kind::kConst;
     int64_t value = 0;
   };
-  // One operation on old.X's value by a constant: kAdd, kSub, kMul or kDiv of OpCode, with the
-  // range of its input over the domain.
+  // One operation on an old feature's value by a constant c: kAdd (x + c), kSub (x - c), kNeg
+  // (c - x), kMul, kDiv, kShl or kShr of OpCode, with the range of its input over the domain.
   struct Step {
     OpCode op = OpCode::kAdd;
     int64_t constant = 0;
@@ -62,19 +71,22 @@ class CandidateSolver {
     int a = -1, b = -1;
   };
   struct Chain {
+    size_t slot = 0;  // the old feature it starts from
     std::vector<Step> steps;
     int64_t out_lo = 0, out_hi = 0;  // the chain's value range over the domain
   };
 
  private:
-  using Ranges = std::vector<std::pair<SolverWide, SolverWide>>;
-  Ranges eval(int node, const int64_t* slots) const;
+  using WideBox = std::vector<std::pair<SolverWide, SolverWide>>;
+  // nullopt: more than kMaxBoxes boxes.
+  std::optional<std::vector<WideBox>> eval(int node, const int64_t* slots) const;
   int64_t term_value(const Term& term, const int64_t* slots) const;
+  WideBox whole() const;
 
   std::vector<Chain> chains_;
   std::vector<Node> nodes_;
   int root_ = -1;
-  int64_t min_value_ = 0, max_value_ = 0;
+  std::vector<Range> domains_;
   size_t hoisted_base_ = 0;
 
   friend class SolverBuilder;

@@ -144,6 +144,34 @@ void fill(RuleValueSets& vs, const std::vector<uint64_t>& new_sizes, uint64_t wo
   vs.sets.shrink_to_fit();
 }
 
+// Calls visit(offset) for every old tuple of `box` (a range of values per old feature), the
+// last feature fastest, with the tuple's values in slots[0 .. box.size()).
+template <class Visit>
+void for_each_tuple_in(const CandidateSolver::Box& box, const std::vector<int64_t>& first_value,
+                       const std::vector<uint64_t>& strides, int64_t* slots, const Visit& visit) {
+  const size_t n = box.size();
+  uint64_t offset = 0;
+  for (size_t k = 0; k < n; ++k) {
+    slots[k] = box[k].first;
+    offset += uint64_t(box[k].first - first_value[k]) * strides[k];
+  }
+  while (true) {
+    visit(offset);
+    size_t k = n;
+    while (true) {
+      if (k == 0) return;
+      --k;
+      if (slots[k] < box[k].second) {
+        ++slots[k];
+        offset += strides[k];
+        break;
+      }
+      offset -= uint64_t(box[k].second - box[k].first) * strides[k];
+      slots[k] = box[k].first;
+    }
+  }
+}
+
 // Enumerates every tuple of the rule's old features in ascending offset order (the first
 // feature is the most significant, as in the source encoding), setting slots[0..] to the
 // tuple's values; visit(offset) returns nothing. Offsets ascend because old features are in
@@ -292,11 +320,16 @@ std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& sour
         break;
       case Relation::RuleKind::kWhere: {
         const size_t n_old = rule.old_defs.size();
-        // One old feature: its candidates solved per projection, when the predicate bounds it.
+        // The candidate tuples solved per projection, when the predicate bounds a feature.
         std::optional<CandidateSolver> solver;
-        if (n_old == 1 && solve_predicates) {
-          const Feature& f = rule.old_defs[0];
-          solver = CandidateSolver::make(rule.program, f.value_of(0), f.value_of(f.size() - 1));
+        std::vector<int64_t> first_value;  // per old feature, the value of digit 0
+        if (solve_predicates) {
+          std::vector<CandidateSolver::Range> domains;
+          for (const Feature& f : rule.old_defs) {
+            domains.emplace_back(f.value_of(0), f.value_of(f.size() - 1));
+            first_value.push_back(f.value_of(0));
+          }
+          solver = CandidateSolver::make(rule.program, domains);
         }
         const uint64_t work =
             (solver ? 8 : old_tuples) * std::max<uint64_t>(rule.program.code.size(), 1);
@@ -311,17 +344,16 @@ std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& sour
                }
                std::optional<HoistFaults> faults;
                rule.prepare(slots, faults);  // reads only the new slots
-               if (solver && !faults) {      // no evaluation can fault: only the candidates
-                 std::vector<std::pair<int64_t, int64_t>> ranges;
-                 solver->candidates(slots, ranges);
-                 const int64_t first = rule.old_defs[0].value_of(0);
-                 for (const auto& [lo, hi] : ranges) {
-                   for (int64_t v = lo;; ++v) {
-                     slots[0] = v;
-                     if (rule.evaluate(slots, nullptr, impl.origin))
-                       set.push_back(uint64_t(v - first) * old_strides[0]);
-                     if (v == hi) break;
-                   }
+               std::vector<CandidateSolver::Box> boxes;
+               if (solver && !faults && solver->candidates(slots, boxes)) {
+                 // No evaluation can fault: only the candidates, each box in offset order.
+                 for (const CandidateSolver::Box& box : boxes)
+                   for_each_tuple_in(box, first_value, old_strides, slots, [&](uint64_t offset) {
+                     if (rule.evaluate(slots, nullptr, impl.origin)) set.push_back(offset);
+                   });
+                 if (boxes.size() > 1) {  // boxes of several features may overlap
+                   std::sort(set.begin(), set.end());
+                   set.erase(std::unique(set.begin(), set.end()), set.end());
                  }
                  return;
                }

@@ -42,8 +42,8 @@ struct RuleValueSets {
 
 // Tabulates every rule of `relation` (from `source` to `target`, which must be the schemas it
 // was loaded with). Uses up to `threads` threads (0: all cores). Throws Error(kEvaluation)
-// from a failing predicate, naming the rule and the values. A `where` rule over one old feature
-// is evaluated only at the candidates its predicate allows (relation/predicate_solver.h) unless
+// from a failing predicate, naming the rule and the values. A `where` rule is evaluated only at
+// the candidate tuples its predicate allows (relation/predicate_solver.h) unless
 // `solve_predicates` is false (for tests: the result is the same).
 std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& source,
                                     const Schema& target, int threads,
