@@ -945,10 +945,10 @@ class PairPass {
     const uint64_t* tail = row.tail_offsets.data() + row.tail_first[i];
     const uint64_t tail_count = row.tail_first[i + 1] - row.tail_first[i];
     SourceInterval interval{min_q[head[0] + tail[0]], max_q[head[0] + tail[0]]};
-    for (const uint64_t h : head)
-      for (uint64_t k = 0; k < tail_count; ++k) {
-        interval.lo = total_min(interval.lo, min_q[h + tail[k]]);
-        interval.hi = total_max(interval.hi, max_q[h + tail[k]]);
+    for (size_t j = 0; j < head.size(); ++j)
+      for (uint64_t k = j == 0 ? 1 : 0; k < tail_count; ++k) {  // every sum but the first
+        interval.lo = total_min(interval.lo, min_q[head[j] + tail[k]]);
+        interval.hi = total_max(interval.hi, max_q[head[j] + tail[k]]);
       }
     return interval;
   }
