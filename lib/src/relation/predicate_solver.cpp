@@ -78,6 +78,8 @@ class SolverBuilder {
         else if (reachable)
           return std::nullopt;
         if (!merge(arrivals, stack)) return std::nullopt;
+        // The guards of the jumps to here held on the paths that arrived, not on the merged value
+        // (an instruction at pc is not in them: `a || (b && c) || d` must keep `a`).
         std::erase_if(guards_, [&](const Guard& g) { return g.to <= pc; });
         reachable = true;
       }
@@ -143,14 +145,7 @@ class SolverBuilder {
   // A new chain: `base` (or old.X itself) followed by `op constant`; false when it may fault
   // somewhere in the domain.
   bool extend(const Abs& base, Step step, Abs& out) {
-    CandidateSolver::Chain chain;
-    if (base.chain >= 0) {
-      chain = solver_.chains_[size_t(base.chain)];
-    } else {
-      chain.slot = base.slot;
-      chain.out_lo = solver_.domains_[base.slot].first;
-      chain.out_hi = solver_.domains_[base.slot].second;
-    }
+    CandidateSolver::Chain chain = chain_or_fresh(base);
     const i128 lo = chain.out_lo, hi = chain.out_hi, c = step.constant;
     i128 a = 0, b = 0;
     switch (step.op) {
@@ -253,8 +248,7 @@ class SolverBuilder {
         if (stack.empty()) return false;
         const Abs v = pop();
         if (v.kind != Abs::Kind::kOld) return false;
-        const int64_t lo =
-            v.chain >= 0 ? solver_.chains_[size_t(v.chain)].out_lo : solver_.domains_[v.slot].first;
+        const int64_t lo = chain_or_fresh(v).out_lo;
         if (lo == std::numeric_limits<int64_t>::min()) return false;
         if (in.op == OpCode::kNeg) {
           Abs out;
@@ -352,14 +346,20 @@ class SolverBuilder {
     }
   }
 
-  // The chain index of an old.X value, making the empty chain on first use.
-  int chain_of(const Abs& v) {
-    if (v.chain >= 0) return v.chain;
+  // The chain of an old-feature value: its own, or the empty chain over the feature's domain.
+  CandidateSolver::Chain chain_or_fresh(const Abs& v) const {
+    if (v.chain >= 0) return solver_.chains_[size_t(v.chain)];
     CandidateSolver::Chain chain;
     chain.slot = v.slot;
     chain.out_lo = solver_.domains_[v.slot].first;
     chain.out_hi = solver_.domains_[v.slot].second;
-    solver_.chains_.push_back(std::move(chain));
+    return chain;
+  }
+
+  // The chain index of an old-feature value, adding the empty chain on first use.
+  int chain_of(const Abs& v) {
+    if (v.chain >= 0) return v.chain;
+    solver_.chains_.push_back(chain_or_fresh(v));
     return int(solver_.chains_.size() - 1);
   }
 
@@ -398,8 +398,8 @@ std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::eval(
     int index, const int64_t* slots) const {
   const Node& node = nodes_[size_t(index)];
   if (node.kind == Node::Kind::kAnd || node.kind == Node::Kind::kOr) {
-    auto a = node.a < 0 ? std::optional(std::vector<WideBox>{whole()}) : eval(node.a, slots);
-    auto b = node.b < 0 ? std::optional(std::vector<WideBox>{whole()}) : eval(node.b, slots);
+    auto a = eval(node.a, slots);  // never kAll or kNone: conj() and disj() fold those
+    auto b = eval(node.b, slots);
     if (!a || !b) return std::nullopt;
     std::vector<WideBox> out;
     if (node.kind == Node::Kind::kOr) {
