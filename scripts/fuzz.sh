@@ -62,9 +62,18 @@ if [[ -x "$qm" ]]; then
   "$qm" import "$seeds/store/one.db" --schema "$seeds/small-schema.json" --csv "$seeds/csv/reordered.csv" --name second > /dev/null
   "$qm" export "$seeds/store/one.db" fuzz@1 --npy "$seeds/npy/q.npy" > /dev/null
   "$qm" export "$seeds/store/one.db" second --npy "$seeds/npy/second.npy" > /dev/null
+  # A migrated table whose q is the midrange of its bounds (g any): q's chunk is not stored.
+  echo '{"name": "fuzz_any", "version": 1, "state": [{"name": "x", "type": "int", "min": -1, "max": 2}],
+ "action": [{"name": "a", "type": "enum", "values": ["L", "R"]}]}' > "$seeds/any-schema.json"
+  echo '{"from": "fuzz@1", "to": "fuzz_any@1", "rules": [{"old": "x", "same": "x"},
+ {"old": "g", "any": true}, {"old": "a", "same": "a"}]}' > "$seeds/any-relation.json"
+  "$qm" migrate "$seeds/any-schema.json" --from "$seeds/store/one.db" \
+    --relation "$seeds/any-relation.json" -o "$seeds/store/midrange.db" > /dev/null
   # 512-byte pages instead of the store's 64 KiB: a 7 KiB seed instead of 576 KiB, so each
   # run mutates and opens a small file (SQLite reads any page size).
-  sqlite3 "$seeds/store/one.db" "PRAGMA journal_mode=DELETE; PRAGMA page_size=512; VACUUM;" > /dev/null
+  for db in "$seeds"/store/*.db; do
+    sqlite3 "$db" "PRAGMA journal_mode=DELETE; PRAGMA page_size=512; VACUUM;" > /dev/null
+  done
   rm -f "$seeds"/store/*-wal "$seeds"/store/*-shm
 else
   echo "fuzz: no qmigrate at $qm; the npy and store targets start without seeds"

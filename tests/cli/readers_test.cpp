@@ -102,6 +102,30 @@ std::vector<std::string> files_in(const fs::path& dir) {
   return names;
 }
 
+// The midrange estimate makes q the midrange of lo and hi: q's chunks are computed from theirs
+// on reading, not stored, and give the table transfer() computes in memory, bit for bit.
+TEST_F(Readers, MigratedQIsStoredAsTheMidrangeOfItsBounds) {
+  store_test::RawDb raw(dir() / "new.db");
+  EXPECT_EQ(raw.query_text("SELECT group_concat(codec, ' ') FROM (SELECT codec FROM chunks WHERE "
+                           "field = 'q' ORDER BY chunk)"),
+            "3 3 3 3");
+  EXPECT_EQ(raw.query_int("PRAGMA user_version"), 3);
+  const Schema old_schema = Schema::load_file(dir() / "old.json");
+  const Schema target = Schema::load_file(dir() / "new.json");
+  const Relation relation = Relation::load_file(dir() / "relation.json", old_schema, target);
+  const QTable old_table = Store::open(dir() / "old.db", Store::Access::kReadOnly).read("r_old@1");
+  const TransferSource sources[] = {{&old_table, &relation}};
+  const QTable in_memory = transfer(target, sources, TransferOptions{}).table;
+  const Store store = Store::open(dir() / "new.db", Store::Access::kReadOnly);
+  EXPECT_TRUE(store_test::same_table(store.read("r_new@1"), in_memory));
+  EXPECT_TRUE(store_test::same_bits(
+      store
+          .read("r_new@1",
+                ReadOptions{.q = true, .lo = false, .hi = false, .sources = false, .pairs = {}})
+          .q,
+      in_memory.q));
+}
+
 TEST_F(Readers, ExportWritesTheBytesOfTheWholeTablePath) {
   const QTable table = Store::open(dir() / "new.db", Store::Access::kReadOnly).read("r_new@1");
   ASSERT_TRUE(table.migrated());

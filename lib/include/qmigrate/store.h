@@ -109,6 +109,7 @@ struct WriteReport {
   uint64_t chunks_written = 0;    // payload chunks stored by this write
   uint64_t chunks_unchanged = 0;  // chunks kept from the replaced table (only_changed_chunks)
   uint64_t chunks_shared = 0;     // lo or hi chunks equal to q's, stored as a reference
+  uint64_t chunks_derived = 0;    // q chunks equal to the midrange of lo's and hi's, not stored
   uint64_t bytes_written = 0;     // the stored (possibly compressed) bytes written
 };
 
@@ -208,6 +209,9 @@ class Store {
   // REQUIRES: table.q.size() == table.schema.pair_count() (and lo, hi, sources if migrated and
   // not compact). A compact table (QTable::compact()) is stored as its full form: lo and hi
   // as references to q's chunks, its constant sources compressed; reads give the full form.
+  // A q chunk that is the midrange of its lo and hi chunks bit for bit (a migration with the
+  // default estimate) is not stored but computed from them on reading, and makes the file
+  // format version 3 (which readers before it refuse).
   WriteReport write(std::string_view name, const QTable& table, std::string_view lineage_json,
                     const WriteOptions& options = {}, const ProgressFn& progress = {});
 

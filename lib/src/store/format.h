@@ -1,4 +1,4 @@
-// The on-disk format of a qmigrate store, format version 2 (reads version 1).
+// The on-disk format of a qmigrate store, format version 3 (reads versions 1 and 2).
 //
 // These numbers and statements are written to disk and must not be changed: a change of the
 // layout is a new kFormatVersion, and readers refuse versions newer than their own.
@@ -8,9 +8,15 @@
 // chunk whose bytes equal q's chunk bit for bit is not stored again). A version-1 file is read
 // as it is (its schema and lineage text are then covered by no checksum: verify says so); the
 // first write to it upgrades it to version 2 in the same transaction.
+//
+// Version 3 adds the chunk codec kMidrange (a q chunk that is the midrange of its lo and hi
+// chunks, as a migration with the default estimate writes it, is not stored). New files are
+// version 2; a write that stores a kMidrange chunk raises its file to 3 in its transaction, so
+// a store without one stays readable by the readers of version 2 (deployed controllers).
 #pragma once
 
 #include <array>
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
 #include <string_view>
@@ -19,8 +25,10 @@ namespace qmigrate::detail::store_format {
 
 // PRAGMA application_id: 'QMIG'.
 inline constexpr int32_t kApplicationId = 0x514D4947;
-// PRAGMA user_version: the format version this code writes and the newest it reads.
-inline constexpr int32_t kFormatVersion = 2;
+// PRAGMA user_version: the newest format version this code reads and writes.
+inline constexpr int32_t kFormatVersion = 3;
+// The version of a new file and of an upgraded version-1 file (see above for version 3).
+inline constexpr int32_t kBaseFormatVersion = 2;
 // The oldest version it reads (and upgrades on the first write).
 inline constexpr int32_t kOldestFormatVersion = 1;
 
@@ -34,13 +42,25 @@ inline constexpr uint64_t kChunkBytes = uint64_t{4} << 20;
 // damage is found before anything is decoded; the table's content hash is over the raw bytes
 // and does not depend on the codec.
 enum class Codec : int64_t {
-  kRaw = 0,      // data is the chunk's little-endian bytes; length(data) = bytes
-  kZstd = 1,     // data is one zstd frame (with its content size, = bytes) of those bytes;
-                 // 0 < length(data) <= bytes
-  kSameAsQ = 2,  // since version 2, fields lo and hi only: the raw bytes are those of field q's
-                 // chunk with the same index; data is empty and checksum is "" (q's chunk
-                 // carries the checksum)
+  kRaw = 0,       // data is the chunk's little-endian bytes; length(data) = bytes
+  kZstd = 1,      // data is one zstd frame (with its content size, = bytes) of those bytes;
+                  // 0 < length(data) <= bytes
+  kSameAsQ = 2,   // since version 2, fields lo and hi only: the raw bytes are those of field q's
+                  // chunk with the same index; data is empty and checksum is "" (q's chunk
+                  // carries the checksum)
+  kMidrange = 3,  // since version 3, field q of a migrated table only: the raw bytes are, element
+                  // by element, midrange(lo, hi) of the lo and hi chunks with the same index,
+                  // which are stored (raw or zstd, not kSameAsQ); data is empty and checksum is
+                  // "" (lo's and hi's chunks carry the checksums)
 };
+
+// The value of a kMidrange chunk's element: (lo + hi) / 2, or lo / 2 + hi / 2 when lo + hi is
+// not finite, in IEEE 754 binary64 arithmetic rounded to nearest. Part of the format: a writer
+// stores a chunk as kMidrange only when this reproduces it bit for bit, whatever made it.
+inline double midrange(double lo, double hi) {
+  const double sum = lo + hi;
+  return std::isfinite(sum) ? sum / 2 : lo / 2 + hi / 2;
+}
 
 // Bound on a pair's source count when the lineage does not list its sources (a trained table):
 // far above any migration's number of sources, low enough that a crafted count cannot make a

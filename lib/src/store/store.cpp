@@ -92,6 +92,24 @@ std::string in_quotes(std::string_view name) {
   for (size_t i = 0; i < count; ++i) std::reverse(data + i * size, data + (i + 1) * size);
 }
 
+// The raw bytes of a kMidrange chunk of `length` bytes from those of its lo and hi chunks (all
+// little-endian float64).
+void derive_midrange(const std::byte* lo, const std::byte* hi, std::byte* q, size_t length) {
+  const size_t count = length / sizeof(double);
+  const auto value_at = [](const std::byte* bytes, size_t i) {
+    uint64_t bits;
+    std::memcpy(&bits, bytes + i * sizeof bits, sizeof bits);
+    if constexpr (!kLittleEndian) bits = __builtin_bswap64(bits);
+    return std::bit_cast<double>(bits);
+  };
+  for (size_t i = 0; i < count; ++i) {
+    uint64_t bits =
+        std::bit_cast<uint64_t>(store_format::midrange(value_at(lo, i), value_at(hi, i)));
+    if constexpr (!kLittleEndian) bits = __builtin_bswap64(bits);
+    std::memcpy(q + i * sizeof bits, &bits, sizeof bits);
+  }
+}
+
 // The streaming XXH3-128 content hash of a table's payload.
 class ContentHash {
  public:
@@ -165,6 +183,8 @@ class Problems {
   bool collecting() const { return collect_ != nullptr; }
   void add(std::string message) {
     if (collect_ == nullptr) throw Error(Error::Kind::kCorruption, std::move(message));
+    // A damaged lo or hi chunk is also met through the kMidrange q chunk computed from it.
+    if (std::find(collect_->begin(), collect_->end(), message) != collect_->end()) return;
     collect_->push_back(std::move(message));
   }
   // For an Error raised by SQLite or a decoder while checking.
@@ -190,6 +210,8 @@ struct ChunkRef {
   store_format::Codec codec = store_format::Codec::kRaw;  // never kSameAsQ: see shared
   std::string checksum;                                   // of the stored bytes
   bool shared = false;  // a kSameAsQ chunk: this is q's chunk, read in its place
+  // A kMidrange chunk: the lo and hi chunks it is computed from (both raw or zstd).
+  std::shared_ptr<const std::array<ChunkRef, 2>> midrange_of;
 };
 
 struct FieldPlan {
@@ -417,6 +439,9 @@ struct PackSlot {
   std::exception_ptr failure;
   const std::byte* native = nullptr;   // the chunk in the table's memory
   const std::byte* same_as = nullptr;  // lo and hi: q's chunk of the same index, or nullptr
+  // q of a migrated table in its full form: the lo and hi chunks of the same index, or nullptr
+  const std::byte* midrange_lo = nullptr;
+  const std::byte* midrange_hi = nullptr;
   // The stored chunk this one replaces (only_changed_chunks), when it is as long: a chunk equal
   // to it is kept as it is, found without compressing (a raw one by its checksum, a zstd one by
   // decoding its frame, several times faster than compressing).
@@ -434,6 +459,7 @@ struct PackSlot {
     raw = data;
     native = data;
     same_as = q_chunk;
+    midrange_lo = midrange_hi = nullptr;
     previous_checksum = nullptr;
     failure = nullptr;
     if constexpr (!kLittleEndian) {
@@ -463,8 +489,37 @@ struct PackSlot {
     return true;
   }
 
+  // Whether the chunk is midrange(lo, hi) of its lo and hi chunks bit for bit, and neither of
+  // them is a reference to it (kSameAsQ: lo or hi equal to q).
+  bool is_midrange() const {
+    if (midrange_lo == nullptr) return false;
+    const size_t count = length / sizeof(double);
+    const auto* q = reinterpret_cast<const double*>(native);
+    const auto* lo = reinterpret_cast<const double*>(midrange_lo);
+    const auto* hi = reinterpret_cast<const double*>(midrange_hi);
+    // In runs, so that a chunk that is not one is found at its first run.
+    constexpr size_t kRun = 256;
+    for (size_t first = 0; first < count; first += kRun) {
+      bool equal = true;
+      for (size_t i = first; i < std::min(count, first + kRun); ++i) {
+        equal &= std::bit_cast<uint64_t>(q[i]) ==
+                 std::bit_cast<uint64_t>(store_format::midrange(lo[i], hi[i]));
+      }
+      if (!equal) return false;
+    }
+    return std::memcmp(native, midrange_lo, length) != 0 &&
+           std::memcmp(native, midrange_hi, length) != 0;
+  }
+
   void pack() noexcept {
     try {
+      if (is_midrange()) {
+        codec = store_format::Codec::kMidrange;  // a midrange migration's q
+        stored = nullptr;
+        stored_size = 0;
+        checksum.clear();
+        return;
+      }
       if (same_as != nullptr && (same_as == native || std::memcmp(native, same_as, length) == 0)) {
         codec = store_format::Codec::kSameAsQ;  // bit for bit: an exact migration's lo and hi
         stored = nullptr;
@@ -655,7 +710,7 @@ struct Store::Impl {
     create_objects(0, store_format::kSchemaObjects.size());
     db.exec(("PRAGMA application_id = " + std::to_string(store_format::kApplicationId)).c_str(),
             "initializing the store");
-    db.exec(("PRAGMA user_version = " + std::to_string(store_format::kFormatVersion)).c_str(),
+    db.exec(("PRAGMA user_version = " + std::to_string(store_format::kBaseFormatVersion)).c_str(),
             "initializing the store");
     scope.commit();
   }
@@ -684,10 +739,10 @@ struct Store::Impl {
     }
   }
 
-  // Inside a write transaction: brings a version-1 file to the current version (adds the
-  // checksums of its tables as they are now).
+  // Inside a write transaction: brings a version-1 file to version 2 (adds the checksums of its
+  // tables as they are now).
   void upgrade_format() const {
-    if (format_version() >= store_format::kFormatVersion) return;
+    if (format_version() >= store_format::kBaseFormatVersion) return;
     create_objects(store_format::kObjectsOfVersion1, store_format::kSchemaObjects.size());
     const std::string what = "upgrading the store to format version 2";
     Statement select(db, "SELECT json FROM schemas WHERE id = ?", what);
@@ -697,8 +752,15 @@ struct Store::Impl {
       put_checksum(row.id, table_checksum(row.info, select.text_at(0, "json")), what);
       select.reset();
     }
-    db.exec(("PRAGMA user_version = " + std::to_string(store_format::kFormatVersion)).c_str(),
+    db.exec(("PRAGMA user_version = " + std::to_string(store_format::kBaseFormatVersion)).c_str(),
             what);
+  }
+
+  // Inside a write transaction, before its first kMidrange chunk: that codec is version 3's.
+  void raise_format_for_midrange() const {
+    if (format_version() >= 3) return;
+    static_assert(store_format::kFormatVersion == 3);
+    db.exec("PRAGMA user_version = 3", "raising the store to format version 3");
   }
 
   uint64_t file_bytes() const {
@@ -882,7 +944,9 @@ struct Store::Impl {
     if (!schema) return std::nullopt;
     auto rules = lineage_rules(row, problems);
     if (!rules) return std::nullopt;
-    const bool shared_allowed = format_version() >= 2;
+    const int64_t version = format_version();
+    const bool shared_allowed = version >= 2;
+    const bool midrange_allowed = version >= 3;
     const std::string& name = row.info.name;
     const size_t field_count = row.info.migrated ? store_format::kFields.size() : 1;
     TablePlan result{*std::move(schema), {}, 0, *rules};
@@ -929,11 +993,27 @@ struct Store::Impl {
         const int64_t codec = st.int_at(2, "codec");
         const bool shared = codec == static_cast<int64_t>(store_format::Codec::kSameAsQ) &&
                             shared_allowed && (f == 1 || f == 2);
+        const bool midrange = codec == static_cast<int64_t>(store_format::Codec::kMidrange) &&
+                              midrange_allowed && f == 0 && field_count > 1;
         if (codec != static_cast<int64_t>(store_format::Codec::kRaw) &&
-            codec != static_cast<int64_t>(store_format::Codec::kZstd) && !shared) {
+            codec != static_cast<int64_t>(store_format::Codec::kZstd) && !shared && !midrange) {
           problems.add(place(name, f, k) + ": unknown codec " + std::to_string(codec));
           structure_ok = false;
           break;
+        }
+        if (midrange) {
+          // Its lo and hi chunks are planned after q's; see midrange_parts().
+          const bool empty = !st.is_null(6) && st.int_at(6, "length(data)") == 0;
+          if (!empty || st.int_at(3, "bytes") != static_cast<int64_t>(length) ||
+              st.text_at(4, "checksum") != "") {
+            problems.add(place(name, f, k) + ": invalid midrange chunk (not empty)");
+            structure_ok = false;
+            break;
+          }
+          field.chunks.push_back(
+              {st.int_at(0, "rowid"), length, 0, store_format::Codec::kMidrange, "", false, {}});
+          ++k;
+          continue;
         }
         if (shared) {
           // q's chunk k has the same length (both float64) and was planned already.
@@ -964,9 +1044,13 @@ struct Store::Impl {
           structure_ok = false;
           break;
         }
-        field.chunks.push_back({st.int_at(0, "rowid"), length, static_cast<uint64_t>(actual),
+        field.chunks.push_back({st.int_at(0, "rowid"),
+                                length,
+                                static_cast<uint64_t>(actual),
                                 zstd ? store_format::Codec::kZstd : store_format::Codec::kRaw,
-                                st.text_at(4, "checksum")});
+                                st.text_at(4, "checksum"),
+                                false,
+                                {}});
         ++k;
       }
       st.reset();
@@ -979,8 +1063,27 @@ struct Store::Impl {
       result.total_bytes += field.bytes;
       result.fields.push_back(std::move(field));
     }
-    if (!intact) return std::nullopt;
+    if (!intact || !midrange_parts(result, name, problems)) return std::nullopt;
     return result;
+  }
+
+  // Gives each kMidrange chunk of q its lo and hi chunks, which must be stored ones (a
+  // reference to q's chunk would make q depend on itself); false after a collected problem.
+  bool midrange_parts(TablePlan& plan, std::string_view name, Problems& problems) const {
+    if (plan.fields.size() < 3) return true;
+    for (size_t k = 0; k < plan.fields[0].chunks.size(); ++k) {
+      ChunkRef& q = plan.fields[0].chunks[k];
+      if (q.codec != store_format::Codec::kMidrange) continue;
+      const ChunkRef& lo = plan.fields[1].chunks[k];
+      const ChunkRef& hi = plan.fields[2].chunks[k];
+      if (lo.shared || hi.shared) {
+        problems.add(place(name, 0, k) +
+                     ": invalid midrange chunk (its lo or hi chunk refers to it)");
+        return false;
+      }
+      q.midrange_of = std::make_shared<const std::array<ChunkRef, 2>>(std::array{lo, hi});
+    }
+    return true;
   }
 
   // A chunk to read: field (index into kFields), chunk index and where it is stored.
@@ -1005,17 +1108,48 @@ struct Store::Impl {
   }
 
   // One chunk in flight in read_chunks; its buffers are kept for the next chunks.
-  struct ReadSlot {
-    Buffer packed;   // the stored bytes of a zstd chunk
-    Buffer scratch;  // the raw bytes when there is no destination
-    const ReadItem* item = nullptr;
+  // One stored chunk being read.
+  struct ReadPart {
+    Buffer packed;                      // the stored bytes of a zstd chunk
     std::byte* raw = nullptr;           // where the raw bytes go
     const std::byte* stored = nullptr;  // the stored bytes (raw or packed)
-    bool loaded = false;                // the stored bytes were read
-    std::optional<Error> error;         // from SQLite, while reading
-    std::string problem;                // from checking or decoding
-    std::exception_ptr failure;         // anything else, rethrown in order
   };
+  struct ReadSlot {
+    Buffer scratch;  // the raw bytes when there is no destination
+    const ReadItem* item = nullptr;
+    ReadPart chunk;  // raw and zstd chunks
+    // A kMidrange chunk: its lo and hi chunks, decoded into part_raw.
+    std::array<ReadPart, 2> parts;
+    std::array<Buffer, 2> part_raw;
+    bool loaded = false;         // the stored bytes were read
+    std::optional<Error> error;  // from SQLite, while reading
+    std::string problem;         // from checking or decoding
+    size_t problem_field = 0;    // the field of the chunk it is about (a part's of kMidrange)
+    std::exception_ptr failure;  // anything else, rethrown in order
+  };
+
+  // Reads the stored bytes of `ref` (raw ones straight into part.raw); a problem, or "".
+  static std::string load_part(BlobReader& blob, const ChunkRef& ref, ReadPart& part,
+                               const std::string& where) {
+    const int64_t length = blob.open(ref.rowid, where);
+    if (length != static_cast<int64_t>(ref.stored))
+      return "length " + std::to_string(length) + ", expected " + std::to_string(ref.stored);
+    std::byte* into =
+        ref.codec == store_format::Codec::kRaw ? part.raw : part.packed.get(ref.stored);
+    blob.read(into, ref.stored, 0, where);
+    part.stored = into;
+    return {};
+  }
+
+  // Checks the stored bytes of `ref` against its checksum, then decodes them; a problem, or "".
+  static std::string decode_part(const ChunkRef& ref, ReadPart& part) {
+    const std::string computed = checksum_of(part.stored, ref.stored);
+    if (computed != ref.checksum)
+      return "checksum mismatch (stored " + ref.checksum + ", computed " + computed + ")";
+    if (ref.codec == store_format::Codec::kZstd)
+      return unpack(part.stored, ref.stored, part.raw, ref.bytes);
+    return {};
+  }
 
   // Reads and checks the chunks `items` of a validated plan. `destination(field, chunk)` gives
   // where the chunk's raw bytes go (at least kChunkBytes), or nullptr for a scratch buffer
@@ -1058,21 +1192,28 @@ struct Store::Impl {
           slot.loaded = false;
           slot.error.reset();
           slot.problem.clear();
+          slot.problem_field = item.field;
           slot.failure = nullptr;
           const std::string where = where_of(item);
           try {
-            slot.raw = destination(item.field, item.chunk);
-            if (slot.raw == nullptr) slot.raw = slot.scratch.get(store_format::kChunkBytes);
-            const int64_t length = blob.open(ref.rowid, where);
-            if (length != static_cast<int64_t>(ref.stored)) {
-              slot.problem =
-                  "length " + std::to_string(length) + ", expected " + std::to_string(ref.stored);
-              return;
+            slot.chunk.raw = destination(item.field, item.chunk);
+            if (slot.chunk.raw == nullptr)
+              slot.chunk.raw = slot.scratch.get(store_format::kChunkBytes);
+            if (ref.codec == store_format::Codec::kMidrange) {
+              for (size_t j = 0; j < 2; ++j) {
+                slot.parts[j].raw = slot.part_raw[j].get(store_format::kChunkBytes);
+                const std::string problem =
+                    load_part(blob, (*ref.midrange_of)[j], slot.parts[j], where);
+                if (!problem.empty()) {
+                  slot.problem = problem;
+                  slot.problem_field = 1 + j;
+                  return;
+                }
+              }
+            } else {
+              slot.problem = load_part(blob, ref, slot.chunk, where);
+              if (!slot.problem.empty()) return;
             }
-            std::byte* into =
-                ref.codec == store_format::Codec::kRaw ? slot.raw : slot.packed.get(ref.stored);
-            blob.read(into, ref.stored, 0, where);
-            slot.stored = into;
             slot.loaded = true;
           } catch (const Error& error) {
             slot.error = error;
@@ -1082,14 +1223,19 @@ struct Store::Impl {
           if (!slot.loaded) return;
           try {
             const ChunkRef& ref = *slot.item->ref;
-            const std::string computed = checksum_of(slot.stored, ref.stored);
-            if (computed != ref.checksum) {
-              slot.problem =
-                  "checksum mismatch (stored " + ref.checksum + ", computed " + computed + ")";
+            if (ref.codec != store_format::Codec::kMidrange) {
+              slot.problem = decode_part(ref, slot.chunk);
               return;
             }
-            if (ref.codec == store_format::Codec::kZstd)
-              slot.problem = unpack(slot.stored, ref.stored, slot.raw, ref.bytes);
+            for (size_t j = 0; j < 2; ++j) {
+              const std::string problem = decode_part((*ref.midrange_of)[j], slot.parts[j]);
+              if (!problem.empty()) {
+                slot.problem = problem;
+                slot.problem_field = 1 + j;
+                return;
+              }
+            }
+            derive_midrange(slot.parts[0].raw, slot.parts[1].raw, slot.chunk.raw, ref.bytes);
           } catch (...) {
             slot.failure = std::current_exception();
           }
@@ -1097,15 +1243,18 @@ struct Store::Impl {
         [&](size_t, Slot& slot) {  // the calling thread, in chunk order
           const Item& item = *slot.item;
           if (slot.failure) std::rethrow_exception(slot.failure);
-          if (slot.loaded && chunks_checked != nullptr && !item.ref->shared) ++*chunks_checked;
+          if (slot.loaded && chunks_checked != nullptr && !item.ref->shared &&
+              item.ref->codec != store_format::Codec::kMidrange)
+            ++*chunks_checked;
           if (slot.error) {
             problems.add(*slot.error);
             intact = false;
           } else if (!slot.problem.empty()) {
-            problems.add(where_of(item) + ": " + slot.problem);
+            problems.add(place(row.info.name, slot.problem_field, item.chunk) + ": " +
+                         slot.problem);
             intact = false;
           } else {
-            content.update(slot.raw, item.ref->bytes);
+            content.update(slot.chunk.raw, item.ref->bytes);
           }
           done += item.ref->bytes;
           if (progress)
@@ -1381,6 +1530,10 @@ struct Store::Impl {
           befores[slot_index(slot)] = before;
           slot.load(chunk_data(item.field, item.chunk), length, size,
                     interval ? chunk_data(0, item.chunk) : nullptr);
+          if (item.field == 0 && field_count > 1 && !table.compact()) {
+            slot.midrange_lo = chunk_data(1, item.chunk);
+            slot.midrange_hi = chunk_data(2, item.chunk);
+          }
           if (before == nullptr) return;
           if (before->codec == static_cast<int64_t>(store_format::Codec::kRaw) &&
               before->stored == static_cast<int64_t>(length)) {
@@ -1408,6 +1561,7 @@ struct Store::Impl {
               before->stored == static_cast<int64_t>(slot.stored_size)) {
             ++report.chunks_unchanged;
           } else if (before != nullptr) {
+            if (slot.codec == store_format::Codec::kMidrange) raise_format_for_midrange();
             update.bind_int(1, static_cast<int64_t>(slot.codec));
             update.bind_int(2, static_cast<int64_t>(slot.length));
             update.bind_text(3, slot.checksum);
@@ -1417,6 +1571,7 @@ struct Store::Impl {
             update.reset();
             count_written(slot, report);
           } else {
+            if (slot.codec == store_format::Codec::kMidrange) raise_format_for_midrange();
             insert.bind_int(1, table_id);
             insert.bind_text(2, field);
             insert.bind_int(3, static_cast<int64_t>(item.chunk));
@@ -1439,6 +1594,8 @@ struct Store::Impl {
   static void count_written(const PackSlot& slot, WriteReport& report) {
     if (slot.codec == store_format::Codec::kSameAsQ) {
       ++report.chunks_shared;
+    } else if (slot.codec == store_format::Codec::kMidrange) {
+      ++report.chunks_derived;
     } else {
       ++report.chunks_written;
       report.bytes_written += slot.stored_size;
