@@ -636,6 +636,32 @@ class PairPass {
   }
 
  private:
+  // A head rule of a single-tuple source, flattened: its weight (row_weight of its set, or
+  // kEmptyWeight for an empty set) per projection, and the projection's terms in the row number.
+  static constexpr uint64_t kEmptyWeight = ~uint64_t{0};
+  // Bound on a flattened rule's projections: its table is at most twice its set_of_projection.
+  static constexpr size_t kMaxFlatProjections = size_t{1} << 22;
+  struct HeadTerm {
+    uint64_t divisor;  // the row number's weight of the feature's digit
+    uint64_t size;     // the feature's domain size
+    uint64_t stride;   // the digit's weight in the rule's projection
+  };
+  struct HeadRule {
+    std::vector<uint64_t> weight;
+    std::vector<HeadTerm> terms;
+  };
+  struct RowPlan {
+    std::vector<size_t> head_rules, tail_rules;
+    std::vector<uint64_t> tail_index;  // not multi
+    std::vector<uint8_t> tail_empty;
+    // Not multi and not projection-keyed: the head index is the sum of these rules' weights.
+    bool flat_head = false;
+    std::vector<HeadRule> flat_head_rules;
+    // Multi-tuple images: tail pair i's offsets are tail_offsets[tail_first[i] .. [i + 1]).
+    bool multi = false;
+    std::vector<uint64_t> tail_first, tail_offsets;
+  };
+
   // One projection per rule of every source, one per projection-keyed source, and one onto
   // every read feature when the mean/median memo is keyed by it.
   void plan_odometer() {
@@ -801,6 +827,10 @@ class PairPass {
         row.tail_first.push_back(0);
       } else {
         row.tail_index.resize(size);
+        row.flat_head = !(plan.tabled() && plan.projection_keys());
+        for (size_t r : row.head_rules)
+          if (rules[r].set_of_projection.size() > kMaxFlatProjections) row.flat_head = false;
+        if (row.flat_head) plan_flat_head(s, begin, row);
       }
       row.tail_empty.resize(size);
       for (uint64_t i = 0; i < size; ++i) {
@@ -822,6 +852,48 @@ class PairPass {
     rows_ = std::move(rows);
     tail_begin_ = begin;
     tail_size_ = size;
+  }
+
+  // Flattens the head rules of single-tuple source s (head features [0, begin)): computed once,
+  // so that a row's head index is one look-up per rule, without its digits in memory.
+  void plan_flat_head(size_t s, size_t begin, RowPlan& row) const {
+    const SourcePlan& plan = *plans_[s];
+    const auto rules = rules_of(s);
+    std::vector<uint64_t> divisor(begin, 1);
+    for (size_t f = begin; f-- > 1;) divisor[f - 1] = divisor[f] * target_.sizes[f];
+    for (size_t r : row.head_rules) {
+      const RuleValueSets& rule = rules[r];
+      HeadRule flat;
+      flat.weight.resize(rule.set_of_projection.size());
+      for (size_t p = 0; p < flat.weight.size(); ++p) {
+        const uint32_t id = rule.set_of_projection[p];
+        flat.weight[p] = plan.row_empty(r, id) ? kEmptyWeight : plan.row_weight(r, id);
+      }
+      for (size_t i = 0; i < rule.new_features.size(); ++i) {
+        const size_t f = rule.new_features[i];
+        if (rule.projection_strides[i] != 0)
+          flat.terms.push_back({divisor[f], target_.sizes[f], rule.projection_strides[i]});
+      }
+      row.flat_head_rules.push_back(std::move(flat));
+    }
+  }
+
+  // The head index of row `row` of a flat-head source; `empty` is set when a head set is empty.
+  static uint64_t flat_head_index(const RowPlan& plan, uint64_t row, uint8_t& empty) {
+    uint64_t index = 0;
+    empty = 0;
+    for (const HeadRule& rule : plan.flat_head_rules) {
+      uint64_t projection = 0;
+      for (const HeadTerm& term : rule.terms)
+        projection += row / term.divisor % term.size * term.stride;
+      const uint64_t weight = rule.weight[projection];
+      if (weight == kEmptyWeight) {
+        empty = 1;
+      } else {
+        index += weight;
+      }
+    }
+    return index;
   }
 
   // Appends to `out` every sum of one offset per rule of `rules` (source s, untabled) at the
@@ -888,6 +960,8 @@ class PairPass {
           scratch.head_offsets[s].clear();
           scratch.head_empty[s] =
               offsets_of(s, rows_[s].head_rules, digits, scratch.head_offsets[s]) ? 0 : 1;
+        } else if (rows_[s].flat_head) {
+          scratch.keys[s] = flat_head_index(rows_[s], row, scratch.head_empty[s]);
         } else {
           scratch.keys[s] =
               index_of(s, rows_[s].head_rules, 0, tail_begin_, digits, scratch.head_empty[s]);
@@ -1019,14 +1093,6 @@ class PairPass {
   std::optional<size_t> value_slot_;   // the projection keying the mean/median memo, if used
   std::unique_ptr<DenseMemo> value_memo_;
   // The row path (tail_size_ == 0: not used).
-  struct RowPlan {
-    std::vector<size_t> head_rules, tail_rules;
-    std::vector<uint64_t> tail_index;  // not multi
-    std::vector<uint8_t> tail_empty;
-    // Multi-tuple images: tail pair i's offsets are tail_offsets[tail_first[i] .. [i + 1]).
-    bool multi = false;
-    std::vector<uint64_t> tail_first, tail_offsets;
-  };
   size_t tail_begin_ = 0;
   uint64_t tail_size_ = 0;
   std::vector<RowPlan> rows_;
