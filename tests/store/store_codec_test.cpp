@@ -97,19 +97,9 @@ class StoreCodec : public ::testing::Test {
   QTable read(const std::string& name) {
     return Store::open(path(), Store::Access::kReadOnly).read(name);
   }
-  std::string codecs(const std::string& name) {
-    RawDb raw(path());
-    return raw.query_text(
-        "SELECT group_concat(field || chunk || ':' || codec, ' ') FROM (SELECT field, chunk, codec "
-        "FROM chunks c JOIN tables t ON t.id = c.table_id WHERE t.name = '" +
-        name + "' ORDER BY c.rowid)");
-  }
+  std::string codecs(const std::string& name) { return chunk_codecs(path(), name); }
   int64_t rowid(const std::string& field, int chunk) {
-    RawDb raw(path());
-    return raw.query_int(
-        "SELECT c.rowid FROM chunks c JOIN tables t ON t.id = c.table_id WHERE t.name = 'p' AND "
-        "field = '" +
-        field + "' AND chunk = " + std::to_string(chunk));
+    return chunk_rowid(path(), "p", field, chunk);
   }
   Failure read_failure() {
     return failure_of([&] { read("p"); });

@@ -68,19 +68,9 @@ class StoreMidrange : public ::testing::Test {
     return store.write(name, table, R"({"kind": "migration", "sources": [{}, {}]})", options);
   }
   Store reader() const { return Store::open(path(), Store::Access::kReadOnly); }
-  std::string codecs(const std::string& name) {
-    RawDb raw(path());
-    return raw.query_text(
-        "SELECT group_concat(field || chunk || ':' || codec, ' ') FROM (SELECT field, chunk, codec "
-        "FROM chunks c JOIN tables t ON t.id = c.table_id WHERE t.name = '" +
-        name + "' ORDER BY c.rowid)");
-  }
+  std::string codecs(const std::string& name) { return chunk_codecs(path(), name); }
   int64_t rowid(const std::string& field, int chunk) {
-    RawDb raw(path());
-    return raw.query_int(
-        "SELECT c.rowid FROM chunks c JOIN tables t ON t.id = c.table_id WHERE t.name = 'm' AND "
-        "field = '" +
-        field + "' AND chunk = " + std::to_string(chunk));
+    return chunk_rowid(path(), "m", field, chunk);
   }
   int64_t version() { return RawDb(path()).query_int("PRAGMA user_version"); }
 

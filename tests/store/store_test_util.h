@@ -201,6 +201,24 @@ class RawDb {
   sqlite3* db_ = nullptr;
 };
 
+// The codec of each chunk of `table`, as "q0:1 q1:3 lo0:0 ...", in stored order.
+inline std::string chunk_codecs(const std::filesystem::path& db, const std::string& table) {
+  RawDb raw(db);
+  return raw.query_text(
+      "SELECT group_concat(field || chunk || ':' || codec, ' ') FROM (SELECT field, chunk, codec "
+      "FROM chunks c JOIN tables t ON t.id = c.table_id WHERE t.name = '" +
+      table + "' ORDER BY c.rowid)");
+}
+
+// The rowid of one chunk of `table`.
+inline int64_t chunk_rowid(const std::filesystem::path& db, const std::string& table,
+                           const std::string& field, int chunk) {
+  RawDb raw(db);
+  return raw.query_int(
+      "SELECT c.rowid FROM chunks c JOIN tables t ON t.id = c.table_id WHERE t.name = '" + table +
+      "' AND field = '" + field + "' AND chunk = " + std::to_string(chunk));
+}
+
 // Recomputes the checksum over a table's metadata, lineage and stored schema after tampering
 // with them, as a crafted file would (the formula of store/format.h).
 inline void recompute_table_checksum(const std::filesystem::path& db, const std::string& name) {
