@@ -849,6 +849,8 @@ class PairPass {
         row.tail_first.push_back(row.tail_offsets.size());
       }
     }
+    row_digits_ = std::any_of(rows.begin(), rows.end(),
+                              [](const RowPlan& row) { return row.multi || !row.flat_head; });
     rows_ = std::move(rows);
     tail_begin_ = begin;
     tail_size_ = size;
@@ -948,7 +950,7 @@ class PairPass {
     std::fill(digits.begin(), digits.end(), 0);
     for (uint64_t row = begin / tail_size_; row * tail_size_ < end; ++row) {
       uint64_t rest = row;
-      for (size_t f = tail_begin_; f-- > 0;) {
+      for (size_t f = row_digits_ ? tail_begin_ : 0; f-- > 0;) {
         digits[f] = rest % target_.sizes[f];
         rest /= target_.sizes[f];
       }
@@ -1096,6 +1098,7 @@ class PairPass {
   size_t tail_begin_ = 0;
   uint64_t tail_size_ = 0;
   std::vector<RowPlan> rows_;
+  bool row_digits_ = true;  // a source reads a row's head digits (not all heads are flat)
   std::atomic<uint64_t> blocks_done_{0};
   std::mutex progress_mutex_;  // progress reports only, tried once per block
   double last_reported_ = 0;
