@@ -191,7 +191,9 @@ TEST_F(StoreMidrangeDamage, MidrangeCodecInAVersion2FileIsUnknown) {
 TEST_F(StoreMidrangeDamage, MidrangeChunkWithDataIsCorruption) {
   RawDb(path()).exec("UPDATE chunks SET data = x'00' WHERE rowid = " +
                      std::to_string(rowid("q", 1)));
-  expect_corruption("field q, chunk 1", "invalid midrange chunk (not empty)");
+  expect_corruption("field q, chunk 1",
+                    "invalid midrange chunk (data of length 1, checksum '', recorded 605696; "
+                    "expected 0, '' and 605696)");
 }
 
 TEST_F(StoreMidrangeDamage, MidrangeChunkWhoseLoRefersToItIsCorruption) {

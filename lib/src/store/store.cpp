@@ -1003,10 +1003,14 @@ struct Store::Impl {
         }
         if (midrange) {
           // Its lo and hi chunks are planned after q's; see midrange_parts().
-          const bool empty = !st.is_null(6) && st.int_at(6, "length(data)") == 0;
-          if (!empty || st.int_at(3, "bytes") != static_cast<int64_t>(length) ||
-              st.text_at(4, "checksum") != "") {
-            problems.add(place(name, f, k) + ": invalid midrange chunk (not empty)");
+          const int64_t data = st.is_null(6) ? -1 : st.int_at(6, "length(data)");
+          const int64_t recorded = st.int_at(3, "bytes");
+          const std::string checksum = st.text_at(4, "checksum");
+          if (data != 0 || recorded != static_cast<int64_t>(length) || !checksum.empty()) {
+            problems.add(place(name, f, k) + ": invalid midrange chunk (data of length " +
+                         std::to_string(data) + ", checksum '" + checksum + "', recorded " +
+                         std::to_string(recorded) + "; expected 0, '' and " +
+                         std::to_string(length) + ")");
             structure_ok = false;
             break;
           }
