@@ -67,7 +67,7 @@ if [[ -x "$qm" ]]; then
  "action": [{"name": "a", "type": "enum", "values": ["L", "R"]}]}' > "$seeds/any-schema.json"
   echo '{"from": "fuzz@1", "to": "fuzz_any@1", "rules": [{"old": "x", "same": "x"},
  {"old": "g", "any": true}, {"old": "a", "same": "a"}]}' > "$seeds/any-relation.json"
-  "$qm" migrate "$seeds/any-schema.json" --from "$seeds/store/one.db" \
+  "$qm" migrate "$seeds/any-schema.json" --from "$seeds/store/one.db:fuzz@1" \
     --relation "$seeds/any-relation.json" -o "$seeds/store/midrange.db" > /dev/null
   # 512-byte pages instead of the store's 64 KiB: a 7 KiB seed instead of 576 KiB, so each
   # run mutates and opens a small file (SQLite reads any page size).
