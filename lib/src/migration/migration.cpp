@@ -234,6 +234,9 @@ MigrationReport migrate(const MigrationRequest& request, const MigrationProgress
   TransferResult result =
       compute(in, [&](const auto& sources) { return transfer(request.target, sources, options); });
   report.seconds.compute = seconds_since(compute_start);
+  // The sources' values are not needed to store the result: freed now, the store phase holds
+  // the output alone (with its write buffers, that phase is the peak of a small migration).
+  std::vector<QTable>().swap(in.tables);
 
   const auto store_start = Clock::now();
   tell(progress, report.store.string());
