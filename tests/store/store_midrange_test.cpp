@@ -183,6 +183,18 @@ TEST_F(StoreMidrangeDamage, MidrangeCodecOutsideQIsUnknown) {
   expect_corruption("field lo, chunk 1", "unknown codec 3");
 }
 
+TEST_F(StoreMidrangeDamage, MidrangeCodecInATrainedTableIsUnknown) {
+  // A trained table has no lo and hi to compute q from.
+  write("trained", plain_table(grid(), 9));
+  RawDb(path()).exec("UPDATE chunks SET codec = 3, data = x'', checksum = '' WHERE rowid = " +
+                     std::to_string(chunk_rowid(path(), "trained", "q", 0)));
+  const Failure failure = failure_of([&] { reader().read("trained"); });
+  EXPECT_EQ(failure.kind, Error::Kind::kCorruption);
+  EXPECT_EQ(failure.message,
+            path().string() + ": table 'trained', field q, chunk 0: unknown codec 3");
+  EXPECT_TRUE(same_table(reader().read("m"), midrange_table(5)));  // the other table reads
+}
+
 TEST_F(StoreMidrangeDamage, MidrangeCodecInAVersion2FileIsUnknown) {
   RawDb(path()).exec("PRAGMA user_version = 2");
   expect_corruption("field q, chunk 0", "unknown codec 3");
