@@ -172,52 +172,43 @@ void for_each_tuple_in(const CandidateSolver::Box& box, const std::vector<int64_
   }
 }
 
-// Enumerates every tuple of the rule's old features in ascending offset order (the first
-// feature is the most significant, as in the source encoding), setting slots[0..] to the
-// tuple's values; visit(offset) returns nothing. Offsets ascend because old features are in
-// ascending schema order and pair strides form a mixed radix (schema.h).
-template <class Visit>
-void for_each_old_tuple(const Rule& rule, const std::vector<uint64_t>& sizes,
-                        const std::vector<uint64_t>& strides, int64_t* slots, const Visit& visit) {
-  const size_t n = rule.old_defs.size();
-  uint64_t digits[64] = {};
-  std::vector<uint64_t> heap_digits;
-  uint64_t* d = digits;
-  if (n > 64) {
-    heap_digits.assign(n, 0);
-    d = heap_digits.data();
-  }
-  for (size_t i = 0; i < n; ++i) slots[i] = rule.old_defs[i].value_of(0);
-  uint64_t offset = 0;
-  while (true) {
-    visit(offset);
-    size_t i = n;
-    while (i > 0) {
-      --i;
+// A rule's old features: their domains as one box (the values of digit 0 and of the last
+// digit), their sizes and their strides in the source's pair index.
+struct OldFeatures {
+  CandidateSolver::Box box;
+  std::vector<int64_t> first_value;
+  std::vector<uint64_t> sizes, strides;
+  uint64_t tuples = 1;
+
+  OldFeatures(const Rule& rule, const Schema& source) {
+    for (size_t i = 0; i < rule.old_features.size(); ++i) {
       const Feature& f = rule.old_defs[i];
-      if (++d[i] < sizes[i]) {
-        offset += strides[i];
-        slots[i] = f.value_of(d[i]);
-        break;
-      }
-      offset -= (d[i] - 1) * strides[i];
-      d[i] = 0;
-      slots[i] = f.value_of(0);
-      if (i == 0) return;
+      box.emplace_back(f.value_of(0), f.value_of(f.size() - 1));
+      first_value.push_back(f.value_of(0));
+      sizes.push_back(f.size());
+      strides.push_back(source.pair_stride(rule.old_features[i]));
+      tuples *= f.size();
     }
   }
+};
+
+// Every tuple of the rule's old features in ascending offset order (the first feature is the
+// most significant, as in the source encoding; offsets ascend because old features are in
+// ascending schema order and pair strides form a mixed radix, schema.h), with the tuple's
+// values in slots[0 ..).
+template <class Visit>
+void for_each_old_tuple(const OldFeatures& old, int64_t* slots, const Visit& visit) {
+  for_each_tuple_in(old.box, old.first_value, old.strides, slots, visit);
 }
 
 // A table rule by lookup: one pass over the projections in order, walking the sorted rows
 // alongside, so the cost is O(projections + rows) and never a scan of rows per pair. Set ids
 // are in order of first appearance, as fill() gives them.
-void fill_table(RuleValueSets& vs, const Rule& rule, const std::vector<uint64_t>& old_sizes,
-                const std::vector<uint64_t>& old_strides) {
+void fill_table(RuleValueSets& vs, const Rule& rule, const OldFeatures& old) {
   std::vector<uint64_t> otherwise;
   if (rule.table_otherwise_any) {
     std::vector<int64_t> slots(rule.old_defs.size());
-    for_each_old_tuple(rule, old_sizes, old_strides, slots.data(),
-                       [&](uint64_t offset) { otherwise.push_back(offset); });
+    for_each_old_tuple(old, slots.data(), [&](uint64_t offset) { otherwise.push_back(offset); });
   }
   const uint64_t otherwise_hash = hash_set(otherwise);
   std::optional<uint32_t> otherwise_id;
@@ -240,9 +231,9 @@ void fill_table(RuleValueSets& vs, const Rule& rule, const std::vector<uint64_t>
       // Old tuple (mixed radix over the rule's old features) -> source pair-index offset;
       // ascending tuples give ascending offsets (old features are in schema order).
       uint64_t tuple = row->second, offset = 0;
-      for (size_t i = old_sizes.size(); i-- > 0;) {
-        offset += (tuple % old_sizes[i]) * old_strides[i];
-        tuple /= old_sizes[i];
+      for (size_t i = old.sizes.size(); i-- > 0;) {
+        offset += (tuple % old.sizes[i]) * old.strides[i];
+        tuple /= old.sizes[i];
       }
       set.push_back(offset);
     }
@@ -274,21 +265,15 @@ std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& sour
     }
     vs.projection_count = 1;
     for (uint64_t s : new_sizes) vs.projection_count *= s;
-    std::vector<uint64_t> old_strides, old_sizes;
-    uint64_t old_tuples = 1;
-    for (size_t i = 0; i < rule.old_features.size(); ++i) {
-      old_strides.push_back(source.pair_stride(rule.old_features[i]));
-      old_sizes.push_back(rule.old_defs[i].size());
-      old_tuples *= old_sizes.back();
-    }
+    const OldFeatures old(rule, source);
 
     switch (rule.kind) {
       case Relation::RuleKind::kAny: {
-        fill(vs, new_sizes, old_tuples, arena,
+        fill(vs, new_sizes, old.tuples, arena,
              [&](uint64_t, const uint64_t*, std::vector<uint64_t>& set) {
                std::vector<int64_t> slots(rule.old_defs.size());
-               set.reserve(old_tuples);
-               for_each_old_tuple(rule, old_sizes, old_strides, slots.data(),
+               set.reserve(old.tuples);
+               for_each_old_tuple(old, slots.data(),
                                   [&](uint64_t offset) { set.push_back(offset); });
              });
         break;
@@ -304,7 +289,7 @@ std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& sour
         for (uint64_t p = 0; p < vs.projection_count; ++p) {
           if (auto d = rule.same_old_digit(p)) {
             vs.set_of_projection[p] = static_cast<uint32_t>(vs.sets.size());
-            vs.sets.push_back({*d * old_strides[0]});
+            vs.sets.push_back({*d * old.strides[0]});
           } else {
             if (!empty_set) {
               empty_set = static_cast<uint32_t>(vs.sets.size());
@@ -316,23 +301,15 @@ std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& sour
         break;
       }
       case Relation::RuleKind::kTable:
-        fill_table(vs, rule, old_sizes, old_strides);
+        fill_table(vs, rule, old);
         break;
       case Relation::RuleKind::kWhere: {
         const size_t n_old = rule.old_defs.size();
         // The candidate tuples solved per projection, when the predicate bounds a feature.
         std::optional<CandidateSolver> solver;
-        std::vector<int64_t> first_value;  // per old feature, the value of digit 0
-        if (solve_predicates) {
-          std::vector<CandidateSolver::Range> domains;
-          for (const Feature& f : rule.old_defs) {
-            domains.emplace_back(f.value_of(0), f.value_of(f.size() - 1));
-            first_value.push_back(f.value_of(0));
-          }
-          solver = CandidateSolver::make(rule.program, domains);
-        }
+        if (solve_predicates) solver = CandidateSolver::make(rule.program, old.box);
         const uint64_t work =
-            (solver ? 8 : old_tuples) * std::max<uint64_t>(rule.program.code.size(), 1);
+            (solver ? 8 : old.tuples) * std::max<uint64_t>(rule.program.code.size(), 1);
         fill(vs, new_sizes, work, arena,
              [&](uint64_t, const uint64_t* digits, std::vector<uint64_t>& set) {
                const size_t n_slots = rule.program.slot_count();
@@ -348,9 +325,11 @@ std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& sour
                if (solver && !faults && solver->candidates(slots, boxes)) {
                  // No evaluation can fault: only the candidates, each box in offset order.
                  for (const CandidateSolver::Box& box : boxes)
-                   for_each_tuple_in(box, first_value, old_strides, slots, [&](uint64_t offset) {
-                     if (rule.evaluate(slots, nullptr, impl.origin)) set.push_back(offset);
-                   });
+                   for_each_tuple_in(box, old.first_value, old.strides, slots,
+                                     [&](uint64_t offset) {
+                                       if (rule.evaluate(slots, nullptr, impl.origin))
+                                         set.push_back(offset);
+                                     });
                  if (boxes.size() > 1) {  // boxes of several features may overlap
                    std::sort(set.begin(), set.end());
                    set.erase(std::unique(set.begin(), set.end()), set.end());
@@ -358,7 +337,7 @@ std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& sour
                  return;
                }
                const HoistFaults* f = faults ? &*faults : nullptr;
-               for_each_old_tuple(rule, old_sizes, old_strides, slots, [&](uint64_t offset) {
+               for_each_old_tuple(old, slots, [&](uint64_t offset) {
                  if (rule.evaluate(slots, f, impl.origin)) set.push_back(offset);
                });
              });

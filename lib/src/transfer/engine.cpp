@@ -654,7 +654,8 @@ class PairPass {
     std::vector<size_t> head_rules, tail_rules;
     std::vector<uint64_t> tail_index;  // not multi
     std::vector<uint8_t> tail_empty;
-    // Not multi and not projection-keyed: the head index is the sum of these rules' weights.
+    // Not multi and not projection-keyed: the head index is the sum of these rules' weights
+    // (the others read the row's head digits).
     bool flat_head = false;
     std::vector<HeadRule> flat_head_rules;
     // Multi-tuple images: tail pair i's offsets are tail_offsets[tail_first[i] .. [i + 1]).
@@ -849,8 +850,8 @@ class PairPass {
         row.tail_first.push_back(row.tail_offsets.size());
       }
     }
-    row_digits_ = std::any_of(rows.begin(), rows.end(),
-                              [](const RowPlan& row) { return row.multi || !row.flat_head; });
+    row_digits_ =
+        std::any_of(rows.begin(), rows.end(), [](const RowPlan& row) { return !row.flat_head; });
     rows_ = std::move(rows);
     tail_begin_ = begin;
     tail_size_ = size;
