@@ -177,7 +177,7 @@ EngineRun run(const HandCase& c, const TransferOptions& options, const EngineTun
     out.lo.assign(n, 123.0);
     out.hi.assign(n, 123.0);
     out.sources.assign(n, 99);
-    return detail::EngineOutput{out.q.data(), out.lo.data(), out.hi.data(), out.sources.data(), {}};
+    return detail::EngineOutput{out.q.data(), out.lo.data(), out.hi.data(), out.sources.data(), 0, {}};
   };
   if (!exact_only) {
     out.stats = detail::run_engine(c.target, sources, options, full(), tuning);
@@ -185,7 +185,7 @@ EngineRun run(const HandCase& c, const TransferOptions& options, const EngineTun
   }
   out.stats = detail::run_engine(
       c.target, sources, options,
-      detail::EngineOutput{out.q.data(), nullptr, nullptr, nullptr, full}, tuning, &out.exact);
+      detail::EngineOutput{out.q.data(), nullptr, nullptr, nullptr, 0, full}, tuning, &out.exact);
   if (out.exact) {
     RC_ASSERT(out.lo.empty());  // widen() was not called
     out.lo = out.q;
@@ -241,6 +241,60 @@ void check_exact_only(const HandCase& c, const TransferOptions& options, const E
   RC_CLASSIFY(got.exact, "exact-only output stood");
 }
 
+// The engine run window by window (EngineStream), windows of random whole numbers of blocks in
+// random order, each into its own buffer, an exact window's lo, hi and sources filled in from q
+// and its source count: the same arrays and statistics as one run, and a window is exact
+// exactly when its pairs are exact and every image has at most one tuple.
+void check_stream(const HandCase& c, const TransferOptions& options, const EngineTuning& tuning,
+                  const test::RefResult& want, bool exact_mean) {
+  std::vector<EngineSource> sources;
+  for (const auto& s : c.sources) sources.push_back(EngineSource{s.rules, s.q, &s.layout});
+  const uint64_t n = c.target.pair_count;
+  const uint64_t blocks = (n + tuning.block_pairs - 1) / tuning.block_pairs;
+  std::vector<std::pair<uint64_t, uint64_t>> windows;  // first, count
+  for (uint64_t block = 0; block < blocks;) {
+    const uint64_t take = std::min(blocks - block, *full_range<uint64_t>(1, 4));
+    const uint64_t first = block * tuning.block_pairs;
+    windows.emplace_back(first, std::min(n, first + take * tuning.block_pairs) - first);
+    block += take;
+  }
+  std::vector<size_t> order(windows.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::shuffle(order.begin(), order.end(), std::mt19937(*rc::gen::arbitrary<uint32_t>()));
+  EngineRun got;
+  got.q.assign(n, 123.0);
+  got.lo.assign(n, 123.0);
+  got.hi.assign(n, 123.0);
+  got.sources.assign(n, 99);
+  detail::EngineStream stream(c.target, sources, options, tuning);
+  bool some_exact = false, some_inexact = false;
+  for (size_t w : order) {
+    const auto [first, count] = windows[w];
+    std::vector<double> q(count, 321.0), lo(count, 321.0), hi(count, 321.0);
+    std::vector<uint32_t> counts(count, 77);
+    const uint32_t exact = stream.fill(
+        first, count, detail::EngineOutput{q.data(), lo.data(), hi.data(), counts.data(), 0, {}});
+    bool window_exact = single_tuple_sets(c);
+    for (uint64_t i = 0; i < count; ++i) {
+      const uint64_t t = first + i;
+      window_exact = window_exact && want.sources[t] == c.sources.size() &&
+                     test::same_bits(want.lo[t], want.q[t]) &&
+                     test::same_bits(want.hi[t], want.q[t]);
+    }
+    RC_ASSERT((exact != 0) == window_exact);
+    (exact != 0 ? some_exact : some_inexact) = true;
+    for (uint64_t i = 0; i < count; ++i) {
+      got.q[first + i] = q[i];
+      got.lo[first + i] = exact ? q[i] : lo[i];
+      got.hi[first + i] = exact ? q[i] : hi[i];
+      got.sources[first + i] = exact ? exact : counts[i];
+    }
+  }
+  got.stats = stream.stats();
+  expect_equal(got, want, "stream", exact_mean);
+  RC_CLASSIFY(some_exact && some_inexact, "exact and inexact windows");
+}
+
 rc::Gen<EngineTuning> gen_tuning() {
   return rc::gen::exec([] {
     EngineTuning tuning;
@@ -271,6 +325,7 @@ RC_GTEST_PROP(EngineCore, EqualsBruteForceBitForBit, ()) {
       const EngineRun got = run(c, options, tuning);
       expect_equal(got, want, "", tuning.block_pairs >= c.target.pair_count);
       check_exact_only(c, options, tuning, want, tuning.block_pairs >= c.target.pair_count);
+      check_stream(c, options, tuning, want, tuning.block_pairs >= c.target.pair_count);
       // The estimate lies in the fused interval.
       for (size_t t = 0; t < got.q.size(); ++t)
         if (got.sources[t] > 0) RC_ASSERT(got.lo[t] <= got.q[t] && got.q[t] <= got.hi[t]);
@@ -389,6 +444,7 @@ RC_GTEST_PROP(EngineCore, EqualsBruteForceOnBenchmarkShapes, ()) {
       options.threads = threads;
       expect_equal(run(c, options, tuning), want, "", tuning.block_pairs >= c.target.pair_count);
       check_exact_only(c, options, tuning, want, tuning.block_pairs >= c.target.pair_count);
+      check_stream(c, options, tuning, want, tuning.block_pairs >= c.target.pair_count);
     }
   }
 }

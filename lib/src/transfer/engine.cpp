@@ -501,6 +501,36 @@ struct BlockStats {
   }
 };
 
+// The statistics of a pass, per block; a block that is run again overwrites its own, so the
+// exact-only and the full pass of a stream share one.
+struct BlockTallies {
+  BlockTallies(uint64_t block_count, size_t sources)
+      : source_count(sources), stats(block_count), covered_by(block_count * sources) {}
+
+  // Summed over the blocks in order (independent of the thread count and of the window order).
+  TransferStats sum(uint64_t pair_count) const {
+    TransferStats total;
+    total.pairs = pair_count;
+    total.covered_by_source.assign(source_count, 0);
+    double uncertainty_sum = 0;
+    for (uint64_t block = 0; block < stats.size(); ++block) {
+      const BlockStats& b = stats[block];
+      total.covered += b.covered;
+      total.conflicts += b.conflicts;
+      uncertainty_sum += b.uncertainty_sum;
+      if (b.uncertainty_max > total.uncertainty_max) total.uncertainty_max = b.uncertainty_max;
+      for (size_t s = 0; s < source_count; ++s)
+        total.covered_by_source[s] += covered_by[block * source_count + s];
+    }
+    total.uncertainty_mean = total.covered > 0 ? uncertainty_sum / double(total.covered) : 0.0;
+    return total;
+  }
+
+  size_t source_count;
+  std::vector<BlockStats> stats;
+  std::vector<uint64_t> covered_by;  // block * source_count + s
+};
+
 // A projection maintained by the odometer: a rule's (set_of_projection gives its set id) or a
 // projection key's (set_of_projection == nullptr: the value is the projection).
 struct Projection {
@@ -569,27 +599,34 @@ FusedInterval fuse_intervals(std::span<const SourceInterval> intervals,
 // The per-pair pass over all target pairs, in blocks, once the source plans are built.
 class PairPass {
  public:
+  // exact_only: the pass writes q alone and checks that every pair is exact (exact()).
   PairPass(const PairLayout& target, std::span<const std::unique_ptr<SourcePlan>> plans,
            std::span<const EngineSource> sources, const TransferOptions& options,
-           const EngineOutput& output, const EngineTuning& tuning)
+           bool exact_only, const EngineTuning& tuning, BlockTallies& tallies)
       : target_(target),
         plans_(plans),
         sources_(sources),
         options_(options),
-        output_(output),
         tuning_(tuning),
         from_interval_(estimate_from_interval_only(options.estimate)),
-        exact_only_(static_cast<bool>(output.widen)),
-        block_count_((target.pair_count + tuning.block_pairs - 1) / tuning.block_pairs),
-        block_stats_(block_count_),
-        block_covered_by_(block_count_ * plans.size(), 0) {
+        exact_only_(exact_only),
+        block_count_(block_count(target, tuning)),
+        tallies_(tallies) {
     plan_odometer();
     if (!from_interval_) plan_value_memo();
     if (from_interval_) plan_rows();
   }
 
-  void run() {
-    tbb::parallel_for(tbb::blocked_range<uint64_t>(0, block_count_, 1),
+  static uint64_t block_count(const PairLayout& target, const EngineTuning& tuning) {
+    return (target.pair_count + tuning.block_pairs - 1) / tuning.block_pairs;
+  }
+
+  // Runs blocks [first_block, end_block) into `output` (its element 0 is pair
+  // output.first_pair; null arrays are not written).
+  void run(uint64_t first_block, uint64_t end_block, const EngineOutput& output) {
+    output_ = output;
+    inexact_.store(false);
+    tbb::parallel_for(tbb::blocked_range<uint64_t>(first_block, end_block, 1),
                       [&](const tbb::blocked_range<uint64_t>& range) {
                         Scratch scratch;
                         scratch.ids.resize(rule_ids_);
@@ -614,26 +651,6 @@ class PairPass {
 
   // Exact-only output: whether every pair was exact (the q written stands).
   bool exact() const { return !inexact_.load(); }
-
-  // The statistics, summed over the blocks in order.
-  TransferStats stats() const {
-    const size_t source_count = plans_.size();
-    TransferStats stats;
-    stats.pairs = target_.pair_count;
-    stats.covered_by_source.assign(source_count, 0);
-    double uncertainty_sum = 0;
-    for (uint64_t block = 0; block < block_count_; ++block) {
-      const BlockStats& b = block_stats_[block];
-      stats.covered += b.covered;
-      stats.conflicts += b.conflicts;
-      uncertainty_sum += b.uncertainty_sum;
-      if (b.uncertainty_max > stats.uncertainty_max) stats.uncertainty_max = b.uncertainty_max;
-      for (size_t s = 0; s < source_count; ++s)
-        stats.covered_by_source[s] += block_covered_by_[block * source_count + s];
-    }
-    stats.uncertainty_mean = stats.covered > 0 ? uncertainty_sum / double(stats.covered) : 0.0;
-    return stats;
-  }
 
  private:
   // A head rule of a single-tuple source, flattened: its weight (row_weight of its set, or
@@ -766,7 +783,8 @@ class PairPass {
     const uint64_t begin = block * tuning_.block_pairs;
     const uint64_t end = std::min(target_.pair_count, begin + tuning_.block_pairs);
     BlockStats stats;
-    uint64_t* covered_by = &block_covered_by_[block * source_count];
+    uint64_t* covered_by = &tallies_.covered_by[block * source_count];
+    std::fill_n(covered_by, source_count, 0);  // the block may be run again
     walk_pairs(target_, odometer_, begin, end, scratch.digits, projection,
                [&](uint64_t pair, const uint64_t* proj) {
                  intervals_at(proj, scratch);
@@ -782,7 +800,7 @@ class PairPass {
                  }
                  write(pair, q, fused);
                });
-    block_stats_[block] = stats;
+    tallies_.stats[block] = stats;
   }
 
   // The row path, for estimates from the interval: the target features split into a head and a
@@ -946,7 +964,8 @@ class PairPass {
     const uint64_t begin = block * tuning_.block_pairs;
     const uint64_t end = std::min(target_.pair_count, begin + tuning_.block_pairs);
     BlockStats stats;
-    uint64_t* covered_by = &block_covered_by_[block * source_count];
+    uint64_t* covered_by = &tallies_.covered_by[block * source_count];
+    std::fill_n(covered_by, source_count, 0);  // the block may be run again
     std::vector<uint64_t>& digits = scratch.digits;
     std::fill(digits.begin(), digits.end(), 0);
     for (uint64_t row = begin / tail_size_; row * tail_size_ < end; ++row) {
@@ -999,7 +1018,7 @@ class PairPass {
         write(row_begin + i, q, fused);
       }
     }
-    block_stats_[block] = stats;
+    tallies_.stats[block] = stats;
   }
 
   SourceInterval row_interval(size_t s, uint64_t head_index, bool head_empty, uint64_t i) const {
@@ -1052,6 +1071,7 @@ class PairPass {
   }
 
   void write(uint64_t pair, double q, const FusedInterval& fused) {
+    pair -= output_.first_pair;
     if (exact_only_) {
       output_.q[pair] = q;
       const auto bits = [](double v) { return std::bit_cast<uint64_t>(v); };
@@ -1080,14 +1100,13 @@ class PairPass {
   std::span<const std::unique_ptr<SourcePlan>> plans_;
   std::span<const EngineSource> sources_;
   const TransferOptions& options_;
-  const EngineOutput& output_;
   const EngineTuning& tuning_;
   const bool from_interval_;
   const bool exact_only_;
+  EngineOutput output_;  // of the current run()
   std::atomic<bool> inexact_{false};
   const uint64_t block_count_;
-  std::vector<BlockStats> block_stats_;
-  std::vector<uint64_t> block_covered_by_;
+  BlockTallies& tallies_;
   Odometer odometer_;
   size_t rule_ids_ = 0;                // set ids per pair, all sources
   std::vector<size_t> first_rule_id_;  // per source, into Scratch::ids
@@ -1113,6 +1132,7 @@ TransferStats run_engine(const PairLayout& target, std::span<const EngineSource>
   assert(tuning.block_pairs > 0);
   assert(!output.widen || (output.q != nullptr && output.lo == nullptr && output.hi == nullptr &&
                            output.sources == nullptr));
+  assert(output.first_pair == 0);
   TransferStats stats;
   bool stood = static_cast<bool>(output.widen);
   tbb::task_arena arena(options.threads > 0 ? options.threads : tbb::task_arena::automatic);
@@ -1121,25 +1141,96 @@ TransferStats run_engine(const PairLayout& target, std::span<const EngineSource>
     for (const EngineSource& source : sources)
       plans.push_back(std::make_unique<SourcePlan>(source, target, tuning));
     for (const auto& plan : plans) stood = stood && plan->points();
+    const uint64_t blocks = PairPass::block_count(target, tuning);
+    BlockTallies tallies(blocks, plans.size());
     if (stood) {
-      PairPass pass(target, plans, sources, options, output, tuning);
-      pass.run();
+      PairPass pass(target, plans, sources, options, true, tuning, tallies);
+      pass.run(0, blocks, output);
       stood = pass.exact();
       if (stood) {
-        stats = pass.stats();
+        stats = tallies.sum(target.pair_count);
         return;
       }
     }
     const EngineOutput full =
         output.widen ? output.widen()
-                     : EngineOutput{output.q, output.lo, output.hi, output.sources, {}};
-    PairPass pass(target, plans, sources, options, full, tuning);
-    pass.run();
-    stats = pass.stats();
+                     : EngineOutput{output.q, output.lo, output.hi, output.sources, 0, {}};
+    PairPass pass(target, plans, sources, options, false, tuning, tallies);
+    pass.run(0, blocks, full);
+    stats = tallies.sum(target.pair_count);
   });
   if (exact != nullptr) *exact = stood;
   if (options.progress) options.progress("compute", 1.0);
   return stats;
 }
+
+struct EngineStream::Impl {
+  Impl(const PairLayout& layout, std::span<const EngineSource> borrowed,
+       const TransferOptions& given, const EngineTuning& knobs)
+      : target(layout),
+        sources(borrowed),
+        options(given),
+        tuning(knobs),
+        arena(given.threads > 0 ? given.threads : tbb::task_arena::automatic),
+        tallies(PairPass::block_count(layout, knobs), borrowed.size()) {
+    arena.execute([&] {
+      for (const EngineSource& source : sources)
+        plans.push_back(std::make_unique<SourcePlan>(source, target, tuning));
+      bool points = true;
+      for (const auto& plan : plans) points = points && plan->points();
+      if (points)
+        exact_pass =
+            std::make_unique<PairPass>(target, plans, sources, options, true, tuning, tallies);
+    });
+  }
+
+  const PairLayout& target;
+  std::span<const EngineSource> sources;
+  TransferOptions options;
+  EngineTuning tuning;
+  tbb::task_arena arena;
+  BlockTallies tallies;
+  std::vector<std::unique_ptr<SourcePlan>> plans;
+  std::unique_ptr<PairPass> exact_pass;  // when every source's images are single tuples
+  std::unique_ptr<PairPass> full_pass;   // made at the first window that needs it
+};
+
+EngineStream::EngineStream(const PairLayout& target, std::span<const EngineSource> sources,
+                           const TransferOptions& options, const EngineTuning& tuning)
+    : impl_(std::make_unique<Impl>(target, sources, options, tuning)) {
+  assert(tuning.block_pairs > 0);
+}
+
+EngineStream::~EngineStream() = default;
+
+uint32_t EngineStream::fill(uint64_t first, uint64_t count, const EngineOutput& output) {
+  Impl& s = *impl_;
+  const uint64_t block_pairs = s.tuning.block_pairs;
+  assert(count > 0 && first % block_pairs == 0 && first + count <= s.target.pair_count);
+  assert(count % block_pairs == 0 || first + count == s.target.pair_count);
+  assert(!output.widen && output.q != nullptr);
+  const uint64_t first_block = first / block_pairs;
+  const uint64_t end_block = (first + count + block_pairs - 1) / block_pairs;
+  uint32_t exact = 0;
+  s.arena.execute([&] {
+    if (s.exact_pass) {
+      EngineOutput q_only{output.q, nullptr, nullptr, nullptr, first, {}};
+      s.exact_pass->run(first_block, end_block, q_only);
+      if (s.exact_pass->exact()) {
+        exact = static_cast<uint32_t>(s.plans.size());
+        return;
+      }
+    }
+    if (!s.full_pass)
+      s.full_pass = std::make_unique<PairPass>(s.target, s.plans, s.sources, s.options, false,
+                                               s.tuning, s.tallies);
+    EngineOutput full = output;
+    full.first_pair = first;
+    s.full_pass->run(first_block, end_block, full);
+  });
+  return exact;
+}
+
+TransferStats EngineStream::stats() const { return impl_->tallies.sum(impl_->target.pair_count); }
 
 }  // namespace qmigrate::detail

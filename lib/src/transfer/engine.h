@@ -30,6 +30,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <span>
 #include <vector>
 
@@ -66,6 +67,8 @@ struct EngineOutput {
   double* lo = nullptr;
   double* hi = nullptr;
   uint32_t* sources = nullptr;
+  // The pair of element 0 of each array (EngineStream's windows; 0 for run_engine).
+  uint64_t first_pair = 0;
   // Exact-only output (q set, lo, hi and sources null): when every source's images are single
   // tuples, the pass writes q only and checks that every pair is covered by every source with
   // lo == hi == q bit for bit; when one is not (or the images are not single tuples), it calls
@@ -104,5 +107,34 @@ struct EngineTuning {
 TransferStats run_engine(const PairLayout& target, std::span<const EngineSource> sources,
                          const TransferOptions& options, const EngineOutput& output,
                          const EngineTuning& tuning = {}, bool* exact = nullptr);
+
+// The engine window by window, for a consumer that takes the table block by block (the store's
+// streamed write): the source plans are built once, then each fill() computes one window of
+// pairs. The windows may come in any order; together they cover every pair once.
+class EngineStream {
+ public:
+  // Borrows its arguments; they must outlive the stream. Builds the plans (options.threads).
+  EngineStream(const PairLayout& target, std::span<const EngineSource> sources,
+               const TransferOptions& options, const EngineTuning& tuning = {});
+  EngineStream(const EngineStream&) = delete;
+  EngineStream& operator=(const EngineStream&) = delete;
+  ~EngineStream();
+
+  // Computes pairs [first, first + count) into `output` (q, lo, hi and sources each `count`
+  // long; output.first_pair and widen are ignored). When every source's images are single
+  // tuples, q is written first; if every pair of the window turns out covered by all k sources
+  // with lo == hi == q bit for bit, only q was written and k is returned (an exact window).
+  // Otherwise every field is written and 0 is returned.
+  // REQUIRES: first is a multiple of tuning.block_pairs, and so is count unless the window ends
+  // at the last pair.
+  uint32_t fill(uint64_t first, uint64_t count, const EngineOutput& output);
+
+  // The statistics of every pair, once every window was filled (as run_engine's).
+  TransferStats stats() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
 
 }  // namespace qmigrate::detail

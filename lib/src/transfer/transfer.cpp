@@ -106,7 +106,7 @@ TransferResult transfer(const Schema& target, std::span<const TransferSource> so
     resize_fresh(table.hi, pairs, arena);
     resize_fresh(table.sources, pairs, arena);
     return detail::EngineOutput{
-        table.q.data(), table.lo.data(), table.hi.data(), table.sources.data(), {}};
+        table.q.data(), table.lo.data(), table.hi.data(), table.sources.data(), 0, {}};
   };
   if (!options.exact_only) {
     result.stats = detail::run_engine(prepared.target, prepared.engine_sources, options, full());
@@ -115,7 +115,7 @@ TransferResult transfer(const Schema& target, std::span<const TransferSource> so
   bool exact = false;
   result.stats = detail::run_engine(
       prepared.target, prepared.engine_sources, options,
-      detail::EngineOutput{table.q.data(), nullptr, nullptr, nullptr, full}, {}, &exact);
+      detail::EngineOutput{table.q.data(), nullptr, nullptr, nullptr, 0, full}, {}, &exact);
   if (exact) table.exact_sources = static_cast<uint32_t>(sources.size());
   return result;
 }
