@@ -97,6 +97,7 @@ Migration migrate(qmigrate::Store& store, const qmigrate::Schema& target,
   request.output.store = store.path();
   request.output.table = name;
   request.output.write.replace = true;
+  request.keep_table = true;  // the analyses read the table
   qmigrate::MigrationReport report = qmigrate::migrate(request);
   Migration m;
   m.name = name;

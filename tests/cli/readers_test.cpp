@@ -103,13 +103,16 @@ std::vector<std::string> files_in(const fs::path& dir) {
 }
 
 // The midrange estimate makes q the midrange of lo and hi: q's chunks are computed from theirs
-// on reading, not stored, and give the table transfer() computes in memory, bit for bit.
+// on reading, not stored, and the table `qmigrate migrate` streamed into the store is the one
+// transfer() computes in memory, bit for bit.
 TEST_F(Readers, MigratedQIsStoredAsTheMidrangeOfItsBounds) {
   store_test::RawDb raw(dir() / "new.db");
   EXPECT_EQ(raw.query_text("SELECT group_concat(codec, ' ') FROM (SELECT codec FROM chunks WHERE "
                            "field = 'q' ORDER BY chunk)"),
             "3 3 3 3");
-  EXPECT_EQ(raw.query_int("PRAGMA user_version"), 3);
+  // Format 4: a migration is written block by block, with the chunked content hash.
+  EXPECT_EQ(raw.query_int("PRAGMA user_version"), 4);
+  EXPECT_EQ(raw.query_text("SELECT substr(content_hash, 1, 7) FROM tables"), "chunks:");
   const Schema old_schema = Schema::load_file(dir() / "old.json");
   const Schema target = Schema::load_file(dir() / "new.json");
   const Relation relation = Relation::load_file(dir() / "relation.json", old_schema, target);

@@ -42,7 +42,9 @@ class CrossroadChain : public ToyDir {
     if (r.sources[0].relations.size() == 1) r.via.clear();
     r.options.estimate = e;
     r.output.table = name;
-    return migrate(r);
+    MigrationReport report = migrate(r);  // streamed into the store: read back what it wrote
+    report.table_data = Store::open(dir / "old.db", Store::Access::kReadOnly).read(name);
+    return report;
   }
 };
 

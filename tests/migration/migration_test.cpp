@@ -32,7 +32,9 @@ class Migration : public ToyDir {
 };
 
 TEST_F(Migration, WritesTheTableAndItsLineageNextToTheSource) {
-  const MigrationReport report = migrate(request());
+  MigrationRequest kept = request();
+  kept.keep_table = true;
+  const MigrationReport report = migrate(kept);
   EXPECT_EQ(report.table, "toy@2");  // NAME@VERSION of the target
   EXPECT_EQ(report.store.string(), (dir / "old.db").string());
   EXPECT_EQ(report.stats.pairs, 16u);

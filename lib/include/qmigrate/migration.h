@@ -64,6 +64,10 @@ struct MigrationRequest {
   // the schema search (schema_search.h). Each must be a schema that some step goes through.
   // Default: none.
   std::vector<std::filesystem::path> via;
+  // Also return the migrated table's values (MigrationReport::table_data), held whole in memory.
+  // Default: false: the table is computed block by block as it is written, so memory is bounded
+  // by the sources (and the engine's tables), not by the output.
+  bool keep_table = false;
 };
 
 // A chain of relations, loaded: one relation, or several with their intermediate schemas and
@@ -116,8 +120,8 @@ struct MigrationReport {
   std::filesystem::path store;       // the output store (the one a dry run would write)
   std::string table;                 // the output table's name
   std::optional<TableInfo> written;  // the stored table's info; empty for a dry run
-  // The migrated table (in compact form when exact: QTable::compact(), expand()); empty (no
-  // values) for a dry run.
+  // With request.keep_table, the migrated table (in compact form when exact:
+  // QTable::compact(), expand()); else, and for a dry run, its schema without values.
   QTable table_data;
   Lineage lineage;  // as stored (a dry run: as it would be stored)
 };

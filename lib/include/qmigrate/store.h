@@ -44,8 +44,10 @@ struct TableInfo {
   uint64_t actions = 0;
   bool migrated = false;
   std::string created;  // UTC, ISO 8601 ("2026-12-14T17:30:00Z")
-  std::string
-      content_hash;  // hex XXH3-128 of the payload bytes, fields in order q, lo, hi, sources
+  // Hex XXH3-128 of the payload bytes, fields in order q, lo, hi, sources; or, for a table
+  // written block by block, "chunks:" and the hex XXH3-128 of the XXH3-128 of each 4 MiB chunk
+  // of those bytes, in the same order (format 4).
+  std::string content_hash;
   std::string lineage_json;  // a JSON object; "{}" when the table has no lineage
 };
 
@@ -145,6 +147,33 @@ struct PairBlock {
   std::span<const uint32_t> sources;
 };
 
+// Where a table's producer writes one block of its values (Store::write of TableBlocks):
+// pairs [first_pair, first_pair + size), each span `size` long (lo, hi and sources empty for a
+// trained table).
+struct PairBlockOut {
+  uint64_t first_pair = 0;
+  uint64_t size = 0;
+  std::span<double> q;
+  std::span<double> lo;
+  std::span<double> hi;
+  std::span<uint32_t> sources;
+};
+
+// A table handed to Store::write block by block, so that it is never held whole in memory
+// (a migration's engine computes into the store's buffers as they are written).
+struct TableBlocks {
+  Schema schema;
+  bool migrated = false;  // q, lo, hi and sources; else q alone (a trained table)
+  // Writes one block's values and returns 0; or, for a migrated table whose block is exact,
+  // writes q alone and returns k >= 1: lo and hi equal q and every pair has k sources. Called
+  // on the calling thread once per block, in pair order; what it throws ends the write with
+  // nothing written.
+  std::function<uint32_t(const PairBlockOut&)> fill;
+  // The lineage to store, asked for after the last block (it may record what the blocks
+  // found); empty: the lineage given to write(). It must have the sources and kind of that one.
+  std::function<std::string()> final_lineage;
+};
+
 // The values of chosen pairs of a table (Store::read_pairs): element i of a field is the value
 // of the i-th pair asked for; a field not read is empty.
 struct PairValues {
@@ -214,6 +243,15 @@ class Store {
   // format version 3 (which readers before it refuse).
   WriteReport write(std::string_view name, const QTable& table, std::string_view lineage_json,
                     const WriteOptions& options = {}, const ProgressFn& progress = {});
+  // The same for a table produced block by block (TableBlocks): memory stays bounded (a few
+  // blocks of 1Mi pairs) whatever the table's size, and producing a block overlaps compressing
+  // and storing the ones before. `lineage_json` gives the value rules the blocks are checked
+  // against. The stored table's content hash is then the hash of its chunks' hashes (prefixed
+  // "chunks:"; TableInfo::content_hash), which makes the file format version 4.
+  // options.only_changed_chunks does not apply (the table is written whole).
+  WriteReport write(std::string_view name, const TableBlocks& table,
+                    std::string_view lineage_json, const WriteOptions& options = {},
+                    const ProgressFn& progress = {});
 
   // Removes the named tables (with their payloads) in one transaction. Every name must exist
   // (else Error(kNotFound), nothing removed). A table that a stored learner record refers to

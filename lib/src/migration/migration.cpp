@@ -2,6 +2,7 @@
 // transferred and (for migrate) written with its lineage in one store transaction.
 #include "qmigrate/migration.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <string>
@@ -12,6 +13,7 @@
 #include "migration/discovery.h"
 #include "qmigrate/error.h"
 #include "qmigrate/version.h"
+#include "transfer/transfer_stream.h"
 
 namespace qmigrate {
 
@@ -230,31 +232,73 @@ MigrationReport migrate(const MigrationRequest& request, const MigrationProgress
   const auto compute_start = Clock::now();
   tell(progress, request.target.id());
   TransferOptions options = with_progress(request, progress);
-  options.exact_only = true;  // an exact migration is stored and returned in compact form
-  TransferResult result =
-      compute(in, [&](const auto& sources) { return transfer(request.target, sources, options); });
+  options.exact_only = true;  // an exact table (or block) is computed as q alone
+  // The table is written block by block: computed into the store's buffers by the engine, or
+  // (keep_table) copied from the table computed whole first. Either way the same file.
+  TableBlocks blocks{request.target, true, {}, {}};
+  std::optional<TransferResult> whole;
+  std::optional<detail::TransferStream> stream;
+  double fill_seconds = 0;
+  if (request.keep_table) {
+    whole = compute(
+        in, [&](const auto& sources) { return transfer(request.target, sources, options); });
+    blocks.fill = [&](const PairBlockOut& out) -> uint32_t {
+      const QTable& t = whole->table;
+      const auto copy = [&](const auto& from, auto to) {
+        std::copy_n(from.begin() + static_cast<std::ptrdiff_t>(out.first_pair), out.size,
+                    to.begin());
+      };
+      copy(t.q, out.q);
+      if (t.compact()) return t.exact_sources;
+      copy(t.lo, out.lo);
+      copy(t.hi, out.hi);
+      copy(t.sources, out.sources);
+      return 0;
+    };
+  } else {
+    compute(in, [&](const auto& sources) {
+      stream.emplace(request.target, sources, options);
+      return 0;
+    });
+    blocks.fill = [&](const PairBlockOut& out) {
+      const auto fill_start = Clock::now();
+      const uint32_t exact = named_by_relation(in.sources, [&] {
+        return stream->fill(out.first_pair, out.q, out.lo, out.hi, out.sources);
+      });
+      fill_seconds += seconds_since(fill_start);
+      return exact;
+    };
+  }
+  const auto stats = [&] { return whole ? whole->stats : stream->stats(); };
+  blocks.final_lineage = [&] {
+    report.lineage = lineage_of(request, in.sources, stats());
+    return report.lineage.to_json();
+  };
   report.seconds.compute = seconds_since(compute_start);
-  // The sources' values are not needed to store the result: freed now, the store phase holds
-  // the output alone (with its write buffers, that phase is the peak of a small migration).
-  std::vector<QTable>().swap(in.tables);
 
   const auto store_start = Clock::now();
   tell(progress, report.store.string());
-  report.lineage = lineage_of(request, in.sources, result.stats);
-  const std::string lineage_json = report.lineage.to_json();
+  // The lineage the blocks are checked against: the final one has the statistics too.
+  const std::string lineage_json = lineage_of(request, in.sources, {}).to_json();
   with_file(report.store, [&] {
     Store out = Store::open(report.store, Store::Access::kReadWrite);
     Store::Transaction transaction(out);
     check_unchanged(out, in.sources);
-    out.write(report.table, result.table, lineage_json, request.output.write, progress.progress);
+    out.write(report.table, blocks, lineage_json, request.output.write, progress.progress);
     report.written = out.find(report.table);
     transaction.commit();
   });
-  report.seconds.store = seconds_since(store_start);
+  // The engine's time inside the write counts as compute, the rest as store.
+  report.seconds.compute += fill_seconds;
+  report.seconds.store = seconds_since(store_start) - fill_seconds;
   report.seconds.total = seconds_since(start);
   report.sources = std::move(in.sources);
-  report.stats = std::move(result.stats);
-  report.table_data = std::move(result.table);
+  report.stats = stats();
+  if (whole) {
+    report.table_data = std::move(whole->table);
+  } else {
+    report.table_data.schema = request.target;
+  }
   return report;
 }
 

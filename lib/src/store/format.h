@@ -1,4 +1,4 @@
-// The on-disk format of a qmigrate store, format version 3 (reads versions 1 and 2).
+// The on-disk format of a qmigrate store, format version 4 (reads versions 1 to 3).
 //
 // These numbers and statements are written to disk and must not be changed: a change of the
 // layout is a new kFormatVersion, and readers refuse versions newer than their own.
@@ -13,6 +13,12 @@
 // chunks, as a migration with the default estimate writes it, is not stored). New files are
 // version 2; a write that stores a kMidrange chunk raises its file to 3 in its transaction, so
 // a store without one stays readable by the readers of version 2 (deployed controllers).
+//
+// Version 4 adds the chunked content hash: a table written block by block (a migration)
+// records as content_hash "chunks:" and the XXH3-128 of the canonical XXH3-128 of each raw
+// chunk, field by field, chunk by chunk, instead of the XXH3-128 of the raw bytes, so that it is
+// computed as the chunks are produced in pair order. A write that stores such a table raises
+// its file to version 4 in its transaction.
 #pragma once
 
 #include <array>
@@ -26,7 +32,7 @@ namespace qmigrate::detail::store_format {
 // PRAGMA application_id: 'QMIG'.
 inline constexpr int32_t kApplicationId = 0x514D4947;
 // PRAGMA user_version: the newest format version this code reads and writes.
-inline constexpr int32_t kFormatVersion = 3;
+inline constexpr int32_t kFormatVersion = 4;
 // The version of a new file and of an upgraded version-1 file (see above for version 3).
 inline constexpr int32_t kBaseFormatVersion = 2;
 // The oldest version it reads (and upgrades on the first write).
@@ -79,6 +85,9 @@ inline constexpr int kMaxValueBytes = 256 << 20;
 // opening stays cheap; larger files rely on the per-chunk checksums and verify(), which always
 // runs the full integrity_check.
 inline constexpr uint64_t kQuickCheckMaxBytes = uint64_t{64} << 20;
+
+// The prefix of a chunked content hash (version 4).
+inline constexpr std::string_view kChunkedHashPrefix = "chunks:";
 
 // Payload fields in their stored order (also the order of the content hash).
 struct FieldInfo {

@@ -29,6 +29,7 @@
 #include <chrono>
 #include <cinttypes>
 #include <climits>
+#include <condition_variable>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -36,9 +37,11 @@
 #include <exception>
 #include <map>
 #include <memory>
+#include <mutex>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <system_error>
+#include <thread>
 #include <utility>
 
 #include "common/huge_pages.h"
@@ -110,20 +113,43 @@ void derive_midrange(const std::byte* lo, const std::byte* hi, std::byte* q, siz
   }
 }
 
-// The streaming XXH3-128 content hash of a table's payload.
+bool is_chunked_hash(std::string_view content_hash) {
+  return content_hash.starts_with(store_format::kChunkedHashPrefix);
+}
+
+// The XXH3-128 content hash of a table's payload, fed its raw chunks in field and chunk order:
+// of their bytes, or (chunked, format 4) of each chunk's canonical XXH3-128.
 class ContentHash {
  public:
-  ContentHash() : state_(XXH3_createState()) {
+  explicit ContentHash(bool chunked = false) : chunked_(chunked), state_(XXH3_createState()) {
     if (state_ == nullptr) throw std::bad_alloc();
     XXH3_128bits_reset(state_.get());
   }
-  void update(const std::byte* data, size_t size) { XXH3_128bits_update(state_.get(), data, size); }
-  std::string hex() const { return hex128(XXH3_128bits_digest(state_.get())); }
+  static XXH128_canonical_t digest(const std::byte* data, size_t size) {
+    XXH128_canonical_t canonical;
+    XXH128_canonicalFromHash(&canonical, XXH3_128bits(data, size));
+    return canonical;
+  }
+  void update(const std::byte* data, size_t size) {
+    if (chunked_) {
+      add_digest(digest(data, size));
+    } else {
+      XXH3_128bits_update(state_.get(), data, size);
+    }
+  }
+  void add_digest(const XXH128_canonical_t& canonical) {
+    XXH3_128bits_update(state_.get(), canonical.digest, sizeof canonical.digest);
+  }
+  std::string hex() const {
+    const std::string hash = hex128(XXH3_128bits_digest(state_.get()));
+    return chunked_ ? std::string(store_format::kChunkedHashPrefix) + hash : hash;
+  }
 
  private:
   struct Free {
     void operator()(XXH3_state_t* state) const noexcept { XXH3_freeState(state); }
   };
+  bool chunked_;
   std::unique_ptr<XXH3_state_t, Free> state_;
 };
 
@@ -442,6 +468,9 @@ struct PackSlot {
   // q of a migrated table in its full form: the lo and hi chunks of the same index, or nullptr
   const std::byte* midrange_lo = nullptr;
   const std::byte* midrange_hi = nullptr;
+  // A block-by-block write: the chunk's content hash (ContentHash::digest of its raw bytes).
+  bool want_digest = false;
+  XXH128_canonical_t digest{};
   // The stored chunk this one replaces (only_changed_chunks), when it is as long: a chunk equal
   // to it is kept as it is, found without compressing (a raw one by its checksum, a zstd one by
   // decoding its frame, several times faster than compressing).
@@ -460,6 +489,7 @@ struct PackSlot {
     native = data;
     same_as = q_chunk;
     midrange_lo = midrange_hi = nullptr;
+    want_digest = false;
     previous_checksum = nullptr;
     failure = nullptr;
     if constexpr (!kLittleEndian) {
@@ -513,6 +543,7 @@ struct PackSlot {
 
   void pack() noexcept {
     try {
+      if (want_digest) digest = ContentHash::digest(raw, length);
       if (is_midrange()) {
         codec = store_format::Codec::kMidrange;  // a midrange migration's q
         stored = nullptr;
@@ -579,6 +610,75 @@ uint64_t chunk_length(uint64_t bytes, uint64_t chunk) {
 }
 
 }  // namespace
+
+// Runs fill(b) for blocks b = 0, 1, ... on its own thread, ahead of their use, each into slot
+// b % slots of a ring: block b is filled once block b - slots was released (its buffer is
+// free). wait(b) returns once block b is filled (rethrowing what its fill threw); release(b)
+// frees its slot. Stopped and joined on destruction (after the block being filled).
+class AheadFiller {
+ public:
+  AheadFiller(uint64_t blocks, size_t slots, std::function<void(uint64_t)> fill)
+      : blocks_(blocks), slots_(slots), fill_(std::move(fill)), thread_([this] { run(); }) {}
+  AheadFiller(const AheadFiller&) = delete;
+  AheadFiller& operator=(const AheadFiller&) = delete;
+  ~AheadFiller() {
+    {
+      const std::lock_guard lock(mutex_);
+      stop_ = true;
+    }
+    changed_.notify_all();
+    thread_.join();
+  }
+
+  void wait(uint64_t block) {
+    std::unique_lock lock(mutex_);
+    changed_.wait(lock, [&] { return filled_ > block || failure_; });
+    if (filled_ <= block) std::rethrow_exception(failure_);
+  }
+
+  void release(uint64_t block) {
+    {
+      const std::lock_guard lock(mutex_);
+      released_ = block + 1;
+    }
+    changed_.notify_all();
+  }
+
+ private:
+  void run() {
+    for (uint64_t block = 0; block < blocks_; ++block) {
+      {
+        std::unique_lock lock(mutex_);
+        changed_.wait(lock, [&] { return stop_ || block < released_ + slots_; });
+        if (stop_) return;
+      }
+      try {
+        fill_(block);
+      } catch (...) {
+        const std::lock_guard lock(mutex_);
+        failure_ = std::current_exception();
+        changed_.notify_all();
+        return;
+      }
+      {
+        const std::lock_guard lock(mutex_);
+        filled_ = block + 1;
+      }
+      changed_.notify_all();
+    }
+  }
+
+  const uint64_t blocks_;
+  const size_t slots_;
+  const std::function<void(uint64_t)> fill_;
+  std::mutex mutex_;
+  std::condition_variable changed_;
+  uint64_t filled_ = 0;    // blocks filled
+  uint64_t released_ = 0;  // blocks released
+  bool stop_ = false;
+  std::exception_ptr failure_;
+  std::thread thread_;  // last: starts once the rest is constructed
+};
 
 struct Store::Impl {
   std::filesystem::path path;
@@ -756,11 +856,13 @@ struct Store::Impl {
             what);
   }
 
-  // Inside a write transaction, before its first kMidrange chunk: that codec is version 3's.
-  void raise_format_for_midrange() const {
-    if (format_version() >= 3) return;
-    static_assert(store_format::kFormatVersion == 3);
-    db.exec("PRAGMA user_version = 3", "raising the store to format version 3");
+  // Inside a write transaction, before what a later version added: a kMidrange chunk (3), a
+  // chunked content hash (4).
+  void raise_format(int32_t version) const {
+    assert(version <= store_format::kFormatVersion);
+    if (format_version() >= version) return;
+    const std::string v = std::to_string(version);
+    db.exec(("PRAGMA user_version = " + v).c_str(), "raising the store to format version " + v);
   }
 
   uint64_t file_bytes() const {
@@ -1181,7 +1283,7 @@ struct Store::Impl {
     uint64_t total_bytes = 0;
     for (const Item& item : items) total_bytes += item.ref->bytes;
     BlobReader blob(db, "chunks", "data");
-    ContentHash content;
+    ContentHash content(is_chunked_hash(row.info.content_hash));
     bool intact = true;
     uint64_t done = 0;
     const auto where_of = [&](const Item& item) {
@@ -1293,7 +1395,8 @@ struct Store::Impl {
     schema.step();
   }
 
-  // Pairs per block of stream_blocks: two float64 chunks, one uint32 chunk.
+  // Pairs per block of stream_blocks and write_blocks: two float64 chunks, one uint32 chunk (so
+  // every field's chunks of a block lie in it).
   static constexpr uint64_t kBlockPairs = store_format::kChunkBytes / 4;
 
   // Reads the pairs of `ranges` (ascending, disjoint) in blocks of at most kBlockPairs, reading
@@ -1361,15 +1464,9 @@ struct Store::Impl {
   // --- writing ---------------------------------------------------------------------------
 
   // What a write must not store: an invalid name, a lineage that is not a JSON object.
-  void check_writable(std::string_view name, const QTable& table,
-                      std::string_view lineage_json) const {
-    const uint64_t pairs = table.schema.pair_count();
-    assert(pairs >= 1 && pairs <= kMaxPairs);
-    assert(table.q.size() == pairs);
-    assert(table.migrated() && !table.compact()
-               ? table.lo.size() == pairs && table.hi.size() == pairs &&
-                     table.sources.size() == pairs
-               : table.lo.empty() && table.hi.empty() && table.sources.empty());
+  // The name and the lineage of a table to write; the value rules its lineage implies.
+  detail::ValueRules check_name_and_lineage(std::string_view name,
+                                            std::string_view lineage_json) const {
     if (name.empty() || std::any_of(name.begin(), name.end(),
                                     [](char c) { return static_cast<unsigned char>(c) < 0x20; })) {
       throw Error(Error::Kind::kInvalid, file() + ": invalid table name " + in_quotes(name));
@@ -1382,23 +1479,41 @@ struct Store::Impl {
     }
     if (!lineage.is_object())
       throw Error(Error::Kind::kInvalid, place(name) + ": the lineage is not a JSON object");
-    // The writer guarantees what every read checks (of a compact table: lo = hi = q and one
-    // source count for all pairs).
-    const detail::ValueRules rules = detail::value_rules(lineage);
+    return detail::value_rules(lineage);
+  }
+
+  // The writer guarantees what every read checks. `exact_sources` >= 1: lo = hi = q and every
+  // pair has that source count (the spans lo, hi and sources are then not read).
+  void check_block(std::string_view name, const Schema& schema, const detail::ValueBlock& block,
+                   uint32_t exact_sources, const detail::ValueRules& rules) const {
     std::optional<std::string> problem;
-    if (table.compact() && table.exact_sources > rules.max_sources) {
-      problem = "every pair has a source count of " + std::to_string(table.exact_sources) +
+    if (exact_sources > rules.max_sources) {
+      problem = "every pair has a source count of " + std::to_string(exact_sources) +
                 ", more than the " + std::to_string(rules.max_sources) + " sources of its lineage";
-    } else if (table.compact()) {
+    } else if (exact_sources > 0) {
       // lo = hi = q, covered: every rule holds exactly when q is finite, so q alone is checked.
-      problem = detail::check_values({0, pairs, table.q, {}, {}, {}}, rules, table.schema);
+      problem = detail::check_values({block.first_pair, block.size, block.q, {}, {}, {}}, rules,
+                                     schema);
     } else {
-      problem = detail::check_values({0, pairs, table.q, table.lo, table.hi, table.sources}, rules,
-                                     table.schema);
+      problem = detail::check_values(block, rules, schema);
     }
     if (problem) {
       throw Error(Error::Kind::kInvalid, place(name) + ": not written: " + *problem);
     }
+  }
+
+  void check_writable(std::string_view name, const QTable& table,
+                      std::string_view lineage_json) const {
+    const uint64_t pairs = table.schema.pair_count();
+    assert(pairs >= 1 && pairs <= kMaxPairs);
+    assert(table.q.size() == pairs);
+    assert(table.migrated() && !table.compact()
+               ? table.lo.size() == pairs && table.hi.size() == pairs &&
+                     table.sources.size() == pairs
+               : table.lo.empty() && table.hi.empty() && table.sources.empty());
+    const detail::ValueRules rules = check_name_and_lineage(name, lineage_json);
+    check_block(name, table.schema, {0, pairs, table.q, table.lo, table.hi, table.sources},
+                table.exact_sources, rules);
   }
 
   void put_checksum(int64_t table_id, const std::string& checksum, const std::string& what) const {
@@ -1410,19 +1525,19 @@ struct Store::Impl {
   }
 
   // The table's row, with its content hash still empty; returns its id.
-  int64_t insert_table_row(std::string_view name, const QTable& table,
+  int64_t insert_table_row(std::string_view name, const Schema& schema, bool migrated,
                            std::string_view lineage_json, const std::string& created,
                            const std::string& what) const {
-    const int64_t schema_ref = put_schema(table.schema, what);
+    const int64_t schema_ref = put_schema(schema, what);
     Statement insert(db,
                      "INSERT INTO tables (name, schema, states, actions, migrated, created, "
                      "content_hash, schema_ref, lineage) VALUES (?, ?, ?, ?, ?, ?, '', ?, ?)",
                      what);
     insert.bind_text(1, name);
-    insert.bind_text(2, table.schema.id());
-    insert.bind_int(3, static_cast<int64_t>(table.schema.state_count()));
-    insert.bind_int(4, static_cast<int64_t>(table.schema.action_count()));
-    insert.bind_int(5, table.migrated() ? 1 : 0);
+    insert.bind_text(2, schema.id());
+    insert.bind_int(3, static_cast<int64_t>(schema.state_count()));
+    insert.bind_int(4, static_cast<int64_t>(schema.action_count()));
+    insert.bind_int(5, migrated ? 1 : 0);
     insert.bind_text(6, created);
     insert.bind_int(7, schema_ref);
     insert.bind_text(8, lineage_json);
@@ -1558,14 +1673,13 @@ struct Store::Impl {
           if (slot.failure) std::rethrow_exception(slot.failure);
           const Item& item = items[i];
           content.update(slot.raw, slot.length);
-          const std::string_view field = store_format::kFields[item.field].name;
           const StoredChunk* before = befores[slot_index(slot)];
           if (before != nullptr && before->codec == static_cast<int64_t>(slot.codec) &&
               before->checksum == slot.checksum &&
               before->stored == static_cast<int64_t>(slot.stored_size)) {
             ++report.chunks_unchanged;
           } else if (before != nullptr) {
-            if (slot.codec == store_format::Codec::kMidrange) raise_format_for_midrange();
+            if (slot.codec == store_format::Codec::kMidrange) raise_format(3);
             update.bind_int(1, static_cast<int64_t>(slot.codec));
             update.bind_int(2, static_cast<int64_t>(slot.length));
             update.bind_text(3, slot.checksum);
@@ -1575,23 +1689,167 @@ struct Store::Impl {
             update.reset();
             count_written(slot, report);
           } else {
-            if (slot.codec == store_format::Codec::kMidrange) raise_format_for_midrange();
-            insert.bind_int(1, table_id);
-            insert.bind_text(2, field);
-            insert.bind_int(3, static_cast<int64_t>(item.chunk));
-            insert.bind_int(4, static_cast<int64_t>(slot.codec));
-            insert.bind_int(5, static_cast<int64_t>(slot.length));
-            insert.bind_text(6, slot.checksum);
-            insert.bind_blob_static(7, slot.stored, slot.stored_size);
-            insert.step();
-            insert.reset();
-            count_written(slot, report);
+            insert_chunk(insert, table_id, item.field, item.chunk, slot, report);
           }
           done += slot.length;
           writeback.wrote(report.bytes_written - written_before);
           written_before = report.bytes_written;
           if (progress) progress("store", static_cast<double>(done) / static_cast<double>(total));
         });
+    return content.hex();
+  }
+
+  void insert_chunk(Statement& insert, int64_t table_id, size_t field, uint64_t chunk,
+                    const PackSlot& slot, WriteReport& report) const {
+    if (slot.codec == store_format::Codec::kMidrange) raise_format(3);
+    insert.bind_int(1, table_id);
+    insert.bind_text(2, store_format::kFields[field].name);
+    insert.bind_int(3, static_cast<int64_t>(chunk));
+    insert.bind_int(4, static_cast<int64_t>(slot.codec));
+    insert.bind_int(5, static_cast<int64_t>(slot.length));
+    insert.bind_text(6, slot.checksum);
+    insert.bind_blob_static(7, slot.stored, slot.stored_size);
+    insert.step();
+    insert.reset();
+    count_written(slot, report);
+  }
+
+  // One block of a block-by-block write, reused: its fields (lo, hi, sources empty for a
+  // trained table) and whether it is exact (lo = hi = q, sources constant).
+  struct BlockBuffer {
+    std::vector<double> q, lo, hi;
+    std::vector<uint32_t> sources;
+    uint32_t exact = 0;
+    uint32_t constant_sources = 0;  // the value every element of `sources` has, if not 0
+  };
+
+  // Writes the chunks of a table produced block by block, in pair order: each block is filled
+  // into one of a ring of buffers on the calling thread while the chunks before are packed on
+  // TBB and stored; returns the chunked content hash.
+  std::string write_blocks(int64_t table_id, std::string_view name, const TableBlocks& table,
+                           const detail::ValueRules& rules, const std::string& what,
+                           const ProgressFn& progress, WriteReport& report) const {
+    const uint64_t pairs = table.schema.pair_count();
+    const size_t field_count = table.migrated ? store_format::kFields.size() : 1;
+    const uint64_t blocks = (pairs + kBlockPairs - 1) / kBlockPairs;
+    struct Item {
+      size_t field;
+      uint64_t chunk;
+      uint64_t block;
+    };
+    std::vector<Item> items;
+    std::array<std::vector<XXH128_canonical_t>, store_format::kFields.size()> digests;
+    size_t items_per_block = 0;  // of a whole block
+    uint64_t total = 0;
+    for (size_t f = 0; f < field_count; ++f) {
+      const uint64_t bytes = pairs * store_format::kFields[f].element_size;
+      digests[f].resize(chunk_count(bytes));
+      items_per_block += kBlockPairs * store_format::kFields[f].element_size / store_format::kChunkBytes;
+      total += bytes;
+    }
+    for (uint64_t b = 0; b < blocks; ++b) {
+      for (size_t f = 0; f < field_count; ++f) {
+        const uint64_t per_block =
+            kBlockPairs * store_format::kFields[f].element_size / store_format::kChunkBytes;
+        const uint64_t end = std::min<uint64_t>(digests[f].size(), (b + 1) * per_block);
+        for (uint64_t k = b * per_block; k < end; ++k) items.push_back({f, k, b});
+      }
+    }
+    std::vector<PackSlot> slots(2 * batch_size());
+    // in_batches holds at most slots.size() items between the one produced and the oldest not
+    // yet stored: they lie in at most slots.size() / items_per_block + 2 consecutive blocks;
+    // two more let the filler work two blocks ahead.
+    std::vector<BlockBuffer> ring(slots.size() / items_per_block + 4);
+    const uint64_t buffer_pairs = std::min(pairs, kBlockPairs);
+    for (BlockBuffer& buffer : ring) {
+      detail::resize_fresh(buffer.q, buffer_pairs);
+      if (!table.migrated) continue;
+      detail::resize_fresh(buffer.lo, buffer_pairs);
+      detail::resize_fresh(buffer.hi, buffer_pairs);
+      detail::resize_fresh(buffer.sources, buffer_pairs);
+    }
+    const auto fill = [&](uint64_t b) {
+      BlockBuffer& buffer = ring[b % ring.size()];
+      const uint64_t first = b * kBlockPairs;
+      const uint64_t count = std::min(kBlockPairs, pairs - first);
+      const auto part = [count](auto& values) {
+        return values.empty() ? std::span<typename std::decay_t<decltype(values)>::value_type>()
+                              : std::span(values.data(), count);
+      };
+      const PairBlockOut out{first, count, part(buffer.q), part(buffer.lo), part(buffer.hi),
+                             part(buffer.sources)};
+      buffer.exact = table.fill(out);
+      if (buffer.exact != 0 && !table.migrated)
+        throw Error(Error::Kind::kInvalid,
+                    place(name) + ": not written: a block of a trained table cannot be exact");
+      check_block(name, table.schema,
+                  {first, count, out.q, out.lo, out.hi,
+                   std::span<const uint32_t>(out.sources.data(), out.sources.size())},
+                  buffer.exact, rules);
+      if (buffer.exact != 0 && buffer.constant_sources != buffer.exact) {
+        std::fill(buffer.sources.begin(), buffer.sources.end(), buffer.exact);
+        buffer.constant_sources = buffer.exact;
+      } else if (buffer.exact == 0) {
+        buffer.constant_sources = 0;
+      }
+    };
+    // A chunk's bytes in its block's buffer.
+    const auto chunk_data = [&](size_t field, uint64_t chunk, uint64_t b) {
+      const BlockBuffer& buffer = ring[b % ring.size()];
+      const size_t size = store_format::kFields[field].element_size;
+      const uint64_t offset = chunk * store_format::kChunkBytes - b * kBlockPairs * size;
+      const bool same_as_q = buffer.exact != 0 && (field == 1 || field == 2);
+      const auto* base =
+          field == 3 ? reinterpret_cast<const std::byte*>(buffer.sources.data())
+          : same_as_q || field == 0
+              ? reinterpret_cast<const std::byte*>(buffer.q.data())
+              : reinterpret_cast<const std::byte*>((field == 1 ? buffer.lo : buffer.hi).data());
+      return base + offset;
+    };
+    detail::EarlyWriteback writeback(options.journal == StoreOptions::Journal::kWal
+                                         ? std::filesystem::path(path.string() + "-wal")
+                                         : path);
+    Statement insert(db,
+                     "INSERT INTO chunks (table_id, field, chunk, codec, bytes, checksum, data) "
+                     "VALUES (?, ?, ?, ?, ?, ?, ?)",
+                     what);
+    uint64_t done = 0;
+    uint64_t written_before = report.bytes_written;
+    // Filling (the producer's work, e.g. the engine on all cores) overlaps packing on TBB and
+    // storing on this thread.
+    AheadFiller filler(blocks, ring.size(), fill);
+    in_batches(
+        slots, items.size(),
+        [&](size_t i, PackSlot& slot) {
+          const Item& item = items[i];
+          if (i == 0 || items[i - 1].block != item.block) filler.wait(item.block);
+          const size_t size = store_format::kFields[item.field].element_size;
+          const bool interval = item.field == 1 || item.field == 2;
+          slot.load(chunk_data(item.field, item.chunk, item.block),
+                    chunk_length(pairs * size, item.chunk), size,
+                    interval ? chunk_data(0, item.chunk, item.block) : nullptr);
+          slot.want_digest = true;
+          if (item.field == 0 && table.migrated && ring[item.block % ring.size()].exact == 0) {
+            slot.midrange_lo = chunk_data(1, item.chunk, item.block);
+            slot.midrange_hi = chunk_data(2, item.chunk, item.block);
+          }
+        },
+        [](PackSlot& slot) noexcept { slot.pack(); },
+        [&](size_t i, PackSlot& slot) {
+          if (slot.failure) std::rethrow_exception(slot.failure);
+          const Item& item = items[i];
+          digests[item.field][item.chunk] = slot.digest;
+          insert_chunk(insert, table_id, item.field, item.chunk, slot, report);
+          if (i + 1 == items.size() || items[i + 1].block != item.block) filler.release(item.block);
+          done += slot.length;
+          writeback.wrote(report.bytes_written - written_before);
+          written_before = report.bytes_written;
+          if (progress) progress("store", static_cast<double>(done) / static_cast<double>(total));
+        });
+    ContentHash content(true);
+    for (const auto& field : digests)
+      for (const XXH128_canonical_t& digest : field) content.add_digest(digest);
+    raise_format(4);
     return content.hex();
   }
 
@@ -1927,12 +2185,61 @@ WriteReport Store::write(std::string_view name, const QTable& table, std::string
         [&] { return s.write_chunks(table_id, table, what, progress, report, &previous); });
   } else {
     if (existing) s.delete_table(*existing);
-    table_id = s.insert_table_row(name, table, lineage_json, info.created, what);
+    table_id =
+        s.insert_table_row(name, table.schema, table.migrated(), lineage_json, info.created, what);
     content_hash =
         s.in_arena([&] { return s.write_chunks(table_id, table, what, progress, report); });
   }
   s.set_content_hash(table_id, content_hash, what);
   info.content_hash = content_hash;
+  s.put_checksum(table_id, table_checksum(info, schema_json), what);
+  scope.commit();
+  s.after_commit();
+  return report;
+}
+
+WriteReport Store::write(std::string_view name, const TableBlocks& table,
+                         std::string_view lineage_json, const WriteOptions& options,
+                         const ProgressFn& progress) {
+  const Impl& s = *impl_;
+  s.require_writable();
+  assert(table.fill);
+  const uint64_t pairs = table.schema.pair_count();
+  assert(pairs >= 1 && pairs <= kMaxPairs);
+  (void)pairs;
+  const detail::ValueRules rules = s.check_name_and_lineage(name, lineage_json);
+  const std::string what = "writing table " + in_quotes(name);
+  WriteScope scope(s.db, what);
+  s.upgrade_format();
+  const std::string schema_json = table.schema.to_json();
+  TableInfo info{std::string(name),
+                 table.schema.id(),
+                 table.schema.state_count(),
+                 table.schema.action_count(),
+                 table.migrated,
+                 utc_timestamp(),
+                 "",
+                 std::string(lineage_json)};
+  const auto existing = s.find_row(name);
+  if (existing && !options.replace)
+    throw Error(Error::Kind::kExists, s.place(name) + " exists already");
+  if (existing) s.delete_table(*existing);
+  const int64_t table_id =
+      s.insert_table_row(name, table.schema, table.migrated, lineage_json, info.created, what);
+  WriteReport report;
+  info.content_hash = s.in_arena(
+      [&] { return s.write_blocks(table_id, name, table, rules, what, progress, report); });
+  if (table.final_lineage) {
+    info.lineage_json = table.final_lineage();
+    const detail::ValueRules final_rules = s.check_name_and_lineage(name, info.lineage_json);
+    if (final_rules.max_sources != rules.max_sources ||
+        final_rules.q_within_interval != rules.q_within_interval)
+      throw Error(Error::Kind::kInvalid, s.place(name) +
+                                             ": not written: the final lineage has other "
+                                             "sources or another kind than the one checked");
+    s.update_table_row(table_id, info, what);
+  }
+  s.set_content_hash(table_id, info.content_hash, what);
   s.put_checksum(table_id, table_checksum(info, schema_json), what);
   scope.commit();
   s.after_commit();

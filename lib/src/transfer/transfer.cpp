@@ -15,6 +15,7 @@
 #include "relation/value_sets.h"
 #include "transfer/engine.h"
 #include "transfer/fusion.h"
+#include "transfer/transfer_stream.h"
 
 namespace qmigrate {
 
@@ -119,6 +120,36 @@ TransferResult transfer(const Schema& target, std::span<const TransferSource> so
   if (exact) table.exact_sources = static_cast<uint32_t>(sources.size());
   return result;
 }
+
+namespace detail {
+
+struct TransferStream::Impl {
+  Prepared prepared;
+  std::unique_ptr<EngineStream> engine;
+};
+
+TransferStream::TransferStream(const Schema& target, std::span<const TransferSource> sources,
+                               const TransferOptions& options)
+    : impl_(std::make_unique<Impl>()) {
+  TransferOptions quiet = options;
+  quiet.progress = nullptr;
+  impl_->prepared = prepare(target, sources, quiet);
+  impl_->engine = std::make_unique<EngineStream>(impl_->prepared.target,
+                                                 impl_->prepared.engine_sources, quiet);
+}
+
+TransferStream::~TransferStream() = default;
+
+uint32_t TransferStream::fill(uint64_t first, std::span<double> q, std::span<double> lo,
+                              std::span<double> hi, std::span<uint32_t> sources) {
+  assert(lo.size() == q.size() && hi.size() == q.size() && sources.size() == q.size());
+  return impl_->engine->fill(first, q.size(),
+                             EngineOutput{q.data(), lo.data(), hi.data(), sources.data(), 0, {}});
+}
+
+TransferStats TransferStream::stats() const { return impl_->engine->stats(); }
+
+}  // namespace detail
 
 TransferStats transfer_stats(const Schema& target, std::span<const TransferSource> sources,
                              const TransferOptions& options) {
