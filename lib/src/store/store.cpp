@@ -1716,11 +1716,27 @@ struct Store::Impl {
 
   // One block of a block-by-block write, reused: its fields (lo, hi, sources empty for a
   // trained table) and whether it is exact (lo = hi = q, sources constant).
+  // Allocated at its first use and left untouched until the producer writes it, so an exact
+  // block's lo and hi, never written, cost no memory, and a small table allocates one block.
   struct BlockBuffer {
-    std::vector<double> q, lo, hi;
-    std::vector<uint32_t> sources;
+    std::unique_ptr<double[]> q, lo, hi;
+    std::unique_ptr<uint32_t[]> sources;
     uint32_t exact = 0;
     uint32_t constant_sources = 0;  // the value every element of `sources` has, if not 0
+
+    void allocate(uint64_t pairs, bool migrated) {
+      if (q) return;
+      const auto fresh = [pairs](auto& values) {
+        using T = typename std::decay_t<decltype(values)>::element_type;
+        values.reset(new T[pairs]);  // default-initialized: no page touched yet
+        detail::advise_huge_pages(values.get(), pairs * sizeof(T));
+      };
+      fresh(q);
+      if (!migrated) return;
+      fresh(lo);
+      fresh(hi);
+      fresh(sources);
+    }
   };
 
   // Writes the chunks of a table produced block by block, in pair order: each block is filled
@@ -1757,24 +1773,18 @@ struct Store::Impl {
     }
     std::vector<PackSlot> slots(2 * batch_size());
     // in_batches holds at most slots.size() items between the one produced and the oldest not
-    // yet stored: they lie in at most slots.size() / items_per_block + 2 consecutive blocks;
-    // two more let the filler work two blocks ahead.
-    std::vector<BlockBuffer> ring(slots.size() / items_per_block + 4);
-    const uint64_t buffer_pairs = std::min(pairs, kBlockPairs);
-    for (BlockBuffer& buffer : ring) {
-      detail::resize_fresh(buffer.q, buffer_pairs);
-      if (!table.migrated) continue;
-      detail::resize_fresh(buffer.lo, buffer_pairs);
-      detail::resize_fresh(buffer.hi, buffer_pairs);
-      detail::resize_fresh(buffer.sources, buffer_pairs);
-    }
+    // yet stored: they lie in at most slots.size() / items_per_block + 2 consecutive blocks
+    // (fewer slots could deadlock: the filler would wait for a block this thread has yet to
+    // store); one more lets the filler work a block ahead.
+    std::vector<BlockBuffer> ring(std::min<uint64_t>(blocks, slots.size() / items_per_block + 3));
     const auto fill = [&](uint64_t b) {
       BlockBuffer& buffer = ring[b % ring.size()];
+      buffer.allocate(std::min(pairs, kBlockPairs), table.migrated);
       const uint64_t first = b * kBlockPairs;
       const uint64_t count = std::min(kBlockPairs, pairs - first);
       const auto part = [count](auto& values) {
-        return values.empty() ? std::span<typename std::decay_t<decltype(values)>::value_type>()
-                              : std::span(values.data(), count);
+        using T = typename std::decay_t<decltype(values)>::element_type;
+        return values ? std::span<T>(values.get(), count) : std::span<T>();
       };
       const PairBlockOut out{first, count, part(buffer.q), part(buffer.lo), part(buffer.hi),
                              part(buffer.sources)};
@@ -1787,7 +1797,7 @@ struct Store::Impl {
                    std::span<const uint32_t>(out.sources.data(), out.sources.size())},
                   buffer.exact, rules);
       if (buffer.exact != 0 && buffer.constant_sources != buffer.exact) {
-        std::fill(buffer.sources.begin(), buffer.sources.end(), buffer.exact);
+        std::fill_n(buffer.sources.get(), count, buffer.exact);
         buffer.constant_sources = buffer.exact;
       } else if (buffer.exact == 0) {
         buffer.constant_sources = 0;
@@ -1800,10 +1810,10 @@ struct Store::Impl {
       const uint64_t offset = chunk * store_format::kChunkBytes - b * kBlockPairs * size;
       const bool same_as_q = buffer.exact != 0 && (field == 1 || field == 2);
       const auto* base =
-          field == 3 ? reinterpret_cast<const std::byte*>(buffer.sources.data())
+          field == 3 ? reinterpret_cast<const std::byte*>(buffer.sources.get())
           : same_as_q || field == 0
-              ? reinterpret_cast<const std::byte*>(buffer.q.data())
-              : reinterpret_cast<const std::byte*>((field == 1 ? buffer.lo : buffer.hi).data());
+              ? reinterpret_cast<const std::byte*>(buffer.q.get())
+              : reinterpret_cast<const std::byte*>((field == 1 ? buffer.lo : buffer.hi).get());
       return base + offset;
     };
     detail::EarlyWriteback writeback(options.journal == StoreOptions::Journal::kWal
