@@ -238,6 +238,7 @@ MigrationReport migrate(const MigrationRequest& request, const MigrationProgress
   TableBlocks blocks{request.target, true, {}, {}};
   std::optional<TransferResult> whole;
   std::optional<detail::TransferStream> stream;
+  TransferStats streamed_stats;
   double fill_seconds = 0;
   if (request.keep_table) {
     whole = compute(
@@ -265,11 +266,19 @@ MigrationReport migrate(const MigrationRequest& request, const MigrationProgress
       const uint32_t exact = named_by_relation(in.sources, [&] {
         return stream->fill(out.first_pair, out.q, out.lo, out.hi, out.sources);
       });
+      if (out.first_pair + out.size == request.target.pair_count()) {
+        // The last block: the rest of the write (packing, storing) needs neither the engine
+        // nor the sources' values, so it holds its buffers alone (the peak of a table of few
+        // blocks).
+        streamed_stats = stream->stats();
+        stream.reset();
+        std::vector<QTable>().swap(in.tables);
+      }
       fill_seconds += seconds_since(fill_start);
       return exact;
     };
   }
-  const auto stats = [&] { return whole ? whole->stats : stream->stats(); };
+  const auto stats = [&] { return whole ? whole->stats : streamed_stats; };
   blocks.final_lineage = [&] {
     report.lineage = lineage_of(request, in.sources, stats());
     return report.lineage.to_json();

@@ -12,8 +12,8 @@ namespace qmigrate::detail {
 
 class TransferStream {
  public:
-  // Validates and tabulates as transfer() does (the same errors); borrows the sources, which
-  // must outlive the stream. options.progress is not called.
+  // Validates and tabulates as transfer() does (the same errors); borrows the source tables'
+  // values, which must outlive the stream. options.progress is not called.
   TransferStream(const Schema& target, std::span<const TransferSource> sources,
                  const TransferOptions& options);
   TransferStream(const TransferStream&) = delete;
