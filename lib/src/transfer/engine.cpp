@@ -1054,6 +1054,11 @@ class PairPass {
   template <class IntervalAt>
   void run_row_one_source(uint64_t row_begin, uint64_t first, uint64_t last, BlockStats& stats,
                           uint64_t* covered_by, IntervalAt&& interval_at) {
+    // The running statistics in locals, so that they stay in registers: through `stats` and
+    // `covered_by` every pair waited for the previous pair's store (2x the pass's time). The
+    // same additions in the same order: the sums are bit for bit those of the other paths.
+    BlockStats running = stats;
+    uint64_t covered = 0;
     for (uint64_t i = first; i < last; ++i) {
       const SourceInterval interval = interval_at(i);
       FusedInterval fused;
@@ -1063,11 +1068,13 @@ class PairPass {
         fused.hi = interval.hi;
         fused.sources = 1;
         q = estimate_from_interval(options_.estimate, fused.lo, fused.hi);
-        stats.add(fused);
-        ++covered_by[0];
+        running.add(fused);
+        ++covered;
       }
       write(row_begin + i, q, fused);
     }
+    stats = running;
+    covered_by[0] += covered;
   }
 
   void write(uint64_t pair, double q, const FusedInterval& fused) {
