@@ -656,6 +656,9 @@ class PairPass {
   // A head rule of a single-tuple source, flattened: its weight (row_weight of its set, or
   // kEmptyWeight for an empty set) per projection, and the projection's terms in the row number.
   static constexpr uint64_t kEmptyWeight = ~uint64_t{0};
+  // Row lengths (plan_rows): always allowed, and the fewest rows a longer tail must leave.
+  static constexpr uint64_t kShortRowPairs = uint64_t{1} << 12;
+  static constexpr uint64_t kRowsAtLeast = 64;
   // Bound on a flattened rule's projections: its table is at most twice its set_of_projection.
   static constexpr size_t kMaxFlatProjections = size_t{1} << 22;
   struct HeadTerm {
@@ -813,9 +816,15 @@ class PairPass {
   // the min and max over their sums, as in SourcePlan::interval.
   void plan_rows() {
     const size_t feature_count = target_.sizes.size();
+    // Long rows pay where a row's head is costly (a multi-tuple image's list of head offsets:
+    // coarsen at 2^26 computes 0.72x as long with rows of 2^19 pairs as of 8), but the tail's
+    // arrays are built once, on one thread: at most 1/64 of the pairs (or 4096).
+    const uint64_t max_row =
+        std::min(tuning_.max_row_pairs,
+                 std::max<uint64_t>(kShortRowPairs, target_.pair_count / kRowsAtLeast));
     size_t begin = feature_count;
     uint64_t size = 1;
-    while (begin > 0 && size * target_.sizes[begin - 1] <= tuning_.max_row_pairs) {
+    while (begin > 0 && size * target_.sizes[begin - 1] <= max_row) {
       bool separable = true;  // no rule reads features on both sides of begin - 1
       for (size_t s = 0; s < plans_.size() && separable; ++s)
         for (const RuleValueSets& rule : rules_of(s)) {

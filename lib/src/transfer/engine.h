@@ -86,8 +86,9 @@ struct EngineTuning {
   uint64_t min_reuse = 4;
   // The longest row of the row path (estimates from the interval, every source tabled or of
   // single-offset images): a suffix of the target features that no rule reads together with
-  // the others, whose index parts are computed once. 0 disables the row path.
-  uint64_t max_row_pairs = uint64_t{1} << 12;
+  // the others, whose index parts are computed once. Rows longer than 4096 pairs are also
+  // limited to 1/64 of the pairs. 0 disables the row path.
+  uint64_t max_row_pairs = uint64_t{1} << 20;
   // Fold single-set rules into reduced min/max tables.
   bool reduce_fixed_rules = true;
   // Reduce whole-axis fixed rules as min/max over reshaped blocks (Eigen) rather than by the
