@@ -8,7 +8,11 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <cstdlib>
 #include <cstring>
+#include <memory>
+#include <new>
+#include <type_traits>
 #include <vector>
 
 #if defined(__linux__)
@@ -28,6 +32,26 @@ inline void advise_huge_pages(void* data, size_t bytes) {
   (void)data;
   (void)bytes;
 #endif
+}
+
+struct FreeDeleter {
+  void operator()(void* data) const noexcept { std::free(data); }
+};
+template <class T>
+using HugeArray = std::unique_ptr<T[], FreeDeleter>;
+
+// An array of n T, not initialized (no page touched), in whole 2 MiB pages offered as huge
+// pages: allocated apart, a buffer of a few MiB would otherwise have up to 2 MiB at each end in
+// 4 KiB pages, whose first touch costs far more per byte on a VM.
+template <class T>
+HugeArray<T> huge_array(size_t n) {
+  static_assert(std::is_trivial_v<T>);
+  constexpr size_t kHuge = size_t{2} << 20;
+  const size_t bytes = (n * sizeof(T) + kHuge - 1) / kHuge * kHuge;
+  void* data = std::aligned_alloc(kHuge, bytes);
+  if (data == nullptr) throw std::bad_alloc();
+  advise_huge_pages(data, bytes);
+  return HugeArray<T>(static_cast<T*>(data));
 }
 
 // Sizes `values` to n zeros, for a large buffer about to be filled: offers it huge pages,

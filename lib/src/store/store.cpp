@@ -1719,17 +1719,15 @@ struct Store::Impl {
   // Allocated at its first use and left untouched until the producer writes it, so an exact
   // block's lo and hi, never written, cost no memory, and a small table allocates one block.
   struct BlockBuffer {
-    std::unique_ptr<double[]> q, lo, hi;
-    std::unique_ptr<uint32_t[]> sources;
+    detail::HugeArray<double> q, lo, hi;
+    detail::HugeArray<uint32_t> sources;
     uint32_t exact = 0;
     uint32_t constant_sources = 0;  // the value every element of `sources` has, if not 0
 
     void allocate(uint64_t pairs, bool migrated) {
       if (q) return;
       const auto fresh = [pairs](auto& values) {
-        using T = typename std::decay_t<decltype(values)>::element_type;
-        values.reset(new T[pairs]);  // default-initialized: no page touched yet
-        detail::advise_huge_pages(values.get(), pairs * sizeof(T));
+        values = detail::huge_array<typename std::decay_t<decltype(values)>::element_type>(pairs);
       };
       fresh(q);
       if (!migrated) return;
