@@ -245,7 +245,7 @@ class Store {
                     const WriteOptions& options = {}, const ProgressFn& progress = {});
   // The same for a table produced block by block (TableBlocks): memory stays bounded (a few
   // blocks of 1Mi pairs) whatever the table's size, and producing a block overlaps compressing
-  // and storing the ones before. `lineage_json` gives the value rules the blocks are checked
+  // the ones before. `lineage_json` gives the value rules the blocks are checked
   // against. The stored table's content hash is then the hash of its chunks' hashes (prefixed
   // "chunks:"; TableInfo::content_hash), which makes the file format version 4.
   // options.only_changed_chunks does not apply (the table is written whole).

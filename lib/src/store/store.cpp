@@ -29,7 +29,6 @@
 #include <chrono>
 #include <cinttypes>
 #include <climits>
-#include <condition_variable>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -37,11 +36,9 @@
 #include <exception>
 #include <map>
 #include <memory>
-#include <mutex>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <system_error>
-#include <thread>
 #include <utility>
 
 #include "common/huge_pages.h"
@@ -610,75 +607,6 @@ uint64_t chunk_length(uint64_t bytes, uint64_t chunk) {
 }
 
 }  // namespace
-
-// Runs fill(b) for blocks b = 0, 1, ... on its own thread, ahead of their use, each into slot
-// b % slots of a ring: block b is filled once block b - slots was released (its buffer is
-// free). wait(b) returns once block b is filled (rethrowing what its fill threw); release(b)
-// frees its slot. Stopped and joined on destruction (after the block being filled).
-class AheadFiller {
- public:
-  AheadFiller(uint64_t blocks, size_t slots, std::function<void(uint64_t)> fill)
-      : blocks_(blocks), slots_(slots), fill_(std::move(fill)), thread_([this] { run(); }) {}
-  AheadFiller(const AheadFiller&) = delete;
-  AheadFiller& operator=(const AheadFiller&) = delete;
-  ~AheadFiller() {
-    {
-      const std::lock_guard lock(mutex_);
-      stop_ = true;
-    }
-    changed_.notify_all();
-    thread_.join();
-  }
-
-  void wait(uint64_t block) {
-    std::unique_lock lock(mutex_);
-    changed_.wait(lock, [&] { return filled_ > block || failure_; });
-    if (filled_ <= block) std::rethrow_exception(failure_);
-  }
-
-  void release(uint64_t block) {
-    {
-      const std::lock_guard lock(mutex_);
-      released_ = block + 1;
-    }
-    changed_.notify_all();
-  }
-
- private:
-  void run() {
-    for (uint64_t block = 0; block < blocks_; ++block) {
-      {
-        std::unique_lock lock(mutex_);
-        changed_.wait(lock, [&] { return stop_ || block < released_ + slots_; });
-        if (stop_) return;
-      }
-      try {
-        fill_(block);
-      } catch (...) {
-        const std::lock_guard lock(mutex_);
-        failure_ = std::current_exception();
-        changed_.notify_all();
-        return;
-      }
-      {
-        const std::lock_guard lock(mutex_);
-        filled_ = block + 1;
-      }
-      changed_.notify_all();
-    }
-  }
-
-  const uint64_t blocks_;
-  const size_t slots_;
-  const std::function<void(uint64_t)> fill_;
-  std::mutex mutex_;
-  std::condition_variable changed_;
-  uint64_t filled_ = 0;    // blocks filled
-  uint64_t released_ = 0;  // blocks released
-  bool stop_ = false;
-  std::exception_ptr failure_;
-  std::thread thread_;  // last: starts once the rest is constructed
-};
 
 struct Store::Impl {
   std::filesystem::path path;
@@ -1771,10 +1699,8 @@ struct Store::Impl {
     }
     std::vector<PackSlot> slots(2 * batch_size());
     // in_batches holds at most slots.size() items between the one produced and the oldest not
-    // yet stored: they lie in at most slots.size() / items_per_block + 2 consecutive blocks
-    // (fewer slots could deadlock: the filler would wait for a block this thread has yet to
-    // store); one more lets the filler work a block ahead.
-    std::vector<BlockBuffer> ring(std::min<uint64_t>(blocks, slots.size() / items_per_block + 3));
+    // yet stored: they lie in at most slots.size() / items_per_block + 2 consecutive blocks.
+    std::vector<BlockBuffer> ring(std::min<uint64_t>(blocks, slots.size() / items_per_block + 2));
     const auto fill = [&](uint64_t b) {
       BlockBuffer& buffer = ring[b % ring.size()];
       buffer.allocate(std::min(pairs, kBlockPairs), table.migrated);
@@ -1823,14 +1749,15 @@ struct Store::Impl {
                      what);
     uint64_t done = 0;
     uint64_t written_before = report.bytes_written;
-    // Filling (the producer's work, e.g. the engine on all cores) overlaps packing on TBB and
-    // storing on this thread.
-    AheadFiller filler(blocks, ring.size(), fill);
+    // Filling a block (the producer's work: the engine, on all cores) overlaps packing the
+    // chunks before on TBB. It runs here, on the calling thread: on a thread of its own, ahead,
+    // the engine took 3x the CPU per pair on the crossroad migration (0.30 s against 0.10 s)
+    // and gained nothing at 2^24-2^26 pairs (0.89-1.01x the wall time on the calling thread).
     in_batches(
         slots, items.size(),
         [&](size_t i, PackSlot& slot) {
           const Item& item = items[i];
-          if (i == 0 || items[i - 1].block != item.block) filler.wait(item.block);
+          if (i == 0 || items[i - 1].block != item.block) fill(item.block);
           const size_t size = store_format::kFields[item.field].element_size;
           const bool interval = item.field == 1 || item.field == 2;
           slot.load(chunk_data(item.field, item.chunk, item.block),
@@ -1848,7 +1775,6 @@ struct Store::Impl {
           const Item& item = items[i];
           digests[item.field][item.chunk] = slot.digest;
           insert_chunk(insert, table_id, item.field, item.chunk, slot, report);
-          if (i + 1 == items.size() || items[i + 1].block != item.block) filler.release(item.block);
           done += slot.length;
           writeback.wrote(report.bytes_written - written_before);
           written_before = report.bytes_written;
