@@ -1798,6 +1798,32 @@ struct Store::Impl {
     }
   }
 
+  // The row of a table about to be written: its info (no content hash yet) and the table of
+  // that name it replaces, refused unless `replace`.
+  struct NewTable {
+    TableInfo info;
+    std::string schema_json;
+    std::optional<TableRow> existing;
+  };
+  NewTable new_table(std::string_view name, const Schema& schema, bool migrated,
+                     std::string_view lineage_json, bool replace) const {
+    NewTable t{TableInfo{std::string(name), schema.id(), schema.state_count(),
+                         schema.action_count(), migrated, utc_timestamp(), "",
+                         std::string(lineage_json)},
+               schema.to_json(), find_row(name)};
+    if (t.existing && !replace) throw Error(Error::Kind::kExists, place(name) + " exists already");
+    return t;
+  }
+
+  // Records the written table's content hash and checksum, and commits.
+  void finish_write(int64_t table_id, const NewTable& t, WriteScope& scope,
+                    const std::string& what) const {
+    set_content_hash(table_id, t.info.content_hash, what);
+    put_checksum(table_id, table_checksum(t.info, t.schema_json), what);
+    scope.commit();
+    after_commit();
+  }
+
   // Updates the row of a table rewritten in place (only_changed_chunks).
   void update_table_row(int64_t table_id, const TableInfo& info, const std::string& what) const {
     Statement update(db, "UPDATE tables SET created = ?, lineage = ? WHERE id = ?", what);
@@ -2095,40 +2121,26 @@ WriteReport Store::write(std::string_view name, const QTable& table, std::string
   const std::string what = "writing table " + in_quotes(name);
   WriteScope scope(s.db, what);
   s.upgrade_format();
-  const std::string schema_json = table.schema.to_json();
-  TableInfo info{std::string(name),
-                 table.schema.id(),
-                 table.schema.state_count(),
-                 table.schema.action_count(),
-                 table.migrated(),
-                 utc_timestamp(),
-                 "",
-                 std::string(lineage_json)};
-  const auto existing = s.find_row(name);
-  if (existing && !options.replace)
-    throw Error(Error::Kind::kExists, s.place(name) + " exists already");
+  Impl::NewTable t =
+      s.new_table(name, table.schema, table.migrated(), lineage_json, options.replace);
+  const std::optional<TableRow>& existing = t.existing;
   WriteReport report;
   int64_t table_id = 0;
-  std::string content_hash;
-  if (existing && options.only_changed_chunks && existing->info.migrated == info.migrated &&
-      s.schema_json_of(*existing, what) == schema_json) {
+  if (existing && options.only_changed_chunks && existing->info.migrated == t.info.migrated &&
+      s.schema_json_of(*existing, what) == t.schema_json) {
     table_id = existing->id;
-    s.update_table_row(table_id, info, what);
+    s.update_table_row(table_id, t.info, what);
     const Impl::StoredChunks previous = s.stored_chunks(table_id, what);
-    content_hash = s.in_arena(
+    t.info.content_hash = s.in_arena(
         [&] { return s.write_chunks(table_id, table, what, progress, report, &previous); });
   } else {
     if (existing) s.delete_table(*existing);
-    table_id =
-        s.insert_table_row(name, table.schema, table.migrated(), lineage_json, info.created, what);
-    content_hash =
+    table_id = s.insert_table_row(name, table.schema, table.migrated(), lineage_json,
+                                  t.info.created, what);
+    t.info.content_hash =
         s.in_arena([&] { return s.write_chunks(table_id, table, what, progress, report); });
   }
-  s.set_content_hash(table_id, content_hash, what);
-  info.content_hash = content_hash;
-  s.put_checksum(table_id, table_checksum(info, schema_json), what);
-  scope.commit();
-  s.after_commit();
+  s.finish_write(table_id, t, scope, what);
   return report;
 }
 
@@ -2145,38 +2157,24 @@ WriteReport Store::write(std::string_view name, const TableBlocks& table,
   const std::string what = "writing table " + in_quotes(name);
   WriteScope scope(s.db, what);
   s.upgrade_format();
-  const std::string schema_json = table.schema.to_json();
-  TableInfo info{std::string(name),
-                 table.schema.id(),
-                 table.schema.state_count(),
-                 table.schema.action_count(),
-                 table.migrated,
-                 utc_timestamp(),
-                 "",
-                 std::string(lineage_json)};
-  const auto existing = s.find_row(name);
-  if (existing && !options.replace)
-    throw Error(Error::Kind::kExists, s.place(name) + " exists already");
-  if (existing) s.delete_table(*existing);
+  Impl::NewTable t = s.new_table(name, table.schema, table.migrated, lineage_json, options.replace);
+  if (t.existing) s.delete_table(*t.existing);
   const int64_t table_id =
-      s.insert_table_row(name, table.schema, table.migrated, lineage_json, info.created, what);
+      s.insert_table_row(name, table.schema, table.migrated, lineage_json, t.info.created, what);
   WriteReport report;
-  info.content_hash = s.in_arena(
+  t.info.content_hash = s.in_arena(
       [&] { return s.write_blocks(table_id, name, table, rules, what, progress, report); });
   if (table.final_lineage) {
-    info.lineage_json = table.final_lineage();
-    const detail::ValueRules final_rules = s.check_name_and_lineage(name, info.lineage_json);
+    t.info.lineage_json = table.final_lineage();
+    const detail::ValueRules final_rules = s.check_name_and_lineage(name, t.info.lineage_json);
     if (final_rules.max_sources != rules.max_sources ||
         final_rules.q_within_interval != rules.q_within_interval)
       throw Error(Error::Kind::kInvalid, s.place(name) +
                                              ": not written: the final lineage has other "
                                              "sources or another kind than the one checked");
-    s.update_table_row(table_id, info, what);
+    s.update_table_row(table_id, t.info, what);
   }
-  s.set_content_hash(table_id, info.content_hash, what);
-  s.put_checksum(table_id, table_checksum(info, schema_json), what);
-  scope.commit();
-  s.after_commit();
+  s.finish_write(table_id, t, scope, what);
   return report;
 }
 
