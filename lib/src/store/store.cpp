@@ -1542,15 +1542,8 @@ struct Store::Impl {
     ContentHash content;
     uint64_t done = 0;
     uint64_t written_before = report.bytes_written;  // what the writeback hint has counted
-    // SQLite writes the pages of the new chunks as its cache spills: the rollback journal's into
-    // the store itself, WAL's into its log.
-    detail::EarlyWriteback writeback(options.journal == StoreOptions::Journal::kWal
-                                         ? std::filesystem::path(path.string() + "-wal")
-                                         : path);
-    Statement insert(db,
-                     "INSERT INTO chunks (table_id, field, chunk, codec, bytes, checksum, data) "
-                     "VALUES (?, ?, ?, ?, ?, ?, ?)",
-                     what);
+    detail::EarlyWriteback writeback = writeback_of_chunks();
+    Statement insert = chunk_insert(what);
     Statement update(db,
                      "UPDATE chunks SET codec = ?, bytes = ?, checksum = ?, data = ? WHERE "
                      "rowid = ?",
@@ -1627,6 +1620,22 @@ struct Store::Impl {
     return content.hex();
   }
 
+  // SQLite writes the pages of new chunks as its cache spills: the rollback journal's into the
+  // store itself, WAL's into its log.
+  detail::EarlyWriteback writeback_of_chunks() const {
+    return detail::EarlyWriteback(options.journal == StoreOptions::Journal::kWal
+                                      ? std::filesystem::path(path.string() + "-wal")
+                                      : path);
+  }
+
+  Statement chunk_insert(const std::string& what) const {
+    return Statement(db,
+                     "INSERT INTO chunks (table_id, field, chunk, codec, bytes, checksum, data) "
+                     "VALUES (?, ?, ?, ?, ?, ?, ?)",
+                     what);
+  }
+
+  // Stores one packed chunk of a new table (insert: chunk_insert()).
   void insert_chunk(Statement& insert, int64_t table_id, size_t field, uint64_t chunk,
                     const PackSlot& slot, WriteReport& report) const {
     if (slot.codec == store_format::Codec::kMidrange) raise_format(3);
@@ -1740,13 +1749,8 @@ struct Store::Impl {
               : reinterpret_cast<const std::byte*>((field == 1 ? buffer.lo : buffer.hi).get());
       return base + offset;
     };
-    detail::EarlyWriteback writeback(options.journal == StoreOptions::Journal::kWal
-                                         ? std::filesystem::path(path.string() + "-wal")
-                                         : path);
-    Statement insert(db,
-                     "INSERT INTO chunks (table_id, field, chunk, codec, bytes, checksum, data) "
-                     "VALUES (?, ?, ?, ?, ?, ?, ?)",
-                     what);
+    detail::EarlyWriteback writeback = writeback_of_chunks();
+    Statement insert = chunk_insert(what);
     uint64_t done = 0;
     uint64_t written_before = report.bytes_written;
     // Filling a block (the producer's work: the engine, on all cores) overlaps packing the
