@@ -55,8 +55,8 @@ QTable two_source_table(const Schema& schema) {
   return t;
 }
 
-// `table` (borrowed) as blocks: a block whose pairs are all covered by both sources with lo = hi = q is
-// handed over as exact (q alone), the others in full. Counts the blocks it filled.
+// `table` (borrowed) as blocks: a block whose pairs are all covered by both sources with lo = hi =
+// q is handed over as exact (q alone), the others in full. Counts the blocks it filled.
 TableBlocks blocks_of(const QTable& table, int* filled = nullptr) {
   TableBlocks blocks{table.schema, table.migrated(), {}, {}};
   blocks.fill = [&table, filled](const PairBlockOut& out) -> uint32_t {
@@ -67,8 +67,8 @@ TableBlocks blocks_of(const QTable& table, int* filled = nullptr) {
     if (!table.migrated()) return 0;
     bool exact = true;
     for (uint64_t i = out.first_pair; i < out.first_pair + out.size && exact; ++i)
-      exact = table.sources[i] == 2 && std::bit_cast<uint64_t>(table.lo[i]) ==
-                                           std::bit_cast<uint64_t>(table.q[i]) &&
+      exact = table.sources[i] == 2 &&
+              std::bit_cast<uint64_t>(table.lo[i]) == std::bit_cast<uint64_t>(table.q[i]) &&
               std::bit_cast<uint64_t>(table.hi[i]) == std::bit_cast<uint64_t>(table.q[i]);
     if (exact) return 2;
     std::copy_n(table.lo.begin() + first, size, out.lo.begin());

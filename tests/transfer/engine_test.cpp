@@ -177,7 +177,8 @@ EngineRun run(const HandCase& c, const TransferOptions& options, const EngineTun
     out.lo.assign(n, 123.0);
     out.hi.assign(n, 123.0);
     out.sources.assign(n, 99);
-    return detail::EngineOutput{out.q.data(), out.lo.data(), out.hi.data(), out.sources.data(), 0, {}};
+    return detail::EngineOutput{
+        out.q.data(), out.lo.data(), out.hi.data(), out.sources.data(), 0, {}};
   };
   if (!exact_only) {
     out.stats = detail::run_engine(c.target, sources, options, full(), tuning);

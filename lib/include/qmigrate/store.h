@@ -249,9 +249,8 @@ class Store {
   // against. The stored table's content hash is then the hash of its chunks' hashes (prefixed
   // "chunks:"; TableInfo::content_hash), which makes the file format version 4.
   // options.only_changed_chunks does not apply (the table is written whole).
-  WriteReport write(std::string_view name, const TableBlocks& table,
-                    std::string_view lineage_json, const WriteOptions& options = {},
-                    const ProgressFn& progress = {});
+  WriteReport write(std::string_view name, const TableBlocks& table, std::string_view lineage_json,
+                    const WriteOptions& options = {}, const ProgressFn& progress = {});
 
   // Removes the named tables (with their payloads) in one transaction. Every name must exist
   // (else Error(kNotFound), nothing removed). A table that a stored learner record refers to

@@ -1420,8 +1420,8 @@ struct Store::Impl {
                 ", more than the " + std::to_string(rules.max_sources) + " sources of its lineage";
     } else if (exact_sources > 0) {
       // lo = hi = q, covered: every rule holds exactly when q is finite, so q alone is checked.
-      problem = detail::check_values({block.first_pair, block.size, block.q, {}, {}, {}}, rules,
-                                     schema);
+      problem =
+          detail::check_values({block.first_pair, block.size, block.q, {}, {}, {}}, rules, schema);
     } else {
       problem = detail::check_values(block, rules, schema);
     }
@@ -1695,7 +1695,8 @@ struct Store::Impl {
     for (size_t f = 0; f < field_count; ++f) {
       const uint64_t bytes = pairs * store_format::kFields[f].element_size;
       digests[f].resize(chunk_count(bytes));
-      items_per_block += kBlockPairs * store_format::kFields[f].element_size / store_format::kChunkBytes;
+      items_per_block +=
+          kBlockPairs * store_format::kFields[f].element_size / store_format::kChunkBytes;
       total += bytes;
     }
     for (uint64_t b = 0; b < blocks; ++b) {
@@ -1719,8 +1720,8 @@ struct Store::Impl {
         using T = typename std::decay_t<decltype(values)>::element_type;
         return values ? std::span<T>(values.get(), count) : std::span<T>();
       };
-      const PairBlockOut out{first, count, part(buffer.q), part(buffer.lo), part(buffer.hi),
-                             part(buffer.sources)};
+      const PairBlockOut out{first,           count,           part(buffer.q),
+                             part(buffer.lo), part(buffer.hi), part(buffer.sources)};
       buffer.exact = table.fill(out);
       if (buffer.exact != 0 && !table.migrated)
         throw Error(Error::Kind::kInvalid,
@@ -1811,10 +1812,10 @@ struct Store::Impl {
   };
   NewTable new_table(std::string_view name, const Schema& schema, bool migrated,
                      std::string_view lineage_json, bool replace) const {
-    NewTable t{TableInfo{std::string(name), schema.id(), schema.state_count(),
-                         schema.action_count(), migrated, utc_timestamp(), "",
-                         std::string(lineage_json)},
-               schema.to_json(), find_row(name)};
+    NewTable t{
+        TableInfo{std::string(name), schema.id(), schema.state_count(), schema.action_count(),
+                  migrated, utc_timestamp(), "", std::string(lineage_json)},
+        schema.to_json(), find_row(name)};
     if (t.existing && !replace) throw Error(Error::Kind::kExists, place(name) + " exists already");
     return t;
   }

@@ -601,8 +601,8 @@ class PairPass {
  public:
   // exact_only: the pass writes q alone and checks that every pair is exact (exact()).
   PairPass(const PairLayout& target, std::span<const std::unique_ptr<SourcePlan>> plans,
-           std::span<const EngineSource> sources, const TransferOptions& options,
-           bool exact_only, const EngineTuning& tuning, BlockTallies& tallies)
+           std::span<const EngineSource> sources, const TransferOptions& options, bool exact_only,
+           const EngineTuning& tuning, BlockTallies& tallies)
       : target_(target),
         plans_(plans),
         sources_(sources),

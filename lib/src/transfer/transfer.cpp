@@ -134,8 +134,8 @@ TransferStream::TransferStream(const Schema& target, std::span<const TransferSou
   TransferOptions quiet = options;
   quiet.progress = nullptr;
   impl_->prepared = prepare(target, sources, quiet);
-  impl_->engine = std::make_unique<EngineStream>(impl_->prepared.target,
-                                                 impl_->prepared.engine_sources, quiet);
+  impl_->engine =
+      std::make_unique<EngineStream>(impl_->prepared.target, impl_->prepared.engine_sources, quiet);
 }
 
 TransferStream::~TransferStream() = default;
