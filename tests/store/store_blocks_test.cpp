@@ -89,7 +89,7 @@ std::string chunk_rows(const std::filesystem::path& db, const std::string& name)
       name + "' ORDER BY field, chunk)");
 }
 
-// The chunked content hash by its definition: XXH3-128 of the canonical XXH3-128 of every 4 MiB
+// The chunked content hash by its definition: XXH3-128 of the canonical XXH3-64 of every 4 MiB
 // chunk of each field's little-endian bytes, fields in order q, lo, hi, sources.
 std::string chunked_hash(const QTable& t) {
   XXH3_state_t* state = XXH3_createState();
@@ -97,9 +97,9 @@ std::string chunked_hash(const QTable& t) {
   const auto add = [&](const void* data, size_t bytes) {
     const auto* p = static_cast<const unsigned char*>(data);
     for (size_t at = 0; at < bytes; at += size_t{4} << 20) {
-      XXH128_canonical_t canonical;
-      XXH128_canonicalFromHash(&canonical,
-                               XXH3_128bits(p + at, std::min(bytes - at, size_t{4} << 20)));
+      XXH64_canonical_t canonical;
+      XXH64_canonicalFromHash(&canonical,
+                              XXH3_64bits(p + at, std::min(bytes - at, size_t{4} << 20)));
       XXH3_128bits_update(state, canonical.digest, sizeof canonical.digest);
     }
   };

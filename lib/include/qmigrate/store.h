@@ -45,7 +45,7 @@ struct TableInfo {
   bool migrated = false;
   std::string created;  // UTC, ISO 8601 ("2026-12-14T17:30:00Z")
   // Hex XXH3-128 of the payload bytes, fields in order q, lo, hi, sources; or, for a table
-  // written block by block, "chunks:" and the hex XXH3-128 of the XXH3-128 of each 4 MiB chunk
+  // written block by block, "chunks:" and the hex XXH3-128 of the XXH3-64 of each 4 MiB chunk
   // of those bytes, in the same order (format 4).
   std::string content_hash;
   std::string lineage_json;  // a JSON object; "{}" when the table has no lineage

@@ -15,10 +15,10 @@
 // a store without one stays readable by the readers of version 2 (deployed controllers).
 //
 // Version 4 adds the chunked content hash: a table written block by block (a migration)
-// records as content_hash "chunks:" and the XXH3-128 of the canonical XXH3-128 of each raw
-// chunk, field by field, chunk by chunk, instead of the XXH3-128 of the raw bytes, so that it is
-// computed as the chunks are produced in pair order. A write that stores such a table raises
-// its file to version 4 in its transaction.
+// records as content_hash "chunks:" and the XXH3-128 of the canonical XXH3-64 of each raw
+// chunk (for a chunk stored raw, its checksum), field by field, chunk by chunk, instead of the
+// XXH3-128 of the raw bytes, so that it is computed as the chunks are produced in pair order. A
+// write that stores such a table raises its file to version 4 in its transaction.
 #pragma once
 
 #include <array>

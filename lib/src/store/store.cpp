@@ -115,18 +115,16 @@ bool is_chunked_hash(std::string_view content_hash) {
 }
 
 // The XXH3-128 content hash of a table's payload, fed its raw chunks in field and chunk order:
-// of their bytes, or (chunked, format 4) of each chunk's canonical XXH3-128.
+// of their bytes, or (chunked, format 4) of each chunk's canonical XXH3-64, which for a chunk
+// stored raw is its checksum.
 class ContentHash {
  public:
   explicit ContentHash(bool chunked = false) : chunked_(chunked), state_(XXH3_createState()) {
     if (state_ == nullptr) throw std::bad_alloc();
     XXH3_128bits_reset(state_.get());
   }
-  static XXH128_canonical_t digest(const std::byte* data, size_t size) {
-    XXH128_canonical_t canonical;
-    XXH128_canonicalFromHash(&canonical, XXH3_128bits(data, size));
-    return canonical;
-  }
+  static uint64_t digest(const std::byte* data, size_t size) { return XXH3_64bits(data, size); }
+  bool chunked() const { return chunked_; }
   void update(const std::byte* data, size_t size) {
     if (chunked_) {
       add_digest(digest(data, size));
@@ -134,7 +132,9 @@ class ContentHash {
       XXH3_128bits_update(state_.get(), data, size);
     }
   }
-  void add_digest(const XXH128_canonical_t& canonical) {
+  void add_digest(uint64_t digest) {
+    XXH64_canonical_t canonical;
+    XXH64_canonicalFromHash(&canonical, digest);
     XXH3_128bits_update(state_.get(), canonical.digest, sizeof canonical.digest);
   }
   std::string hex() const {
@@ -467,7 +467,7 @@ struct PackSlot {
   const std::byte* midrange_hi = nullptr;
   // A block-by-block write: the chunk's content hash (ContentHash::digest of its raw bytes).
   bool want_digest = false;
-  XXH128_canonical_t digest{};
+  uint64_t digest = 0;
   // The stored chunk this one replaces (only_changed_chunks), when it is as long: a chunk equal
   // to it is kept as it is, found without compressing (a raw one by its checksum, a zstd one by
   // decoding its frame, several times faster than compressing).
@@ -591,8 +591,11 @@ struct PackSlot {
           stored_size = size;
         }
       }
-      if (codec != store_format::Codec::kRaw || checksum.empty())
+      if (codec == store_format::Codec::kRaw && checksum.empty() && want_digest) {
+        checksum = hex64(digest);  // stored == raw: its XXH3-64, computed once
+      } else if (codec != store_format::Codec::kRaw || checksum.empty()) {
         checksum = checksum_of(stored, stored_size);
+      }
     } catch (...) {
       failure = std::current_exception();
     }
@@ -1287,6 +1290,10 @@ struct Store::Impl {
             problems.add(place(row.info.name, slot.problem_field, item.chunk) + ": " +
                          slot.problem);
             intact = false;
+          } else if (content.chunked() && item.ref->codec == store_format::Codec::kRaw) {
+            // Stored raw (also q's chunk in place of a kSameAsQ one): its checksum, verified
+            // above, is the XXH3-64 of its raw bytes.
+            content.add_digest(std::stoull(item.ref->checksum, nullptr, 16));
           } else {
             content.update(slot.chunk.raw, item.ref->bytes);
           }
@@ -1689,7 +1696,7 @@ struct Store::Impl {
       uint64_t block;
     };
     std::vector<Item> items;
-    std::array<std::vector<XXH128_canonical_t>, store_format::kFields.size()> digests;
+    std::array<std::vector<uint64_t>, store_format::kFields.size()> digests;
     size_t items_per_block = 0;  // of a whole block
     uint64_t total = 0;
     for (size_t f = 0; f < field_count; ++f) {
@@ -1787,7 +1794,7 @@ struct Store::Impl {
         });
     ContentHash content(true);
     for (const auto& field : digests)
-      for (const XXH128_canonical_t& digest : field) content.add_digest(digest);
+      for (const uint64_t digest : field) content.add_digest(digest);
     raise_format(4);
     return content.hex();
   }
