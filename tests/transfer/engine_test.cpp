@@ -273,8 +273,11 @@ void check_stream(const HandCase& c, const TransferOptions& options, const Engin
     const auto [first, count] = windows[w];
     std::vector<double> q(count, 321.0), lo(count, 321.0), hi(count, 321.0);
     std::vector<uint32_t> counts(count, 77);
+    const auto full = [&] {
+      return detail::EngineOutput{q.data(), lo.data(), hi.data(), counts.data(), 0, {}};
+    };
     const uint32_t exact = stream.fill(
-        first, count, detail::EngineOutput{q.data(), lo.data(), hi.data(), counts.data(), 0, {}});
+        first, count, detail::EngineOutput{q.data(), nullptr, nullptr, nullptr, 0, full});
     bool window_exact = single_tuple_sets(c);
     for (uint64_t i = 0; i < count; ++i) {
       const uint64_t t = first + i;

@@ -1145,39 +1145,12 @@ class PairPass {
 TransferStats run_engine(const PairLayout& target, std::span<const EngineSource> sources,
                          const TransferOptions& options, const EngineOutput& output,
                          const EngineTuning& tuning, bool* exact) {
-  assert(tuning.block_pairs > 0);
-  assert(!output.widen || (output.q != nullptr && output.lo == nullptr && output.hi == nullptr &&
-                           output.sources == nullptr));
   assert(output.first_pair == 0);
-  TransferStats stats;
-  bool stood = static_cast<bool>(output.widen);
-  tbb::task_arena arena(options.threads > 0 ? options.threads : tbb::task_arena::automatic);
-  arena.execute([&] {
-    std::vector<std::unique_ptr<SourcePlan>> plans;
-    for (const EngineSource& source : sources)
-      plans.push_back(std::make_unique<SourcePlan>(source, target, tuning));
-    for (const auto& plan : plans) stood = stood && plan->points();
-    const uint64_t blocks = PairPass::block_count(target, tuning);
-    BlockTallies tallies(blocks, plans.size());
-    if (stood) {
-      PairPass pass(target, plans, sources, options, true, tuning, tallies);
-      pass.run(0, blocks, output);
-      stood = pass.exact();
-      if (stood) {
-        stats = tallies.sum(target.pair_count);
-        return;
-      }
-    }
-    const EngineOutput full =
-        output.widen ? output.widen()
-                     : EngineOutput{output.q, output.lo, output.hi, output.sources, 0, {}};
-    PairPass pass(target, plans, sources, options, false, tuning, tallies);
-    pass.run(0, blocks, full);
-    stats = tallies.sum(target.pair_count);
-  });
+  EngineStream stream(target, sources, options, tuning);
+  const bool stood = stream.fill(0, target.pair_count, output) != 0;
   if (exact != nullptr) *exact = stood;
   if (options.progress) options.progress("compute", 1.0);
-  return stats;
+  return stream.stats();
 }
 
 struct EngineStream::Impl {
@@ -1192,12 +1165,18 @@ struct EngineStream::Impl {
     arena.execute([&] {
       for (const EngineSource& source : sources)
         plans.push_back(std::make_unique<SourcePlan>(source, target, tuning));
-      bool points = true;
-      for (const auto& plan : plans) points = points && plan->points();
-      if (points)
-        exact_pass =
-            std::make_unique<PairPass>(target, plans, sources, options, true, tuning, tallies);
     });
+    points =
+        std::all_of(plans.begin(), plans.end(), [](const auto& plan) { return plan->points(); });
+  }
+
+  // The exact-only or the full pass, made at the first window that needs it.
+  PairPass& pass(bool exact_only) {
+    std::unique_ptr<PairPass>& made = exact_only ? exact_pass : full_pass;
+    if (!made)
+      made =
+          std::make_unique<PairPass>(target, plans, sources, options, exact_only, tuning, tallies);
+    return *made;
   }
 
   const PairLayout& target;
@@ -1207,8 +1186,8 @@ struct EngineStream::Impl {
   tbb::task_arena arena;
   BlockTallies tallies;
   std::vector<std::unique_ptr<SourcePlan>> plans;
-  std::unique_ptr<PairPass> exact_pass;  // when every source's images are single tuples
-  std::unique_ptr<PairPass> full_pass;   // made at the first window that needs it
+  bool points = false;  // every source's images are single tuples
+  std::unique_ptr<PairPass> exact_pass, full_pass;
 };
 
 EngineStream::EngineStream(const PairLayout& target, std::span<const EngineSource> sources,
@@ -1224,25 +1203,25 @@ uint32_t EngineStream::fill(uint64_t first, uint64_t count, const EngineOutput& 
   const uint64_t block_pairs = s.tuning.block_pairs;
   assert(count > 0 && first % block_pairs == 0 && first + count <= s.target.pair_count);
   assert(count % block_pairs == 0 || first + count == s.target.pair_count);
-  assert(!output.widen && output.q != nullptr);
+  assert(!output.widen || (output.q != nullptr && output.lo == nullptr && output.hi == nullptr &&
+                           output.sources == nullptr));
   const uint64_t first_block = first / block_pairs;
   const uint64_t end_block = (first + count + block_pairs - 1) / block_pairs;
   uint32_t exact = 0;
   s.arena.execute([&] {
-    if (s.exact_pass) {
-      EngineOutput q_only{output.q, nullptr, nullptr, nullptr, first, {}};
-      s.exact_pass->run(first_block, end_block, q_only);
-      if (s.exact_pass->exact()) {
+    if (output.widen && s.points) {
+      PairPass& pass = s.pass(true);
+      pass.run(first_block, end_block,
+               EngineOutput{output.q, nullptr, nullptr, nullptr, first, {}});
+      if (pass.exact()) {
         exact = static_cast<uint32_t>(s.plans.size());
         return;
       }
     }
-    if (!s.full_pass)
-      s.full_pass = std::make_unique<PairPass>(s.target, s.plans, s.sources, s.options, false,
-                                               s.tuning, s.tallies);
-    EngineOutput full = output;
+    EngineOutput full = output.widen ? output.widen() : output;
     full.first_pair = first;
-    s.full_pass->run(first_block, end_block, full);
+    full.widen = {};
+    s.pass(false).run(first_block, end_block, full);
   });
   return exact;
 }

@@ -121,11 +121,12 @@ class EngineStream {
   EngineStream& operator=(const EngineStream&) = delete;
   ~EngineStream();
 
-  // Computes pairs [first, first + count) into `output` (q, lo, hi and sources each `count`
-  // long; output.first_pair and widen are ignored). When every source's images are single
-  // tuples, q is written first; if every pair of the window turns out covered by all k sources
-  // with lo == hi == q bit for bit, only q was written and k is returned (an exact window).
-  // Otherwise every field is written and 0 is returned.
+  // Computes pairs [first, first + count) into `output` (each array `count` long; null arrays,
+  // or all of them for statistics only, are not written; output.first_pair is ignored). With
+  // exact-only output (output.widen), when every source's images are single tuples, q is
+  // written first: if every pair of the window is covered by all k sources with lo == hi == q
+  // bit for bit, only q was written and k is returned (an exact window); otherwise widen() is
+  // called for the arrays to write in full, and 0 is returned.
   // REQUIRES: first is a multiple of tuning.block_pairs, and so is count unless the window ends
   // at the last pair.
   uint32_t fill(uint64_t first, uint64_t count, const EngineOutput& output);

@@ -143,8 +143,11 @@ TransferStream::~TransferStream() = default;
 uint32_t TransferStream::fill(uint64_t first, std::span<double> q, std::span<double> lo,
                               std::span<double> hi, std::span<uint32_t> sources) {
   assert(lo.size() == q.size() && hi.size() == q.size() && sources.size() == q.size());
+  const auto full = [&] {
+    return EngineOutput{q.data(), lo.data(), hi.data(), sources.data(), 0, {}};
+  };
   return impl_->engine->fill(first, q.size(),
-                             EngineOutput{q.data(), lo.data(), hi.data(), sources.data(), 0, {}});
+                             EngineOutput{q.data(), nullptr, nullptr, nullptr, 0, full});
 }
 
 TransferStats TransferStream::stats() const { return impl_->engine->stats(); }
