@@ -21,7 +21,10 @@ namespace qmigrate {
 namespace {
 
 using detail::RuleValueSets;
+using ::testing::ElementsAre;
+using ::testing::ElementsAreArray;
 using ::testing::HasSubstr;
+using ::testing::IsEmpty;
 
 // The definition, rule by rule: the source pair offsets of the old tuples that
 // Relation::accepts takes for each projection. Returns "" when `tab` equals it and keeps the
@@ -40,7 +43,8 @@ std::string difference_from_definition(const Relation& rel, const Schema& source
     for (size_t g : vs.new_features) projections *= target.features()[g].size();
     if (vs.projection_count != projections) return where + "projection count";
     if (vs.set_of_projection.size() != projections) return where + "set_of_projection size";
-    std::set<std::vector<uint64_t>> distinct(vs.sets.begin(), vs.sets.end());
+    std::set<std::vector<uint64_t>> distinct;
+    for (const auto set : vs.sets) distinct.emplace(set.begin(), set.end());
     if (distinct.size() != vs.sets.size()) return where + "sets are not deduplicated";
     for (const auto& set : vs.sets) {
       if (std::adjacent_find(set.begin(), set.end(), std::greater_equal<>()) != set.end()) {
@@ -79,7 +83,8 @@ std::string difference_from_definition(const Relation& rel, const Schema& source
         if (i == 0) break;
       }
       std::sort(expected.begin(), expected.end());
-      if (vs.sets[id] != expected) return where + "the set of projection " + std::to_string(p);
+      if (!std::ranges::equal(vs.sets[id], expected))
+        return where + "the set of projection " + std::to_string(p);
     }
   }
   return "";
@@ -97,6 +102,25 @@ void expect_same_tables(const std::vector<RuleValueSets>& a, const std::vector<R
     EXPECT_EQ(a[r].sets, b[r].sets);
     EXPECT_EQ(a[r].projection_strides, b[r].projection_strides);
   }
+}
+
+TEST(ValueSetListTest, HoldsSetsEndToEndWithEmptyOnes) {
+  detail::ValueSetList list{{3, 5}, {}, {7}};
+  list.push_back(std::vector<uint64_t>{});
+  list.push_back(std::vector<uint64_t>{1, 2, 4});
+  ASSERT_EQ(list.size(), 5u);
+  EXPECT_THAT(list[0], ElementsAre(3, 5));
+  EXPECT_THAT(list[1], IsEmpty());
+  EXPECT_THAT(list[2], ElementsAre(7));
+  EXPECT_THAT(list[3], IsEmpty());
+  EXPECT_THAT(list[4], ElementsAre(1, 2, 4));
+  std::vector<size_t> sizes;
+  for (const auto set : list) sizes.push_back(set.size());
+  EXPECT_THAT(sizes, ElementsAre(2, 0, 1, 0, 3));
+  // Equal lists hold the same sets in the same order; where a set ends matters.
+  EXPECT_EQ(list, (detail::ValueSetList{{3, 5}, {}, {7}, {}, {1, 2, 4}}));
+  EXPECT_NE(list, (detail::ValueSetList{{3}, {5}, {7}, {}, {1, 2, 4}}));
+  EXPECT_TRUE(detail::ValueSetList{}.empty());
 }
 
 TEST(TabulateTest, CrossroadEqualsTheDefinition) {
@@ -147,9 +171,8 @@ TEST_F(HandWrittenTest, SameAnyAndJointRules) {
   expect_equals_definition(rel, source_, target_, tab);
   // same: Y and X have equal old values, W relates to nothing (an empty set).
   ASSERT_EQ(tab[0].sets.size(), 3u);
-  EXPECT_EQ(tab[0].sets[tab[0].set_of_projection[1]], std::vector<uint64_t>{});
-  EXPECT_EQ(tab[0].sets[tab[0].set_of_projection[0]],
-            std::vector<uint64_t>{1 * source_.pair_stride(1)});
+  EXPECT_THAT(tab[0].sets[tab[0].set_of_projection[1]], IsEmpty());
+  EXPECT_THAT(tab[0].sets[tab[0].set_of_projection[0]], ElementsAre(1 * source_.pair_stride(1)));
   // The joint rule reads x (30000 values) and n: 60000 projections, tabulated in many chunks
   // and waves, and 5 distinct sets: a = -1 with either m (for both n), a = 0 or 1 with m = n.
   EXPECT_EQ(tab[1].projection_count, 60000u);
@@ -164,7 +187,7 @@ TEST_F(HandWrittenTest, AnyRuleHoldsEveryTuple) {
   ASSERT_EQ(tab[0].sets.size(), 1u);
   std::vector<uint64_t> all(source_.pair_count());
   for (uint64_t i = 0; i < all.size(); ++i) all[i] = i;
-  EXPECT_EQ(tab[0].sets[0], all);
+  EXPECT_THAT(tab[0].sets[0], ElementsAreArray(all));
 }
 
 TEST_F(HandWrittenTest, PredicateWithoutNewFeaturesHasOneProjection) {
@@ -179,7 +202,7 @@ TEST_F(HandWrittenTest, EmptySetsForUncoveredProjections) {
   const Relation rel = load(R"([{"old": ["a", "c", "m"], "where": "new.x < 10 && old.a == 2"}])");
   const auto tab = detail::tabulate(rel, source_, target_, 0);
   ASSERT_EQ(tab[0].sets.size(), 2u);
-  EXPECT_EQ(tab[0].sets[tab[0].set_of_projection[10]], std::vector<uint64_t>{});
+  EXPECT_THAT(tab[0].sets[tab[0].set_of_projection[10]], IsEmpty());
   EXPECT_EQ(tab[0].sets[tab[0].set_of_projection[9]].size(), 6u);
 }
 

@@ -506,7 +506,7 @@ RC_GTEST_PROP(EngineCore, IdentityReproducesTheTable, ()) {
     rule.projection_strides = {1};
     rule.projection_count = sizes[f];
     for (uint64_t d = 0; d < sizes[f]; ++d) {
-      rule.sets.push_back({d * source.layout.strides[f]});
+      rule.sets.push_back(std::vector<uint64_t>{d * source.layout.strides[f]});
       rule.set_of_projection.push_back(uint32_t(d));
     }
     source.rules.push_back(rule);

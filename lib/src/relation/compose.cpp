@@ -154,7 +154,7 @@ class Composer {
     for (const auto& r : reached) {
       std::vector<uint64_t> product{0};
       for (size_t k = 0; k < r.size() && !product.empty(); ++k) {
-        const std::vector<uint64_t>& set = v1_[c.first_rules[k]].sets[r[k]];
+        const auto set = v1_[c.first_rules[k]].sets[r[k]];
         count_work(product.size() * set.size());
         std::vector<uint64_t> next;
         next.reserve(product.size() * set.size());

@@ -15,6 +15,7 @@
 #include <cassert>
 #include <exception>
 #include <optional>
+#include <span>
 #include <unordered_map>
 
 #include "qmigrate/error.h"
@@ -39,7 +40,7 @@ uint64_t mix64(uint64_t x) {  // splitmix64 finalizer
   return x;
 }
 
-uint64_t hash_set(const std::vector<uint64_t>& set) {
+uint64_t hash_set(std::span<const uint64_t> set) {
   uint64_t h = mix64(set.size() + 0x9e3779b97f4a7c15ULL);
   for (uint64_t x : set) h = mix64(h ^ (x + 0x9e3779b97f4a7c15ULL));
   return h;
@@ -48,31 +49,30 @@ uint64_t hash_set(const std::vector<uint64_t>& set) {
 // Distinct sets with a hash index; ids in order of insertion.
 class SetTable {
  public:
-  explicit SetTable(std::vector<std::vector<uint64_t>>& sets) : sets_(sets) {}
+  explicit SetTable(ValueSetList& sets) : sets_(sets) {}
 
-  // The id of `set`, moving it into the table when it is new.
-  uint32_t intern(std::vector<uint64_t>& set, uint64_t hash) {
+  // The id of `set`, appending it to the table when it is new.
+  uint32_t intern(std::span<const uint64_t> set, uint64_t hash) {
     auto [lo, hi] = index_.equal_range(hash);
     for (auto it = lo; it != hi; ++it) {
-      if (sets_[it->second] == set) return it->second;
+      if (std::ranges::equal(sets_[it->second], set)) return it->second;
     }
     assert(sets_.size() < UINT32_MAX);
     const auto id = static_cast<uint32_t>(sets_.size());
-    sets_.push_back(std::move(set));
-    set.clear();
+    sets_.push_back(set);
     index_.emplace(hash, id);
     return id;
   }
 
  private:
-  std::vector<std::vector<uint64_t>>& sets_;
+  ValueSetList& sets_;
   std::unordered_multimap<uint64_t, uint32_t> index_;
 };
 
 struct Chunk {
-  std::vector<std::vector<uint64_t>> sets;  // distinct within the chunk
-  std::vector<uint64_t> hashes;             // of `sets`
-  std::vector<uint32_t> ids;                // per projection of the chunk, into `sets`
+  ValueSetList sets;             // distinct within the chunk
+  std::vector<uint64_t> hashes;  // of `sets`
+  std::vector<uint32_t> ids;     // per projection of the chunk, into `sets`
   std::exception_ptr error;
 };
 
@@ -219,10 +219,7 @@ void fill_table(RuleValueSets& vs, const Rule& rule, const OldFeatures& old) {
   std::vector<uint64_t> set;
   for (uint64_t p = 0; p < vs.projection_count; ++p) {
     if (row == end || row->first != p) {
-      if (!otherwise_id) {
-        std::vector<uint64_t> copy = otherwise;
-        otherwise_id = table.intern(copy, otherwise_hash);
-      }
+      if (!otherwise_id) otherwise_id = table.intern(otherwise, otherwise_hash);
       vs.set_of_projection[p] = *otherwise_id;
       continue;
     }
@@ -284,16 +281,17 @@ std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& sour
         // identity-like relation over a large feature has as many sets as values). Ids are in
         // order of first appearance, as fill() gives them.
         vs.set_of_projection.assign(vs.projection_count, 0);
-        vs.sets.reserve(vs.projection_count);
+        vs.sets.reserve(vs.projection_count, vs.projection_count);
         std::optional<uint32_t> empty_set;
         for (uint64_t p = 0; p < vs.projection_count; ++p) {
           if (auto d = rule.same_old_digit(p)) {
             vs.set_of_projection[p] = static_cast<uint32_t>(vs.sets.size());
-            vs.sets.push_back({*d * old.strides[0]});
+            const uint64_t offset = *d * old.strides[0];
+            vs.sets.push_back({&offset, 1});
           } else {
             if (!empty_set) {
               empty_set = static_cast<uint32_t>(vs.sets.size());
-              vs.sets.emplace_back();
+              vs.sets.push_back({});
             }
             vs.set_of_projection[p] = *empty_set;
           }

@@ -11,12 +11,74 @@
 #pragma once
 
 #include <cstdint>
+#include <initializer_list>
+#include <span>
 #include <vector>
 
 #include "qmigrate/relation.h"
 #include "qmigrate/schema.h"
 
 namespace qmigrate::detail {
+
+// A list of value sets in two arrays, the offsets of every set end to end and where each set
+// begins, so that a rule with millions of sets (`same` over a large feature) costs two
+// allocations instead of one per set. Set i is (*this)[i].
+class ValueSetList {
+ public:
+  ValueSetList() = default;
+  ValueSetList(std::initializer_list<std::vector<uint64_t>> sets) {
+    for (const auto& set : sets) push_back(set);
+  }
+
+  size_t size() const { return begin_.size() - 1; }
+  bool empty() const { return size() == 0; }
+  std::span<const uint64_t> operator[](size_t i) const {
+    return {offsets_.data() + begin_[i], offsets_.data() + begin_[i + 1]};
+  }
+  void push_back(std::span<const uint64_t> set) {
+    offsets_.insert(offsets_.end(), set.begin(), set.end());
+    begin_.push_back(offsets_.size());
+  }
+  void reserve(size_t sets, size_t offsets) {
+    begin_.reserve(sets + 1);
+    offsets_.reserve(offsets);
+  }
+  void shrink_to_fit() {
+    begin_.shrink_to_fit();
+    offsets_.shrink_to_fit();
+  }
+  bool operator==(const ValueSetList&) const = default;
+
+  // Iterates the sets (each a span), for range-for.
+  class Iterator {
+   public:
+    using value_type = std::span<const uint64_t>;
+    using difference_type = std::ptrdiff_t;
+    Iterator() = default;
+    Iterator(const ValueSetList* list, size_t i) : list_(list), i_(i) {}
+    value_type operator*() const { return (*list_)[i_]; }
+    Iterator& operator++() {
+      ++i_;
+      return *this;
+    }
+    Iterator operator++(int) {
+      Iterator before = *this;
+      ++i_;
+      return before;
+    }
+    bool operator==(const Iterator& other) const { return i_ == other.i_; }
+
+   private:
+    const ValueSetList* list_ = nullptr;
+    size_t i_ = 0;
+  };
+  Iterator begin() const { return {this, 0}; }
+  Iterator end() const { return {this, size()}; }
+
+ private:
+  std::vector<uint64_t> offsets_;
+  std::vector<uint64_t> begin_{0};
+};
 
 struct RuleValueSets {
   Relation::RuleKind kind = Relation::RuleKind::kAny;
@@ -29,7 +91,7 @@ struct RuleValueSets {
   // set_of_projection[p] indexes `sets`; size projection_count.
   std::vector<uint32_t> set_of_projection;
   // Distinct value sets, each ascending and duplicate-free; a set may be empty (uncovered).
-  std::vector<std::vector<uint64_t>> sets;
+  ValueSetList sets;
 
   // The projection index of a target pair given the digits of all target features.
   uint64_t projection_of(const uint64_t* target_digits) const {

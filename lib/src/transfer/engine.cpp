@@ -57,21 +57,6 @@ bool worth_a_table(uint64_t key_count, uint64_t pair_count, const EngineTuning& 
   return key_count <= pair_count && saturating_product(key_count, tuning.min_reuse) < pair_count;
 }
 
-// A rule's value sets in one array (no heap block per set): set i is
-// offsets[begin[i] .. begin[i + 1]).
-struct FlatSets {
-  std::vector<uint64_t> offsets;
-  std::vector<uint64_t> begin{0};
-
-  void add(std::span<const uint64_t> set) {
-    offsets.insert(offsets.end(), set.begin(), set.end());
-    begin.push_back(offsets.size());
-  }
-  uint64_t count() const { return begin.size() - 1; }
-  uint64_t size(uint32_t id) const { return begin[id + 1] - begin[id]; }
-  const uint64_t* data(uint32_t id) const { return offsets.data() + begin[id]; }
-};
-
 // An interval in a table: plain doubles, so that the table is not initialized serially.
 struct Bounds {
   double lo, hi;
@@ -95,18 +80,13 @@ class SourcePlan {
   SourcePlan(const EngineSource& source, const PairLayout& target, const EngineTuning& tuning)
       : source_(source), target_(target) {
     choose_key(tuning);
-    for (const RuleValueSets& rule : source.rules) {
-      FlatSets& flat = sets_.emplace_back();
-      for (const auto& set : rule.sets) flat.add(set);
-    }
     if (tuning.reduce_fixed_rules) build_reduction(tuning.block_reduction);
     if (residual_.empty() && reduced_.empty()) {  // no reduction: the residual is every rule
       for (size_t r = 0; r < source.rules.size(); ++r) residual_.push_back(r);
     }
     singletons_ = true;
     for (size_t r : residual_)
-      for (uint32_t id = 0; id < residual_sets(r).count(); ++id)
-        singletons_ = singletons_ && residual_sets(r).size(id) <= 1;
+      for (const auto set : residual_sets(r)) singletons_ = singletons_ && set.size() <= 1;
     if (worth_a_table(key_count_, target.pair_count, tuning)) build_table();
   }
 
@@ -129,24 +109,24 @@ class SourcePlan {
   uint64_t row_weight(size_t r, uint32_t id) const {
     if (tabled()) return projection_keys_ ? 0 : id * radix_[r];
     if (!reduced_.empty() && reduced_[r]) return 0;
-    return residual_sets(r).size(id) == 0 ? 0 : *residual_sets(r).data(id);
+    const auto set = residual_sets(r)[id];
+    return set.empty() ? 0 : set[0];
   }
   bool row_empty(size_t r, uint32_t id) const {
     if (tabled() || (!reduced_.empty() && reduced_[r])) return false;
-    return residual_sets(r).size(id) == 0;
+    return residual_sets(r)[id].empty();
   }
   // Untabled: the offsets into min_q/max_q that rule r with set id `id` adds to an image's
   // tuples (its residual set; one 0 for a folded rule), and the largest number over its ids.
   std::span<const uint64_t> row_offsets(size_t r, uint32_t id) const {
     static constexpr uint64_t kFolded[1] = {0};
     if (!reduced_.empty() && reduced_[r]) return kFolded;
-    return {residual_sets(r).data(id), residual_sets(r).size(id)};
+    return residual_sets(r)[id];
   }
   uint64_t max_row_offsets(size_t r) const {
     if (!reduced_.empty() && reduced_[r]) return 1;
     uint64_t most = 0;
-    for (uint32_t id = 0; id < residual_sets(r).count(); ++id)
-      most = std::max(most, residual_sets(r).size(id));
+    for (const auto set : residual_sets(r)) most = std::max<uint64_t>(most, set.size());
     return most;
   }
 
@@ -162,16 +142,16 @@ class SourcePlan {
     if (singletons_) {
       uint64_t offset = 0;
       for (size_t r : residual_) {
-        const FlatSets& sets = residual_sets(r);
-        if (sets.size(ids[r]) == 0) return interval;
-        offset += *sets.data(ids[r]);
+        const auto set = residual_sets(r)[ids[r]];
+        if (set.empty()) return interval;
+        offset += set[0];
       }
       interval.lo = min_q_[offset];
       interval.hi = max_q_[offset];
       return interval;
     }
     for (size_t r : residual_)
-      if (residual_sets(r).size(ids[r]) == 0) return interval;
+      if (residual_sets(r)[ids[r]].empty()) return interval;
     bool first = true;
     for_each_residual_offset(ids, 0, 0, [&](uint64_t offset) {
       const double lo = min_q_[offset], hi = max_q_[offset];
@@ -189,8 +169,8 @@ class SourcePlan {
 
   // Appends the Q-values of the image (all of them, with repetitions in the multiset).
   void append_values(const uint32_t* ids, std::vector<double>& values) const {
-    for (size_t r = 0; r < sets_.size(); ++r)
-      if (sets_[r].size(ids[r]) == 0) return;
+    for (size_t r = 0; r < rule_count(); ++r)
+      if (source_.rules[r].sets[ids[r]].empty()) return;
     for_each_offset(ids, 0, 0, [&](uint64_t offset) { values.push_back(source_.q[offset]); });
   }
 
@@ -236,8 +216,8 @@ class SourcePlan {
     key_count_ = projection_keys_ ? projections : product;
   }
 
-  const FlatSets& residual_sets(size_t rule) const {
-    return compact_sets_.empty() ? sets_[rule] : compact_sets_[rule];
+  const ValueSetList& residual_sets(size_t rule) const {
+    return compact_sets_.empty() ? source_.rules[rule].sets : compact_sets_[rule];
   }
 
   // Calls f(offset) for every sum of one offset from each rule's set (the Cartesian product of
@@ -245,13 +225,12 @@ class SourcePlan {
   // is empty.
   template <class F>
   void for_each_offset(const uint32_t* ids, size_t r, uint64_t base, F&& f) const {
-    if (r == sets_.size()) {
+    if (r == rule_count()) {
       f(base);
       return;
     }
-    const uint64_t* offsets = sets_[r].data(ids[r]);
-    const uint64_t n = sets_[r].size(ids[r]);
-    for (uint64_t i = 0; i < n; ++i) for_each_offset(ids, r + 1, base + offsets[i], f);
+    for (const uint64_t offset : source_.rules[r].sets[ids[r]])
+      for_each_offset(ids, r + 1, base + offset, f);
   }
 
   // The same over the residual rules (k-th onwards) in the compact index of the reduced tables.
@@ -261,11 +240,8 @@ class SourcePlan {
       f(base);
       return;
     }
-    const FlatSets& sets = residual_sets(residual_[k]);
-    const uint32_t id = ids[residual_[k]];
-    const uint64_t* offsets = sets.data(id);
-    const uint64_t n = sets.size(id);
-    for (uint64_t i = 0; i < n; ++i) for_each_residual_offset(ids, k + 1, base + offsets[i], f);
+    for (const uint64_t offset : residual_sets(residual_[k])[ids[residual_[k]]])
+      for_each_residual_offset(ids, k + 1, base + offset, f);
   }
 
   // Every key's interval, in parallel; set-id keys advance with an odometer over the ids.
@@ -329,7 +305,7 @@ class SourcePlan {
             c += offset / layout.strides[f] % layout.sizes[f] * compact_stride[f];
           compact.push_back(c);
         }
-        compact_sets_[r].add(compact);
+        compact_sets_[r].push_back(compact);
       }
     }
     // Not initialized: the reduction writes every entry, in parallel (the first touch too).
@@ -445,12 +421,11 @@ class SourcePlan {
   uint64_t key_count_ = 1;
   std::vector<size_t> key_features_;   // the target features the rules read, ascending
   std::vector<uint64_t> key_strides_;  // per target feature (0 if unread): weight in the projection
-  std::vector<FlatSets> sets_;         // per rule
   // Reduction: reduced_ empty when no rule is folded; then residual_ is every rule, and the
   // residual offsets are source offsets into q.
   std::vector<bool> reduced_;
   std::vector<size_t> residual_;
-  std::vector<FlatSets> compact_sets_;  // per rule (residual rules only), in the compact index
+  std::vector<ValueSetList> compact_sets_;  // per rule (residual rules only), compact index
   std::unique_ptr<double[]> min_table_, max_table_;
   const double* min_q_ = source_.q.data();
   const double* max_q_ = source_.q.data();
