@@ -51,6 +51,9 @@ def migrate(shape, old):
     if shape == "refine-wide":  # old (a, b | c) -> new (a; b2 = 2b, 2b+1 | c)
         q = np.repeat(old.reshape(64, -1, actions), 2, axis=1).reshape(-1, actions)
         return q, q.copy(), q.copy()
+    if shape == "actuator":  # old (s | c: 8) -> new (s | c2 = 2c, 2c+1)
+        q = np.repeat(old, 2, axis=1)
+        return q, q.copy(), q.copy()
     if shape == "identity":
         return old, old.copy(), old.copy()
     raise SystemExit(f"unknown shape {shape}")

@@ -14,6 +14,8 @@ Shapes (N target pairs, N a power of two >= 2^16):
   refine-wide a finer sensor on the large feature: old (a: 64, b: N/512 | c: 4),
               new (a: 64, b2: N/256 | c: 4); b: old.b == new.b2 / 2, a and c: same.
   identity    every feature `same`: (s: N/256, t: 64 | c: 4) on both sides.
+  actuator    a finer actuator beside a large sensor: old (s: N/16 | c: 8), new (s | c2: 16);
+              s: same, c: old.c == new.c2 / 2. The rule over s has N/16 value sets.
 
     /usr/bin/python3 bench/scale_case.py SHAPE PAIRS OUTDIR
 
@@ -63,6 +65,10 @@ def case(shape, pairs):
         old = schema("scale_old", state, [("c", 4)])
         new = schema("scale_new", state, [("c", 4)])
         rules = [{"old": n, "same": n} for n in ("s", "t", "c")]
+    elif shape == "actuator":
+        old = schema("scale_old", [("s", pairs // 16)], [("c", 8)])
+        new = schema("scale_new", [("s", pairs // 16)], [("c2", 16)])
+        rules = [{"old": "s", "same": "s"}, {"old": "c", "where": "old.c == new.c2 / 2"}]
     else:
         raise SystemExit(f"unknown shape {shape}")
     relation = {"from": "scale_old@1", "to": "scale_new@1", "rules": rules}
