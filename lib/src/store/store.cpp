@@ -372,8 +372,10 @@ constexpr int kZstdLevel = 3;
 // machine, zstd's own benchmark on one 4 MiB chunk): level 3 2.11x smaller at 120-250 MB/s,
 // level 1 2.11x at 270-540 MB/s, level -1 2.02x at 560 MB/s; a table whose repeats only
 // kZstdLevel finds keeps kZstdLevel. Level -3 (zstd 1.5.4, `zstd -b --fast=3`, on a 4 MiB chunk
-// of a refinement's lo) is as small as -1 (2.02x) at 2.0 GB/s against 1.4 GB/s.
-constexpr std::array<int, 3> kFastZstdLevels = {-3, -1, 1};
+// of a refinement's lo) is as small as -1 (2.02x) at 2.0 GB/s against 1.4 GB/s. On 32 MB of a
+// coarsening's lo and of a refinement's q (`zstd -b --fast=N -B4194304`): level 3 2.07x at 290
+// MB/s, -3 1.99x at 1.9 GB/s, -5 1.81x at 2.1 GB/s, -7 1.99x at 2.5 GB/s, -10 1.98x at 2.7 GB/s.
+constexpr std::array<int, 5> kFastZstdLevels = {-10, -7, -3, -1, 1};
 // Chunks smaller than this are kept raw (a zstd frame has ~10-20 bytes of overhead).
 constexpr uint64_t kMinCompressBytes = 256;
 
