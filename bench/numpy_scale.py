@@ -54,6 +54,25 @@ def migrate(shape, old):
     if shape == "actuator":  # old (s | c: 8) -> new (s | c2 = 2c, 2c+1)
         q = np.repeat(old, 2, axis=1)
         return q, q.copy(), q.copy()
+    if shape == "permute":  # old (a, b | c) -> new (b, a | c)
+        q = np.ascontiguousarray(old.reshape(64, -1, actions).transpose(1, 0, 2))
+        q = q.reshape(-1, actions)
+        return q, q.copy(), q.copy()
+    if shape == "shift":  # new b reads old b + 3; the last three b are uncovered
+        q1 = old.reshape(64, -1, actions)
+        lo = np.full_like(q1, np.nan)
+        lo[:, :-3] = q1[:, 3:]
+        q = np.where(np.isnan(lo), 0.0, lo)
+        return q.reshape(-1, actions), lo.reshape(-1, actions), lo.reshape(-1, actions).copy()
+    if shape == "window":  # new b reads old b - 1 .. b + 1 (within the domain)
+        q1 = old.reshape(64, -1, actions)
+        lo, hi = q1.copy(), q1.copy()
+        for t, f in ((lo, np.minimum), (hi, np.maximum)):
+            t[:, 1:] = f(t[:, 1:], q1[:, :-1])
+            t[:, :-1] = f(t[:, :-1], q1[:, 1:])
+        return midrange(lo, hi).reshape(-1, actions), lo.reshape(-1, actions), hi.reshape(-1, actions)
+    if shape == "joint":
+        return migrate("refine", old)
     if shape == "identity":
         return old, old.copy(), old.copy()
     raise SystemExit(f"unknown shape {shape}")

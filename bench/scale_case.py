@@ -16,6 +16,13 @@ Shapes (N target pairs, N a power of two >= 2^16):
   identity    every feature `same`: (s: N/256, t: 64 | c: 4) on both sides.
   actuator    a finer actuator beside a large sensor: old (s: N/16 | c: 8), new (s | c2: 16);
               s: same, c: old.c == new.c2 / 2. The rule over s has N/16 value sets.
+  permute     the same features in another order: old (a: 64, b: N/256 | c: 4), new (b, a | c).
+  shift       a recalibrated sensor: old and new (a: 64, b: N/256 | c: 4), b: old.b == new.b + 3
+              (the last three values of new.b are uncovered).
+  window      a noisier sensor: as shift, b: old.b >= new.b - 1 && old.b <= new.b + 1, so most
+              images hold three old pairs.
+  joint       refine written as one joint rule over a and b: {"old": ["a", "b"], "where":
+              "old.a == new.a2 / 2 && old.b == new.b"} (N/8 projections, each its own set).
 
     /usr/bin/python3 bench/scale_case.py SHAPE PAIRS OUTDIR
 
@@ -69,6 +76,21 @@ def case(shape, pairs):
         old = schema("scale_old", [("s", pairs // 16)], [("c", 8)])
         new = schema("scale_new", [("s", pairs // 16)], [("c2", 16)])
         rules = [{"old": "s", "same": "s"}, {"old": "c", "where": "old.c == new.c2 / 2"}]
+    elif shape in ("permute", "shift", "window"):
+        b = pairs // 256
+        old = schema("scale_old", [("a", 64), ("b", b)], [("c", 4)])
+        new_state = [("b", b), ("a", 64)] if shape == "permute" else [("a", 64), ("b", b)]
+        new = schema("scale_new", new_state, [("c", 4)])
+        b_rule = {"permute": {"old": "b", "same": "b"},
+                  "shift": {"old": "b", "where": "old.b == new.b + 3"},
+                  "window": {"old": "b", "where": "old.b >= new.b - 1 && old.b <= new.b + 1"}}
+        rules = [{"old": "a", "same": "a"}, b_rule[shape], {"old": "c", "same": "c"}]
+    elif shape == "joint":
+        b = pairs // 1024
+        old = schema("scale_old", [("a", 64), ("b", b)], [("c", 4)])
+        new = schema("scale_new", [("a2", 128), ("b", b), ("x", 2)], [("c", 4)])
+        rules = [{"old": ["a", "b"], "where": "old.a == new.a2 / 2 && old.b == new.b"},
+                 {"old": "c", "same": "c"}]
     else:
         raise SystemExit(f"unknown shape {shape}")
     relation = {"from": "scale_old@1", "to": "scale_new@1", "rules": rules}
