@@ -3,6 +3,8 @@
 #include <rapidcheck/gtest.h>
 
 #include <algorithm>
+#include <bit>
+#include <limits>
 #include <random>
 
 #include "reference.h"
@@ -91,6 +93,28 @@ TEST(Order, NegativeZeroBeforePositiveZero) {
   EXPECT_FALSE(std::signbit(detail::total_max(0.0, -0.0)));
   EXPECT_EQ(detail::midpoint(1.5e308, 1.5e308), 1.5e308);
   EXPECT_EQ(detail::midpoint(-1.0, 3.0), 1.0);
+}
+
+// The integer keys order every non-NaN double as total_less does, and give it back bit for bit.
+TEST(Order, KeysOrderAsTotalLess) {
+  const double inf = std::numeric_limits<double>::infinity();
+  const double tiny = std::numeric_limits<double>::denorm_min();
+  const std::vector<double> values = {-inf, -1.5e308, -2.0, -1.0, -tiny,   -0.0,
+                                      0.0,  tiny,     1.0,  2.0,  1.5e308, inf};
+  for (double a : values) {
+    EXPECT_EQ(std::bit_cast<uint64_t>(detail::from_total_order_key(detail::total_order_key(a))),
+              std::bit_cast<uint64_t>(a));
+    for (double b : values)
+      EXPECT_EQ(detail::total_order_key(a) < detail::total_order_key(b), detail::total_less(a, b))
+          << a << " " << b;
+  }
+}
+
+RC_GTEST_PROP(Order, KeysOrderAsTotalLessOnAnyFiniteValues, (double a, double b)) {
+  RC_PRE(std::isfinite(a) && std::isfinite(b));
+  RC_ASSERT((detail::total_order_key(a) < detail::total_order_key(b)) == detail::total_less(a, b));
+  RC_ASSERT(std::bit_cast<uint64_t>(detail::from_total_order_key(detail::total_order_key(a))) ==
+            std::bit_cast<uint64_t>(a));
 }
 
 detail::SourceInterval iv(double lo, double hi) { return {lo, hi}; }

@@ -152,19 +152,13 @@ class SourcePlan {
     }
     for (size_t r : residual_)
       if (residual_sets(r)[ids[r]].empty()) return interval;
-    bool first = true;
+    // In total-order keys (the values are finite), without a branch per value.
+    int64_t lo = INT64_MAX, hi = INT64_MIN;
     for_each_residual_offset(ids, 0, 0, [&](uint64_t offset) {
-      const double lo = min_q_[offset], hi = max_q_[offset];
-      if (first) {
-        first = false;
-        interval.lo = lo;
-        interval.hi = hi;
-      } else {
-        interval.lo = total_min(interval.lo, lo);
-        interval.hi = total_max(interval.hi, hi);
-      }
+      lo = std::min(lo, total_order_key(min_q_[offset]));
+      hi = std::max(hi, total_order_key(max_q_[offset]));
     });
-    return interval;
+    return SourceInterval{from_total_order_key(lo), from_total_order_key(hi)};
   }
 
   // Appends the Q-values of the image (all of them, with repetitions in the multiset).
@@ -402,14 +396,14 @@ class SourcePlan {
                             base += rest % layout.sizes[f] * layout.strides[f];
                             rest /= layout.sizes[f];
                           }
-                          double lo = q[base + fixed[0]], hi = lo;
+                          int64_t lo = total_order_key(q[base + fixed[0]]), hi = lo;
                           for (size_t k = 1; k < fixed.size(); ++k) {
-                            const double v = q[base + fixed[k]];
-                            lo = total_min(lo, v);
-                            hi = total_max(hi, v);
+                            const int64_t v = total_order_key(q[base + fixed[k]]);
+                            lo = std::min(lo, v);
+                            hi = std::max(hi, v);
                           }
-                          min_table_[c] = lo;
-                          max_table_[c] = hi;
+                          min_table_[c] = from_total_order_key(lo);
+                          max_table_[c] = from_total_order_key(hi);
                         }
                       });
   }
@@ -1024,13 +1018,15 @@ class PairPass {
     const double* max_q = plan.max_q();
     const uint64_t* tail = row.tail_offsets.data() + row.tail_first[i];
     const uint64_t tail_count = row.tail_first[i + 1] - row.tail_first[i];
-    SourceInterval interval{min_q[head[0] + tail[0]], max_q[head[0] + tail[0]]};
+    // In total-order keys (source values are finite), without a branch per value.
+    int64_t lo = total_order_key(min_q[head[0] + tail[0]]);
+    int64_t hi = total_order_key(max_q[head[0] + tail[0]]);
     for (size_t j = 0; j < head.size(); ++j)
       for (uint64_t k = j == 0 ? 1 : 0; k < tail_count; ++k) {  // every sum but the first
-        interval.lo = total_min(interval.lo, min_q[head[j] + tail[k]]);
-        interval.hi = total_max(interval.hi, max_q[head[j] + tail[k]]);
+        lo = std::min(lo, total_order_key(min_q[head[j] + tail[k]]));
+        hi = std::max(hi, total_order_key(max_q[head[j] + tail[k]]));
       }
-    return interval;
+    return SourceInterval{from_total_order_key(lo), from_total_order_key(hi)};
   }
 
   // The common case in its own loop: one source (its interval is the fused interval), whose

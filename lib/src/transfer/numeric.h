@@ -5,6 +5,7 @@
 // order below is total on every value the engine sees.
 #pragma once
 
+#include <bit>
 #include <cmath>
 #include <cstdint>
 #include <span>
@@ -20,6 +21,18 @@ inline bool total_less(double a, double b) {
 }
 inline double total_min(double a, double b) { return total_less(b, a) ? b : a; }
 inline double total_max(double a, double b) { return total_less(a, b) ? b : a; }
+
+// The same order as signed integers, for finite values and infinities (not NaN): a key's sign
+// bit is the value's, and a negative value's other bits are flipped, so that -0.0 (key -1)
+// comes before +0.0 (key 0). Min and max over keys compile to conditional moves, where
+// total_min and total_max branch (a branch on random Q-values mispredicts every other time).
+inline int64_t total_order_key(double v) {
+  const auto bits = std::bit_cast<int64_t>(v);
+  return bits ^ ((bits >> 63) & INT64_MAX);
+}
+inline double from_total_order_key(int64_t key) {
+  return std::bit_cast<double>(key ^ ((key >> 63) & INT64_MAX));
+}
 
 // (a + b) / 2 without overflow: when a + b is not finite, a/2 + b/2. For a == b it is a exactly,
 // so a one-valued interval keeps its value (the identity relation reproduces the table).
