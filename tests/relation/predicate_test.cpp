@@ -434,5 +434,58 @@ TEST_F(PredicateTest, NestingBeyondTheLimitIsRejectedAtItsColumn) {
   EXPECT_THAT(load_error(ternary + "1").message, HasSubstr("nested too deeply"));
 }
 
+// The parts of a split predicate hold exactly where it holds (at every value of a, e and x, with
+// the enum new features at 0).
+void expect_parts_equal_whole(const std::string& text, const PredicateScope& scope,
+                              const std::vector<PredicatePart>& parts) {
+  const CompiledPredicate whole = compile_predicate(text, scope);
+  for (int64_t a = -100; a <= 100; a += 7)
+    for (int64_t e = 0; e < 3; ++e)
+      for (int64_t x : {0, 1, 2, 3, 4, 5, 40, 41, 1023}) {
+        const std::vector<int64_t> old_values = {a, e}, new_values = {x, 0, 0, 0};
+        auto run = [&](const CompiledPredicate& c, const std::vector<size_t>& old_features) {
+          std::vector<int64_t> slots;
+          for (size_t f : old_features) slots.push_back(old_values[f]);
+          for (size_t g : c.new_features) slots.push_back(new_values[g]);
+          slots.resize(c.program.slot_count());
+          return c.program.run_all(slots.data()) != 0;
+        };
+        bool all = true;
+        for (const PredicatePart& part : parts) all = run(part.predicate, part.old_features) && all;
+        EXPECT_EQ(run(whole, {0, 1}), all) << text << " at a=" << a << " e=" << e << " x=" << x;
+      }
+}
+
+TEST_F(PredicateTest, SplitsAConjunctionOverDisjointOldFeatures) {
+  const std::string joint = "old.a == new.x / 2 && old.e == new.k";
+  const auto parts = split_conjunction(joint, scope_);
+  ASSERT_EQ(parts.size(), 2u);
+  EXPECT_EQ(parts[0].old_features, std::vector<size_t>{0});
+  EXPECT_EQ(parts[0].predicate.new_features, std::vector<size_t>{0});
+  EXPECT_EQ(parts[1].old_features, std::vector<size_t>{1});
+  EXPECT_EQ(parts[1].predicate.new_features, std::vector<size_t>{3});
+  expect_parts_equal_whole(joint, scope_, parts);
+  // An operand without old features joins the part of the first one with; operands keep their
+  // order; parentheses around the whole do not matter.
+  for (const std::string text :
+       {"new.x > 3 && old.e != 'Y' && old.a <= new.x - 50 && old.a > -20",
+        "(old.e == 'X' || old.e == 'Z') && (abs(old.a) < new.x) && new.x % 2 == 1",
+        "(old.a == new.x && old.e == 'Z')"}) {
+    const auto split = split_conjunction(text, scope_);
+    ASSERT_EQ(split.size(), 2u) << text;
+    expect_parts_equal_whole(text, scope_, split);
+  }
+}
+
+TEST_F(PredicateTest, DoesNotSplitWhatIsNotAConjunctionOverDisjointFeatures) {
+  for (const std::string text :
+       {"old.a == 1",                                       // e is read by no operand
+        "old.a == 1 || old.e == 'X'",                       // not a conjunction
+        "old.a > 0 && (old.e == 'X' ? old.a : 0) < new.x",  // the operands share a
+        "!(old.a == 1 && old.e == 'X')", "old.a == new.x"}) {
+    EXPECT_TRUE(split_conjunction(text, scope_).empty()) << text;
+  }
+}
+
 }  // namespace
 }  // namespace qmigrate::detail

@@ -180,6 +180,45 @@ TEST_F(HandWrittenTest, SameAnyAndJointRules) {
   expect_same_tables(tab, detail::tabulate(rel, source_, target_, 1));
 }
 
+// split_rules: a separable joint rule comes back as its parts, whose sets' product (one offset
+// from each, summed) is the whole rule's set at every projection.
+TEST_F(HandWrittenTest, SeparableRuleSplitsIntoPartsWhoseProductIsTheRule) {
+  const Relation rel = load(R"js([{"old": "c", "same": "q"},
+      {"old": ["a", "m"], "where": "old.m == new.n && old.a >= (new.x % 5) - 2 && old.a < 2"}])js");
+  const auto whole = detail::tabulate(rel, source_, target_, 2);
+  const auto split = detail::tabulate(rel, source_, target_, 2, true, true);
+  ASSERT_EQ(whole.size(), 2u);
+  ASSERT_EQ(split.size(), 3u);
+  EXPECT_EQ(split[0].set_of_projection, whole[0].set_of_projection);
+  const RuleValueSets& joint = whole[1];
+  const RuleValueSets& a_part = split[1];  // old a: reads x
+  const RuleValueSets& m_part = split[2];  // old m: reads n
+  EXPECT_EQ(a_part.old_features, std::vector<size_t>{0});
+  EXPECT_EQ(a_part.new_features, std::vector<size_t>{0});
+  EXPECT_EQ(m_part.old_features, std::vector<size_t>{2});
+  EXPECT_EQ(m_part.new_features, std::vector<size_t>{2});
+  for (uint64_t x = 0; x < 30000; ++x)
+    for (uint64_t n = 0; n < 2; ++n) {
+      std::vector<uint64_t> product;
+      for (uint64_t a : a_part.sets[a_part.set_of_projection[x]])
+        for (uint64_t m : m_part.sets[m_part.set_of_projection[n]]) product.push_back(a + m);
+      std::sort(product.begin(), product.end());
+      const auto expected = joint.sets[joint.set_of_projection[x * 2 + n]];
+      ASSERT_TRUE(std::ranges::equal(product, expected)) << "x=" << x << " n=" << n;
+    }
+}
+
+// A part whose hoisted subexpression faults where the whole rule never evaluates it (its first
+// operand holds nowhere): the rule is tabulated whole, without an error, as without split_rules.
+TEST_F(HandWrittenTest, SplitFallsBackToTheWholeRuleWhenAPartFaults) {
+  const Relation rel = load(R"js([{"old": "c", "same": "q"},
+      {"old": ["a", "m"], "where": "old.a == new.x + 100 && old.m == (10 / (new.x - 5) > 0 ? 'L' : 'R')"}])js");
+  const auto split = detail::tabulate(rel, source_, target_, 2, true, true);
+  ASSERT_EQ(split.size(), 2u);
+  expect_same_tables(split, detail::tabulate(rel, source_, target_, 2));
+  for (const auto set : split[1].sets) EXPECT_THAT(set, IsEmpty());
+}
+
 TEST_F(HandWrittenTest, AnyRuleHoldsEveryTuple) {
   const Relation rel = load(R"([{"old": ["a", "c", "m"], "any": true}])");
   const auto tab = detail::tabulate(rel, source_, target_, 0);

@@ -178,6 +178,49 @@ Error error_of(F&& f) {
   return Error(Error::Kind::kIo, "");
 }
 
+// A refinement written as one joint rule (the engine takes its parts) and as separate rules:
+// the same table bit for bit, under every option.
+TEST(JointRule, MigratesAsItsSeparateRules) {
+  const Schema old_schema = Schema::from_json(R"({"name": "o", "version": 1,
+      "state": [{"name": "a", "type": "int", "min": 0, "max": 15},
+                {"name": "b", "type": "int", "min": -3, "max": 40}],
+      "action": [{"name": "c", "type": "int", "min": 0, "max": 2}]})",
+                                              "o.json");
+  const Schema new_schema = Schema::from_json(R"({"name": "n", "version": 1,
+      "state": [{"name": "a2", "type": "int", "min": 0, "max": 37},
+                {"name": "b", "type": "int", "min": 0, "max": 45},
+                {"name": "x", "type": "int", "min": 0, "max": 1}],
+      "action": [{"name": "c", "type": "int", "min": 0, "max": 2}]})",
+                                              "n.json");
+  const auto relation = [&](const std::string& rules) {
+    return Relation::from_json(R"({"from": "o@1", "to": "n@1", "rules": )" + rules + "}", "r.json",
+                               old_schema, new_schema);
+  };
+  const Relation joint = relation(R"([{"old": ["a", "b"],
+      "where": "old.a == new.a2 / 2 && old.b >= new.b - 1 && old.b <= new.b + new.x"},
+      {"old": "c", "same": "c"}])");
+  const Relation separate = relation(R"([{"old": "a", "where": "old.a == new.a2 / 2"},
+      {"old": "b", "where": "old.b >= new.b - 1 && old.b <= new.b + new.x"},
+      {"old": "c", "same": "c"}])");
+  QTable table{old_schema, {}, {}, {}, {}};
+  std::mt19937_64 rng(11);
+  std::uniform_int_distribution<int> q(-40, 40);
+  for (uint64_t i = 0; i < old_schema.pair_count(); ++i) table.q.push_back(q(rng) / 4.0);
+  for (const TransferOptions& options : test::all_option_combinations(0.0)) {
+    const TransferSource a{&table, &joint}, b{&table, &separate};
+    const TransferResult got = transfer(new_schema, std::span(&a, 1), options);
+    const TransferResult want = transfer(new_schema, std::span(&b, 1), options);
+    ASSERT_EQ(got.table.q.size(), want.table.q.size());
+    for (uint64_t t = 0; t < want.table.q.size(); ++t) {
+      ASSERT_TRUE(test::same_bits(got.table.q[t], want.table.q[t])) << t;
+      ASSERT_TRUE(test::same_bits(got.table.lo[t], want.table.lo[t])) << t;
+      ASSERT_TRUE(test::same_bits(got.table.hi[t], want.table.hi[t])) << t;
+      ASSERT_EQ(got.table.sources[t], want.table.sources[t]) << t;
+    }
+    EXPECT_EQ(got.stats.covered, want.stats.covered);
+  }
+}
+
 TEST(TransferErrors, RefusesMismatchedOrBadInput) {
   const Crossroad& c = crossroad();
   const TransferSource good[] = {{&c.table, &c.relation}};

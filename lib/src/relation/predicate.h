@@ -153,6 +153,21 @@ CompiledPredicate compile_expression(std::string_view text, const PredicateScope
 // The same, and the expression must be boolean (a "where"). Throws PredicateError.
 CompiledPredicate compile_predicate(std::string_view text, const PredicateScope& scope);
 
+// One part of a predicate split by split_conjunction(): some of its top-level `&&` operands,
+// compiled as their conjunction over the old features they read.
+struct PredicatePart {
+  std::vector<size_t> old_features;  // indices into scope.old_features, ascending
+  CompiledPredicate predicate;       // its slots: these old features, then its new features
+};
+
+// The boolean predicate `text` as the conjunction of parts over disjoint old features, when its
+// top-level `&&` operands fall into two or more groups that share no old feature and together
+// read every one of scope.old_features (an operand that reads none joins the first part); else
+// empty. Each part keeps its operands in their order. The parts hold where the predicate holds,
+// but not its short circuits across parts: a caller uses them only where no evaluation faults.
+// Throws PredicateError as compile_predicate does.
+std::vector<PredicatePart> split_conjunction(std::string_view text, const PredicateScope& scope);
+
 // 1-based column of byte offset `offset` in `text`, counting UTF-8 code points.
 int column_of(std::string_view text, size_t offset);
 

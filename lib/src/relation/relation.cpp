@@ -275,6 +275,22 @@ void compile_where(detail::Rule& rule, const Schema& from, const Schema& to,
     rule.new_features = compiled.new_features;
     for (size_t g : rule.new_features) rule.new_defs.push_back(to.features()[g]);
     rule.program = std::move(compiled.program);
+    if (rule.old_features.size() > 1) {
+      for (detail::PredicatePart& part : detail::split_conjunction(rule.where_text, scope)) {
+        detail::Rule& r = rule.parts.emplace_back();
+        r.kind = Relation::RuleKind::kWhere;
+        r.index = rule.index;
+        r.label = rule.label;
+        r.where_text = rule.where_text;
+        for (size_t k : part.old_features) {
+          r.old_features.push_back(rule.old_features[k]);
+          r.old_defs.push_back(rule.old_defs[k]);
+        }
+        r.new_features = part.predicate.new_features;
+        for (size_t g : r.new_features) r.new_defs.push_back(to.features()[g]);
+        r.program = std::move(part.predicate.program);
+      }
+    }
   } catch (const detail::PredicateError& e) {
     invalid(origin, "rules[" + std::to_string(rule.index) + "] \"where\", column " +
                         std::to_string(e.column) + ": " + e.message);

@@ -12,6 +12,7 @@
 #include <tbb/task_arena.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cassert>
 #include <exception>
 #include <optional>
@@ -239,17 +240,12 @@ void fill_table(RuleValueSets& vs, const Rule& rule, const OldFeatures& old) {
   vs.sets.shrink_to_fit();
 }
 
-}  // namespace
-
-std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& source,
-                                    [[maybe_unused]] const Schema& target, int threads,
-                                    bool solve_predicates) {
-  assert(relation.from_id() == source.id() && relation.to_id() == target.id());
-  const Relation::Impl& impl = relation.impl();
-  tbb::task_arena arena(threads > 0 ? threads : tbb::info::default_concurrency());
-  std::vector<RuleValueSets> out;
-  out.reserve(impl.rules.size());
-  for (const Rule& rule : impl.rules) {
+// One rule's value sets. With `hoisted_fault`, a `where` projection whose hoisted
+// subexpressions fault sets it and is left empty (the caller discards the result).
+RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_arena& arena,
+                            bool solve_predicates, const std::string& origin,
+                            std::atomic<bool>* hoisted_fault) {
+  {
     RuleValueSets vs;
     vs.kind = rule.kind;
     vs.new_features = rule.new_features;
@@ -319,13 +315,17 @@ std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& sour
                }
                std::optional<HoistFaults> faults;
                rule.prepare(slots, faults);  // reads only the new slots
+               if (faults && hoisted_fault != nullptr) {
+                 hoisted_fault->store(true, std::memory_order_relaxed);
+                 return;
+               }
                std::vector<CandidateSolver::Box> boxes;
                if (solver && !faults && solver->candidates(slots, boxes)) {
                  // No evaluation can fault: only the candidates, each box in offset order.
                  for (const CandidateSolver::Box& box : boxes)
                    for_each_tuple_in(box, old.first_value, old.strides, slots,
                                      [&](uint64_t offset) {
-                                       if (rule.evaluate(slots, nullptr, impl.origin))
+                                       if (rule.evaluate(slots, nullptr, origin))
                                          set.push_back(offset);
                                      });
                  if (boxes.size() > 1) {  // boxes of several features may overlap
@@ -336,13 +336,46 @@ std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& sour
                }
                const HoistFaults* f = faults ? &*faults : nullptr;
                for_each_old_tuple(old, slots, [&](uint64_t offset) {
-                 if (rule.evaluate(slots, f, impl.origin)) set.push_back(offset);
+                 if (rule.evaluate(slots, f, origin)) set.push_back(offset);
                });
              });
         break;
       }
     }
-    out.push_back(std::move(vs));
+    return vs;
+  }
+}
+
+}  // namespace
+
+std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& source,
+                                    [[maybe_unused]] const Schema& target, int threads,
+                                    bool solve_predicates, bool split_rules) {
+  assert(relation.from_id() == source.id() && relation.to_id() == target.id());
+  const Relation::Impl& impl = relation.impl();
+  tbb::task_arena arena(threads > 0 ? threads : tbb::info::default_concurrency());
+  std::vector<RuleValueSets> out;
+  out.reserve(impl.rules.size());
+  for (const Rule& rule : impl.rules) {
+    // A separable rule as its parts, when no evaluation of its body can fault (the solver is
+    // made only then) and none of the parts' hoisted subexpressions faults: the product of the
+    // parts' sets is then the rule's set at every projection, and the parts' projections are
+    // far fewer (a joint refinement `old.a == new.a2 / 2 && old.b == new.b` has |a2| + |b|
+    // instead of |a2| x |b|).
+    if (split_rules && solve_predicates && rule.parts.size() > 1 &&
+        CandidateSolver::make(rule.program, OldFeatures(rule, source).box)) {
+      std::atomic<bool> fault{false};
+      std::vector<RuleValueSets> parts;
+      for (const Rule& part : rule.parts) {
+        parts.push_back(tabulate_rule(part, source, arena, true, impl.origin, &fault));
+        if (fault.load()) break;
+      }
+      if (!fault.load()) {
+        for (RuleValueSets& part : parts) out.push_back(std::move(part));
+        continue;
+      }
+    }
+    out.push_back(tabulate_rule(rule, source, arena, solve_predicates, impl.origin, nullptr));
   }
   return out;
 }

@@ -107,8 +107,14 @@ struct RuleValueSets {
 // from a failing predicate, naming the rule and the values. A `where` rule is evaluated only at
 // the candidate tuples its predicate allows (relation/predicate_solver.h) unless
 // `solve_predicates` is false (for tests: the result is the same).
+//
+// With `split_rules` (the transfer engine's input), a `where` rule whose predicate is a
+// conjunction of parts over disjoint old features (Rule::parts) is tabulated as those parts,
+// several RuleValueSets in its place, when that gives the same sets: the engine takes an image
+// as the product of its rules' sets, so its result is the same. Other callers index the result
+// by rule and leave it false.
 std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& source,
-                                    const Schema& target, int threads,
-                                    bool solve_predicates = true);
+                                    const Schema& target, int threads, bool solve_predicates = true,
+                                    bool split_rules = false);
 
 }  // namespace qmigrate::detail

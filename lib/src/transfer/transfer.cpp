@@ -83,8 +83,9 @@ Prepared prepare(const Schema& target, std::span<const TransferSource> sources,
   prepared.target = detail::PairLayout::of(target);
   for (const TransferSource& source : sources) {
     prepared.layouts.push_back(detail::PairLayout::of(source.table->schema));
-    prepared.rules.push_back(
-        detail::tabulate(*source.relation, source.table->schema, target, options.threads));
+    prepared.rules.push_back(detail::tabulate(*source.relation, source.table->schema, target,
+                                              options.threads,
+                                              /*solve_predicates=*/true, /*split_rules=*/true));
   }
   for (size_t i = 0; i < sources.size(); ++i)
     prepared.engine_sources.push_back(
