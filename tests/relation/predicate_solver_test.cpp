@@ -5,6 +5,9 @@
 #include <rapidcheck.h>
 #include <rapidcheck/gtest.h>
 
+#include <algorithm>
+#include <nlohmann/json.hpp>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -71,6 +74,10 @@ class SolvableGen {
       : old_(old_features), new_(new_features), own_(old_count), other_(old_, own_, new_) {
     for (size_t i = 0; i < old_count; ++i) own_[i] = i;
   }
+  // Over the old features `own` only.
+  SolvableGen(const std::vector<RandomFeature>& old_features,
+              const std::vector<RandomFeature>& new_features, std::vector<size_t> own)
+      : old_(old_features), new_(new_features), own_(std::move(own)), other_(old_, own_, new_) {}
 
   std::string boolean(int depth) {
     switch (*any_in(0, depth > 0 ? 8 : 1)) {
@@ -195,6 +202,79 @@ RC_GTEST_PROP(PredicateSolver, EqualsTheFullEnumerationOnSolvableShapes, ()) {
   const Outcome with = tabulate(rel, source, target, true);
   RC_CLASSIFY(!with.error.empty(), "error");
   expect_same(with, tabulate(rel, source, target, false));
+}
+
+// A joint rule whose predicate is a conjunction of solvable predicates, each over one old feature,
+// maybe with one over new features only, in random order. Tabulated for the engine
+// (split_rules), it comes back as one part per old feature whose product (one offset from each,
+// summed) is the whole rule's set at every projection, or whole and as without split_rules; the
+// error, if any, is the same.
+RC_GTEST_PROP(PredicateSolver, SplitRulesMultiplyToTheWholeRule, ()) {
+  const size_t old_count = *rc::gen::element<size_t>(2, 2, 3);
+  std::vector<RandomFeature> src;
+  for (size_t i = 0; i < old_count; ++i) src.push_back(gen_solvable_feature(8));
+  RandomFeature action;
+  action.size = 2;
+  src.push_back(action);
+  const auto dst = gen_features(*any_in<size_t>(2, 4), 8);
+  const Schema source = make_schema("src", "o", src, old_count);
+  const Schema target = make_schema("dst", "n", dst, 1);
+  std::vector<std::string> operands;
+  for (size_t i = 0; i < old_count; ++i)
+    operands.push_back(SolvableGen(src, dst, std::vector<size_t>{i}).boolean(*any_in(0, 2)));
+  if (*rc::gen::arbitrary<bool>())
+    operands.push_back(testing_common::PredicateGen(src, {}, dst).boolean(1));
+  const size_t rotation = *any_in<size_t>(0, operands.size());
+  std::rotate(operands.begin(), operands.begin() + ptrdiff_t(rotation), operands.end());
+  if (*rc::gen::arbitrary<bool>()) std::reverse(operands.begin(), operands.end());
+  std::string predicate;
+  for (const std::string& operand : operands)
+    predicate += (predicate.empty() ? "(" : " && (") + operand + ")";
+  nlohmann::json olds = nlohmann::json::array();
+  for (size_t i = 0; i < old_count; ++i) olds.push_back("o" + std::to_string(i));
+  const nlohmann::json doc = {{"from", "src@1"},
+                              {"to", "dst@1"},
+                              {"rules",
+                               {{{"old", olds}, {"where", predicate}},
+                                {{"old", "o" + std::to_string(old_count)}, {"any", true}}}}};
+  RC_LOG() << doc.dump() << "\n";
+  const Relation rel = Relation::from_json(doc.dump(), "separable.json", source, target);
+
+  const Outcome whole = tabulate(rel, source, target, true);
+  Outcome split;
+  try {
+    split.tables = detail::tabulate(rel, source, target, *rc::gen::inRange(0, 3), true, true);
+  } catch (const Error& e) {
+    split.error = e.what();
+  }
+  RC_ASSERT(split.error == whole.error);
+  RC_CLASSIFY(!whole.error.empty(), "error");
+  if (!whole.error.empty()) return;
+  RC_CLASSIFY(split.tables.size() > whole.tables.size(), "split");
+  if (split.tables.size() == whole.tables.size()) {
+    expect_same(split, whole);
+    return;
+  }
+  RC_ASSERT(split.tables.size() == whole.tables.size() + old_count - 1);
+  const detail::RuleValueSets& joint = whole.tables[0];
+  const std::span<const detail::RuleValueSets> parts(split.tables.data(), old_count);
+  std::vector<uint64_t> digits(target.features().size());
+  for (uint64_t p = 0; p < joint.projection_count; ++p) {
+    for (size_t i = 0; i < joint.new_features.size(); ++i)
+      digits[joint.new_features[i]] =
+          p / joint.projection_strides[i] % target.features()[joint.new_features[i]].size();
+    std::vector<uint64_t> product{0};
+    for (const detail::RuleValueSets& part : parts) {
+      std::vector<uint64_t> next;
+      for (uint64_t base : product)
+        for (uint64_t offset : part.sets[part.set_of_projection[part.projection_of(digits.data())]])
+          next.push_back(base + offset);
+      product = std::move(next);
+    }
+    std::sort(product.begin(), product.end());
+    RC_ASSERT(std::ranges::equal(product, joint.sets[joint.set_of_projection[p]]));
+  }
+  RC_ASSERT(split.tables.back().sets == whole.tables.back().sets);
 }
 
 // A schema `id` ("s" or "t") with one int state feature `name` in [min, max] and an action c.

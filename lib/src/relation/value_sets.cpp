@@ -245,105 +245,100 @@ void fill_table(RuleValueSets& vs, const Rule& rule, const OldFeatures& old) {
 RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_arena& arena,
                             bool solve_predicates, const std::string& origin,
                             std::atomic<bool>* hoisted_fault) {
-  {
-    RuleValueSets vs;
-    vs.kind = rule.kind;
-    vs.new_features = rule.new_features;
-    vs.old_features = rule.old_features;
-    std::vector<uint64_t> new_sizes;
-    for (const Feature& g : rule.new_defs) new_sizes.push_back(g.size());
-    vs.projection_strides.assign(new_sizes.size(), 1);
-    for (size_t i = new_sizes.size(); i-- > 1;) {
-      vs.projection_strides[i - 1] = vs.projection_strides[i] * new_sizes[i];
-    }
-    vs.projection_count = 1;
-    for (uint64_t s : new_sizes) vs.projection_count *= s;
-    const OldFeatures old(rule, source);
-
-    switch (rule.kind) {
-      case Relation::RuleKind::kAny: {
-        fill(vs, new_sizes, old.tuples, arena,
-             [&](uint64_t, const uint64_t*, std::vector<uint64_t>& set) {
-               std::vector<int64_t> slots(rule.old_defs.size());
-               set.reserve(old.tuples);
-               for_each_old_tuple(old, slots.data(),
-                                  [&](uint64_t offset) { set.push_back(offset); });
-             });
-        break;
-      }
-      case Relation::RuleKind::kSame: {
-        // Equality is injective: each matched new value has a singleton set of its own and all
-        // unmatched ones share the empty set, so the sets are known without hashing them (an
-        // identity-like relation over a large feature has as many sets as values). Ids are in
-        // order of first appearance, as fill() gives them.
-        vs.set_of_projection.assign(vs.projection_count, 0);
-        vs.sets.reserve(vs.projection_count, vs.projection_count);
-        std::optional<uint32_t> empty_set;
-        for (uint64_t p = 0; p < vs.projection_count; ++p) {
-          if (auto d = rule.same_old_digit(p)) {
-            vs.set_of_projection[p] = static_cast<uint32_t>(vs.sets.size());
-            const uint64_t offset = *d * old.strides[0];
-            vs.sets.push_back({&offset, 1});
-          } else {
-            if (!empty_set) {
-              empty_set = static_cast<uint32_t>(vs.sets.size());
-              vs.sets.push_back({});
-            }
-            vs.set_of_projection[p] = *empty_set;
-          }
-        }
-        break;
-      }
-      case Relation::RuleKind::kTable:
-        fill_table(vs, rule, old);
-        break;
-      case Relation::RuleKind::kWhere: {
-        const size_t n_old = rule.old_defs.size();
-        // The candidate tuples solved per projection, when the predicate bounds a feature.
-        std::optional<CandidateSolver> solver;
-        if (solve_predicates) solver = CandidateSolver::make(rule.program, old.box);
-        const uint64_t work =
-            (solver ? 8 : old.tuples) * std::max<uint64_t>(rule.program.code.size(), 1);
-        fill(vs, new_sizes, work, arena,
-             [&](uint64_t, const uint64_t* digits, std::vector<uint64_t>& set) {
-               const size_t n_slots = rule.program.slot_count();
-               int64_t inline_slots[64];
-               std::vector<int64_t> heap_slots(n_slots > 64 ? n_slots : 0);
-               int64_t* slots = n_slots > 64 ? heap_slots.data() : inline_slots;
-               for (size_t i = 0; i < rule.new_defs.size(); ++i) {
-                 slots[n_old + i] = rule.new_defs[i].value_of(digits[i]);
-               }
-               std::optional<HoistFaults> faults;
-               rule.prepare(slots, faults);  // reads only the new slots
-               if (faults && hoisted_fault != nullptr) {
-                 hoisted_fault->store(true, std::memory_order_relaxed);
-                 return;
-               }
-               std::vector<CandidateSolver::Box> boxes;
-               if (solver && !faults && solver->candidates(slots, boxes)) {
-                 // No evaluation can fault: only the candidates, each box in offset order.
-                 for (const CandidateSolver::Box& box : boxes)
-                   for_each_tuple_in(box, old.first_value, old.strides, slots,
-                                     [&](uint64_t offset) {
-                                       if (rule.evaluate(slots, nullptr, origin))
-                                         set.push_back(offset);
-                                     });
-                 if (boxes.size() > 1) {  // boxes of several features may overlap
-                   std::sort(set.begin(), set.end());
-                   set.erase(std::unique(set.begin(), set.end()), set.end());
-                 }
-                 return;
-               }
-               const HoistFaults* f = faults ? &*faults : nullptr;
-               for_each_old_tuple(old, slots, [&](uint64_t offset) {
-                 if (rule.evaluate(slots, f, origin)) set.push_back(offset);
-               });
-             });
-        break;
-      }
-    }
-    return vs;
+  RuleValueSets vs;
+  vs.kind = rule.kind;
+  vs.new_features = rule.new_features;
+  vs.old_features = rule.old_features;
+  std::vector<uint64_t> new_sizes;
+  for (const Feature& g : rule.new_defs) new_sizes.push_back(g.size());
+  vs.projection_strides.assign(new_sizes.size(), 1);
+  for (size_t i = new_sizes.size(); i-- > 1;) {
+    vs.projection_strides[i - 1] = vs.projection_strides[i] * new_sizes[i];
   }
+  vs.projection_count = 1;
+  for (uint64_t s : new_sizes) vs.projection_count *= s;
+  const OldFeatures old(rule, source);
+
+  switch (rule.kind) {
+    case Relation::RuleKind::kAny: {
+      fill(vs, new_sizes, old.tuples, arena,
+           [&](uint64_t, const uint64_t*, std::vector<uint64_t>& set) {
+             std::vector<int64_t> slots(rule.old_defs.size());
+             set.reserve(old.tuples);
+             for_each_old_tuple(old, slots.data(), [&](uint64_t offset) { set.push_back(offset); });
+           });
+      break;
+    }
+    case Relation::RuleKind::kSame: {
+      // Equality is injective: each matched new value has a singleton set of its own and all
+      // unmatched ones share the empty set, so the sets are known without hashing them (an
+      // identity-like relation over a large feature has as many sets as values). Ids are in
+      // order of first appearance, as fill() gives them.
+      vs.set_of_projection.assign(vs.projection_count, 0);
+      vs.sets.reserve(vs.projection_count, vs.projection_count);
+      std::optional<uint32_t> empty_set;
+      for (uint64_t p = 0; p < vs.projection_count; ++p) {
+        if (auto d = rule.same_old_digit(p)) {
+          vs.set_of_projection[p] = static_cast<uint32_t>(vs.sets.size());
+          const uint64_t offset = *d * old.strides[0];
+          vs.sets.push_back({&offset, 1});
+        } else {
+          if (!empty_set) {
+            empty_set = static_cast<uint32_t>(vs.sets.size());
+            vs.sets.push_back({});
+          }
+          vs.set_of_projection[p] = *empty_set;
+        }
+      }
+      break;
+    }
+    case Relation::RuleKind::kTable:
+      fill_table(vs, rule, old);
+      break;
+    case Relation::RuleKind::kWhere: {
+      const size_t n_old = rule.old_defs.size();
+      // The candidate tuples solved per projection, when the predicate bounds a feature.
+      std::optional<CandidateSolver> solver;
+      if (solve_predicates) solver = CandidateSolver::make(rule.program, old.box);
+      const uint64_t work =
+          (solver ? 8 : old.tuples) * std::max<uint64_t>(rule.program.code.size(), 1);
+      fill(vs, new_sizes, work, arena,
+           [&](uint64_t, const uint64_t* digits, std::vector<uint64_t>& set) {
+             const size_t n_slots = rule.program.slot_count();
+             int64_t inline_slots[64];
+             std::vector<int64_t> heap_slots(n_slots > 64 ? n_slots : 0);
+             int64_t* slots = n_slots > 64 ? heap_slots.data() : inline_slots;
+             for (size_t i = 0; i < rule.new_defs.size(); ++i) {
+               slots[n_old + i] = rule.new_defs[i].value_of(digits[i]);
+             }
+             std::optional<HoistFaults> faults;
+             rule.prepare(slots, faults);  // reads only the new slots
+             if (faults && hoisted_fault != nullptr) {
+               hoisted_fault->store(true, std::memory_order_relaxed);
+               return;
+             }
+             std::vector<CandidateSolver::Box> boxes;
+             if (solver && !faults && solver->candidates(slots, boxes)) {
+               // No evaluation can fault: only the candidates, each box in offset order.
+               for (const CandidateSolver::Box& box : boxes)
+                 for_each_tuple_in(box, old.first_value, old.strides, slots, [&](uint64_t offset) {
+                   if (rule.evaluate(slots, nullptr, origin)) set.push_back(offset);
+                 });
+               if (boxes.size() > 1) {  // boxes of several features may overlap
+                 std::sort(set.begin(), set.end());
+                 set.erase(std::unique(set.begin(), set.end()), set.end());
+               }
+               return;
+             }
+             const HoistFaults* f = faults ? &*faults : nullptr;
+             for_each_old_tuple(old, slots, [&](uint64_t offset) {
+               if (rule.evaluate(slots, f, origin)) set.push_back(offset);
+             });
+           });
+      break;
+    }
+  }
+  return vs;
 }
 
 }  // namespace
