@@ -164,20 +164,28 @@ RandomFeature gen_solvable_feature(int64_t max_size) {
   return f;
 }
 
-// A `where` over one or two old features (a joint rule) of solvable shape, with and without the
-// solver.
-RC_GTEST_PROP(PredicateSolver, EqualsTheFullEnumerationOnSolvableShapes, ()) {
-  const size_t old_count = *rc::gen::element<size_t>(1, 1, 2);
+// Old features o0..o<n-1> of solvable shape (up to max_size values each) and an action, and new
+// features of up to 8 values.
+struct JointShape {
+  std::vector<RandomFeature> src, dst;
+  Schema source, target;
+};
+JointShape gen_joint_shape(size_t old_count, int64_t max_size) {
   std::vector<RandomFeature> src;
-  for (size_t i = 0; i < old_count; ++i)
-    src.push_back(gen_solvable_feature(old_count == 1 ? 40 : 12));
+  for (size_t i = 0; i < old_count; ++i) src.push_back(gen_solvable_feature(max_size));
   RandomFeature action;
   action.size = 2;
   src.push_back(action);
-  const auto dst = gen_features(*any_in<size_t>(2, 4), 8);
-  const Schema source = make_schema("src", "o", src, old_count);
-  const Schema target = make_schema("dst", "n", dst, 1);
-  const std::string predicate = SolvableGen(src, dst, old_count).boolean(*any_in(0, 3));
+  auto dst = gen_features(*any_in<size_t>(2, 4), 8);
+  Schema source = make_schema("src", "o", src, old_count);
+  Schema target = make_schema("dst", "n", dst, 1);
+  return {std::move(src), std::move(dst), std::move(source), std::move(target)};
+}
+
+// The relation of `shape` whose joint rule over o0..o<n-1> is `where` the predicate, with the
+// action under `any`.
+Relation joint_where_relation(const JointShape& shape, size_t old_count,
+                              const std::string& predicate) {
   nlohmann::json olds = nlohmann::json::array();
   for (size_t i = 0; i < old_count; ++i) olds.push_back("o" + std::to_string(i));
   const nlohmann::json doc = {{"from", "src@1"},
@@ -186,7 +194,17 @@ RC_GTEST_PROP(PredicateSolver, EqualsTheFullEnumerationOnSolvableShapes, ()) {
                                {{{"old", olds}, {"where", predicate}},
                                 {{"old", "o" + std::to_string(old_count)}, {"any", true}}}}};
   RC_LOG() << doc.dump() << "\n";
-  const Relation rel = Relation::from_json(doc.dump(), "solvable.json", source, target);
+  return Relation::from_json(doc.dump(), "joint.json", shape.source, shape.target);
+}
+
+// A `where` over one or two old features (a joint rule) of solvable shape, with and without the
+// solver.
+RC_GTEST_PROP(PredicateSolver, EqualsTheFullEnumerationOnSolvableShapes, ()) {
+  const size_t old_count = *rc::gen::element<size_t>(1, 1, 2);
+  const JointShape shape = gen_joint_shape(old_count, old_count == 1 ? 40 : 12);
+  const auto& [src, dst, source, target] = shape;
+  const std::string predicate = SolvableGen(src, dst, old_count).boolean(*any_in(0, 3));
+  const Relation rel = joint_where_relation(shape, old_count, predicate);
 
   const std::span<const Feature> olds_defs =
       std::span<const Feature>(source.features()).subspan(0, old_count);
@@ -211,14 +229,8 @@ RC_GTEST_PROP(PredicateSolver, EqualsTheFullEnumerationOnSolvableShapes, ()) {
 // error, if any, is the same.
 RC_GTEST_PROP(PredicateSolver, SplitRulesMultiplyToTheWholeRule, ()) {
   const size_t old_count = *rc::gen::element<size_t>(2, 2, 3);
-  std::vector<RandomFeature> src;
-  for (size_t i = 0; i < old_count; ++i) src.push_back(gen_solvable_feature(8));
-  RandomFeature action;
-  action.size = 2;
-  src.push_back(action);
-  const auto dst = gen_features(*any_in<size_t>(2, 4), 8);
-  const Schema source = make_schema("src", "o", src, old_count);
-  const Schema target = make_schema("dst", "n", dst, 1);
+  const JointShape shape = gen_joint_shape(old_count, 8);
+  const auto& [src, dst, source, target] = shape;
   std::vector<std::string> operands;
   for (size_t i = 0; i < old_count; ++i)
     operands.push_back(SolvableGen(src, dst, std::vector<size_t>{i}).boolean(*any_in(0, 2)));
@@ -230,15 +242,7 @@ RC_GTEST_PROP(PredicateSolver, SplitRulesMultiplyToTheWholeRule, ()) {
   std::string predicate;
   for (const std::string& operand : operands)
     predicate += (predicate.empty() ? "(" : " && (") + operand + ")";
-  nlohmann::json olds = nlohmann::json::array();
-  for (size_t i = 0; i < old_count; ++i) olds.push_back("o" + std::to_string(i));
-  const nlohmann::json doc = {{"from", "src@1"},
-                              {"to", "dst@1"},
-                              {"rules",
-                               {{{"old", olds}, {"where", predicate}},
-                                {{"old", "o" + std::to_string(old_count)}, {"any", true}}}}};
-  RC_LOG() << doc.dump() << "\n";
-  const Relation rel = Relation::from_json(doc.dump(), "separable.json", source, target);
+  const Relation rel = joint_where_relation(shape, old_count, predicate);
 
   const Outcome whole = tabulate(rel, source, target, true);
   Outcome split;
