@@ -10,6 +10,7 @@
 #include "common/names.h"
 #include "qmigrate/error.h"
 #include "qmigrate/relation.h"
+#include "relation/predicate_solver.h"
 #include "relation/relation_impl.h"
 #include "relation/table_rule.h"
 
@@ -275,7 +276,12 @@ void compile_where(detail::Rule& rule, const Schema& from, const Schema& to,
     rule.new_features = compiled.new_features;
     for (size_t g : rule.new_features) rule.new_defs.push_back(to.features()[g]);
     rule.program = std::move(compiled.program);
-    if (rule.old_features.size() > 1) {
+    // Parts only where no evaluation of the body can fault (the condition of the solver), so
+    // that dropping the short circuits between them changes no result and no error.
+    std::vector<detail::CandidateSolver::Range> domains;
+    for (const Feature& f : rule.old_defs)
+      domains.emplace_back(f.value_of(0), f.value_of(f.size() - 1));
+    if (rule.old_features.size() > 1 && detail::CandidateSolver::make(rule.program, domains)) {
       for (detail::PredicatePart& part : detail::split_conjunction(rule.where_text, scope)) {
         detail::Rule& r = rule.parts.emplace_back();
         r.kind = Relation::RuleKind::kWhere;

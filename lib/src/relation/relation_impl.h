@@ -32,9 +32,10 @@ struct Rule {
   // kWhere
   std::string where_text;
   Program program;
-  // kWhere over several old features: the rule as parts over disjoint old features (each a
-  // kWhere rule of its own; split_conjunction), or empty. The product of the parts' value sets is
-  // the rule's wherever no evaluation faults (tabulate checks that).
+  // kWhere over several old features whose body cannot fault: the rule as parts over disjoint
+  // old features (each a kWhere rule of its own; split_conjunction), or empty. The product of
+  // the parts' value sets is the rule's wherever no hoisted subexpression faults (tabulate
+  // checks that).
   std::vector<Rule> parts;
   // kTable: each row as (projection, old tuple). The projection is the mixed-radix index of the
   // row's new digits over new_features (first most significant, as RuleValueSets numbers

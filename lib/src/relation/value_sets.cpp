@@ -352,13 +352,11 @@ std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& sour
   std::vector<RuleValueSets> out;
   out.reserve(impl.rules.size());
   for (const Rule& rule : impl.rules) {
-    // A separable rule as its parts, when no evaluation of its body can fault (the solver is
-    // made only then) and none of the parts' hoisted subexpressions faults: the product of the
-    // parts' sets is then the rule's set at every projection, and the parts' projections are
-    // far fewer (a joint refinement `old.a == new.a2 / 2 && old.b == new.b` has |a2| + |b|
-    // instead of |a2| x |b|).
-    if (split_rules && solve_predicates && rule.parts.size() > 1 &&
-        CandidateSolver::make(rule.program, OldFeatures(rule, source).box)) {
+    // A separable rule as its parts (Rule::parts: its body cannot fault), when none of the
+    // parts' hoisted subexpressions faults: the product of the parts' sets is then the rule's
+    // set at every projection, and the parts' projections are far fewer (a joint refinement
+    // `old.a == new.a2 / 2 && old.b == new.b` has |a2| + |b| instead of |a2| x |b|).
+    if (split_rules && solve_predicates && rule.parts.size() > 1) {
       std::atomic<bool> fault{false};
       std::vector<RuleValueSets> parts;
       for (const Rule& part : rule.parts) {

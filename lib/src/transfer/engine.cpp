@@ -152,13 +152,10 @@ class SourcePlan {
     }
     for (size_t r : residual_)
       if (residual_sets(r)[ids[r]].empty()) return interval;
-    // In total-order keys (the values are finite), without a branch per value.
-    int64_t lo = INT64_MAX, hi = INT64_MIN;
-    for_each_residual_offset(ids, 0, 0, [&](uint64_t offset) {
-      lo = std::min(lo, total_order_key(min_q_[offset]));
-      hi = std::max(hi, total_order_key(max_q_[offset]));
-    });
-    return SourceInterval{from_total_order_key(lo), from_total_order_key(hi)};
+    TotalOrderRange range;  // the values are finite
+    for_each_residual_offset(ids, 0, 0,
+                             [&](uint64_t offset) { range.add(min_q_[offset], max_q_[offset]); });
+    return SourceInterval{range.min(), range.max()};
   }
 
   // Appends the Q-values of the image (all of them, with repetitions in the multiset).
@@ -396,14 +393,11 @@ class SourcePlan {
                             base += rest % layout.sizes[f] * layout.strides[f];
                             rest /= layout.sizes[f];
                           }
-                          int64_t lo = total_order_key(q[base + fixed[0]]), hi = lo;
-                          for (size_t k = 1; k < fixed.size(); ++k) {
-                            const int64_t v = total_order_key(q[base + fixed[k]]);
-                            lo = std::min(lo, v);
-                            hi = std::max(hi, v);
-                          }
-                          min_table_[c] = from_total_order_key(lo);
-                          max_table_[c] = from_total_order_key(hi);
+                          TotalOrderRange values(q[base + fixed[0]], q[base + fixed[0]]);
+                          for (size_t k = 1; k < fixed.size(); ++k)
+                            values.add(q[base + fixed[k]], q[base + fixed[k]]);
+                          min_table_[c] = values.min();
+                          max_table_[c] = values.max();
                         }
                       });
   }
@@ -1018,15 +1012,11 @@ class PairPass {
     const double* max_q = plan.max_q();
     const uint64_t* tail = row.tail_offsets.data() + row.tail_first[i];
     const uint64_t tail_count = row.tail_first[i + 1] - row.tail_first[i];
-    // In total-order keys (source values are finite), without a branch per value.
-    int64_t lo = total_order_key(min_q[head[0] + tail[0]]);
-    int64_t hi = total_order_key(max_q[head[0] + tail[0]]);
+    TotalOrderRange range(min_q[head[0] + tail[0]], max_q[head[0] + tail[0]]);  // finite values
     for (size_t j = 0; j < head.size(); ++j)
-      for (uint64_t k = j == 0 ? 1 : 0; k < tail_count; ++k) {  // every sum but the first
-        lo = std::min(lo, total_order_key(min_q[head[j] + tail[k]]));
-        hi = std::max(hi, total_order_key(max_q[head[j] + tail[k]]));
-      }
-    return SourceInterval{from_total_order_key(lo), from_total_order_key(hi)};
+      for (uint64_t k = j == 0 ? 1 : 0; k < tail_count; ++k)  // every sum but the first
+        range.add(min_q[head[j] + tail[k]], max_q[head[j] + tail[k]]);
+    return SourceInterval{range.min(), range.max()};
   }
 
   // The common case in its own loop: one source (its interval is the fused interval), whose

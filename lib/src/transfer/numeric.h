@@ -5,6 +5,7 @@
 // order below is total on every value the engine sees.
 #pragma once
 
+#include <algorithm>
 #include <bit>
 #include <cmath>
 #include <cstdint>
@@ -33,6 +34,27 @@ inline int64_t total_order_key(double v) {
 inline double from_total_order_key(int64_t key) {
   return std::bit_cast<double>(key ^ ((key >> 63) & INT64_MAX));
 }
+
+// The least of some values and the greatest of others, in that order (add(min_value,
+// max_value) per element: an image's min_q and max_q, or one value twice), kept as keys.
+class TotalOrderRange {
+ public:
+  TotalOrderRange() = default;
+  // Started from a first element: the loop then skips it (a pass per pair compares it with
+  // nothing).
+  TotalOrderRange(double min_value, double max_value)
+      : lo_(total_order_key(min_value)), hi_(total_order_key(max_value)) {}
+  void add(double min_value, double max_value) {
+    lo_ = std::min(lo_, total_order_key(min_value));
+    hi_ = std::max(hi_, total_order_key(max_value));
+  }
+  double min() const { return from_total_order_key(lo_); }
+  double max() const { return from_total_order_key(hi_); }
+
+ private:
+  int64_t lo_ = INT64_MAX;
+  int64_t hi_ = INT64_MIN;
+};
 
 // (a + b) / 2 without overflow: when a + b is not finite, a/2 + b/2. For a == b it is a exactly,
 // so a one-valued interval keeps its value (the identity relation reproduces the table).
