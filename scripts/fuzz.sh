@@ -69,6 +69,14 @@ if [[ -x "$qm" ]]; then
  {"old": "g", "any": true}, {"old": "a", "same": "a"}]}' > "$seeds/any-relation.json"
   "$qm" migrate "$seeds/any-schema.json" --from "$seeds/store/one.db:fuzz@1" \
     --relation "$seeds/any-relation.json" -o "$seeds/store/midrange.db" > /dev/null
+  # A wider x (values 3 to 20 uncovered): lo and hi are stored as their XOR with q.
+  echo '{"name": "fuzz_wide", "version": 1, "state": [{"name": "x", "type": "int", "min": -1, "max": 20},
+ {"name": "g", "type": "enum", "values": ["A", "B"]}], "action": [{"name": "a", "type": "enum", "values": ["L", "R"]}]}' \
+    > "$seeds/wide-schema.json"
+  echo '{"from": "fuzz@1", "to": "fuzz_wide@1", "rules": [{"old": "x", "same": "x"},
+ {"old": "g", "same": "g"}, {"old": "a", "same": "a"}]}' > "$seeds/wide-relation.json"
+  "$qm" migrate "$seeds/wide-schema.json" --from "$seeds/store/one.db:fuzz@1" \
+    --relation "$seeds/wide-relation.json" -o "$seeds/store/xor.db" > /dev/null
   # 512-byte pages instead of the store's 64 KiB: a 7 KiB seed instead of 576 KiB, so each
   # run mutates and opens a small file (SQLite reads any page size).
   for db in "$seeds"/store/*.db; do

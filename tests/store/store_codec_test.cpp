@@ -18,16 +18,6 @@ namespace {
 using ::testing::HasSubstr;
 using ::testing::StartsWith;
 
-std::string hex64(uint64_t value) {
-  char text[17];
-  std::snprintf(text, sizeof text, "%016" PRIx64, value);
-  return text;
-}
-
-std::string checksum_of(const std::vector<unsigned char>& data) {
-  return hex64(XXH3_64bits(data.data(), data.size()));
-}
-
 // XXH3-128 over the raw little-endian payload, fields q, lo, hi, sources (the content hash).
 std::string raw_content_hash(const QTable& t) {
   XXH3_state_t* state = XXH3_createState();
@@ -119,9 +109,9 @@ TEST_F(StoreCodec, CompressibleTablesRoundTripBitExactAndAreStoredCompressed) {
   EXPECT_TRUE(same_table(read("pattern"), pattern));
   EXPECT_TRUE(same_table(read("zeros"), zeros));
   EXPECT_TRUE(same_table(read("nans"), nans));
-  for (const char* name : {"pattern", "nans"}) {
-    EXPECT_EQ(codecs(name), "q0:1 q1:1 lo0:1 lo1:1 hi0:1 hi1:1 sources0:1") << name;
-  }
+  EXPECT_EQ(codecs("pattern"), "q0:1 q1:1 lo0:1 lo1:1 hi0:1 hi1:1 sources0:1");
+  // Uncovered everywhere: lo and hi (NaN) against q (the default) XOR to a constant.
+  EXPECT_EQ(codecs("nans"), "q0:1 q1:1 lo0:4 lo1:4 hi0:4 hi1:4 sources0:1");
   // lo and hi equal to q bit for bit are stored as references to q's chunks.
   EXPECT_EQ(codecs("zeros"), "q0:1 q1:1 lo0:2 lo1:2 hi0:2 hi1:2 sources0:1");
   // The content hash is over the raw bytes, whatever the codec.

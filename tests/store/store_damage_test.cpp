@@ -277,13 +277,13 @@ TEST(StoreForeign, NewerFormatVersionIsRefused) {
   { Store::open(path, Store::Access::kReadWrite); }
   {
     RawDb raw(path);
-    raw.exec("PRAGMA user_version = 5");
+    raw.exec("PRAGMA user_version = 6");
   }
   const Failure failure = failure_of([&] { Store::open(path, Store::Access::kReadOnly); });
   EXPECT_EQ(failure.kind, Error::Kind::kUnsupported);
   EXPECT_EQ(failure.message,
             path.string() +
-                ": store format version 5 is newer than this qmigrate supports (version 4); use a "
+                ": store format version 6 is newer than this qmigrate supports (version 5); use a "
                 "newer qmigrate");
 }
 

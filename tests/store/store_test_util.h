@@ -8,6 +8,7 @@
 #include <atomic>
 #include <bit>
 #include <cstdint>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -200,6 +201,17 @@ class RawDb {
  private:
   sqlite3* db_ = nullptr;
 };
+
+inline std::string hex64(uint64_t value) {
+  char text[17];
+  std::snprintf(text, sizeof text, "%016llx", static_cast<unsigned long long>(value));
+  return text;
+}
+
+// A chunk's checksum: the XXH3-64 of its stored bytes, in hex.
+inline std::string checksum_of(const std::vector<unsigned char>& data) {
+  return hex64(XXH3_64bits(data.data(), data.size()));
+}
 
 // The codec of each chunk of `table`, as "q0:1 q1:3 lo0:0 ...", in stored order.
 inline std::string chunk_codecs(const std::filesystem::path& db, const std::string& table) {

@@ -1,4 +1,4 @@
-// The on-disk format of a qmigrate store, format version 4 (reads versions 1 to 3).
+// The on-disk format of a qmigrate store, format version 5 (reads versions 1 to 4).
 //
 // These numbers and statements are written to disk and must not be changed: a change of the
 // layout is a new kFormatVersion, and readers refuse versions newer than their own.
@@ -19,6 +19,10 @@
 // chunk (for a chunk stored raw, its checksum), field by field, chunk by chunk, instead of the
 // XXH3-128 of the raw bytes, so that it is computed as the chunks are produced in pair order. A
 // write that stores such a table raises its file to version 4 in its transaction.
+//
+// Version 5 adds the chunk codec kXorQ (a lo or hi chunk that differs from q's chunk in a few
+// elements, as a migration with uncovered pairs writes it, is stored as the compressed XOR of
+// the two). A write that stores one raises its file to version 5 in its transaction.
 #pragma once
 
 #include <array>
@@ -32,7 +36,7 @@ namespace qmigrate::detail::store_format {
 // PRAGMA application_id: 'QMIG'.
 inline constexpr int32_t kApplicationId = 0x514D4947;
 // PRAGMA user_version: the newest format version this code reads and writes.
-inline constexpr int32_t kFormatVersion = 4;
+inline constexpr int32_t kFormatVersion = 5;
 // The version of a new file and of an upgraded version-1 file (see above for version 3).
 inline constexpr int32_t kBaseFormatVersion = 2;
 // The oldest version it reads (and upgrades on the first write).
@@ -58,6 +62,10 @@ enum class Codec : int64_t {
                   // by element, midrange(lo, hi) of the lo and hi chunks with the same index,
                   // which are stored (raw or zstd, not kSameAsQ); data is empty and checksum is
                   // "" (lo's and hi's chunks carry the checksums)
+  kXorQ = 4,      // since version 5, fields lo and hi of a migrated table only: data is one zstd
+                  // frame (with its content size, = bytes) of the byte-wise XOR of the chunk's
+                  // raw bytes with those of field q's chunk of the same index, which is stored
+                  // (raw or zstd, not kMidrange); 0 < length(data) < bytes; checksum as kZstd
 };
 
 // The value of a kMidrange chunk's element: (lo + hi) / 2, or lo / 2 + hi / 2 when lo + hi is

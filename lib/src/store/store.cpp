@@ -92,6 +92,11 @@ std::string in_quotes(std::string_view name) {
   for (size_t i = 0; i < count; ++i) std::reverse(data + i * size, data + (i + 1) * size);
 }
 
+// XORs `length` bytes of `other` into `bytes` (a kXorQ chunk's frame, decoded, with q's chunk).
+void xor_into(std::byte* bytes, const std::byte* other, size_t length) {
+  for (size_t i = 0; i < length; ++i) bytes[i] ^= other[i];
+}
+
 // The raw bytes of a kMidrange chunk of `length` bytes from those of its lo and hi chunks (all
 // little-endian float64).
 void derive_midrange(const std::byte* lo, const std::byte* hi, std::byte* q, size_t length) {
@@ -235,6 +240,8 @@ struct ChunkRef {
   bool shared = false;  // a kSameAsQ chunk: this is q's chunk, read in its place
   // A kMidrange chunk: the lo and hi chunks it is computed from (both raw or zstd).
   std::shared_ptr<const std::array<ChunkRef, 2>> midrange_of;
+  // A kXorQ chunk: q's chunk of the same index (raw or zstd), XORed with its decoded frame.
+  std::shared_ptr<const ChunkRef> xor_of;
 };
 
 struct FieldPlan {
@@ -378,6 +385,38 @@ constexpr int kZstdLevel = 3;
 constexpr std::array<int, 5> kFastZstdLevels = {-10, -7, -3, -1, 1};
 // Chunks smaller than this are kept raw (a zstd frame has ~10-20 bytes of overhead).
 constexpr uint64_t kMinCompressBytes = 256;
+// zstd level of kXorQ frames (mostly zero bytes): on a 4 MiB chunk, with 1/8 of its words
+// random, level 1 gives 7.0x at 840 MB/s, level 3 7.0x at 560 MB/s, level -3 6.4x at 1.3 GB/s;
+// with 24 random words in it, level 1 stores 558 bytes at 16 GB/s (`zstd -b`, 2-core machine).
+constexpr int kXorZstdLevel = 1;
+
+// Whether a float64 chunk is near another of `length` bytes: in every run of 4,096 elements, the
+// XOR of the two changes from one element to the next at most 1,024 times (a few differing
+// values, or a stretch where both are constant: an uncovered region's NaN against q's default).
+// Then the XOR compresses to at most about a third of the chunk, and a lo or hi chunk near q's
+// is stored as that (kXorQ). Writes the XOR to `xor_out` (when not nullptr) as far as it goes;
+// a chunk that is not near is found in its first run, as a rule.
+bool is_near(const std::byte* a, const std::byte* b, size_t length, std::byte* xor_out) {
+  constexpr size_t kRun = 4096;
+  constexpr size_t kMaxChanges = kRun / 4;
+  const size_t count = length / sizeof(uint64_t);
+  uint64_t before = 0;
+  for (size_t first = 0; first < count; first += kRun) {
+    size_t changes = 0;
+    for (size_t i = first; i < std::min(count, first + kRun); ++i) {
+      uint64_t x;
+      uint64_t y;
+      std::memcpy(&x, a + i * sizeof x, sizeof x);
+      std::memcpy(&y, b + i * sizeof y, sizeof y);
+      x ^= y;
+      changes += x != before;
+      before = x;
+      if (xor_out != nullptr) std::memcpy(xor_out + i * sizeof x, &x, sizeof x);
+    }
+    if (changes > kMaxChanges) return false;
+  }
+  return true;
+}
 
 // The capacity for a compressed chunk: it is kept only when it saves at least 10%.
 uint64_t packed_capacity(uint64_t length) { return length - length / 10; }
@@ -477,7 +516,7 @@ struct PackSlot {
   const std::string* previous_checksum = nullptr;
   Buffer previous_frame;  // the replaced zstd chunk's stored bytes
   size_t previous_size = 0;
-  Buffer decoded;  // ... decoded
+  Buffer decoded;  // ... decoded; then (lo and hi) the chunk XOR q's chunk, see is_xor_of_q
 
   // `data` is the chunk in memory (native order), straight from the table; `q_chunk` the
   // chunk of q it may equal (lo and hi only).
@@ -519,7 +558,7 @@ struct PackSlot {
   }
 
   // Whether the chunk is midrange(lo, hi) of its lo and hi chunks bit for bit, and neither of
-  // them is a reference to it (kSameAsQ: lo or hi equal to q).
+  // them is a reference to it (kSameAsQ: lo or hi equal to q, kXorQ: near q, see is_near).
   bool is_midrange() const {
     if (midrange_lo == nullptr) return false;
     const size_t count = length / sizeof(double);
@@ -536,8 +575,29 @@ struct PackSlot {
       }
       if (!equal) return false;
     }
-    return std::memcmp(native, midrange_lo, length) != 0 &&
-           std::memcmp(native, midrange_hi, length) != 0;
+    return !is_near(native, midrange_lo, length, nullptr) &&
+           !is_near(native, midrange_hi, length, nullptr);
+  }
+
+  // lo and hi near q's chunk (is_near): stored as the zstd frame of their XOR when it saves
+  // 10%. Whether it is tried depends only on the two chunks, so q's chunk, which makes the same
+  // test (is_midrange), is then stored and never computed from this one.
+  bool is_xor_of_q() {
+    std::byte* x = decoded.get(length);  // is_previous() is done with it
+    if (!is_near(native, same_as, length, x)) return false;
+    // The XOR of native words is that of the stored little-endian ones, in native order.
+    if constexpr (!kLittleEndian) swap_elements(x, length / sizeof(double), sizeof(double));
+    ZSTD_CCtx* context = thread_cctx();
+    if (context == nullptr) throw std::bad_alloc();
+    const size_t capacity = packed_capacity(length);
+    std::byte* frame = packed.get(capacity);
+    const size_t size = ZSTD_compressCCtx(context, frame, capacity, x, length, kXorZstdLevel);
+    if (ZSTD_isError(size)) return false;  // dstSize_tooSmall: it would not save enough
+    codec = store_format::Codec::kXorQ;
+    stored = frame;
+    stored_size = size;
+    checksum = checksum_of(stored, stored_size);
+    return true;
   }
 
   void pack() noexcept {
@@ -562,6 +622,7 @@ struct PackSlot {
       stored_size = length;
       checksum.clear();  // is_previous() may leave the raw bytes' checksum here
       if (previous_checksum != nullptr && is_previous()) return;
+      if (same_as != nullptr && length >= kMinCompressBytes && is_xor_of_q()) return;
       ZSTD_CCtx* context = length >= kMinCompressBytes ? thread_cctx() : nullptr;
       int level = kZstdLevel;
       if (context != nullptr && length > 2 * kSampleBytes) {
@@ -790,12 +851,18 @@ struct Store::Impl {
   }
 
   // Inside a write transaction, before what a later version added: a kMidrange chunk (3), a
-  // chunked content hash (4).
+  // chunked content hash (4), a kXorQ chunk (5).
   void raise_format(int32_t version) const {
     assert(version <= store_format::kFormatVersion);
     if (format_version() >= version) return;
     const std::string v = std::to_string(version);
     db.exec(("PRAGMA user_version = " + v).c_str(), "raising the store to format version " + v);
+  }
+
+  // Before a chunk of `codec` is stored: the version that added it.
+  void raise_format_for(store_format::Codec codec) const {
+    if (codec == store_format::Codec::kMidrange) raise_format(3);
+    if (codec == store_format::Codec::kXorQ) raise_format(5);
   }
 
   uint64_t file_bytes() const {
@@ -982,6 +1049,7 @@ struct Store::Impl {
     const int64_t version = format_version();
     const bool shared_allowed = version >= 2;
     const bool midrange_allowed = version >= 3;
+    const bool xor_allowed = version >= 5;
     const std::string& name = row.info.name;
     const size_t field_count = row.info.migrated ? store_format::kFields.size() : 1;
     TablePlan result{*std::move(schema), {}, 0, *rules};
@@ -1030,8 +1098,11 @@ struct Store::Impl {
                             shared_allowed && (f == 1 || f == 2);
         const bool midrange = codec == static_cast<int64_t>(store_format::Codec::kMidrange) &&
                               midrange_allowed && f == 0 && field_count > 1;
+        const bool xored = codec == static_cast<int64_t>(store_format::Codec::kXorQ) &&
+                           xor_allowed && (f == 1 || f == 2);
         if (codec != static_cast<int64_t>(store_format::Codec::kRaw) &&
-            codec != static_cast<int64_t>(store_format::Codec::kZstd) && !shared && !midrange) {
+            codec != static_cast<int64_t>(store_format::Codec::kZstd) && !shared && !midrange &&
+            !xored) {
           problems.add(place(name, f, k) + ": unknown codec " + std::to_string(codec));
           structure_ok = false;
           break;
@@ -1049,8 +1120,14 @@ struct Store::Impl {
             structure_ok = false;
             break;
           }
-          field.chunks.push_back(
-              {st.int_at(0, "rowid"), length, 0, store_format::Codec::kMidrange, "", false, {}});
+          field.chunks.push_back({st.int_at(0, "rowid"),
+                                  length,
+                                  0,
+                                  store_format::Codec::kMidrange,
+                                  "",
+                                  false,
+                                  {},
+                                  {}});
           ++k;
           continue;
         }
@@ -1074,22 +1151,39 @@ struct Store::Impl {
         const bool is_blob = !st.is_null(5) && st.text_at(5, "typeof(data)") == "blob";
         const int64_t actual = st.is_null(6) ? -1 : st.int_at(6, "length(data)");
         // A zstd chunk is never longer than its raw bytes (it is kept only when smaller).
-        const bool actual_ok = zstd ? actual >= 1 && actual <= static_cast<int64_t>(length)
-                                    : actual == static_cast<int64_t>(length);
+        const bool actual_ok = zstd || xored ? actual >= 1 && actual <= static_cast<int64_t>(length)
+                                             : actual == static_cast<int64_t>(length);
         if (!is_blob || recorded != static_cast<int64_t>(length) || !actual_ok) {
           problems.add(place(name, f, k) + ": length " + std::to_string(actual) +
-                       (is_blob ? "" : " (not a blob)") + (zstd ? " (zstd)" : "") + ", recorded " +
-                       std::to_string(recorded) + ", expected " + std::to_string(length));
+                       (is_blob ? "" : " (not a blob)") + (zstd ? " (zstd)" : "") +
+                       (xored ? " (xor of q)" : "") + ", recorded " + std::to_string(recorded) +
+                       ", expected " + std::to_string(length));
           structure_ok = false;
           break;
+        }
+        std::shared_ptr<const ChunkRef> xor_of;
+        if (xored) {
+          // q's chunk k (planned already) is decoded first; it must be stored itself.
+          const ChunkRef* q =
+              result.fields[0].chunks.size() > k ? &result.fields[0].chunks[k] : nullptr;
+          if (q == nullptr || q->codec == store_format::Codec::kMidrange) {
+            problems.add(place(name, f, k) + ": invalid XOR with field q's chunk (" +
+                         (q == nullptr ? "missing" : "computed from lo and hi") + ")");
+            structure_ok = false;
+            break;
+          }
+          xor_of = std::make_shared<const ChunkRef>(*q);
         }
         field.chunks.push_back({st.int_at(0, "rowid"),
                                 length,
                                 static_cast<uint64_t>(actual),
-                                zstd ? store_format::Codec::kZstd : store_format::Codec::kRaw,
+                                zstd    ? store_format::Codec::kZstd
+                                : xored ? store_format::Codec::kXorQ
+                                        : store_format::Codec::kRaw,
                                 st.text_at(4, "checksum"),
                                 false,
-                                {}});
+                                {},
+                                std::move(xor_of)});
         ++k;
       }
       st.reset();
@@ -1115,7 +1209,7 @@ struct Store::Impl {
       if (q.codec != store_format::Codec::kMidrange) continue;
       const ChunkRef& lo = plan.fields[1].chunks[k];
       const ChunkRef& hi = plan.fields[2].chunks[k];
-      if (lo.shared || hi.shared) {
+      if (lo.shared || hi.shared || lo.xor_of || hi.xor_of) {
         problems.add(place(name, 0, k) +
                      ": invalid midrange chunk (its lo or hi chunk refers to it)");
         return false;
@@ -1185,7 +1279,7 @@ struct Store::Impl {
     const std::string computed = checksum_of(part.stored, ref.stored);
     if (computed != ref.checksum)
       return "checksum mismatch (stored " + ref.checksum + ", computed " + computed + ")";
-    if (ref.codec == store_format::Codec::kZstd)
+    if (ref.codec == store_format::Codec::kZstd || ref.codec == store_format::Codec::kXorQ)
       return unpack(part.stored, ref.stored, part.raw, ref.bytes);
     return {};
   }
@@ -1250,6 +1344,14 @@ struct Store::Impl {
                 }
               }
             } else {
+              if (ref.xor_of) {
+                slot.parts[0].raw = slot.part_raw[0].get(store_format::kChunkBytes);
+                slot.problem = load_part(blob, *ref.xor_of, slot.parts[0], where);
+                if (!slot.problem.empty()) {
+                  slot.problem_field = 0;
+                  return;
+                }
+              }
               slot.problem = load_part(blob, ref, slot.chunk, where);
               if (!slot.problem.empty()) return;
             }
@@ -1262,6 +1364,16 @@ struct Store::Impl {
           if (!slot.loaded) return;
           try {
             const ChunkRef& ref = *slot.item->ref;
+            if (ref.xor_of) {
+              slot.problem = decode_part(*ref.xor_of, slot.parts[0]);
+              if (!slot.problem.empty()) {
+                slot.problem_field = 0;
+                return;
+              }
+              slot.problem = decode_part(ref, slot.chunk);
+              if (slot.problem.empty()) xor_into(slot.chunk.raw, slot.parts[0].raw, ref.bytes);
+              return;
+            }
             if (ref.codec != store_format::Codec::kMidrange) {
               slot.problem = decode_part(ref, slot.chunk);
               return;
@@ -1609,7 +1721,7 @@ struct Store::Impl {
               before->stored == static_cast<int64_t>(slot.stored_size)) {
             ++report.chunks_unchanged;
           } else if (before != nullptr) {
-            if (slot.codec == store_format::Codec::kMidrange) raise_format(3);
+            raise_format_for(slot.codec);
             update.bind_int(1, static_cast<int64_t>(slot.codec));
             update.bind_int(2, static_cast<int64_t>(slot.length));
             update.bind_text(3, slot.checksum);
@@ -1647,7 +1759,7 @@ struct Store::Impl {
   // Stores one packed chunk of a new table (insert: chunk_insert()).
   void insert_chunk(Statement& insert, int64_t table_id, size_t field, uint64_t chunk,
                     const PackSlot& slot, WriteReport& report) const {
-    if (slot.codec == store_format::Codec::kMidrange) raise_format(3);
+    raise_format_for(slot.codec);
     insert.bind_int(1, table_id);
     insert.bind_text(2, store_format::kFields[field].name);
     insert.bind_int(3, static_cast<int64_t>(chunk));
