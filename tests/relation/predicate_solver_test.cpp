@@ -65,8 +65,9 @@ RC_GTEST_PROP(PredicateSolver, EqualsTheFullEnumerationOnRandomRelations, ()) {
 // Predicates of the shapes the solver reads, over the old features old.o0 .. old.o<n-1> (ints of
 // up to 40 values, from -20..20 on, or near INT64_MIN or INT64_MAX so that arithmetic may
 // overflow) and the new ints: comparisons of an old feature through + - * / << >> and negation by
-// constants (zero among them) with constants, new features and hoisted expressions (which may
-// fault), combined by && || ! ?: and mixed with any other predicate.
+// constants (zero among them), + and - by new features, and abs(), with constants, new features
+// and hoisted expressions (which may fault), combined by && || ! ?: and mixed with any other
+// predicate.
 class SolvableGen {
  public:
   SolvableGen(const std::vector<RandomFeature>& old_features,
@@ -109,7 +110,18 @@ class SolvableGen {
     if (depth == 0) return "old.o" + std::to_string(*rc::gen::elementOf(own_));
     const std::string x = "(" + old_side(depth - 1) + ")";
     const std::string k = std::to_string(*any_in(-3, 4));
-    switch (*any_in(0, 8)) {
+    std::vector<std::string> ints;
+    for (size_t g = 0; g < new_.size(); ++g)
+      if (!new_[g].is_enum) ints.push_back("new.n" + std::to_string(g));
+    switch (*any_in(0, ints.empty() ? 9 : 12)) {
+      case 8:
+        return "abs" + x;
+      case 9:
+        return x + " + " + *rc::gen::elementOf(ints);
+      case 10:
+        return x + " - " + *rc::gen::elementOf(ints);
+      case 11:
+        return *rc::gen::elementOf(ints) + " - " + x;
       case 0:
         return x + " + " + k;
       case 1:
@@ -365,18 +377,41 @@ TEST(PredicateSolverTest, GivesUpWhereItCannotBoundOrProve) {
   detail::PredicateScope scope;
   scope.old_features = std::span<const Feature>(&b, 1);
   scope.new_features = news;
-  auto solves = [&](const std::string& where) {
-    const std::vector<detail::CandidateSolver::Range> domains = {{-5, 100}};
-    return detail::CandidateSolver::make(detail::compile_predicate(where, scope).program, domains)
+  auto solves = [&](const std::string& where, int64_t x_max = 9) {
+    const std::vector<detail::CandidateSolver::Range> domains = {{-5, 100}},
+                                                      x_domain = {{0, x_max}};
+    return detail::CandidateSolver::make(detail::compile_predicate(where, scope).program, domains,
+                                         x_domain)
         .has_value();
   };
   EXPECT_TRUE(solves("old.b == new.x"));
   EXPECT_TRUE(solves("new.x < old.b && old.b <= new.x + 3"));
+  EXPECT_TRUE(solves("abs(old.b - new.x) <= 1"));  // a sum by a new feature, and abs
+  EXPECT_TRUE(solves("new.x - old.b == 1"));
   EXPECT_FALSE(solves("old.b != new.x"));                    // bounds nothing
   EXPECT_FALSE(solves("old.b == new.x || old.b % 3 == 1"));  // one side bounds nothing
   EXPECT_FALSE(solves("old.b / new.x == 1"));                // may divide by zero
-  EXPECT_FALSE(solves("old.b + new.x == 1"));                // a sum that is not by a constant
-  EXPECT_FALSE(solves("old.b / 0 == new.x"));                // faults everywhere
+  EXPECT_FALSE(solves("old.b * new.x == 1"));                // a product not by a constant
+  EXPECT_FALSE(solves("old.b + (new.x + 1) == 1"));          // by a hoisted value, of unknown range
+  EXPECT_FALSE(solves("old.b + new.x == 1", std::numeric_limits<int64_t>::max()));  // overflows
+  EXPECT_FALSE(solves("old.b / 0 == new.x"));  // faults everywhere
+}
+
+// Windows written with abs() or as differences, over a large feature: solved, and equal to the
+// definition (the full enumeration) at every projection.
+TEST(PredicateSolverTest, SolvesWindowsWrittenAsDistances) {
+  const Schema source = one_state_schema("s", "b", -5, 1000);
+  const Schema target = one_state_schema("t", "b2", 0, 1200);
+  for (const std::string where :
+       {"abs(old.b - new.b2) <= 1", "abs(new.b2 - old.b) < 3 && old.b != new.b2",
+        "old.b - new.b2 <= 1 && new.b2 - old.b <= 1", "abs(2 * old.b - new.b2) == 4",
+        "abs(old.b + new.b2 - 600) >= 590", "-old.b + new.b2 == 3 || abs(old.b) == new.b2"}) {
+    const Relation rel = b_relation(where, source, target);
+    const auto with = detail::tabulate(rel, source, target, 1, true);
+    const auto without = detail::tabulate(rel, source, target, 1, false);
+    EXPECT_EQ(with[0].set_of_projection, without[0].set_of_projection) << where;
+    EXPECT_EQ(with[0].sets, without[0].sets) << where;
+  }
 }
 
 }  // namespace

@@ -57,9 +57,11 @@ class SolverBuilder {
   using Term = CandidateSolver::Term;
   using Step = CandidateSolver::Step;
 
-  SolverBuilder(const Program& program, std::span<const CandidateSolver::Range> domains)
+  SolverBuilder(const Program& program, std::span<const CandidateSolver::Range> domains,
+                std::span<const CandidateSolver::Range> new_domains)
       : program_(program) {
     solver_.domains_.assign(domains.begin(), domains.end());
+    solver_.new_domains_.assign(new_domains.begin(), new_domains.end());
     solver_.hoisted_base_ = program.hoisted_base;
   }
 
@@ -142,21 +144,42 @@ class SolverBuilder {
     return true;
   }
 
-  // A new chain: `base` (or old.X itself) followed by `op constant`; false when it may fault
-  // somewhere in the domain.
+  // The values a term takes: a constant's, a new feature's domain; nullopt for a hoisted one.
+  std::optional<std::pair<i128, i128>> term_range(const Term& term) const {
+    if (term.kind == Term::Kind::kConst) return std::pair<i128, i128>{term.value, term.value};
+    const size_t first_new = solver_.domains_.size();
+    if (term.kind == Term::Kind::kSlot && term.value >= int64_t(first_new) &&
+        size_t(term.value) - first_new < solver_.new_domains_.size()) {
+      const auto& d = solver_.new_domains_[size_t(term.value) - first_new];
+      return std::pair<i128, i128>{d.first, d.second};
+    }
+    return std::nullopt;
+  }
+
+  // A new chain: `base` (or old.X itself) followed by `op c`; false when it may fault for some
+  // value of the old feature and of c.
   bool extend(const Abs& base, Step step, Abs& out) {
     CandidateSolver::Chain chain = chain_or_fresh(base);
-    const i128 lo = chain.out_lo, hi = chain.out_hi, c = step.constant;
+    const auto by = term_range(step.by);
+    if (!by) return false;
+    const i128 lo = chain.out_lo, hi = chain.out_hi, c = by->first, c_hi = by->second;
+    if (c != c_hi && step.op != OpCode::kAdd && step.op != OpCode::kSub && step.op != OpCode::kNeg)
+      return false;
     i128 a = 0, b = 0;
     switch (step.op) {
       case OpCode::kAdd:
-        a = lo + c, b = hi + c;
+        a = lo + c, b = hi + c_hi;
         break;
       case OpCode::kSub:
-        a = lo - c, b = hi - c;
+        a = lo - c_hi, b = hi - c;
         break;
       case OpCode::kNeg:  // c - x
-        a = c - hi, b = c - lo;
+        a = c - hi, b = c_hi - lo;
+        break;
+      case OpCode::kAbs:  // faults only on INT64_MIN
+        if (lo == std::numeric_limits<int64_t>::min()) return false;
+        a = lo >= 0 ? lo : (hi <= 0 ? -hi : 0);
+        b = std::max(lo < 0 ? -lo : lo, hi < 0 ? -hi : hi);
         break;
       case OpCode::kMul:
         a = lo * c, b = hi * c;
@@ -190,6 +213,7 @@ class SolverBuilder {
   static bool is_const(const Abs& v) {
     return v.kind == Abs::Kind::kTerm && v.term.kind == Term::Kind::kConst;
   }
+  static bool is_term(const Abs& v) { return v.kind == Abs::Kind::kTerm; }
   static OpCode mirrored(OpCode op) {
     switch (op) {
       case OpCode::kLt:
@@ -250,13 +274,9 @@ class SolverBuilder {
         if (v.kind != Abs::Kind::kOld) return false;
         const int64_t lo = chain_or_fresh(v).out_lo;
         if (lo == std::numeric_limits<int64_t>::min()) return false;
-        if (in.op == OpCode::kNeg) {
-          Abs out;
-          if (!extend(v, Step{OpCode::kNeg, 0}, out)) return false;
-          stack.push_back(out);
-        } else {
-          stack.push_back(Abs{});
-        }
+        Abs out;
+        if (!extend(v, Step{in.op, Term{}}, out)) return false;  // kNeg: 0 - x
+        stack.push_back(out);
         return true;
       }
       case OpCode::kJump:
@@ -328,13 +348,14 @@ class SolverBuilder {
       case OpCode::kShl:
       case OpCode::kShr: {
         Abs out;
-        if (a.kind == Abs::Kind::kOld && is_const(b)) {
-          if (!extend(a, Step{in.op, b.term.value}, out)) return false;
-        } else if (is_const(a) && b.kind == Abs::Kind::kOld &&
-                   (in.op == OpCode::kAdd || in.op == OpCode::kMul || in.op == OpCode::kSub)) {
-          // c + x, c * x; c - x is the chain's kNeg step with constant c.
+        const bool additive = in.op == OpCode::kAdd || in.op == OpCode::kSub;
+        if (a.kind == Abs::Kind::kOld && (is_const(b) || (additive && is_term(b)))) {
+          if (!extend(a, Step{in.op, b.term}, out)) return false;  // x op c, x + t, x - t
+        } else if (b.kind == Abs::Kind::kOld && is_term(a) &&
+                   (additive || (in.op == OpCode::kMul && is_const(a)))) {
+          // c + x, c * x; c - x is the chain's kNeg step by c.
           const OpCode op = in.op == OpCode::kSub ? OpCode::kNeg : in.op;
-          if (!extend(b, Step{op, a.term.value}, out)) return false;
+          if (!extend(b, Step{op, a.term}, out)) return false;
         } else {
           return false;  // an operation we cannot prove fault-free
         }
@@ -369,11 +390,14 @@ class SolverBuilder {
 };
 
 std::optional<CandidateSolver> CandidateSolver::make(const Program& program,
-                                                     std::span<const Range> domains) {
+                                                     std::span<const Range> domains,
+                                                     std::span<const Range> new_domains) {
   if (domains.empty()) return std::nullopt;
   for (const Range& d : domains)
     if (d.first > d.second) return std::nullopt;
-  return SolverBuilder(program, domains).build();
+  for (const Range& d : new_domains)
+    if (d.first > d.second) return std::nullopt;
+  return SolverBuilder(program, domains, new_domains).build();
 }
 
 int64_t CandidateSolver::term_value(const Term& term, const int64_t* slots) const {
@@ -423,73 +447,91 @@ std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::eval(
   // chain(x) OP t: the range of the chain's value, then its preimage step by step.
   const Chain& chain = chains_[size_t(node.chain)];
   const i128 t = term_value(node.term, slots);
-  i128 lo = chain.out_lo, hi = chain.out_hi;
+  i128 range_lo = chain.out_lo, range_hi = chain.out_hi;
   switch (node.compare) {
     case OpCode::kEq:
-      lo = std::max(lo, t), hi = std::min(hi, t);
+      range_lo = std::max(range_lo, t), range_hi = std::min(range_hi, t);
       break;
     case OpCode::kLt:
-      hi = std::min(hi, t - 1);
+      range_hi = std::min(range_hi, t - 1);
       break;
     case OpCode::kLe:
-      hi = std::min(hi, t);
+      range_hi = std::min(range_hi, t);
       break;
     case OpCode::kGt:
-      lo = std::max(lo, t + 1);
+      range_lo = std::max(range_lo, t + 1);
       break;
     default:  // kGe
-      lo = std::max(lo, t);
+      range_lo = std::max(range_lo, t);
       break;
   }
-  for (size_t k = chain.steps.size(); k-- > 0 && lo <= hi;) {
+  // The preimage step by step: a range per step, two through abs.
+  std::vector<std::pair<i128, i128>> ranges = {{range_lo, range_hi}}, next;
+  for (size_t k = chain.steps.size(); k-- > 0 && !ranges.empty();) {
     const Step& s = chain.steps[k];
-    const i128 c = s.constant;
-    i128 a = lo, b = hi;  // the input range whose output may lie in [lo, hi]
-    switch (s.op) {
-      case OpCode::kAdd:
-        a = lo - c, b = hi - c;
-        break;
-      case OpCode::kSub:
-        a = lo + c, b = hi + c;
-        break;
-      case OpCode::kNeg:  // c - x
-        a = c - hi, b = c - lo;
-        break;
-      case OpCode::kMul:
-        if (c == 0) {
-          a = s.in_lo, b = s.in_hi;  // 0 is in [lo, hi]: the output is within the chain's range
-        } else if (c > 0) {
-          a = ceil_div(lo, c), b = floor_div(hi, c);
-        } else {
-          a = ceil_div(hi, c), b = floor_div(lo, c);
+    const i128 c = term_value(s.by, slots);
+    next.clear();
+    for (const auto& [out_lo, out_hi] : ranges) {
+      if (out_lo > out_hi) continue;
+      const i128 lo = out_lo, hi = out_hi;
+      i128 a = lo, b = hi;  // the input range whose output may lie in [lo, hi]
+      switch (s.op) {
+        case OpCode::kAdd:
+          a = lo - c, b = hi - c;
+          break;
+        case OpCode::kSub:
+          a = lo + c, b = hi + c;
+          break;
+        case OpCode::kNeg:  // c - x
+          a = c - hi, b = c - lo;
+          break;
+        case OpCode::kAbs: {  // |x| in [lo, hi]: x in [-hi, -lo'] or [lo', hi], lo' = max(lo, 0)
+          const i128 low = std::max(lo, i128{0});
+          if (low > hi) continue;
+          next.emplace_back(std::max(-hi, i128{s.in_lo}), std::min(-low, i128{s.in_hi}));
+          a = low, b = hi;
+          break;
         }
-        break;
-      case OpCode::kDiv: {  // truncation: x / c == q for x within |c| - 1 of q * c
-        const i128 m = c < 0 ? -c : c;
-        a = std::min(lo * c, hi * c) - (m - 1), b = std::max(lo * c, hi * c) + (m - 1);
-        break;
+        case OpCode::kMul:
+          if (c == 0) {
+            a = s.in_lo, b = s.in_hi;  // 0 is in [lo, hi]: the output is within the chain's range
+          } else if (c > 0) {
+            a = ceil_div(lo, c), b = floor_div(hi, c);
+          } else {
+            a = ceil_div(hi, c), b = floor_div(lo, c);
+          }
+          break;
+        case OpCode::kDiv: {  // truncation: x / c == q for x within |c| - 1 of q * c
+          const i128 m = c < 0 ? -c : c;
+          a = std::min(lo * c, hi * c) - (m - 1), b = std::max(lo * c, hi * c) + (m - 1);
+          break;
+        }
+        case OpCode::kShl: {
+          const i128 p = i128{1} << int(c);
+          a = ceil_div(lo, p), b = floor_div(hi, p);
+          break;
+        }
+        default: {  // kShr: floor(x / 2^c)
+          const i128 p = i128{1} << int(c);
+          a = lo * p, b = hi * p + (p - 1);
+          break;
+        }
       }
-      case OpCode::kShl: {
-        const i128 p = i128{1} << int(c);
-        a = ceil_div(lo, p), b = floor_div(hi, p);
-        break;
-      }
-      default: {  // kShr: floor(x / 2^c)
-        const i128 p = i128{1} << int(c);
-        a = lo * p, b = hi * p + (p - 1);
-        break;
-      }
+      next.emplace_back(std::max(a, i128{s.in_lo}), std::min(b, i128{s.in_hi}));
     }
-    lo = std::max(a, i128{s.in_lo});
-    hi = std::min(b, i128{s.in_hi});
+    std::swap(ranges, next);
   }
   const Range& domain = domains_[chain.slot];
-  lo = std::max(lo, i128{domain.first});
-  hi = std::min(hi, i128{domain.second});
-  if (lo > hi) return std::vector<WideBox>{};
-  WideBox box = whole();
-  box[chain.slot] = {lo, hi};
-  return std::vector<WideBox>{std::move(box)};
+  std::vector<WideBox> out;
+  for (const auto& [from, to] : ranges) {
+    const i128 first = std::max(from, i128{domain.first}), last = std::min(to, i128{domain.second});
+    if (first > last) continue;
+    WideBox box = whole();
+    box[chain.slot] = {first, last};
+    out.push_back(std::move(box));
+  }
+  if (out.size() > kMaxBoxes) return std::nullopt;
+  return out;
 }
 
 bool CandidateSolver::candidates(const int64_t* slots, std::vector<Box>& out) const {

@@ -5,16 +5,17 @@
 // in its size.
 //
 // The solver reads the compiled body (predicate.h): comparisons of an old feature, through
-// + - * / << >> by constants, with a value that reads no old feature (a constant, a new feature,
-// a hoisted subexpression) bound that feature to a range per projection; the candidates are a
-// union of boxes (a range per old feature): && intersects, || and ?: unite, and anything else
-// bounds nothing. Exact by construction:
+// + - * / << >> by constants, + and - by new features, negation and abs(), with a value that
+// reads no old feature (a constant, a new feature, a hoisted subexpression) bound that feature
+// to a range per projection (two through abs); the candidates are a union of boxes (a range per
+// old feature): && intersects, || and ?: unite, and anything else bounds nothing. So
+// `abs(old.b - new.b) <= 1` costs three evaluations per projection. Exact by construction:
 //  - the boxes are a superset of the tuples for which the predicate holds, and the predicate
 //    still decides every candidate, so the set is the one the full enumeration gives;
 //  - a solver is made only when no evaluation of the body can fault (every operation that may
-//    fault is a step by a constant on an old feature, checked over its whole domain, or % and
-//    bit() by a safe constant), and a projection where a hoisted subexpression faulted is
-//    enumerated in full, so the errors are those of the full enumeration too.
+//    fault is a step on an old feature by a constant or a new feature, checked over both
+//    domains, or % and bit() by a safe constant), and a projection where a hoisted subexpression
+//    faulted is enumerated in full, so the errors are those of the full enumeration too.
 #pragma once
 
 #include <cstdint>
@@ -38,9 +39,10 @@ class CandidateSolver {
   using Box = std::vector<Range>;
 
   // A solver for `program`, whose slots 0..domains.size()-1 are the rule's old features with
-  // these domains; nullopt when the body may fault or the predicate bounds no old feature.
-  static std::optional<CandidateSolver> make(const Program& program,
-                                             std::span<const Range> domains);
+  // these domains, and the next new_domains.size() its new features with those; nullopt when the
+  // body may fault or the predicate bounds no old feature.
+  static std::optional<CandidateSolver> make(const Program& program, std::span<const Range> domains,
+                                             std::span<const Range> new_domains = {});
 
   // The candidates at the projection whose new and hoisted slots are filled (prepare() without
   // a fault): boxes within the domains, or false when there would be more than kMaxBoxes of
@@ -54,11 +56,12 @@ class CandidateSolver {
     enum class Kind { kConst, kSlot, kHoisted } kind = Kind::kConst;
     int64_t value = 0;
   };
-  // One operation on an old feature's value by a constant c: kAdd (x + c), kSub (x - c), kNeg
-  // (c - x), kMul, kDiv, kShl or kShr of OpCode, with the range of its input over the domain.
+  // One operation on an old feature's value x by a term c: kAdd (x + c), kSub (x - c), kNeg
+  // (c - x), and by a constant c also kMul, kDiv, kShl or kShr of OpCode; or kAbs (|x|, c
+  // unused). With the range of its input over the domain.
   struct Step {
     OpCode op = OpCode::kAdd;
-    int64_t constant = 0;
+    Term by;
     int64_t in_lo = 0, in_hi = 0;
   };
   // A node of the candidate expression: every value, a comparison `chain(old.X) OP term`, or
@@ -87,6 +90,7 @@ class CandidateSolver {
   std::vector<Node> nodes_;
   int root_ = -1;
   std::vector<Range> domains_;
+  std::vector<Range> new_domains_;  // of slots domains_.size() .. (the rule's new features)
   size_t hoisted_base_ = 0;
 
   friend class SolverBuilder;

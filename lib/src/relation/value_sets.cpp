@@ -193,6 +193,14 @@ struct OldFeatures {
   }
 };
 
+// The domains of a rule's new features (the values of digit 0 and of the last digit), in slot
+// order.
+CandidateSolver::Box new_box(const Rule& rule) {
+  CandidateSolver::Box box;
+  for (const Feature& f : rule.new_defs) box.emplace_back(f.value_of(0), f.value_of(f.size() - 1));
+  return box;
+}
+
 // Every tuple of the rule's old features in ascending offset order (the first feature is the
 // most significant, as in the source encoding; offsets ascend because old features are in
 // ascending schema order and pair strides form a mixed radix, schema.h), with the tuple's
@@ -299,7 +307,7 @@ RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_ar
       const size_t n_old = rule.old_defs.size();
       // The candidate tuples solved per projection, when the predicate bounds a feature.
       std::optional<CandidateSolver> solver;
-      if (solve_predicates) solver = CandidateSolver::make(rule.program, old.box);
+      if (solve_predicates) solver = CandidateSolver::make(rule.program, old.box, new_box(rule));
       const uint64_t work =
           (solver ? 8 : old.tuples) * std::max<uint64_t>(rule.program.code.size(), 1);
       fill(vs, new_sizes, work, arena,
