@@ -113,10 +113,15 @@ class SolvableGen {
     std::vector<std::string> ints;
     for (size_t g = 0; g < new_.size(); ++g)
       if (!new_[g].is_enum) ints.push_back("new.n" + std::to_string(g));
-    switch (*any_in(0, ints.empty() ? 9 : 12)) {
+    switch (*any_in(0, ints.empty() ? 10 : 14)) {
       case 8:
         return "abs" + x;
       case 9:
+        return (*rc::gen::arbitrary<bool>() ? "min(" : "max(") + x + ", " + k + ")";
+      case 12:
+        return (*rc::gen::arbitrary<bool>() ? "max(" : "min(") + *rc::gen::elementOf(ints) + ", " +
+               x + ")";
+      case 13:
         return x + " + " + *rc::gen::elementOf(ints);
       case 10:
         return x + " - " + *rc::gen::elementOf(ints);
@@ -405,7 +410,9 @@ TEST(PredicateSolverTest, SolvesWindowsWrittenAsDistances) {
   for (const std::string where :
        {"abs(old.b - new.b2) <= 1", "abs(new.b2 - old.b) < 3 && old.b != new.b2",
         "old.b - new.b2 <= 1 && new.b2 - old.b <= 1", "abs(2 * old.b - new.b2) == 4",
-        "abs(old.b + new.b2 - 600) >= 590", "-old.b + new.b2 == 3 || abs(old.b) == new.b2"}) {
+        "abs(old.b + new.b2 - 600) >= 590", "-old.b + new.b2 == 3 || abs(old.b) == new.b2",
+        "min(old.b, 400) == min(new.b2, 400)", "max(old.b - 1, 0) <= new.b2 && new.b2 <= old.b + 1",
+        "max(new.b2, min(old.b, 900)) == 900"}) {
     const Relation rel = b_relation(where, source, target);
     const auto with = detail::tabulate(rel, source, target, 1, true);
     const auto without = detail::tabulate(rel, source, target, 1, false);

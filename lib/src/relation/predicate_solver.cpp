@@ -163,7 +163,8 @@ class SolverBuilder {
     const auto by = term_range(step.by);
     if (!by) return false;
     const i128 lo = chain.out_lo, hi = chain.out_hi, c = by->first, c_hi = by->second;
-    if (c != c_hi && step.op != OpCode::kAdd && step.op != OpCode::kSub && step.op != OpCode::kNeg)
+    if (c != c_hi && step.op != OpCode::kAdd && step.op != OpCode::kSub &&
+        step.op != OpCode::kNeg && step.op != OpCode::kMin && step.op != OpCode::kMax)
       return false;
     i128 a = 0, b = 0;
     switch (step.op) {
@@ -180,6 +181,12 @@ class SolverBuilder {
         if (lo == std::numeric_limits<int64_t>::min()) return false;
         a = lo >= 0 ? lo : (hi <= 0 ? -hi : 0);
         b = std::max(lo < 0 ? -lo : lo, hi < 0 ? -hi : hi);
+        break;
+      case OpCode::kMin:  // never faults
+        a = std::min(lo, c), b = std::min(hi, c_hi);
+        break;
+      case OpCode::kMax:
+        a = std::max(lo, c), b = std::max(hi, c_hi);
         break;
       case OpCode::kMul:
         a = lo * c, b = hi * c;
@@ -327,11 +334,21 @@ class SolverBuilder {
       case OpCode::kNe:
         stack.push_back(Abs{Abs::Kind::kBool, -1, 0, {}, kAll});
         return true;
+      case OpCode::kMin:  // min(x, t), max(x, t): a step where t's range is known
+      case OpCode::kMax: {
+        Abs out;
+        if (a.kind == Abs::Kind::kOld && is_term(b) && extend(a, Step{in.op, b.term}, out)) {
+          stack.push_back(out);
+        } else if (b.kind == Abs::Kind::kOld && is_term(a) && extend(b, Step{in.op, a.term}, out)) {
+          stack.push_back(out);
+        } else {
+          stack.push_back(Abs{});  // never faults; bounds nothing
+        }
+        return true;
+      }
       case OpCode::kBitAnd:
       case OpCode::kBitXor:
       case OpCode::kBitOr:
-      case OpCode::kMin:
-      case OpCode::kMax:
         stack.push_back(Abs{});
         return true;
       case OpCode::kMod:  // faults only on a zero divisor
@@ -492,6 +509,14 @@ std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::eval(
           a = low, b = hi;
           break;
         }
+        case OpCode::kMin:  // min(x, c): x itself below c, c from c on
+          if (c >= lo && c <= hi) next.emplace_back(std::max(c, i128{s.in_lo}), i128{s.in_hi});
+          a = lo, b = std::min(hi, c - 1);
+          break;
+        case OpCode::kMax:  // max(x, c): x itself above c, c up to c
+          if (c >= lo && c <= hi) next.emplace_back(i128{s.in_lo}, std::min(c, i128{s.in_hi}));
+          a = std::max(lo, c + 1), b = hi;
+          break;
         case OpCode::kMul:
           if (c == 0) {
             a = s.in_lo, b = s.in_hi;  // 0 is in [lo, hi]: the output is within the chain's range

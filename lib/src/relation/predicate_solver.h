@@ -5,7 +5,8 @@
 // in its size.
 //
 // The solver reads the compiled body (predicate.h): comparisons of an old feature, through
-// + - * / << >> by constants, + and - by new features, negation and abs(), with a value that
+// + - * / << >> by constants, + and - by new features, min() and max() with either, negation
+// and abs(), with a value that
 // reads no old feature (a constant, a new feature, a hoisted subexpression) bound that feature
 // to a range per projection (two through abs); the candidates are a union of boxes (a range per
 // old feature): && intersects, || and ?: unite, and anything else bounds nothing. So
@@ -57,8 +58,8 @@ class CandidateSolver {
     int64_t value = 0;
   };
   // One operation on an old feature's value x by a term c: kAdd (x + c), kSub (x - c), kNeg
-  // (c - x), and by a constant c also kMul, kDiv, kShl or kShr of OpCode; or kAbs (|x|, c
-  // unused). With the range of its input over the domain.
+  // (c - x), kMin, kMax, and by a constant c also kMul, kDiv, kShl or kShr of OpCode; or kAbs
+  // (|x|, c unused). With the range of its input over the domain.
   struct Step {
     OpCode op = OpCode::kAdd;
     Term by;
