@@ -10,7 +10,7 @@
 #include <cstdio>
 
 #include "common/expect_error.h"
-#include "store_test_util.h"
+#include "store_chunk_test.h"
 
 namespace qmigrate::store_test {
 namespace {
@@ -211,13 +211,7 @@ TEST_F(StoreCodecDamage, FlippedByteInACompressedChunkIsCaughtByTheChecksum) {
 }
 
 TEST_F(StoreCodecDamage, FrameClaimingAnotherContentSizeIsCorruption) {
-  {
-    RawDb raw(path());
-    std::vector<unsigned char> zeros((uint64_t{4} << 20) - 8);
-    std::vector<unsigned char> frame(ZSTD_compressBound(zeros.size()));
-    frame.resize(ZSTD_compress(frame.data(), frame.size(), zeros.data(), zeros.size(), 1));
-    raw.set_chunk_data(rowid("hi", 0), frame, checksum_of(frame));
-  }
+  set_short_frame(path(), rowid("hi", 0));
   expect_corruption("field hi, chunk 0", "zstd frame content size 4194296, expected 4194304");
 }
 

@@ -1,21 +1,15 @@
 // q chunks stored as the midrange of their lo and hi chunks (codec 3, format version 3): chosen
 // only where they reproduce q bit for bit, read back bit-exact through every reader, the file's
 // version raised only when one is written, and crafted references refused as corruption.
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
-
 #include <cmath>
 #include <limits>
 #include <random>
 
-#include "common/expect_error.h"
-#include "store_test_util.h"
+#include "store_chunk_test.h"
 
 namespace qmigrate::store_test {
 namespace {
 
-using ::testing::HasSubstr;
-using ::testing::StartsWith;
 using testing_common::Failure;
 using testing_common::failure_of;
 
@@ -60,21 +54,11 @@ QTable midrange_table(uint32_t seed) {
   return t;
 }
 
-class StoreMidrange : public ::testing::Test {
+class StoreMidrange : public StoreChunkTest {
  protected:
-  std::filesystem::path path() const { return dir_ / "a.db"; }
-  WriteReport write(const std::string& name, const QTable& table, WriteOptions options = {}) {
-    Store store = Store::open(path(), Store::Access::kReadWrite);
-    return store.write(name, table, R"({"kind": "migration", "sources": [{}, {}]})", options);
-  }
-  Store reader() const { return Store::open(path(), Store::Access::kReadOnly); }
-  std::string codecs(const std::string& name) { return chunk_codecs(path(), name); }
   int64_t rowid(const std::string& field, int chunk) {
     return chunk_rowid(path(), "m", field, chunk);
   }
-  int64_t version() { return RawDb(path()).query_int("PRAGMA user_version"); }
-
-  TempDir dir_;
 };
 
 TEST_F(StoreMidrange, MidrangeChunksAreNotStoredAndEveryReaderGivesTheSameBits) {
@@ -159,14 +143,7 @@ class StoreMidrangeDamage : public StoreMidrange {
   void SetUp() override { write("m", midrange_table(5)); }
   void expect_corruption(const std::string& place, const std::string& problem,
                          const ReadOptions& options = {}) {
-    const Failure failure = failure_of([&] { reader().read("m", options); });
-    EXPECT_EQ(failure.kind, Error::Kind::kCorruption);
-    EXPECT_THAT(failure.message,
-                StartsWith(path().string() + ": table 'm', " + place + ": " + problem));
-    EXPECT_EQ(failure.message.find('\n'), std::string::npos);
-    const VerifyReport report = reader().verify();
-    ASSERT_EQ(report.problems.size(), 1u) << report.problems.back();
-    EXPECT_THAT(report.problems[0], HasSubstr(place + ": " + problem));
+    expect_corruption_of("m", place, problem, options);
   }
 };
 

@@ -2,24 +2,14 @@
 // differ from q in a few values or in constant stretches (a migration's uncovered pairs), read
 // back bit-exact through every reader, never combined with a q computed from them, the file's
 // version raised only when one is written, and crafted chunks refused as corruption.
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
-#include <zstd.h>
-
 #include <cmath>
 #include <limits>
 #include <random>
 
-#include "common/expect_error.h"
-#include "store_test_util.h"
+#include "store_chunk_test.h"
 
 namespace qmigrate::store_test {
 namespace {
-
-using ::testing::HasSubstr;
-using ::testing::StartsWith;
-using testing_common::Failure;
-using testing_common::failure_of;
 
 // 600k pairs: chunks 0 (524,288 pairs) and 1 of each float64 field, one chunk of sources.
 Schema grid() { return grid_schema("grid", 1, 1000, 300); }
@@ -42,25 +32,15 @@ QTable exact_table(uint32_t seed, size_t gap) {
   return t;
 }
 
-class StoreXor : public ::testing::Test {
+class StoreXor : public StoreChunkTest {
  protected:
-  std::filesystem::path path() const { return dir_ / "a.db"; }
-  WriteReport write(const std::string& name, const QTable& table, WriteOptions options = {}) {
-    Store store = Store::open(path(), Store::Access::kReadWrite);
-    return store.write(name, table, R"({"kind": "migration", "sources": [{}, {}]})", options);
-  }
-  Store reader() const { return Store::open(path(), Store::Access::kReadOnly); }
-  std::string codecs(const std::string& name) { return chunk_codecs(path(), name); }
   int64_t rowid(const std::string& field, int chunk) {
     return chunk_rowid(path(), "x", field, chunk);
   }
-  int64_t version() { return RawDb(path()).query_int("PRAGMA user_version"); }
   int64_t stored_bytes(const std::string& field) {
     return RawDb(path()).query_int("SELECT sum(length(data)) FROM chunks WHERE field = '" + field +
                                    "'");
   }
-
-  TempDir dir_;
 };
 
 TEST_F(StoreXor, ChunksNearQAreStoredAsTheirXorAndEveryReaderGivesTheSameBits) {
@@ -166,15 +146,8 @@ class StoreXorDamage : public StoreXor {
  protected:
   void SetUp() override { write("x", exact_table(8, 997)); }
   void expect_corruption(const std::string& place, const std::string& problem,
-                         const ReadOptions& options = {}) {
-    const Failure failure = failure_of([&] { reader().read("x", options); });
-    EXPECT_EQ(failure.kind, Error::Kind::kCorruption);
-    EXPECT_THAT(failure.message,
-                StartsWith(path().string() + ": table 'x', " + place + ": " + problem));
-    EXPECT_EQ(failure.message.find('\n'), std::string::npos);
-    const VerifyReport report = reader().verify();
-    ASSERT_GE(report.problems.size(), 1u);
-    EXPECT_THAT(report.problems[0], HasSubstr(place + ": " + problem));
+                         const ReadOptions& options = {}, size_t count = 1) {
+    expect_corruption_of("x", place, problem, options, count);
   }
   const ReadOptions lo_only{.q = false, .lo = true, .hi = false, .sources = false, .pairs = {}};
 };
@@ -190,13 +163,7 @@ TEST_F(StoreXorDamage, DamagedQChunkIsNamedWhenOnlyLoIsRead) {
 }
 
 TEST_F(StoreXorDamage, FrameOfAnotherLengthIsCorruption) {
-  {
-    RawDb raw(path());
-    std::vector<unsigned char> zeros((uint64_t{4} << 20) - 8);
-    std::vector<unsigned char> frame(ZSTD_compressBound(zeros.size()));
-    frame.resize(ZSTD_compress(frame.data(), frame.size(), zeros.data(), zeros.size(), 1));
-    raw.set_chunk_data(rowid("hi", 0), frame, checksum_of(frame));
-  }
+  set_short_frame(path(), rowid("hi", 0));
   expect_corruption("field hi, chunk 0", "zstd frame content size 4194296, expected 4194304");
 }
 
@@ -208,7 +175,7 @@ TEST_F(StoreXorDamage, XorOutsideLoAndHiIsUnknown) {
 
 TEST_F(StoreXorDamage, XorInAVersion4FileIsUnknown) {
   RawDb(path()).exec("PRAGMA user_version = 4");
-  expect_corruption("field lo, chunk 0", "unknown codec 4");
+  expect_corruption("field lo, chunk 0", "unknown codec 4", {}, 2);  // and hi's
 }
 
 TEST_F(StoreXorDamage, XorLongerThanItsChunkIsRefusedBeforeReading) {
@@ -221,7 +188,7 @@ TEST_F(StoreXorDamage, XorWithAComputedQIsCorruption) {
   // q computed from lo, and lo from q: a cycle, refused before anything is read.
   RawDb(path()).exec("UPDATE chunks SET codec = 3, data = x'', checksum = '' WHERE rowid = " +
                      std::to_string(rowid("q", 1)));
-  expect_corruption("field lo, chunk 1", "invalid XOR with field q's chunk");
+  expect_corruption("field lo, chunk 1", "invalid XOR with field q's chunk", {}, 2);  // and hi's
 }
 
 }  // namespace
