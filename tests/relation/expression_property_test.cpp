@@ -1,7 +1,8 @@
 // Random expression trees, printed once fully parenthesized and once with the fewest
 // parentheses C precedence allows: both must parse to what an independent reference evaluator
 // of the language's semantics (docs/reference.md, "Predicate language") computes (same value, or
-// both an evaluation error).
+// both an evaluation error). Boolean subtrees (comparisons, ! && || ?: and literals, with the
+// short circuits) check the code generator's negations pushed inward too.
 #include <gtest/gtest.h>
 #include <rapidcheck/gtest.h>
 
@@ -17,10 +18,10 @@ namespace qmigrate::detail {
 namespace {
 
 struct Tree {
-  enum class Kind { kLiteral, kVar, kUnary, kBinary, kTernary };
+  enum class Kind { kLiteral, kBoolLiteral, kVar, kUnary, kBinary, kTernary };
   Kind kind = Kind::kLiteral;
-  int64_t value = 0;  // kLiteral; kVar: slot
-  std::string op;     // kUnary: - ~ ; kBinary: arithmetic, bitwise or a comparison (as ?: cond)
+  int64_t value = 0;  // kLiteral, kBoolLiteral (0 or 1); kVar: slot
+  std::string op;     // kUnary: - ~ !; kBinary: arithmetic, bitwise, a comparison, && or ||
   std::vector<std::shared_ptr<Tree>> kids;
 };
 using TreePtr = std::shared_ptr<Tree>;
@@ -29,6 +30,7 @@ using TreePtr = std::shared_ptr<Tree>;
 int level(const Tree& t) {
   switch (t.kind) {
     case Tree::Kind::kLiteral:
+    case Tree::Kind::kBoolLiteral:
     case Tree::Kind::kVar:
       return 12;
     case Tree::Kind::kUnary:
@@ -46,7 +48,9 @@ int level(const Tree& t) {
   if (op == "==" || op == "!=") return 6;
   if (op == "&") return 5;
   if (op == "^") return 4;
-  return 3;  // |
+  if (op == "|") return 3;
+  if (op == "&&") return 2;
+  return 1;  // ||
 }
 
 const std::vector<std::string> kIntOps = {"*", "/", "%", "+", "-", "<<", ">>", "&", "^", "|"};
@@ -60,6 +64,35 @@ TreePtr gen_cmp(int depth) {
   t->op = *rc::gen::elementOf(kCmpOps);
   t->kids = {gen_int(depth - 1), gen_int(depth - 1)};
   return t;
+}
+
+// A boolean: a comparison, a literal, !, && or ||, or ?: of booleans.
+TreePtr gen_bool(int depth) {
+  auto t = std::make_shared<Tree>();
+  switch (*rc::gen::inRange(0, depth > 0 ? 7 : 2)) {
+    case 0:
+      return gen_cmp(depth);
+    case 1:
+      t->kind = Tree::Kind::kBoolLiteral;
+      t->value = *rc::gen::inRange(0, 2);
+      return t;
+    case 2:
+    case 3:
+      t->kind = Tree::Kind::kUnary;
+      t->op = "!";
+      t->kids = {gen_bool(depth - 1)};
+      return t;
+    case 4:
+    case 5:
+      t->kind = Tree::Kind::kBinary;
+      t->op = *rc::gen::element<std::string>("&&", "||");
+      t->kids = {gen_bool(depth - 1), gen_bool(depth - 1)};
+      return t;
+    default:
+      t->kind = Tree::Kind::kTernary;
+      t->kids = {gen_bool(depth - 1), gen_bool(depth - 1), gen_bool(depth - 1)};
+      return t;
+  }
 }
 
 TreePtr gen_int(int depth) {
@@ -80,7 +113,7 @@ TreePtr gen_int(int depth) {
     t->kids = {gen_int(depth - 1)};
   } else if (choice == 3) {
     t->kind = Tree::Kind::kTernary;
-    t->kids = {gen_cmp(depth - 1), gen_int(depth - 1), gen_int(depth - 1)};
+    t->kids = {gen_bool(depth - 1), gen_int(depth - 1), gen_int(depth - 1)};
   } else {
     t->kind = Tree::Kind::kBinary;
     t->op = *rc::gen::elementOf(kIntOps);
@@ -94,12 +127,20 @@ std::string literal(int64_t v) {
   return std::to_string(v);
 }
 
+// Variable 1 is an old feature, so that subexpressions without it are hoisted (computed once
+// per projection) and the others are not, as in a `where`.
+std::string var_name(int64_t slot) {
+  return (slot == 1 ? "old.v" : "new.v") + std::to_string(slot);
+}
+
 std::string print_full(const Tree& t) {
   switch (t.kind) {
     case Tree::Kind::kLiteral:
       return "(" + literal(t.value) + ")";
+    case Tree::Kind::kBoolLiteral:
+      return t.value ? "true" : "false";
     case Tree::Kind::kVar:
-      return "new.v" + std::to_string(t.value);
+      return var_name(t.value);
     case Tree::Kind::kUnary:
       return "(" + t.op + print_full(*t.kids[0]) + ")";
     case Tree::Kind::kBinary:
@@ -118,8 +159,10 @@ std::string print_min(const Tree& t) {
   switch (t.kind) {
     case Tree::Kind::kLiteral:
       return literal(t.value);
+    case Tree::Kind::kBoolLiteral:
+      return t.value ? "true" : "false";
     case Tree::Kind::kVar:
-      return "new.v" + std::to_string(t.value);
+      return var_name(t.value);
     case Tree::Kind::kUnary: {
       const Tree& kid = *t.kids[0];
       // "- -5" must not become "--5"... which is fine too, but "-5" after "-" folds into a
@@ -133,7 +176,7 @@ std::string print_min(const Tree& t) {
     }
     case Tree::Kind::kTernary:
       // cond ? expression : conditional-expression (right-associative).
-      return wrap(*t.kids[0], level(*t.kids[0]) <= 2) + " ? " + print_min(*t.kids[1]) + " : " +
+      return wrap(*t.kids[0], level(*t.kids[0]) < 1) + " ? " + print_min(*t.kids[1]) + " : " +
              print_min(*t.kids[2]);
   }
   return "";
@@ -145,12 +188,14 @@ std::optional<int64_t> reference(const Tree& t, const int64_t* vars) {
   constexpr int64_t kMin = std::numeric_limits<int64_t>::min();
   switch (t.kind) {
     case Tree::Kind::kLiteral:
+    case Tree::Kind::kBoolLiteral:
       return t.value;
     case Tree::Kind::kVar:
       return vars[t.value];
     case Tree::Kind::kUnary: {
       auto a = reference(*t.kids[0], vars);
       if (!a) return std::nullopt;
+      if (t.op == "!") return *a == 0 ? 1 : 0;
       if (t.op == "~") return ~*a;
       if (*a == kMin) return std::nullopt;
       return -*a;
@@ -165,6 +210,13 @@ std::optional<int64_t> reference(const Tree& t, const int64_t* vars) {
   }
   auto a = reference(*t.kids[0], vars);
   if (!a) return std::nullopt;
+  if (t.op == "&&" && *a == 0) return 0;  // short circuits: the right side is not evaluated
+  if (t.op == "||" && *a != 0) return 1;
+  if (t.op == "&&" || t.op == "||") {
+    auto b = reference(*t.kids[1], vars);
+    if (!b) return std::nullopt;
+    return *b != 0 ? 1 : 0;
+  }
   auto b = reference(*t.kids[1], vars);
   if (!b) return std::nullopt;
   const int64_t x = *a, y = *b;
@@ -213,10 +265,12 @@ std::optional<int64_t> run(const std::string& text, const int64_t* vars) {
     }
     return f;
   }();
+  static const std::vector<Feature> kOld = {kNew[1]};
   PredicateScope scope;
   scope.new_features = kNew;
+  scope.old_features = kOld;
   CompiledPredicate c = compile_expression(text, scope);
-  std::vector<int64_t> slots;
+  std::vector<int64_t> slots = {vars[1]};  // old.v1, then the new features read
   for (size_t g : c.new_features) slots.push_back(vars[g]);
   try {
     return (slots.resize(c.program.slot_count()), c.program.run_all(slots.data()));
@@ -230,6 +284,23 @@ std::optional<int64_t> run(const std::string& text, const int64_t* vars) {
 RC_GTEST_PROP(ExpressionProperty, PrecedenceAndSemanticsMatchTheReference, ()) {
   for (int i = 0; i < 30; ++i) {
     const TreePtr tree = gen_int(*rc::gen::inRange(0, 6));
+    const int64_t vars[3] = {*rc::gen::inRange<int64_t>(-1000, 1001),
+                             *rc::gen::inRange<int64_t>(-1000, 1001),
+                             *rc::gen::inRange<int64_t>(-1000, 1001)};
+    const std::string full = print_full(*tree);
+    const std::string minimal = print_min(*tree);
+    const auto expected = reference(*tree, vars);
+    RC_ASSERT(run(full, vars) == expected);
+    if (run(minimal, vars) != expected) {
+      RC_FAIL("minimal: " + minimal + "\nfull: " + full);
+    }
+  }
+}
+
+// The same for boolean expressions at the root (what a `where` is), negations among them.
+RC_GTEST_PROP(ExpressionProperty, BooleanSemanticsMatchTheReference, ()) {
+  for (int i = 0; i < 30; ++i) {
+    const TreePtr tree = gen_bool(*rc::gen::inRange(0, 6));
     const int64_t vars[3] = {*rc::gen::inRange<int64_t>(-1000, 1001),
                              *rc::gen::inRange<int64_t>(-1000, 1001),
                              *rc::gen::inRange<int64_t>(-1000, 1001)};

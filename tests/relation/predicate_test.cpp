@@ -407,6 +407,10 @@ TEST_F(PredicateTest, LongFlatBinaryChainsCompileAndRun) {
     EXPECT_EQ(eval(chain("true", "&&", terms)), 1);
     EXPECT_EQ(eval(chain("false", "||", terms) + " || new.x == 3", {0, 0}, {3, 0, 0, 0}), 1);
     EXPECT_EQ(eval(chain("true", "==", terms)), 1);
+    // A negated chain is generated as its De Morgan dual, in the same loop.
+    EXPECT_EQ(eval("!(" + chain("old.a == 1", "||", terms) + ")", {1, 0}), 0);
+    EXPECT_EQ(eval("!(" + chain("old.a == 1", "&&", terms) + ")", {1, 0}), 0);
+    EXPECT_EQ(eval("!(" + chain("old.a == 1", "&&", terms) + " && false)", {1, 0}), 1);
   }
 }
 
