@@ -310,6 +310,7 @@ rc::Gen<EngineTuning> gen_tuning() {
     tuning.block_reduction = *rc::gen::arbitrary<bool>();
     tuning.force_projection_keys = *rc::gen::arbitrary<bool>();
     tuning.force_projection_value_keys = *rc::gen::arbitrary<bool>();
+    tuning.max_holes_per_block = *rc::gen::element<uint64_t>(0, 1, 2, 1024);
     return tuning;
   });
 }

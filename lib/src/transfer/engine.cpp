@@ -71,6 +71,7 @@ struct Scratch {
   std::vector<double> values;       // image values (mean/median)
   std::vector<SourceInterval> intervals;
   std::vector<std::vector<uint64_t>> head_offsets;  // per source, the row path's image heads
+  std::vector<uint64_t>* holes = nullptr;           // the current block's (exact-only pass)
 };
 
 // Everything about one source that the per-pair pass needs: its key space, its reduction and,
@@ -589,6 +590,7 @@ class PairPass {
   void run(uint64_t first_block, uint64_t end_block, const EngineOutput& output) {
     output_ = output;
     inexact_.store(false);
+    if (exact_only_) holes_.assign(end_block - first_block, {});
     tbb::parallel_for(tbb::blocked_range<uint64_t>(first_block, end_block, 1),
                       [&](const tbb::blocked_range<uint64_t>& range) {
                         Scratch scratch;
@@ -602,6 +604,10 @@ class PairPass {
                         for (uint64_t block = range.begin(); block != range.end(); ++block) {
                           // An exact-only pass that found an inexact pair is redone in full.
                           if (exact_only_ && inexact_.load(std::memory_order_relaxed)) break;
+                          if (exact_only_) {
+                            scratch.holes = &holes_[block - first_block];
+                            scratch.holes->clear();
+                          }
                           if (tail_size_ > 0) {
                             run_block_by_rows(block, scratch);
                           } else {
@@ -612,8 +618,35 @@ class PairPass {
                       });
   }
 
-  // Exact-only output: whether every pair was exact (the q written stands).
+  // Exact-only output: whether every pair was exact or uncovered by every source (the q written
+  // stands); the uncovered pairs are holes().
   bool exact() const { return !inexact_.load(); }
+  bool holes() const {
+    return std::any_of(holes_.begin(), holes_.end(), [](const auto& h) { return !h.empty(); });
+  }
+
+  // After an exact-only run() of the same blocks that stood: the full arrays of `full` (element
+  // 0 is pair full.first_pair; full.q is the q that run wrote), lo = hi = q and every source
+  // where covered, NaN and 0 at the holes: what the full pass writes, without running it again.
+  void widen(uint64_t first_block, uint64_t end_block, const EngineOutput& full) {
+    const auto k = uint32_t(plans_.size());
+    tbb::parallel_for(first_block, end_block, [&](uint64_t block) {
+      const uint64_t begin = block * tuning_.block_pairs - full.first_pair;
+      const uint64_t end =
+          std::min(target_.pair_count, (block + 1) * tuning_.block_pairs) - full.first_pair;
+      std::copy(full.q + begin, full.q + end, full.lo + begin);
+      std::copy(full.q + begin, full.q + end, full.hi + begin);
+      std::fill(full.sources + begin, full.sources + end, k);
+      const FusedInterval uncovered;
+      for (const uint64_t pair : holes_[block - first_block]) {
+        full.lo[pair - full.first_pair] = uncovered.lo;
+        full.hi[pair - full.first_pair] = uncovered.hi;
+        full.sources[pair - full.first_pair] = uncovered.sources;
+      }
+    });
+    holes_.clear();
+    holes_.shrink_to_fit();
+  }
 
  private:
   // A head rule of a single-tuple source, flattened: its weight (row_weight of its set, or
@@ -764,7 +797,7 @@ class PairPass {
                    for (size_t s = 0; s < source_count; ++s)
                      covered_by[s] += scratch.intervals[s].covers() ? 1 : 0;
                  }
-                 write(pair, q, fused);
+                 write(pair, q, fused, scratch);
                });
     tallies_.stats[block] = stats;
   }
@@ -963,11 +996,11 @@ class PairPass {
       }
       if (source_count == 1) {
         if (rows_[0].multi) {
-          run_row_one_source(row_begin, first, last, stats, covered_by, [&](uint64_t i) {
+          run_row_one_source(row_begin, first, last, stats, covered_by, scratch, [&](uint64_t i) {
             return multi_row_interval(0, scratch.head_offsets[0], scratch.head_empty[0] != 0, i);
           });
         } else {
-          run_row_one_source(row_begin, first, last, stats, covered_by, [&](uint64_t i) {
+          run_row_one_source(row_begin, first, last, stats, covered_by, scratch, [&](uint64_t i) {
             return row_interval(0, scratch.keys[0], scratch.head_empty[0] != 0, i);
           });
         }
@@ -987,7 +1020,7 @@ class PairPass {
           for (size_t s = 0; s < source_count; ++s)
             covered_by[s] += scratch.intervals[s].covers() ? 1 : 0;
         }
-        write(row_begin + i, q, fused);
+        write(row_begin + i, q, fused, scratch);
       }
     }
     tallies_.stats[block] = stats;
@@ -1023,7 +1056,7 @@ class PairPass {
   // interval at tail pair i is interval_at(i).
   template <class IntervalAt>
   void run_row_one_source(uint64_t row_begin, uint64_t first, uint64_t last, BlockStats& stats,
-                          uint64_t* covered_by, IntervalAt&& interval_at) {
+                          uint64_t* covered_by, Scratch& scratch, IntervalAt&& interval_at) {
     // The running statistics in locals, so that they stay in registers: through `stats` and
     // `covered_by` every pair waited for the previous pair's store (2x the pass's time). The
     // same additions in the same order: the sums are bit for bit those of the other paths.
@@ -1041,21 +1074,25 @@ class PairPass {
         running.add(fused);
         ++covered;
       }
-      write(row_begin + i, q, fused);
+      write(row_begin + i, q, fused, scratch);
     }
     stats = running;
     covered_by[0] += covered;
   }
 
-  void write(uint64_t pair, double q, const FusedInterval& fused) {
-    pair -= output_.first_pair;
+  void write(uint64_t pair, double q, const FusedInterval& fused, Scratch& scratch) {
     if (exact_only_) {
-      output_.q[pair] = q;
+      output_.q[pair - output_.first_pair] = q;
       const auto bits = [](double v) { return std::bit_cast<uint64_t>(v); };
-      if (fused.sources != plans_.size() || bits(fused.lo) != bits(q) || bits(fused.hi) != bits(q))
+      if (fused.sources == 0 && scratch.holes->size() < tuning_.max_holes_per_block) {
+        scratch.holes->push_back(pair);  // widen() writes it as the full pass would
+      } else if (fused.sources != plans_.size() || bits(fused.lo) != bits(q) ||
+                 bits(fused.hi) != bits(q)) {
         inexact_.store(true, std::memory_order_relaxed);
+      }
       return;
     }
+    pair -= output_.first_pair;
     if (output_.q) output_.q[pair] = q;
     if (output_.lo) output_.lo[pair] = fused.lo;
     if (output_.hi) output_.hi[pair] = fused.hi;
@@ -1082,6 +1119,9 @@ class PairPass {
   const bool exact_only_;
   EngineOutput output_;  // of the current run()
   std::atomic<bool> inexact_{false};
+  // An exact-only run's uncovered pairs, per block of the run (at most
+  // tuning_.max_holes_per_block: a block with more is inexact).
+  std::vector<std::vector<uint64_t>> holes_;
   const uint64_t block_count_;
   BlockTallies& tallies_;
   Odometer odometer_;
@@ -1174,8 +1214,14 @@ uint32_t EngineStream::fill(uint64_t first, uint64_t count, const EngineOutput& 
       PairPass& pass = s.pass(true);
       pass.run(first_block, end_block,
                EngineOutput{output.q, nullptr, nullptr, nullptr, first, {}});
-      if (pass.exact()) {
+      if (pass.exact() && !pass.holes()) {
         exact = static_cast<uint32_t>(s.plans.size());
+        return;
+      }
+      if (pass.exact()) {  // exact but where no source covers a pair
+        EngineOutput full = output.widen();
+        full.first_pair = first;
+        pass.widen(first_block, end_block, full);
         return;
       }
     }

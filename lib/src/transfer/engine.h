@@ -72,7 +72,8 @@ struct EngineOutput {
   // Exact-only output (q set, lo, hi and sources null): when every source's images are single
   // tuples, the pass writes q only and checks that every pair is covered by every source with
   // lo == hi == q bit for bit; when one is not (or the images are not single tuples), it calls
-  // widen() for the full arrays and runs the pass into them. Empty: no exact-only output.
+  // widen() for the full arrays and runs the pass into them (or, when the others are exact and
+  // only a few per block are uncovered, fills them from q). Empty: no exact-only output.
   std::function<EngineOutput()> widen;
 };
 
@@ -100,6 +101,10 @@ struct EngineTuning {
   // Key the mean/median memo by the projection onto every read feature, instead of by the tuple
   // of the sources' keys (the fallback when that tuple space is larger).
   bool force_projection_value_keys = false;
+  // Exact-only output: a block whose pairs are exact but for at most this many that no source
+  // covers is widened from q (lo = hi = q, NaN where uncovered) instead of computed again in
+  // full; a block with more is computed again (8 bytes per uncovered pair are kept meanwhile).
+  uint64_t max_holes_per_block = 1024;
 };
 
 // Computes every target pair (or only the statistics). Validation of user input is the
