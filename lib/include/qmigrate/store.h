@@ -240,7 +240,9 @@ class Store {
   // as references to q's chunks, its constant sources compressed; reads give the full form.
   // A q chunk that is the midrange of its lo and hi chunks bit for bit (a migration with the
   // default estimate) is not stored but computed from them on reading, and makes the file
-  // format version 3 (which readers before it refuse).
+  // format version 3 (which readers before it refuse); a lo or hi chunk that differs from q's
+  // in a few values (uncovered pairs) is stored as the compressed XOR of the two (counted in
+  // chunks_written), and makes it version 5.
   WriteReport write(std::string_view name, const QTable& table, std::string_view lineage_json,
                     const WriteOptions& options = {}, const ProgressFn& progress = {});
   // The same for a table produced block by block (TableBlocks): memory stays bounded (a few
