@@ -279,11 +279,11 @@ std::optional<int64_t> run(const std::string& text, const int64_t* vars) {
   }
 }
 
-// Each case checks a batch of trees: the cases are cheap, and operator pairs whose precedence
-// matters for the value (a ^ b & c) need many trees to show up.
-RC_GTEST_PROP(ExpressionProperty, PrecedenceAndSemanticsMatchTheReference, ()) {
+// Each case checks a batch of trees from `gen`: the cases are cheap, and operator pairs whose
+// precedence matters for the value (a ^ b & c) need many trees to show up.
+void check_batch(TreePtr (*gen)(int)) {
   for (int i = 0; i < 30; ++i) {
-    const TreePtr tree = gen_int(*rc::gen::inRange(0, 6));
+    const TreePtr tree = gen(*rc::gen::inRange(0, 6));
     const int64_t vars[3] = {*rc::gen::inRange<int64_t>(-1000, 1001),
                              *rc::gen::inRange<int64_t>(-1000, 1001),
                              *rc::gen::inRange<int64_t>(-1000, 1001)};
@@ -297,22 +297,12 @@ RC_GTEST_PROP(ExpressionProperty, PrecedenceAndSemanticsMatchTheReference, ()) {
   }
 }
 
-// The same for boolean expressions at the root (what a `where` is), negations among them.
-RC_GTEST_PROP(ExpressionProperty, BooleanSemanticsMatchTheReference, ()) {
-  for (int i = 0; i < 30; ++i) {
-    const TreePtr tree = gen_bool(*rc::gen::inRange(0, 6));
-    const int64_t vars[3] = {*rc::gen::inRange<int64_t>(-1000, 1001),
-                             *rc::gen::inRange<int64_t>(-1000, 1001),
-                             *rc::gen::inRange<int64_t>(-1000, 1001)};
-    const std::string full = print_full(*tree);
-    const std::string minimal = print_min(*tree);
-    const auto expected = reference(*tree, vars);
-    RC_ASSERT(run(full, vars) == expected);
-    if (run(minimal, vars) != expected) {
-      RC_FAIL("minimal: " + minimal + "\nfull: " + full);
-    }
-  }
+RC_GTEST_PROP(ExpressionProperty, PrecedenceAndSemanticsMatchTheReference, ()) {
+  check_batch(gen_int);
 }
+
+// The same for boolean expressions at the root (what a `where` is), negations among them.
+RC_GTEST_PROP(ExpressionProperty, BooleanSemanticsMatchTheReference, ()) { check_batch(gen_bool); }
 
 }  // namespace
 }  // namespace qmigrate::detail
