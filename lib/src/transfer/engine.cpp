@@ -1084,12 +1084,9 @@ class PairPass {
     if (exact_only_) {
       output_.q[pair - output_.first_pair] = q;
       const auto bits = [](double v) { return std::bit_cast<uint64_t>(v); };
-      if (fused.sources == 0 && scratch.holes->size() < tuning_.max_holes_per_block) {
-        scratch.holes->push_back(pair);  // widen() writes it as the full pass would
-      } else if (fused.sources != plans_.size() || bits(fused.lo) != bits(q) ||
-                 bits(fused.hi) != bits(q)) {
-        inexact_.store(true, std::memory_order_relaxed);
-      }
+      if (fused.sources != plans_.size() || bits(fused.lo) != bits(q) || bits(fused.hi) != bits(q))
+          [[unlikely]]
+        not_exact(pair, fused, scratch);
       return;
     }
     pair -= output_.first_pair;
@@ -1097,6 +1094,16 @@ class PairPass {
     if (output_.lo) output_.lo[pair] = fused.lo;
     if (output_.hi) output_.hi[pair] = fused.hi;
     if (output_.sources) output_.sources[pair] = fused.sources;
+  }
+
+  // An exact-only pass's pair that is not exact: a hole (widen() writes it as the full pass
+  // would), or the end of the exact-only output. Out of the per-pair loop, which stays tight.
+  [[gnu::noinline]] void not_exact(uint64_t pair, const FusedInterval& fused, Scratch& scratch) {
+    if (fused.sources == 0 && scratch.holes->size() < tuning_.max_holes_per_block) {
+      scratch.holes->push_back(pair);
+    } else {
+      inexact_.store(true, std::memory_order_relaxed);
+    }
   }
 
   void report_progress() {

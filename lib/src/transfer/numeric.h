@@ -12,8 +12,6 @@
 #include <span>
 #include <vector>
 
-#include <boost/container/small_vector.hpp>
-
 namespace qmigrate::detail {
 
 // The order of Q-values: numeric, with -0.0 before +0.0 (IEEE 754 totalOrder on finite
@@ -83,9 +81,7 @@ class ExactSum {
   bool overflowed() const { return overflow_; }
 
  private:
-  // Inline for the few partials a mean or a sum of some Q-values needs (one per pair, so no
-  // allocation); the rare longer expansion moves to the heap.
-  boost::container::small_vector<double, 8> partials_;
+  std::vector<double> partials_;
   bool overflow_ = false;
   bool only_negative_zeros_ = true;
 };
