@@ -73,6 +73,8 @@ def migrate(shape, old):
         return midrange(lo, hi).reshape(-1, actions), lo.reshape(-1, actions), hi.reshape(-1, actions)
     if shape == "joint":
         return migrate("refine", old)
+    if shape == "window-abs":
+        return migrate("window", old)
     if shape == "identity":
         return old, old.copy(), old.copy()
     raise SystemExit(f"unknown shape {shape}")

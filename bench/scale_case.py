@@ -21,6 +21,7 @@ Shapes (N target pairs, N a power of two >= 2^16):
               (the last three values of new.b are uncovered).
   window      a noisier sensor: as shift, b: old.b >= new.b - 1 && old.b <= new.b + 1, so most
               images hold three old pairs.
+  window-abs  the same window written as a distance: abs(old.b - new.b) <= 1.
   joint       refine written as one joint rule over a and b: {"old": ["a", "b"], "where":
               "old.a == new.a2 / 2 && old.b == new.b"} (N/8 projections, each its own set).
 
@@ -76,14 +77,15 @@ def case(shape, pairs):
         old = schema("scale_old", [("s", pairs // 16)], [("c", 8)])
         new = schema("scale_new", [("s", pairs // 16)], [("c2", 16)])
         rules = [{"old": "s", "same": "s"}, {"old": "c", "where": "old.c == new.c2 / 2"}]
-    elif shape in ("permute", "shift", "window"):
+    elif shape in ("permute", "shift", "window", "window-abs"):
         b = pairs // 256
         old = schema("scale_old", [("a", 64), ("b", b)], [("c", 4)])
         new_state = [("b", b), ("a", 64)] if shape == "permute" else [("a", 64), ("b", b)]
         new = schema("scale_new", new_state, [("c", 4)])
         b_rule = {"permute": {"old": "b", "same": "b"},
                   "shift": {"old": "b", "where": "old.b == new.b + 3"},
-                  "window": {"old": "b", "where": "old.b >= new.b - 1 && old.b <= new.b + 1"}}
+                  "window": {"old": "b", "where": "old.b >= new.b - 1 && old.b <= new.b + 1"},
+                  "window-abs": {"old": "b", "where": "abs(old.b - new.b) <= 1"}}
         rules = [{"old": "a", "same": "a"}, b_rule[shape], {"old": "c", "same": "c"}]
     elif shape == "joint":
         b = pairs // 1024

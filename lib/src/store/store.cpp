@@ -516,7 +516,7 @@ struct PackSlot {
   const std::string* previous_checksum = nullptr;
   Buffer previous_frame;  // the replaced zstd chunk's stored bytes
   size_t previous_size = 0;
-  Buffer decoded;  // ... decoded; then (lo and hi) the chunk XOR q's chunk, see is_xor_of_q
+  Buffer decoded;  // ... decoded
 
   // `data` is the chunk in memory (native order), straight from the table; `q_chunk` the
   // chunk of q it may equal (lo and hi only).
@@ -583,7 +583,10 @@ struct PackSlot {
   // 10%. Whether it is tried depends only on the two chunks, so q's chunk, which makes the same
   // test (is_midrange), is then stored and never computed from this one.
   bool is_xor_of_q() {
-    std::byte* x = decoded.get(length);  // is_previous() is done with it
+    // Per thread, not per slot: it is needed only while this chunk is packed (half the memory
+    // on 2 cores, where there are 2 slots per thread).
+    thread_local Buffer xored;
+    std::byte* x = xored.get(length);
     if (!is_near(native, same_as, length, x)) return false;
     // The XOR of native words is that of the stored little-endian ones, in native order.
     if constexpr (!kLittleEndian) swap_elements(x, length / sizeof(double), sizeof(double));
