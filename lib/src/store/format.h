@@ -65,7 +65,7 @@ enum class Codec : int64_t {
   kXorQ = 4,      // since version 5, fields lo and hi of a migrated table only: data is one zstd
                   // frame (with its content size, = bytes) of the byte-wise XOR of the chunk's
                   // raw bytes with those of field q's chunk of the same index, which is stored
-                  // (raw or zstd, not kMidrange); 0 < length(data) < bytes; checksum as kZstd
+                  // (raw or zstd, not kMidrange); 0 < length(data) <= bytes; checksum as kZstd
 };
 
 // The value of a kMidrange chunk's element: (lo + hi) / 2, or lo / 2 + hi / 2 when lo + hi is

@@ -628,7 +628,7 @@ class PairPass {
   // After an exact-only run() of the same blocks that stood: the full arrays of `full` (element
   // 0 is pair full.first_pair; full.q is the q that run wrote), lo = hi = q and every source
   // where covered, NaN and 0 at the holes: what the full pass writes, without running it again.
-  void widen(uint64_t first_block, uint64_t end_block, const EngineOutput& full) {
+  void fill_from_q(uint64_t first_block, uint64_t end_block, const EngineOutput& full) {
     const auto k = uint32_t(plans_.size());
     tbb::parallel_for(first_block, end_block, [&](uint64_t block) {
       const uint64_t begin = block * tuning_.block_pairs - full.first_pair;
@@ -1096,7 +1096,7 @@ class PairPass {
     if (output_.sources) output_.sources[pair] = fused.sources;
   }
 
-  // An exact-only pass's pair that is not exact: a hole (widen() writes it as the full pass
+  // An exact-only pass's pair that is not exact: a hole (fill_from_q() writes it as the full pass
   // would), or the end of the exact-only output. Out of the per-pair loop, which stays tight.
   [[gnu::noinline]] void not_exact(uint64_t pair, const FusedInterval& fused, Scratch& scratch) {
     if (fused.sources == 0 && scratch.holes->size() < tuning_.max_holes_per_block) {
@@ -1228,7 +1228,7 @@ uint32_t EngineStream::fill(uint64_t first, uint64_t count, const EngineOutput& 
       if (pass.exact()) {  // exact but where no source covers a pair
         EngineOutput full = output.widen();
         full.first_pair = first;
-        pass.widen(first_block, end_block, full);
+        pass.fill_from_q(first_block, end_block, full);
         return;
       }
     }
