@@ -182,10 +182,7 @@ class CodeGenerator {
     if (n.kind == Node::Kind::kBinary && negated_comparison(n.text) != nullptr) {
       gen(*n.kids[0]);
       gen(*n.kids[1]);
-      static const std::map<std::string, OpCode, std::less<>> kCompare = {
-          {"<", OpCode::kLt},  {"<=", OpCode::kLe}, {">", OpCode::kGt},
-          {">=", OpCode::kGe}, {"==", OpCode::kEq}, {"!=", OpCode::kNe}};
-      emit(kCompare.at(negated_comparison(n.text)), n, 0, -1);
+      emit(binary_opcode(negated_comparison(n.text)), n, 0, -1);
       return;
     }
     if (is_logical(n)) {
@@ -238,13 +235,20 @@ class CodeGenerator {
       patch(jump);
       return;
     }
+    gen(*n.kids[1]);
+    emit(binary_opcode(op), n, 0, -1);
+  }
+
+  // The instruction of a binary operator other than && and ||.
+  static OpCode binary_opcode(std::string_view op) {
     static const std::map<std::string, OpCode, std::less<>> kOps = {
         {"*", OpCode::kMul}, {"/", OpCode::kDiv},    {"%", OpCode::kMod},    {"+", OpCode::kAdd},
         {"-", OpCode::kSub}, {"<<", OpCode::kShl},   {">>", OpCode::kShr},   {"<", OpCode::kLt},
         {"<=", OpCode::kLe}, {">", OpCode::kGt},     {">=", OpCode::kGe},    {"==", OpCode::kEq},
         {"!=", OpCode::kNe}, {"&", OpCode::kBitAnd}, {"^", OpCode::kBitXor}, {"|", OpCode::kBitOr}};
-    gen(*n.kids[1]);
-    emit(kOps.at(op), n, 0, -1);
+    const auto it = kOps.find(op);
+    assert(it != kOps.end());  // the parser reads no other binary operator
+    return it->second;
   }
 
   // Enum comparisons become integer comparisons (by value name, docs/reference.md). When every

@@ -52,6 +52,14 @@ class CandidateSolver {
   bool candidates(const int64_t* slots, std::vector<Box>& out) const;
   static constexpr size_t kMaxBoxes = 64;
 
+  // The values of a feature's slot, digit 0's and the last digit's (Feature::value_of is
+  // increasing), one range per feature.
+  static Box domains_of(std::span<const Feature> features) {
+    Box box;
+    for (const Feature& f : features) box.emplace_back(f.value_of(0), f.value_of(f.size() - 1));
+    return box;
+  }
+
   // A value that reads no old feature: a constant, a slot, or a hoisted subexpression.
   struct Term {
     enum class Kind { kConst, kSlot, kHoisted } kind = Kind::kConst;

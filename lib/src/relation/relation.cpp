@@ -278,13 +278,10 @@ void compile_where(detail::Rule& rule, const Schema& from, const Schema& to,
     rule.program = std::move(compiled.program);
     // Parts only where no evaluation of the body can fault (the condition of the solver), so
     // that dropping the short circuits between them changes no result and no error.
-    std::vector<detail::CandidateSolver::Range> domains, new_domains;
-    for (const Feature& f : rule.old_defs)
-      domains.emplace_back(f.value_of(0), f.value_of(f.size() - 1));
-    for (const Feature& f : rule.new_defs)
-      new_domains.emplace_back(f.value_of(0), f.value_of(f.size() - 1));
+    using Solver = detail::CandidateSolver;
     if (rule.old_features.size() > 1 &&
-        detail::CandidateSolver::make(rule.program, domains, new_domains)) {
+        Solver::make(rule.program, Solver::domains_of(rule.old_defs),
+                     Solver::domains_of(rule.new_defs))) {
       for (detail::PredicatePart& part : detail::split_conjunction(rule.where_text, scope)) {
         detail::Rule& r = rule.parts.emplace_back();
         r.kind = Relation::RuleKind::kWhere;

@@ -181,10 +181,10 @@ struct OldFeatures {
   std::vector<uint64_t> sizes, strides;
   uint64_t tuples = 1;
 
-  OldFeatures(const Rule& rule, const Schema& source) {
+  OldFeatures(const Rule& rule, const Schema& source)
+      : box(CandidateSolver::domains_of(rule.old_defs)) {
     for (size_t i = 0; i < rule.old_features.size(); ++i) {
       const Feature& f = rule.old_defs[i];
-      box.emplace_back(f.value_of(0), f.value_of(f.size() - 1));
       first_value.push_back(f.value_of(0));
       sizes.push_back(f.size());
       strides.push_back(source.pair_stride(rule.old_features[i]));
@@ -192,14 +192,6 @@ struct OldFeatures {
     }
   }
 };
-
-// The domains of a rule's new features (the values of digit 0 and of the last digit), in slot
-// order.
-CandidateSolver::Box new_box(const Rule& rule) {
-  CandidateSolver::Box box;
-  for (const Feature& f : rule.new_defs) box.emplace_back(f.value_of(0), f.value_of(f.size() - 1));
-  return box;
-}
 
 // Every tuple of the rule's old features in ascending offset order (the first feature is the
 // most significant, as in the source encoding; offsets ascend because old features are in
@@ -307,7 +299,9 @@ RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_ar
       const size_t n_old = rule.old_defs.size();
       // The candidate tuples solved per projection, when the predicate bounds a feature.
       std::optional<CandidateSolver> solver;
-      if (solve_predicates) solver = CandidateSolver::make(rule.program, old.box, new_box(rule));
+      if (solve_predicates)
+        solver = CandidateSolver::make(rule.program, old.box,
+                                       CandidateSolver::domains_of(rule.new_defs));
       const uint64_t work =
           (solver ? 8 : old.tuples) * std::max<uint64_t>(rule.program.code.size(), 1);
       fill(vs, new_sizes, work, arena,
