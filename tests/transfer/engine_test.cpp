@@ -384,25 +384,31 @@ RuleValueSets coarsening_rule(const PairLayout& target, size_t feature, size_t o
 // as whole axes), and `same` features with many values (many keys) and some unmatched (uncovered
 // pairs), on 1-3 sources; Q-values from a small pool with both zeros, so that extremes tie and
 // sources conflict.
-rc::Gen<HandCase> gen_benchmark_shaped_case() {
-  return rc::gen::exec([] {
+// points: one source whose images are single tuples (no `any`, no coarsening), the exact-only
+// pass's gather.
+rc::Gen<HandCase> gen_benchmark_shaped_case(bool points = false) {
+  return rc::gen::exec([points] {
     const uint64_t a = *full_range<uint64_t>(1, 5), b = *full_range<uint64_t>(1, 25);
     const uint64_t x = *full_range<uint64_t>(1, 4), c = *full_range<uint64_t>(1, 4);
     HandCase hand;
     hand.target = PairLayout::mixed_radix({2 * a, b, x, c});
-    const int source_count = *full_range(1, 4);
+    const int source_count = points ? 1 : *full_range(1, 4);
     for (int s = 0; s < source_count; ++s) {
       HandSource source;
-      const uint64_t d = *rc::gen::element<uint64_t>(1, 2, 3);  // 1: no `any` feature
+      // 1: no `any` feature
+      const uint64_t d = points ? 1 : *rc::gen::element<uint64_t>(1, 2, 3);
       // The old sizes of a and c: finer (4a, or 2c - 1 for a last, partial pair) when coarsened.
-      const bool coarse_a = *full_range(0, 3) == 0, coarse_c = *full_range(0, 3) == 0;
+      const bool coarse_a = !points && *full_range(0, 3) == 0;
+      const bool coarse_c = !points && *full_range(0, 3) == 0;
       const uint64_t old_a = coarse_a ? 4 * a : a, old_c = coarse_c ? 2 * c - c % 2 : c;
       source.layout = d > 1 ? PairLayout::mixed_radix({old_a, b, d, old_c})
                             : PairLayout::mixed_radix({old_a, b, old_c});
       const size_t c_feature = d > 1 ? 3 : 2;
       std::vector<int> refine(2 * a), same_b(b), same_c(c);
       for (uint64_t v = 0; v < 2 * a; ++v) refine[v] = int(v / 2);
-      for (uint64_t v = 0; v < b; ++v) same_b[v] = *full_range(0, 8) == 0 ? -1 : int(v);
+      // Unmatched values of b: uncovered pairs in some rows, or none.
+      const int unmatched = *rc::gen::element(8, 1000);
+      for (uint64_t v = 0; v < b; ++v) same_b[v] = *full_range(0, unmatched) == 0 ? -1 : int(v);
       for (uint64_t v = 0; v < c; ++v) same_c[v] = int(v);
       source.rules.push_back(
           coarse_a ? coarsening_rule(hand.target, 0, 0, source.layout.strides[0], old_a)
@@ -428,9 +434,21 @@ rc::Gen<HandCase> gen_benchmark_shaped_case() {
   });
 }
 
+void check_benchmark_shaped_case(const HandCase& c, const EngineTuning& tuning);
+
 RC_GTEST_PROP(EngineCore, EqualsBruteForceOnBenchmarkShapes, ()) {
-  const HandCase c = *gen_benchmark_shaped_case();
-  const EngineTuning tuning = *gen_tuning();
+  check_benchmark_shaped_case(*gen_benchmark_shaped_case(), *gen_tuning());
+}
+
+// One source of single tuples, mostly untabled: the exact-only pass's rows are gathers (a copy
+// where the tail is all `same`), with holes where b is unmatched.
+RC_GTEST_PROP(EngineCore, EqualsBruteForceOnPointSources, ()) {
+  EngineTuning tuning = *gen_tuning();
+  if (*rc::gen::element(0, 1, 2) != 0) tuning.min_reuse = uint64_t{1} << 30;
+  check_benchmark_shaped_case(*gen_benchmark_shaped_case(true), tuning);
+}
+
+void check_benchmark_shaped_case(const HandCase& c, const EngineTuning& tuning) {
   const auto images = brute_force_images(c);
   std::vector<std::vector<double>> values;
   for (const auto& s : c.sources) values.push_back(s.q);

@@ -670,6 +670,8 @@ class PairPass {
     std::vector<size_t> head_rules, tail_rules;
     std::vector<uint64_t> tail_index;  // not multi
     std::vector<uint8_t> tail_empty;
+    // Not multi: no tail pair is empty, and moreover tail_index[i] == tail_index[0] + i.
+    bool tail_full = false, tail_consecutive = false;
     // Not multi and not projection-keyed: the head index is the sum of these rules' weights
     // (the others read the row's head digits).
     bool flat_head = false;
@@ -872,6 +874,13 @@ class PairPass {
         if (row.tail_offsets.size() > kMaxRowImage * size) return;
         row.tail_first.push_back(row.tail_offsets.size());
       }
+      if (!row.multi) {
+        row.tail_full = std::none_of(row.tail_empty.begin(), row.tail_empty.end(),
+                                     [](uint8_t empty) { return empty != 0; });
+        row.tail_consecutive = row.tail_full;
+        for (uint64_t i = 1; i < size && row.tail_consecutive; ++i)
+          row.tail_consecutive = row.tail_index[i] == row.tail_index[0] + i;
+      }
     }
     row_digits_ =
         std::any_of(rows.begin(), rows.end(), [](const RowPlan& row) { return !row.flat_head; });
@@ -999,6 +1008,8 @@ class PairPass {
           run_row_one_source(row_begin, first, last, stats, covered_by, scratch, [&](uint64_t i) {
             return multi_row_interval(0, scratch.head_offsets[0], scratch.head_empty[0] != 0, i);
           });
+        } else if (exact_only_ && plans_[0]->points() && !plans_[0]->tabled()) {
+          run_row_of_points(row_begin, first, last, stats, covered_by, scratch);
         } else {
           run_row_one_source(row_begin, first, last, stats, covered_by, scratch, [&](uint64_t i) {
             return row_interval(0, scratch.keys[0], scratch.head_empty[0] != 0, i);
@@ -1077,6 +1088,40 @@ class PairPass {
       write(row_begin + i, q, fused, scratch);
     }
     stats = running;
+    covered_by[0] += covered;
+  }
+
+  // The exact-only pass over a row of one untabled source whose images are single tuples: a
+  // covered pair's interval is one finite source value v, whose every estimate is v and whose
+  // uncertainty is 0 (which leaves the sums and the maximum as they are), so the row is a gather
+  // of source values, a copy where the tail's indices are consecutive (a `same` tail). Bit for
+  // bit what run_row_one_source writes, statistics and holes included.
+  void run_row_of_points(uint64_t row_begin, uint64_t first, uint64_t last, BlockStats& stats,
+                         uint64_t* covered_by, Scratch& scratch) {
+    const RowPlan& row = rows_[0];
+    const bool head_empty = scratch.head_empty[0] != 0;
+    const double* values = plans_[0]->min_q() + scratch.keys[0];
+    const uint64_t* tail_index = row.tail_index.data();
+    double* q = output_.q + (row_begin - output_.first_pair);
+    uint64_t covered = 0;
+    if (head_empty || !row.tail_full) {
+      for (uint64_t i = first; i < last; ++i) {
+        if (head_empty || row.tail_empty[i]) {
+          q[i] = options_.default_value;
+          not_exact(row_begin + i, FusedInterval{}, scratch);
+        } else {
+          q[i] = values[tail_index[i]];
+          ++covered;
+        }
+      }
+    } else if (row.tail_consecutive) {
+      std::copy_n(values + tail_index[first], last - first, q + first);
+      covered = last - first;
+    } else {
+      for (uint64_t i = first; i < last; ++i) q[i] = values[tail_index[i]];
+      covered = last - first;
+    }
+    stats.covered += covered;
     covered_by[0] += covered;
   }
 
