@@ -131,6 +131,45 @@ class SourcePlan {
     return most;
   }
 
+  // A migration from this source alone with an estimate from the image values (mean, median):
+  // the estimate of every image the row path can index, computed once, for it to read beside the
+  // interval (the per-pair walk would find the same value in its memo): per key when tabled, per
+  // compact index of the folded tables (min_q/max_q) when the other sets are single tuples, else
+  // none (a point's estimate is its value, and the per-pair walk takes the rest).
+  void build_estimates(Estimate estimate) {
+    if (tabled()) {
+      estimates_ = std::make_unique_for_overwrite<double[]>(key_count_);
+      advise_huge_pages(estimates_.get(), key_count_ * sizeof(double));
+      for_each_key([&, values = std::vector<double>()](uint64_t key, const uint32_t* ids) mutable {
+        const Bounds& b = table_[key];
+        values.clear();
+        if (SourceInterval{b.lo, b.hi}.covers()) append_values(ids, values);
+        estimates_[key] =
+            values.empty() ? kNaN : estimate_from_values(estimate, values, b.lo, b.hi);
+      });
+    } else if (singletons_ && !reduced_.empty()) {
+      // The image at compact index c: its residual tuple and every fixed tuple, as in
+      // reduce_by_gather (the mean and the median do not depend on the values' order).
+      estimates_ = std::make_unique_for_overwrite<double[]>(compact_count_);
+      advise_huge_pages(estimates_.get(), compact_count_ * sizeof(double));
+      const std::vector<uint64_t> fixed = fixed_offsets();
+      tbb::parallel_for(tbb::blocked_range<uint64_t>(0, compact_count_, 256),
+                        [&](const tbb::blocked_range<uint64_t>& range) {
+                          std::vector<double> values(fixed.size());
+                          for (uint64_t c = range.begin(); c != range.end(); ++c) {
+                            const uint64_t base = source_offset_of_compact(c);
+                            for (size_t k = 0; k < fixed.size(); ++k)
+                              values[k] = source_.q[base + fixed[k]];
+                            estimates_[c] =
+                                estimate_from_values(estimate, values, min_q_[c], max_q_[c]);
+                          }
+                        });
+    }
+  }
+  // The row path's index (a key, or a compact index) to its image's estimate, after
+  // build_estimates(); else null.
+  const double* estimates() const { return estimates_.get(); }
+
   // The interval of a key from the table. REQUIRES: tabled().
   SourceInterval lookup(uint64_t key) const {
     const Bounds& b = table_[key];
@@ -236,20 +275,30 @@ class SourcePlan {
       for_each_residual_offset(ids, k + 1, base + offset, f);
   }
 
-  // Every key's interval, in parallel; set-id keys advance with an odometer over the ids.
+  // Every key's interval, in parallel.
   void build_table() {
     table_ = std::make_unique_for_overwrite<Bounds[]>(key_count_);
     advise_huge_pages(table_.get(), key_count_ * sizeof(Bounds));
+    for_each_key([&](uint64_t key, const uint32_t* ids) {
+      const SourceInterval computed = interval(ids);
+      table_[key] = Bounds{computed.lo, computed.hi};
+    });
+  }
+
+  // Calls f(key, ids) for every key with its rules' set ids, in parallel (a copy of f per task);
+  // set-id keys advance with an odometer over the ids.
+  template <class F>
+  void for_each_key(const F& f) const {
     const size_t rules = rule_count();
     tbb::parallel_for(tbb::blocked_range<uint64_t>(0, key_count_, 1024),
                       [&](const tbb::blocked_range<uint64_t>& range) {
+                        F task_f = f;
                         std::vector<uint32_t> ids(rules);
                         std::vector<uint64_t> digits(target_.sizes.size());
                         ids_of_key(range.begin(), ids.data(), digits);
                         for (uint64_t key = range.begin(); key != range.end(); ++key) {
                           if (projection_keys_) ids_of_key(key, ids.data(), digits);
-                          const SourceInterval computed = interval(ids.data());
-                          table_[key] = Bounds{computed.lo, computed.hi};
+                          task_f(key, ids.data());
                           if (projection_keys_) continue;
                           for (size_t r = rules; r-- > 0;) {  // the next key's ids
                             if (++ids[r] < source_.rules[r].sets.size()) break;
@@ -278,6 +327,9 @@ class SourcePlan {
     std::vector<bool> residual_feature(layout.sizes.size(), false);
     for (size_t r : residual_)
       for (size_t f : rules[r].old_features) residual_feature[f] = true;
+    residual_features_.clear();
+    for (size_t f = 0; f < layout.sizes.size(); ++f)
+      if (residual_feature[f]) residual_features_.push_back(f);
     std::vector<uint64_t> compact_stride(layout.sizes.size(), 0);
     uint64_t compact_count = 1;
     for (size_t f = layout.sizes.size(); f-- > 0;) {
@@ -285,6 +337,7 @@ class SourcePlan {
       compact_stride[f] = compact_count;
       compact_count *= layout.sizes[f];
     }
+    compact_count_ = compact_count;
     // Re-express the residual rules' offsets in the compact index.
     compact_sets_.resize(rules.size());
     for (size_t r : residual_) {
@@ -308,7 +361,7 @@ class SourcePlan {
     min_q_ = min_table_.get();
     max_q_ = max_table_.get();
     if (block_reduction && reduce_whole_axes(residual_feature)) return;
-    reduce_by_gather(residual_feature, compact_count);
+    reduce_by_gather(compact_count);
   }
 
   // When the fixed tuples are every tuple of one run of consecutive source features, the source
@@ -369,13 +422,8 @@ class SourcePlan {
     return true;
   }
 
-  // The general reduction: per residual index, min/max over the fixed tuples' offsets.
-  void reduce_by_gather(const std::vector<bool>& residual_feature, uint64_t compact_count) {
-    const PairLayout& layout = *source_.layout;
-    std::vector<size_t> residual;
-    for (size_t f = 0; f < layout.sizes.size(); ++f)
-      if (residual_feature[f]) residual.push_back(f);
-    // The reduced rules' joint offsets: the product of their sets.
+  // The reduced rules' joint offsets in the source: the product of their sets.
+  std::vector<uint64_t> fixed_offsets() const {
     std::vector<uint64_t> fixed{0};
     for (size_t r = 0; r < reduced_.size(); ++r) {
       if (!reduced_[r]) continue;
@@ -384,16 +432,29 @@ class SourcePlan {
         for (uint64_t offset : source_.rules[r].sets[0]) next.push_back(base + offset);
       fixed = std::move(next);
     }
+    return fixed;
+  }
+
+  // The source offset of the residual tuple at compact index c (the fixed features at 0).
+  uint64_t source_offset_of_compact(uint64_t c) const {
+    const PairLayout& layout = *source_.layout;
+    uint64_t base = 0;
+    for (size_t i = residual_features_.size(); i-- > 0;) {
+      const size_t f = residual_features_[i];
+      base += c % layout.sizes[f] * layout.strides[f];
+      c /= layout.sizes[f];
+    }
+    return base;
+  }
+
+  // The general reduction: per residual index, min/max over the fixed tuples' offsets.
+  void reduce_by_gather(uint64_t compact_count) {
+    const std::vector<uint64_t> fixed = fixed_offsets();
     const double* q = source_.q.data();
     tbb::parallel_for(tbb::blocked_range<uint64_t>(0, compact_count, 256),
                       [&](const tbb::blocked_range<uint64_t>& range) {
                         for (uint64_t c = range.begin(); c != range.end(); ++c) {
-                          uint64_t base = 0, rest = c;
-                          for (size_t i = residual.size(); i-- > 0;) {
-                            const size_t f = residual[i];
-                            base += rest % layout.sizes[f] * layout.strides[f];
-                            rest /= layout.sizes[f];
-                          }
+                          const uint64_t base = source_offset_of_compact(c);
                           TotalOrderRange values(q[base + fixed[0]], q[base + fixed[0]]);
                           for (size_t k = 1; k < fixed.size(); ++k)
                             values.add(q[base + fixed[k]], q[base + fixed[k]]);
@@ -415,11 +476,14 @@ class SourcePlan {
   std::vector<bool> reduced_;
   std::vector<size_t> residual_;
   std::vector<ValueSetList> compact_sets_;  // per rule (residual rules only), compact index
+  std::vector<size_t> residual_features_;   // the source features the residual rules read
+  uint64_t compact_count_ = 0;              // the compact index's size
   std::unique_ptr<double[]> min_table_, max_table_;
   const double* min_q_ = source_.q.data();
   const double* max_q_ = source_.q.data();
   bool singletons_ = false;  // every residual set has at most one tuple
   std::unique_ptr<Bounds[]> table_;
+  std::unique_ptr<double[]> estimates_;
 };
 
 // A dense map from keys 0..key_count-1 to values computed on first use, without locks: the
@@ -573,12 +637,17 @@ class PairPass {
         options_(options),
         tuning_(tuning),
         from_interval_(estimate_from_interval_only(options.estimate)),
+        // One source whose images are single values (their mean and median are the value, the
+        // midrange of [v, v]) or whose keys' estimates are computed: the row path can take it.
+        row_estimate_(from_interval_ ? options.estimate : Estimate::kMidrange),
+        rows_allowed_(from_interval_ ||
+                      (plans.size() == 1 && (plans[0]->points() || plans[0]->estimates()))),
         exact_only_(exact_only),
         block_count_(block_count(target, tuning)),
         tallies_(tallies) {
     plan_odometer();
-    if (!from_interval_) plan_value_memo();
-    if (from_interval_) plan_rows();
+    if (rows_allowed_) plan_rows();
+    if (!from_interval_ && tail_size_ == 0) plan_value_memo();
   }
 
   static uint64_t block_count(const PairLayout& target, const EngineTuning& tuning) {
@@ -1004,16 +1073,30 @@ class PairPass {
         }
       }
       if (source_count == 1) {
+        const auto from_interval = [&](uint64_t, const FusedInterval& fused) {
+          return estimate_from_interval(row_estimate_, fused.lo, fused.hi);
+        };
+        const auto interval_at = [&](uint64_t i) {
+          return row_interval(0, scratch.keys[0], scratch.head_empty[0] != 0, i);
+        };
         if (rows_[0].multi) {
-          run_row_one_source(row_begin, first, last, stats, covered_by, scratch, [&](uint64_t i) {
+          const auto multi_interval_at = [&](uint64_t i) {
             return multi_row_interval(0, scratch.head_offsets[0], scratch.head_empty[0] != 0, i);
-          });
+          };
+          run_row_one_source(row_begin, first, last, stats, covered_by, multi_interval_at,
+                             from_interval, scratch);
         } else if (exact_only_ && plans_[0]->points() && !plans_[0]->tabled()) {
           run_row_of_points(row_begin, first, last, stats, covered_by, scratch);
+        } else if (const double* estimates = plans_[0]->estimates()) {
+          const double* row_estimates = estimates + scratch.keys[0];
+          const uint64_t* tail_index = rows_[0].tail_index.data();
+          run_row_one_source(
+              row_begin, first, last, stats, covered_by, interval_at,
+              [&](uint64_t i, const FusedInterval&) { return row_estimates[tail_index[i]]; },
+              scratch);
         } else {
-          run_row_one_source(row_begin, first, last, stats, covered_by, scratch, [&](uint64_t i) {
-            return row_interval(0, scratch.keys[0], scratch.head_empty[0] != 0, i);
-          });
+          run_row_one_source(row_begin, first, last, stats, covered_by, interval_at, from_interval,
+                             scratch);
         }
         continue;
       }
@@ -1026,7 +1109,7 @@ class PairPass {
         const FusedInterval fused = fuse_intervals(scratch.intervals, options_);
         double q = options_.default_value;
         if (fused.sources > 0) {
-          q = estimate_from_interval(options_.estimate, fused.lo, fused.hi);
+          q = estimate_from_interval(row_estimate_, fused.lo, fused.hi);
           stats.add(fused);
           for (size_t s = 0; s < source_count; ++s)
             covered_by[s] += scratch.intervals[s].covers() ? 1 : 0;
@@ -1064,10 +1147,11 @@ class PairPass {
   }
 
   // The common case in its own loop: one source (its interval is the fused interval), whose
-  // interval at tail pair i is interval_at(i).
-  template <class IntervalAt>
+  // interval at tail pair i is interval_at(i), and the estimate there estimate_at(i, interval).
+  template <class IntervalAt, class EstimateAt>
   void run_row_one_source(uint64_t row_begin, uint64_t first, uint64_t last, BlockStats& stats,
-                          uint64_t* covered_by, Scratch& scratch, IntervalAt&& interval_at) {
+                          uint64_t* covered_by, const IntervalAt& interval_at,
+                          const EstimateAt& estimate_at, Scratch& scratch) {
     // The running statistics in locals, so that they stay in registers: through `stats` and
     // `covered_by` every pair waited for the previous pair's store (2x the pass's time). The
     // same additions in the same order: the sums are bit for bit those of the other paths.
@@ -1081,7 +1165,7 @@ class PairPass {
         fused.lo = interval.lo;
         fused.hi = interval.hi;
         fused.sources = 1;
-        q = estimate_from_interval(options_.estimate, fused.lo, fused.hi);
+        q = estimate_at(i, fused);
         running.add(fused);
         ++covered;
       }
@@ -1168,6 +1252,8 @@ class PairPass {
   const TransferOptions& options_;
   const EngineTuning& tuning_;
   const bool from_interval_;
+  const Estimate row_estimate_;  // of the row path (from the interval, or a single value)
+  const bool rows_allowed_;
   const bool exact_only_;
   EngineOutput output_;  // of the current run()
   std::atomic<bool> inexact_{false};
@@ -1218,6 +1304,11 @@ struct EngineStream::Impl {
     arena.execute([&] {
       for (const EngineSource& source : sources)
         plans.push_back(std::make_unique<SourcePlan>(source, target, tuning));
+      // mean or median from one source whose keys repeat: each key's estimate once, for the row
+      // path (several sources' values are pooled per pair, and a point's estimate is its value).
+      if (plans.size() == 1 && !plans[0]->points() &&
+          !estimate_from_interval_only(options.estimate))
+        plans[0]->build_estimates(options.estimate);
     });
     points =
         std::all_of(plans.begin(), plans.end(), [](const auto& plan) { return plan->points(); });
