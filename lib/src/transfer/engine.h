@@ -18,14 +18,17 @@
 //    index is head_index + tail_index[i], the tail being a suffix of the target features no
 //    rule reads together with the others (computed once), the head once per row; an untabled
 //    image of several tuples (a coarser new feature) is the min and max over the sums of a row's
-//    list of head offsets and a tail pair's list of tail offsets (computed once); otherwise
+//    list of head offsets and a tail pair's list of tail offsets (computed once); a row of an
+//    exact-only pass from one source of single tuples is a gather of source values (a copy
+//    where the tail's indices are consecutive); otherwise
 //  - the per-pair pass walks the target pairs in blocks on all threads with an odometer that
 //    keeps every rule's projection up to date, reads or computes each source's interval, fuses
 //    (eq. 12/19) and estimates (eq. 13/21), writing each output element once (the first touch
 //    of the output pages is therefore parallel too);
-//  - mean and median need the image values themselves: they are computed once per distinct
-//    tuple of the sources' keys (or per projection onto every read feature, if fewer) in a
-//    dense lock-free memo, and per pair when those do not repeat.
+//  - mean and median need the image values themselves: from one source, once per key or per
+//    index of the folded tables, read by the row path beside the interval; otherwise once per
+//    distinct tuple of the sources' keys (or per projection onto every read feature, if fewer)
+//    in a dense lock-free memo, and per pair when those do not repeat.
 #pragma once
 
 #include <cstdint>
