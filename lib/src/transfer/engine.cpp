@@ -1304,8 +1304,8 @@ struct EngineStream::Impl {
     arena.execute([&] {
       for (const EngineSource& source : sources)
         plans.push_back(std::make_unique<SourcePlan>(source, target, tuning));
-      // mean or median from one source whose keys repeat: each key's estimate once, for the row
-      // path (several sources' values are pooled per pair, and a point's estimate is its value).
+      // mean or median from one source: each image's estimate once, for the row path (several
+      // sources' values are pooled per pair, and a point's estimate is its value).
       if (plans.size() == 1 && !plans[0]->points() &&
           !estimate_from_interval_only(options.estimate))
         plans[0]->build_estimates(options.estimate);
