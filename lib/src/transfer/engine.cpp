@@ -102,6 +102,8 @@ class SourcePlan {
   bool singletons() const { return singletons_; }
   // Every image has at most one tuple: each interval is a single value (or uncovered).
   bool points() const { return singletons_ && reduced_.empty(); }
+  // No rule is folded: min_q() and max_q() are the source's values.
+  bool unfolded() const { return reduced_.empty(); }
   const double* min_q() const { return min_q_; }
   const double* max_q() const { return max_q_; }
   // What rule r with set id `id` adds to a pair's row index (see PairPass::plan_rows): its
@@ -638,10 +640,12 @@ class PairPass {
         tuning_(tuning),
         from_interval_(estimate_from_interval_only(options.estimate)),
         // One source whose images are single values (their mean and median are the value, the
-        // midrange of [v, v]) or whose keys' estimates are computed: the row path can take it.
+        // midrange of [v, v]), whose estimates are computed per index, or whose untabled images
+        // the row path enumerates from the source's own values: the row path can take it.
         row_estimate_(from_interval_ ? options.estimate : Estimate::kMidrange),
         rows_allowed_(from_interval_ ||
-                      (plans.size() == 1 && (plans[0]->points() || plans[0]->estimates()))),
+                      (plans.size() == 1 && (plans[0]->points() || plans[0]->estimates() ||
+                                             (!plans[0]->tabled() && plans[0]->unfolded())))),
         exact_only_(exact_only),
         block_count_(block_count(target, tuning)),
         tallies_(tallies) {
@@ -1083,8 +1087,17 @@ class PairPass {
           const auto multi_interval_at = [&](uint64_t i) {
             return multi_row_interval(0, scratch.head_offsets[0], scratch.head_empty[0] != 0, i);
           };
-          run_row_one_source(row_begin, first, last, stats, covered_by, multi_interval_at,
-                             from_interval, scratch);
+          if (from_interval_) {
+            run_row_one_source(row_begin, first, last, stats, covered_by, multi_interval_at,
+                               from_interval, scratch);
+          } else {
+            run_row_one_source(
+                row_begin, first, last, stats, covered_by, multi_interval_at,
+                [&](uint64_t i, const FusedInterval& fused) {
+                  return multi_row_estimate(scratch.head_offsets[0], i, fused, scratch);
+                },
+                scratch);
+          }
         } else if (exact_only_ && plans_[0]->points() && !plans_[0]->tabled()) {
           run_row_of_points(row_begin, first, last, stats, covered_by, scratch);
         } else if (const double* estimates = plans_[0]->estimates()) {
@@ -1144,6 +1157,22 @@ class PairPass {
       for (uint64_t k = j == 0 ? 1 : 0; k < tail_count; ++k)  // every sum but the first
         range.add(min_q[head[j] + tail[k]], max_q[head[j] + tail[k]]);
     return SourceInterval{range.min(), range.max()};
+  }
+
+  // mean or median at tail pair i of a row of the one, unfolded, multi-tuple source whose image
+  // heads are `head`: over every head offset plus every tail offset, the image's values (in
+  // another order than the per-pair walk's, which neither the exact mean nor the median sees).
+  double multi_row_estimate(std::span<const uint64_t> head, uint64_t i, const FusedInterval& fused,
+                            Scratch& scratch) const {
+    assert(plans_[0]->unfolded());
+    const RowPlan& row = rows_[0];
+    const double* q = plans_[0]->min_q();
+    const uint64_t* tail = row.tail_offsets.data() + row.tail_first[i];
+    const uint64_t tail_count = row.tail_first[i + 1] - row.tail_first[i];
+    scratch.values.clear();
+    for (const uint64_t h : head)
+      for (uint64_t k = 0; k < tail_count; ++k) scratch.values.push_back(q[h + tail[k]]);
+    return estimate_from_values(options_.estimate, scratch.values, fused.lo, fused.hi);
   }
 
   // The common case in its own loop: one source (its interval is the fused interval), whose
