@@ -4,6 +4,7 @@
 // explain().
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -38,8 +39,58 @@ struct FusedInterval {
 // hi_i], or kNarrowest the covering source with the smallest hi - lo, the first on ties. kHull (eq.
 // 19): [min lo_i, max hi_i]. Min and max use total_min/total_max, so the result does not depend on
 // the order of the sources (except narrowest's tie rule).
-FusedInterval fuse(std::span<const SourceInterval> intervals, Fusion fusion,
-                   ConflictPolicy on_conflict);
+// Inline, with min and max over total-order keys (conditional moves): it runs once per pair of
+// a migration from several sources, whose random Q-values mispredicted every branch of
+// total_min/total_max.
+inline FusedInterval fuse(std::span<const SourceInterval> intervals, Fusion fusion,
+                          ConflictPolicy on_conflict) {
+  FusedInterval fused;
+  int64_t meet_lo = 0, meet_hi = 0, hull_lo = 0, hull_hi = 0;
+  for (const SourceInterval& interval : intervals) {
+    if (!interval.covers()) continue;
+    const int64_t lo = total_order_key(interval.lo), hi = total_order_key(interval.hi);
+    if (fused.sources++ == 0) {
+      meet_lo = hull_lo = lo;
+      meet_hi = hull_hi = hi;
+    } else {
+      meet_lo = std::max(meet_lo, lo);
+      meet_hi = std::min(meet_hi, hi);
+      hull_lo = std::min(hull_lo, lo);
+      hull_hi = std::max(hull_hi, hi);
+    }
+  }
+  if (fused.sources == 0) return fused;
+  if (fusion == Fusion::kHull) {
+    fused.lo = from_total_order_key(hull_lo);
+    fused.hi = from_total_order_key(hull_hi);
+    return fused;
+  }
+  const double lo = from_total_order_key(meet_lo), hi = from_total_order_key(meet_hi);
+  if (!(lo > hi)) {  // eq. 12: the intersection is not empty (compared as doubles: [+0, -0] is)
+    fused.lo = lo;
+    fused.hi = hi;
+    return fused;
+  }
+  fused.conflict = true;
+  if (on_conflict == ConflictPolicy::kHull) {
+    fused.lo = from_total_order_key(hull_lo);
+    fused.hi = from_total_order_key(hull_hi);
+    return fused;
+  }
+  bool first = true;
+  double narrowest = 0;
+  for (const SourceInterval& interval : intervals) {
+    if (!interval.covers()) continue;
+    const double width = interval.hi - interval.lo;
+    if (first || width < narrowest) {
+      first = false;
+      narrowest = width;
+      fused.lo = interval.lo;
+      fused.hi = interval.hi;
+    }
+  }
+  return fused;
+}
 
 // True for the estimates that need only the fused interval (midrange, min, max).
 inline bool estimate_from_interval_only(Estimate estimate) {
