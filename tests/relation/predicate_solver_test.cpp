@@ -113,6 +113,27 @@ class SolvableGen {
     std::vector<std::string> ints;
     for (size_t g = 0; g < new_.size(); ++g)
       if (!new_[g].is_enum) ints.push_back("new.n" + std::to_string(g));
+    // Another old feature of a joint rule, through a constant or a new feature: what the solver
+    // reads at each value of the given features (`old.a * 16 + old.b == new.ab`).
+    if (own_.size() > 1 && *any_in(0, 4) == 0) {
+      std::string other = "old.o" + std::to_string(*rc::gen::elementOf(own_));
+      switch (*any_in(0, ints.empty() ? 3 : 4)) {
+        case 0:
+          other += " * " + k;
+          break;
+        case 1:
+          other = "(" + other + " - " + k + ")";
+          break;
+        case 3:
+          other += " * " + *rc::gen::elementOf(ints);
+          break;
+        default:
+          break;
+      }
+      return *rc::gen::arbitrary<bool>()
+                 ? x + " + " + other
+                 : (*rc::gen::arbitrary<bool>() ? other + " + " + x : x + " - " + other);
+    }
     switch (*any_in(0, ints.empty() ? 10 : 14)) {
       case 8:
         return "abs" + x;
@@ -218,7 +239,8 @@ Relation joint_where_relation(const JointShape& shape, size_t old_count,
 // solver.
 RC_GTEST_PROP(PredicateSolver, EqualsTheFullEnumerationOnSolvableShapes, ()) {
   const size_t old_count = *rc::gen::element<size_t>(1, 1, 2);
-  const JointShape shape = gen_joint_shape(old_count, old_count == 1 ? 40 : 12);
+  // Joint: the last feature may have enough values to be solved at each value of the first.
+  const JointShape shape = gen_joint_shape(old_count, old_count == 1 ? 40 : 24);
   const auto& [src, dst, source, target] = shape;
   const std::string predicate = SolvableGen(src, dst, old_count).boolean(*any_in(0, 3));
   const Relation rel = joint_where_relation(shape, old_count, predicate);
@@ -233,10 +255,79 @@ RC_GTEST_PROP(PredicateSolver, EqualsTheFullEnumerationOnSolvableShapes, ()) {
   for (const Feature& f : olds_defs) domains.emplace_back(f.value_of(0), f.value_of(f.size() - 1));
   const bool solved = detail::CandidateSolver::make(compiled.program, domains).has_value();
   RC_CLASSIFY(solved, "solved");
+  RC_CLASSIFY(!solved && old_count == 2 &&
+                  detail::CandidateSolver::make(compiled.program, domains, {}, 1).has_value(),
+              "solved at each value of the first");
   RC_CLASSIFY(old_count == 2, "joint");
   const Outcome with = tabulate(rel, source, target, true);
   RC_CLASSIFY(!with.error.empty(), "error");
   expect_same(with, tabulate(rel, source, target, false));
+}
+
+// A joint rule over o0 and o1 (16-40 values, so that it is solved at each value of o0) whose
+// predicate bounds o1 only through o0, `old.o1 + old.o0 * k OP term` and its variants, with a
+// random solvable predicate beside it: the sets and errors of the full enumeration.
+RC_GTEST_PROP(PredicateSolver, SolvesTheLastFeatureAtEachValueOfTheOthers, ()) {
+  std::vector<RandomFeature> src{gen_solvable_feature(12), gen_solvable_feature(40)};
+  if (src[1].size < 16) {
+    src[1].size += 16;
+    if (src[1].min > 0) src[1].min -= 16;  // still ends at INT64_MAX when it did
+  }
+  RandomFeature action;
+  action.size = 2;
+  src.push_back(action);
+  const auto dst = gen_features(*any_in<size_t>(2, 4), 8);
+  JointShape shape{src, dst, make_schema("src", "o", src, 2), make_schema("dst", "n", dst, 1)};
+  SolvableGen gen(shape.src, shape.dst, 2);
+  std::vector<std::string> ints;
+  for (size_t g = 0; g < dst.size(); ++g)
+    if (!dst[g].is_enum) ints.push_back("new.n" + std::to_string(g));
+  const std::string k = std::to_string(*any_in(-20, 21));
+  const std::string term = ints.empty() || *any_in(0, 4) == 0
+                               ? std::to_string(*any_in(-25, 26))
+                               : *rc::gen::elementOf(ints) + " * " + k;
+  const std::string op = *rc::gen::element<std::string>("==", "==", "<=", ">", "!=");
+  std::string combo;
+  switch (*any_in(0, ints.empty() ? 5 : 7)) {
+    case 6:
+      combo =
+          "old.o1 - (old.o0 * " + k + " + " + *rc::gen::elementOf(ints) + ") " + op + " " + term;
+      break;
+    case 4:
+      combo = "old.o1 + (" + k + " - old.o0) " + op + " " + term;
+      break;
+    case 5:
+      combo = "old.o1 - (old.o0 - " + *rc::gen::elementOf(ints) + ") " + op + " " + term;
+      break;
+    case 0:
+      combo = "old.o1 + old.o0 * " + k + " " + op + " " + term;
+      break;
+    case 1:
+      combo = "old.o0 * " + k + " + old.o1 " + op + " " + term;
+      break;
+    case 2:
+      combo = "old.o1 * 3 - old.o0 " + op + " " + term;
+      break;
+    default:
+      combo = term + " " + op + " old.o1 - (old.o0 - " + k + ")";
+      break;
+  }
+  const std::string predicate = *rc::gen::arbitrary<bool>()
+                                    ? combo
+                                    : "(" + combo + ") && (" + gen.boolean(*any_in(0, 2)) + ")";
+  const Relation rel = joint_where_relation(shape, 2, predicate);
+  detail::PredicateScope scope;
+  scope.old_features = std::span<const Feature>(shape.source.features()).subspan(0, 2);
+  scope.new_features = shape.target.features();
+  const auto compiled = detail::compile_predicate(predicate, scope);
+  const auto domains = detail::CandidateSolver::domains_of(scope.old_features);
+  const auto new_domains = detail::CandidateSolver::domains_of(scope.new_features);
+  RC_CLASSIFY(!detail::CandidateSolver::make(compiled.program, domains, new_domains) &&
+                  detail::CandidateSolver::make(compiled.program, domains, new_domains, 1),
+              "solved at each value of o0");
+  const Outcome with = tabulate(rel, shape.source, shape.target, true);
+  RC_CLASSIFY(!with.error.empty(), "error");
+  expect_same(with, tabulate(rel, shape.source, shape.target, false));
 }
 
 // A joint rule whose predicate is a conjunction of solvable predicates, each over one old feature,
@@ -404,6 +495,51 @@ TEST(PredicateSolverTest, GivesUpWhereItCannotBoundOrProve) {
 
 // Windows written with abs() or as differences, over a large feature: solved, and equal to the
 // definition (the full enumeration) at every projection.
+// Two old features merged into one new feature: solved for b at each value of a, 2 evaluations
+// of the predicate per value of a where there were |b| (and the same sets).
+TEST(PredicateSolverTest, SolvesAMergeOfTwoOldFeatures) {
+  const Schema source = Schema::from_json(
+      R"({"name":"s","version":1,"state":[{"name":"a","type":"int","min":0,"max":63},
+          {"name":"b","type":"int","min":0,"max":255}],
+          "action":[{"name":"c","type":"int","min":0,"max":1}]})",
+      "s.json");
+  const Schema target = one_state_schema("t", "ab", 0, 16383);
+  detail::PredicateScope scope;
+  scope.old_features = std::span<const Feature>(source.features()).subspan(0, 2);
+  scope.new_features = target.features();
+  const std::vector<detail::CandidateSolver::Range> domains{{0, 63}, {0, 255}};
+  const std::vector<detail::CandidateSolver::Range> new_domains{{0, 16383}, {0, 1}};
+  for (const std::string where :
+       {"old.a * 256 + old.b == new.ab", "old.b == new.ab - old.a * 256",
+        "new.ab - 256 * old.a >= old.b && old.b >= new.ab - 256 * old.a"}) {
+    const auto compiled = detail::compile_predicate(where, scope);
+    EXPECT_FALSE(detail::CandidateSolver::make(compiled.program, domains, new_domains)) << where;
+    const auto solver = detail::CandidateSolver::make(compiled.program, domains, new_domains, 1);
+    ASSERT_TRUE(solver) << where;
+    std::vector<int64_t> slots(compiled.program.slot_count(), 0);
+    slots[0] = 5;     // a
+    slots[2] = 1300;  // ab = 5 * 256 + 20
+    std::vector<detail::CandidateSolver::Box> boxes;
+    ASSERT_TRUE(solver->candidates(slots.data(), boxes));
+    ASSERT_EQ(boxes.size(), 1u) << where;
+    EXPECT_EQ(boxes[0], (detail::CandidateSolver::Box{{5, 5}, {20, 20}})) << where;
+    const Relation rel =
+        Relation::from_json(R"({"from":"s@1","to":"t@1","rules":[{"old":["a","b"],"where":")" +
+                                where + R"("},{"old":"c","same":"c"}]})",
+                            "merge.json", source, target);
+    const auto with = detail::tabulate(rel, source, target, 1, true);
+    const auto without = detail::tabulate(rel, source, target, 1, false);
+    EXPECT_EQ(with[0].set_of_projection, without[0].set_of_projection) << where;
+    EXPECT_EQ(with[0].sets, without[0].sets) << where;
+  }
+  // A product of two given values that may overflow is not a term: not solved.
+  const auto product = detail::compile_predicate("old.b + old.a * new.ab == 7", scope);
+  const std::vector<detail::CandidateSolver::Range> huge{{0, int64_t{1} << 40}, {0, 255}};
+  const std::vector<detail::CandidateSolver::Range> huge_new{{0, int64_t{1} << 40}, {0, 1}};
+  EXPECT_FALSE(detail::CandidateSolver::make(product.program, huge, huge_new, 1));
+  EXPECT_TRUE(detail::CandidateSolver::make(product.program, domains, new_domains, 1));
+}
+
 TEST(PredicateSolverTest, SolvesWindowsWrittenAsDistances) {
   const Schema source = one_state_schema("s", "b", -5, 1000);
   const Schema target = one_state_schema("t", "b2", 0, 1200);

@@ -58,11 +58,12 @@ class SolverBuilder {
   using Step = CandidateSolver::Step;
 
   SolverBuilder(const Program& program, std::span<const CandidateSolver::Range> domains,
-                std::span<const CandidateSolver::Range> new_domains)
+                std::span<const CandidateSolver::Range> new_domains, size_t given)
       : program_(program) {
     solver_.domains_.assign(domains.begin(), domains.end());
     solver_.new_domains_.assign(new_domains.begin(), new_domains.end());
     solver_.hoisted_base_ = program.hoisted_base;
+    solver_.given_ = given;
   }
 
   std::optional<CandidateSolver> build() {
@@ -144,9 +145,18 @@ class SolverBuilder {
     return true;
   }
 
-  // The values a term takes: a constant's, a new feature's domain; nullopt for a hoisted one.
+  // The values a term takes: a constant's, a new or given feature's domain, an expression's
+  // range; nullopt for a hoisted one.
   std::optional<std::pair<i128, i128>> term_range(const Term& term) const {
     if (term.kind == Term::Kind::kConst) return std::pair<i128, i128>{term.value, term.value};
+    if (term.kind == Term::Kind::kExpr) {
+      const CandidateSolver::Expr& e = solver_.exprs_[size_t(term.value)];
+      return std::pair<i128, i128>{e.lo, e.hi};
+    }
+    if (term.kind == Term::Kind::kSlot && term.value >= 0 && size_t(term.value) < solver_.given_) {
+      const auto& d = solver_.domains_[size_t(term.value)];
+      return std::pair<i128, i128>{d.first, d.second};
+    }
     const size_t first_new = solver_.domains_.size();
     if (term.kind == Term::Kind::kSlot && term.value >= int64_t(first_new) &&
         size_t(term.value) - first_new < solver_.new_domains_.size()) {
@@ -256,7 +266,7 @@ class SolverBuilder {
         stack.push_back(Abs{Abs::Kind::kTerm, -1, 0, Term{Term::Kind::kConst, in.arg}, kAll});
         return true;
       case OpCode::kLoad:
-        if (in.arg >= 0 && size_t(in.arg) < solver_.domains_.size()) {
+        if (in.arg >= int64_t(solver_.given_) && size_t(in.arg) < solver_.domains_.size()) {
           stack.push_back(Abs{Abs::Kind::kOld, -1, size_t(in.arg), {}, kAll});
         } else {
           stack.push_back(Abs{Abs::Kind::kTerm, -1, 0, Term{Term::Kind::kSlot, in.arg}, kAll});
@@ -373,6 +383,9 @@ class SolverBuilder {
           // c + x, c * x; c - x is the chain's kNeg step by c.
           const OpCode op = in.op == OpCode::kSub ? OpCode::kNeg : in.op;
           if (!extend(b, Step{op, a.term}, out)) return false;
+        } else if (is_term(a) && is_term(b) && solver_.given_ > 0 &&
+                   (additive || in.op == OpCode::kMul)) {
+          if (!combine(in.op, a.term, b.term, out)) return false;  // of given features
         } else {
           return false;  // an operation we cannot prove fault-free
         }
@@ -382,6 +395,29 @@ class SolverBuilder {
       default:
         return false;
     }
+  }
+
+  // The term a op b (kAdd, kSub, kMul); false when a value of a and b in their ranges overflows
+  // it (or a range is unknown: a hoisted term's).
+  bool combine(OpCode op, const Term& a, const Term& b, Abs& out) {
+    const auto ra = term_range(a), rb = term_range(b);
+    if (!ra || !rb) return false;
+    i128 lo = 0, hi = 0;
+    if (op == OpCode::kMul) {
+      const i128 corners[4] = {ra->first * rb->first, ra->first * rb->second,
+                               ra->second * rb->first, ra->second * rb->second};
+      lo = *std::min_element(corners, corners + 4);
+      hi = *std::max_element(corners, corners + 4);
+    } else if (op == OpCode::kAdd) {
+      lo = ra->first + rb->first, hi = ra->second + rb->second;
+    } else {
+      lo = ra->first - rb->second, hi = ra->second - rb->first;
+    }
+    if (!fits(lo) || !fits(hi)) return false;
+    solver_.exprs_.push_back(CandidateSolver::Expr{op, a, b, int64_t(lo), int64_t(hi)});
+    out = Abs{Abs::Kind::kTerm, -1, 0, Term{Term::Kind::kExpr, int64_t(solver_.exprs_.size() - 1)},
+              kAll};
+    return true;
   }
 
   // The chain of an old-feature value: its own, or the empty chain over the feature's domain.
@@ -408,13 +444,14 @@ class SolverBuilder {
 
 std::optional<CandidateSolver> CandidateSolver::make(const Program& program,
                                                      std::span<const Range> domains,
-                                                     std::span<const Range> new_domains) {
-  if (domains.empty()) return std::nullopt;
+                                                     std::span<const Range> new_domains,
+                                                     size_t given) {
+  if (domains.empty() || given >= domains.size()) return std::nullopt;
   for (const Range& d : domains)
     if (d.first > d.second) return std::nullopt;
   for (const Range& d : new_domains)
     if (d.first > d.second) return std::nullopt;
-  return SolverBuilder(program, domains, new_domains).build();
+  return SolverBuilder(program, domains, new_domains, given).build();
 }
 
 int64_t CandidateSolver::term_value(const Term& term, const int64_t* slots) const {
@@ -423,6 +460,11 @@ int64_t CandidateSolver::term_value(const Term& term, const int64_t* slots) cons
       return term.value;
     case Term::Kind::kSlot:
       return slots[term.value];
+    case Term::Kind::kExpr: {  // in range by construction: no overflow
+      const Expr& e = exprs_[size_t(term.value)];
+      const i128 a = term_value(e.a, slots), b = term_value(e.b, slots);
+      return int64_t(e.op == OpCode::kMul ? a * b : e.op == OpCode::kAdd ? a + b : a - b);
+    }
     case Term::Kind::kHoisted:
       break;
   }
@@ -577,6 +619,7 @@ bool CandidateSolver::candidates(const int64_t* slots, std::vector<Box>& out) co
   for (const WideBox& box : *boxes) {
     Box narrow;
     for (const auto& [lo, hi] : box) narrow.emplace_back(int64_t(lo), int64_t(hi));
+    for (size_t k = 0; k < given_; ++k) narrow[k] = {slots[k], slots[k]};  // nothing bounds them
     out.push_back(std::move(narrow));
   }
   return true;

@@ -10,7 +10,10 @@
 // reads no old feature (a constant, a new feature, a hoisted subexpression) bound that feature
 // to a range per projection (two through abs); the candidates are a union of boxes (a range per
 // old feature): && intersects, || and ?: unite, and anything else bounds nothing. So
-// `abs(old.b - new.b) <= 1` costs three evaluations per projection. Exact by construction:
+// `abs(old.b - new.b) <= 1` costs three evaluations per projection. A joint rule that bounds
+// its last old feature only through the others (`old.a * 256 + old.b == new.ab`, two features
+// merged into one) is solved for that feature at each tuple of the others, which are then
+// inputs like the new features. Exact by construction:
 //  - the boxes are a superset of the tuples for which the predicate holds, and the predicate
 //    still decides every candidate, so the set is the one the full enumeration gives;
 //  - a solver is made only when no evaluation of the body can fault (every operation that may
@@ -41,9 +44,14 @@ class CandidateSolver {
 
   // A solver for `program`, whose slots 0..domains.size()-1 are the rule's old features with
   // these domains, and the next new_domains.size() its new features with those; nullopt when the
-  // body may fault or the predicate bounds no old feature.
+  // body may fault or the predicate bounds no old feature. With `given` > 0, the first `given`
+  // old features are inputs like the new ones (their slots filled before candidates(), the
+  // boxes holding their values): a step on a free old feature may then be by a sum, difference
+  // or product of given features, new features and constants, so that `old.a * 16 + old.b ==
+  // new.ab` is solved for b at each value of a.
   static std::optional<CandidateSolver> make(const Program& program, std::span<const Range> domains,
-                                             std::span<const Range> new_domains = {});
+                                             std::span<const Range> new_domains = {},
+                                             size_t given = 0);
 
   // The candidates at the projection whose new and hoisted slots are filled (prepare() without
   // a fault): boxes within the domains, or false when there would be more than kMaxBoxes of
@@ -60,10 +68,17 @@ class CandidateSolver {
     return box;
   }
 
-  // A value that reads no old feature: a constant, a slot, or a hoisted subexpression.
+  // A value that reads no free old feature: a constant, a slot (a new or given feature), a
+  // hoisted subexpression, or an expression of terms (exprs_[value]).
   struct Term {
-    enum class Kind { kConst, kSlot, kHoisted } kind = Kind::kConst;
+    enum class Kind { kConst, kSlot, kHoisted, kExpr } kind = Kind::kConst;
     int64_t value = 0;
+  };
+  // a op b for op kAdd, kSub or kMul, with its range (no value of its terms overflows it).
+  struct Expr {
+    OpCode op = OpCode::kAdd;
+    Term a, b;
+    int64_t lo = 0, hi = 0;
   };
   // One operation on an old feature's value x by a term c: kAdd (x + c), kSub (x - c), kNeg
   // (c - x), kMin, kMax, and by a constant c also kMul, kDiv, kShl or kShr of OpCode; or kAbs
@@ -97,6 +112,8 @@ class CandidateSolver {
 
   std::vector<Chain> chains_;
   std::vector<Node> nodes_;
+  std::vector<Expr> exprs_;
+  size_t given_ = 0;  // old slots 0..given_-1 are inputs
   int root_ = -1;
   std::vector<Range> domains_;
   std::vector<Range> new_domains_;  // of slots domains_.size() .. (the rule's new features)

@@ -173,6 +173,10 @@ void for_each_tuple_in(const CandidateSolver::Box& box, const std::vector<int64_
   }
 }
 
+// A free old feature with fewer values is enumerated at each tuple of the given ones (solving
+// it would cost about as much).
+constexpr uint64_t kMinSolvedValues = 16;
+
 // A rule's old features: their domains as one box (the values of digit 0 and of the last
 // digit), their sizes and their strides in the source's pair index.
 struct OldFeatures {
@@ -200,6 +204,38 @@ struct OldFeatures {
 template <class Visit>
 void for_each_old_tuple(const OldFeatures& old, int64_t* slots, const Visit& visit) {
   for_each_tuple_in(old.box, old.first_value, old.strides, slots, visit);
+}
+
+// With a solver of `given` old features (CandidateSolver::make): at every tuple of the given
+// features, the candidates of the others, where holds() (the predicate at `slots`) decides;
+// the set sorted, as the boxes of different tuples interleave. False, with `set` empty, when
+// a tuple has more than kMaxBoxes boxes: the caller then enumerates every tuple.
+template <class Holds>
+bool solve_given(const CandidateSolver& solver, const OldFeatures& old, size_t given,
+                 int64_t* slots, std::vector<CandidateSolver::Box>& boxes,
+                 std::vector<uint64_t>& set, const Holds& holds) {
+  const CandidateSolver::Box given_box(old.box.begin(), old.box.begin() + std::ptrdiff_t(given));
+  std::vector<int64_t> values(given);  // the given features' tuple (the inner walk moves slots)
+  bool complete = true;
+  for_each_tuple_in(given_box, old.first_value, old.strides, values.data(), [&](uint64_t) {
+    if (!complete) return;
+    std::copy(values.begin(), values.end(), slots);
+    if (!solver.candidates(slots, boxes)) {
+      complete = false;
+      return;
+    }
+    for (const CandidateSolver::Box& box : boxes)
+      for_each_tuple_in(box, old.first_value, old.strides, slots, [&](uint64_t offset) {
+        if (holds()) set.push_back(offset);
+      });
+  });
+  if (!complete) {
+    set.clear();
+    return false;
+  }
+  std::sort(set.begin(), set.end());
+  set.erase(std::unique(set.begin(), set.end()), set.end());
+  return true;
 }
 
 // A table rule by lookup: one pass over the projections in order, walking the sorted rows
@@ -297,13 +333,25 @@ RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_ar
       break;
     case Relation::RuleKind::kWhere: {
       const size_t n_old = rule.old_defs.size();
-      // The candidate tuples solved per projection, when the predicate bounds a feature.
+      // The candidate tuples solved per projection, when the predicate bounds a feature; else,
+      // for a joint rule, the last old feature solved at every tuple of the others (`old.a * 16
+      // + old.b == new.ab`), when it has enough values for that to pay.
       std::optional<CandidateSolver> solver;
-      if (solve_predicates)
-        solver = CandidateSolver::make(rule.program, old.box,
-                                       CandidateSolver::domains_of(rule.new_defs));
-      const uint64_t work =
-          (solver ? 8 : old.tuples) * std::max<uint64_t>(rule.program.code.size(), 1);
+      size_t given = 0;
+      uint64_t given_tuples = 1;
+      if (solve_predicates) {
+        const auto new_domains = CandidateSolver::domains_of(rule.new_defs);
+        solver = CandidateSolver::make(rule.program, old.box, new_domains);
+        if (!solver && n_old > 1 && old.sizes.back() >= kMinSolvedValues) {
+          solver = CandidateSolver::make(rule.program, old.box, new_domains, n_old - 1);
+          if (solver) {
+            given = n_old - 1;
+            given_tuples = old.tuples / old.sizes.back();
+          }
+        }
+      }
+      const uint64_t work = (solver ? 8 * given_tuples : old.tuples) *
+                            std::max<uint64_t>(rule.program.code.size(), 1);
       fill(vs, new_sizes, work, arena,
            [&](uint64_t, const uint64_t* digits, std::vector<uint64_t>& set) {
              const size_t n_slots = rule.program.slot_count();
@@ -320,7 +368,11 @@ RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_ar
                return;
              }
              std::vector<CandidateSolver::Box> boxes;
-             if (solver && !faults && solver->candidates(slots, boxes)) {
+             if (solver && !faults && given > 0 &&
+                 solve_given(*solver, old, given, slots, boxes, set,
+                             [&] { return rule.evaluate(slots, nullptr, origin); }))
+               return;
+             if (solver && !faults && given == 0 && solver->candidates(slots, boxes)) {
                // No evaluation can fault: only the candidates, each box in offset order.
                for (const CandidateSolver::Box& box : boxes)
                  for_each_tuple_in(box, old.first_value, old.strides, slots, [&](uint64_t offset) {
