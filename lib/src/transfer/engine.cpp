@@ -101,7 +101,7 @@ class SourcePlan {
   // Every residual set has at most one tuple (the image is one offset into min_q/max_q).
   bool singletons() const { return singletons_; }
   // Every image has at most one tuple: each interval is a single value (or uncovered).
-  bool points() const { return singletons_ && reduced_.empty(); }
+  bool points() const { return singletons_ && unfolded(); }
   // No rule is folded: min_q() and max_q() are the source's values.
   bool unfolded() const { return reduced_.empty(); }
   const double* min_q() const { return min_q_; }
@@ -154,18 +154,13 @@ class SourcePlan {
       // reduce_by_gather (the mean and the median do not depend on the values' order).
       estimates_ = std::make_unique_for_overwrite<double[]>(compact_count_);
       advise_huge_pages(estimates_.get(), compact_count_ * sizeof(double));
-      const std::vector<uint64_t> fixed = fixed_offsets();
-      tbb::parallel_for(tbb::blocked_range<uint64_t>(0, compact_count_, 256),
-                        [&](const tbb::blocked_range<uint64_t>& range) {
-                          std::vector<double> values(fixed.size());
-                          for (uint64_t c = range.begin(); c != range.end(); ++c) {
-                            const uint64_t base = source_offset_of_compact(c);
-                            for (size_t k = 0; k < fixed.size(); ++k)
-                              values[k] = source_.q[base + fixed[k]];
-                            estimates_[c] =
-                                estimate_from_values(estimate, values, min_q_[c], max_q_[c]);
-                          }
-                        });
+      for_each_image_of_compact(
+          [&, values = std::vector<double>()](uint64_t c, uint64_t base,
+                                              std::span<const uint64_t> fixed) mutable {
+            values.resize(fixed.size());
+            for (size_t k = 0; k < fixed.size(); ++k) values[k] = source_.q[base + fixed[k]];
+            estimates_[c] = estimate_from_values(estimate, values, min_q_[c], max_q_[c]);
+          });
     }
   }
   // The row path's index (a key, or a compact index) to its image's estimate, after
@@ -363,7 +358,7 @@ class SourcePlan {
     min_q_ = min_table_.get();
     max_q_ = max_table_.get();
     if (block_reduction && reduce_whole_axes(residual_feature)) return;
-    reduce_by_gather(compact_count);
+    reduce_by_gather();
   }
 
   // When the fixed tuples are every tuple of one run of consecutive source features, the source
@@ -437,33 +432,37 @@ class SourcePlan {
     return fixed;
   }
 
-  // The source offset of the residual tuple at compact index c (the fixed features at 0).
-  uint64_t source_offset_of_compact(uint64_t c) const {
+  // Calls f(c, base, fixed) for every compact index c, in parallel (a copy of f per task): the
+  // image there is the source offsets base + fixed[k], base being the residual tuple's offset
+  // (the fixed features at 0) and `fixed` the reduced rules' joint offsets.
+  template <class F>
+  void for_each_image_of_compact(const F& f) const {
+    const std::vector<uint64_t> fixed = fixed_offsets();
     const PairLayout& layout = *source_.layout;
-    uint64_t base = 0;
-    for (size_t i = residual_features_.size(); i-- > 0;) {
-      const size_t f = residual_features_[i];
-      base += c % layout.sizes[f] * layout.strides[f];
-      c /= layout.sizes[f];
-    }
-    return base;
+    tbb::parallel_for(tbb::blocked_range<uint64_t>(0, compact_count_, 256),
+                      [&](const tbb::blocked_range<uint64_t>& range) {
+                        F task_f = f;
+                        for (uint64_t c = range.begin(); c != range.end(); ++c) {
+                          uint64_t base = 0, rest = c;
+                          for (size_t i = residual_features_.size(); i-- > 0;) {
+                            const size_t feature = residual_features_[i];
+                            base += rest % layout.sizes[feature] * layout.strides[feature];
+                            rest /= layout.sizes[feature];
+                          }
+                          task_f(c, base, std::span<const uint64_t>(fixed));
+                        }
+                      });
   }
 
   // The general reduction: per residual index, min/max over the fixed tuples' offsets.
-  void reduce_by_gather(uint64_t compact_count) {
-    const std::vector<uint64_t> fixed = fixed_offsets();
+  void reduce_by_gather() {
     const double* q = source_.q.data();
-    tbb::parallel_for(tbb::blocked_range<uint64_t>(0, compact_count, 256),
-                      [&](const tbb::blocked_range<uint64_t>& range) {
-                        for (uint64_t c = range.begin(); c != range.end(); ++c) {
-                          const uint64_t base = source_offset_of_compact(c);
-                          TotalOrderRange values(q[base + fixed[0]], q[base + fixed[0]]);
-                          for (size_t k = 1; k < fixed.size(); ++k)
-                            values.add(q[base + fixed[k]], q[base + fixed[k]]);
-                          min_table_[c] = values.min();
-                          max_table_[c] = values.max();
-                        }
-                      });
+    for_each_image_of_compact([&](uint64_t c, uint64_t base, std::span<const uint64_t> fixed) {
+      TotalOrderRange values(q[base + fixed[0]], q[base + fixed[0]]);
+      for (size_t k = 1; k < fixed.size(); ++k) values.add(q[base + fixed[k]], q[base + fixed[k]]);
+      min_table_[c] = values.min();
+      max_table_[c] = values.max();
+    });
   }
 
   const EngineSource& source_;

@@ -37,11 +37,10 @@ struct FusedInterval {
 // kIntersect (eq. 12, the knowledge join; "Errata to the paper" on eq. 19): [max lo_i, min hi_i];
 // when that is empty it is a conflict and `on_conflict` gives the interval: kHull [min lo_i, max
 // hi_i], or kNarrowest the covering source with the smallest hi - lo, the first on ties. kHull (eq.
-// 19): [min lo_i, max hi_i]. Min and max use total_min/total_max, so the result does not depend on
-// the order of the sources (except narrowest's tie rule).
-// Inline, with min and max over total-order keys (conditional moves): it runs once per pair of
-// a migration from several sources, whose random Q-values mispredicted every branch of
-// total_min/total_max.
+// 19): [min lo_i, max hi_i]. Min and max are in the total order (over its integer keys, which
+// compile to conditional moves: random Q-values mispredicted every branch of total_min and
+// total_max), so the result does not depend on the order of the sources (except narrowest's tie
+// rule). Inline: it runs once per pair of a migration from several sources.
 inline FusedInterval fuse(std::span<const SourceInterval> intervals, Fusion fusion,
                           ConflictPolicy on_conflict) {
   FusedInterval fused;
