@@ -78,10 +78,14 @@ struct Scratch {
 // when keys repeat, the dense table of its intervals per key.
 class SourcePlan {
  public:
-  SourcePlan(const EngineSource& source, const PairLayout& target, const EngineTuning& tuning)
+  // image_estimates: build_estimates() will be called (its folded estimates are indexed by the
+  // tables' compact index, so the rules are not folded per pair).
+  SourcePlan(const EngineSource& source, const PairLayout& target, const EngineTuning& tuning,
+             bool image_estimates)
       : source_(source), target_(target) {
     choose_key(tuning);
-    if (tuning.reduce_fixed_rules) build_reduction(tuning.block_reduction);
+    if (tuning.reduce_fixed_rules)
+      build_reduction(tuning.block_reduction, image_estimates ? 0 : tuning.max_fold_per_pair);
     if (residual_.empty() && reduced_.empty()) {  // no reduction: the residual is every rule
       for (size_t r = 0; r < source.rules.size(); ++r) residual_.push_back(r);
     }
@@ -104,8 +108,19 @@ class SourcePlan {
   bool points() const { return singletons_ && unfolded(); }
   // No rule is folded: min_q() and max_q() are the source's values.
   bool unfolded() const { return reduced_.empty(); }
+  // The folded rules are folded per pair (range_at()): min_q() and max_q() are null.
+  bool folds_per_pair() const { return !fixed_.empty(); }
   const double* min_q() const { return min_q_; }
   const double* max_q() const { return max_q_; }
+  // The interval of the singleton image whose residual tuple is at `offset` (into min_q/max_q,
+  // or into the source when folded per pair: min and max over its fixed tuples' values).
+  SourceInterval range_at(uint64_t offset) const {
+    if (fixed_.empty()) return SourceInterval{min_q_[offset], max_q_[offset]};
+    const double* q = source_.q.data() + offset;
+    TotalOrderRange range(q[fixed_[0]], q[fixed_[0]]);
+    for (size_t k = 1; k < fixed_.size(); ++k) range.add(q[fixed_[k]], q[fixed_[k]]);
+    return SourceInterval{range.min(), range.max()};
+  }
   // What rule r with set id `id` adds to a pair's row index (see PairPass::plan_rows): its
   // digit in the set-id key when tabled, else its tuple's offset in min_q/max_q (0 for a
   // folded rule); and whether its set is empty (the pair is uncovered).
@@ -183,9 +198,7 @@ class SourcePlan {
         if (set.empty()) return interval;
         offset += set[0];
       }
-      interval.lo = min_q_[offset];
-      interval.hi = max_q_[offset];
-      return interval;
+      return range_at(offset);
     }
     for (size_t r : residual_)
       if (residual_sets(r)[ids[r]].empty()) return interval;
@@ -306,8 +319,10 @@ class SourcePlan {
   }
 
   // Folds the rules with one fixed set of several tuples into min/max tables over the other
-  // ("residual") source features, indexed compactly (mixed radix over the residual features).
-  void build_reduction(bool block_reduction) {
+  // ("residual") source features, indexed compactly (mixed radix over the residual features),
+  // or, when there are at most max_per_pair fixed tuples and the residual sets are single
+  // tuples, per pair (range_at() over the fixed offsets; the residual offsets stay the source's).
+  void build_reduction(bool block_reduction, uint64_t max_per_pair) {
     const auto& rules = source_.rules;
     const PairLayout& layout = *source_.layout;
     std::vector<bool> reduced(rules.size(), false);
@@ -320,6 +335,14 @@ class SourcePlan {
     reduced_ = reduced;
     for (size_t r = 0; r < rules.size(); ++r)
       if (!reduced[r]) residual_.push_back(r);
+    bool singletons = true;
+    for (size_t r : residual_)
+      for (const auto set : rules[r].sets) singletons = singletons && set.size() <= 1;
+    if (std::vector<uint64_t> fixed = fixed_offsets(); singletons && fixed.size() <= max_per_pair) {
+      fixed_ = std::move(fixed);
+      min_q_ = max_q_ = nullptr;
+      return;
+    }
 
     std::vector<bool> residual_feature(layout.sizes.size(), false);
     for (size_t r : residual_)
@@ -480,6 +503,7 @@ class SourcePlan {
   std::vector<size_t> residual_features_;   // the source features the residual rules read
   uint64_t compact_count_ = 0;              // the compact index's size
   std::unique_ptr<double[]> min_table_, max_table_;
+  std::vector<uint64_t> fixed_;  // folded per pair: the fixed tuples' offsets (else empty)
   const double* min_q_ = source_.q.data();
   const double* max_q_ = source_.q.data();
   bool singletons_ = false;  // every residual set has at most one tuple
@@ -1138,7 +1162,7 @@ class PairPass {
     const uint64_t index = head_index + row.tail_index[i];
     if (plan.tabled()) return SourceInterval{plan.table()[index].lo, plan.table()[index].hi};
     if (head_empty || row.tail_empty[i]) return SourceInterval{};
-    return SourceInterval{plan.min_q()[index], plan.max_q()[index]};
+    return plan.range_at(index);
   }
 
   // The interval of a multi-tuple source at tail pair i of a row whose image heads are `head`.
@@ -1330,13 +1354,13 @@ struct EngineStream::Impl {
         arena(given.threads > 0 ? given.threads : tbb::task_arena::automatic),
         tallies(PairPass::block_count(layout, knobs), borrowed.size()) {
     arena.execute([&] {
-      for (const EngineSource& source : sources)
-        plans.push_back(std::make_unique<SourcePlan>(source, target, tuning));
       // mean or median from one source: each image's estimate once, for the row path (several
       // sources' values are pooled per pair, and a point's estimate is its value).
-      if (plans.size() == 1 && !plans[0]->points() &&
-          !estimate_from_interval_only(options.estimate))
-        plans[0]->build_estimates(options.estimate);
+      const bool image_estimates =
+          sources.size() == 1 && !estimate_from_interval_only(options.estimate);
+      for (const EngineSource& source : sources)
+        plans.push_back(std::make_unique<SourcePlan>(source, target, tuning, image_estimates));
+      if (image_estimates && !plans[0]->points()) plans[0]->build_estimates(options.estimate);
     });
     points =
         std::all_of(plans.begin(), plans.end(), [](const auto& plan) { return plan->points(); });

@@ -10,7 +10,8 @@
 //  - rules with one fixed set of several tuples (`any`, or a `where` that reads no new feature)
 //    are folded into a reduced min-table and max-table of the source once (min/max over
 //    reshaped blocks with Eigen when the fixed tuples are whole axes), so a key's min/max
-//    enumerates only the other rules' products;
+//    enumerates only the other rules' products; when those tuples are few and the other
+//    rules' images single tuples, they are folded per pair instead (no table to build);
 //  - when keys repeat (fewer than pair_count / min_reuse of them), every key's interval is
 //    computed once, in parallel, into a dense array indexed by the key; otherwise (an
 //    identity-like relation) each pair computes its own, which is cheaper than any table;
@@ -98,6 +99,11 @@ struct EngineTuning {
   // Reduce whole-axis fixed rules as min/max over reshaped blocks (Eigen) rather than by the
   // general gather over the fixed tuples.
   bool block_reduction = true;
+  // Fold per pair instead of into tables when the fixed tuples are at most this many and the
+  // other rules' sets single tuples: each interval is then the min and max over that many source
+  // values where a pair reads them, with no table to build and first-touch (the tables cost a
+  // pass over the source and 16 / (fixed tuples) bytes per source pair). 0: always tables.
+  uint64_t max_fold_per_pair = 8;
   // Key every source by its projection onto the new features its rules read, instead of by its
   // combination of set ids (the fallback when that product exceeds the target pairs).
   bool force_projection_keys = false;
