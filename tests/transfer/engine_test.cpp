@@ -381,14 +381,37 @@ RuleValueSets coarsening_rule(const PairLayout& target, size_t feature, size_t o
   });
 }
 
+// {(v_c + v_a % 3) * stride} for the projection (v_a, v_c) of new features a and c (a before c),
+// or empty where that passes old_size: a rule that reads features on both sides of the rows'
+// split (`old.c == new.c + new.a % 3`).
+RuleValueSets straddling_rule(const PairLayout& target, size_t a, size_t c, size_t old_feature,
+                              uint64_t stride, uint64_t old_size) {
+  RuleValueSets rule;
+  rule.kind = Relation::RuleKind::kWhere;
+  rule.new_features = {a, c};
+  rule.old_features = {old_feature};
+  rule.projection_strides = {target.sizes[c], 1};
+  rule.projection_count = target.sizes[a] * target.sizes[c];
+  std::map<std::vector<uint64_t>, uint32_t> ids;
+  for (uint64_t p = 0; p < rule.projection_count; ++p) {
+    const uint64_t d = p % target.sizes[c] + p / target.sizes[c] % 3;
+    std::vector<uint64_t> set;
+    if (d < old_size) set.push_back(d * stride);
+    auto [it, inserted] = ids.emplace(set, uint32_t(rule.sets.size()));
+    if (inserted) rule.sets.push_back(std::move(set));
+    rule.set_of_projection.push_back(it->second);
+  }
+  return rule;
+}
+
 // The shapes of the benchmarks, small enough for the brute force: a finer sensor
 // (old.a == new.a2 / 2) or a coarser one (old.a / 2 == new.a2, also on the last feature), a
 // broadcast feature (read by no rule), an `any` feature in the middle of the old layout (reduced
 // as whole axes), and `same` features with many values (many keys) and some unmatched (uncovered
-// pairs), on 1-3 sources; Q-values from a small pool with both zeros, so that extremes tie and
-// sources conflict.
-// points: one source whose images are single tuples (no `any`, no coarsening), the exact-only
-// pass's gather.
+// pairs), a last feature read together with the first (`old.c == new.c + new.a % 3`, rows\n// whose
+// split it straddles), on 1-3 sources; Q-values from a small pool with both zeros, so that extremes
+// tie and sources conflict. points: one source whose images are single tuples (no `any`, no
+// coarsening), the exact-only pass's gather.
 rc::Gen<HandCase> gen_benchmark_shaped_case(bool points = false) {
   return rc::gen::exec([points] {
     const uint64_t a = *full_range<uint64_t>(1, 5), b = *full_range<uint64_t>(1, 25);
@@ -403,7 +426,12 @@ rc::Gen<HandCase> gen_benchmark_shaped_case(bool points = false) {
       // The old sizes of a and c: finer (4a, or 2c - 1 for a last, partial pair) when coarsened.
       const bool coarse_a = !points && *full_range(0, 3) == 0;
       const bool coarse_c = !points && *full_range(0, 3) == 0;
-      const uint64_t old_a = coarse_a ? 4 * a : a, old_c = coarse_c ? 2 * c - c % 2 : c;
+      // c read with a (`old.c == new.c + new.a % 3`), over an old c of up to two more values.
+      const bool straddle_c = !coarse_c && *full_range(0, 3) == 0;
+      const uint64_t old_a = coarse_a ? 4 * a : a;
+      const uint64_t old_c = coarse_c     ? 2 * c - c % 2
+                             : straddle_c ? c + *full_range<uint64_t>(0, 3)
+                                          : c;
       source.layout = d > 1 ? PairLayout::mixed_radix({old_a, b, d, old_c})
                             : PairLayout::mixed_radix({old_a, b, old_c});
       const size_t c_feature = d > 1 ? 3 : 2;
@@ -424,10 +452,11 @@ rc::Gen<HandCase> gen_benchmark_shaped_case(bool points = false) {
         any.set_of_projection = {0};
         source.rules.push_back(any);
       }
-      source.rules.push_back(
-          coarse_c
-              ? coarsening_rule(hand.target, 3, c_feature, source.layout.strides[c_feature], old_c)
-              : mapping_rule(hand.target, 3, c_feature, source.layout.strides[c_feature], same_c));
+      const uint64_t c_stride = source.layout.strides[c_feature];
+      source.rules.push_back(coarse_c ? coarsening_rule(hand.target, 3, c_feature, c_stride, old_c)
+                             : straddle_c
+                                 ? straddling_rule(hand.target, 0, 3, c_feature, c_stride, old_c)
+                                 : mapping_rule(hand.target, 3, c_feature, c_stride, same_c));
       source.q = *rc::gen::container<std::vector<double>>(
           source.layout.pair_count,
           rc::gen::oneOf(rc::gen::element(0.0, -0.0, 1.0, -1.0, 2.5), gen_q_value()));

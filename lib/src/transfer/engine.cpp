@@ -62,6 +62,17 @@ struct Bounds {
   double lo, hi;
 };
 
+// The row path's per-pair index parts of one source over a row's tail pairs i (at(i) and
+// empty(i), for the pairs of the current block): the row plan's, or a row's own where rules read
+// features on both sides of the split (their weights added in, into Scratch::row_index).
+struct TailView {
+  const uint64_t* index = nullptr;
+  const uint8_t* empties = nullptr;
+  uint64_t first = 0;  // the tail pair of index[0]
+  uint64_t at(uint64_t i) const { return index[i - first]; }
+  bool empty(uint64_t i) const { return empties[i - first] != 0; }
+};
+
 // The per-task scratch of the per-pair pass and the table fills (allocated once per task).
 struct Scratch {
   std::vector<uint32_t> ids;        // set id per rule, all sources
@@ -71,7 +82,10 @@ struct Scratch {
   std::vector<double> values;       // image values (mean/median)
   std::vector<SourceInterval> intervals;
   std::vector<std::vector<uint64_t>> head_offsets;  // per source, the row path's image heads
-  std::vector<uint64_t>* holes = nullptr;           // the current block's (exact-only pass)
+  std::vector<TailView> tails;                      // per source, the row path's current row
+  std::vector<std::vector<uint64_t>> row_index;     // per source with straddling rules
+  std::vector<std::vector<uint8_t>> row_empty;
+  std::vector<uint64_t>* holes = nullptr;  // the current block's (exact-only pass)
 };
 
 // Everything about one source that the per-pair pass needs: its key space, its reduction and,
@@ -696,6 +710,9 @@ class PairPass {
                         scratch.head_empty.resize(plans_.size());
                         scratch.intervals.resize(plans_.size());
                         scratch.head_offsets.resize(plans_.size());
+                        scratch.tails.resize(plans_.size());
+                        scratch.row_index.resize(plans_.size());
+                        scratch.row_empty.resize(plans_.size());
                         std::vector<uint64_t> projection(odometer_.projections.size());
                         for (uint64_t block = range.begin(); block != range.end(); ++block) {
                           // An exact-only pass that found an inexact pair is redone in full.
@@ -764,6 +781,11 @@ class PairPass {
   };
   struct RowPlan {
     std::vector<size_t> head_rules, tail_rules;
+    // Not multi: rules that read features on both sides of the split, flattened as head rules
+    // are (their terms: the projection's head part from the row number), with the tail part of
+    // their projection per tail pair; a row adds their weights to tail_index (into the scratch).
+    std::vector<HeadRule> straddle_rules;
+    std::vector<std::vector<uint64_t>> straddle_tail;
     std::vector<uint64_t> tail_index;  // not multi
     std::vector<uint8_t> tail_empty;
     // Not multi: no tail pair is empty, and moreover tail_index[i] == tail_index[0] + i.
@@ -901,13 +923,15 @@ class PairPass {
   }
 
   // The row path, for estimates from the interval: the target features split into a head and a
-  // tail (the longest suffix of at most tuning.max_row_pairs pairs such that no rule reads
-  // features of both), so that each source's index (its key, or its image's offset) is
-  // head_index + tail_index[i], with tail_index computed once for the tail's pairs and
-  // head_index once per row. A source without a table whose images have several tuples (a
-  // coarser new feature: `old.a / 2 == new.a2`) has instead, per row, the list of its image's
-  // head offsets and, per tail pair, the list of tail offsets (computed once); its interval is
-  // the min and max over their sums, as in SourcePlan::interval.
+  // tail (the longest suffix of at most tuning.max_row_pairs pairs), so that each source's index
+  // (its key, or its image's offset) is head_index + tail_index[i], with tail_index computed
+  // once for the tail's pairs and head_index once per row. A rule that reads features of both
+  // (`old.c == new.c + new.a % 4`) adds, per pair, its weight at its projection's head part (per
+  // row) plus its tail part (per tail pair, computed once). A source without a table whose
+  // images have several tuples (a coarser new feature: `old.a / 2 == new.a2`) has instead, per
+  // row, the list of its image's head offsets and, per tail pair, the list of tail offsets
+  // (computed once); its interval is the min and max over their sums, as in
+  // SourcePlan::interval; its rules may not read features of both.
   void plan_rows() {
     const size_t feature_count = target_.sizes.size();
     // Long rows pay where a row's head is costly (a multi-tuple image's list of head offsets:
@@ -918,17 +942,14 @@ class PairPass {
                  std::max<uint64_t>(kShortRowPairs, target_.pair_count / kRowsAtLeast));
     size_t begin = feature_count;
     uint64_t size = 1;
-    while (begin > 0 && size * target_.sizes[begin - 1] <= max_row) {
-      bool separable = true;  // no rule reads features on both sides of begin - 1
-      for (size_t s = 0; s < plans_.size() && separable; ++s)
-        for (const RuleValueSets& rule : rules_of(s)) {
-          size_t below = 0;
-          for (size_t f : rule.new_features) below += f < begin - 1 ? 1 : 0;
-          if (below != 0 && below != rule.new_features.size()) separable = false;
-        }
-      if (!separable) break;
+    const auto splits_at = [&](size_t at) {  // every rule that reads both sides may straddle
+      for (size_t s = 0; s < plans_.size(); ++s)
+        for (const RuleValueSets& rule : rules_of(s))
+          if (straddles(rule, at) && !may_straddle(s, rule)) return false;
+      return true;
+    };
+    while (begin > 0 && size * target_.sizes[begin - 1] <= max_row && splits_at(begin - 1))
       size *= target_.sizes[--begin];
-    }
     if (begin == feature_count || size < 4) return;  // rows too short to pay
     std::vector<RowPlan> rows(plans_.size());
     std::vector<uint64_t> digits(feature_count, 0);
@@ -936,7 +957,14 @@ class PairPass {
       RowPlan& row = rows[s];
       const SourcePlan& plan = *plans_[s];
       const auto rules = rules_of(s);
+      // A projection-keyed table's index is a sum over the features: its rules add nothing.
+      const bool keyed_by_projection = plan.tabled() && plan.projection_keys();
+      std::vector<size_t> straddling;
       for (size_t r = 0; r < rules.size(); ++r) {
+        if (straddles(rules[r], begin) && !keyed_by_projection) {
+          straddling.push_back(r);
+          continue;
+        }
         const bool head = rules[r].new_features.empty() || rules[r].new_features[0] < begin;
         (head ? row.head_rules : row.tail_rules).push_back(r);
       }
@@ -953,6 +981,8 @@ class PairPass {
         for (size_t r : row.head_rules)
           if (rules[r].set_of_projection.size() > kMaxFlatProjections) row.flat_head = false;
         if (row.flat_head) plan_flat_head(s, begin, row);
+        for (size_t r : straddling) row.straddle_rules.push_back(flatten(s, r, begin));
+        row.straddle_tail.resize(straddling.size());
       }
       row.tail_empty.resize(size);
       for (uint64_t i = 0; i < size; ++i) {
@@ -964,15 +994,24 @@ class PairPass {
         if (!row.multi) {
           row.tail_index[i] =
               index_of(s, row.tail_rules, begin, feature_count, digits, row.tail_empty[i]);
+          for (size_t k = 0; k < straddling.size(); ++k) {
+            const RuleValueSets& rule = rules[straddling[k]];
+            uint64_t tail_part = 0;
+            for (size_t j = 0; j < rule.new_features.size(); ++j)
+              if (rule.new_features[j] >= begin)
+                tail_part += digits[rule.new_features[j]] * rule.projection_strides[j];
+            row.straddle_tail[k].push_back(tail_part);
+          }
           continue;
         }
         row.tail_empty[i] = offsets_of(s, row.tail_rules, digits, row.tail_offsets) ? 0 : 1;
         if (row.tail_offsets.size() > kMaxRowImage * size) return;
         row.tail_first.push_back(row.tail_offsets.size());
       }
-      if (!row.multi) {
-        row.tail_full = std::none_of(row.tail_empty.begin(), row.tail_empty.end(),
-                                     [](uint8_t empty) { return empty != 0; });
+      if (!row.multi) {  // a straddling rule's set may be empty in some rows only
+        row.tail_full =
+            straddling.empty() && std::none_of(row.tail_empty.begin(), row.tail_empty.end(),
+                                               [](uint8_t empty) { return empty != 0; });
         row.tail_consecutive = row.tail_full;
         for (uint64_t i = 1; i < size && row.tail_consecutive; ++i)
           row.tail_consecutive = row.tail_index[i] == row.tail_index[0] + i;
@@ -985,28 +1024,85 @@ class PairPass {
     tail_size_ = size;
   }
 
+  // Whether `rule` reads target features on both sides of a split before feature `at`.
+  static bool straddles(const RuleValueSets& rule, size_t at) {
+    size_t below = 0;
+    for (size_t f : rule.new_features) below += f < at ? 1 : 0;
+    return below != 0 && below != rule.new_features.size();
+  }
+
+  // Whether a rule of source s may read features on both sides of the split: its source's index
+  // is a sum of per-projection weights (a table, or single-tuple images) and its weights can be
+  // flattened (or it adds nothing: a projection-keyed table).
+  bool may_straddle(size_t s, const RuleValueSets& rule) const {
+    const SourcePlan& plan = *plans_[s];
+    if (plan.tabled() && plan.projection_keys()) return true;
+    return (plan.tabled() || plan.singletons()) &&
+           rule.set_of_projection.size() <= kMaxFlatProjections;
+  }
+
+  // Rule r of source s (not multi) flattened: its weight per projection, and the terms of its
+  // projection's part from the head features [0, begin) in the row number.
+  HeadRule flatten(size_t s, size_t r, size_t begin) const {
+    const SourcePlan& plan = *plans_[s];
+    const RuleValueSets& rule = rules_of(s)[r];
+    std::vector<uint64_t> divisor(begin, 1);
+    for (size_t f = begin; f-- > 1;) divisor[f - 1] = divisor[f] * target_.sizes[f];
+    HeadRule flat;
+    flat.weight.resize(rule.set_of_projection.size());
+    for (size_t p = 0; p < flat.weight.size(); ++p) {
+      const uint32_t id = rule.set_of_projection[p];
+      flat.weight[p] = plan.row_empty(r, id) ? kEmptyWeight : plan.row_weight(r, id);
+    }
+    for (size_t i = 0; i < rule.new_features.size(); ++i) {
+      const size_t f = rule.new_features[i];
+      if (f < begin && rule.projection_strides[i] != 0)
+        flat.terms.push_back({divisor[f], target_.sizes[f], rule.projection_strides[i]});
+    }
+    return flat;
+  }
+
   // Flattens the head rules of single-tuple source s (head features [0, begin)): computed once,
   // so that a row's head index is one look-up per rule, without its digits in memory.
   void plan_flat_head(size_t s, size_t begin, RowPlan& row) const {
-    const SourcePlan& plan = *plans_[s];
-    const auto rules = rules_of(s);
-    std::vector<uint64_t> divisor(begin, 1);
-    for (size_t f = begin; f-- > 1;) divisor[f - 1] = divisor[f] * target_.sizes[f];
-    for (size_t r : row.head_rules) {
-      const RuleValueSets& rule = rules[r];
-      HeadRule flat;
-      flat.weight.resize(rule.set_of_projection.size());
-      for (size_t p = 0; p < flat.weight.size(); ++p) {
-        const uint32_t id = rule.set_of_projection[p];
-        flat.weight[p] = plan.row_empty(r, id) ? kEmptyWeight : plan.row_weight(r, id);
-      }
-      for (size_t i = 0; i < rule.new_features.size(); ++i) {
-        const size_t f = rule.new_features[i];
-        if (rule.projection_strides[i] != 0)
-          flat.terms.push_back({divisor[f], target_.sizes[f], rule.projection_strides[i]});
-      }
-      row.flat_head_rules.push_back(std::move(flat));
+    for (size_t r : row.head_rules) row.flat_head_rules.push_back(flatten(s, r, begin));
+  }
+
+  // The projection's part of flattened rule `rule` from the head digits of row `row`.
+  static uint64_t head_part(const HeadRule& rule, uint64_t row) {
+    uint64_t projection = 0;
+    for (const HeadTerm& term : rule.terms)
+      projection += row / term.divisor % term.size * term.stride;
+    return projection;
+  }
+
+  // Source s's index parts over tail pairs [first, last) of row `row` (not multi): the row
+  // plan's, plus the weights of the rules that read features on both sides.
+  void plan_tail_of_row(size_t s, uint64_t row, uint64_t first, uint64_t last,
+                        Scratch& scratch) const {
+    const RowPlan& plan = rows_[s];
+    if (plan.straddle_rules.empty()) {
+      scratch.tails[s] = TailView{plan.tail_index.data(), plan.tail_empty.data(), 0};
+      return;
     }
+    std::vector<uint64_t>& index = scratch.row_index[s];
+    std::vector<uint8_t>& empty = scratch.row_empty[s];
+    index.assign(plan.tail_index.begin() + first, plan.tail_index.begin() + last);
+    empty.assign(plan.tail_empty.begin() + first, plan.tail_empty.begin() + last);
+    for (size_t k = 0; k < plan.straddle_rules.size(); ++k) {
+      const HeadRule& rule = plan.straddle_rules[k];
+      const uint64_t* weight = rule.weight.data() + head_part(rule, row);
+      const uint64_t* tail = plan.straddle_tail[k].data();
+      for (uint64_t i = first; i < last; ++i) {
+        const uint64_t w = weight[tail[i]];
+        if (w == kEmptyWeight) {
+          empty[i - first] = 1;
+        } else {
+          index[i - first] += w;
+        }
+      }
+    }
+    scratch.tails[s] = TailView{index.data(), empty.data(), first};
   }
 
   // The head index of row `row` of a flat-head source; `empty` is set when a head set is empty.
@@ -1014,10 +1110,7 @@ class PairPass {
     uint64_t index = 0;
     empty = 0;
     for (const HeadRule& rule : plan.flat_head_rules) {
-      uint64_t projection = 0;
-      for (const HeadTerm& term : rule.terms)
-        projection += row / term.divisor % term.size * term.stride;
-      const uint64_t weight = rule.weight[projection];
+      const uint64_t weight = rule.weight[head_part(rule, row)];
       if (weight == kEmptyWeight) {
         empty = 1;
       } else {
@@ -1092,19 +1185,22 @@ class PairPass {
           scratch.head_offsets[s].clear();
           scratch.head_empty[s] =
               offsets_of(s, rows_[s].head_rules, digits, scratch.head_offsets[s]) ? 0 : 1;
-        } else if (rows_[s].flat_head) {
+          continue;
+        }
+        if (rows_[s].flat_head) {
           scratch.keys[s] = flat_head_index(rows_[s], row, scratch.head_empty[s]);
         } else {
           scratch.keys[s] =
               index_of(s, rows_[s].head_rules, 0, tail_begin_, digits, scratch.head_empty[s]);
         }
+        plan_tail_of_row(s, row, first, last, scratch);
       }
       if (source_count == 1) {
         const auto from_interval = [&](uint64_t, const FusedInterval& fused) {
           return estimate_from_interval(row_estimate_, fused.lo, fused.hi);
         };
         const auto interval_at = [&](uint64_t i) {
-          return row_interval(0, scratch.keys[0], scratch.head_empty[0] != 0, i);
+          return row_interval(0, scratch.keys[0], scratch.head_empty[0] != 0, scratch.tails[0], i);
         };
         if (rows_[0].multi) {
           const auto multi_interval_at = [&](uint64_t i) {
@@ -1125,11 +1221,10 @@ class PairPass {
           run_row_of_points(row_begin, first, last, stats, covered_by, scratch);
         } else if (const double* estimates = plans_[0]->estimates()) {
           const double* row_estimates = estimates + scratch.keys[0];
-          const uint64_t* tail_index = rows_[0].tail_index.data();
+          const TailView& tail = scratch.tails[0];
           run_row_one_source(
               row_begin, first, last, stats, covered_by, interval_at,
-              [&](uint64_t i, const FusedInterval&) { return row_estimates[tail_index[i]]; },
-              scratch);
+              [&](uint64_t i, const FusedInterval&) { return row_estimates[tail.at(i)]; }, scratch);
         } else {
           run_row_one_source(row_begin, first, last, stats, covered_by, interval_at, from_interval,
                              scratch);
@@ -1141,7 +1236,8 @@ class PairPass {
           scratch.intervals[s] =
               rows_[s].multi
                   ? multi_row_interval(s, scratch.head_offsets[s], scratch.head_empty[s] != 0, i)
-                  : row_interval(s, scratch.keys[s], scratch.head_empty[s] != 0, i);
+                  : row_interval(s, scratch.keys[s], scratch.head_empty[s] != 0, scratch.tails[s],
+                                 i);
         const FusedInterval fused = fuse_intervals(scratch.intervals, options_);
         double q = options_.default_value;
         if (fused.sources > 0) {
@@ -1156,12 +1252,12 @@ class PairPass {
     tallies_.stats[block] = stats;
   }
 
-  SourceInterval row_interval(size_t s, uint64_t head_index, bool head_empty, uint64_t i) const {
+  SourceInterval row_interval(size_t s, uint64_t head_index, bool head_empty, const TailView& tail,
+                              uint64_t i) const {
     const SourcePlan& plan = *plans_[s];
-    const RowPlan& row = rows_[s];
-    const uint64_t index = head_index + row.tail_index[i];
+    const uint64_t index = head_index + tail.at(i);
     if (plan.tabled()) return SourceInterval{plan.table()[index].lo, plan.table()[index].hi};
-    if (head_empty || row.tail_empty[i]) return SourceInterval{};
+    if (head_empty || tail.empty(i)) return SourceInterval{};
     return plan.range_at(index);
   }
 
@@ -1237,16 +1333,17 @@ class PairPass {
     const RowPlan& row = rows_[0];
     const bool head_empty = scratch.head_empty[0] != 0;
     const double* values = plans_[0]->min_q() + scratch.keys[0];
-    const uint64_t* tail_index = row.tail_index.data();
+    const uint64_t* tail_index = row.tail_index.data();  // the row's own when tail_full
     double* q = output_.q + (row_begin - output_.first_pair);
     uint64_t covered = 0;
     if (head_empty || !row.tail_full) {
+      const TailView& tail = scratch.tails[0];
       for (uint64_t i = first; i < last; ++i) {
-        if (head_empty || row.tail_empty[i]) {
+        if (head_empty || tail.empty(i)) {
           q[i] = options_.default_value;
           not_exact(row_begin + i, FusedInterval{}, scratch);
         } else {
-          q[i] = values[tail_index[i]];
+          q[i] = values[tail.at(i)];
           ++covered;
         }
       }
