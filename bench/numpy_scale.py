@@ -71,6 +71,12 @@ def migrate(shape, old):
             t[:, 1:] = f(t[:, 1:], q1[:, :-1])
             t[:, :-1] = f(t[:, :-1], q1[:, 1:])
         return midrange(lo, hi).reshape(-1, actions), lo.reshape(-1, actions), hi.reshape(-1, actions)
+    if shape == "straddle":  # new (a, b | c) reads old (a, b | c + a % 4)
+        q1 = old.reshape(64, -1, actions)
+        c = np.arange(4)[None, None, :] + (np.arange(64) % 4)[:, None, None]
+        q = np.take_along_axis(q1, np.broadcast_to(c, (64, q1.shape[1], 4)), axis=2)
+        q = q.reshape(-1, 4)
+        return q, q.copy(), q.copy()
     if shape == "joint":
         return migrate("refine", old)
     if shape == "window-abs":

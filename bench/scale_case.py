@@ -22,6 +22,8 @@ Shapes (N target pairs, N a power of two >= 2^16):
   window      a noisier sensor: as shift, b: old.b >= new.b - 1 && old.b <= new.b + 1, so most
               images hold three old pairs.
   window-abs  the same window written as a distance: abs(old.b - new.b) <= 1.
+  straddle    a rule reading two new features with another between them: old (a: 64, b: N/256 |
+              c: 8), new (a, b | c: 4); a, b: same, c: old.c == new.c + new.a % 4.
   joint       refine written as one joint rule over a and b: {"old": ["a", "b"], "where":
               "old.a == new.a2 / 2 && old.b == new.b"} (N/8 projections, each its own set).
 
@@ -87,6 +89,12 @@ def case(shape, pairs):
                   "window": {"old": "b", "where": "old.b >= new.b - 1 && old.b <= new.b + 1"},
                   "window-abs": {"old": "b", "where": "abs(old.b - new.b) <= 1"}}
         rules = [{"old": "a", "same": "a"}, b_rule[shape], {"old": "c", "same": "c"}]
+    elif shape == "straddle":
+        b = pairs // 256
+        old = schema("scale_old", [("a", 64), ("b", b)], [("c", 8)])
+        new = schema("scale_new", [("a", 64), ("b", b)], [("c", 4)])
+        rules = [{"old": "a", "same": "a"}, {"old": "b", "same": "b"},
+                 {"old": "c", "where": "old.c == new.c + new.a % 4"}]
     elif shape == "joint":
         b = pairs // 1024
         old = schema("scale_old", [("a", 64), ("b", b)], [("c", 4)])
