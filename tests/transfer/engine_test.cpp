@@ -381,11 +381,12 @@ RuleValueSets coarsening_rule(const PairLayout& target, size_t feature, size_t o
   });
 }
 
-// {(v_c + v_a % 3) * stride} for the projection (v_a, v_c) of new features a and c (a before c),
-// or empty where that passes old_size: a rule that reads features on both sides of the rows'
-// split (`old.c == new.c + new.a % 3`).
+// {d * stride, ..., (d + width - 1) * stride} for d = v_c + v_a % 3 at the projection (v_a, v_c)
+// of new features a and c (a before c), those below old_size: a rule that reads features on
+// both sides of the rows' split (`old.c >= new.c + new.a % 3 && old.c < new.c + new.a % 3 +
+// width`).
 RuleValueSets straddling_rule(const PairLayout& target, size_t a, size_t c, size_t old_feature,
-                              uint64_t stride, uint64_t old_size) {
+                              uint64_t stride, uint64_t old_size, uint64_t width) {
   RuleValueSets rule;
   rule.kind = Relation::RuleKind::kWhere;
   rule.new_features = {a, c};
@@ -396,7 +397,7 @@ RuleValueSets straddling_rule(const PairLayout& target, size_t a, size_t c, size
   for (uint64_t p = 0; p < rule.projection_count; ++p) {
     const uint64_t d = p % target.sizes[c] + p / target.sizes[c] % 3;
     std::vector<uint64_t> set;
-    if (d < old_size) set.push_back(d * stride);
+    for (uint64_t v = d; v < std::min(d + width, old_size); ++v) set.push_back(v * stride);
     auto [it, inserted] = ids.emplace(set, uint32_t(rule.sets.size()));
     if (inserted) rule.sets.push_back(std::move(set));
     rule.set_of_projection.push_back(it->second);
@@ -407,13 +408,14 @@ RuleValueSets straddling_rule(const PairLayout& target, size_t a, size_t c, size
 // The shapes of the benchmarks, small enough for the brute force: a finer sensor
 // (old.a == new.a2 / 2) or a coarser one (old.a / 2 == new.a2, also on the last feature), a
 // broadcast feature (read by no rule), an `any` feature in the middle of the old layout (reduced
-// as whole axes), and `same` features with many values (many keys) and some unmatched (uncovered
-// pairs), a last feature read together with the first (`old.c == new.c + new.a % 3`, rows\n// whose
-// split it straddles), on 1-3 sources; Q-values from a small pool with both zeros, so that extremes
-// tie and sources conflict. points: one source whose images are single tuples (no `any`, no
-// coarsening), the exact-only pass's gather.
-rc::Gen<HandCase> gen_benchmark_shaped_case(bool points = false) {
-  return rc::gen::exec([points] {
+// as whole axes), `same` features with many values (many keys) and some unmatched (uncovered
+// pairs), and a last feature read together with the first (`old.c == new.c + new.a % 3`, or a
+// window of two there: rows whose split it straddles), on 1-3 sources; Q-values from a small
+// pool with both zeros, so that extremes tie and sources conflict.
+// points: one source whose images are single tuples (no `any`, no coarsening, no window), the
+// exact-only pass's gather. straddle: the last feature is always read with the first.
+rc::Gen<HandCase> gen_benchmark_shaped_case(bool points = false, bool straddle = false) {
+  return rc::gen::exec([points, straddle] {
     const uint64_t a = *full_range<uint64_t>(1, 5), b = *full_range<uint64_t>(1, 25);
     const uint64_t x = *full_range<uint64_t>(1, 4), c = *full_range<uint64_t>(1, 4);
     HandCase hand;
@@ -425,9 +427,9 @@ rc::Gen<HandCase> gen_benchmark_shaped_case(bool points = false) {
       const uint64_t d = points ? 1 : *rc::gen::element<uint64_t>(1, 2, 3);
       // The old sizes of a and c: finer (4a, or 2c - 1 for a last, partial pair) when coarsened.
       const bool coarse_a = !points && *full_range(0, 3) == 0;
-      const bool coarse_c = !points && *full_range(0, 3) == 0;
+      const bool coarse_c = !points && !straddle && *full_range(0, 3) == 0;
       // c read with a (`old.c == new.c + new.a % 3`), over an old c of up to two more values.
-      const bool straddle_c = !coarse_c && *full_range(0, 3) == 0;
+      const bool straddle_c = straddle || (!coarse_c && *full_range(0, 3) == 0);
       const uint64_t old_a = coarse_a ? 4 * a : a;
       const uint64_t old_c = coarse_c     ? 2 * c - c % 2
                              : straddle_c ? c + *full_range<uint64_t>(0, 3)
@@ -455,7 +457,8 @@ rc::Gen<HandCase> gen_benchmark_shaped_case(bool points = false) {
       const uint64_t c_stride = source.layout.strides[c_feature];
       source.rules.push_back(coarse_c ? coarsening_rule(hand.target, 3, c_feature, c_stride, old_c)
                              : straddle_c
-                                 ? straddling_rule(hand.target, 0, 3, c_feature, c_stride, old_c)
+                                 ? straddling_rule(hand.target, 0, 3, c_feature, c_stride, old_c,
+                                                   points ? 1 : *full_range<uint64_t>(1, 3))
                                  : mapping_rule(hand.target, 3, c_feature, c_stride, same_c));
       source.q = *rc::gen::container<std::vector<double>>(
           source.layout.pair_count,
@@ -478,6 +481,16 @@ RC_GTEST_PROP(EngineCore, EqualsBruteForceOnPointSources, ()) {
   EngineTuning tuning = *gen_tuning();
   if (*rc::gen::element(0, 1, 2) != 0) tuning.min_reuse = uint64_t{1} << 30;
   check_benchmark_shaped_case(*gen_benchmark_shaped_case(true), tuning);
+}
+
+// A rule reading the first and the last feature, with rows short enough that it straddles their
+// split: its weight (single tuples, tables) or its sets (several tuples, untabled) per row.
+RC_GTEST_PROP(EngineCore, EqualsBruteForceWithRulesAcrossTheRowSplit, ()) {
+  EngineTuning tuning = *gen_tuning();
+  tuning.max_row_pairs = *rc::gen::element<uint64_t>(4, 6, 16);
+  if (*rc::gen::arbitrary<bool>()) tuning.min_reuse = uint64_t{1} << 30;
+  check_benchmark_shaped_case(*gen_benchmark_shaped_case(*rc::gen::arbitrary<bool>(), true),
+                              tuning);
 }
 
 void check_benchmark_shaped_case(const HandCase& c, const EngineTuning& tuning) {

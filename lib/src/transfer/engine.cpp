@@ -73,6 +73,18 @@ struct TailView {
   bool empty(uint64_t i) const { return empties[i - first] != 0; }
 };
 
+// The same for a source whose images hold several tuples: tail pair i's list of tail offsets.
+struct MultiTailView {
+  const uint64_t* begins = nullptr;  // tail pair first + k's list starts at begins[k]
+  const uint64_t* offsets = nullptr;
+  const uint8_t* empties = nullptr;
+  uint64_t first = 0;
+  std::span<const uint64_t> at(uint64_t i) const {
+    return {offsets + begins[i - first], offsets + begins[i - first + 1]};
+  }
+  bool empty(uint64_t i) const { return empties[i - first] != 0; }
+};
+
 // The per-task scratch of the per-pair pass and the table fills (allocated once per task).
 struct Scratch {
   std::vector<uint32_t> ids;        // set id per rule, all sources
@@ -83,7 +95,9 @@ struct Scratch {
   std::vector<SourceInterval> intervals;
   std::vector<std::vector<uint64_t>> head_offsets;  // per source, the row path's image heads
   std::vector<TailView> tails;                      // per source, the row path's current row
+  std::vector<MultiTailView> multi_tails;           // per multi-tuple source, the same
   std::vector<std::vector<uint64_t>> row_index;     // per source with straddling rules
+  std::vector<std::vector<uint64_t>> row_offsets;   // per such multi-tuple source
   std::vector<std::vector<uint8_t>> row_empty;
   std::vector<uint64_t>* holes = nullptr;  // the current block's (exact-only pass)
 };
@@ -711,7 +725,9 @@ class PairPass {
                         scratch.intervals.resize(plans_.size());
                         scratch.head_offsets.resize(plans_.size());
                         scratch.tails.resize(plans_.size());
+                        scratch.multi_tails.resize(plans_.size());
                         scratch.row_index.resize(plans_.size());
+                        scratch.row_offsets.resize(plans_.size());
                         scratch.row_empty.resize(plans_.size());
                         std::vector<uint64_t> projection(odometer_.projections.size());
                         for (uint64_t block = range.begin(); block != range.end(); ++block) {
@@ -781,10 +797,12 @@ class PairPass {
   };
   struct RowPlan {
     std::vector<size_t> head_rules, tail_rules;
-    // Not multi: rules that read features on both sides of the split, flattened as head rules
-    // are (their terms: the projection's head part from the row number), with the tail part of
-    // their projection per tail pair; a row adds their weights to tail_index (into the scratch).
+    // Rules that read features on both sides of the split, flattened as head rules are (their
+    // terms: the projection's head part from the row number; multi: no weights), with the tail
+    // part of their projection per tail pair; a row adds their weights to tail_index, or (multi)
+    // their sets to the tail pairs' lists, into the scratch.
     std::vector<HeadRule> straddle_rules;
+    std::vector<size_t> straddle_rule_ids;
     std::vector<std::vector<uint64_t>> straddle_tail;
     std::vector<uint64_t> tail_index;  // not multi
     std::vector<uint8_t> tail_empty;
@@ -969,11 +987,18 @@ class PairPass {
         (head ? row.head_rules : row.tail_rules).push_back(r);
       }
       row.multi = !plan.tabled() && !plan.singletons();
+      row.straddle_rule_ids = straddling;
+      row.straddle_tail.resize(straddling.size());
+      uint64_t straddle_bound = 1;  // multi: the most tuples the straddling rules multiply by
       if (row.multi) {
         uint64_t head_bound = 1;  // the longest head list a row can have
         for (size_t r : row.head_rules)
           head_bound = saturating_product(head_bound, plan.max_row_offsets(r));
         if (head_bound > kMaxRowImage) return;  // the per-pair path enumerates without a list
+        for (size_t r : straddling) {
+          straddle_bound = saturating_product(straddle_bound, plan.max_row_offsets(r));
+          row.straddle_rules.push_back(HeadRule{{}, head_terms(s, r, begin)});
+        }
         row.tail_first.push_back(0);
       } else {
         row.tail_index.resize(size);
@@ -982,7 +1007,6 @@ class PairPass {
           if (rules[r].set_of_projection.size() > kMaxFlatProjections) row.flat_head = false;
         if (row.flat_head) plan_flat_head(s, begin, row);
         for (size_t r : straddling) row.straddle_rules.push_back(flatten(s, r, begin));
-        row.straddle_tail.resize(straddling.size());
       }
       row.tail_empty.resize(size);
       for (uint64_t i = 0; i < size; ++i) {
@@ -991,21 +1015,21 @@ class PairPass {
           digits[f] = rest % target_.sizes[f];
           rest /= target_.sizes[f];
         }
+        for (size_t k = 0; k < straddling.size(); ++k) {
+          const RuleValueSets& rule = rules[straddling[k]];
+          uint64_t tail_part = 0;
+          for (size_t j = 0; j < rule.new_features.size(); ++j)
+            if (rule.new_features[j] >= begin)
+              tail_part += digits[rule.new_features[j]] * rule.projection_strides[j];
+          row.straddle_tail[k].push_back(tail_part);
+        }
         if (!row.multi) {
           row.tail_index[i] =
               index_of(s, row.tail_rules, begin, feature_count, digits, row.tail_empty[i]);
-          for (size_t k = 0; k < straddling.size(); ++k) {
-            const RuleValueSets& rule = rules[straddling[k]];
-            uint64_t tail_part = 0;
-            for (size_t j = 0; j < rule.new_features.size(); ++j)
-              if (rule.new_features[j] >= begin)
-                tail_part += digits[rule.new_features[j]] * rule.projection_strides[j];
-            row.straddle_tail[k].push_back(tail_part);
-          }
           continue;
         }
         row.tail_empty[i] = offsets_of(s, row.tail_rules, digits, row.tail_offsets) ? 0 : 1;
-        if (row.tail_offsets.size() > kMaxRowImage * size) return;
+        if (row.tail_offsets.size() > kMaxRowImage * size / straddle_bound) return;
         row.tail_first.push_back(row.tail_offsets.size());
       }
       if (!row.multi) {  // a straddling rule's set may be empty in some rows only
@@ -1032,33 +1056,42 @@ class PairPass {
   }
 
   // Whether a rule of source s may read features on both sides of the split: its source's index
-  // is a sum of per-projection weights (a table, or single-tuple images) and its weights can be
-  // flattened (or it adds nothing: a projection-keyed table).
+  // is a sum of per-projection weights (a table, or single-tuple images) that can be flattened,
+  // or it adds nothing (a projection-keyed table), or its sets join the tail pairs' lists
+  // (several tuples, untabled).
   bool may_straddle(size_t s, const RuleValueSets& rule) const {
     const SourcePlan& plan = *plans_[s];
     if (plan.tabled() && plan.projection_keys()) return true;
-    return (plan.tabled() || plan.singletons()) &&
-           rule.set_of_projection.size() <= kMaxFlatProjections;
+    if (!plan.tabled() && !plan.singletons()) return true;
+    return rule.set_of_projection.size() <= kMaxFlatProjections;
   }
 
-  // Rule r of source s (not multi) flattened: its weight per projection, and the terms of its
-  // projection's part from the head features [0, begin) in the row number.
-  HeadRule flatten(size_t s, size_t r, size_t begin) const {
-    const SourcePlan& plan = *plans_[s];
+  // The terms of rule r's (of source s) projection's part from the head features [0, begin) in
+  // the row number.
+  std::vector<HeadTerm> head_terms(size_t s, size_t r, size_t begin) const {
     const RuleValueSets& rule = rules_of(s)[r];
     std::vector<uint64_t> divisor(begin, 1);
     for (size_t f = begin; f-- > 1;) divisor[f - 1] = divisor[f] * target_.sizes[f];
+    std::vector<HeadTerm> terms;
+    for (size_t i = 0; i < rule.new_features.size(); ++i) {
+      const size_t f = rule.new_features[i];
+      if (f < begin && rule.projection_strides[i] != 0)
+        terms.push_back({divisor[f], target_.sizes[f], rule.projection_strides[i]});
+    }
+    return terms;
+  }
+
+  // Rule r of source s (not multi) flattened: its weight per projection, and its head terms.
+  HeadRule flatten(size_t s, size_t r, size_t begin) const {
+    const SourcePlan& plan = *plans_[s];
+    const RuleValueSets& rule = rules_of(s)[r];
     HeadRule flat;
     flat.weight.resize(rule.set_of_projection.size());
     for (size_t p = 0; p < flat.weight.size(); ++p) {
       const uint32_t id = rule.set_of_projection[p];
       flat.weight[p] = plan.row_empty(r, id) ? kEmptyWeight : plan.row_weight(r, id);
     }
-    for (size_t i = 0; i < rule.new_features.size(); ++i) {
-      const size_t f = rule.new_features[i];
-      if (f < begin && rule.projection_strides[i] != 0)
-        flat.terms.push_back({divisor[f], target_.sizes[f], rule.projection_strides[i]});
-    }
+    flat.terms = head_terms(s, r, begin);
     return flat;
   }
 
@@ -1105,6 +1138,56 @@ class PairPass {
     scratch.tails[s] = TailView{index.data(), empty.data(), first};
   }
 
+  // The same for multi-tuple source s: each tail pair's list of tail offsets, times the sets of
+  // the rules that read features on both sides (their Cartesian product).
+  void plan_multi_tail_of_row(size_t s, uint64_t row, uint64_t first, uint64_t last,
+                              Scratch& scratch) const {
+    const RowPlan& plan = rows_[s];
+    if (plan.straddle_rules.empty()) {
+      scratch.multi_tails[s] = MultiTailView{plan.tail_first.data(), plan.tail_offsets.data(),
+                                             plan.tail_empty.data(), 0};
+      return;
+    }
+    const SourcePlan& source = *plans_[s];
+    const auto rules = rules_of(s);
+    std::vector<uint64_t>& begins = scratch.row_index[s];
+    std::vector<uint64_t>& offsets = scratch.row_offsets[s];
+    std::vector<uint8_t>& empty = scratch.row_empty[s];
+    begins.assign(1, 0);
+    offsets.clear();
+    empty.assign(plan.tail_empty.begin() + first, plan.tail_empty.begin() + last);
+    for (uint64_t i = first; i < last; ++i) {
+      const size_t start = offsets.size();
+      if (!empty[i - first]) {
+        offsets.insert(offsets.end(), plan.tail_offsets.begin() + plan.tail_first[i],
+                       plan.tail_offsets.begin() + plan.tail_first[i + 1]);
+        for (size_t k = 0; k < plan.straddle_rules.size(); ++k) {
+          const size_t r = plan.straddle_rule_ids[k];
+          const uint64_t projection =
+              head_part(plan.straddle_rules[k], row) + plan.straddle_tail[k][i];
+          const auto set = source.row_offsets(r, rules[r].set_of_projection[projection]);
+          if (set.empty()) {
+            offsets.resize(start);
+            empty[i - first] = 1;
+            break;
+          }
+          multiply_offsets(offsets, start, set);
+        }
+      }
+      begins.push_back(offsets.size());
+    }
+    scratch.multi_tails[s] = MultiTailView{begins.data(), offsets.data(), empty.data(), first};
+  }
+
+  // Replaces the sums out[first..] by every such sum plus one of `offsets` (not empty).
+  static void multiply_offsets(std::vector<uint64_t>& out, size_t first,
+                               std::span<const uint64_t> offsets) {
+    const size_t partial = out.size() - first;
+    for (size_t k = 1; k < offsets.size(); ++k)
+      for (size_t j = 0; j < partial; ++j) out.push_back(out[first + j] + offsets[k]);
+    for (size_t j = 0; j < partial; ++j) out[first + j] += offsets[0];
+  }
+
   // The head index of row `row` of a flat-head source; `empty` is set when a head set is empty.
   static uint64_t flat_head_index(const RowPlan& plan, uint64_t row, uint8_t& empty) {
     uint64_t index = 0;
@@ -1136,10 +1219,7 @@ class PairPass {
         out.resize(first);
         return false;
       }
-      const size_t partial = out.size() - first;
-      for (size_t k = 1; k < offsets.size(); ++k)
-        for (size_t j = 0; j < partial; ++j) out.push_back(out[first + j] + offsets[k]);
-      for (size_t j = 0; j < partial; ++j) out[first + j] += offsets[0];
+      multiply_offsets(out, first, offsets);
     }
     return true;
   }
@@ -1185,6 +1265,7 @@ class PairPass {
           scratch.head_offsets[s].clear();
           scratch.head_empty[s] =
               offsets_of(s, rows_[s].head_rules, digits, scratch.head_offsets[s]) ? 0 : 1;
+          plan_multi_tail_of_row(s, row, first, last, scratch);
           continue;
         }
         if (rows_[s].flat_head) {
@@ -1204,7 +1285,8 @@ class PairPass {
         };
         if (rows_[0].multi) {
           const auto multi_interval_at = [&](uint64_t i) {
-            return multi_row_interval(0, scratch.head_offsets[0], scratch.head_empty[0] != 0, i);
+            return multi_row_interval(0, scratch.head_offsets[0], scratch.head_empty[0] != 0,
+                                      scratch.multi_tails[0], i);
           };
           if (from_interval_) {
             run_row_one_source(row_begin, first, last, stats, covered_by, multi_interval_at,
@@ -1213,7 +1295,8 @@ class PairPass {
             run_row_one_source(
                 row_begin, first, last, stats, covered_by, multi_interval_at,
                 [&](uint64_t i, const FusedInterval& fused) {
-                  return multi_row_estimate(scratch.head_offsets[0], i, fused, scratch);
+                  return multi_row_estimate(scratch.head_offsets[0], scratch.multi_tails[0], i,
+                                            fused, scratch);
                 },
                 scratch);
           }
@@ -1235,7 +1318,8 @@ class PairPass {
         for (size_t s = 0; s < source_count; ++s)
           scratch.intervals[s] =
               rows_[s].multi
-                  ? multi_row_interval(s, scratch.head_offsets[s], scratch.head_empty[s] != 0, i)
+                  ? multi_row_interval(s, scratch.head_offsets[s], scratch.head_empty[s] != 0,
+                                       scratch.multi_tails[s], i)
                   : row_interval(s, scratch.keys[s], scratch.head_empty[s] != 0, scratch.tails[s],
                                  i);
         const FusedInterval fused = fuse_intervals(scratch.intervals, options_);
@@ -1263,14 +1347,14 @@ class PairPass {
 
   // The interval of a multi-tuple source at tail pair i of a row whose image heads are `head`.
   SourceInterval multi_row_interval(size_t s, std::span<const uint64_t> head, bool head_empty,
-                                    uint64_t i) const {
-    const RowPlan& row = rows_[s];
-    if (head_empty || row.tail_empty[i]) return SourceInterval{};
+                                    const MultiTailView& tails, uint64_t i) const {
+    if (head_empty || tails.empty(i)) return SourceInterval{};
     const SourcePlan& plan = *plans_[s];
     const double* min_q = plan.min_q();
     const double* max_q = plan.max_q();
-    const uint64_t* tail = row.tail_offsets.data() + row.tail_first[i];
-    const uint64_t tail_count = row.tail_first[i + 1] - row.tail_first[i];
+    const std::span<const uint64_t> tail_list = tails.at(i);
+    const uint64_t* tail = tail_list.data();
+    const uint64_t tail_count = tail_list.size();
     TotalOrderRange range(min_q[head[0] + tail[0]], max_q[head[0] + tail[0]]);  // finite values
     for (size_t j = 0; j < head.size(); ++j)
       for (uint64_t k = j == 0 ? 1 : 0; k < tail_count; ++k)  // every sum but the first
@@ -1281,16 +1365,13 @@ class PairPass {
   // mean or median at tail pair i of a row of the one, unfolded, multi-tuple source whose image
   // heads are `head`: over every head offset plus every tail offset, the image's values (in
   // another order than the per-pair walk's, which neither the exact mean nor the median sees).
-  double multi_row_estimate(std::span<const uint64_t> head, uint64_t i, const FusedInterval& fused,
-                            Scratch& scratch) const {
+  double multi_row_estimate(std::span<const uint64_t> head, const MultiTailView& tails, uint64_t i,
+                            const FusedInterval& fused, Scratch& scratch) const {
     assert(plans_[0]->unfolded());
-    const RowPlan& row = rows_[0];
     const double* q = plans_[0]->min_q();
-    const uint64_t* tail = row.tail_offsets.data() + row.tail_first[i];
-    const uint64_t tail_count = row.tail_first[i + 1] - row.tail_first[i];
     scratch.values.clear();
     for (const uint64_t h : head)
-      for (uint64_t k = 0; k < tail_count; ++k) scratch.values.push_back(q[h + tail[k]]);
+      for (const uint64_t t : tails.at(i)) scratch.values.push_back(q[h + t]);
     return estimate_from_values(options_.estimate, scratch.values, fused.lo, fused.hi);
   }
 

@@ -19,7 +19,8 @@
 //    index is head_index + tail_index[i], the tail being a suffix of the target features no
 //    rule reads together with the others (computed once), the head once per row, plus, for a
 //    rule that does read both (of a tabled or single-tuple source), its flattened weight at
-//    its projection's head part (per row) plus tail part (per tail pair); an untabled
+//    its projection's head part (per row) plus tail part (per tail pair), or (an untabled
+//    multi-tuple source) its set there joined to the tail pair's offsets; an untabled
 //    image of several tuples (a coarser new feature) is the min and max over the sums of a row's
 //    list of head offsets and a tail pair's list of tail offsets (computed once); a row of an
 //    exact-only pass from one source of single tuples is a gather of source values (a copy
