@@ -113,13 +113,15 @@ TEST(StoreIntegrity, ValueCheckFindsTheFirstViolationOfAnyFieldSet) {
   for (int trial = 0; trial < 200; ++trial) {
     std::vector<double> q(n, 0.5), lo(n, 0.0), hi(n, 1.0);
     std::vector<uint32_t> sources(n, 1);
+    std::vector<size_t> uncovered;
     for (size_t i = 0; i < n; i += 1 + random() % 5000) {  // uncovered pairs, kept valid
       sources[i] = 0;
       lo[i] = hi[i] = nan;
+      uncovered.push_back(i);
     }
     const int faults = static_cast<int>(random() % 4);
-    for (int f = 0; f < faults; ++f) {
-      const size_t i = random() % n;
+    for (int f = 0; f < faults; ++f) {  // half of them at uncovered pairs
+      const size_t i = random() % 2 ? uncovered[random() % uncovered.size()] : random() % n;
       const double v = specials[random() % std::size(specials)];
       switch (random() % 4) {
         case 0:
@@ -136,8 +138,10 @@ TEST(StoreIntegrity, ValueCheckFindsTheFirstViolationOfAnyFieldSet) {
           break;
       }
     }
-    // Fields 1, 2, 4, 8: q, lo, hi, sources; 16: lo and hi are q itself (a compact table).
-    const auto mask = static_cast<unsigned>(random() % 20);
+    // Fields 1, 2, 4, 8: q, lo, hi, sources (20-23: all four, a migration's block); 16: lo and hi
+    // are q itself (a compact table).
+    const auto drawn = static_cast<unsigned>(random() % 24);
+    const unsigned mask = drawn >= 20 ? 15 : drawn;
     const auto field = [&](unsigned bit, const std::vector<double>& values) {
       if (mask >= 16) return std::span<const double>(q);
       return (mask & bit) ? std::span<const double>(values) : std::span<const double>();

@@ -7,6 +7,7 @@
 #include <bit>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 
 #include "store/format.h"
 
@@ -113,11 +114,39 @@ bool all_finite(std::span<const double> q, size_t begin, size_t end) {
 }
 
 // Whether the block holds q alone (a plain table; the writer checks a compact one so), whose
-// only rule is a finite q. Other field sets need 64-bit comparisons, which baseline x86-64
-// (SSE2) does not vectorize; a branch-free scalar test of them was about 8% slower than the
-// scan pair by pair (bench/store_bench, the save of a full table).
+// only rule is a finite q. The partial field sets between this and all_fields() are scanned
+// pair by pair: a branch-free scalar test of them was about 8% slower (bench/store_bench).
 bool q_alone(const ValueBlock& b) {
   return !b.q.empty() && b.lo.empty() && b.hi.empty() && b.sources.empty();
+}
+
+// Whether pairs [begin, end) of a block with every field keep the rules (as violation_at finds
+// none): comparisons of doubles only, which vectorize on SSE2 (a NaN fails every <=, and
+// |x| <= DBL_MAX is finiteness), with the counts' tests folded into one flag.
+bool all_fields_keep_rules(const ValueBlock& b, const ValueRules& rules, size_t begin, size_t end) {
+  constexpr double kMax = std::numeric_limits<double>::max();
+  const double* q = b.q.data();
+  const double* lo = b.lo.data();
+  const double* hi = b.hi.data();
+  const uint32_t* sources = b.sources.data();
+  const bool within = rules.q_within_interval;
+  // Bitwise & and |, not && and ||: the vectorizer takes no branch.
+  int64_t bad = 0;
+  for (size_t i = begin; i < end; ++i) {
+    const double l = lo[i], h = hi[i], v = q[i];
+    const int64_t interval = (std::fabs(l) <= kMax) & (std::fabs(h) <= kMax) & (l <= h) &
+                             (((l <= v) & (v <= h)) | !within);
+    const int64_t no_interval = (l != l) & (h != h);
+    const int64_t covered = sources[i] != 0;
+    const int64_t ok = (std::fabs(v) <= kMax) & (sources[i] <= rules.max_sources) &
+                       ((covered & interval) | (~covered & 1 & no_interval));
+    bad |= ok ^ 1;
+  }
+  return bad == 0;
+}
+
+bool all_fields(const ValueBlock& b) {
+  return !b.q.empty() && !b.lo.empty() && !b.hi.empty() && !b.sources.empty();
 }
 
 }  // namespace
@@ -125,9 +154,10 @@ bool q_alone(const ValueBlock& b) {
 std::optional<std::string> check_values(const ValueBlock& block, const ValueRules& rules,
                                         const Schema& schema) {
   constexpr size_t kNone = SIZE_MAX;
-  // A run of 4096 pairs is first tested whole where it can be cheaply (q alone); the first
-  // violation is then found pair by pair.
+  // A run of 4096 pairs is first tested whole where it can be cheaply (q alone, or every
+  // field); the first violation is then found pair by pair.
   const bool fast = q_alone(block);
+  const bool full = all_fields(block);
   const size_t first_bad = tbb::parallel_reduce(
       tbb::blocked_range<size_t>(0, block.size, size_t{1} << 16), kNone,
       [&](const tbb::blocked_range<size_t>& range, size_t found) {
@@ -135,6 +165,7 @@ std::optional<std::string> check_values(const ValueBlock& block, const ValueRule
         for (size_t begin = range.begin(); begin < range.end() && begin < found; begin += kStep) {
           const size_t end = std::min(begin + kStep, range.end());
           if (fast && all_finite(block.q, begin, end)) continue;
+          if (full && all_fields_keep_rules(block, rules, begin, end)) continue;
           for (size_t i = begin; i != end; ++i) {
             if (violation_at(block, rules, i) != Violation::kNone) return std::min(i, found);
           }
