@@ -442,14 +442,16 @@ ZSTD_DCtx* thread_dctx() {
   return context.get();
 }
 
-// A buffer that grows to the largest size asked for, without initializing its bytes.
+// A buffer that grows to the largest size asked for, without initializing its bytes. In 4 KiB
+// pages: a compressed chunk touches only its own bytes of the 4 MiB bound (in 2 MiB pages, a
+// table of 2^20 pairs peaked at 1.55x its payload, in 4 KiB ones 1.46x), and the buffers are
+// reused block after block, so their first touches do not grow with the table.
 class Buffer {
  public:
   std::byte* get(size_t size) {
     if (size > capacity_) {
       data_.reset();
       data_ = std::make_unique_for_overwrite<std::byte[]>(size);
-      detail::advise_huge_pages(data_.get(), size);  // a chunk's buffer: fresh 4 MiB
       capacity_ = size;
     }
     return data_.get();
