@@ -136,8 +136,7 @@ class SourcePlan {
   bool points() const { return singletons_ && unfolded(); }
   // No rule is folded: min_q() and max_q() are the source's values.
   bool unfolded() const { return reduced_.empty(); }
-  // The folded rules are folded per pair (range_at()): min_q() and max_q() are null.
-  bool folds_per_pair() const { return !fixed_.empty(); }
+  // Null when the folded rules are folded per pair (range_at() reads the source instead).
   const double* min_q() const { return min_q_; }
   const double* max_q() const { return max_q_; }
   // The interval of the singleton image whose residual tuple is at `offset` (into min_q/max_q,
@@ -948,8 +947,9 @@ class PairPass {
   // row) plus its tail part (per tail pair, computed once). A source without a table whose
   // images have several tuples (a coarser new feature: `old.a / 2 == new.a2`) has instead, per
   // row, the list of its image's head offsets and, per tail pair, the list of tail offsets
-  // (computed once); its interval is the min and max over their sums, as in
-  // SourcePlan::interval; its rules may not read features of both.
+  // (computed once), and a rule of it that reads features of both adds its set at the pair to
+  // the tail pair's list (per row); its interval is the min and max over the sums, as in
+  // SourcePlan::interval.
   void plan_rows() {
     const size_t feature_count = target_.sizes.size();
     // Long rows pay where a row's head is costly (a multi-tuple image's list of head offsets:
