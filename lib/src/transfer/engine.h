@@ -105,7 +105,8 @@ struct EngineTuning {
   // Fold per pair instead of into tables when the fixed tuples are at most this many and the
   // other rules' sets single tuples: each interval is then the min and max over that many source
   // values where a pair reads them, with no table to build and first-touch (the tables cost a
-  // pass over the source and 16 / (fixed tuples) bytes per source pair). 0: always tables.
+  // pass over the source and 16 / (fixed tuples) bytes per source pair). 0: always tables, as
+  // for mean and median from one source (their per-image estimates index the tables).
   uint64_t max_fold_per_pair = 8;
   // Key every source by its projection onto the new features its rules read, instead of by its
   // combination of set ids (the fallback when that product exceeds the target pairs).
