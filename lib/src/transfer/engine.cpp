@@ -691,11 +691,15 @@ class PairPass {
         from_interval_(estimate_from_interval_only(options.estimate)),
         // One source whose images are single values (their mean and median are the value, the
         // midrange of [v, v]), whose estimates are computed per index, or whose untabled images
-        // the row path enumerates from the source's own values: the row path can take it.
+        // the row path enumerates from the source's own values, or several sources whose images
+        // are all single values (the values pooled are the covering intervals' lo): the row path
+        // can take it.
         row_estimate_(from_interval_ ? options.estimate : Estimate::kMidrange),
         rows_allowed_(from_interval_ ||
                       (plans.size() == 1 && (plans[0]->points() || plans[0]->estimates() ||
-                                             (!plans[0]->tabled() && plans[0]->unfolded())))),
+                                             (!plans[0]->tabled() && plans[0]->unfolded()))) ||
+                      std::all_of(plans.begin(), plans.end(),
+                                  [](const auto& plan) { return plan->points(); })),
         exact_only_(exact_only),
         block_count_(block_count(target, tuning)),
         tallies_(tallies) {
@@ -1325,7 +1329,8 @@ class PairPass {
         const FusedInterval fused = fuse_intervals(scratch.intervals, options_);
         double q = options_.default_value;
         if (fused.sources > 0) {
-          q = estimate_from_interval(row_estimate_, fused.lo, fused.hi);
+          q = from_interval_ ? estimate_from_interval(row_estimate_, fused.lo, fused.hi)
+                             : estimate_from_points(fused, scratch);
           stats.add(fused);
           for (size_t s = 0; s < source_count; ++s)
             covered_by[s] += scratch.intervals[s].covers() ? 1 : 0;
@@ -1372,6 +1377,15 @@ class PairPass {
     scratch.values.clear();
     for (const uint64_t h : head)
       for (const uint64_t t : tails.at(i)) scratch.values.push_back(q[h + t]);
+    return estimate_from_values(options_.estimate, scratch.values, fused.lo, fused.hi);
+  }
+
+  // mean or median at a pair of several sources whose images are single values (each covering
+  // source's interval is [v, v]): over those values, as estimate_from_images pools them.
+  double estimate_from_points(const FusedInterval& fused, Scratch& scratch) const {
+    scratch.values.clear();
+    for (const SourceInterval& interval : scratch.intervals)
+      if (interval.covers()) scratch.values.push_back(interval.lo);
     return estimate_from_values(options_.estimate, scratch.values, fused.lo, fused.hi);
   }
 

@@ -51,7 +51,10 @@ double ExactSum::result() const {
 double exact_mean(std::span<const double> values) {
   assert(!values.empty());
   const double count = double(values.size());
-  ExactSum sum;
+  // One sum per thread, cleared per call, so that its partials keep their storage: a heap
+  // allocation per pair was an eighth of the CPU of a migration with --estimate mean.
+  thread_local ExactSum sum;
+  sum.clear();
   for (double v : values) sum.add(v);
   if (!sum.overflowed()) {
     const double total = sum.result();
@@ -60,9 +63,9 @@ double exact_mean(std::span<const double> values) {
   // The sum leaves the double range: scale by 2^-k with 2^k > n, so that the scaled sum fits;
   // the scaling is exact (no value that matters at this magnitude is subnormal).
   const int k = int(std::bit_width(values.size()));
-  ExactSum scaled;
-  for (double v : values) scaled.add(std::ldexp(v, -k));
-  return std::ldexp(scaled.result() / count, k);
+  sum.clear();
+  for (double v : values) sum.add(std::ldexp(v, -k));
+  return std::ldexp(sum.result() / count, k);
 }
 
 double median(std::vector<double>& values) {

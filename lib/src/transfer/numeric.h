@@ -79,6 +79,12 @@ class ExactSum {
   double result() const;
   // True when an intermediate partial left the double range; result() is then meaningless.
   bool overflowed() const { return overflow_; }
+  // Back to the empty sum, keeping the partials' storage.
+  void clear() {
+    partials_.clear();
+    overflow_ = false;
+    only_negative_zeros_ = true;
+  }
 
  private:
   std::vector<double> partials_;
