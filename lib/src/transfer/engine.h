@@ -30,7 +30,8 @@
 //    (eq. 12/19) and estimates (eq. 13/21), writing each output element once (the first touch
 //    of the output pages is therefore parallel too);
 //  - mean and median need the image values themselves: from one source, once per key or per
-//    index of the folded tables, read by the row path beside the interval; otherwise once per
+//    index of the folded tables, read by the row path beside the interval; from several whose
+//    images are single values, on the row path from the covering intervals; otherwise once per
 //    distinct tuple of the sources' keys (or per projection onto every read feature, if fewer)
 //    in a dense lock-free memo, and per pair when those do not repeat.
 #pragma once
