@@ -510,9 +510,20 @@ void check_benchmark_shaped_case(const HandCase& c, const EngineTuning& tuning) 
         test::reference_transfer(images, values, c.target.pair_count, options);
     for (int threads : {1, 2}) {
       options.threads = threads;
-      expect_equal(run(c, options, tuning), want, "", tuning.block_pairs >= c.target.pair_count);
+      const EngineRun full = run(c, options, tuning);
+      expect_equal(full, want, "", tuning.block_pairs >= c.target.pair_count);
       check_exact_only(c, options, tuning, want, tuning.block_pairs >= c.target.pair_count);
       check_stream(c, options, tuning, want, tuning.block_pairs >= c.target.pair_count);
+      // Statistics only (a dry run): the same statistics, bit for bit.
+      std::vector<EngineSource> sources;
+      for (const auto& s : c.sources) sources.push_back(EngineSource{s.rules, s.q, &s.layout});
+      const TransferStats stats =
+          detail::run_engine(c.target, sources, options, detail::EngineOutput{}, tuning);
+      RC_ASSERT(stats.covered == full.stats.covered);
+      RC_ASSERT(stats.conflicts == full.stats.conflicts);
+      RC_ASSERT(test::same_bits(stats.uncertainty_mean, full.stats.uncertainty_mean));
+      RC_ASSERT(test::same_bits(stats.uncertainty_max, full.stats.uncertainty_max));
+      RC_ASSERT(stats.covered_by_source == full.stats.covered_by_source);
     }
   }
 }

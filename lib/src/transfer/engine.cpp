@@ -1306,6 +1306,8 @@ class PairPass {
           }
         } else if (exact_only_ && plans_[0]->points() && !plans_[0]->tabled()) {
           run_row_of_points(row_begin, first, last, stats, covered_by, scratch);
+        } else if (statistics_only() && plans_[0]->points() && !plans_[0]->tabled()) {
+          count_row_of_points(first, last, stats, covered_by, scratch);
         } else if (const double* estimates = plans_[0]->estimates()) {
           const double* row_estimates = estimates + scratch.keys[0];
           const TailView& tail = scratch.tails[0];
@@ -1451,6 +1453,28 @@ class PairPass {
     }
     stats.covered += covered;
     covered_by[0] += covered;
+  }
+
+  // The statistics of such a row, with no output (a dry run): a covered pair adds 1 to the
+  // counts and an uncertainty of 0, which leaves the sums and the maximum as they are, so the
+  // row is its count of covered pairs.
+  void count_row_of_points(uint64_t first, uint64_t last, BlockStats& stats, uint64_t* covered_by,
+                           Scratch& scratch) const {
+    uint64_t covered = 0;
+    if (scratch.head_empty[0] == 0) {
+      if (rows_[0].tail_full) {
+        covered = last - first;
+      } else {
+        const TailView& tail = scratch.tails[0];
+        for (uint64_t i = first; i < last; ++i) covered += tail.empty(i) ? 0 : 1;
+      }
+    }
+    stats.covered += covered;
+    covered_by[0] += covered;
+  }
+
+  bool statistics_only() const {
+    return !output_.q && !output_.lo && !output_.hi && !output_.sources;
   }
 
   void write(uint64_t pair, double q, const FusedInterval& fused, Scratch& scratch) {
