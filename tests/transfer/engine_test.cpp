@@ -493,6 +493,20 @@ RC_GTEST_PROP(EngineCore, EqualsBruteForceWithRulesAcrossTheRowSplit, ()) {
                               tuning);
 }
 
+// A statistics-only run (a dry run: no output array) gives the statistics of `full`, bit for bit.
+void check_statistics_only(const HandCase& c, const TransferOptions& options,
+                           const EngineTuning& tuning, const EngineRun& full) {
+  std::vector<EngineSource> sources;
+  for (const auto& s : c.sources) sources.push_back(EngineSource{s.rules, s.q, &s.layout});
+  const TransferStats stats =
+      detail::run_engine(c.target, sources, options, detail::EngineOutput{}, tuning);
+  RC_ASSERT(stats.covered == full.stats.covered);
+  RC_ASSERT(stats.conflicts == full.stats.conflicts);
+  RC_ASSERT(test::same_bits(stats.uncertainty_mean, full.stats.uncertainty_mean));
+  RC_ASSERT(test::same_bits(stats.uncertainty_max, full.stats.uncertainty_max));
+  RC_ASSERT(stats.covered_by_source == full.stats.covered_by_source);
+}
+
 void check_benchmark_shaped_case(const HandCase& c, const EngineTuning& tuning) {
   const auto images = brute_force_images(c);
   std::vector<std::vector<double>> values;
@@ -514,16 +528,7 @@ void check_benchmark_shaped_case(const HandCase& c, const EngineTuning& tuning) 
       expect_equal(full, want, "", tuning.block_pairs >= c.target.pair_count);
       check_exact_only(c, options, tuning, want, tuning.block_pairs >= c.target.pair_count);
       check_stream(c, options, tuning, want, tuning.block_pairs >= c.target.pair_count);
-      // Statistics only (a dry run): the same statistics, bit for bit.
-      std::vector<EngineSource> sources;
-      for (const auto& s : c.sources) sources.push_back(EngineSource{s.rules, s.q, &s.layout});
-      const TransferStats stats =
-          detail::run_engine(c.target, sources, options, detail::EngineOutput{}, tuning);
-      RC_ASSERT(stats.covered == full.stats.covered);
-      RC_ASSERT(stats.conflicts == full.stats.conflicts);
-      RC_ASSERT(test::same_bits(stats.uncertainty_mean, full.stats.uncertainty_mean));
-      RC_ASSERT(test::same_bits(stats.uncertainty_max, full.stats.uncertainty_max));
-      RC_ASSERT(stats.covered_by_source == full.stats.covered_by_source);
+      check_statistics_only(c, options, tuning, full);
     }
   }
 }
@@ -531,18 +536,8 @@ void check_benchmark_shaped_case(const HandCase& c, const EngineTuning& tuning) 
 RC_GTEST_PROP(EngineCore, StatisticsOnlyEqualsFullRun, ()) {
   const HandCase c = *gen_hand_case(2);
   const EngineTuning tuning = *gen_tuning();
-  for (const TransferOptions& options : test::all_option_combinations(0.0)) {
-    const EngineRun full = run(c, options, tuning);
-    std::vector<EngineSource> sources;
-    for (const auto& s : c.sources) sources.push_back(EngineSource{s.rules, s.q, &s.layout});
-    const TransferStats stats =
-        detail::run_engine(c.target, sources, options, detail::EngineOutput{}, tuning);
-    RC_ASSERT(stats.covered == full.stats.covered);
-    RC_ASSERT(stats.conflicts == full.stats.conflicts);
-    RC_ASSERT(test::same_bits(stats.uncertainty_mean, full.stats.uncertainty_mean));
-    RC_ASSERT(test::same_bits(stats.uncertainty_max, full.stats.uncertainty_max));
-    RC_ASSERT(stats.covered_by_source == full.stats.covered_by_source);
-  }
+  for (const TransferOptions& options : test::all_option_combinations(0.0))
+    check_statistics_only(c, options, tuning, run(c, options, tuning));
 }
 
 // Permuting the sources changes nothing for intersect and hull (narrowest breaks ties by order).

@@ -1304,10 +1304,14 @@ class PairPass {
                 },
                 scratch);
           }
-        } else if (exact_only_ && plans_[0]->points() && !plans_[0]->tabled()) {
-          run_row_of_points(row_begin, first, last, stats, covered_by, scratch);
-        } else if (statistics_only() && plans_[0]->points() && !plans_[0]->tabled()) {
-          count_row_of_points(first, last, stats, covered_by, scratch);
+        } else if (plans_[0]->points() && !plans_[0]->tabled() &&
+                   (exact_only_ || statistics_only())) {
+          // A row of single values: gathered into q (exact-only), or counted (a dry run).
+          if (exact_only_) {
+            run_row_of_points(row_begin, first, last, stats, covered_by, scratch);
+          } else {
+            count_row_of_points(first, last, stats, covered_by, scratch);
+          }
         } else if (const double* estimates = plans_[0]->estimates()) {
           const double* row_estimates = estimates + scratch.keys[0];
           const TailView& tail = scratch.tails[0];
