@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <random>
 #include <set>
 #include <string>
@@ -217,6 +218,52 @@ TEST_F(HandWrittenTest, SplitFallsBackToTheWholeRuleWhenAPartFaults) {
   ASSERT_EQ(split.size(), 2u);
   expect_same_tables(split, detail::tabulate(rel, source_, target_, 2));
   for (const auto set : split[1].sets) EXPECT_THAT(set, IsEmpty());
+}
+
+// `same` over a feature of many tabulation blocks (2^16 projections each), with the unmatched
+// values before the matched ones and after them, starting inside a block: each matched value's
+// singleton, one shared empty set, ids in order of first use, whatever the thread count.
+TEST(TabulateTest, SameOverAFeatureOfManyBlocksEqualsItsDefinition) {
+  struct Case {
+    int64_t old_min, old_max;
+  };
+  for (const Case c : {Case{70000, 399999}, Case{-5, 100000}, Case{0, 299999}}) {
+    SCOPED_TRACE(c.old_min);
+    const Schema source = Schema::from_json(
+        R"({"name": "s", "version": 1, "state": [{"name": "a", "type": "int", "min": )" +
+            std::to_string(c.old_min) + R"(, "max": )" + std::to_string(c.old_max) +
+            R"(}], "action": [{"name": "m", "type": "int", "min": 0, "max": 2}]})",
+        "s.json");
+    const Schema target = Schema::from_json(
+        R"({"name": "d", "version": 1, "state": [{"name": "b", "type": "int", "min": 0, "max": 299999}],
+            "action": [{"name": "n", "type": "int", "min": 0, "max": 2}]})",
+        "d.json");
+    const Relation rel = Relation::from_json(
+        R"({"from": "s@1", "to": "d@1", "rules": [{"old": "a", "same": "b"}, {"old": "m", "same": "n"}]})",
+        "r.json", source, target);
+    const auto tab = detail::tabulate(rel, source, target, 2);
+    const RuleValueSets& vs = tab[0];
+    ASSERT_EQ(vs.set_of_projection.size(), 300000u);
+    uint32_t next_id = 0;
+    std::optional<uint32_t> empty_id;
+    for (uint64_t b = 0; b < 300000; ++b) {
+      const uint32_t id = vs.set_of_projection[b];
+      ASSERT_LE(id, next_id) << "b=" << b;
+      if (id == next_id) ++next_id;
+      const auto value = static_cast<int64_t>(b);
+      if (value < c.old_min || value > c.old_max) {
+        if (!empty_id) empty_id = id;
+        ASSERT_EQ(id, *empty_id) << "b=" << b;
+        ASSERT_THAT(vs.sets[id], IsEmpty()) << "b=" << b;
+      } else {
+        ASSERT_THAT(vs.sets[id],
+                    ElementsAre(static_cast<uint64_t>(value - c.old_min) * source.pair_stride(0)))
+            << "b=" << b;
+      }
+    }
+    EXPECT_EQ(vs.sets.size(), next_id);
+    expect_same_tables(tab, detail::tabulate(rel, source, target, 1));
+  }
 }
 
 TEST_F(HandWrittenTest, AnyRuleHoldsEveryTuple) {

@@ -19,6 +19,7 @@
 #include <span>
 #include <unordered_map>
 
+#include "common/huge_pages.h"
 #include "qmigrate/error.h"
 #include "relation/predicate_solver.h"
 #include "relation/relation_impl.h"
@@ -276,6 +277,74 @@ void fill_table(RuleValueSets& vs, const Rule& rule, const OldFeatures& old) {
   vs.sets.shrink_to_fit();
 }
 
+// A `same` rule's sets. Equality is injective: each matched new value has a singleton set of its
+// own and all unmatched ones share the empty set, so the sets are known without hashing them (an
+// identity-like relation over a large feature has as many sets as values). Ids are in order of
+// first appearance, as fill() gives them: the empty set's id is the first unmatched
+// projection's index (every one before it is matched), and the matched ones after it count one
+// more.
+// Two passes over blocks of projections on the arena's threads (counting, then writing), so a
+// feature of millions of values is neither tabulated nor first touched on one thread.
+void tabulate_same(RuleValueSets& vs, const Rule& rule, const OldFeatures& old,
+                   tbb::task_arena& arena) {
+  constexpr uint64_t kBlock = uint64_t{1} << 16;
+  const uint64_t count = vs.projection_count;
+  const uint64_t blocks = (count + kBlock - 1) / kBlock;
+  const uint64_t stride = old.strides[0];
+  // Per block: its matched projections, and its first unmatched one (count if none).
+  std::vector<uint64_t> matched(blocks + 1, 0);
+  std::vector<uint64_t> first_unmatched(blocks, count);
+  const auto for_blocks = [&](const auto& body) {
+    arena.execute([&] {
+      tbb::parallel_for(tbb::blocked_range<uint64_t>(0, blocks, 1),
+                        [&](const tbb::blocked_range<uint64_t>& r) {
+                          for (uint64_t b = r.begin(); b != r.end(); ++b)
+                            body(b, b * kBlock, std::min(count, (b + 1) * kBlock));
+                        });
+    });
+  };
+  for_blocks([&](uint64_t b, uint64_t begin, uint64_t end) {
+    for (uint64_t p = begin; p < end; ++p) {
+      if (rule.same_old_digit(p)) {
+        ++matched[b + 1];
+      } else if (first_unmatched[b] == count) {
+        first_unmatched[b] = p;
+      }
+    }
+  });
+  // matched[b]: the matched projections before block b.
+  for (uint64_t b = 0; b < blocks; ++b) matched[b + 1] += matched[b];
+  const uint64_t unmatched_at = *std::min_element(first_unmatched.begin(), first_unmatched.end());
+  const bool has_empty = unmatched_at < count;
+  const uint64_t matched_before_empty = has_empty ? unmatched_at : matched[blocks];
+  const auto empty_id = static_cast<uint32_t>(matched_before_empty);
+  const uint64_t set_count = matched[blocks] + (has_empty ? 1 : 0);
+  assert(set_count < UINT32_MAX);
+  std::vector<uint64_t> offsets;
+  std::vector<uint64_t> begins;
+  arena.execute([&] {
+    resize_fresh(vs.set_of_projection, count);
+    resize_fresh(offsets, matched[blocks]);
+    resize_fresh(begins, set_count + 1);
+  });
+  begins[0] = 0;
+  if (has_empty) begins[empty_id + 1] = matched_before_empty;
+  for_blocks([&](uint64_t b, uint64_t begin, uint64_t end) {
+    uint64_t m = matched[b];
+    for (uint64_t p = begin; p < end; ++p) {
+      if (auto d = rule.same_old_digit(p)) {
+        const uint64_t id = m + (has_empty && p > unmatched_at ? 1 : 0);
+        vs.set_of_projection[p] = static_cast<uint32_t>(id);
+        offsets[m] = *d * stride;
+        begins[id + 1] = ++m;
+      } else {
+        vs.set_of_projection[p] = empty_id;
+      }
+    }
+  });
+  vs.sets = ValueSetList::from_arrays(std::move(offsets), std::move(begins));
+}
+
 // One rule's value sets. With `hoisted_fault`, a `where` projection whose hoisted
 // subexpressions fault sets it and is left empty (the caller discards the result).
 RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_arena& arena,
@@ -305,29 +374,9 @@ RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_ar
            });
       break;
     }
-    case Relation::RuleKind::kSame: {
-      // Equality is injective: each matched new value has a singleton set of its own and all
-      // unmatched ones share the empty set, so the sets are known without hashing them (an
-      // identity-like relation over a large feature has as many sets as values). Ids are in
-      // order of first appearance, as fill() gives them.
-      vs.set_of_projection.assign(vs.projection_count, 0);
-      vs.sets.reserve(vs.projection_count, vs.projection_count);
-      std::optional<uint32_t> empty_set;
-      for (uint64_t p = 0; p < vs.projection_count; ++p) {
-        if (auto d = rule.same_old_digit(p)) {
-          vs.set_of_projection[p] = static_cast<uint32_t>(vs.sets.size());
-          const uint64_t offset = *d * old.strides[0];
-          vs.sets.push_back({&offset, 1});
-        } else {
-          if (!empty_set) {
-            empty_set = static_cast<uint32_t>(vs.sets.size());
-            vs.sets.push_back({});
-          }
-          vs.set_of_projection[p] = *empty_set;
-        }
-      }
+    case Relation::RuleKind::kSame:
+      tabulate_same(vs, rule, old, arena);
       break;
-    }
     case Relation::RuleKind::kTable:
       fill_table(vs, rule, old);
       break;

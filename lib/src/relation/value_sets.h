@@ -10,6 +10,7 @@
 // one offset from each rule's set.
 #pragma once
 
+#include <cassert>
 #include <cstdint>
 #include <initializer_list>
 #include <span>
@@ -38,6 +39,15 @@ class ValueSetList {
   void push_back(std::span<const uint64_t> set) {
     offsets_.insert(offsets_.end(), set.begin(), set.end());
     begin_.push_back(offsets_.size());
+  }
+  // The list whose set i is offsets[begin[i] .. begin[i + 1]) (begin: ascending, from 0 to
+  // offsets.size()), built elsewhere (in parallel).
+  static ValueSetList from_arrays(std::vector<uint64_t> offsets, std::vector<uint64_t> begin) {
+    assert(!begin.empty() && begin.front() == 0 && begin.back() == offsets.size());
+    ValueSetList list;
+    list.offsets_ = std::move(offsets);
+    list.begin_ = std::move(begin);
+    return list;
   }
   void reserve(size_t sets, size_t offsets) {
     begin_.reserve(sets + 1);

@@ -1090,11 +1090,16 @@ class PairPass {
     const SourcePlan& plan = *plans_[s];
     const RuleValueSets& rule = rules_of(s)[r];
     HeadRule flat;
-    flat.weight.resize(rule.set_of_projection.size());
-    for (size_t p = 0; p < flat.weight.size(); ++p) {
-      const uint32_t id = rule.set_of_projection[p];
-      flat.weight[p] = plan.row_empty(r, id) ? kEmptyWeight : plan.row_weight(r, id);
-    }
+    // On the arena's threads: a `same` over a large feature has millions of projections.
+    resize_fresh(flat.weight, rule.set_of_projection.size());
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, flat.weight.size(), size_t{1} << 16),
+                      [&](const tbb::blocked_range<size_t>& range) {
+                        for (size_t p = range.begin(); p != range.end(); ++p) {
+                          const uint32_t id = rule.set_of_projection[p];
+                          flat.weight[p] =
+                              plan.row_empty(r, id) ? kEmptyWeight : plan.row_weight(r, id);
+                        }
+                      });
     flat.terms = head_terms(s, r, begin);
     return flat;
   }
