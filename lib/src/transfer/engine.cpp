@@ -6,6 +6,7 @@
 
 #include <Eigen/Core>
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <bit>
 #include <cassert>
@@ -1329,6 +1330,10 @@ class PairPass {
         }
         continue;
       }
+      if (source_count == 2 && from_interval_ && !rows_[0].multi && !rows_[1].multi) {
+        run_row_two_sources(row_begin, first, last, stats, covered_by, scratch);
+        continue;
+      }
       for (uint64_t i = first; i < last; ++i) {
         for (size_t s = 0; s < source_count; ++s)
           scratch.intervals[s] =
@@ -1427,6 +1432,40 @@ class PairPass {
     }
     stats = running;
     covered_by[0] += covered;
+  }
+
+  // Two sources, neither with multi-tuple images, and an estimate from the interval (the farm
+  // robots' case) in their own loop: the intervals, the running statistics and the coverage
+  // counts in locals, as run_row_one_source keeps them (the same additions in the same order as
+  // the general loop, so the sums are bit for bit its own). Two sources at 2^24 pairs compute in
+  // 0.65x the general loop's time. Not inlined into run_block_by_rows, where the compiler ran out
+  // of inlining budget for fuse() and write() (then 1.5x); a copy for N sources over std::array
+  // (N = 2, 3) was no faster than the general loop, so three or more sources take that.
+  [[gnu::noinline]] void run_row_two_sources(uint64_t row_begin, uint64_t first, uint64_t last,
+                                             BlockStats& stats, uint64_t* covered_by,
+                                             Scratch& scratch) {
+    BlockStats running = stats;
+    uint64_t covered_first = 0, covered_second = 0;
+    const uint64_t key_first = scratch.keys[0], key_second = scratch.keys[1];
+    const bool empty_first = scratch.head_empty[0] != 0, empty_second = scratch.head_empty[1] != 0;
+    const TailView tail_first = scratch.tails[0], tail_second = scratch.tails[1];
+    for (uint64_t i = first; i < last; ++i) {
+      const std::array<SourceInterval, 2> intervals = {
+          row_interval(0, key_first, empty_first, tail_first, i),
+          row_interval(1, key_second, empty_second, tail_second, i)};
+      const FusedInterval fused = fuse_intervals(intervals, options_);
+      double q = options_.default_value;
+      if (fused.sources > 0) {
+        q = estimate_from_interval(row_estimate_, fused.lo, fused.hi);
+        running.add(fused);
+        covered_first += intervals[0].covers() ? 1 : 0;
+        covered_second += intervals[1].covers() ? 1 : 0;
+      }
+      write(row_begin + i, q, fused, scratch);
+    }
+    stats = running;
+    covered_by[0] += covered_first;
+    covered_by[1] += covered_second;
   }
 
   // The exact-only pass over a row of one untabled source whose images are single tuples: a
