@@ -78,6 +78,18 @@ RC_GTEST_PROP(ExactMean, EqualsReference, ()) {
   RC_ASSERT(test::same_bits(detail::exact_mean(values), test::ref_mean(values)));
 }
 
+// One and two values (the pairs of one or two point sources) take their own path: any finite
+// doubles, subnormal, zeros of both signs and sums beyond the double range included.
+RC_GTEST_PROP(ExactMean, OfOneOrTwoValuesEqualsReference, ()) {
+  const auto finite = rc::gen::oneOf(
+      rc::gen::suchThat(rc::gen::arbitrary<double>(), [](double v) { return std::isfinite(v); }),
+      rc::gen::element(0.0, -0.0, 0x1p-1074, -0x1p-1074, 0x1p-1022, 1.7976931348623157e308,
+                       -1.7976931348623157e308));
+  std::vector<double> values = {*finite};
+  if (*rc::gen::arbitrary<bool>()) values.push_back(*finite);
+  RC_ASSERT(test::same_bits(detail::exact_mean(values), test::ref_mean(values)));
+}
+
 RC_GTEST_PROP(Median, EqualsSortedReference, ()) {
   const auto values = *rc::gen::nonEmpty(rc::gen::container<std::vector<double>>(
       rc::gen::oneOf(rc::gen::map(rc::gen::inRange(-20, 20), [](int v) { return v * 0.5; }),

@@ -50,6 +50,14 @@ double ExactSum::result() const {
 
 double exact_mean(std::span<const double> values) {
   assert(!values.empty());
+  // One or two values (a pair covered by one or two point sources): the exactly rounded sum of
+  // two doubles is their floating-point sum, so this is what the general path below computes,
+  // bit for bit, without its partials.
+  if (values.size() == 1) return values[0];
+  if (values.size() == 2) {
+    const double total = values[0] + values[1];
+    if (std::isfinite(total)) return total / 2;
+  }
   const double count = double(values.size());
   // One sum per thread, cleared per call, so that its partials keep their storage: a heap
   // allocation per pair was an eighth of the CPU of a migration with --estimate mean.
