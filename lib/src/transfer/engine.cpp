@@ -142,7 +142,7 @@ class SourcePlan {
   const double* max_q() const { return max_q_; }
   // The interval of the singleton image whose residual tuple is at `offset` (into min_q/max_q,
   // or into the source when folded per pair: min and max over its fixed tuples' values).
-  SourceInterval range_at(uint64_t offset) const {
+  [[gnu::always_inline]] SourceInterval range_at(uint64_t offset) const {
     if (fixed_.empty()) return SourceInterval{min_q_[offset], max_q_[offset]};
     const double* q = source_.q.data() + offset;
     TotalOrderRange range(q[fixed_[0]], q[fixed_[0]]);
@@ -1357,8 +1357,8 @@ class PairPass {
     tallies_.stats[block] = stats;
   }
 
-  SourceInterval row_interval(size_t s, uint64_t head_index, bool head_empty, const TailView& tail,
-                              uint64_t i) const {
+  [[gnu::always_inline]] SourceInterval row_interval(size_t s, uint64_t head_index, bool head_empty,
+                                                     const TailView& tail, uint64_t i) const {
     const SourcePlan& plan = *plans_[s];
     const uint64_t index = head_index + tail.at(i);
     if (plan.tabled()) return SourceInterval{plan.table()[index].lo, plan.table()[index].hi};
