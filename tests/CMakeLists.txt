@@ -114,6 +114,7 @@ target_compile_definitions(agent_tests PRIVATE
   AGENT_SAVE_DRIVER="$<TARGET_FILE:background_save_driver>" QMIGRATE_BINARY="$<TARGET_FILE:qmigrate>")
 add_dependencies(agent_tests background_save_driver qmigrate)
 target_link_libraries(agent_tests PRIVATE SQLite::SQLite3)  # damages chunks on purpose
+target_link_libraries(migration_tests PRIVATE SQLite::SQLite3)  # the same
 # Crash consistency, short: 10 seeded SIGKILLs of import, migrate and an agent save, each store
 # checked with verify (scripts/kill-loop.sh runs 100 and more).
 if(TARGET qmigrate AND QMIGRATE_BUILD_BENCH)

@@ -4,6 +4,8 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <sqlite3.h>
+
 #include <cmath>
 #include <cstdlib>
 
@@ -115,6 +117,35 @@ TEST_F(Migration, RefusesAnExistingNameUnlessReplaceAndNeverASourceTable) {
   const Store store = Store::open(dir / "old.db", Store::Access::kReadOnly);
   EXPECT_EQ(store.tables().size(), 2u);
   EXPECT_FALSE(store.read("toy@1").migrated());
+}
+
+// A faulting predicate is reported naming its file, by migrate and by the dry run; a damaged
+// source's error comes first when both fail (the payloads are read before the relations are
+// tabulated). Nothing is written.
+TEST_F(Migration, ARelationsFaultAndADamagedSourceAreReportedInOrder) {
+  write_text(dir / "fault.json", R"js({"from": "toy@1", "to": "toy@2", "rules": [
+    {"old": "x", "where": "old.x == 8 / (new.x - 3)"}, {"old": "act", "same": "act"}]})js");
+  MigrationRequest r = request();
+  r.sources[0].relations = {dir / "fault.json"};
+  r.output.store = dir / "out.db";
+  for (const bool dry : {false, true}) {
+    const auto f = failure_of([&] { dry ? (void)dry_run(r) : (void)migrate(r); });
+    EXPECT_EQ(f.kind, Error::Kind::kEvaluation) << f.message;
+    EXPECT_THAT(f.message, HasSubstr("fault.json"));
+    EXPECT_THAT(f.message, HasSubstr("division by zero"));
+  }
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open((dir / "old.db").c_str(), &db), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(db, "UPDATE chunks SET data = zeroblob(length(data))", nullptr, nullptr,
+                         nullptr),
+            SQLITE_OK);
+  sqlite3_close(db);
+  for (const bool dry : {false, true}) {
+    const auto f = failure_of([&] { dry ? (void)dry_run(r) : (void)migrate(r); });
+    EXPECT_EQ(f.kind, Error::Kind::kCorruption) << f.message;
+    EXPECT_THAT(f.message, HasSubstr("old.db"));
+  }
+  EXPECT_FALSE(fs::exists(dir / "out.db"));
 }
 
 TEST_F(Migration, DryRunComputesTheSameStatisticsAndWritesNothing) {
