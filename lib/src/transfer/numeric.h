@@ -6,6 +6,7 @@
 #pragma once
 
 #include <algorithm>
+#include <array>
 #include <bit>
 #include <cmath>
 #include <cstdint>
@@ -66,12 +67,32 @@ inline double midpoint(double a, double b) {
 // v clamped to [lo, hi]. REQUIRES: lo <= hi.
 inline double clamp_to(double v, double lo, double hi) { return v < lo ? lo : (v > hi ? hi : v); }
 
+// A few partials in place, with the interface of std::vector that BasicExactSum uses (the
+// partials of n values are at most n).
+class InlinePartials {
+ public:
+  static constexpr size_t kCapacity = 16;
+  size_t size() const { return size_; }
+  bool empty() const { return size_ == 0; }
+  double& operator[](size_t i) { return values_[i]; }
+  double operator[](size_t i) const { return values_[i]; }
+  void resize(size_t n) { size_ = n; }  // only to shrink
+  void push_back(double x) { values_[size_++] = x; }
+  void clear() { size_ = 0; }
+
+ private:
+  std::array<double, kCapacity> values_;
+  size_t size_ = 0;
+};
+
 // Exactly rounded sum of finite doubles: Shewchuk's adaptive-precision summation with the
 // final half-way correction of CPython's math.fsum (J. R. Shewchuk, "Adaptive Precision
 // Floating-Point Arithmetic and Fast Robust Geometric Predicates", 1997; CPython
 // Modules/mathmodule.c, math_fsum). The partials are non-overlapping and their exact sum is
 // the exact sum of everything added, so the result does not depend on the order of add().
-class ExactSum {
+// Partials: std::vector<double> (ExactSum), or InlinePartials for at most kCapacity values.
+template <class Partials>
+class BasicExactSum {
  public:
   void add(double x);
   // The sum rounded to nearest; -0.0 when every value added was -0.0 (the IEEE sign of an
@@ -87,10 +108,11 @@ class ExactSum {
   }
 
  private:
-  std::vector<double> partials_;
+  Partials partials_;
   bool overflow_ = false;
   bool only_negative_zeros_ = true;
 };
+using ExactSum = BasicExactSum<std::vector<double>>;
 
 // fsum(values) / n (the estimate `mean`). Where the exact sum exceeds the double range the
 // values are scaled by 2^-k (2^k > n) first and the quotient by 2^k after: the result is as if
