@@ -77,6 +77,13 @@ def migrate(shape, old):
         q = np.take_along_axis(q1, np.broadcast_to(c, (64, q1.shape[1], 4)), axis=2)
         q = q.reshape(-1, 4)
         return q, q.copy(), q.copy()
+    if shape == "gray":  # new (a, g | c) reads old (a, b | c) where g = b ^ (b >> 1)
+        q1 = old.reshape(64, -1, actions)
+        b = np.arange(q1.shape[1])
+        q = np.empty_like(q1)
+        q[:, b ^ (b >> 1)] = q1
+        q = q.reshape(-1, actions)
+        return q, q.copy(), q.copy()
     if shape == "joint":
         return migrate("refine", old)
     if shape == "window-abs":

@@ -24,6 +24,9 @@ Shapes (N target pairs, N a power of two >= 2^16):
   window-abs  the same window written as a distance: abs(old.b - new.b) <= 1.
   straddle    a rule reading two new features with another between them: old (a: 64, b: N/256 |
               c: 8), new (a, b | c: 4); a, b: same, c: old.c == new.c + new.a % 4.
+  gray        an encoder that reports Gray code: old (a: 64, b: N/256 | c: 4), new (a, g: N/256 |
+              c: 4); b: (old.b ^ (old.b >> 1)) == new.g, a and c: same. A function of old.b
+              that no arithmetic step inverts, so the solver looks it up in its tabulation.
   joint       refine written as one joint rule over a and b: {"old": ["a", "b"], "where":
               "old.a == new.a2 / 2 && old.b == new.b"} (N/8 projections, each its own set).
 
@@ -95,6 +98,12 @@ def case(shape, pairs):
         new = schema("scale_new", [("a", 64), ("b", b)], [("c", 4)])
         rules = [{"old": "a", "same": "a"}, {"old": "b", "same": "b"},
                  {"old": "c", "where": "old.c == new.c + new.a % 4"}]
+    elif shape == "gray":
+        b = pairs // 256
+        old = schema("scale_old", [("a", 64), ("b", b)], [("c", 4)])
+        new = schema("scale_new", [("a", 64), ("g", b)], [("c", 4)])
+        rules = [{"old": "a", "same": "a"}, {"old": "b", "where": "(old.b ^ (old.b >> 1)) == new.g"},
+                 {"old": "c", "same": "c"}]
     elif shape == "joint":
         b = pairs // 1024
         old = schema("scale_old", [("a", 64), ("b", b)], [("c", 4)])

@@ -65,7 +65,8 @@ RC_GTEST_PROP(PredicateSolver, EqualsTheFullEnumerationOnRandomRelations, ()) {
 // Predicates of the shapes the solver reads, over the old features old.o0 .. old.o<n-1> (ints of
 // up to 40 values, from -20..20 on, or near INT64_MIN or INT64_MAX so that arithmetic may
 // overflow) and the new ints: comparisons of an old feature through + - * / << >> and negation by
-// constants (zero among them), + and - by new features, and abs(), with constants, new features
+// constants (zero among them), + and - by new features, abs(), and functions of the old value
+// alone (% ^ & popcount bit, products with itself), with constants, new features
 // and hoisted expressions (which may fault), combined by && || ! ?: and mixed with any other
 // predicate.
 class SolvableGen {
@@ -133,6 +134,24 @@ class SolvableGen {
       return *rc::gen::arbitrary<bool>()
                  ? x + " + " + other
                  : (*rc::gen::arbitrary<bool>() ? other + " + " + x : x + " - " + other);
+    }
+    if (*any_in(0, 4) == 0) {  // a function of the old value that no step describes
+      switch (*any_in(0, 7)) {
+        case 0:
+          return x + " % " + k;  // faults where k is 0
+        case 1:
+          return "(" + x + " ^ " + k + ")";
+        case 2:
+          return "(" + x + " & " + k + ")";
+        case 3:
+          return "popcount" + x;
+        case 4:
+          return "bit(" + x + ", " + std::to_string(*any_in(0, 4)) + ")";
+        case 5:
+          return x + " * " + x;  // may overflow near the ends of int64
+        default:
+          return "(" + x + " ^ (" + x + " >> 1))";
+      }
     }
     switch (*any_in(0, ints.empty() ? 10 : 14)) {
       case 8:
@@ -484,13 +503,70 @@ TEST(PredicateSolverTest, GivesUpWhereItCannotBoundOrProve) {
   EXPECT_TRUE(solves("new.x < old.b && old.b <= new.x + 3"));
   EXPECT_TRUE(solves("abs(old.b - new.x) <= 1"));  // a sum by a new feature, and abs
   EXPECT_TRUE(solves("new.x - old.b == 1"));
-  EXPECT_FALSE(solves("old.b != new.x"));                    // bounds nothing
-  EXPECT_FALSE(solves("old.b == new.x || old.b % 3 == 1"));  // one side bounds nothing
-  EXPECT_FALSE(solves("old.b / new.x == 1"));                // may divide by zero
-  EXPECT_FALSE(solves("old.b * new.x == 1"));                // a product not by a constant
-  EXPECT_FALSE(solves("old.b + (new.x + 1) == 1"));          // by a hoisted value, of unknown range
+  EXPECT_FALSE(solves("old.b != new.x"));                        // bounds nothing
+  EXPECT_FALSE(solves("old.b == new.x || old.b != new.x + 1"));  // one side bounds nothing
+  EXPECT_TRUE(solves("old.b == new.x || old.b % 3 == 1"));       // a condition on old.b alone
+  EXPECT_TRUE(solves("(old.b ^ 3) == new.x"));                   // a function of old.b alone
+  EXPECT_TRUE(solves("old.b * old.b == new.x"));
+  EXPECT_FALSE(solves("(old.b ^ 3) + new.x == 1"));  // by a new feature, of unknown range
+  EXPECT_FALSE(solves("old.b / new.x == 1"));        // may divide by zero
+  EXPECT_FALSE(solves("old.b * new.x == 1"));        // a product not by a constant
+  EXPECT_FALSE(solves("old.b + (new.x + 1) == 1"));  // by a hoisted value, of unknown range
   EXPECT_FALSE(solves("old.b + new.x == 1", std::numeric_limits<int64_t>::max()));  // overflows
   EXPECT_FALSE(solves("old.b / 0 == new.x"));  // faults everywhere
+  EXPECT_FALSE(solves("old.b % 0 == new.x"));
+  // A function of an old feature is tabulated only over a domain of kMaxIndexedValues at most,
+  // and only when it faults at none of its values.
+  auto solves_over = [&](const std::string& where, int64_t lo, int64_t hi) {
+    const Feature wide{"b", FeatureType::kInt, lo, hi, {}, "", true};
+    detail::PredicateScope over = scope;
+    over.old_features = std::span<const Feature>(&wide, 1);
+    const std::vector<detail::CandidateSolver::Range> domains = {{lo, hi}}, x_domain = {{0, 9}};
+    return detail::CandidateSolver::make(detail::compile_predicate(where, over).program, domains,
+                                         x_domain)
+        .has_value();
+  };
+  const auto most = int64_t(detail::CandidateSolver::kMaxIndexedValues);
+  EXPECT_TRUE(solves_over("(old.b ^ 1) == new.x", 0, most - 1));
+  EXPECT_FALSE(solves_over("(old.b ^ 1) == new.x", 0, most));
+  EXPECT_TRUE(solves_over("old.b * old.b == new.x", 3037000400, 3037000499));
+  EXPECT_FALSE(solves_over("old.b * old.b == new.x", 3037000400, 3037000500));  // overflows
+}
+
+// Functions of one old feature that no step describes (a Gray code, bits swapped, squares, a
+// feature split by % and bit operations): solved by a lookup in their tabulation, and equal to
+// the definition (the full enumeration) at every projection.
+TEST(PredicateSolverTest, SolvesFunctionsOfOneOldFeature) {
+  const Schema source = one_state_schema("s", "b", 0, 4095);
+  const Schema target = one_state_schema("t", "x", -3, 4100);
+  const Feature& f = source.features()[0];
+  detail::PredicateScope scope;
+  scope.old_features = std::span<const Feature>(&f, 1);
+  scope.new_features = target.features();
+  const std::vector<detail::CandidateSolver::Range> domains = {{0, 4095}};
+  for (const std::string where : {
+           "(old.b ^ (old.b >> 1)) == new.x",
+           "(old.b ^ 1) == new.x",
+           "((old.b & 15) << 8 | old.b >> 8 & 15 | old.b & 240) == new.x",
+           "old.b * old.b == new.x",
+           "old.b * old.b <= new.x && new.x < (old.b + 1) * (old.b + 1)",
+           "old.b % 64 == new.x % 64 && old.b / 64 == new.x / 64",
+           "bit(old.b, 0) == 1 && old.b / 2 == new.x / 2",
+           "highest_bit(old.b) == new.x % 13",
+           "popcount(old.b) == 1 && old.b != new.x",
+           "!(old.b % 4 != 0) && (old.b ^ 2) == new.x",
+           "(old.b ^ 5) == new.x || old.b + 0 == new.x - 7",
+           "old.b % 64 * 64 + old.b / 64 == new.x",
+       }) {
+    EXPECT_TRUE(
+        detail::CandidateSolver::make(detail::compile_predicate(where, scope).program, domains))
+        << where;
+    const Relation rel = b_relation(where, source, target);
+    const auto with = detail::tabulate(rel, source, target, 2, true);
+    const auto without = detail::tabulate(rel, source, target, 2, false);
+    EXPECT_EQ(with[0].set_of_projection, without[0].set_of_projection) << where;
+    EXPECT_EQ(with[0].sets, without[0].sets) << where;
+  }
 }
 
 // Windows written with abs() or as differences, over a large feature: solved, and equal to the

@@ -27,11 +27,17 @@ bool fits(i128 v) {
 
 // What the abstract interpretation knows of a stack value.
 struct Abs {
-  enum class Kind { kOld, kTerm, kBool, kOther } kind = Kind::kOther;
+  enum class Kind { kOld, kOldFn, kTerm, kBool, kOther } kind = Kind::kOther;
   int chain = -1;              // kOld: old feature `slot` through chains_[chain] (-1: none)
-  size_t slot = 0;             // kOld
+  size_t slot = 0;             // kOld, kOldFn
   CandidateSolver::Term term;  // kTerm
   int node = kAll;             // kBool: a superset of the values for which it is true
+  // Pure: computed by code[from, to) from constants and at most the free old feature
+  // `pure_slot` (-1: constants alone), without jumps, so it can be tabulated over that domain.
+  bool pure = false;
+  int pure_slot = -1;
+  size_t from = 0, to = 0;
+  int fn = -1;  // kOldFn: its tabulation, SolverBuilder::fns_[fn]
 };
 
 // A path reaching a jump target: the stack there and what it contributes to the truth of the
@@ -263,11 +269,13 @@ class SolverBuilder {
     const size_t target = size_t(in.arg);
     switch (in.op) {
       case OpCode::kConst:
-        stack.push_back(Abs{Abs::Kind::kTerm, -1, 0, Term{Term::Kind::kConst, in.arg}, kAll});
+        stack.push_back(Abs{Abs::Kind::kTerm, -1, 0, Term{Term::Kind::kConst, in.arg}, kAll, true,
+                            -1, pc, pc + 1});
         return true;
       case OpCode::kLoad:
         if (in.arg >= int64_t(solver_.given_) && size_t(in.arg) < solver_.domains_.size()) {
-          stack.push_back(Abs{Abs::Kind::kOld, -1, size_t(in.arg), {}, kAll});
+          stack.push_back(
+              Abs{Abs::Kind::kOld, -1, size_t(in.arg), {}, kAll, true, int(in.arg), pc, pc + 1});
         } else {
           stack.push_back(Abs{Abs::Kind::kTerm, -1, 0, Term{Term::Kind::kSlot, in.arg}, kAll});
         }
@@ -280,20 +288,29 @@ class SolverBuilder {
       case OpCode::kBitNot:
       case OpCode::kPopcount:
       case OpCode::kLowestBit:
-      case OpCode::kHighestBit:
+      case OpCode::kHighestBit: {  // never fault
         if (stack.empty()) return false;
-        stack.back() = Abs{};
+        const Abs v = stack.back();
+        const auto fn = v.pure && v.pure_slot >= 0 ? function(v, v, pc) : std::nullopt;
+        stack.back() = fn ? *fn : Abs{};
         return true;
+      }
       case OpCode::kNeg:
       case OpCode::kAbs: {  // fault only on INT64_MIN
         if (stack.empty()) return false;
         const Abs v = pop();
+        if (v.kind == Abs::Kind::kOldFn) {
+          const auto fn = function(v, v, pc);  // tabulated: it faults at no value
+          if (!fn) return false;
+          stack.push_back(*fn);
+          return true;
+        }
         if (v.kind != Abs::Kind::kOld) return false;
         const int64_t lo = chain_or_fresh(v).out_lo;
         if (lo == std::numeric_limits<int64_t>::min()) return false;
         Abs out;
         if (!extend(v, Step{in.op, Term{}}, out)) return false;  // kNeg: 0 - x
-        stack.push_back(out);
+        stack.push_back(pure_as(out, v, v, pc));
         return true;
       }
       case OpCode::kJump:
@@ -326,6 +343,9 @@ class SolverBuilder {
     if (stack.size() < 2) return false;
     const Abs b = pop();
     const Abs a = pop();
+    // A value of one old feature alone, tabulated (nullopt: not pure, too many values, or it
+    // faults at some value).
+    const auto tabulated = [&] { return function(a, b, pc); };
     switch (in.op) {
       case OpCode::kEq:
       case OpCode::kLt:
@@ -337,32 +357,47 @@ class SolverBuilder {
           out.node = add(Node{Node::Kind::kCompare, in.op, chain_of(a), b.term, -1, -1});
         } else if (a.kind == Abs::Kind::kTerm && b.kind == Abs::Kind::kOld) {
           out.node = add(Node{Node::Kind::kCompare, mirrored(in.op), chain_of(b), a.term, -1, -1});
+        } else if (a.kind == Abs::Kind::kOldFn && b.kind == Abs::Kind::kTerm) {
+          out.node = indexed(a.fn, in.op, b.term);
+        } else if (a.kind == Abs::Kind::kTerm && b.kind == Abs::Kind::kOldFn) {
+          out.node = indexed(b.fn, mirrored(in.op), a.term);
+        } else if (const auto fn = tabulated()) {
+          out = *fn;  // a condition on one old feature alone
         }
-        stack.push_back(out);
+        stack.push_back(pure_as(out, a, b, pc));
         return true;
       }
-      case OpCode::kNe:
-        stack.push_back(Abs{Abs::Kind::kBool, -1, 0, {}, kAll});
+      case OpCode::kNe: {
+        const auto fn = tabulated();
+        stack.push_back(fn ? *fn : Abs{Abs::Kind::kBool, -1, 0, {}, kAll});
         return true;
+      }
       case OpCode::kMin:  // min(x, t), max(x, t): a step where t's range is known
       case OpCode::kMax: {
         Abs out;
         if (a.kind == Abs::Kind::kOld && is_term(b) && extend(a, Step{in.op, b.term}, out)) {
-          stack.push_back(out);
+          stack.push_back(pure_as(out, a, b, pc));
         } else if (b.kind == Abs::Kind::kOld && is_term(a) && extend(b, Step{in.op, a.term}, out)) {
-          stack.push_back(out);
+          stack.push_back(pure_as(out, a, b, pc));
         } else {
-          stack.push_back(Abs{});  // never faults; bounds nothing
+          const auto fn = tabulated();
+          stack.push_back(fn ? *fn : Abs{});  // never faults; otherwise bounds nothing
         }
         return true;
       }
       case OpCode::kBitAnd:
       case OpCode::kBitXor:
-      case OpCode::kBitOr:
-        stack.push_back(Abs{});
+      case OpCode::kBitOr: {
+        const auto fn = tabulated();
+        stack.push_back(fn ? *fn : Abs{});
         return true;
+      }
       case OpCode::kMod:  // faults only on a zero divisor
       case OpCode::kBit:  // faults only on an index outside 0..63
+        if (const auto fn = tabulated()) {
+          stack.push_back(*fn);
+          return true;
+        }
         if (!is_const(b)) return false;
         if (in.op == OpCode::kMod && b.term.value == 0) return false;
         if (in.op == OpCode::kBit && (b.term.value < 0 || b.term.value > 63)) return false;
@@ -376,25 +411,119 @@ class SolverBuilder {
       case OpCode::kShr: {
         Abs out;
         const bool additive = in.op == OpCode::kAdd || in.op == OpCode::kSub;
+        bool ok = false;
         if (a.kind == Abs::Kind::kOld && (is_const(b) || (additive && is_term(b)))) {
-          if (!extend(a, Step{in.op, b.term}, out)) return false;  // x op c, x + t, x - t
+          ok = extend(a, Step{in.op, b.term}, out);  // x op c, x + t, x - t
         } else if (b.kind == Abs::Kind::kOld && is_term(a) &&
                    (additive || (in.op == OpCode::kMul && is_const(a)))) {
           // c + x, c * x; c - x is the chain's kNeg step by c.
           const OpCode op = in.op == OpCode::kSub ? OpCode::kNeg : in.op;
-          if (!extend(b, Step{op, a.term}, out)) return false;
+          ok = extend(b, Step{op, a.term}, out);
         } else if (is_term(a) && is_term(b) && solver_.given_ > 0 &&
                    (additive || in.op == OpCode::kMul)) {
-          if (!combine(in.op, a.term, b.term, out)) return false;  // of given features
-        } else {
-          return false;  // an operation we cannot prove fault-free
+          ok = combine(in.op, a.term, b.term, out);  // of given features
         }
-        stack.push_back(out);
+        if (ok) {
+          stack.push_back(pure_as(out, a, b, pc));
+          return true;
+        }
+        // `old.d * old.d`, `(old.b ^ 1) + 2`, or a step that may overflow at some value: proved
+        // fault-free by its tabulation, or an operation we cannot prove fault-free.
+        const auto fn = tabulated();
+        if (!fn) return false;
+        stack.push_back(*fn);
         return true;
       }
       default:
         return false;
     }
+  }
+
+  // The free old feature that a and b (a below, b on top) are pure of together: both pure, of
+  // one feature between them; -1 when not.
+  static int pure_slot_of(const Abs& a, const Abs& b) {
+    if (!a.pure || !b.pure) return -1;
+    if (a.pure_slot >= 0 && b.pure_slot >= 0 && a.pure_slot != b.pure_slot) return -1;
+    return std::max(a.pure_slot, b.pure_slot);
+  }
+  // `out`, the value of the instruction at pc on operands a and b, marked pure when they are.
+  static Abs pure_as(Abs out, const Abs& a, const Abs& b, size_t pc) {
+    const int slot = pure_slot_of(a, b);
+    if (slot >= 0) out.pure = true, out.pure_slot = slot, out.from = a.from, out.to = pc + 1;
+    return out;
+  }
+
+  // The value of the instruction at pc on pure operands a and b (a == b for a unary one), as a
+  // function of their old feature tabulated over its domain: kOldFn, or for a comparison (or !)
+  // kBool whose truth is where the function is 1. nullopt when the operands are not pure of one
+  // feature, the feature has more than kMaxIndexedValues values, or the code faults at one.
+  std::optional<Abs> function(const Abs& a, const Abs& b, size_t pc) {
+    const int slot = pure_slot_of(a, b);
+    if (slot < 0) return std::nullopt;
+    const CandidateSolver::Range domain = solver_.domains_[size_t(slot)];
+    if (i128{domain.second} - domain.first >= i128{CandidateSolver::kMaxIndexedValues})
+      return std::nullopt;
+    Program code;
+    code.code.assign(program_.code.begin() + std::ptrdiff_t(a.from),
+                     program_.code.begin() + std::ptrdiff_t(pc + 1));
+    code.tables = program_.tables;
+    code.max_stack = program_.max_stack;
+    code.hoisted_base = program_.hoisted_base;
+    std::vector<int64_t> slots(program_.slot_count(), 0), values;
+    values.reserve(size_t(domain.second - domain.first) + 1);
+    try {
+      for (int64_t v = domain.first;; ++v) {
+        slots[size_t(slot)] = v;
+        values.push_back(code.run(slots.data(), nullptr));
+        if (v == domain.second) break;
+      }
+    } catch (const EvalFault&) {
+      return std::nullopt;
+    }
+    fns_.push_back(Function{size_t(slot), std::move(values), -1});
+    Abs out{Abs::Kind::kOldFn,   -1, size_t(slot), {}, kAll, true, slot, a.from, pc + 1,
+            int(fns_.size() - 1)};
+    const OpCode op = program_.code[pc].op;
+    const bool boolean = op == OpCode::kEq || op == OpCode::kNe || op == OpCode::kLt ||
+                         op == OpCode::kLe || op == OpCode::kGt || op == OpCode::kGe ||
+                         op == OpCode::kNot;
+    if (boolean) {
+      out.kind = Abs::Kind::kBool;
+      out.node = indexed(out.fn, OpCode::kEq, Term{Term::Kind::kConst, 1});
+    }
+    return out;
+  }
+
+  // The node `f OP term` for the tabulated function fns_[fn], its index built on first use.
+  int indexed(int fn, OpCode compare, const Term& term) {
+    Function& f = fns_[size_t(fn)];
+    if (f.index < 0) {
+      const int64_t first = solver_.domains_[f.slot].first;
+      std::vector<uint32_t> order(f.values.size());
+      for (size_t i = 0; i < order.size(); ++i) order[i] = uint32_t(i);
+      std::stable_sort(order.begin(), order.end(),
+                       [&](uint32_t x, uint32_t y) { return f.values[x] < f.values[y]; });
+      CandidateSolver::Index index;
+      index.slot = f.slot;
+      for (size_t k = 0; k < order.size(); ++k) {
+        const int64_t key = f.values[order[k]], value = first + int64_t(order[k]);
+        if (index.keys.empty() || index.keys.back() != key) {
+          index.keys.push_back(key);
+          index.group_begin.push_back(uint32_t(index.ranges.size()));
+        } else if (index.ranges.back().second + 1 == value) {
+          index.ranges.back().second = value;  // the group's values ascend within it
+          continue;
+        }
+        index.ranges.emplace_back(value, value);
+      }
+      index.group_begin.push_back(uint32_t(index.ranges.size()));
+      solver_.indexes_.push_back(std::move(index));
+      f.index = int(solver_.indexes_.size() - 1);
+      f.values = {};
+    }
+    Node node{Node::Kind::kIndexed, compare, -1, term, -1, -1};
+    node.index = f.index;
+    return add(node);
   }
 
   // The term a op b (kAdd, kSub, kMul); false when a value of a and b in their ranges overflows
@@ -437,9 +566,18 @@ class SolverBuilder {
     return int(solver_.chains_.size() - 1);
   }
 
+  // A function of one old feature's value: its values over the domain (until indexed), or its
+  // index in solver_.indexes_.
+  struct Function {
+    size_t slot = 0;
+    std::vector<int64_t> values;
+    int index = -1;
+  };
+
   const Program& program_;
   CandidateSolver solver_;
   std::vector<Guard> guards_;
+  std::vector<Function> fns_;
 };
 
 std::optional<CandidateSolver> CandidateSolver::make(const Program& program,
@@ -501,6 +639,40 @@ std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::eval(
         }
     }
     if (out.size() > kMaxBoxes) return std::nullopt;
+    return out;
+  }
+  if (node.kind == Node::Kind::kIndexed) {  // f(x) OP t: the values whose result is in range
+    const Index& ix = indexes_[size_t(node.index)];
+    const int64_t t = term_value(node.term, slots);
+    const auto first = ix.keys.begin();
+    const size_t lower = size_t(std::lower_bound(first, ix.keys.end(), t) - first);
+    const size_t upper = size_t(std::upper_bound(first, ix.keys.end(), t) - first);
+    size_t from = 0, to = ix.keys.size();  // the groups [from, to)
+    switch (node.compare) {
+      case OpCode::kEq:
+        from = lower, to = upper;
+        break;
+      case OpCode::kLt:
+        to = lower;
+        break;
+      case OpCode::kLe:
+        to = upper;
+        break;
+      case OpCode::kGt:
+        from = upper;
+        break;
+      default:  // kGe
+        from = lower;
+        break;
+    }
+    const size_t begin = ix.group_begin[from], end = ix.group_begin[to];
+    if (end - begin > kMaxBoxes) return std::nullopt;
+    std::vector<WideBox> out;
+    for (size_t r = begin; r < end; ++r) {
+      WideBox box = whole();
+      box[ix.slot] = {ix.ranges[r].first, ix.ranges[r].second};
+      out.push_back(std::move(box));
+    }
     return out;
   }
   // chain(x) OP t: the range of the chain's value, then its preimage step by step.

@@ -13,13 +13,19 @@
 // `abs(old.b - new.b) <= 1` costs three evaluations per projection. A joint rule that bounds
 // its last old feature only through the others (`old.a * 256 + old.b == new.ab`, two features
 // merged into one) is solved for that feature at each tuple of the others, which are then
-// inputs like the new features. Exact by construction:
+// inputs like the new features. A value of one free old feature alone that no step describes
+// (`old.b ^ (old.b >> 1)`, `old.b % 8`, `old.d * old.d`, `popcount(old.b)`) is tabulated over
+// the feature's domain once, when the solver is made (up to kMaxIndexedValues values); its
+// comparison with a term then selects the feature's values by a lookup per projection, so a
+// Gray-coded or bit-swapped sensor costs one evaluation per projection instead of one per old
+// value. Exact by construction:
 //  - the boxes are a superset of the tuples for which the predicate holds, and the predicate
 //    still decides every candidate, so the set is the one the full enumeration gives;
 //  - a solver is made only when no evaluation of the body can fault (every operation that may
 //    fault is a step on an old feature by a constant or a new feature, checked over both
-//    domains, or % and bit() by a safe constant), and a projection where a hoisted subexpression
-//    faulted is enumerated in full, so the errors are those of the full enumeration too.
+//    domains, or % and bit() by a safe constant, or a tabulated value of one old feature, which
+//    faulted at none of its values), and a projection where a hoisted subexpression faulted is
+//    enumerated in full, so the errors are those of the full enumeration too.
 #pragma once
 
 #include <cstdint>
@@ -59,6 +65,8 @@ class CandidateSolver {
   // ascending; with more they may overlap.
   bool candidates(const int64_t* slots, std::vector<Box>& out) const;
   static constexpr size_t kMaxBoxes = 64;
+  // The most values of an old feature whose function of it alone is tabulated.
+  static constexpr uint64_t kMaxIndexedValues = uint64_t{1} << 22;
 
   // The values of a feature's slot, digit 0's and the last digit's (Feature::value_of is
   // increasing), one range per feature.
@@ -88,14 +96,25 @@ class CandidateSolver {
     Term by;
     int64_t in_lo = 0, in_hi = 0;
   };
-  // A node of the candidate expression: every value, a comparison `chain(old.X) OP term`, or
-  // the intersection or union of two nodes.
+  // A node of the candidate expression: every value, a comparison `chain(old.X) OP term` or
+  // `f(old.X) OP term` (kIndexed, f tabulated as indexes_[index]), or the intersection or union
+  // of two nodes.
   struct Node {
-    enum class Kind { kAll, kCompare, kAnd, kOr } kind = Kind::kAll;
+    enum class Kind { kAll, kCompare, kIndexed, kAnd, kOr } kind = Kind::kAll;
     OpCode compare = OpCode::kEq;  // kEq, kLt, kLe, kGt or kGe: chain OP term
     int chain = -1;
     Term term;
     int a = -1, b = -1;
+    int index = -1;
+  };
+  // A function of one old feature's value, tabulated over its domain: the distinct results in
+  // ascending order, and for each the ascending, disjoint ranges of the values that give it
+  // (ranges[group_begin[k] .. group_begin[k + 1]) for keys[k]).
+  struct Index {
+    size_t slot = 0;
+    std::vector<int64_t> keys;
+    std::vector<uint32_t> group_begin;
+    std::vector<Range> ranges;
   };
   struct Chain {
     size_t slot = 0;  // the old feature it starts from
@@ -113,6 +132,7 @@ class CandidateSolver {
   std::vector<Chain> chains_;
   std::vector<Node> nodes_;
   std::vector<Expr> exprs_;
+  std::vector<Index> indexes_;
   size_t given_ = 0;  // old slots 0..given_-1 are inputs
   int root_ = -1;
   std::vector<Range> domains_;
