@@ -283,15 +283,20 @@ RC_GTEST_PROP(PredicateSolver, EqualsTheFullEnumerationOnSolvableShapes, ()) {
   expect_same(with, tabulate(rel, source, target, false));
 }
 
-// A joint rule over o0 and o1 (16-40 values, so that it is solved at each value of o0) whose
-// predicate bounds o1 only through o0, `old.o1 + old.o0 * k OP term` and its variants, with a
-// random solvable predicate beside it: the sets and errors of the full enumeration.
-RC_GTEST_PROP(PredicateSolver, SolvesTheLastFeatureAtEachValueOfTheOthers, ()) {
-  std::vector<RandomFeature> src{gen_solvable_feature(12), gen_solvable_feature(40)};
-  if (src[1].size < 16) {
-    src[1].size += 16;
-    if (src[1].min > 0) src[1].min -= 16;  // still ends at INT64_MAX when it did
+// A joint rule over o0 and o1, one of them of 16-56 values and the other of up to 12, whose
+// predicate bounds the large one only through the small one, `old.o1 + old.o0 * k OP term` and
+// its variants (with o0 and o1 in either role), with a random solvable predicate beside it: the
+// sets and errors of the full enumeration.
+RC_GTEST_PROP(PredicateSolver, SolvesOneFeatureAtEachValueOfTheOthers, ()) {
+  // The large feature (16-56 values), solved at each value of the small one, is o1 or o0.
+  const size_t big = *rc::gen::element<size_t>(0, 1);
+  std::vector<RandomFeature> src{gen_solvable_feature(12), gen_solvable_feature(12)};
+  src[big] = gen_solvable_feature(40);
+  if (src[big].size < 16) {
+    src[big].size += 16;
+    if (src[big].min > 0) src[big].min -= 16;  // still ends at INT64_MAX when it did
   }
+  const std::string b = "old.o" + std::to_string(big), s = "old.o" + std::to_string(1 - big);
   RandomFeature action;
   action.size = 2;
   src.push_back(action);
@@ -310,25 +315,25 @@ RC_GTEST_PROP(PredicateSolver, SolvesTheLastFeatureAtEachValueOfTheOthers, ()) {
   switch (*any_in(0, ints.empty() ? 5 : 7)) {
     case 6:
       combo =
-          "old.o1 - (old.o0 * " + k + " + " + *rc::gen::elementOf(ints) + ") " + op + " " + term;
+          b + " - (" + s + " * " + k + " + " + *rc::gen::elementOf(ints) + ") " + op + " " + term;
       break;
     case 4:
-      combo = "old.o1 + (" + k + " - old.o0) " + op + " " + term;
+      combo = b + " + (" + k + " - " + s + ") " + op + " " + term;
       break;
     case 5:
-      combo = "old.o1 - (old.o0 - " + *rc::gen::elementOf(ints) + ") " + op + " " + term;
+      combo = b + " - (" + s + " - " + *rc::gen::elementOf(ints) + ") " + op + " " + term;
       break;
     case 0:
-      combo = "old.o1 + old.o0 * " + k + " " + op + " " + term;
+      combo = b + " + " + s + " * " + k + " " + op + " " + term;
       break;
     case 1:
-      combo = "old.o0 * " + k + " + old.o1 " + op + " " + term;
+      combo = s + " * " + k + " + " + b + " " + op + " " + term;
       break;
     case 2:
-      combo = "old.o1 * 3 - old.o0 " + op + " " + term;
+      combo = b + " * 3 - " + s + " " + op + " " + term;
       break;
     default:
-      combo = term + " " + op + " old.o1 - (old.o0 - " + k + ")";
+      combo = term + " " + op + " " + b + " - (" + s + " - " + k + ")";
       break;
   }
   const std::string predicate = *rc::gen::arbitrary<bool>()
@@ -342,8 +347,9 @@ RC_GTEST_PROP(PredicateSolver, SolvesTheLastFeatureAtEachValueOfTheOthers, ()) {
   const auto domains = detail::CandidateSolver::domains_of(scope.old_features);
   const auto new_domains = detail::CandidateSolver::domains_of(scope.new_features);
   RC_CLASSIFY(!detail::CandidateSolver::make(compiled.program, domains, new_domains) &&
-                  detail::CandidateSolver::make(compiled.program, domains, new_domains, 1),
-              "solved at each value of o0");
+                  detail::CandidateSolver::make(compiled.program, domains, new_domains, big),
+              "solved at each value of the other");
+  RC_CLASSIFY(big == 0, "the first solved");
   const Outcome with = tabulate(rel, shape.source, shape.target, true);
   RC_CLASSIFY(!with.error.empty(), "error");
   expect_same(with, tabulate(rel, shape.source, shape.target, false));
@@ -597,6 +603,13 @@ TEST(PredicateSolverTest, SolvesAMergeOfTwoOldFeatures) {
     slots[2] = 1300;  // ab = 5 * 256 + 20
     std::vector<detail::CandidateSolver::Box> boxes;
     ASSERT_TRUE(solver->candidates(slots.data(), boxes));
+    ASSERT_EQ(boxes.size(), 1u) << where;
+    EXPECT_EQ(boxes[0], (detail::CandidateSolver::Box{{5, 5}, {20, 20}})) << where;
+    // Or for a at each value of b.
+    const auto for_a = detail::CandidateSolver::make(compiled.program, domains, new_domains, 0);
+    ASSERT_TRUE(for_a) << where;
+    slots[0] = 0, slots[1] = 20;
+    ASSERT_TRUE(for_a->candidates(slots.data(), boxes));
     ASSERT_EQ(boxes.size(), 1u) << where;
     EXPECT_EQ(boxes[0], (detail::CandidateSolver::Box{{5, 5}, {20, 20}})) << where;
     const Relation rel =

@@ -64,12 +64,13 @@ class SolverBuilder {
   using Step = CandidateSolver::Step;
 
   SolverBuilder(const Program& program, std::span<const CandidateSolver::Range> domains,
-                std::span<const CandidateSolver::Range> new_domains, size_t given)
+                std::span<const CandidateSolver::Range> new_domains,
+                std::optional<size_t> free_slot)
       : program_(program) {
     solver_.domains_.assign(domains.begin(), domains.end());
     solver_.new_domains_.assign(new_domains.begin(), new_domains.end());
     solver_.hoisted_base_ = program.hoisted_base;
-    solver_.given_ = given;
+    solver_.free_slot_ = free_slot;
   }
 
   std::optional<CandidateSolver> build() {
@@ -159,7 +160,8 @@ class SolverBuilder {
       const CandidateSolver::Expr& e = solver_.exprs_[size_t(term.value)];
       return std::pair<i128, i128>{e.lo, e.hi};
     }
-    if (term.kind == Term::Kind::kSlot && term.value >= 0 && size_t(term.value) < solver_.given_) {
+    if (term.kind == Term::Kind::kSlot && term.value >= 0 &&
+        size_t(term.value) < solver_.domains_.size() && solver_.is_input(size_t(term.value))) {
       const auto& d = solver_.domains_[size_t(term.value)];
       return std::pair<i128, i128>{d.first, d.second};
     }
@@ -273,7 +275,8 @@ class SolverBuilder {
                             -1, pc, pc + 1});
         return true;
       case OpCode::kLoad:
-        if (in.arg >= int64_t(solver_.given_) && size_t(in.arg) < solver_.domains_.size()) {
+        if (in.arg >= 0 && size_t(in.arg) < solver_.domains_.size() &&
+            !solver_.is_input(size_t(in.arg))) {
           stack.push_back(
               Abs{Abs::Kind::kOld, -1, size_t(in.arg), {}, kAll, true, int(in.arg), pc, pc + 1});
         } else {
@@ -419,7 +422,7 @@ class SolverBuilder {
           // c + x, c * x; c - x is the chain's kNeg step by c.
           const OpCode op = in.op == OpCode::kSub ? OpCode::kNeg : in.op;
           ok = extend(b, Step{op, a.term}, out);
-        } else if (is_term(a) && is_term(b) && solver_.given_ > 0 &&
+        } else if (is_term(a) && is_term(b) && solver_.free_slot_ &&
                    (additive || in.op == OpCode::kMul)) {
           ok = combine(in.op, a.term, b.term, out);  // of given features
         }
@@ -583,13 +586,13 @@ class SolverBuilder {
 std::optional<CandidateSolver> CandidateSolver::make(const Program& program,
                                                      std::span<const Range> domains,
                                                      std::span<const Range> new_domains,
-                                                     size_t given) {
-  if (domains.empty() || given >= domains.size()) return std::nullopt;
+                                                     std::optional<size_t> free_slot) {
+  if (domains.empty() || (free_slot && *free_slot >= domains.size())) return std::nullopt;
   for (const Range& d : domains)
     if (d.first > d.second) return std::nullopt;
   for (const Range& d : new_domains)
     if (d.first > d.second) return std::nullopt;
-  return SolverBuilder(program, domains, new_domains, given).build();
+  return SolverBuilder(program, domains, new_domains, free_slot).build();
 }
 
 int64_t CandidateSolver::term_value(const Term& term, const int64_t* slots) const {
@@ -791,7 +794,8 @@ bool CandidateSolver::candidates(const int64_t* slots, std::vector<Box>& out) co
   for (const WideBox& box : *boxes) {
     Box narrow;
     for (const auto& [lo, hi] : box) narrow.emplace_back(int64_t(lo), int64_t(hi));
-    for (size_t k = 0; k < given_; ++k) narrow[k] = {slots[k], slots[k]};  // nothing bounds them
+    for (size_t k = 0; k < narrow.size(); ++k)
+      if (is_input(k)) narrow[k] = {slots[k], slots[k]};  // nothing bounds them
     out.push_back(std::move(narrow));
   }
   return true;

@@ -11,7 +11,7 @@
 // to a range per projection (two through abs); the candidates are a union of boxes (a range per
 // old feature): && intersects, || and ?: unite, and anything else bounds nothing. So
 // `abs(old.b - new.b) <= 1` costs three evaluations per projection. A joint rule that bounds
-// its last old feature only through the others (`old.a * 256 + old.b == new.ab`, two features
+// an old feature only through the others (`old.a * 256 + old.b == new.ab`, two features
 // merged into one) is solved for that feature at each tuple of the others, which are then
 // inputs like the new features. A value of one free old feature alone that no step describes
 // (`old.b ^ (old.b >> 1)`, `old.b % 8`, `old.d * old.d`, `popcount(old.b)`) is tabulated over
@@ -50,14 +50,15 @@ class CandidateSolver {
 
   // A solver for `program`, whose slots 0..domains.size()-1 are the rule's old features with
   // these domains, and the next new_domains.size() its new features with those; nullopt when the
-  // body may fault or the predicate bounds no old feature. With `given` > 0, the first `given`
-  // old features are inputs like the new ones (their slots filled before candidates(), the
-  // boxes holding their values): a step on a free old feature may then be by a sum, difference
+  // body may fault or the predicate bounds no old feature. With `free_slot`, every other old
+  // feature is given: an input like the new ones (its slot filled before candidates(), the
+  // boxes holding its value), and a step on the free feature may then be by a sum, difference
   // or product of given features, new features and constants, so that `old.a * 16 + old.b ==
-  // new.ab` is solved for b at each value of a.
+  // new.ab` is solved for b at each value of a (free_slot 1), or for a at each value of b
+  // (free_slot 0).
   static std::optional<CandidateSolver> make(const Program& program, std::span<const Range> domains,
                                              std::span<const Range> new_domains = {},
-                                             size_t given = 0);
+                                             std::optional<size_t> free_slot = std::nullopt);
 
   // The candidates at the projection whose new and hoisted slots are filled (prepare() without
   // a fault): boxes within the domains, or false when there would be more than kMaxBoxes of
@@ -133,7 +134,8 @@ class CandidateSolver {
   std::vector<Node> nodes_;
   std::vector<Expr> exprs_;
   std::vector<Index> indexes_;
-  size_t given_ = 0;  // old slots 0..given_-1 are inputs
+  std::optional<size_t> free_slot_;  // when set, every other old slot is an input
+  bool is_input(size_t slot) const { return free_slot_ && slot != *free_slot_; }
   int root_ = -1;
   std::vector<Range> domains_;
   std::vector<Range> new_domains_;  // of slots domains_.size() .. (the rule's new features)

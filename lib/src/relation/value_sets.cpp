@@ -207,16 +207,18 @@ void for_each_old_tuple(const OldFeatures& old, int64_t* slots, const Visit& vis
   for_each_tuple_in(old.box, old.first_value, old.strides, slots, visit);
 }
 
-// With a solver of `given` old features (CandidateSolver::make): at every tuple of the given
-// features, the candidates of the others, where holds() (the predicate at `slots`) decides;
-// the set sorted, as the boxes of different tuples interleave. False, with `set` empty, when
-// a tuple has more than kMaxBoxes boxes: the caller then enumerates every tuple.
+// With a solver for the old feature `free_slot` (CandidateSolver::make): at every tuple of the
+// other, given features, the candidates of the free one, where holds() (the predicate at
+// `slots`) decides; the set sorted, as the boxes of different tuples interleave. False, with
+// `set` empty, when a tuple has more than kMaxBoxes boxes: the caller then enumerates every
+// tuple.
 template <class Holds>
-bool solve_given(const CandidateSolver& solver, const OldFeatures& old, size_t given,
+bool solve_given(const CandidateSolver& solver, const OldFeatures& old, size_t free_slot,
                  int64_t* slots, std::vector<CandidateSolver::Box>& boxes,
                  std::vector<uint64_t>& set, const Holds& holds) {
-  const CandidateSolver::Box given_box(old.box.begin(), old.box.begin() + std::ptrdiff_t(given));
-  std::vector<int64_t> values(given);  // the given features' tuple (the inner walk moves slots)
+  CandidateSolver::Box given_box = old.box;  // the free feature held at one value
+  given_box[free_slot].second = given_box[free_slot].first;
+  std::vector<int64_t> values(old.box.size());  // the given tuple (the inner walk moves slots)
   bool complete = true;
   for_each_tuple_in(given_box, old.first_value, old.strides, values.data(), [&](uint64_t) {
     if (!complete) return;
@@ -383,19 +385,25 @@ RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_ar
     case Relation::RuleKind::kWhere: {
       const size_t n_old = rule.old_defs.size();
       // The candidate tuples solved per projection, when the predicate bounds a feature; else,
-      // for a joint rule, the last old feature solved at every tuple of the others (`old.a * 16
-      // + old.b == new.ab`), when it has enough values for that to pay.
+      // for a joint rule, one old feature solved at every tuple of the others (`old.a * 16 +
+      // old.b == new.ab`, for b or for a), when it has enough values for that to pay: the
+      // largest feature that can be solved.
       std::optional<CandidateSolver> solver;
-      size_t given = 0;
+      std::optional<size_t> free_slot;
       uint64_t given_tuples = 1;
       if (solve_predicates) {
         const auto new_domains = CandidateSolver::domains_of(rule.new_defs);
         solver = CandidateSolver::make(rule.program, old.box, new_domains);
-        if (!solver && n_old > 1 && old.sizes.back() >= kMinSolvedValues) {
-          solver = CandidateSolver::make(rule.program, old.box, new_domains, n_old - 1);
+        std::vector<size_t> by_size;  // the largest first, and of equal ones the last
+        for (size_t slot = n_old; n_old > 1 && slot-- > 0;) by_size.push_back(slot);
+        std::stable_sort(by_size.begin(), by_size.end(),
+                         [&](size_t a, size_t b) { return old.sizes[a] > old.sizes[b]; });
+        for (const size_t slot : by_size) {
+          if (solver || old.sizes[slot] < kMinSolvedValues) break;
+          solver = CandidateSolver::make(rule.program, old.box, new_domains, slot);
           if (solver) {
-            given = n_old - 1;
-            given_tuples = old.tuples / old.sizes.back();
+            free_slot = slot;
+            given_tuples = old.tuples / old.sizes[slot];
           }
         }
       }
@@ -417,11 +425,11 @@ RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_ar
                return;
              }
              std::vector<CandidateSolver::Box> boxes;
-             if (solver && !faults && given > 0 &&
-                 solve_given(*solver, old, given, slots, boxes, set,
+             if (solver && !faults && free_slot &&
+                 solve_given(*solver, old, *free_slot, slots, boxes, set,
                              [&] { return rule.evaluate(slots, nullptr, origin); }))
                return;
-             if (solver && !faults && given == 0 && solver->candidates(slots, boxes)) {
+             if (solver && !faults && !free_slot && solver->candidates(slots, boxes)) {
                // No evaluation can fault: only the candidates, each box in offset order.
                for (const CandidateSolver::Box& box : boxes)
                  for_each_tuple_in(box, old.first_value, old.strides, slots, [&](uint64_t offset) {
