@@ -464,8 +464,9 @@ class SolverBuilder {
     const int slot = pure_slot_of(a, b);
     if (slot < 0) return std::nullopt;
     const CandidateSolver::Range domain = solver_.domains_[size_t(slot)];
-    if (i128{domain.second} - domain.first >= i128{CandidateSolver::kMaxIndexedValues})
-      return std::nullopt;
+    const i128 count = i128{domain.second} - domain.first + 1;
+    if (count > i128{CandidateSolver::kMaxIndexedValues - tabulated_}) return std::nullopt;
+    tabulated_ += uint64_t(count);
     Program code;
     code.code.assign(program_.code.begin() + std::ptrdiff_t(a.from),
                      program_.code.begin() + std::ptrdiff_t(pc + 1));
@@ -501,25 +502,25 @@ class SolverBuilder {
   int indexed(int fn, OpCode compare, const Term& term) {
     Function& f = fns_[size_t(fn)];
     if (f.index < 0) {
-      const int64_t first = solver_.domains_[f.slot].first;
       std::vector<uint32_t> order(f.values.size());
       for (size_t i = 0; i < order.size(); ++i) order[i] = uint32_t(i);
       std::stable_sort(order.begin(), order.end(),
                        [&](uint32_t x, uint32_t y) { return f.values[x] < f.values[y]; });
       CandidateSolver::Index index;
       index.slot = f.slot;
-      for (size_t k = 0; k < order.size(); ++k) {
-        const int64_t key = f.values[order[k]], value = first + int64_t(order[k]);
+      index.first = solver_.domains_[f.slot].first;
+      for (const uint32_t offset : order) {
+        const int64_t key = f.values[offset];
         if (index.keys.empty() || index.keys.back() != key) {
           index.keys.push_back(key);
-          index.group_begin.push_back(uint32_t(index.ranges.size()));
-        } else if (index.ranges.back().second + 1 == value) {
-          index.ranges.back().second = value;  // the group's values ascend within it
+          index.group_begin.push_back(uint32_t(index.runs.size()));
+        } else if (index.runs.back().second + 1 == offset) {
+          index.runs.back().second = offset;  // the group's values ascend within it
           continue;
         }
-        index.ranges.emplace_back(value, value);
+        index.runs.emplace_back(offset, offset);
       }
-      index.group_begin.push_back(uint32_t(index.ranges.size()));
+      index.group_begin.push_back(uint32_t(index.runs.size()));
       solver_.indexes_.push_back(std::move(index));
       f.index = int(solver_.indexes_.size() - 1);
       f.values = {};
@@ -581,6 +582,7 @@ class SolverBuilder {
   CandidateSolver solver_;
   std::vector<Guard> guards_;
   std::vector<Function> fns_;
+  uint64_t tabulated_ = 0;  // the values in fns_, at most kMaxIndexedValues
 };
 
 std::optional<CandidateSolver> CandidateSolver::make(const Program& program,
@@ -673,7 +675,7 @@ std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::eval(
     std::vector<WideBox> out;
     for (size_t r = begin; r < end; ++r) {
       WideBox box = whole();
-      box[ix.slot] = {ix.ranges[r].first, ix.ranges[r].second};
+      box[ix.slot] = {i128{ix.first} + ix.runs[r].first, i128{ix.first} + ix.runs[r].second};
       out.push_back(std::move(box));
     }
     return out;

@@ -66,7 +66,8 @@ class CandidateSolver {
   // ascending; with more they may overlap.
   bool candidates(const int64_t* slots, std::vector<Box>& out) const;
   static constexpr size_t kMaxBoxes = 64;
-  // The most values of an old feature whose function of it alone is tabulated.
+  // The most values tabulated for the functions of one old feature alone in a predicate, in
+  // all (a feature of more values is not tabulated; each index costs at most 20 bytes a value).
   static constexpr uint64_t kMaxIndexedValues = uint64_t{1} << 22;
 
   // The values of a feature's slot, digit 0's and the last digit's (Feature::value_of is
@@ -109,13 +110,15 @@ class CandidateSolver {
     int index = -1;
   };
   // A function of one old feature's value, tabulated over its domain: the distinct results in
-  // ascending order, and for each the ascending, disjoint ranges of the values that give it
-  // (ranges[group_begin[k] .. group_begin[k + 1]) for keys[k]).
+  // ascending order, and for each the ascending, disjoint runs of the values that give it
+  // (runs[group_begin[k] .. group_begin[k + 1]) for keys[k]), as offsets from the domain's first
+  // value.
   struct Index {
     size_t slot = 0;
+    int64_t first = 0;
     std::vector<int64_t> keys;
     std::vector<uint32_t> group_begin;
-    std::vector<Range> ranges;
+    std::vector<std::pair<uint32_t, uint32_t>> runs;
   };
   struct Chain {
     size_t slot = 0;  // the old feature it starts from

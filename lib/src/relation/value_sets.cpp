@@ -17,7 +17,6 @@
 #include <exception>
 #include <optional>
 #include <span>
-#include <unordered_map>
 
 #include "common/huge_pages.h"
 #include "qmigrate/error.h"
@@ -48,27 +47,50 @@ uint64_t hash_set(std::span<const uint64_t> set) {
   return h;
 }
 
-// Distinct sets with a hash index; ids in order of insertion.
+// Distinct sets with a hash index; ids in order of insertion. The index is open addressing
+// (linear probing, at most half full) in one array: a rule with millions of distinct sets (a
+// shift of a sensor of 4Mi values) interns them without a heap node each.
 class SetTable {
  public:
-  explicit SetTable(ValueSetList& sets) : sets_(sets) {}
+  explicit SetTable(ValueSetList& sets) : sets_(sets), slots_(16) {}
 
   // The id of `set`, appending it to the table when it is new.
   uint32_t intern(std::span<const uint64_t> set, uint64_t hash) {
-    auto [lo, hi] = index_.equal_range(hash);
-    for (auto it = lo; it != hi; ++it) {
-      if (std::ranges::equal(sets_[it->second], set)) return it->second;
+    if (2 * (sets_.size() + 1) > slots_.size()) grow();
+    const size_t mask = slots_.size() - 1;
+    for (size_t i = hash & mask;; i = (i + 1) & mask) {
+      Slot& slot = slots_[i];
+      if (slot.id == kEmpty) {
+        assert(sets_.size() < kEmpty);
+        slot = {hash, static_cast<uint32_t>(sets_.size())};
+        sets_.push_back(set);
+        return slot.id;
+      }
+      if (slot.hash == hash && std::ranges::equal(sets_[slot.id], set)) return slot.id;
     }
-    assert(sets_.size() < UINT32_MAX);
-    const auto id = static_cast<uint32_t>(sets_.size());
-    sets_.push_back(set);
-    index_.emplace(hash, id);
-    return id;
   }
 
  private:
+  static constexpr uint32_t kEmpty = UINT32_MAX;
+  struct Slot {
+    uint64_t hash = 0;
+    uint32_t id = kEmpty;
+  };
+
+  void grow() {
+    std::vector<Slot> old(slots_.size() * 2);
+    old.swap(slots_);
+    const size_t mask = slots_.size() - 1;
+    for (const Slot& slot : old) {
+      if (slot.id == kEmpty) continue;
+      size_t i = slot.hash & mask;
+      while (slots_[i].id != kEmpty) i = (i + 1) & mask;
+      slots_[i] = slot;
+    }
+  }
+
   ValueSetList& sets_;
-  std::unordered_multimap<uint64_t, uint32_t> index_;
+  std::vector<Slot> slots_;  // a power of two
 };
 
 struct Chunk {
