@@ -521,8 +521,8 @@ TEST(PredicateSolverTest, GivesUpWhereItCannotBoundOrProve) {
   EXPECT_FALSE(solves("old.b + new.x == 1", std::numeric_limits<int64_t>::max()));  // overflows
   EXPECT_FALSE(solves("old.b / 0 == new.x"));  // faults everywhere
   EXPECT_FALSE(solves("old.b % 0 == new.x"));
-  // A function of an old feature is tabulated only over a domain of kMaxIndexedValues at most,
-  // and only when it faults at none of its values.
+  // Functions of an old feature are tabulated only for kMaxIndexedValues values in all, and
+  // only when they fault at none of them.
   auto solves_over = [&](const std::string& where, int64_t lo, int64_t hi) {
     const Feature wide{"b", FeatureType::kInt, lo, hi, {}, "", true};
     detail::PredicateScope over = scope;
@@ -535,6 +535,8 @@ TEST(PredicateSolverTest, GivesUpWhereItCannotBoundOrProve) {
   const auto most = int64_t(detail::CandidateSolver::kMaxIndexedValues);
   EXPECT_TRUE(solves_over("(old.b ^ 1) == new.x", 0, most - 1));
   EXPECT_FALSE(solves_over("(old.b ^ 1) == new.x", 0, most));
+  EXPECT_TRUE(solves_over("((old.b ^ 1) ^ 2) == new.x", 0, most / 2 - 1));  // in all
+  EXPECT_FALSE(solves_over("((old.b ^ 1) ^ 2) == new.x", 0, most / 2));
   EXPECT_TRUE(solves_over("old.b * old.b == new.x", 3037000400, 3037000499));
   EXPECT_FALSE(solves_over("old.b * old.b == new.x", 3037000400, 3037000500));  // overflows
 }
