@@ -32,11 +32,12 @@ struct Abs {
   size_t slot = 0;             // kOld, kOldFn
   CandidateSolver::Term term;  // kTerm
   int node = kAll;             // kBool: a superset of the values for which it is true
-  // Pure: computed by code[from, to) from constants and at most the free old feature
-  // `pure_slot` (-1: constants alone), without jumps, so it can be tabulated over that domain.
+  // Pure: computed from constants and at most the free old feature `pure_slot` (-1: constants
+  // alone) by the code from `from` up to the instruction that made it, without jumps, so it can
+  // be tabulated over that feature's domain.
   bool pure = false;
   int pure_slot = -1;
-  size_t from = 0, to = 0;
+  size_t from = 0;
   int fn = -1;  // kOldFn: its tabulation, SolverBuilder::fns_[fn]
 };
 
@@ -271,14 +272,14 @@ class SolverBuilder {
     const size_t target = size_t(in.arg);
     switch (in.op) {
       case OpCode::kConst:
-        stack.push_back(Abs{Abs::Kind::kTerm, -1, 0, Term{Term::Kind::kConst, in.arg}, kAll, true,
-                            -1, pc, pc + 1});
+        stack.push_back(
+            Abs{Abs::Kind::kTerm, -1, 0, Term{Term::Kind::kConst, in.arg}, kAll, true, -1, pc});
         return true;
       case OpCode::kLoad:
         if (in.arg >= 0 && size_t(in.arg) < solver_.domains_.size() &&
             !solver_.is_input(size_t(in.arg))) {
           stack.push_back(
-              Abs{Abs::Kind::kOld, -1, size_t(in.arg), {}, kAll, true, int(in.arg), pc, pc + 1});
+              Abs{Abs::Kind::kOld, -1, size_t(in.arg), {}, kAll, true, int(in.arg), pc});
         } else {
           stack.push_back(Abs{Abs::Kind::kTerm, -1, 0, Term{Term::Kind::kSlot, in.arg}, kAll});
         }
@@ -293,8 +294,7 @@ class SolverBuilder {
       case OpCode::kLowestBit:
       case OpCode::kHighestBit: {  // never fault
         if (stack.empty()) return false;
-        const Abs v = stack.back();
-        const auto fn = v.pure && v.pure_slot >= 0 ? function(v, v, pc) : std::nullopt;
+        const auto fn = function(stack.back(), stack.back(), pc);
         stack.back() = fn ? *fn : Abs{};
         return true;
       }
@@ -313,7 +313,7 @@ class SolverBuilder {
         if (lo == std::numeric_limits<int64_t>::min()) return false;
         Abs out;
         if (!extend(v, Step{in.op, Term{}}, out)) return false;  // kNeg: 0 - x
-        stack.push_back(pure_as(out, v, v, pc));
+        stack.push_back(pure_as(out, v, v));
         return true;
       }
       case OpCode::kJump:
@@ -367,7 +367,7 @@ class SolverBuilder {
         } else if (const auto fn = tabulated()) {
           out = *fn;  // a condition on one old feature alone
         }
-        stack.push_back(pure_as(out, a, b, pc));
+        stack.push_back(pure_as(out, a, b));
         return true;
       }
       case OpCode::kNe: {
@@ -379,9 +379,9 @@ class SolverBuilder {
       case OpCode::kMax: {
         Abs out;
         if (a.kind == Abs::Kind::kOld && is_term(b) && extend(a, Step{in.op, b.term}, out)) {
-          stack.push_back(pure_as(out, a, b, pc));
+          stack.push_back(pure_as(out, a, b));
         } else if (b.kind == Abs::Kind::kOld && is_term(a) && extend(b, Step{in.op, a.term}, out)) {
-          stack.push_back(pure_as(out, a, b, pc));
+          stack.push_back(pure_as(out, a, b));
         } else {
           const auto fn = tabulated();
           stack.push_back(fn ? *fn : Abs{});  // never faults; otherwise bounds nothing
@@ -427,7 +427,7 @@ class SolverBuilder {
           ok = combine(in.op, a.term, b.term, out);  // of given features
         }
         if (ok) {
-          stack.push_back(pure_as(out, a, b, pc));
+          stack.push_back(pure_as(out, a, b));
           return true;
         }
         // `old.d * old.d`, `(old.b ^ 1) + 2`, or a step that may overflow at some value: proved
@@ -449,10 +449,10 @@ class SolverBuilder {
     if (a.pure_slot >= 0 && b.pure_slot >= 0 && a.pure_slot != b.pure_slot) return -1;
     return std::max(a.pure_slot, b.pure_slot);
   }
-  // `out`, the value of the instruction at pc on operands a and b, marked pure when they are.
-  static Abs pure_as(Abs out, const Abs& a, const Abs& b, size_t pc) {
+  // `out`, the value of an instruction on operands a and b, marked pure when they are.
+  static Abs pure_as(Abs out, const Abs& a, const Abs& b) {
     const int slot = pure_slot_of(a, b);
-    if (slot >= 0) out.pure = true, out.pure_slot = slot, out.from = a.from, out.to = pc + 1;
+    if (slot >= 0) out.pure = true, out.pure_slot = slot, out.from = a.from;
     return out;
   }
 
@@ -485,7 +485,7 @@ class SolverBuilder {
       return std::nullopt;
     }
     fns_.push_back(Function{size_t(slot), std::move(values), -1});
-    Abs out{Abs::Kind::kOldFn,   -1, size_t(slot), {}, kAll, true, slot, a.from, pc + 1,
+    Abs out{Abs::Kind::kOldFn,   -1, size_t(slot), {}, kAll, true, slot, a.from,
             int(fns_.size() - 1)};
     const OpCode op = program_.code[pc].op;
     const bool boolean = op == OpCode::kEq || op == OpCode::kNe || op == OpCode::kLt ||
