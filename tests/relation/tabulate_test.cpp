@@ -266,6 +266,31 @@ TEST(TabulateTest, SameOverAFeatureOfManyBlocksEqualsItsDefinition) {
   }
 }
 
+// Sets that repeat far apart (projections x and x + 1000 share one), so that the rule's index
+// of distinct sets grows many times while it merges the chunks: each set is stored once, ids in
+// order of first use, on one thread and on two.
+TEST(TabulateTest, SetsRepeatedAcrossChunksAreStoredOnce) {
+  const Schema source = Schema::from_json(
+      R"({"name": "s", "version": 1, "state": [{"name": "b", "type": "int", "min": 0, "max": 999}],
+          "action": [{"name": "m", "type": "int", "min": 0, "max": 1}]})",
+      "s.json");
+  const Schema target = Schema::from_json(
+      R"({"name": "d", "version": 1, "state": [{"name": "x", "type": "int", "min": 0, "max": 2999}],
+          "action": [{"name": "n", "type": "int", "min": 0, "max": 1}]})",
+      "d.json");
+  for (const std::string where : {"old.b == new.x % 1000", "abs(old.b - new.x % 1000) <= 1"}) {
+    const Relation rel =
+        Relation::from_json(R"({"from": "s@1", "to": "d@1", "rules": [{"old": "b", "where": ")" +
+                                where + R"("}, {"old": "m", "same": "n"}]})",
+                            "r.json", source, target);
+    for (const int threads : {1, 2}) {
+      const auto tab = detail::tabulate(rel, source, target, threads);
+      EXPECT_EQ(tab[0].sets.size(), 1000u) << where;
+      expect_equals_definition(rel, source, target, tab);
+    }
+  }
+}
+
 TEST_F(HandWrittenTest, AnyRuleHoldsEveryTuple) {
   const Relation rel = load(R"([{"old": ["a", "c", "m"], "any": true}])");
   const auto tab = detail::tabulate(rel, source_, target_, 0);
