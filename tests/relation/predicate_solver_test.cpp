@@ -514,7 +514,8 @@ TEST(PredicateSolverTest, GivesUpWhereItCannotBoundOrProve) {
   EXPECT_TRUE(solves("old.b == new.x || old.b % 3 == 1"));       // a condition on old.b alone
   EXPECT_TRUE(solves("(old.b ^ 3) == new.x"));                   // a function of old.b alone
   EXPECT_TRUE(solves("old.b * old.b == new.x"));
-  EXPECT_FALSE(solves("(old.b ^ 3) + new.x == 1"));  // by a new feature, of unknown range
+  EXPECT_TRUE(solves("(old.b ^ 3) + new.x == 1"));   // a step on a function of old.b
+  EXPECT_FALSE(solves("(old.b ^ new.x) == 1"));      // a function of old.b and a new feature
   EXPECT_FALSE(solves("old.b / new.x == 1"));        // may divide by zero
   EXPECT_FALSE(solves("old.b * new.x == 1"));        // a product not by a constant
   EXPECT_FALSE(solves("old.b + (new.x + 1) == 1"));  // by a hoisted value, of unknown range
@@ -565,9 +566,14 @@ TEST(PredicateSolverTest, SolvesFunctionsOfOneOldFeature) {
            "!(old.b % 4 != 0) && (old.b ^ 2) == new.x",
            "(old.b ^ 5) == new.x || old.b + 0 == new.x - 7",
            "old.b % 64 * 64 + old.b / 64 == new.x",
+           "old.b * old.b <= new.x * 1000",
+           "abs(old.b * old.b - new.x) <= 3000",
+           "(old.b ^ 1) + new.x == 4000",
+           "max(old.b % 100, 50) == new.x % 100",
        }) {
     EXPECT_TRUE(
-        detail::CandidateSolver::make(detail::compile_predicate(where, scope).program, domains))
+        detail::CandidateSolver::make(detail::compile_predicate(where, scope).program, domains,
+                                      detail::CandidateSolver::domains_of(scope.new_features)))
         << where;
     const Relation rel = b_relation(where, source, target);
     const auto with = detail::tabulate(rel, source, target, 2, true);

@@ -27,9 +27,9 @@ bool fits(i128 v) {
 
 // What the abstract interpretation knows of a stack value.
 struct Abs {
-  enum class Kind { kOld, kOldFn, kTerm, kBool, kOther } kind = Kind::kOther;
+  enum class Kind { kOld, kTerm, kBool, kOther } kind = Kind::kOther;
   int chain = -1;              // kOld: old feature `slot` through chains_[chain] (-1: none)
-  size_t slot = 0;             // kOld, kOldFn
+  size_t slot = 0;             // kOld
   CandidateSolver::Term term;  // kTerm
   int node = kAll;             // kBool: a superset of the values for which it is true
   // Pure: computed from constants and at most the free old feature `pure_slot` (-1: constants
@@ -38,7 +38,6 @@ struct Abs {
   bool pure = false;
   int pure_slot = -1;
   size_t from = 0;
-  int fn = -1;  // kOldFn: its tabulation, SolverBuilder::fns_[fn]
 };
 
 // A path reaching a jump target: the stack there and what it contributes to the truth of the
@@ -302,18 +301,16 @@ class SolverBuilder {
       case OpCode::kAbs: {  // fault only on INT64_MIN
         if (stack.empty()) return false;
         const Abs v = pop();
-        if (v.kind == Abs::Kind::kOldFn) {
-          const auto fn = function(v, v, pc);  // tabulated: it faults at no value
-          if (!fn) return false;
-          stack.push_back(*fn);
+        Abs out;
+        if (v.kind == Abs::Kind::kOld &&
+            chain_or_fresh(v).out_lo > std::numeric_limits<int64_t>::min() &&
+            extend(v, Step{in.op, Term{}}, out)) {  // kNeg: 0 - x
+          stack.push_back(pure_as(out, v, v));
           return true;
         }
-        if (v.kind != Abs::Kind::kOld) return false;
-        const int64_t lo = chain_or_fresh(v).out_lo;
-        if (lo == std::numeric_limits<int64_t>::min()) return false;
-        Abs out;
-        if (!extend(v, Step{in.op, Term{}}, out)) return false;  // kNeg: 0 - x
-        stack.push_back(pure_as(out, v, v));
+        const auto fn = function(v, v, pc);  // tabulated: it faults at no value
+        if (!fn) return false;
+        stack.push_back(*fn);
         return true;
       }
       case OpCode::kJump:
@@ -360,10 +357,6 @@ class SolverBuilder {
           out.node = add(Node{Node::Kind::kCompare, in.op, chain_of(a), b.term, -1, -1});
         } else if (a.kind == Abs::Kind::kTerm && b.kind == Abs::Kind::kOld) {
           out.node = add(Node{Node::Kind::kCompare, mirrored(in.op), chain_of(b), a.term, -1, -1});
-        } else if (a.kind == Abs::Kind::kOldFn && b.kind == Abs::Kind::kTerm) {
-          out.node = indexed(a.fn, in.op, b.term);
-        } else if (a.kind == Abs::Kind::kTerm && b.kind == Abs::Kind::kOldFn) {
-          out.node = indexed(b.fn, mirrored(in.op), a.term);
         } else if (const auto fn = tabulated()) {
           out = *fn;  // a condition on one old feature alone
         }
@@ -457,9 +450,10 @@ class SolverBuilder {
   }
 
   // The value of the instruction at pc on pure operands a and b (a == b for a unary one), as a
-  // function of their old feature tabulated over its domain: kOldFn, or for a comparison (or !)
-  // kBool whose truth is where the function is 1. nullopt when the operands are not pure of one
-  // feature, the feature has more than kMaxIndexedValues values, or the code faults at one.
+  // function of their old feature tabulated over its domain: kOld through a chain that starts
+  // from the function's value (its index), or for a comparison (or !) kBool whose truth is where
+  // the function is 1. nullopt when the operands are not pure of one feature, the functions of
+  // this predicate would tabulate more than kMaxIndexedValues values, or the code faults at one.
   std::optional<Abs> function(const Abs& a, const Abs& b, size_t pc) {
     const int slot = pure_slot_of(a, b);
     if (slot < 0) return std::nullopt;
@@ -484,50 +478,44 @@ class SolverBuilder {
     } catch (const EvalFault&) {
       return std::nullopt;
     }
-    fns_.push_back(Function{size_t(slot), std::move(values), -1});
-    Abs out{Abs::Kind::kOldFn,   -1, size_t(slot), {}, kAll, true, slot, a.from,
-            int(fns_.size() - 1)};
+    // The index: the values grouped by result, each group as its runs of consecutive values.
+    std::vector<uint32_t> order(values.size());
+    for (size_t i = 0; i < order.size(); ++i) order[i] = uint32_t(i);
+    std::stable_sort(order.begin(), order.end(),
+                     [&](uint32_t x, uint32_t y) { return values[x] < values[y]; });
+    CandidateSolver::Index index;
+    index.first = domain.first;
+    for (const uint32_t offset : order) {
+      const int64_t key = values[offset];
+      if (index.keys.empty() || index.keys.back() != key) {
+        index.keys.push_back(key);
+        index.group_begin.push_back(uint32_t(index.runs.size()));
+      } else if (index.runs.back().second + 1 == offset) {
+        index.runs.back().second = offset;  // the group's values ascend within it
+        continue;
+      }
+      index.runs.emplace_back(offset, offset);
+    }
+    index.group_begin.push_back(uint32_t(index.runs.size()));
+    CandidateSolver::Chain chain;
+    chain.slot = size_t(slot);
+    chain.index = int(solver_.indexes_.size());
+    chain.out_lo = index.keys.front();
+    chain.out_hi = index.keys.back();
+    solver_.indexes_.push_back(std::move(index));
+    solver_.chains_.push_back(std::move(chain));
+    Abs out{Abs::Kind::kOld, int(solver_.chains_.size() - 1), size_t(slot), {}, kAll, true, slot,
+            a.from};
     const OpCode op = program_.code[pc].op;
     const bool boolean = op == OpCode::kEq || op == OpCode::kNe || op == OpCode::kLt ||
                          op == OpCode::kLe || op == OpCode::kGt || op == OpCode::kGe ||
                          op == OpCode::kNot;
     if (boolean) {
       out.kind = Abs::Kind::kBool;
-      out.node = indexed(out.fn, OpCode::kEq, Term{Term::Kind::kConst, 1});
+      out.node = add(
+          Node{Node::Kind::kCompare, OpCode::kEq, out.chain, Term{Term::Kind::kConst, 1}, -1, -1});
     }
     return out;
-  }
-
-  // The node `f OP term` for the tabulated function fns_[fn], its index built on first use.
-  int indexed(int fn, OpCode compare, const Term& term) {
-    Function& f = fns_[size_t(fn)];
-    if (f.index < 0) {
-      std::vector<uint32_t> order(f.values.size());
-      for (size_t i = 0; i < order.size(); ++i) order[i] = uint32_t(i);
-      std::stable_sort(order.begin(), order.end(),
-                       [&](uint32_t x, uint32_t y) { return f.values[x] < f.values[y]; });
-      CandidateSolver::Index index;
-      index.slot = f.slot;
-      index.first = solver_.domains_[f.slot].first;
-      for (const uint32_t offset : order) {
-        const int64_t key = f.values[offset];
-        if (index.keys.empty() || index.keys.back() != key) {
-          index.keys.push_back(key);
-          index.group_begin.push_back(uint32_t(index.runs.size()));
-        } else if (index.runs.back().second + 1 == offset) {
-          index.runs.back().second = offset;  // the group's values ascend within it
-          continue;
-        }
-        index.runs.emplace_back(offset, offset);
-      }
-      index.group_begin.push_back(uint32_t(index.runs.size()));
-      solver_.indexes_.push_back(std::move(index));
-      f.index = int(solver_.indexes_.size() - 1);
-      f.values = {};
-    }
-    Node node{Node::Kind::kIndexed, compare, -1, term, -1, -1};
-    node.index = f.index;
-    return add(node);
   }
 
   // The term a op b (kAdd, kSub, kMul); false when a value of a and b in their ranges overflows
@@ -570,19 +558,10 @@ class SolverBuilder {
     return int(solver_.chains_.size() - 1);
   }
 
-  // A function of one old feature's value: its values over the domain (until indexed), or its
-  // index in solver_.indexes_.
-  struct Function {
-    size_t slot = 0;
-    std::vector<int64_t> values;
-    int index = -1;
-  };
-
   const Program& program_;
   CandidateSolver solver_;
   std::vector<Guard> guards_;
-  std::vector<Function> fns_;
-  uint64_t tabulated_ = 0;  // the values in fns_, at most kMaxIndexedValues
+  uint64_t tabulated_ = 0;  // the values of the functions tabulated, at most kMaxIndexedValues
 };
 
 std::optional<CandidateSolver> CandidateSolver::make(const Program& program,
@@ -644,40 +623,6 @@ std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::eval(
         }
     }
     if (out.size() > kMaxBoxes) return std::nullopt;
-    return out;
-  }
-  if (node.kind == Node::Kind::kIndexed) {  // f(x) OP t: the values whose result is in range
-    const Index& ix = indexes_[size_t(node.index)];
-    const int64_t t = term_value(node.term, slots);
-    const auto first = ix.keys.begin();
-    const size_t lower = size_t(std::lower_bound(first, ix.keys.end(), t) - first);
-    const size_t upper = size_t(std::upper_bound(first, ix.keys.end(), t) - first);
-    size_t from = 0, to = ix.keys.size();  // the groups [from, to)
-    switch (node.compare) {
-      case OpCode::kEq:
-        from = lower, to = upper;
-        break;
-      case OpCode::kLt:
-        to = lower;
-        break;
-      case OpCode::kLe:
-        to = upper;
-        break;
-      case OpCode::kGt:
-        from = upper;
-        break;
-      default:  // kGe
-        from = lower;
-        break;
-    }
-    const size_t begin = ix.group_begin[from], end = ix.group_begin[to];
-    if (end - begin > kMaxBoxes) return std::nullopt;
-    std::vector<WideBox> out;
-    for (size_t r = begin; r < end; ++r) {
-      WideBox box = whole();
-      box[ix.slot] = {i128{ix.first} + ix.runs[r].first, i128{ix.first} + ix.runs[r].second};
-      out.push_back(std::move(box));
-    }
     return out;
   }
   // chain(x) OP t: the range of the chain's value, then its preimage step by step.
@@ -765,8 +710,9 @@ std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::eval(
     }
     std::swap(ranges, next);
   }
-  const Range& domain = domains_[chain.slot];
   std::vector<WideBox> out;
+  if (chain.index >= 0) return from_index(indexes_[size_t(chain.index)], chain.slot, ranges);
+  const Range& domain = domains_[chain.slot];
   for (const auto& [from, to] : ranges) {
     const i128 first = std::max(from, i128{domain.first}), last = std::min(to, i128{domain.second});
     if (first > last) continue;
@@ -775,6 +721,38 @@ std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::eval(
     out.push_back(std::move(box));
   }
   if (out.size() > kMaxBoxes) return std::nullopt;
+  return out;
+}
+
+std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::from_index(
+    const Index& index, size_t slot, const std::vector<std::pair<i128, i128>>& results) const {
+  // The runs of the groups whose result is in one of the ranges, merged where they touch (a
+  // monotone function's consecutive results are consecutive runs).
+  std::vector<std::pair<uint32_t, uint32_t>> runs;
+  for (const auto& [lo, hi] : results) {
+    if (lo > hi) continue;
+    const auto key_lo = std::lower_bound(index.keys.begin(), index.keys.end(), lo,
+                                         [](int64_t key, i128 v) { return key < v; });
+    const auto key_hi = std::upper_bound(index.keys.begin(), index.keys.end(), hi,
+                                         [](i128 v, int64_t key) { return v < key; });
+    const uint32_t begin = index.group_begin[size_t(key_lo - index.keys.begin())];
+    const uint32_t end = index.group_begin[size_t(key_hi - index.keys.begin())];
+    if (end - begin > kMaxIndexRuns - runs.size()) return std::nullopt;
+    runs.insert(runs.end(), index.runs.begin() + begin, index.runs.begin() + end);
+  }
+  std::sort(runs.begin(), runs.end());
+  std::vector<WideBox> out;
+  for (size_t k = 0; k < runs.size();) {
+    uint32_t last = runs[k].second;
+    size_t next = k + 1;
+    for (; next < runs.size() && runs[next].first <= last + 1; ++next)
+      last = std::max(last, runs[next].second);
+    if (out.size() == kMaxBoxes) return std::nullopt;
+    WideBox box = whole();
+    box[slot] = {i128{index.first} + runs[k].first, i128{index.first} + last};
+    out.push_back(std::move(box));
+    k = next;
+  }
   return out;
 }
 

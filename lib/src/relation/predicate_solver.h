@@ -15,10 +15,11 @@
 // merged into one) is solved for that feature at each tuple of the others, which are then
 // inputs like the new features. A value of one free old feature alone that no step describes
 // (`old.b ^ (old.b >> 1)`, `old.b % 8`, `old.d * old.d`, `popcount(old.b)`) is tabulated over
-// the feature's domain once, when the solver is made (up to kMaxIndexedValues values); its
-// comparison with a term then selects the feature's values by a lookup per projection, so a
-// Gray-coded or bit-swapped sensor costs one evaluation per projection instead of one per old
-// value. Exact by construction:
+// the feature's domain once, when the solver is made (up to kMaxIndexedValues values), and
+// starts a chain as the feature itself would: the preimage of the chain is a range of its
+// results, which an index turns into the feature's values, so a Gray-coded or bit-swapped
+// sensor costs one evaluation per projection instead of one per old value. Exact by
+// construction:
 //  - the boxes are a superset of the tuples for which the predicate holds, and the predicate
 //    still decides every candidate, so the set is the one the full enumeration gives;
 //  - a solver is made only when no evaluation of the body can fault (every operation that may
@@ -98,23 +99,20 @@ class CandidateSolver {
     Term by;
     int64_t in_lo = 0, in_hi = 0;
   };
-  // A node of the candidate expression: every value, a comparison `chain(old.X) OP term` or
-  // `f(old.X) OP term` (kIndexed, f tabulated as indexes_[index]), or the intersection or union
-  // of two nodes.
+  // A node of the candidate expression: every value, a comparison `chain(old.X) OP term`, or
+  // the intersection or union of two nodes.
   struct Node {
-    enum class Kind { kAll, kCompare, kIndexed, kAnd, kOr } kind = Kind::kAll;
+    enum class Kind { kAll, kCompare, kAnd, kOr } kind = Kind::kAll;
     OpCode compare = OpCode::kEq;  // kEq, kLt, kLe, kGt or kGe: chain OP term
     int chain = -1;
     Term term;
     int a = -1, b = -1;
-    int index = -1;
   };
   // A function of one old feature's value, tabulated over its domain: the distinct results in
   // ascending order, and for each the ascending, disjoint runs of the values that give it
   // (runs[group_begin[k] .. group_begin[k + 1]) for keys[k]), as offsets from the domain's first
   // value.
   struct Index {
-    size_t slot = 0;
     int64_t first = 0;
     std::vector<int64_t> keys;
     std::vector<uint32_t> group_begin;
@@ -122,6 +120,7 @@ class CandidateSolver {
   };
   struct Chain {
     size_t slot = 0;  // the old feature it starts from
+    int index = -1;   // or, from a function of it: indexes_[index]
     std::vector<Step> steps;
     int64_t out_lo = 0, out_hi = 0;  // the chain's value range over the domain
   };
@@ -130,6 +129,13 @@ class CandidateSolver {
   using WideBox = std::vector<std::pair<SolverWide, SolverWide>>;
   // nullopt: more than kMaxBoxes boxes.
   std::optional<std::vector<WideBox>> eval(int node, const int64_t* slots) const;
+  // The boxes of the values of old feature `slot` whose function `index` has a result in one
+  // of `results`; nullopt when they would be more than kMaxBoxes.
+  std::optional<std::vector<WideBox>> from_index(
+      const Index& index, size_t slot,
+      const std::vector<std::pair<SolverWide, SolverWide>>& results) const;
+  // The most runs of an index a comparison collects before they are merged.
+  static constexpr size_t kMaxIndexRuns = 4096;
   int64_t term_value(const Term& term, const int64_t* slots) const;
   WideBox whole() const;
 
