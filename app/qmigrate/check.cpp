@@ -51,15 +51,38 @@ nlohmann::json schema_json(const fs::path& file, const Schema& s) {
           {"pairs", s.pair_count()}};
 }
 
+// A rule tried at every old value with at least this many evaluations gets a line of its own
+// (about a second and more).
+constexpr uint64_t kSlowEvaluations = 100'000'000;
+
 nlohmann::json relation_json(const fs::path& file, const Relation& r) {
-  return {
-      {"file", file.string()}, {"from", r.from_id()}, {"to", r.to_id()}, {"rules", r.rule_count()}};
+  nlohmann::json unsolved = nlohmann::json::array();
+  for (size_t k = 0; k < r.rule_count(); ++k) {
+    if (const uint64_t n = r.rule_unsolved_evaluations(k); n > 0)
+      unsolved.push_back({{"rule", r.rule_label(k)}, {"evaluations", n}});
+  }
+  return {{"file", file.string()},
+          {"from", r.from_id()},
+          {"to", r.to_id()},
+          {"rules", r.rule_count()},
+          {"unsolved_rules", unsolved}};
 }
 
-std::string relation_line(const fs::path& file, const Relation& r) {
-  return file.string() + ": relation " + r.from_id() + " -> " + r.to_id() +
-         " is valid: " + std::to_string(r.rule_count()) +
-         (r.rule_count() == 1 ? " rule" : " rules");
+// The relation's line, and one for each rule that will be slow to tabulate.
+std::vector<std::string> relation_lines(const fs::path& file, const Relation& r,
+                                        const std::string& suffix) {
+  std::vector<std::string> lines{file.string() + ": relation " + r.from_id() + " -> " + r.to_id() +
+                                 " is valid: " + std::to_string(r.rule_count()) +
+                                 (r.rule_count() == 1 ? " rule" : " rules") + suffix};
+  for (size_t k = 0; k < r.rule_count(); ++k) {
+    if (const uint64_t n = r.rule_unsolved_evaluations(k); n >= kSlowEvaluations) {
+      lines.push_back(file.string() + ": " + r.rule_label(k) +
+                      " is tried at every old value: " + std::to_string(n) +
+                      " evaluations of its predicate (slow; see \"Cost\" in docs/reference.md for "
+                      "the forms that are solved)");
+    }
+  }
+  return lines;
 }
 
 // The lines and JSON of a relation or a chain: each step, and for a chain its schemas and the
@@ -68,7 +91,8 @@ void add_chain(const RelationChain& chain, const std::string& suffix, nlohmann::
                std::vector<std::string>& lines) {
   for (size_t k = 0; k < chain.relations.size(); ++k) {
     doc["relations"].push_back(relation_json(chain.relation_files[k], chain.relations[k]));
-    lines.push_back(relation_line(chain.relation_files[k], chain.relations[k]) + suffix);
+    for (std::string& line : relation_lines(chain.relation_files[k], chain.relations[k], suffix))
+      lines.push_back(std::move(line));
   }
   if (chain.relations.size() < 2) return;
   std::string path = chain.relations.front().from_id();

@@ -56,6 +56,47 @@ TEST_F(Commands, CheckDryRunWritesNothing) {
   EXPECT_EQ(json::parse(r.out)["tables"].size(), 1u);
 }
 
+// A rule whose predicate the solver cannot bound is tried at every old value: check says so
+// when that is slow, with the count, and --json lists every such rule; a solved one is not
+// listed.
+TEST_F(Commands, CheckNamesTheRulesTriedAtEveryOldValue) {
+  write_bytes(dir / "o.json", R"({"name": "o", "version": 1,
+    "state": [{"name": "b", "type": "int", "min": 0, "max": 16383}],
+    "action": [{"name": "c", "type": "int", "min": 0, "max": 1}]})");
+  write_bytes(dir / "n.json", R"({"name": "n", "version": 1,
+    "state": [{"name": "b", "type": "int", "min": 0, "max": 16383}],
+    "action": [{"name": "c", "type": "int", "min": 0, "max": 1}]})");
+  const auto relation = [&](const std::string& where) {
+    write_bytes(dir / "r.json", R"({"from": "o@1", "to": "n@1", "rules": [
+      {"old": "b", "where": ")" + where +
+                                    R"("}, {"old": "c", "same": "c"}]})");
+    return std::vector<std::string>{"check",           dir.str("n.json"), "--old-schema",
+                                    dir.str("o.json"), "--relation",      dir.str("r.json")};
+  };
+  auto args = relation("(old.b ^ new.b) == 1");  // xor by a new feature: not solved
+  auto r = run(args);
+  ASSERT_EQ(r.code, 0) << r;
+  EXPECT_NE(r.out.find("rules[0] (old: b) is tried at every old value: 268435456 evaluations"),
+            std::string::npos)
+      << r;
+  args.push_back("--json");
+  r = run(args);
+  ASSERT_EQ(r.code, 0) << r;
+  const json unsolved = json::parse(r.out)["relations"][0]["unsolved_rules"];
+  ASSERT_EQ(unsolved.size(), 1u) << r;
+  EXPECT_EQ(unsolved[0]["rule"], "rules[0] (old: b)");
+  EXPECT_EQ(unsolved[0]["evaluations"], 268435456u);
+  for (const std::string solved : {"(old.b ^ 1) == new.b", "old.b == new.b + 3"}) {
+    args = relation(solved);
+    r = run(args);
+    ASSERT_EQ(r.code, 0) << r;
+    EXPECT_EQ(r.out.find("tried at every old value"), std::string::npos) << solved << r;
+    args.push_back("--json");
+    r = run(args);
+    EXPECT_TRUE(json::parse(r.out)["relations"][0]["unsolved_rules"].empty()) << solved << r;
+  }
+}
+
 TEST_F(Commands, CheckReportsRelationErrorsWithFileAndRule) {
   write_bytes(dir / "bad.json", R"({"from": "toy@1", "to": "toy@2", "rules": [
     {"old": "x", "where": "old.x == new.nope"}, {"old": "act", "same": "act"}]})");

@@ -583,6 +583,41 @@ TEST(PredicateSolverTest, SolvesFunctionsOfOneOldFeature) {
   }
 }
 
+// The cost a rule reports: the evaluations of trying every old value where the solver does not
+// bound the predicate, 0 where it does and for rules without a predicate; a separable rule
+// counts only its unsolved parts.
+TEST(PredicateSolverTest, ReportsTheEvaluationsOfUnsolvedRules) {
+  const Schema source = Schema::from_json(
+      R"({"name":"s","version":1,"state":[{"name":"a","type":"int","min":0,"max":99},
+          {"name":"b","type":"int","min":0,"max":999}],
+          "action":[{"name":"c","type":"int","min":0,"max":1}]})",
+      "s.json");
+  const Schema target = Schema::from_json(
+      R"({"name":"t","version":1,"state":[{"name":"a","type":"int","min":0,"max":199},
+          {"name":"b","type":"int","min":0,"max":999}],
+          "action":[{"name":"c","type":"int","min":0,"max":1}]})",
+      "t.json");
+  const auto cost = [&](const std::string& rule_ab) {
+    const Relation rel = Relation::from_json(
+        R"({"from":"s@1","to":"t@1","rules":[)" + rule_ab + R"(,{"old":"c","same":"c"}]})",
+        "r.json", source, target);
+    return std::pair{rel.rule_unsolved_evaluations(0), rel.rule_unsolved_evaluations(1)};
+  };
+  using Costs = std::pair<uint64_t, uint64_t>;
+  EXPECT_EQ(cost(R"({"old":["a","b"],"any":true})"), Costs(0, 0));
+  EXPECT_EQ(cost(R"({"old":"a","where":"old.a == new.a / 2"},{"old":"b","same":"b"})"),
+            Costs(0, 0));
+  // Not solved: 200 values of new.a x 100 of old.a.
+  EXPECT_EQ(cost(R"({"old":"a","where":"(old.a ^ new.a) == 3"},{"old":"b","same":"b"})"),
+            Costs(20000, 0));
+  // A separable joint rule: its unsolved part over a (200 x 100), its solved part over b.
+  EXPECT_EQ(cost(R"({"old":["a","b"],"where":"(old.a ^ new.a) == 3 && old.b == new.b"})"),
+            Costs(20000, 0));
+  // A joint rule that is not separable and not solved: every tuple at every projection.
+  EXPECT_EQ(cost(R"({"old":["a","b"],"where":"(old.a ^ old.b ^ new.a ^ new.b) == 0"})"),
+            Costs(uint64_t{200} * 1000 * 100 * 1000, 0));
+}
+
 // Windows written with abs() or as differences, over a large feature: solved, and equal to the
 // definition (the full enumeration) at every projection.
 // Two old features merged into one new feature: solved for b at each value of a, 2 evaluations

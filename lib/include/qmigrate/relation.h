@@ -63,6 +63,12 @@ class Relation {
   const std::vector<size_t>& rule_new_features(size_t rule) const;
   // The rule's optional "doc" text ("" when it has none).
   const std::string& rule_doc(size_t rule) const;
+  // What tabulating a "where" rule costs when its predicate does not let qmigrate solve it
+  // (docs/reference.md, "Predicate language", Cost): the evaluations of trying every old value
+  // at every combination of the new values it reads, summed over the rule's separable parts
+  // that are not solved (at most UINT64_MAX). 0 when every part is solved, and for "same",
+  // "any" and "table" rules, whose sets are read off directly.
+  uint64_t rule_unsolved_evaluations(size_t rule) const;
 
   // "table" rules (REQUIRES: rule_kind(rule) == kTable).
   size_t table_row_count(size_t rule) const;

@@ -13,6 +13,7 @@
 #include "relation/predicate_solver.h"
 #include "relation/relation_impl.h"
 #include "relation/table_rule.h"
+#include "relation/value_sets.h"
 
 namespace qmigrate {
 
@@ -392,6 +393,10 @@ const std::vector<size_t>& Relation::rule_new_features(size_t rule) const {
   return impl_->rules.at(rule).new_features;
 }
 const std::string& Relation::rule_doc(size_t rule) const { return impl_->rules.at(rule).doc; }
+
+uint64_t Relation::rule_unsolved_evaluations(size_t rule) const {
+  return detail::unsolved_evaluations(impl_->rules.at(rule));
+}
 
 namespace {
 const detail::Rule& table_rule(const Relation::Impl& impl, size_t rule) {

@@ -263,6 +263,41 @@ bool solve_given(const CandidateSolver& solver, const OldFeatures& old, size_t f
   return true;
 }
 
+// How a `where` rule is tabulated: its candidates solved per projection (free_slot empty), or
+// one old feature solved at every tuple of the others (given_tuples of them), or no solver
+// (every old tuple is tried).
+struct SolverChoice {
+  std::optional<CandidateSolver> solver;
+  std::optional<size_t> free_slot;
+  uint64_t given_tuples = 1;
+};
+
+// The candidate tuples solved per projection, when the predicate bounds a feature; else, for a
+// joint rule, one old feature solved at every tuple of the others (`old.a * 16 + old.b ==
+// new.ab`, for b or for a), when it has enough values for that to pay: the largest feature
+// that can be solved.
+SolverChoice choose_solver(const Rule& rule, const CandidateSolver::Box& old_box,
+                           const std::vector<uint64_t>& old_sizes) {
+  SolverChoice choice;
+  const size_t n_old = rule.old_defs.size();
+  const auto new_domains = CandidateSolver::domains_of(rule.new_defs);
+  choice.solver = CandidateSolver::make(rule.program, old_box, new_domains);
+  std::vector<size_t> by_size;  // the largest first, and of equal ones the last
+  for (size_t slot = n_old; n_old > 1 && slot-- > 0;) by_size.push_back(slot);
+  std::stable_sort(by_size.begin(), by_size.end(),
+                   [&](size_t a, size_t b) { return old_sizes[a] > old_sizes[b]; });
+  for (const size_t slot : by_size) {
+    if (choice.solver || old_sizes[slot] < kMinSolvedValues) break;
+    choice.solver = CandidateSolver::make(rule.program, old_box, new_domains, slot);
+    if (choice.solver) {
+      choice.free_slot = slot;
+      for (size_t k = 0; k < n_old; ++k)
+        if (k != slot) choice.given_tuples *= old_sizes[k];
+    }
+  }
+  return choice;
+}
+
 // A table rule by lookup: one pass over the projections in order, walking the sorted rows
 // alongside, so the cost is O(projections + rows) and never a scan of rows per pair. Set ids
 // are in order of first appearance, as fill() gives them.
@@ -406,29 +441,11 @@ RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_ar
       break;
     case Relation::RuleKind::kWhere: {
       const size_t n_old = rule.old_defs.size();
-      // The candidate tuples solved per projection, when the predicate bounds a feature; else,
-      // for a joint rule, one old feature solved at every tuple of the others (`old.a * 16 +
-      // old.b == new.ab`, for b or for a), when it has enough values for that to pay: the
-      // largest feature that can be solved.
-      std::optional<CandidateSolver> solver;
-      std::optional<size_t> free_slot;
-      uint64_t given_tuples = 1;
-      if (solve_predicates) {
-        const auto new_domains = CandidateSolver::domains_of(rule.new_defs);
-        solver = CandidateSolver::make(rule.program, old.box, new_domains);
-        std::vector<size_t> by_size;  // the largest first, and of equal ones the last
-        for (size_t slot = n_old; n_old > 1 && slot-- > 0;) by_size.push_back(slot);
-        std::stable_sort(by_size.begin(), by_size.end(),
-                         [&](size_t a, size_t b) { return old.sizes[a] > old.sizes[b]; });
-        for (const size_t slot : by_size) {
-          if (solver || old.sizes[slot] < kMinSolvedValues) break;
-          solver = CandidateSolver::make(rule.program, old.box, new_domains, slot);
-          if (solver) {
-            free_slot = slot;
-            given_tuples = old.tuples / old.sizes[slot];
-          }
-        }
-      }
+      const SolverChoice choice =
+          solve_predicates ? choose_solver(rule, old.box, old.sizes) : SolverChoice{};
+      const std::optional<CandidateSolver>& solver = choice.solver;
+      const std::optional<size_t>& free_slot = choice.free_slot;
+      const uint64_t given_tuples = choice.given_tuples;
       const uint64_t work = (solver ? 8 * given_tuples : old.tuples) *
                             std::max<uint64_t>(rule.program.code.size(), 1);
       fill(vs, new_sizes, work, arena,
@@ -475,6 +492,27 @@ RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_ar
 }
 
 }  // namespace
+
+uint64_t unsolved_evaluations(const Rule& rule) {
+  if (rule.kind != Relation::RuleKind::kWhere) return 0;
+  if (rule.parts.size() > 1) {
+    uint64_t sum = 0;
+    for (const Rule& part : rule.parts) {
+      const uint64_t n = unsolved_evaluations(part);
+      sum = n > UINT64_MAX - sum ? UINT64_MAX : sum + n;
+    }
+    return sum;
+  }
+  std::vector<uint64_t> old_sizes;
+  for (const Feature& f : rule.old_defs) old_sizes.push_back(f.size());
+  if (choose_solver(rule, CandidateSolver::domains_of(rule.old_defs), old_sizes).solver) return 0;
+  uint64_t evaluations = 1;
+  for (const std::vector<Feature>* features : {&rule.old_defs, &rule.new_defs})
+    for (const Feature& f : *features)
+      evaluations = f.size() != 0 && evaluations > UINT64_MAX / f.size() ? UINT64_MAX
+                                                                         : evaluations * f.size();
+  return evaluations;
+}
 
 std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& source,
                                     [[maybe_unused]] const Schema& target, int threads,

@@ -21,6 +21,8 @@
 
 namespace qmigrate::detail {
 
+struct Rule;  // relation/relation_impl.h
+
 // A list of value sets in two arrays, the offsets of every set end to end and where each set
 // begins, so that a rule with millions of sets (`same` over a large feature) costs two
 // allocations instead of one per set. Set i is (*this)[i].
@@ -126,5 +128,11 @@ struct RuleValueSets {
 std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& source,
                                     const Schema& target, int threads, bool solve_predicates = true,
                                     bool split_rules = false);
+
+// The predicate evaluations of the parts of a `where` rule that the solver does not bound, as
+// tabulate() with split_rules runs them: (combinations of the new values a part reads) x (its
+// old tuples), summed over such parts (at most UINT64_MAX); 0 when every part is solved, and
+// for the other kinds of rule.
+uint64_t unsolved_evaluations(const Rule& rule);
 
 }  // namespace qmigrate::detail
