@@ -72,7 +72,7 @@ inline std::string schema_json(const std::string& name, const std::string& prefi
     } else {
       j["type"] = "int";
       j["min"] = f.min;
-      j["max"] = f.min + f.size - 1;
+      j["max"] = f.min + (f.size - 1);  // min + size may not fit in int64
     }
     doc[i < state_count ? "state" : "action"].push_back(j);
   }

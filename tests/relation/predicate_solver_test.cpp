@@ -570,6 +570,9 @@ TEST(PredicateSolverTest, SolvesFunctionsOfOneOldFeature) {
            "abs(old.b * old.b - new.x) <= 3000",
            "(old.b ^ 1) + new.x == 4000",
            "max(old.b % 100, 50) == new.x % 100",
+           "old.b % 32 == new.x % 32",
+           "old.b % 32 == new.x % 32 && old.b >= new.x / 2",
+           "(old.b % 64 == new.x % 64 || old.b % 64 == (new.x + 1) % 64) && old.b % 3 != 0",
        }) {
     EXPECT_TRUE(
         detail::CandidateSolver::make(detail::compile_predicate(where, scope).program, domains,
@@ -581,6 +584,44 @@ TEST(PredicateSolverTest, SolvesFunctionsOfOneOldFeature) {
     EXPECT_EQ(with[0].set_of_projection, without[0].set_of_projection) << where;
     EXPECT_EQ(with[0].sets, without[0].sets) << where;
   }
+}
+
+// Over one old feature, a lookup may select more runs than kMaxBoxes (a multi-turn encoder
+// read modulo one turn): they are the candidates, intersected with the other bounds by a sweep,
+// up to kMaxRuns.
+TEST(PredicateSolverTest, TakesManyRunsOfOneFeature) {
+  const Feature b{"b", FeatureType::kInt, 0, 4095, {}, "", true};
+  const Feature x{"x", FeatureType::kInt, 0, 31, {}, "", true};
+  const std::vector<Feature> news = {x};
+  detail::PredicateScope scope;
+  scope.old_features = std::span<const Feature>(&b, 1);
+  scope.new_features = news;
+  const std::vector<detail::CandidateSolver::Range> domains = {{0, 4095}}, x_domain = {{0, 31}};
+  const auto boxes_at = [&](const std::string& where, int64_t x_value) {
+    const auto compiled = detail::compile_predicate(where, scope);
+    const auto solver = detail::CandidateSolver::make(compiled.program, domains, x_domain);
+    EXPECT_TRUE(solver) << where;
+    std::vector<int64_t> slots(compiled.program.slot_count(), 0);
+    slots[1] = x_value;
+    std::optional<detail::HoistFaults> faults;
+    compiled.program.prepare(slots.data(), faults);
+    std::vector<detail::CandidateSolver::Box> boxes;
+    EXPECT_TRUE(solver && solver->candidates(slots.data(), boxes)) << where;
+    return boxes;
+  };
+  auto boxes = boxes_at("old.b % 32 == new.x", 5);
+  ASSERT_EQ(boxes.size(), 128u);
+  for (size_t k = 0; k < boxes.size(); ++k)
+    EXPECT_EQ(boxes[k], (detail::CandidateSolver::Box{{int64_t(5 + 32 * k), int64_t(5 + 32 * k)}}));
+  boxes = boxes_at("old.b % 32 == new.x && old.b >= 2000 && old.b < 2100", 7);
+  EXPECT_EQ(boxes, (std::vector<detail::CandidateSolver::Box>{
+                       {{2023, 2023}}, {{2055, 2055}}, {{2087, 2087}}}));
+  // Ranges that nest (an || of a range and one inside it) are merged before the sweep.
+  boxes = boxes_at("(old.b <= 100 || old.b >= 20 && old.b <= 30) && old.b % 32 == new.x", 5);
+  EXPECT_EQ(boxes, (std::vector<detail::CandidateSolver::Box>{{{5, 5}}, {{37, 37}}, {{69, 69}}}));
+  boxes = boxes_at("(old.b % 32 == new.x || old.b % 32 == new.x + 1) && old.b < 100", 3);
+  EXPECT_EQ(boxes, (std::vector<detail::CandidateSolver::Box>{
+                       {{3, 4}}, {{35, 36}}, {{67, 68}}, {{99, 99}}}));
 }
 
 // The cost a rule reports: the evaluations of trying every old value where the solver does not

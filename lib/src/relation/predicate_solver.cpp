@@ -610,6 +610,33 @@ std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::eval(
     if (node.kind == Node::Kind::kOr) {
       out = std::move(*a);
       out.insert(out.end(), b->begin(), b->end());
+    } else if (domains_.size() == 1) {  // ranges: a sweep over both, sorted and disjoint
+      const auto disjoint = [](std::vector<WideBox>& ranges) {
+        std::sort(ranges.begin(), ranges.end());
+        size_t kept = 0;
+        for (size_t k = 0; k < ranges.size(); ++k) {
+          if (kept > 0 && ranges[k][0].first <= ranges[kept - 1][0].second + 1) {
+            ranges[kept - 1][0].second = std::max(ranges[kept - 1][0].second, ranges[k][0].second);
+          } else {
+            if (kept != k) ranges[kept] = std::move(ranges[k]);
+            ++kept;
+          }
+        }
+        ranges.resize(kept);
+      };
+      disjoint(*a);
+      disjoint(*b);
+      for (size_t i = 0, j = 0; i < a->size() && j < b->size();) {
+        const auto& x = (*a)[i][0];
+        const auto& y = (*b)[j][0];
+        const i128 lo = std::max(x.first, y.first), hi = std::min(x.second, y.second);
+        if (lo <= hi) out.push_back(WideBox{{lo, hi}});
+        if (x.second < y.second) {
+          ++i;
+        } else {
+          ++j;
+        }
+      }
     } else {
       for (const WideBox& x : *a)
         for (const WideBox& y : *b) {
@@ -622,7 +649,7 @@ std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::eval(
           if (!empty) out.push_back(std::move(box));
         }
     }
-    if (out.size() > kMaxBoxes) return std::nullopt;
+    if (out.size() > box_limit()) return std::nullopt;
     return out;
   }
   // chain(x) OP t: the range of the chain's value, then its preimage step by step.
@@ -720,7 +747,7 @@ std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::eval(
     box[chain.slot] = {first, last};
     out.push_back(std::move(box));
   }
-  if (out.size() > kMaxBoxes) return std::nullopt;
+  if (out.size() > box_limit()) return std::nullopt;
   return out;
 }
 
@@ -737,7 +764,7 @@ std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::from_index
                                          [](i128 v, int64_t key) { return v < key; });
     const uint32_t begin = index.group_begin[size_t(key_lo - index.keys.begin())];
     const uint32_t end = index.group_begin[size_t(key_hi - index.keys.begin())];
-    if (end - begin > kMaxIndexRuns - runs.size()) return std::nullopt;
+    if (end - begin > kMaxRuns - runs.size()) return std::nullopt;
     runs.insert(runs.end(), index.runs.begin() + begin, index.runs.begin() + end);
   }
   std::sort(runs.begin(), runs.end());
@@ -747,7 +774,7 @@ std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::from_index
     size_t next = k + 1;
     for (; next < runs.size() && runs[next].first <= last + 1; ++next)
       last = std::max(last, runs[next].second);
-    if (out.size() == kMaxBoxes) return std::nullopt;
+    if (out.size() == box_limit()) return std::nullopt;
     WideBox box = whole();
     box[slot] = {i128{index.first} + runs[k].first, i128{index.first} + last};
     out.push_back(std::move(box));

@@ -63,10 +63,13 @@ class CandidateSolver {
 
   // The candidates at the projection whose new and hoisted slots are filled (prepare() without
   // a fault): boxes within the domains, or false when there would be more than kMaxBoxes of
-  // them (then every tuple is a candidate). With one old feature, the boxes are disjoint and
-  // ascending; with more they may overlap.
+  // them (kMaxRuns for a rule over one old feature; then every tuple is a candidate). With one
+  // old feature, the boxes are disjoint and ascending; with more they may overlap.
   bool candidates(const int64_t* slots, std::vector<Box>& out) const;
   static constexpr size_t kMaxBoxes = 64;
+  // Over one old feature the boxes are ranges, intersected by a sweep instead of pairwise, so
+  // more of them pay: `old.b % 1024 == new.a` over 2^18 values of b selects 256 runs.
+  static constexpr size_t kMaxRuns = 4096;
   // The most values tabulated for the functions of one old feature alone in a predicate, in
   // all (a feature of more values is not tabulated; each index costs at most 20 bytes a value).
   static constexpr uint64_t kMaxIndexedValues = uint64_t{1} << 22;
@@ -127,15 +130,15 @@ class CandidateSolver {
 
  private:
   using WideBox = std::vector<std::pair<SolverWide, SolverWide>>;
-  // nullopt: more than kMaxBoxes boxes.
+  // nullopt: more than box_limit() boxes.
   std::optional<std::vector<WideBox>> eval(int node, const int64_t* slots) const;
   // The boxes of the values of old feature `slot` whose function `index` has a result in one
-  // of `results`; nullopt when they would be more than kMaxBoxes.
+  // of `results`; nullopt when they would be more than box_limit() (or the runs collected
+  // before they are merged more than kMaxRuns).
   std::optional<std::vector<WideBox>> from_index(
       const Index& index, size_t slot,
       const std::vector<std::pair<SolverWide, SolverWide>>& results) const;
-  // The most runs of an index a comparison collects before they are merged.
-  static constexpr size_t kMaxIndexRuns = 4096;
+  size_t box_limit() const { return domains_.size() == 1 ? kMaxRuns : kMaxBoxes; }
   int64_t term_value(const Term& term, const int64_t* slots) const;
   WideBox whole() const;
 
