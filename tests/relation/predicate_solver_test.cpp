@@ -423,6 +423,15 @@ Schema one_state_schema(const std::string& id, const std::string& name, int64_t 
                            id + ".json");
 }
 
+// tabulate() with the solver gives the sets of the full enumeration, on `threads` threads.
+void expect_solver_agrees(const Relation& rel, const Schema& source, const Schema& target,
+                          int threads, const std::string& where) {
+  const auto with = detail::tabulate(rel, source, target, threads, true);
+  const auto without = detail::tabulate(rel, source, target, threads, false);
+  EXPECT_EQ(with[0].set_of_projection, without[0].set_of_projection) << where;
+  EXPECT_EQ(with[0].sets, without[0].sets) << where;
+}
+
 // A relation from s@1 to t@1: old b by `where`, c the same.
 Relation b_relation(const std::string& where, const Schema& source, const Schema& target) {
   const std::string text = R"({"from":"s@1","to":"t@1","rules":[{"old":"b","where":")" + where +
@@ -484,10 +493,7 @@ TEST(PredicateSolverTest, KeepsEveryPathOfAShortCircuit) {
            "(old.b < 2 || old.b > 8) && (old.b == new.x || old.b == new.x + 5)",
        }) {
     const Relation rel = b_relation(where, source, target);
-    const auto with = detail::tabulate(rel, source, target, 1, true);
-    const auto without = detail::tabulate(rel, source, target, 1, false);
-    EXPECT_EQ(with[0].set_of_projection, without[0].set_of_projection) << where;
-    EXPECT_EQ(with[0].sets, without[0].sets) << where;
+    expect_solver_agrees(rel, source, target, 1, where);
   }
 }
 
@@ -579,10 +585,7 @@ TEST(PredicateSolverTest, SolvesFunctionsOfOneOldFeature) {
                                       detail::CandidateSolver::domains_of(scope.new_features)))
         << where;
     const Relation rel = b_relation(where, source, target);
-    const auto with = detail::tabulate(rel, source, target, 2, true);
-    const auto without = detail::tabulate(rel, source, target, 2, false);
-    EXPECT_EQ(with[0].set_of_projection, without[0].set_of_projection) << where;
-    EXPECT_EQ(with[0].sets, without[0].sets) << where;
+    expect_solver_agrees(rel, source, target, 2, where);
   }
 }
 
@@ -700,10 +703,7 @@ TEST(PredicateSolverTest, SolvesAMergeOfTwoOldFeatures) {
         Relation::from_json(R"({"from":"s@1","to":"t@1","rules":[{"old":["a","b"],"where":")" +
                                 where + R"("},{"old":"c","same":"c"}]})",
                             "merge.json", source, target);
-    const auto with = detail::tabulate(rel, source, target, 1, true);
-    const auto without = detail::tabulate(rel, source, target, 1, false);
-    EXPECT_EQ(with[0].set_of_projection, without[0].set_of_projection) << where;
-    EXPECT_EQ(with[0].sets, without[0].sets) << where;
+    expect_solver_agrees(rel, source, target, 1, where);
   }
   // A product of two given values that may overflow is not a term: not solved.
   const auto product = detail::compile_predicate("old.b + old.a * new.ab == 7", scope);
@@ -723,10 +723,7 @@ TEST(PredicateSolverTest, SolvesWindowsWrittenAsDistances) {
         "min(old.b, 400) == min(new.b2, 400)", "max(old.b - 1, 0) <= new.b2 && new.b2 <= old.b + 1",
         "max(new.b2, min(old.b, 900)) == 900"}) {
     const Relation rel = b_relation(where, source, target);
-    const auto with = detail::tabulate(rel, source, target, 1, true);
-    const auto without = detail::tabulate(rel, source, target, 1, false);
-    EXPECT_EQ(with[0].set_of_projection, without[0].set_of_projection) << where;
-    EXPECT_EQ(with[0].sets, without[0].sets) << where;
+    expect_solver_agrees(rel, source, target, 1, where);
   }
 }
 
