@@ -55,32 +55,47 @@ nlohmann::json schema_json(const fs::path& file, const Schema& s) {
 // (about a second and more).
 constexpr uint64_t kSlowEvaluations = 100'000'000;
 
-nlohmann::json relation_json(const fs::path& file, const Relation& r) {
-  nlohmann::json unsolved = nlohmann::json::array();
+// A rule tried at every old value: its label and predicate evaluations.
+struct UnsolvedRule {
+  std::string label;
+  uint64_t evaluations = 0;
+};
+
+// Asked once per relation: the answer makes the rule's solver (and may tabulate its functions).
+std::vector<UnsolvedRule> unsolved_rules(const Relation& r) {
+  std::vector<UnsolvedRule> out;
   for (size_t k = 0; k < r.rule_count(); ++k) {
     if (const uint64_t n = r.rule_unsolved_evaluations(k); n > 0)
-      unsolved.push_back({{"rule", r.rule_label(k)}, {"evaluations", n}});
+      out.push_back({r.rule_label(k), n});
   }
+  return out;
+}
+
+nlohmann::json relation_json(const fs::path& file, const Relation& r,
+                             const std::vector<UnsolvedRule>& unsolved) {
+  nlohmann::json rules = nlohmann::json::array();
+  for (const UnsolvedRule& u : unsolved)
+    rules.push_back({{"rule", u.label}, {"evaluations", u.evaluations}});
   return {{"file", file.string()},
           {"from", r.from_id()},
           {"to", r.to_id()},
           {"rules", r.rule_count()},
-          {"unsolved_rules", unsolved}};
+          {"unsolved_rules", rules}};
 }
 
 // The relation's line, and one for each rule that will be slow to tabulate.
 std::vector<std::string> relation_lines(const fs::path& file, const Relation& r,
+                                        const std::vector<UnsolvedRule>& unsolved,
                                         const std::string& suffix) {
   std::vector<std::string> lines{file.string() + ": relation " + r.from_id() + " -> " + r.to_id() +
                                  " is valid: " + std::to_string(r.rule_count()) +
                                  (r.rule_count() == 1 ? " rule" : " rules") + suffix};
-  for (size_t k = 0; k < r.rule_count(); ++k) {
-    if (const uint64_t n = r.rule_unsolved_evaluations(k); n >= kSlowEvaluations) {
-      lines.push_back(file.string() + ": " + r.rule_label(k) +
-                      " is tried at every old value: " + std::to_string(n) +
-                      " evaluations of its predicate (slow; see \"Cost\" in docs/reference.md for "
-                      "the forms that are solved)");
-    }
+  for (const UnsolvedRule& u : unsolved) {
+    if (u.evaluations < kSlowEvaluations) continue;
+    lines.push_back(file.string() + ": " + u.label +
+                    " is tried at every old value: " + std::to_string(u.evaluations) +
+                    " evaluations of its predicate (slow; see \"Cost\" in docs/reference.md for "
+                    "the forms that are solved)");
   }
   return lines;
 }
@@ -90,8 +105,11 @@ std::vector<std::string> relation_lines(const fs::path& file, const Relation& r,
 void add_chain(const RelationChain& chain, const std::string& suffix, nlohmann::json& doc,
                std::vector<std::string>& lines) {
   for (size_t k = 0; k < chain.relations.size(); ++k) {
-    doc["relations"].push_back(relation_json(chain.relation_files[k], chain.relations[k]));
-    for (std::string& line : relation_lines(chain.relation_files[k], chain.relations[k], suffix))
+    const std::vector<UnsolvedRule> unsolved = unsolved_rules(chain.relations[k]);
+    doc["relations"].push_back(
+        relation_json(chain.relation_files[k], chain.relations[k], unsolved));
+    for (std::string& line :
+         relation_lines(chain.relation_files[k], chain.relations[k], unsolved, suffix))
       lines.push_back(std::move(line));
   }
   if (chain.relations.size() < 2) return;

@@ -40,6 +40,30 @@ struct Abs {
   size_t from = 0;
 };
 
+// The index of a function whose value at domain value first + i is values[i]: the values
+// grouped by result, each group as its runs of consecutive values.
+CandidateSolver::Index index_of(const std::vector<int64_t>& values, int64_t first) {
+  std::vector<uint32_t> order(values.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = uint32_t(i);
+  std::stable_sort(order.begin(), order.end(),
+                   [&](uint32_t x, uint32_t y) { return values[x] < values[y]; });
+  CandidateSolver::Index index;
+  index.first = first;
+  for (const uint32_t offset : order) {
+    const int64_t key = values[offset];
+    if (index.keys.empty() || index.keys.back() != key) {
+      index.keys.push_back(key);
+      index.group_begin.push_back(uint32_t(index.runs.size()));
+    } else if (index.runs.back().second + 1 == offset) {
+      index.runs.back().second = offset;  // the group's values ascend within it
+      continue;
+    }
+    index.runs.emplace_back(offset, offset);
+  }
+  index.group_begin.push_back(uint32_t(index.runs.size()));
+  return index;
+}
+
 // A path reaching a jump target: the stack there and what it contributes to the truth of the
 // top (kNone on the short-circuit path of &&, whose value is false).
 struct Arrival {
@@ -478,25 +502,7 @@ class SolverBuilder {
     } catch (const EvalFault&) {
       return std::nullopt;
     }
-    // The index: the values grouped by result, each group as its runs of consecutive values.
-    std::vector<uint32_t> order(values.size());
-    for (size_t i = 0; i < order.size(); ++i) order[i] = uint32_t(i);
-    std::stable_sort(order.begin(), order.end(),
-                     [&](uint32_t x, uint32_t y) { return values[x] < values[y]; });
-    CandidateSolver::Index index;
-    index.first = domain.first;
-    for (const uint32_t offset : order) {
-      const int64_t key = values[offset];
-      if (index.keys.empty() || index.keys.back() != key) {
-        index.keys.push_back(key);
-        index.group_begin.push_back(uint32_t(index.runs.size()));
-      } else if (index.runs.back().second + 1 == offset) {
-        index.runs.back().second = offset;  // the group's values ascend within it
-        continue;
-      }
-      index.runs.emplace_back(offset, offset);
-    }
-    index.group_begin.push_back(uint32_t(index.runs.size()));
+    CandidateSolver::Index index = index_of(values, domain.first);
     CandidateSolver::Chain chain;
     chain.slot = size_t(slot);
     chain.index = int(solver_.indexes_.size());
