@@ -662,8 +662,6 @@ TEST(PredicateSolverTest, ReportsTheEvaluationsOfUnsolvedRules) {
             Costs(uint64_t{200} * 1000 * 100 * 1000, 0));
 }
 
-// Windows written with abs() or as differences, over a large feature: solved, and equal to the
-// definition (the full enumeration) at every projection.
 // Two old features merged into one new feature: solved for b at each value of a, 2 evaluations
 // of the predicate per value of a where there were |b| (and the same sets).
 TEST(PredicateSolverTest, SolvesAMergeOfTwoOldFeatures) {
@@ -713,6 +711,8 @@ TEST(PredicateSolverTest, SolvesAMergeOfTwoOldFeatures) {
   EXPECT_TRUE(detail::CandidateSolver::make(product.program, domains, new_domains, 1));
 }
 
+// Windows written with abs() or as differences, over a large feature: solved, and equal to the
+// definition (the full enumeration) at every projection.
 TEST(PredicateSolverTest, SolvesWindowsWrittenAsDistances) {
   const Schema source = one_state_schema("s", "b", -5, 1000);
   const Schema target = one_state_schema("t", "b2", 0, 1200);
