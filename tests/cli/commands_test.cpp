@@ -73,7 +73,7 @@ TEST_F(Commands, CheckNamesTheRulesTriedAtEveryOldValue) {
     return std::vector<std::string>{"check",           dir.str("n.json"), "--old-schema",
                                     dir.str("o.json"), "--relation",      dir.str("r.json")};
   };
-  auto args = relation("(old.b ^ new.b) == 1");  // xor by a new feature: not solved
+  auto args = relation("(old.b & new.b) == 1");  // & with a new feature: not solved
   auto r = run(args);
   ASSERT_EQ(r.code, 0) << r;
   EXPECT_NE(r.out.find("rules[0] (old: b) is tried at every old value: 268435456 evaluations"),
@@ -86,7 +86,8 @@ TEST_F(Commands, CheckNamesTheRulesTriedAtEveryOldValue) {
   ASSERT_EQ(unsolved.size(), 1u) << r;
   EXPECT_EQ(unsolved[0]["rule"], "rules[0] (old: b)");
   EXPECT_EQ(unsolved[0]["evaluations"], 268435456u);
-  for (const std::string solved : {"(old.b ^ 1) == new.b", "old.b == new.b + 3"}) {
+  for (const std::string solved :
+       {"(old.b ^ 1) == new.b", "old.b == new.b + 3", "(old.b ^ new.b) == 1"}) {
     args = relation(solved);
     r = run(args);
     ASSERT_EQ(r.code, 0) << r;

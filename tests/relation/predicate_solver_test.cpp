@@ -65,7 +65,8 @@ RC_GTEST_PROP(PredicateSolver, EqualsTheFullEnumerationOnRandomRelations, ()) {
 // Predicates of the shapes the solver reads, over the old features old.o0 .. old.o<n-1> (ints of
 // up to 40 values, from -20..20 on, or near INT64_MIN or INT64_MAX so that arithmetic may
 // overflow) and the new ints: comparisons of an old feature through + - * / << >> and negation by
-// constants (zero among them), + and - by new features, abs(), and functions of the old value
+// constants (zero among them), + - * / % ^ by new features and hoisted values, % and ^ by
+// constants, abs(), and functions of the old value
 // alone (% ^ & popcount bit, products with itself), with constants, new features
 // and hoisted expressions (which may fault), combined by && || ! ?: and mixed with any other
 // predicate.
@@ -153,7 +154,20 @@ class SolvableGen {
           return "(" + x + " ^ (" + x + " >> 1))";
       }
     }
-    switch (*any_in(0, ints.empty() ? 10 : 14)) {
+    switch (*any_in(0, ints.empty() ? 10 : 20)) {
+      case 14:  // steps by a new feature or a hoisted value (which may be zero, or fault)
+        return "(" + x + " ^ " + *rc::gen::elementOf(ints) + ")";
+      case 15:
+        return x + " * " + *rc::gen::elementOf(ints);
+      case 16:
+        return x + (*rc::gen::arbitrary<bool>() ? " / " : " % ") + "(" + *rc::gen::elementOf(ints) +
+               " + " + k + ")";
+      case 17:
+        return x + " % " + k;  // a step when x is no function of the old value alone
+      case 18:
+        return "(" + x + " ^ " + k + ")";
+      case 19:
+        return x + " + " + *rc::gen::elementOf(ints) + " % " + std::to_string(*any_in(1, 5));
       case 8:
         return "abs" + x;
       case 9:
@@ -520,11 +534,19 @@ TEST(PredicateSolverTest, GivesUpWhereItCannotBoundOrProve) {
   EXPECT_TRUE(solves("old.b == new.x || old.b % 3 == 1"));       // a condition on old.b alone
   EXPECT_TRUE(solves("(old.b ^ 3) == new.x"));                   // a function of old.b alone
   EXPECT_TRUE(solves("old.b * old.b == new.x"));
-  EXPECT_TRUE(solves("(old.b ^ 3) + new.x == 1"));   // a step on a function of old.b
-  EXPECT_FALSE(solves("(old.b ^ new.x) == 1"));      // a function of old.b and a new feature
-  EXPECT_FALSE(solves("old.b / new.x == 1"));        // may divide by zero
-  EXPECT_FALSE(solves("old.b * new.x == 1"));        // a product not by a constant
-  EXPECT_FALSE(solves("old.b + (new.x + 1) == 1"));  // by a hoisted value, of unknown range
+  EXPECT_TRUE(solves("(old.b ^ 3) + new.x == 1"));  // a step on a function of old.b
+  EXPECT_TRUE(solves("(old.b ^ new.x) == 1"));      // a step by a new feature
+  EXPECT_FALSE(solves("(old.b & new.x) == 1"));     // a function of old.b and new.x, no step
+  EXPECT_TRUE(solves("old.b * new.x == 1"));
+  EXPECT_FALSE(solves("old.b / new.x == 1"));  // may divide by zero
+  EXPECT_FALSE(solves("old.b % new.x == 1"));
+  EXPECT_TRUE(solves("old.b / (new.x + 1) == 1"));  // by a hoisted value, never zero
+  EXPECT_TRUE(solves("(old.b + new.x) % (new.x - 10) == 1"));
+  EXPECT_TRUE(solves("old.b + (new.x + 1) == 1"));
+  // A hoisted value's range is found by running it at every value of the new features it reads,
+  // up to a budget; beyond it, the range is unknown.
+  EXPECT_FALSE(solves("old.b + (new.x + 1) == 1", int64_t{1} << 20));
+  EXPECT_TRUE(solves("old.b + new.x == 1", int64_t{1} << 20));  // a feature's range is its domain
   EXPECT_FALSE(solves("old.b + new.x == 1", std::numeric_limits<int64_t>::max()));  // overflows
   EXPECT_FALSE(solves("old.b / 0 == new.x"));  // faults everywhere
   EXPECT_FALSE(solves("old.b % 0 == new.x"));
@@ -540,10 +562,11 @@ TEST(PredicateSolverTest, GivesUpWhereItCannotBoundOrProve) {
         .has_value();
   };
   const auto most = int64_t(detail::CandidateSolver::kMaxIndexedValues);
-  EXPECT_TRUE(solves_over("(old.b ^ 1) == new.x", 0, most - 1));
-  EXPECT_FALSE(solves_over("(old.b ^ 1) == new.x", 0, most));
-  EXPECT_TRUE(solves_over("((old.b ^ 1) ^ 2) == new.x", 0, most / 2 - 1));  // in all
-  EXPECT_FALSE(solves_over("((old.b ^ 1) ^ 2) == new.x", 0, most / 2));
+  EXPECT_TRUE(solves_over("(old.b & 6) == new.x", 0, most - 1));
+  EXPECT_FALSE(solves_over("(old.b & 6) == new.x", 0, most));
+  EXPECT_TRUE(solves_over("((old.b & 7) | 2) == new.x", 0, most / 2 - 1));  // in all
+  EXPECT_FALSE(solves_over("((old.b & 7) | 2) == new.x", 0, most / 2));
+  EXPECT_TRUE(solves_over("(old.b ^ 1) == new.x", 0, most));  // ^ by a constant is also a step
   EXPECT_TRUE(solves_over("old.b * old.b == new.x", 3037000400, 3037000499));
   EXPECT_FALSE(solves_over("old.b * old.b == new.x", 3037000400, 3037000500));  // overflows
 }
@@ -652,14 +675,17 @@ TEST(PredicateSolverTest, ReportsTheEvaluationsOfUnsolvedRules) {
   EXPECT_EQ(cost(R"({"old":"a","where":"old.a == new.a / 2"},{"old":"b","same":"b"})"),
             Costs(0, 0));
   // Not solved: 200 values of new.a x 100 of old.a.
-  EXPECT_EQ(cost(R"({"old":"a","where":"(old.a ^ new.a) == 3"},{"old":"b","same":"b"})"),
+  EXPECT_EQ(cost(R"({"old":"a","where":"(old.a & new.a) == 3"},{"old":"b","same":"b"})"),
             Costs(20000, 0));
   // A separable joint rule: its unsolved part over a (200 x 100), its solved part over b.
-  EXPECT_EQ(cost(R"({"old":["a","b"],"where":"(old.a ^ new.a) == 3 && old.b == new.b"})"),
+  EXPECT_EQ(cost(R"({"old":["a","b"],"where":"(old.a & new.a) == 3 && old.b == new.b"})"),
             Costs(20000, 0));
   // A joint rule that is not separable and not solved: every tuple at every projection.
-  EXPECT_EQ(cost(R"({"old":["a","b"],"where":"(old.a ^ old.b ^ new.a ^ new.b) == 0"})"),
+  EXPECT_EQ(cost(R"({"old":["a","b"],"where":"(old.a & old.b & new.a & new.b) == 0"})"),
             Costs(uint64_t{200} * 1000 * 100 * 1000, 0));
+  // Solved at each value of a: b ^ a ^ new.a ^ new.b is a step on b by a given term.
+  EXPECT_EQ(cost(R"({"old":["a","b"],"where":"(old.a ^ old.b ^ new.a ^ new.b) == 0"})"),
+            Costs(0, 0));
 }
 
 // Two old features merged into one new feature: solved for b at each value of a, 2 evaluations
@@ -724,6 +750,52 @@ TEST(PredicateSolverTest, SolvesWindowsWrittenAsDistances) {
         "max(new.b2, min(old.b, 900)) == 900"}) {
     const Relation rel = b_relation(where, source, target);
     expect_solver_agrees(rel, source, target, 1, where);
+  }
+}
+
+// Steps on old.b by a new feature or a hoisted value that the solver inverts beside + and -:
+// a product, a quotient and a remainder by one that is never zero, and an exclusive or (a
+// sensor's offset on a circular scale, a calibration mask, a gear's ratio). Solved, and equal to
+// the definition at every projection, with remainders and quotients of both signs.
+TEST(PredicateSolverTest, SolvesStepsByNewFeatures) {
+  const Schema source = one_state_schema("s", "b", -300, 2000);
+  const Schema target = Schema::from_json(
+      R"({"name":"t","version":1,"state":[{"name":"x","type":"int","min":-3,"max":40},
+          {"name":"m","type":"int","min":0,"max":15}],
+          "action":[{"name":"c","type":"int","min":0,"max":1}]})",
+      "t.json");
+  const Feature& f = source.features()[0];
+  detail::PredicateScope scope;
+  scope.old_features = std::span<const Feature>(&f, 1);
+  scope.new_features = target.features();
+  const std::vector<detail::CandidateSolver::Range> domains = {{-300, 2000}};
+  for (const std::string where : {
+           "(old.b + new.m) % 36 == new.x",
+           "(old.b - new.m) % 7 == new.x % 7 - 3",
+           "old.b % (new.m + 1) == new.x % 3",
+           "old.b % (new.m - 16) == -new.x",
+           "(old.b + new.m * 100) % 64 >= new.x && (old.b + new.m * 100) % 64 <= new.x + 2",
+           "(old.b ^ new.m) == new.x",
+           "(old.b ^ new.m) >= new.x && (old.b ^ new.m) < new.x + 5",
+           "((old.b + new.m) ^ -8) == new.x - 10",
+           "(old.b ^ new.x) + new.m == 20 || old.b == -300",
+           "old.b * new.m == new.x",
+           "old.b * (new.m - 7) <= new.x && old.b > 0 && old.b < 50",
+           "old.b / (new.m + 1) == new.x",
+           "old.b / (new.m - 20) == new.x",
+           "old.b + new.m % 4 == new.x",
+           "abs((old.b + new.m) % 64 - new.x) <= 1",
+           "((old.b + new.m) % 100 ^ 5) == new.x",
+       }) {
+    EXPECT_TRUE(
+        detail::CandidateSolver::make(detail::compile_predicate(where, scope).program, domains,
+                                      detail::CandidateSolver::domains_of(scope.new_features)))
+        << where;
+    const std::string text = R"({"from":"s@1","to":"t@1","rules":[{"old":"b","where":")" + where +
+                             R"("},{"old":"c","same":"c"}]})";
+    const Relation rel = Relation::from_json(text, "r.json", source, target);
+    EXPECT_EQ(rel.rule_unsolved_evaluations(0), 0u) << where;
+    expect_solver_agrees(rel, source, target, 2, where);
   }
 }
 

@@ -8,6 +8,7 @@ namespace qmigrate::detail {
 namespace {
 
 using i128 = SolverWide;
+__extension__ typedef unsigned __int128 u128;
 constexpr int kAll = -1;   // a node: every value
 constexpr int kNone = -2;  // a node: no value (a path on which the value is false)
 
@@ -23,6 +24,42 @@ i128 ceil_div(i128 a, i128 b) {
 }
 bool fits(i128 v) {
   return v >= std::numeric_limits<int64_t>::min() && v <= std::numeric_limits<int64_t>::max();
+}
+
+// The x in [in_lo, in_hi] with x % m in [lo, hi] (m > 0; the remainder takes x's sign), as one
+// run per period of m that holds some: x = q * m + r, q truncated toward zero.
+void mod_preimage(i128 lo, i128 hi, i128 m, i128 in_lo, i128 in_hi,
+                  std::vector<std::pair<i128, i128>>& out) {
+  // The x in [from, to], all of one sign, whose remainder is in [r_lo, r_hi].
+  const auto periods = [&](i128 from, i128 to, i128 r_lo, i128 r_hi) {
+    if (from > to || r_lo > r_hi) return;
+    if (r_hi - r_lo == m - 1) {  // every remainder of that sign
+      out.emplace_back(from, to);
+      return;
+    }
+    for (i128 q = from / m; q <= to / m; ++q)
+      if (const i128 a = std::max(q * m + r_lo, from), b = std::min(q * m + r_hi, to); a <= b)
+        out.emplace_back(a, b);
+  };
+  periods(std::max(in_lo, i128{0}), in_hi, std::max(lo, i128{0}), std::min(hi, m - 1));
+  periods(in_lo, std::min(in_hi, i128{-1}), std::max(lo, 1 - m), std::min(hi, i128{0}));
+}
+
+// The x with x ^ c in [lo, hi] (within int64): [lo, hi] as aligned blocks of the offset-binary
+// order (v ^ 2^63 as unsigned, which orders as v does), each of which is the image of a block of
+// x under ^ c, so at most 128 runs.
+void xor_preimage(i128 lo, i128 hi, int64_t c, std::vector<std::pair<i128, i128>>& out) {
+  constexpr uint64_t kSign = uint64_t{1} << 63;
+  const auto offset = [](i128 v) { return u128(uint64_t(int64_t(v)) ^ kSign); };
+  const auto value = [](u128 u) { return i128{int64_t(uint64_t(u) ^ kSign)}; };
+  for (u128 from = offset(lo), to = offset(hi); from <= to;) {
+    int bits = from == 0 ? 64 : __builtin_ctzll(uint64_t(from));
+    while (from + (u128{1} << bits) - 1 > to) --bits;
+    const u128 size = u128{1} << bits;
+    const u128 base = u128((uint64_t(from) ^ uint64_t(c)) & ~uint64_t(size - 1));
+    out.emplace_back(value(base), value(base + size - 1));
+    from += size;
+  }
 }
 
 // What the abstract interpretation knows of a stack value.
@@ -177,9 +214,10 @@ class SolverBuilder {
   }
 
   // The values a term takes: a constant's, a new or given feature's domain, an expression's
-  // range; nullopt for a hoisted one.
-  std::optional<std::pair<i128, i128>> term_range(const Term& term) const {
+  // range, a hoisted subexpression's (hoisted_range()).
+  std::optional<std::pair<i128, i128>> term_range(const Term& term) {
     if (term.kind == Term::Kind::kConst) return std::pair<i128, i128>{term.value, term.value};
+    if (term.kind == Term::Kind::kHoisted) return hoisted_range(size_t(term.value));
     if (term.kind == Term::Kind::kExpr) {
       const CandidateSolver::Expr& e = solver_.exprs_[size_t(term.value)];
       return std::pair<i128, i128>{e.lo, e.hi};
@@ -198,6 +236,54 @@ class SolverBuilder {
     return std::nullopt;
   }
 
+  // The values hoisted subexpression h takes where it does not fault (a projection where one
+  // faults is enumerated in full), found by running it at every combination of the new features
+  // it reads: nullopt when those are more than the builder's budget of kMaxHoistedRuns, or when
+  // it faults at all of them. Computed once per subexpression.
+  std::optional<std::pair<i128, i128>> hoisted_range(size_t h) {
+    if (h >= program_.hoisted.size()) return std::nullopt;
+    if (hoisted_ranges_.size() < program_.hoisted.size())
+      hoisted_ranges_.resize(program_.hoisted.size());
+    if (hoisted_ranges_[h]) return *hoisted_ranges_[h];
+    std::optional<std::pair<i128, i128>>& range = hoisted_ranges_[h].emplace();
+    const Program& code = program_.hoisted[h];
+    const size_t first_new = solver_.domains_.size();
+    std::vector<size_t> reads;
+    for (const Instr& in : code.code)
+      if (in.op == OpCode::kLoad) reads.push_back(size_t(in.arg));
+    std::sort(reads.begin(), reads.end());
+    reads.erase(std::unique(reads.begin(), reads.end()), reads.end());
+    i128 count = 1;
+    for (const size_t slot : reads) {
+      if (slot < first_new || slot - first_new >= solver_.new_domains_.size()) return range;
+      const auto& d = solver_.new_domains_[slot - first_new];
+      count *= i128{d.second} - d.first + 1;
+      if (count > i128{kMaxHoistedRuns - hoisted_runs_}) return range;
+    }
+    hoisted_runs_ += uint64_t(count);
+    std::vector<int64_t> slots(program_.slot_count(), 0);
+    for (const size_t slot : reads) slots[slot] = solver_.new_domains_[slot - first_new].first;
+    for (;;) {
+      try {
+        const i128 v = code.run(slots.data(), nullptr);
+        range = range ? std::pair<i128, i128>{std::min(range->first, v), std::max(range->second, v)}
+                      : std::pair<i128, i128>{v, v};
+      } catch (const EvalFault&) {
+      }
+      size_t k = 0;  // the next combination, the first feature fastest
+      for (; k < reads.size(); ++k) {
+        const auto& d = solver_.new_domains_[reads[k] - first_new];
+        if (slots[reads[k]] < d.second) {
+          ++slots[reads[k]];
+          break;
+        }
+        slots[reads[k]] = d.first;
+      }
+      if (k == reads.size()) return range;
+    }
+  }
+  static constexpr uint64_t kMaxHoistedRuns = uint64_t{1} << 18;
+
   // A new chain: `base` (or old.X itself) followed by `op c`; false when it may fault for some
   // value of the old feature and of c.
   bool extend(const Abs& base, Step step, Abs& out) {
@@ -205,9 +291,7 @@ class SolverBuilder {
     const auto by = term_range(step.by);
     if (!by) return false;
     const i128 lo = chain.out_lo, hi = chain.out_hi, c = by->first, c_hi = by->second;
-    if (c != c_hi && step.op != OpCode::kAdd && step.op != OpCode::kSub &&
-        step.op != OpCode::kNeg && step.op != OpCode::kMin && step.op != OpCode::kMax)
-      return false;
+    if (c != c_hi && (step.op == OpCode::kShl || step.op == OpCode::kShr)) return false;
     i128 a = 0, b = 0;
     switch (step.op) {
       case OpCode::kAdd:
@@ -230,13 +314,33 @@ class SolverBuilder {
       case OpCode::kMax:
         a = std::max(lo, c), b = std::max(hi, c_hi);
         break;
-      case OpCode::kMul:
-        a = lo * c, b = hi * c;
+      case OpCode::kMul:  // the extremes are at the corners
+        a = std::min({lo * c, lo * c_hi, hi * c, hi * c_hi});
+        b = std::max({lo * c, lo * c_hi, hi * c, hi * c_hi});
         break;
-      case OpCode::kDiv:
-        if (c == 0 || (c == -1 && lo == std::numeric_limits<int64_t>::min())) return false;
-        a = lo / c, b = hi / c;
+      case OpCode::kDiv:  // monotone in x, and in c of one sign: the extremes at the corners
+        if (c <= 0 && c_hi >= 0) return false;
+        if (c <= -1 && c_hi >= -1 && lo == std::numeric_limits<int64_t>::min()) return false;
+        a = std::min({lo / c, lo / c_hi, hi / c, hi / c_hi});
+        b = std::max({lo / c, lo / c_hi, hi / c, hi / c_hi});
         break;
+      case OpCode::kMod: {  // |x % c| < |c|, with x's sign; the preimage is a run per period
+        if (c <= 0 && c_hi >= 0) return false;
+        const i128 most = std::max(c < 0 ? -c : c, c_hi < 0 ? -c_hi : c_hi);
+        const i128 least = std::min(c < 0 ? -c : c, c_hi < 0 ? -c_hi : c_hi);
+        if ((hi - lo) / least + 2 > i128{CandidateSolver::kMaxRuns}) return false;
+        a = lo < 0 ? std::max(lo, 1 - most) : 0;
+        b = hi > 0 ? std::min(hi, most - 1) : 0;
+        break;
+      }
+      case OpCode::kBitXor: {  // never faults; x and c in [-2^w, 2^w) give x ^ c there too
+        int w = 0;
+        for (const i128 v : {lo, hi, c, c_hi})
+          while (v < -(i128{1} << w) || v >= (i128{1} << w)) ++w;
+        a = lo < 0 || c < 0 ? -(i128{1} << w) : 0;
+        b = (i128{1} << w) - 1;
+        break;
+      }
       case OpCode::kShl:
         if (c < 0 || c > 63) return false;
         a = lo * (i128{1} << int(c)), b = hi * (i128{1} << int(c));
@@ -407,15 +511,29 @@ class SolverBuilder {
       }
       case OpCode::kBitAnd:
       case OpCode::kBitXor:
-      case OpCode::kBitOr: {
-        const auto fn = tabulated();
-        stack.push_back(fn ? *fn : Abs{});
+      case OpCode::kBitOr: {  // never fault
+        Abs out;
+        if (const auto fn = tabulated()) {
+          out = *fn;
+        } else if (in.op == OpCode::kBitXor && a.kind == Abs::Kind::kOld && is_term(b) &&
+                   extend(a, Step{in.op, b.term}, out)) {  // x ^ t, by a term of known range
+          out = pure_as(out, a, b);
+        } else if (in.op == OpCode::kBitXor && b.kind == Abs::Kind::kOld && is_term(a) &&
+                   extend(b, Step{in.op, a.term}, out)) {
+          out = pure_as(out, a, b);
+        }
+        stack.push_back(out);
         return true;
       }
       case OpCode::kMod:  // faults only on a zero divisor
       case OpCode::kBit:  // faults only on an index outside 0..63
         if (const auto fn = tabulated()) {
           stack.push_back(*fn);
+          return true;
+        }
+        if (Abs out; in.op == OpCode::kMod && a.kind == Abs::Kind::kOld && is_term(b) &&
+                     extend(a, Step{in.op, b.term}, out)) {  // by a term that is never 0
+          stack.push_back(pure_as(out, a, b));
           return true;
         }
         if (!is_const(b)) return false;
@@ -431,12 +549,12 @@ class SolverBuilder {
       case OpCode::kShr: {
         Abs out;
         const bool additive = in.op == OpCode::kAdd || in.op == OpCode::kSub;
+        const bool shift = in.op == OpCode::kShl || in.op == OpCode::kShr;
         bool ok = false;
-        if (a.kind == Abs::Kind::kOld && (is_const(b) || (additive && is_term(b)))) {
-          ok = extend(a, Step{in.op, b.term}, out);  // x op c, x + t, x - t
-        } else if (b.kind == Abs::Kind::kOld && is_term(a) &&
-                   (additive || (in.op == OpCode::kMul && is_const(a)))) {
-          // c + x, c * x; c - x is the chain's kNeg step by c.
+        if (a.kind == Abs::Kind::kOld && (is_const(b) || (!shift && is_term(b)))) {
+          ok = extend(a, Step{in.op, b.term}, out);  // x op c, and x + - * / t
+        } else if (b.kind == Abs::Kind::kOld && is_term(a) && (additive || in.op == OpCode::kMul)) {
+          // t + x, t * x; t - x is the chain's kNeg step by t.
           const OpCode op = in.op == OpCode::kSub ? OpCode::kNeg : in.op;
           ok = extend(b, Step{op, a.term}, out);
         } else if (is_term(a) && is_term(b) && solver_.free_slot_ &&
@@ -567,6 +685,9 @@ class SolverBuilder {
   const Program& program_;
   CandidateSolver solver_;
   std::vector<Guard> guards_;
+  // hoisted_range() of each subexpression, once asked; the runs it took, at most kMaxHoistedRuns.
+  std::vector<std::optional<std::optional<std::pair<i128, i128>>>> hoisted_ranges_;
+  uint64_t hoisted_runs_ = 0;
   uint64_t tabulated_ = 0;  // the values of the functions tabulated, at most kMaxIndexedValues
 };
 
@@ -715,8 +836,9 @@ std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::eval(
           a = std::max(lo, c + 1), b = hi;
           break;
         case OpCode::kMul:
-          if (c == 0) {
-            a = s.in_lo, b = s.in_hi;  // 0 is in [lo, hi]: the output is within the chain's range
+          if (c == 0) {  // every x gives 0
+            if (lo > 0 || hi < 0) continue;
+            a = s.in_lo, b = s.in_hi;
           } else if (c > 0) {
             a = ceil_div(lo, c), b = floor_div(hi, c);
           } else {
@@ -733,6 +855,12 @@ std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::eval(
           a = ceil_div(lo, p), b = floor_div(hi, p);
           break;
         }
+        case OpCode::kMod:  // x = q * |c| + r, r with x's sign: one run per period q
+          mod_preimage(lo, hi, c < 0 ? -c : c, s.in_lo, s.in_hi, next);
+          continue;
+        case OpCode::kBitXor:
+          xor_preimage(lo, hi, int64_t(c), next);  // clipped to the input below
+          continue;
         default: {  // kShr: floor(x / 2^c)
           const i128 p = i128{1} << int(c);
           a = lo * p, b = hi * p + (p - 1);
@@ -741,6 +869,10 @@ std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::eval(
       }
       next.emplace_back(std::max(a, i128{s.in_lo}), std::min(b, i128{s.in_hi}));
     }
+    if (s.op == OpCode::kBitXor)  // its blocks may reach outside the step's input
+      for (auto& [from, to] : next)
+        from = std::max(from, i128{s.in_lo}), to = std::min(to, i128{s.in_hi});
+    if (next.size() > kMaxRuns) return std::nullopt;
     std::swap(ranges, next);
   }
   std::vector<WideBox> out;

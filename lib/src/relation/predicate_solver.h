@@ -5,13 +5,17 @@
 // in its size.
 //
 // The solver reads the compiled body (predicate.h): comparisons of an old feature, through
-// + - * / << >> by constants, + and - by new features, min() and max() with either, negation
-// and abs(), with a value that
-// reads no old feature (a constant, a new feature, a hoisted subexpression) bound that feature
-// to a range per projection (two through abs); the candidates are a union of boxes (a range per
-// old feature): && intersects, || and ?: unite, and anything else bounds nothing. So
-// `abs(old.b - new.b) <= 1` costs three evaluations per projection. A joint rule that bounds
-// an old feature only through the others (`old.a * 256 + old.b == new.ab`, two features
+// + - * / << >> by constants, + - * / by new features and hoisted subexpressions (a divisor
+// that is never zero), % by one that is never zero, ^ by any of them, min() and max() with
+// either, negation and abs(), with a value that reads no old feature (a constant, a new
+// feature, a hoisted subexpression) bound that feature to ranges per projection (two through
+// abs, one per period through %, up to 128 aligned blocks through ^); the candidates are a union
+// of boxes (a range per old feature): && intersects, || and ?: unite, and anything else bounds
+// nothing. So `abs(old.b - new.b) <= 1` costs three evaluations per projection, and
+// `(old.b + new.offset) % 360 == new.b` (a circular scale recalibrated by a new feature) one.
+// A hoisted subexpression's range, which the steps' fault and overflow checks need, comes from
+// running it at every combination of the new features it reads (up to a budget). A joint rule that
+// bounds an old feature only through the others (`old.a * 256 + old.b == new.ab`, two features
 // merged into one) is solved for that feature at each tuple of the others, which are then
 // inputs like the new features. A value of one free old feature alone that no step describes
 // (`old.b ^ (old.b >> 1)`, `old.b % 8`, `old.d * old.d`, `popcount(old.b)`) is tabulated over
