@@ -84,6 +84,11 @@ def migrate(shape, old):
         q[:, b ^ (b >> 1)] = q1
         q = q.reshape(-1, actions)
         return q, q.copy(), q.copy()
+    if shape == "wrap":  # new (a, b, o | c) reads old (a, (b - o) mod B | c)
+        q1 = old.reshape(64, -1, actions)
+        b = q1.shape[1]
+        q = q1[:, (np.arange(b)[:, None] - np.arange(4)[None, :]) % b, :].reshape(-1, actions)
+        return q, q.copy(), q.copy()
     if shape == "joint":
         return migrate("refine", old)
     if shape == "window-abs":

@@ -27,6 +27,10 @@ Shapes (N target pairs, N a power of two >= 2^16):
   gray        an encoder that reports Gray code: old (a: 64, b: N/256 | c: 4), new (a, g: N/256 |
               c: 4); b: (old.b ^ (old.b >> 1)) == new.g, a and c: same. A function of old.b
               that no arithmetic step inverts, so the solver looks it up in its tabulation.
+  wrap        a circular scale (an angle) recalibrated by an offset the new controller reads:
+              old (a: 64, b: N/1024 | c: 4), new (a, b, o: 4 | c: 4); b: (old.b + new.o) %
+              (N/1024) == new.b, a and c: same. A remainder after a step by a new feature, which
+              no function of old.b alone describes.
   joint       refine written as one joint rule over a and b: {"old": ["a", "b"], "where":
               "old.a == new.a2 / 2 && old.b == new.b"} (N/8 projections, each its own set).
 
@@ -103,6 +107,12 @@ def case(shape, pairs):
         old = schema("scale_old", [("a", 64), ("b", b)], [("c", 4)])
         new = schema("scale_new", [("a", 64), ("g", b)], [("c", 4)])
         rules = [{"old": "a", "same": "a"}, {"old": "b", "where": "(old.b ^ (old.b >> 1)) == new.g"},
+                 {"old": "c", "same": "c"}]
+    elif shape == "wrap":
+        b = pairs // 1024
+        old = schema("scale_old", [("a", 64), ("b", b)], [("c", 4)])
+        new = schema("scale_new", [("a", 64), ("b", b), ("o", 4)], [("c", 4)])
+        rules = [{"old": "a", "same": "a"}, {"old": "b", "where": f"(old.b + new.o) % {b} == new.b"},
                  {"old": "c", "same": "c"}]
     elif shape == "joint":
         b = pairs // 1024
