@@ -369,6 +369,67 @@ RC_GTEST_PROP(PredicateSolver, SolvesOneFeatureAtEachValueOfTheOthers, ()) {
   expect_same(with, tabulate(rel, shape.source, shape.target, false));
 }
 
+// A joint rule over three old features, one of 16-40 values and two of up to 6, packed into one
+// value (`old.oX * k1 + old.oY * k2 + old.oZ OP term`, the features in a random order) or
+// compared with each other, with a random solvable predicate beside it: solved one feature at a
+// time (the small ones each given the ones before it and with the others ranged, the large one
+// last), and the sets and errors of the full enumeration.
+RC_GTEST_PROP(PredicateSolver, SolvesFeaturesOneAtATime, ()) {
+  std::vector<RandomFeature> src{gen_solvable_feature(6), gen_solvable_feature(6),
+                                 gen_solvable_feature(6)};
+  const size_t big = *rc::gen::element<size_t>(0, 1, 2);
+  src[big] = gen_solvable_feature(24);
+  if (src[big].size < 16) {
+    src[big].size += 16;
+    if (src[big].min > 0) src[big].min -= 16;  // still ends at INT64_MAX when it did
+  }
+  for (RandomFeature& f : src)  // mostly near zero: a product at an end of int64 overflows
+    if (*any_in(0, 4) != 0) f.min = *any_in<int64_t>(-20, 21);
+  RandomFeature action;
+  action.size = 2;
+  src.push_back(action);
+  const auto dst = gen_features(*any_in<size_t>(2, 3), 8);
+  JointShape shape{src, dst, make_schema("src", "o", src, 3), make_schema("dst", "n", dst, 1)};
+  SolvableGen gen(shape.src, shape.dst, 3);
+  std::vector<std::string> ints;
+  for (size_t g = 0; g < dst.size(); ++g)
+    if (!dst[g].is_enum) ints.push_back("new.n" + std::to_string(g));
+  std::vector<std::string> olds{"old.o0", "old.o1", "old.o2"};
+  std::vector<size_t> order{0, 1, 2};
+  std::swap(order[0], order[size_t(*any_in(0, 3))]);
+  std::swap(order[1], order[size_t(*any_in(1, 3))]);
+  const std::string x = olds[order[0]], y = olds[order[1]], z = olds[order[2]];
+  const std::string k1 = std::to_string(*any_in(-40, 41)), k2 = std::to_string(*any_in(-8, 9));
+  const std::string term = ints.empty() || *any_in(0, 4) == 0 ? std::to_string(*any_in(-25, 26))
+                                                              : *rc::gen::elementOf(ints) + " * " +
+                                                                    std::to_string(*any_in(-9, 10));
+  const std::string op = *rc::gen::element<std::string>("==", "==", "<=", ">", "!=");
+  std::string combo;
+  switch (*any_in(0, 4)) {
+    case 0:
+      combo = x + " * " + k1 + " + " + y + " * " + k2 + " + " + z + " " + op + " " + term;
+      break;
+    case 1:
+      combo = term + " " + op + " " + z + " - " + x + " + " + y + " * " + k2;
+      break;
+    case 2:  // two features compared, the third bounded by a term
+      combo = x + " " + *rc::gen::element<std::string>("<", "<=", ">", ">=", "==") + " " + y +
+              " + " + k2 + " && " + z + " " + op + " " + term;
+      break;
+    default:
+      combo = "(" + x + " + " + y + " - " + z + ") % 7 == " + term + " % 7";
+      break;
+  }
+  const std::string predicate = *rc::gen::arbitrary<bool>()
+                                    ? combo
+                                    : "(" + combo + ") && (" + gen.boolean(*any_in(0, 2)) + ")";
+  const Relation rel = joint_where_relation(shape, 3, predicate);
+  const Outcome with = tabulate(rel, shape.source, shape.target, true);
+  RC_CLASSIFY(rel.rule_unsolved_evaluations(0) == 0, "solved");
+  RC_CLASSIFY(!with.error.empty(), "error");
+  expect_same(with, tabulate(rel, shape.source, shape.target, false));
+}
+
 // A joint rule whose predicate is a conjunction of solvable predicates, each over one old feature,
 // maybe with one over new features only, in random order. Tabulated for the engine
 // (split_rules), it comes back as one part per old feature whose product (one offset from each,
@@ -723,6 +784,21 @@ TEST(PredicateSolverTest, SolvesAMergeOfTwoOldFeatures) {
     ASSERT_TRUE(for_a->candidates(slots.data(), boxes));
     ASSERT_EQ(boxes.size(), 1u) << where;
     EXPECT_EQ(boxes[0], (detail::CandidateSolver::Box{{5, 5}, {20, 20}})) << where;
+    // Or for a with b ranged (any value of its domain): a's one value, whatever b is.
+    const std::vector<size_t> b_ranged{1};
+    const auto a_first =
+        detail::CandidateSolver::make(compiled.program, domains, new_domains, 0, b_ranged);
+    ASSERT_TRUE(a_first) << where;
+    EXPECT_TRUE(a_first->bounds_every_feature()) << where;
+    slots[1] = 999;  // not read
+    ASSERT_TRUE(a_first->candidates(slots.data(), boxes));
+    ASSERT_EQ(boxes.size(), 1u) << where;
+    EXPECT_EQ(boxes[0], (detail::CandidateSolver::Box{{5, 5}, {0, 255}})) << where;
+    const std::vector<size_t> a_ranged{0};  // the free feature cannot be ranged
+    EXPECT_FALSE(
+        detail::CandidateSolver::make(compiled.program, domains, new_domains, 0, a_ranged));
+    EXPECT_FALSE(
+        detail::CandidateSolver::make(compiled.program, domains, new_domains, {}, b_ranged));
     const Relation rel =
         Relation::from_json(R"({"from":"s@1","to":"t@1","rules":[{"old":["a","b"],"where":")" +
                                 where + R"("},{"old":"c","same":"c"}]})",
@@ -735,6 +811,11 @@ TEST(PredicateSolverTest, SolvesAMergeOfTwoOldFeatures) {
   const std::vector<detail::CandidateSolver::Range> huge_new{{0, int64_t{1} << 40}, {0, 1}};
   EXPECT_FALSE(detail::CandidateSolver::make(product.program, huge, huge_new, 1));
   EXPECT_TRUE(detail::CandidateSolver::make(product.program, domains, new_domains, 1));
+  // A product by a ranged feature bounds nothing for all of its values at once.
+  const auto ranged_product = detail::compile_predicate("old.a * old.b == new.ab", scope);
+  const std::vector<size_t> b_ranged{1};
+  EXPECT_FALSE(
+      detail::CandidateSolver::make(ranged_product.program, domains, new_domains, 0, b_ranged));
 }
 
 // Windows written with abs() or as differences, over a large feature: solved, and equal to the

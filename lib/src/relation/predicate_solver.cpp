@@ -126,12 +126,14 @@ class SolverBuilder {
 
   SolverBuilder(const Program& program, std::span<const CandidateSolver::Range> domains,
                 std::span<const CandidateSolver::Range> new_domains,
-                std::optional<size_t> free_slot)
+                std::optional<size_t> free_slot, std::span<const size_t> ranged)
       : program_(program) {
     solver_.domains_.assign(domains.begin(), domains.end());
     solver_.new_domains_.assign(new_domains.begin(), new_domains.end());
     solver_.hoisted_base_ = program.hoisted_base;
     solver_.free_slot_ = free_slot;
+    solver_.ranged_.assign(domains.size(), false);
+    for (const size_t slot : ranged) solver_.ranged_[slot] = true;
   }
 
   std::optional<CandidateSolver> build() {
@@ -218,6 +220,10 @@ class SolverBuilder {
   std::optional<std::pair<i128, i128>> term_range(const Term& term) {
     if (term.kind == Term::Kind::kConst) return std::pair<i128, i128>{term.value, term.value};
     if (term.kind == Term::Kind::kHoisted) return hoisted_range(size_t(term.value));
+    if (term.kind == Term::Kind::kRanged) {
+      const auto& d = solver_.domains_[size_t(term.value)];
+      return std::pair<i128, i128>{d.first, d.second};
+    }
     if (term.kind == Term::Kind::kExpr) {
       const CandidateSolver::Expr& e = solver_.exprs_[size_t(term.value)];
       return std::pair<i128, i128>{e.lo, e.hi};
@@ -290,6 +296,9 @@ class SolverBuilder {
     CandidateSolver::Chain chain = chain_or_fresh(base);
     const auto by = term_range(step.by);
     if (!by) return false;
+    if (ranged(step.by) && step.op != OpCode::kAdd && step.op != OpCode::kSub &&
+        step.op != OpCode::kNeg)
+      return false;  // only a sum or a difference is bounded for every value in a range
     const i128 lo = chain.out_lo, hi = chain.out_hi, c = by->first, c_hi = by->second;
     if (c != c_hi && (step.op == OpCode::kShl || step.op == OpCode::kShr)) return false;
     i128 a = 0, b = 0;
@@ -367,6 +376,10 @@ class SolverBuilder {
     return v.kind == Abs::Kind::kTerm && v.term.kind == Term::Kind::kConst;
   }
   static bool is_term(const Abs& v) { return v.kind == Abs::Kind::kTerm; }
+  bool ranged(const Term& t) const {
+    return t.kind == Term::Kind::kRanged ||
+           (t.kind == Term::Kind::kExpr && solver_.exprs_[size_t(t.value)].ranged);
+  }
   static OpCode mirrored(OpCode op) {
     switch (op) {
       case OpCode::kLt:
@@ -404,7 +417,10 @@ class SolverBuilder {
         return true;
       case OpCode::kLoad:
         if (in.arg >= 0 && size_t(in.arg) < solver_.domains_.size() &&
-            !solver_.is_input(size_t(in.arg))) {
+            solver_.ranged_[size_t(in.arg)]) {
+          stack.push_back(Abs{Abs::Kind::kTerm, -1, 0, Term{Term::Kind::kRanged, in.arg}, kAll});
+        } else if (in.arg >= 0 && size_t(in.arg) < solver_.domains_.size() &&
+                   !solver_.is_input(size_t(in.arg))) {
           stack.push_back(
               Abs{Abs::Kind::kOld, -1, size_t(in.arg), {}, kAll, true, int(in.arg), pc});
         } else {
@@ -659,7 +675,8 @@ class SolverBuilder {
       lo = ra->first - rb->second, hi = ra->second - rb->first;
     }
     if (!fits(lo) || !fits(hi)) return false;
-    solver_.exprs_.push_back(CandidateSolver::Expr{op, a, b, int64_t(lo), int64_t(hi)});
+    solver_.exprs_.push_back(
+        CandidateSolver::Expr{op, a, b, int64_t(lo), int64_t(hi), ranged(a) || ranged(b)});
     out = Abs{Abs::Kind::kTerm, -1, 0, Term{Term::Kind::kExpr, int64_t(solver_.exprs_.size() - 1)},
               kAll};
     return true;
@@ -694,13 +711,16 @@ class SolverBuilder {
 std::optional<CandidateSolver> CandidateSolver::make(const Program& program,
                                                      std::span<const Range> domains,
                                                      std::span<const Range> new_domains,
-                                                     std::optional<size_t> free_slot) {
+                                                     std::optional<size_t> free_slot,
+                                                     std::span<const size_t> ranged) {
   if (domains.empty() || (free_slot && *free_slot >= domains.size())) return std::nullopt;
+  for (const size_t slot : ranged)
+    if (!free_slot || slot >= domains.size() || slot == *free_slot) return std::nullopt;
   for (const Range& d : domains)
     if (d.first > d.second) return std::nullopt;
   for (const Range& d : new_domains)
     if (d.first > d.second) return std::nullopt;
-  return SolverBuilder(program, domains, new_domains, free_slot).build();
+  return SolverBuilder(program, domains, new_domains, free_slot, ranged).build();
 }
 
 int64_t CandidateSolver::term_value(const Term& term, const int64_t* slots) const {
@@ -715,9 +735,23 @@ int64_t CandidateSolver::term_value(const Term& term, const int64_t* slots) cons
       return int64_t(e.op == OpCode::kMul ? a * b : e.op == OpCode::kAdd ? a + b : a - b);
     }
     case Term::Kind::kHoisted:
+    case Term::Kind::kRanged:  // never asked: term_interval() gives its range
       break;
   }
   return slots[hoisted_base_ + size_t(term.value)];
+}
+
+std::pair<i128, i128> CandidateSolver::term_interval(const Term& term, const int64_t* slots) const {
+  if (term.kind == Term::Kind::kRanged) {
+    const Range& d = domains_[size_t(term.value)];
+    return {d.first, d.second};
+  }
+  if (term.kind == Term::Kind::kExpr && exprs_[size_t(term.value)].ranged) {
+    const Expr& e = exprs_[size_t(term.value)];
+    return {e.lo, e.hi};
+  }
+  const i128 v = term_value(term, slots);
+  return {v, v};
 }
 
 CandidateSolver::WideBox CandidateSolver::whole() const {
@@ -780,31 +814,32 @@ std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::eval(
     return out;
   }
   // chain(x) OP t: the range of the chain's value, then its preimage step by step.
+  // A ranged term: the chain's values that compare so with some value of its range.
   const Chain& chain = chains_[size_t(node.chain)];
-  const i128 t = term_value(node.term, slots);
+  const auto [t_lo, t_hi] = term_interval(node.term, slots);
   i128 range_lo = chain.out_lo, range_hi = chain.out_hi;
   switch (node.compare) {
     case OpCode::kEq:
-      range_lo = std::max(range_lo, t), range_hi = std::min(range_hi, t);
+      range_lo = std::max(range_lo, t_lo), range_hi = std::min(range_hi, t_hi);
       break;
     case OpCode::kLt:
-      range_hi = std::min(range_hi, t - 1);
+      range_hi = std::min(range_hi, t_hi - 1);
       break;
     case OpCode::kLe:
-      range_hi = std::min(range_hi, t);
+      range_hi = std::min(range_hi, t_hi);
       break;
     case OpCode::kGt:
-      range_lo = std::max(range_lo, t + 1);
+      range_lo = std::max(range_lo, t_lo + 1);
       break;
     default:  // kGe
-      range_lo = std::max(range_lo, t);
+      range_lo = std::max(range_lo, t_lo);
       break;
   }
   // The preimage step by step: a range per step, two through abs.
   std::vector<std::pair<i128, i128>> ranges = {{range_lo, range_hi}}, next;
   for (size_t k = chain.steps.size(); k-- > 0 && !ranges.empty();) {
     const Step& s = chain.steps[k];
-    const i128 c = term_value(s.by, slots);
+    const auto [c, c_hi] = term_interval(s.by, slots);  // c == c_hi unless + - by a ranged term
     next.clear();
     for (const auto& [out_lo, out_hi] : ranges) {
       if (out_lo > out_hi) continue;
@@ -812,13 +847,13 @@ std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::eval(
       i128 a = lo, b = hi;  // the input range whose output may lie in [lo, hi]
       switch (s.op) {
         case OpCode::kAdd:
-          a = lo - c, b = hi - c;
+          a = lo - c_hi, b = hi - c;
           break;
         case OpCode::kSub:
-          a = lo + c, b = hi + c;
+          a = lo + c, b = hi + c_hi;
           break;
         case OpCode::kNeg:  // c - x
-          a = c - hi, b = c - lo;
+          a = c - hi, b = c_hi - lo;
           break;
         case OpCode::kAbs: {  // |x| in [lo, hi]: x in [-hi, -lo'] or [lo', hi], lo' = max(lo, 0)
           const i128 low = std::max(lo, i128{0});
@@ -919,6 +954,27 @@ std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::from_index
     k = next;
   }
   return out;
+}
+
+bool CandidateSolver::bounds_every_feature() const {
+  // The old slots that every box of node k bounds: a comparison's; both sides' under &&; those
+  // of both sides under ||.
+  const auto bounded = [&](const auto& self, int k) -> std::vector<bool> {
+    const Node& node = nodes_[size_t(k)];
+    std::vector<bool> out(domains_.size(), false);
+    if (node.kind == Node::Kind::kCompare) {
+      out[chains_[size_t(node.chain)].slot] = true;
+    } else if (node.kind == Node::Kind::kAnd || node.kind == Node::Kind::kOr) {
+      const std::vector<bool> a = self(self, node.a), b = self(self, node.b);
+      for (size_t i = 0; i < out.size(); ++i)
+        out[i] = node.kind == Node::Kind::kAnd ? a[i] || b[i] : a[i] && b[i];
+    }
+    return out;
+  };
+  const std::vector<bool> slots = bounded(bounded, root_);
+  for (size_t i = 0; i < slots.size(); ++i)
+    if (!slots[i] && !is_input(i) && !ranged_[i]) return false;
+  return true;
 }
 
 bool CandidateSolver::candidates(const int64_t* slots, std::vector<Box>& out) const {

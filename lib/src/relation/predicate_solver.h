@@ -60,16 +60,25 @@ class CandidateSolver {
   // boxes holding its value), and a step on the free feature may then be by a sum, difference
   // or product of given features, new features and constants, so that `old.a * 16 + old.b ==
   // new.ab` is solved for b at each value of a (free_slot 1), or for a at each value of b
-  // (free_slot 0).
+  // (free_slot 0). The old features in `ranged` (with free_slot, none of them it) are neither
+  // solved nor given: any value of their domain, so that a step by one (+ and - only) or a
+  // comparison with one bounds the free feature for all of them at once (`old.a * 256 + old.b
+  // == new.ab` bounds a to one value whatever b is). Solving the features one at a time, each
+  // given the ones before and with the ones after ranged, costs a few candidates per feature
+  // where giving every other feature costs all of their tuples.
   static std::optional<CandidateSolver> make(const Program& program, std::span<const Range> domains,
                                              std::span<const Range> new_domains = {},
-                                             std::optional<size_t> free_slot = std::nullopt);
+                                             std::optional<size_t> free_slot = std::nullopt,
+                                             std::span<const size_t> ranged = {});
 
   // The candidates at the projection whose new and hoisted slots are filled (prepare() without
   // a fault): boxes within the domains, or false when there would be more than kMaxBoxes of
   // them (kMaxRuns for a rule over one old feature; then every tuple is a candidate). With one
   // old feature, the boxes are disjoint and ascending; with more they may overlap.
   bool candidates(const int64_t* slots, std::vector<Box>& out) const;
+  // Whether every box bounds every free old feature (each is compared on every path of ||, ?:),
+  // so that no candidate box is a whole domain.
+  bool bounds_every_feature() const;
   static constexpr size_t kMaxBoxes = 64;
   // Over one old feature the boxes are ranges, intersected by a sweep instead of pairwise, so
   // more of them pay: `old.b % 1024 == new.a` over 2^18 values of b selects 256 runs.
@@ -87,16 +96,19 @@ class CandidateSolver {
   }
 
   // A value that reads no free old feature: a constant, a slot (a new or given feature), a
-  // hoisted subexpression, or an expression of terms (exprs_[value]).
+  // hoisted subexpression, an expression of terms (exprs_[value]), or a ranged old feature
+  // (slot value), which has no value, only its domain.
   struct Term {
-    enum class Kind { kConst, kSlot, kHoisted, kExpr } kind = Kind::kConst;
+    enum class Kind { kConst, kSlot, kHoisted, kExpr, kRanged } kind = Kind::kConst;
     int64_t value = 0;
   };
-  // a op b for op kAdd, kSub or kMul, with its range (no value of its terms overflows it).
+  // a op b for op kAdd, kSub or kMul, with its range (no value of its terms overflows it);
+  // ranged when a term is, and then only its range is known.
   struct Expr {
     OpCode op = OpCode::kAdd;
     Term a, b;
     int64_t lo = 0, hi = 0;
+    bool ranged = false;
   };
   // One operation on an old feature's value x by a term c: kAdd (x + c), kSub (x - c), kNeg
   // (c - x), kMin, kMax, and by a constant c also kMul, kDiv, kShl or kShr of OpCode; or kAbs
@@ -144,14 +156,17 @@ class CandidateSolver {
       const std::vector<std::pair<SolverWide, SolverWide>>& results) const;
   size_t box_limit() const { return domains_.size() == 1 ? kMaxRuns : kMaxBoxes; }
   int64_t term_value(const Term& term, const int64_t* slots) const;
+  // The values a term may have at `slots`: its value twice, or a ranged term's range.
+  std::pair<SolverWide, SolverWide> term_interval(const Term& term, const int64_t* slots) const;
   WideBox whole() const;
 
   std::vector<Chain> chains_;
   std::vector<Node> nodes_;
   std::vector<Expr> exprs_;
   std::vector<Index> indexes_;
-  std::optional<size_t> free_slot_;  // when set, every other old slot is an input
-  bool is_input(size_t slot) const { return free_slot_ && slot != *free_slot_; }
+  std::optional<size_t> free_slot_;  // when set, every other old slot is an input or ranged
+  std::vector<bool> ranged_;         // per old slot
+  bool is_input(size_t slot) const { return free_slot_ && slot != *free_slot_ && !ranged_[slot]; }
   int root_ = -1;
   std::vector<Range> domains_;
   std::vector<Range> new_domains_;  // of slots domains_.size() .. (the rule's new features)

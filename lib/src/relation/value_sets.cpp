@@ -15,6 +15,7 @@
 #include <atomic>
 #include <cassert>
 #include <exception>
+#include <limits>
 #include <optional>
 #include <span>
 
@@ -229,72 +230,103 @@ void for_each_old_tuple(const OldFeatures& old, int64_t* slots, const Visit& vis
   for_each_tuple_in(old.box, old.first_value, old.strides, slots, visit);
 }
 
-// With a solver for the old feature `free_slot` (CandidateSolver::make): at every tuple of the
-// other, given features, the candidates of the free one, where holds() (the predicate at
-// `slots`) decides; the set sorted, as the boxes of different tuples interleave. False, with
-// `set` empty, when a tuple has more than kMaxBoxes boxes: the caller then enumerates every
-// tuple.
-template <class Holds>
-bool solve_given(const CandidateSolver& solver, const OldFeatures& old, size_t free_slot,
-                 int64_t* slots, std::vector<CandidateSolver::Box>& boxes,
-                 std::vector<uint64_t>& set, const Holds& holds) {
-  CandidateSolver::Box given_box = old.box;  // the free feature held at one value
-  given_box[free_slot].second = given_box[free_slot].first;
-  std::vector<int64_t> values(old.box.size());  // the given tuple (the inner walk moves slots)
-  bool complete = true;
-  for_each_tuple_in(given_box, old.first_value, old.strides, values.data(), [&](uint64_t) {
-    if (!complete) return;
-    std::copy(values.begin(), values.end(), slots);
-    if (!solver.candidates(slots, boxes)) {
-      complete = false;
-      return;
-    }
-    for (const CandidateSolver::Box& box : boxes)
-      for_each_tuple_in(box, old.first_value, old.strides, slots, [&](uint64_t offset) {
-        if (holds()) set.push_back(offset);
-      });
-  });
-  if (!complete) {
-    set.clear();
-    return false;
-  }
-  std::sort(set.begin(), set.end());
-  set.erase(std::unique(set.begin(), set.end()), set.end());
-  return true;
-}
-
-// How a `where` rule is tabulated: its candidates solved per projection (free_slot empty), or
-// one old feature solved at every tuple of the others (given_tuples of them), or no solver
-// (every old tuple is tried).
-struct SolverChoice {
+// One old feature of a rule solved one feature at a time: its values allowed at each tuple of
+// the features before it, by its solver, or all of them (no solver).
+struct Level {
+  size_t slot = 0;
   std::optional<CandidateSolver> solver;
-  std::optional<size_t> free_slot;
-  uint64_t given_tuples = 1;
 };
 
-// The candidate tuples solved per projection, when the predicate bounds a feature; else, for a
-// joint rule, one old feature solved at every tuple of the others (`old.a * 16 + old.b ==
-// new.ab`, for b or for a), when it has enough values for that to pay: the largest feature
-// that can be solved.
+// The features one at a time (SolverChoice::levels): at each level the values of its feature
+// that its solver allows, given the values chosen at the levels before (or its whole domain,
+// also where the solver keeps too many boxes), and at the last level holds() (the predicate at
+// `slots`) decides. The set sorted, as the levels are not in offset order.
+template <class Holds>
+void solve_levels(const std::vector<Level>& levels, const OldFeatures& old, int64_t* slots,
+                  std::vector<uint64_t>& set, const Holds& holds) {
+  std::vector<CandidateSolver::Box> boxes;
+  std::vector<std::vector<CandidateSolver::Range>> runs(levels.size());
+  const auto visit = [&](const auto& self, size_t k, uint64_t offset) -> void {
+    const size_t slot = levels[k].slot;
+    std::vector<CandidateSolver::Range>& allowed = runs[k];
+    allowed.clear();
+    if (levels[k].solver && levels[k].solver->candidates(slots, boxes)) {
+      for (const CandidateSolver::Box& box : boxes) allowed.push_back(box[slot]);
+      std::sort(allowed.begin(), allowed.end());
+    } else {
+      allowed.push_back(old.box[slot]);
+    }
+    const bool last = k + 1 == levels.size();
+    SolverWide next = std::numeric_limits<int64_t>::min();  // the boxes' ranges may overlap
+    for (const auto& [from, to] : allowed) {
+      if (SolverWide{to} < next) continue;
+      for (int64_t v = int64_t(std::max<SolverWide>(from, next));; ++v) {
+        slots[slot] = v;
+        const uint64_t at = offset + uint64_t(v - old.first_value[slot]) * old.strides[slot];
+        if (!last) {
+          self(self, k + 1, at);
+        } else if (holds()) {
+          set.push_back(at);
+        }
+        if (v == to) break;  // to may be INT64_MAX
+      }
+      next = SolverWide{to} + 1;
+    }
+  };
+  visit(visit, 0, 0);
+  std::sort(set.begin(), set.end());
+}
+
+// How a `where` rule is tabulated: its candidates solved per projection, every old feature at
+// once (solver), or one feature at a time (levels), or no solver (every old tuple is tried).
+struct SolverChoice {
+  std::optional<CandidateSolver> solver;
+  std::vector<Level> levels;
+  uint64_t given_tuples = 1;  // with levels: the tuples of the levels without a solver
+  bool solved() const { return solver || !levels.empty(); }
+};
+
+// The candidate tuples solved per projection, when the predicate bounds every old feature;
+// else, for a joint rule whose largest solvable feature (of at least kMinSolvedValues values)
+// can be solved given all the others (`old.a * 16 + old.b == new.ab`, for b or for a), the
+// features one at a time: the others smallest first, each given the ones before it and with
+// the ones after it ranged (a for any b: one value), that feature last (b given a); else the
+// candidates of the features the predicate bounds.
 SolverChoice choose_solver(const Rule& rule, const CandidateSolver::Box& old_box,
                            const std::vector<uint64_t>& old_sizes) {
   SolverChoice choice;
   const size_t n_old = rule.old_defs.size();
   const auto new_domains = CandidateSolver::domains_of(rule.new_defs);
   choice.solver = CandidateSolver::make(rule.program, old_box, new_domains);
+  if (n_old == 1 || (choice.solver && choice.solver->bounds_every_feature())) return choice;
   std::vector<size_t> by_size;  // the largest first, and of equal ones the last
-  for (size_t slot = n_old; n_old > 1 && slot-- > 0;) by_size.push_back(slot);
+  for (size_t slot = n_old; slot-- > 0;) by_size.push_back(slot);
   std::stable_sort(by_size.begin(), by_size.end(),
                    [&](size_t a, size_t b) { return old_sizes[a] > old_sizes[b]; });
+  std::optional<CandidateSolver> last;
+  size_t free_slot = 0;
   for (const size_t slot : by_size) {
-    if (choice.solver || old_sizes[slot] < kMinSolvedValues) break;
-    choice.solver = CandidateSolver::make(rule.program, old_box, new_domains, slot);
-    if (choice.solver) {
-      choice.free_slot = slot;
-      for (size_t k = 0; k < n_old; ++k)
-        if (k != slot) choice.given_tuples *= old_sizes[k];
+    if (old_sizes[slot] < kMinSolvedValues) break;
+    last = CandidateSolver::make(rule.program, old_box, new_domains, slot);
+    if (last) {
+      free_slot = slot;
+      break;
     }
   }
+  if (!last) return choice;
+  std::vector<size_t> order;  // the others, smallest first
+  for (size_t k = by_size.size(); k-- > 0;)
+    if (by_size[k] != free_slot) order.push_back(by_size[k]);
+  for (size_t k = 0; k < order.size(); ++k) {
+    std::vector<size_t> ranged(order.begin() + std::ptrdiff_t(k) + 1, order.end());
+    ranged.push_back(free_slot);
+    Level level{order[k],
+                CandidateSolver::make(rule.program, old_box, new_domains, order[k], ranged)};
+    if (!level.solver) choice.given_tuples *= old_sizes[order[k]];
+    choice.levels.push_back(std::move(level));
+  }
+  choice.levels.push_back({free_slot, std::move(last)});
+  choice.solver.reset();
   return choice;
 }
 
@@ -444,9 +476,7 @@ RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_ar
       const SolverChoice choice =
           solve_predicates ? choose_solver(rule, old.box, old.sizes) : SolverChoice{};
       const std::optional<CandidateSolver>& solver = choice.solver;
-      const std::optional<size_t>& free_slot = choice.free_slot;
-      const uint64_t given_tuples = choice.given_tuples;
-      const uint64_t work = (solver ? 8 * given_tuples : old.tuples) *
+      const uint64_t work = (choice.solved() ? 8 * choice.given_tuples : old.tuples) *
                             std::max<uint64_t>(rule.program.code.size(), 1);
       fill(vs, new_sizes, work, arena,
            [&](uint64_t, const uint64_t* digits, std::vector<uint64_t>& set) {
@@ -463,12 +493,13 @@ RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_ar
                hoisted_fault->store(true, std::memory_order_relaxed);
                return;
              }
-             std::vector<CandidateSolver::Box> boxes;
-             if (solver && !faults && free_slot &&
-                 solve_given(*solver, old, *free_slot, slots, boxes, set,
-                             [&] { return rule.evaluate(slots, nullptr, origin); }))
+             if (!choice.levels.empty() && !faults) {
+               solve_levels(choice.levels, old, slots, set,
+                            [&] { return rule.evaluate(slots, nullptr, origin); });
                return;
-             if (solver && !faults && !free_slot && solver->candidates(slots, boxes)) {
+             }
+             std::vector<CandidateSolver::Box> boxes;
+             if (solver && !faults && solver->candidates(slots, boxes)) {
                // No evaluation can fault: only the candidates, each box in offset order.
                for (const CandidateSolver::Box& box : boxes)
                  for_each_tuple_in(box, old.first_value, old.strides, slots, [&](uint64_t offset) {
@@ -505,7 +536,7 @@ uint64_t unsolved_evaluations(const Rule& rule) {
   }
   std::vector<uint64_t> old_sizes;
   for (const Feature& f : rule.old_defs) old_sizes.push_back(f.size());
-  if (choose_solver(rule, CandidateSolver::domains_of(rule.old_defs), old_sizes).solver) return 0;
+  if (choose_solver(rule, CandidateSolver::domains_of(rule.old_defs), old_sizes).solved()) return 0;
   uint64_t evaluations = 1;
   for (const std::vector<Feature>* features : {&rule.old_defs, &rule.new_defs})
     for (const Feature& f : *features)
