@@ -35,7 +35,8 @@ file(RELATIVE_PATH qmigrate_bin_to_share "${CMAKE_INSTALL_FULL_BINDIR}"
 target_compile_definitions(qmigrate_common PRIVATE
                            QMIGRATE_BIN_TO_SHARE_DIR="${qmigrate_bin_to_share}")
 qmigrate_module(schema PUBLIC_DEPS qmigrate_common PRIVATE_DEPS nlohmann_json::nlohmann_json)
-qmigrate_module(relation PUBLIC_DEPS qmigrate_schema PRIVATE_DEPS nlohmann_json::nlohmann_json TBB::tbb)
+qmigrate_module(relation PUBLIC_DEPS qmigrate_schema
+                PRIVATE_DEPS nlohmann_json::nlohmann_json TBB::tbb Boost::headers)
 qmigrate_module(transfer PUBLIC_DEPS qmigrate_relation PRIVATE_DEPS TBB::tbb $<BUILD_INTERFACE:Eigen3::Eigen>)
 qmigrate_module(store PUBLIC_DEPS qmigrate_schema
                 PRIVATE_DEPS SQLite::SQLite3 nlohmann_json::nlohmann_json PkgConfig::xxhash

@@ -29,7 +29,7 @@ bool fits(i128 v) {
 // The x in [in_lo, in_hi] with x % m in [lo, hi] (m > 0; the remainder takes x's sign), as one
 // run per period of m that holds some: x = q * m + r, q truncated toward zero.
 void mod_preimage(i128 lo, i128 hi, i128 m, i128 in_lo, i128 in_hi,
-                  std::vector<std::pair<i128, i128>>& out) {
+                  CandidateSolver::WideRanges& out) {
   // The x in [from, to], all of one sign, whose remainder is in [r_lo, r_hi].
   const auto periods = [&](i128 from, i128 to, i128 r_lo, i128 r_hi) {
     if (from > to || r_lo > r_hi) return;
@@ -48,7 +48,7 @@ void mod_preimage(i128 lo, i128 hi, i128 m, i128 in_lo, i128 in_hi,
 // The x with x ^ c in [lo, hi] (within int64): [lo, hi] as aligned blocks of the offset-binary
 // order (v ^ 2^63 as unsigned, which orders as v does), each of which is the image of a block of
 // x under ^ c, so at most 128 runs.
-void xor_preimage(i128 lo, i128 hi, int64_t c, std::vector<std::pair<i128, i128>>& out) {
+void xor_preimage(i128 lo, i128 hi, int64_t c, CandidateSolver::WideRanges& out) {
   constexpr uint64_t kSign = uint64_t{1} << 63;
   const auto offset = [](i128 v) { return u128(uint64_t(int64_t(v)) ^ kSign); };
   const auto value = [](u128 u) { return i128{int64_t(uint64_t(u) ^ kSign)}; };
@@ -760,19 +760,19 @@ CandidateSolver::WideBox CandidateSolver::whole() const {
   return box;
 }
 
-std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::eval(
+std::optional<CandidateSolver::WideBoxes> CandidateSolver::eval(
     int index, const int64_t* slots) const {
   const Node& node = nodes_[size_t(index)];
   if (node.kind == Node::Kind::kAnd || node.kind == Node::Kind::kOr) {
     auto a = eval(node.a, slots);  // never kAll or kNone: conj() and disj() fold those
     auto b = eval(node.b, slots);
     if (!a || !b) return std::nullopt;
-    std::vector<WideBox> out;
+    WideBoxes out;
     if (node.kind == Node::Kind::kOr) {
       out = std::move(*a);
       out.insert(out.end(), b->begin(), b->end());
     } else if (domains_.size() == 1) {  // ranges: a sweep over both, sorted and disjoint
-      const auto disjoint = [](std::vector<WideBox>& ranges) {
+      const auto disjoint = [](WideBoxes& ranges) {
         std::sort(ranges.begin(), ranges.end());
         size_t kept = 0;
         for (size_t k = 0; k < ranges.size(); ++k) {
@@ -836,7 +836,7 @@ std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::eval(
       break;
   }
   // The preimage step by step: a range per step, two through abs.
-  std::vector<std::pair<i128, i128>> ranges = {{range_lo, range_hi}}, next;
+  WideRanges ranges = {{range_lo, range_hi}}, next;
   for (size_t k = chain.steps.size(); k-- > 0 && !ranges.empty();) {
     const Step& s = chain.steps[k];
     const auto [c, c_hi] = term_interval(s.by, slots);  // c == c_hi unless + - by a ranged term
@@ -910,7 +910,7 @@ std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::eval(
     if (next.size() > kMaxRuns) return std::nullopt;
     std::swap(ranges, next);
   }
-  std::vector<WideBox> out;
+  WideBoxes out;
   if (chain.index >= 0) return from_index(indexes_[size_t(chain.index)], chain.slot, ranges);
   const Range& domain = domains_[chain.slot];
   for (const auto& [from, to] : ranges) {
@@ -924,8 +924,8 @@ std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::eval(
   return out;
 }
 
-std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::from_index(
-    const Index& index, size_t slot, const std::vector<std::pair<i128, i128>>& results) const {
+std::optional<CandidateSolver::WideBoxes> CandidateSolver::from_index(
+    const Index& index, size_t slot, const WideRanges& results) const {
   // The runs of the groups whose result is in one of the ranges, merged where they touch (a
   // monotone function's consecutive results are consecutive runs).
   std::vector<std::pair<uint32_t, uint32_t>> runs;
@@ -941,7 +941,7 @@ std::optional<std::vector<CandidateSolver::WideBox>> CandidateSolver::from_index
     runs.insert(runs.end(), index.runs.begin() + begin, index.runs.begin() + end);
   }
   std::sort(runs.begin(), runs.end());
-  std::vector<WideBox> out;
+  WideBoxes out;
   for (size_t k = 0; k < runs.size();) {
     uint32_t last = runs[k].second;
     size_t next = k + 1;

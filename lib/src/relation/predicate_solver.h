@@ -33,6 +33,16 @@
 //    enumerated in full, so the errors are those of the full enumeration too.
 #pragma once
 
+// GCC 12 warns of a memcpy in small_vector's copy that reads past its inline buffer on a path
+// that never runs (a false positive of -Wstringop-overread after inlining).
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wstringop-overread"
+#endif
+#include <boost/container/small_vector.hpp>
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic pop
+#endif
 #include <cstdint>
 #include <optional>
 #include <span>
@@ -50,8 +60,12 @@ class CandidateSolver {
  public:
   // The values [min, max] of an old feature (every value between them is in its domain).
   using Range = std::pair<int64_t, int64_t>;
-  // One range per old feature (slot order): the tuples of their Cartesian product.
-  using Box = std::vector<Range>;
+  // One range per old feature (slot order): the tuples of their Cartesian product. Inline for
+  // up to four features: candidates() runs once per projection, so its boxes are not allocated.
+  using Box = boost::container::small_vector<Range, 4>;
+  // Ranges of a value in 128 bits, while a preimage is computed.
+  using WideRange = std::pair<SolverWide, SolverWide>;
+  using WideRanges = boost::container::small_vector<WideRange, 8>;
 
   // A solver for `program`, whose slots 0..domains.size()-1 are the rule's old features with
   // these domains, and the next new_domains.size() its new features with those; nullopt when the
@@ -89,8 +103,8 @@ class CandidateSolver {
 
   // The values of a feature's slot, digit 0's and the last digit's (Feature::value_of is
   // increasing), one range per feature.
-  static Box domains_of(std::span<const Feature> features) {
-    Box box;
+  static std::vector<Range> domains_of(std::span<const Feature> features) {
+    std::vector<Range> box;
     for (const Feature& f : features) box.emplace_back(f.value_of(0), f.value_of(f.size() - 1));
     return box;
   }
@@ -145,15 +159,15 @@ class CandidateSolver {
   };
 
  private:
-  using WideBox = std::vector<std::pair<SolverWide, SolverWide>>;
+  using WideBox = boost::container::small_vector<WideRange, 4>;
+  using WideBoxes = boost::container::small_vector<WideBox, 4>;
   // nullopt: more than box_limit() boxes.
-  std::optional<std::vector<WideBox>> eval(int node, const int64_t* slots) const;
+  std::optional<WideBoxes> eval(int node, const int64_t* slots) const;
   // The boxes of the values of old feature `slot` whose function `index` has a result in one
   // of `results`; nullopt when they would be more than box_limit() (or the runs collected
   // before they are merged more than kMaxRuns).
-  std::optional<std::vector<WideBox>> from_index(
-      const Index& index, size_t slot,
-      const std::vector<std::pair<SolverWide, SolverWide>>& results) const;
+  std::optional<WideBoxes> from_index(const Index& index, size_t slot,
+                                      const WideRanges& results) const;
   size_t box_limit() const { return domains_.size() == 1 ? kMaxRuns : kMaxBoxes; }
   int64_t term_value(const Term& term, const int64_t* slots) const;
   // The values a term may have at `slots`: its value twice, or a ranged term's range.

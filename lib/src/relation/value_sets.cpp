@@ -9,6 +9,7 @@
 #include <tbb/blocked_range.h>
 #include <tbb/info.h>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_invoke.h>
 #include <tbb/task_arena.h>
 
 #include <algorithm>
@@ -59,22 +60,26 @@ class SetTable {
   uint32_t intern(std::span<const uint64_t> set, uint64_t hash) {
     if (2 * (sets_.size() + 1) > slots_.size()) grow();
     const size_t mask = slots_.size() - 1;
-    for (size_t i = hash & mask;; i = (i + 1) & mask) {
+    const auto tag = static_cast<uint32_t>(hash);
+    for (size_t i = tag & mask;; i = (i + 1) & mask) {
       Slot& slot = slots_[i];
       if (slot.id == kEmpty) {
         assert(sets_.size() < kEmpty);
-        slot = {hash, static_cast<uint32_t>(sets_.size())};
+        slot = {tag, static_cast<uint32_t>(sets_.size())};
         sets_.push_back(set);
         return slot.id;
       }
-      if (slot.hash == hash && std::ranges::equal(sets_[slot.id], set)) return slot.id;
+      if (slot.tag == tag && std::ranges::equal(sets_[slot.id], set)) return slot.id;
     }
   }
 
  private:
   static constexpr uint32_t kEmpty = UINT32_MAX;
+  // The hash's low 32 bits, which place the slot (ids are 32-bit, so there are at most 2^33
+  // slots; past 2^32 the placement repeats, which probing tolerates), and the set's id: 8
+  // bytes, so that millions of sets index in half the memory.
   struct Slot {
-    uint64_t hash = 0;
+    uint32_t tag = 0;
     uint32_t id = kEmpty;
   };
 
@@ -84,7 +89,7 @@ class SetTable {
     const size_t mask = slots_.size() - 1;
     for (const Slot& slot : old) {
       if (slot.id == kEmpty) continue;
-      size_t i = slot.hash & mask;
+      size_t i = slot.tag & mask;
       while (slots_[i].id != kEmpty) i = (i + 1) & mask;
       slots_[i] = slot;
     }
@@ -118,12 +123,15 @@ void fill(RuleValueSets& vs, const std::vector<uint64_t>& new_sizes, uint64_t wo
   const uint64_t wave = std::max<uint64_t>(4 * uint64_t(arena.max_concurrency()), 1);
   vs.set_of_projection.assign(vs.projection_count, 0);
   SetTable table(vs.sets);
-  std::vector<Chunk> chunks;
-  for (uint64_t wave_begin = 0; wave_begin < chunk_count; wave_begin += wave) {
+  // A wave of chunks is computed on the arena's threads while the wave before it is merged into
+  // `table` (in projection order, one thread: ids are those of first appearance), so that a
+  // rule of millions of distinct sets does not leave a core idle during each merge.
+  std::vector<Chunk> computed, merging;
+  const auto compute_wave = [&](uint64_t wave_begin) {
     const uint64_t wave_end = std::min(chunk_count, wave_begin + wave);
-    chunks.assign(wave_end - wave_begin, Chunk{});
+    computed.assign(wave_end - wave_begin, Chunk{});
     auto run_chunk = [&](uint64_t c) {
-      Chunk& chunk = chunks[c - wave_begin];
+      Chunk& chunk = computed[c - wave_begin];
       const uint64_t begin = c * chunk_size;
       const uint64_t end = std::min(vs.projection_count, begin + chunk_size);
       std::vector<uint64_t> digits(new_sizes.size());
@@ -144,28 +152,45 @@ void fill(RuleValueSets& vs, const std::vector<uint64_t>& new_sizes, uint64_t wo
         chunk.error = std::current_exception();
       }
     };
-    arena.execute([&] {
-      tbb::parallel_for(
-          tbb::blocked_range<uint64_t>(wave_begin, wave_end, 1),
-          [&](const tbb::blocked_range<uint64_t>& r) {
-            for (uint64_t c = r.begin(); c != r.end(); ++c) run_chunk(c);
-          },
-          tbb::simple_partitioner());
-    });
-    for (uint64_t c = wave_begin; c < wave_end; ++c) {
-      Chunk& chunk = chunks[c - wave_begin];
+    tbb::parallel_for(
+        tbb::blocked_range<uint64_t>(wave_begin, wave_end, 1),
+        [&](const tbb::blocked_range<uint64_t>& r) {
+          for (uint64_t c = r.begin(); c != r.end(); ++c) run_chunk(c);
+        },
+        tbb::simple_partitioner());
+  };
+  // Rethrows the first error of the wave, in projection order.
+  const auto merge_wave = [&](uint64_t wave_begin) {
+    for (size_t k = 0; k < merging.size(); ++k) {
+      Chunk& chunk = merging[k];
       if (chunk.error) std::rethrow_exception(chunk.error);
       std::vector<uint32_t> global(chunk.sets.size());
       for (size_t i = 0; i < chunk.sets.size(); ++i) {
         global[i] = table.intern(chunk.sets[i], chunk.hashes[i]);
       }
-      const uint64_t begin = c * chunk_size;
+      const uint64_t begin = (wave_begin + k) * chunk_size;
       for (size_t i = 0; i < chunk.ids.size(); ++i) {
         vs.set_of_projection[begin + i] = global[chunk.ids[i]];
       }
     }
+  };
+  for (uint64_t wave_begin = 0; wave_begin < chunk_count + wave; wave_begin += wave) {
+    std::swap(computed, merging);  // merging: the wave before this one (none at first)
+    const bool more = wave_begin < chunk_count;
+    if (!more) computed.clear();
+    arena.execute([&] {
+      if (wave_begin == 0) {
+        compute_wave(0);
+      } else if (!more) {
+        merge_wave(wave_begin - wave);
+      } else {
+        tbb::parallel_invoke([&] { merge_wave(wave_begin - wave); },
+                             [&] { compute_wave(wave_begin); });
+      }
+    });
   }
-  chunks.clear();
+  computed.clear();
+  merging.clear();
   vs.sets.shrink_to_fit();
 }
 
@@ -209,8 +234,9 @@ struct OldFeatures {
   std::vector<uint64_t> sizes, strides;
   uint64_t tuples = 1;
 
-  OldFeatures(const Rule& rule, const Schema& source)
-      : box(CandidateSolver::domains_of(rule.old_defs)) {
+  OldFeatures(const Rule& rule, const Schema& source) {
+    const auto domains = CandidateSolver::domains_of(rule.old_defs);
+    box.assign(domains.begin(), domains.end());
     for (size_t i = 0; i < rule.old_features.size(); ++i) {
       const Feature& f = rule.old_defs[i];
       first_value.push_back(f.value_of(0));
@@ -244,8 +270,10 @@ struct Level {
 template <class Holds>
 void solve_levels(const std::vector<Level>& levels, const OldFeatures& old, int64_t* slots,
                   std::vector<uint64_t>& set, const Holds& holds) {
-  std::vector<CandidateSolver::Box> boxes;
-  std::vector<std::vector<CandidateSolver::Range>> runs(levels.size());
+  // Once per thread, not per projection.
+  static thread_local std::vector<CandidateSolver::Box> boxes;
+  static thread_local std::vector<std::vector<CandidateSolver::Range>> runs;
+  if (runs.size() < levels.size()) runs.resize(levels.size());
   const auto visit = [&](const auto& self, size_t k, uint64_t offset) -> void {
     const size_t slot = levels[k].slot;
     std::vector<CandidateSolver::Range>& allowed = runs[k];
@@ -292,12 +320,12 @@ struct SolverChoice {
 // features one at a time: the others smallest first, each given the ones before it and with
 // the ones after it ranged (a for any b: one value), that feature last (b given a); else the
 // candidates of the features the predicate bounds.
-SolverChoice choose_solver(const Rule& rule, const CandidateSolver::Box& old_box,
+SolverChoice choose_solver(const Rule& rule, std::span<const CandidateSolver::Range> domains,
                            const std::vector<uint64_t>& old_sizes) {
   SolverChoice choice;
   const size_t n_old = rule.old_defs.size();
   const auto new_domains = CandidateSolver::domains_of(rule.new_defs);
-  choice.solver = CandidateSolver::make(rule.program, old_box, new_domains);
+  choice.solver = CandidateSolver::make(rule.program, domains, new_domains);
   if (n_old == 1 || (choice.solver && choice.solver->bounds_every_feature())) return choice;
   std::vector<size_t> by_size;  // the largest first, and of equal ones the last
   for (size_t slot = n_old; slot-- > 0;) by_size.push_back(slot);
@@ -307,7 +335,7 @@ SolverChoice choose_solver(const Rule& rule, const CandidateSolver::Box& old_box
   size_t free_slot = 0;
   for (const size_t slot : by_size) {
     if (old_sizes[slot] < kMinSolvedValues) break;
-    last = CandidateSolver::make(rule.program, old_box, new_domains, slot);
+    last = CandidateSolver::make(rule.program, domains, new_domains, slot);
     if (last) {
       free_slot = slot;
       break;
@@ -321,7 +349,7 @@ SolverChoice choose_solver(const Rule& rule, const CandidateSolver::Box& old_box
     std::vector<size_t> ranged(order.begin() + std::ptrdiff_t(k) + 1, order.end());
     ranged.push_back(free_slot);
     Level level{order[k],
-                CandidateSolver::make(rule.program, old_box, new_domains, order[k], ranged)};
+                CandidateSolver::make(rule.program, domains, new_domains, order[k], ranged)};
     if (!level.solver) choice.given_tuples *= old_sizes[order[k]];
     choice.levels.push_back(std::move(level));
   }
@@ -474,7 +502,8 @@ RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_ar
     case Relation::RuleKind::kWhere: {
       const size_t n_old = rule.old_defs.size();
       const SolverChoice choice =
-          solve_predicates ? choose_solver(rule, old.box, old.sizes) : SolverChoice{};
+          solve_predicates ? choose_solver(rule, {old.box.data(), old.box.size()}, old.sizes)
+                           : SolverChoice{};
       const std::optional<CandidateSolver>& solver = choice.solver;
       const uint64_t work = (choice.solved() ? 8 * choice.given_tuples : old.tuples) *
                             std::max<uint64_t>(rule.program.code.size(), 1);
@@ -498,7 +527,7 @@ RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_ar
                             [&] { return rule.evaluate(slots, nullptr, origin); });
                return;
              }
-             std::vector<CandidateSolver::Box> boxes;
+             static thread_local std::vector<CandidateSolver::Box> boxes;
              if (solver && !faults && solver->candidates(slots, boxes)) {
                // No evaluation can fault: only the candidates, each box in offset order.
                for (const CandidateSolver::Box& box : boxes)
