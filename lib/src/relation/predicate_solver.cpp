@@ -760,8 +760,8 @@ CandidateSolver::WideBox CandidateSolver::whole() const {
   return box;
 }
 
-std::optional<CandidateSolver::WideBoxes> CandidateSolver::eval(
-    int index, const int64_t* slots) const {
+std::optional<CandidateSolver::WideBoxes> CandidateSolver::eval(int index,
+                                                                const int64_t* slots) const {
   const Node& node = nodes_[size_t(index)];
   if (node.kind == Node::Kind::kAnd || node.kind == Node::Kind::kOr) {
     auto a = eval(node.a, slots);  // never kAll or kNone: conj() and disj() fold those
