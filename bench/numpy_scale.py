@@ -93,7 +93,7 @@ def migrate(shape, old):
         return migrate("refine", old)
     if shape == "window-abs":
         return migrate("window", old)
-    if shape == "identity":
+    if shape in ("identity", "merge"):  # merge: ab = a * B + b orders the pairs as before
         return old, old.copy(), old.copy()
     raise SystemExit(f"unknown shape {shape}")
 

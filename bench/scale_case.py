@@ -31,6 +31,9 @@ Shapes (N target pairs, N a power of two >= 2^16):
               old (a: 64, b: N/1024 | c: 4), new (a, b, o: 4 | c: 4); b: (old.b + new.o) %
               (N/1024) == new.b, a and c: same. A remainder after a step by a new feature, which
               no function of old.b alone describes.
+  merge       two readings packed into one code: old (a: A, b: B | c: 4), new (ab: A*B | c: 4)
+              with A*B = N/4 (A = B, or A = B/2); {"old": ["a", "b"], "where": "old.a * B +
+              old.b == new.ab"}, solved for a with b anywhere in its domain, then for b.
   joint       refine written as one joint rule over a and b: {"old": ["a", "b"], "where":
               "old.a == new.a2 / 2 && old.b == new.b"} (N/8 projections, each its own set).
 
@@ -113,6 +116,13 @@ def case(shape, pairs):
         old = schema("scale_old", [("a", 64), ("b", b)], [("c", 4)])
         new = schema("scale_new", [("a", 64), ("b", b), ("o", 4)], [("c", 4)])
         rules = [{"old": "a", "same": "a"}, {"old": "b", "where": f"(old.b + new.o) % {b} == new.b"},
+                 {"old": "c", "same": "c"}]
+    elif shape == "merge":
+        log2 = (pairs // 4).bit_length() - 1
+        a, b = 1 << (log2 // 2), 1 << (log2 - log2 // 2)
+        old = schema("scale_old", [("a", a), ("b", b)], [("c", 4)])
+        new = schema("scale_new", [("ab", a * b)], [("c", 4)])
+        rules = [{"old": ["a", "b"], "where": f"old.a * {b} + old.b == new.ab"},
                  {"old": "c", "same": "c"}]
     elif shape == "joint":
         b = pairs // 1024
