@@ -417,7 +417,7 @@ class SolverBuilder {
         return true;
       case OpCode::kLoad:
         if (in.arg >= 0 && size_t(in.arg) < solver_.domains_.size() &&
-            solver_.ranged_[size_t(in.arg)]) {
+            solver_.is_ranged(size_t(in.arg))) {
           stack.push_back(Abs{Abs::Kind::kTerm, -1, 0, Term{Term::Kind::kRanged, in.arg}, kAll});
         } else if (in.arg >= 0 && size_t(in.arg) < solver_.domains_.size() &&
                    !solver_.is_input(size_t(in.arg))) {
@@ -729,10 +729,10 @@ int64_t CandidateSolver::term_value(const Term& term, const int64_t* slots) cons
       return term.value;
     case Term::Kind::kSlot:
       return slots[term.value];
-    case Term::Kind::kExpr: {  // in range by construction: no overflow
+    case Term::Kind::kExpr: {  // in range by construction: no overflow in int64
       const Expr& e = exprs_[size_t(term.value)];
-      const i128 a = term_value(e.a, slots), b = term_value(e.b, slots);
-      return int64_t(e.op == OpCode::kMul ? a * b : e.op == OpCode::kAdd ? a + b : a - b);
+      const int64_t a = term_value(e.a, slots), b = term_value(e.b, slots);
+      return e.op == OpCode::kMul ? a * b : e.op == OpCode::kAdd ? a + b : a - b;
     }
     case Term::Kind::kHoisted:
     case Term::Kind::kRanged:  // never asked: term_interval() gives its range
@@ -741,7 +741,11 @@ int64_t CandidateSolver::term_value(const Term& term, const int64_t* slots) cons
   return slots[hoisted_base_ + size_t(term.value)];
 }
 
-std::pair<i128, i128> CandidateSolver::term_interval(const Term& term, const int64_t* slots) const {
+// Inlined: eval() asks it at every comparison and step, once per projection or more.
+[[gnu::always_inline]] inline std::pair<i128, i128> CandidateSolver::term_interval(
+    const Term& term, const int64_t* slots) const {
+  if (term.kind == Term::Kind::kConst) return {term.value, term.value};
+  if (term.kind == Term::Kind::kSlot) return {slots[term.value], slots[term.value]};
   if (term.kind == Term::Kind::kRanged) {
     const Range& d = domains_[size_t(term.value)];
     return {d.first, d.second};
@@ -760,17 +764,14 @@ CandidateSolver::WideBox CandidateSolver::whole() const {
   return box;
 }
 
-std::optional<CandidateSolver::WideBoxes> CandidateSolver::eval(int index,
-                                                                const int64_t* slots) const {
+bool CandidateSolver::eval(int index, const int64_t* slots, WideBoxes& out) const {
   const Node& node = nodes_[size_t(index)];
   if (node.kind == Node::Kind::kAnd || node.kind == Node::Kind::kOr) {
-    auto a = eval(node.a, slots);  // never kAll or kNone: conj() and disj() fold those
-    auto b = eval(node.b, slots);
-    if (!a || !b) return std::nullopt;
-    WideBoxes out;
+    WideBoxes a, b;  // never kAll or kNone: conj() and disj() fold those
+    if (!eval(node.a, slots, a) || !eval(node.b, slots, b)) return false;
     if (node.kind == Node::Kind::kOr) {
-      out = std::move(*a);
-      out.insert(out.end(), b->begin(), b->end());
+      out = std::move(a);
+      out.insert(out.end(), b.begin(), b.end());
     } else if (domains_.size() == 1) {  // ranges: a sweep over both, sorted and disjoint
       const auto disjoint = [](WideBoxes& ranges) {
         std::sort(ranges.begin(), ranges.end());
@@ -785,11 +786,11 @@ std::optional<CandidateSolver::WideBoxes> CandidateSolver::eval(int index,
         }
         ranges.resize(kept);
       };
-      disjoint(*a);
-      disjoint(*b);
-      for (size_t i = 0, j = 0; i < a->size() && j < b->size();) {
-        const auto& x = (*a)[i][0];
-        const auto& y = (*b)[j][0];
+      disjoint(a);
+      disjoint(b);
+      for (size_t i = 0, j = 0; i < a.size() && j < b.size();) {
+        const auto& x = a[i][0];
+        const auto& y = b[j][0];
         const i128 lo = std::max(x.first, y.first), hi = std::min(x.second, y.second);
         if (lo <= hi) out.push_back(WideBox{{lo, hi}});
         if (x.second < y.second) {
@@ -799,8 +800,8 @@ std::optional<CandidateSolver::WideBoxes> CandidateSolver::eval(int index,
         }
       }
     } else {
-      for (const WideBox& x : *a)
-        for (const WideBox& y : *b) {
+      for (const WideBox& x : a)
+        for (const WideBox& y : b) {
           WideBox box(x.size());
           bool empty = false;
           for (size_t k = 0; k < x.size(); ++k) {
@@ -810,8 +811,7 @@ std::optional<CandidateSolver::WideBoxes> CandidateSolver::eval(int index,
           if (!empty) out.push_back(std::move(box));
         }
     }
-    if (out.size() > box_limit()) return std::nullopt;
-    return out;
+    return out.size() <= box_limit();
   }
   // chain(x) OP t: the range of the chain's value, then its preimage step by step.
   // A ranged term: the chain's values that compare so with some value of its range.
@@ -907,11 +907,10 @@ std::optional<CandidateSolver::WideBoxes> CandidateSolver::eval(int index,
     if (s.op == OpCode::kBitXor)  // its blocks may reach outside the step's input
       for (auto& [from, to] : next)
         from = std::max(from, i128{s.in_lo}), to = std::min(to, i128{s.in_hi});
-    if (next.size() > kMaxRuns) return std::nullopt;
+    if (next.size() > kMaxRuns) return false;
     std::swap(ranges, next);
   }
-  WideBoxes out;
-  if (chain.index >= 0) return from_index(indexes_[size_t(chain.index)], chain.slot, ranges);
+  if (chain.index >= 0) return from_index(indexes_[size_t(chain.index)], chain.slot, ranges, out);
   const Range& domain = domains_[chain.slot];
   for (const auto& [from, to] : ranges) {
     const i128 first = std::max(from, i128{domain.first}), last = std::min(to, i128{domain.second});
@@ -920,15 +919,15 @@ std::optional<CandidateSolver::WideBoxes> CandidateSolver::eval(int index,
     box[chain.slot] = {first, last};
     out.push_back(std::move(box));
   }
-  if (out.size() > box_limit()) return std::nullopt;
-  return out;
+  return out.size() <= box_limit();
 }
 
-std::optional<CandidateSolver::WideBoxes> CandidateSolver::from_index(
-    const Index& index, size_t slot, const WideRanges& results) const {
+bool CandidateSolver::from_index(const Index& index, size_t slot, const WideRanges& results,
+                                 WideBoxes& out) const {
   // The runs of the groups whose result is in one of the ranges, merged where they touch (a
   // monotone function's consecutive results are consecutive runs).
-  std::vector<std::pair<uint32_t, uint32_t>> runs;
+  static thread_local std::vector<std::pair<uint32_t, uint32_t>> runs;  // per thread, reused
+  runs.clear();
   for (const auto& [lo, hi] : results) {
     if (lo > hi) continue;
     const auto key_lo = std::lower_bound(index.keys.begin(), index.keys.end(), lo,
@@ -937,23 +936,22 @@ std::optional<CandidateSolver::WideBoxes> CandidateSolver::from_index(
                                          [](i128 v, int64_t key) { return v < key; });
     const uint32_t begin = index.group_begin[size_t(key_lo - index.keys.begin())];
     const uint32_t end = index.group_begin[size_t(key_hi - index.keys.begin())];
-    if (end - begin > kMaxRuns - runs.size()) return std::nullopt;
+    if (end - begin > kMaxRuns - runs.size()) return false;
     runs.insert(runs.end(), index.runs.begin() + begin, index.runs.begin() + end);
   }
   std::sort(runs.begin(), runs.end());
-  WideBoxes out;
   for (size_t k = 0; k < runs.size();) {
     uint32_t last = runs[k].second;
     size_t next = k + 1;
     for (; next < runs.size() && runs[next].first <= last + 1; ++next)
       last = std::max(last, runs[next].second);
-    if (out.size() == box_limit()) return std::nullopt;
+    if (out.size() == box_limit()) return false;
     WideBox box = whole();
     box[slot] = {i128{index.first} + runs[k].first, i128{index.first} + last};
     out.push_back(std::move(box));
     k = next;
   }
-  return out;
+  return true;
 }
 
 bool CandidateSolver::bounds_every_feature() const {
@@ -973,17 +971,18 @@ bool CandidateSolver::bounds_every_feature() const {
   };
   const std::vector<bool> slots = bounded(bounded, root_);
   for (size_t i = 0; i < slots.size(); ++i)
-    if (!slots[i] && !is_input(i) && !ranged_[i]) return false;
+    if (!slots[i] && !is_input(i) && !is_ranged(i)) return false;
   return true;
 }
 
 bool CandidateSolver::candidates(const int64_t* slots, std::vector<Box>& out) const {
   out.clear();
-  auto boxes = eval(root_, slots);
-  if (!boxes) return false;
+  static thread_local WideBoxes boxes;  // per thread, reused
+  boxes.clear();
+  if (!eval(root_, slots, boxes)) return false;
   if (domains_.size() == 1) {  // one feature: ranges sorted and merged, so the set is ascending
-    std::sort(boxes->begin(), boxes->end());
-    for (const WideBox& box : *boxes) {
+    std::sort(boxes.begin(), boxes.end());
+    for (const WideBox& box : boxes) {
       if (!out.empty() && box[0].first <= i128{out.back()[0].second} + 1) {
         out.back()[0].second = std::max(out.back()[0].second, int64_t(box[0].second));
       } else {
@@ -992,7 +991,7 @@ bool CandidateSolver::candidates(const int64_t* slots, std::vector<Box>& out) co
     }
     return true;
   }
-  for (const WideBox& box : *boxes) {
+  for (const WideBox& box : boxes) {
     Box narrow;
     for (const auto& [lo, hi] : box) narrow.emplace_back(int64_t(lo), int64_t(hi));
     for (size_t k = 0; k < narrow.size(); ++k)

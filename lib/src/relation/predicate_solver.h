@@ -161,13 +161,13 @@ class CandidateSolver {
  private:
   using WideBox = boost::container::small_vector<WideRange, 4>;
   using WideBoxes = boost::container::small_vector<WideBox, 4>;
-  // nullopt: more than box_limit() boxes.
-  std::optional<WideBoxes> eval(int node, const int64_t* slots) const;
+  // The boxes of `node` into `out` (empty on entry); false when they would be more than
+  // box_limit().
+  bool eval(int node, const int64_t* slots, WideBoxes& out) const;
   // The boxes of the values of old feature `slot` whose function `index` has a result in one
-  // of `results`; nullopt when they would be more than box_limit() (or the runs collected
-  // before they are merged more than kMaxRuns).
-  std::optional<WideBoxes> from_index(const Index& index, size_t slot,
-                                      const WideRanges& results) const;
+  // of `results`, into `out` (empty on entry); false when they would be more than box_limit()
+  // (or the runs collected before they are merged more than kMaxRuns).
+  bool from_index(const Index& index, size_t slot, const WideRanges& results, WideBoxes& out) const;
   size_t box_limit() const { return domains_.size() == 1 ? kMaxRuns : kMaxBoxes; }
   int64_t term_value(const Term& term, const int64_t* slots) const;
   // The values a term may have at `slots`: its value twice, or a ranged term's range.
@@ -180,7 +180,8 @@ class CandidateSolver {
   std::vector<Index> indexes_;
   std::optional<size_t> free_slot_;  // when set, every other old slot is an input or ranged
   std::vector<bool> ranged_;         // per old slot
-  bool is_input(size_t slot) const { return free_slot_ && slot != *free_slot_ && !ranged_[slot]; }
+  bool is_ranged(size_t slot) const { return ranged_[slot]; }
+  bool is_input(size_t slot) const { return free_slot_ && slot != *free_slot_ && !is_ranged(slot); }
   int root_ = -1;
   std::vector<Range> domains_;
   std::vector<Range> new_domains_;  // of slots domains_.size() .. (the rule's new features)

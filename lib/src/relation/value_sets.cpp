@@ -55,9 +55,23 @@ uint64_t hash_set(std::span<const uint64_t> set) {
 class SetTable {
  public:
   explicit SetTable(ValueSetList& sets) : sets_(sets), slots_(16) {}
+  // With singletons of offsets k * stride for k < count indexed directly by k, without hashing:
+  // a rule whose every projection relates to one old tuple of its own (two readings packed into
+  // one code) has as many sets as projections, and their offsets follow the projections.
+  SetTable(ValueSetList& sets, uint64_t stride, uint64_t count)
+      : sets_(sets), slots_(16), stride_(stride), singletons_(count, kEmpty) {}
 
   // The id of `set`, appending it to the table when it is new.
   uint32_t intern(std::span<const uint64_t> set, uint64_t hash) {
+    if (set.size() == 1 && set[0] / stride_ < singletons_.size() && set[0] % stride_ == 0) {
+      uint32_t& id = singletons_[set[0] / stride_];
+      if (id == kEmpty) {
+        assert(sets_.size() < kEmpty);
+        id = static_cast<uint32_t>(sets_.size());
+        sets_.push_back(set);
+      }
+      return id;
+    }
     if (2 * (sets_.size() + 1) > slots_.size()) grow();
     const size_t mask = slots_.size() - 1;
     const auto tag = static_cast<uint32_t>(hash);
@@ -97,6 +111,8 @@ class SetTable {
 
   ValueSetList& sets_;
   std::vector<Slot> slots_;  // a power of two
+  uint64_t stride_ = 1;
+  std::vector<uint32_t> singletons_;  // the id of {k * stride_}, or kEmpty
 };
 
 struct Chunk {
@@ -113,16 +129,18 @@ void decode_projection(const RuleValueSets& vs, const std::vector<uint64_t>& siz
 }
 
 // Fills vs.set_of_projection and vs.sets. compute(p, new_digits, out) appends the sorted set
-// of projection p to `out` (empty on entry); it may throw.
+// of projection p to `out` (empty on entry); it may throw. The singletons of offsets k *
+// singleton_stride, k < singleton_count, are interned by a direct index (SetTable).
 template <class Compute>
 void fill(RuleValueSets& vs, const std::vector<uint64_t>& new_sizes, uint64_t work_per_projection,
-          tbb::task_arena& arena, const Compute& compute) {
+          tbb::task_arena& arena, const Compute& compute, uint64_t singleton_stride = 1,
+          uint64_t singleton_count = 0) {
   const uint64_t chunk_size = std::clamp<uint64_t>(
       kChunkWork / std::max<uint64_t>(work_per_projection, 1), 1, kMaxChunkProjections);
   const uint64_t chunk_count = (vs.projection_count + chunk_size - 1) / chunk_size;
   const uint64_t wave = std::max<uint64_t>(4 * uint64_t(arena.max_concurrency()), 1);
   vs.set_of_projection.assign(vs.projection_count, 0);
-  SetTable table(vs.sets);
+  SetTable table(vs.sets, singleton_stride, singleton_count);
   // A wave of chunks is computed on the arena's threads while the wave before it is merged into
   // `table` (in projection order, one thread: ids are those of first appearance), so that a
   // rule of millions of distinct sets does not leave a core idle during each merge.
@@ -507,44 +525,52 @@ RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_ar
       const std::optional<CandidateSolver>& solver = choice.solver;
       const uint64_t work = (choice.solved() ? 8 * choice.given_tuples : old.tuples) *
                             std::max<uint64_t>(rule.program.code.size(), 1);
-      fill(vs, new_sizes, work, arena,
-           [&](uint64_t, const uint64_t* digits, std::vector<uint64_t>& set) {
-             const size_t n_slots = rule.program.slot_count();
-             int64_t inline_slots[64];
-             std::vector<int64_t> heap_slots(n_slots > 64 ? n_slots : 0);
-             int64_t* slots = n_slots > 64 ? heap_slots.data() : inline_slots;
-             for (size_t i = 0; i < rule.new_defs.size(); ++i) {
-               slots[n_old + i] = rule.new_defs[i].value_of(digits[i]);
-             }
-             std::optional<HoistFaults> faults;
-             rule.prepare(slots, faults);  // reads only the new slots
-             if (faults && hoisted_fault != nullptr) {
-               hoisted_fault->store(true, std::memory_order_relaxed);
-               return;
-             }
-             if (!choice.levels.empty() && !faults) {
-               solve_levels(choice.levels, old, slots, set,
-                            [&] { return rule.evaluate(slots, nullptr, origin); });
-               return;
-             }
-             static thread_local std::vector<CandidateSolver::Box> boxes;
-             if (solver && !faults && solver->candidates(slots, boxes)) {
-               // No evaluation can fault: only the candidates, each box in offset order.
-               for (const CandidateSolver::Box& box : boxes)
-                 for_each_tuple_in(box, old.first_value, old.strides, slots, [&](uint64_t offset) {
-                   if (rule.evaluate(slots, nullptr, origin)) set.push_back(offset);
-                 });
-               if (boxes.size() > 1) {  // boxes of several features may overlap
-                 std::sort(set.begin(), set.end());
-                 set.erase(std::unique(set.begin(), set.end()), set.end());
-               }
-               return;
-             }
-             const HoistFaults* f = faults ? &*faults : nullptr;
-             for_each_old_tuple(old, slots, [&](uint64_t offset) {
-               if (rule.evaluate(slots, f, origin)) set.push_back(offset);
-             });
-           });
+      // Singletons by a direct index over the rule's offsets (multiples of its last feature's
+      // stride) when that index costs no more than the projections' own ids.
+      const uint64_t stride = *std::min_element(old.strides.begin(), old.strides.end());
+      uint64_t span = 1;
+      for (size_t i = 0; i < n_old; ++i) span += (old.sizes[i] - 1) * (old.strides[i] / stride);
+      const bool direct = span <= std::max<uint64_t>(2 * vs.projection_count, uint64_t{1} << 16);
+      fill(
+          vs, new_sizes, work, arena,
+          [&](uint64_t, const uint64_t* digits, std::vector<uint64_t>& set) {
+            const size_t n_slots = rule.program.slot_count();
+            int64_t inline_slots[64];
+            std::vector<int64_t> heap_slots(n_slots > 64 ? n_slots : 0);
+            int64_t* slots = n_slots > 64 ? heap_slots.data() : inline_slots;
+            for (size_t i = 0; i < rule.new_defs.size(); ++i) {
+              slots[n_old + i] = rule.new_defs[i].value_of(digits[i]);
+            }
+            std::optional<HoistFaults> faults;
+            rule.prepare(slots, faults);  // reads only the new slots
+            if (faults && hoisted_fault != nullptr) {
+              hoisted_fault->store(true, std::memory_order_relaxed);
+              return;
+            }
+            if (!choice.levels.empty() && !faults) {
+              solve_levels(choice.levels, old, slots, set,
+                           [&] { return rule.evaluate(slots, nullptr, origin); });
+              return;
+            }
+            static thread_local std::vector<CandidateSolver::Box> boxes;
+            if (solver && !faults && solver->candidates(slots, boxes)) {
+              // No evaluation can fault: only the candidates, each box in offset order.
+              for (const CandidateSolver::Box& box : boxes)
+                for_each_tuple_in(box, old.first_value, old.strides, slots, [&](uint64_t offset) {
+                  if (rule.evaluate(slots, nullptr, origin)) set.push_back(offset);
+                });
+              if (boxes.size() > 1) {  // boxes of several features may overlap
+                std::sort(set.begin(), set.end());
+                set.erase(std::unique(set.begin(), set.end()), set.end());
+              }
+              return;
+            }
+            const HoistFaults* f = faults ? &*faults : nullptr;
+            for_each_old_tuple(old, slots, [&](uint64_t offset) {
+              if (rule.evaluate(slots, f, origin)) set.push_back(offset);
+            });
+          },
+          stride, direct ? span : 0);
       break;
     }
   }
