@@ -12,19 +12,23 @@ __extension__ typedef unsigned __int128 u128;
 constexpr int kAll = -1;   // a node: every value
 constexpr int kNone = -2;  // a node: no value (a path on which the value is false)
 
-i128 floor_div(i128 a, i128 b) {
-  i128 q = a / b;
-  if (a % b != 0 && ((a < 0) != (b < 0))) --q;
-  return q;
-}
-i128 ceil_div(i128 a, i128 b) {
-  i128 q = a / b;
-  if (a % b != 0 && ((a < 0) == (b < 0))) ++q;
-  return q;
-}
 bool fits(i128 v) {
   return v >= std::numeric_limits<int64_t>::min() && v <= std::numeric_limits<int64_t>::max();
 }
+// a / b, rounded down or up. In int64 where both fit (a 128-bit division is a library call, and
+// the preimage of a product takes two per projection).
+template <bool kUp>
+i128 rounded_div(i128 a, i128 b) {
+  if (fits(a) && fits(b) && b != -1) {
+    const auto x = int64_t(a), y = int64_t(b);
+    const int64_t q = x / y;
+    return x % y != 0 && ((x < 0) == (y < 0)) == kUp ? q + (kUp ? 1 : -1) : q;
+  }
+  const i128 q = a / b;
+  return a % b != 0 && ((a < 0) == (b < 0)) == kUp ? q + (kUp ? 1 : -1) : q;
+}
+i128 floor_div(i128 a, i128 b) { return rounded_div<false>(a, b); }
+i128 ceil_div(i128 a, i128 b) { return rounded_div<true>(a, b); }
 
 // The x in [in_lo, in_hi] with x % m in [lo, hi] (m > 0; the remainder takes x's sign), as one
 // run per period of m that holds some: x = q * m + r, q truncated toward zero.
