@@ -62,6 +62,14 @@ RC_GTEST_PROP(PredicateSolver, EqualsTheFullEnumerationOnRandomRelations, ()) {
   expect_same(tabulate(rel, source, target, true), tabulate(rel, source, target, false));
 }
 
+// The int features among the new features n0, n1, ..., as the predicate names them ("new.n2").
+std::vector<std::string> new_ints(const std::vector<RandomFeature>& features) {
+  std::vector<std::string> ints;
+  for (size_t g = 0; g < features.size(); ++g)
+    if (!features[g].is_enum) ints.push_back("new.n" + std::to_string(g));
+  return ints;
+}
+
 // Predicates of the shapes the solver reads, over the old features old.o0 .. old.o<n-1> (ints of
 // up to 40 values, from -20..20 on, or near INT64_MIN or INT64_MAX so that arithmetic may
 // overflow) and the new ints: comparisons of an old feature through + - * / << >> and negation by
@@ -112,9 +120,7 @@ class SolvableGen {
     if (depth == 0) return "old.o" + std::to_string(*rc::gen::elementOf(own_));
     const std::string x = "(" + old_side(depth - 1) + ")";
     const std::string k = std::to_string(*any_in(-3, 4));
-    std::vector<std::string> ints;
-    for (size_t g = 0; g < new_.size(); ++g)
-      if (!new_[g].is_enum) ints.push_back("new.n" + std::to_string(g));
+    const std::vector<std::string> ints = new_ints(new_);
     // Another old feature of a joint rule, through a constant or a new feature: what the solver
     // reads at each value of the given features (`old.a * 16 + old.b == new.ab`).
     if (own_.size() > 1 && *any_in(0, 4) == 0) {
@@ -200,9 +206,7 @@ class SolvableGen {
     }
   }
   std::string term() {
-    std::vector<std::string> ints;
-    for (size_t g = 0; g < new_.size(); ++g)
-      if (!new_[g].is_enum) ints.push_back("new.n" + std::to_string(g));
+    const std::vector<std::string> ints = new_ints(new_);
     if (ints.empty() || *any_in(0, 5) == 0) return std::to_string(*any_in(-25, 26));
     const std::string n = *rc::gen::elementOf(ints);
     switch (*any_in(0, 4)) {
@@ -234,6 +238,16 @@ RandomFeature gen_solvable_feature(int64_t max_size) {
        {1, rc::gen::just(std::numeric_limits<int64_t>::max() - f.size + 1)}});
   return f;
 }
+// The same with at least 16 values, enough to be solved for (still ending at INT64_MAX when it
+// did).
+RandomFeature gen_large_solvable_feature(int64_t max_size) {
+  RandomFeature f = gen_solvable_feature(max_size);
+  if (f.size < 16) {
+    f.size += 16;
+    if (f.min > 0) f.min -= 16;
+  }
+  return f;
+}
 
 // Old features o0..o<n-1> of solvable shape (up to max_size values each) and an action, and new
 // features of up to 8 values.
@@ -241,16 +255,20 @@ struct JointShape {
   std::vector<RandomFeature> src, dst;
   Schema source, target;
 };
-JointShape gen_joint_shape(size_t old_count, int64_t max_size) {
-  std::vector<RandomFeature> src;
-  for (size_t i = 0; i < old_count; ++i) src.push_back(gen_solvable_feature(max_size));
+// The shape of these old state features and new features, with an action of two values.
+JointShape joint_shape(std::vector<RandomFeature> src, std::vector<RandomFeature> dst) {
+  const size_t old_count = src.size();
   RandomFeature action;
   action.size = 2;
   src.push_back(action);
-  auto dst = gen_features(*any_in<size_t>(2, 4), 8);
   Schema source = make_schema("src", "o", src, old_count);
   Schema target = make_schema("dst", "n", dst, 1);
   return {std::move(src), std::move(dst), std::move(source), std::move(target)};
+}
+JointShape gen_joint_shape(size_t old_count, int64_t max_size) {
+  std::vector<RandomFeature> src;
+  for (size_t i = 0; i < old_count; ++i) src.push_back(gen_solvable_feature(max_size));
+  return joint_shape(std::move(src), gen_features(*any_in<size_t>(2, 4), 8));
 }
 
 // The relation of `shape` whose joint rule over o0..o<n-1> is `where` the predicate, with the
@@ -305,21 +323,12 @@ RC_GTEST_PROP(PredicateSolver, SolvesOneFeatureAtEachValueOfTheOthers, ()) {
   // The large feature (16-56 values), solved at each value of the small one, is o1 or o0.
   const size_t big = *rc::gen::element<size_t>(0, 1);
   std::vector<RandomFeature> src{gen_solvable_feature(12), gen_solvable_feature(12)};
-  src[big] = gen_solvable_feature(40);
-  if (src[big].size < 16) {
-    src[big].size += 16;
-    if (src[big].min > 0) src[big].min -= 16;  // still ends at INT64_MAX when it did
-  }
+  src[big] = gen_large_solvable_feature(40);
   const std::string b = "old.o" + std::to_string(big), s = "old.o" + std::to_string(1 - big);
-  RandomFeature action;
-  action.size = 2;
-  src.push_back(action);
-  const auto dst = gen_features(*any_in<size_t>(2, 4), 8);
-  JointShape shape{src, dst, make_schema("src", "o", src, 2), make_schema("dst", "n", dst, 1)};
+  const JointShape shape = joint_shape(src, gen_features(*any_in<size_t>(2, 4), 8));
+  const auto& dst = shape.dst;
   SolvableGen gen(shape.src, shape.dst, 2);
-  std::vector<std::string> ints;
-  for (size_t g = 0; g < dst.size(); ++g)
-    if (!dst[g].is_enum) ints.push_back("new.n" + std::to_string(g));
+  const std::vector<std::string> ints = new_ints(dst);
   const std::string k = std::to_string(*any_in(-20, 21));
   const std::string term = ints.empty() || *any_in(0, 4) == 0
                                ? std::to_string(*any_in(-25, 26))
@@ -378,22 +387,13 @@ RC_GTEST_PROP(PredicateSolver, SolvesFeaturesOneAtATime, ()) {
   std::vector<RandomFeature> src{gen_solvable_feature(6), gen_solvable_feature(6),
                                  gen_solvable_feature(6)};
   const size_t big = *rc::gen::element<size_t>(0, 1, 2);
-  src[big] = gen_solvable_feature(24);
-  if (src[big].size < 16) {
-    src[big].size += 16;
-    if (src[big].min > 0) src[big].min -= 16;  // still ends at INT64_MAX when it did
-  }
+  src[big] = gen_large_solvable_feature(24);
   for (RandomFeature& f : src)  // mostly near zero: a product at an end of int64 overflows
     if (*any_in(0, 4) != 0) f.min = *any_in<int64_t>(-20, 21);
-  RandomFeature action;
-  action.size = 2;
-  src.push_back(action);
-  const auto dst = gen_features(*any_in<size_t>(2, 3), 8);
-  JointShape shape{src, dst, make_schema("src", "o", src, 3), make_schema("dst", "n", dst, 1)};
+  const JointShape shape = joint_shape(src, gen_features(*any_in<size_t>(2, 3), 8));
+  const auto& dst = shape.dst;
   SolvableGen gen(shape.src, shape.dst, 3);
-  std::vector<std::string> ints;
-  for (size_t g = 0; g < dst.size(); ++g)
-    if (!dst[g].is_enum) ints.push_back("new.n" + std::to_string(g));
+  const std::vector<std::string> ints = new_ints(dst);
   std::vector<std::string> olds{"old.o0", "old.o1", "old.o2"};
   std::vector<size_t> order{0, 1, 2};
   std::swap(order[0], order[size_t(*any_in(0, 3))]);
@@ -505,6 +505,16 @@ void expect_solver_agrees(const Relation& rel, const Schema& source, const Schem
   const auto without = detail::tabulate(rel, source, target, threads, false);
   EXPECT_EQ(with[0].set_of_projection, without[0].set_of_projection) << where;
   EXPECT_EQ(with[0].sets, without[0].sets) << where;
+}
+
+// A solver is made for `where` over the old features of `scope` with these domains (and the new
+// features' own).
+void expect_solved(const std::string& where, const detail::PredicateScope& scope,
+                   const std::vector<detail::CandidateSolver::Range>& domains) {
+  EXPECT_TRUE(
+      detail::CandidateSolver::make(detail::compile_predicate(where, scope).program, domains,
+                                    detail::CandidateSolver::domains_of(scope.new_features)))
+      << where;
 }
 
 // A relation from s@1 to t@1: old b by `where`, c the same.
@@ -664,10 +674,7 @@ TEST(PredicateSolverTest, SolvesFunctionsOfOneOldFeature) {
            "old.b % 32 == new.x % 32 && old.b >= new.x / 2",
            "(old.b % 64 == new.x % 64 || old.b % 64 == (new.x + 1) % 64) && old.b % 3 != 0",
        }) {
-    EXPECT_TRUE(
-        detail::CandidateSolver::make(detail::compile_predicate(where, scope).program, domains,
-                                      detail::CandidateSolver::domains_of(scope.new_features)))
-        << where;
+    expect_solved(where, scope, domains);
     const Relation rel = b_relation(where, source, target);
     expect_solver_agrees(rel, source, target, 2, where);
   }
@@ -868,13 +875,8 @@ TEST(PredicateSolverTest, SolvesStepsByNewFeatures) {
            "abs((old.b + new.m) % 64 - new.x) <= 1",
            "((old.b + new.m) % 100 ^ 5) == new.x",
        }) {
-    EXPECT_TRUE(
-        detail::CandidateSolver::make(detail::compile_predicate(where, scope).program, domains,
-                                      detail::CandidateSolver::domains_of(scope.new_features)))
-        << where;
-    const std::string text = R"({"from":"s@1","to":"t@1","rules":[{"old":"b","where":")" + where +
-                             R"("},{"old":"c","same":"c"}]})";
-    const Relation rel = Relation::from_json(text, "r.json", source, target);
+    expect_solved(where, scope, domains);
+    const Relation rel = b_relation(where, source, target);
     EXPECT_EQ(rel.rule_unsolved_evaluations(0), 0u) << where;
     expect_solver_agrees(rel, source, target, 2, where);
   }
