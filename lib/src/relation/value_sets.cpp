@@ -58,12 +58,14 @@ class SetTable {
   // With singletons of offsets k * stride for k < count indexed directly by k, without hashing:
   // a rule whose every projection relates to one old tuple of its own (two readings packed into
   // one code) has as many sets as projections, and their offsets follow the projections.
+  // The index is made at the first singleton, so a rule of larger sets does not pay for it.
   SetTable(ValueSetList& sets, uint64_t stride, uint64_t count)
-      : sets_(sets), slots_(16), stride_(stride), singletons_(count, kEmpty) {}
+      : sets_(sets), slots_(16), stride_(stride), singleton_count_(count) {}
 
   // The id of `set`, appending it to the table when it is new.
   uint32_t intern(std::span<const uint64_t> set, uint64_t hash) {
-    if (set.size() == 1 && set[0] / stride_ < singletons_.size() && set[0] % stride_ == 0) {
+    if (set.size() == 1 && set[0] / stride_ < singleton_count_ && set[0] % stride_ == 0) {
+      if (singletons_.empty()) singletons_.assign(singleton_count_, kEmpty);
       uint32_t& id = singletons_[set[0] / stride_];
       if (id == kEmpty) {
         assert(sets_.size() < kEmpty);
@@ -112,6 +114,7 @@ class SetTable {
   ValueSetList& sets_;
   std::vector<Slot> slots_;  // a power of two
   uint64_t stride_ = 1;
+  uint64_t singleton_count_ = 0;
   std::vector<uint32_t> singletons_;  // the id of {k * stride_}, or kEmpty
 };
 
@@ -527,10 +530,11 @@ RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_ar
                             std::max<uint64_t>(rule.program.code.size(), 1);
       // Singletons by a direct index over the rule's offsets (multiples of its last feature's
       // stride) when that index costs no more than the projections' own ids.
-      const uint64_t stride = *std::min_element(old.strides.begin(), old.strides.end());
+      const uint64_t stride =
+          old.strides.empty() ? 1 : *std::min_element(old.strides.begin(), old.strides.end());
       uint64_t span = 1;
       for (size_t i = 0; i < n_old; ++i) span += (old.sizes[i] - 1) * (old.strides[i] / stride);
-      const bool direct = span <= std::max<uint64_t>(2 * vs.projection_count, uint64_t{1} << 16);
+      const bool direct = span <= std::max<uint64_t>(vs.projection_count, uint64_t{1} << 16);
       fill(
           vs, new_sizes, work, arena,
           [&](uint64_t, const uint64_t* digits, std::vector<uint64_t>& set) {
