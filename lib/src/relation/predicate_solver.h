@@ -16,8 +16,10 @@
 // A hoisted subexpression's range, which the steps' fault and overflow checks need, comes from
 // running it at every combination of the new features it reads (up to a budget). A joint rule that
 // bounds an old feature only through the others (`old.a * 256 + old.b == new.ab`, two features
-// merged into one) is solved for that feature at each tuple of the others, which are then
-// inputs like the new features. A value of one free old feature alone that no step describes
+// merged into one) is solved for that feature with the others given (inputs like the new
+// features) or ranged (any value of their domain, through + - and comparisons), so that
+// tabulate() solves such a rule one feature at a time (value_sets.cpp). A value of one free old
+// feature alone that no step describes
 // (`old.b ^ (old.b >> 1)`, `old.b % 8`, `old.d * old.d`, `popcount(old.b)`) is tabulated over
 // the feature's domain once, when the solver is made (up to kMaxIndexedValues values), and
 // starts a chain as the feature itself would: the preimage of the chain is a range of its
