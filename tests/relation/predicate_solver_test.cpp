@@ -160,7 +160,7 @@ class SolvableGen {
           return "(" + x + " ^ (" + x + " >> 1))";
       }
     }
-    switch (*any_in(0, ints.empty() ? 10 : 20)) {
+    switch (*any_in(0, ints.empty() ? 10 : 21)) {
       case 14:  // steps by a new feature or a hoisted value (which may be zero, or fault)
         return "(" + x + " ^ " + *rc::gen::elementOf(ints) + ")";
       case 15:
@@ -174,6 +174,8 @@ class SolvableGen {
         return "(" + x + " ^ " + k + ")";
       case 19:
         return x + " + " + *rc::gen::elementOf(ints) + " % " + std::to_string(*any_in(1, 5));
+      case 20:  // a shift by a new feature, which may be negative (a fault)
+        return x + (*rc::gen::arbitrary<bool>() ? " >> " : " << ") + *rc::gen::elementOf(ints);
       case 8:
         return "abs" + x;
       case 9:
@@ -842,7 +844,7 @@ TEST(PredicateSolverTest, SolvesWindowsWrittenAsDistances) {
 }
 
 // Steps on old.b by a new feature or a hoisted value that the solver inverts beside + and -:
-// a product, a quotient and a remainder by one that is never zero, and an exclusive or (a
+// a product, a quotient and a remainder by one that is never zero, a shift, and an exclusive or (a
 // sensor's offset on a circular scale, a calibration mask, a gear's ratio). Solved, and equal to
 // the definition at every projection, with remainders and quotients of both signs.
 TEST(PredicateSolverTest, SolvesStepsByNewFeatures) {
@@ -874,6 +876,8 @@ TEST(PredicateSolverTest, SolvesStepsByNewFeatures) {
            "old.b + new.m % 4 == new.x",
            "abs((old.b + new.m) % 64 - new.x) <= 1",
            "((old.b + new.m) % 100 ^ 5) == new.x",
+           "old.b >> (new.m % 4) == new.x",
+           "(old.b << new.m % 3) / 3 >= new.x && old.b < new.x * 4",
        }) {
     expect_solved(where, scope, domains);
     const Relation rel = b_relation(where, source, target);

@@ -304,7 +304,6 @@ class SolverBuilder {
         step.op != OpCode::kNeg)
       return false;  // only a sum or a difference is bounded for every value in a range
     const i128 lo = chain.out_lo, hi = chain.out_hi, c = by->first, c_hi = by->second;
-    if (c != c_hi && (step.op == OpCode::kShl || step.op == OpCode::kShr)) return false;
     i128 a = 0, b = 0;
     switch (step.op) {
       case OpCode::kAdd:
@@ -354,14 +353,22 @@ class SolverBuilder {
         b = (i128{1} << w) - 1;
         break;
       }
-      case OpCode::kShl:
-        if (c < 0 || c > 63) return false;
-        a = lo * (i128{1} << int(c)), b = hi * (i128{1} << int(c));
+      case OpCode::kShl: {  // x * 2^c, monotone in x and, for x of one sign, in c: the corners
+        if (c < 0 || c_hi > 63) return false;
+        const i128 p = i128{1} << int(c), p_hi = i128{1} << int(c_hi);
+        a = std::min({lo * p, lo * p_hi, hi * p, hi * p_hi});
+        b = std::max({lo * p, lo * p_hi, hi * p, hi * p_hi});
         break;
-      case OpCode::kShr:
-        if (c < 0 || c > 63) return false;
-        a = floor_div(lo, i128{1} << int(c)), b = floor_div(hi, i128{1} << int(c));
+      }
+      case OpCode::kShr: {  // floor(x / 2^c), the same
+        if (c < 0 || c_hi > 63) return false;
+        const i128 p = i128{1} << int(c), p_hi = i128{1} << int(c_hi);
+        a = std::min(
+            {floor_div(lo, p), floor_div(lo, p_hi), floor_div(hi, p), floor_div(hi, p_hi)});
+        b = std::max(
+            {floor_div(lo, p), floor_div(lo, p_hi), floor_div(hi, p), floor_div(hi, p_hi)});
         break;
+      }
       default:
         return false;
     }
@@ -569,10 +576,9 @@ class SolverBuilder {
       case OpCode::kShr: {
         Abs out;
         const bool additive = in.op == OpCode::kAdd || in.op == OpCode::kSub;
-        const bool shift = in.op == OpCode::kShl || in.op == OpCode::kShr;
         bool ok = false;
-        if (a.kind == Abs::Kind::kOld && (is_const(b) || (!shift && is_term(b)))) {
-          ok = extend(a, Step{in.op, b.term}, out);  // x op c, and x + - * / t
+        if (a.kind == Abs::Kind::kOld && is_term(b)) {
+          ok = extend(a, Step{in.op, b.term}, out);  // x op c, and x op t
         } else if (b.kind == Abs::Kind::kOld && is_term(a) && (additive || in.op == OpCode::kMul)) {
           // t + x, t * x; t - x is the chain's kNeg step by t.
           const OpCode op = in.op == OpCode::kSub ? OpCode::kNeg : in.op;

@@ -5,13 +5,13 @@
 // in its size.
 //
 // The solver reads the compiled body (predicate.h): comparisons of an old feature, through
-// + - * / << >> by constants, + - * / by new features and hoisted subexpressions (a divisor
-// that is never zero), % by one that is never zero, ^ by any of them, min() and max() with
-// either, negation and abs(), with a value that reads no old feature (a constant, a new
-// feature, a hoisted subexpression) bound that feature to ranges per projection (two through
-// abs, one per period through %, up to 128 aligned blocks through ^); the candidates are a union
-// of boxes (a range per old feature): && intersects, || and ?: unite, and anything else bounds
-// nothing. So `abs(old.b - new.b) <= 1` costs three evaluations per projection, and
+// + - * / << >> by constants, + - * / << >> by new features and hoisted subexpressions (a
+// divisor that is never zero, a shift count in 0..63), % by one that is never zero, ^ by any of
+// them, min() and max() with either, negation and abs(), with a value that reads no old feature (a
+// constant, a new feature, a hoisted subexpression) bound that feature to ranges per projection
+// (two through abs, one per period through %, up to 128 aligned blocks through ^); the candidates
+// are a union of boxes (a range per old feature): && intersects, || and ?: unite, and anything else
+// bounds nothing. So `abs(old.b - new.b) <= 1` costs three evaluations per projection, and
 // `(old.b + new.offset) % 360 == new.b` (a circular scale recalibrated by a new feature) one.
 // A hoisted subexpression's range, which the steps' fault and overflow checks need, comes from
 // running it at every combination of the new features it reads (up to a budget). A joint rule that
