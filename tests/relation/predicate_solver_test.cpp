@@ -160,7 +160,7 @@ class SolvableGen {
           return "(" + x + " ^ (" + x + " >> 1))";
       }
     }
-    switch (*any_in(0, ints.empty() ? 10 : 21)) {
+    switch (*any_in(0, ints.empty() ? 10 : 22)) {
       case 14:  // steps by a new feature or a hoisted value (which may be zero, or fault)
         return "(" + x + " ^ " + *rc::gen::elementOf(ints) + ")";
       case 15:
@@ -176,6 +176,10 @@ class SolvableGen {
         return x + " + " + *rc::gen::elementOf(ints) + " % " + std::to_string(*any_in(1, 5));
       case 20:  // a shift by a new feature, which may be negative (a fault)
         return x + (*rc::gen::arbitrary<bool>() ? " >> " : " << ") + *rc::gen::elementOf(ints);
+      case 21:  // a bit index or a divisor that bounds nothing, and may fault
+        return *rc::gen::arbitrary<bool>()
+                   ? "bit(" + x + ", " + *rc::gen::elementOf(ints) + ")"
+                   : "(" + x + " * 0 + " + x + " % " + *rc::gen::elementOf(ints) + ")";
       case 8:
         return "abs" + x;
       case 9:
@@ -613,6 +617,11 @@ TEST(PredicateSolverTest, GivesUpWhereItCannotBoundOrProve) {
   EXPECT_TRUE(solves("old.b * new.x == 1"));
   EXPECT_FALSE(solves("old.b / new.x == 1"));  // may divide by zero
   EXPECT_FALSE(solves("old.b % new.x == 1"));
+  // A % or bit() that bounds nothing does not keep the rest from being solved when it cannot
+  // fault: a divisor that is never zero, an index in 0..63.
+  EXPECT_TRUE(solves("old.b % (new.x + 1) == (old.b ^ 1) % (new.x + 1) && old.b == new.x"));
+  EXPECT_TRUE(solves("bit(old.b, new.x) == (old.b ^ 1) % 2 && old.b == new.x"));
+  EXPECT_FALSE(solves("bit(old.b, new.x) == (old.b ^ 1) % 2 && old.b == new.x", 64));
   EXPECT_TRUE(solves("old.b / (new.x + 1) == 1"));  // by a hoisted value, never zero
   EXPECT_TRUE(solves("(old.b + new.x) % (new.x - 10) == 1"));
   EXPECT_TRUE(solves("old.b + (new.x + 1) == 1"));

@@ -383,6 +383,14 @@ class SolverBuilder {
     return true;
   }
 
+  // The values of an operand: a term's range, or an old feature's through its chain; nullopt
+  // for any other value.
+  std::optional<std::pair<i128, i128>> value_range(const Abs& v) {
+    if (v.kind == Abs::Kind::kTerm) return term_range(v.term);
+    if (v.kind != Abs::Kind::kOld) return std::nullopt;
+    const CandidateSolver::Chain chain = chain_or_fresh(v);
+    return std::pair<i128, i128>{chain.out_lo, chain.out_hi};
+  }
   static bool is_const(const Abs& v) {
     return v.kind == Abs::Kind::kTerm && v.term.kind == Term::Kind::kConst;
   }
@@ -563,9 +571,12 @@ class SolverBuilder {
           stack.push_back(pure_as(out, a, b));
           return true;
         }
-        if (!is_const(b)) return false;
-        if (in.op == OpCode::kMod && b.term.value == 0) return false;
-        if (in.op == OpCode::kBit && (b.term.value < 0 || b.term.value > 63)) return false;
+        // Bounds nothing, but cannot fault when the divisor's or index's range is safe
+        // (`old.b % (new.m + 1)` over more periods than a step keeps).
+        if (const auto r = value_range(b);
+            !r || (in.op == OpCode::kMod && r->first <= 0 && r->second >= 0) ||
+            (in.op == OpCode::kBit && (r->first < 0 || r->second > 63)))
+          return false;
         stack.push_back(Abs{});
         return true;
       case OpCode::kAdd:
