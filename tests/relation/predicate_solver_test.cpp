@@ -622,7 +622,13 @@ TEST(PredicateSolverTest, GivesUpWhereItCannotBoundOrProve) {
   EXPECT_TRUE(solves("old.b % (new.x + 1) == (old.b ^ 1) % (new.x + 1) && old.b == new.x"));
   EXPECT_TRUE(solves("bit(old.b, new.x) == (old.b ^ 1) % 2 && old.b == new.x"));
   EXPECT_FALSE(solves("bit(old.b, new.x) == (old.b ^ 1) % 2 && old.b == new.x", 64));
-  EXPECT_TRUE(solves("old.b / (new.x + 1) == 1"));  // by a hoisted value, never zero
+  // So does an operation that is no step, when its operands' ranges show that it cannot fault.
+  EXPECT_TRUE(solves("new.x / (old.b + 6) == 1 && old.b < 50"));   // old.b + 6 >= 1
+  EXPECT_FALSE(solves("new.x / (old.b + 5) == 1 && old.b < 50"));  // 0 at old.b == -5
+  EXPECT_TRUE(solves("(new.x + 1) * (old.b * 2) == 8 && old.b < 50"));
+  EXPECT_FALSE(solves("(new.x + 1) * (old.b * 2) == 8 && old.b < 50",
+                      std::numeric_limits<int64_t>::max() / 2));  // x + 1 of unknown range
+  EXPECT_TRUE(solves("old.b / (new.x + 1) == 1"));                // by a hoisted value, never zero
   EXPECT_TRUE(solves("(old.b + new.x) % (new.x - 10) == 1"));
   EXPECT_TRUE(solves("old.b + (new.x + 1) == 1"));
   // A hoisted value's range is found by running it at every value of the new features it reads,

@@ -391,6 +391,33 @@ class SolverBuilder {
     const CandidateSolver::Chain chain = chain_or_fresh(v);
     return std::pair<i128, i128>{chain.out_lo, chain.out_hi};
   }
+  // Whether a op b (kAdd, kSub, kMul, kDiv, kShl or kShr) faults at no values in the operands'
+  // ranges.
+  bool cannot_fault(OpCode op, const Abs& a, const Abs& b) {
+    const auto ra = value_range(a), rb = value_range(b);
+    if (!rb) return false;
+    const auto [b_lo, b_hi] = *rb;
+    if (op == OpCode::kDiv) {  // a zero divisor, or INT64_MIN / -1
+      if (b_lo <= 0 && b_hi >= 0) return false;
+      return b_lo > -1 || b_hi < -1 || (ra && ra->first > std::numeric_limits<int64_t>::min());
+    }
+    if ((op == OpCode::kShl || op == OpCode::kShr) && (b_lo < 0 || b_hi > 63)) return false;
+    if (op == OpCode::kShr) return true;
+    if (!ra) return false;
+    const auto [a_lo, a_hi] = *ra;
+    switch (op) {
+      case OpCode::kAdd:
+        return fits(a_lo + b_lo) && fits(a_hi + b_hi);
+      case OpCode::kSub:
+        return fits(a_lo - b_hi) && fits(a_hi - b_lo);
+      case OpCode::kMul:
+        return fits(a_lo * b_lo) && fits(a_lo * b_hi) && fits(a_hi * b_lo) && fits(a_hi * b_hi);
+      default: {  // kShl: a * 2^b
+        const i128 p = i128{1} << int(b_hi);
+        return fits(a_lo * p) && fits(a_hi * p);
+      }
+    }
+  }
   static bool is_const(const Abs& v) {
     return v.kind == Abs::Kind::kTerm && v.term.kind == Term::Kind::kConst;
   }
@@ -603,10 +630,15 @@ class SolverBuilder {
           return true;
         }
         // `old.d * old.d`, `(old.b ^ 1) + 2`, or a step that may overflow at some value: proved
-        // fault-free by its tabulation, or an operation we cannot prove fault-free.
-        const auto fn = tabulated();
-        if (!fn) return false;
-        stack.push_back(*fn);
+        // fault-free by its tabulation, or by its operands' ranges (`new.b / (old.b + 1)` bounds
+        // nothing, but the rest of the predicate may), or an operation we cannot prove
+        // fault-free.
+        if (const auto fn = tabulated()) {
+          stack.push_back(*fn);
+          return true;
+        }
+        if (!cannot_fault(in.op, a, b)) return false;
+        stack.push_back(Abs{});
         return true;
       }
       default:
