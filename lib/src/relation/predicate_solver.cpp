@@ -15,6 +15,36 @@ constexpr int kNone = -2;  // a node: no value (a path on which the value is fal
 bool fits(i128 v) {
   return v >= std::numeric_limits<int64_t>::min() && v <= std::numeric_limits<int64_t>::max();
 }
+// Whether a op b faults at no value of a in `a` (nullopt: unknown) and of b in `b`, as the VM
+// faults (predicate.h): + - * << that overflow, a zero divisor, INT64_MIN / -1, a shift count or
+// bit() index outside 0..63.
+bool faults_nowhere(OpCode op, const std::optional<std::pair<i128, i128>>& a,
+                    std::pair<i128, i128> b) {
+  const auto [b_lo, b_hi] = b;
+  switch (op) {
+    case OpCode::kDiv:
+      if (b_lo <= 0 && b_hi >= 0) return false;
+      return b_lo > -1 || b_hi < -1 || (a && a->first > std::numeric_limits<int64_t>::min());
+    case OpCode::kMod:
+      return b_lo > 0 || b_hi < 0;
+    case OpCode::kShr:
+    case OpCode::kBit:
+      return b_lo >= 0 && b_hi <= 63;
+    case OpCode::kShl:
+      return b_lo >= 0 && b_hi <= 63 && a && fits(a->first * (i128{1} << int(b_hi))) &&
+             fits(a->second * (i128{1} << int(b_hi)));
+    case OpCode::kAdd:
+      return a && fits(a->first + b_lo) && fits(a->second + b_hi);
+    case OpCode::kSub:
+      return a && fits(a->first - b_hi) && fits(a->second - b_lo);
+    case OpCode::kMul:
+      return a && fits(a->first * b_lo) && fits(a->first * b_hi) && fits(a->second * b_lo) &&
+             fits(a->second * b_hi);
+    default:
+      return false;
+  }
+}
+
 // a / b, rounded down or up. In int64 where both fit (a 128-bit division is a library call, and
 // the preimage of a product takes two per projection).
 template <bool kUp>
@@ -304,6 +334,10 @@ class SolverBuilder {
         step.op != OpCode::kNeg)
       return false;  // only a sum or a difference is bounded for every value in a range
     const i128 lo = chain.out_lo, hi = chain.out_hi, c = by->first, c_hi = by->second;
+    if ((step.op == OpCode::kDiv || step.op == OpCode::kMod || step.op == OpCode::kShl ||
+         step.op == OpCode::kShr) &&
+        !faults_nowhere(step.op, std::pair{lo, hi}, *by))
+      return false;  // the sums and products are checked by the range they give, below
     i128 a = 0, b = 0;
     switch (step.op) {
       case OpCode::kAdd:
@@ -331,13 +365,10 @@ class SolverBuilder {
         b = std::max({lo * c, lo * c_hi, hi * c, hi * c_hi});
         break;
       case OpCode::kDiv:  // monotone in x, and in c of one sign: the extremes at the corners
-        if (c <= 0 && c_hi >= 0) return false;
-        if (c <= -1 && c_hi >= -1 && lo == std::numeric_limits<int64_t>::min()) return false;
         a = std::min({lo / c, lo / c_hi, hi / c, hi / c_hi});
         b = std::max({lo / c, lo / c_hi, hi / c, hi / c_hi});
         break;
       case OpCode::kMod: {  // |x % c| < |c|, with x's sign; the preimage is a run per period
-        if (c <= 0 && c_hi >= 0) return false;
         const i128 most = std::max(c < 0 ? -c : c, c_hi < 0 ? -c_hi : c_hi);
         const i128 least = std::min(c < 0 ? -c : c, c_hi < 0 ? -c_hi : c_hi);
         if ((hi - lo) / least + 2 > i128{CandidateSolver::kMaxRuns}) return false;
@@ -354,14 +385,12 @@ class SolverBuilder {
         break;
       }
       case OpCode::kShl: {  // x * 2^c, monotone in x and, for x of one sign, in c: the corners
-        if (c < 0 || c_hi > 63) return false;
         const i128 p = i128{1} << int(c), p_hi = i128{1} << int(c_hi);
         a = std::min({lo * p, lo * p_hi, hi * p, hi * p_hi});
         b = std::max({lo * p, lo * p_hi, hi * p, hi * p_hi});
         break;
       }
       case OpCode::kShr: {  // floor(x / 2^c), the same
-        if (c < 0 || c_hi > 63) return false;
         const i128 p = i128{1} << int(c), p_hi = i128{1} << int(c_hi);
         a = std::min(
             {floor_div(lo, p), floor_div(lo, p_hi), floor_div(hi, p), floor_div(hi, p_hi)});
@@ -390,33 +419,6 @@ class SolverBuilder {
     if (v.kind != Abs::Kind::kOld) return std::nullopt;
     const CandidateSolver::Chain chain = chain_or_fresh(v);
     return std::pair<i128, i128>{chain.out_lo, chain.out_hi};
-  }
-  // Whether a op b (kAdd, kSub, kMul, kDiv, kShl or kShr) faults at no values in the operands'
-  // ranges.
-  bool cannot_fault(OpCode op, const Abs& a, const Abs& b) {
-    const auto ra = value_range(a), rb = value_range(b);
-    if (!rb) return false;
-    const auto [b_lo, b_hi] = *rb;
-    if (op == OpCode::kDiv) {  // a zero divisor, or INT64_MIN / -1
-      if (b_lo <= 0 && b_hi >= 0) return false;
-      return b_lo > -1 || b_hi < -1 || (ra && ra->first > std::numeric_limits<int64_t>::min());
-    }
-    if ((op == OpCode::kShl || op == OpCode::kShr) && (b_lo < 0 || b_hi > 63)) return false;
-    if (op == OpCode::kShr) return true;
-    if (!ra) return false;
-    const auto [a_lo, a_hi] = *ra;
-    switch (op) {
-      case OpCode::kAdd:
-        return fits(a_lo + b_lo) && fits(a_hi + b_hi);
-      case OpCode::kSub:
-        return fits(a_lo - b_hi) && fits(a_hi - b_lo);
-      case OpCode::kMul:
-        return fits(a_lo * b_lo) && fits(a_lo * b_hi) && fits(a_hi * b_lo) && fits(a_hi * b_hi);
-      default: {  // kShl: a * 2^b
-        const i128 p = i128{1} << int(b_hi);
-        return fits(a_lo * p) && fits(a_hi * p);
-      }
-    }
   }
   static bool is_const(const Abs& v) {
     return v.kind == Abs::Kind::kTerm && v.term.kind == Term::Kind::kConst;
@@ -577,12 +579,11 @@ class SolverBuilder {
         Abs out;
         if (const auto fn = tabulated()) {
           out = *fn;
-        } else if (in.op == OpCode::kBitXor && a.kind == Abs::Kind::kOld && is_term(b) &&
-                   extend(a, Step{in.op, b.term}, out)) {  // x ^ t, by a term of known range
-          out = pure_as(out, a, b);
-        } else if (in.op == OpCode::kBitXor && b.kind == Abs::Kind::kOld && is_term(a) &&
-                   extend(b, Step{in.op, a.term}, out)) {
-          out = pure_as(out, a, b);
+        } else if (in.op == OpCode::kBitXor) {  // x ^ t or t ^ x, by a term of known range
+          const Abs& x = a.kind == Abs::Kind::kOld ? a : b;
+          const Abs& t = a.kind == Abs::Kind::kOld ? b : a;
+          if (x.kind == Abs::Kind::kOld && is_term(t) && extend(x, Step{in.op, t.term}, out))
+            out = pure_as(out, a, b);
         }
         stack.push_back(out);
         return true;
@@ -600,9 +601,7 @@ class SolverBuilder {
         }
         // Bounds nothing, but cannot fault when the divisor's or index's range is safe
         // (`old.b % (new.m + 1)` over more periods than a step keeps).
-        if (const auto r = value_range(b);
-            !r || (in.op == OpCode::kMod && r->first <= 0 && r->second >= 0) ||
-            (in.op == OpCode::kBit && (r->first < 0 || r->second > 63)))
+        if (const auto r = value_range(b); !r || !faults_nowhere(in.op, value_range(a), *r))
           return false;
         stack.push_back(Abs{});
         return true;
@@ -637,7 +636,8 @@ class SolverBuilder {
           stack.push_back(*fn);
           return true;
         }
-        if (!cannot_fault(in.op, a, b)) return false;
+        if (const auto r = value_range(b); !r || !faults_nowhere(in.op, value_range(a), *r))
+          return false;
         stack.push_back(Abs{});
         return true;
       }

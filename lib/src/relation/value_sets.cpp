@@ -64,7 +64,8 @@ class SetTable {
 
   // The id of `set`, appending it to the table when it is new.
   uint32_t intern(std::span<const uint64_t> set, uint64_t hash) {
-    if (set.size() == 1 && set[0] / stride_ < singleton_count_ && set[0] % stride_ == 0) {
+    if (singleton_count_ != 0 && set.size() == 1 && set[0] % stride_ == 0 &&
+        set[0] / stride_ < singleton_count_) {
       if (singletons_.empty()) singletons_.assign(singleton_count_, kEmpty);
       uint32_t& id = singletons_[set[0] / stride_];
       if (id == kEmpty) {
