@@ -22,6 +22,7 @@
 
 #include "common/huge_pages.h"
 #include "qmigrate/error.h"
+#include "relation/equality_join.h"
 #include "relation/predicate_solver.h"
 #include "relation/relation_impl.h"
 #include "relation/value_sets.h"
@@ -486,6 +487,17 @@ void tabulate_same(RuleValueSets& vs, const Rule& rule, const OldFeatures& old,
   vs.sets = ValueSetList::from_arrays(std::move(offsets), std::move(begins));
 }
 
+// The sides of a `where` rule that a join may tabulate: one equality, and old tuples few enough.
+std::optional<EqualitySides> joinable(const Rule& rule, bool solve_predicates) {
+  uint64_t tuples = 1;
+  for (const Feature& f : rule.old_defs) {
+    if (f.size() > kMaxJoinTuples / tuples) return std::nullopt;
+    tuples *= f.size();
+  }
+  if (!solve_predicates) return std::nullopt;
+  return equality_sides(rule.program, rule.old_defs.size());
+}
+
 // One rule's value sets. With `hoisted_fault`, a `where` projection whose hoisted
 // subexpressions fault sets it and is left empty (the caller discards the result).
 RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_arena& arena,
@@ -523,9 +535,17 @@ RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_ar
       break;
     case Relation::RuleKind::kWhere: {
       const size_t n_old = rule.old_defs.size();
+      // One equality between old and new features by a join (equality_join.h) where its old
+      // tuples are at most a few per projection, or where no solver bounds them.
+      const std::optional<EqualitySides> sides = joinable(rule, solve_predicates);
+      const bool join_first = sides && old.tuples <= 4 * vs.projection_count;
+      if (join_first && tabulate_by_join(rule, *sides, old.strides, new_sizes, arena, vs)) break;
       const SolverChoice choice =
           solve_predicates ? choose_solver(rule, {old.box.data(), old.box.size()}, old.sizes)
                            : SolverChoice{};
+      if (sides && !join_first && !choice.solved() &&
+          tabulate_by_join(rule, *sides, old.strides, new_sizes, arena, vs))
+        break;
       const std::optional<CandidateSolver>& solver = choice.solver;
       const uint64_t work = (choice.solved() ? 8 * choice.given_tuples : old.tuples) *
                             std::max<uint64_t>(rule.program.code.size(), 1);
@@ -594,6 +614,7 @@ uint64_t unsolved_evaluations(const Rule& rule) {
     }
     return sum;
   }
+  if (joinable(rule, true)) return 0;
   std::vector<uint64_t> old_sizes;
   for (const Feature& f : rule.old_defs) old_sizes.push_back(f.size());
   if (choose_solver(rule, CandidateSolver::domains_of(rule.old_defs), old_sizes).solved()) return 0;

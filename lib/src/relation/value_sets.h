@@ -117,7 +117,8 @@ struct RuleValueSets {
 // Tabulates every rule of `relation` (from `source` to `target`, which must be the schemas it
 // was loaded with). Uses up to `threads` threads (0: all cores). Throws Error(kEvaluation)
 // from a failing predicate, naming the rule and the values. A `where` rule is evaluated only at
-// the candidate tuples its predicate allows (relation/predicate_solver.h) unless
+// the candidate tuples its predicate allows (relation/predicate_solver.h), or as a join when it
+// is one equality between old and new values (relation/equality_join.h), unless
 // `solve_predicates` is false (for tests: the result is the same).
 //
 // With `split_rules` (the transfer engine's input), a `where` rule whose predicate is a

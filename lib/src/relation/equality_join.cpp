@@ -1,0 +1,368 @@
+// The join of equality_join.h: keys of the old tuples, grouped by a counting sort when their
+// values are dense (a packed code, a permutation) and by a parallel sort otherwise, then one
+// lookup per projection.
+#include "relation/equality_join.h"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_sort.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cassert>
+#include <numeric>
+
+#include "common/huge_pages.h"
+#include "relation/relation_impl.h"
+
+namespace qmigrate::detail {
+namespace {
+
+constexpr uint32_t kNone = UINT32_MAX;
+constexpr uint64_t kBlock = uint64_t{1} << 14;
+
+// The change in stack depth of an instruction, or nullopt for a jump.
+std::optional<int> stack_effect(OpCode op) {
+  switch (op) {
+    case OpCode::kConst:
+    case OpCode::kLoad:
+    case OpCode::kLoadHoisted:
+      return 1;
+    case OpCode::kMapEnum:
+    case OpCode::kNeg:
+    case OpCode::kNot:
+    case OpCode::kBitNot:
+    case OpCode::kAbs:
+    case OpCode::kPopcount:
+    case OpCode::kLowestBit:
+    case OpCode::kHighestBit:
+      return 0;
+    case OpCode::kJump:
+    case OpCode::kJumpIfFalsePop:
+    case OpCode::kJumpIfFalseKeep:
+    case OpCode::kJumpIfTrueKeep:
+      return std::nullopt;
+    default:
+      return -1;
+  }
+}
+
+// What code[from, to) reads: old slots, and new or hoisted ones.
+struct Reads {
+  bool old_slots = false, new_slots = false;
+};
+Reads reads_of(const std::vector<Instr>& code, size_t from, size_t to, size_t old_slots) {
+  Reads reads;
+  for (size_t pc = from; pc < to; ++pc) {
+    if (code[pc].op == OpCode::kLoad && size_t(code[pc].arg) < old_slots) reads.old_slots = true;
+    if (code[pc].op == OpCode::kLoadHoisted ||
+        (code[pc].op == OpCode::kLoad && size_t(code[pc].arg) >= old_slots))
+      reads.new_slots = true;
+  }
+  return reads;
+}
+
+Program sub_program(const Program& program, size_t from, size_t to) {
+  Program sub;
+  sub.code.assign(program.code.begin() + std::ptrdiff_t(from),
+                  program.code.begin() + std::ptrdiff_t(to));
+  sub.tables = program.tables;
+  sub.max_stack = program.max_stack;
+  sub.hoisted_base = program.hoisted_base;  // the hoisted values are the body's, in its slots
+  return sub;
+}
+
+// The digits of index i in the mixed radix `sizes` (first most significant).
+void digits_of(uint64_t i, std::span<const uint64_t> sizes, uint64_t* digits) {
+  for (size_t k = sizes.size(); k-- > 0;) {
+    digits[k] = i % sizes[k];
+    i /= sizes[k];
+  }
+}
+
+// Runs body(first, end, digits) on blocks of [0, count) on the arena's threads, with digits
+// holding those of `first` in the radix `sizes`.
+template <class Body>
+void for_blocks(tbb::task_arena& arena, uint64_t count, std::span<const uint64_t> sizes,
+                const Body& body) {
+  arena.execute([&] {
+    tbb::parallel_for(tbb::blocked_range<uint64_t>(0, count, kBlock),
+                      [&](const tbb::blocked_range<uint64_t>& r) {
+                        std::vector<uint64_t> digits(sizes.size());
+                        digits_of(r.begin(), sizes, digits.data());
+                        body(r.begin(), r.end(), digits.data());
+                      });
+  });
+}
+
+// Steps the digits to the next index (the last fastest) and the slots of features[k] (slot
+// base + k) with them.
+void advance(uint64_t* digits, std::span<const uint64_t> sizes, std::span<const Feature> features,
+             int64_t* slots) {
+  for (size_t k = sizes.size(); k-- > 0;) {
+    if (++digits[k] < sizes[k]) {
+      slots[k] = features[k].value_of(digits[k]);
+      return;
+    }
+    digits[k] = 0;
+    slots[k] = features[k].value_of(0);
+  }
+}
+
+// A key as unsigned bits that order as the key does (offset binary).
+uint64_t key_bits(int64_t key) { return uint64_t(key) ^ (uint64_t{1} << 63); }
+
+// The source pair offset of the old tuple of this rank: its digits weighted by the strides.
+uint64_t offset_of(uint32_t rank, std::span<const uint64_t> sizes,
+                   std::span<const uint64_t> strides, uint64_t* digits) {
+  digits_of(rank, sizes, digits);
+  uint64_t offset = 0;
+  for (size_t k = 0; k < sizes.size(); ++k) offset += digits[k] * strides[k];
+  return offset;
+}
+
+// The old tuples grouped by key (as key_bits): group g holds ranks[begin[g] .. begin[g + 1]),
+// ascending. Dense: group g is key lo + g (empty groups included); else the key of group g is
+// keys[g]. Singletons (dense, and no key repeats): no ranks, begin[g] is the rank + 1 of g's
+// tuple, 0 for none.
+struct Groups {
+  bool dense = false, singletons = false;
+  uint64_t lo = 0, hi = 0;
+  std::vector<uint64_t> keys;
+  std::vector<uint32_t> begin;
+  std::vector<uint32_t> ranks;
+
+  uint32_t find(int64_t value) const {
+    const uint64_t key = key_bits(value);
+    uint64_t g = 0;
+    if (dense) {
+      if (key < lo || key > hi) return kNone;
+      g = key - lo;
+      if (singletons) return begin[g] == 0 ? kNone : uint32_t(g);
+    } else {
+      const auto it = std::lower_bound(keys.begin(), keys.end(), key);
+      if (it == keys.end() || *it != key) return kNone;
+      g = uint64_t(it - keys.begin());
+    }
+    return begin[g] == begin[g + 1] ? kNone : uint32_t(g);
+  }
+  size_t count() const { return dense ? size_t(hi - lo) + 1 : keys.size(); }
+};
+
+Groups group(const std::vector<uint64_t>& keys, tbb::task_arena& arena) {
+  const uint64_t tuples = keys.size();
+  Groups groups;
+  const auto [lo, hi] = std::minmax_element(keys.begin(), keys.end());
+  groups.lo = *lo;
+  groups.hi = *hi;
+  const uint64_t span_1 = groups.hi - groups.lo;  // the span less one: 2^64 keys do not fit
+  groups.dense = span_1 < 2 * tuples + (uint64_t{1} << 16);
+  if (groups.dense) {
+    arena.execute([&] { resize_fresh(groups.begin, size_t(span_1) + 3); });
+    // Singletons, until a key repeats (a packed code or a permutation never does).
+    groups.singletons = true;
+    for (uint64_t t = 0; t < tuples && groups.singletons; ++t) {
+      uint32_t& first = groups.begin[size_t(keys[t] - groups.lo)];
+      groups.singletons = first == 0;
+      first = uint32_t(t) + 1;
+    }
+    if (groups.singletons) return groups;
+    // A counting sort: the counts of group g at begin[g + 2], their sums make begin[g + 1] the
+    // start of g, and placing each rank there moves it to the end of g, the start of g + 1.
+    std::fill(groups.begin.begin(), groups.begin.end(), 0);
+    arena.execute([&] { resize_fresh(groups.ranks, tuples); });
+    for (const uint64_t key : keys) ++groups.begin[size_t(key - groups.lo) + 2];
+    for (size_t g = 2; g < groups.begin.size(); ++g) groups.begin[g] += groups.begin[g - 1];
+    for (uint64_t t = 0; t < tuples; ++t) {
+      uint32_t& at = groups.begin[size_t(keys[t] - groups.lo) + 1];
+      groups.ranks[at++] = uint32_t(t);
+    }
+    groups.begin.pop_back();
+    return groups;
+  }
+  arena.execute([&] { resize_fresh(groups.ranks, tuples); });
+  std::iota(groups.ranks.begin(), groups.ranks.end(), uint32_t{0});
+  arena.execute([&] {
+    tbb::parallel_sort(groups.ranks.begin(), groups.ranks.end(), [&](uint32_t a, uint32_t b) {
+      return keys[a] < keys[b] || (keys[a] == keys[b] && a < b);
+    });
+  });
+  for (uint64_t i = 0; i < tuples; ++i) {
+    const uint64_t key = keys[groups.ranks[i]];
+    if (groups.keys.empty() || groups.keys.back() != key) {
+      groups.keys.push_back(key);
+      groups.begin.push_back(uint32_t(i));
+    }
+  }
+  groups.begin.push_back(uint32_t(tuples));
+  return groups;
+}
+
+}  // namespace
+
+std::optional<EqualitySides> equality_sides(const Program& program, size_t old_slots) {
+  const std::vector<Instr>& code = program.code;
+  if (code.size() < 3 || code.back().op != OpCode::kEq) return std::nullopt;
+  // The first operand ends where the depth last is 1 before the comparison.
+  int depth = 0;
+  size_t split = 0;
+  for (size_t pc = 0; pc + 1 < code.size(); ++pc) {
+    const std::optional<int> effect = stack_effect(code[pc].op);
+    if (!effect) return std::nullopt;
+    depth += *effect;
+    if (depth < 1) return std::nullopt;
+    if (depth == 1) split = pc + 1;
+  }
+  if (depth != 2 || split == 0) return std::nullopt;
+  const size_t end = code.size() - 1;
+  const Reads first = reads_of(code, 0, split, old_slots);
+  const Reads second = reads_of(code, split, end, old_slots);
+  if (first.old_slots && !first.new_slots && !second.old_slots)
+    return EqualitySides{sub_program(program, 0, split), sub_program(program, split, end)};
+  if (second.old_slots && !second.new_slots && !first.old_slots)
+    return EqualitySides{sub_program(program, split, end), sub_program(program, 0, split)};
+  return std::nullopt;
+}
+
+bool tabulate_by_join(const Rule& rule, const EqualitySides& sides,
+                      std::span<const uint64_t> old_strides, std::span<const uint64_t> new_sizes,
+                      tbb::task_arena& arena, RuleValueSets& vs) {
+  const size_t n_old = rule.old_defs.size();
+  std::vector<uint64_t> old_sizes;
+  uint64_t tuples = 1;
+  for (const Feature& f : rule.old_defs) {
+    old_sizes.push_back(f.size());
+    tuples *= f.size();
+  }
+  assert(tuples <= kMaxJoinTuples);
+  std::atomic<bool> faulted{false};
+
+  // The old side at every tuple (as key_bits), by rank (the tuple's index in the radix
+  // old_sizes).
+  std::vector<uint64_t> keys;
+  arena.execute([&] { resize_fresh(keys, tuples); });
+  for_blocks(arena, tuples, old_sizes, [&](uint64_t first, uint64_t end, uint64_t* digits) {
+    std::vector<int64_t> slots(rule.program.slot_count(), 0);
+    for (size_t k = 0; k < n_old; ++k) slots[k] = rule.old_defs[k].value_of(digits[k]);
+    try {
+      for (uint64_t t = first; t < end; ++t) {
+        keys[t] = key_bits(sides.old_side.run(slots.data(), nullptr));
+        advance(digits, old_sizes, rule.old_defs, slots.data());
+      }
+    } catch (const EvalFault&) {
+      faulted.store(true, std::memory_order_relaxed);
+    }
+  });
+  if (faulted.load()) return false;
+  Groups groups = group(keys, arena);
+
+  // Each projection's group (kNone: no tuple matches), by the new side's value there.
+  std::vector<uint32_t>& ids = vs.set_of_projection;
+  arena.execute([&] { resize_fresh(ids, vs.projection_count); });
+  for_blocks(arena, vs.projection_count, new_sizes,
+             [&](uint64_t first, uint64_t end, uint64_t* digits) {
+               std::vector<int64_t> slots(rule.program.slot_count(), 0);
+               int64_t* new_slots = slots.data() + n_old;
+               for (size_t k = 0; k < new_sizes.size(); ++k)
+                 new_slots[k] = rule.new_defs[k].value_of(digits[k]);
+               std::optional<HoistFaults> faults;
+               try {
+                 for (uint64_t p = first; p < end; ++p) {
+                   rule.prepare(slots.data(), faults);
+                   if (faults) throw EvalFault{};
+                   ids[p] = groups.find(sides.new_side.run(slots.data(), nullptr));
+                   advance(digits, new_sizes, rule.new_defs, new_slots);
+                 }
+               } catch (const EvalFault&) {
+                 faulted.store(true, std::memory_order_relaxed);
+               }
+             });
+  if (faulted.load()) return false;
+
+  // Set ids in order of first appearance (the empty set's too), as fill() numbers them. Large
+  // buffers are first touched on every thread (resize_fresh): page faults would cost more than
+  // the passes themselves. The sets' offsets go to the keys' buffer: the sets hold each old
+  // tuple at most once, and the keys are no longer read.
+  std::vector<uint64_t> set_begin, offsets;
+  if (groups.singletons) {
+    // begin[g]: the rank + 1 of g's tuple until g's first projection, then its id | kSeen.
+    constexpr uint32_t kSeen = uint32_t{1} << 31;
+    std::vector<uint32_t> rank_of_id;  // kNone: the empty set
+    arena.execute([&] {
+      resize_fresh(rank_of_id, std::min<uint64_t>(groups.count(), vs.projection_count) + 1);
+    });
+    uint32_t empty_id = kNone, next_id = 0;
+    for (uint32_t& id : ids) {
+      if (id == kNone) {
+        if (empty_id == kNone) rank_of_id[empty_id = next_id++] = kNone;
+        id = empty_id;
+        continue;
+      }
+      uint32_t& at = groups.begin[id];
+      if ((at & kSeen) == 0) {
+        rank_of_id[next_id] = at - 1;
+        at = next_id++ | kSeen;
+      }
+      id = at & ~kSeen;
+    }
+    arena.execute([&] { resize_fresh(set_begin, size_t(next_id) + 1); });
+    for (size_t id = 0; id < next_id; ++id)
+      set_begin[id + 1] = set_begin[id] + (rank_of_id[id] == kNone ? 0 : 1);
+    offsets = std::move(keys);
+    offsets.resize(set_begin.back());
+    arena.execute([&] {
+      tbb::parallel_for(tbb::blocked_range<size_t>(0, next_id, kBlock),
+                        [&](const tbb::blocked_range<size_t>& r) {
+                          std::vector<uint64_t> digits(n_old);
+                          for (size_t id = r.begin(); id != r.end(); ++id)
+                            if (rank_of_id[id] != kNone)
+                              offsets[set_begin[id]] =
+                                  offset_of(rank_of_id[id], old_sizes, old_strides, digits.data());
+                        });
+    });
+    vs.sets = ValueSetList::from_arrays(std::move(offsets), std::move(set_begin));
+    return true;
+  }
+  // id_of_group holds id + 1, 0 for a group not seen yet.
+  std::vector<uint32_t> id_of_group, group_of_id;
+  arena.execute([&] {
+    resize_fresh(id_of_group, groups.count());
+    resize_fresh(group_of_id, std::min<uint64_t>(groups.count(), vs.projection_count) + 1);
+  });
+  uint32_t empty_id = 0, next_id = 0;
+  for (uint32_t& id : ids) {
+    const uint32_t g = id;
+    uint32_t& known = g == kNone ? empty_id : id_of_group[g];
+    if (known == 0) {
+      group_of_id[next_id] = g;
+      known = ++next_id;
+    }
+    id = known - 1;
+  }
+  group_of_id.resize(next_id);
+  arena.execute([&] { resize_fresh(set_begin, group_of_id.size() + 1); });
+  for (size_t id = 0; id < group_of_id.size(); ++id) {
+    const uint32_t g = group_of_id[id];
+    set_begin[id + 1] = set_begin[id] + (g == kNone ? 0 : groups.begin[g + 1] - groups.begin[g]);
+  }
+  offsets = std::move(keys);
+  offsets.resize(set_begin.back());
+  arena.execute([&] {
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, group_of_id.size(), 1024),
+                      [&](const tbb::blocked_range<size_t>& r) {
+                        std::vector<uint64_t> digits(n_old);
+                        for (size_t id = r.begin(); id != r.end(); ++id) {
+                          const uint32_t g = group_of_id[id];
+                          if (g == kNone) continue;
+                          uint64_t* out = offsets.data() + set_begin[id];
+                          for (uint32_t i = groups.begin[g]; i < groups.begin[g + 1]; ++i)
+                            *out++ =
+                                offset_of(groups.ranks[i], old_sizes, old_strides, digits.data());
+                        }
+                      });
+  });
+  vs.sets = ValueSetList::from_arrays(std::move(offsets), std::move(set_begin));
+  return true;
+}
+
+}  // namespace qmigrate::detail

@@ -1,0 +1,131 @@
+// The equality join (relation/equality_join.h): which predicates it reads, and that tabulate()
+// with it gives the sets and the errors of the full enumeration, on random equalities between
+// the old and the new features and on rules no solver bounds.
+#include <gtest/gtest.h>
+#include <rapidcheck.h>
+#include <rapidcheck/gtest.h>
+
+#include <span>
+#include <string>
+#include <vector>
+
+#include "common/random_schema.h"
+#include "qmigrate/relation.h"
+#include "qmigrate/schema.h"
+#include "relation/equality_join.h"
+#include "relation/predicate.h"
+#include "relation/solver_cases.h"
+#include "relation/value_sets.h"
+
+namespace qmigrate {
+namespace {
+
+using testing_common::any_in;
+using testing_common::gen_features;
+using testing_common::PredicateGen;
+using testing_common::RandomFeature;
+using testing_relation::expect_same;
+using testing_relation::gen_solvable_feature;
+using testing_relation::joint_shape;
+using testing_relation::joint_where_relation;
+using testing_relation::tabulate;
+
+Schema schema_of(const std::string& id, const std::string& states) {
+  return Schema::from_json(R"({"name":")" + id + R"(","version":1,"state":[)" + states +
+                               R"(],"action":[{"name":"c","type":"int","min":0,"max":1}]})",
+                           id + ".json");
+}
+
+TEST(EqualityJoinTest, ReadsOneEqualityBetweenOldAndNewValues) {
+  const Schema source = schema_of("s", R"({"name":"a","type":"int","min":0,"max":63},
+      {"name":"b","type":"int","min":0,"max":255})");
+  const Schema target = schema_of("t", R"({"name":"ab","type":"int","min":0,"max":16383},
+      {"name":"x","type":"int","min":-3,"max":3})");
+  detail::PredicateScope scope;
+  scope.old_features = std::span<const Feature>(source.features()).subspan(0, 2);
+  scope.new_features = target.features();
+  const auto sides = [&](const std::string& where) {
+    return detail::equality_sides(detail::compile_predicate(where, scope).program, 2);
+  };
+  for (const std::string where :
+       {"old.a * 256 + old.b == new.ab", "new.ab == old.a * 256 + old.b",
+        "(old.b ^ (old.b >> 1)) == new.ab", "min(old.b, 40) == min(new.ab, 40)",
+        "old.a == new.ab / 4 + new.x", "(old.a & old.b) == 3", "old.a == 12 / new.x"})
+    EXPECT_TRUE(sides(where)) << where;
+  for (const std::string where :
+       {"old.a + new.x == new.ab",  // a side that reads both
+        "old.a == old.b", "new.x == 2 * new.ab", "old.a <= new.ab", "old.a != new.ab",
+        "(old.a < 3 ? old.a : old.b) == new.ab",  // a jump in a side
+        "old.a == new.ab && old.b == new.x", "!(old.a == new.ab)"})
+    EXPECT_FALSE(sides(where)) << where;
+  // The sides evaluate apart: old.a * 256 + old.b at (a, b) = (5, 20), new.ab at 1300.
+  const auto packed = sides("new.ab == old.a * 256 + old.b");
+  ASSERT_TRUE(packed);
+  std::vector<int64_t> slots(packed->old_side.slot_count(), 0);
+  slots[0] = 5, slots[1] = 20, slots[2] = 1300;
+  EXPECT_EQ(packed->old_side.run(slots.data(), nullptr), 1300);
+  EXPECT_EQ(packed->new_side.run(slots.data(), nullptr), 1300);
+}
+
+// `X == Y` with X a random expression of one to three old features (ints, sometimes at an end
+// of int64, where arithmetic faults) and Y one of the new features (which may fault), in either
+// order; the old tuples sometimes a few per projection (the join comes first) and sometimes many
+// (after the solver, when it bounds nothing), their keys dense (a packed code) or far apart.
+RC_GTEST_PROP(EqualityJoin, EqualsTheFullEnumeration, ()) {
+  const size_t old_count = *any_in<size_t>(1, 4);
+  std::vector<RandomFeature> src;
+  for (size_t i = 0; i < old_count; ++i)
+    src.push_back(gen_solvable_feature(old_count == 1 ? 60 : 12));
+  const auto shape = joint_shape(src, gen_features(*any_in<size_t>(2, 4), 8));
+  std::vector<size_t> own(old_count);
+  for (size_t i = 0; i < old_count; ++i) own[i] = i;
+  const std::vector<size_t> none;
+  const std::vector<RandomFeature> no_features;
+  std::string x = PredicateGen(shape.src, own, no_features).integer(*any_in(0, 3));
+  if (old_count > 1 && *any_in(0, 3) == 0)  // a packed code: dense keys
+    x = "old.o0 * " + std::to_string(*any_in(1, 40)) + " + old.o1";
+  if (*any_in(0, 3) == 0)  // keys spread far apart (sparse), repeated where x repeats
+    x = "(" + x + ") * " + *rc::gen::element<std::string>("70001", "8589934592");
+  std::string y = PredicateGen(shape.src, none, shape.dst).integer(*any_in(0, 3));
+  if (*any_in(0, 4) == 0) y = "12 / (" + y + ")";  // faults where y is 0
+  const std::string predicate =
+      *rc::gen::arbitrary<bool>() ? "(" + x + ") == (" + y + ")" : "(" + y + ") == (" + x + ")";
+  const Relation rel = joint_where_relation(shape, old_count, predicate);
+  detail::PredicateScope scope;
+  scope.old_features = std::span<const Feature>(shape.source.features()).subspan(0, old_count);
+  scope.new_features = shape.target.features();
+  const auto compiled = detail::compile_predicate(predicate, scope);
+  RC_CLASSIFY(detail::equality_sides(compiled.program, old_count).has_value(), "joinable");
+  const auto with = tabulate(rel, shape.source, shape.target, true);
+  RC_CLASSIFY(!with.error.empty(), "error");
+  expect_same(with, tabulate(rel, shape.source, shape.target, false));
+}
+
+// A rule no solver bounds, over a million old tuples: (old.a & old.b) == new.x costs one
+// evaluation per old tuple and one per projection, where the full enumeration would cost 2^30.
+// Its sets against the definition at a few projections.
+TEST(EqualityJoinTest, TabulatesARuleNoSolverBounds) {
+  const Schema source = schema_of("s", R"({"name":"a","type":"int","min":0,"max":1023},
+      {"name":"b","type":"int","min":0,"max":1023})");
+  const Schema target = schema_of("t", R"({"name":"x","type":"int","min":0,"max":1023})");
+  const Relation rel = Relation::from_json(
+      R"({"from":"s@1","to":"t@1","rules":[{"old":["a","b"],"where":"(old.a & old.b) == new.x"},
+          {"old":"c","same":"c"}]})",
+      "r.json", source, target);
+  EXPECT_EQ(rel.rule_unsolved_evaluations(0), 0u);
+  const auto tables = detail::tabulate(rel, source, target, 2);
+  const detail::RuleValueSets& vs = tables[0];
+  ASSERT_EQ(vs.set_of_projection.size(), 1024u);
+  const uint64_t stride_a = source.pair_stride(0), stride_b = source.pair_stride(1);
+  for (const int64_t x : {0, 1, 5, 512, 1000, 1023}) {
+    std::vector<uint64_t> expected;
+    for (uint64_t a = 0; a < 1024; ++a)
+      for (uint64_t b = 0; b < 1024; ++b)
+        if ((a & b) == uint64_t(x)) expected.push_back(a * stride_a + b * stride_b);
+    const auto set = vs.sets[vs.set_of_projection[size_t(x)]];
+    EXPECT_EQ(std::vector<uint64_t>(set.begin(), set.end()), expected) << x;
+  }
+}
+
+}  // namespace
+}  // namespace qmigrate
