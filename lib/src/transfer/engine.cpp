@@ -121,7 +121,8 @@ class SourcePlan {
     singletons_ = true;
     for (size_t r : residual_)
       for (const auto set : residual_sets(r)) singletons_ = singletons_ && set.size() <= 1;
-    if (worth_a_table(key_count_, target.pair_count, tuning)) build_table();
+    if (worth_a_table(key_count_, target.pair_count, tuning) || images_worth_a_table(tuning))
+      build_table();
   }
 
   size_t rule_count() const { return source_.rules.size(); }
@@ -283,6 +284,37 @@ class SourcePlan {
     }
     projection_keys_ = tuning.force_projection_keys || product > projections;
     key_count_ = projection_keys_ ? projections : product;
+  }
+
+  // Whether a table of keys that repeat too little for worth_a_table() still pays because the
+  // images are large: the values read once per key (the sum of the image sizes over every key,
+  // and one per key), min_reuse times over, are fewer than those read once per pair. A capped
+  // sensor, `min(old.b, K) == min(new.b, K)`, maps half of a large feature's values to one set
+  // of the other half: per pair that is a min/max over half the feature at half the pairs.
+  // Counted for set-id keys of residual rules that read disjoint new features (the pairs' sum is
+  // then a product over the rules), at most one key per pair (the table's 16 bytes a key are at
+  // most the bytes of an inexact output's two arrays).
+  bool images_worth_a_table(const EngineTuning& tuning) const {
+    if (singletons_ || projection_keys_ || key_count_ > target_.pair_count) return false;
+    std::vector<bool> read(target_.sizes.size(), false);
+    long double per_key = 1, per_pair = static_cast<long double>(target_.pair_count);
+    for (size_t r : residual_) {
+      const RuleValueSets& rule = source_.rules[r];
+      for (size_t f : rule.new_features) {
+        if (read[f]) return false;
+        read[f] = true;
+      }
+      const ValueSetList& sets = residual_sets(r);
+      uint64_t over_sets = 0, over_projections = 0;
+      for (const auto set : sets) over_sets += set.size();
+      for (const uint32_t id : rule.set_of_projection) over_projections += sets[id].size();
+      per_key *= static_cast<long double>(over_sets);
+      // The pairs at each projection of the rule are pair_count / projection_count.
+      per_pair *= static_cast<long double>(over_projections) /
+                  static_cast<long double>(rule.projection_count);
+    }
+    const long double table = per_key + static_cast<long double>(key_count_);
+    return table * static_cast<long double>(std::max<uint64_t>(tuning.min_reuse, 1)) < per_pair;
   }
 
   const ValueSetList& residual_sets(size_t rule) const {
