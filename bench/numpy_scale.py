@@ -89,6 +89,13 @@ def migrate(shape, old):
         b = q1.shape[1]
         q = q1[:, (np.arange(b)[:, None] - np.arange(4)[None, :]) % b, :].reshape(-1, actions)
         return q, q.copy(), q.copy()
+    if shape == "cap":  # new b < B/2 reads old b; every new b >= B/2 reads all old b >= B/2
+        q1 = old.reshape(64, -1, actions)
+        k = q1.shape[1] // 2
+        lo, hi = q1.copy(), q1.copy()
+        lo[:, k:] = q1[:, k:].min(axis=1, keepdims=True)
+        hi[:, k:] = q1[:, k:].max(axis=1, keepdims=True)
+        return midrange(lo, hi).reshape(-1, actions), lo.reshape(-1, actions), hi.reshape(-1, actions)
     if shape == "joint":
         return migrate("refine", old)
     if shape == "window-abs":

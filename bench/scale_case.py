@@ -31,6 +31,9 @@ Shapes (N target pairs, N a power of two >= 2^16):
               old (a: 64, b: N/1024 | c: 4), new (a, b, o: 4 | c: 4); b: (old.b + new.o) %
               (N/1024) == new.b, a and c: same. A remainder after a step by a new feature, which
               no function of old.b alone describes.
+  cap         a sensor that saturates: old and new (a: 64, b: N/256 | c: 4), b: min(old.b, B/2)
+              == min(new.b, B/2) (B = N/256), a and c: same. Half of the new values of b share
+              one image of half of the old ones.
   merge       two readings packed into one code: old (a: A, b: B | c: 4), new (ab: A*B | c: 4)
               with A*B = N/4 (A = B, or A = B/2); {"old": ["a", "b"], "where": "old.a * B +
               old.b == new.ab"}, solved for a with b anywhere in its domain, then for b.
@@ -116,6 +119,13 @@ def case(shape, pairs):
         old = schema("scale_old", [("a", 64), ("b", b)], [("c", 4)])
         new = schema("scale_new", [("a", 64), ("b", b), ("o", 4)], [("c", 4)])
         rules = [{"old": "a", "same": "a"}, {"old": "b", "where": f"(old.b + new.o) % {b} == new.b"},
+                 {"old": "c", "same": "c"}]
+    elif shape == "cap":
+        b = pairs // 256
+        old = schema("scale_old", [("a", 64), ("b", b)], [("c", 4)])
+        new = schema("scale_new", [("a", 64), ("b", b)], [("c", 4)])
+        rules = [{"old": "a", "same": "a"},
+                 {"old": "b", "where": f"min(old.b, {b // 2}) == min(new.b, {b // 2})"},
                  {"old": "c", "same": "c"}]
     elif shape == "merge":
         log2 = (pairs // 4).bit_length() - 1
