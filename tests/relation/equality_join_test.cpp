@@ -47,14 +47,27 @@ TEST(EqualityJoinTest, ReadsOneEqualityBetweenOldAndNewValues) {
   const auto sides = [&](const std::string& where) {
     return detail::equality_sides(detail::compile_predicate(where, scope).program, 2);
   };
+  // The old side's new features: none, or those it reads directly or through a hoisted value.
+  using Features = std::vector<size_t>;
+  for (const auto& [where, over] : std::vector<std::pair<std::string, Features>>{
+           {"old.a * 256 + old.b == new.ab", {}},
+           {"new.ab == old.a * 256 + old.b", {}},
+           {"(old.b ^ (old.b >> 1)) == new.ab", {}},
+           {"min(old.b, 40) == min(new.ab, 40)", {}},
+           {"old.a == new.ab / 4 + new.x", {}},
+           {"(old.a & old.b) == 3", {}},
+           {"old.a == 12 / new.x", {}},
+           {"old.a + new.x == new.ab", {1}},
+           {"new.ab == (old.b & new.x)", {1}},
+           {"min(old.b, new.x * 4 + new.ab) == min(new.ab, 40)", {0, 1}}}) {
+    const auto found = sides(where);
+    ASSERT_TRUE(found) << where;
+    EXPECT_EQ(found->old_side_new_features, over) << where;
+  }
   for (const std::string where :
-       {"old.a * 256 + old.b == new.ab", "new.ab == old.a * 256 + old.b",
-        "(old.b ^ (old.b >> 1)) == new.ab", "min(old.b, 40) == min(new.ab, 40)",
-        "old.a == new.ab / 4 + new.x", "(old.a & old.b) == 3", "old.a == 12 / new.x"})
-    EXPECT_TRUE(sides(where)) << where;
-  for (const std::string where :
-       {"old.a + new.x == new.ab",  // a side that reads both
-        "old.a == old.b", "new.x == 2 * new.ab", "old.a <= new.ab", "old.a != new.ab",
+       {"old.a + new.x == old.b - new.ab",  // both sides read old features
+        "new.x == 2 * new.ab",              // neither does
+        "old.a <= new.ab", "old.a != new.ab",
         "(old.a < 3 ? old.a : old.b) == new.ab",  // a jump in a side
         "old.a == new.ab && old.b == new.x", "!(old.a == new.ab)"})
     EXPECT_FALSE(sides(where)) << where;
@@ -68,9 +81,10 @@ TEST(EqualityJoinTest, ReadsOneEqualityBetweenOldAndNewValues) {
 }
 
 // `X == Y` with X a random expression of one to three old features (ints, sometimes at an end
-// of int64, where arithmetic faults) and Y one of the new features (which may fault), in either
-// order; the old tuples sometimes a few per projection (the join comes first) and sometimes many
-// (after the solver, when it bounds nothing), their keys dense (a packed code) or far apart.
+// of int64, where arithmetic faults; sometimes of new features too) and Y one of the new
+// features (which may fault), in either order; the old tuples sometimes a few per projection (the
+// join comes first) and sometimes many (after the solver, when it bounds nothing), their keys dense
+// (a packed code) or far apart.
 RC_GTEST_PROP(EqualityJoin, EqualsTheFullEnumeration, ()) {
   const size_t old_count = *any_in<size_t>(1, 4);
   std::vector<RandomFeature> src;
@@ -82,6 +96,11 @@ RC_GTEST_PROP(EqualityJoin, EqualsTheFullEnumeration, ()) {
   const std::vector<size_t> none;
   const std::vector<RandomFeature> no_features;
   std::string x = PredicateGen(shape.src, own, no_features).integer(*any_in(0, 3));
+  if (*any_in(0, 1) == 0) {  // new features too: grouped once per combination of their values
+    const std::string n = PredicateGen(shape.src, none, shape.dst).integer(*any_in(0, 2));
+    x = *rc::gen::element("(" + x + ") & (" + n + ")", "(" + x + ") + (" + n + ")",
+                          "min(" + x + ", " + n + ")", "(" + x + ") % ((" + n + ") | 1)");
+  }
   if (old_count > 1 && *any_in(0, 3) == 0)  // a packed code: dense keys
     x = "old.o0 * " + std::to_string(*any_in(1, 40)) + " + old.o1";
   if (*any_in(0, 3) == 0)  // keys spread far apart (sparse), repeated where x repeats
@@ -95,7 +114,9 @@ RC_GTEST_PROP(EqualityJoin, EqualsTheFullEnumeration, ()) {
   scope.old_features = std::span<const Feature>(shape.source.features()).subspan(0, old_count);
   scope.new_features = shape.target.features();
   const auto compiled = detail::compile_predicate(predicate, scope);
-  RC_CLASSIFY(detail::equality_sides(compiled.program, old_count).has_value(), "joinable");
+  const auto sides = detail::equality_sides(compiled.program, old_count);
+  RC_CLASSIFY(sides.has_value(), "joinable");
+  RC_CLASSIFY(sides && !sides->old_side_new_features.empty(), "per combination of new values");
   const auto with = tabulate(rel, shape.source, shape.target, true);
   RC_CLASSIFY(!with.error.empty(), "error");
   expect_same(with, tabulate(rel, shape.source, shape.target, false));

@@ -687,10 +687,14 @@ TEST(PredicateSolverTest, ReportsTheEvaluationsOfUnsolvedRules) {
   EXPECT_EQ(cost(R"({"old":"a","where":"old.a == new.a / 2"},{"old":"b","same":"b"})"),
             Costs(0, 0));
   // Not solved: 200 values of new.a x 100 of old.a.
-  EXPECT_EQ(cost(R"({"old":"a","where":"(old.a & new.a) == 3"},{"old":"b","same":"b"})"),
+  EXPECT_EQ(cost(R"({"old":"a","where":"(old.a & new.a) > 3"},{"old":"b","same":"b"})"),
             Costs(20000, 0));
+  // An equality is joined instead (equality_join.h): 200 x 100 evaluations of its old side,
+  // none per projection and old value.
+  EXPECT_EQ(cost(R"({"old":"a","where":"(old.a & new.a) == 3"},{"old":"b","same":"b"})"),
+            Costs(0, 0));
   // A separable joint rule: its unsolved part over a (200 x 100), its solved part over b.
-  EXPECT_EQ(cost(R"({"old":["a","b"],"where":"(old.a & new.a) == 3 && old.b == new.b"})"),
+  EXPECT_EQ(cost(R"({"old":["a","b"],"where":"(old.a & new.a) > 3 && old.b == new.b"})"),
             Costs(20000, 0));
   // A joint rule that is not separable and not solved: every tuple at every projection.
   EXPECT_EQ(cost(R"({"old":["a","b"],"where":"(old.a & old.b & new.a & new.b) == 0"})"),

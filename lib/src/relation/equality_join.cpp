@@ -14,6 +14,7 @@
 
 #include "common/huge_pages.h"
 #include "relation/relation_impl.h"
+#include "relation/set_table.h"
 
 namespace qmigrate::detail {
 namespace {
@@ -47,17 +48,32 @@ std::optional<int> stack_effect(OpCode op) {
   }
 }
 
-// What code[from, to) reads: old slots, and new or hoisted ones.
+// What code[from, to) of `program` reads: old slots, and new features (indices from old_slots
+// on), directly or through hoisted values (which read new slots only).
 struct Reads {
-  bool old_slots = false, new_slots = false;
+  bool old_slots = false;
+  std::vector<bool> new_features;
 };
-Reads reads_of(const std::vector<Instr>& code, size_t from, size_t to, size_t old_slots) {
+Reads reads_of(const Program& program, size_t from, size_t to, size_t old_slots) {
   Reads reads;
+  const auto read = [&](const Instr& in) {
+    if (in.op != OpCode::kLoad) return;
+    const auto slot = size_t(in.arg);
+    if (slot < old_slots) {
+      reads.old_slots = true;
+      return;
+    }
+    if (reads.new_features.size() <= slot - old_slots)
+      reads.new_features.resize(slot - old_slots + 1);
+    reads.new_features[slot - old_slots] = true;
+  };
   for (size_t pc = from; pc < to; ++pc) {
-    if (code[pc].op == OpCode::kLoad && size_t(code[pc].arg) < old_slots) reads.old_slots = true;
-    if (code[pc].op == OpCode::kLoadHoisted ||
-        (code[pc].op == OpCode::kLoad && size_t(code[pc].arg) >= old_slots))
-      reads.new_slots = true;
+    const Instr& in = program.code[pc];
+    if (in.op == OpCode::kLoadHoisted) {
+      for (const Instr& h : program.hoisted[size_t(in.arg)].code) read(h);
+    } else {
+      read(in);
+    }
   }
   return reads;
 }
@@ -215,70 +231,72 @@ std::optional<EqualitySides> equality_sides(const Program& program, size_t old_s
   }
   if (depth != 2 || split == 0) return std::nullopt;
   const size_t end = code.size() - 1;
-  const Reads first = reads_of(code, 0, split, old_slots);
-  const Reads second = reads_of(code, split, end, old_slots);
-  if (first.old_slots && !first.new_slots && !second.old_slots)
-    return EqualitySides{sub_program(program, 0, split), sub_program(program, split, end)};
-  if (second.old_slots && !second.new_slots && !first.old_slots)
-    return EqualitySides{sub_program(program, split, end), sub_program(program, 0, split)};
-  return std::nullopt;
+  Reads first = reads_of(program, 0, split, old_slots);
+  const Reads second = reads_of(program, split, end, old_slots);
+  if (first.old_slots == second.old_slots) return std::nullopt;
+  const bool old_first = first.old_slots;
+  EqualitySides sides;
+  sides.old_side = sub_program(program, old_first ? 0 : split, old_first ? split : end);
+  sides.new_side = sub_program(program, old_first ? split : 0, old_first ? end : split);
+  const std::vector<bool>& read = (old_first ? first : second).new_features;
+  for (size_t i = 0; i < read.size(); ++i)
+    if (read[i]) sides.old_side_new_features.push_back(i);
+  return sides;
 }
 
-bool tabulate_by_join(const Rule& rule, const EqualitySides& sides,
-                      std::span<const uint64_t> old_strides, std::span<const uint64_t> new_sizes,
-                      tbb::task_arena& arena, RuleValueSets& vs) {
-  const size_t n_old = rule.old_defs.size();
-  std::vector<uint64_t> old_sizes;
-  uint64_t tuples = 1;
-  for (const Feature& f : rule.old_defs) {
-    old_sizes.push_back(f.size());
-    tuples *= f.size();
-  }
-  assert(tuples <= kMaxJoinTuples);
-  std::atomic<bool> faulted{false};
+uint64_t join_evaluations(const Rule& rule, const EqualitySides& sides) {
+  uint64_t n = 1;
+  const auto times = [&](uint64_t size) {
+    n = size != 0 && n > UINT64_MAX / size ? UINT64_MAX : n * size;
+  };
+  for (const Feature& f : rule.old_defs) times(f.size());
+  for (const size_t i : sides.old_side_new_features) times(rule.new_defs[i].size());
+  return n;
+}
 
-  // The old side at every tuple (as key_bits), by rank (the tuple's index in the radix
-  // old_sizes).
-  std::vector<uint64_t> keys;
-  arena.execute([&] { resize_fresh(keys, tuples); });
-  for_blocks(arena, tuples, old_sizes, [&](uint64_t first, uint64_t end, uint64_t* digits) {
-    std::vector<int64_t> slots(rule.program.slot_count(), 0);
-    for (size_t k = 0; k < n_old; ++k) slots[k] = rule.old_defs[k].value_of(digits[k]);
+namespace {
+
+// The old side at every old tuple (as key_bits, by rank: the tuple's index in the radix
+// old_sizes) into `keys` (sized), with the new and hoisted slots of `base`; false where it
+// faults.
+bool old_keys(const Rule& rule, const EqualitySides& sides, const std::vector<int64_t>& base,
+              const HoistFaults* faults, std::span<const uint64_t> old_sizes,
+              tbb::task_arena& arena, std::vector<uint64_t>& keys) {
+  std::atomic<bool> faulted{false};
+  for_blocks(arena, keys.size(), old_sizes, [&](uint64_t first, uint64_t end, uint64_t* digits) {
+    std::vector<int64_t> slots(base);
+    for (size_t k = 0; k < old_sizes.size(); ++k) slots[k] = rule.old_defs[k].value_of(digits[k]);
     try {
       for (uint64_t t = first; t < end; ++t) {
-        keys[t] = key_bits(sides.old_side.run(slots.data(), nullptr));
+        keys[t] = key_bits(sides.old_side.run(slots.data(), faults));
         advance(digits, old_sizes, rule.old_defs, slots.data());
       }
     } catch (const EvalFault&) {
       faulted.store(true, std::memory_order_relaxed);
     }
   });
-  if (faulted.load()) return false;
-  Groups groups = group(keys, arena);
+  return !faulted.load();
+}
 
-  // Each projection's group (kNone: no tuple matches), by the new side's value there.
+// The old tuples of group g as source pair offsets, appended to `out`.
+void append_offsets(const Groups& groups, uint32_t g, std::span<const uint64_t> old_sizes,
+                    std::span<const uint64_t> old_strides, std::vector<uint64_t>& out) {
+  std::vector<uint64_t> digits(old_sizes.size());
+  if (groups.singletons) {
+    out.push_back(offset_of(groups.begin[g] - 1, old_sizes, old_strides, digits.data()));
+    return;
+  }
+  for (uint32_t i = groups.begin[g]; i < groups.begin[g + 1]; ++i)
+    out.push_back(offset_of(groups.ranks[i], old_sizes, old_strides, digits.data()));
+}
+
+// Set ids and sets from the groups of one combination (ids: each projection's group, or kNone),
+// numbered in order of first appearance without hashing: distinct groups are distinct sets.
+void number_groups(Groups& groups, std::vector<uint64_t>& keys, std::span<const uint64_t> old_sizes,
+                   std::span<const uint64_t> old_strides, tbb::task_arena& arena,
+                   RuleValueSets& vs) {
   std::vector<uint32_t>& ids = vs.set_of_projection;
-  arena.execute([&] { resize_fresh(ids, vs.projection_count); });
-  for_blocks(arena, vs.projection_count, new_sizes,
-             [&](uint64_t first, uint64_t end, uint64_t* digits) {
-               std::vector<int64_t> slots(rule.program.slot_count(), 0);
-               int64_t* new_slots = slots.data() + n_old;
-               for (size_t k = 0; k < new_sizes.size(); ++k)
-                 new_slots[k] = rule.new_defs[k].value_of(digits[k]);
-               std::optional<HoistFaults> faults;
-               try {
-                 for (uint64_t p = first; p < end; ++p) {
-                   rule.prepare(slots.data(), faults);
-                   if (faults) throw EvalFault{};
-                   ids[p] = groups.find(sides.new_side.run(slots.data(), nullptr));
-                   advance(digits, new_sizes, rule.new_defs, new_slots);
-                 }
-               } catch (const EvalFault&) {
-                 faulted.store(true, std::memory_order_relaxed);
-               }
-             });
-  if (faulted.load()) return false;
-
+  const size_t n_old = old_sizes.size();
   // Set ids in order of first appearance (the empty set's too), as fill() numbers them. Large
   // buffers are first touched on every thread (resize_fresh): page faults would cost more than
   // the passes themselves. The sets' offsets go to the keys' buffer: the sets hold each old
@@ -321,7 +339,7 @@ bool tabulate_by_join(const Rule& rule, const EqualitySides& sides,
                         });
     });
     vs.sets = ValueSetList::from_arrays(std::move(offsets), std::move(set_begin));
-    return true;
+    return;
   }
   // id_of_group holds id + 1, 0 for a group not seen yet.
   std::vector<uint32_t> id_of_group, group_of_id;
@@ -362,6 +380,110 @@ bool tabulate_by_join(const Rule& rule, const EqualitySides& sides,
                       });
   });
   vs.sets = ValueSetList::from_arrays(std::move(offsets), std::move(set_begin));
+}
+
+}  // namespace
+
+bool tabulate_by_join(const Rule& rule, const EqualitySides& sides,
+                      std::span<const uint64_t> old_strides, std::span<const uint64_t> new_sizes,
+                      tbb::task_arena& arena, RuleValueSets& vs) {
+  const size_t n_old = rule.old_defs.size();
+  std::vector<uint64_t> old_sizes;
+  uint64_t tuples = 1;
+  for (const Feature& f : rule.old_defs) {
+    old_sizes.push_back(f.size());
+    tuples *= f.size();
+  }
+  assert(join_evaluations(rule, sides) <= kMaxJoinTuples);
+  // The combinations of the new features the old side reads (one when it reads none), each with
+  // its own groups, and their digits' weights in a combination's index.
+  const std::vector<size_t>& over = sides.old_side_new_features;
+  std::vector<uint64_t> combination_sizes;
+  for (const size_t i : over) combination_sizes.push_back(new_sizes[i]);
+  std::vector<uint64_t> combination_strides(over.size(), 1);
+  uint64_t combinations = 1;
+  for (size_t k = over.size(); k-- > 0;) {
+    combination_strides[k] = combinations;
+    combinations *= combination_sizes[k];
+  }
+  std::vector<Groups> groups(combinations);
+  std::vector<uint64_t> keys;
+  arena.execute([&] { resize_fresh(keys, tuples); });
+  std::vector<int64_t> base(rule.program.slot_count(), 0);
+  std::vector<uint64_t> combination_digits(over.size());
+  for (uint64_t c = 0; c < combinations; ++c) {
+    digits_of(c, combination_sizes, combination_digits.data());
+    for (size_t k = 0; k < over.size(); ++k)
+      base[n_old + over[k]] = rule.new_defs[over[k]].value_of(combination_digits[k]);
+    // The other new slots are 0: only hoisted values of the new side read them.
+    std::optional<HoistFaults> faults;
+    rule.prepare(base.data(), faults);
+    if (!old_keys(rule, sides, base, faults ? &*faults : nullptr, old_sizes, arena, keys))
+      return false;
+    groups[c] = group(keys, arena);
+  }
+
+  // Each projection's group (kNone: no tuple matches), by the new side's value there.
+  std::atomic<bool> faulted{false};
+  std::vector<uint32_t>& ids = vs.set_of_projection;
+  arena.execute([&] { resize_fresh(ids, vs.projection_count); });
+  const auto combination_of = [&](const uint64_t* new_digits) {
+    uint64_t c = 0;
+    for (size_t k = 0; k < over.size(); ++k) c += new_digits[over[k]] * combination_strides[k];
+    return c;
+  };
+  for_blocks(
+      arena, vs.projection_count, new_sizes, [&](uint64_t first, uint64_t end, uint64_t* digits) {
+        std::vector<int64_t> slots(rule.program.slot_count(), 0);
+        int64_t* new_slots = slots.data() + n_old;
+        for (size_t k = 0; k < new_sizes.size(); ++k)
+          new_slots[k] = rule.new_defs[k].value_of(digits[k]);
+        std::optional<HoistFaults> faults;
+        try {
+          for (uint64_t p = first; p < end; ++p) {
+            rule.prepare(slots.data(), faults);
+            if (faults) throw EvalFault{};
+            ids[p] = groups[combination_of(digits)].find(sides.new_side.run(slots.data(), nullptr));
+            advance(digits, new_sizes, rule.new_defs, new_slots);
+          }
+        } catch (const EvalFault&) {
+          faulted.store(true, std::memory_order_relaxed);
+        }
+      });
+  if (faulted.load()) return false;
+  if (combinations == 1) {
+    number_groups(groups[0], keys, old_sizes, old_strides, arena, vs);
+    return true;
+  }
+  // Several combinations may hold equal sets (`min(old.b, new.cap)` keeps the values below each
+  // cap apart): each used group's set is interned by content, in order of first appearance.
+  keys = {};
+  std::vector<std::vector<uint32_t>> id_of_group(combinations);
+  std::optional<uint32_t> empty_id;
+  SetTable table(vs.sets);
+  std::vector<uint64_t> set, new_digits(new_sizes.size(), 0);
+  for (uint32_t& id : ids) {
+    const uint32_t g = id;
+    const uint64_t c = combination_of(new_digits.data());
+    if (g == kNone) {
+      if (!empty_id) empty_id = table.intern({}, hash_set({}));
+      id = *empty_id;
+    } else {
+      std::vector<uint32_t>& known = id_of_group[c];
+      if (known.empty()) known.assign(groups[c].count(), kNone);
+      if (known[g] == kNone) {
+        set.clear();
+        append_offsets(groups[c], g, old_sizes, old_strides, set);
+        known[g] = table.intern(set, hash_set(set));
+      }
+      id = known[g];
+    }
+    for (size_t k = new_sizes.size(); k-- > 0;) {  // the next projection's digits
+      if (++new_digits[k] < new_sizes[k]) break;
+      new_digits[k] = 0;
+    }
+  }
+  vs.sets.shrink_to_fit();
   return true;
 }
 

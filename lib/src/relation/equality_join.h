@@ -4,7 +4,10 @@
 // `old.b == new.b2 / 2`: the old side runs once at every old tuple and the tuples are grouped by
 // its value, the new side once per projection, and a projection's set is the group of its value.
 // That costs O(old tuples + projections) evaluations, where solving the candidates costs a few
-// evaluations per projection and no solver costs old tuples x projections.
+// evaluations per projection and no solver costs old tuples x projections. An old side that also
+// reads a few new features (`(old.b & new.mask) == new.x`, `min(old.b, new.cap) == min(new.b,
+// new.cap)`) is grouped once per combination of their values: (those combinations x old tuples)
+// evaluations.
 #pragma once
 
 #include <tbb/task_arena.h>
@@ -21,17 +24,24 @@ namespace qmigrate::detail {
 
 struct Rule;  // relation/relation_impl.h
 
-// The two operands of a body `X == Y` (either order) in which X reads old features only (at least
-// one) and Y reads none, with no jump in it (no && || ?:, whose short circuits a join would not
-// keep): each as a program of its own over the body's slots.
+// The two operands of a body `X == Y` (either order) in which X reads at least one old feature
+// and Y none, with no jump in it (no && || ?:, whose short circuits a join would not keep): each
+// as a program of its own over the body's slots (both read hoisted ones after Program::prepare).
 struct EqualitySides {
-  Program old_side;  // needs only the old slots
-  Program new_side;  // needs the new and hoisted slots (after Program::prepare)
+  Program old_side;
+  Program new_side;
+  // The new features the old side reads, directly or through hoisted values: indices into the
+  // rule's new features (slot old_slots + i), ascending.
+  std::vector<size_t> old_side_new_features;
 };
 std::optional<EqualitySides> equality_sides(const Program& program, size_t old_slots);
 
-// A join holds a key and an offset per old tuple while it groups them (about 20 bytes a tuple):
-// a rule over more tuples is solved per projection instead.
+// The old side's evaluations: old tuples x combinations of old_side_new_features' values
+// (saturating at UINT64_MAX).
+uint64_t join_evaluations(const Rule& rule, const EqualitySides& sides);
+
+// A join holds a key and a rank per old tuple and combination while it groups them (about 20
+// bytes each): a rule of more is solved per projection instead.
 constexpr uint64_t kMaxJoinTuples = uint64_t{1} << 26;
 
 // Fills vs.set_of_projection and vs.sets for `rule` (vs's projection fields set), with
