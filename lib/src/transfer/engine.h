@@ -12,9 +12,11 @@
 //    reshaped blocks with Eigen when the fixed tuples are whole axes), so a key's min/max
 //    enumerates only the other rules' products; when those tuples are few and the other
 //    rules' images single tuples, they are folded per pair instead (no table to build);
-//  - when keys repeat (fewer than pair_count / min_reuse of them), every key's interval is
-//    computed once, in parallel, into a dense array indexed by the key; otherwise (an
-//    identity-like relation) each pair computes its own, which is cheaper than any table;
+//  - when keys repeat (fewer than pair_count / min_reuse of them), or when the values read per
+//    key are min_reuse times fewer than those read per pair (large images: a capped sensor),
+//    every key's interval is computed once, in parallel, into a dense array indexed by the key;
+//    otherwise (an identity-like relation) each pair computes its own, which is cheaper than any
+//    table;
 //  - the row path: when each source's interval comes from a table or is one source value, its
 //    index is head_index + tail_index[i], the tail being a suffix of the target features no
 //    rule reads together with the others (computed once), the head once per row, plus, for a
