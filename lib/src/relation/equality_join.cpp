@@ -1,6 +1,6 @@
-// The join of equality_join.h: keys of the old tuples, grouped by a counting sort when their
-// values are dense (a packed code, a permutation) and by a parallel sort otherwise, then one
-// lookup per projection.
+// The join of equality_join.h: keys of the old tuples (per combination of the new features the
+// old side reads), grouped by a counting sort when their values are dense (a packed code, a
+// permutation) and by a parallel sort otherwise, then one lookup per projection.
 #include "relation/equality_join.h"
 
 #include <tbb/blocked_range.h>
@@ -38,14 +38,33 @@ std::optional<int> stack_effect(OpCode op) {
     case OpCode::kLowestBit:
     case OpCode::kHighestBit:
       return 0;
+    case OpCode::kMul:
+    case OpCode::kDiv:
+    case OpCode::kMod:
+    case OpCode::kAdd:
+    case OpCode::kSub:
+    case OpCode::kShl:
+    case OpCode::kShr:
+    case OpCode::kLt:
+    case OpCode::kLe:
+    case OpCode::kGt:
+    case OpCode::kGe:
+    case OpCode::kEq:
+    case OpCode::kNe:
+    case OpCode::kBitAnd:
+    case OpCode::kBitXor:
+    case OpCode::kBitOr:
+    case OpCode::kMin:
+    case OpCode::kMax:
+    case OpCode::kBit:
+      return -1;
     case OpCode::kJump:
     case OpCode::kJumpIfFalsePop:
     case OpCode::kJumpIfFalseKeep:
     case OpCode::kJumpIfTrueKeep:
-      return std::nullopt;
-    default:
-      return -1;
+      break;
   }
+  return std::nullopt;
 }
 
 // What code[from, to) of `program` reads: old slots, and new features (indices from old_slots
@@ -214,48 +233,6 @@ Groups group(const std::vector<uint64_t>& keys, tbb::task_arena& arena) {
   return groups;
 }
 
-}  // namespace
-
-std::optional<EqualitySides> equality_sides(const Program& program, size_t old_slots) {
-  const std::vector<Instr>& code = program.code;
-  if (code.size() < 3 || code.back().op != OpCode::kEq) return std::nullopt;
-  // The first operand ends where the depth last is 1 before the comparison.
-  int depth = 0;
-  size_t split = 0;
-  for (size_t pc = 0; pc + 1 < code.size(); ++pc) {
-    const std::optional<int> effect = stack_effect(code[pc].op);
-    if (!effect) return std::nullopt;
-    depth += *effect;
-    if (depth < 1) return std::nullopt;
-    if (depth == 1) split = pc + 1;
-  }
-  if (depth != 2 || split == 0) return std::nullopt;
-  const size_t end = code.size() - 1;
-  Reads first = reads_of(program, 0, split, old_slots);
-  const Reads second = reads_of(program, split, end, old_slots);
-  if (first.old_slots == second.old_slots) return std::nullopt;
-  const bool old_first = first.old_slots;
-  EqualitySides sides;
-  sides.old_side = sub_program(program, old_first ? 0 : split, old_first ? split : end);
-  sides.new_side = sub_program(program, old_first ? split : 0, old_first ? end : split);
-  const std::vector<bool>& read = (old_first ? first : second).new_features;
-  for (size_t i = 0; i < read.size(); ++i)
-    if (read[i]) sides.old_side_new_features.push_back(i);
-  return sides;
-}
-
-uint64_t join_evaluations(const Rule& rule, const EqualitySides& sides) {
-  uint64_t n = 1;
-  const auto times = [&](uint64_t size) {
-    n = size != 0 && n > UINT64_MAX / size ? UINT64_MAX : n * size;
-  };
-  for (const Feature& f : rule.old_defs) times(f.size());
-  for (const size_t i : sides.old_side_new_features) times(rule.new_defs[i].size());
-  return n;
-}
-
-namespace {
-
 // The old side at every old tuple (as key_bits, by rank: the tuple's index in the radix
 // old_sizes) into `keys` (sized), with the new and hoisted slots of `base`; false where it
 // faults.
@@ -383,6 +360,44 @@ void number_groups(Groups& groups, std::vector<uint64_t>& keys, std::span<const 
 }
 
 }  // namespace
+
+std::optional<EqualitySides> equality_sides(const Program& program, size_t old_slots) {
+  const std::vector<Instr>& code = program.code;
+  if (code.size() < 3 || code.back().op != OpCode::kEq) return std::nullopt;
+  // The first operand ends where the depth last is 1 before the comparison.
+  int depth = 0;
+  size_t split = 0;
+  for (size_t pc = 0; pc + 1 < code.size(); ++pc) {
+    const std::optional<int> effect = stack_effect(code[pc].op);
+    if (!effect) return std::nullopt;
+    depth += *effect;
+    if (depth < 1) return std::nullopt;
+    if (depth == 1) split = pc + 1;
+  }
+  if (depth != 2 || split == 0) return std::nullopt;
+  const size_t end = code.size() - 1;
+  Reads first = reads_of(program, 0, split, old_slots);
+  const Reads second = reads_of(program, split, end, old_slots);
+  if (first.old_slots == second.old_slots) return std::nullopt;
+  const bool old_first = first.old_slots;
+  EqualitySides sides;
+  sides.old_side = sub_program(program, old_first ? 0 : split, old_first ? split : end);
+  sides.new_side = sub_program(program, old_first ? split : 0, old_first ? end : split);
+  const std::vector<bool>& read = (old_first ? first : second).new_features;
+  for (size_t i = 0; i < read.size(); ++i)
+    if (read[i]) sides.old_side_new_features.push_back(i);
+  return sides;
+}
+
+uint64_t join_evaluations(const Rule& rule, const EqualitySides& sides) {
+  uint64_t n = 1;
+  const auto times = [&](uint64_t size) {
+    n = size != 0 && n > UINT64_MAX / size ? UINT64_MAX : n * size;
+  };
+  for (const Feature& f : rule.old_defs) times(f.size());
+  for (const size_t i : sides.old_side_new_features) times(rule.new_defs[i].size());
+  return n;
+}
 
 bool tabulate_by_join(const Rule& rule, const EqualitySides& sides,
                       std::span<const uint64_t> old_strides, std::span<const uint64_t> new_sizes,
