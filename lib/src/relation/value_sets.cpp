@@ -406,11 +406,6 @@ void tabulate_same(RuleValueSets& vs, const Rule& rule, const OldFeatures& old,
 // The sides of a `where` rule that a join may tabulate: one equality, and few enough evaluations
 // of its old side.
 std::optional<EqualitySides> joinable(const Rule& rule, bool solve_predicates) {
-  uint64_t tuples = 1;
-  for (const Feature& f : rule.old_defs) {
-    if (f.size() > kMaxJoinTuples / tuples) return std::nullopt;
-    tuples *= f.size();
-  }
   if (!solve_predicates) return std::nullopt;
   std::optional<EqualitySides> sides = equality_sides(rule.program, rule.old_defs.size());
   if (sides && join_evaluations(rule, *sides) > kMaxJoinTuples) return std::nullopt;
