@@ -184,14 +184,15 @@ struct Groups {
   size_t count() const { return dense ? size_t(hi - lo) + 1 : keys.size(); }
 };
 
-Groups group(const std::vector<uint64_t>& keys, tbb::task_arena& arena) {
+// Groups `keys`; dense when they span at most 2 x tuples + slack values.
+Groups group(const std::vector<uint64_t>& keys, uint64_t slack, tbb::task_arena& arena) {
   const uint64_t tuples = keys.size();
   Groups groups;
   const auto [lo, hi] = std::minmax_element(keys.begin(), keys.end());
   groups.lo = *lo;
   groups.hi = *hi;
   const uint64_t span_1 = groups.hi - groups.lo;  // the span less one: 2^64 keys do not fit
-  groups.dense = span_1 < 2 * tuples + (uint64_t{1} << 16);
+  groups.dense = span_1 < 2 * tuples + slack;
   if (groups.dense) {
     arena.execute([&] { resize_fresh(groups.begin, size_t(span_1) + 3); });
     // Singletons, until a key repeats (a packed code or a permutation never does).
@@ -409,7 +410,7 @@ bool tabulate_by_join(const Rule& rule, const EqualitySides& sides,
     old_sizes.push_back(f.size());
     tuples *= f.size();
   }
-  assert(join_evaluations(rule, sides) <= kMaxJoinTuples);
+  assert(join_evaluations(rule, sides) <= kMaxJoinTuples);  // the caller's budget
   // The combinations of the new features the old side reads (one when it reads none), each with
   // its own groups, and their digits' weights in a combination's index.
   const std::vector<size_t>& over = sides.old_side_new_features;
@@ -435,7 +436,8 @@ bool tabulate_by_join(const Rule& rule, const EqualitySides& sides,
     rule.prepare(base.data(), faults);
     if (!old_keys(rule, sides, base, faults ? &*faults : nullptr, old_sizes, arena, keys))
       return false;
-    groups[c] = group(keys, arena);
+    // Every combination's groups are held at once: each in at most 16 bytes a tuple.
+    groups[c] = group(keys, combinations == 1 ? uint64_t{1} << 16 : 0, arena);
   }
 
   // Each projection's group (kNone: no tuple matches), by the new side's value there.

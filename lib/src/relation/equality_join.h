@@ -40,9 +40,11 @@ std::optional<EqualitySides> equality_sides(const Program& program, size_t old_s
 // (saturating at UINT64_MAX).
 uint64_t join_evaluations(const Rule& rule, const EqualitySides& sides);
 
-// A join holds a key and a rank per old tuple and combination while it groups them (about 20
-// bytes each): a rule of more is solved per projection instead.
+// A join holds a key and a rank per old tuple while it groups them (about 20 bytes each), and
+// the groups of every combination of the old side's new features at once (at most 20 bytes a
+// tuple and combination): a rule of more is solved per projection instead.
 constexpr uint64_t kMaxJoinTuples = uint64_t{1} << 26;
+constexpr uint64_t kMaxJoinCombinedTuples = uint64_t{1} << 24;
 
 // Fills vs.set_of_projection and vs.sets for `rule` (vs's projection fields set), with
 // old_strides[i] the source pair stride of rule.old_defs[i], exactly as tabulating it per

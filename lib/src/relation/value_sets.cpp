@@ -408,7 +408,9 @@ void tabulate_same(RuleValueSets& vs, const Rule& rule, const OldFeatures& old,
 std::optional<EqualitySides> joinable(const Rule& rule, bool solve_predicates) {
   if (!solve_predicates) return std::nullopt;
   std::optional<EqualitySides> sides = equality_sides(rule.program, rule.old_defs.size());
-  if (sides && join_evaluations(rule, *sides) > kMaxJoinTuples) return std::nullopt;
+  if (sides && join_evaluations(rule, *sides) >
+                   (sides->old_side_new_features.empty() ? kMaxJoinTuples : kMaxJoinCombinedTuples))
+    return std::nullopt;
   return sides;
 }
 
