@@ -1,6 +1,7 @@
 // The equality join (relation/equality_join.h): which predicates it reads, and that tabulate()
 // with it gives the sets and the errors of the full enumeration, on random equalities between
 // the old and the new features and on rules no solver bounds.
+#include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <rapidcheck.h>
 #include <rapidcheck/gtest.h>
@@ -10,10 +11,12 @@
 #include <vector>
 
 #include "common/random_schema.h"
+#include "qmigrate/error.h"
 #include "qmigrate/relation.h"
 #include "qmigrate/schema.h"
 #include "relation/equality_join.h"
 #include "relation/predicate.h"
+#include "relation/relation_impl.h"
 #include "relation/solver_cases.h"
 #include "relation/value_sets.h"
 
@@ -107,9 +110,21 @@ RC_GTEST_PROP(EqualityJoin, EqualsTheFullEnumeration, ()) {
     x = "(" + x + ") * " + *rc::gen::element<std::string>("70001", "8589934592");
   std::string y = PredicateGen(shape.src, none, shape.dst).integer(*any_in(0, 3));
   if (*any_in(0, 4) == 0) y = "12 / (" + y + ")";  // faults where y is 0
-  const std::string predicate =
+  std::string predicate =
       *rc::gen::arbitrary<bool>() ? "(" + x + ") == (" + y + ")" : "(" + y + ") == (" + x + ")";
+  if (*any_in(0, 2) == 0) {  // an operand of a conjunction, on either side of other operands
+    const std::string o = "old.o" + std::to_string(*any_in<size_t>(0, old_count));
+    const std::string k = std::to_string(*any_in(-3, 4));
+    // A safe operand, a random one, or one that faults where o is k: the join must not skip
+    // a fault that the full enumeration meets before the equality.
+    const std::string other = *rc::gen::element(
+        o + " != " + k, "(" + PredicateGen(shape.src, own, shape.dst).boolean(*any_in(0, 2)) + ")",
+        "12 / (" + o + " - " + k + ") != 5");
+    predicate = *rc::gen::arbitrary<bool>() ? "(" + predicate + ") && " + other
+                                            : other + " && (" + predicate + ")";
+  }
   const Relation rel = joint_where_relation(shape, old_count, predicate);
+  RC_CLASSIFY(!rel.impl().rules[0].joined_operand.empty(), "an operand joined");
   detail::PredicateScope scope;
   scope.old_features = std::span<const Feature>(shape.source.features()).subspan(0, old_count);
   scope.new_features = shape.target.features();
@@ -120,6 +135,41 @@ RC_GTEST_PROP(EqualityJoin, EqualsTheFullEnumeration, ()) {
   const auto with = tabulate(rel, shape.source, shape.target, true);
   RC_CLASSIFY(!with.error.empty(), "error");
   expect_same(with, tabulate(rel, shape.source, shape.target, false));
+}
+
+// A conjunction with an equality among its operands: the equality's join gives the tuples where
+// the body is evaluated, only where no evaluation of the body can fault. `12 / (old.b - 5)`
+// faults at b = 5 before the equality is reached, as the full enumeration finds.
+TEST(EqualityJoinTest, BoundsAConjunctionByItsEquality) {
+  const Schema source = schema_of("s", R"({"name":"b","type":"int","min":0,"max":999})");
+  const Schema target = schema_of("t", R"({"name":"x","type":"int","min":0,"max":999})");
+  const auto relation = [&](const std::string& where) {
+    return Relation::from_json(R"({"from":"s@1","to":"t@1","rules":[{"old":"b","where":")" + where +
+                                   R"("},{"old":"c","same":"c"}]})",
+                               "r.json", source, target);
+  };
+  for (const std::string where :
+       {"old.b * 3 % 1000 == new.x && old.b != 7", "old.b < 990 && (old.b ^ 5) == new.x",
+        "old.b % 2 == 0 && old.b / 2 == new.x && new.x > 3"}) {
+    const Relation rel = relation(where);
+    EXPECT_FALSE(rel.impl().rules[0].joined_operand.empty()) << where;
+    const auto with = detail::tabulate(rel, source, target, 2, true);
+    const auto without = detail::tabulate(rel, source, target, 2, false);
+    EXPECT_EQ(with[0].set_of_projection, without[0].set_of_projection) << where;
+    EXPECT_EQ(with[0].sets, without[0].sets) << where;
+  }
+  // The error of the full enumeration: at the first projection (new.x = 0), not at the one
+  // whose candidate is b = 5.
+  const Relation faulting = relation("12 / (old.b - 5) != 5 && old.b == new.x");
+  EXPECT_FALSE(faulting.impl().rules[0].joined_operand.empty());
+  for (const bool solve : {true, false}) {
+    try {
+      detail::tabulate(faulting, source, target, 2, solve);
+      ADD_FAILURE() << "no error";
+    } catch (const Error& e) {
+      EXPECT_THAT(e.what(), testing::HasSubstr("with old.b=5, new.x=0")) << solve;
+    }
+  }
 }
 
 // A rule no solver bounds, over a million old tuples: (old.a & old.b) == new.x costs one

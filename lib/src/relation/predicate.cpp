@@ -86,13 +86,9 @@ size_t find_root(std::vector<size_t>& parent, size_t x) {
   return x;
 }
 
-}  // namespace
-
-std::vector<PredicatePart> split_conjunction(std::string_view text, const PredicateScope& scope) {
-  NodePtr node = parse(text, lex(text));
-  check(text, *node, scope);
-  if (node->type != ValueType::kBool) return {};
-  // The top-level operands, left to right (`a && b && c` is ((a && b) && c)).
+// The top-level `&&` operands of a checked boolean tree, left to right (`a && b && c` is
+// ((a && b) && c)).
+std::vector<NodePtr> conjunction_of(NodePtr node) {
   std::vector<NodePtr> operands;
   while (node->kind == Node::Kind::kBinary && node->text == "&&") {
     operands.push_back(std::move(node->kids[1]));
@@ -102,6 +98,16 @@ std::vector<PredicatePart> split_conjunction(std::string_view text, const Predic
   }
   operands.push_back(std::move(node));
   std::reverse(operands.begin(), operands.end());
+  return operands;
+}
+
+}  // namespace
+
+std::vector<PredicatePart> split_conjunction(std::string_view text, const PredicateScope& scope) {
+  NodePtr node = parse(text, lex(text));
+  check(text, *node, scope);
+  if (node->type != ValueType::kBool) return {};
+  std::vector<NodePtr> operands = conjunction_of(std::move(node));
   if (operands.size() < 2) return {};
 
   // Old features joined when an operand reads both; each operand's group is its first one's.
@@ -187,6 +193,31 @@ std::vector<PredicatePart> split_conjunction(std::string_view text, const Predic
       part.predicate.old_features_read.push_back(k);
   }
   return parts;
+}
+
+std::vector<CompiledPredicate> conjunction_operands(std::string_view text,
+                                                    const PredicateScope& scope) {
+  NodePtr node = parse(text, lex(text));
+  check(text, *node, scope);
+  if (node->type != ValueType::kBool) return {};
+  std::vector<NodePtr> operands = conjunction_of(std::move(node));
+  if (operands.size() < 2) return {};
+  std::vector<CompiledPredicate> compiled(operands.size());
+  for (size_t i = 0; i < operands.size(); ++i) {
+    std::vector<size_t> new_read, old_read;
+    for_each_ref(*operands[i], [&](const Node& ref) {
+      (ref.is_old ? old_read : new_read).push_back(ref.feature);
+    });
+    for (std::vector<size_t>* read : {&new_read, &old_read}) {
+      std::sort(read->begin(), read->end());
+      read->erase(std::unique(read->begin(), read->end()), read->end());
+    }
+    compiled[i].type = ValueType::kBool;
+    compiled[i].program = generate(text, *operands[i], scope, new_read);
+    compiled[i].new_features = std::move(new_read);
+    compiled[i].old_features_read = std::move(old_read);
+  }
+  return compiled;
 }
 
 const Function* find_function(std::string_view name) {

@@ -168,6 +168,12 @@ struct PredicatePart {
 // Throws PredicateError as compile_predicate does.
 std::vector<PredicatePart> split_conjunction(std::string_view text, const PredicateScope& scope);
 
+// The top-level `&&` operands of the boolean predicate `text`, each compiled alone over the whole
+// scope (its slots: every old feature, then the new features it reads), when there are two or
+// more; else empty. Throws PredicateError as compile_predicate does.
+std::vector<CompiledPredicate> conjunction_operands(std::string_view text,
+                                                    const PredicateScope& scope);
+
 // 1-based column of byte offset `offset` in `text`, counting UTF-8 code points.
 int column_of(std::string_view text, size_t offset);
 

@@ -10,6 +10,7 @@
 #include "common/names.h"
 #include "qmigrate/error.h"
 #include "qmigrate/relation.h"
+#include "relation/equality_join.h"
 #include "relation/predicate_solver.h"
 #include "relation/relation_impl.h"
 #include "relation/table_rule.h"
@@ -296,6 +297,23 @@ void compile_where(detail::Rule& rule, const Schema& from, const Schema& to,
         r.new_features = part.predicate.new_features;
         for (size_t g : r.new_features) r.new_defs.push_back(to.features()[g]);
         r.program = std::move(part.predicate.program);
+      }
+    }
+    // The operands of a conjunction that are one equality each, for the join to bound.
+    if (!detail::equality_sides(rule.program, rule.old_features.size())) {
+      for (detail::CompiledPredicate& operand :
+           detail::conjunction_operands(rule.where_text, scope)) {
+        if (!detail::equality_sides(operand.program, rule.old_features.size())) continue;
+        detail::Rule& r = rule.joined_operand.emplace_back();
+        r.kind = Relation::RuleKind::kWhere;
+        r.index = rule.index;
+        r.label = rule.label;
+        r.where_text = rule.where_text;
+        r.old_features = rule.old_features;
+        r.old_defs = rule.old_defs;
+        r.new_features = operand.new_features;
+        for (size_t g : r.new_features) r.new_defs.push_back(to.features()[g]);
+        r.program = std::move(operand.program);
       }
     }
   } catch (const detail::PredicateError& e) {

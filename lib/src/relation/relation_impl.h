@@ -37,6 +37,11 @@ struct Rule {
   // the parts' value sets is the rule's wherever no hoisted subexpression faults (tabulate
   // checks that).
   std::vector<Rule> parts;
+  // kWhere that is a conjunction, not one equality: its operands that are one equality each
+  // (equality_join.h), in order, each as a rule of its own over the same old features. Where one
+  // is joined and the body cannot fault, its set at a projection holds every tuple at which the
+  // body may hold, so tabulate evaluates the body there only.
+  std::vector<Rule> joined_operand;
   // kTable: each row as (projection, old tuple). The projection is the mixed-radix index of the
   // row's new digits over new_features (first most significant, as RuleValueSets numbers
   // projections); the old tuple the mixed-radix index of its old digits over old_features.

@@ -416,14 +416,13 @@ std::optional<EqualitySides> joinable(const Rule& rule, bool solve_predicates) {
 
 // One rule's value sets. With `hoisted_fault`, a `where` projection whose hoisted
 // subexpressions fault sets it and is left empty (the caller discards the result).
-RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_arena& arena,
-                            bool solve_predicates, const std::string& origin,
-                            std::atomic<bool>* hoisted_fault) {
+// A rule's value sets before they are filled: its features and projections, with the sizes of
+// its new features into `new_sizes`.
+RuleValueSets projections_of(const Rule& rule, std::vector<uint64_t>& new_sizes) {
   RuleValueSets vs;
   vs.kind = rule.kind;
   vs.new_features = rule.new_features;
   vs.old_features = rule.old_features;
-  std::vector<uint64_t> new_sizes;
   for (const Feature& g : rule.new_defs) new_sizes.push_back(g.size());
   vs.projection_strides.assign(new_sizes.size(), 1);
   for (size_t i = new_sizes.size(); i-- > 1;) {
@@ -431,6 +430,33 @@ RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_ar
   }
   vs.projection_count = 1;
   for (uint64_t s : new_sizes) vs.projection_count *= s;
+  return vs;
+}
+
+// The sets of the first of a rule's joined operands (Rule::joined_operand) whose join evaluates
+// its old side at most a few times per projection of the rule, faults nowhere and leaves at
+// most two tuples per projection on average (a packed code, not `bit(old.b, 0) == 1`, where the
+// solver's candidates are fewer).
+std::optional<RuleValueSets> joined_operand_sets(const Rule& rule, const OldFeatures& old,
+                                                 uint64_t projections, tbb::task_arena& arena) {
+  for (const Rule& operand : rule.joined_operand) {
+    const std::optional<EqualitySides> sides = joinable(operand, true);
+    if (!sides || join_evaluations(operand, *sides) > 4 * projections) continue;
+    std::vector<uint64_t> sizes;
+    RuleValueSets vs = projections_of(operand, sizes);
+    if (!tabulate_by_join(operand, *sides, old.strides, sizes, arena, vs)) continue;
+    uint64_t candidates = 0;
+    for (const uint32_t id : vs.set_of_projection) candidates += vs.sets[id].size();
+    if (candidates <= 2 * vs.projection_count) return vs;
+  }
+  return std::nullopt;
+}
+
+RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_arena& arena,
+                            bool solve_predicates, const std::string& origin,
+                            std::atomic<bool>* hoisted_fault) {
+  std::vector<uint64_t> new_sizes;
+  RuleValueSets vs = projections_of(rule, new_sizes);
   const OldFeatures old(rule, source);
 
   switch (rule.kind) {
@@ -462,6 +488,19 @@ RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_ar
       if (sides && !join_first && !choice.solved() &&
           tabulate_by_join(rule, *sides, old.strides, new_sizes, arena, vs))
         break;
+      // A conjunction with an operand that is one equality: the operand's set at a projection
+      // holds every tuple at which the body may hold, and the body cannot fault where a solver
+      // was made, so it is evaluated at those tuples only. `bound_at[i]`: the position among
+      // the rule's new features of the operand's i-th.
+      const std::optional<RuleValueSets> bound =
+          choice.solved() ? joined_operand_sets(rule, old, vs.projection_count, arena)
+                          : std::nullopt;
+      std::vector<size_t> bound_at;
+      if (bound)
+        for (const size_t g : bound->new_features)
+          bound_at.push_back(
+              size_t(std::find(rule.new_features.begin(), rule.new_features.end(), g) -
+                     rule.new_features.begin()));
       const std::optional<CandidateSolver>& solver = choice.solver;
       const uint64_t work = (choice.solved() ? 8 * choice.given_tuples : old.tuples) *
                             std::max<uint64_t>(rule.program.code.size(), 1);
@@ -486,6 +525,17 @@ RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_ar
             rule.prepare(slots, faults);  // reads only the new slots
             if (faults && hoisted_fault != nullptr) {
               hoisted_fault->store(true, std::memory_order_relaxed);
+              return;
+            }
+            if (bound && !faults) {
+              uint64_t q = 0;
+              for (size_t i = 0; i < bound_at.size(); ++i)
+                q += digits[bound_at[i]] * bound->projection_strides[i];
+              for (const uint64_t offset : bound->sets[bound->set_of_projection[q]]) {
+                for (size_t k = 0; k < n_old; ++k)
+                  slots[k] = old.first_value[k] + int64_t(offset / old.strides[k] % old.sizes[k]);
+                if (rule.evaluate(slots, nullptr, origin)) set.push_back(offset);
+              }
               return;
             }
             if (!choice.levels.empty() && !faults) {
