@@ -414,8 +414,6 @@ std::optional<EqualitySides> joinable(const Rule& rule, bool solve_predicates) {
   return sides;
 }
 
-// One rule's value sets. With `hoisted_fault`, a `where` projection whose hoisted
-// subexpressions fault sets it and is left empty (the caller discards the result).
 // A rule's value sets before they are filled: its features and projections, with the sizes of
 // its new features into `new_sizes`.
 RuleValueSets projections_of(const Rule& rule, std::vector<uint64_t>& new_sizes) {
@@ -452,6 +450,8 @@ std::optional<RuleValueSets> joined_operand_sets(const Rule& rule, const OldFeat
   return std::nullopt;
 }
 
+// One rule's value sets. With `hoisted_fault`, a `where` projection whose hoisted
+// subexpressions fault sets it and is left empty (the caller discards the result).
 RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_arena& arena,
                             bool solve_predicates, const std::string& origin,
                             std::atomic<bool>* hoisted_fault) {
