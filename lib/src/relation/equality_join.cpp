@@ -130,18 +130,21 @@ void for_blocks(tbb::task_arena& arena, uint64_t count, std::span<const uint64_t
   });
 }
 
-// Steps the digits to the next index (the last fastest) and the slots of features[k] (slot
-// base + k) with them.
+// Steps the digits to the next index (the last fastest); returns the first digit that changed
+// (every one after it wrapped to 0), or 0 when they all wrapped.
+size_t step_digits(uint64_t* digits, std::span<const uint64_t> sizes) {
+  for (size_t k = sizes.size(); k-- > 0;) {
+    if (++digits[k] < sizes[k]) return k;
+    digits[k] = 0;
+  }
+  return 0;
+}
+
+// step_digits(), and the slots of features[k] (slot base + k) with the digits.
 void advance(uint64_t* digits, std::span<const uint64_t> sizes, std::span<const Feature> features,
              int64_t* slots) {
-  for (size_t k = sizes.size(); k-- > 0;) {
-    if (++digits[k] < sizes[k]) {
-      slots[k] = features[k].value_of(digits[k]);
-      return;
-    }
-    digits[k] = 0;
-    slots[k] = features[k].value_of(0);
-  }
+  for (size_t k = step_digits(digits, sizes); k < sizes.size(); ++k)
+    slots[k] = features[k].value_of(digits[k]);
 }
 
 // A key as unsigned bits that order as the key does (offset binary).
@@ -256,16 +259,19 @@ bool old_keys(const Rule& rule, const EqualitySides& sides, const std::vector<in
   return !faulted.load();
 }
 
-// The old tuples of group g as source pair offsets, appended to `out`.
-void append_offsets(const Groups& groups, uint32_t g, std::span<const uint64_t> old_sizes,
-                    std::span<const uint64_t> old_strides, std::vector<uint64_t>& out) {
-  std::vector<uint64_t> digits(old_sizes.size());
+// The old tuples of group g as source pair offsets, written from `out` on (group_size() of
+// them); digits: scratch of old_sizes.size(). Not for singletons once number_groups marks them.
+void write_offsets(const Groups& groups, uint32_t g, std::span<const uint64_t> old_sizes,
+                   std::span<const uint64_t> old_strides, uint64_t* digits, uint64_t* out) {
   if (groups.singletons) {
-    out.push_back(offset_of(groups.begin[g] - 1, old_sizes, old_strides, digits.data()));
+    *out = offset_of(groups.begin[g] - 1, old_sizes, old_strides, digits);
     return;
   }
   for (uint32_t i = groups.begin[g]; i < groups.begin[g + 1]; ++i)
-    out.push_back(offset_of(groups.ranks[i], old_sizes, old_strides, digits.data()));
+    *out++ = offset_of(groups.ranks[i], old_sizes, old_strides, digits);
+}
+uint32_t group_size(const Groups& groups, uint32_t g) {
+  return groups.singletons ? 1 : groups.begin[g + 1] - groups.begin[g];
 }
 
 // Set ids and sets from the groups of one combination (ids: each projection's group, or kNone),
@@ -339,7 +345,7 @@ void number_groups(Groups& groups, std::vector<uint64_t>& keys, std::span<const 
   arena.execute([&] { resize_fresh(set_begin, group_of_id.size() + 1); });
   for (size_t id = 0; id < group_of_id.size(); ++id) {
     const uint32_t g = group_of_id[id];
-    set_begin[id + 1] = set_begin[id] + (g == kNone ? 0 : groups.begin[g + 1] - groups.begin[g]);
+    set_begin[id + 1] = set_begin[id] + (g == kNone ? 0 : group_size(groups, g));
   }
   offsets = std::move(keys);
   offsets.resize(set_begin.back());
@@ -350,10 +356,8 @@ void number_groups(Groups& groups, std::vector<uint64_t>& keys, std::span<const 
                         for (size_t id = r.begin(); id != r.end(); ++id) {
                           const uint32_t g = group_of_id[id];
                           if (g == kNone) continue;
-                          uint64_t* out = offsets.data() + set_begin[id];
-                          for (uint32_t i = groups.begin[g]; i < groups.begin[g + 1]; ++i)
-                            *out++ =
-                                offset_of(groups.ranks[i], old_sizes, old_strides, digits.data());
+                          write_offsets(groups, g, old_sizes, old_strides, digits.data(),
+                                        offsets.data() + set_begin[id]);
                         }
                       });
   });
@@ -478,7 +482,7 @@ bool tabulate_by_join(const Rule& rule, const EqualitySides& sides,
   std::vector<std::vector<uint32_t>> id_of_group(combinations);
   std::optional<uint32_t> empty_id;
   SetTable table(vs.sets);
-  std::vector<uint64_t> set, new_digits(new_sizes.size(), 0);
+  std::vector<uint64_t> set, new_digits(new_sizes.size(), 0), digits(n_old);
   for (uint32_t& id : ids) {
     const uint32_t g = id;
     const uint64_t c = combination_of(new_digits.data());
@@ -489,16 +493,13 @@ bool tabulate_by_join(const Rule& rule, const EqualitySides& sides,
       std::vector<uint32_t>& known = id_of_group[c];
       if (known.empty()) known.assign(groups[c].count(), kNone);
       if (known[g] == kNone) {
-        set.clear();
-        append_offsets(groups[c], g, old_sizes, old_strides, set);
+        set.resize(group_size(groups[c], g));
+        write_offsets(groups[c], g, old_sizes, old_strides, digits.data(), set.data());
         known[g] = table.intern(set, hash_set(set));
       }
       id = known[g];
     }
-    for (size_t k = new_sizes.size(); k-- > 0;) {  // the next projection's digits
-      if (++new_digits[k] < new_sizes[k]) break;
-      new_digits[k] = 0;
-    }
+    step_digits(new_digits.data(), new_sizes);
   }
   vs.sets.shrink_to_fit();
   return true;

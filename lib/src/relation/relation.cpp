@@ -3,6 +3,7 @@
 #include <cassert>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <numeric>
 #include <set>
 
 #include "common/input_file.h"
@@ -278,42 +279,40 @@ void compile_where(detail::Rule& rule, const Schema& from, const Schema& to,
     rule.new_features = compiled.new_features;
     for (size_t g : rule.new_features) rule.new_defs.push_back(to.features()[g]);
     rule.program = std::move(compiled.program);
+    // A `where` rule of its own, from the same rule: over these of its old features (indices),
+    // with this predicate.
+    const auto sub_rule = [&](std::vector<detail::Rule>& into, const std::vector<size_t>& olds,
+                              detail::CompiledPredicate& predicate) {
+      detail::Rule& r = into.emplace_back();
+      r.kind = Relation::RuleKind::kWhere;
+      r.index = rule.index;
+      r.label = rule.label;
+      r.where_text = rule.where_text;
+      for (size_t k : olds) {
+        r.old_features.push_back(rule.old_features[k]);
+        r.old_defs.push_back(rule.old_defs[k]);
+      }
+      r.new_features = predicate.new_features;
+      for (size_t g : r.new_features) r.new_defs.push_back(to.features()[g]);
+      r.program = std::move(predicate.program);
+    };
     // Parts only where no evaluation of the body can fault (the condition of the solver), so
     // that dropping the short circuits between them changes no result and no error.
     using Solver = detail::CandidateSolver;
     if (rule.old_features.size() > 1 &&
         Solver::make(rule.program, Solver::domains_of(rule.old_defs),
                      Solver::domains_of(rule.new_defs))) {
-      for (detail::PredicatePart& part : detail::split_conjunction(rule.where_text, scope)) {
-        detail::Rule& r = rule.parts.emplace_back();
-        r.kind = Relation::RuleKind::kWhere;
-        r.index = rule.index;
-        r.label = rule.label;
-        r.where_text = rule.where_text;
-        for (size_t k : part.old_features) {
-          r.old_features.push_back(rule.old_features[k]);
-          r.old_defs.push_back(rule.old_defs[k]);
-        }
-        r.new_features = part.predicate.new_features;
-        for (size_t g : r.new_features) r.new_defs.push_back(to.features()[g]);
-        r.program = std::move(part.predicate.program);
-      }
+      for (detail::PredicatePart& part : detail::split_conjunction(rule.where_text, scope))
+        sub_rule(rule.parts, part.old_features, part.predicate);
     }
     // The operands of a conjunction that are one equality each, for the join to bound.
     if (!detail::equality_sides(rule.program, rule.old_features.size())) {
+      std::vector<size_t> every(rule.old_features.size());
+      std::iota(every.begin(), every.end(), size_t{0});
       for (detail::CompiledPredicate& operand :
            detail::conjunction_operands(rule.where_text, scope)) {
-        if (!detail::equality_sides(operand.program, rule.old_features.size())) continue;
-        detail::Rule& r = rule.joined_operand.emplace_back();
-        r.kind = Relation::RuleKind::kWhere;
-        r.index = rule.index;
-        r.label = rule.label;
-        r.where_text = rule.where_text;
-        r.old_features = rule.old_features;
-        r.old_defs = rule.old_defs;
-        r.new_features = operand.new_features;
-        for (size_t g : r.new_features) r.new_defs.push_back(to.features()[g]);
-        r.program = std::move(operand.program);
+        if (detail::equality_sides(operand.program, rule.old_features.size()))
+          sub_rule(rule.joined_operand, every, operand);
       }
     }
   } catch (const detail::PredicateError& e) {
