@@ -77,7 +77,8 @@ class SolvableGen {
       : old_(old_features), new_(new_features), own_(std::move(own)), other_(old_, own_, new_) {}
 
   std::string boolean(int depth) {
-    switch (*any_in(0, depth > 0 ? 8 : 1)) {
+    if (depth <= 0) return *any_in(0, 4) == 0 ? condition() : compare();
+    switch (*any_in(0, 9)) {
       case 0:
       case 1:
         return compare();
@@ -91,6 +92,8 @@ class SolvableGen {
                boolean(depth - 1) + ")";
       case 6:
         return "!(" + boolean(depth - 1) + ")";
+      case 7:
+        return condition();
       default:
         return other_.boolean(1);
     }
@@ -101,6 +104,15 @@ class SolvableGen {
     const std::string op = *rc::gen::element<std::string>("==", "==", "<", "<=", ">", ">=", "!=");
     if (*rc::gen::arbitrary<bool>()) return old_side(*any_in(0, 3)) + " " + op + " " + term();
     return term() + " " + op + " " + old_side(*any_in(0, 3));
+  }
+  // A condition that reads no free old feature (a mode switch, `new.m == 0 && ...`): on new
+  // values, constants, and in a joint rule the other old features, which the solver is given.
+  std::string condition() {
+    const std::string op = *rc::gen::element<std::string>("==", "<", "<=", ">", ">=", "!=");
+    std::string left = term();
+    if (own_.size() > 1 && *any_in(0, 3) == 0)
+      left = "old.o" + std::to_string(*rc::gen::elementOf(own_));
+    return left + " " + op + " " + term();
   }
   std::string old_side(int depth) {
     if (depth == 0) return "old.o" + std::to_string(*rc::gen::elementOf(own_));
@@ -508,6 +520,12 @@ TEST(PredicateSolverTest, KeepsEveryPathOfAShortCircuit) {
            "new.x == 2 && old.b == 3 || old.b == 4",
            "old.b == new.x ? old.b == 2 : old.b == 3",
            "old.b == new.x ? true : old.b == 3 && old.b < new.x",
+           "new.x == 2 && old.b == 3",
+           "new.x > 3 || old.b == new.x",
+           "(new.x == 0 && old.b == new.x) || (new.x != 0 && old.b == new.x / 2)",
+           "!(new.x < 5) && old.b == new.x || old.b == 9 && new.x % 2 == 1",
+           "new.x > 3 ? old.b == new.x : new.x == 1",
+           "new.x == 1",
            "(old.b < 2 || old.b > 8) && (old.b == new.x || old.b == new.x + 5)",
        }) {
     const Relation rel = b_relation(where, source, target);
@@ -530,6 +548,11 @@ TEST(PredicateSolverTest, GivesUpWhereItCannotBoundOrProve) {
         .has_value();
   };
   EXPECT_TRUE(solves("old.b == new.x"));
+  // A condition on new features alone decides at each projection whether the rest applies.
+  EXPECT_TRUE(solves("new.x == 0 && old.b == 3"));
+  EXPECT_TRUE(solves("old.b == 3 && new.x != 0"));
+  EXPECT_TRUE(solves("(new.x == 0 && old.b == new.x) || (new.x > 0 && old.b == new.x / 2)"));
+  EXPECT_TRUE(solves("new.x < 5 || old.b == new.x"));  // every value where new.x < 5
   EXPECT_TRUE(solves("new.x < old.b && old.b <= new.x + 3"));
   EXPECT_TRUE(solves("abs(old.b - new.x) <= 1"));  // a sum by a new feature, and abs
   EXPECT_TRUE(solves("new.x - old.b == 1"));
@@ -771,6 +794,61 @@ TEST(PredicateSolverTest, SolvesAMergeOfTwoOldFeatures) {
   const std::vector<size_t> b_ranged{1};
   EXPECT_FALSE(
       detail::CandidateSolver::make(ranged_product.program, domains, new_domains, 0, b_ranged));
+}
+
+// A condition that reads no free old feature (new features, constants, the old features a joint
+// rule is given) holds or fails at the whole projection: where it fails under &&, there is no
+// candidate; where it holds under ||, every value is one.
+TEST(PredicateSolverTest, DecidesConditionsOnKnownValuesPerProjection) {
+  const Schema source = Schema::from_json(
+      R"({"name":"s","version":1,"state":[{"name":"a","type":"int","min":0,"max":7},
+          {"name":"b","type":"int","min":0,"max":63}],
+          "action":[{"name":"c","type":"int","min":0,"max":1}]})",
+      "s.json");
+  const Schema target = Schema::from_json(
+      R"({"name":"t","version":1,"state":[{"name":"ab","type":"int","min":0,"max":511},
+          {"name":"m","type":"int","min":0,"max":3}],
+          "action":[{"name":"c","type":"int","min":0,"max":1}]})",
+      "t.json");
+  detail::PredicateScope scope;
+  scope.old_features = std::span<const Feature>(source.features()).subspan(0, 2);
+  scope.new_features = target.features();
+  const std::vector<detail::CandidateSolver::Range> domains{{0, 7}, {0, 63}};
+  const std::vector<detail::CandidateSolver::Range> new_domains{{0, 511}, {0, 3}, {0, 1}};
+  const std::string merge = "old.a * 64 + old.b == new.ab";
+  // Each comparison of a given feature (a, when b is solved at each value of a) with a constant.
+  for (const std::string op : {"==", "!=", "<", "<=", ">", ">="}) {
+    const std::string where = "old.a " + op + " 2 && " + merge;
+    const auto compiled = detail::compile_predicate(where, scope);
+    const auto solver = detail::CandidateSolver::make(compiled.program, domains, new_domains, 1);
+    ASSERT_TRUE(solver) << where;
+    std::vector<int64_t> slots(compiled.program.slot_count(), 0);
+    std::vector<detail::CandidateSolver::Box> boxes;
+    for (int64_t a = 0; a < 8; ++a) {
+      slots[0] = a;
+      slots[2] = a * 64 + 5;  // ab
+      ASSERT_TRUE(solver->candidates(slots.data(), boxes));
+      const bool holds = op == "=="   ? a == 2
+                         : op == "!=" ? a != 2
+                         : op == "<"  ? a < 2
+                         : op == "<=" ? a <= 2
+                         : op == ">"  ? a > 2
+                                      : a >= 2;
+      EXPECT_EQ(boxes.size(), holds ? 1u : 0u) << where << " at a = " << a;
+    }
+  }
+  // A condition on new features alone, under && and ||: solved (it is hoisted), and equal to
+  // the definition.
+  for (const std::string& where :
+       {"new.m == 0 && " + merge, "(new.m == 0 && " + merge + ") || (new.m > 0 && old.a == 7)",
+        "new.m < 2 || " + merge, "new.m != 3 ? " + merge + " : old.b == 1"}) {
+    const Relation rel =
+        Relation::from_json(R"({"from":"s@1","to":"t@1","rules":[{"old":["a","b"],"where":")" +
+                                where + R"("},{"old":"c","same":"c"}]})",
+                            "mode.json", source, target);
+    EXPECT_EQ(rel.rule_unsolved_evaluations(0), 0u) << where;
+    expect_solver_agrees(rel, source, target, 1, where);
+  }
 }
 
 // Windows written with abs() or as differences, over a large feature: solved, and equal to the

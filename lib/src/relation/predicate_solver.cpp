@@ -210,16 +210,27 @@ class SolverBuilder {
     if (a == kNone || b == kNone) return kNone;
     if (a == kAll) return b;
     if (b == kAll || a == b) return a;
-    return add(Node{Node::Kind::kAnd, OpCode::kEq, -1, {}, a, b});
+    return add(Node{Node::Kind::kAnd, OpCode::kEq, -1, {}, a, b, {}});
   }
   int disj(int a, int b) {
     if (a == kNone) return b;
     if (b == kNone) return a;
     if (a == kAll || b == kAll) return kAll;
     if (a == b) return a;
-    return add(Node{Node::Kind::kOr, OpCode::kEq, -1, {}, a, b});
+    return add(Node{Node::Kind::kOr, OpCode::kEq, -1, {}, a, b, {}});
   }
-  static int truth(const Abs& v) { return v.kind == Abs::Kind::kBool ? v.node : kAll; }
+  // Where v is true (nonzero, as the jumps test it): a kBool's node, or a test of a term whose
+  // value is known at the projection (a hoisted condition on new features, a given feature).
+  int truth(const Abs& v) {
+    if (v.kind == Abs::Kind::kBool) return v.node;
+    if (v.kind == Abs::Kind::kTerm) return test(OpCode::kNe, v.term, Term{Term::Kind::kConst, 0});
+    return kAll;
+  }
+  // The node `a op b` of two terms: their values at the projection decide it.
+  int test(OpCode op, const Term& a, const Term& b) {
+    if (ranged(a) || ranged(b)) return kAll;  // no value, only a range
+    return add(Node{Node::Kind::kTest, op, -1, a, -1, -1, b});
+  }
   // `node` on a path at pc, within every guard that holds there.
   int guarded(size_t pc, int node) {
     int out = node;
@@ -240,7 +251,7 @@ class SolverBuilder {
     for (const Arrival& a : arrivals) {
       if (a.pops || a.stack.size() != depth || depth == 0) return false;
       const Abs::Kind kind = a.stack.back().kind;
-      boolean = boolean && (kind == Abs::Kind::kBool || kind == Abs::Kind::kOther);
+      boolean = boolean && kind != Abs::Kind::kOld;
       truth_set = disj(truth_set, a.contribution);
     }
     stack = std::move(arrivals[0].stack);
@@ -546,18 +557,23 @@ class SolverBuilder {
       case OpCode::kGe: {
         Abs out{Abs::Kind::kBool, -1, 0, {}, kAll};
         if (a.kind == Abs::Kind::kOld && b.kind == Abs::Kind::kTerm) {
-          out.node = add(Node{Node::Kind::kCompare, in.op, chain_of(a), b.term, -1, -1});
+          out.node = add(Node{Node::Kind::kCompare, in.op, chain_of(a), b.term, -1, -1, {}});
         } else if (a.kind == Abs::Kind::kTerm && b.kind == Abs::Kind::kOld) {
-          out.node = add(Node{Node::Kind::kCompare, mirrored(in.op), chain_of(b), a.term, -1, -1});
+          out.node =
+              add(Node{Node::Kind::kCompare, mirrored(in.op), chain_of(b), a.term, -1, -1, {}});
         } else if (const auto fn = tabulated()) {
           out = *fn;  // a condition on one old feature alone
+        } else if (is_term(a) && is_term(b)) {
+          out.node = test(in.op, a.term, b.term);  // of given features
         }
         stack.push_back(pure_as(out, a, b));
         return true;
       }
       case OpCode::kNe: {
         const auto fn = tabulated();
-        stack.push_back(fn ? *fn : Abs{Abs::Kind::kBool, -1, 0, {}, kAll});
+        Abs out = fn ? *fn : Abs{Abs::Kind::kBool, -1, 0, {}, kAll};
+        if (!fn && is_term(a) && is_term(b)) out.node = test(in.op, a.term, b.term);
+        stack.push_back(out);
         return true;
       }
       case OpCode::kMin:  // min(x, t), max(x, t): a step where t's range is known
@@ -705,8 +721,8 @@ class SolverBuilder {
                          op == OpCode::kNot;
     if (boolean) {
       out.kind = Abs::Kind::kBool;
-      out.node = add(
-          Node{Node::Kind::kCompare, OpCode::kEq, out.chain, Term{Term::Kind::kConst, 1}, -1, -1});
+      out.node = add(Node{
+          Node::Kind::kCompare, OpCode::kEq, out.chain, Term{Term::Kind::kConst, 1}, -1, -1, {}});
     }
     return out;
   }
@@ -819,9 +835,37 @@ CandidateSolver::WideBox CandidateSolver::whole() const {
 
 bool CandidateSolver::eval(int index, const int64_t* slots, WideBoxes& out) const {
   const Node& node = nodes_[size_t(index)];
+  if (node.kind == Node::Kind::kTest) {
+    const int64_t a = term_value(node.term, slots), b = term_value(node.other, slots);
+    bool holds = false;
+    switch (node.compare) {
+      case OpCode::kEq:
+        holds = a == b;
+        break;
+      case OpCode::kNe:
+        holds = a != b;
+        break;
+      case OpCode::kLt:
+        holds = a < b;
+        break;
+      case OpCode::kLe:
+        holds = a <= b;
+        break;
+      case OpCode::kGt:
+        holds = a > b;
+        break;
+      default:  // kGe
+        holds = a >= b;
+        break;
+    }
+    if (holds) out.push_back(whole());
+    return true;
+  }
   if (node.kind == Node::Kind::kAnd || node.kind == Node::Kind::kOr) {
     WideBoxes a, b;  // never kAll or kNone: conj() and disj() fold those
-    if (!eval(node.a, slots, a) || !eval(node.b, slots, b)) return false;
+    if (!eval(node.a, slots, a)) return false;
+    if (a.empty() && node.kind == Node::Kind::kAnd) return true;  // a test that fails
+    if (!eval(node.b, slots, b)) return false;
     if (node.kind == Node::Kind::kOr) {
       out = std::move(a);
       out.insert(out.end(), b.begin(), b.end());

@@ -10,8 +10,11 @@
 // them, min() and max() with either, negation and abs(), with a value that reads no old feature (a
 // constant, a new feature, a hoisted subexpression) bound that feature to ranges per projection
 // (two through abs, one per period through %, up to 128 aligned blocks through ^); the candidates
-// are a union of boxes (a range per old feature): && intersects, || and ?: unite, and anything else
-// bounds nothing. So `abs(old.b - new.b) <= 1` costs three evaluations per projection, and
+// are a union of boxes (a range per old feature): && intersects, || and ?: unite, a condition on
+// values known at the projection (new features, hoisted subexpressions, given old features) is
+// every box or none there, and anything else bounds nothing. So a mode switch `(new.m == 0 &&
+// old.b == new.b) || (new.m != 0 && old.b == new.b / 2)` costs one evaluation per projection,
+// `abs(old.b - new.b) <= 1` three, and
 // `(old.b + new.offset) % 360 == new.b` (a circular scale recalibrated by a new feature) one.
 // A hoisted subexpression's range, which the steps' fault and overflow checks need, comes from
 // running it at every combination of the new features it reads (up to a budget). A joint rule that
@@ -134,14 +137,17 @@ class CandidateSolver {
     Term by;
     int64_t in_lo = 0, in_hi = 0;
   };
-  // A node of the candidate expression: every value, a comparison `chain(old.X) OP term`, or
-  // the intersection or union of two nodes.
+  // A node of the candidate expression: every value, a comparison `chain(old.X) OP term`, a
+  // test `term OP other` of values known at the projection (every value where it holds, none
+  // where it does not: `new.mode == 0 && old.b == new.b` has no candidates at the other
+  // modes), or the intersection or union of two nodes.
   struct Node {
-    enum class Kind { kAll, kCompare, kAnd, kOr } kind = Kind::kAll;
-    OpCode compare = OpCode::kEq;  // kEq, kLt, kLe, kGt or kGe: chain OP term
+    enum class Kind { kAll, kCompare, kTest, kAnd, kOr } kind = Kind::kAll;
+    OpCode compare = OpCode::kEq;  // kEq, kLt, kLe, kGt or kGe: chain OP term; kTest also kNe
     int chain = -1;
     Term term;
     int a = -1, b = -1;
+    Term other;  // kTest: the right-hand side
   };
   // A function of one old feature's value, tabulated over its domain: the distinct results in
   // ascending order, and for each the ascending, disjoint runs of the values that give it
