@@ -163,6 +163,7 @@ class SolverBuilder {
                 std::optional<size_t> free_slot, std::span<const size_t> ranged)
       : program_(program) {
     solver_.domains_.assign(domains.begin(), domains.end());
+    for (const auto& [lo, hi] : domains) solver_.whole_.emplace_back(lo, hi);
     solver_.new_domains_.assign(new_domains.begin(), new_domains.end());
     solver_.hoisted_base_ = program.hoisted_base;
     solver_.free_slot_ = free_slot;
@@ -827,12 +828,6 @@ int64_t CandidateSolver::term_value(const Term& term, const int64_t* slots) cons
   return {v, v};
 }
 
-CandidateSolver::WideBox CandidateSolver::whole() const {
-  WideBox box;
-  for (const Range& d : domains_) box.emplace_back(d.first, d.second);
-  return box;
-}
-
 bool CandidateSolver::eval(int index, const int64_t* slots, WideBoxes& out) const {
   const Node& node = nodes_[size_t(index)];
   if (node.kind == Node::Kind::kTest) {
@@ -865,7 +860,19 @@ bool CandidateSolver::eval(int index, const int64_t* slots, WideBoxes& out) cons
     WideBoxes a, b;  // never kAll or kNone: conj() and disj() fold those
     if (!eval(node.a, slots, a)) return false;
     if (a.empty() && node.kind == Node::Kind::kAnd) return true;  // a test that fails
+    // A test that holds: the whole domain, which && leaves the other side and || takes.
+    const auto is_whole = [&](const WideBoxes& boxes) {
+      return boxes.size() == 1 && boxes[0] == whole();
+    };
+    if (node.kind == Node::Kind::kOr && is_whole(a)) {
+      out = std::move(a);
+      return true;
+    }
     if (!eval(node.b, slots, b)) return false;
+    if (node.kind == Node::Kind::kAnd && (is_whole(a) || is_whole(b))) {
+      out = is_whole(a) ? std::move(b) : std::move(a);
+      return true;
+    }
     if (node.kind == Node::Kind::kOr) {
       out = std::move(a);
       out.insert(out.end(), b.begin(), b.end());

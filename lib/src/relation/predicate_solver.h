@@ -180,7 +180,7 @@ class CandidateSolver {
   int64_t term_value(const Term& term, const int64_t* slots) const;
   // The values a term may have at `slots`: its value twice, or a ranged term's range.
   std::pair<SolverWide, SolverWide> term_interval(const Term& term, const int64_t* slots) const;
-  WideBox whole() const;
+  const WideBox& whole() const { return whole_; }
 
   std::vector<Chain> chains_;
   std::vector<Node> nodes_;
@@ -192,6 +192,7 @@ class CandidateSolver {
   bool is_input(size_t slot) const { return free_slot_ && slot != *free_slot_ && !is_ranged(slot); }
   int root_ = -1;
   std::vector<Range> domains_;
+  WideBox whole_;                   // every value: the box of domains_
   std::vector<Range> new_domains_;  // of slots domains_.size() .. (the rule's new features)
   size_t hoisted_base_ = 0;
 
