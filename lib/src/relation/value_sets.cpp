@@ -19,6 +19,7 @@
 #include <limits>
 #include <optional>
 #include <span>
+#include <unordered_map>
 
 #include "common/huge_pages.h"
 #include "qmigrate/error.h"
@@ -450,6 +451,164 @@ std::optional<RuleValueSets> joined_operand_sets(const Rule& rule, const OldFeat
   return std::nullopt;
 }
 
+// The classes of a `where` rule's hidden new features: those its body reads only through
+// hoisted subexpressions that read no other new feature (a mode switch, `new.m == 0 && ...`).
+// Tuples of them whose subexpressions take the same values give every projection the same set,
+// so the rule is tabulated once per class and the others' tuples.
+struct HiddenClasses {
+  std::vector<bool> hidden;                        // per new feature of the rule
+  std::vector<uint32_t> class_of;                  // per tuple of the hidden features, in order
+  std::vector<std::vector<uint64_t>> first_tuple;  // per class: its first tuple's digits
+};
+
+// The hidden features' classes, when they are at most half their tuples (up to 2^18 tuples);
+// nullopt otherwise, or when a subexpression faults at some tuple (the full tabulation then meets
+// the fault where it would).
+std::optional<HiddenClasses> hidden_classes(const Rule& rule,
+                                            const std::vector<uint64_t>& new_sizes) {
+  const size_t n_old = rule.old_defs.size(), n_new = new_sizes.size();
+  const Program& program = rule.program;
+  if (n_new < 2 || program.hoisted.empty()) return std::nullopt;
+  // The new features a program loads (false: it loads an old or hoisted slot).
+  const auto loads = [&](const Program& code, std::vector<bool>& read) {
+    for (const Instr& in : code.code) {
+      if (in.op != OpCode::kLoad) continue;
+      if (in.arg < int64_t(n_old) || in.arg >= int64_t(n_old + n_new)) return false;
+      read[size_t(in.arg) - n_old] = true;
+    }
+    return true;
+  };
+  std::vector<std::vector<bool>> reads(program.hoisted.size(), std::vector<bool>(n_new, false));
+  std::vector<bool> direct(n_new, false);  // read by the body itself
+  for (const Instr& in : program.code)
+    if (in.op == OpCode::kLoad && in.arg >= int64_t(n_old) && in.arg < int64_t(n_old + n_new))
+      direct[size_t(in.arg) - n_old] = true;
+  for (size_t h = 0; h < program.hoisted.size(); ++h)
+    if (!loads(program.hoisted[h], reads[h])) return std::nullopt;
+  HiddenClasses out;
+  out.hidden.assign(n_new, false);
+  for (size_t i = 0; i < n_new; ++i) out.hidden[i] = !direct[i];
+  // A subexpression that reads a hidden feature and another makes both visible, until none does.
+  for (bool changed = true; changed;) {
+    changed = false;
+    for (const std::vector<bool>& read : reads) {
+      bool any_hidden = false, any_visible = false;
+      for (size_t i = 0; i < n_new; ++i)
+        if (read[i]) (out.hidden[i] ? any_hidden : any_visible) = true;
+      if (!any_hidden || !any_visible) continue;
+      for (size_t i = 0; i < n_new; ++i)
+        if (read[i] && out.hidden[i]) out.hidden[i] = false, changed = true;
+    }
+  }
+  uint64_t hidden_tuples = 1;
+  std::vector<size_t> hidden_at;  // the hidden features' positions
+  for (size_t i = 0; i < n_new; ++i)
+    if (out.hidden[i]) hidden_at.push_back(i), hidden_tuples *= new_sizes[i];
+  constexpr uint64_t kMaxHiddenTuples = uint64_t{1} << 18;
+  if (hidden_at.empty() || hidden_tuples > kMaxHiddenTuples) return std::nullopt;
+  std::vector<size_t> subexpressions;  // those of hidden features
+  for (size_t h = 0; h < reads.size(); ++h)
+    for (const size_t i : hidden_at)
+      if (reads[h][i]) {
+        subexpressions.push_back(h);
+        break;
+      }
+  std::vector<int64_t> slots(program.slot_count(), 0);
+  std::vector<uint64_t> digits(hidden_at.size(), 0);
+  struct KeyHash {
+    size_t operator()(const std::vector<int64_t>& key) const {
+      uint64_t h = key.size();
+      for (const int64_t v : key) h = mix64(h ^ uint64_t(v));
+      return size_t(h);
+    }
+  };
+  std::unordered_map<std::vector<int64_t>, uint32_t, KeyHash> classes;
+  std::vector<int64_t> key(subexpressions.size());
+  out.class_of.reserve(hidden_tuples);
+  try {
+    for (uint64_t t = 0; t < hidden_tuples; ++t) {
+      for (size_t k = 0; k < hidden_at.size(); ++k)
+        slots[n_old + hidden_at[k]] = rule.new_defs[hidden_at[k]].value_of(digits[k]);
+      for (size_t k = 0; k < subexpressions.size(); ++k)
+        key[k] = program.hoisted[subexpressions[k]].run(slots.data(), nullptr);
+      const auto [it, added] = classes.emplace(key, uint32_t(out.first_tuple.size()));
+      if (added) out.first_tuple.push_back(digits);
+      if (2 * out.first_tuple.size() > hidden_tuples) return std::nullopt;  // not worth it
+      out.class_of.push_back(it->second);
+      for (size_t k = digits.size(); k-- > 0;) {  // the next tuple, the last feature fastest
+        if (++digits[k] < new_sizes[hidden_at[k]]) break;
+        digits[k] = 0;
+      }
+    }
+  } catch (const EvalFault&) {
+    return std::nullopt;
+  }
+  return out;
+}
+
+// Fills vs (the rule's projections over new features of `new_sizes`) as fill() would with
+// compute, by computing only the first tuple of each class of the hidden features: the same
+// sets, with ids in order of first appearance. False when a computation throws (the caller
+// then fills vs in full, to meet the error where the full enumeration does).
+template <class Compute>
+bool fill_by_classes(RuleValueSets& vs, const std::vector<uint64_t>& new_sizes,
+                     const HiddenClasses& hidden, uint64_t work, tbb::task_arena& arena,
+                     const Compute& compute, uint64_t singleton_stride, uint64_t singleton_count) {
+  const size_t n_new = new_sizes.size();
+  RuleValueSets classes;  // over (class, the visible features)
+  std::vector<uint64_t> sizes = {hidden.first_tuple.size()};
+  for (size_t i = 0; i < n_new; ++i)
+    if (!hidden.hidden[i]) sizes.push_back(new_sizes[i]);
+  classes.projection_strides.assign(sizes.size(), 1);
+  for (size_t i = sizes.size(); i-- > 1;)
+    classes.projection_strides[i - 1] = classes.projection_strides[i] * sizes[i];
+  classes.projection_count = classes.projection_strides[0] * sizes[0];
+  const uint64_t visible_tuples = classes.projection_strides[0];
+  try {
+    fill(
+        classes, sizes, work, arena,
+        [&](uint64_t p, const uint64_t* class_digits, std::vector<uint64_t>& set) {
+          uint64_t digits[64];
+          std::vector<uint64_t> heap(n_new > 64 ? n_new : 0);
+          uint64_t* full = n_new > 64 ? heap.data() : digits;
+          const std::vector<uint64_t>& first = hidden.first_tuple[class_digits[0]];
+          for (size_t i = 0, h = 0, v = 1; i < n_new; ++i)
+            full[i] = hidden.hidden[i] ? first[h++] : class_digits[v++];
+          compute(p, full, set);
+        },
+        singleton_stride, singleton_count);
+  } catch (...) {
+    return false;
+  }
+  // Every projection's class and visible tuple, then ids by first appearance.
+  vs.set_of_projection.assign(vs.projection_count, 0);
+  std::vector<uint32_t> renumbered(classes.sets.size(), UINT32_MAX);
+  vs.sets = ValueSetList{};
+  std::vector<uint64_t> digits(n_new, 0);
+  for (uint64_t p = 0; p < vs.projection_count; ++p) {
+    uint64_t hidden_tuple = 0, visible_tuple = 0;
+    for (size_t i = 0; i < n_new; ++i) {
+      if (hidden.hidden[i]) {
+        hidden_tuple = hidden_tuple * new_sizes[i] + digits[i];
+      } else {
+        visible_tuple = visible_tuple * new_sizes[i] + digits[i];
+      }
+    }
+    const uint32_t id =
+        classes.set_of_projection[hidden.class_of[hidden_tuple] * visible_tuples + visible_tuple];
+    if (renumbered[id] == UINT32_MAX) {
+      renumbered[id] = uint32_t(vs.sets.size());
+      vs.sets.push_back(classes.sets[id]);
+    }
+    vs.set_of_projection[p] = renumbered[id];
+    for (size_t k = n_new; k-- > 0;) {  // the next projection, the last feature fastest
+      if (++digits[k] < new_sizes[k]) break;
+      digits[k] = 0;
+    }
+  }
+  return true;
+}
+
 // One rule's value sets. With `hoisted_fault`, a `where` projection whose hoisted
 // subexpressions fault sets it and is left empty (the caller discards the result).
 RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_arena& arena,
@@ -511,57 +670,61 @@ RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_ar
       uint64_t span = 1;
       for (size_t i = 0; i < n_old; ++i) span += (old.sizes[i] - 1) * (old.strides[i] / stride);
       const bool direct = span <= std::max<uint64_t>(vs.projection_count, uint64_t{1} << 16);
-      fill(
-          vs, new_sizes, work, arena,
-          [&](uint64_t, const uint64_t* digits, std::vector<uint64_t>& set) {
-            const size_t n_slots = rule.program.slot_count();
-            int64_t inline_slots[64];
-            std::vector<int64_t> heap_slots(n_slots > 64 ? n_slots : 0);
-            int64_t* slots = n_slots > 64 ? heap_slots.data() : inline_slots;
-            for (size_t i = 0; i < rule.new_defs.size(); ++i) {
-              slots[n_old + i] = rule.new_defs[i].value_of(digits[i]);
-            }
-            std::optional<HoistFaults> faults;
-            rule.prepare(slots, faults);  // reads only the new slots
-            if (faults && hoisted_fault != nullptr) {
-              hoisted_fault->store(true, std::memory_order_relaxed);
-              return;
-            }
-            if (bound && !faults) {
-              uint64_t q = 0;
-              for (size_t i = 0; i < bound_at.size(); ++i)
-                q += digits[bound_at[i]] * bound->projection_strides[i];
-              for (const uint64_t offset : bound->sets[bound->set_of_projection[q]]) {
-                for (size_t k = 0; k < n_old; ++k)
-                  slots[k] = old.first_value[k] + int64_t(offset / old.strides[k] % old.sizes[k]);
-                if (rule.evaluate(slots, nullptr, origin)) set.push_back(offset);
-              }
-              return;
-            }
-            if (!choice.levels.empty() && !faults) {
-              solve_levels(choice.levels, old, slots, set,
-                           [&] { return rule.evaluate(slots, nullptr, origin); });
-              return;
-            }
-            static thread_local std::vector<CandidateSolver::Box> boxes;
-            if (solver && !faults && solver->candidates(slots, boxes)) {
-              // No evaluation can fault: only the candidates, each box in offset order.
-              for (const CandidateSolver::Box& box : boxes)
-                for_each_tuple_in(box, old.first_value, old.strides, slots, [&](uint64_t offset) {
-                  if (rule.evaluate(slots, nullptr, origin)) set.push_back(offset);
-                });
-              if (boxes.size() > 1) {  // boxes of several features may overlap
-                std::sort(set.begin(), set.end());
-                set.erase(std::unique(set.begin(), set.end()), set.end());
-              }
-              return;
-            }
-            const HoistFaults* f = faults ? &*faults : nullptr;
-            for_each_old_tuple(old, slots, [&](uint64_t offset) {
-              if (rule.evaluate(slots, f, origin)) set.push_back(offset);
+      const auto compute = [&](uint64_t, const uint64_t* digits, std::vector<uint64_t>& set) {
+        const size_t n_slots = rule.program.slot_count();
+        int64_t inline_slots[64];
+        std::vector<int64_t> heap_slots(n_slots > 64 ? n_slots : 0);
+        int64_t* slots = n_slots > 64 ? heap_slots.data() : inline_slots;
+        for (size_t i = 0; i < rule.new_defs.size(); ++i) {
+          slots[n_old + i] = rule.new_defs[i].value_of(digits[i]);
+        }
+        std::optional<HoistFaults> faults;
+        rule.prepare(slots, faults);  // reads only the new slots
+        if (faults && hoisted_fault != nullptr) {
+          hoisted_fault->store(true, std::memory_order_relaxed);
+          return;
+        }
+        if (bound && !faults) {
+          uint64_t q = 0;
+          for (size_t i = 0; i < bound_at.size(); ++i)
+            q += digits[bound_at[i]] * bound->projection_strides[i];
+          for (const uint64_t offset : bound->sets[bound->set_of_projection[q]]) {
+            for (size_t k = 0; k < n_old; ++k)
+              slots[k] = old.first_value[k] + int64_t(offset / old.strides[k] % old.sizes[k]);
+            if (rule.evaluate(slots, nullptr, origin)) set.push_back(offset);
+          }
+          return;
+        }
+        if (!choice.levels.empty() && !faults) {
+          solve_levels(choice.levels, old, slots, set,
+                       [&] { return rule.evaluate(slots, nullptr, origin); });
+          return;
+        }
+        static thread_local std::vector<CandidateSolver::Box> boxes;
+        if (solver && !faults && solver->candidates(slots, boxes)) {
+          // No evaluation can fault: only the candidates, each box in offset order.
+          for (const CandidateSolver::Box& box : boxes)
+            for_each_tuple_in(box, old.first_value, old.strides, slots, [&](uint64_t offset) {
+              if (rule.evaluate(slots, nullptr, origin)) set.push_back(offset);
             });
-          },
-          stride, direct ? span : 0);
+          if (boxes.size() > 1) {  // boxes of several features may overlap
+            std::sort(set.begin(), set.end());
+            set.erase(std::unique(set.begin(), set.end()), set.end());
+          }
+          return;
+        }
+        const HoistFaults* f = faults ? &*faults : nullptr;
+        for_each_old_tuple(old, slots, [&](uint64_t offset) {
+          if (rule.evaluate(slots, f, origin)) set.push_back(offset);
+        });
+      };
+      // Without solve_predicates, every projection in full: the definition the tests compare with.
+      const std::optional<HiddenClasses> hidden =
+          solve_predicates ? hidden_classes(rule, new_sizes) : std::nullopt;
+      if (hidden &&
+          fill_by_classes(vs, new_sizes, *hidden, work, arena, compute, stride, direct ? span : 0))
+        break;
+      fill(vs, new_sizes, work, arena, compute, stride, direct ? span : 0);
       break;
     }
   }
