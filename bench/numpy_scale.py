@@ -96,6 +96,12 @@ def migrate(shape, old):
         lo[:, k:] = q1[:, k:].min(axis=1, keepdims=True)
         hi[:, k:] = q1[:, k:].max(axis=1, keepdims=True)
         return midrange(lo, hi).reshape(-1, actions), lo.reshape(-1, actions), hi.reshape(-1, actions)
+    if shape == "mode":  # new (a, b) reads old (a, b) at a = 0, old (a, b // 2) elsewhere
+        q1 = old.reshape(64, -1, actions)
+        q = q1[:, np.arange(q1.shape[1]) // 2]
+        q[0] = q1[0]
+        q = q.reshape(-1, actions)
+        return q, q.copy(), q.copy()
     if shape == "joint":
         return migrate("refine", old)
     if shape == "window-abs":

@@ -34,6 +34,10 @@ Shapes (N target pairs, N a power of two >= 2^16):
   cap         a sensor that saturates: old and new (a: 64, b: N/256 | c: 4), b: min(old.b, B/2)
               == min(new.b, B/2) (B = N/256), a and c: same. Half of the new values of b share
               one image of half of the old ones.
+  mode        a sensor with a range switch: old and new (a: 64, b: N/256 | c: 4), b: "(new.a == 0
+              && old.b == new.b) || (new.a != 0 && old.b == new.b / 2)" (at a = 0 the reading is
+              the old one, elsewhere it counts half-steps), a and c: same. A condition on a new
+              feature that selects the mapping.
   merge       two readings packed into one code: old (a: A, b: B | c: 4), new (ab: A*B | c: 4)
               with A*B = N/4 (A = B, or A = B/2); {"old": ["a", "b"], "where": "old.a * B +
               old.b == new.ab"}, solved for a with b anywhere in its domain, then for b.
@@ -126,6 +130,14 @@ def case(shape, pairs):
         new = schema("scale_new", [("a", 64), ("b", b)], [("c", 4)])
         rules = [{"old": "a", "same": "a"},
                  {"old": "b", "where": f"min(old.b, {b // 2}) == min(new.b, {b // 2})"},
+                 {"old": "c", "same": "c"}]
+    elif shape == "mode":
+        b = pairs // 256
+        old = schema("scale_old", [("a", 64), ("b", b)], [("c", 4)])
+        new = schema("scale_new", [("a", 64), ("b", b)], [("c", 4)])
+        rules = [{"old": "a", "same": "a"},
+                 {"old": "b", "where": "(new.a == 0 && old.b == new.b) || "
+                                       "(new.a != 0 && old.b == new.b / 2)"},
                  {"old": "c", "same": "c"}]
     elif shape == "merge":
         log2 = (pairs // 4).bit_length() - 1
