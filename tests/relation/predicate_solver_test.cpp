@@ -443,6 +443,17 @@ Schema one_state_schema(const std::string& id, const std::string& name, int64_t 
                            id + ".json");
 }
 
+// A schema `id`@1 of two int state features from 0 to their maxima, and c of two values.
+Schema two_state_schema(const std::string& id, const std::string& a, int64_t a_max,
+                        const std::string& b, int64_t b_max) {
+  const auto feature = [](const std::string& name, int64_t max) {
+    return R"({"name":")" + name + R"(","type":"int","min":0,"max":)" + std::to_string(max) + "}";
+  };
+  return Schema::from_json(R"({"name":")" + id + R"(","version":1,"state":[)" + feature(a, a_max) +
+                               "," + feature(b, b_max) + R"(],"action":[)" + feature("c", 1) + "]}",
+                           id + ".json");
+}
+
 // tabulate() with the solver gives the sets of the full enumeration, on `threads` threads.
 void expect_solver_agrees(const Relation& rel, const Schema& source, const Schema& target,
                           int threads, const std::string& where) {
@@ -689,16 +700,8 @@ TEST(PredicateSolverTest, TakesManyRunsOfOneFeature) {
 // bound the predicate, 0 where it does and for rules without a predicate; a separable rule
 // counts only its unsolved parts.
 TEST(PredicateSolverTest, ReportsTheEvaluationsOfUnsolvedRules) {
-  const Schema source = Schema::from_json(
-      R"({"name":"s","version":1,"state":[{"name":"a","type":"int","min":0,"max":99},
-          {"name":"b","type":"int","min":0,"max":999}],
-          "action":[{"name":"c","type":"int","min":0,"max":1}]})",
-      "s.json");
-  const Schema target = Schema::from_json(
-      R"({"name":"t","version":1,"state":[{"name":"a","type":"int","min":0,"max":199},
-          {"name":"b","type":"int","min":0,"max":999}],
-          "action":[{"name":"c","type":"int","min":0,"max":1}]})",
-      "t.json");
+  const Schema source = two_state_schema("s", "a", 99, "b", 999);
+  const Schema target = two_state_schema("t", "a", 199, "b", 999);
   const auto cost = [&](const std::string& rule_ab) {
     const Relation rel = Relation::from_json(
         R"({"from":"s@1","to":"t@1","rules":[)" + rule_ab + R"(,{"old":"c","same":"c"}]})",
@@ -730,11 +733,7 @@ TEST(PredicateSolverTest, ReportsTheEvaluationsOfUnsolvedRules) {
 // Two old features merged into one new feature: solved for b at each value of a, 2 evaluations
 // of the predicate per value of a where there were |b| (and the same sets).
 TEST(PredicateSolverTest, SolvesAMergeOfTwoOldFeatures) {
-  const Schema source = Schema::from_json(
-      R"({"name":"s","version":1,"state":[{"name":"a","type":"int","min":0,"max":63},
-          {"name":"b","type":"int","min":0,"max":255}],
-          "action":[{"name":"c","type":"int","min":0,"max":1}]})",
-      "s.json");
+  const Schema source = two_state_schema("s", "a", 63, "b", 255);
   const Schema target = one_state_schema("t", "ab", 0, 16383);
   detail::PredicateScope scope;
   scope.old_features = std::span<const Feature>(source.features()).subspan(0, 2);
@@ -800,16 +799,8 @@ TEST(PredicateSolverTest, SolvesAMergeOfTwoOldFeatures) {
 // rule is given) holds or fails at the whole projection: where it fails under &&, there is no
 // candidate; where it holds under ||, every value is one.
 TEST(PredicateSolverTest, DecidesConditionsOnKnownValuesPerProjection) {
-  const Schema source = Schema::from_json(
-      R"({"name":"s","version":1,"state":[{"name":"a","type":"int","min":0,"max":7},
-          {"name":"b","type":"int","min":0,"max":63}],
-          "action":[{"name":"c","type":"int","min":0,"max":1}]})",
-      "s.json");
-  const Schema target = Schema::from_json(
-      R"({"name":"t","version":1,"state":[{"name":"ab","type":"int","min":0,"max":511},
-          {"name":"m","type":"int","min":0,"max":3}],
-          "action":[{"name":"c","type":"int","min":0,"max":1}]})",
-      "t.json");
+  const Schema source = two_state_schema("s", "a", 7, "b", 63);
+  const Schema target = two_state_schema("t", "ab", 511, "m", 3);
   detail::PredicateScope scope;
   scope.old_features = std::span<const Feature>(source.features()).subspan(0, 2);
   scope.new_features = target.features();
