@@ -842,6 +842,31 @@ TEST(PredicateSolverTest, DecidesConditionsOnKnownValuesPerProjection) {
   }
 }
 
+// A feature read only through a condition of its own beside a large one read through a hoisted
+// value of its own (more tuples together than are classed): the sets of the definition.
+TEST(PredicateSolverTest, ClassesASmallConditionBesideALargeFeature) {
+  const Schema source = one_state_schema("s", "b", 0, 131071);
+  const Schema target = two_state_schema("t", "b2", 262143, "m", 3);
+  const std::string where = "old.b == new.b2 / 2 && new.m % 2 == 0";
+  const Relation rel = b_relation(where, source, target);
+  EXPECT_EQ(rel.rule_unsolved_evaluations(0), 0u);
+  const auto tables = detail::tabulate(rel, source, target, 0);
+  const auto& rule = tables[0];
+  ASSERT_EQ(rule.projection_count, uint64_t{262144} * 4);
+  for (uint64_t b2 : {uint64_t{0}, uint64_t{1}, uint64_t{77777}, uint64_t{262143}})
+    for (uint64_t m = 0; m < 4; ++m) {
+      const auto& set = rule.sets[rule.set_of_projection[b2 * 4 + m]];
+      const std::vector<uint64_t> expected =
+          m % 2 == 0 ? std::vector<uint64_t>{b2 / 2 * source.pair_stride(0)}
+                     : std::vector<uint64_t>{};
+      EXPECT_EQ(std::vector<uint64_t>(set.begin(), set.end()), expected) << b2 << ", " << m;
+    }
+  // Ids in order of first appearance: b2 = 0 at m = 0 first, then the empty set at m = 1.
+  EXPECT_EQ(rule.set_of_projection[0], 0u);
+  EXPECT_EQ(rule.set_of_projection[1], 1u);
+  EXPECT_EQ(rule.set_of_projection[2], 0u);
+}
+
 // Windows written with abs() or as differences, over a large feature: solved, and equal to the
 // definition (the full enumeration) at every projection.
 TEST(PredicateSolverTest, SolvesWindowsWrittenAsDistances) {

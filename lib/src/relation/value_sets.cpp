@@ -461,7 +461,8 @@ struct HiddenClasses {
   std::vector<std::vector<uint64_t>> first_tuple;  // per class: its first tuple's digits
 };
 
-// The hidden features' classes, when they are at most half their tuples (up to 2^18 tuples);
+// The hidden features' classes, when they are at most half their tuples (up to 2^18 tuples: the
+// largest hidden features are made visible until the others fit);
 // nullopt otherwise, or when a subexpression faults at some tuple (the full tabulation then meets
 // the fault where it would).
 std::optional<HiddenClasses> hidden_classes(const Rule& rule,
@@ -488,24 +489,36 @@ std::optional<HiddenClasses> hidden_classes(const Rule& rule,
   HiddenClasses out;
   out.hidden.assign(n_new, false);
   for (size_t i = 0; i < n_new; ++i) out.hidden[i] = !direct[i];
-  // A subexpression that reads a hidden feature and another makes both visible, until none does.
-  for (bool changed = true; changed;) {
-    changed = false;
-    for (const std::vector<bool>& read : reads) {
-      bool any_hidden = false, any_visible = false;
-      for (size_t i = 0; i < n_new; ++i)
-        if (read[i]) (out.hidden[i] ? any_hidden : any_visible) = true;
-      if (!any_hidden || !any_visible) continue;
-      for (size_t i = 0; i < n_new; ++i)
-        if (read[i] && out.hidden[i]) out.hidden[i] = false, changed = true;
-    }
-  }
+  constexpr uint64_t kMaxHiddenTuples = uint64_t{1} << 18;
   uint64_t hidden_tuples = 1;
   std::vector<size_t> hidden_at;  // the hidden features' positions
-  for (size_t i = 0; i < n_new; ++i)
-    if (out.hidden[i]) hidden_at.push_back(i), hidden_tuples *= new_sizes[i];
-  constexpr uint64_t kMaxHiddenTuples = uint64_t{1} << 18;
-  if (hidden_at.empty() || hidden_tuples > kMaxHiddenTuples) return std::nullopt;
+  while (true) {
+    // A subexpression that reads a hidden feature and another makes both visible, until none
+    // does.
+    for (bool changed = true; changed;) {
+      changed = false;
+      for (const std::vector<bool>& read : reads) {
+        bool any_hidden = false, any_visible = false;
+        for (size_t i = 0; i < n_new; ++i)
+          if (read[i]) (out.hidden[i] ? any_hidden : any_visible) = true;
+        if (!any_hidden || !any_visible) continue;
+        for (size_t i = 0; i < n_new; ++i)
+          if (read[i] && out.hidden[i]) out.hidden[i] = false, changed = true;
+      }
+    }
+    hidden_tuples = 1;
+    hidden_at.clear();
+    for (size_t i = 0; i < n_new; ++i)
+      if (out.hidden[i]) hidden_at.push_back(i), hidden_tuples *= new_sizes[i];
+    if (hidden_at.empty()) return std::nullopt;
+    if (hidden_tuples <= kMaxHiddenTuples) break;
+    // Too many tuples: the largest hidden feature is made visible (`old.b == new.b / 2 &&
+    // new.m == 0` keeps m hidden and b visible when b is large).
+    size_t largest = hidden_at[0];
+    for (const size_t i : hidden_at)
+      if (new_sizes[i] > new_sizes[largest]) largest = i;
+    out.hidden[largest] = false;
+  }
   std::vector<size_t> subexpressions;  // those of hidden features
   for (size_t h = 0; h < reads.size(); ++h)
     for (const size_t i : hidden_at)
