@@ -877,10 +877,31 @@ TEST(PredicateSolverTest, SolvesWindowsWrittenAsDistances) {
         "old.b - new.b2 <= 1 && new.b2 - old.b <= 1", "abs(2 * old.b - new.b2) == 4",
         "abs(old.b + new.b2 - 600) >= 590", "-old.b + new.b2 == 3 || abs(old.b) == new.b2",
         "min(old.b, 400) == min(new.b2, 400)", "max(old.b - 1, 0) <= new.b2 && new.b2 <= old.b + 1",
-        "max(new.b2, min(old.b, 900)) == 900"}) {
+        "max(new.b2, min(old.b, 900)) == 900", "(old.b - new.b2) * (old.b - new.b2) <= 4",
+        "(2 * old.b - new.b2) * (2 * old.b - new.b2) < 10 && old.b != 7",
+        "(old.b - new.b2) * (old.b - new.b2) >= 1000000 || (old.b + 3) * (old.b + 3) == new.b2"}) {
     const Relation rel = b_relation(where, source, target);
     expect_solver_agrees(rel, source, target, 1, where);
   }
+  // A square of one value is a step; a product of two different values is none.
+  detail::PredicateScope scope;
+  scope.old_features = std::span<const Feature>(source.features()).subspan(0, 1);
+  scope.new_features = target.features();
+  expect_solved("(old.b - new.b2) * (old.b - new.b2) <= 4", scope, {{-5, 1000}});
+  EXPECT_FALSE(detail::CandidateSolver::make(
+      detail::compile_predicate("(old.b - new.b2) * (old.b - new.b2 + 1) <= 4", scope).program,
+      {{{-5, 1000}}}, detail::CandidateSolver::domains_of(scope.new_features)));
+  // A distance squared in two dimensions, solved one feature at a time.
+  const Schema plane = two_state_schema("s", "a", 40, "b", 40);
+  const Schema grid = two_state_schema("t", "x", 40, "y", 40);
+  const std::string disc =
+      "(old.a - new.x) * (old.a - new.x) + (old.b - new.y) * (old.b - new.y) <= 9";
+  const Relation rel =
+      Relation::from_json(R"({"from":"s@1","to":"t@1","rules":[{"old":["a","b"],"where":")" + disc +
+                              R"("},{"old":"c","same":"c"}]})",
+                          "disc.json", plane, grid);
+  EXPECT_EQ(rel.rule_unsolved_evaluations(0), 0u);
+  expect_solver_agrees(rel, plane, grid, 1, disc);
 }
 
 // Steps on old.b by a new feature or a hoisted value that the solver inverts beside + and -:

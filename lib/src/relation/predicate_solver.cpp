@@ -1,6 +1,7 @@
 #include "relation/predicate_solver.h"
 
 #include <algorithm>
+#include <cmath>
 #include <limits>
 #include <map>
 
@@ -59,6 +60,17 @@ i128 rounded_div(i128 a, i128 b) {
 }
 i128 floor_div(i128 a, i128 b) { return rounded_div<false>(a, b); }
 i128 ceil_div(i128 a, i128 b) { return rounded_div<true>(a, b); }
+// floor(sqrt(v)) and ceil(sqrt(v)) for v in [0, INT64_MAX]: a double's root, corrected exactly.
+i128 floor_sqrt(i128 v) {
+  i128 r = i128(std::sqrt(double(v)));
+  while (r * r > v) --r;
+  while ((r + 1) * (r + 1) <= v) ++r;
+  return r;
+}
+i128 ceil_sqrt(i128 v) {
+  const i128 r = floor_sqrt(v);
+  return r * r == v ? r : r + 1;
+}
 
 // The x in [in_lo, in_hi] with x % m in [lo, hi] (m > 0; the remainder takes x's sign), as one
 // run per period of m that holds some: x = q * m + r, q truncated toward zero.
@@ -372,7 +384,12 @@ class SolverBuilder {
       case OpCode::kMax:
         a = std::max(lo, c), b = std::max(hi, c_hi);
         break;
-      case OpCode::kMul:  // the extremes are at the corners
+      case OpCode::kMul:  // the extremes are at the corners (of a square, 0 between them)
+        if (step.square) {
+          a = lo <= 0 && hi >= 0 ? 0 : std::min(lo * lo, hi * hi);
+          b = std::max(lo * lo, hi * hi);
+          break;
+        }
         a = std::min({lo * c, lo * c_hi, hi * c, hi * c_hi});
         b = std::max({lo * c, lo * c_hi, hi * c, hi * c_hi});
         break;
@@ -653,6 +670,13 @@ class SolverBuilder {
           stack.push_back(*fn);
           return true;
         }
+        // A square of one chain, `(old.b - new.b) * (old.b - new.b)`: a step, when it cannot
+        // overflow over the chain's range.
+        if (Step square{OpCode::kMul, Term{}, 0, 0, true};
+            in.op == OpCode::kMul && same_value(a, b) && extend(a, square, out)) {
+          stack.push_back(pure_as(out, a, b));
+          return true;
+        }
         if (const auto r = value_range(b); !r || !faults_nowhere(in.op, value_range(a), *r))
           return false;
         stack.push_back(Abs{});
@@ -760,6 +784,13 @@ class SolverBuilder {
     chain.out_lo = solver_.domains_[v.slot].first;
     chain.out_hi = solver_.domains_[v.slot].second;
     return chain;
+  }
+
+  // Whether a and b are the same value of an old feature: one feature through equal chains.
+  bool same_value(const Abs& a, const Abs& b) const {
+    if (a.kind != Abs::Kind::kOld || b.kind != Abs::Kind::kOld || a.slot != b.slot) return false;
+    const CandidateSolver::Chain x = chain_or_fresh(a), y = chain_or_fresh(b);
+    return x.index == y.index && x.steps == y.steps;
   }
 
   // The chain index of an old-feature value, adding the empty chain on first use.
@@ -975,7 +1006,15 @@ bool CandidateSolver::eval(int index, const int64_t* slots, WideBoxes& out) cons
           a = std::max(lo, c + 1), b = hi;
           break;
         case OpCode::kMul:
-          if (c == 0) {  // every x gives 0
+          if (s.square) {  // x * x in [lo, hi]: |x| in [r_lo, r_hi], two ranges as for abs
+            const i128 low = std::max(lo, i128{0});
+            const i128 high = std::min(hi, i128{std::numeric_limits<int64_t>::max()});
+            if (low > high) continue;
+            const i128 r_lo = ceil_sqrt(low), r_hi = floor_sqrt(high);
+            if (r_lo > r_hi) continue;
+            next.emplace_back(std::max(-r_hi, i128{s.in_lo}), std::min(-r_lo, i128{s.in_hi}));
+            a = r_lo, b = r_hi;
+          } else if (c == 0) {  // every x gives 0
             if (lo > 0 || hi < 0) continue;
             a = s.in_lo, b = s.in_hi;
           } else if (c > 0) {

@@ -7,14 +7,14 @@
 // The solver reads the compiled body (predicate.h): comparisons of an old feature, through
 // + - * / << >> by constants, + - * / << >> by new features and hoisted subexpressions (a
 // divisor that is never zero, a shift count in 0..63), % by one that is never zero, ^ by any of
-// them, min() and max() with either, negation and abs(), with a value that reads no old feature (a
-// constant, a new feature, a hoisted subexpression) bound that feature to ranges per projection
-// (two through abs, one per period through %, up to 128 aligned blocks through ^); the candidates
-// are a union of boxes (a range per old feature): && intersects, || and ?: unite, a condition on
-// values known at the projection (new features, hoisted subexpressions, given old features) is
-// every box or none there, and anything else bounds nothing. So a mode switch `(new.m == 0 &&
-// old.b == new.b) || (new.m != 0 && old.b == new.b / 2)` costs one evaluation per projection,
-// `abs(old.b - new.b) <= 1` three, and
+// them, min() and max() with either, negation, abs() and squares, with a value that reads no old
+// feature (a constant, a new feature, a hoisted subexpression) bound that feature to ranges per
+// projection (two through abs, one per period through %, up to 128 aligned blocks through ^); the
+// candidates are a union of boxes (a range per old feature): && intersects, || and ?: unite, a
+// condition on values known at the projection (new features, hoisted subexpressions, given old
+// features) is every box or none there, and anything else bounds nothing. So a mode switch `(new.m
+// == 0 && old.b == new.b) || (new.m != 0 && old.b == new.b / 2)` costs one evaluation per
+// projection, `abs(old.b - new.b) <= 1` three, and
 // `(old.b + new.offset) % 360 == new.b` (a circular scale recalibrated by a new feature) one.
 // A hoisted subexpression's range, which the steps' fault and overflow checks need, comes from
 // running it at every combination of the new features it reads (up to a budget). A joint rule that
@@ -120,6 +120,7 @@ class CandidateSolver {
   struct Term {
     enum class Kind { kConst, kSlot, kHoisted, kExpr, kRanged } kind = Kind::kConst;
     int64_t value = 0;
+    bool operator==(const Term&) const = default;
   };
   // a op b for op kAdd, kSub or kMul, with its range (no value of its terms overflows it);
   // ranged when a term is, and then only its range is known.
@@ -131,11 +132,14 @@ class CandidateSolver {
   };
   // One operation on an old feature's value x by a term c: kAdd (x + c), kSub (x - c), kNeg
   // (c - x), kMin, kMax, and by a constant c also kMul, kDiv, kShl or kShr of OpCode; or kAbs
-  // (|x|, c unused). With the range of its input over the domain.
+  // (|x|, c unused), or kMul with `square` (x * x, c unused: a distance squared). With the range
+  // of its input over the domain.
   struct Step {
     OpCode op = OpCode::kAdd;
     Term by;
     int64_t in_lo = 0, in_hi = 0;
+    bool square = false;
+    bool operator==(const Step&) const = default;
   };
   // A node of the candidate expression: every value, a comparison `chain(old.X) OP term`, a
   // test `term OP other` of values known at the projection (every value where it holds, none
