@@ -758,7 +758,12 @@ class SolverBuilder {
     const auto ra = term_range(a), rb = term_range(b);
     if (!ra || !rb) return false;
     i128 lo = 0, hi = 0;
-    if (op == OpCode::kMul) {
+    if (op == OpCode::kMul && same_term(a, b)) {  // a square: 0 between negative and positive
+      lo = ra->first <= 0 && ra->second >= 0
+               ? 0
+               : std::min(ra->first * ra->first, ra->second * ra->second);
+      hi = std::max(ra->first * ra->first, ra->second * ra->second);
+    } else if (op == OpCode::kMul) {
       const i128 corners[4] = {ra->first * rb->first, ra->first * rb->second,
                                ra->second * rb->first, ra->second * rb->second};
       lo = *std::min_element(corners, corners + 4);
@@ -786,6 +791,15 @@ class SolverBuilder {
     return chain;
   }
 
+  // Whether two terms are one value: equal, or expressions of equal terms (`old.b - new.y`
+  // computed twice, with b given or ranged).
+  bool same_term(const Term& a, const Term& b) const {
+    if (a.kind != b.kind) return false;
+    if (a.kind != Term::Kind::kExpr) return a.value == b.value;
+    const CandidateSolver::Expr& x = solver_.exprs_[size_t(a.value)];
+    const CandidateSolver::Expr& y = solver_.exprs_[size_t(b.value)];
+    return x.op == y.op && same_term(x.a, y.a) && same_term(x.b, y.b);
+  }
   // Whether a and b are the same value of an old feature: one feature through equal chains.
   bool same_value(const Abs& a, const Abs& b) const {
     if (a.kind != Abs::Kind::kOld || b.kind != Abs::Kind::kOld || a.slot != b.slot) return false;
