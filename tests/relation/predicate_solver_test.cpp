@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 #include <span>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include "common/random_schema.h"
@@ -139,6 +140,12 @@ class SolvableGen {
       return *rc::gen::arbitrary<bool>()
                  ? x + " + " + other
                  : (*rc::gen::arbitrary<bool>() ? other + " + " + x : x + " - " + other);
+    }
+    if (*any_in(0, 6) == 0) {  // one of two values (a distance written out by hand)
+      const std::string other = *rc::gen::arbitrary<bool>() ? old_side(depth - 1) : term();
+      const std::string test = *rc::gen::arbitrary<bool>() ? compare() : condition();
+      return *rc::gen::arbitrary<bool>() ? "(" + test + " ? " + x + " : " + other + ")"
+                                         : "(" + test + " ? " + other + " : " + x + ")";
     }
     if (*any_in(0, 4) == 0) {  // a function of the old value that no step describes
       switch (*any_in(0, 7)) {
@@ -537,6 +544,15 @@ TEST(PredicateSolverTest, KeepsEveryPathOfAShortCircuit) {
            "!(new.x < 5) && old.b == new.x || old.b == 9 && new.x % 2 == 1",
            "new.x > 3 ? old.b == new.x : new.x == 1",
            "new.x == 1",
+           "(old.b > new.x ? old.b - new.x : new.x - old.b) <= 1",
+           // The else branch where a comparison through rounding steps fails, and where a
+           // condition whose values are a superset (`old.b != new.x - 1` bounds nothing) fails.
+           "(old.b / 4 == 1 ? 100 : old.b) == new.x",
+           "(old.b * 3 > 7 ? 100 : old.b) == new.x",
+           "((old.b > 3 && old.b != new.x - 1) ? 100 : old.b) == new.x - 1",
+           "old.b == (old.b > 4 ? new.x : new.x + 1)",
+           "(new.x > 3 ? old.b : old.b / 2) == new.x",
+           "(old.b < new.x ? old.b : new.x) == 2 || (old.b > 9 ? old.b : 0) == new.x + 5",
            "(old.b < 2 || old.b > 8) && (old.b == new.x || old.b == new.x + 5)",
        }) {
     const Relation rel = b_relation(where, source, target);
@@ -564,6 +580,13 @@ TEST(PredicateSolverTest, GivesUpWhereItCannotBoundOrProve) {
   EXPECT_TRUE(solves("old.b == 3 && new.x != 0"));
   EXPECT_TRUE(solves("(new.x == 0 && old.b == new.x) || (new.x > 0 && old.b == new.x / 2)"));
   EXPECT_TRUE(solves("new.x < 5 || old.b == new.x"));  // every value where new.x < 5
+  // A value of ?: is one of its branches: a comparison of it holds where one of theirs does.
+  EXPECT_TRUE(solves("(old.b > new.x ? old.b - new.x : new.x - old.b) <= 1"));
+  EXPECT_TRUE(solves("old.b == (old.b > 4 ? new.x : new.x + 1)"));
+  EXPECT_FALSE(solves("(old.b > new.x ? old.b : new.x + 1) != 3"));  // != bounds nothing
+  // Its range is that of all branches: either one may overflow a step after it.
+  EXPECT_FALSE(solves("(new.x > 3 ? old.b : 9223372036854775807) + 1 == 5 || old.b == new.x"));
+  EXPECT_FALSE(solves("(new.x > 3 ? 9223372036854775807 : old.b) + 1 == 5 || old.b == new.x"));
   EXPECT_TRUE(solves("new.x < old.b && old.b <= new.x + 3"));
   EXPECT_TRUE(solves("abs(old.b - new.x) <= 1"));  // a sum by a new feature, and abs
   EXPECT_TRUE(solves("new.x - old.b == 1"));
@@ -839,6 +862,37 @@ TEST(PredicateSolverTest, DecidesConditionsOnKnownValuesPerProjection) {
                             "mode.json", source, target);
     EXPECT_EQ(rel.rule_unsolved_evaluations(0), 0u) << where;
     expect_solver_agrees(rel, source, target, 1, where);
+  }
+}
+
+// A value of ?: is one of its branches, each where its path runs: the then branch where the
+// condition holds, the else branch where one exact comparison fails. So a distance written out by
+// hand costs what abs() does.
+TEST(PredicateSolverTest, BoundsAValueOfEitherBranch) {
+  const Schema source = one_state_schema("s", "b", 0, 99);
+  const Schema target = one_state_schema("t", "x", 0, 99);
+  detail::PredicateScope scope;
+  scope.old_features = std::span<const Feature>(source.features()).subspan(0, 1);
+  scope.new_features = std::span<const Feature>(target.features()).subspan(0, 1);
+  const std::vector<detail::CandidateSolver::Range> domains{{0, 99}}, x_domain{{0, 99}};
+  for (const auto& [where, lo, hi] : std::vector<std::tuple<std::string, int64_t, int64_t>>{
+           {"(old.b > new.x ? old.b - new.x : new.x - old.b) <= 1", 49, 51},
+           {"(old.b <= new.x ? new.x - old.b : old.b - new.x) < 3", 48, 52},
+           {"(old.b == new.x ? 0 : 7) == 0", 50, 50},
+           {"(new.x > 3 ? old.b : old.b + 100) == new.x + 1", 51, 51},
+           {"old.b == (new.x < 10 ? new.x : new.x - 10)", 40, 40}}) {
+    const auto compiled = detail::compile_predicate(where, scope);
+    const auto solver = detail::CandidateSolver::make(compiled.program, domains, x_domain);
+    ASSERT_TRUE(solver) << where;
+    std::vector<int64_t> slots(compiled.program.slot_count(), 0);
+    slots[1] = 50;  // new.x
+    std::optional<detail::HoistFaults> faults;
+    compiled.program.prepare(slots.data(), faults);
+    std::vector<detail::CandidateSolver::Box> boxes;
+    ASSERT_TRUE(solver->candidates(slots.data(), boxes)) << where;
+    ASSERT_EQ(boxes.size(), 1u) << where;
+    EXPECT_EQ(boxes[0], (detail::CandidateSolver::Box{{lo, hi}})) << where;
+    expect_solver_agrees(b_relation(where, source, target), source, target, 1, where);
   }
 }
 

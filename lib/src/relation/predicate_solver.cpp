@@ -10,7 +10,9 @@ namespace {
 
 using i128 = SolverWide;
 __extension__ typedef unsigned __int128 u128;
-constexpr int kAll = -1;   // a node: every value
+constexpr int kAll = -1;  // a node: every value
+// The most alternatives a value of ?: keeps (nested ?: multiply them).
+constexpr size_t kMaxAlternatives = 8;
 constexpr int kNone = -2;  // a node: no value (a path on which the value is false)
 
 bool fits(i128 v) {
@@ -110,7 +112,7 @@ void xor_preimage(i128 lo, i128 hi, int64_t c, CandidateSolver::WideRanges& out)
 
 // What the abstract interpretation knows of a stack value.
 struct Abs {
-  enum class Kind { kOld, kTerm, kBool, kOther } kind = Kind::kOther;
+  enum class Kind { kOld, kTerm, kBool, kAlt, kOther } kind = Kind::kOther;
   int chain = -1;              // kOld: old feature `slot` through chains_[chain] (-1: none)
   size_t slot = 0;             // kOld
   CandidateSolver::Term term;  // kTerm
@@ -121,6 +123,12 @@ struct Abs {
   bool pure = false;
   int pure_slot = -1;
   size_t from = 0;
+  // kAlt: the value is one of these (kOld or kTerm), the branches of a ?: (`old.b > new.b ?
+  // old.b - new.b : new.b - old.b`), so a comparison of it holds where one of theirs does.
+  std::vector<Abs> alts = {};
+  int guard = kAll;  // an alternative: where it is the value (a superset)
+  // kBool: node is one comparison of this value, so where it fails is the flipped comparison's
+  bool single = false;
 };
 
 // The index of a function whose value at domain value first + i is values[i]: the values
@@ -153,6 +161,8 @@ struct Arrival {
   std::vector<Abs> stack;
   int contribution = kAll;
   bool pops = false;  // from kJumpIfFalsePop: the top is not a value of the construct
+  int guard = kAll;   // where this path is taken (a superset): its guards
+  int fails = kAll;   // from kJumpIfFalsePop: where its condition fails (a superset)
 };
 
 // Code in (from, to] runs only when `node` holds: the right operand of && and the then-branch
@@ -194,10 +204,10 @@ class SolverBuilder {
         std::vector<Arrival> arrivals = std::move(it->second);
         pending.erase(it);
         if (reachable && !stack.empty())
-          arrivals.push_back({stack, guarded(pc, truth(stack.back())), false});
+          arrivals.push_back({stack, guarded(pc, truth(stack.back())), false, guarded(pc, kAll)});
         else if (reachable)
           return std::nullopt;
-        if (!merge(arrivals, stack)) return std::nullopt;
+        if (!merge(arrivals, stack, pc)) return std::nullopt;
         // The guards of the jumps to here held on the paths that arrived, not on the merged value
         // (an instruction at pc is not in them: `a || (b && c) || d` must keep `a`).
         std::erase_if(guards_, [&](const Guard& g) { return g.to <= pc; });
@@ -235,7 +245,7 @@ class SolverBuilder {
   // Where v is true (nonzero, as the jumps test it): a kBool's node, or a test of a term whose
   // value is known at the projection (a hoisted condition on new features, a given feature).
   int truth(const Abs& v) {
-    if (v.kind == Abs::Kind::kBool) return v.node;
+    if (v.kind == Abs::Kind::kBool || v.kind == Abs::Kind::kAlt) return v.node;
     if (v.kind == Abs::Kind::kTerm) return test(OpCode::kNe, v.term, Term{Term::Kind::kConst, 0});
     return kAll;
   }
@@ -253,9 +263,15 @@ class SolverBuilder {
   }
 
   // The stack at a jump target from every path that reaches it.
-  bool merge(std::vector<Arrival>& arrivals, std::vector<Abs>& stack) {
+  bool merge(std::vector<Arrival>& arrivals, std::vector<Abs>& stack, size_t pc) {
     if (arrivals.size() == 1 && arrivals[0].pops) {  // the else branch of ?:
       stack = std::move(arrivals[0].stack);
+      // Reached from its condition's jump alone, it runs, up to the then branch's jump past it,
+      // where the condition fails (known when it is one comparison).
+      const std::vector<Instr>& code = program_.code;
+      if (arrivals[0].fails != kAll && pc > 0 && code[pc - 1].op == OpCode::kJump &&
+          code[pc - 1].arg > int64_t(pc))
+        guards_.push_back({pc - 1, size_t(code[pc - 1].arg), arrivals[0].fails});
       return true;
     }
     const size_t depth = arrivals[0].stack.size();
@@ -267,9 +283,32 @@ class SolverBuilder {
       boolean = boolean && kind != Abs::Kind::kOld;
       truth_set = disj(truth_set, a.contribution);
     }
+    // Values of old features (or terms) on every path: one of them.
+    Abs alternatives{Abs::Kind::kAlt, -1, 0, {}, kAll};
+    for (const Arrival& a : arrivals) {
+      const Abs& top = a.stack.back();
+      if (top.kind == Abs::Kind::kAlt) {
+        for (Abs alt : top.alts) {
+          alt.guard = conj(alt.guard, a.guard);
+          alternatives.alts.push_back(std::move(alt));
+        }
+      } else if (top.kind == Abs::Kind::kOld || top.kind == Abs::Kind::kTerm) {
+        alternatives.alts.push_back(top);
+        alternatives.alts.back().guard = a.guard;
+      } else {
+        alternatives.kind = Abs::Kind::kOther;
+      }
+    }
+    if (alternatives.alts.size() > kMaxAlternatives) alternatives.kind = Abs::Kind::kOther;
+    // As a truth value (the paths' contributions), it is what a kBool would be.
+    const int truth_node = truth_set == kNone ? kAll : truth_set;
+    alternatives.node = truth_node;
     stack = std::move(arrivals[0].stack);
-    stack.back() =
-        boolean ? Abs{Abs::Kind::kBool, -1, 0, {}, truth_set == kNone ? kAll : truth_set} : Abs{};
+    if (alternatives.kind == Abs::Kind::kAlt) {
+      stack.back() = std::move(alternatives);
+    } else {
+      stack.back() = boolean ? Abs{Abs::Kind::kBool, -1, 0, {}, truth_node} : Abs{};
+    }
     return true;
   }
 
@@ -445,6 +484,16 @@ class SolverBuilder {
   // for any other value.
   std::optional<std::pair<i128, i128>> value_range(const Abs& v) {
     if (v.kind == Abs::Kind::kTerm) return term_range(v.term);
+    if (v.kind == Abs::Kind::kAlt) {  // the union of the alternatives' ranges
+      std::optional<std::pair<i128, i128>> out;
+      for (const Abs& alt : v.alts) {
+        const auto r = value_range(alt);
+        if (!r) return std::nullopt;
+        out =
+            out ? std::pair{std::min(out->first, r->first), std::max(out->second, r->second)} : *r;
+      }
+      return out;
+    }
     if (v.kind != Abs::Kind::kOld) return std::nullopt;
     const CandidateSolver::Chain chain = chain_or_fresh(v);
     return std::pair<i128, i128>{chain.out_lo, chain.out_hi};
@@ -536,13 +585,14 @@ class SolverBuilder {
       }
       case OpCode::kJump:
         if (stack.empty()) return false;
-        pending[target].push_back({stack, guarded(pc, truth(stack.back())), false});
+        pending[target].push_back(
+            {stack, guarded(pc, truth(stack.back())), false, guarded(pc, kAll)});
         reachable = false;
         return true;
       case OpCode::kJumpIfFalsePop: {
         if (stack.empty()) return false;
         const Abs cond = pop();
-        pending[target].push_back({stack, kAll, true});
+        pending[target].push_back({stack, kAll, true, kAll, negation(cond)});
         guards_.push_back({pc, target, truth(cond)});
         return true;
       }
@@ -574,15 +624,27 @@ class SolverBuilder {
       case OpCode::kGt:
       case OpCode::kGe: {
         Abs out{Abs::Kind::kBool, -1, 0, {}, kAll};
-        if (a.kind == Abs::Kind::kOld && b.kind == Abs::Kind::kTerm) {
+        if (a.kind == Abs::Kind::kAlt || b.kind == Abs::Kind::kAlt) {
+          // One of the alternatives compares so: the union of their comparisons.
+          const std::vector<Abs> left = a.kind == Abs::Kind::kAlt ? a.alts : std::vector<Abs>{a};
+          const std::vector<Abs> right = b.kind == Abs::Kind::kAlt ? b.alts : std::vector<Abs>{b};
+          int node = kNone;
+          for (const Abs& x : left)
+            for (const Abs& y : right)
+              node = disj(node, conj(conj(comparison(in.op, x, y), x.guard), y.guard));
+          out.node = node == kNone ? kAll : node;
+        } else if (a.kind == Abs::Kind::kOld && b.kind == Abs::Kind::kTerm) {
           out.node = add(Node{Node::Kind::kCompare, in.op, chain_of(a), b.term, -1, -1, {}});
+          out.single = true;
         } else if (a.kind == Abs::Kind::kTerm && b.kind == Abs::Kind::kOld) {
           out.node =
               add(Node{Node::Kind::kCompare, mirrored(in.op), chain_of(b), a.term, -1, -1, {}});
+          out.single = true;
         } else if (const auto fn = tabulated()) {
           out = *fn;  // a condition on one old feature alone
         } else if (is_term(a) && is_term(b)) {
           out.node = test(in.op, a.term, b.term);  // of given features
+          out.single = out.node != kAll;
         }
         stack.push_back(pure_as(out, a, b));
         return true;
@@ -791,6 +853,46 @@ class SolverBuilder {
     return chain;
   }
 
+  // Where the condition fails (a superset), when it is one comparison or a term: the flipped
+  // comparison, whose node is a superset of where it holds as any is; else every value.
+  int negation(const Abs& cond) {
+    if (cond.kind == Abs::Kind::kTerm) return test(OpCode::kEq, cond.term, Term{});
+    if (cond.kind != Abs::Kind::kBool || !cond.single || cond.node < 0) return kAll;
+    const Node node = solver_.nodes_[size_t(cond.node)];
+    const auto flipped = [](OpCode op) {
+      switch (op) {
+        case OpCode::kEq:
+          return OpCode::kNe;
+        case OpCode::kNe:
+          return OpCode::kEq;
+        case OpCode::kLt:
+          return OpCode::kGe;
+        case OpCode::kLe:
+          return OpCode::kGt;
+        case OpCode::kGt:
+          return OpCode::kLe;
+        default:  // kGe
+          return OpCode::kLt;
+      }
+    };
+    if (node.kind == Node::Kind::kTest) return test(flipped(node.compare), node.term, node.other);
+    if (node.kind != Node::Kind::kCompare) return kAll;
+    const auto compare = [&](OpCode op) {
+      return add(Node{Node::Kind::kCompare, op, node.chain, node.term, -1, -1, {}});
+    };
+    if (node.compare == OpCode::kEq) return disj(compare(OpCode::kLt), compare(OpCode::kGt));
+    return compare(flipped(node.compare));
+  }
+  // The node of `x op y` for values of old features and terms: a comparison of the old one,
+  // a test of two terms, or every value.
+  int comparison(OpCode op, const Abs& x, const Abs& y) {
+    if (x.kind == Abs::Kind::kOld && y.kind == Abs::Kind::kTerm)
+      return add(Node{Node::Kind::kCompare, op, chain_of(x), y.term, -1, -1, {}});
+    if (x.kind == Abs::Kind::kTerm && y.kind == Abs::Kind::kOld)
+      return add(Node{Node::Kind::kCompare, mirrored(op), chain_of(y), x.term, -1, -1, {}});
+    if (x.kind == Abs::Kind::kTerm && y.kind == Abs::Kind::kTerm) return test(op, x.term, y.term);
+    return kAll;
+  }
   // Whether two terms are one value: equal, or expressions of equal terms (`old.b - new.y`
   // computed twice, with b given or ranged).
   bool same_term(const Term& a, const Term& b) const {

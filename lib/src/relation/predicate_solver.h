@@ -12,7 +12,9 @@
 // projection (two through abs, one per period through %, up to 128 aligned blocks through ^); the
 // candidates are a union of boxes (a range per old feature): && intersects, || and ?: unite, a
 // condition on values known at the projection (new features, hoisted subexpressions, given old
-// features) is every box or none there, and anything else bounds nothing. So a mode switch `(new.m
+// features) is every box or none there, a value of ?: is one of its branches' (each where its
+// path runs: the else branch where a condition that is one comparison fails), and anything else
+// bounds nothing. So a mode switch `(new.m
 // == 0 && old.b == new.b) || (new.m != 0 && old.b == new.b / 2)` costs one evaluation per
 // projection, `abs(old.b - new.b) <= 1` three, and
 // `(old.b + new.offset) % 360 == new.b` (a circular scale recalibrated by a new feature) one.
