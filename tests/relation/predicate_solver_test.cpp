@@ -880,7 +880,10 @@ TEST(PredicateSolverTest, BoundsAValueOfEitherBranch) {
            {"(old.b <= new.x ? new.x - old.b : old.b - new.x) < 3", 48, 52},
            {"(old.b == new.x ? 0 : 7) == 0", 50, 50},
            {"(new.x > 3 ? old.b : old.b + 100) == new.x + 1", 51, 51},
-           {"old.b == (new.x < 10 ? new.x : new.x - 10)", 40, 40}}) {
+           {"old.b == (new.x < 10 ? new.x : new.x - 10)", 40, 40},
+           // A step on such a value is the step on each branch.
+           {"(old.b > new.x ? old.b - new.x : new.x - old.b) * 2 <= 3", 49, 51},
+           {"(new.x > 3 ? old.b : old.b + 100) + 1 == new.x + 2", 51, 51}}) {
     const auto compiled = detail::compile_predicate(where, scope);
     const auto solver = detail::CandidateSolver::make(compiled.program, domains, x_domain);
     ASSERT_TRUE(solver) << where;

@@ -708,21 +708,26 @@ class SolverBuilder {
       case OpCode::kShl:
       case OpCode::kShr: {
         Abs out;
-        const bool additive = in.op == OpCode::kAdd || in.op == OpCode::kSub;
-        bool ok = false;
-        if (a.kind == Abs::Kind::kOld && is_term(b)) {
-          ok = extend(a, Step{in.op, b.term}, out);  // x op c, and x op t
-        } else if (b.kind == Abs::Kind::kOld && is_term(a) && (additive || in.op == OpCode::kMul)) {
-          // t + x, t * x; t - x is the chain's kNeg step by t.
-          const OpCode op = in.op == OpCode::kSub ? OpCode::kNeg : in.op;
-          ok = extend(b, Step{op, a.term}, out);
-        } else if (is_term(a) && is_term(b) && solver_.free_slot_ &&
-                   (additive || in.op == OpCode::kMul)) {
-          ok = combine(in.op, a.term, b.term, out);  // of given features
-        }
-        if (ok) {
+        if (arithmetic(in.op, a, b, out)) {
           stack.push_back(pure_as(out, a, b));
           return true;
+        }
+        // A value of ?: by a term: the step on each alternative, under its guard.
+        if ((a.kind == Abs::Kind::kAlt && is_term(b)) ||
+            (is_term(a) && b.kind == Abs::Kind::kAlt)) {
+          const bool left = a.kind == Abs::Kind::kAlt;
+          Abs alternatives{Abs::Kind::kAlt, -1, 0, {}, kAll};
+          bool ok = true;
+          for (const Abs& x : (left ? a : b).alts) {
+            Abs step_out;
+            ok = ok && arithmetic(in.op, left ? x : a, left ? b : x, step_out);
+            step_out.guard = x.guard;
+            alternatives.alts.push_back(std::move(step_out));
+          }
+          if (ok) {
+            stack.push_back(std::move(alternatives));
+            return true;
+          }
         }
         // `old.d * old.d`, `(old.b ^ 1) + 2`, or a step that may overflow at some value: proved
         // fault-free by its tabulation, or by its operands' ranges (`new.b / (old.b + 1)` bounds
@@ -853,6 +858,19 @@ class SolverBuilder {
     return chain;
   }
 
+  // a op b (kAdd, kSub, kMul, kDiv, kShl, kShr) as a step on an old value by a term, or as an
+  // expression of given features; false when it is neither (or may fault or overflow).
+  bool arithmetic(OpCode op, const Abs& a, const Abs& b, Abs& out) {
+    const bool additive = op == OpCode::kAdd || op == OpCode::kSub;
+    if (a.kind == Abs::Kind::kOld && is_term(b))
+      return extend(a, Step{op, b.term}, out);  // x op c, and x op t
+    if (b.kind == Abs::Kind::kOld && is_term(a) && (additive || op == OpCode::kMul))
+      // t + x, t * x; t - x is the chain's kNeg step by t.
+      return extend(b, Step{op == OpCode::kSub ? OpCode::kNeg : op, a.term}, out);
+    if (is_term(a) && is_term(b) && solver_.free_slot_ && (additive || op == OpCode::kMul))
+      return combine(op, a.term, b.term, out);  // of given features
+    return false;
+  }
   // Where the condition fails (a superset), when it is one comparison or a term: the flipped
   // comparison, whose node is a superset of where it holds as any is; else every value.
   int negation(const Abs& cond) {
