@@ -130,16 +130,6 @@ void for_blocks(tbb::task_arena& arena, uint64_t count, std::span<const uint64_t
   });
 }
 
-// Steps the digits to the next index (the last fastest); returns the first digit that changed
-// (every one after it wrapped to 0), or 0 when they all wrapped.
-size_t step_digits(uint64_t* digits, std::span<const uint64_t> sizes) {
-  for (size_t k = sizes.size(); k-- > 0;) {
-    if (++digits[k] < sizes[k]) return k;
-    digits[k] = 0;
-  }
-  return 0;
-}
-
 // step_digits(), and the slots of features[k] (slot base + k) with the digits.
 void advance(uint64_t* digits, std::span<const uint64_t> sizes, std::span<const Feature> features,
              int64_t* slots) {
@@ -503,6 +493,14 @@ bool tabulate_by_join(const Rule& rule, const EqualitySides& sides,
   }
   vs.sets.shrink_to_fit();
   return true;
+}
+
+size_t step_digits(uint64_t* digits, std::span<const uint64_t> sizes) {
+  for (size_t k = sizes.size(); k-- > 0;) {
+    if (++digits[k] < sizes[k]) return k;
+    digits[k] = 0;
+  }
+  return 0;
 }
 
 }  // namespace qmigrate::detail

@@ -55,4 +55,8 @@ bool tabulate_by_join(const Rule& rule, const EqualitySides& sides,
                       std::span<const uint64_t> old_strides, std::span<const uint64_t> new_sizes,
                       tbb::task_arena& arena, RuleValueSets& vs);
 
+// Steps mixed-radix digits to the next index (the last fastest); returns the first digit that
+// changed (every one after it wrapped to 0), or 0 when they all wrapped.
+size_t step_digits(uint64_t* digits, std::span<const uint64_t> sizes);
+
 }  // namespace qmigrate::detail

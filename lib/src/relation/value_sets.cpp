@@ -527,7 +527,8 @@ std::optional<HiddenClasses> hidden_classes(const Rule& rule,
         break;
       }
   std::vector<int64_t> slots(program.slot_count(), 0);
-  std::vector<uint64_t> digits(hidden_at.size(), 0);
+  std::vector<uint64_t> digits(hidden_at.size(), 0), hidden_sizes;
+  for (const size_t i : hidden_at) hidden_sizes.push_back(new_sizes[i]);
   struct KeyHash {
     size_t operator()(const std::vector<int64_t>& key) const {
       uint64_t h = key.size();
@@ -548,10 +549,7 @@ std::optional<HiddenClasses> hidden_classes(const Rule& rule,
       if (added) out.first_tuple.push_back(digits);
       if (2 * out.first_tuple.size() > hidden_tuples) return std::nullopt;  // not worth it
       out.class_of.push_back(it->second);
-      for (size_t k = digits.size(); k-- > 0;) {  // the next tuple, the last feature fastest
-        if (++digits[k] < new_sizes[hidden_at[k]]) break;
-        digits[k] = 0;
-      }
+      step_digits(digits.data(), hidden_sizes);
     }
   } catch (const EvalFault&) {
     return std::nullopt;
@@ -614,10 +612,7 @@ bool fill_by_classes(RuleValueSets& vs, const std::vector<uint64_t>& new_sizes,
       vs.sets.push_back(classes.sets[id]);
     }
     vs.set_of_projection[p] = renumbered[id];
-    for (size_t k = n_new; k-- > 0;) {  // the next projection, the last feature fastest
-      if (++digits[k] < new_sizes[k]) break;
-      digits[k] = 0;
-    }
+    step_digits(digits.data(), new_sizes);
   }
   return true;
 }
