@@ -102,6 +102,23 @@ def migrate(shape, old):
         q[0] = q1[0]
         q = q.reshape(-1, actions)
         return q, q.copy(), q.copy()
+    if shape == "refine3":  # old (a, b | c) -> new (a3 = 3a, 3a+1, 3a+2; b | c)
+        q = np.repeat(old.reshape(32, -1, actions), 3, axis=0).reshape(-1, actions)
+        return q, q.copy(), q.copy()
+    if shape == "broadcast-first":  # new (x: 4, a, b | c): four copies of the old table
+        q = np.ascontiguousarray(np.broadcast_to(old, (4,) + old.shape)).reshape(-1, actions)
+        return q, q.copy(), q.copy()
+    if shape == "broadcast-action":  # new (s | c, k: 4): each old value four times in a row
+        q = np.repeat(old, 4, axis=1)
+        return q, q.copy(), q.copy()
+    if shape == "any-action":  # old (s | c, m: 4) -> new (s | c): m under `any`
+        t = old.reshape(old.shape[0], 4, 4)
+        lo, hi = t.min(axis=2), t.max(axis=2)
+        return midrange(lo, hi), lo, hi
+    if shape == "any16":  # old (a, b, d: 16 | c) -> new (a, b | c): d under `any`
+        t = old.reshape(-1, 16, actions)
+        lo, hi = t.min(axis=1), t.max(axis=1)
+        return midrange(lo, hi), lo, hi
     if shape == "joint":
         return migrate("refine", old)
     if shape == "window-abs":

@@ -43,6 +43,17 @@ Shapes (N target pairs, N a power of two >= 2^16):
               old.b == new.ab"}, solved for a with b anywhere in its domain, then for b.
   joint       refine written as one joint rule over a and b: {"old": ["a", "b"], "where":
               "old.a == new.a2 / 2 && old.b == new.b"} (N/8 projections, each its own set).
+  refine3     a sensor three times finer: old (a: 32, b: N/384 | c: 4), new (a3: 96, b | c: 4);
+              a: old.a == new.a3 / 3, b and c: same (about N target pairs, b rounded down).
+  broadcast-first  a new feature in front of the old ones: old (a: 64, b: N/1024 | c: 4), new
+              (x: 4, a, b | c: 4), every old feature same; the table is four copies of the old.
+  broadcast-action a new actuator setting no rule reads: old (s: N/16 | c: 4), new (s | c: 4,
+              k: 4); every value of the old table four times in a row.
+  any-action  an actuator setting the new controller lost: old (s: N/4 | c: 4, m: 4), new (s |
+              c: 4); m: {"any": true}, so every image holds four old pairs of one row.
+  any16       an old feature of 16 values the new controller lost: old (a: 64, b: N/256, d: 16 |
+              c: 4), new (a, b | c: 4); d: {"any": true}. The source is 16 times the target, so
+              at most 2^24 target pairs fit the 2^28 limit.
 
     /usr/bin/python3 bench/scale_case.py SHAPE PAIRS OUTDIR
 
@@ -152,6 +163,30 @@ def case(shape, pairs):
         new = schema("scale_new", [("a2", 128), ("b", b), ("x", 2)], [("c", 4)])
         rules = [{"old": ["a", "b"], "where": "old.a == new.a2 / 2 && old.b == new.b"},
                  {"old": "c", "same": "c"}]
+    elif shape == "refine3":
+        b = pairs // 384
+        old = schema("scale_old", [("a", 32), ("b", b)], [("c", 4)])
+        new = schema("scale_new", [("a3", 96), ("b", b)], [("c", 4)])
+        rules = [{"old": "a", "where": "old.a == new.a3 / 3"},
+                 {"old": "b", "same": "b"}, {"old": "c", "same": "c"}]
+    elif shape == "broadcast-first":
+        b = pairs // 1024
+        old = schema("scale_old", [("a", 64), ("b", b)], [("c", 4)])
+        new = schema("scale_new", [("x", 4), ("a", 64), ("b", b)], [("c", 4)])
+        rules = [{"old": n, "same": n} for n in ("a", "b", "c")]
+    elif shape == "broadcast-action":
+        old = schema("scale_old", [("s", pairs // 16)], [("c", 4)])
+        new = schema("scale_new", [("s", pairs // 16)], [("c", 4), ("k", 4)])
+        rules = [{"old": "s", "same": "s"}, {"old": "c", "same": "c"}]
+    elif shape == "any-action":
+        old = schema("scale_old", [("s", pairs // 4)], [("c", 4), ("m", 4)])
+        new = schema("scale_new", [("s", pairs // 4)], [("c", 4)])
+        rules = [{"old": "s", "same": "s"}, {"old": "c", "same": "c"}, {"old": "m", "any": True}]
+    elif shape == "any16":
+        b = pairs // 256
+        old = schema("scale_old", [("a", 64), ("b", b), ("d", 16)], [("c", 4)])
+        new = schema("scale_new", [("a", 64), ("b", b)], [("c", 4)])
+        rules = [{"old": n, "same": n} for n in ("a", "b", "c")] + [{"old": "d", "any": True}]
     else:
         raise SystemExit(f"unknown shape {shape}")
     relation = {"from": "scale_old@1", "to": "scale_new@1", "rules": rules}
