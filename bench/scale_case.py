@@ -57,10 +57,14 @@ Shapes (N target pairs, N a power of two >= 2^16):
 
     /usr/bin/python3 bench/scale_case.py SHAPE PAIRS OUTDIR
 
-writes OUTDIR/old.json, new.json, relation.json, old.npy (shape (|S_old|, |A_old|)).
+writes OUTDIR/old.json, new.json, relation.json, old.npy (shape (|S_old|, |A_old|));
+    /usr/bin/python3 bench/scale_case.py --shapes
+
+prints the shapes' names, one per line.
 """
 import json
 import os
+import re
 import sys
 
 import numpy as np
@@ -193,7 +197,14 @@ def case(shape, pairs):
     return old, new, relation
 
 
+# The shapes listed above (a name indented by two spaces), so that the list cannot drift.
+SHAPES = tuple(re.findall(r"^  ([a-z][a-z0-9-]*) ", __doc__, re.M))
+
+
 def main():
+    if sys.argv[1:] == ["--shapes"]:
+        print("\n".join(SHAPES))
+        return
     if len(sys.argv) != 4:
         raise SystemExit(__doc__)
     shape, pairs, outdir = sys.argv[1], int(sys.argv[2]), sys.argv[3]

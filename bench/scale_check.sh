@@ -4,7 +4,7 @@
 # migrates with qmigrate, exports its q, lo and hi as npy, runs the numpy script on the same
 # source and compares the three arrays bit for bit (NaN included). Prints one line per shape and
 # exits 1 when any differs.
-#   bash bench/scale_check.sh BUILD_DIR SHAPE[,SHAPE...] [LOG2_PAIRS]   (default 16)
+#   bash bench/scale_check.sh BUILD_DIR SHAPE[,SHAPE...]|all [LOG2_PAIRS]   (default 16)
 #   e.g. bash bench/scale_check.sh build refine,refine-any,identity,any-action
 set -euo pipefail
 . "$(dirname "$0")/common.sh"
@@ -16,6 +16,7 @@ py=/usr/bin/python3
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 
+[ "$shapes" = all ] && shapes=$("$py" "$root/bench/scale_case.py" --shapes | paste -sd,)
 failed=0
 for shape in ${shapes//,/ }; do
   dir="$work/$shape"

@@ -115,6 +115,13 @@ target_compile_definitions(agent_tests PRIVATE
 add_dependencies(agent_tests background_save_driver qmigrate)
 target_link_libraries(agent_tests PRIVATE SQLite::SQLite3)  # damages chunks on purpose
 target_link_libraries(migration_tests PRIVATE SQLite::SQLite3)  # the same
+# The scaling benchmark's numpy script against qmigrate: q, lo and hi of every shape of
+# bench/scale_case.py bit for bit at 2^16 pairs (an independent implementation of each relation).
+if(TARGET qmigrate)
+  add_test(NAME bench.numpy_agrees
+           COMMAND bash ${PROJECT_SOURCE_DIR}/bench/scale_check.sh ${CMAKE_BINARY_DIR} all 16)
+  set_tests_properties(bench.numpy_agrees PROPERTIES TIMEOUT 600)
+endif()
 # Crash consistency, short: 10 seeded SIGKILLs of import, migrate and an agent save, each store
 # checked with verify (scripts/kill-loop.sh runs 100 and more).
 if(TARGET qmigrate AND QMIGRATE_BUILD_BENCH)
