@@ -46,6 +46,12 @@ constexpr uint64_t kMaxKeySpace = uint64_t{1} << 62;
 // The row path's bound on a row's list of image heads and on the average length of a tail
 // pair's list: larger images are enumerated pair by pair without a list.
 constexpr uint64_t kMaxRowImage = uint64_t{1} << 16;
+// The row path's bound on the list a row builds where rules straddle the split (its tail pairs'
+// lists multiplied by the straddling rules' sets, rebuilt at every row on every thread): 32 MiB.
+// Beyond it the per-pair path enumerates without a list, in bounded memory and, for such large
+// images, in less time (`(new.a == 0) == (old.b == new.b)` over 4,096 values of b, 1Mi pairs:
+// 11.8 s and 340 MiB instead of 34.2 s and 1.3 GiB, bench/where_bench.sh).
+constexpr uint64_t kMaxRowList = uint64_t{1} << 22;
 
 // a * b, or kMaxKeySpace + 1 when that exceeds kMaxKeySpace.
 uint64_t saturating_product(uint64_t a, uint64_t b) {
@@ -1069,6 +1075,9 @@ class PairPass {
         if (row.tail_offsets.size() > kMaxRowImage * size / straddle_bound) return;
         row.tail_first.push_back(row.tail_offsets.size());
       }
+      if (row.multi && !straddling.empty() &&
+          saturating_product(row.tail_offsets.size(), straddle_bound) > kMaxRowList)
+        return;
       if (!row.multi) {  // a straddling rule's set may be empty in some rows only
         row.tail_full =
             straddling.empty() && std::none_of(row.tail_empty.begin(), row.tail_empty.end(),
