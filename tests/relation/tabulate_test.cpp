@@ -291,6 +291,49 @@ TEST(TabulateTest, SetsRepeatedAcrossChunksAreStoredOnce) {
   }
 }
 
+// A rule whose images hold more old tuples in all than the budget allows (a predicate that
+// relates each new value to almost every old one) is refused with an error naming it, on one
+// thread and on two, instead of exhausting memory; under a larger budget it is tabulated.
+TEST(TabulateTest, ImagesBeyondTheMemoryBudgetAreAnError) {
+  const Schema source = Schema::from_json(
+      R"({"name": "s", "version": 1, "state": [{"name": "b", "type": "int", "min": 0, "max": 999}],
+          "action": [{"name": "m", "type": "int", "min": 0, "max": 1}]})",
+      "s.json");
+  const Schema target = Schema::from_json(
+      R"({"name": "d", "version": 1, "state": [{"name": "x", "type": "int", "min": 0, "max": 2999}],
+          "action": [{"name": "n", "type": "int", "min": 0, "max": 1}]})",
+      "d.json");
+  const Relation rel = Relation::from_json(
+      R"({"from": "s@1", "to": "d@1", "rules": [{"old": "b", "where": "old.b != new.x % 1000"},
+          {"old": "m", "same": "n"}]})",
+      "r.json", source, target);
+  struct Restore {
+    ~Restore() { detail::set_image_offset_budget(0); }
+  } restore;
+  // 1000 distinct sets of 999 old tuples each.
+  detail::set_image_offset_budget(500'000);
+  for (const int threads : {1, 2}) {
+    try {
+      detail::tabulate(rel, source, target, threads);
+      FAIL() << "no error";
+    } catch (const Error& e) {
+      EXPECT_EQ(e.kind(), Error::Kind::kUnsupported);
+      EXPECT_THAT(std::string(e.what()),
+                  testing::StartsWith("r.json: rules[0] (old: b): its images hold more than "
+                                      "500000 old tuples in all"));
+    }
+  }
+  detail::set_image_offset_budget(8'000'000);
+  for (const int threads : {1, 2}) {
+    const auto tab = detail::tabulate(rel, source, target, threads);
+    EXPECT_EQ(tab[0].sets.size(), 1000u);
+    EXPECT_EQ(tab[0].sets.offset_count(), 999'000u);
+    expect_equals_definition(rel, source, target, tab);
+  }
+  detail::set_image_offset_budget(0);
+  EXPECT_GE(detail::image_offset_budget(), uint64_t{1} << 26);
+}
+
 TEST_F(HandWrittenTest, AnyRuleHoldsEveryTuple) {
   const Relation rel = load(R"([{"old": ["a", "c", "m"], "any": true}])");
   const auto tab = detail::tabulate(rel, source_, target_, 0);

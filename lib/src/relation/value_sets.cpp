@@ -21,6 +21,8 @@
 #include <span>
 #include <unordered_map>
 
+#include <unistd.h>
+
 #include "common/huge_pages.h"
 #include "qmigrate/error.h"
 #include "relation/equality_join.h"
@@ -36,6 +38,13 @@ namespace {
 // small enough to balance two cores on a rule with few projections.
 constexpr uint64_t kChunkWork = uint64_t{1} << 15;
 constexpr uint64_t kMaxChunkProjections = 4096;
+
+// Thrown by fill() when the sets pass image_offset_budget(); tabulate_rule() names the rule.
+struct ImagesTooLarge {
+  uint64_t budget;
+};
+
+std::atomic<uint64_t> image_offset_budget_override{0};
 
 struct Chunk {
   ValueSetList sets;             // distinct within the chunk
@@ -61,6 +70,10 @@ void fill(RuleValueSets& vs, const std::vector<uint64_t>& new_sizes, uint64_t wo
       kChunkWork / std::max<uint64_t>(work_per_projection, 1), 1, kMaxChunkProjections);
   const uint64_t chunk_count = (vs.projection_count + chunk_size - 1) / chunk_size;
   const uint64_t wave = std::max<uint64_t>(4 * uint64_t(arena.max_concurrency()), 1);
+  // The merged sets may hold the whole budget, and each chunk of a wave its share of it, so
+  // that the sets in flight (distinct within their chunk) add at most as much again.
+  const uint64_t budget = image_offset_budget();
+  const uint64_t chunk_budget = std::max<uint64_t>(budget / wave, 1);
   vs.set_of_projection.assign(vs.projection_count, 0);
   SetTable table(vs.sets, singleton_stride, singleton_count);
   // A wave of chunks is computed on the arena's threads while the wave before it is merged into
@@ -87,6 +100,7 @@ void fill(RuleValueSets& vs, const std::vector<uint64_t>& new_sizes, uint64_t wo
           const size_t before = chunk.sets.size();
           chunk.ids.push_back(local.intern(current, h));
           if (chunk.sets.size() != before) chunk.hashes.push_back(h);
+          if (chunk.sets.offset_count() > chunk_budget) throw ImagesTooLarge{budget};
         }
       } catch (...) {
         chunk.error = std::current_exception();
@@ -108,6 +122,8 @@ void fill(RuleValueSets& vs, const std::vector<uint64_t>& new_sizes, uint64_t wo
       for (size_t i = 0; i < chunk.sets.size(); ++i) {
         global[i] = table.intern(chunk.sets[i], chunk.hashes[i]);
       }
+      chunk.sets = ValueSetList{};  // merged: its memory is not needed while the rest merge
+      if (vs.sets.offset_count() > budget) throw ImagesTooLarge{budget};
       const uint64_t begin = (wave_begin + k) * chunk_size;
       for (size_t i = 0; i < chunk.ids.size(); ++i) {
         vs.set_of_projection[begin + i] = global[chunk.ids[i]];
@@ -619,9 +635,9 @@ bool fill_by_classes(RuleValueSets& vs, const std::vector<uint64_t>& new_sizes,
 
 // One rule's value sets. With `hoisted_fault`, a `where` projection whose hoisted
 // subexpressions fault sets it and is left empty (the caller discards the result).
-RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_arena& arena,
-                            bool solve_predicates, const std::string& origin,
-                            std::atomic<bool>* hoisted_fault) {
+RuleValueSets tabulate_rule_sets(const Rule& rule, const Schema& source, tbb::task_arena& arena,
+                                 bool solve_predicates, const std::string& origin,
+                                 std::atomic<bool>* hoisted_fault) {
   std::vector<uint64_t> new_sizes;
   RuleValueSets vs = projections_of(rule, new_sizes);
   const OldFeatures old(rule, source);
@@ -739,7 +755,32 @@ RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_ar
   return vs;
 }
 
+RuleValueSets tabulate_rule(const Rule& rule, const Schema& source, tbb::task_arena& arena,
+                            bool solve_predicates, const std::string& origin,
+                            std::atomic<bool>* hoisted_fault) {
+  try {
+    return tabulate_rule_sets(rule, source, arena, solve_predicates, origin, hoisted_fault);
+  } catch (const ImagesTooLarge& e) {
+    throw Error(Error::Kind::kUnsupported,
+                origin + ": " + rule.label + ": its images hold more than " +
+                    std::to_string(e.budget) +
+                    " old tuples in all, more than this machine's memory allows at 16 bytes "
+                    "each (a predicate such as old.b != new.b relates each new value to almost "
+                    "every old one)");
+  }
+}
+
 }  // namespace
+
+uint64_t image_offset_budget() {
+  if (const uint64_t forced = image_offset_budget_override.load()) return forced;
+  const long pages = ::sysconf(_SC_PHYS_PAGES);
+  const long page_size = ::sysconf(_SC_PAGE_SIZE);
+  const uint64_t memory = pages > 0 && page_size > 0 ? uint64_t(pages) * uint64_t(page_size) : 0;
+  return std::max<uint64_t>(memory / 20, uint64_t{1} << 26);
+}
+
+void set_image_offset_budget(uint64_t offsets) { image_offset_budget_override.store(offsets); }
 
 uint64_t unsolved_evaluations(const Rule& rule) {
   if (rule.kind != Relation::RuleKind::kWhere) return 0;

@@ -59,6 +59,8 @@ class ValueSetList {
     begin_.shrink_to_fit();
     offsets_.shrink_to_fit();
   }
+  // The offsets of every set together.
+  size_t offset_count() const { return offsets_.size(); }
   bool operator==(const ValueSetList&) const = default;
 
   // Iterates the sets (each a span), for range-for.
@@ -129,6 +131,16 @@ struct RuleValueSets {
 std::vector<RuleValueSets> tabulate(const Relation& relation, const Schema& source,
                                     const Schema& target, int threads, bool solve_predicates = true,
                                     bool split_rules = false);
+
+// The most old-tuple offsets one rule's distinct value sets may hold together: 1/20 of the
+// machine's physical memory (an offset costs 8 bytes here and up to 8 more in the transfer
+// engine), at least 2^26. Each chunk of projections computed in parallel may hold its share of
+// it (the budget over the chunks of a wave, distinct within the chunk) before it is merged.
+// Beyond either, tabulate() throws Error(kUnsupported) naming the rule, instead of exhausting
+// memory.
+uint64_t image_offset_budget();
+// For tests: replaces image_offset_budget() (0 restores the machine's).
+void set_image_offset_budget(uint64_t offsets);
 
 // The predicate evaluations of the parts of a `where` rule that the solver does not bound, as
 // tabulate() with split_rules runs them: (combinations of the new values a part reads) x (its
