@@ -681,6 +681,33 @@ TEST(PredicateSolverTest, SolvesFunctionsOfOneOldFeature) {
   }
 }
 
+// A condition on old values alone (`old.b % 2 == 0`, thousands of runs) is solved once and
+// intersected with the rest at each projection: in either order of its runs (`||` lists them as
+// written), few against many (a window against every other value) and many against many.
+TEST(PredicateSolverTest, SolvesAConditionOnOldValuesOnce) {
+  const Schema source = one_state_schema("s", "b", 0, 4095);
+  const Schema target = one_state_schema("t", "x", -3, 4100);
+  const Feature& f = source.features()[0];
+  detail::PredicateScope scope;
+  scope.old_features = std::span<const Feature>(&f, 1);
+  scope.new_features = target.features();
+  const std::vector<detail::CandidateSolver::Range> domains = {{0, 4095}};
+  for (const std::string where : {
+           "old.b - new.x >= -2 && old.b - new.x <= 2 && old.b % 2 == 0",
+           "old.b % 2 == 0 && abs(old.b - new.x) <= 2",
+           "(old.b > 3000 || old.b < 100) && abs(old.b - new.x) <= 2",
+           "(old.b > 3000 || old.b < 100 || old.b % 500 == 7) && old.b >= new.x",
+           "abs(old.b - new.x) <= 3 && (old.b & 3) != 1",
+           "old.b % 3 != 0 && old.b % 5 != 0 && old.b <= new.x",
+           "(old.b % 7 == 0 || old.b % 11 == 0) && old.b / 8 == new.x / 8",
+           "old.b % 2 == 0 && old.b % 3 == 0 && old.b >= 4200",
+       }) {
+    expect_solved(where, scope, domains);
+    const Relation rel = b_relation(where, source, target);
+    expect_solver_agrees(rel, source, target, 2, where);
+  }
+}
+
 // Over one old feature, a lookup may select more runs than kMaxBoxes (a multi-turn encoder
 // read modulo one turn): they are the candidates, intersected with the other bounds by a sweep,
 // up to kMaxRuns.

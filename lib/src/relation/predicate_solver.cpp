@@ -15,6 +15,22 @@ constexpr int kAll = -1;  // a node: every value
 constexpr size_t kMaxAlternatives = 8;
 constexpr int kNone = -2;  // a node: no value (a path on which the value is false)
 
+// One feature's ranges (boxes of one range each) sorted and merged where they overlap or touch.
+template <class Boxes>
+void disjoint_ranges(Boxes& ranges) {
+  std::sort(ranges.begin(), ranges.end());
+  size_t kept = 0;
+  for (size_t k = 0; k < ranges.size(); ++k) {
+    if (kept > 0 && ranges[k][0].first <= ranges[kept - 1][0].second + 1) {
+      ranges[kept - 1][0].second = std::max(ranges[kept - 1][0].second, ranges[k][0].second);
+    } else {
+      if (kept != k) ranges[kept] = std::move(ranges[k]);
+      ++kept;
+    }
+  }
+  ranges.resize(kept);
+}
+
 bool fits(i128 v) {
   return v >= std::numeric_limits<int64_t>::min() && v <= std::numeric_limits<int64_t>::max();
 }
@@ -955,7 +971,64 @@ std::optional<CandidateSolver> CandidateSolver::make(const Program& program,
     if (d.first > d.second) return std::nullopt;
   for (const Range& d : new_domains)
     if (d.first > d.second) return std::nullopt;
-  return SolverBuilder(program, domains, new_domains, free_slot, ranged).build();
+  std::optional<CandidateSolver> solver =
+      SolverBuilder(program, domains, new_domains, free_slot, ranged).build();
+  if (solver) solver->fix_nodes();
+  return solver;
+}
+
+bool CandidateSolver::term_reads_slots(const Term& term) const {
+  switch (term.kind) {
+    case Term::Kind::kConst:
+    case Term::Kind::kRanged:
+      return false;
+    case Term::Kind::kExpr:
+      return !exprs_[size_t(term.value)].ranged;
+    default:
+      return true;
+  }
+}
+
+bool CandidateSolver::reads_slots(int index) const {
+  const Node& node = nodes_[size_t(index)];
+  switch (node.kind) {
+    case Node::Kind::kCompare: {
+      if (term_reads_slots(node.term)) return true;
+      for (const Step& step : chains_[size_t(node.chain)].steps)
+        if (term_reads_slots(step.by)) return true;
+      return false;
+    }
+    case Node::Kind::kAnd:
+    case Node::Kind::kOr:
+      return reads_slots(node.a) || reads_slots(node.b);
+    default:
+      return true;
+  }
+}
+
+// Children come before their parents in nodes_, so each fixed node is made from its fixed
+// children's boxes.
+void CandidateSolver::fix_nodes() {
+  std::vector<std::optional<Fixed>> fixed(nodes_.size());
+  for (size_t k = 0; k < nodes_.size(); ++k) {
+    if (reads_slots(int(k))) continue;
+    Fixed f;
+    f.ok = eval(int(k), nullptr, f.boxes);
+    if (f.ok && domains_.size() == 1) disjoint_ranges(f.boxes);
+    fixed_.resize(k + 1);  // the nodes before k, for eval() of the ones after
+    fixed_[k] = std::move(f);
+  }
+  fixed_.resize(nodes_.size());
+}
+
+bool CandidateSolver::side(int node, const int64_t* slots, WideBoxes& own,
+                           const WideBoxes*& boxes) const {
+  if (size_t(node) < fixed_.size() && fixed_[size_t(node)]) {
+    boxes = &fixed_[size_t(node)]->boxes;
+    return fixed_[size_t(node)]->ok;
+  }
+  boxes = &own;
+  return eval(node, slots, own);
 }
 
 int64_t CandidateSolver::term_value(const Term& term, const int64_t* slots) const {
@@ -994,6 +1067,10 @@ int64_t CandidateSolver::term_value(const Term& term, const int64_t* slots) cons
 }
 
 bool CandidateSolver::eval(int index, const int64_t* slots, WideBoxes& out) const {
+  if (size_t(index) < fixed_.size() && fixed_[size_t(index)]) {
+    out = fixed_[size_t(index)]->boxes;
+    return fixed_[size_t(index)]->ok;
+  }
   const Node& node = nodes_[size_t(index)];
   if (node.kind == Node::Kind::kTest) {
     const int64_t a = term_value(node.term, slots), b = term_value(node.other, slots);
@@ -1022,44 +1099,54 @@ bool CandidateSolver::eval(int index, const int64_t* slots, WideBoxes& out) cons
     return true;
   }
   if (node.kind == Node::Kind::kAnd || node.kind == Node::Kind::kOr) {
-    WideBoxes a, b;  // never kAll or kNone: conj() and disj() fold those
-    if (!eval(node.a, slots, a)) return false;
-    if (a.empty() && node.kind == Node::Kind::kAnd) return true;  // a test that fails
+    // Never kAll or kNone: conj() and disj() fold those. A fixed side is read in place.
+    WideBoxes own_a, own_b;
+    const WideBoxes* a = nullptr;
+    const WideBoxes* b = nullptr;
+    if (!side(node.a, slots, own_a, a)) return false;
+    if (a->empty() && node.kind == Node::Kind::kAnd) return true;  // a test that fails
     // A test that holds: the whole domain, which && leaves the other side and || takes.
     const auto is_whole = [&](const WideBoxes& boxes) {
       return boxes.size() == 1 && boxes[0] == whole();
     };
-    if (node.kind == Node::Kind::kOr && is_whole(a)) {
-      out = std::move(a);
+    const auto take = [&](const WideBoxes* boxes) {
+      if (boxes == &own_a || boxes == &own_b) {
+        out = std::move(*const_cast<WideBoxes*>(boxes));
+      } else {
+        out = *boxes;
+      }
+    };
+    if (node.kind == Node::Kind::kOr && is_whole(*a)) {
+      take(a);
       return true;
     }
-    if (!eval(node.b, slots, b)) return false;
-    if (node.kind == Node::Kind::kAnd && (is_whole(a) || is_whole(b))) {
-      out = is_whole(a) ? std::move(b) : std::move(a);
+    if (!side(node.b, slots, own_b, b)) return false;
+    if (node.kind == Node::Kind::kAnd && (is_whole(*a) || is_whole(*b))) {
+      take(is_whole(*a) ? b : a);
       return true;
     }
     if (node.kind == Node::Kind::kOr) {
-      out = std::move(a);
-      out.insert(out.end(), b.begin(), b.end());
-    } else if (domains_.size() == 1) {  // ranges: a sweep over both, sorted and disjoint
-      const auto disjoint = [](WideBoxes& ranges) {
-        std::sort(ranges.begin(), ranges.end());
-        size_t kept = 0;
-        for (size_t k = 0; k < ranges.size(); ++k) {
-          if (kept > 0 && ranges[k][0].first <= ranges[kept - 1][0].second + 1) {
-            ranges[kept - 1][0].second = std::max(ranges[kept - 1][0].second, ranges[k][0].second);
-          } else {
-            if (kept != k) ranges[kept] = std::move(ranges[k]);
-            ++kept;
-          }
+      take(a);
+      out.insert(out.end(), b->begin(), b->end());
+    } else if (domains_.size() == 1) {  // ranges, sorted and disjoint (a fixed side is)
+      if (a == &own_a) disjoint_ranges(own_a);
+      if (b == &own_b) disjoint_ranges(own_b);
+      if (a->size() > b->size()) std::swap(a, b);
+      if (8 * a->size() < b->size()) {
+        // Few against many (a window against every other value): each of the few finds its
+        // first overlap among the many by bisection.
+        for (const WideBox& x : *a) {
+          auto y = std::partition_point(b->begin(), b->end(),
+                                        [&](const WideBox& r) { return r[0].second < x[0].first; });
+          for (; y != b->end() && (*y)[0].first <= x[0].second; ++y)
+            out.push_back(WideBox{
+                {std::max(x[0].first, (*y)[0].first), std::min(x[0].second, (*y)[0].second)}});
         }
-        ranges.resize(kept);
-      };
-      disjoint(a);
-      disjoint(b);
-      for (size_t i = 0, j = 0; i < a.size() && j < b.size();) {
-        const auto& x = a[i][0];
-        const auto& y = b[j][0];
+        return out.size() <= box_limit();
+      }
+      for (size_t i = 0, j = 0; i < a->size() && j < b->size();) {  // a sweep over both
+        const auto& x = (*a)[i][0];
+        const auto& y = (*b)[j][0];
         const i128 lo = std::max(x.first, y.first), hi = std::min(x.second, y.second);
         if (lo <= hi) out.push_back(WideBox{{lo, hi}});
         if (x.second < y.second) {
@@ -1069,8 +1156,8 @@ bool CandidateSolver::eval(int index, const int64_t* slots, WideBoxes& out) cons
         }
       }
     } else {
-      for (const WideBox& x : a)
-        for (const WideBox& y : b) {
+      for (const WideBox& x : *a)
+        for (const WideBox& y : *b) {
           WideBox box(x.size());
           bool empty = false;
           for (size_t k = 0; k < x.size(); ++k) {

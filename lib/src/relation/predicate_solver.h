@@ -178,6 +178,11 @@ class CandidateSolver {
   // The boxes of `node` into `out` (empty on entry); false when they would be more than
   // box_limit().
   bool eval(int node, const int64_t* slots, WideBoxes& out) const;
+  // A side of && or ||: a fixed node's boxes in place, else eval() into `own`.
+  bool side(int node, const int64_t* slots, WideBoxes& own, const WideBoxes*& boxes) const;
+  bool reads_slots(int node) const;
+  bool term_reads_slots(const Term& term) const;
+  void fix_nodes();
   // The boxes of the values of old feature `slot` whose function `index` has a result in one
   // of `results`, into `out` (empty on entry); false when they would be more than box_limit()
   // (or the runs collected before they are merged more than kMaxRuns).
@@ -201,6 +206,14 @@ class CandidateSolver {
   WideBox whole_;                   // every value: the box of domains_
   std::vector<Range> new_domains_;  // of slots domains_.size() .. (the rule's new features)
   size_t hoisted_base_ = 0;
+  // Per node, when it reads no slot (a condition on old features alone, such as old.b % 2 ==
+  // 0, whose thousands of runs would otherwise be made again at every projection): eval()'s
+  // result, made once by make(); for one feature sorted and disjoint.
+  struct Fixed {
+    bool ok = false;
+    WideBoxes boxes;
+  };
+  std::vector<std::optional<Fixed>> fixed_;
 
   friend class SolverBuilder;
 };
