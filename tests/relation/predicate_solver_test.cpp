@@ -643,10 +643,9 @@ TEST(PredicateSolverTest, GivesUpWhereItCannotBoundOrProve) {
   EXPECT_FALSE(solves_over("old.b * old.b == new.x", 3037000400, 3037000500));  // overflows
 }
 
-// Functions of one old feature that no step describes (a Gray code, bits swapped, squares, a
-// feature split by % and bit operations): solved by a lookup in their tabulation, and equal to
-// the definition (the full enumeration) at every projection.
-TEST(PredicateSolverTest, SolvesFunctionsOfOneOldFeature) {
+// Each `where` over old b (0..4095) and new x (-3..4100): solved, and its table by the solver
+// equal to the full enumeration's, on two threads.
+void expect_solved_over_b(std::initializer_list<const char*> wheres) {
   const Schema source = one_state_schema("s", "b", 0, 4095);
   const Schema target = one_state_schema("t", "x", -3, 4100);
   const Feature& f = source.features()[0];
@@ -654,58 +653,54 @@ TEST(PredicateSolverTest, SolvesFunctionsOfOneOldFeature) {
   scope.old_features = std::span<const Feature>(&f, 1);
   scope.new_features = target.features();
   const std::vector<detail::CandidateSolver::Range> domains = {{0, 4095}};
-  for (const std::string where : {
-           "(old.b ^ (old.b >> 1)) == new.x",
-           "(old.b ^ 1) == new.x",
-           "((old.b & 15) << 8 | old.b >> 8 & 15 | old.b & 240) == new.x",
-           "old.b * old.b == new.x",
-           "old.b * old.b <= new.x && new.x < (old.b + 1) * (old.b + 1)",
-           "old.b % 64 == new.x % 64 && old.b / 64 == new.x / 64",
-           "bit(old.b, 0) == 1 && old.b / 2 == new.x / 2",
-           "highest_bit(old.b) == new.x % 13",
-           "popcount(old.b) == 1 && old.b != new.x",
-           "!(old.b % 4 != 0) && (old.b ^ 2) == new.x",
-           "(old.b ^ 5) == new.x || old.b + 0 == new.x - 7",
-           "old.b % 64 * 64 + old.b / 64 == new.x",
-           "old.b * old.b <= new.x * 1000",
-           "abs(old.b * old.b - new.x) <= 3000",
-           "(old.b ^ 1) + new.x == 4000",
-           "max(old.b % 100, 50) == new.x % 100",
-           "old.b % 32 == new.x % 32",
-           "old.b % 32 == new.x % 32 && old.b >= new.x / 2",
-           "(old.b % 64 == new.x % 64 || old.b % 64 == (new.x + 1) % 64) && old.b % 3 != 0",
-       }) {
+  for (const std::string where : wheres) {
     expect_solved(where, scope, domains);
     const Relation rel = b_relation(where, source, target);
     expect_solver_agrees(rel, source, target, 2, where);
   }
 }
 
+// Functions of one old feature that no step describes (a Gray code, bits swapped, squares, a
+// feature split by % and bit operations): solved by a lookup in their tabulation, and equal to
+// the definition (the full enumeration) at every projection.
+TEST(PredicateSolverTest, SolvesFunctionsOfOneOldFeature) {
+  expect_solved_over_b({
+      "(old.b ^ (old.b >> 1)) == new.x",
+      "(old.b ^ 1) == new.x",
+      "((old.b & 15) << 8 | old.b >> 8 & 15 | old.b & 240) == new.x",
+      "old.b * old.b == new.x",
+      "old.b * old.b <= new.x && new.x < (old.b + 1) * (old.b + 1)",
+      "old.b % 64 == new.x % 64 && old.b / 64 == new.x / 64",
+      "bit(old.b, 0) == 1 && old.b / 2 == new.x / 2",
+      "highest_bit(old.b) == new.x % 13",
+      "popcount(old.b) == 1 && old.b != new.x",
+      "!(old.b % 4 != 0) && (old.b ^ 2) == new.x",
+      "(old.b ^ 5) == new.x || old.b + 0 == new.x - 7",
+      "old.b % 64 * 64 + old.b / 64 == new.x",
+      "old.b * old.b <= new.x * 1000",
+      "abs(old.b * old.b - new.x) <= 3000",
+      "(old.b ^ 1) + new.x == 4000",
+      "max(old.b % 100, 50) == new.x % 100",
+      "old.b % 32 == new.x % 32",
+      "old.b % 32 == new.x % 32 && old.b >= new.x / 2",
+      "(old.b % 64 == new.x % 64 || old.b % 64 == (new.x + 1) % 64) && old.b % 3 != 0",
+  });
+}
+
 // A condition on old values alone (`old.b % 2 == 0`, thousands of runs) is solved once and
 // intersected with the rest at each projection: in either order of its runs (`||` lists them as
 // written), few against many (a window against every other value) and many against many.
 TEST(PredicateSolverTest, SolvesAConditionOnOldValuesOnce) {
-  const Schema source = one_state_schema("s", "b", 0, 4095);
-  const Schema target = one_state_schema("t", "x", -3, 4100);
-  const Feature& f = source.features()[0];
-  detail::PredicateScope scope;
-  scope.old_features = std::span<const Feature>(&f, 1);
-  scope.new_features = target.features();
-  const std::vector<detail::CandidateSolver::Range> domains = {{0, 4095}};
-  for (const std::string where : {
-           "old.b - new.x >= -2 && old.b - new.x <= 2 && old.b % 2 == 0",
-           "old.b % 2 == 0 && abs(old.b - new.x) <= 2",
-           "(old.b > 3000 || old.b < 100) && abs(old.b - new.x) <= 2",
-           "(old.b > 3000 || old.b < 100 || old.b % 500 == 7) && old.b >= new.x",
-           "abs(old.b - new.x) <= 3 && (old.b & 3) != 1",
-           "old.b % 3 != 0 && old.b % 5 != 0 && old.b <= new.x",
-           "(old.b % 7 == 0 || old.b % 11 == 0) && old.b / 8 == new.x / 8",
-           "old.b % 2 == 0 && old.b % 3 == 0 && old.b >= 4200",
-       }) {
-    expect_solved(where, scope, domains);
-    const Relation rel = b_relation(where, source, target);
-    expect_solver_agrees(rel, source, target, 2, where);
-  }
+  expect_solved_over_b({
+      "old.b - new.x >= -2 && old.b - new.x <= 2 && old.b % 2 == 0",
+      "old.b % 2 == 0 && abs(old.b - new.x) <= 2",
+      "(old.b > 3000 || old.b < 100) && abs(old.b - new.x) <= 2",
+      "(old.b > 3000 || old.b < 100 || old.b % 500 == 7) && old.b >= new.x",
+      "abs(old.b - new.x) <= 3 && (old.b & 3) != 1",
+      "old.b % 3 != 0 && old.b % 5 != 0 && old.b <= new.x",
+      "(old.b % 7 == 0 || old.b % 11 == 0) && old.b / 8 == new.x / 8",
+      "old.b % 2 == 0 && old.b % 3 == 0 && old.b >= 4200",
+  });
 }
 
 // Over one old feature, a lookup may select more runs than kMaxBoxes (a multi-turn encoder

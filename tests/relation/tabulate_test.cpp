@@ -266,18 +266,27 @@ TEST(TabulateTest, SameOverAFeatureOfManyBlocksEqualsItsDefinition) {
   }
 }
 
+// Old (b: 0..999 | m: 0..1) and new (x: 0..2999 | n: 0..1): a rule over b that reads x sees
+// each old value's neighbourhood three times.
+Schema thousand_source() {
+  return Schema::from_json(
+      R"({"name": "s", "version": 1, "state": [{"name": "b", "type": "int", "min": 0, "max": 999}],
+          "action": [{"name": "m", "type": "int", "min": 0, "max": 1}]})",
+      "s.json");
+}
+Schema three_thousand_target() {
+  return Schema::from_json(
+      R"({"name": "d", "version": 1, "state": [{"name": "x", "type": "int", "min": 0, "max": 2999}],
+          "action": [{"name": "n", "type": "int", "min": 0, "max": 1}]})",
+      "d.json");
+}
+
 // Sets that repeat far apart (projections x and x + 1000 share one), so that the rule's index
 // of distinct sets grows many times while it merges the chunks: each set is stored once, ids in
 // order of first use, on one thread and on two.
 TEST(TabulateTest, SetsRepeatedAcrossChunksAreStoredOnce) {
-  const Schema source = Schema::from_json(
-      R"({"name": "s", "version": 1, "state": [{"name": "b", "type": "int", "min": 0, "max": 999}],
-          "action": [{"name": "m", "type": "int", "min": 0, "max": 1}]})",
-      "s.json");
-  const Schema target = Schema::from_json(
-      R"({"name": "d", "version": 1, "state": [{"name": "x", "type": "int", "min": 0, "max": 2999}],
-          "action": [{"name": "n", "type": "int", "min": 0, "max": 1}]})",
-      "d.json");
+  const Schema source = thousand_source();
+  const Schema target = three_thousand_target();
   for (const std::string where : {"old.b == new.x % 1000", "abs(old.b - new.x % 1000) <= 1"}) {
     const Relation rel =
         Relation::from_json(R"({"from": "s@1", "to": "d@1", "rules": [{"old": "b", "where": ")" +
@@ -295,14 +304,8 @@ TEST(TabulateTest, SetsRepeatedAcrossChunksAreStoredOnce) {
 // relates each new value to almost every old one) is refused with an error naming it, on one
 // thread and on two, instead of exhausting memory; under a larger budget it is tabulated.
 TEST(TabulateTest, ImagesBeyondTheMemoryBudgetAreAnError) {
-  const Schema source = Schema::from_json(
-      R"({"name": "s", "version": 1, "state": [{"name": "b", "type": "int", "min": 0, "max": 999}],
-          "action": [{"name": "m", "type": "int", "min": 0, "max": 1}]})",
-      "s.json");
-  const Schema target = Schema::from_json(
-      R"({"name": "d", "version": 1, "state": [{"name": "x", "type": "int", "min": 0, "max": 2999}],
-          "action": [{"name": "n", "type": "int", "min": 0, "max": 1}]})",
-      "d.json");
+  const Schema source = thousand_source();
+  const Schema target = three_thousand_target();
   const Relation rel = Relation::from_json(
       R"({"from": "s@1", "to": "d@1", "rules": [{"old": "b", "where": "old.b != new.x % 1000"},
           {"old": "m", "same": "n"}]})",
