@@ -12,6 +12,7 @@ import sys
 import time
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 
 def midrange(lo, hi):
@@ -114,6 +115,20 @@ def migrate(shape, old):
     if shape == "any-action":  # old (s | c, m: 4) -> new (s | c): m under `any`
         t = old.reshape(old.shape[0], 4, 4)
         lo, hi = t.min(axis=2), t.max(axis=2)
+        return midrange(lo, hi), lo, hi
+    if shape == "window2d":  # x and y each read within 20 of the new value, one axis at a time
+        side = 1 << (((old.shape[0]).bit_length() - 1) // 2)
+        t = old.reshape(side, -1, actions)
+        out = []
+        for f, fill in ((np.min, np.inf), (np.max, -np.inf)):
+            r = t
+            for axis in (1, 0):
+                pad = [(0, 0)] * 3
+                pad[axis] = (20, 20)
+                r = f(sliding_window_view(np.pad(r, pad, constant_values=fill), 41, axis=axis),
+                      axis=-1)
+            out.append(r.reshape(-1, actions))
+        lo, hi = out
         return midrange(lo, hi), lo, hi
     if shape == "any16":  # old (a, b, d: 16 | c) -> new (a, b | c): d under `any`
         t = old.reshape(-1, 16, actions)

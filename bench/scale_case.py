@@ -51,6 +51,9 @@ Shapes (N target pairs, N a power of two >= 2^16):
               k: 4); every value of the old table four times in a row.
   any-action  an actuator setting the new controller lost: old (s: N/4 | c: 4, m: 4), new (s |
               c: 4); m: {"any": true}, so every image holds four old pairs of one row.
+  window2d    a noisier position on two axes: old and new (x: S, y: S | c: 4) with S*S = N/4;
+              x: abs(old.x - new.x) <= 20, y: abs(old.y - new.y) <= 20, c: same. Every
+              image holds up to 41 x 41 old pairs; numpy folds the axes one at a time.
   any16       an old feature of 16 values the new controller lost: old (a: 64, b: N/256, d: 16 |
               c: 4), new (a, b | c: 4); d: {"any": true}. The source is 16 times the target, so
               at most 2^24 target pairs fit the 2^28 limit.
@@ -186,6 +189,12 @@ def case(shape, pairs):
         old = schema("scale_old", [("s", pairs // 4)], [("c", 4), ("m", 4)])
         new = schema("scale_new", [("s", pairs // 4)], [("c", 4)])
         rules = [{"old": "s", "same": "s"}, {"old": "c", "same": "c"}, {"old": "m", "any": True}]
+    elif shape == "window2d":
+        side = 1 << (((pairs // 4).bit_length() - 1) // 2)
+        old = schema("scale_old", [("x", side), ("y", pairs // 4 // side)], [("c", 4)])
+        new = schema("scale_new", [("x", side), ("y", pairs // 4 // side)], [("c", 4)])
+        rules = [{"old": "x", "where": "abs(old.x - new.x) <= 20"},
+                 {"old": "y", "where": "abs(old.y - new.y) <= 20"}, {"old": "c", "same": "c"}]
     elif shape == "any16":
         b = pairs // 256
         old = schema("scale_old", [("a", 64), ("b", b), ("d", 16)], [("c", 4)])
