@@ -308,6 +308,7 @@ rc::Gen<EngineTuning> gen_tuning() {
     tuning.max_row_pairs = *rc::gen::element<uint64_t>(0, 4, 6, 16, uint64_t{1} << 12);
     tuning.reduce_fixed_rules = *rc::gen::arbitrary<bool>();
     tuning.block_reduction = *rc::gen::arbitrary<bool>();
+    tuning.force_keyed_fold = *rc::gen::arbitrary<bool>();
     // 0: every fold into tables; 2: per pair where there are two fixed tuples (`any` over a
     // feature of two values); 1 << 30: per pair wherever the other sets are single tuples.
     tuning.max_fold_per_pair = *rc::gen::element<uint64_t>(0, 2, 8, uint64_t{1} << 30);

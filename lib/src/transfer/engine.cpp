@@ -115,12 +115,15 @@ class SourcePlan {
  public:
   // image_estimates: build_estimates() will be called (its folded estimates are indexed by the
   // tables' compact index, so the rules are not folded per pair).
+  // intervals_only: the estimate needs no image values (min, max, midrange), so a rule's sets
+  // may be folded by set id (choose_keyed_fold).
   SourcePlan(const EngineSource& source, const PairLayout& target, const EngineTuning& tuning,
-             bool image_estimates)
+             bool image_estimates, bool intervals_only)
       : source_(source), target_(target) {
     choose_key(tuning);
     if (tuning.reduce_fixed_rules)
-      build_reduction(tuning.block_reduction, image_estimates ? 0 : tuning.max_fold_per_pair);
+      build_reduction(tuning.block_reduction, image_estimates ? 0 : tuning.max_fold_per_pair,
+                      intervals_only, tuning.force_keyed_fold);
     if (residual_.empty() && reduced_.empty()) {  // no reduction: the residual is every rule
       for (size_t r = 0; r < source.rules.size(); ++r) residual_.push_back(r);
     }
@@ -388,7 +391,8 @@ class SourcePlan {
   // ("residual") source features, indexed compactly (mixed radix over the residual features),
   // or, when there are at most max_per_pair fixed tuples and the residual sets are single
   // tuples, per pair (range_at() over the fixed offsets; the residual offsets stay the source's).
-  void build_reduction(bool block_reduction, uint64_t max_per_pair) {
+  void build_reduction(bool block_reduction, uint64_t max_per_pair, bool intervals_only,
+                       bool force_keyed) {
     const auto& rules = source_.rules;
     const PairLayout& layout = *source_.layout;
     std::vector<bool> reduced(rules.size(), false);
@@ -397,14 +401,18 @@ class SourcePlan {
       reduced[r] = rules[r].sets.size() == 1 && rules[r].sets[0].size() > 1;
       any = any || reduced[r];
     }
-    if (!any) return;
+    const std::optional<size_t> keyed =
+        intervals_only ? choose_keyed_fold(reduced, force_keyed) : std::nullopt;
+    if (!any && !keyed) return;
+    const size_t keyed_rule = keyed.value_or(SIZE_MAX);
     reduced_ = reduced;
     for (size_t r = 0; r < rules.size(); ++r)
       if (!reduced[r]) residual_.push_back(r);
     bool singletons = true;
     for (size_t r : residual_)
       for (const auto set : rules[r].sets) singletons = singletons && set.size() <= 1;
-    if (std::vector<uint64_t> fixed = fixed_offsets(); singletons && fixed.size() <= max_per_pair) {
+    if (std::vector<uint64_t> fixed = fixed_offsets();
+        !keyed && singletons && fixed.size() <= max_per_pair) {
       fixed_ = std::move(fixed);
       min_q_ = max_q_ = nullptr;
       return;
@@ -412,7 +420,8 @@ class SourcePlan {
 
     std::vector<bool> residual_feature(layout.sizes.size(), false);
     for (size_t r : residual_)
-      for (size_t f : rules[r].old_features) residual_feature[f] = true;
+      if (r != keyed_rule)
+        for (size_t f : rules[r].old_features) residual_feature[f] = true;
     residual_features_.clear();
     for (size_t f = 0; f < layout.sizes.size(); ++f)
       if (residual_feature[f]) residual_features_.push_back(f);
@@ -423,10 +432,20 @@ class SourcePlan {
       compact_stride[f] = compact_count;
       compact_count *= layout.sizes[f];
     }
+    // A keyed rule's set id is the compact index's first digit, above the other residual rules'.
+    const uint64_t other_count = compact_count;
+    if (keyed) compact_count *= rules[keyed_rule].sets.size();
     compact_count_ = compact_count;
     // Re-express the residual rules' offsets in the compact index.
     compact_sets_.resize(rules.size());
     for (size_t r : residual_) {
+      if (r == keyed_rule) {
+        for (uint64_t id = 0; id < rules[r].sets.size(); ++id)
+          compact_sets_[r].push_back(rules[r].sets[id].empty()
+                                         ? std::vector<uint64_t>{}
+                                         : std::vector<uint64_t>{id * other_count});
+        continue;
+      }
       for (const auto& set : rules[r].sets) {
         std::vector<uint64_t> compact;
         compact.reserve(set.size());
@@ -446,8 +465,104 @@ class SourcePlan {
     advise_huge_pages(max_table_.get(), compact_count * sizeof(double));
     min_q_ = min_table_.get();
     max_q_ = max_table_.get();
+    if (keyed) {
+      reduce_keyed(keyed_rule, other_count);
+      return;
+    }
     if (block_reduction && reduce_whole_axes(residual_feature)) return;
     reduce_by_gather();
+  }
+
+  // A rule whose sets hold several tuples, beside other rules of several tuples, is worth
+  // folding by set id when an estimate needs only the interval: each image is then the product
+  // of the other rules' sets, read from a table over (its set id, the other residual features)
+  // that holds the min and max over the set (and the fixed tuples) once. A window on two axes,
+  // `abs(old.x - new.x) <= 20` and the same for y, reads 41 values per pair instead of 1,681.
+  // The rule with the largest average set is taken when the reads it saves (per pair, and by the
+  // table's first touch) are at least half of them, and the table has at most one entry per
+  // target pair or per four source pairs.
+  std::optional<size_t> choose_keyed_fold(const std::vector<bool>& fixed, bool force) const {
+    const auto& rules = source_.rules;
+    const PairLayout& layout = *source_.layout;
+    size_t several = 0;  // rules (not fixed) with a set of several tuples
+    for (size_t r = 0; r < rules.size(); ++r)
+      if (!fixed[r] && std::any_of(rules[r].sets.begin(), rules[r].sets.end(),
+                                   [](const auto set) { return set.size() > 1; }))
+        ++several;
+    if (several < 2) return std::nullopt;
+    std::vector<long double> mean_size(rules.size(), 1);  // over the projections
+    long double per_pair = 1;
+    for (size_t r = 0; r < rules.size(); ++r) {
+      if (fixed[r]) {
+        per_pair *= static_cast<long double>(rules[r].sets[0].size());
+        continue;
+      }
+      if (rules[r].set_of_projection.empty()) continue;
+      uint64_t over_projections = 0;
+      for (const uint32_t id : rules[r].set_of_projection)
+        over_projections += rules[r].sets[id].size();
+      mean_size[r] = static_cast<long double>(over_projections) /
+                     static_cast<long double>(rules[r].set_of_projection.size());
+      per_pair *= std::max<long double>(mean_size[r], 1);
+    }
+    std::optional<size_t> best;
+    for (size_t r = 0; r < rules.size(); ++r) {
+      if (fixed[r] || mean_size[r] < 2) continue;
+      if (!best || mean_size[r] > mean_size[*best]) best = r;
+    }
+    if (!best) return std::nullopt;
+    // The table: every set of the rule at every tuple of the other residual features.
+    uint64_t others = 1;
+    for (size_t r = 0; r < rules.size(); ++r)
+      if (!fixed[r] && r != *best)
+        for (size_t f : rules[r].old_features) others = saturating_product(others, layout.sizes[f]);
+    const uint64_t entries = saturating_product(others, rules[*best].sets.size());
+    // 16 bytes an entry: at most the output's bytes per target pair, or half the source's.
+    if (entries > std::max(target_.pair_count, layout.pair_count / 4)) return std::nullopt;
+    long double over_sets = 0;
+    for (const auto set : rules[*best].sets) over_sets += static_cast<long double>(set.size());
+    long double fixed_tuples = 1;
+    for (size_t r = 0; r < rules.size(); ++r)
+      if (fixed[r]) fixed_tuples *= static_cast<long double>(rules[r].sets[0].size());
+    const auto pairs = static_cast<long double>(target_.pair_count);
+    const long double before = pairs * per_pair;
+    const long double after = pairs * per_pair / mean_size[*best] +
+                              static_cast<long double>(others) * over_sets * fixed_tuples +
+                              static_cast<long double>(entries);
+    if (!force && 2 * after > before) return std::nullopt;
+    return best;
+  }
+
+  // The keyed fold's table: at compact index id * other_count + c, the min and max over set id
+  // of rule `keyed` and the fixed tuples, at the other residual features' tuple c.
+  void reduce_keyed(size_t keyed, uint64_t other_count) {
+    const PairLayout& layout = *source_.layout;
+    const RuleValueSets& rule = source_.rules[keyed];
+    const std::vector<size_t>& others = residual_features_;  // without the keyed rule's
+    const std::vector<uint64_t> fixed = fixed_offsets();
+    const double* q = source_.q.data();
+    tbb::parallel_for(tbb::blocked_range<uint64_t>(0, compact_count_, 256),
+                      [&](const tbb::blocked_range<uint64_t>& range) {
+                        for (uint64_t c = range.begin(); c != range.end(); ++c) {
+                          const auto set = rule.sets[c / other_count];
+                          if (set.empty()) {  // never read: the pair is uncovered
+                            min_table_[c] = max_table_[c] = kNaN;
+                            continue;
+                          }
+                          uint64_t base = 0, rest = c % other_count;
+                          for (size_t i = others.size(); i-- > 0;) {
+                            base += rest % layout.sizes[others[i]] * layout.strides[others[i]];
+                            rest /= layout.sizes[others[i]];
+                          }
+                          TotalOrderRange values(q[base + set[0] + fixed[0]],
+                                                 q[base + set[0] + fixed[0]]);
+                          for (const uint64_t s : set)
+                            for (const uint64_t f : fixed)
+                              values.add(q[base + s + f], q[base + s + f]);
+                          min_table_[c] = values.min();
+                          max_table_[c] = values.max();
+                        }
+                      });
   }
 
   // When the fixed tuples are every tuple of one run of consecutive source features, the source
@@ -1664,7 +1779,9 @@ struct EngineStream::Impl {
       const bool image_estimates =
           sources.size() == 1 && !estimate_from_interval_only(options.estimate);
       for (const EngineSource& source : sources)
-        plans.push_back(std::make_unique<SourcePlan>(source, target, tuning, image_estimates));
+        plans.push_back(
+            std::make_unique<SourcePlan>(source, target, tuning, image_estimates,
+                                         estimate_from_interval_only(options.estimate)));
       if (image_estimates && !plans[0]->points()) plans[0]->build_estimates(options.estimate);
     });
     points =

@@ -12,6 +12,10 @@
 //    reshaped blocks with Eigen when the fixed tuples are whole axes), so a key's min/max
 //    enumerates only the other rules' products; when those tuples are few and the other
 //    rules' images single tuples, they are folded per pair instead (no table to build);
+//  - where an image is the product of several rules' multi-tuple sets (a window on two axes) and
+//    the estimate needs only the interval, the rule with the largest sets is folded by set id
+//    into min/max tables over (its set id, the other residual features), so a pair reads only the
+//    other rules' product;
 //  - when keys repeat (fewer than pair_count / min_reuse of them), or when the values read per
 //    key are min_reuse times fewer than those read per pair (large images: a capped sensor),
 //    every key's interval is computed once, in parallel, into a dense array indexed by the key;
@@ -111,6 +115,10 @@ struct EngineTuning {
   // pass over the source and 16 / (fixed tuples) bytes per source pair). 0: always tables, as
   // for mean and median from one source (their per-image estimates index the tables).
   uint64_t max_fold_per_pair = 8;
+  // Fold a rule's sets by set id (SourcePlan::choose_keyed_fold) whenever it is allowed (an
+  // estimate from the interval, two rules of several tuples, a table small enough), not only
+  // where it saves reads. Needs reduce_fixed_rules.
+  bool force_keyed_fold = false;
   // Key every source by its projection onto the new features its rules read, instead of by its
   // combination of set ids (the fallback when that product exceeds the target pairs).
   bool force_projection_keys = false;
