@@ -1009,7 +1009,6 @@ bool CandidateSolver::reads_slots(int index) const {
 // Children come before their parents in nodes_, so each fixed node is made from its fixed
 // children's boxes.
 void CandidateSolver::fix_nodes() {
-  std::vector<std::optional<Fixed>> fixed(nodes_.size());
   for (size_t k = 0; k < nodes_.size(); ++k) {
     if (reads_slots(int(k))) continue;
     Fixed f;
