@@ -1007,17 +1007,16 @@ bool CandidateSolver::reads_slots(int index) const {
 }
 
 // Children come before their parents in nodes_, so each fixed node is made from its fixed
-// children's boxes.
+// children's boxes (a node not made yet is evaluated as before).
 void CandidateSolver::fix_nodes() {
+  fixed_.assign(nodes_.size(), std::nullopt);
   for (size_t k = 0; k < nodes_.size(); ++k) {
     if (reads_slots(int(k))) continue;
     Fixed f;
     f.ok = eval(int(k), nullptr, f.boxes);
     if (f.ok && domains_.size() == 1) disjoint_ranges(f.boxes);
-    fixed_.resize(k + 1);  // the nodes before k, for eval() of the ones after
     fixed_[k] = std::move(f);
   }
-  fixed_.resize(nodes_.size());
 }
 
 bool CandidateSolver::side(int node, const int64_t* slots, WideBoxes& own,
@@ -1108,9 +1107,11 @@ bool CandidateSolver::eval(int index, const int64_t* slots, WideBoxes& out) cons
     const auto is_whole = [&](const WideBoxes& boxes) {
       return boxes.size() == 1 && boxes[0] == whole();
     };
-    const auto take = [&](const WideBoxes* boxes) {
-      if (boxes == &own_a || boxes == &own_b) {
-        out = std::move(*const_cast<WideBoxes*>(boxes));
+    const auto take = [&](const WideBoxes* boxes) {  // moved when it is this call's own
+      if (boxes == &own_a) {
+        out = std::move(own_a);
+      } else if (boxes == &own_b) {
+        out = std::move(own_b);
       } else {
         out = *boxes;
       }

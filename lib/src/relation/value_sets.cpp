@@ -576,7 +576,8 @@ std::optional<HiddenClasses> hidden_classes(const Rule& rule,
 // Fills vs (the rule's projections over new features of `new_sizes`) as fill() would with
 // compute, by computing only the first tuple of each class of the hidden features: the same
 // sets, with ids in order of first appearance. False when a computation throws (the caller
-// then fills vs in full, to meet the error where the full enumeration does).
+// then fills vs in full, to meet the error where the full enumeration does), but for the memory
+// budget, which it passes on.
 template <class Compute>
 bool fill_by_classes(RuleValueSets& vs, const std::vector<uint64_t>& new_sizes,
                      const HiddenClasses& hidden, uint64_t work, tbb::task_arena& arena,
@@ -604,6 +605,8 @@ bool fill_by_classes(RuleValueSets& vs, const std::vector<uint64_t>& new_sizes,
           compute(p, full, set);
         },
         singleton_stride, singleton_count);
+  } catch (const ImagesTooLarge&) {
+    throw;  // the full enumeration holds the same distinct sets: it would pass the budget too
   } catch (...) {
     return false;
   }
