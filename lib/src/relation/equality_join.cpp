@@ -491,7 +491,6 @@ bool tabulate_by_join(const Rule& rule, const EqualitySides& sides,
     }
     step_digits(new_digits.data(), new_sizes);
   }
-  vs.sets.shrink_to_fit();
   return true;
 }
 

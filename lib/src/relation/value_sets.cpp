@@ -147,7 +147,6 @@ void fill(RuleValueSets& vs, const std::vector<uint64_t>& new_sizes, uint64_t wo
   }
   computed.clear();
   merging.clear();
-  vs.sets.shrink_to_fit();
 }
 
 // Calls visit(offset) for every old tuple of `box` (a range of values per old feature), the
@@ -349,7 +348,6 @@ void fill_table(RuleValueSets& vs, const Rule& rule, const OldFeatures& old) {
     }
     vs.set_of_projection[p] = table.intern(set, hash_set(set));
   }
-  vs.sets.shrink_to_fit();
 }
 
 // A `same` rule's sets. Equality is injective: each matched new value has a singleton set of its

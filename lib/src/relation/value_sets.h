@@ -55,10 +55,6 @@ class ValueSetList {
     begin_.reserve(sets + 1);
     offsets_.reserve(offsets);
   }
-  void shrink_to_fit() {
-    begin_.shrink_to_fit();
-    offsets_.shrink_to_fit();
-  }
   // The offsets of every set together.
   size_t offset_count() const { return offsets_.size(); }
   bool operator==(const ValueSetList&) const = default;
