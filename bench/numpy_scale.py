@@ -116,14 +116,15 @@ def migrate(shape, old):
         t = old.reshape(old.shape[0], 4, 4)
         lo, hi = t.min(axis=2), t.max(axis=2)
         return midrange(lo, hi), lo, hi
-    if shape == "window2d":  # x and y each read within 20 of the new value, one axis at a time
-        side = 1 << (((old.shape[0]).bit_length() - 1) // 2)
-        t = old.reshape(side, -1, actions)
+    if shape in ("window2d", "window3d"):  # each axis within 20 of the new value, one at a time
+        axes = 2 if shape == "window2d" else 3
+        side = 1 << (((old.shape[0]).bit_length() - 1) // axes)
+        t = old.reshape((side,) * (axes - 1) + (-1, actions))
         out = []
         for f, fill in ((np.min, np.inf), (np.max, -np.inf)):
             r = t
-            for axis in (1, 0):
-                pad = [(0, 0)] * 3
+            for axis in reversed(range(axes)):
+                pad = [(0, 0)] * (axes + 1)
                 pad[axis] = (20, 20)
                 r = f(sliding_window_view(np.pad(r, pad, constant_values=fill), 41, axis=axis),
                       axis=-1)

@@ -54,6 +54,10 @@ Shapes (N target pairs, N a power of two >= 2^16):
   window2d    a noisier position on two axes: old and new (x: S, y: S | c: 4) with S*S = N/4;
               x: abs(old.x - new.x) <= 20, y: abs(old.y - new.y) <= 20, c: same. Every
               image holds up to 41 x 41 old pairs; numpy folds the axes one at a time.
+  window3d    a noisier position on three axes: old and new (x: S, y: S, z: N/4/S^2 | c: 4)
+              with S = 2^floor(log2(N/4)/3); x, y and z each within 20 of the new value
+              (`abs(old.x - new.x) <= 20`), c: same. Every image holds up to 41^3 old pairs;
+              numpy folds the axes one at a time.
   any16       an old feature of 16 values the new controller lost: old (a: 64, b: N/256, d: 16 |
               c: 4), new (a, b | c: 4); d: {"any": true}. The source is 16 times the target, so
               at most 2^24 target pairs fit the 2^28 limit.
@@ -195,6 +199,13 @@ def case(shape, pairs):
         new = schema("scale_new", [("x", side), ("y", pairs // 4 // side)], [("c", 4)])
         rules = [{"old": "x", "where": "abs(old.x - new.x) <= 20"},
                  {"old": "y", "where": "abs(old.y - new.y) <= 20"}, {"old": "c", "same": "c"}]
+    elif shape == "window3d":
+        side = 1 << (((pairs // 4).bit_length() - 1) // 3)
+        sizes = [("x", side), ("y", side), ("z", pairs // 4 // side // side)]
+        old = schema("scale_old", sizes, [("c", 4)])
+        new = schema("scale_new", sizes, [("c", 4)])
+        rules = [{"old": v, "where": f"abs(old.{v} - new.{v}) <= 20"} for v in "xyz"]
+        rules.append({"old": "c", "same": "c"})
     elif shape == "any16":
         b = pairs // 256
         old = schema("scale_old", [("a", 64), ("b", b), ("d", 16)], [("c", 4)])

@@ -309,6 +309,9 @@ rc::Gen<EngineTuning> gen_tuning() {
     tuning.reduce_fixed_rules = *rc::gen::arbitrary<bool>();
     tuning.block_reduction = *rc::gen::arbitrary<bool>();
     tuning.force_keyed_fold = *rc::gen::arbitrary<bool>();
+    // 1: one rule folded by set id at most; 2: a fold of a fold.
+    tuning.max_keyed_folds = *rc::gen::element<size_t>(0, 1, 2, SIZE_MAX);
+    tuning.fold_tile = *rc::gen::element<uint64_t>(1, 3, 256);
     // 0: every fold into tables; 2: per pair where there are two fixed tuples (`any` over a
     // feature of two values); 1 << 30: per pair wherever the other sets are single tuples.
     tuning.max_fold_per_pair = *rc::gen::element<uint64_t>(0, 2, 8, uint64_t{1} << 30);
@@ -492,6 +495,59 @@ RC_GTEST_PROP(EngineCore, EqualsBruteForceWithRulesAcrossTheRowSplit, ()) {
   if (*rc::gen::arbitrary<bool>()) tuning.min_reuse = uint64_t{1} << 30;
   check_benchmark_shaped_case(*gen_benchmark_shaped_case(*rc::gen::arbitrary<bool>(), true),
                               tuning);
+}
+
+// A window on two to four axes (`abs(old.f - new.f) <= w_f`, the new feature up to two values
+// wider, whose outer values may relate to nothing), sometimes beside an `any` feature and a
+// broadcast one, on 1-2 sources: the rules of several tuples that the folds by set id take
+// in turn, one of them or a fold of a fold.
+RC_GTEST_PROP(EngineCore, EqualsBruteForceOnWindowsOnSeveralAxes, ()) {
+  const size_t axes = *full_range<size_t>(2, 5);
+  std::vector<uint64_t> old_sizes, new_sizes, widths;
+  for (size_t f = 0; f < axes; ++f) {
+    old_sizes.push_back(*full_range<uint64_t>(1, 7));
+    new_sizes.push_back(old_sizes.back() + *full_range<uint64_t>(0, 3));
+    widths.push_back(*full_range<uint64_t>(0, 3));
+  }
+  const bool broadcast = *rc::gen::arbitrary<bool>();
+  std::vector<uint64_t> target_sizes = new_sizes;
+  if (broadcast) target_sizes.push_back(2);
+  HandCase c;
+  c.target = PairLayout::mixed_radix(target_sizes);
+  const int source_count = *full_range(1, 3);
+  for (int s = 0; s < source_count; ++s) {
+    HandSource source;
+    // The `any` feature anywhere in the old layout: a fold's run of consecutive tuples stops
+    // before it.
+    const uint64_t any_size = *rc::gen::element<uint64_t>(1, 2, 3);
+    const size_t any_at = *full_range<size_t>(0, axes + 1);
+    std::vector<uint64_t> sizes = old_sizes;
+    if (any_size > 1) sizes.insert(sizes.begin() + std::ptrdiff_t(any_at), any_size);
+    source.layout = PairLayout::mixed_radix(sizes);
+    for (size_t f = 0; f < axes; ++f) {
+      const size_t old_feature = any_size > 1 && f >= any_at ? f + 1 : f;
+      const uint64_t stride = source.layout.strides[old_feature];
+      source.rules.push_back(one_feature_rule(c.target, f, old_feature, [&](uint64_t v) {
+        std::vector<uint64_t> set;
+        for (uint64_t d = 0; d < old_sizes[f]; ++d)
+          if (d + widths[f] >= v && d <= v + widths[f]) set.push_back(d * stride);
+        return set;
+      }));
+    }
+    if (any_size > 1) {
+      RuleValueSets any;
+      any.old_features = {any_at};
+      any.sets = {all_tuples(source.layout, {any_at})};
+      any.set_of_projection = {0};
+      source.rules.push_back(any);
+    }
+    source.q = *rc::gen::container<std::vector<double>>(
+        source.layout.pair_count,
+        rc::gen::oneOf(rc::gen::element(0.0, -0.0, 1.0, -1.0, 2.5), gen_q_value()));
+    c.sources.push_back(std::move(source));
+  }
+  RC_CLASSIFY(axes > 2, "three or four axes");
+  check_benchmark_shaped_case(c, *gen_tuning());
 }
 
 // A statistics-only run (a dry run: no output array) gives the statistics of `full`, bit for bit.

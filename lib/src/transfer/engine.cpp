@@ -115,15 +115,14 @@ class SourcePlan {
  public:
   // image_estimates: build_estimates() will be called (its folded estimates are indexed by the
   // tables' compact index, so the rules are not folded per pair).
-  // intervals_only: the estimate needs no image values (min, max, midrange), so a rule's sets
-  // may be folded by set id (choose_keyed_fold).
+  // intervals_only: the estimate needs no image values (min, max, midrange), so rules' sets
+  // may be folded by set id (choose_keyed_folds).
   SourcePlan(const EngineSource& source, const PairLayout& target, const EngineTuning& tuning,
              bool image_estimates, bool intervals_only)
       : source_(source), target_(target) {
     choose_key(tuning);
     if (tuning.reduce_fixed_rules)
-      build_reduction(tuning.block_reduction, image_estimates ? 0 : tuning.max_fold_per_pair,
-                      intervals_only, tuning.force_keyed_fold);
+      build_reduction(tuning, image_estimates ? 0 : tuning.max_fold_per_pair, intervals_only);
     if (residual_.empty() && reduced_.empty()) {  // no reduction: the residual is every rule
       for (size_t r = 0; r < source.rules.size(); ++r) residual_.push_back(r);
     }
@@ -391,8 +390,7 @@ class SourcePlan {
   // ("residual") source features, indexed compactly (mixed radix over the residual features),
   // or, when there are at most max_per_pair fixed tuples and the residual sets are single
   // tuples, per pair (range_at() over the fixed offsets; the residual offsets stay the source's).
-  void build_reduction(bool block_reduction, uint64_t max_per_pair, bool intervals_only,
-                       bool force_keyed) {
+  void build_reduction(const EngineTuning& tuning, uint64_t max_per_pair, bool intervals_only) {
     const auto& rules = source_.rules;
     const PairLayout& layout = *source_.layout;
     std::vector<bool> reduced(rules.size(), false);
@@ -401,10 +399,11 @@ class SourcePlan {
       reduced[r] = rules[r].sets.size() == 1 && rules[r].sets[0].size() > 1;
       any = any || reduced[r];
     }
-    const std::optional<size_t> keyed =
-        intervals_only ? choose_keyed_fold(reduced, force_keyed) : std::nullopt;
-    if (!any && !keyed) return;
-    const size_t keyed_rule = keyed.value_or(SIZE_MAX);
+    const std::vector<size_t> keyed =
+        intervals_only ? choose_keyed_folds(reduced, tuning) : std::vector<size_t>{};
+    if (!any && keyed.empty()) return;
+    std::vector<bool> is_keyed(rules.size(), false);
+    for (size_t r : keyed) is_keyed[r] = true;
     reduced_ = reduced;
     for (size_t r = 0; r < rules.size(); ++r)
       if (!reduced[r]) residual_.push_back(r);
@@ -412,7 +411,7 @@ class SourcePlan {
     for (size_t r : residual_)
       for (const auto set : rules[r].sets) singletons = singletons && set.size() <= 1;
     if (std::vector<uint64_t> fixed = fixed_offsets();
-        !keyed && singletons && fixed.size() <= max_per_pair) {
+        keyed.empty() && singletons && fixed.size() <= max_per_pair) {
       fixed_ = std::move(fixed);
       min_q_ = max_q_ = nullptr;
       return;
@@ -420,7 +419,7 @@ class SourcePlan {
 
     std::vector<bool> residual_feature(layout.sizes.size(), false);
     for (size_t r : residual_)
-      if (r != keyed_rule)
+      if (!is_keyed[r])
         for (size_t f : rules[r].old_features) residual_feature[f] = true;
     residual_features_.clear();
     for (size_t f = 0; f < layout.sizes.size(); ++f)
@@ -432,18 +431,22 @@ class SourcePlan {
       compact_stride[f] = compact_count;
       compact_count *= layout.sizes[f];
     }
-    // A keyed rule's set id is the compact index's first digit, above the other residual rules'.
-    const uint64_t other_count = compact_count;
-    if (keyed) compact_count *= rules[keyed_rule].sets.size();
+    // The keyed rules' set ids are the compact index's first digits (the last keyed rule's
+    // fastest), above the other residual rules' tuple.
+    std::vector<uint64_t> id_weight(rules.size(), 0);
+    for (size_t k = keyed.size(); k-- > 0;) {
+      id_weight[keyed[k]] = compact_count;
+      compact_count *= rules[keyed[k]].sets.size();
+    }
     compact_count_ = compact_count;
     // Re-express the residual rules' offsets in the compact index.
     compact_sets_.resize(rules.size());
     for (size_t r : residual_) {
-      if (r == keyed_rule) {
+      if (is_keyed[r]) {
         for (uint64_t id = 0; id < rules[r].sets.size(); ++id)
           compact_sets_[r].push_back(rules[r].sets[id].empty()
                                          ? std::vector<uint64_t>{}
-                                         : std::vector<uint64_t>{id * other_count});
+                                         : std::vector<uint64_t>{id * id_weight[r]});
         continue;
       }
       for (const auto& set : rules[r].sets) {
@@ -465,23 +468,27 @@ class SourcePlan {
     advise_huge_pages(max_table_.get(), compact_count * sizeof(double));
     min_q_ = min_table_.get();
     max_q_ = max_table_.get();
-    if (keyed) {
-      reduce_keyed(keyed_rule, other_count);
+    if (!keyed.empty()) {
+      reduce_keyed(keyed, tuning.fold_tile);
       return;
     }
-    if (block_reduction && reduce_whole_axes(residual_feature)) return;
+    if (tuning.block_reduction && reduce_whole_axes(residual_feature)) return;
     reduce_by_gather();
   }
 
-  // A rule whose sets hold several tuples, beside other rules of several tuples, is worth
-  // folding by set id when an estimate needs only the interval: each image is then the product
-  // of the other rules' sets, read from a table over (its set id, the other residual features)
-  // that holds the min and max over the set (and the fixed tuples) once. A window on two axes,
-  // `abs(old.x - new.x) <= 20` and the same for y, reads 41 values per pair instead of 1,681.
-  // The rule with the largest average set is taken when the reads it saves (per pair, and by the
-  // table's first touch) are at least half of them, and the table has at most one entry per
-  // target pair or per four source pairs.
-  std::optional<size_t> choose_keyed_fold(const std::vector<bool>& fixed, bool force) const {
+  // Rules whose sets hold several tuples, beside other rules of several tuples, are worth
+  // folding by set id when an estimate needs only the interval, as numpy folds a window one axis
+  // at a time: the first keyed rule's sets are folded into a table over (its set id, the other
+  // features), that table's entries by the second keyed rule's sets into one over (both ids, the
+  // remaining features), and so on (reduce_keyed). Each image is then the product of the other
+  // rules' sets, read from the last table. A window on three axes, `abs(old.x - new.x) <= 20`
+  // and the same for y and z, reads one value per pair instead of 41^3, and each table costs 41
+  // reads per entry. Rules are taken by their average set, largest first, as long as each table
+  // has at most one entry per target pair or per four source pairs; the number of them is the one
+  // that reads least (per pair, in the tables' folds and by their first touch), taken when that is
+  // at most half the reads without a fold (any allowed number when forced).
+  std::vector<size_t> choose_keyed_folds(const std::vector<bool>& fixed,
+                                         const EngineTuning& tuning) const {
     const auto& rules = source_.rules;
     const PairLayout& layout = *source_.layout;
     size_t several = 0;  // rules (not fixed) with a set of several tuples
@@ -489,12 +496,13 @@ class SourcePlan {
       if (!fixed[r] && std::any_of(rules[r].sets.begin(), rules[r].sets.end(),
                                    [](const auto set) { return set.size() > 1; }))
         ++several;
-    if (several < 2) return std::nullopt;
+    if (several < 2) return {};
     std::vector<long double> mean_size(rules.size(), 1);  // over the projections
-    long double per_pair = 1;
+    long double per_pair = 1, fixed_tuples = 1;
     for (size_t r = 0; r < rules.size(); ++r) {
       if (fixed[r]) {
         per_pair *= static_cast<long double>(rules[r].sets[0].size());
+        fixed_tuples *= static_cast<long double>(rules[r].sets[0].size());
         continue;
       }
       if (rules[r].set_of_projection.empty()) continue;
@@ -505,64 +513,196 @@ class SourcePlan {
                      static_cast<long double>(rules[r].set_of_projection.size());
       per_pair *= std::max<long double>(mean_size[r], 1);
     }
-    std::optional<size_t> best;
-    for (size_t r = 0; r < rules.size(); ++r) {
-      if (fixed[r] || mean_size[r] < 2) continue;
-      if (!best || mean_size[r] > mean_size[*best]) best = r;
-    }
-    if (!best) return std::nullopt;
-    // The table: every set of the rule at every tuple of the other residual features.
-    uint64_t others = 1;
+    std::vector<size_t> order;
     for (size_t r = 0; r < rules.size(); ++r)
-      if (!fixed[r] && r != *best)
-        for (size_t f : rules[r].old_features) others = saturating_product(others, layout.sizes[f]);
-    const uint64_t entries = saturating_product(others, rules[*best].sets.size());
+      if (!fixed[r] && mean_size[r] >= 2) order.push_back(r);
+    std::stable_sort(order.begin(), order.end(),
+                     [&](size_t a, size_t b) { return mean_size[a] > mean_size[b]; });
+    if (order.size() > tuning.max_keyed_folds) order.resize(tuning.max_keyed_folds);
+    // The tuples of the features that no keyed rule has folded yet (fixed rules' aside).
+    uint64_t rest = 1;
+    for (size_t r = 0; r < rules.size(); ++r)
+      if (!fixed[r])
+        for (size_t f : rules[r].old_features) rest = saturating_product(rest, layout.sizes[f]);
     // 16 bytes an entry: at most the output's bytes per target pair, or half the source's.
-    if (entries > std::max(target_.pair_count, layout.pair_count / 4)) return std::nullopt;
-    long double over_sets = 0;
-    for (const auto set : rules[*best].sets) over_sets += static_cast<long double>(set.size());
-    long double fixed_tuples = 1;
-    for (size_t r = 0; r < rules.size(); ++r)
-      if (fixed[r]) fixed_tuples *= static_cast<long double>(rules[r].sets[0].size());
+    const uint64_t max_entries = std::max(target_.pair_count, layout.pair_count / 4);
     const auto pairs = static_cast<long double>(target_.pair_count);
     const long double before = pairs * per_pair;
-    const long double after = pairs * per_pair / mean_size[*best] +
-                              static_cast<long double>(others) * over_sets * fixed_tuples +
-                              static_cast<long double>(entries);
-    if (!force && 2 * after > before) return std::nullopt;
-    return best;
+    long double folds = 0, folded_mean = 1;
+    uint64_t ids = 1;  // the combinations of the keyed rules' set ids so far
+    size_t best = 0, allowed = 0;
+    long double best_reads = before;
+    for (size_t k = 0; k < order.size(); ++k) {
+      const RuleValueSets& rule = rules[order[k]];
+      for (size_t f : rule.old_features) rest /= layout.sizes[f];
+      const uint64_t entries = saturating_product(saturating_product(ids, rule.sets.size()), rest);
+      if (entries > max_entries) break;
+      long double over_sets = 0;
+      for (const auto set : rule.sets) over_sets += static_cast<long double>(set.size());
+      folds += static_cast<long double>(ids) * static_cast<long double>(rest) * over_sets *
+                   (k == 0 ? fixed_tuples : 1) +
+               static_cast<long double>(entries);
+      folded_mean *= mean_size[order[k]];
+      ids = saturating_product(ids, rule.sets.size());
+      allowed = k + 1;
+      const long double reads = pairs * per_pair / folded_mean + folds;
+      if (reads < best_reads) {
+        best_reads = reads;
+        best = k + 1;
+      }
+    }
+    if (tuning.force_keyed_fold)
+      best = allowed;
+    else if (2 * best_reads > before)
+      best = 0;
+    order.resize(best);
+    return order;
   }
 
-  // The keyed fold's table: at compact index id * other_count + c, the min and max over set id
-  // of rule `keyed` and the fixed tuples, at the other residual features' tuple c.
-  void reduce_keyed(size_t keyed, uint64_t other_count) {
-    const PairLayout& layout = *source_.layout;
-    const RuleValueSets& rule = source_.rules[keyed];
-    const std::vector<size_t>& others = residual_features_;  // without the keyed rule's
-    const std::vector<uint64_t> fixed = fixed_offsets();
-    const double* q = source_.q.data();
-    tbb::parallel_for(tbb::blocked_range<uint64_t>(0, compact_count_, 256),
+  // The most entries of a fold by set id that a task folds together (reduce_keyed).
+  static constexpr uint64_t kMaxFoldTile = 256;
+
+  // One fold of reduce_keyed: entry e = (before * sets.size() + id) * rest + t of (lo, hi) is the
+  // min and max over s in sets[id] and f in fixed of the previous table (from_lo, from_hi) at
+  // before * previous_rest + s + f + (t's tuple of `features` in previous_stride). The last
+  // `run` tuples of the rest (of the features after every one the fold reads) are consecutive
+  // in both tables.
+  struct KeyedFold {
+    std::span<const uint64_t> sizes;   // the source features'
+    std::span<const size_t> features;  // the rest's, ascending
+    std::span<const uint64_t> previous_stride;
+    uint64_t previous_rest, before_count, rest, run, tile;
+    const ValueSetList& sets;
+    std::span<const uint64_t> fixed;
+    const double *from_lo, *from_hi;
+    double *lo, *hi;
+  };
+
+  // A task folds a tile of consecutive entries for every set id in turn, so that consecutive
+  // ids' overlapping sets (a window's) find the previous table's rows of the tile in the cache.
+  static void fold_by_tiles(const KeyedFold& fold) {
+    const uint64_t set_count = fold.sets.size(), runs = fold.rest / fold.run;
+    const uint64_t tiles_per_run = (fold.run + fold.tile - 1) / fold.tile;
+    tbb::parallel_for(tbb::blocked_range<uint64_t>(0, fold.before_count * runs * tiles_per_run, 1),
                       [&](const tbb::blocked_range<uint64_t>& range) {
-                        for (uint64_t c = range.begin(); c != range.end(); ++c) {
-                          const auto set = rule.sets[c / other_count];
-                          if (set.empty()) {  // never read: the pair is uncovered
-                            min_table_[c] = max_table_[c] = kNaN;
-                            continue;
+                        std::array<int64_t, kMaxFoldTile> lo_key, hi_key;
+                        for (uint64_t task = range.begin(); task != range.end(); ++task) {
+                          const uint64_t before = task / tiles_per_run / runs;
+                          const uint64_t first = task / tiles_per_run % runs * fold.run +
+                                                 task % tiles_per_run * fold.tile;
+                          const uint64_t length = std::min(fold.tile, fold.run - first % fold.run);
+                          uint64_t base = before * fold.previous_rest, t = first;
+                          for (size_t i = fold.features.size(); i-- > 0;) {
+                            const size_t f = fold.features[i];
+                            base += t % fold.sizes[f] * fold.previous_stride[f];
+                            t /= fold.sizes[f];
                           }
-                          uint64_t base = 0, rest = c % other_count;
-                          for (size_t i = others.size(); i-- > 0;) {
-                            base += rest % layout.sizes[others[i]] * layout.strides[others[i]];
-                            rest /= layout.sizes[others[i]];
+                          for (uint64_t id = 0; id < set_count; ++id) {
+                            const uint64_t e = (before * set_count + id) * fold.rest + first;
+                            const auto set = fold.sets[id];
+                            if (set.empty()) {  // never read: the pair is uncovered
+                              std::fill_n(fold.lo + e, length, kNaN);
+                              std::fill_n(fold.hi + e, length, kNaN);
+                              continue;
+                            }
+                            std::fill_n(lo_key.begin(), length, INT64_MAX);
+                            std::fill_n(hi_key.begin(), length, INT64_MIN);
+                            for (const uint64_t s : set)
+                              for (const uint64_t f : fold.fixed) {
+                                const double* from_lo = fold.from_lo + base + s + f;
+                                const double* from_hi = fold.from_hi + base + s + f;
+                                for (uint64_t j = 0; j < length; ++j) {
+                                  lo_key[j] = std::min(lo_key[j], total_order_key(from_lo[j]));
+                                  hi_key[j] = std::max(hi_key[j], total_order_key(from_hi[j]));
+                                }
+                              }
+                            for (uint64_t j = 0; j < length; ++j) {
+                              fold.lo[e + j] = from_total_order_key(lo_key[j]);
+                              fold.hi[e + j] = from_total_order_key(hi_key[j]);
+                            }
                           }
-                          TotalOrderRange values(q[base + set[0] + fixed[0]],
-                                                 q[base + set[0] + fixed[0]]);
-                          for (const uint64_t s : set)
-                            for (const uint64_t f : fixed)
-                              values.add(q[base + s + f], q[base + s + f]);
-                          min_table_[c] = values.min();
-                          max_table_[c] = values.max();
                         }
                       });
+  }
+
+  // The folds by set id (choose_keyed_folds) of rules keyed[0], keyed[1], ... in turn. Fold k's
+  // table holds, at index (the set ids of keyed[0..k], the last fastest) * rest + t, the min and
+  // max of the previous fold's entries (for k = 0, of the source values, the fixed tuples
+  // included) over keyed[k]'s set, at tuple t of the features no keyed rule up to k reads (fixed
+  // rules' aside; mixed radix in layout order, the last fastest). The last fold's table is the
+  // compact index's (min_table_, max_table_).
+  void reduce_keyed(const std::vector<size_t>& keyed, uint64_t max_tile) {
+    const PairLayout& layout = *source_.layout;
+    const auto& rules = source_.rules;
+    const std::vector<uint64_t> fixed = fixed_offsets();
+    std::vector<bool> unfolded(layout.sizes.size(), false);
+    for (size_t r = 0; r < rules.size(); ++r)
+      if (reduced_.empty() || !reduced_[r])
+        for (size_t f : rules[r].old_features) unfolded[f] = true;
+    // The previous fold's table and each feature's stride in its index (the source's first).
+    std::vector<uint64_t> previous_stride = layout.strides;
+    uint64_t previous_rest = 0;  // the previous table's tuples per combination of ids
+    std::unique_ptr<double[]> previous_min, previous_max;
+    uint64_t ids = 1;
+    for (size_t k = 0; k < keyed.size(); ++k) {
+      const RuleValueSets& rule = rules[keyed[k]];
+      for (size_t f : rule.old_features) unfolded[f] = false;
+      // This fold's rest: the unfolded features, their sizes and strides in this table's index.
+      std::vector<size_t> features;
+      for (size_t f = 0; f < layout.sizes.size(); ++f)
+        if (unfolded[f]) features.push_back(f);
+      std::vector<uint64_t> stride(layout.sizes.size(), 0);
+      uint64_t rest = 1;
+      for (size_t i = features.size(); i-- > 0;) {
+        stride[features[i]] = rest;
+        rest *= layout.sizes[features[i]];
+      }
+      // The rule's sets as offsets in the previous table's index.
+      ValueSetList sets;
+      for (const auto set : rule.sets) {
+        std::vector<uint64_t> moved;
+        moved.reserve(set.size());
+        for (uint64_t offset : set) {
+          uint64_t m = 0;
+          for (size_t f : rule.old_features)
+            m += offset / layout.strides[f] % layout.sizes[f] * previous_stride[f];
+          moved.push_back(m);
+        }
+        sets.push_back(moved);
+      }
+      const uint64_t entries = ids * rule.sets.size() * rest;
+      const bool last = k + 1 == keyed.size();
+      std::unique_ptr<double[]> min_table, max_table;
+      if (!last) {
+        min_table = std::make_unique_for_overwrite<double[]>(entries);
+        max_table = std::make_unique_for_overwrite<double[]>(entries);
+        advise_huge_pages(min_table.get(), entries * sizeof(double));
+        advise_huge_pages(max_table.get(), entries * sizeof(double));
+      }
+      double* const lo = last ? min_table_.get() : min_table.get();
+      double* const hi = last ? max_table_.get() : max_table.get();
+      assert(!last || entries == compact_count_);
+      size_t last_read = 0;  // the last feature this fold reads (the fixed rules' at first)
+      for (size_t f : rule.old_features) last_read = std::max(last_read, f);
+      if (k == 0)
+        for (size_t r = 0; r < rules.size(); ++r)
+          if (!reduced_.empty() && reduced_[r])
+            for (size_t f : rules[r].old_features) last_read = std::max(last_read, f);
+      uint64_t run = 1;
+      for (size_t i = features.size(); i-- > 0 && features[i] > last_read;)
+        run *= layout.sizes[features[i]];
+      const std::vector<uint64_t> no_fixed{0};
+      fold_by_tiles(KeyedFold{layout.sizes, features, previous_stride, previous_rest, ids, rest,
+                              run, std::clamp<uint64_t>(std::min(run, max_tile), 1, kMaxFoldTile),
+                              sets, k == 0 ? fixed : no_fixed,
+                              k == 0 ? source_.q.data() : previous_min.get(),
+                              k == 0 ? source_.q.data() : previous_max.get(), lo, hi});
+      previous_min = std::move(min_table);
+      previous_max = std::move(max_table);
+      previous_stride = std::move(stride);
+      previous_rest = rest;
+      ids *= rule.sets.size();
+    }
   }
 
   // When the fixed tuples are every tuple of one run of consecutive source features, the source

@@ -115,10 +115,14 @@ struct EngineTuning {
   // pass over the source and 16 / (fixed tuples) bytes per source pair). 0: always tables, as
   // for mean and median from one source (their per-image estimates index the tables).
   uint64_t max_fold_per_pair = 8;
-  // Fold a rule's sets by set id (SourcePlan::choose_keyed_fold) whenever it is allowed (an
-  // estimate from the interval, two rules of several tuples, a table small enough), not only
-  // where it saves reads. Needs reduce_fixed_rules.
+  // Fold rules' sets by set id (SourcePlan::choose_keyed_folds) wherever it is allowed (an
+  // estimate from the interval, two rules of several tuples, tables small enough), as many as
+  // allowed, not only where it saves reads. Needs reduce_fixed_rules.
   bool force_keyed_fold = false;
+  // At most this many rules of a source are folded by set id (0: none).
+  size_t max_keyed_folds = SIZE_MAX;
+  // The entries of a fold by set id that a task folds together, as arrays (1 to 256).
+  uint64_t fold_tile = 256;
   // Key every source by its projection onto the new features its rules read, instead of by its
   // combination of set ids (the fallback when that product exceeds the target pairs).
   bool force_projection_keys = false;
