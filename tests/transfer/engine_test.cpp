@@ -309,7 +309,7 @@ rc::Gen<EngineTuning> gen_tuning() {
     tuning.reduce_fixed_rules = *rc::gen::arbitrary<bool>();
     tuning.block_reduction = *rc::gen::arbitrary<bool>();
     tuning.force_keyed_fold = *rc::gen::arbitrary<bool>();
-    // 1: one rule folded by set id at most; 2: a fold of a fold.
+    // 0: no rule folded by set id; 1: one at most; 2: a fold of a fold.
     tuning.max_keyed_folds = *rc::gen::element<size_t>(0, 1, 2, SIZE_MAX);
     tuning.fold_tile = *rc::gen::element<uint64_t>(1, 3, 256);
     // 0: every fold into tables; 2: per pair where there are two fixed tuples (`any` over a

@@ -482,11 +482,12 @@ class SourcePlan {
   // features), that table's entries by the second keyed rule's sets into one over (both ids, the
   // remaining features), and so on (reduce_keyed). Each image is then the product of the other
   // rules' sets, read from the last table. A window on three axes, `abs(old.x - new.x) <= 20`
-  // and the same for y and z, reads one value per pair instead of 41^3, and each table costs 41
-  // reads per entry. Rules are taken by their average set, largest first, as long as each table
-  // has at most one entry per target pair or per four source pairs; the number of them is the one
-  // that reads least (per pair, in the tables' folds and by their first touch), taken when that is
-  // at most half the reads without a fold (any allowed number when forced).
+  // and the same for y and z, reads 41 values per pair after two folds (one after three) instead
+  // of 41^3, and each table costs 41 reads per entry. Rules are taken by their average set, largest
+  // first, as long as each table has at most one entry per target pair or per four source pairs;
+  // the number of them is the one that reads least (per pair, in the tables' folds and by their
+  // first touch), taken when that is at most half the reads without a fold (any allowed number when
+  // forced).
   std::vector<size_t> choose_keyed_folds(const std::vector<bool>& fixed,
                                          const EngineTuning& tuning) const {
     const auto& rules = source_.rules;
