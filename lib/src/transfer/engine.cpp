@@ -658,19 +658,23 @@ class SourcePlan {
         stride[features[i]] = rest;
         rest *= layout.sizes[features[i]];
       }
-      // The rule's sets as offsets in the previous table's index.
-      ValueSetList sets;
-      for (const auto set : rule.sets) {
-        std::vector<uint64_t> moved;
-        moved.reserve(set.size());
-        for (uint64_t offset : set) {
-          uint64_t m = 0;
-          for (size_t f : rule.old_features)
-            m += offset / layout.strides[f] % layout.sizes[f] * previous_stride[f];
-          moved.push_back(m);
+      // The rule's sets as offsets in the previous table's index (the source's at first: as
+      // they are).
+      ValueSetList moved_sets;
+      if (k > 0) {
+        for (const auto set : rule.sets) {
+          std::vector<uint64_t> moved;
+          moved.reserve(set.size());
+          for (uint64_t offset : set) {
+            uint64_t m = 0;
+            for (size_t f : rule.old_features)
+              m += offset / layout.strides[f] % layout.sizes[f] * previous_stride[f];
+            moved.push_back(m);
+          }
+          moved_sets.push_back(moved);
         }
-        sets.push_back(moved);
       }
+      const ValueSetList& sets = k == 0 ? rule.sets : moved_sets;
       const uint64_t entries = ids * rule.sets.size() * rest;
       const bool last = k + 1 == keyed.size();
       std::unique_ptr<double[]> min_table, max_table;
@@ -1917,12 +1921,11 @@ struct EngineStream::Impl {
     arena.execute([&] {
       // mean or median from one source: each image's estimate once, for the row path (several
       // sources' values are pooled per pair, and a point's estimate is its value).
-      const bool image_estimates =
-          sources.size() == 1 && !estimate_from_interval_only(options.estimate);
+      const bool intervals_only = estimate_from_interval_only(options.estimate);
+      const bool image_estimates = sources.size() == 1 && !intervals_only;
       for (const EngineSource& source : sources)
         plans.push_back(
-            std::make_unique<SourcePlan>(source, target, tuning, image_estimates,
-                                         estimate_from_interval_only(options.estimate)));
+            std::make_unique<SourcePlan>(source, target, tuning, image_estimates, intervals_only));
       if (image_estimates && !plans[0]->points()) plans[0]->build_estimates(options.estimate);
     });
     points =

@@ -12,10 +12,10 @@
 //    reshaped blocks with Eigen when the fixed tuples are whole axes), so a key's min/max
 //    enumerates only the other rules' products; when those tuples are few and the other
 //    rules' images single tuples, they are folded per pair instead (no table to build);
-//  - where an image is the product of several rules' multi-tuple sets (a window on two axes) and
-//    the estimate needs only the interval, the rule with the largest sets is folded by set id
-//    into min/max tables over (its set id, the other residual features), so a pair reads only the
-//    other rules' product;
+//  - where an image is the product of several rules' multi-tuple sets (a window on two or three
+//    axes) and the estimate needs only the interval, rules are folded by set id one after
+//    another into min/max tables over (their set ids, the remaining features), so a pair reads
+//    only the product of the rules left unfolded;
 //  - when keys repeat (fewer than pair_count / min_reuse of them), or when the values read per
 //    key are min_reuse times fewer than those read per pair (large images: a capped sensor),
 //    every key's interval is computed once, in parallel, into a dense array indexed by the key;
